@@ -1,0 +1,32 @@
+# Targets named as users speak. LAYOUT is a folder name under layouts/ or a path to any layout folder.
+PY      := .venv/bin/python
+LAYOUT  ?= paper_two_aisle
+LAYOUT_DIR := $(if $(findstring /,$(LAYOUT)),$(LAYOUT),layouts/$(LAYOUT))
+
+.PHONY: setup layout test bench inspect validate real-layouts
+
+setup: .venv/.installed
+
+.venv/.installed: pyproject.toml
+	python3 -m venv .venv
+	.venv/bin/pip install --quiet --upgrade pip
+	.venv/bin/pip install --quiet torch==2.13.0
+	.venv/bin/pip install --quiet -e '.[test]'
+	touch $@
+
+layout: setup
+	$(PY) -m pipeline layout $(LAYOUT_DIR)
+
+test: setup
+	$(PY) -m pytest
+
+bench: setup
+	$(PY) -m pipeline bench
+
+inspect: setup
+	@test -n "$(LOG)" || (echo "usage: make inspect LOG=artifacts/<layout>/logs/<file>.mcap" >&2; exit 2)
+	$(PY) -m pipeline inspect $(LOG)
+
+# Layout folders for the real maps in ../shared/maps with the annotations from tests/annotations.
+real-layouts: setup
+	$(PY) scripts/real_layouts.py

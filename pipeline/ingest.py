@@ -1,0 +1,290 @@
+"""Stage 1, ingest: a layout folder in, a planning grid with snapped tasks and path distances out.
+
+Reads:  LAYOUT_DIR/map.yaml (+ its image), LAYOUT_DIR/tasks.yaml, LAYOUT_DIR/layout.yaml (optional)
+Writes: artifacts/<layout>/layout.npz, artifacts/<layout>/logs/ingest-*.mcap
+
+The planning grid has `cell_size` cells laid from the map origin (lower-left). A cell is drivable
+when the pixel under its centre is free after inflating occupied and unknown pixels by the vehicle
+radius, and no occupied or unknown pixel lies inside it (so a wall thinner than a cell never
+leaks). Vehicles move between 4-neighbours and diagonally when both side cells are drivable (no
+corner cutting). The operating area is the drivable region (4-connected) holding the pick cells.
+Path distances from every pick cell to every cell are computed once here, in metres, by Dijkstra.
+"""
+from __future__ import annotations
+
+import io
+import math
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
+
+from .config import LayoutError, Settings
+from .mapio import OccupancyMap, load_map
+
+# Cell codes of Layout.cells
+BLOCKED, DRIVABLE, AREA = 0, 1, 2   # AREA: drivable and part of the operating area
+
+
+@dataclass(frozen=True)
+class Tasks:
+    ids: list[str]
+    aisles: list[str]                  # aisle id of each task
+    xy: np.ndarray                     # (S, 2) metres, map frame
+    dock_ids: list[str]
+    dock_xy: np.ndarray                # (D, 2) metres, map frame
+
+
+@dataclass
+class Layout:
+    """Everything later stages need about a layout, as arrays. Saved as layout.npz."""
+    name: str
+    cell_size: float                   # metres
+    origin: np.ndarray                 # (2,) world x, y of the grid's lower-left corner
+    cells: np.ndarray                  # (H, W) uint8: BLOCKED / DRIVABLE / AREA; row 0 = top
+    task_ids: list[str]
+    aisle_names: list[str]             # distinct aisle ids, in order of first appearance
+    task_aisle: np.ndarray             # (S,) int index into aisle_names
+    task_xy: np.ndarray                # (S, 2) slot position, metres
+    pick: np.ndarray                   # (S,) flat index of each task's pick cell
+    dist: np.ndarray                   # (S, H*W) float32 path metres from pick cell; inf off the area
+    dock_ids: list[str]
+    dock_xy: np.ndarray                # (D, 2)
+    map_shape: tuple[int, int]         # pixels of the source image
+    resolution: float                  # metres per pixel of the source image
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.cells.shape
+
+    @property
+    def area_cells(self) -> np.ndarray:
+        """Flat indices of the operating-area cells, ascending."""
+        return np.flatnonzero(self.cells.ravel() == AREA)
+
+    def cell_centres(self, flat: np.ndarray) -> np.ndarray:
+        """(N, 2) world x, y of flat cell indices."""
+        h, w = self.shape
+        r, c = np.divmod(np.asarray(flat), w)
+        x = self.origin[0] + (c + 0.5) * self.cell_size
+        y = self.origin[1] + (h - 1 - r + 0.5) * self.cell_size
+        return np.stack([x, y], axis=1)
+
+    def snap(self, xy: np.ndarray, reach: float, area_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Nearest drivable (operating-area) cell to each point within `reach` metres: (flat, metres); -1 where none."""
+        allowed = self.area_cells if area_only else np.flatnonzero(self.cells.ravel() != BLOCKED)
+        return nearest_cells(self.cell_centres(allowed), allowed, xy, reach)
+
+
+def nearest_cells(centres: np.ndarray, flat: np.ndarray, xy: np.ndarray, reach: float):
+    if len(flat) == 0:
+        return np.full(len(xy), -1), np.full(len(xy), np.inf)
+    d, i = cKDTree(centres).query(np.asarray(xy, float).reshape(-1, 2), distance_upper_bound=reach)
+    found = np.isfinite(d)
+    return np.where(found, flat[np.minimum(i, len(flat) - 1)], -1), d
+
+
+# ---------------------------------------------------------------- tasks.yaml
+
+def parse_tasks(path: Path) -> Tasks:
+    if not path.is_file():
+        raise LayoutError(f"{path}: tasks file not found; expected a tasks.yaml with a 'tasks' list")
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise LayoutError(f"{path}: not valid YAML ({exc})") from None
+    if not isinstance(doc, dict) or "tasks" not in doc:
+        raise LayoutError(f"{path}: missing required key 'tasks'; expected a mapping with a 'tasks' list")
+    unknown = set(doc) - {"tasks", "docks"}
+    if unknown:
+        raise LayoutError(f"{path}: unknown key '{sorted(unknown)[0]}'; expected 'tasks' and optionally 'docks'")
+    raw = doc["tasks"]
+    if not isinstance(raw, list) or not raw:
+        raise LayoutError(f"{path}: 'tasks' is {raw!r}; expected a non-empty list of "
+                          "{{id, aisle, x, y}}")
+
+    def entries(items, kind: str, need_aisle: bool):
+        ids, aisles, xy, seen = [], [], [], {}
+        for i, t in enumerate(items):
+            where = f"{kind}[{i}]"
+            if not isinstance(t, dict):
+                raise LayoutError(f"{path}: {where} is {t!r}; expected a mapping {{id, aisle, x, y}}")
+            tid = t.get("id")
+            if tid is None or str(tid).strip() == "":
+                raise LayoutError(f"{path}: {where} has no 'id'")
+            tid = str(tid)
+            name = f"{kind[:-1]} {tid}"
+            if tid in seen:
+                raise LayoutError(f"{path}: duplicate {kind[:-1]} id {tid} ({kind}[{seen[tid]}] and {where})")
+            seen[tid] = i
+            if need_aisle:
+                aisle = t.get("aisle")
+                if aisle is None or str(aisle).strip() == "":
+                    raise LayoutError(f"{path}: {name} has no 'aisle'; expected the id of the aisle it faces")
+                aisles.append(str(aisle))
+            for key in ("x", "y"):
+                v = t.get(key)
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise LayoutError(f"{path}: {name} '{key}' is {v!r}; expected a number (metres, map frame)")
+            extra = set(t) - {"id", "aisle", "x", "y"} if need_aisle else set(t) - {"id", "x", "y"}
+            if extra:
+                raise LayoutError(f"{path}: {name} has unknown key '{sorted(extra)[0]}'")
+            ids.append(tid)
+            xy.append((float(t["x"]), float(t["y"])))
+        return ids, aisles, np.array(xy, float).reshape(-1, 2)
+
+    ids, aisles, xy = entries(raw, "tasks", True)
+    docks = doc.get("docks") or []
+    if not isinstance(docks, list):
+        raise LayoutError(f"{path}: 'docks' is {docks!r}; expected a list of {{id, x, y}}")
+    dock_ids, _, dock_xy = entries(docks, "docks", False)
+    return Tasks(ids, aisles, xy, dock_ids, dock_xy)
+
+
+# ---------------------------------------------------------------- planning grid
+
+def planning_grid(occ: OccupancyMap, cell_size: float, vehicle_radius: float) -> np.ndarray:
+    """(H, W) bool drivable cells; row 0 = top. See the module docstring for the rule."""
+    res = occ.meta.resolution
+    h_px, w_px = occ.shape
+    free = (occ.data >= 0) & (occ.data < 50)   # map_server free (0) and low scale-mode costs
+    # Distance from each free pixel to the nearest blocked one, with the outside of the image blocked.
+    padded = np.pad(free, 1, constant_values=False).astype(np.uint8)
+    clearance = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1] * res
+    inflated_free = clearance > vehicle_radius
+
+    h, w = math.ceil(h_px * res / cell_size - 1e-9), math.ceil(w_px * res / cell_size - 1e-9)
+    # Cell of every pixel, by the pixel's centre.
+    pc = np.floor((np.arange(w_px) + 0.5) * res / cell_size).astype(int)
+    pr = h - 1 - np.floor((h_px - np.arange(h_px) - 0.5) * res / cell_size).astype(int)
+    cell_of_px = (pr[:, None] * w + pc[None, :]).ravel()
+    blocked_px = np.bincount(cell_of_px, weights=(~free).ravel(), minlength=h * w).reshape(h, w)
+    # Pixel under each cell's centre.
+    cx = np.floor((np.arange(w) + 0.5) * cell_size / res).astype(int)
+    cy = h_px - 1 - np.floor((h - np.arange(h) - 0.5) * cell_size / res).astype(int)
+    inside = (cy[:, None] >= 0) & (cy[:, None] < h_px) & (cx[None, :] < w_px)
+    centre_free = np.zeros((h, w), bool)
+    centre_free[inside] = inflated_free[np.clip(cy, 0, h_px - 1)[:, None].repeat(w, 1)[inside],
+                                        np.clip(cx, 0, w_px - 1)[None, :].repeat(h, 0)[inside]]
+    return centre_free & (blocked_px == 0)
+
+
+def move_graph(area: np.ndarray, cell_size: float):
+    """Sparse graph over the cells of `area` (H, W bool): 4-moves and uncut diagonals, metres."""
+    h, w = area.shape
+    pad = np.pad(area, 1)                          # False outside, so shifted views stay in range
+    idx = np.arange(h * w).reshape(h, w)
+    rows, cols, weights = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        ok = area & pad[1 + dr:h + 1 + dr, 1 + dc:w + 1 + dc]
+        if dr and dc:                              # diagonal: both side cells drivable too
+            ok &= pad[1 + dr:h + 1 + dr, 1:w + 1] & pad[1:h + 1, 1 + dc:w + 1 + dc]
+        rows.append(idx[ok])
+        cols.append(idx[ok] + dr * w + dc)
+        weights.append(np.full(ok.sum(), cell_size * (math.sqrt(2) if dr and dc else 1.0)))
+    return coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(h * w, h * w)).tocsr()
+
+
+def build_layout(layout_dir: Path, settings: Settings) -> tuple[Layout, list[Path]]:
+    """Read and check a layout folder; returns the Layout and the input files it read."""
+    yaml_path = layout_dir / "map.yaml"
+    occ = load_map(yaml_path, settings.max_image_pixels)
+    tasks_path = layout_dir / "tasks.yaml"
+    tasks = parse_tasks(tasks_path)
+    inputs = [yaml_path, occ.meta.image, tasks_path] + ([layout_dir / "layout.yaml"]
+                                                        if (layout_dir / "layout.yaml").exists() else [])
+    need = max(s.pending + s.others for s in settings.scenarios)
+    if len(tasks.ids) < need:
+        raise LayoutError(f"{tasks_path}: {len(tasks.ids)} task slots; a state needs at least {need} "
+                          f"distinct slots (pending + other vehicles' destinations)")
+
+    res, (h_px, w_px) = occ.meta.resolution, occ.shape
+    ox, oy = occ.meta.origin[:2]
+    cs = settings.cell_size
+    drivable = planning_grid(occ, cs, settings.vehicle_radius)
+    h, w = drivable.shape
+    lo, hi = np.array([ox, oy]), np.array([ox + w_px * res, oy + h_px * res])
+    off = ~np.all((tasks.xy >= lo) & (tasks.xy < hi), axis=1)
+    if off.any():
+        i = int(np.flatnonzero(off)[0])
+        raise LayoutError(f"{tasks_path}: task {tasks.ids[i]} at ({tasks.xy[i, 0]:.2f}, {tasks.xy[i, 1]:.2f}) "
+                          f"is off the map; expected x in [{lo[0]:.2f}, {hi[0]:.2f}), y in [{lo[1]:.2f}, {hi[1]:.2f})")
+
+    grid = Layout(name=layout_dir.resolve().name, cell_size=cs, origin=lo.copy(),
+                  cells=drivable.astype(np.uint8) * DRIVABLE, task_ids=tasks.ids, aisle_names=[],
+                  task_aisle=np.zeros(0, int), task_xy=tasks.xy, pick=np.zeros(0, int),
+                  dist=np.zeros((0, h * w), np.float32), dock_ids=tasks.dock_ids, dock_xy=tasks.dock_xy,
+                  map_shape=(h_px, w_px), resolution=res)
+    pick, gap = grid.snap(tasks.xy, settings.reach, area_only=False)
+    if (pick < 0).any():
+        i = int(np.flatnonzero(pick < 0)[0])
+        raise LayoutError(f"{tasks_path}: task {tasks.ids[i]} has no drivable cell within reach "
+                          f"{settings.reach} m of ({tasks.xy[i, 0]:.2f}, {tasks.xy[i, 1]:.2f}); expected one "
+                          f"(raise 'reach' or lower 'vehicle_radius'/'cell_size' in layout.yaml)")
+    _, first = np.unique(pick, return_index=True)
+    if len(first) < len(pick):
+        dup = int(np.setdiff1d(np.arange(len(pick)), first)[0])
+        other = int(np.flatnonzero(pick == pick[dup])[0])
+        raise LayoutError(f"{tasks_path}: tasks {tasks.ids[other]} and {tasks.ids[dup]} snap to the same "
+                          f"pick cell; expected distinct cells (lower 'cell_size' in layout.yaml)")
+
+    # Operating area: the 4-connected drivable region holding most pick cells.
+    labels, _ = ndimage.label(drivable)
+    pick_label = labels.ravel()[pick]
+    area_label = np.bincount(pick_label).argmax()
+    stray = np.flatnonzero(pick_label != area_label)
+    if len(stray):
+        i = int(stray[0])
+        names = ", ".join(tasks.ids[j] for j in stray[:5])
+        raise LayoutError(f"{tasks_path}: task {tasks.ids[i]} is not reachable from the rest of the operating "
+                          f"area (its pick cell lies in a separate drivable region; unreachable: {names}"
+                          f"{' ...' if len(stray) > 5 else ''})")
+    area = labels == area_label
+    grid.cells[area] = AREA
+    grid.dist = dijkstra(move_graph(area, cs), directed=False, indices=pick).astype(np.float32)  # (S, H*W)
+    grid.pick = pick
+    grid.aisle_names = list(dict.fromkeys(tasks.aisles))
+    grid.task_aisle = np.array([grid.aisle_names.index(a) for a in tasks.aisles])
+    return grid, inputs
+
+
+# ---------------------------------------------------------------- files
+
+def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """A .npz whose bytes depend only on the arrays (fixed zip timestamps), written atomically."""
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for key in sorted(arrays):
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.ascontiguousarray(arrays[key]), allow_pickle=False)
+            zf.writestr(zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0)), buf.getvalue())
+    tmp.replace(path)
+
+
+def save_layout(grid: Layout, path: Path) -> None:
+    save_npz(path, {
+        "name": np.array(grid.name), "cell_size": np.array(grid.cell_size), "origin": grid.origin,
+        "cells": grid.cells, "task_ids": np.array(grid.task_ids), "aisle_names": np.array(grid.aisle_names),
+        "task_aisle": grid.task_aisle, "task_xy": grid.task_xy, "pick": grid.pick, "dist": grid.dist,
+        "dock_ids": np.array(grid.dock_ids, dtype=str), "dock_xy": grid.dock_xy,
+        "map_shape": np.array(grid.map_shape), "resolution": np.array(grid.resolution)})
+
+
+def load_layout(path: Path) -> Layout:
+    if not path.is_file():
+        raise LayoutError(f"{path}: not found; run `python -m pipeline ingest LAYOUT_DIR` first")
+    with np.load(path, allow_pickle=False) as z:
+        return Layout(name=str(z["name"]), cell_size=float(z["cell_size"]), origin=z["origin"],
+                      cells=z["cells"], task_ids=[str(t) for t in z["task_ids"]],
+                      aisle_names=[str(a) for a in z["aisle_names"]], task_aisle=z["task_aisle"],
+                      task_xy=z["task_xy"], pick=z["pick"], dist=z["dist"],
+                      dock_ids=[str(d) for d in z["dock_ids"]], dock_xy=z["dock_xy"].reshape(-1, 2),
+                      map_shape=tuple(int(v) for v in z["map_shape"]), resolution=float(z["resolution"]))

@@ -1,0 +1,69 @@
+"""The paper's hierarchical dispatching rule (the oracle), the STD rule, and TISA, on batches of states.
+
+A batch of N states is three integer arrays: `vehicle` (N,) flat cell of the deciding vehicle,
+`pending` (N, P) task slots it may take, `dest` (N, V-1) the other vehicles' assigned pickups.
+Labelling is array indexing into the layout's pick-cell distance table `dist` (S, cells), which
+ingest computes once, so a batch costs no path search.
+
+Oracle: among aisles holding a pending task, keep those with the fewest other-vehicle destinations;
+among their pending tasks take the smallest path distance from the vehicle. STD: the smallest path
+distance. Ties (the rule the tests and the dataset rely on): distances are compared rounded to the
+micrometre, and an exact tie goes to the task listed first in tasks.yaml (the smallest slot index).
+TISA of a choice: 1 + the number of other vehicles whose destination lies in the chosen task's aisle.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def aisle_counts(task_aisle: np.ndarray, dest: np.ndarray, n_aisles: int) -> np.ndarray:
+    """(N, A) number of other-vehicle destinations in each aisle."""
+    n = dest.shape[0]
+    flat = (np.arange(n)[:, None] * n_aisles + task_aisle[dest]).ravel()
+    return np.bincount(flat, minlength=n * n_aisles).reshape(n, n_aisles)
+
+
+def _pick(keys: np.ndarray, pending: np.ndarray, n_slots: int) -> np.ndarray:
+    """Slot with the smallest integer key per row; exact ties to the smallest slot index."""
+    best = np.argmin(keys * (n_slots + 1) + pending, axis=1)   # int64: (key, slot) order, exactly
+    return np.take_along_axis(pending, best[:, None], axis=1)[:, 0]
+
+
+def path_micrometres(dist: np.ndarray, vehicle: np.ndarray, pending: np.ndarray) -> np.ndarray:
+    """(N, P) int64 path distance from the vehicle to each pending pick cell, micrometres."""
+    d = dist[pending, vehicle[:, None]]                      # (N, P) metres, float32
+    return np.rint(d.astype(np.float64) * 1e6).astype(np.int64)
+
+
+def std_choice(dist, vehicle, pending) -> np.ndarray:
+    """(N,) slot chosen by the Shortest Travel Distance rule."""
+    return _pick(path_micrometres(dist, vehicle, pending), pending, dist.shape[0])
+
+
+def oracle_choice(dist, task_aisle, n_aisles, vehicle, pending, dest) -> np.ndarray:
+    """(N,) slot chosen by the hierarchical rule."""
+    traffic = np.take_along_axis(aisle_counts(task_aisle, dest, n_aisles), task_aisle[pending], axis=1)
+    # Traffic dominates: one more destination outweighs any path (1e10 um = 10 km).
+    keys = traffic.astype(np.int64) * 10**10 + path_micrometres(dist, vehicle, pending)
+    return _pick(keys, pending, dist.shape[0])
+
+
+def tisa(task_aisle, n_aisles, choice, dest) -> np.ndarray:
+    """(N,) traffic intensity in the selected aisle: 1 + destinations sharing the chosen aisle."""
+    counts = aisle_counts(task_aisle, dest, n_aisles)
+    return 1 + counts[np.arange(len(choice)), task_aisle[choice]]
+
+
+def naive_oracle(dist_fn, task_aisle, vehicle, pending, dest) -> int:
+    """The same rule for one state, written plainly with a path search per call (for benchmarks and tests).
+
+    `dist_fn(cell, slot)` returns the path distance in metres.
+    """
+    counts = {}
+    for d in dest:
+        counts[task_aisle[d]] = counts.get(task_aisle[d], 0) + 1
+    best = None
+    for slot in pending:
+        key = (counts.get(task_aisle[slot], 0), round(dist_fn(vehicle, slot) * 1e6), slot)
+        best = key if best is None or key < best else best
+    return best[2]

@@ -1,0 +1,141 @@
+"""Stage 2, segment: aisle regions from the planning grid by image processing, checked against the annotation.
+
+Reads:  artifacts/<layout>/layout.npz
+Writes: artifacts/<layout>/segment.npz (regions), artifacts/<layout>/segment.png (preview),
+        artifacts/<layout>/logs/segment-*.mcap
+
+Method. A cell is in a corridor across x when the run of drivable cells through it along its row
+is at most `max_aisle_width` long (it is bounded left and right, as in a vertical aisle), and
+likewise across y. Connected components of each direction's corridor cells are candidate aisles;
+a candidate takes the annotated aisle of the pick cells it holds. Drivable cells outside aisles
+are cross-aisle where no disk of diameter `max_aisle_width` fits around them (a morphological
+opening of the free space), open floor where one does. The check: every task's pick cell lies in
+its own aisle's region, every annotated aisle is found, no region holds two aisles' tasks.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from skimage.morphology import disk, opening
+
+from .ingest import AREA, Layout
+
+BLOCKED_REGION, CROSS_AISLE, OPEN_FLOOR = -1, -2, -3   # region codes; aisles are 0..A-1
+
+
+@dataclass
+class Segmentation:
+    regions: np.ndarray          # (H, W) int16: aisle index, or CROSS_AISLE / OPEN_FLOOR / BLOCKED_REGION
+    problems: list[str]          # mismatches against the annotation, by task or aisle id
+    candidates: int              # corridor components found, with or without tasks
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+
+def run_lengths(mask: np.ndarray, axis: int) -> np.ndarray:
+    """Length (cells) of the run of True along `axis` through each cell; 0 where False."""
+    structure = np.zeros((3, 3), bool)
+    structure[1, :] = axis == 1
+    structure[:, 1] = axis == 0
+    structure[1, 1] = True
+    labels, _ = ndimage.label(mask, structure=structure)
+    lengths = np.bincount(labels.ravel())
+    lengths[0] = 0
+    return lengths[labels]
+
+
+def segment(grid: Layout, max_aisle_width: float) -> Segmentation:
+    area = grid.cells == AREA
+    max_cells = max_aisle_width / grid.cell_size
+    regions = np.full(area.shape, BLOCKED_REGION, np.int16)
+    # Cross-aisle vs open floor: where a disk as wide as the widest aisle fits, the floor is open.
+    open_floor = opening(area, disk(max(1, int(round(max_cells / 2)))))
+    regions[area] = np.where(open_floor[area], OPEN_FLOOR, CROSS_AISLE)
+
+    n_aisles = len(grid.aisle_names)
+    pick_r, pick_c = np.divmod(grid.pick, area.shape[1])
+    votes = {}                                  # aisle index -> list of (component size, mask)
+    candidates = 0
+    for axis in (1, 0):                         # runs along rows (vertical aisles), then columns
+        corridor = area & (run_lengths(area, axis) <= max_cells)
+        labels, n = ndimage.label(corridor)
+        candidates += n
+        pick_label = labels[pick_r, pick_c]
+        for comp in np.unique(pick_label[pick_label > 0]):
+            held = np.bincount(grid.task_aisle[pick_label == comp], minlength=n_aisles)
+            aisle = int(held.argmax())
+            votes.setdefault(aisle, []).append((int(held[aisle]), labels == comp))
+    # Paint the components with fewer of their aisle's tasks first so the main one wins overlaps.
+    for aisle, comps in sorted(((a, c) for a, cs in votes.items() for c in cs), key=lambda t: t[1][0]):
+        regions[comps[1]] = aisle
+
+    problems = []
+    found = regions[pick_r, pick_c]
+    kind = {CROSS_AISLE: "cross-aisle", OPEN_FLOOR: "open floor", BLOCKED_REGION: "blocked"}
+    for i, tid in enumerate(grid.task_ids):
+        want = grid.task_aisle[i]
+        if found[i] != want:
+            where = grid.aisle_names[found[i]] if found[i] >= 0 else kind[int(found[i])]
+            problems.append(f"task {tid}: pick cell ({pick_r[i]}, {pick_c[i]}) lies in {where}; "
+                            f"expected aisle {grid.aisle_names[want]}")
+    for a, name in enumerate(grid.aisle_names):
+        if not (regions == a).any():
+            problems.append(f"aisle {name}: not found as a corridor in the map (no region holds its tasks "
+                            f"within max_aisle_width {max_aisle_width} m)")
+    return Segmentation(regions, problems, candidates)
+
+
+# ---------------------------------------------------------------- preview
+
+AISLE_COLOURS = np.array([[228, 26, 28], [55, 126, 184], [77, 175, 74], [152, 78, 163], [255, 127, 0],
+                          [166, 86, 40], [247, 129, 191], [0, 170, 170], [200, 200, 0], [120, 120, 255]])
+
+
+def region_rgb(grid: Layout, regions: np.ndarray) -> np.ndarray:
+    """(H, W, 3) uint8 picture of the regions: aisles in colour, cross-aisles light, open floor paler."""
+    rgb = np.zeros(regions.shape + (3,), np.uint8)
+    rgb[grid.cells > 0] = (90, 90, 90)              # drivable but outside the operating area
+    rgb[regions == CROSS_AISLE] = (215, 215, 215)
+    rgb[regions == OPEN_FLOOR] = (245, 245, 245)
+    aisle = regions >= 0
+    rgb[aisle] = AISLE_COLOURS[regions[aisle] % len(AISLE_COLOURS)]
+    return rgb
+
+
+def preview_png(grid: Layout, seg: Segmentation, path) -> np.ndarray:
+    """Write the preview PNG (map, aisles in colour, tasks with their ids); returns its RGB pixels."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    h, w = grid.shape
+    extent = (grid.origin[0], grid.origin[0] + w * grid.cell_size,
+              grid.origin[1], grid.origin[1] + h * grid.cell_size)
+    scale = 9.0 / max(h, w)
+    fig, ax = plt.subplots(figsize=(max(4.0, w * scale + 1.5), max(4.0, h * scale + 1.0)), dpi=110)
+    ax.imshow(region_rgb(grid, seg.regions), extent=extent, interpolation="nearest")
+    colours = AISLE_COLOURS[grid.task_aisle % len(AISLE_COLOURS)] / 255.0
+    ax.scatter(grid.task_xy[:, 0], grid.task_xy[:, 1], s=14, c=colours, edgecolors="black", linewidths=0.5)
+    if len(grid.task_ids) <= 150:
+        for tid, (x, y) in zip(grid.task_ids, grid.task_xy):
+            ax.annotate(tid, (x, y), fontsize=4.5, xytext=(2, 2), textcoords="offset points")
+    for a, name in enumerate(grid.aisle_names):
+        sel = seg.regions == a
+        if sel.any():
+            r, c = np.nonzero(sel)
+            xy = grid.cell_centres(np.array([int(np.median(r)) * w + int(np.median(c))]))[0]
+            ax.text(xy[0], xy[1], name, fontsize=9, weight="bold", ha="center", color="black")
+    status = "matches the annotation" if seg.ok else f"{len(seg.problems)} mismatches"
+    ax.set_title(f"{grid.name}: {len(grid.aisle_names)} aisles, {len(grid.task_ids)} tasks, {status}", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+    import cv2
+    return cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
