@@ -264,7 +264,7 @@ def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for key in sorted(arrays):
             buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.ascontiguousarray(arrays[key]), allow_pickle=False)
+            np.lib.format.write_array(buf, np.require(arrays[key], requirements="C"), allow_pickle=False)
             zf.writestr(zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0)), buf.getvalue())
     tmp.replace(path)
 
@@ -288,3 +288,32 @@ def load_layout(path: Path) -> Layout:
                       task_xy=z["task_xy"], pick=z["pick"], dist=z["dist"],
                       dock_ids=[str(d) for d in z["dock_ids"]], dock_xy=z["dock_xy"].reshape(-1, 2),
                       map_shape=tuple(int(v) for v in z["map_shape"]), resolution=float(z["resolution"]))
+
+
+# ---------------------------------------------------------------- stage
+
+def grid_codes(grid: Layout) -> np.ndarray:
+    """(H, W) uint8 for foxglove.Grid, row 0 at the bottom: 100 blocked, 50 drivable elsewhere, 0 area."""
+    codes = np.choose(grid.cells, [100, 50, 0]).astype(np.uint8)
+    return np.ascontiguousarray(codes[::-1])
+
+
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> Layout:
+    from .stage import begin
+    settings, out, log = begin("ingest", layout_dir, artifacts_root)
+    with log:
+        for name in ("map.yaml", "tasks.yaml"):
+            log.add_input(name, Path(layout_dir) / name)
+        grid, inputs = build_layout(Path(layout_dir), settings)
+        log.add_input("image", inputs[1])
+        log.grid("/grid", grid_codes(grid), grid.cell_size, tuple(grid.origin), field="occupancy")
+        out.mkdir(parents=True, exist_ok=True)
+        save_layout(grid, out / "layout.npz")
+        metrics = {"map_pixels": f"{grid.map_shape[1]}x{grid.map_shape[0]}", "grid_cells": f"{grid.shape[1]}x{grid.shape[0]}",
+                   "drivable_cells": int((grid.cells > 0).sum()), "area_cells": int((grid.cells == AREA).sum()),
+                   "tasks": len(grid.task_ids), "aisles": len(grid.aisle_names)}
+        log.metrics(metrics)
+        print(f"ingest {grid.name}: map {metrics['map_pixels']} px -> grid {metrics['grid_cells']} cells of "
+              f"{grid.cell_size} m, operating area {metrics['area_cells']} cells, {len(grid.task_ids)} tasks in "
+              f"{len(grid.aisle_names)} aisles -> {out / 'layout.npz'}")
+    return grid

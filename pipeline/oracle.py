@@ -42,7 +42,12 @@ def std_choice(dist, vehicle, pending) -> np.ndarray:
 
 def oracle_choice(dist, task_aisle, n_aisles, vehicle, pending, dest) -> np.ndarray:
     """(N,) slot chosen by the hierarchical rule."""
-    traffic = np.take_along_axis(aisle_counts(task_aisle, dest, n_aisles), task_aisle[pending], axis=1)
+    return oracle_from_counts(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, pending)
+
+
+def oracle_from_counts(dist, task_aisle, counts, vehicle, pending) -> np.ndarray:
+    """The hierarchical rule given (N, A) destination counts per aisle (states with any number of them)."""
+    traffic = np.take_along_axis(counts, task_aisle[pending], axis=1)
     # Traffic dominates: one more destination outweighs any path (1e10 um = 10 km).
     keys = traffic.astype(np.int64) * 10**10 + path_micrometres(dist, vehicle, pending)
     return _pick(keys, pending, dist.shape[0])

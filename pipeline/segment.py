@@ -139,3 +139,38 @@ def preview_png(grid: Layout, seg: Segmentation, path) -> np.ndarray:
     tmp.replace(path)
     import cv2
     return cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+
+
+# ---------------------------------------------------------------- stage
+
+def run(layout_dir, artifacts_root=None) -> Segmentation:
+    from pathlib import Path
+
+    from .config import LayoutError
+    from .ingest import load_layout, save_npz
+    from .stage import begin
+    settings, out, log = begin("segment", Path(layout_dir), Path(artifacts_root or "artifacts"))
+    with log:
+        log.add_input("layout.npz", out / "layout.npz")
+        grid = load_layout(out / "layout.npz")
+        seg = segment(grid, settings.max_aisle_width)
+        rgb = preview_png(grid, seg, out / "segment.png")
+        log.image("/preview", rgb)
+        log.grid("/regions", np.ascontiguousarray((seg.regions + 3).astype(np.uint8)[::-1]), grid.cell_size,
+                 tuple(grid.origin), field="region")
+        for problem in seg.problems:
+            log.log("/mismatch", {"message": problem, "kind": "mismatch"}, "pipeline.Error")
+        counts = {name: int((seg.regions == a).sum()) for a, name in enumerate(grid.aisle_names)}
+        log.metrics({"aisles_found": int(sum(v > 0 for v in counts.values())), "aisles_annotated": len(counts),
+                     "aisle_cells": counts, "cross_aisle_cells": int((seg.regions == CROSS_AISLE).sum()),
+                     "open_floor_cells": int((seg.regions == OPEN_FLOOR).sum()), "corridors": seg.candidates,
+                     "mismatches": len(seg.problems)})
+        if seg.problems:
+            shown = "\n  ".join(seg.problems[:10])
+            more = f"\n  ... and {len(seg.problems) - 10} more" if len(seg.problems) > 10 else ""
+            raise LayoutError(f"{Path(layout_dir) / 'tasks.yaml'}: segmentation does not match the annotation "
+                              f"({len(seg.problems)} problems; preview in {out / 'segment.png'}):\n  {shown}{more}")
+        save_npz(out / "segment.npz", {"regions": seg.regions})
+        print(f"segment {grid.name}: {len(counts)} aisles found as annotated "
+              f"({', '.join(f'{k}: {v} cells' for k, v in counts.items())}) -> {out / 'segment.png'}")
+    return seg

@@ -1,0 +1,83 @@
+"""Command line: `python -m pipeline <stage> ...`. Bad input exits 2 with one line, no traceback."""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .config import LayoutError
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__)
+    p.add_argument("--artifacts", type=Path, default=Path("artifacts"),
+                   help="root of the per-layout output folders (default: artifacts)")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    for name, help_ in (("ingest", "map + tasks -> planning grid, pick cells, path distances"),
+                        ("segment", "aisle regions from the map, checked against the annotation")):
+        sp = sub.add_parser(name, help=help_)
+        sp.add_argument("layout", type=Path, help="layout folder (map.yaml, tasks.yaml, optional layout.yaml)")
+
+    sp = sub.add_parser("scenarios", help="seeded labelled dispatch states for each scenario")
+    sp.add_argument("layout", type=Path)
+    sp.add_argument("--vehicles", type=int, help="one scenario with this fleet size (default: layout's scenarios)")
+    sp.add_argument("--pending", type=int, help="pending tasks of that scenario")
+    sp.add_argument("--train", type=int, help="training states per scenario")
+    sp.add_argument("--test", type=int, help="test states per scenario")
+    sp.add_argument("--seed", type=int, help="base seed")
+
+    sp = sub.add_parser("dispatch", help="choose a task for each state of a JSONL file")
+    sp.add_argument("--layout", type=Path, required=True)
+    sp.add_argument("--policy", required=True, help="oracle, std or model")
+    sp.add_argument("--states", type=Path, required=True, help="JSONL, one state per line")
+    sp.add_argument("--model", type=Path, help="model folder (default: the layout's promoted model)")
+
+    sp = sub.add_parser("inspect", help="print what an MCAP audit log holds (an unfinished one too)")
+    sp.add_argument("log", type=Path)
+
+    sp = sub.add_parser("bench", help="speed figures, each against a baseline in the same run")
+    sp.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke test)")
+
+    args = p.parse_args(argv)
+    try:
+        if args.command == "ingest":
+            from . import ingest
+            ingest.run(args.layout, args.artifacts)
+        elif args.command == "segment":
+            from . import segment
+            segment.run(args.layout, args.artifacts)
+        elif args.command == "scenarios":
+            from . import scenarios
+            overrides = {}
+            if args.seed is not None:
+                overrides["seed"] = args.seed
+            if any(v is not None for v in (args.vehicles, args.pending, args.train, args.test)):
+                from .config import load_settings
+                base = load_settings(args.layout).scenarios
+                one = {k: v for k, v in (("vehicles", args.vehicles), ("pending", args.pending),
+                                         ("train", args.train), ("test", args.test)) if v is not None}
+                if args.vehicles is None and args.pending is None:
+                    overrides["scenarios"] = [{"name": s.name, "vehicles": s.vehicles, "pending": s.pending, **one}
+                                              for s in base]
+                else:
+                    v, pnd = one.get("vehicles", base[0].vehicles), one.get("pending", base[0].pending)
+                    overrides["scenarios"] = [{**one, "name": f"v{v}p{pnd}", "vehicles": v, "pending": pnd}]
+            scenarios.run(args.layout, args.artifacts, overrides)
+        elif args.command == "dispatch":
+            from . import dispatch
+            dispatch.run(args.layout, args.policy, args.states, args.artifacts, args.model)
+        elif args.command == "inspect":
+            from .audit import inspect_main
+            return inspect_main(args.log)
+        elif args.command == "bench":
+            from . import bench
+            bench.main(quick=args.quick)
+    except LayoutError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

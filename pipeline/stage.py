@@ -1,0 +1,32 @@
+"""What every stage does first: resolve the layout's artifact folder, its settings and its audit log.
+
+A stage calls `begin(...)` inside a `with` block; bad settings are recorded in the log of the
+refused attempt before the error reaches the user.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .audit import AuditLog
+from .config import LayoutError, Settings, load_settings
+
+
+def artifacts_of(layout_dir: Path, artifacts_root: Path) -> Path:
+    """artifacts/<layout folder name>/ for a layout folder anywhere on disk."""
+    return Path(artifacts_root) / Path(layout_dir).resolve().name
+
+
+def begin(stage: str, layout_dir: Path, artifacts_root: Path, overrides: dict | None = None,
+          extra_config: dict | None = None) -> tuple[Settings, Path, AuditLog]:
+    layout_dir = Path(layout_dir)
+    out = artifacts_of(layout_dir, artifacts_root)
+    inputs = {name: layout_dir / name for name in ("layout.yaml",) if (layout_dir / name).exists()}
+    try:
+        settings = load_settings(layout_dir, overrides)
+    except LayoutError as exc:
+        with AuditLog(out / "logs", stage, {"layout_dir": str(layout_dir), **(extra_config or {})}, inputs) as log:
+            log.error(str(exc), kind="LayoutError")
+            log.close("error")
+        raise
+    config = {"layout_dir": str(layout_dir), "artifacts": str(out), **settings.to_dict(), **(extra_config or {})}
+    return settings, out, AuditLog(out / "logs", stage, config, inputs, seed=settings.seed)
