@@ -27,17 +27,17 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 MAPS = {
     "isaac_iw_hub_warehouse": {
         "yaml": "isaac_iw_hub_warehouse/iw_hub_warehouse_navigation.yaml",
-        "inset": 0.30,  # racks are only 1.05 m deep here
+        "inset": 0.325,  # racks are only 1.05 m deep here
         "racks": {  # solid core of each rack row (small bumps/legs ignored)
             "west": (-9.775, -8.725, -3.775, 12.425),
             "middle": (-0.775, 0.275, -3.775, 12.425),
             "east": (8.225, 9.275, -3.775, 12.425),
         },
         "faces": [
-            ("A1", "west", "+x", -2.675, 11.325, 1.0, []),
-            ("A1", "middle", "-x", -2.675, 11.325, 1.0, []),
-            ("A2", "middle", "+x", -2.675, 11.325, 1.0, []),
-            ("A2", "east", "-x", -2.675, 11.325, 1.0, []),
+            ("A1", "west", "+x", -2.7, 11.3, 1.0, []),
+            ("A1", "middle", "-x", -2.7, 11.3, 1.0, []),
+            ("A2", "middle", "+x", -2.7, 11.3, 1.0, []),
+            ("A2", "east", "-x", -2.7, 11.3, 1.0, []),
         ],
         "docks": [(-4.75, -10.0), (4.25, -10.0)],
     },
@@ -52,7 +52,10 @@ MAPS = {
             "H2": (-5.53, 12.53, 8.03, 10.13),
         },
         "faces": [
-            ("A1", "R1", "+x", -20.74, -5.17, 1.1, [(-15.6, -14.3), (-8.1, -6.85)]),  # I-beam pillars
+            # R1's east face has I-beam pillars (y -15.2..-14.7, -7.8..-7.2) and leg
+            # ticks (y -21.8, -17.4, -13.0, -8.6, -4.1) close to it: keep slots >= 0.45 m away
+            ("A1", "R1", "+x", -20.16, -5.17, 1.1,
+             [(-17.85, -16.95), (-15.67, -14.23), (-13.45, -12.55), (-9.05, -6.76)]),
             ("A1", "R2", "-x", -20.74, -5.17, 1.1, []),
             ("A2", "R2", "+x", -20.74, -5.17, 1.1, []),
             ("A2", "R3", "-x", -20.74, -5.17, 1.1, []),
