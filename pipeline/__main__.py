@@ -19,6 +19,18 @@ def main(argv: list[str] | None = None) -> int:
         sp = sub.add_parser(name, help=help_)
         sp.add_argument("layout", type=Path, help="layout folder (map.yaml, tasks.yaml, optional layout.yaml)")
 
+    for name, help_ in (("layout", "every stage, ingest to promoted model and report, skipping what is up to date"),
+                        ("train", "train one model per scenario (resumes a killed run)"),
+                        ("evaluate", "accuracy and TISA of the trained models on fresh states"),
+                        ("gate", "promote the trained models if they clear every bar")):
+        sp = sub.add_parser(name, help=help_)
+        sp.add_argument("layout", type=Path)
+        if name == "train":
+            sp.add_argument("--init-from", type=Path, help="promoted model folder to fine-tune from")
+
+    sp = sub.add_parser("validate", help="re-check every promoted model in ARTIFACTS/*/promoted")
+    sp.add_argument("--states", type=int, default=5000, help="fresh test states per scenario")
+
     sp = sub.add_parser("scenarios", help="seeded labelled dispatch states for each scenario")
     sp.add_argument("layout", type=Path)
     sp.add_argument("--vehicles", type=int, help="one scenario with this fleet size (default: layout's scenarios)")
@@ -47,6 +59,21 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "segment":
             from . import segment
             segment.run(args.layout, args.artifacts)
+        elif args.command == "layout":
+            from . import onboard
+            return onboard.run(args.layout, args.artifacts)
+        elif args.command == "train":
+            from . import train
+            train.run(args.layout, args.artifacts, init_from=args.init_from)
+        elif args.command == "evaluate":
+            from . import evaluate
+            evaluate.run(args.layout, args.artifacts)
+        elif args.command == "gate":
+            from . import gate
+            return 0 if gate.run(args.layout, args.artifacts)["promoted"] else 1
+        elif args.command == "validate":
+            from . import validate
+            return validate.main(args.artifacts, args.states)
         elif args.command == "scenarios":
             from . import scenarios
             overrides = {}

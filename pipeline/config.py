@@ -30,6 +30,28 @@ class Scenario:
 
 
 @dataclass(frozen=True)
+class Train:
+    preset: str = "fast"            # network: "fast" (default) or "paper" (see pipeline/model.py)
+    epochs: int = 12                # at most this many passes over the training states
+    batch_size: int = 64            # the paper preset uses the paper's 10
+    lr: float = 2e-3                # peak learning rate of the one-cycle schedule (AdamW)
+    weight_decay: float = 1e-4
+    saturation: float = 0.002       # stop when an epoch lowers the training loss by less than this
+    target_accuracy: float = 0.999  # ... or when held-out accuracy (pending slots) reaches this
+    holdout: int = 5000             # held-out states (fresh seed) for the stop rule and the curves
+    threads: int = 2                # torch CPU threads
+    fine_tune_epochs: int = 4       # epochs when starting from a promoted model
+
+
+@dataclass(frozen=True)
+class Gate:
+    min_accuracy: dict = field(default_factory=lambda: {"s1": 0.940, "s2": 0.931})  # the paper's, by scenario
+    default_min_accuracy: float = 0.93   # for scenarios not named above
+    tisa_margin: float = 0.05       # model TISA at most oracle TISA + this, and below STD's
+    eval_states: int = 50000        # fresh test states per scenario (the paper's 50,000)
+
+
+@dataclass(frozen=True)
 class Settings:
     cell_size: float = 0.6          # metres per planning-grid cell
     vehicle_radius: float = 0.4     # metres; occupied and unknown space is inflated by this
@@ -41,6 +63,8 @@ class Settings:
         Scenario("s1", 4, 3, 32000, 50000),
         Scenario("s2", 4, 5, 32000, 50000),
     ))
+    train: Train = field(default_factory=Train)
+    gate: Gate = field(default_factory=Gate)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -74,6 +98,25 @@ def _scenario(path: Path, i: int, raw) -> Scenario:
     return Scenario(**values)
 
 
+def _section(path: Path, name: str, cls, raw):
+    """A nested settings block: known keys only, each of its default's type."""
+    if not isinstance(raw, dict):
+        raise LayoutError(f"{path}: '{name}' is {raw!r}; expected a mapping")
+    defaults = cls()
+    out = {}
+    for key, v in raw.items():
+        if not hasattr(defaults, key):
+            known = sorted(f.name for f in dataclasses.fields(cls))
+            raise LayoutError(f"{path}: unknown key '{name}.{key}'; expected one of {known}")
+        want = type(getattr(defaults, key))
+        if want is float and isinstance(v, int) and not isinstance(v, bool):
+            v = float(v)
+        if not isinstance(v, want) or isinstance(v, bool) != (want is bool):
+            raise LayoutError(f"{path}: '{name}.{key}' is {v!r}; expected {want.__name__}")
+        out[key] = v
+    return dataclasses.replace(defaults, **out)
+
+
 def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
     """Defaults, then layout.yaml (if present), then `overrides` (from the command line)."""
     path = layout_dir / "layout.yaml"
@@ -82,7 +125,7 @@ def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
         try:
             raw = yaml.safe_load(path.read_text()) or {}
         except yaml.YAMLError as exc:
-            raise LayoutError(f"{path}: not valid YAML ({exc.__class__.__name__}: {exc})") from None
+            raise LayoutError(f"{path}: not valid YAML ({' '.join(str(exc).split())}); expected a mapping of settings") from None
         if not isinstance(raw, dict):
             raise LayoutError(f"{path}: expected a mapping of settings, found {type(raw).__name__}")
     raw = {**raw, **(overrides or {})}
@@ -100,6 +143,9 @@ def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise LayoutError(f"{path}: '{key}' is {v!r}; expected a non-negative integer")
             values[key] = v
+    for key, cls in (("train", Train), ("gate", Gate)):
+        if key in raw:
+            values[key] = _section(path, key, cls, raw[key])
     if "scenarios" in raw:
         if not isinstance(raw["scenarios"], list) or not raw["scenarios"]:
             raise LayoutError(f"{path}: 'scenarios' is {raw['scenarios']!r}; expected a non-empty list")

@@ -96,6 +96,60 @@ def choose(grid: Layout, req: Requests, policy: str, model=None) -> np.ndarray:
     raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
 
 
+class ModelPolicy:
+    """The promoted networks of a layout, one per scenario; a state goes to the scenario whose number
+    of pending tasks is closest to its own. The decision is the best-scoring pending slot."""
+
+    def __init__(self, nets: dict[int, object], frame):
+        self.nets, self.frame = nets, frame
+
+    @classmethod
+    def load(cls, art: Path, grid: Layout, promoted: Path, log=None) -> "ModelPolicy":
+        from .gate import read_card, verify_weights
+        from .scenarios import frame_of
+        from .train import _regions, load_model
+        card = read_card(promoted)
+        verify_weights(promoted, card)                      # SHA-256 before torch.load
+        import hashlib
+        tasks_hash = hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest()
+        if card.get("layout") != grid.name or card.get("task_ids_sha256") != tasks_hash:
+            raise LayoutError(f"{promoted / 'card.json'}: model card is for layout {card.get('layout')!r} with "
+                              f"other task slots; expected {grid.name!r} with the {len(grid.task_ids)} slots of its tasks.yaml")
+        frame = frame_of(grid)
+        regions = _regions(art)
+        nets = {}
+        for name, sc in card["scenarios"].items():
+            path = promoted / f"model-{name}.pt"
+            if log is not None:
+                log.add_input(path.name, path)
+            nets[int(sc["pending"])] = load_model(path, grid, regions, frame)[0]
+        return cls(nets, frame)
+
+    def choose(self, grid: Layout, req: Requests) -> np.ndarray:
+        import torch
+        from .scenarios import render
+        n, n_slots = len(req.vehicle), len(grid.task_ids)
+        chosen = np.empty(n, np.int64)
+        keys = np.array(sorted(self.nets))
+        which = keys[np.abs(keys[None, :] - req.n_pending[:, None]).argmin(1)]   # (N,) scenario's pending count
+        has_dest = np.array([len(d) > 0 for d in req.dest])
+        width = max([len(d) for d in req.dest] + [1])
+        dest = np.array([d + [d[0]] * (width - len(d)) if d else [0] * width for d in req.dest], np.int64)
+        for p in np.unique(which):
+            for with_dest in (True, False):
+                rows = np.flatnonzero((which == p) & (has_dest == with_dest))
+                if not len(rows):
+                    continue
+                d = dest[rows] if with_dest else dest[rows, :0]
+                x = torch.from_numpy(render(self.frame, req.vehicle[rows], req.pending[rows], d)).float()
+                mask = torch.zeros(len(rows), n_slots, dtype=torch.bool)
+                mask[torch.arange(len(rows))[:, None], torch.from_numpy(req.pending[rows])] = True
+                with torch.no_grad():
+                    scores = self.nets[p](x).masked_fill(~mask, float("-inf"))
+                chosen[rows] = scores.argmax(1).numpy()
+        return chosen
+
+
 def run(layout_dir: Path, policy: str, states_path: Path, artifacts_root: Path = Path("artifacts"),
         model_path: Path | None = None, out=None) -> list[dict]:
     import sys
@@ -113,8 +167,7 @@ def run(layout_dir: Path, policy: str, states_path: Path, artifacts_root: Path =
         req = parse_requests(Path(states_path), grid, settings.reach)
         model = None
         if policy == "model":
-            from .model import load_promoted
-            model = load_promoted(art, model_path, log)
+            model = ModelPolicy.load(art, grid, Path(model_path) if model_path else art / "promoted", log)
         chosen = choose(grid, req, policy, model)
         tisa = 1 + req.counts[np.arange(len(chosen)), grid.task_aisle[chosen]]
         h, w = grid.shape

@@ -27,7 +27,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from .config import LayoutError, Settings
-from .mapio import OccupancyMap, load_map
+from .mapio import OccupancyMap, load_map, yaml_problem
 
 # Cell codes of Layout.cells
 BLOCKED, DRIVABLE, AREA = 0, 1, 2   # AREA: drivable and part of the operating area
@@ -99,7 +99,7 @@ def parse_tasks(path: Path) -> Tasks:
     try:
         doc = yaml.safe_load(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise LayoutError(f"{path}: not valid YAML ({exc})") from None
+        raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected a mapping with a 'tasks' list") from None
     if not isinstance(doc, dict) or "tasks" not in doc:
         raise LayoutError(f"{path}: missing required key 'tasks'; expected a mapping with a 'tasks' list")
     unknown = set(doc) - {"tasks", "docks"}
@@ -107,8 +107,7 @@ def parse_tasks(path: Path) -> Tasks:
         raise LayoutError(f"{path}: unknown key '{sorted(unknown)[0]}'; expected 'tasks' and optionally 'docks'")
     raw = doc["tasks"]
     if not isinstance(raw, list) or not raw:
-        raise LayoutError(f"{path}: 'tasks' is {raw!r}; expected a non-empty list of "
-                          "{{id, aisle, x, y}}")
+        raise LayoutError(f"{path}: 'tasks' is {raw!r}; expected a non-empty list of {{id, aisle, x, y}}")
 
     def entries(items, kind: str, need_aisle: bool):
         ids, aisles, xy, seen = [], [], [], {}
@@ -118,11 +117,12 @@ def parse_tasks(path: Path) -> Tasks:
                 raise LayoutError(f"{path}: {where} is {t!r}; expected a mapping {{id, aisle, x, y}}")
             tid = t.get("id")
             if tid is None or str(tid).strip() == "":
-                raise LayoutError(f"{path}: {where} has no 'id'")
+                raise LayoutError(f"{path}: {where} has no 'id'; expected a unique id")
             tid = str(tid)
             name = f"{kind[:-1]} {tid}"
             if tid in seen:
-                raise LayoutError(f"{path}: duplicate {kind[:-1]} id {tid} ({kind}[{seen[tid]}] and {where})")
+                raise LayoutError(f"{path}: duplicate {kind[:-1]} id {tid} ({kind}[{seen[tid]}] and {where}); "
+                                  f"expected unique ids")
             seen[tid] = i
             if need_aisle:
                 aisle = t.get("aisle")
@@ -135,7 +135,8 @@ def parse_tasks(path: Path) -> Tasks:
                     raise LayoutError(f"{path}: {name} '{key}' is {v!r}; expected a number (metres, map frame)")
             extra = set(t) - {"id", "aisle", "x", "y"} if need_aisle else set(t) - {"id", "x", "y"}
             if extra:
-                raise LayoutError(f"{path}: {name} has unknown key '{sorted(extra)[0]}'")
+                raise LayoutError(f"{path}: {name} has unknown key '{sorted(extra)[0]}'; expected "
+                                  f"{'id, aisle, x, y' if need_aisle else 'id, x, y'}")
             ids.append(tid)
             xy.append((float(t["x"]), float(t["y"])))
         return ids, aisles, np.array(xy, float).reshape(-1, 2)
@@ -203,8 +204,8 @@ def build_layout(layout_dir: Path, settings: Settings) -> tuple[Layout, list[Pat
                                                         if (layout_dir / "layout.yaml").exists() else [])
     need = max(s.pending + s.others for s in settings.scenarios)
     if len(tasks.ids) < need:
-        raise LayoutError(f"{tasks_path}: {len(tasks.ids)} task slots; a state needs at least {need} "
-                          f"distinct slots (pending + other vehicles' destinations)")
+        raise LayoutError(f"{tasks_path}: {len(tasks.ids)} task slots; expected at least {need}, the distinct "
+                          f"slots one state needs (pending + other vehicles' destinations)")
 
     res, (h_px, w_px) = occ.meta.resolution, occ.shape
     ox, oy = occ.meta.origin[:2]
@@ -246,7 +247,7 @@ def build_layout(layout_dir: Path, settings: Settings) -> tuple[Layout, list[Pat
         names = ", ".join(tasks.ids[j] for j in stray[:5])
         raise LayoutError(f"{tasks_path}: task {tasks.ids[i]} is not reachable from the rest of the operating "
                           f"area (its pick cell lies in a separate drivable region; unreachable: {names}"
-                          f"{' ...' if len(stray) > 5 else ''})")
+                          f"{' ...' if len(stray) > 5 else ''}); expected every pick cell in one connected area")
     area = labels == area_label
     grid.cells[area] = AREA
     grid.dist = dijkstra(move_graph(area, cs), directed=False, indices=pick).astype(np.float32)  # (S, H*W)

@@ -28,6 +28,7 @@ import yaml
 from .config import LayoutError
 
 MODES = ("trinary", "scale", "raw")
+REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
 
 
 @dataclass(frozen=True)
@@ -51,20 +52,29 @@ class OccupancyMap:
         return self.data.shape
 
 
+def yaml_problem(exc: Exception) -> str:
+    """A YAML parse error on one line ("PROBLEM at line L, column C"): the CLI prints one line."""
+    mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None)
+    if problem and mark is not None:
+        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    return " ".join(str(exc).split())
+
+
 def parse_map_yaml(path: Path) -> MapMeta:
     """The keys of map.yaml, checked one by one; errors name the key, found and expected."""
     if not path.is_file():
-        raise LayoutError(f"{path}: map YAML not found")
+        raise LayoutError(f"{path}: map YAML not found; expected a map_server YAML with keys {', '.join(REQUIRED)}")
     try:
         doc = yaml.safe_load(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise LayoutError(f"{path}: not valid YAML ({exc})") from None
+        raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected a mapping with keys "
+                          f"{', '.join(REQUIRED)}") from None
     if not isinstance(doc, dict):
         raise LayoutError(f"{path}: expected a mapping with keys image, resolution, origin, "
                           f"occupied_thresh, free_thresh; found {type(doc).__name__}")
-    for key in ("image", "resolution", "origin", "occupied_thresh", "free_thresh"):
+    for key in REQUIRED:
         if key not in doc:
-            raise LayoutError(f"{path}: missing required key '{key}'")
+            raise LayoutError(f"{path}: missing required key '{key}'; expected all of {', '.join(REQUIRED)}")
 
     def number(key: str) -> float:
         v = doc[key]
@@ -124,7 +134,7 @@ def _pnm_header(raw: bytes) -> tuple[str, int, int, int, int]:
 def _check_image_bytes(path: Path, raw: bytes, max_pixels: int) -> None:
     """Refuse empty, truncated or oversized images before decoding them."""
     if not raw:
-        raise LayoutError(f"{path}: image file is empty")
+        raise LayoutError(f"{path}: image file is empty (0 bytes); expected a PGM or PNG image")
     width = height = None
     if raw[:2] in (b"P5", b"P6", b"P2", b"P3"):
         try:
@@ -134,14 +144,16 @@ def _check_image_bytes(path: Path, raw: bytes, max_pixels: int) -> None:
         if magic in ("P5", "P6"):
             need = width * height * (3 if magic == "P6" else 1) * (2 if maxval > 255 else 1)
             if width * height <= max_pixels and len(raw) - start < need:
-                raise LayoutError(f"{path}: image is truncated: header says {width}x{height} "
-                                  f"({need} bytes of pixels), file has {len(raw) - start}")
+                raise LayoutError(f"{path}: image is truncated: header says {width}x{height}, file has "
+                                  f"{len(raw) - start} bytes of pixels; expected {need}")
     elif raw[:8] == b"\x89PNG\r\n\x1a\n":
         if len(raw) < 24:
-            raise LayoutError(f"{path}: PNG is truncated inside its header")
+            raise LayoutError(f"{path}: PNG is truncated inside its header ({len(raw)} bytes); "
+                              f"expected at least 24 (signature and IHDR)")
         width, height = struct.unpack(">II", raw[16:24])
         if width * height <= max_pixels and b"IEND" not in raw[-12:]:
-            raise LayoutError(f"{path}: PNG is truncated (no IEND chunk at the end of the file)")
+            raise LayoutError(f"{path}: PNG is truncated (no IEND chunk at the end of the file); "
+                              f"expected a complete PNG")
     if width is not None and width * height > max_pixels:
         raise LayoutError(f"{path}: image header claims {width}x{height} = {width * height} pixels; "
                           f"expected at most max_image_pixels = {max_pixels}")
@@ -152,7 +164,8 @@ def _check_image_bytes(path: Path, raw: bytes, max_pixels: int) -> None:
 def decode_image(path: Path, max_pixels: int) -> np.ndarray:
     """(H, W) or (H, W, C) uint8 array in the file's channel order converted to RGB(A)."""
     if not path.is_file():
-        raise LayoutError(f"{path}: image named by the map YAML not found")
+        raise LayoutError(f"{path}: image named by the map YAML not found; expected a PGM or PNG file there "
+                          f"('image' is relative to the YAML's folder)")
     raw = path.read_bytes()
     _check_image_bytes(path, raw, max_pixels)
     img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)

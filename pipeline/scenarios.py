@@ -171,8 +171,9 @@ def run(layout_dir, artifacts_root=None, overrides: dict | None = None) -> dict:
         need = max(s.pending + s.others for s in settings.scenarios)
         if len(grid.task_ids) < need:
             from .config import LayoutError
-            raise LayoutError(f"{Path(layout_dir) / 'tasks.yaml'}: {len(grid.task_ids)} task slots; a state "
-                              f"needs at least {need} distinct slots (pending + other vehicles' destinations)")
+            raise LayoutError(f"{Path(layout_dir) / 'tasks.yaml'}: {len(grid.task_ids)} task slots; expected at "
+                              f"least {need}, the distinct slots one state needs (pending + other vehicles' "
+                              f"destinations)")
         frame = frame_of(grid)
         (out / "scenarios").mkdir(parents=True, exist_ok=True)
         n_aisles = len(grid.aisle_names)

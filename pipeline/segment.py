@@ -9,8 +9,10 @@ is at most `max_aisle_width` long (it is bounded left and right, as in a vertica
 likewise across y. Connected components of each direction's corridor cells are candidate aisles;
 a candidate takes the annotated aisle of the pick cells it holds. Drivable cells outside aisles
 are cross-aisle where no disk of diameter `max_aisle_width` fits around them (a morphological
-opening of the free space), open floor where one does. The check: every task's pick cell lies in
-its own aisle's region, every annotated aisle is found, no region holds two aisles' tasks.
+opening of the free space), open floor where one does. Widths are measured through obstacles no
+longer than `max_aisle_width` either way (pillars, loose boxes): they cannot be an aisle's sides,
+so open floor with pillars is not an aisle. The check: every task's pick cell lies in its own
+aisle's region, every annotated aisle is found, no region holds two aisles' tasks.
 """
 from __future__ import annotations
 
@@ -48,12 +50,27 @@ def run_lengths(mask: np.ndarray, axis: int) -> np.ndarray:
     return lengths[labels]
 
 
+def floor_span(area: np.ndarray, max_cells: float) -> np.ndarray:
+    """`area` with the small obstacles (pillars, loose boxes) counted as floor: an obstacle no longer
+    than `max_cells` either way cannot be the side of an aisle, which is longer than it is wide.
+    Obstacles that reach the grid's edge (walls, the unknown outside) always count."""
+    blocked, _ = ndimage.label(~area, structure=np.ones((3, 3), bool))
+    edge = np.unique(np.concatenate([blocked[0], blocked[-1], blocked[:, 0], blocked[:, -1]]))
+    small = np.zeros(blocked.max() + 1, bool)
+    for label_, box in enumerate(ndimage.find_objects(blocked), 1):
+        small[label_] = max(box[0].stop - box[0].start, box[1].stop - box[1].start) <= max_cells
+    small[0] = False
+    small[edge] = False
+    return area | small[blocked]
+
+
 def segment(grid: Layout, max_aisle_width: float) -> Segmentation:
     area = grid.cells == AREA
     max_cells = max_aisle_width / grid.cell_size
+    span = floor_span(area, max_cells)          # widths are measured through pillars and loose boxes
     regions = np.full(area.shape, BLOCKED_REGION, np.int16)
     # Cross-aisle vs open floor: where a disk as wide as the widest aisle fits, the floor is open.
-    open_floor = opening(area, disk(max(1, int(round(max_cells / 2)))))
+    open_floor = opening(span, disk(max(1, int(round(max_cells / 2))))) & area
     regions[area] = np.where(open_floor[area], OPEN_FLOOR, CROSS_AISLE)
 
     n_aisles = len(grid.aisle_names)
@@ -61,7 +78,7 @@ def segment(grid: Layout, max_aisle_width: float) -> Segmentation:
     votes = {}                                  # aisle index -> list of (component size, mask)
     candidates = 0
     for axis in (1, 0):                         # runs along rows (vertical aisles), then columns
-        corridor = area & (run_lengths(area, axis) <= max_cells)
+        corridor = area & (run_lengths(span, axis) <= max_cells)
         labels, n = ndimage.label(corridor)
         candidates += n
         pick_label = labels[pick_r, pick_c]
@@ -73,7 +90,11 @@ def segment(grid: Layout, max_aisle_width: float) -> Segmentation:
     for aisle, comps in sorted(((a, c) for a, cs in votes.items() for c in cs), key=lambda t: t[1][0]):
         regions[comps[1]] = aisle
 
-    problems = []
+    problems = []                               # aisles first: a missing aisle explains its tasks
+    for a, name in enumerate(grid.aisle_names):
+        if not (regions == a).any():
+            problems.append(f"aisle {name}: not found as a corridor in the map (no region holds its tasks "
+                            f"within max_aisle_width {max_aisle_width} m)")
     found = regions[pick_r, pick_c]
     kind = {CROSS_AISLE: "cross-aisle", OPEN_FLOOR: "open floor", BLOCKED_REGION: "blocked"}
     for i, tid in enumerate(grid.task_ids):
@@ -82,10 +103,6 @@ def segment(grid: Layout, max_aisle_width: float) -> Segmentation:
             where = grid.aisle_names[found[i]] if found[i] >= 0 else kind[int(found[i])]
             problems.append(f"task {tid}: pick cell ({pick_r[i]}, {pick_c[i]}) lies in {where}; "
                             f"expected aisle {grid.aisle_names[want]}")
-    for a, name in enumerate(grid.aisle_names):
-        if not (regions == a).any():
-            problems.append(f"aisle {name}: not found as a corridor in the map (no region holds its tasks "
-                            f"within max_aisle_width {max_aisle_width} m)")
     return Segmentation(regions, problems, candidates)
 
 
@@ -166,10 +183,10 @@ def run(layout_dir, artifacts_root=None) -> Segmentation:
                      "open_floor_cells": int((seg.regions == OPEN_FLOOR).sum()), "corridors": seg.candidates,
                      "mismatches": len(seg.problems)})
         if seg.problems:
-            shown = "\n  ".join(seg.problems[:10])
-            more = f"\n  ... and {len(seg.problems) - 10} more" if len(seg.problems) > 10 else ""
+            shown = "; ".join(seg.problems[:10])    # one line: the CLI prints one line per error
+            more = f"; ... and {len(seg.problems) - 10} more" if len(seg.problems) > 10 else ""
             raise LayoutError(f"{Path(layout_dir) / 'tasks.yaml'}: segmentation does not match the annotation "
-                              f"({len(seg.problems)} problems; preview in {out / 'segment.png'}):\n  {shown}{more}")
+                              f"({len(seg.problems)} problems; preview in {out / 'segment.png'}): {shown}{more}")
         save_npz(out / "segment.npz", {"regions": seg.regions})
         print(f"segment {grid.name}: {len(counts)} aisles found as annotated "
               f"({', '.join(f'{k}: {v} cells' for k, v in counts.items())}) -> {out / 'segment.png'}")

@@ -1,0 +1,89 @@
+"""`make layout`: a layout folder all the way to a promoted, validated dispatcher, in one command.
+
+ingest -> segment -> scenarios -> train -> evaluate -> gate -> report. Each stage is skipped when
+its inputs (files, settings, and the code of the modules it runs) are unchanged since it last
+succeeded; the fingerprints live in artifacts/<layout>/stamps.json.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from pathlib import Path
+
+from .config import LayoutError, load_settings
+
+PKG = Path(__file__).resolve().parent
+# The modules whose code each stage runs: a change to any of them reruns the stage.
+CODE = {"ingest": ["ingest", "mapio", "config"], "segment": ["segment"], "scenarios": ["scenarios", "oracle"],
+        "train": ["train", "model"], "evaluate": ["evaluate"], "gate": ["gate"]}
+
+
+def _hash_files(paths) -> str:
+    h = hashlib.sha256()
+    for p in paths:
+        p = Path(p)
+        h.update(str(p.name).encode())
+        h.update(p.read_bytes() if p.exists() else b"<missing>")
+    return h.hexdigest()
+
+
+def fingerprints(layout_dir: Path, out: Path, settings) -> dict:
+    """Fingerprint of every stage's inputs, computed in order (later ones read earlier outputs)."""
+    from .mapio import parse_map_yaml
+    s = settings.to_dict()
+    code = {k: _hash_files(PKG / f"{m}.py" for m in v) for k, v in CODE.items()}
+    layout_files = [layout_dir / "map.yaml", parse_map_yaml(layout_dir / "map.yaml").image,
+                    layout_dir / "tasks.yaml", layout_dir / "layout.yaml"]
+    return {
+        "ingest": lambda: _hash_files(layout_files) + code["ingest"] + json.dumps(s, sort_keys=True, default=str),
+        "segment": lambda: _hash_files([out / "layout.npz"]) + code["segment"] + str(s["max_aisle_width"]),
+        "scenarios": lambda: _hash_files([out / "layout.npz"]) + code["scenarios"] + json.dumps(
+            [s["scenarios"], s["seed"]], default=str),
+        "train": lambda: _hash_files([out / "segment.npz", *sorted((out / "scenarios").glob("*-train.npz"))])
+        + code["train"] + json.dumps(s["train"], sort_keys=True),
+        "evaluate": lambda: _hash_files(sorted((out / "train").glob("*/model.pt"))) + code["evaluate"]
+        + json.dumps(s["gate"], sort_keys=True),
+        "gate": lambda: _hash_files([*sorted((out / "train").glob("*/model.pt")), out / "promoted" / "card.json"])
+        + code["gate"] + json.dumps(s["gate"], sort_keys=True),
+    }
+
+
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> int:
+    from . import evaluate, gate, ingest, report, scenarios, segment, train
+    from .stage import artifacts_of
+    layout_dir = Path(layout_dir)
+    if not layout_dir.is_dir():
+        raise LayoutError(f"{layout_dir}: layout folder not found; expected a folder with map.yaml and tasks.yaml")
+    out = artifacts_of(layout_dir, artifacts_root)
+    settings = load_settings(layout_dir)
+    stamps_path = out / "stamps.json"
+    stamps = json.loads(stamps_path.read_text()) if stamps_path.exists() else {}
+    stages = [("ingest", lambda: ingest.run(layout_dir, artifacts_root)),
+              ("segment", lambda: segment.run(layout_dir, artifacts_root)),
+              ("scenarios", lambda: scenarios.run(layout_dir, artifacts_root)),
+              ("train", lambda: train.run(layout_dir, artifacts_root)),
+              ("evaluate", lambda: evaluate.run(layout_dir, artifacts_root)),
+              ("gate", lambda: gate.run(layout_dir, artifacts_root))]
+    t_all = time.perf_counter()
+    timings = {}
+    for name, stage in stages:
+        fp = fingerprints(layout_dir, out, settings)[name]()
+        if stamps.get(name) == fp:
+            print(f"[{name}] up to date, skipped")
+            continue
+        t0 = time.perf_counter()
+        print(f"[{name}]")
+        result = stage()
+        timings[name] = time.perf_counter() - t0
+        stamps[name] = fingerprints(layout_dir, out, settings)[name]()
+        if name == "gate" and not result["promoted"]:
+            stamps.pop(name)
+        stamps_path.write_text(json.dumps(stamps, indent=2) + "\n")
+    decision = json.loads((out / "gate.json").read_text())
+    index = report.build(out, out.name)
+    total = time.perf_counter() - t_all
+    print(f"[report] {index}")
+    print(f"layout {out.name}: {'promoted' if decision['promoted'] else 'NOT promoted'} in {total:.0f} s "
+          f"({', '.join(f'{k} {v:.0f} s' for k, v in timings.items())})")
+    return 0 if decision["promoted"] else 1

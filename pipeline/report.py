@@ -1,0 +1,130 @@
+"""The layout report: training curves, accuracy and TISA beside the paper's, the segmentation, samples.
+
+Reads:  artifacts/<layout>/{gate.json, train/<scenario>/checkpoint.pt, segment.png, scenarios/*-samples.png}
+Writes: artifacts/<layout>/report/{index.md, curves.png, tisa.png, accuracy.png, segment.png, samples-*.png}
+"""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import torch
+
+# The paper's Tables 2 and 3, by (vehicles, pending).
+PAPER = {(4, 3): {"accuracy": 0.940, "tisa_dnn": 1.93, "tisa_std": 2.48, "epochs": 50},
+         (4, 5): {"accuracy": 0.931, "tisa_dnn": 1.80, "tisa_std": 2.48, "epochs": 25}}
+
+
+def _savefig(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+    tmp = path.with_name(path.name + ".tmp.png")
+    fig.tight_layout()
+    fig.savefig(tmp)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def build(out: Path, layout_name: str) -> Path:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    rep = out / "report"
+    rep.mkdir(exist_ok=True)
+    decision = json.loads((out / "gate.json").read_text())
+    scen = decision["scenarios"]
+    histories = {}
+    for name in scen:
+        ckpt = out / "train" / name / "checkpoint.pt"
+        if ckpt.exists():
+            histories[name] = torch.load(ckpt, weights_only=True)["history"]
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), dpi=110)
+    for name, h in histories.items():
+        axes[0].plot(h["epoch"], h["loss"], marker="o", label=name)
+        axes[1].plot(h["epoch"], h["train_acc"], marker=".", linestyle="--", label=f"{name} train")
+        axes[1].plot(h["epoch"], h["holdout_acc"], marker="o", label=f"{name} held-out")
+    axes[0].set(xlabel="epoch", ylabel="training loss", yscale="log", title="loss")
+    axes[1].set(xlabel="epoch", ylabel="accuracy (pending slots)", title="accuracy")
+    for name, m in scen.items():
+        paper = PAPER.get((m["metrics"].get("vehicles", 4), _pending(m)))
+        if paper:
+            axes[1].axhline(paper["accuracy"], color="gray", linestyle=":", linewidth=1)
+    axes[1].text(0.02, 0.02, "dotted: paper's test accuracy", transform=axes[1].transAxes, fontsize=7)
+    for ax in axes:
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    _savefig(fig, rep / "curves.png")
+
+    names = list(scen)
+    fig, ax = plt.subplots(figsize=(7, 3.4), dpi=110)
+    kinds = [("tisa_model", "model"), ("tisa_oracle", "oracle"), ("tisa_std", "STD"), ("tisa_random", "random")]
+    width = 0.14
+    for k, (key, label) in enumerate(kinds):
+        ax.bar(np.arange(len(names)) + k * width, [scen[n]["metrics"][key] for n in names], width, label=label)
+    for i, n in enumerate(names):
+        paper = PAPER.get((4, _pending(scen[n])))
+        if paper:
+            ax.bar(i + 4 * width, paper["tisa_dnn"], width, color="black", alpha=0.5,
+                   label="paper DNN" if i == 0 else None)
+            ax.bar(i + 5 * width, paper["tisa_std"], width, color="black", alpha=0.25,
+                   label="paper STD" if i == 0 else None)
+    ax.set_xticks(np.arange(len(names)) + 2.5 * width, [f"{n} (P={_pending(scen[n])})" for n in names])
+    ax.set(ylabel="TISA (vehicles in the chosen aisle)", title=f"{layout_name}: traffic in the selected aisle")
+    ax.legend(fontsize=7, ncol=3)
+    ax.grid(axis="y", alpha=0.3)
+    _savefig(fig, rep / "tisa.png")
+
+    fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
+    ax.bar(np.arange(len(names)) - 0.2, [scen[n]["metrics"]["accuracy_pending"] for n in names], 0.2, label="model, pending slots")
+    ax.bar(np.arange(len(names)), [scen[n]["metrics"]["accuracy_all_slots"] for n in names], 0.2, label="model, all slots")
+    ax.bar(np.arange(len(names)) + 0.2, [PAPER.get((4, _pending(scen[n])), {}).get("accuracy", np.nan) for n in names],
+           0.2, color="gray", label="paper")
+    ax.set_xticks(np.arange(len(names)), names)
+    ax.set(ylim=(0.85, 1.0), ylabel="test accuracy vs the oracle", title="agreement with the hierarchical rule")
+    ax.legend(fontsize=7)
+    ax.grid(axis="y", alpha=0.3)
+    _savefig(fig, rep / "accuracy.png")
+
+    for src in [out / "segment.png", *sorted((out / "scenarios").glob("*-samples.png"))]:
+        if src.exists():
+            shutil.copyfile(src, rep / (src.name if src.name == "segment.png" else f"samples-{src.name}"))
+
+    lines = [f"# {layout_name}: dispatcher report", "",
+             f"Promoted: **{'yes' if decision['promoted'] else 'no'}**", "",
+             "| scenario | V | P | accuracy (pending) | accuracy (all slots) | paper accuracy | TISA model | "
+             "TISA oracle | TISA STD | TISA random | paper TISA DNN / STD | wrong aisle | right aisle, wrong task | "
+             "extra path (m) | epochs | train time (s) | gate |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n in names:
+        m = scen[n]["metrics"]
+        paper = PAPER.get((m.get("vehicles", 4), _pending(scen[n])), {})
+        h = histories.get(n, {"epoch": [], "seconds": []})
+        lines.append(
+            f"| {n} | {m.get('vehicles', '')} | {_pending(scen[n])} | {m['accuracy_pending']:.4f} | "
+            f"{m['accuracy_all_slots']:.4f} | {paper.get('accuracy', '')} | {m['tisa_model']:.3f} | "
+            f"{m['tisa_oracle']:.3f} | {m['tisa_std']:.3f} | {m['tisa_random']:.3f} | "
+            f"{paper.get('tisa_dnn', '')} / {paper.get('tisa_std', '')} | {m['errors_wrong_aisle']:.4f} | "
+            f"{m['errors_right_aisle_wrong_task']:.4f} | {m['extra_path_m_mean']:.3f} | {len(h['epoch'])} | "
+            f"{sum(h['seconds']):.0f} | {'pass' if scen[n]['passed'] else 'fail'} |")
+    lines += ["", f"Measured on {next(iter(scen.values()))['metrics']['states']} fresh states per scenario.", "",
+              "## Gate checks", ""]
+    for n in names:
+        lines.append(f"- {n}: " + "; ".join(f"{c['check']} {_fmt(c['value'])} (bar {c['bar']}) "
+                                            f"{'ok' if c['ok'] else 'FAILED'}" for c in scen[n]["checks"]))
+    lines += ["", "## Training curves", "", "![curves](curves.png)", "", "## Accuracy", "", "![accuracy](accuracy.png)",
+              "", "## Traffic in the selected aisle", "", "![tisa](tisa.png)", "", "## Segmentation", "",
+              "![segment](segment.png)", "", "## Sample states (paper colours: vehicle blue, pending dark gray, "
+              "other destinations light gray, obstacles white, free black)", ""]
+    lines += [f"![{p.name}]({p.name})" for p in sorted(rep.glob("samples-*.png"))]
+    (rep / "index.md").write_text("\n".join(lines) + "\n")
+    return rep / "index.md"
+
+
+def _pending(entry: dict) -> int:
+    return int(entry["metrics"].get("pending", 0))
+
+
+def _fmt(v) -> str:
+    return f"{v:.4f}" if isinstance(v, float) else str(v)
