@@ -52,6 +52,22 @@ class Gate:
 
 
 @dataclass(frozen=True)
+class Simulate:
+    """Closed-loop fleet simulation (pipeline/simulate.py)."""
+    hours: float = 8.0              # simulated shift length
+    vehicles: int = 4               # fleet size
+    task_rate_per_hour: float = 60.0   # Poisson arrivals of pickup tasks at random free slots
+    speed_empty: float = 2.0        # m/s, driving to a pickup
+    speed_loaded: float = 1.5       # m/s, carrying a pallet to the dock
+    pick_seconds: float = 30.0      # service time at the slot
+    drop_seconds: float = 20.0      # service time at the dock
+    traffic_rule: str = "slowdown"  # "slowdown": speed / (1 + factor * others in the same aisle)
+    slowdown_per_vehicle: float = 0.5
+    tick_seconds: float = 1.0       # simulation step
+    seeds: int = 10                 # seeds per policy in --compare
+
+
+@dataclass(frozen=True)
 class Settings:
     cell_size: float = 0.6          # metres per planning-grid cell
     vehicle_radius: float = 0.4     # metres; occupied and unknown space is inflated by this
@@ -65,6 +81,7 @@ class Settings:
     ))
     train: Train = field(default_factory=Train)
     gate: Gate = field(default_factory=Gate)
+    simulate: Simulate = field(default_factory=Simulate)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -143,7 +160,7 @@ def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise LayoutError(f"{path}: '{key}' is {v!r}; expected a non-negative integer")
             values[key] = v
-    for key, cls in (("train", Train), ("gate", Gate)):
+    for key, cls in (("train", Train), ("gate", Gate), ("simulate", Simulate)):
         if key in raw:
             values[key] = _section(path, key, cls, raw[key])
     if "scenarios" in raw:

@@ -121,7 +121,8 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             log.add_input(f"model-{sc.name}", path)
             states = eval_states(grid, sc, settings)
             net, cfg, _ = load_model(path, grid, regions, frame)
-            m = evaluate_model(net, grid, frame, states, settings.seed)
+            m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
+                 **evaluate_model(net, grid, frame, states, settings.seed)}
             inc = None
             inc_path = promoted / f"model-{sc.name}.pt"
             if incumbent_card is not None and inc_path.exists():
