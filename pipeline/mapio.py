@@ -7,8 +7,9 @@ raw gray value in raw mode. Row 0 of `data` is the image's top row (largest y), 
 Rules (ros-planning/navigation map_server image_loader.cpp; nav2_map_server map_io.cpp):
 - `image` is relative to the YAML's folder; `mode` defaults to trinary; `negate` defaults to 0.
 - gray = mean of the channels. In trinary mode an alpha channel is averaged in with the colours
-  (both implementations keep that quirk); in scale mode alpha is left out and a pixel that is not
-  fully opaque and falls between the thresholds is unknown.
+  (both implementations keep that quirk); in scale mode alpha is left out and a fully transparent
+  pixel (alpha 0) that falls between the thresholds is unknown, as in ROS 1 (Nav2 makes every pixel
+  that is not fully opaque unknown).
 - p = (255 - gray) / 255, or gray / 255 with negate. occupied if p > occupied_thresh, free if
   p < free_thresh (strict, as ROS 1 and Nav2 Humble), else unknown (trinary) or 1 + 98 * ratio (scale).
 - raw mode: the value is the gray level itself (after negate); as in map_server's int8 cells,

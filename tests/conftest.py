@@ -1,0 +1,153 @@
+"""Shared helpers: synthetic layouts written from numpy arrays, the paper layout drawn into tmp_path,
+one ingested copy of it per test session, and a runner for the command line.
+
+Nothing here writes into the repository: every artifact goes under pytest's tmp_path.
+"""
+from __future__ import annotations
+
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+PAPER_LAYOUT = REPO / "layouts" / "paper_two_aisle"
+# CI clones the repository with shared/ beside it (.ci/run); locally that is /work/shared.
+SHARED_MAPS = REPO.parent / "shared" / "maps"
+
+FREE, WALL, UNKNOWN = 254, 0, 205      # map_saver's gray levels
+
+
+def load_draw_script():
+    """scripts/draw_paper_two_aisle.py as a module (scripts/ is not a package)."""
+    spec = importlib.util.spec_from_file_location("draw_paper_two_aisle",
+                                                  REPO / "scripts" / "draw_paper_two_aisle.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def write_pgm(path: Path, img: np.ndarray, comment: str | None = None) -> Path:
+    """A binary P5 PGM of an (H, W) uint8 array, row 0 at the top, optionally with a '#' comment line."""
+    img = np.asarray(img, np.uint8)
+    h, w = img.shape
+    header = "P5\n" + (f"# {comment}\n" if comment else "") + f"{w} {h}\n255\n"
+    path.write_bytes(header.encode() + img.tobytes())
+    return path
+
+
+def map_yaml_text(image: str = "map.pgm", resolution: float = 0.05, origin=(0.0, 0.0, 0.0),
+                  occupied_thresh: float = 0.65, free_thresh: float = 0.25, mode: str | None = "trinary",
+                  negate: int = 0) -> str:
+    lines = [f"image: {image}"] + ([f"mode: {mode}"] if mode is not None else []) + [
+        f"resolution: {resolution}", f"origin: [{origin[0]}, {origin[1]}, {origin[2]}]",
+        f"negate: {negate}", f"occupied_thresh: {occupied_thresh}", f"free_thresh: {free_thresh}"]
+    return "\n".join(lines) + "\n"
+
+
+def tasks_yaml_text(tasks: list[dict], docks: list[dict] | None = None) -> str:
+    lines = ["tasks:"] + [f"  - {{id: {t['id']}, aisle: {t['aisle']}, x: {t['x']}, y: {t['y']}}}" for t in tasks]
+    if docks:
+        lines += ["docks:"] + [f"  - {{id: {d['id']}, x: {d['x']}, y: {d['y']}}}" for d in docks]
+    return "\n".join(lines) + "\n"
+
+
+def write_layout(folder: Path, img: np.ndarray, tasks: list[dict], layout_yaml: str | None = None,
+                 **map_keys) -> Path:
+    """A layout folder (map.pgm + map.yaml + tasks.yaml [+ layout.yaml]) from an (H, W) gray array."""
+    folder.mkdir(parents=True, exist_ok=True)
+    write_pgm(folder / "map.pgm", img, comment="written by tests/conftest.py")
+    (folder / "map.yaml").write_text(map_yaml_text(**map_keys))
+    (folder / "tasks.yaml").write_text(tasks_yaml_text(tasks))
+    if layout_yaml is not None:
+        (folder / "layout.yaml").write_text(layout_yaml)
+    return folder
+
+
+def draw_paper_layout(folder: Path) -> Path:
+    """layouts/paper_two_aisle, drawn afresh by its script into `folder` (so tests can break it)."""
+    load_draw_script().main(folder)
+    return folder
+
+
+def paper_map_with_pocket() -> np.ndarray:
+    """paper_two_aisle's map with a closed room (walls 0.2 m) drawn in its bottom cross-aisle,
+    x 7.6..11.8, y 0.4..3.4 m: drivable inside, but not reachable from the rest of the floor."""
+    draw = load_draw_script()
+    img = draw.draw()
+    h, pad = img.shape[0], draw.BORDER + draw.WALL_T
+
+    def fill(x0, y0, x1, y1, value):
+        img[h - draw.px(y1 + pad):h - draw.px(y0 + pad), draw.px(x0 + pad):draw.px(x1 + pad)] = value
+    fill(7.6, 0.4, 11.8, 3.4, WALL)
+    fill(7.8, 0.6, 11.6, 3.2, FREE)
+    return img
+
+
+def run_cli(*args, cwd: Path = REPO, timeout: float = 120) -> subprocess.CompletedProcess:
+    """`python -m pipeline ARGS...` in a fresh interpreter, as a user runs it."""
+    return subprocess.run([sys.executable, "-m", "pipeline", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def files_under(root: Path) -> dict[str, bytes]:
+    """relative path -> bytes of every file under root (a snapshot to compare later)."""
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(Path(root).rglob("*")) if p.is_file()}
+
+
+def grid_dijkstra(area: np.ndarray, cell_size: float, source: int) -> np.ndarray:
+    """(H*W,) path metres from flat cell `source` over `area` (H, W bool), written independently of
+    pipeline.ingest: 4-moves of one cell, diagonals of sqrt(2) only when both side cells are in the
+    area (no corner cutting); inf where unreachable."""
+    import heapq
+    h, w = area.shape
+    dist = np.full(h * w, np.inf)
+    dist[source] = 0.0
+    heap = [(0.0, source)]
+    while heap:
+        d, flat = heapq.heappop(heap)
+        if d > dist[flat]:
+            continue
+        r, c = divmod(flat, w)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if (dr, dc) == (0, 0) or not (0 <= rr < h and 0 <= cc < w) or not area[rr, cc]:
+                    continue
+                if dr and dc and not (area[r, cc] and area[rr, c]):
+                    continue
+                nd = d + cell_size * (2 ** 0.5 if dr and dc else 1.0)
+                if nd < dist[rr * w + cc]:
+                    dist[rr * w + cc] = nd
+                    heapq.heappush(heap, (nd, rr * w + cc))
+    return dist
+
+
+@pytest.fixture(scope="session")
+def paper(tmp_path_factory):
+    """(layout_dir, artifacts_root) of paper_two_aisle drawn by its script, ingested and segmented once."""
+    from pipeline import ingest, segment
+    root = tmp_path_factory.mktemp("paper")
+    layout = draw_paper_layout(root / "paper_two_aisle")
+    artifacts = root / "artifacts"
+    ingest.run(layout, artifacts)
+    segment.run(layout, artifacts)
+    return layout, artifacts
+
+
+@pytest.fixture(scope="session")
+def paper_grid(paper):
+    from pipeline.ingest import load_layout
+    layout, artifacts = paper
+    return load_layout(artifacts / layout.name / "layout.npz")
+
+
+@pytest.fixture
+def shared_maps() -> Path:
+    if not SHARED_MAPS.is_dir():
+        pytest.skip(f"{SHARED_MAPS} is missing: the public test maps live beside the repository "
+                    f"(CI clones it with ../shared); nothing to check them against here")
+    return SHARED_MAPS

@@ -1,0 +1,73 @@
+"""End-to-end smoke test of the command line on the committed paper_two_aisle layout: ingest, segment,
+scenarios at small sizes and inspect of every log, into a temporary artifacts root; the layout folder
+is input only and stays as it was."""
+from __future__ import annotations
+
+import hashlib
+import re
+
+import numpy as np
+
+from conftest import PAPER_LAYOUT, files_under, run_cli
+
+STAGE_TOPICS = {   # stage: topics its log must hold
+    "ingest": ["/grid", "/inputs", "/metrics", "/run", "/run_end"],
+    "segment": ["/inputs", "/metrics", "/preview", "/regions", "/run", "/run_end"],
+    "scenarios": ["/dataset", "/inputs", "/metrics", "/run", "/run_end", "/samples/s1", "/samples/s2"],
+}
+
+
+def test_ingest_segment_scenarios_inspect(tmp_path):
+    layout_before = files_under(PAPER_LAYOUT)
+    art = tmp_path / "artifacts"
+    steps = [("ingest", []), ("segment", []), ("scenarios", ["--train", "64", "--test", "32"])]
+    for stage, extra in steps:
+        result = run_cli("--artifacts", art, stage, PAPER_LAYOUT, *extra)
+        assert result.returncode == 0, (stage, result.stderr)
+        assert result.stdout.startswith(f"{stage} paper_two_aisle")
+    assert "operating area 156 cells, 64 tasks in 2 aisles" in run_cli(
+        "--artifacts", art, "ingest", PAPER_LAYOUT).stdout
+    out = art / "paper_two_aisle"
+    produced = files_under(out)
+    for name in ("layout.npz", "segment.npz", "segment.png", "scenarios/s1-train.npz", "scenarios/s1-test.npz",
+                 "scenarios/s2-train.npz", "scenarios/s2-test.npz", "scenarios/s1-samples.png",
+                 "scenarios/s2-samples.png"):
+        assert name in produced, name
+    with np.load(out / "scenarios" / "s2-test.npz") as z:
+        assert z["pending"].shape == (32, 5)
+    logs = sorted((n for n in produced if n.startswith("logs/")), key=lambda n: n.split("-", 1)[1])  # by time
+    assert [re.match(r"logs/(\w+)-", n).group(1) for n in logs] == ["ingest", "segment", "scenarios", "ingest"]
+
+    for name in logs[:3]:
+        stage = re.match(r"logs/(\w+)-", name).group(1)
+        result = run_cli("inspect", out / name)
+        assert result.returncode == 0, result.stderr
+        report = result.stdout
+        assert f"file:          {out / name}" in report
+        assert "state:         complete" in report
+        assert re.search(rf"^stage:\s+{stage}$", report, re.M)
+        assert re.search(r"^status:\s+ok \(finished ", report, re.M)
+        topics = re.findall(r"^  (/\S+)\s+\d+  \S+$", report, re.M)
+        assert topics == STAGE_TOPICS[stage], (stage, topics)
+        if stage == "ingest":                              # every input, with its SHA-256
+            for name in ("layout.yaml", "map.yaml", "tasks.yaml", "map.pgm"):
+                sha = hashlib.sha256((PAPER_LAYOUT / name).read_bytes()).hexdigest()
+                assert f"  {sha}  {PAPER_LAYOUT / name}" in report, name
+    assert files_under(PAPER_LAYOUT) == layout_before          # inputs are never written
+
+
+def test_inspect_of_a_refused_run_shows_the_error(tmp_path):
+    art = tmp_path / "artifacts"
+    result = run_cli("--artifacts", art, "segment", PAPER_LAYOUT)     # no ingest yet: no layout.npz
+    assert result.returncode == 2 and result.stderr.startswith("error: ") and "layout.npz: not found" in result.stderr
+    (log,) = (art / "paper_two_aisle" / "logs").iterdir()
+    report = run_cli("inspect", log).stdout
+    assert re.search(r"^stage:\s+segment$", report, re.M)
+    assert re.search(r"^status:\s+error ", report, re.M)
+    assert "errors:\n  LayoutError: " in report and "layout.npz: not found" in report
+
+
+def test_inspect_of_a_missing_file(tmp_path):
+    result = run_cli("inspect", tmp_path / "nothing.mcap")
+    assert result.returncode == 2 and result.stdout == ""
+    assert result.stderr.startswith("inspect: ") and len(result.stderr.splitlines()) == 1

@@ -1,0 +1,69 @@
+"""The highway networks: the paper's architecture exactly, the fast preset's shapes, one optimisation step."""
+import numpy as np
+import torch
+
+from pipeline.model import FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params
+
+
+def conv(cin, cout, k=3):
+    return cin * cout * k * k + cout
+
+
+def test_paper_net_has_the_papers_layers_and_parameter_count():
+    net = PaperNet(n_slots=64)
+    highway = [m for m in net.modules() if isinstance(m, HighwayConv)]
+    assert len(highway) == 25                                    # five modules of five highway layers
+    assert all(m.h.out_channels == 64 and m.h.kernel_size == (3, 3) for m in highway)
+    strided = [m for m in net.modules() if isinstance(m, torch.nn.Conv2d) and m.stride == (2, 2)]
+    assert len(strided) == 5 and all(m.out_channels == 64 for m in strided)
+    fcs = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    assert [m.out_features for m in fcs] == [2048, 2048, 64]
+    # stem 5->64, 25 highway layers (H and T), 5 reductions, the 3x3x128 conv, 2048, 2048, 64 outputs
+    expected = (conv(5, 64) + 25 * 2 * conv(64, 64) + 5 * conv(64, 64) + conv(64, 128)
+                + (128 * 1 * 1 * 2048 + 2048) + (2048 * 2048 + 2048) + (2048 * 64 + 64))
+    assert n_params(net) == expected
+    print(f"paper preset: {n_params(net):,} parameters")
+
+
+def test_paper_net_one_optimisation_step_lowers_the_hinge_loss():
+    torch.manual_seed(0)
+    net = PaperNet(n_slots=64)
+    x = (torch.rand(10, 5, 22, 10) > 0.9).float()                # batch size 10, as in the paper
+    y = torch.randint(0, 64, (10,))
+    assert net(x).shape == (10, 64)
+    opt = torch.optim.SGD(net.parameters(), lr=0.01)
+    before = hinge_loss(net(x), y, 64)
+    opt.zero_grad()
+    before.backward()
+    opt.step()
+    after = hinge_loss(net(x), y, 64)
+    assert after.item() < before.item()
+
+
+def test_hinge_loss_is_the_papers_formula():
+    scores = torch.tensor([[0.5, -2.0, 1.5]])
+    # y = (+1, -1, -1): max(0, 1 - 0.5) + max(0, 1 - 2) + max(0, 1 + 1.5), averaged over 3 slots
+    assert torch.isclose(hinge_loss(scores, torch.tensor([0]), 3), torch.tensor((0.5 + 0.0 + 2.5) / 3))
+
+
+def test_highway_layer_carries_its_input_when_the_gate_is_closed():
+    layer = HighwayConv(8, dilation=2, gate_bias=-30.0)
+    x = torch.randn(2, 8, 6, 5)
+    assert torch.allclose(layer(x), x, atol=1e-6)
+
+
+def test_fast_net_scores_every_slot_and_masks_the_others():
+    s, h, w = 6, 4, 5
+    pick = np.arange(s) * 3
+    masks = np.zeros((2, h * w), np.float32)
+    masks[0, :10], masks[1, 10:] = 1, 1
+    net = FastNet(pick, np.array([0, 0, 0, 1, 1, 1]), masks, ModelConfig(channels=8, dilations=(1, 2), head=16))
+    x = torch.zeros(3, 5, h, w)
+    mask = torch.zeros(3, s, dtype=torch.bool)
+    mask[:, :2] = True
+    scores = net(x, mask)
+    assert scores.shape == (3, s)
+    assert (scores[:, 2:] <= -1e4 + 1).all() and (scores[:, :2] > -1e3).all()
+    loss = masked_ce(net(x), torch.tensor([0, 1, 0]), mask)
+    loss.backward()
+    assert all(p.grad is not None for p in net.parameters())
