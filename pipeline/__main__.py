@@ -45,6 +45,19 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--states", type=Path, required=True, help="JSONL, one state per line")
     sp.add_argument("--model", type=Path, help="model folder (default: the layout's promoted model)")
 
+    sp = sub.add_parser("simulate", help="closed-loop fleet simulation of a shift; --compare / --sweep policies")
+    sp.add_argument("--layout", type=Path, required=True, help="layout folder (ingested and segmented)")
+    sp.add_argument("--policy", default="oracle", help="std, oracle, model or random (default: oracle)")
+    sp.add_argument("--vehicles", type=int, help="fleet size (default: settings simulate.vehicles, 4)")
+    sp.add_argument("--hours", type=float, help="shift length in simulated hours (default: 8)")
+    sp.add_argument("--rate", type=float, help="task arrivals per hour (default: simulate.task_rate_per_hour, 60)")
+    sp.add_argument("--seed", type=int, help="seed of one run (default: the layout's seed, 0)")
+    sp.add_argument("--traffic-rule", help="slowdown (default), no_passing or none")
+    sp.add_argument("--scene-seconds", type=float, help="simulated s between /scene messages (0: none; default 10)")
+    sp.add_argument("--compare", action="store_true", help="every policy over seeds -> sim/compare.md, compare.png")
+    sp.add_argument("--sweep", action="store_true", help="std vs oracle over task rates x fleet sizes -> sim/sweep.md")
+    sp.add_argument("--seeds", type=int, help="seeds per policy / condition for --compare, --sweep (default 10)")
+
     sp = sub.add_parser("inspect", help="print what an MCAP audit log holds (an unfinished one too)")
     sp.add_argument("log", type=Path)
 
@@ -94,6 +107,17 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "dispatch":
             from . import dispatch
             dispatch.run(args.layout, args.policy, args.states, args.artifacts, args.model)
+        elif args.command == "simulate":
+            from . import simulate
+            knobs = {"vehicles": args.vehicles, "hours": args.hours, "task_rate_per_hour": args.rate,
+                     "traffic_rule": args.traffic_rule, "scene_seconds": args.scene_seconds}
+            if args.compare or args.sweep:
+                if args.compare:
+                    simulate.compare(args.layout, args.artifacts, args.seeds, **knobs)
+                if args.sweep:
+                    simulate.sweep(args.layout, args.artifacts, args.seeds, **knobs)
+            else:
+                simulate.run(args.layout, args.artifacts, args.policy, args.seed, **knobs)
         elif args.command == "inspect":
             from .audit import inspect_main
             return inspect_main(args.log)

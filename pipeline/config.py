@@ -32,6 +32,8 @@ class Scenario:
 @dataclass(frozen=True)
 class Train:
     preset: str = "fast"            # network: "fast" (default) or "paper" (see pipeline/model.py)
+    channels: int = 32              # fast: width of the highway trunk
+    dilations: list = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])   # fast: one highway layer each
     epochs: int = 12                # at most this many passes over the training states
     batch_size: int = 64            # the paper preset uses the paper's 10
     lr: float = 2e-3                # peak learning rate of the one-cycle schedule (AdamW)
@@ -61,10 +63,17 @@ class Simulate:
     speed_loaded: float = 1.5       # m/s, carrying a pallet to the dock
     pick_seconds: float = 30.0      # service time at the slot
     drop_seconds: float = 20.0      # service time at the dock
-    traffic_rule: str = "slowdown"  # "slowdown": speed / (1 + factor * others in the same aisle)
-    slowdown_per_vehicle: float = 0.5
-    tick_seconds: float = 1.0       # simulation step
-    seeds: int = 10                 # seeds per policy in --compare
+    traffic_rule: str = "slowdown"  # "slowdown" (default): a move into an aisle cell runs at speed / (1 +
+                                    # slowdown_per_vehicle * other vehicles in that aisle); "no_passing": a
+                                    # vehicle waits rather than enter an aisle cell another one holds; "none"
+    slowdown_per_vehicle: float = 0.5   # fraction of free-flow time added per other vehicle in the aisle
+    no_passing_patience: float = 10.0   # s; a vehicle blocked this long may sidestep to any free neighbour cell
+    default_dock: str = "lower-left"    # when tasks.yaml has no docks: the operating-area cell nearest this
+                                        # corner of the map ("lower-left", "lower-right", "upper-left", "upper-right")
+    scene_seconds: float = 10.0     # simulated s between foxglove.SceneUpdate messages on /scene; 0: none
+    seeds: int = 10                 # seeds per policy in --compare and per condition in --sweep
+    sweep_rates: list = field(default_factory=lambda: [30.0, 60.0, 120.0, 240.0])   # tasks/hour in --sweep
+    sweep_fleets: list = field(default_factory=lambda: [2, 4, 8])                   # vehicles in --sweep
 
 
 @dataclass(frozen=True)

@@ -90,12 +90,13 @@ class FastNet(nn.Module):
         self.register_buffer("pick", torch.as_tensor(pick, dtype=torch.long))            # (S,) crop flat index
         self.register_buffer("slot_region", torch.as_tensor(slot_region, dtype=torch.long))  # (S,)
         masks = torch.as_tensor(region_masks, dtype=torch.float32)                        # (R, h*w)
-        self.register_buffer("region_avg", masks / masks.sum(1, keepdim=True).clamp(min=1))
+        self.register_buffer("region_avg", masks)   # sums, not means: one destination moves it by O(1)
         self.coords = cfg.coords
         self.stem = nn.Conv2d(in_channels + 2 * cfg.coords, c, 3, padding=1)
         self.trunk = nn.Sequential(*[HighwayConv(c, d, cfg.gate_bias) for d in cfg.dilations])
         self.slot_embedding = nn.Parameter(torch.zeros(len(pick), cfg.slot_embedding))    # (S, E)
-        self.score = nn.Sequential(nn.Linear(4 * c + cfg.slot_embedding, cfg.head), nn.ReLU(),
+        self.score = nn.Sequential(nn.LayerNorm(4 * c + cfg.slot_embedding),   # region sums are large
+                                   nn.Linear(4 * c + cfg.slot_embedding, cfg.head), nn.ReLU(),
                                    nn.Linear(cfg.head, cfg.head), nn.ReLU(), nn.Linear(cfg.head, 1))
 
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)

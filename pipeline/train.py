@@ -50,7 +50,7 @@ def load_states(path: Path) -> States:
 
 
 def model_config(train: Train) -> ModelConfig:
-    return ModelConfig(preset=train.preset)
+    return ModelConfig(preset=train.preset, channels=train.channels, dilations=tuple(train.dilations))
 
 
 def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig) -> torch.nn.Module:
@@ -86,10 +86,10 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     steps_per_epoch = len(train_set) // batch
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=max(1, epochs * steps_per_epoch),
-                                                pct_start=0.15)
+                                                pct_start=min(0.3, 0.3 / max(1, epochs)))  # warm up for ~0.3 epoch
     history = {"epoch": [], "loss": [], "train_acc": [], "holdout_acc": [], "seconds": []}
     start = 0
-    gen = torch.Generator().manual_seed(int(fp, 16) % 2**31)
+    gen = torch.Generator().manual_seed(int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16))  # batch order
     if ckpt.exists():
         state = torch.load(ckpt, weights_only=True)
         if state.get("fingerprint") == fp:

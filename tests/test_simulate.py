@@ -1,0 +1,312 @@
+"""Simulate: a closed-loop shift on paper_two_aisle keeps every pallet accounted for, keeps vehicles out of
+each other's aisle cells under no_passing, is deterministic for a seed, ranks the policies as the paper's
+TISA does, drives shortest paths, and refuses bad input on the command line with one line."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+
+import numpy as np
+import pytest
+
+from conftest import PAPER_LAYOUT, run_cli
+from pipeline import ingest, segment, simulate
+from pipeline.audit import read_log
+from pipeline.config import LayoutError, load_settings
+from pipeline.ingest import AREA, load_layout
+
+
+@pytest.fixture(scope="module")
+def art(tmp_path_factory):
+    """An artifacts root holding layouts/paper_two_aisle ingested and segmented."""
+    root = tmp_path_factory.mktemp("sim") / "artifacts"
+    ingest.run(PAPER_LAYOUT, root)
+    segment.run(PAPER_LAYOUT, root)
+    return root
+
+
+@pytest.fixture(scope="module")
+def plan(art):
+    settings = load_settings(PAPER_LAYOUT)
+    return simulate.load_plan(art / PAPER_LAYOUT.name, settings, "tasks.yaml")
+
+
+def shift(hours=2.0, rate=240.0, vehicles=4, rule="slowdown", **kw):
+    """Busy settings: at 240 tasks/h four vehicles are saturated, so pending queues form and policies differ."""
+    return dataclasses.replace(load_settings(PAPER_LAYOUT).simulate, hours=hours, task_rate_per_hour=rate,
+                               vehicles=vehicles, traffic_rule=rule, **{"scene_seconds": 0.0, **kw})
+
+
+def trace(plan, cfg, policy="oracle", seed=0, on_scene=None):
+    return simulate.simulate(plan, cfg, simulate.make_policy(plan.grid, policy), seed, on_scene)
+
+
+# ---------------------------------------------------------------- paths and docks
+
+def test_next_hops_follow_shortest_paths(plan):
+    """From every operating-area cell, walking the next hops reaches the pick cell in exactly `dist` metres."""
+    grid = plan.grid
+    area = grid.area_cells
+    for slot in (0, 40, 63):
+        hop = plan.hops(slot)
+        here, walked = area.copy(), np.zeros(len(area))
+        for _ in range(len(area)):                           # at most one visit per cell on a shortest path
+            moving = hop[here] >= 0
+            if not moving.any():
+                break
+            nxt = hop[here[moving]]
+            k = np.argmax(plan.nbr[here[moving]] == nxt[:, None], axis=1)
+            walked[moving] += plan.step[here[moving], k]
+            here[moving] = nxt
+        assert (here == grid.pick[slot]).all()
+        np.testing.assert_allclose(walked, grid.dist[slot, area], atol=1e-4)
+        assert set(np.round(plan.step[np.isfinite(plan.step)], 6)) == {1.2, round(1.2 * math.sqrt(2), 6)}
+
+
+def test_docks_from_tasks_yaml_and_the_default_corner(plan):
+    grid = plan.grid
+    assert plan.dock_names == ["D1"] and plan.dock_cells.tolist() == [grid.snap(grid.dock_xy, 1.3)[0][0]]
+    assert plan.dock_field[plan.dock_cells[0]] == 0
+    nodock = dataclasses.replace(grid, dock_ids=[], dock_xy=np.zeros((0, 2)))
+    regions = np.where(plan.aisle.reshape(grid.shape) >= 0, plan.aisle.reshape(grid.shape), -2)
+    default = simulate.plan_of(nodock, regions, 1.3)
+    # The lower-left corner of the map is the grid origin (-1.2, -1.2): the nearest area cell is row 22, column 1.
+    assert default.dock_cells.tolist() == [22 * grid.shape[1] + 1]
+    assert default.dock_names == ["default (lower-left)"]
+    other = simulate.plan_of(nodock, regions, 1.3, "upper-right")
+    assert other.dock_cells.tolist() == [1 * grid.shape[1] + 10]
+    with pytest.raises(LayoutError, match="default_dock"):
+        simulate.plan_of(nodock, regions, 1.3, "middle")
+
+
+# ---------------------------------------------------------------- the shift
+
+@pytest.mark.parametrize("rule", ["slowdown", "no_passing", "none"])
+@pytest.mark.parametrize("policy", ["oracle", "random"])
+def test_every_pallet_is_accounted_for(plan, rule, policy):
+    cfg = shift(rule=rule)
+    tr = trace(plan, cfg, policy)
+    arrived, assigned, reached, picked, dropped = (np.array(getattr(tr, k)) for k in
+                                                   ("arrived", "assigned", "reached", "picked", "dropped"))
+    n = len(arrived)
+    assert n > 300 and all(len(getattr(tr, k)) == n for k in ("task_slot", "vehicle", "assigned", "dropped"))
+    # Each task: one time per stage at most, in order (nan = not yet), by one vehicle.
+    for earlier, later in ((arrived, assigned), (assigned, reached), (reached, picked), (picked, dropped)):
+        done = np.isfinite(later)
+        assert np.isfinite(earlier[done]).all() and (earlier[done] <= later[done] + 1e-9).all()
+    assert ((np.array(tr.vehicle) >= 0) == np.isfinite(assigned)).all()
+    # Picked ones are dropped unless still on the forks at the end, one per carrying vehicle at most.
+    carried = np.isfinite(picked) & ~np.isfinite(dropped)
+    carrying = [v for v, p in enumerate(tr.end_phase) if p in (simulate.TO_DOCK, simulate.DROPPING)]
+    assert sorted(np.array(tr.vehicle)[carried].tolist()) == carrying
+    # A slot holds one task at a time: from its arrival until its pallet is picked.
+    slots = np.array(tr.task_slot)
+    for s in np.unique(slots):
+        k = np.flatnonzero(slots == s)
+        assert (arrived[k[1:]] >= picked[k[:-1]] - 1e-9).all()
+    summary = simulate.summarise(tr, cfg)
+    t = summary["tasks"]
+    assert t["appeared"] == n == t["picked"] + t["pending_at_end"] + t["assigned_not_picked"]
+    assert t["picked"] == t["dropped"] + t["carried_at_end"]
+    assert summary["dispatches"] == int(np.isfinite(assigned).sum())
+    assert sum(summary["pallets_by_hour"]) == t["dropped"]
+    assert summary["pallets_per_hour"] == t["dropped"] / cfg.hours
+    assert summary["distance_m"] > 0 and summary["wait_p95_s"] >= summary["wait_mean_s"] > 0
+    if rule == "none":
+        assert summary["traffic_lost_s"] == 0
+
+
+def test_no_two_vehicles_in_one_aisle_cell_under_no_passing(plan):
+    """Checked independently on snapshots every half second: the aisle cells vehicles are on or moving into
+    are distinct. Under the slowdown rule the same fleet does share cells, so the check has teeth."""
+    aisle = plan.aisle
+
+    def shared(rule):
+        cfg = shift(hours=1.0, vehicles=8, rule=rule, scene_seconds=0.5)
+        clashes, snaps = [], []
+
+        def look(snap):
+            held = [c for c in snap["cell"] + snap["nxt"] if c >= 0 and aisle[c] >= 0]
+            snaps.append(1)
+            if len(held) != len(set(held)):
+                clashes.append(snap["t"])
+        summary = simulate.summarise(trace(plan, cfg, "std", 1, look), cfg)
+        assert len(snaps) == 7201
+        return clashes, summary
+    clashes, summary = shared("no_passing")
+    assert clashes == [] and summary["aisle_cell_sharing_s"] == 0
+    assert summary["blocked_s"] > 0                      # vehicles did wait for each other
+    clashes, summary = shared("slowdown")
+    assert clashes and summary["aisle_cell_sharing_s"] > 0
+
+
+def single_lane_plan():
+    """Two one-cell-wide aisles (columns 1 and 5, rows 1-5) between cross-aisles (rows 0 and 6), the dock in
+    the bottom cross-aisle: vehicles meet head-on in an aisle, where no_passing leaves nothing to pass by."""
+    from scipy.sparse.csgraph import dijkstra
+
+    from pipeline.ingest import Layout, move_graph
+    from pipeline.segment import BLOCKED_REGION, CROSS_AISLE
+    h, w, cs = 7, 7, 1.0
+    area = np.zeros((h, w), bool)
+    area[[0, 6], :] = True
+    area[1:6, [1, 5]] = True
+    pick = np.array([r * w + c for c in (1, 5) for r in range(1, 6)])
+    regions = np.where(area, CROSS_AISLE, BLOCKED_REGION)
+    regions[1:6, 1], regions[1:6, 5] = 0, 1
+    grid = Layout(name="lanes", cell_size=cs, origin=np.zeros(2), cells=np.where(area, AREA, 0).astype(np.uint8),
+                  task_ids=[f"T{i}" for i in range(10)], aisle_names=["A", "B"], task_aisle=np.repeat([0, 1], 5),
+                  task_xy=np.zeros((10, 2)), pick=pick,
+                  dist=dijkstra(move_graph(area, cs), directed=False, indices=pick).astype(np.float32),
+                  dock_ids=["D"], dock_xy=np.array([[3.5, 0.5]]), map_shape=(7, 7), resolution=1.0)
+    return simulate.plan_of(grid, regions, reach=0.5)
+
+
+def test_no_passing_in_single_lane_aisles_keeps_going():
+    """Head-on meetings are left by a sidestep after the patience; the shift runs to its end, every pallet is
+    accounted for, and no aisle cell is ever shared."""
+    lanes = single_lane_plan()
+    assert lanes.dock_cells.tolist() == [6 * 7 + 3]
+    cfg = shift(hours=1.0, rate=200.0, vehicles=4, rule="no_passing")
+    summary = simulate.summarise(trace(lanes, cfg, "std", 0), cfg)
+    t = summary["tasks"]
+    assert t["appeared"] == t["picked"] + t["pending_at_end"] + t["assigned_not_picked"]
+    assert summary["aisle_cell_sharing_s"] == 0 and summary["blocked_s"] > 0 and summary["sidesteps"] > 0
+    assert summary["pallets_per_hour"] > 20
+
+
+def test_same_seed_same_shift_other_seed_other_shift(plan):
+    cfg = shift()
+    runs = [simulate.run_one(plan, cfg, "random", seed) for seed in (5, 5, 6)]
+    for r in runs:
+        r.pop("wall_s")
+    assert runs[0] == runs[1]
+    assert runs[0] != runs[2]
+    assert runs[0]["tasks"]["appeared"] != runs[2]["tasks"]["appeared"]
+
+
+def test_traffic_aware_dispatch_lowers_tisa_in_the_loop(plan):
+    """Over three busy seeds: random's and STD's TISA are at least the oracle's; a quiet shift (one pending task
+    at a time) leaves nothing to choose, so every policy does the same."""
+    cfg = shift()
+    tisa = {p: np.mean([simulate.run_one(plan, cfg, p, s)["tisa_mean"] for s in range(3)])
+            for p in ("oracle", "std", "random")}
+    assert tisa["random"] >= tisa["oracle"] and tisa["std"] >= tisa["oracle"]
+    quiet = shift(rate=20.0)
+    runs = [simulate.run_one(plan, quiet, p, 0) for p in ("oracle", "std")]
+    assert runs[0]["dispatches"] == runs[1]["dispatches"] and runs[0]["tisa_mean"] == runs[1]["tisa_mean"]
+
+
+def test_bad_settings_are_refused():
+    for bad in ({"traffic_rule": "overtake"}, {"speed_empty": 0.0}, {"sweep_fleets": [2, 0]}):
+        cfg = dataclasses.replace(shift(), **bad)
+        with pytest.raises(LayoutError, match=next(iter(bad))):
+            simulate.check_settings(cfg)
+
+
+def test_statistics():
+    m, h = simulate.mean_ci([1.0, 2.0, 3.0])
+    assert m == 2.0 and h == pytest.approx(4.302653 * 1 / math.sqrt(3), rel=1e-5)   # t(0.975, 2) = 4.3027
+    assert math.isnan(simulate.mean_ci([1.0])[1])
+    rows = {"std": [{"seed": s, **{k: float(s) for k, _, _ in simulate.METRICS}} for s in range(3)],
+            "oracle": [{"seed": s, **{k: s + 1.0 for k, _, _ in simulate.METRICS}} for s in range(3)]}
+    assert "| oracle | 3 | +1.00 ± 0.00 |" in simulate.paired_table(rows)
+    assert simulate.compare_table(rows).splitlines()[2].startswith("| std | 3 | 1.00 ± 2.48 |")
+
+
+# ---------------------------------------------------------------- the command line
+
+def test_cli_single_run_writes_summary_and_replayable_log(art):
+    import jsonschema
+    result = run_cli("--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--policy", "std", "--hours", "0.5",
+                     "--seed", "7", "--traffic-rule", "no_passing", "--scene-seconds", "30")
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    out = art / PAPER_LAYOUT.name / "sim" / "std-seed7.json"
+    assert json.loads(out.read_text()) == summary
+    assert [summary[k] for k in ("policy", "seed", "hours", "traffic_rule")] == ["std", 7, 0.5, "no_passing"]
+    assert not list(out.parent.glob("*.tmp"))
+    logs = sorted((art / PAPER_LAYOUT.name / "logs").glob("simulate-*.mcap"))
+    log = read_log(logs[-1])
+    assert log["complete"] and log["topics"]["/scene"] == 61       # 0, 30, ..., 1800 s
+    assert log["schemas"]["/scene"] == "foxglove.SceneUpdate"
+    scene = log["messages"]["/scene"][-1]                           # the last one (read_log keeps only it)
+    schema = json.loads((simulate.Path(simulate.__file__).parent / "schemas" / "foxglove.SceneUpdate.json").read_text())
+    jsonschema.validate(scene, schema)
+    ents = {e["id"]: e for e in scene["entities"]}
+    assert set(ents) == {"vehicles", "tasks", "aisles"} and len(ents["vehicles"]["cubes"]) == 4
+    assert all(e["frame_id"] == "map" and e["timestamp"] == {"sec": 1800, "nsec": 0} for e in ents.values())
+    assert log["messages"]["/metrics"][-1]["metrics"]["pallets_per_hour"] == summary["pallets_per_hour"]
+
+
+def test_cli_compare_and_sweep(art):
+    result = run_cli("--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--compare", "--seeds", "2",
+                     "--hours", "0.25", "--rate", "200")
+    assert result.returncode == 0, result.stderr
+    sim = art / PAPER_LAYOUT.name / "sim"
+    md = (sim / "compare.md").read_text()
+    for name in ("std", "oracle", "random"):
+        assert f"| {name} | 2 |" in md
+    assert "model: skipped, no promoted model" in md and "| model |" not in md
+    assert (sim / "compare.png").read_bytes()[:4] == b"\x89PNG"
+    assert md.split("\n\n")[1] in result.stdout                       # the table is printed
+    result = run_cli("--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--sweep", "--seeds", "2",
+                     "--hours", "0.1")
+    assert result.returncode == 0, result.stderr
+    diffs, levels = (sim / "sweep.md").read_text().split("Levels")
+    for table in (diffs, levels):                                     # 4 rates x 3 fleets in each
+        assert len([line for line in table.splitlines() if line.startswith("| ") and line[2].isdigit()]) == 12
+
+
+def test_cli_bad_input(art, tmp_path):
+    def refused(*args):
+        result = run_cli("--artifacts", *args)
+        assert result.returncode == 2, result.stdout + result.stderr
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+        return lines[0]
+    line = refused(tmp_path / "empty", "simulate", "--layout", PAPER_LAYOUT)
+    assert "layout.npz: not found" in line
+    line = refused(art, "simulate", "--layout", PAPER_LAYOUT, "--policy", "model", "--hours", "0.1")
+    assert "no promoted model" in line
+    assert "traffic_rule" in refused(art, "simulate", "--layout", PAPER_LAYOUT, "--traffic-rule", "overtake")
+    assert "--policy" in refused(art, "simulate", "--layout", PAPER_LAYOUT, "--policy", "nearest")
+    no_segment = tmp_path / "noseg"
+    ingest.run(PAPER_LAYOUT, no_segment)
+    assert "segment.npz: not found" in refused(no_segment, "simulate", "--layout", PAPER_LAYOUT)
+
+
+# ---------------------------------------------------------------- the model policy in the loop
+
+def test_model_policy_in_the_loop(art, tmp_path):
+    """An untrained network promoted by hand: the loop runs it through dispatch.ModelPolicy, one state per call,
+    and it only ever picks pending tasks (conservation holds)."""
+    import hashlib
+    import shutil
+
+    from pipeline.gate import promote
+    from pipeline.model import ModelConfig
+    from pipeline.scenarios import frame_of
+    from pipeline.train import build_net, save_model
+    own = tmp_path / "art"
+    shutil.copytree(art / PAPER_LAYOUT.name, own / PAPER_LAYOUT.name, ignore=shutil.ignore_patterns("logs", "sim"))
+    out = own / PAPER_LAYOUT.name
+    grid = load_layout(out / "layout.npz")
+    with np.load(out / "segment.npz") as z:
+        regions = z["regions"]
+    import torch
+    torch.manual_seed(0)
+    cfg = ModelConfig(channels=8, dilations=(1, 2), head=16)
+    save_model(build_net(grid, regions, frame_of(grid), cfg), cfg, tmp_path / "m.pt", {})
+    promote(out, {"s1": tmp_path / "m.pt"}, {
+        "layout": grid.name, "task_ids_sha256": hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest(),
+        "scenarios": {"s1": {"vehicles": 4, "pending": 3}}})
+    plan_ = simulate.load_plan(out, load_settings(PAPER_LAYOUT), "tasks.yaml")
+    model = simulate.load_promoted(out, plan_)
+    cfg_sim = shift(hours=0.5)
+    summary = simulate.run_one(plan_, cfg_sim, "model", 0, model)
+    t = summary["tasks"]
+    assert summary["dispatches"] > 50 and t["appeared"] == t["picked"] + t["pending_at_end"] + t["assigned_not_picked"]
+    row = simulate.bench_row(artifacts_root=own)
+    assert row["oracle_s_per_shift"] < 10 and row["model_s_per_shift"] < 60

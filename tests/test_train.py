@@ -1,0 +1,112 @@
+"""Training, resuming, evaluation, gating and promotion on a tiny paper_two_aisle run."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline import gate, ingest, scenarios, segment, train
+from pipeline.config import load_settings
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """paper_two_aisle with one small scenario, ingested, segmented and sampled."""
+    base = tmp_path_factory.mktemp("tiny")
+    layout = base / "tiny_two_aisle"
+    subprocess.run([sys.executable, str(ROOT / "scripts/draw_paper_two_aisle.py"), str(layout)], check=True)
+    with open(layout / "layout.yaml", "a") as f:
+        f.write("scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 6400, test: 500}\n"
+                "train: {epochs: 2, holdout: 500, batch_size: 32, lr: 0.003, channels: 16, dilations: [1, 2, 4]}\n"
+                "gate: {eval_states: 2000, min_accuracy: {s1: 0.5}, tisa_margin: 0.3}\n")
+    art = base / "artifacts"
+    ingest.run(layout, art)
+    segment.run(layout, art)
+    scenarios.run(layout, art)
+    return layout, art
+
+
+def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
+    layout, art = tiny
+    out = art / layout.name
+    grid = ingest.load_layout(out / "layout.npz")
+    settings = load_settings(layout)
+    frame = scenarios.frame_of(grid)
+    regions = train._regions(out)
+    data = train.batchable(frame, train.load_states(out / "scenarios/s1-train.npz"), len(grid.task_ids))
+    hold = train.batchable(frame, scenarios.draw(grid, settings.scenarios[0], 500, 0, "eval", 1), len(grid.task_ids))
+    ckpt = out / "resume-test.pt"
+    losses = []
+
+    class Killed(Exception):
+        pass
+
+    def kill_after_first(epoch, history):
+        raise Killed
+
+    torch.manual_seed(0)
+    net = train.build_net(grid, regions, frame, train.model_config(settings.train))
+    with pytest.raises(Killed):
+        train.train_scenario(net, data, hold, settings.train, "fast", ckpt, "fp", 2, on_epoch=kill_after_first,
+                             on_batch=lambda step, loss, acc: losses.append(loss), progress=False)
+    # Loss averaged over the epoch so far, logged every 50 batches: it starts at chance, ln 3 for 3 pending,
+    # and must already be falling within the first epoch.
+    assert len(losses) >= 3 and losses[0] < np.log(3) + 0.05
+    assert losses[-1] < losses[0] - 0.1
+    first = torch.load(ckpt, weights_only=True)
+    assert first["epoch"] == 0 and len(first["history"]["loss"]) == 1
+    net2 = train.build_net(grid, regions, frame, train.model_config(settings.train))
+    history = train.train_scenario(net2, data, hold, settings.train, "fast", ckpt, "fp", 2, progress=True)
+    assert "resuming" in capsys.readouterr().out
+    assert history["epoch"] == [1, 2]
+    assert history["holdout_acc"][-1] > 0.5                      # chance is 1/3 with 3 pending
+
+
+def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path):
+    layout, art = tiny
+    out = art / layout.name
+    train.run(layout, art, progress=False)
+    decision = gate.run(layout, art, progress=False)
+    assert decision["promoted"], decision
+    card = json.loads((out / "promoted/card.json").read_text())
+    assert card["layout"] == layout.name and "model-s1.pt" in card["weights"]
+    assert card["layout_inputs"] == gate.layout_fingerprint(layout)
+    # A second promotion keeps the first as promoted.prev.
+    assert gate.run(layout, art, progress=False)["promoted"]
+    assert (out / "promoted.prev/card.json").exists()
+
+    states = tmp_path / "states.jsonl"
+    states.write_text("\n".join(json.dumps(s) for s in [
+        {"vehicle": {"x": 3.0, "y": 5.0}, "pending": ["T001", "T040", "T020"], "destinations": ["T002", "T003"]},
+        {"vehicle": {"x": 8.0, "y": 20.0}, "pending": ["T050", "T010"], "destinations": []},
+    ]) + "\n")
+    run = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", str(art), "dispatch", "--layout",
+                          str(layout), "--policy", "model", "--states", str(states)],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    lines = [json.loads(line) for line in run.stdout.splitlines()]
+    assert [r["task"] in p for r, p in zip(lines, (["T001", "T040", "T020"], ["T050", "T010"]))] == [True, True]
+
+    # Tampered weights are refused before they are loaded.
+    weights = out / "promoted/model-s1.pt"
+    weights.write_bytes(weights.read_bytes() + b"x")
+    run = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", str(art), "dispatch", "--layout",
+                          str(layout), "--policy", "model", "--states", str(states)],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 2 and "SHA-256" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_gate_refuses_a_model_below_its_bars():
+    from pipeline.config import Settings
+    m = {"accuracy_pending": 0.90, "tisa_model": 2.1, "tisa_oracle": 1.92, "tisa_std": 2.48, "chosen_is_pending": True}
+    result = {c["check"]: c["ok"] for c in gate.checks(m, "s1", Settings())}
+    assert result == {"accuracy": False, "tisa_vs_oracle": False, "tisa_vs_std": True, "always_pending": True}
+    better = dict(m, accuracy_pending=0.99, tisa_model=1.93)
+    incumbent = dict(better, accuracy_pending=0.995)
+    result = {c["check"]: c["ok"] for c in gate.checks(better, "s1", Settings(), incumbent)}
+    assert result["accuracy"] and result["tisa_vs_oracle"] and not result["accuracy_vs_promoted"]
