@@ -135,6 +135,7 @@ class AuditLog:
     def __init__(self, logs_dir: Path, stage: str, config: dict, inputs: dict[str, Path] | None = None,
                  seed: int | None = None):
         started = datetime.now(timezone.utc)
+        self.started_ns = time.time_ns()   # the timeline's origin for messages placed at a simulated time
         self.stage = stage
         self.path = Path(logs_dir) / f"{stage}-{started:%Y%m%dT%H%M%S%fZ}.mcap"
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -145,7 +146,7 @@ class AuditLog:
         self._t0 = time.monotonic()
         self._closed = False
         self._writer.start(profile="", library=f"forklift-dispatch pipeline.audit; {LIBRARY_IDENTIFIER}")
-        run = {"stage": stage, "started": _iso(started), "code_version": code_version(),
+        run = {"stage": stage, "started": _iso(started), "started_ns": str(self.started_ns), "code_version": code_version(),
                "seed": "" if seed is None else str(seed), "argv": shlex.join(sys.argv)}
         config_json = json.dumps(config, sort_keys=True, default=str)
         hashes = {str(p): _sha_or_missing(p) for p in (inputs or {}).values()}
@@ -170,7 +171,8 @@ class AuditLog:
         self.log("/inputs", {"name": str(name_or_path), "path": str(path), "sha256": _sha_or_missing(path)},
                  "pipeline.Inputs")
 
-    def log(self, topic: str, message: dict, schema: str) -> None:
+    def log(self, topic: str, message: dict, schema: str, log_time_ns: int | None = None) -> None:
+        """One JSON message; `log_time_ns` places it on the timeline (default: now), e.g. at a simulated time."""
         if self._closed:
             raise ValueError(f"{self.path}: log({topic!r}) after close()")
         if topic not in self._channels:
@@ -184,7 +186,7 @@ class AuditLog:
         if schema != registered:
             raise ValueError(f"topic {topic}: got schema {schema}, but the topic was registered as {registered}")
         data = json.dumps(_plain(message), default=str, allow_nan=False).encode()
-        now = time.time_ns()
+        now = time.time_ns() if log_time_ns is None else int(log_time_ns)
         self._writer.add_message(channel_id, log_time=now, data=data, publish_time=now)
         self._writer.flush()  # ends the chunk and flushes the file: a crash leaves every message so far
 

@@ -188,7 +188,93 @@ def paper_datasets(b: Bench, figures: dict) -> dict:
     return f
 
 
-ROWS = [labelling, rendering, ingest, paper_datasets]
+def _layouts(b: Bench) -> list[tuple[str, Layout]]:
+    """paper_two_aisle, then the annotated real maps (bigger floors) when ../shared/maps is here."""
+    import importlib.util
+    import tempfile
+    out = [("paper_two_aisle", b.grid)]
+    maps = ROOT.parent / "shared" / "maps"
+    if b.quick or not maps.is_dir():
+        return out
+    spec = importlib.util.spec_from_file_location("real_layouts", ROOT / "scripts" / "real_layouts.py")
+    real = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(real)
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in real.MAPS:
+            folder = real.assemble(name, maps, Path(tmp))
+            out.append((name, build_layout(folder, load_settings(folder))[0]))
+    return out
+
+
+def decisions(b: Bench, figures: dict) -> dict:
+    """One dispatch decision on one core, model (render + forward + argmax) vs the oracle, as the floor grows."""
+    import torch
+    from .model import ModelConfig, build, region_inputs
+    from .segment import segment
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    f = {}
+    try:
+        for name, grid in _layouts(b):
+            frame = frame_of(grid)
+            seg = segment(grid, load_settings(PAPER).max_aisle_width if name == "paper_two_aisle" else 9.0)
+            net = build(ModelConfig(), frame, *region_inputs(seg.regions, frame, grid.task_aisle)).eval()
+            graph = move_graph(grid.cells == AREA, grid.cell_size)
+            rows = {}
+            for p in (3, 5, 10, 20):
+                sc = type(b.scenario)(f"p{p}", 4, p, 1, 1)
+                v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
+
+                def model_once(i=[0]):
+                    i[0] = (i[0] + 1) % 64
+                    x = torch.from_numpy(render(frame, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])).float()
+                    with torch.no_grad():
+                        scores = net(x)[0, torch.from_numpy(pend[i[0]])]
+                    return int(pend[i[0]][int(scores.argmax())])
+
+                def oracle_once(i=[0]):
+                    i[0] = (i[0] + 1) % 64
+                    return label_batch(grid, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])
+
+                def naive_once(i=[0]):
+                    i[0] = (i[0] + 1) % 64
+                    return naive_labels(graph, grid, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])
+
+                rows[p] = {k: _median_ms(fn, 5 if b.quick else 100) for k, fn in
+                           (("model_ms", model_once), ("oracle_ms", oracle_once), ("naive_ms", naive_once))}
+            h, w = frame.shape
+            f[name] = rows
+            for p, r in rows.items():
+                show(f"decide {name[:14]} {w}x{h}, P={p}", f"{r['model_ms']:.2f} ms",
+                     f"oracle {r['oracle_ms']:.3f} ms, search {r['naive_ms']:.2f} ms",
+                     r["model_ms"] / r["oracle_ms"], "model median, 1 core; goal <= 2 ms" if p == 3 else "")
+    finally:
+        torch.set_num_threads(threads)
+    return f
+
+
+def _median_ms(fn, n: int) -> float:
+    fn()
+    times = []
+    for _ in range(n):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return 1000 * float(np.median(times))
+
+
+def simulation(b: Bench, figures: dict) -> dict:
+    """An 8-hour shift of 4 vehicles, oracle vs the promoted model (when one is)."""
+    from .simulate import bench_row
+    f = bench_row()
+    model = f.get("model_s_per_shift")
+    show("simulate 8 h, 4 vehicles, oracle", f"{f['oracle_s_per_shift']:.2f} s",
+         f"model {model:.2f} s" if model else "model: none promoted", (model / f["oracle_s_per_shift"]) if model else None,
+         f"{f.get('oracle_dispatches', '?')} dispatches; goal oracle <= 10 s, model <= 2x")
+    return f
+
+
+ROWS = [labelling, rendering, ingest, paper_datasets, decisions, simulation]
 
 
 def main(quick: bool = False) -> dict:

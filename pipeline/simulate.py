@@ -693,13 +693,14 @@ def _text(x, y, z, text, colour):
             "color": colour, "text": text}
 
 
-def scene_update(plan: Plan, snap: dict) -> dict:
+def scene_update(plan: Plan, snap: dict, origin_ns: int = 0) -> dict:
     """foxglove.SceneUpdate of one snapshot: entity "vehicles" (a cube per vehicle, coloured by phase, with a
     label), "tasks" (a sphere per pending task, red; per assigned one, yellow), "aisles" (a flat cube over each
-    aisle region, darker with more vehicles in it, and its count); timestamp = simulated time."""
+    aisle region, darker with more vehicles in it, and its count); timestamp = origin_ns + simulated time, so
+    Foxglove replays the shift on the log's timeline."""
     grid, cs = plan.grid, plan.grid.cell_size
-    t = snap["t"]
-    stamp = {"sec": int(t), "nsec": int(round((t - int(t)) * 1e9)) % 1_000_000_000}
+    ns = origin_ns + int(round(snap["t"] * 1e9))
+    stamp = {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
     size = {"x": 0.8 * cs, "y": 0.8 * cs, "z": 0.6}
     vehicles = [{"pose": _pose(x, y, 0.3), "size": size, "color": PHASE_COLOURS[p]}
                 for (x, y), p in zip(snap["xy"], snap["phase"])]
@@ -807,7 +808,9 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
         grid = plan.grid
         log.grid("/grid", grid_codes(grid), grid.cell_size, tuple(grid.origin), field="occupancy")
         summary = run_one(plan, cfg, policy, settings.seed, model,
-                          on_scene=lambda snap: log.log("/scene", scene_update(plan, snap), "foxglove.SceneUpdate"))
+                          on_scene=lambda snap: log.log("/scene", scene_update(plan, snap, log.started_ns),
+                                                        "foxglove.SceneUpdate",
+                                                        log_time_ns=log.started_ns + int(snap["t"] * 1e9)))
         out = art / "sim" / f"{policy}-seed{settings.seed}.json"
         write_json(out, summary)
         for hour, pallets in enumerate(summary["pallets_by_hour"]):

@@ -236,7 +236,11 @@ def test_cli_single_run_writes_summary_and_replayable_log(art):
     jsonschema.validate(scene, schema)
     ents = {e["id"]: e for e in scene["entities"]}
     assert set(ents) == {"vehicles", "tasks", "aisles"} and len(ents["vehicles"]["cubes"]) == 4
-    assert all(e["frame_id"] == "map" and e["timestamp"] == {"sec": 1800, "nsec": 0} for e in ents.values())
+    # Scenes sit on the log's timeline at start + simulated time, so Foxglove replays the shift.
+    origin_ns = int(log["messages"]["/run"][0]["started_ns"])
+    stamps = {e["timestamp"]["sec"] * 10**9 + e["timestamp"]["nsec"] for e in ents.values()}
+    assert len(stamps) == 1 and all(e["frame_id"] == "map" for e in ents.values())
+    assert stamps == {origin_ns + 1800 * 10**9}
     assert log["messages"]["/metrics"][-1]["metrics"]["pallets_per_hour"] == summary["pallets_per_hour"]
 
 
