@@ -27,6 +27,10 @@ inspect: setup
 	@test -n "$(LOG)" || (echo "usage: make inspect LOG=artifacts/<layout>/logs/<file>.mcap" >&2; exit 2)
 	$(PY) -m pipeline inspect $(LOG)
 
+# Every promoted model in artifacts/*/promoted: checksum, card vs layout, re-evaluation on fresh states.
+validate: setup
+	$(PY) -m pipeline validate --states $(or $(STATES),5000)
+
 # Layout folders for the real maps in ../shared/maps with the annotations from tests/annotations.
 real-layouts: setup
 	$(PY) scripts/real_layouts.py

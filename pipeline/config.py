@@ -32,13 +32,14 @@ class Scenario:
 @dataclass(frozen=True)
 class Train:
     preset: str = "fast"            # network: "fast" (default) or "paper" (see pipeline/model.py)
-    channels: int = 32              # fast: width of the highway trunk
+    channels: int = 16              # fast: width of the highway trunk
     dilations: list = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])   # fast: one highway layer each
-    epochs: int = 12                # at most this many passes over the training states
+    epochs: int = 14                # at most this many passes over the training states
     batch_size: int = 64            # the paper preset uses the paper's 10
-    lr: float = 2e-3                # peak learning rate of the one-cycle schedule (AdamW)
+    lr: float = 3e-3                # peak learning rate of the one-cycle schedule (AdamW)
     weight_decay: float = 1e-4
-    saturation: float = 0.002       # stop when an epoch lowers the training loss by less than this
+    saturation: float = 0.02        # the loss saturates when an epoch lowers it by less than this fraction ...
+    patience: int = 2               # ... this many epochs in a row: then training stops
     target_accuracy: float = 0.999  # ... or when held-out accuracy (pending slots) reaches this
     holdout: int = 5000             # held-out states (fresh seed) for the stop rule and the curves
     threads: int = 2                # torch CPU threads

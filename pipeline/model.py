@@ -9,10 +9,13 @@ Presets
   slot; trained with the hinge loss max(0, 1 - y_hat * y) at batch size 10. The input is padded to
   32 x 32 as in the prototype measurement of DESIGN.md.
 - `fast` (default): the same highway layers at full resolution (no spatial reduction, which stalls
-  training on one-pixel inputs), dilated 1-2-4-8 so a few layers see the whole floor; each slot is
-  scored from the trunk's features at its own pick cell, the mean features over its aisle region
-  (from segment) and a global mean, by a small MLP shared by all slots; softmax over the pending
-  slots only (masked cross-entropy).
+  training on one-pixel inputs), dilated 1-2-4-8 twice so the trunk sees the whole floor, with row
+  and column coordinate channels added to the input. Each slot is scored by one small MLP shared by
+  all slots, from: the trunk's features at the slot's pick cell, their sum over the slot's aisle
+  region (from segment; a sum, so one more destination moves it by O(1)), their mean over the
+  floor, the features at the vehicle's cell, a learned slot embedding (lets exact ties follow the
+  slot order). Softmax over the pending slots
+  only (masked cross-entropy).
 """
 from __future__ import annotations
 
@@ -31,7 +34,6 @@ class ModelConfig:
     dilations: tuple[int, ...] = (1, 2, 4, 8, 1, 2, 4, 8)   # fast: one highway layer per entry
     head: int = 64                  # fast: hidden units of the per-slot scorer
     slot_embedding: int = 8         # fast: learned features per slot (lets ties follow the slot order)
-    coords: bool = True             # fast: append row/column coordinate channels to the input
     gate_bias: float = -1.0         # initial bias of every transform gate T (negative: carry first)
 
     def to_dict(self) -> dict:
@@ -91,20 +93,19 @@ class FastNet(nn.Module):
         self.register_buffer("slot_region", torch.as_tensor(slot_region, dtype=torch.long))  # (S,)
         masks = torch.as_tensor(region_masks, dtype=torch.float32)                        # (R, h*w)
         self.register_buffer("region_avg", masks)   # sums, not means: one destination moves it by O(1)
-        self.coords = cfg.coords
-        self.stem = nn.Conv2d(in_channels + 2 * cfg.coords, c, 3, padding=1)
+        self.stem = nn.Conv2d(in_channels + 2, c, 3, padding=1)           # + row and column coordinates
         self.trunk = nn.Sequential(*[HighwayConv(c, d, cfg.gate_bias) for d in cfg.dilations])
         self.slot_embedding = nn.Parameter(torch.zeros(len(pick), cfg.slot_embedding))    # (S, E)
-        self.score = nn.Sequential(nn.LayerNorm(4 * c + cfg.slot_embedding),   # region sums are large
-                                   nn.Linear(4 * c + cfg.slot_embedding, cfg.head), nn.ReLU(),
+        n_in = 4 * c + cfg.slot_embedding
+        self.score = nn.Sequential(nn.LayerNorm(n_in),                       # region sums are large
+                                   nn.Linear(n_in, cfg.head), nn.ReLU(),
                                    nn.Linear(cfg.head, cfg.head), nn.ReLU(), nn.Linear(cfg.head, 1))
 
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
-        if self.coords:
-            b, _, h, w = x.shape
-            ys = torch.linspace(-1, 1, h).view(1, 1, h, 1).expand(b, 1, h, w)
-            xs = torch.linspace(-1, 1, w).view(1, 1, 1, w).expand(b, 1, h, w)
-            x = torch.cat([x, ys, xs], 1)                    # (B, 7, h, w)
+        b, _, h, w = x.shape
+        ys = torch.linspace(-1, 1, h).view(1, 1, h, 1).expand(b, 1, h, w)
+        xs = torch.linspace(-1, 1, w).view(1, 1, 1, w).expand(b, 1, h, w)
+        x = torch.cat([x, ys, xs], 1)                        # (B, 7, h, w)
         f = self.trunk(F.relu(self.stem(x))).flatten(2)     # (B, C, h*w)
         at_slot = f[:, :, self.pick]                        # (B, C, S)
         region = torch.einsum("bcn,rn->bcr", f, self.region_avg)[:, :, self.slot_region]  # (B, C, S)

@@ -6,8 +6,9 @@ Writes: artifacts/<layout>/train/<scenario>/{checkpoint.pt, model.pt}, logs/trai
 
 One plain loop per scenario: render a batch, score every slot, loss, step. A checkpoint after every
 epoch holds the model, optimiser, schedule, RNG and curves, so a killed run resumes where it was.
-Training stops at `epochs`, when an epoch lowers the loss by less than `saturation` (the paper stops
-when the loss saturates), or when held-out accuracy reaches `target_accuracy`.
+Training stops at `epochs`, when `patience` epochs in a row each lower the loss by less than a
+`saturation` fraction (the paper stops when the loss saturates), or when held-out accuracy reaches
+`target_accuracy`.
 """
 from __future__ import annotations
 
@@ -129,8 +130,10 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         for key, v in (("epoch", epoch + 1), ("loss", total / seen), ("train_acc", correct / seen),
                        ("holdout_acc", hold), ("seconds", time.perf_counter() - t0)):
             history[key].append(v)
-        improved = len(history["loss"]) < 2 or history["loss"][-2] - history["loss"][-1] >= cfg.saturation
-        done = hold >= cfg.target_accuracy or not improved or epoch + 1 == epochs
+        losses = history["loss"]
+        flat = [losses[i - 1] - losses[i] < cfg.saturation * losses[i - 1] for i in range(1, len(losses))]
+        saturated = len(flat) >= cfg.patience and all(flat[-cfg.patience:])
+        done = hold >= cfg.target_accuracy or saturated or epoch + 1 == epochs
         tmp = ckpt.with_name(ckpt.name + ".tmp")
         torch.save({"fingerprint": fp, "model": net.state_dict(), "optimizer": opt.state_dict(),
                     "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history,
