@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from .config import Scenario, Settings, Train
+from .config import Train
 from .ingest import Layout
 from .model import ModelConfig, build, hinge_loss, masked_ce, region_inputs
 from .scenarios import Frame, States, draw, render
@@ -231,6 +231,3 @@ def _need(path: Path) -> Path:
         raise LayoutError(f"{path}: not found; run the earlier stages first (make layout runs them all)")
     return path
 
-
-__all__ = ["batchable", "build_net", "load_model", "load_states", "predict", "run", "save_model", "train_scenario",
-           "Scenario", "Settings"]
