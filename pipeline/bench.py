@@ -209,8 +209,10 @@ def _layouts(b: Bench) -> list[tuple[str, Layout]]:
 def decisions(b: Bench, figures: dict) -> dict:
     """One dispatch decision on one core, model (render + forward + argmax) vs the oracle, as the floor grows."""
     import torch
-    from .model import ModelConfig, build, region_inputs
+    from .model import build, region_inputs
     from .segment import segment
+    from .train import model_config
+    settings = load_settings(PAPER)          # the default preset as trained: its width and depth
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     f = {}
@@ -218,7 +220,7 @@ def decisions(b: Bench, figures: dict) -> dict:
         for name, grid in _layouts(b):
             frame = frame_of(grid)
             seg = segment(grid, load_settings(PAPER).max_aisle_width if name == "paper_two_aisle" else 9.0)
-            net = build(ModelConfig(), frame, *region_inputs(seg.regions, frame, grid.task_aisle)).eval()
+            net = build(model_config(settings.train), frame, *region_inputs(seg.regions, frame, grid.task_aisle)).eval()
             graph = move_graph(grid.cells == AREA, grid.cell_size)
             rows = {}
             for p in (3, 5, 10, 20):
