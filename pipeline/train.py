@@ -191,6 +191,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             train_set = batchable(frame, load_states(_need(data_path)), len(grid.task_ids))
             holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", 1),
                                 len(grid.task_ids))
+            torch.manual_seed(settings.seed)              # the same weights at the start of every run
             net = build_net(grid, regions, frame, cfg)
             epochs = settings.train.epochs
             init = (init_from / f"model-{sc.name}.pt") if init_from else None
