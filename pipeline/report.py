@@ -18,12 +18,8 @@ PAPER = {(4, 3): {"accuracy": 0.940, "tisa_dnn": 1.93, "tisa_std": 2.48, "epochs
 
 
 def _savefig(fig, path: Path) -> None:
-    import matplotlib.pyplot as plt
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.tight_layout()
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    from .figures import save_png
+    save_png(fig, path)
 
 
 def build(out: Path, layout_name: str) -> Path:

@@ -127,7 +127,6 @@ def to_rgb(x: np.ndarray) -> np.ndarray:
 
 def samples_png(grid: Layout, frame: Frame, states: States, path, title: str, k: int = 4) -> np.ndarray:
     """A picture of the first k states in the paper's colours, oracle and STD choices ringed."""
-    import cv2
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -145,12 +144,8 @@ def samples_png(grid: Layout, frame: Frame, states: States, path, title: str, k:
         ax.set_title(f"state {i}: oracle {grid.task_ids[states.oracle[i]]}", fontsize=7)
     np.atleast_1d(axes)[0].legend(fontsize=6, loc="lower left")
     fig.suptitle(title, fontsize=8)
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
-    return cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+    from .figures import save_png
+    return save_png(fig, path)
 
 
 # ---------------------------------------------------------------- stage

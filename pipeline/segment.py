@@ -149,13 +149,8 @@ def preview_png(grid: Layout, seg: Segmentation, path) -> np.ndarray:
     ax.set_title(f"{grid.name}: {len(grid.aisle_names)} aisles, {len(grid.task_ids)} tasks, {status}", fontsize=9)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
-    import cv2
-    return cv2.cvtColor(cv2.imread(str(path)), cv2.COLOR_BGR2RGB)
+    from .figures import save_png
+    return save_png(fig, path)
 
 
 # ---------------------------------------------------------------- stage
