@@ -622,11 +622,8 @@ def compare_png(runs: dict[str, list[dict]], path: Path, title: str) -> None:
         ax.set_title(label, fontsize=9)
         ax.tick_params(labelsize=8)
     fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp)
-    plt.close(fig)
-    tmp.replace(path)
+    from .figures import save_png
+    save_png(fig, path)
 
 
 SWEEP_DIFFS = (   # (summary key, column title, format) of the oracle − std columns in sweep.md
