@@ -44,6 +44,9 @@ class Train:
     holdout: int = 5000             # held-out states (fresh seed) for the stop rule and the curves
     threads: int = 2                # torch CPU threads
     fine_tune_epochs: int = 4       # epochs when starting from a promoted model
+    # fast preset's loss: "ranked" learns the oracle's whole order of the pending tasks (Plackett-Luce,
+    # the rule applied again with the chosen task removed); "first" only its choice (cross-entropy).
+    loss: str = "ranked"
 
 
 @dataclass(frozen=True)
@@ -125,6 +128,9 @@ def _scenario(path: Path, i: int, raw) -> Scenario:
     return Scenario(**values)
 
 
+CHOICES = {"train.preset": ("fast", "paper"), "train.loss": ("ranked", "first")}
+
+
 def _section(path: Path, name: str, cls, raw):
     """A nested settings block: known keys only, each of its default's type."""
     if not isinstance(raw, dict):
@@ -140,6 +146,9 @@ def _section(path: Path, name: str, cls, raw):
             v = float(v)
         if not isinstance(v, want) or isinstance(v, bool) != (want is bool):
             raise LayoutError(f"{path}: '{name}.{key}' is {v!r}; expected {want.__name__}")
+        choices = CHOICES.get(f"{name}.{key}")
+        if choices and v not in choices:
+            raise LayoutError(f"{path}: '{name}.{key}' is {v!r}; expected one of {list(choices)}")
         out[key] = v
     return dataclasses.replace(defaults, **out)
 

@@ -49,7 +49,7 @@ def metrics(grid: Layout, states: States, chosen: np.ndarray, chosen_all: np.nda
 
 def evaluate_model(net, grid: Layout, frame, states: States, seed: int) -> dict:
     from .train import batchable, predict
-    data = batchable(frame, states, len(grid.task_ids))
+    data = batchable(frame, states, grid)
     chosen, chosen_all = predict(net, data)
     return metrics(grid, states, chosen.numpy(), chosen_all.numpy(), np.random.default_rng(seed))
 
@@ -60,6 +60,20 @@ def eval_states(grid: Layout, scenario, settings) -> States:
 
 
 # ---------------------------------------------------------------- stage
+
+def provenance(out: Path, model: Path, settings) -> dict:
+    """What a set of metrics was measured on: the gate reuses metrics whose provenance matches."""
+    from .audit import sha256_file
+    return {"model_sha256": sha256_file(model), "layout_npz_sha256": sha256_file(out / "layout.npz"),
+            "eval_seed": settings.seed}
+
+
+def reusable(m: dict | None, prov: dict, scenario, settings) -> bool:
+    """True when `m` was measured on the states `eval_states(grid, scenario, settings)` draws, by `prov`'s model."""
+    return (m is not None and all(m.get(k) == v for k, v in prov.items())
+            and m.get("states") == settings.gate.eval_states
+            and (m.get("vehicles"), m.get("pending")) == (scenario.vehicles, scenario.pending))
+
 
 def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
     from .ingest import load_layout
@@ -78,7 +92,8 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             log.add_input(f"model-{sc.name}", path)
             net, _, _ = load_model(path, grid, regions, frame)
             m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                 **evaluate_model(net, grid, frame, eval_states(grid, sc, settings), settings.seed)}
+                 **evaluate_model(net, grid, frame, eval_states(grid, sc, settings), settings.seed),
+                 **provenance(out, path, settings)}
             results[sc.name] = m
             log.log(f"/eval/{sc.name}", {"stage": "evaluate", "metrics": m}, "pipeline.Metrics")
             tmp = out / "eval" / f"{sc.name}.json.tmp"

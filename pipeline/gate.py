@@ -8,6 +8,11 @@ Writes: artifacts/<layout>/promoted/{model-<scenario>.pt, card.json} atomically;
 Bars, per scenario (config `gate`): pending-slot accuracy at least the paper's for that scenario;
 model TISA at most the oracle's + `tisa_margin` and below STD's; and, when a model is already
 promoted, no lower accuracy and no higher TISA than it on the same fresh test states.
+
+Metrics are not measured twice: the candidate's come from evaluate's eval/<scenario>.json and the
+incumbent's from its model card, each used only when its provenance (weights SHA-256, layout.npz
+SHA-256, seed, number of states, scenario) shows it was measured on exactly the states drawn here;
+otherwise the model is evaluated again.
 """
 from __future__ import annotations
 
@@ -41,6 +46,13 @@ def checks(m: dict, scenario: str, settings: Settings, incumbent: dict | None = 
                 {"check": "tisa_vs_promoted", "value": m["tisa_model"], "bar": f"<= {incumbent['tisa_model']:.4f}",
                  "ok": m["tisa_model"] <= incumbent["tisa_model"] + 1e-12}]
     return out
+
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
 
 
 def layout_fingerprint(layout_dir: Path) -> dict:
@@ -100,7 +112,7 @@ def verify_weights(promoted: Path, card: dict) -> None:
 def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
     """Gate every scenario's trained model; promote all of them together if every check passes."""
     from .audit import code_version, sha256_file
-    from .evaluate import eval_states, evaluate_model
+    from .evaluate import eval_states, evaluate_model, provenance, reusable
     from .ingest import load_layout
     from .scenarios import frame_of
     from .stage import begin
@@ -119,18 +131,29 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
         for sc in settings.scenarios:
             path = _need(out / "train" / sc.name / "model.pt")
             log.add_input(f"model-{sc.name}", path)
-            states = eval_states(grid, sc, settings)
+            states = None
             net, cfg, _ = load_model(path, grid, regions, frame)
-            m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                 **evaluate_model(net, grid, frame, states, settings.seed)}
+            prov = provenance(out, path, settings)
+            m = _read_json(out / "eval" / f"{sc.name}.json")
+            if not reusable(m, prov, sc, settings):
+                states = eval_states(grid, sc, settings)
+                m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
+                     **evaluate_model(net, grid, frame, states, settings.seed), **prov}
+            elif progress:
+                print(f"gate {grid.name} {sc.name}: using evaluate's metrics (same weights, same {m['states']} states)")
             inc = None
             inc_path = promoted / f"model-{sc.name}.pt"
             if incumbent_card is not None and inc_path.exists():
-                try:
-                    inc_net, _, _ = load_model(inc_path, grid, regions, frame)
-                    inc = evaluate_model(inc_net, grid, frame, states, settings.seed)
-                except (RuntimeError, KeyError, TypeError) as exc:   # a model for another grid or code
-                    print(f"gate {grid.name} {sc.name}: promoted model does not load here ({exc}); not compared")
+                inc = incumbent_card.get("scenarios", {}).get(sc.name, {}).get("metrics")
+                inc_prov = dict(prov, model_sha256=incumbent_card.get("weights", {}).get(inc_path.name))
+                if not reusable(inc, inc_prov, sc, settings):
+                    inc = None
+                    try:
+                        inc_net, _, _ = load_model(inc_path, grid, regions, frame)
+                        states = states if states is not None else eval_states(grid, sc, settings)
+                        inc = evaluate_model(inc_net, grid, frame, states, settings.seed)
+                    except (RuntimeError, KeyError, TypeError) as exc:   # a model for another grid or code
+                        print(f"gate {grid.name} {sc.name}: promoted model does not load here ({exc}); not compared")
             result = checks(m, sc.name, settings, inc)
             ok = all(c["ok"] for c in result)
             all_ok &= ok

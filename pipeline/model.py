@@ -14,8 +14,14 @@ Presets
   all slots, from: the trunk's features at the slot's pick cell, their sum over the slot's aisle
   region (from segment; a sum, so one more destination moves it by O(1)), their mean over the
   floor, the features at the vehicle's cell, a learned slot embedding (lets exact ties follow the
-  slot order). Softmax over the pending slots
-  only (masked cross-entropy).
+  slot order). A fully connected layer from the vehicle channel to the scores adds a learned
+  correction per (vehicle cell, slot): the MLP gets distances roughly right, this fixes the near-ties
+  it gets wrong. Softmax over the pending slots only; trained on the oracle's whole order of the
+  pending slots (`ranked_ce`) or on its choice alone (`masked_ce`).
+
+The paper net starts from He init (`he_init`): under PyTorch's default init its nine plain ReLU
+layers leave the scores independent of the input. The fast net's layers sit behind highway carries
+or a LayerNorm and keep PyTorch's default.
 """
 from __future__ import annotations
 
@@ -35,6 +41,7 @@ class ModelConfig:
     head: int = 64                  # fast: hidden units of the per-slot scorer
     slot_embedding: int = 8         # fast: learned features per slot (lets ties follow the slot order)
     gate_bias: float = -1.0         # initial bias of every transform gate T (negative: carry first)
+    vehicle_fc: bool = True         # fast: a fully connected path from the vehicle's cell to every slot's score
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -45,13 +52,32 @@ class HighwayConv(nn.Module):
 
     def __init__(self, channels: int, dilation: int = 1, gate_bias: float = -2.0):
         super().__init__()
-        self.h = nn.Conv2d(channels, channels, 3, padding=dilation, dilation=dilation)
-        self.t = nn.Conv2d(channels, channels, 3, padding=dilation, dilation=dilation)
-        nn.init.constant_(self.t.bias, gate_bias)
+        # H and T as one convolution with 2C outputs (H's channels first): one call instead of two.
+        self.ht = nn.Conv2d(channels, 2 * channels, 3, padding=dilation, dilation=dilation)
+        nn.init.constant_(self.ht.bias[channels:], gate_bias)
+        self.channels, self.gate_bias = channels, gate_bias
 
     def forward(self, x):                                  # (B, C, H, W)
-        t = torch.sigmoid(self.t(x))
-        return F.relu(self.h(x)) * t + x * (1 - t)
+        h, t = self.ht(x).split(self.channels, 1)
+        t = torch.sigmoid(t)
+        return F.relu(h) * t + x * (1 - t)
+
+
+def he_init(net: nn.Module) -> None:
+    """He (Kaiming) normal weights and zero biases for every conv and linear layer; gate biases kept.
+
+    PyTorch's default init scales each ReLU layer's output variance by about 1/6, so through the
+    paper net's nine plain layers the scores hardly depend on the input (their spread over inputs is
+    ~1e-7 at the start) and training sits at chance. He init keeps the variance through ReLUs.
+    """
+    for m in net.modules():
+        if isinstance(m, (nn.Conv2d, nn.Linear)):
+            nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+    for m in net.modules():
+        if isinstance(m, HighwayConv):
+            nn.init.constant_(m.ht.bias[m.channels:], m.gate_bias)
 
 
 class PaperNet(nn.Module):
@@ -71,6 +97,7 @@ class PaperNet(nn.Module):
             side = (side + 1) // 2
         self.classifier = nn.Sequential(nn.Flatten(), nn.Linear(128 * side * side, 2048), nn.ReLU(),
                                         nn.Linear(2048, 2048), nn.ReLU(), nn.Linear(2048, n_slots))
+        he_init(self)
 
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
         h, w = x.shape[-2:]
@@ -100,6 +127,8 @@ class FastNet(nn.Module):
         self.score = nn.Sequential(nn.LayerNorm(n_in),                       # region sums are large
                                    nn.Linear(n_in, cfg.head), nn.ReLU(),
                                    nn.Linear(cfg.head, cfg.head), nn.ReLU(), nn.Linear(cfg.head, 1))
+        # (h*w, S), zero at the start: where the vehicle stands -> a learned correction to each slot's score.
+        self.vehicle_fc = nn.Parameter(torch.zeros(len(region_masks[0]), len(pick))) if cfg.vehicle_fc else None
 
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
         b, _, h, w = x.shape
@@ -114,6 +143,8 @@ class FastNet(nn.Module):
         at_vehicle = torch.einsum("bcn,bn->bc", f, x[:, 0].flatten(1)).unsqueeze(2).expand_as(at_slot)  # (B, C, S)
         emb = self.slot_embedding.t().unsqueeze(0).expand(len(x), -1, -1)                  # (B, E, S)
         s = self.score(torch.cat([at_slot, region, glob, at_vehicle, emb], 1).transpose(1, 2)).squeeze(-1)  # (B, S)
+        if self.vehicle_fc is not None:
+            s = s + x[:, 0].flatten(1) @ self.vehicle_fc                                 # (B, S)
         if pending_mask is not None:
             s = s.masked_fill(~pending_mask, -1e4)
         return s
@@ -142,6 +173,18 @@ def hinge_loss(scores, target, n_slots):
 def masked_ce(scores, target, pending_mask):
     """Cross-entropy of the softmax over the pending slots only."""
     return F.cross_entropy(scores.masked_fill(~pending_mask, -1e4), target)
+
+
+def ranked_ce(scores, order, pending_mask):
+    """Plackett-Luce loss of the oracle's whole order of the pending slots: the cross-entropy of each
+    next choice among the slots still pending (order (B, P); the last choice is forced, so P - 1 terms)."""
+    mask, loss = pending_mask.clone(), 0.0
+    rows = torch.arange(len(order))
+    depth = max(1, order.shape[1] - 1)
+    for k in range(depth):
+        loss = loss + F.cross_entropy(scores.masked_fill(~mask, -1e4), order[:, k])
+        mask[rows, order[:, k]] = False
+    return loss / depth
 
 
 def region_inputs(seg_regions: np.ndarray, frame, task_aisle: np.ndarray):

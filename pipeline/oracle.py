@@ -53,6 +53,19 @@ def oracle_from_counts(dist, task_aisle, counts, vehicle, pending) -> np.ndarray
     return _pick(keys, pending, dist.shape[0])
 
 
+def oracle_order(dist, task_aisle, n_aisles, vehicle, pending, dest) -> np.ndarray:
+    """(N, P) the pending slots in the order the rule takes them: the first is the oracle's choice, the
+    k-th is its choice once the first k-1 are gone (the other vehicles' destinations stay)."""
+    counts = aisle_counts(task_aisle, dest, n_aisles)
+    n, p = pending.shape
+    rest, order = pending, np.empty((n, p), pending.dtype)
+    for k in range(p):
+        order[:, k] = oracle_from_counts(dist, task_aisle, counts, vehicle, rest)
+        if k + 1 < p:                                        # pending slots are distinct within a state
+            rest = rest[rest != order[:, k:k + 1]].reshape(n, p - k - 1)
+    return order
+
+
 def tisa(task_aisle, n_aisles, choice, dest) -> np.ndarray:
     """(N,) traffic intensity in the selected aisle: 1 + destinations sharing the chosen aisle."""
     counts = aisle_counts(task_aisle, dest, n_aisles)

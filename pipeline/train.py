@@ -24,7 +24,8 @@ from tqdm import tqdm
 
 from .config import Train
 from .ingest import Layout
-from .model import ModelConfig, build, hinge_loss, masked_ce, region_inputs
+from .model import ModelConfig, build, hinge_loss, masked_ce, ranked_ce, region_inputs
+from .oracle import oracle_order
 from .scenarios import Frame, States, draw, render
 
 
@@ -33,16 +34,18 @@ class Batchable:
     x: torch.Tensor          # (N, 5, h, w) uint8 rendered states
     mask: torch.Tensor       # (N, S) bool, True at pending slots
     y: torch.Tensor          # (N,) oracle slot
+    order: torch.Tensor      # (N, P) the pending slots in the oracle's order (order[:, 0] == y)
 
     def __len__(self) -> int:
         return len(self.y)
 
 
-def batchable(frame: Frame, states: States, n_slots: int) -> Batchable:
+def batchable(frame: Frame, states: States, grid: Layout) -> Batchable:
     x = torch.from_numpy(render(frame, states.vehicle, states.pending, states.dest))
-    mask = torch.zeros(len(states), n_slots, dtype=torch.bool)
+    mask = torch.zeros(len(states), len(grid.task_ids), dtype=torch.bool)
     mask[torch.arange(len(states))[:, None], torch.from_numpy(states.pending)] = True
-    return Batchable(x, mask, torch.from_numpy(states.oracle.astype(np.int64)))
+    order = oracle_order(grid.dist, grid.task_aisle, len(grid.aisle_names), states.vehicle, states.pending, states.dest)
+    return Batchable(x, mask, torch.from_numpy(states.oracle.astype(np.int64)), torch.from_numpy(order.astype(np.int64)))
 
 
 def load_states(path: Path) -> States:
@@ -71,8 +74,10 @@ def predict(net, data: Batchable, batch: int = 2048) -> tuple[torch.Tensor, torc
     return torch.cat(masked), torch.cat(full)
 
 
-def loss_fn(preset: str, scores, y, mask):
-    return hinge_loss(scores, y, scores.shape[1]) if preset == "paper" else masked_ce(scores, y, mask)
+def loss_fn(preset: str, loss: str, scores, y, mask, order):
+    if preset == "paper":
+        return hinge_loss(scores, y, scores.shape[1])
+    return ranked_ce(scores, order, mask) if loss == "ranked" else masked_ce(scores, y, mask)
 
 
 def fingerprint(*parts) -> str:
@@ -114,7 +119,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
             idx = order[step * batch:(step + 1) * batch]
             x, mask, y = train_set.x[idx].float(), train_set.mask[idx], train_set.y[idx]  # (B, 5, h, w), (B, S), (B,)
             scores = net(x)                                           # (B, S)
-            loss = loss_fn(preset, scores, y, mask)
+            loss = loss_fn(preset, cfg.loss, scores, y, mask, train_set.order[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -188,9 +193,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         for sc in settings.scenarios:
             data_path = out / "scenarios" / f"{sc.name}-train.npz"
             log.add_input(data_path.name, data_path)
-            train_set = batchable(frame, load_states(_need(data_path)), len(grid.task_ids))
-            holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", 1),
-                                len(grid.task_ids))
+            train_set = batchable(frame, load_states(_need(data_path)), grid)
+            holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", 1), grid)
             torch.manual_seed(settings.seed)              # the same weights at the start of every run
             net = build_net(grid, regions, frame, cfg)
             epochs = settings.train.epochs

@@ -2,7 +2,8 @@
 import numpy as np
 import torch
 
-from pipeline.model import FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params
+from pipeline.model import (FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params,
+                            ranked_ce)
 
 
 def conv(cin, cout, k=3):
@@ -13,7 +14,8 @@ def test_paper_net_has_the_papers_layers_and_parameter_count():
     net = PaperNet(n_slots=64)
     highway = [m for m in net.modules() if isinstance(m, HighwayConv)]
     assert len(highway) == 25                                    # five modules of five highway layers
-    assert all(m.h.out_channels == 64 and m.h.kernel_size == (3, 3) for m in highway)
+    # H and T are one conv with 2 x 64 outputs: two 3x3x64 convolutions
+    assert all(m.ht.out_channels == 2 * 64 and m.ht.kernel_size == (3, 3) for m in highway)
     strided = [m for m in net.modules() if isinstance(m, torch.nn.Conv2d) and m.stride == (2, 2)]
     assert len(strided) == 5 and all(m.out_channels == 64 for m in strided)
     fcs = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
@@ -40,10 +42,42 @@ def test_paper_net_one_optimisation_step_lowers_the_hinge_loss():
     assert after.item() < before.item()
 
 
+def test_paper_net_scores_depend_on_the_input_at_the_start():
+    # PyTorch's default init left the spread of the scores over inputs at ~1e-7 (training sat at chance).
+    torch.manual_seed(0)
+    net = PaperNet(n_slots=64)
+    x = (torch.rand(16, 5, 22, 10) < 0.05).float()
+    with torch.no_grad():
+        spread = net(x).std(0).mean().item()
+    assert spread > 1e-4
+    gates = torch.cat([m.ht.bias[m.channels:] for m in net.modules() if isinstance(m, HighwayConv)])
+    assert torch.all(gates == -2.0)                              # the gate biases survive the init
+
+
 def test_hinge_loss_is_the_papers_formula():
     scores = torch.tensor([[0.5, -2.0, 1.5]])
     # y = (+1, -1, -1): max(0, 1 - 0.5) + max(0, 1 - 2) + max(0, 1 + 1.5), averaged over 3 slots
     assert torch.isclose(hinge_loss(scores, torch.tensor([0]), 3), torch.tensor((0.5 + 0.0 + 2.5) / 3))
+
+
+def test_highway_layer_is_the_formula():
+    torch.manual_seed(0)
+    layer = HighwayConv(4, dilation=2)
+    x = torch.randn(2, 4, 7, 6)
+    h = torch.nn.functional.conv2d(x, layer.ht.weight[:4], layer.ht.bias[:4], padding=2, dilation=2)
+    t = torch.sigmoid(torch.nn.functional.conv2d(x, layer.ht.weight[4:], layer.ht.bias[4:], padding=2, dilation=2))
+    assert torch.allclose(layer(x), torch.relu(h) * t + x * (1 - t), atol=1e-6)
+
+
+def test_ranked_loss_is_the_cross_entropy_of_each_next_choice():
+    scores = torch.tensor([[2.0, 0.5, -1.0, 3.0]])
+    mask = torch.tensor([[True, True, True, False]])
+    order = torch.tensor([[1, 0, 2]])
+    first = torch.log_softmax(torch.tensor([2.0, 0.5, -1.0]), 0)[1]
+    second = torch.log_softmax(torch.tensor([2.0, -1.0]), 0)[0]
+    assert torch.isclose(ranked_ce(scores, order, mask), -(first + second) / 2)
+    two = torch.tensor([[True, True, False, False]])             # two pending: only the choice counts
+    assert torch.isclose(ranked_ce(scores, torch.tensor([[1, 0]]), two), masked_ce(scores, torch.tensor([1]), two))
 
 
 def test_highway_layer_carries_its_input_when_the_gate_is_closed():

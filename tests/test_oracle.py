@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from conftest import grid_dijkstra
 from pipeline.config import Scenario
 from pipeline.ingest import AREA
-from pipeline.oracle import aisle_counts, naive_oracle, oracle_choice, std_choice, tisa
+from pipeline.oracle import aisle_counts, naive_oracle, oracle_choice, oracle_order, std_choice, tisa
 from pipeline.scenarios import draw
 
 # A toy table: 6 slots over 3 aisles, 4 cells. dist[slot, cell] in metres.
@@ -118,6 +118,13 @@ def test_vectorised_rules_equal_the_naive_rule(paper_grid, path_search, data):
     for i in range(len(vehicle)):
         assert oracle[i] == naive_oracle(path_search, task_aisle, vehicle[i], pending[i], dest[i])
         assert std[i] == naive_oracle(path_search, task_aisle, vehicle[i], pending[i], [])
+    # The whole order: each next slot is the naive rule's choice among those not yet taken.
+    order = oracle_order(paper_grid.dist, task_aisle, n_aisles, vehicle, pending, dest)
+    for i in range(len(vehicle)):
+        rest = list(pending[i])
+        for slot in order[i]:
+            assert slot == naive_oracle(path_search, task_aisle, vehicle[i], rest, dest[i])
+            rest.remove(slot)
 
 
 # ---------------------------------------------------------------- TISA on the paper's layout

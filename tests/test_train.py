@@ -38,8 +38,8 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
     settings = load_settings(layout)
     frame = scenarios.frame_of(grid)
     regions = train._regions(out)
-    data = train.batchable(frame, train.load_states(out / "scenarios/s1-train.npz"), len(grid.task_ids))
-    hold = train.batchable(frame, scenarios.draw(grid, settings.scenarios[0], 500, 0, "eval", 1), len(grid.task_ids))
+    data = train.batchable(frame, train.load_states(out / "scenarios/s1-train.npz"), grid)
+    hold = train.batchable(frame, scenarios.draw(grid, settings.scenarios[0], 500, 0, "eval", 1), grid)
     ckpt = out / "resume-test.pt"
     losses = []
 
@@ -70,9 +70,18 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
 def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path):
     layout, art = tiny
     out = art / layout.name
+    from pipeline import evaluate
     train.run(layout, art, progress=False)
+    evaluated = evaluate.run(layout, art, progress=False)["s1"]
     decision = gate.run(layout, art, progress=False)
     assert decision["promoted"], decision
+    # The gate took evaluate's metrics (same weights, same states) instead of measuring them again.
+    assert decision["scenarios"]["s1"]["metrics"] == evaluated
+    # With metrics that claim other weights it measures again, and gets evaluate's figures.
+    eval_json = out / "eval/s1.json"
+    eval_json.write_text(json.dumps(dict(evaluated, model_sha256="0" * 64, accuracy_pending=0.0)))
+    assert (gate.run(layout, art, progress=False)["scenarios"]["s1"]["metrics"]["accuracy_pending"]
+            == evaluated["accuracy_pending"])
     card = json.loads((out / "promoted/card.json").read_text())
     assert card["layout"] == layout.name and "model-s1.pt" in card["weights"]
     assert card["layout_inputs"] == gate.layout_fingerprint(layout)
