@@ -65,7 +65,16 @@ def provenance(out: Path, model: Path, settings) -> dict:
     """What a set of metrics was measured on: the gate reuses metrics whose provenance matches."""
     from .audit import sha256_file
     return {"model_sha256": sha256_file(model), "layout_npz_sha256": sha256_file(out / "layout.npz"),
-            "eval_seed": settings.seed}
+            "eval_seed": settings.seed, "eval_code_sha256": eval_code_sha256()}
+
+
+def eval_code_sha256() -> str:
+    """The code that draws the states, runs the network and computes the metrics."""
+    import hashlib
+    h = hashlib.sha256()
+    for name in ("evaluate", "oracle", "scenarios", "model", "train"):
+        h.update((Path(__file__).parent / f"{name}.py").read_bytes())
+    return h.hexdigest()
 
 
 def reusable(m: dict | None, prov: dict, scenario, settings) -> bool:

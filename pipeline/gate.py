@@ -153,7 +153,8 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                         states = states if states is not None else eval_states(grid, sc, settings)
                         inc = evaluate_model(inc_net, grid, frame, states, settings.seed)
                     except (RuntimeError, KeyError, TypeError) as exc:   # a model for another grid or code
-                        print(f"gate {grid.name} {sc.name}: promoted model does not load here ({exc}); not compared")
+                        why = str(exc).strip().splitlines()[0]
+                        print(f"gate {grid.name} {sc.name}: promoted model does not load here ({why}); not compared")
             result = checks(m, sc.name, settings, inc)
             ok = all(c["ok"] for c in result)
             all_ok &= ok

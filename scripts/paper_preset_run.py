@@ -35,6 +35,8 @@ def main() -> None:
     p.add_argument("--every", type=int, default=200, help="steps between held-out checks")
     p.add_argument("--holdout", type=int, default=2000)
     p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--loss", choices=("all", "pending"), default="all",
+                   help="hinge over all slots (the paper's) or over the pending slots only")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     settings = load_settings(a.layout)
@@ -48,7 +50,7 @@ def main() -> None:
     net = build_net(grid, _regions(out), frame, ModelConfig(preset="paper", gate_bias=-2.0))
     opt = torch.optim.Adam(net.parameters(), lr=a.lr)
     print(f"paper preset on {grid.name} {sc.name} (P={sc.pending}, chance {1 / sc.pending:.3f}): "
-          f"{n_params(net):,} parameters, batch 10, Adam {a.lr}, {a.minutes:g} min")
+          f"{n_params(net):,} parameters, batch 10, Adam {a.lr}, hinge over {a.loss} slots, {a.minutes:g} min")
     gen = torch.Generator().manual_seed(settings.seed)
     order = torch.randperm(len(data), generator=gen)
     t0, step, total, seen = time.perf_counter(), 0, 0.0, 0
@@ -56,7 +58,12 @@ def main() -> None:
         net.train()
         i = (step * 10) % len(data)
         idx = order[i:i + 10]
-        loss = hinge_loss(net(data.x[idx].float()), data.y[idx], len(grid.task_ids))
+        scores = net(data.x[idx].float())                                # (10, S)
+        if a.loss == "pending":                  # the same hinge, over the slots the vehicle may take
+            scores = scores[torch.arange(len(idx))[:, None], data.order[idx]]       # (10, P), oracle's first
+            loss = hinge_loss(scores, torch.zeros(len(idx), dtype=torch.long), scores.shape[1])
+        else:
+            loss = hinge_loss(scores, data.y[idx], len(grid.task_ids))
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()

@@ -6,3 +6,5 @@ reach: 1.5            # metres; a slot snaps to the nearest drivable cell within
 max_aisle_width: 7.8  # metres; a corridor of drivable cells whose width across is <= this counts as an aisle
 # Training on this 49 x 32 floor costs about 7x paper_two_aisle's per epoch: a shorter budget.
 train: {epochs: 3}
+# 50,000 test states per scenario take ~5 min each to evaluate on this floor: 20,000.
+gate: {eval_states: 20000}
