@@ -14,7 +14,8 @@ Presets
   all slots, from: the trunk's features at the slot's pick cell, their sum over the slot's aisle
   region (from segment; a sum, so one more destination moves it by O(1)), their mean over the
   floor, the features at the vehicle's cell, a learned slot embedding (lets exact ties follow the
-  slot order). A fully connected layer from the vehicle channel to the scores adds a learned
+  slot order); each group of trunk features gets its own LayerNorm, since the aisle sums grow with
+  the aisle's area and would drown the rest under one norm on a large floor. A fully connected layer from the vehicle channel to the scores adds a learned
   correction per (vehicle cell, slot): the MLP gets distances roughly right, this fixes the near-ties
   it gets wrong. Softmax over the pending slots only; trained on the oracle's whole order of the
   pending slots (`ranked_ce`) or on its choice alone (`masked_ce`).
@@ -42,6 +43,7 @@ class ModelConfig:
     slot_embedding: int = 8         # fast: learned features per slot (lets ties follow the slot order)
     gate_bias: float = -1.0         # initial bias of every transform gate T (negative: carry first)
     vehicle_fc: bool = True         # fast: a fully connected path from the vehicle's cell to every slot's score
+    group_norm: bool = True         # fast: one LayerNorm per feature group of the scorer (False: one over all)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -124,7 +126,10 @@ class FastNet(nn.Module):
         self.trunk = nn.Sequential(*[HighwayConv(c, d, cfg.gate_bias) for d in cfg.dilations])
         self.slot_embedding = nn.Parameter(torch.zeros(len(pick), cfg.slot_embedding))    # (S, E)
         n_in = 4 * c + cfg.slot_embedding
-        self.score = nn.Sequential(nn.LayerNorm(n_in),                       # region sums are large
+        # Aisle sums grow with the aisle's area: one LayerNorm over everything would let them drown
+        # the per-cell features on a large floor, so each group of C features is normalised alone.
+        self.norms = nn.ModuleList([nn.LayerNorm(c) for _ in range(4)]) if cfg.group_norm else None
+        self.score = nn.Sequential(nn.Identity() if cfg.group_norm else nn.LayerNorm(n_in),
                                    nn.Linear(n_in, cfg.head), nn.ReLU(),
                                    nn.Linear(cfg.head, cfg.head), nn.ReLU(), nn.Linear(cfg.head, 1))
         # (h*w, S), zero at the start: where the vehicle stands -> a learned correction to each slot's score.
@@ -142,7 +147,10 @@ class FastNet(nn.Module):
         # The trunk's features where the vehicle stands: with the coordinates, where it is and in which aisle.
         at_vehicle = torch.einsum("bcn,bn->bc", f, x[:, 0].flatten(1)).unsqueeze(2).expand_as(at_slot)  # (B, C, S)
         emb = self.slot_embedding.t().unsqueeze(0).expand(len(x), -1, -1)                  # (B, E, S)
-        s = self.score(torch.cat([at_slot, region, glob, at_vehicle, emb], 1).transpose(1, 2)).squeeze(-1)  # (B, S)
+        groups = [at_slot, region, glob, at_vehicle]
+        if self.norms is not None:
+            groups = [norm(g.transpose(1, 2)).transpose(1, 2) for norm, g in zip(self.norms, groups)]
+        s = self.score(torch.cat([*groups, emb], 1).transpose(1, 2)).squeeze(-1)  # (B, S)
         if self.vehicle_fc is not None:
             s = s + x[:, 0].flatten(1) @ self.vehicle_fc                                 # (B, S)
         if pending_mask is not None:
