@@ -11,8 +11,8 @@ promoted, no lower accuracy and no higher TISA than it on the same fresh test st
 
 Metrics are not measured twice: the candidate's come from evaluate's eval/<scenario>.json and the
 incumbent's from its model card, each used only when its provenance (weights SHA-256, layout.npz
-SHA-256, seed, number of states, scenario) shows it was measured on exactly the states drawn here;
-otherwise the model is evaluated again.
+SHA-256, seed, number of states, scenario, SHA-256 of the evaluation code) shows it was measured on
+exactly the states drawn here; otherwise the model is evaluated again.
 """
 from __future__ import annotations
 

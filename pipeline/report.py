@@ -12,14 +12,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from .figures import save_png
+
 # The paper's Tables 2 and 3, by (vehicles, pending).
 PAPER = {(4, 3): {"accuracy": 0.940, "tisa_dnn": 1.93, "tisa_std": 2.48, "epochs": 50},
          (4, 5): {"accuracy": 0.931, "tisa_dnn": 1.80, "tisa_std": 2.48, "epochs": 25}}
-
-
-def _savefig(fig, path: Path) -> None:
-    from .figures import save_png
-    save_png(fig, path)
 
 
 def build(out: Path, layout_name: str) -> Path:
@@ -51,7 +48,7 @@ def build(out: Path, layout_name: str) -> Path:
     for ax in axes:
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
-    _savefig(fig, rep / "curves.png")
+    save_png(fig, rep / "curves.png")
 
     names = list(scen)
     fig, ax = plt.subplots(figsize=(7, 3.4), dpi=110)
@@ -70,7 +67,7 @@ def build(out: Path, layout_name: str) -> Path:
     ax.set(ylabel="TISA (vehicles in the chosen aisle)", title=f"{layout_name}: traffic in the selected aisle")
     ax.legend(fontsize=7, ncol=3)
     ax.grid(axis="y", alpha=0.3)
-    _savefig(fig, rep / "tisa.png")
+    save_png(fig, rep / "tisa.png")
 
     fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
     ax.bar(np.arange(len(names)) - 0.2, [scen[n]["metrics"]["accuracy_pending"] for n in names], 0.2, label="model, pending slots")
@@ -81,7 +78,7 @@ def build(out: Path, layout_name: str) -> Path:
     ax.set(ylim=(0.85, 1.0), ylabel="test accuracy vs the oracle", title="agreement with the hierarchical rule")
     ax.legend(fontsize=7)
     ax.grid(axis="y", alpha=0.3)
-    _savefig(fig, rep / "accuracy.png")
+    save_png(fig, rep / "accuracy.png")
 
     for src in [out / "segment.png", *sorted((out / "scenarios").glob("*-samples.png"))]:
         if src.exists():
