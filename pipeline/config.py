@@ -37,6 +37,8 @@ class Train:
     epochs: int = 14                # at most this many passes over the training states
     batch_size: int = 64            # the paper preset uses the paper's 10
     lr: float = 3e-3                # peak learning rate of the one-cycle schedule (AdamW)
+    paper_lr: float = 3e-4          # the same for the paper preset (at 1e-3 it sits at chance)
+    paper_hinge: str = "all"        # paper preset: the hinge over "all" slots (the paper's) or the "pending" ones
     weight_decay: float = 1e-4
     saturation: float = 0.02        # the loss saturates when an epoch lowers it by less than this fraction ...
     patience: int = 2               # ... this many epochs in a row: then training stops
@@ -47,6 +49,11 @@ class Train:
     # fast preset's loss: "ranked" learns the oracle's whole order of the pending tasks (Plackett-Luce,
     # the rule applied again with the chosen task removed); "first" only its choice (cross-entropy).
     loss: str = "ranked"
+    # relocate the other vehicles' destinations within their aisles every epoch (the rule's choice and
+    # order do not change: it counts destinations per aisle); the same states, seen in new arrangements
+    augment: bool = True
+    device: str = "cpu"             # "cuda" trains on a GPU (needs a CUDA build of torch 2.13.0)
+    norm: str = "group"             # fast: the scorer's LayerNorm: "group" (one per feature group) or "joint"
 
 
 @dataclass(frozen=True)
@@ -128,7 +135,9 @@ def _scenario(path: Path, i: int, raw) -> Scenario:
     return Scenario(**values)
 
 
-CHOICES = {"train.preset": ("fast", "paper"), "train.loss": ("ranked", "first")}
+CHOICES = {"train.preset": ("fast", "paper"), "train.loss": ("ranked", "first"),
+           "train.norm": ("group", "joint"), "train.device": ("cpu", "cuda"),
+           "train.paper_hinge": ("all", "pending")}
 
 
 def _section(path: Path, name: str, cls, raw):

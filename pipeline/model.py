@@ -14,14 +14,17 @@ Presets
   all slots, from: the trunk's features at the slot's pick cell, their sum over the slot's aisle
   region (from segment; a sum, so one more destination moves it by O(1)), their mean over the
   floor, the features at the vehicle's cell, a learned slot embedding (lets exact ties follow the
-  slot order); each group of trunk features gets its own LayerNorm, since the aisle sums grow with
-  the aisle's area and would drown the rest under one norm on a large floor. A fully connected layer from the vehicle channel to the scores adds a learned
+  slot order); each group of trunk features gets its own LayerNorm (`norm: group`), since the aisle
+  sums grow with the aisle's area and would drown the rest under one norm on a large floor
+  (`joint`). A fully connected layer from the vehicle channel to the scores adds a learned
   correction per (vehicle cell, slot): the MLP gets distances roughly right, this fixes the near-ties
   it gets wrong. Softmax over the pending slots only; trained on the oracle's whole order of the
   pending slots (`ranked_ce`) or on its choice alone (`masked_ce`).
 
 The paper net starts from He init (`he_init`): under PyTorch's default init its nine plain ReLU
-layers leave the scores independent of the input. The fast net's layers sit behind highway carries
+layers leave the scores independent of the input. It standardises each input pixel over the
+training states (`PaperNet.fit_input`): the static obstacle and floor channels then vanish and the
+one-pixel marks reach unit spread; without it the net sat at chance. The fast net's layers sit behind highway carries
 or a LayerNorm and keep PyTorch's default.
 """
 from __future__ import annotations
@@ -43,10 +46,13 @@ class ModelConfig:
     slot_embedding: int = 8         # fast: learned features per slot (lets ties follow the slot order)
     gate_bias: float = -1.0         # initial bias of every transform gate T (negative: carry first)
     vehicle_fc: bool = True         # fast: a fully connected path from the vehicle's cell to every slot's score
-    group_norm: bool = True         # fast: one LayerNorm per feature group of the scorer (False: one over all)
+    norm: str = "group"             # fast: scorer LayerNorm, "group" (one per feature group) or "joint" (one)
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+NORMS = ("group", "joint")
 
 
 class HighwayConv(nn.Module):
@@ -85,9 +91,14 @@ def he_init(net: nn.Module) -> None:
 class PaperNet(nn.Module):
     """The paper's network (Figure 3), scoring every task slot."""
 
-    def __init__(self, n_slots: int, in_channels: int = 5, size: int = 32, gate_bias: float = -2.0):
+    def __init__(self, n_slots: int, in_shape: tuple[int, int, int] = (5, 22, 10), size: int = 32,
+                 gate_bias: float = -2.0):
         super().__init__()
         self.size = size
+        in_channels = in_shape[0]
+        # Per-pixel standardisation of the input, fitted on the training states (`fit_input`); identity until then.
+        self.register_buffer("in_mean", torch.zeros(in_shape))
+        self.register_buffer("in_scale", torch.ones(in_shape))
         layers: list[nn.Module] = [nn.Conv2d(in_channels, 64, 3, padding=1), nn.ReLU()]  # lift to 64 channels
         for _ in range(5):
             layers += [HighwayConv(64, 1, gate_bias) for _ in range(5)]
@@ -101,7 +112,20 @@ class PaperNet(nn.Module):
                                         nn.Linear(2048, 2048), nn.ReLU(), nn.Linear(2048, n_slots))
         he_init(self)
 
+    @torch.no_grad()
+    def fit_input(self, x: torch.Tensor, floor: float = 0.01) -> None:
+        """Standardise each input pixel to zero mean and unit spread over the states x (N, 5, h, w).
+
+        The static channels (obstacles, free floor) are the same in every state and carry ~95% of
+        the activations at the start; they become 0, and the one-pixel marks of the vehicle, the
+        tasks and the destinations are scaled up by 1/std. Without it the paper net sat at chance.
+        """
+        x = x.float()
+        self.in_mean.copy_(x.mean(0))
+        self.in_scale.copy_(1.0 / x.std(0).clamp_min(floor))
+
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
+        x = (x - self.in_mean) * self.in_scale
         h, w = x.shape[-2:]
         if h > self.size or w > self.size:
             x = F.interpolate(x, size=(self.size, self.size), mode="nearest")
@@ -128,8 +152,10 @@ class FastNet(nn.Module):
         n_in = 4 * c + cfg.slot_embedding
         # Aisle sums grow with the aisle's area: one LayerNorm over everything would let them drown
         # the per-cell features on a large floor, so each group of C features is normalised alone.
-        self.norms = nn.ModuleList([nn.LayerNorm(c) for _ in range(4)]) if cfg.group_norm else None
-        self.score = nn.Sequential(nn.Identity() if cfg.group_norm else nn.LayerNorm(n_in),
+        if cfg.norm not in NORMS:
+            raise ValueError(f"model norm {cfg.norm!r}; expected one of {', '.join(NORMS)}")
+        self.norms = nn.ModuleList([nn.LayerNorm(c) for _ in range(4)]) if cfg.norm == "group" else None
+        self.score = nn.Sequential(nn.LayerNorm(n_in) if cfg.norm == "joint" else nn.Identity(),
                                    nn.Linear(n_in, cfg.head), nn.ReLU(),
                                    nn.Linear(cfg.head, cfg.head), nn.ReLU(), nn.Linear(cfg.head, 1))
         # (h*w, S), zero at the start: where the vehicle stands -> a learned correction to each slot's score.
@@ -147,10 +173,10 @@ class FastNet(nn.Module):
         # The trunk's features where the vehicle stands: with the coordinates, where it is and in which aisle.
         at_vehicle = torch.einsum("bcn,bn->bc", f, x[:, 0].flatten(1)).unsqueeze(2).expand_as(at_slot)  # (B, C, S)
         emb = self.slot_embedding.t().unsqueeze(0).expand(len(x), -1, -1)                  # (B, E, S)
-        groups = [at_slot, region, glob, at_vehicle]
+        groups = [g.transpose(1, 2) for g in (at_slot, region, glob, at_vehicle, emb)]     # each (B, S, .)
         if self.norms is not None:
-            groups = [norm(g.transpose(1, 2)).transpose(1, 2) for norm, g in zip(self.norms, groups)]
-        s = self.score(torch.cat([*groups, emb], 1).transpose(1, 2)).squeeze(-1)  # (B, S)
+            groups[:4] = [norm(g) for norm, g in zip(self.norms, groups[:4])]
+        s = self.score(torch.cat(groups, 2)).squeeze(-1)   # (B, S)
         if self.vehicle_fc is not None:
             s = s + x[:, 0].flatten(1) @ self.vehicle_fc                                 # (B, S)
         if pending_mask is not None:
@@ -161,7 +187,7 @@ class FastNet(nn.Module):
 def build(cfg: ModelConfig, frame, slot_region: np.ndarray, region_masks: np.ndarray) -> nn.Module:
     n_slots = len(frame.pick)
     if cfg.preset == "paper":
-        return PaperNet(n_slots, gate_bias=cfg.gate_bias)
+        return PaperNet(n_slots, in_shape=(5, *frame.base.shape[1:]), gate_bias=cfg.gate_bias)
     if cfg.preset == "fast":
         return FastNet(frame.pick, slot_region, region_masks, cfg)
     raise ValueError(f"model preset {cfg.preset!r}; expected 'fast' or 'paper'")
@@ -176,6 +202,12 @@ def hinge_loss(scores, target, n_slots):
     y = -torch.ones_like(scores)
     y[torch.arange(len(target)), target] = 1.0
     return F.relu(1 - scores * y).mean()
+
+
+def pending_hinge(scores, order):
+    """The same hinge over the pending slots only: +1 for the oracle's choice (order[:, 0]), -1 for the rest."""
+    at_pending = scores.gather(1, order)                                   # (B, P)
+    return hinge_loss(at_pending, torch.zeros(len(order), dtype=torch.long, device=order.device), order.shape[1])
 
 
 def masked_ce(scores, target, pending_mask):
@@ -205,6 +237,6 @@ def region_inputs(seg_regions: np.ndarray, frame, task_aisle: np.ndarray):
 
 if __name__ == "__main__":  # parameter counts
     from types import SimpleNamespace
-    fr = SimpleNamespace(pick=np.arange(64))
+    fr = SimpleNamespace(pick=np.arange(64), base=np.zeros((2, 22, 10)))
     print("paper:", n_params(build(ModelConfig(preset="paper"), fr, np.zeros(64, int), np.ones((2, 220)))))
     print("fast:", n_params(build(ModelConfig(), fr, np.zeros(64, int), np.ones((2, 220)))))

@@ -31,7 +31,7 @@ def build(out: Path, layout_name: str) -> Path:
     for name in scen:
         ckpt = out / "train" / name / "checkpoint.pt"
         if ckpt.exists():
-            histories[name] = torch.load(ckpt, weights_only=True)["history"]
+            histories[name] = torch.load(ckpt, weights_only=True, map_location="cpu")["history"]
 
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), dpi=110)
     for name, h in histories.items():

@@ -76,6 +76,25 @@ def draw(grid: Layout, scenario: Scenario, n: int, seed: int, split: str, round_
     return label(grid, *sample_states(grid, scenario, n, split_rng(seed, scenario, split, round_)))
 
 
+def relocate_destinations(task_aisle: np.ndarray, pending: np.ndarray, dest: np.ndarray,
+                          rng: np.random.Generator) -> np.ndarray:
+    """(N, V-1) new destinations: each moved to a random slot of its own aisle, all still distinct and
+    off the pending slots. The rule sees destinations only as counts per aisle, so its choice and its
+    whole order are the same (a label-preserving augmentation for training)."""
+    n, n_slots = len(dest), len(task_aisle)
+    keys = rng.random((n, n_slots))
+    keys[np.arange(n)[:, None], pending] = 1.0                # pending slots sort last in their aisle
+    by_aisle = np.argsort(task_aisle[None, :] * 2.0 + keys, axis=1, kind="stable")   # (N, S) grouped by aisle
+    aisle_of = task_aisle[by_aisle]
+    n_aisles = int(task_aisle.max()) + 1
+    start = np.searchsorted(np.sort(task_aisle), np.arange(n_aisles))                 # first position of each aisle
+    rank = np.arange(n_slots)[None, :] - start[aisle_of]                             # rank within its aisle
+    counts = np.zeros((n, n_aisles), np.int64)
+    np.add.at(counts, (np.arange(n)[:, None], task_aisle[dest]), 1)
+    take = rank < np.take_along_axis(counts, aisle_of, axis=1)
+    return by_aisle[take].reshape(n, dest.shape[1])
+
+
 # ---------------------------------------------------------------- rendering
 
 @dataclass(frozen=True)

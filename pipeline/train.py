@@ -15,18 +15,19 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from dataclasses import dataclass
+import zlib
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
-from .config import Train
+from .config import LayoutError, Train
 from .ingest import Layout
-from .model import ModelConfig, build, hinge_loss, masked_ce, ranked_ce, region_inputs
+from .model import ModelConfig, PaperNet, build, hinge_loss, masked_ce, pending_hinge, ranked_ce, region_inputs
 from .oracle import oracle_order
-from .scenarios import Frame, States, draw, render
+from .scenarios import Frame, States, draw, relocate_destinations, render
 
 
 @dataclass
@@ -38,6 +39,9 @@ class Batchable:
 
     def __len__(self) -> int:
         return len(self.y)
+
+    def to(self, device) -> "Batchable":
+        return Batchable(self.x.to(device), self.mask.to(device), self.y.to(device), self.order.to(device))
 
 
 def batchable(frame: Frame, states: States, grid: Layout) -> Batchable:
@@ -53,8 +57,17 @@ def load_states(path: Path) -> States:
         return States(z["vehicle"], z["pending"], z["dest"], z["oracle"], z["std"])
 
 
+def augmenter(grid: Layout, frame: Frame, states: States, seed: int, name: str):
+    """epoch -> the training states rendered with their destinations relocated (seeded per epoch)."""
+    def augment(epoch: int) -> torch.Tensor:
+        rng = np.random.default_rng([seed, zlib.crc32(name.encode()), epoch])
+        dest = relocate_destinations(grid.task_aisle, states.pending, states.dest, rng)
+        return torch.from_numpy(render(frame, states.vehicle, states.pending, dest))
+    return augment
+
+
 def model_config(train: Train) -> ModelConfig:
-    return ModelConfig(preset=train.preset, channels=train.channels, dilations=tuple(train.dilations))
+    return ModelConfig(preset=train.preset, channels=train.channels, dilations=tuple(train.dilations), norm=train.norm)
 
 
 def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig) -> torch.nn.Module:
@@ -64,20 +77,21 @@ def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig)
 
 @torch.no_grad()
 def predict(net, data: Batchable, batch: int = 2048) -> tuple[torch.Tensor, torch.Tensor]:
-    """(pending-only argmax, all-slot argmax) for every state."""
+    """(pending-only argmax, all-slot argmax) for every state, on the data's device."""
     net.eval()
+    device = data.x.device
     masked, full = [], []
     for i in range(0, len(data), batch):
         s = net(data.x[i:i + batch].float())                      # (B, S)
         full.append(s.argmax(1))
-        masked.append(s.masked_fill(~data.mask[i:i + batch], float("-inf")).argmax(1))
+        masked.append(s.masked_fill(~data.mask[i:i + batch].to(device), float("-inf")).argmax(1))
     return torch.cat(masked), torch.cat(full)
 
 
-def loss_fn(preset: str, loss: str, scores, y, mask, order):
+def loss_fn(preset: str, cfg: Train, scores, y, mask, order):
     if preset == "paper":
-        return hinge_loss(scores, y, scores.shape[1])
-    return ranked_ce(scores, order, mask) if loss == "ranked" else masked_ce(scores, y, mask)
+        return hinge_loss(scores, y, scores.shape[1]) if cfg.paper_hinge == "all" else pending_hinge(scores, order)
+    return ranked_ce(scores, order, mask) if cfg.loss == "ranked" else masked_ce(scores, y, mask)
 
 
 def fingerprint(*parts) -> str:
@@ -85,19 +99,25 @@ def fingerprint(*parts) -> str:
 
 
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt: Path,
-                   fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True) -> dict:
-    """The training loop. Resumes from `ckpt` when its fingerprint matches; returns the curves."""
+                   fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
+                   augment=None) -> dict:
+    """The training loop. Resumes from `ckpt` when its fingerprint matches; returns the curves.
+
+    `augment(epoch)`, when given, returns the rendered training states (N, 5, h, w) for that epoch."""
     torch.set_num_threads(cfg.threads)
+    device = next(net.parameters()).device                  # the states move there once, batches index them there
+    train_set, holdout = train_set.to(device), holdout.to(device)
     batch = 10 if preset == "paper" else cfg.batch_size
     steps_per_epoch = len(train_set) // batch
-    opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=max(1, epochs * steps_per_epoch),
+    lr = cfg.paper_lr if preset == "paper" else cfg.lr
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(1, epochs * steps_per_epoch),
                                                 pct_start=min(0.3, 0.3 / max(1, epochs)))  # warm up for ~0.3 epoch
     history = {"epoch": [], "loss": [], "train_acc": [], "holdout_acc": [], "seconds": []}
     start = 0
     gen = torch.Generator().manual_seed(int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16))  # batch order
     if ckpt.exists():
-        state = torch.load(ckpt, weights_only=True)
+        state = torch.load(ckpt, weights_only=True, map_location=device)
         if state.get("fingerprint") == fp:
             net.load_state_dict(state["model"])
             opt.load_state_dict(state["optimizer"])
@@ -111,15 +131,17 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     for epoch in range(start, epochs):
         t0 = time.perf_counter()
         net.train()
+        if augment is not None:
+            train_set = replace(train_set, x=augment(epoch).to(device))
         order = torch.randperm(len(train_set), generator=gen)
         total, correct, seen = 0.0, 0, 0
         bar = tqdm(range(steps_per_epoch), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
         for step in bar:
-            idx = order[step * batch:(step + 1) * batch]
+            idx = order[step * batch:(step + 1) * batch].to(device)
             x, mask, y = train_set.x[idx].float(), train_set.mask[idx], train_set.y[idx]  # (B, 5, h, w), (B, S), (B,)
             scores = net(x)                                           # (B, S)
-            loss = loss_fn(preset, cfg.loss, scores, y, mask, train_set.order[idx])
+            loss = loss_fn(preset, cfg, scores, y, mask, train_set.order[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -157,14 +179,17 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
 def save_model(net, cfg: ModelConfig, path: Path, extra: dict) -> None:
     """Weights and what is needed to rebuild the network; loadable with torch.load(weights_only=True)."""
     tmp = path.with_name(path.name + ".tmp")
-    torch.save({"model": net.state_dict(), "model_config": cfg.to_dict(), **extra}, tmp)
+    weights = {k: v.cpu() for k, v in net.state_dict().items()}       # loadable on a machine without a GPU
+    torch.save({"model": weights, "model_config": cfg.to_dict(), **extra}, tmp)
     tmp.replace(path)
 
 
 def load_model(path: Path, grid: Layout, regions: np.ndarray, frame: Frame):
-    state = torch.load(path, weights_only=True)
+    state = torch.load(path, weights_only=True, map_location="cpu")
     raw = dict(state["model_config"])
     raw["dilations"] = tuple(raw["dilations"])
+    if "group_norm" in raw:                       # models saved before `norm` had three choices
+        raw["norm"] = "group" if raw.pop("group_norm") else "joint"
     cfg = ModelConfig(**raw)
     net = build_net(grid, regions, frame, cfg)
     net.load_state_dict(state["model"])
@@ -184,6 +209,10 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                                extra_config={"init_from": str(init_from) if init_from else None})
     results = {}
     with log:
+        device = torch.device(settings.train.device)
+        if device.type == "cuda" and not torch.cuda.is_available():
+            raise LayoutError(f"{Path(layout_dir) / 'layout.yaml'}: 'train.device' is 'cuda', but this torch "
+                              f"({torch.__version__}) sees no CUDA GPU; expected 'cpu' here, or a CUDA build of torch")
         log.add_input("layout.npz", out / "layout.npz")
         log.add_input("segment.npz", out / "segment.npz")
         grid = load_layout(out / "layout.npz")
@@ -193,15 +222,19 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         for sc in settings.scenarios:
             data_path = out / "scenarios" / f"{sc.name}-train.npz"
             log.add_input(data_path.name, data_path)
-            train_set = batchable(frame, load_states(_need(data_path)), grid)
+            states = load_states(_need(data_path))
+            train_set = batchable(frame, states, grid)
             holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", 1), grid)
             torch.manual_seed(settings.seed)              # the same weights at the start of every run
             net = build_net(grid, regions, frame, cfg)
+            if isinstance(net, PaperNet):                 # its input standardisation (a fine-tune loads its own)
+                net.fit_input(train_set.x)
             epochs = settings.train.epochs
             init = (init_from / f"model-{sc.name}.pt") if init_from else None
             if init is not None and init.exists():
-                net.load_state_dict(torch.load(init, weights_only=True)["model"])
+                net.load_state_dict(torch.load(init, weights_only=True, map_location="cpu")["model"])
                 epochs = settings.train.fine_tune_epochs
+            net.to(device)
             sc_dir = out / "train" / sc.name
             sc_dir.mkdir(parents=True, exist_ok=True)
             fp = fingerprint(sha256_file(data_path), settings.train, cfg.to_dict(), sc,
@@ -216,7 +249,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 on_epoch=lambda e, h, t=topic: log.progress(t, e, loss=h["loss"][-1], train_acc=h["train_acc"][-1],
                                                            holdout_acc=h["holdout_acc"][-1], seconds=h["seconds"][-1]),
                 on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
-                progress=progress)
+                progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
+                if settings.train.augment else None)
             save_model(net, cfg, sc_dir / "model.pt", {"scenario": sc.name, "pending": sc.pending,
                                                        "vehicles": sc.vehicles, "fingerprint": fp})
             results[sc.name] = history
@@ -231,7 +265,6 @@ def _regions(out: Path) -> np.ndarray:
 
 
 def _need(path: Path) -> Path:
-    from .config import LayoutError
     if not path.exists():
         raise LayoutError(f"{path}: not found; run the earlier stages first (make layout runs them all)")
     return path

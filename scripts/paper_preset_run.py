@@ -2,10 +2,11 @@
 
     python scripts/paper_preset_run.py layouts/paper_two_aisle --minutes 10
 
-Trains the paper's network (hinge loss, batch 10, Adam) on a layout's first scenario training set
-(make layout, or the scenarios stage, writes it) for a wall-clock budget, and prints the hinge loss
-and the held-out accuracy (argmax over the pending slots, and over all slots as the paper counts
-it) every `--every` steps. A full-length run is `train: {preset: paper}` in layout.yaml.
+Trains the paper's network (hinge loss, batch 10, Adam, input standardised over the training
+states) on a layout's first scenario training set (make layout, or the scenarios stage, writes
+it) for a wall-clock budget, and prints the hinge loss and the held-out accuracy (argmax over the
+pending slots, and over all slots as the paper counts it) every `--every` steps. A full-length run
+is `train: {preset: paper}` in layout.yaml.
 """
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.config import load_settings  # noqa: E402
 from pipeline.ingest import load_layout  # noqa: E402
-from pipeline.model import ModelConfig, hinge_loss, n_params  # noqa: E402
+from pipeline.model import ModelConfig, hinge_loss, n_params, pending_hinge  # noqa: E402
 from pipeline.scenarios import draw, frame_of  # noqa: E402
 from pipeline.stage import artifacts_of  # noqa: E402
 from pipeline.train import _regions, batchable, build_net, load_states, predict  # noqa: E402
@@ -31,12 +32,13 @@ def main() -> None:
     p.add_argument("layout", type=Path)
     p.add_argument("--artifacts", type=Path, default=Path("artifacts"))
     p.add_argument("--minutes", type=float, default=10.0)
-    p.add_argument("--lr", type=float, default=1e-4)
+    p.add_argument("--lr", type=float, default=3e-4)
     p.add_argument("--every", type=int, default=200, help="steps between held-out checks")
     p.add_argument("--holdout", type=int, default=2000)
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--loss", choices=("all", "pending"), default="all",
                    help="hinge over all slots (the paper's) or over the pending slots only")
+    p.add_argument("--raw-input", action="store_true", help="skip the input standardisation (to see the stall)")
     a = p.parse_args()
     torch.set_num_threads(a.threads)
     settings = load_settings(a.layout)
@@ -48,6 +50,8 @@ def main() -> None:
     hold = batchable(frame, draw(grid, sc, a.holdout, settings.seed, "eval", 1), grid)
     torch.manual_seed(settings.seed)
     net = build_net(grid, _regions(out), frame, ModelConfig(preset="paper", gate_bias=-2.0))
+    if not a.raw_input:
+        net.fit_input(data.x)
     opt = torch.optim.Adam(net.parameters(), lr=a.lr)
     print(f"paper preset on {grid.name} {sc.name} (P={sc.pending}, chance {1 / sc.pending:.3f}): "
           f"{n_params(net):,} parameters, batch 10, Adam {a.lr}, hinge over {a.loss} slots, {a.minutes:g} min")
@@ -60,8 +64,7 @@ def main() -> None:
         idx = order[i:i + 10]
         scores = net(data.x[idx].float())                                # (10, S)
         if a.loss == "pending":                  # the same hinge, over the slots the vehicle may take
-            scores = scores[torch.arange(len(idx))[:, None], data.order[idx]]       # (10, P), oracle's first
-            loss = hinge_loss(scores, torch.zeros(len(idx), dtype=torch.long), scores.shape[1])
+            loss = pending_hinge(scores, data.order[idx])
         else:
             loss = hinge_loss(scores, data.y[idx], len(grid.task_ids))
         opt.zero_grad(set_to_none=True)

@@ -1,9 +1,10 @@
 """The highway networks: the paper's architecture exactly, the fast preset's shapes, one optimisation step."""
 import numpy as np
+import pytest
 import torch
 
-from pipeline.model import (FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params,
-                            ranked_ce)
+from pipeline.model import (NORMS, FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params,
+                            pending_hinge, ranked_ce)
 
 
 def conv(cin, cout, k=3):
@@ -54,6 +55,29 @@ def test_paper_net_scores_depend_on_the_input_at_the_start():
     assert torch.all(gates == -2.0)                              # the gate biases survive the init
 
 
+def test_paper_net_input_standardisation_removes_the_static_channels():
+    # The obstacle and free channels are the same in every state: fitted, they contribute nothing, and
+    # the one-pixel marks are scaled to unit spread (without this the net sat at chance).
+    torch.manual_seed(0)
+    net = PaperNet(n_slots=64, in_shape=(5, 22, 10))
+    x = torch.zeros(200, 5, 22, 10)
+    x[:, 3, :, :2] = 1.0                                         # a static wall
+    x[:, 4, :, 2:] = 1.0                                         # static free floor
+    x[:, 0].view(200, -1)[torch.arange(200), torch.randint(0, 220, (200,))] = 1.0   # the vehicle
+    with torch.no_grad():
+        before = net(x).std(0).mean().item()
+    net.fit_input(x)
+    z = (x - net.in_mean) * net.in_scale
+    assert torch.all(z[:, 3:] == 0)                              # static channels vanish
+    varying = x[:, 0].std(0) > 0
+    assert torch.allclose(z[:, 0].std(0)[varying], torch.ones(int(varying.sum())), atol=1e-4)
+    with torch.no_grad():
+        after = net(x).std(0).mean().item()
+    assert after > 3 * before                                    # the scores now follow the marks
+    state = net.state_dict()                                     # saved with the weights
+    assert "in_mean" in state and "in_scale" in state
+
+
 def test_hinge_loss_is_the_papers_formula():
     scores = torch.tensor([[0.5, -2.0, 1.5]])
     # y = (+1, -1, -1): max(0, 1 - 0.5) + max(0, 1 - 2) + max(0, 1 + 1.5), averaged over 3 slots
@@ -101,3 +125,31 @@ def test_fast_net_scores_every_slot_and_masks_the_others():
     loss = masked_ce(net(x), torch.tensor([0, 1, 0]), mask)
     loss.backward()
     assert all(p.grad is not None for p in net.parameters())
+
+
+@pytest.mark.parametrize("norm", NORMS)
+def test_fast_net_norm_choices_build_and_train(norm):
+    torch.manual_seed(0)
+    pick = np.array([3, 5, 7, 20, 22, 24])
+    masks = np.zeros((2, 30), np.float32)
+    masks[0, :15], masks[1, 15:] = 1, 1
+    net = FastNet(pick, np.array([0, 0, 0, 1, 1, 1]), masks,
+                  ModelConfig(channels=8, dilations=(1, 2), head=16, norm=norm))
+    x = (torch.rand(4, 5, 5, 6) > 0.8).float()
+    loss = masked_ce(net(x), torch.tensor([0, 1, 0, 2]), torch.ones(4, 6, dtype=torch.bool))
+    loss.backward()
+    assert all(p.grad is not None for p in net.parameters())      # every norm's parameters are used
+    n_norms = sum(isinstance(m, torch.nn.LayerNorm) for m in net.modules())
+    assert n_norms == {"group": 4, "joint": 1}[norm]
+
+
+def test_fast_net_refuses_an_unknown_norm():
+    with pytest.raises(ValueError, match="norm 'batch'"):
+        FastNet(np.array([0]), np.array([0]), np.ones((1, 4), np.float32), ModelConfig(norm="batch"))
+
+
+def test_pending_hinge_is_the_hinge_over_the_pending_slots():
+    scores = torch.tensor([[0.5, -2.0, 1.5, 9.0]])
+    order = torch.tensor([[2, 0]])                                # oracle's choice slot 2, then slot 0; 1, 3 not pending
+    # y = +1 at slot 2, -1 at slot 0: (max(0, 1 - 1.5) + max(0, 1 + 0.5)) / 2
+    assert torch.isclose(pending_hinge(scores, order), torch.tensor((0.0 + 1.5) / 2))

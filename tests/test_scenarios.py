@@ -13,8 +13,9 @@ from pipeline import scenarios
 from pipeline.audit import read_log
 from pipeline.config import Scenario
 from pipeline.ingest import AREA
-from pipeline.oracle import oracle_choice, std_choice
-from pipeline.scenarios import CHANNELS, draw, frame_of, render, sample_states, split_rng, to_rgb
+from pipeline.oracle import aisle_counts, oracle_choice, oracle_order, std_choice
+from pipeline.scenarios import (CHANNELS, draw, frame_of, relocate_destinations, render, sample_states, split_rng,
+                                to_rgb)
 
 SMALL = {"scenarios": [{"name": "s1", "vehicles": 4, "pending": 3, "train": 300, "test": 200},
                        {"name": "s2", "vehicles": 4, "pending": 5, "train": 300, "test": 200}]}
@@ -173,3 +174,27 @@ def test_scenarios_cli_refuses_too_many_slots(paper, tmp_path):
     (line,) = result.stderr.splitlines()
     assert line.startswith(f"error: {layout / 'tasks.yaml'}: 64 task slots; expected at least 69")
     assert not (art / layout.name / "scenarios").exists()
+
+
+@pytest.mark.parametrize("vehicles, pending", [(4, 3), (4, 5), (9, 20)])
+def test_relocated_destinations_keep_the_rules_choice_and_order(paper_grid, vehicles, pending):
+    s = draw(paper_grid, Scenario("r", vehicles, pending, 0, 0), 2000, 5, "train")
+    rng = np.random.default_rng(1)
+    dest = relocate_destinations(paper_grid.task_aisle, s.pending, s.dest, rng)
+    assert dest.shape == s.dest.shape
+    slots = np.sort(np.concatenate([s.pending, dest], axis=1), axis=1)
+    assert (np.diff(slots, axis=1) > 0).all()                       # distinct, and off the pending slots
+    assert np.array_equal(aisle_counts(paper_grid.task_aisle, dest, 2), aisle_counts(paper_grid.task_aisle, s.dest, 2))
+    assert (dest != s.dest).any(axis=1).mean() > 0.5                # most states do change
+    before = oracle_order(paper_grid.dist, paper_grid.task_aisle, 2, s.vehicle, s.pending, s.dest)
+    after = oracle_order(paper_grid.dist, paper_grid.task_aisle, 2, s.vehicle, s.pending, dest)
+    assert np.array_equal(before, after)
+
+
+def test_relocated_destinations_fill_a_full_aisle_exactly():
+    task_aisle = np.array([0, 0, 0, 1, 1, 1, 1])
+    pending = np.array([[0, 3]])
+    dest = np.array([[1, 2, 6]])                                     # aisle 0 has no free slot left
+    for seed in range(20):
+        d = relocate_destinations(task_aisle, pending, dest, np.random.default_rng(seed))
+        assert sorted(d[0][:2]) == [1, 2] and d[0][2] in (4, 5, 6)

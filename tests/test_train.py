@@ -1,6 +1,7 @@
 """Training, resuming, evaluation, gating and promotion on a tiny paper_two_aisle run."""
 import json
 import subprocess
+from dataclasses import replace
 import sys
 from pathlib import Path
 
@@ -119,3 +120,49 @@ def test_gate_refuses_a_model_below_its_bars():
     incumbent = dict(better, accuracy_pending=0.995)
     result = {c["check"]: c["ok"] for c in gate.checks(better, "s1", Settings(), incumbent)}
     assert result["accuracy"] and result["tisa_vs_oracle"] and not result["accuracy_vs_promoted"]
+
+
+def test_augmented_epochs_move_only_the_destinations(tiny):
+    layout, art = tiny
+    out = art / layout.name
+    grid = ingest.load_layout(out / "layout.npz")
+    frame = scenarios.frame_of(grid)
+    states = train.load_states(out / "scenarios/s1-train.npz")
+    original = train.batchable(frame, states, grid).x
+    augment = train.augmenter(grid, frame, states, 0, "s1")
+    first, second = augment(0), augment(1)
+    assert torch.equal(augment(0), first)                         # seeded per epoch: a resumed run sees the same
+    for x in (first, second):
+        assert torch.equal(x[:, [0, 1, 3, 4]], original[:, [0, 1, 3, 4]])   # vehicle, pending, static channels
+        assert torch.equal(x[:, 2].sum((1, 2)), original[:, 2].sum((1, 2)))  # as many destinations
+    assert not torch.equal(first[:, 2], original[:, 2]) and not torch.equal(first[:, 2], second[:, 2])
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal on a machine without a GPU")
+def test_training_on_cuda_without_a_gpu_is_refused_clearly(tiny, tmp_path):
+    layout, art = tiny
+    bad = tmp_path / layout.name
+    subprocess.run(["cp", "-r", str(layout), str(bad)], check=True)
+    text = (bad / "layout.yaml").read_text().replace("train: {epochs: 2,", "train: {device: cuda, epochs: 2,")
+    assert "device: cuda" in text
+    (bad / "layout.yaml").write_text(text)
+    run = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", str(art), "train", str(bad)],
+                         capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 2, run.stderr
+    assert "'train.device' is 'cuda'" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_a_model_saved_before_the_norm_choice_still_loads(tiny, tmp_path):
+    layout, art = tiny
+    out = art / layout.name
+    grid = ingest.load_layout(out / "layout.npz")
+    frame = scenarios.frame_of(grid)
+    regions = train._regions(out)
+    settings = load_settings(layout)
+    for old_flag, norm in ((True, "group"), (False, "joint")):
+        cfg = replace(train.model_config(settings.train), norm=norm)
+        net = train.build_net(grid, regions, frame, cfg)
+        raw = {k: v for k, v in cfg.to_dict().items() if k != "norm"}
+        torch.save({"model": net.state_dict(), "model_config": {**raw, "group_norm": old_flag}}, tmp_path / "old.pt")
+        loaded, loaded_cfg, _ = train.load_model(tmp_path / "old.pt", grid, regions, frame)
+        assert loaded_cfg.norm == norm
