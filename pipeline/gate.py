@@ -7,7 +7,8 @@ Writes: artifacts/<layout>/promoted/{model-<scenario>.pt, card.json} atomically;
 
 Bars, per scenario (config `gate`): pending-slot accuracy at least the paper's for that scenario;
 model TISA at most the oracle's + `tisa_margin` and below STD's; and, when a model is already
-promoted, no lower accuracy and no higher TISA than it on the same fresh test states.
+promoted, no higher TISA than it on the same fresh test states and no lower accuracy beyond the
+noise of that comparison (`promoted_z` standard errors of the paired difference, `paired_se`).
 
 Metrics are not measured twice: the candidate's come from evaluate's eval/<scenario>.json and the
 incumbent's from its model card, each used only when its provenance (weights SHA-256, layout.npz
@@ -27,6 +28,18 @@ from .config import LayoutError, Settings
 CARD = "card.json"
 
 
+def paired_se(a: dict, b: dict) -> float:
+    """Upper bound on the standard error of the accuracy difference of two models on the same N states.
+
+    Only the states where exactly one of them is right move the difference; there are at most
+    e_a + e_b of them (the two error counts), so the SE (as in McNemar's test) is at most
+    sqrt(e_a + e_b) / N.
+    """
+    n = a["states"]
+    errors = (1 - a["accuracy_pending"]) * n + (1 - b["accuracy_pending"]) * n
+    return float(errors) ** 0.5 / n
+
+
 def checks(m: dict, scenario: str, settings: Settings, incumbent: dict | None = None) -> list[dict]:
     """Each bar with its measured value and whether it passed."""
     g = settings.gate
@@ -40,9 +53,10 @@ def checks(m: dict, scenario: str, settings: Settings, incumbent: dict | None = 
         {"check": "always_pending", "value": m["chosen_is_pending"], "bar": "true", "ok": m["chosen_is_pending"]},
     ]
     if incumbent is not None:
+        floor = incumbent["accuracy_pending"] - g.promoted_z * paired_se(m, incumbent)
         out += [{"check": "accuracy_vs_promoted", "value": m["accuracy_pending"],
-                 "bar": f">= {incumbent['accuracy_pending']:.4f}",
-                 "ok": m["accuracy_pending"] >= incumbent["accuracy_pending"]},
+                 "bar": f">= {floor:.4f} (promoted {incumbent['accuracy_pending']:.4f} - {g.promoted_z:g} SE)",
+                 "ok": m["accuracy_pending"] >= floor},
                 {"check": "tisa_vs_promoted", "value": m["tisa_model"], "bar": f"<= {incumbent['tisa_model']:.4f}",
                  "ok": m["tisa_model"] <= incumbent["tisa_model"] + 1e-12}]
     return out

@@ -113,13 +113,29 @@ def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path):
 
 def test_gate_refuses_a_model_below_its_bars():
     from pipeline.config import Settings
-    m = {"accuracy_pending": 0.90, "tisa_model": 2.1, "tisa_oracle": 1.92, "tisa_std": 2.48, "chosen_is_pending": True}
+    m = {"accuracy_pending": 0.90, "tisa_model": 2.1, "tisa_oracle": 1.92, "tisa_std": 2.48, "chosen_is_pending": True,
+         "states": 50000}
     result = {c["check"]: c["ok"] for c in gate.checks(m, "s1", Settings())}
     assert result == {"accuracy": False, "tisa_vs_oracle": False, "tisa_vs_std": True, "always_pending": True}
     better = dict(m, accuracy_pending=0.99, tisa_model=1.93)
     incumbent = dict(better, accuracy_pending=0.995)
     result = {c["check"]: c["ok"] for c in gate.checks(better, "s1", Settings(), incumbent)}
     assert result["accuracy"] and result["tisa_vs_oracle"] and not result["accuracy_vs_promoted"]
+
+
+def test_gate_allows_a_drop_within_the_noise_of_the_paired_comparison():
+    from pipeline.config import Settings
+    incumbent = {"accuracy_pending": 0.9976, "tisa_model": 1.795, "tisa_oracle": 1.795, "tisa_std": 2.49,
+                 "chosen_is_pending": True, "states": 50000}
+    # 120 and 125 errors of 50,000: at most 245 states tell them apart, SE <= sqrt(245) / 50,000 = 0.031%
+    assert abs(gate.paired_se(dict(incumbent, accuracy_pending=0.9975), incumbent) - 245 ** 0.5 / 50000) < 1e-12
+    five_fewer = dict(incumbent, accuracy_pending=0.9975)
+    ok = {c["check"]: c["ok"] for c in gate.checks(five_fewer, "s2", Settings(), incumbent)}
+    assert ok["accuracy_vs_promoted"]
+    strict = Settings(gate=replace(Settings().gate, promoted_z=0.0))
+    assert not {c["check"]: c["ok"] for c in gate.checks(five_fewer, "s2", strict, incumbent)}["accuracy_vs_promoted"]
+    far_fewer = dict(incumbent, accuracy_pending=0.9960)           # 200 errors against 120: 80 > 2 x sqrt(320)
+    assert not {c["check"]: c["ok"] for c in gate.checks(far_fewer, "s2", Settings(), incumbent)}["accuracy_vs_promoted"]
 
 
 def test_augmented_epochs_move_only_the_destinations(tiny):
