@@ -8,7 +8,9 @@ One plain loop per scenario: render a batch, score every slot, loss, step. A che
 epoch holds the model, optimiser, schedule, RNG and curves, so a killed run resumes where it was.
 Training stops at `epochs`, when `patience` epochs in a row each lower the loss by less than a
 `saturation` fraction (the paper stops when the loss saturates), or when held-out accuracy reaches
-`target_accuracy`.
+`target_accuracy`. With `augment` (the default), each epoch sees the training states with the other
+vehicles' destinations moved within their aisles, which leaves the rule's choice and order as
+they are. `device: cuda` trains on a GPU; the saved weights are always CPU tensors.
 """
 from __future__ import annotations
 
