@@ -182,3 +182,28 @@ def test_a_model_saved_before_the_norm_choice_still_loads(tiny, tmp_path):
         torch.save({"model": net.state_dict(), "model_config": {**raw, "group_norm": old_flag}}, tmp_path / "old.pt")
         loaded, loaded_cfg, _ = train.load_model(tmp_path / "old.pt", grid, regions, frame)
         assert loaded_cfg.norm == norm
+
+
+def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):
+    # The stage's paper path: input standardisation fitted, its learning rate and hinge, saved and reloaded.
+    layout, _ = tiny
+    paper = tmp_path / "paper_preset"
+    subprocess.run(["cp", "-r", str(layout), str(paper)], check=True)
+    (paper / "layout.yaml").write_text(
+        "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 100, test: 50}\n"
+        "train: {preset: paper, epochs: 1, holdout: 50, paper_hinge: pending}\n")
+    art = tmp_path / "artifacts"
+    ingest.run(paper, art)
+    segment.run(paper, art)
+    scenarios.run(paper, art)
+    history = train.run(paper, art, progress=False)["s1"]
+    assert history["epoch"] == [1] and np.isfinite(history["loss"][0])
+    out = art / paper.name
+    grid = ingest.load_layout(out / "layout.npz")
+    frame = scenarios.frame_of(grid)
+    net, cfg, _ = train.load_model(out / "train/s1/model.pt", grid, train._regions(out), frame)
+    assert cfg.preset == "paper" and net.in_mean[3:].abs().sum() > 0          # fitted on the training states
+    states = train.load_states(out / "scenarios/s1-train.npz")
+    data = train.batchable(frame, states, grid)
+    pending, _ = train.predict(net, data)
+    assert all(int(p) in set(row.tolist()) for p, row in zip(pending, states.pending))
