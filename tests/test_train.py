@@ -25,11 +25,15 @@ def tiny(tmp_path_factory):
         f.write("scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 6400, test: 500}\n"
                 "train: {epochs: 2, holdout: 500, batch_size: 32, lr: 0.003, channels: 16, dilations: [1, 2, 4]}\n"
                 "gate: {eval_states: 2000, min_accuracy: {s1: 0.5}, tisa_margin: 0.3}\n")
-    art = base / "artifacts"
+    return layout, prepare(layout, base / "artifacts")
+
+
+def prepare(layout, art):
+    """Ingest, segment and sample a layout: what training reads."""
     ingest.run(layout, art)
     segment.run(layout, art)
     scenarios.run(layout, art)
-    return layout, art
+    return art
 
 
 def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
@@ -192,10 +196,7 @@ def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):
     (paper / "layout.yaml").write_text(
         "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 100, test: 50}\n"
         "train: {preset: paper, epochs: 1, holdout: 50, paper_hinge: pending}\n")
-    art = tmp_path / "artifacts"
-    ingest.run(paper, art)
-    segment.run(paper, art)
-    scenarios.run(paper, art)
+    art = prepare(paper, tmp_path / "artifacts")
     history = train.run(paper, art, progress=False)["s1"]
     assert history["epoch"] == [1] and np.isfinite(history["loss"][0])
     out = art / paper.name
