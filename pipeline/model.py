@@ -24,8 +24,8 @@ Presets
 The paper net starts from He init (`he_init`): under PyTorch's default init its nine plain ReLU
 layers leave the scores independent of the input. It standardises each input pixel over the
 training states (`PaperNet.fit_input`): the static obstacle and floor channels then vanish and the
-one-pixel marks reach unit spread; without it the net sat at chance. The fast net's layers sit behind highway carries
-or a LayerNorm and keep PyTorch's default.
+one-pixel marks reach unit spread; without it the net sat at chance. The fast net's layers sit
+behind highway carries or a LayerNorm and keep PyTorch's default.
 """
 from __future__ import annotations
 

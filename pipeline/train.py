@@ -119,7 +119,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     start = 0
     gen = torch.Generator().manual_seed(int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16))  # batch order
     if ckpt.exists():
-        state = torch.load(ckpt, weights_only=True, map_location=device)
+        state = torch.load(ckpt, weights_only=True, map_location="cpu")   # the RNG state must stay on the CPU
         if state.get("fingerprint") == fp:
             net.load_state_dict(state["model"])
             opt.load_state_dict(state["optimizer"])
@@ -190,7 +190,7 @@ def load_model(path: Path, grid: Layout, regions: np.ndarray, frame: Frame):
     state = torch.load(path, weights_only=True, map_location="cpu")
     raw = dict(state["model_config"])
     raw["dilations"] = tuple(raw["dilations"])
-    if "group_norm" in raw:                       # models saved before `norm` had three choices
+    if "group_norm" in raw:                       # models saved with the earlier boolean `group_norm`
         raw["norm"] = "group" if raw.pop("group_norm") else "joint"
     cfg = ModelConfig(**raw)
     net = build_net(grid, regions, frame, cfg)
