@@ -52,6 +52,9 @@ class Train:
     # relocate the other vehicles' destinations within their aisles every epoch (the rule's choice and
     # order do not change: it counts destinations per aisle); the same states, seen in new arrangements
     augment: bool = True
+    # one model for every scenario, trained on the one with the most pending tasks (the most
+    # comparisons per state); the others' model files hold the same weights
+    share: bool = False
     device: str = "cpu"             # "cuda" trains on a GPU (needs a CUDA build of torch 2.13.0)
     norm: str = "group"             # fast: the scorer's LayerNorm: "group" (one per feature group) or "joint"
 

@@ -221,7 +221,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         regions = _regions(out)
         frame = frame_of(grid)
         cfg = model_config(settings.train)
-        for sc in settings.scenarios:
+        shared = max(settings.scenarios, key=lambda sc: sc.pending) if settings.train.share else None
+        for sc in [shared] if shared else settings.scenarios:
             data_path = out / "scenarios" / f"{sc.name}-train.npz"
             log.add_input(data_path.name, data_path)
             states = load_states(_need(data_path))
@@ -253,11 +254,21 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
                 progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
                 if settings.train.augment else None)
+            for other in [o for o in settings.scenarios if o is not sc] if shared else []:
+                # The model trained on the most pending tasks serves the others (same weights, own file).
+                other_dir = out / "train" / other.name
+                other_dir.mkdir(parents=True, exist_ok=True)
+                (other_dir / "checkpoint.pt").unlink(missing_ok=True)     # an earlier run's curves
+                save_model(net, cfg, other_dir / "model.pt", {"scenario": other.name, "pending": other.pending,
+                                                              "vehicles": other.vehicles, "fingerprint": fp,
+                                                              "trained_on": sc.name})
+                results[other.name] = history
             save_model(net, cfg, sc_dir / "model.pt", {"scenario": sc.name, "pending": sc.pending,
                                                        "vehicles": sc.vehicles, "fingerprint": fp})
             results[sc.name] = history
         log.metrics({name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
-                            "seconds": float(sum(h["seconds"]))} for name, h in results.items()})
+                            "seconds": float(sum(h["seconds"])), "trained_on": shared.name if shared else name}
+                     for name, h in results.items()})
     return results
 
 

@@ -208,3 +208,24 @@ def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):
     data = train.batchable(frame, states, grid)
     pending, _ = train.predict(net, data)
     assert all(int(p) in set(row.tolist()) for p, row in zip(pending, states.pending))
+
+
+def test_a_shared_model_is_trained_once_on_the_most_pending_tasks(tiny, tmp_path, capsys):
+    layout, _ = tiny
+    shared = tmp_path / "shared_model"
+    subprocess.run(["cp", "-r", str(layout), str(shared)], check=True)
+    (shared / "layout.yaml").write_text(
+        "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 320, test: 50}\n"
+        "  - {name: s2, vehicles: 4, pending: 5, train: 320, test: 50}\n"
+        "train: {share: true, epochs: 1, holdout: 50, batch_size: 32, channels: 8, dilations: [1, 2]}\n")
+    art = prepare(shared, tmp_path / "artifacts")
+    results = train.run(shared, art, progress=True)
+    printed = capsys.readouterr().out
+    assert "train shared_model s2" in printed and "train shared_model s1" not in printed   # one training run ...
+    assert set(results) == {"s1", "s2"} and results["s1"] is results["s2"]
+    out = art / shared.name
+    s1 = torch.load(out / "train/s1/model.pt", weights_only=True)
+    s2 = torch.load(out / "train/s2/model.pt", weights_only=True)
+    assert s1["trained_on"] == "s2" and s1["pending"] == 3 and "trained_on" not in s2   # ... on the 5-pending states
+    assert all(torch.equal(s1["model"][k], s2["model"][k]) for k in s2["model"])
+    assert not (out / "train/s1/checkpoint.pt").exists()
