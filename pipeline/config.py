@@ -54,7 +54,7 @@ class Train:
     augment: bool = True
     # one model for every scenario, trained on the one with the most pending tasks (the most
     # comparisons per state); the others' model files hold the same weights
-    share: bool = False
+    share: bool = True
     device: str = "cpu"             # "cuda" trains on a GPU (needs a CUDA build of torch 2.13.0)
     norm: str = "group"             # fast: the scorer's LayerNorm: "group" (one per feature group) or "joint"
 
