@@ -81,12 +81,11 @@ def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig)
 def predict(net, data: Batchable, batch: int = 2048) -> tuple[torch.Tensor, torch.Tensor]:
     """(pending-only argmax, all-slot argmax) for every state, on the data's device."""
     net.eval()
-    device = data.x.device
     masked, full = [], []
     for i in range(0, len(data), batch):
         s = net(data.x[i:i + batch].float())                      # (B, S)
         full.append(s.argmax(1))
-        masked.append(s.masked_fill(~data.mask[i:i + batch].to(device), float("-inf")).argmax(1))
+        masked.append(s.masked_fill(~data.mask[i:i + batch], float("-inf")).argmax(1))
     return torch.cat(masked), torch.cat(full)
 
 
@@ -222,6 +221,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         frame = frame_of(grid)
         cfg = model_config(settings.train)
         shared = max(settings.scenarios, key=lambda sc: sc.pending) if settings.train.share else None
+        others = [sc for sc in settings.scenarios if sc is not shared] if shared else []   # served by `shared`
         for sc in [shared] if shared else settings.scenarios:
             data_path = out / "scenarios" / f"{sc.name}-train.npz"
             log.add_input(data_path.name, data_path)
@@ -254,7 +254,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
                 progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
                 if settings.train.augment else None)
-            for other in [o for o in settings.scenarios if o is not sc] if shared else []:
+            for other in others:
                 # The model trained on the most pending tasks serves the others (same weights, own file).
                 other_dir = out / "train" / other.name
                 other_dir.mkdir(parents=True, exist_ok=True)
