@@ -188,11 +188,12 @@ def paper_datasets(b: Bench, figures: dict) -> dict:
     return f
 
 
-def _layouts(b: Bench) -> list[tuple[str, Layout]]:
-    """paper_two_aisle, then the annotated real maps (bigger floors) when ../shared/maps is here."""
+def _layouts(b: Bench) -> list[tuple[str, Layout, Settings]]:
+    """paper_two_aisle, then the annotated real maps (bigger floors) when ../shared/maps is here, each
+    with its own settings (the model as `make layout` would train it there)."""
     import importlib.util
     import tempfile
-    out = [("paper_two_aisle", b.grid)]
+    out = [("paper_two_aisle", b.grid, b.settings)]
     maps = ROOT.parent / "shared" / "maps"
     if b.quick or not maps.is_dir():
         return out
@@ -202,35 +203,48 @@ def _layouts(b: Bench) -> list[tuple[str, Layout]]:
     with tempfile.TemporaryDirectory() as tmp:
         for name in real.MAPS:
             folder = real.assemble(name, maps, Path(tmp))
-            out.append((name, build_layout(folder, load_settings(folder))[0]))
+            settings = load_settings(folder)
+            out.append((name, build_layout(folder, settings)[0], settings))
     return out
 
 
 def decisions(b: Bench, figures: dict) -> dict:
-    """One dispatch decision on one core, model (render + forward + argmax) vs the oracle, as the floor grows."""
+    """One dispatch decision on one core, model (dispatch's path: render, the frozen network, best pending
+    slot) vs the oracle, as the floor grows; the same network not frozen beside it. Each floor's model is
+    built as its settings train it (`train.stride` auto: larger blocks on a larger floor)."""
     import torch
+    from .dispatch import ModelPolicy, Requests
     from .model import build, region_inputs
     from .segment import segment
     from .train import model_config
-    settings = load_settings(PAPER)          # the default preset as trained: its width and depth
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     f = {}
     try:
-        for name, grid in _layouts(b):
+        for name, grid, settings in _layouts(b):
             frame = frame_of(grid)
-            seg = segment(grid, load_settings(PAPER).max_aisle_width if name == "paper_two_aisle" else 9.0)
-            net = build(model_config(settings.train), frame, *region_inputs(seg.regions, frame, grid.task_aisle)).eval()
+            seg = segment(grid, settings.max_aisle_width)
+            cfg = model_config(settings.train, frame.shape)
+            net = build(cfg, frame, *region_inputs(seg.regions, frame, grid.task_aisle)).eval()
             graph = move_graph(grid.cells == AREA, grid.cell_size)
             rows = {}
             for p in (3, 5, 10, 20):
                 sc = type(b.scenario)(f"p{p}", 4, p, 1, 1)
                 v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
 
+                policy = ModelPolicy({p: net}, frame)          # dispatch's path: one state at a time, frozen
+
                 def model_once(i=[0]):
                     i[0] = (i[0] + 1) % 64
+                    j = slice(i[0], i[0] + 1)
+                    req = Requests(v[j], pend[j], np.array([p]), np.zeros((1, len(grid.aisle_names)), np.int64),
+                                   [list(d[i[0]])])
+                    return int(policy.choose(grid, req)[0])
+
+                def eager_once(i=[0]):                         # the same network, not frozen
+                    i[0] = (i[0] + 1) % 64
                     x = torch.from_numpy(render(frame, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])).float()
-                    with torch.no_grad():
+                    with torch.inference_mode():
                         scores = net(x)[0, torch.from_numpy(pend[i[0]])]
                     return int(pend[i[0]][int(scores.argmax())])
 
@@ -243,13 +257,16 @@ def decisions(b: Bench, figures: dict) -> dict:
                     return naive_labels(graph, grid, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])
 
                 rows[p] = {k: _median_ms(fn, 5 if b.quick else 100) for k, fn in
-                           (("model_ms", model_once), ("oracle_ms", oracle_once), ("naive_ms", naive_once))}
+                           (("model_ms", model_once), ("eager_ms", eager_once), ("oracle_ms", oracle_once),
+                            ("naive_ms", naive_once))}
             h, w = frame.shape
-            f[name] = rows
+            f[name] = {**rows, "stride": cfg.stride}
             for p, r in rows.items():
-                show(f"decide {name[:14]} {w}x{h}, P={p}", f"{r['model_ms']:.2f} ms",
+                show(f"decide {name[:14]} {w}x{h}{f'/{cfg.stride}' if cfg.stride > 1 else ''}, P={p}",
+                     f"{r['model_ms']:.2f} ms",
                      f"oracle {r['oracle_ms']:.3f} ms, search {r['naive_ms']:.2f} ms",
-                     r["model_ms"] / r["oracle_ms"], "model median, 1 core; goal <= 2 ms" if p == 3 else "")
+                     r["model_ms"] / r["oracle_ms"],
+                     f"not frozen {r['eager_ms']:.2f} ms" + ("; model median, 1 core; goal <= 2 ms" if p == 3 else ""))
     finally:
         torch.set_num_threads(threads)
     return f

@@ -57,6 +57,11 @@ class Train:
     share: bool = True
     device: str = "cpu"             # "cuda" trains on a GPU (needs a CUDA build of torch 2.13.0)
     norm: str = "group"             # fast: the scorer's LayerNorm: "group" (one per feature group) or "joint"
+    # fast: the highway trunk runs on blocks of stride x stride cells, 1/stride^2 of its cost per
+    # decision and per epoch; each cell keeps its own stem features beside its block's. 0 (auto): the
+    # smallest stride that leaves at most train.AUTO_TRUNK_CELLS blocks (1 on paper_two_aisle's
+    # 22 x 10, 2 on Isaac's 49 x 32, 3 on Nav2's 74 x 44)
+    stride: int = 0
 
 
 @dataclass(frozen=True)
@@ -143,7 +148,7 @@ def _scenario(path: Path, i: int, raw) -> Scenario:
 
 CHOICES = {"train.preset": ("fast", "paper"), "train.loss": ("ranked", "first"),
            "train.norm": ("group", "joint"), "train.device": ("cpu", "cuda"),
-           "train.paper_hinge": ("all", "pending")}
+           "train.paper_hinge": ("all", "pending"), "train.stride": (0, 1, 2, 3, 4)}
 
 
 def _section(path: Path, name: str, cls, raw):

@@ -102,6 +102,16 @@ class ModelPolicy:
 
     def __init__(self, nets: dict[int, object], frame):
         self.nets, self.frame = nets, frame
+        self.for_one: dict[int, object] = {}   # pending count -> its net frozen for one state (model.frozen_for_one)
+
+    def net(self, p: int, x):
+        """The network for states nearest p pending tasks; for a single state, its frozen copy (built once)."""
+        if len(x) != 1:
+            return self.nets[p]
+        if p not in self.for_one:
+            from .model import frozen_for_one
+            self.for_one[p] = frozen_for_one(self.nets[p], x)
+        return self.for_one[p]
 
     @classmethod
     def load(cls, art: Path, grid: Layout, promoted: Path, log=None) -> "ModelPolicy":
@@ -144,8 +154,9 @@ class ModelPolicy:
                 x = torch.from_numpy(render(self.frame, req.vehicle[rows], req.pending[rows], d)).float()
                 mask = torch.zeros(len(rows), n_slots, dtype=torch.bool)
                 mask[torch.arange(len(rows))[:, None], torch.from_numpy(req.pending[rows])] = True
-                with torch.no_grad():
-                    scores = self.nets[p](x).masked_fill(~mask, float("-inf"))
+                net = self.net(p, x)
+                with torch.inference_mode():
+                    scores = net(x).masked_fill(~mask, float("-inf"))
                 chosen[rows] = scores.argmax(1).numpy()
         return chosen
 

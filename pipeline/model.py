@@ -29,6 +29,7 @@ behind highway carries or a LayerNorm and keep PyTorch's default.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -47,12 +48,23 @@ class ModelConfig:
     gate_bias: float = -1.0         # initial bias of every transform gate T (negative: carry first)
     vehicle_fc: bool = True         # fast: a fully connected path from the vehicle's cell to every slot's score
     norm: str = "group"             # fast: scorer LayerNorm, "group" (one per feature group) or "joint" (one)
+    stride: int = 1                 # fast: the trunk runs on blocks of stride x stride cells (1: every cell)
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
 NORMS = ("group", "joint")
+
+
+def conv(m: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
+    """m(x); a dilated conv at CPU inference through oneDNN whatever the size. PyTorch sends one small
+    image (a single dispatch decision) to its reference kernels, which are 2x slower for a dilated conv
+    than oneDNN (and about as fast for an undilated one)."""
+    if (m.dilation != (1, 1) and x.is_cpu and x.dtype == torch.float32 and not torch.is_grad_enabled()
+            and torch.backends.mkldnn.is_available()):
+        return torch.ops.aten.mkldnn_convolution(x, m.weight, m.bias, m.padding, m.stride, m.dilation, m.groups)
+    return m(x)
 
 
 class HighwayConv(nn.Module):
@@ -66,9 +78,8 @@ class HighwayConv(nn.Module):
         self.channels, self.gate_bias = channels, gate_bias
 
     def forward(self, x):                                  # (B, C, H, W)
-        h, t = self.ht(x).split(self.channels, 1)
-        t = torch.sigmoid(t)
-        return F.relu(h) * t + x * (1 - t)
+        h, t = conv(self.ht, x).split(self.channels, 1)
+        return torch.lerp(x, F.relu(h), torch.sigmoid(t))  # x + T * (H - x): one op instead of four
 
 
 def he_init(net: nn.Module) -> None:
@@ -148,6 +159,15 @@ class FastNet(nn.Module):
         self.register_buffer("region_avg", masks)   # sums, not means: one destination moves it by O(1)
         self.stem = nn.Conv2d(in_channels + 2, c, 3, padding=1)           # + row and column coordinates
         self.trunk = nn.Sequential(*[HighwayConv(c, d, cfg.gate_bias) for d in cfg.dilations])
+        # stride s > 1: a conv with an s x s kernel and stride s mixes each block's stem features down to C
+        # (all s^2 cells, so a one-cell mark survives); the trunk runs on the blocks (1/s^2 of its cost),
+        # and a transposed conv gives each cell of a block its own share back, added to its stem features.
+        self.stride = cfg.stride
+        if cfg.stride < 1:
+            raise ValueError(f"model stride {cfg.stride}; expected 1 or more")
+        if cfg.stride > 1:
+            self.down = nn.Conv2d(c, c, cfg.stride, stride=cfg.stride)
+            self.up = nn.ConvTranspose2d(c, c, cfg.stride, stride=cfg.stride)
         self.slot_embedding = nn.Parameter(torch.zeros(len(pick), cfg.slot_embedding))    # (S, E)
         n_in = 4 * c + cfg.slot_embedding
         # Aisle sums grow with the aisle's area: one LayerNorm over everything would let them drown
@@ -161,27 +181,55 @@ class FastNet(nn.Module):
         # (h*w, S), zero at the start: where the vehicle stands -> a learned correction to each slot's score.
         self.vehicle_fc = nn.Parameter(torch.zeros(len(region_masks[0]), len(pick))) if cfg.vehicle_fc else None
 
+    def features(self, x):                                  # (B, 7, h, w) -> (B, C, h, w)
+        f = F.relu(self.stem(x))
+        s = self.stride
+        if s == 1:
+            return self.trunk(f)
+        h, w = f.shape[-2:]
+        coarse = F.relu(self.down(F.pad(f, (0, -w % s, 0, -h % s))))   # (B, C, h/s, w/s), padded up
+        return f + self.up(self.trunk(coarse))[:, :, :h, :w]
+
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
         b, _, h, w = x.shape
-        ys = torch.linspace(-1, 1, h).view(1, 1, h, 1).expand(b, 1, h, w)
-        xs = torch.linspace(-1, 1, w).view(1, 1, 1, w).expand(b, 1, h, w)
+        ys = torch.linspace(-1, 1, h, device=x.device).view(1, 1, h, 1).expand(b, 1, h, w)
+        xs = torch.linspace(-1, 1, w, device=x.device).view(1, 1, 1, w).expand(b, 1, h, w)
         x = torch.cat([x, ys, xs], 1)                        # (B, 7, h, w)
-        f = self.trunk(F.relu(self.stem(x))).flatten(2)     # (B, C, h*w)
+        f = self.features(x).flatten(2)                      # (B, C, h*w)
         at_slot = f[:, :, self.pick]                        # (B, C, S)
         region = torch.einsum("bcn,rn->bcr", f, self.region_avg)[:, :, self.slot_region]  # (B, C, S)
         glob = f.mean(2, keepdim=True).expand_as(at_slot)   # (B, C, S)
         # The trunk's features where the vehicle stands: with the coordinates, where it is and in which aisle.
-        at_vehicle = torch.einsum("bcn,bn->bc", f, x[:, 0].flatten(1)).unsqueeze(2).expand_as(at_slot)  # (B, C, S)
-        emb = self.slot_embedding.t().unsqueeze(0).expand(len(x), -1, -1)                  # (B, E, S)
+        # The vehicle channel marks one cell (render): its index, to gather rather than multiply by a one-hot map.
+        vehicle = x[:, 0].flatten(1).argmax(1)                                            # (B,)
+        at_vehicle = f[torch.arange(b, device=x.device), :, vehicle].unsqueeze(2).expand_as(at_slot)      # (B, C, S)
+        emb = self.slot_embedding.t().unsqueeze(0).expand(b, -1, -1)                       # (B, E, S)
         groups = [g.transpose(1, 2) for g in (at_slot, region, glob, at_vehicle, emb)]     # each (B, S, .)
         if self.norms is not None:
             groups[:4] = [norm(g) for norm, g in zip(self.norms, groups[:4])]
         s = self.score(torch.cat(groups, 2)).squeeze(-1)   # (B, S)
         if self.vehicle_fc is not None:
-            s = s + x[:, 0].flatten(1) @ self.vehicle_fc                                 # (B, S)
+            s = s + self.vehicle_fc[vehicle]                                              # (B, S)
         if pending_mask is not None:
             s = s.masked_fill(~pending_mask, -1e4)
         return s
+
+
+def frozen_for_one(net: nn.Module, example: torch.Tensor):
+    """`net` traced on one state `example` (1, 5, h, w) and frozen for CPU inference: TorchScript packs
+    the weights for oneDNN once and folds the constants, about 20% less time per decision than the
+    eager net (`make bench` prints both). Only for inputs of example's shape; `net` itself when the
+    traced scores differ from the eager ones on `example`.
+
+    torch 2.13 marks torch.jit deprecated in favour of torch.compile. On Nav2's floor torch.compile
+    took 15 s at its first call (it builds C++) and then 1.71 ms a decision, this 1.5 ms at once; the
+    pinned torch still has torch.jit, so its deprecation warnings are silenced here."""
+    net.eval()
+    with torch.no_grad(), warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        frozen = torch.jit.optimize_for_inference(torch.jit.trace(net, example))
+        same = torch.allclose(frozen(example), net(example), rtol=1e-4, atol=1e-4)
+    return frozen if same else net
 
 
 def build(cfg: ModelConfig, frame, slot_region: np.ndarray, region_masks: np.ndarray) -> nn.Module:

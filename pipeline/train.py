@@ -68,8 +68,24 @@ def augmenter(grid: Layout, frame: Frame, states: States, seed: int, name: str):
     return augment
 
 
-def model_config(train: Train) -> ModelConfig:
-    return ModelConfig(preset=train.preset, channels=train.channels, dilations=tuple(train.dilations), norm=train.norm)
+# `train.stride: 0` picks the smallest stride whose blocks number at most this many: one decision then
+# costs about the same on any floor. Set from three floors (Isaac's 49 x 32 at stride 2 is 400 blocks).
+AUTO_TRUNK_CELLS = 400
+MAX_STRIDE = 4
+
+
+def trunk_stride(train: Train, floor: tuple[int, int]) -> int:
+    """train.stride, or for 0 the smallest stride that leaves at most AUTO_TRUNK_CELLS blocks of the floor (h, w)."""
+    if train.stride:
+        return train.stride
+    h, w = floor
+    return next((s for s in range(1, MAX_STRIDE) if -(-h // s) * -(-w // s) <= AUTO_TRUNK_CELLS), MAX_STRIDE)
+
+
+def model_config(train: Train, floor: tuple[int, int]) -> ModelConfig:
+    """The network `train` asks for on a floor of (h, w) cells (the operating area's bounding box)."""
+    return ModelConfig(preset=train.preset, channels=train.channels, dilations=tuple(train.dilations), norm=train.norm,
+                       stride=trunk_stride(train, floor))
 
 
 def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig) -> torch.nn.Module:
@@ -219,7 +235,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         grid = load_layout(out / "layout.npz")
         regions = _regions(out)
         frame = frame_of(grid)
-        cfg = model_config(settings.train)
+        cfg = model_config(settings.train, frame.shape)
         shared = max(settings.scenarios, key=lambda sc: sc.pending) if settings.train.share else None
         others = [sc for sc in settings.scenarios if sc is not shared] if shared else []   # served by `shared`
         for sc in [shared] if shared else settings.scenarios:

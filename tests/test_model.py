@@ -5,6 +5,8 @@ import torch
 
 from pipeline.model import (NORMS, FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params,
                             pending_hinge, ranked_ce)
+from pipeline.model import conv as inference_conv
+from pipeline.model import frozen_for_one
 
 
 def conv(cin, cout, k=3):
@@ -153,3 +155,71 @@ def test_pending_hinge_is_the_hinge_over_the_pending_slots():
     order = torch.tensor([[2, 0]])                                # oracle's choice slot 2, then slot 0; 1, 3 not pending
     # y = +1 at slot 2, -1 at slot 0: (max(0, 1 - 1.5) + max(0, 1 + 0.5)) / 2
     assert torch.isclose(pending_hinge(scores, order), torch.tensor((0.0 + 1.5) / 2))
+
+
+@pytest.mark.parametrize("shape", [(5, 6), (7, 9)])            # even and odd sides: the blocks are padded up
+def test_strided_fast_net_keeps_every_cell_of_a_block_apart(shape):
+    # The trunk runs on 2 x 2 blocks, but the scores still depend on which cell of a block the vehicle is in.
+    torch.manual_seed(0)
+    h, w = shape
+    pick = np.array([0, w - 1, h * w - 1])
+    masks = np.ones((1, h * w), np.float32)
+    net = FastNet(pick, np.zeros(3, np.int64), masks,
+                  ModelConfig(channels=8, dilations=(1, 2), head=16, stride=2, vehicle_fc=False)).eval()
+    x = torch.zeros(4, 5, h, w)
+    for i, (r, c) in enumerate([(0, 0), (0, 1), (1, 0), (1, 1)]):  # the four cells of the first block
+        x[i, 0, r, c] = 1
+    with torch.no_grad():
+        scores = net(x)
+    assert scores.shape == (4, 3)
+    assert len({tuple(s.round(decimals=5).tolist()) for s in scores}) == 4
+    loss = masked_ce(net(x), torch.tensor([0, 1, 2, 0]), torch.ones(4, 3, dtype=torch.bool))
+    loss.backward()
+    assert all(p.grad is not None for p in net.parameters())
+
+
+def test_inference_convolution_matches_the_module():
+    # One image at inference goes to oneDNN for a dilated conv; it computes the same as the module.
+    torch.manual_seed(0)
+    for dilation in (1, 4):
+        m = torch.nn.Conv2d(8, 16, 3, padding=dilation, dilation=dilation)
+        x = torch.randn(1, 8, 11, 7)
+        with torch.no_grad():
+            assert torch.allclose(inference_conv(m, x), m(x), atol=1e-5)
+        assert inference_conv(m, x).requires_grad                                 # with gradients: the module itself
+
+
+def test_fast_net_refuses_a_stride_below_one():
+    with pytest.raises(ValueError, match="stride 0"):
+        FastNet(np.array([0]), np.array([0]), np.ones((1, 4), np.float32), ModelConfig(stride=0))
+
+
+@pytest.mark.parametrize("stride", [1, 2])
+def test_the_frozen_network_scores_other_states_as_the_network_does(stride):
+    # Traced on one state, it must not have baked that state in: other vehicles, tasks and destinations.
+    torch.manual_seed(0)
+    h, w = 7, 9
+    pick = np.array([1, 5, 30, 40, 55, 60])
+    masks = np.zeros((2, h * w), np.float32)
+    masks[0, :30], masks[1, 30:] = 1, 1
+    net = FastNet(pick, np.array([0, 0, 0, 1, 1, 1]), masks,
+                  ModelConfig(channels=8, dilations=(1, 2), head=16, stride=stride)).eval()
+    with torch.no_grad():
+        for p in (net.slot_embedding, net.vehicle_fc):
+            p.normal_()                                            # not their zero start: every path counts
+    rng = np.random.default_rng(0)
+
+    def state():
+        x = torch.zeros(1, 5, h, w)
+        x.view(1, 5, -1)[0, 0, rng.integers(h * w)] = 1
+        x.view(1, 5, -1)[0, 1, pick[rng.choice(6, 3, replace=False)]] = 1
+        x.view(1, 5, -1)[0, 2, pick[rng.choice(6, 2, replace=False)]] = 1
+        x[0, 4] = 1
+        return x
+
+    frozen = frozen_for_one(net, state())
+    assert frozen is not net                                        # it did freeze
+    with torch.no_grad():
+        for _ in range(20):
+            x = state()
+            assert torch.allclose(frozen(x), net(x), atol=1e-5)

@@ -55,7 +55,7 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
         raise Killed
 
     torch.manual_seed(0)
-    net = train.build_net(grid, regions, frame, train.model_config(settings.train))
+    net = train.build_net(grid, regions, frame, train.model_config(settings.train, frame.shape))
     with pytest.raises(Killed):
         train.train_scenario(net, data, hold, settings.train, "fast", ckpt, "fp", 2, on_epoch=kill_after_first,
                              on_batch=lambda step, loss, acc: losses.append(loss), progress=False)
@@ -65,7 +65,7 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
     assert losses[-1] < losses[0] - 0.1
     first = torch.load(ckpt, weights_only=True)
     assert first["epoch"] == 0 and len(first["history"]["loss"]) == 1
-    net2 = train.build_net(grid, regions, frame, train.model_config(settings.train))
+    net2 = train.build_net(grid, regions, frame, train.model_config(settings.train, frame.shape))
     history = train.train_scenario(net2, data, hold, settings.train, "fast", ckpt, "fp", 2, progress=True)
     assert "resuming" in capsys.readouterr().out
     assert history["epoch"] == [1, 2]
@@ -172,7 +172,7 @@ def test_training_on_cuda_without_a_gpu_is_refused_clearly(tiny, tmp_path):
     assert "'train.device' is 'cuda'" in run.stderr and "Traceback" not in run.stderr
 
 
-def test_a_model_saved_before_the_norm_choice_still_loads(tiny, tmp_path):
+def test_a_model_saved_before_the_norm_and_stride_choices_still_loads(tiny, tmp_path):
     layout, art = tiny
     out = art / layout.name
     grid = ingest.load_layout(out / "layout.npz")
@@ -180,12 +180,26 @@ def test_a_model_saved_before_the_norm_choice_still_loads(tiny, tmp_path):
     regions = train._regions(out)
     settings = load_settings(layout)
     for old_flag, norm in ((True, "group"), (False, "joint")):
-        cfg = replace(train.model_config(settings.train), norm=norm)
+        cfg = replace(train.model_config(settings.train, frame.shape), norm=norm)
         net = train.build_net(grid, regions, frame, cfg)
-        raw = {k: v for k, v in cfg.to_dict().items() if k != "norm"}
+        raw = {k: v for k, v in cfg.to_dict().items() if k not in ("norm", "stride")}   # neither was saved then
         torch.save({"model": net.state_dict(), "model_config": {**raw, "group_norm": old_flag}}, tmp_path / "old.pt")
         loaded, loaded_cfg, _ = train.load_model(tmp_path / "old.pt", grid, regions, frame)
-        assert loaded_cfg.norm == norm
+        assert loaded_cfg.norm == norm and loaded_cfg.stride == 1
+
+
+def test_auto_stride_keeps_the_trunk_within_its_block_budget():
+    auto = load_settings(ROOT / "layouts" / "paper_two_aisle").train          # stride 0: auto
+    assert auto.stride == 0
+    floors = {(22, 10): 1, (20, 20): 1, (49, 32): 2, (74, 44): 3, (40, 41): 3, (300, 300): train.MAX_STRIDE}
+    for floor, stride in floors.items():
+        assert train.trunk_stride(auto, floor) == stride, floor
+        if stride < train.MAX_STRIDE:                                       # the smallest one within the budget
+            h, w = floor
+            assert -(-h // stride) * -(-w // stride) <= train.AUTO_TRUNK_CELLS
+            assert stride == 1 or -(-h // (stride - 1)) * -(-w // (stride - 1)) > train.AUTO_TRUNK_CELLS
+    assert train.trunk_stride(replace(auto, stride=2), (22, 10)) == 2          # a set stride is kept
+    assert train.model_config(auto, (74, 44)).stride == 3
 
 
 def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):

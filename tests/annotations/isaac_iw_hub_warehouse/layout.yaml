@@ -4,7 +4,7 @@ reach: 1.5            # metres; a slot snaps to the nearest drivable cell within
 # The aisles are 12 cells (7.2 m) drivable across; 9.0 would also admit the 14-cell (8.4 m) gap
 # between the two loose obstacles above the racks, which joins A1 and A2 into one corridor.
 max_aisle_width: 7.8  # metres; a corridor of drivable cells whose width across is <= this counts as an aisle
-# Training on this 49 x 32 floor costs about 7x paper_two_aisle's per epoch: a shorter budget (5 epochs).
+# A 49 x 32 floor: the default train.stride (auto) runs the highway trunk on 2 x 2 blocks here; 5 epochs.
 train: {epochs: 5, share: true}   # one model, trained on the 5-pending states, for both scenarios
 # 50,000 test states per scenario take ~5 min each to evaluate on this floor: 20,000.
 gate: {eval_states: 20000}
