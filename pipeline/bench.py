@@ -256,9 +256,8 @@ def decisions(b: Bench, figures: dict) -> dict:
                     i[0] = (i[0] + 1) % 64
                     return naive_labels(graph, grid, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])
 
-                rows[p] = {k: _median_ms(fn, 5 if b.quick else 100) for k, fn in
-                           (("model_ms", model_once), ("eager_ms", eager_once), ("oracle_ms", oracle_once),
-                            ("naive_ms", naive_once))}
+                rows[p] = _medians_ms({"model_ms": model_once, "eager_ms": eager_once, "oracle_ms": oracle_once,
+                                       "naive_ms": naive_once}, 5 if b.quick else 300)
             h, w = frame.shape
             f[name] = {**rows, "stride": cfg.stride}
             for p, r in rows.items():
@@ -272,14 +271,20 @@ def decisions(b: Bench, figures: dict) -> dict:
     return f
 
 
-def _median_ms(fn, n: int) -> float:
-    fn()
-    times = []
-    for _ in range(n):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return 1000 * float(np.median(times))
+def _medians_ms(fns: dict, n: int, rounds: int = 5) -> dict:
+    """Median milliseconds of each function over n calls: `rounds` rounds, each running every function
+    n / rounds times in a row (warm, as a dispatcher deciding state after state), so that a burst of load
+    on the shared machine falls on every row of a comparison rather than on one."""
+    times = {k: [] for k in fns}
+    for fn in fns.values():
+        fn()                                                    # first call: builds and warms up
+    for _ in range(rounds):
+        for k, fn in fns.items():
+            for _ in range(max(1, n // rounds)):
+                t = time.perf_counter()
+                fn()
+                times[k].append(time.perf_counter() - t)
+    return {k: 1000 * float(np.median(v)) for k, v in times.items()}
 
 
 def simulation(b: Bench, figures: dict) -> dict:

@@ -70,8 +70,9 @@ class Gate:
     default_min_accuracy: float = 0.93   # for scenarios not named above
     tisa_margin: float = 0.05       # model TISA at most oracle TISA + this, and below STD's
     eval_states: int = 50000        # fresh test states per scenario (the paper's 50,000)
-    # "no lower accuracy than the promoted model" allows a drop of at most this many standard errors of
-    # the two models' paired difference on the same states (bounded from their error counts); 0: none
+    # "no lower accuracy and no higher TISA than the promoted model" allow a change of at most this many
+    # standard errors of the two models' paired difference on the same states (bounded from their error
+    # counts and their TISA above the oracle's: gate.paired_se, gate.paired_tisa_se); 0: none
     promoted_z: float = 2.0
 
 

@@ -17,6 +17,8 @@ exactly the states drawn here; otherwise the model is evaluated again.
 """
 from __future__ import annotations
 
+import math
+
 import hashlib
 import json
 import shutil
@@ -40,6 +42,19 @@ def paired_se(a: dict, b: dict) -> float:
     return float(errors) ** 0.5 / n
 
 
+def paired_tisa_se(a: dict, b: dict, vehicles: int) -> float:
+    """Upper bound on the standard error of the TISA difference of two models on the same N states.
+
+    On each state a model's TISA exceeds the oracle's (the least any pending choice can have) by an
+    integer e in 0..V-1. The two models differ there by e_a - e_b, whose square is at most
+    (V-1)(e_a + e_b); summed, at most (V-1)(E_a + E_b), with E = N (TISA - oracle TISA). So the SE is at
+    most sqrt((V-1)(E_a + E_b)) / N: 0 when both equal the oracle's.
+    """
+    n = a["states"]
+    excess = n * (a["tisa_model"] - a["tisa_oracle"]) + n * (b["tisa_model"] - b["tisa_oracle"])
+    return math.sqrt(max(vehicles - 1, 1) * max(excess, 0.0)) / n
+
+
 def checks(m: dict, scenario: str, settings: Settings, incumbent: dict | None = None) -> list[dict]:
     """Each bar with its measured value and whether it passed."""
     g = settings.gate
@@ -54,11 +69,13 @@ def checks(m: dict, scenario: str, settings: Settings, incumbent: dict | None = 
     ]
     if incumbent is not None:
         floor = incumbent["accuracy_pending"] - g.promoted_z * paired_se(m, incumbent)
+        ceiling = incumbent["tisa_model"] + g.promoted_z * paired_tisa_se(m, incumbent, m.get("vehicles", 1))
         out += [{"check": "accuracy_vs_promoted", "value": m["accuracy_pending"],
                  "bar": f">= {floor:.4f} (promoted {incumbent['accuracy_pending']:.4f} - {g.promoted_z:g} SE)",
                  "ok": m["accuracy_pending"] >= floor},
-                {"check": "tisa_vs_promoted", "value": m["tisa_model"], "bar": f"<= {incumbent['tisa_model']:.4f}",
-                 "ok": m["tisa_model"] <= incumbent["tisa_model"] + 1e-12}]
+                {"check": "tisa_vs_promoted", "value": m["tisa_model"],
+                 "bar": f"<= {ceiling:.5f} (promoted {incumbent['tisa_model']:.5f} + {g.promoted_z:g} SE)",
+                 "ok": m["tisa_model"] <= ceiling + 1e-12}]
     return out
 
 

@@ -8,9 +8,12 @@ Presets
   halves the spatial size; a 3x3x128 conv; two fully connected layers of 2048; one score per task
   slot; trained with the hinge loss max(0, 1 - y_hat * y) at batch size 10. The input is padded to
   32 x 32 as in the prototype measurement of DESIGN.md.
-- `fast` (default): the same highway layers at full resolution (no spatial reduction, which stalls
-  training on one-pixel inputs), dilated 1-2-4-8 twice so the trunk sees the whole floor, with row
-  and column coordinate channels added to the input. Each slot is scored by one small MLP shared by
+- `fast` (default): the same highway layers, dilated 1-2-4-8 twice so the trunk sees the whole
+  floor, with row and column coordinate channels added to the input. On a small floor they run at
+  full resolution (the paper's stride-2 3x3 convs, which skip cells, stalled training on one-pixel
+  inputs). With `stride` s > 1 (train.stride auto picks it for a larger floor) they run on s x s
+  blocks: an s x s conv of stride s sees every cell of a block, and a transposed conv hands each
+  cell its share back, added to the cell's own stem features. Each slot is scored by one small MLP shared by
   all slots, from: the trunk's features at the slot's pick cell, their sum over the slot's aisle
   region (from segment; a sum, so one more destination moves it by O(1)), their mean over the
   floor, the features at the vehicle's cell, a learned slot embedding (lets exact ties follow the

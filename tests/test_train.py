@@ -142,6 +142,22 @@ def test_gate_allows_a_drop_within_the_noise_of_the_paired_comparison():
     assert not {c["check"]: c["ok"] for c in gate.checks(far_fewer, "s2", Settings(), incumbent)}["accuracy_vs_promoted"]
 
 
+def test_gate_allows_a_tisa_rise_within_the_noise_of_the_paired_comparison():
+    from pipeline.config import Settings
+    # The incumbent equals the oracle; the candidate sends one state of 20,000 to an aisle with one more vehicle.
+    incumbent = {"accuracy_pending": 0.986, "tisa_model": 1.9247, "tisa_oracle": 1.9247, "tisa_std": 2.48,
+                 "chosen_is_pending": True, "states": 20000}
+    one_more = dict(incumbent, accuracy_pending=0.990, tisa_model=1.92475, vehicles=4)
+    assert abs(gate.paired_tisa_se(one_more, incumbent, 4) - 3 ** 0.5 / 20000) < 1e-12   # (V-1)(1 + 0) = 3
+    assert gate.paired_tisa_se(incumbent, incumbent, 4) == 0.0                         # both at the oracle: strict
+    ok = {c["check"]: c["ok"] for c in gate.checks(one_more, "s1", Settings(), incumbent)}
+    assert ok["tisa_vs_promoted"]
+    strict = Settings(gate=replace(Settings().gate, promoted_z=0.0))
+    assert not {c["check"]: c["ok"] for c in gate.checks(one_more, "s1", strict, incumbent)}["tisa_vs_promoted"]
+    many_more = dict(one_more, tisa_model=1.9247 + 40 / 20000)   # 40 excess against 2 x sqrt(3 x 40) = 22
+    assert not {c["check"]: c["ok"] for c in gate.checks(many_more, "s1", Settings(), incumbent)}["tisa_vs_promoted"]
+
+
 def test_augmented_epochs_move_only_the_destinations(tiny):
     layout, art = tiny
     out = art / layout.name
