@@ -7,8 +7,9 @@ Writes: artifacts/<layout>/promoted/{model-<scenario>.pt, card.json} atomically;
 
 Bars, per scenario (config `gate`): pending-slot accuracy at least the paper's for that scenario;
 model TISA at most the oracle's + `tisa_margin` and below STD's; and, when a model is already
-promoted, no higher TISA than it on the same fresh test states and no lower accuracy beyond the
-noise of that comparison (`promoted_z` standard errors of the paired difference, `paired_se`).
+promoted, no lower accuracy and no higher TISA than it on the same fresh test states beyond the
+noise of that comparison (`promoted_z` standard errors of the paired difference: `paired_se`,
+`paired_tisa_se`).
 
 Metrics are not measured twice: the candidate's come from evaluate's eval/<scenario>.json and the
 incumbent's from its model card, each used only when its provenance (weights SHA-256, layout.npz
@@ -17,10 +18,9 @@ exactly the states drawn here; otherwise the model is evaluated again.
 """
 from __future__ import annotations
 
-import math
-
 import hashlib
 import json
+import math
 import shutil
 import time
 from pathlib import Path

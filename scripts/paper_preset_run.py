@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -21,10 +22,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.config import load_settings  # noqa: E402
 from pipeline.ingest import load_layout  # noqa: E402
-from pipeline.model import ModelConfig, hinge_loss, n_params, pending_hinge  # noqa: E402
+from pipeline.model import ModelConfig, n_params  # noqa: E402
 from pipeline.scenarios import draw, frame_of  # noqa: E402
 from pipeline.stage import artifacts_of  # noqa: E402
-from pipeline.train import _regions, batchable, build_net, load_states, predict  # noqa: E402
+from pipeline.train import _regions, batchable, build_net, load_states, loss_fn, predict  # noqa: E402
 
 
 def main() -> None:
@@ -53,6 +54,7 @@ def main() -> None:
     if not a.raw_input:
         net.fit_input(data.x)
     opt = torch.optim.Adam(net.parameters(), lr=a.lr)
+    hinge = replace(settings.train, paper_hinge=a.loss)     # the training stage's loss: all slots, or the pending ones
     print(f"paper preset on {grid.name} {sc.name} (P={sc.pending}, chance {1 / sc.pending:.3f}): "
           f"{n_params(net):,} parameters, batch 10, Adam {a.lr}, hinge over {a.loss} slots, {a.minutes:g} min")
     gen = torch.Generator().manual_seed(settings.seed)
@@ -63,10 +65,7 @@ def main() -> None:
         i = (step * 10) % len(data)
         idx = order[i:i + 10]
         scores = net(data.x[idx].float())                                # (10, S)
-        if a.loss == "pending":                  # the same hinge, over the slots the vehicle may take
-            loss = pending_hinge(scores, data.order[idx])
-        else:
-            loss = hinge_loss(scores, data.y[idx], len(grid.task_ids))
+        loss = loss_fn("paper", hinge, scores, data.y[idx], data.mask[idx], data.order[idx])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
