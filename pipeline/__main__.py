@@ -67,28 +67,28 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     try:
         if args.command == "ingest":
-            from . import ingest
+            from .stages import ingest
             ingest.run(args.layout, args.artifacts)
         elif args.command == "segment":
-            from . import segment
+            from .stages import segment
             segment.run(args.layout, args.artifacts)
         elif args.command == "layout":
             from . import onboard
             return onboard.run(args.layout, args.artifacts)
         elif args.command == "train":
-            from . import train
+            from .stages import train
             train.run(args.layout, args.artifacts, init_from=args.init_from)
         elif args.command == "evaluate":
-            from . import evaluate
+            from .stages import evaluate
             evaluate.run(args.layout, args.artifacts)
         elif args.command == "gate":
-            from . import gate
+            from .stages import gate
             return 0 if gate.run(args.layout, args.artifacts)["promoted"] else 1
         elif args.command == "validate":
-            from . import validate
+            from .stages import validate
             return validate.main(args.artifacts, args.states)
         elif args.command == "scenarios":
-            from . import scenarios
+            from .stages import scenarios
             overrides = {}
             if args.seed is not None:
                 overrides["seed"] = args.seed
@@ -105,10 +105,10 @@ def main(argv: list[str] | None = None) -> int:
                     overrides["scenarios"] = [{**one, "name": f"v{v}p{pnd}", "vehicles": v, "pending": pnd}]
             scenarios.run(args.layout, args.artifacts, overrides)
         elif args.command == "dispatch":
-            from . import dispatch
+            from .serve import dispatch
             dispatch.run(args.layout, args.policy, args.states, args.artifacts, args.model)
         elif args.command == "simulate":
-            from . import simulate
+            from .sim import simulate
             knobs = {"vehicles": args.vehicles, "hours": args.hours, "task_rate_per_hour": args.rate,
                      "traffic_rule": args.traffic_rule, "scene_seconds": args.scene_seconds}
             if args.compare or args.sweep:

@@ -21,10 +21,10 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from .config import Settings, load_settings
-from .ingest import AREA, Layout, build_layout, move_graph, planning_grid
-from .mapio import load_map
-from .oracle import naive_oracle, oracle_choice, std_choice
-from .scenarios import Frame, frame_of, render, sample_states, split_rng
+from .core.grid import AREA, Layout, build_layout, move_graph, planning_grid
+from .core.mapio import load_map
+from .core.oracle import naive_oracle, oracle_choice, std_choice
+from .core.states import Frame, frame_of, render, sample_states, split_rng
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = ROOT / "layouts" / "paper_two_aisle"
@@ -213,10 +213,10 @@ def decisions(b: Bench, figures: dict) -> dict:
     slot) vs the oracle, as the floor grows; the same network not frozen beside it. Each floor's model is
     built as its settings train it (`train.stride` auto: larger blocks on a larger floor)."""
     import torch
-    from .dispatch import ModelPolicy, Requests
-    from .model import build, region_inputs
-    from .segment import segment
-    from .train import model_config
+    from .core.learn import model_config
+    from .core.model import build, region_inputs
+    from .core.policy import ModelPolicy, Requests
+    from .core.segmentation import segment
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     f = {}
@@ -287,10 +287,40 @@ def _medians_ms(fns: dict, n: int, rounds: int = 5) -> dict:
     return {k: 1000 * float(np.median(v)) for k, v in times.items()}
 
 
+def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
+    """Seconds per 8-hour shift with 4 vehicles (paper_two_aisle, default settings, seed 0) for the oracle and,
+    if a promoted model exists in ARTIFACTS/paper_two_aisle/promoted, the model; needs no artifacts for the
+    oracle (ingest and segment run in memory)."""
+    import dataclasses
+
+    from .config import LayoutError
+    from .core.segmentation import segment
+    from .sim.simulate import load_promoted, plan_of, run_one
+    settings = load_settings(PAPER)
+    grid = build_layout(PAPER, settings)[0]
+    plan = plan_of(grid, segment(grid, settings.max_aisle_width).regions, settings.reach)
+    cfg = dataclasses.replace(settings.simulate, hours=8.0, vehicles=4, scene_seconds=0.0)
+    out = {}
+    art = Path(artifacts_root or ROOT / "artifacts") / "paper_two_aisle"
+    policies = [("oracle", None)]
+    if (art / "promoted" / "card.json").is_file():
+        try:
+            policies.append(("model", load_promoted(art, plan)))
+        except LayoutError as exc:
+            out["model_error"] = str(exc)
+    for name, model in policies:
+        best, summary = math.inf, None
+        for _ in range(max(1, repeat)):                                       # best of `repeat` shifts
+            summary = run_one(plan, cfg, name, 0, model)
+            best = min(best, summary["wall_s"])
+        out[f"{name}_s_per_shift"] = best
+        out[f"{name}_dispatches"] = summary["dispatches"]
+    return out
+
+
 def simulation(b: Bench, figures: dict) -> dict:
     """An 8-hour shift of 4 vehicles, oracle vs the promoted model (when one is)."""
-    from .simulate import bench_row
-    f = bench_row()
+    f = shift_seconds()
     model = f.get("model_s_per_shift")
     show("simulate 8 h, 4 vehicles, oracle", f"{f['oracle_s_per_shift']:.2f} s",
          f"model {model:.2f} s" if model else "model: none promoted", (model / f["oracle_s_per_shift"]) if model else None,

@@ -2,7 +2,8 @@
 
 ingest -> segment -> scenarios -> train -> evaluate -> gate -> report. Each stage is skipped when
 its inputs (files, settings, and the code of the modules it runs) are unchanged since it last
-succeeded; the fingerprints live in artifacts/<layout>/stamps.json.
+succeeded; the fingerprints live in artifacts/<layout>/stamps.json. "The modules it runs" are the
+stage module and every project module it imports (codehash), read from the source.
 """
 from __future__ import annotations
 
@@ -11,12 +12,11 @@ import json
 import time
 from pathlib import Path
 
+from .artifacts import artifacts_of, write_json
+from .codehash import code_sha256
 from .config import LayoutError, load_settings
 
-PKG = Path(__file__).resolve().parent
-# The modules whose code each stage runs: a change to any of them reruns the stage.
-CODE = {"ingest": ["ingest", "mapio", "config"], "segment": ["segment"], "scenarios": ["scenarios", "oracle"],
-        "train": ["train", "model"], "evaluate": ["evaluate"], "gate": ["gate"]}
+STAGES = ("ingest", "segment", "scenarios", "train", "evaluate", "gate")
 
 
 def _hash_files(paths) -> str:
@@ -30,9 +30,9 @@ def _hash_files(paths) -> str:
 
 def fingerprints(layout_dir: Path, out: Path, settings) -> dict:
     """Fingerprint of every stage's inputs, computed in order (later ones read earlier outputs)."""
-    from .mapio import parse_map_yaml
+    from .core.mapio import parse_map_yaml
     s = settings.to_dict()
-    code = {k: _hash_files(PKG / f"{m}.py" for m in v) for k, v in CODE.items()}
+    code = {k: code_sha256(f"pipeline.stages.{k}") for k in STAGES}
     layout_files = [layout_dir / "map.yaml", parse_map_yaml(layout_dir / "map.yaml").image,
                     layout_dir / "tasks.yaml", layout_dir / "layout.yaml"]
     return {
@@ -50,8 +50,7 @@ def fingerprints(layout_dir: Path, out: Path, settings) -> dict:
 
 
 def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> int:
-    from . import evaluate, gate, ingest, report, scenarios, segment, train
-    from .stage import artifacts_of
+    from .stages import evaluate, gate, ingest, report, scenarios, segment, train
     layout_dir = Path(layout_dir)
     if not layout_dir.is_dir():
         raise LayoutError(f"{layout_dir}: layout folder not found; expected a folder with map.yaml and tasks.yaml")
@@ -79,7 +78,7 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> int:
         stamps[name] = fingerprints(layout_dir, out, settings)[name]()
         if name == "gate" and not result["promoted"]:
             stamps.pop(name)
-        stamps_path.write_text(json.dumps(stamps, indent=2) + "\n")
+        write_json(stamps_path, stamps)
     decision = json.loads((out / "gate.json").read_text())
     index = report.build(out, out.name)
     total = time.perf_counter() - t_all

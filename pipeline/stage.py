@@ -7,13 +7,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .artifacts import artifacts_of
 from .audit import AuditLog
 from .config import LayoutError, Settings, load_settings
-
-
-def artifacts_of(layout_dir: Path, artifacts_root: Path) -> Path:
-    """artifacts/<layout folder name>/ for a layout folder anywhere on disk."""
-    return Path(artifacts_root) / Path(layout_dir).resolve().name
 
 
 def begin(stage: str, layout_dir: Path, artifacts_root: Path, overrides: dict | None = None,

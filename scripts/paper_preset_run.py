@@ -21,11 +21,12 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.config import load_settings  # noqa: E402
-from pipeline.ingest import load_layout  # noqa: E402
-from pipeline.model import ModelConfig, n_params  # noqa: E402
-from pipeline.scenarios import draw, frame_of  # noqa: E402
-from pipeline.stage import artifacts_of  # noqa: E402
-from pipeline.train import _regions, batchable, build_net, load_states, loss_fn, predict  # noqa: E402
+from pipeline.artifacts import load_layout  # noqa: E402
+from pipeline.core.model import ModelConfig, n_params  # noqa: E402
+from pipeline.core.states import draw, frame_of  # noqa: E402
+from pipeline.artifacts import artifacts_of  # noqa: E402
+from pipeline.artifacts import load_regions, load_states  # noqa: E402
+from pipeline.core.learn import batchable, build_net, loss_fn, predict  # noqa: E402
 
 
 def main() -> None:
@@ -50,7 +51,7 @@ def main() -> None:
     data = batchable(frame, load_states(out / "scenarios" / f"{sc.name}-train.npz"), grid)
     hold = batchable(frame, draw(grid, sc, a.holdout, settings.seed, "eval", 1), grid)
     torch.manual_seed(settings.seed)
-    net = build_net(grid, _regions(out), frame, ModelConfig(preset="paper", gate_bias=-2.0))
+    net = build_net(grid, load_regions(out), frame, ModelConfig(preset="paper", gate_bias=-2.0))
     if not a.raw_input:
         net.fit_input(data.x)
     opt = torch.optim.Adam(net.parameters(), lr=a.lr)

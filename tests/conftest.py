@@ -129,7 +129,7 @@ def grid_dijkstra(area: np.ndarray, cell_size: float, source: int) -> np.ndarray
 @pytest.fixture(scope="session")
 def paper(tmp_path_factory):
     """(layout_dir, artifacts_root) of paper_two_aisle drawn by its script, ingested and segmented once."""
-    from pipeline import ingest, segment
+    from pipeline.stages import ingest, segment
     root = tmp_path_factory.mktemp("paper")
     layout = draw_paper_layout(root / "paper_two_aisle")
     artifacts = root / "artifacts"
@@ -140,7 +140,7 @@ def paper(tmp_path_factory):
 
 @pytest.fixture(scope="session")
 def paper_grid(paper):
-    from pipeline.ingest import load_layout
+    from pipeline.artifacts import load_layout
     layout, artifacts = paper
     return load_layout(artifacts / layout.name / "layout.npz")
 

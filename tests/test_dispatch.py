@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from conftest import draw_paper_layout, grid_dijkstra, paper_map_with_pocket, run_cli, write_pgm
-from pipeline import dispatch
+from pipeline.serve import dispatch
 from pipeline.config import LayoutError
-from pipeline.ingest import AREA
-from pipeline.oracle import naive_oracle
+from pipeline.core.grid import AREA
+from pipeline.core.oracle import naive_oracle
 
 STATES = [
     {"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001", "T040", "T060"], "destinations": ["T002", "T003"]},

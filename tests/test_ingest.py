@@ -17,8 +17,9 @@ from conftest import (FREE, PAPER_LAYOUT, WALL, draw_paper_layout, files_under, 
                       write_pgm)
 from pipeline.audit import read_log
 from pipeline.config import Settings
-from pipeline.ingest import (AREA, build_layout, load_layout, move_graph, planning_grid, save_layout)
-from pipeline.mapio import load_map
+from pipeline.artifacts import load_layout, save_layout
+from pipeline.core.grid import AREA, build_layout, move_graph, planning_grid
+from pipeline.core.mapio import load_map
 
 DRAW = load_draw_script()
 

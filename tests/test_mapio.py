@@ -14,8 +14,8 @@ from PIL import Image
 
 from conftest import map_yaml_text, write_layout, write_pgm
 from pipeline.config import Settings
-from pipeline.ingest import build_layout, planning_grid
-from pipeline.mapio import load_map, occupancy_values, parse_map_yaml
+from pipeline.core.grid import build_layout, planning_grid
+from pipeline.core.mapio import load_map, occupancy_values, parse_map_yaml
 
 FIXTURE = Path(__file__).parent / "fixtures" / "map10x10"
 

@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.model import (NORMS, FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params,
+from pipeline.core.model import (NORMS, FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params,
                             pending_hinge, ranked_ce)
-from pipeline.model import conv as inference_conv
-from pipeline.model import frozen_for_one
+from pipeline.core.model import conv as inference_conv
+from pipeline.core.model import frozen_for_one
 
 
 def conv(cin, cout, k=3):

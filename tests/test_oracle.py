@@ -12,9 +12,9 @@ from hypothesis import strategies as st
 
 from conftest import grid_dijkstra
 from pipeline.config import Scenario
-from pipeline.ingest import AREA
-from pipeline.oracle import aisle_counts, naive_oracle, oracle_choice, oracle_order, std_choice, tisa
-from pipeline.scenarios import draw
+from pipeline.core.grid import AREA
+from pipeline.core.oracle import aisle_counts, naive_oracle, oracle_choice, oracle_order, std_choice, tisa
+from pipeline.core.states import draw
 
 # A toy table: 6 slots over 3 aisles, 4 cells. dist[slot, cell] in metres.
 TOY_AISLE = np.array([0, 0, 1, 1, 2, 2])

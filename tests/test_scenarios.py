@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from conftest import files_under, run_cli
-from pipeline import scenarios
+from pipeline.stages import scenarios
 from pipeline.audit import read_log
 from pipeline.config import Scenario
-from pipeline.ingest import AREA
-from pipeline.oracle import aisle_counts, oracle_choice, oracle_order, std_choice
-from pipeline.scenarios import (CHANNELS, draw, frame_of, relocate_destinations, render, sample_states, split_rng,
+from pipeline.core.grid import AREA
+from pipeline.core.oracle import aisle_counts, oracle_choice, oracle_order, std_choice
+from pipeline.core.states import (CHANNELS, draw, frame_of, relocate_destinations, render, sample_states, split_rng,
                                 to_rgb)
 
 SMALL = {"scenarios": [{"name": "s1", "vehicles": 4, "pending": 3, "train": 300, "test": 200},

@@ -10,7 +10,7 @@ import pytest
 
 from conftest import draw_paper_layout, files_under, run_cli, tasks_yaml_text
 from pipeline.audit import read_log
-from pipeline.segment import BLOCKED_REGION, CROSS_AISLE, OPEN_FLOOR, floor_span, segment
+from pipeline.core.segmentation import BLOCKED_REGION, CROSS_AISLE, OPEN_FLOOR, floor_span, segment
 
 
 def paper_regions() -> np.ndarray:

@@ -11,10 +11,13 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_LAYOUT, run_cli
-from pipeline import ingest, segment, simulate
+from pipeline.sim import simulate
+from pipeline.stages import ingest, segment
+from pipeline import audit, bench
 from pipeline.audit import read_log
 from pipeline.config import LayoutError, load_settings
-from pipeline.ingest import AREA, load_layout
+from pipeline.artifacts import load_layout
+from pipeline.core.grid import AREA
 
 
 @pytest.fixture(scope="module")
@@ -146,8 +149,8 @@ def single_lane_plan():
     the bottom cross-aisle: vehicles meet head-on in an aisle, where no_passing leaves nothing to pass by."""
     from scipy.sparse.csgraph import dijkstra
 
-    from pipeline.ingest import Layout, move_graph
-    from pipeline.segment import BLOCKED_REGION, CROSS_AISLE
+    from pipeline.core.grid import Layout, move_graph
+    from pipeline.core.segmentation import BLOCKED_REGION, CROSS_AISLE
     h, w, cs = 7, 7, 1.0
     area = np.zeros((h, w), bool)
     area[[0, 6], :] = True
@@ -232,7 +235,7 @@ def test_cli_single_run_writes_summary_and_replayable_log(art):
     assert log["complete"] and log["topics"]["/scene"] == 61       # 0, 30, ..., 1800 s
     assert log["schemas"]["/scene"] == "foxglove.SceneUpdate"
     scene = log["messages"]["/scene"][-1]                           # the last one (read_log keeps only it)
-    schema = json.loads((simulate.Path(simulate.__file__).parent / "schemas" / "foxglove.SceneUpdate.json").read_text())
+    schema = json.loads((audit.SCHEMA_DIR / "foxglove.SceneUpdate.json").read_text())
     jsonschema.validate(scene, schema)
     ents = {e["id"]: e for e in scene["entities"]}
     assert set(ents) == {"vehicles", "tasks", "aisles"} and len(ents["vehicles"]["cubes"]) == 4
@@ -289,10 +292,11 @@ def test_model_policy_in_the_loop(art, tmp_path):
     import hashlib
     import shutil
 
-    from pipeline.gate import promote
-    from pipeline.model import ModelConfig
-    from pipeline.scenarios import frame_of
-    from pipeline.train import build_net, save_model
+    from pipeline.artifacts import promote
+    from pipeline.core.model import ModelConfig
+    from pipeline.core.states import frame_of
+    from pipeline.artifacts import save_model
+    from pipeline.core.learn import build_net
     own = tmp_path / "art"
     shutil.copytree(art / PAPER_LAYOUT.name, own / PAPER_LAYOUT.name, ignore=shutil.ignore_patterns("logs", "sim"))
     out = own / PAPER_LAYOUT.name
@@ -312,5 +316,5 @@ def test_model_policy_in_the_loop(art, tmp_path):
     summary = simulate.run_one(plan_, cfg_sim, "model", 0, model)
     t = summary["tasks"]
     assert summary["dispatches"] > 50 and t["appeared"] == t["picked"] + t["pending_at_end"] + t["assigned_not_picked"]
-    row = simulate.bench_row(artifacts_root=own)
+    row = bench.shift_seconds(artifacts_root=own)
     assert row["oracle_s_per_shift"] < 10 and row["model_s_per_shift"] < 60

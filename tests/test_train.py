@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline import gate, ingest, scenarios, segment, train
+from pipeline import artifacts
+from pipeline.core import learn, metrics
+from pipeline.core import states as core_states
+from pipeline.stages import gate, ingest, scenarios, segment, train
 from pipeline.config import load_settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -39,13 +42,13 @@ def prepare(layout, art):
 def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
     layout, art = tiny
     out = art / layout.name
-    grid = ingest.load_layout(out / "layout.npz")
+    grid = artifacts.load_layout(out / "layout.npz")
     settings = load_settings(layout)
-    frame = scenarios.frame_of(grid)
-    regions = train._regions(out)
-    data = train.batchable(frame, train.load_states(out / "scenarios/s1-train.npz"), grid)
-    hold = train.batchable(frame, scenarios.draw(grid, settings.scenarios[0], 500, 0, "eval", 1), grid)
-    ckpt = out / "resume-test.pt"
+    frame = core_states.frame_of(grid)
+    regions = artifacts.load_regions(out)
+    data = learn.batchable(frame, artifacts.load_states(out / "scenarios/s1-train.npz"), grid)
+    hold = learn.batchable(frame, core_states.draw(grid, settings.scenarios[0], 500, 0, "eval", 1), grid)
+    ckpt = artifacts.Checkpoint(out / "resume-test.pt")
     losses = []
 
     class Killed(Exception):
@@ -55,18 +58,18 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
         raise Killed
 
     torch.manual_seed(0)
-    net = train.build_net(grid, regions, frame, train.model_config(settings.train, frame.shape))
+    net = learn.build_net(grid, regions, frame, learn.model_config(settings.train, frame.shape))
     with pytest.raises(Killed):
-        train.train_scenario(net, data, hold, settings.train, "fast", ckpt, "fp", 2, on_epoch=kill_after_first,
+        learn.train_scenario(net, data, hold, settings.train, "fast", ckpt, "fp", 2, on_epoch=kill_after_first,
                              on_batch=lambda step, loss, acc: losses.append(loss), progress=False)
     # Loss averaged over the epoch so far, logged every 50 batches: it starts at chance, ln 3 for 3 pending,
     # and must already be falling within the first epoch.
     assert len(losses) >= 3 and losses[0] < np.log(3) + 0.05
     assert losses[-1] < losses[0] - 0.1
-    first = torch.load(ckpt, weights_only=True)
+    first = torch.load(ckpt.path, weights_only=True)
     assert first["epoch"] == 0 and len(first["history"]["loss"]) == 1
-    net2 = train.build_net(grid, regions, frame, train.model_config(settings.train, frame.shape))
-    history = train.train_scenario(net2, data, hold, settings.train, "fast", ckpt, "fp", 2, progress=True)
+    net2 = learn.build_net(grid, regions, frame, learn.model_config(settings.train, frame.shape))
+    history = learn.train_scenario(net2, data, hold, settings.train, "fast", ckpt, "fp", 2, progress=True)
     assert "resuming" in capsys.readouterr().out
     assert history["epoch"] == [1, 2]
     assert history["holdout_acc"][-1] > 0.5                      # chance is 1/3 with 3 pending
@@ -75,7 +78,7 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
 def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path):
     layout, art = tiny
     out = art / layout.name
-    from pipeline import evaluate
+    from pipeline.stages import evaluate
     train.run(layout, art, progress=False)
     evaluated = evaluate.run(layout, art, progress=False)["s1"]
     decision = gate.run(layout, art, progress=False)
@@ -119,11 +122,11 @@ def test_gate_refuses_a_model_below_its_bars():
     from pipeline.config import Settings
     m = {"accuracy_pending": 0.90, "tisa_model": 2.1, "tisa_oracle": 1.92, "tisa_std": 2.48, "chosen_is_pending": True,
          "states": 50000}
-    result = {c["check"]: c["ok"] for c in gate.checks(m, "s1", Settings())}
+    result = {c["check"]: c["ok"] for c in metrics.checks(m, "s1", Settings())}
     assert result == {"accuracy": False, "tisa_vs_oracle": False, "tisa_vs_std": True, "always_pending": True}
     better = dict(m, accuracy_pending=0.99, tisa_model=1.93)
     incumbent = dict(better, accuracy_pending=0.995)
-    result = {c["check"]: c["ok"] for c in gate.checks(better, "s1", Settings(), incumbent)}
+    result = {c["check"]: c["ok"] for c in metrics.checks(better, "s1", Settings(), incumbent)}
     assert result["accuracy"] and result["tisa_vs_oracle"] and not result["accuracy_vs_promoted"]
 
 
@@ -132,14 +135,14 @@ def test_gate_allows_a_drop_within_the_noise_of_the_paired_comparison():
     incumbent = {"accuracy_pending": 0.9976, "tisa_model": 1.795, "tisa_oracle": 1.795, "tisa_std": 2.49,
                  "chosen_is_pending": True, "states": 50000}
     # 120 and 125 errors of 50,000: at most 245 states tell them apart, SE <= sqrt(245) / 50,000 = 0.031%
-    assert abs(gate.paired_se(dict(incumbent, accuracy_pending=0.9975), incumbent) - 245 ** 0.5 / 50000) < 1e-12
+    assert abs(metrics.paired_se(dict(incumbent, accuracy_pending=0.9975), incumbent) - 245 ** 0.5 / 50000) < 1e-12
     five_fewer = dict(incumbent, accuracy_pending=0.9975)
-    ok = {c["check"]: c["ok"] for c in gate.checks(five_fewer, "s2", Settings(), incumbent)}
+    ok = {c["check"]: c["ok"] for c in metrics.checks(five_fewer, "s2", Settings(), incumbent)}
     assert ok["accuracy_vs_promoted"]
     strict = Settings(gate=replace(Settings().gate, promoted_z=0.0))
-    assert not {c["check"]: c["ok"] for c in gate.checks(five_fewer, "s2", strict, incumbent)}["accuracy_vs_promoted"]
+    assert not {c["check"]: c["ok"] for c in metrics.checks(five_fewer, "s2", strict, incumbent)}["accuracy_vs_promoted"]
     far_fewer = dict(incumbent, accuracy_pending=0.9960)           # 200 errors against 120: 80 > 2 x sqrt(320)
-    assert not {c["check"]: c["ok"] for c in gate.checks(far_fewer, "s2", Settings(), incumbent)}["accuracy_vs_promoted"]
+    assert not {c["check"]: c["ok"] for c in metrics.checks(far_fewer, "s2", Settings(), incumbent)}["accuracy_vs_promoted"]
 
 
 def test_gate_allows_a_tisa_rise_within_the_noise_of_the_paired_comparison():
@@ -148,24 +151,24 @@ def test_gate_allows_a_tisa_rise_within_the_noise_of_the_paired_comparison():
     incumbent = {"accuracy_pending": 0.986, "tisa_model": 1.9247, "tisa_oracle": 1.9247, "tisa_std": 2.48,
                  "chosen_is_pending": True, "states": 20000}
     one_more = dict(incumbent, accuracy_pending=0.990, tisa_model=1.92475, vehicles=4)
-    assert abs(gate.paired_tisa_se(one_more, incumbent, 4) - 3 ** 0.5 / 20000) < 1e-12   # (V-1)(1 + 0) = 3
-    assert gate.paired_tisa_se(incumbent, incumbent, 4) == 0.0                         # both at the oracle: strict
-    ok = {c["check"]: c["ok"] for c in gate.checks(one_more, "s1", Settings(), incumbent)}
+    assert abs(metrics.paired_tisa_se(one_more, incumbent, 4) - 3 ** 0.5 / 20000) < 1e-12   # (V-1)(1 + 0) = 3
+    assert metrics.paired_tisa_se(incumbent, incumbent, 4) == 0.0                         # both at the oracle: strict
+    ok = {c["check"]: c["ok"] for c in metrics.checks(one_more, "s1", Settings(), incumbent)}
     assert ok["tisa_vs_promoted"]
     strict = Settings(gate=replace(Settings().gate, promoted_z=0.0))
-    assert not {c["check"]: c["ok"] for c in gate.checks(one_more, "s1", strict, incumbent)}["tisa_vs_promoted"]
+    assert not {c["check"]: c["ok"] for c in metrics.checks(one_more, "s1", strict, incumbent)}["tisa_vs_promoted"]
     many_more = dict(one_more, tisa_model=1.9247 + 40 / 20000)   # 40 excess against 2 x sqrt(3 x 40) = 22
-    assert not {c["check"]: c["ok"] for c in gate.checks(many_more, "s1", Settings(), incumbent)}["tisa_vs_promoted"]
+    assert not {c["check"]: c["ok"] for c in metrics.checks(many_more, "s1", Settings(), incumbent)}["tisa_vs_promoted"]
 
 
 def test_augmented_epochs_move_only_the_destinations(tiny):
     layout, art = tiny
     out = art / layout.name
-    grid = ingest.load_layout(out / "layout.npz")
-    frame = scenarios.frame_of(grid)
-    states = train.load_states(out / "scenarios/s1-train.npz")
-    original = train.batchable(frame, states, grid).x
-    augment = train.augmenter(grid, frame, states, 0, "s1")
+    grid = artifacts.load_layout(out / "layout.npz")
+    frame = core_states.frame_of(grid)
+    states = artifacts.load_states(out / "scenarios/s1-train.npz")
+    original = learn.batchable(frame, states, grid).x
+    augment = learn.augmenter(grid, frame, states, 0, "s1")
     first, second = augment(0), augment(1)
     assert torch.equal(augment(0), first)                         # seeded per epoch: a resumed run sees the same
     for x in (first, second):
@@ -191,31 +194,31 @@ def test_training_on_cuda_without_a_gpu_is_refused_clearly(tiny, tmp_path):
 def test_a_model_saved_before_the_norm_and_stride_choices_still_loads(tiny, tmp_path):
     layout, art = tiny
     out = art / layout.name
-    grid = ingest.load_layout(out / "layout.npz")
-    frame = scenarios.frame_of(grid)
-    regions = train._regions(out)
+    grid = artifacts.load_layout(out / "layout.npz")
+    frame = core_states.frame_of(grid)
+    regions = artifacts.load_regions(out)
     settings = load_settings(layout)
     for old_flag, norm in ((True, "group"), (False, "joint")):
-        cfg = replace(train.model_config(settings.train, frame.shape), norm=norm)
-        net = train.build_net(grid, regions, frame, cfg)
+        cfg = replace(learn.model_config(settings.train, frame.shape), norm=norm)
+        net = learn.build_net(grid, regions, frame, cfg)
         raw = {k: v for k, v in cfg.to_dict().items() if k not in ("norm", "stride")}   # neither was saved then
         torch.save({"model": net.state_dict(), "model_config": {**raw, "group_norm": old_flag}}, tmp_path / "old.pt")
-        loaded, loaded_cfg, _ = train.load_model(tmp_path / "old.pt", grid, regions, frame)
+        loaded, loaded_cfg, _ = artifacts.load_model(tmp_path / "old.pt", grid, regions, frame)
         assert loaded_cfg.norm == norm and loaded_cfg.stride == 1
 
 
 def test_auto_stride_keeps_the_trunk_within_its_block_budget():
     auto = load_settings(ROOT / "layouts" / "paper_two_aisle").train          # stride 0: auto
     assert auto.stride == 0
-    floors = {(22, 10): 1, (20, 20): 1, (49, 32): 2, (74, 44): 3, (40, 41): 3, (300, 300): train.MAX_STRIDE}
+    floors = {(22, 10): 1, (20, 20): 1, (49, 32): 2, (74, 44): 3, (40, 41): 3, (300, 300): learn.MAX_STRIDE}
     for floor, stride in floors.items():
-        assert train.trunk_stride(auto, floor) == stride, floor
-        if stride < train.MAX_STRIDE:                                       # the smallest one within the budget
+        assert learn.trunk_stride(auto, floor) == stride, floor
+        if stride < learn.MAX_STRIDE:                                       # the smallest one within the budget
             h, w = floor
-            assert -(-h // stride) * -(-w // stride) <= train.AUTO_TRUNK_CELLS
-            assert stride == 1 or -(-h // (stride - 1)) * -(-w // (stride - 1)) > train.AUTO_TRUNK_CELLS
-    assert train.trunk_stride(replace(auto, stride=2), (22, 10)) == 2          # a set stride is kept
-    assert train.model_config(auto, (74, 44)).stride == 3
+            assert -(-h // stride) * -(-w // stride) <= learn.AUTO_TRUNK_CELLS
+            assert stride == 1 or -(-h // (stride - 1)) * -(-w // (stride - 1)) > learn.AUTO_TRUNK_CELLS
+    assert learn.trunk_stride(replace(auto, stride=2), (22, 10)) == 2          # a set stride is kept
+    assert learn.model_config(auto, (74, 44)).stride == 3
 
 
 def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):
@@ -230,13 +233,13 @@ def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):
     history = train.run(paper, art, progress=False)["s1"]
     assert history["epoch"] == [1] and np.isfinite(history["loss"][0])
     out = art / paper.name
-    grid = ingest.load_layout(out / "layout.npz")
-    frame = scenarios.frame_of(grid)
-    net, cfg, _ = train.load_model(out / "train/s1/model.pt", grid, train._regions(out), frame)
+    grid = artifacts.load_layout(out / "layout.npz")
+    frame = core_states.frame_of(grid)
+    net, cfg, _ = artifacts.load_model(out / "train/s1/model.pt", grid, artifacts.load_regions(out), frame)
     assert cfg.preset == "paper" and net.in_mean[3:].abs().sum() > 0          # fitted on the training states
-    states = train.load_states(out / "scenarios/s1-train.npz")
-    data = train.batchable(frame, states, grid)
-    pending, _ = train.predict(net, data)
+    states = artifacts.load_states(out / "scenarios/s1-train.npz")
+    data = learn.batchable(frame, states, grid)
+    pending, _ = learn.predict(net, data)
     assert all(int(p) in set(row.tolist()) for p, row in zip(pending, states.pending))
 
 

@@ -1,8 +1,4 @@
-"""Stage 3, scenarios: seeded random dispatch states, labelled by the oracle and STD, and rendered.
-
-Reads:  artifacts/<layout>/layout.npz
-Writes: artifacts/<layout>/scenarios/<scenario>-{train,test}.npz, <scenario>-samples.png,
-        artifacts/<layout>/logs/scenarios-*.mcap
+"""Dispatch states: seeded random draws, labelled by the oracle and STD, and rendered as the network's input.
 
 A state: the deciding vehicle's cell, uniform over the operating area; P pending tasks and the V-1
 other vehicles' destinations, all distinct slots drawn uniformly. The network input renders a
@@ -17,8 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Scenario
-from .ingest import AREA, Layout
+from ..config import Scenario
+from .grid import AREA, Layout
 from .oracle import oracle_choice, std_choice
 
 CHANNELS = ("vehicle", "pending", "destinations", "obstacles", "free")
@@ -144,68 +140,3 @@ def to_rgb(x: np.ndarray) -> np.ndarray:
     return rgb
 
 
-def samples_png(grid: Layout, frame: Frame, states: States, path, title: str, k: int = 4) -> np.ndarray:
-    """A picture of the first k states in the paper's colours, oracle and STD choices ringed."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    k = min(k, len(states))
-    x = render(frame, states.vehicle[:k], states.pending[:k], states.dest[:k])
-    h, w = frame.shape
-    fig, axes = plt.subplots(1, k, figsize=(2.2 * k * max(1.0, w / h), 2.2 * max(1.0, h / w) + 0.6), dpi=110)
-    for i, ax in enumerate(np.atleast_1d(axes)):
-        ax.imshow(to_rgb(x[i]), interpolation="nearest")
-        for slot, colour, label_ in ((states.oracle[i], "lime", "oracle"), (states.std[i], "orange", "STD")):
-            r, c = divmod(int(frame.pick[slot]), w)
-            ax.scatter([c], [r], s=90, facecolors="none", edgecolors=colour, linewidths=1.4, label=label_)
-        ax.set_xticks([])
-        ax.set_yticks([])
-        ax.set_title(f"state {i}: oracle {grid.task_ids[states.oracle[i]]}", fontsize=7)
-    np.atleast_1d(axes)[0].legend(fontsize=6, loc="lower left")
-    fig.suptitle(title, fontsize=8)
-    from .figures import save_png
-    return save_png(fig, path)
-
-
-# ---------------------------------------------------------------- stage
-
-def run(layout_dir, artifacts_root=None, overrides: dict | None = None) -> dict:
-    """Draw, label and save the train and test states of every scenario; returns their SHA-256 by file."""
-    from pathlib import Path
-
-    from .audit import sha256_file
-    from .ingest import load_layout, save_npz
-    from .oracle import tisa
-    from .stage import begin
-    settings, out, log = begin("scenarios", Path(layout_dir), Path(artifacts_root or "artifacts"), overrides)
-    hashes = {}
-    with log:
-        log.add_input("layout.npz", out / "layout.npz")
-        grid = load_layout(out / "layout.npz")
-        need = max(s.pending + s.others for s in settings.scenarios)
-        if len(grid.task_ids) < need:
-            from .config import LayoutError
-            raise LayoutError(f"{Path(layout_dir) / 'tasks.yaml'}: {len(grid.task_ids)} task slots; expected at "
-                              f"least {need}, the distinct slots one state needs (pending + other vehicles' "
-                              f"destinations)")
-        frame = frame_of(grid)
-        (out / "scenarios").mkdir(parents=True, exist_ok=True)
-        n_aisles = len(grid.aisle_names)
-        for sc in settings.scenarios:
-            for split, n in (("train", sc.train), ("test", sc.test)):
-                states = draw(grid, sc, n, settings.seed, split)
-                path = out / "scenarios" / f"{sc.name}-{split}.npz"
-                save_npz(path, states.arrays())
-                hashes[path.name] = sha256_file(path)
-                m = {"scenario": sc.name, "split": split, "states": n, "sha256": hashes[path.name],
-                     "tisa_oracle": float(tisa(grid.task_aisle, n_aisles, states.oracle, states.dest).mean()),
-                     "tisa_std": float(tisa(grid.task_aisle, n_aisles, states.std, states.dest).mean()),
-                     "oracle_equals_std": float((states.oracle == states.std).mean())}
-                log.log("/dataset", {"stage": "scenarios", "metrics": m}, "pipeline.Metrics")
-                print(f"scenarios {grid.name} {sc.name} (V={sc.vehicles}, P={sc.pending}) {split}: {n} states, "
-                      f"TISA oracle {m['tisa_oracle']:.3f} / STD {m['tisa_std']:.3f}, sha256 {hashes[path.name][:12]}")
-            rgb = samples_png(grid, frame, states, out / "scenarios" / f"{sc.name}-samples.png",
-                              f"{grid.name} {sc.name}: {sc.vehicles} vehicles, {sc.pending} pending")
-            log.image(f"/samples/{sc.name}", rgb)
-        log.metrics({"datasets": hashes, "input_shape": [5, *frame.shape]})
-    return hashes

@@ -61,8 +61,8 @@ from typing import Callable
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from .config import LayoutError, Settings, Simulate
-from .ingest import AREA, Layout, move_graph
+from ..config import LayoutError, Settings, Simulate
+from ..core.grid import AREA, Layout, move_graph
 
 POLICIES = ("std", "oracle", "model", "random")
 TRAFFIC_RULES = ("slowdown", "no_passing", "none")
@@ -186,7 +186,7 @@ Policy = Callable[[int, np.ndarray, np.ndarray, np.random.Generator], int]
 def make_policy(grid: Layout, name: str, model=None) -> Policy:
     """policy(vehicle_cell, pending slots (P,), other vehicles' destination slots (K,), rng) -> chosen slot.
     oracle / std / model go through dispatch.choose on a one-state Requests, exactly as `dispatch` decides."""
-    from .dispatch import Requests, choose
+    from ..core.policy import Requests, choose
     if name == "random":
         return lambda cell, pending, dest, rng: int(pending[rng.integers(len(pending))])
     if name not in POLICIES:
@@ -622,7 +622,7 @@ def compare_png(runs: dict[str, list[dict]], path: Path, title: str) -> None:
         ax.set_title(label, fontsize=9)
         ax.tick_params(labelsize=8)
     fig.suptitle(title, fontsize=9)
-    from .figures import save_png
+    from ..figures import save_png
     save_png(fig, path)
 
 
@@ -724,23 +724,18 @@ def scene_update(plan: Plan, snap: dict, origin_ns: int = 0) -> dict:
 # ---------------------------------------------------------------- files and the stage
 
 def load_plan(art: Path, settings: Settings, where: str) -> Plan:
-    from .ingest import load_layout
+    from ..artifacts import load_layout, load_regions
     grid = load_layout(art / "layout.npz")
-    path = art / "segment.npz"
-    if not path.is_file():
-        raise LayoutError(f"{path}: not found; run `python -m pipeline segment LAYOUT_DIR` first")
-    with np.load(path, allow_pickle=False) as z:
-        regions = z["regions"]
-    return plan_of(grid, regions, settings.reach, settings.simulate.default_dock, where)
+    return plan_of(grid, load_regions(art), settings.reach, settings.simulate.default_dock, where)
 
 
 def load_promoted(art: Path, plan: Plan, log=None):
-    from .dispatch import ModelPolicy
+    from ..artifacts import load_policy
     promoted = art / "promoted"
     if not (promoted / "card.json").is_file():
         raise LayoutError(f"{promoted}: no promoted model for layout {plan.grid.name}; expected one from "
                           f"`python -m pipeline layout LAYOUT_DIR` (train, evaluate, gate) before --policy model")
-    return ModelPolicy.load(art, plan.grid, promoted, log)
+    return load_policy(art, plan.grid, promoted, log)
 
 
 def write_json(path: Path, obj: dict) -> None:
@@ -786,8 +781,8 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
     """`simulate --policy P`: one shift, the summary printed and written to sim/<policy>-seed<S>.json."""
     import sys
 
-    from .ingest import grid_codes
-    from .stage import begin
+    from ..core.grid import grid_codes
+    from ..stage import begin
     overrides = sim_overrides(layout_dir, **cli)
     if seed is not None:
         overrides["seed"] = seed
@@ -822,7 +817,7 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
             policies=("std", "oracle", "model", "random"), **cli) -> dict[str, list[dict]]:
     """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png."""
     overrides = sim_overrides(layout_dir, **cli, seeds=seeds)
-    from .stage import begin
+    from ..stage import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "compare", "policies": list(policies)})
     with log:
@@ -869,7 +864,7 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
 def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, **cli) -> dict:
     """`simulate --sweep`: std vs oracle over sweep_rates x sweep_fleets (seeds each) -> sim/sweep.md."""
     overrides = sim_overrides(layout_dir, **cli, seeds=seeds)
-    from .stage import begin
+    from ..stage import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "sweep"})
     with log:
@@ -898,43 +893,3 @@ def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int
                                for k, v in sorted(cells.items())]})
         print(md)
     return cells
-
-
-# ---------------------------------------------------------------- bench
-
-def bench_row(b=None, figures=None, artifacts_root: Path | None = None, repeat: int | None = None) -> dict:
-    """Seconds per 8-hour shift with 4 vehicles (paper_two_aisle, default settings, seed 0) for the oracle and,
-    if a promoted model exists in ARTIFACTS/paper_two_aisle/promoted, the model. Callable as a bench ROWS entry
-    (b, figures) or plainly; needs no artifacts for the oracle (ingest and segment run in memory)."""
-    from .config import load_settings
-    from .ingest import build_layout
-    from .segment import segment
-    root = Path(__file__).resolve().parents[1]
-    layout_dir = root / "layouts" / "paper_two_aisle"
-    settings = load_settings(layout_dir)
-    grid = b.grid if b is not None else build_layout(layout_dir, settings)[0]
-    plan = plan_of(grid, segment(grid, settings.max_aisle_width).regions, settings.reach)
-    cfg = dataclasses.replace(settings.simulate, hours=8.0, vehicles=4, scene_seconds=0.0)
-    repeat = repeat or (b.repeat if b is not None else 1)                      # best of `repeat` shifts
-    out = {}
-    art = Path(artifacts_root or root / "artifacts") / "paper_two_aisle"
-    policies = [("oracle", None)]
-    if (art / "promoted" / "card.json").is_file():
-        try:
-            policies.append(("model", load_promoted(art, plan)))
-        except LayoutError as exc:
-            out["model_error"] = str(exc)
-    for name, model in policies:
-        best, summary = math.inf, None
-        for _ in range(max(1, repeat)):
-            summary = run_one(plan, cfg, name, 0, model)
-            best = min(best, summary["wall_s"])
-        out[f"{name}_s_per_shift"] = best
-        out[f"{name}_dispatches"] = summary["dispatches"]
-    if b is not None:
-        from .bench import show
-        note = f"goal 10 s (oracle), 20 s (model); {out['oracle_dispatches']} dispatches"
-        show("simulate 8 h shift, 4 vehicles", f"{out['oracle_s_per_shift']:.2f} s",
-             f"model {out['model_s_per_shift']:.2f} s" if "model_s_per_shift" in out else "model: none promoted",
-             None, note)
-    return out

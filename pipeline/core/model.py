@@ -44,11 +44,11 @@ from torch import nn
 @dataclass(frozen=True)
 class ModelConfig:
     preset: str = "fast"            # "fast" or "paper"
-    channels: int = 32              # fast: trunk width
+    channels: int = 16              # fast: trunk width (the settings' train.channels)
     dilations: tuple[int, ...] = (1, 2, 4, 8, 1, 2, 4, 8)   # fast: one highway layer per entry
     head: int = 64                  # fast: hidden units of the per-slot scorer
     slot_embedding: int = 8         # fast: learned features per slot (lets ties follow the slot order)
-    gate_bias: float = -1.0         # initial bias of every transform gate T (negative: carry first)
+    gate_bias: float = -1.0         # initial bias of every transform gate T (negative: carry first): GATE_BIAS
     vehicle_fc: bool = True         # fast: a fully connected path from the vehicle's cell to every slot's score
     norm: str = "group"             # fast: scorer LayerNorm, "group" (one per feature group) or "joint" (one)
     stride: int = 1                 # fast: the trunk runs on blocks of stride x stride cells (1: every cell)
@@ -58,6 +58,10 @@ class ModelConfig:
 
 
 NORMS = ("group", "joint")
+# The transform gates' initial bias by preset: the paper's -2 (its Figure 3's highway layers follow
+# Srivastava et al., who start the gates at -1 to -3 so that a layer first carries its input), and the
+# fast preset's -1, with which its figures were measured.
+GATE_BIAS = {"fast": -1.0, "paper": -2.0}
 
 
 def conv(m: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
@@ -238,7 +242,7 @@ def frozen_for_one(net: nn.Module, example: torch.Tensor):
 def build(cfg: ModelConfig, frame, slot_region: np.ndarray, region_masks: np.ndarray) -> nn.Module:
     n_slots = len(frame.pick)
     if cfg.preset == "paper":
-        return PaperNet(n_slots, in_shape=(5, *frame.base.shape[1:]), gate_bias=cfg.gate_bias)
+        return PaperNet(n_slots, in_shape=(5, *frame.base.shape[1:]), gate_bias=cfg.gate_bias)  # model_config: -2
     if cfg.preset == "fast":
         return FastNet(frame.pick, slot_region, region_masks, cfg)
     raise ValueError(f"model preset {cfg.preset!r}; expected 'fast' or 'paper'")
@@ -289,5 +293,5 @@ def region_inputs(seg_regions: np.ndarray, frame, task_aisle: np.ndarray):
 if __name__ == "__main__":  # parameter counts
     from types import SimpleNamespace
     fr = SimpleNamespace(pick=np.arange(64), base=np.zeros((2, 22, 10)))
-    print("paper:", n_params(build(ModelConfig(preset="paper"), fr, np.zeros(64, int), np.ones((2, 220)))))
+    print("paper:", n_params(build(ModelConfig(preset="paper", gate_bias=GATE_BIAS["paper"]), fr, np.zeros(64, int), np.ones((2, 220)))))
     print("fast:", n_params(build(ModelConfig(), fr, np.zeros(64, int), np.ones((2, 220)))))

@@ -1,7 +1,4 @@
-"""Stage 1, ingest: a layout folder in, a planning grid with snapped tasks and path distances out.
-
-Reads:  LAYOUT_DIR/map.yaml (+ its image), LAYOUT_DIR/tasks.yaml, LAYOUT_DIR/layout.yaml (optional)
-Writes: artifacts/<layout>/layout.npz, artifacts/<layout>/logs/ingest-*.mcap
+"""The planning grid: a layout folder's map and tasks become drivable cells, snapped tasks and path distances.
 
 The planning grid has `cell_size` cells laid from the map origin (lower-left). A cell is drivable
 when the pixel under its centre is free after inflating occupied and unknown pixels by the vehicle
@@ -12,9 +9,7 @@ Path distances from every pick cell to every cell are computed once here, in met
 """
 from __future__ import annotations
 
-import io
 import math
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,7 +21,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
-from .config import LayoutError, Settings
+from ..config import LayoutError, Settings
 from .mapio import OccupancyMap, load_map, yaml_problem
 
 # Cell codes of Layout.cells
@@ -257,64 +252,9 @@ def build_layout(layout_dir: Path, settings: Settings) -> tuple[Layout, list[Pat
     return grid, inputs
 
 
-# ---------------------------------------------------------------- files
-
-def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """A .npz whose bytes depend only on the arrays (fixed zip timestamps), written atomically."""
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
-        for key in sorted(arrays):
-            buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.require(arrays[key], requirements="C"), allow_pickle=False)
-            zf.writestr(zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0)), buf.getvalue())
-    tmp.replace(path)
-
-
-def save_layout(grid: Layout, path: Path) -> None:
-    save_npz(path, {
-        "name": np.array(grid.name), "cell_size": np.array(grid.cell_size), "origin": grid.origin,
-        "cells": grid.cells, "task_ids": np.array(grid.task_ids), "aisle_names": np.array(grid.aisle_names),
-        "task_aisle": grid.task_aisle, "task_xy": grid.task_xy, "pick": grid.pick, "dist": grid.dist,
-        "dock_ids": np.array(grid.dock_ids, dtype=str), "dock_xy": grid.dock_xy,
-        "map_shape": np.array(grid.map_shape), "resolution": np.array(grid.resolution)})
-
-
-def load_layout(path: Path) -> Layout:
-    if not path.is_file():
-        raise LayoutError(f"{path}: not found; run `python -m pipeline ingest LAYOUT_DIR` first")
-    with np.load(path, allow_pickle=False) as z:
-        return Layout(name=str(z["name"]), cell_size=float(z["cell_size"]), origin=z["origin"],
-                      cells=z["cells"], task_ids=[str(t) for t in z["task_ids"]],
-                      aisle_names=[str(a) for a in z["aisle_names"]], task_aisle=z["task_aisle"],
-                      task_xy=z["task_xy"], pick=z["pick"], dist=z["dist"],
-                      dock_ids=[str(d) for d in z["dock_ids"]], dock_xy=z["dock_xy"].reshape(-1, 2),
-                      map_shape=tuple(int(v) for v in z["map_shape"]), resolution=float(z["resolution"]))
-
-
-# ---------------------------------------------------------------- stage
-
 def grid_codes(grid: Layout) -> np.ndarray:
     """(H, W) uint8 for foxglove.Grid, row 0 at the bottom: 100 blocked, 50 drivable elsewhere, 0 area."""
     codes = np.choose(grid.cells, [100, 50, 0]).astype(np.uint8)
     return np.ascontiguousarray(codes[::-1])
 
 
-def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> Layout:
-    from .stage import begin
-    settings, out, log = begin("ingest", layout_dir, artifacts_root)
-    with log:
-        for name in ("map.yaml", "tasks.yaml"):
-            log.add_input(name, Path(layout_dir) / name)
-        grid, inputs = build_layout(Path(layout_dir), settings)
-        log.add_input("image", inputs[1])
-        log.grid("/grid", grid_codes(grid), grid.cell_size, tuple(grid.origin), field="occupancy")
-        out.mkdir(parents=True, exist_ok=True)
-        save_layout(grid, out / "layout.npz")
-        metrics = {"map_pixels": f"{grid.map_shape[1]}x{grid.map_shape[0]}", "grid_cells": f"{grid.shape[1]}x{grid.shape[0]}",
-                   "drivable_cells": int((grid.cells > 0).sum()), "area_cells": int((grid.cells == AREA).sum()),
-                   "tasks": len(grid.task_ids), "aisles": len(grid.aisle_names)}
-        log.metrics(metrics)
-        print(f"ingest {grid.name}: map {metrics['map_pixels']} px -> grid {metrics['grid_cells']} cells of "
-              f"{grid.cell_size} m, operating area {metrics['area_cells']} cells, {len(grid.task_ids)} tasks in "
-              f"{len(grid.aisle_names)} aisles -> {out / 'layout.npz'}")
-    return grid

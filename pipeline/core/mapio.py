@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 import yaml
 
-from .config import LayoutError
+from ..config import LayoutError
 
 MODES = ("trinary", "scale", "raw")
 REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")

@@ -11,25 +11,13 @@ A vehicle position just off the drivable grid snaps to the nearest operating-are
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .config import LayoutError
-from .ingest import Layout
-from .oracle import oracle_from_counts, path_micrometres
-
-POLICIES = ("oracle", "std", "model")
-
-
-@dataclass
-class Requests:
-    vehicle: np.ndarray      # (N,) flat cell
-    pending: np.ndarray      # (N, Pmax) slot indices, short rows padded with their first slot
-    n_pending: np.ndarray    # (N,)
-    counts: np.ndarray       # (N, A) other-vehicle destinations per aisle
-    dest: list[list[int]]
+from ..config import LayoutError
+from ..core.grid import Layout
+from ..core.policy import POLICIES, Requests, choose
 
 
 def parse_requests(path: Path, grid: Layout, reach: float) -> Requests:
@@ -84,89 +72,12 @@ def parse_requests(path: Path, grid: Layout, reach: float) -> Requests:
     return Requests(cells, pending, np.array([len(p) for p in pend]), counts, dests)
 
 
-def choose(grid: Layout, req: Requests, policy: str, model=None) -> np.ndarray:
-    """(N,) chosen slot per request."""
-    if policy == "oracle":
-        return oracle_from_counts(grid.dist, grid.task_aisle, req.counts, req.vehicle, req.pending)
-    if policy == "std":
-        # Nearest task; padding repeats a row's first slot, so it never changes the answer.
-        return oracle_from_counts(grid.dist, grid.task_aisle, np.zeros_like(req.counts), req.vehicle, req.pending)
-    if policy == "model":
-        return model.choose(grid, req)
-    raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
-
-
-class ModelPolicy:
-    """The promoted networks of a layout, one per scenario; a state goes to the scenario whose number
-    of pending tasks is closest to its own. The decision is the best-scoring pending slot."""
-
-    def __init__(self, nets: dict[int, object], frame):
-        self.nets, self.frame = nets, frame
-        self.for_one: dict[int, object] = {}   # pending count -> its net frozen for one state (model.frozen_for_one)
-
-    def net(self, p: int, x):
-        """The network for states nearest p pending tasks; for a single state, its frozen copy (built once)."""
-        if len(x) != 1:
-            return self.nets[p]
-        if p not in self.for_one:
-            from .model import frozen_for_one
-            self.for_one[p] = frozen_for_one(self.nets[p], x)
-        return self.for_one[p]
-
-    @classmethod
-    def load(cls, art: Path, grid: Layout, promoted: Path, log=None) -> "ModelPolicy":
-        from .gate import read_card, verify_weights
-        from .scenarios import frame_of
-        from .train import _regions, load_model
-        card = read_card(promoted)
-        verify_weights(promoted, card)                      # SHA-256 before torch.load
-        import hashlib
-        tasks_hash = hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest()
-        if card.get("layout") != grid.name or card.get("task_ids_sha256") != tasks_hash:
-            raise LayoutError(f"{promoted / 'card.json'}: model card is for layout {card.get('layout')!r} with "
-                              f"other task slots; expected {grid.name!r} with the {len(grid.task_ids)} slots of its tasks.yaml")
-        frame = frame_of(grid)
-        regions = _regions(art)
-        nets = {}
-        for name, sc in card["scenarios"].items():
-            path = promoted / f"model-{name}.pt"
-            if log is not None:
-                log.add_input(path.name, path)
-            nets[int(sc["pending"])] = load_model(path, grid, regions, frame)[0]
-        return cls(nets, frame)
-
-    def choose(self, grid: Layout, req: Requests) -> np.ndarray:
-        import torch
-        from .scenarios import render
-        n, n_slots = len(req.vehicle), len(grid.task_ids)
-        chosen = np.empty(n, np.int64)
-        keys = np.array(sorted(self.nets))
-        which = keys[np.abs(keys[None, :] - req.n_pending[:, None]).argmin(1)]   # (N,) scenario's pending count
-        has_dest = np.array([len(d) > 0 for d in req.dest])
-        width = max([len(d) for d in req.dest] + [1])
-        dest = np.array([d + [d[0]] * (width - len(d)) if d else [0] * width for d in req.dest], np.int64)
-        for p in np.unique(which):
-            for with_dest in (True, False):
-                rows = np.flatnonzero((which == p) & (has_dest == with_dest))
-                if not len(rows):
-                    continue
-                d = dest[rows] if with_dest else dest[rows, :0]
-                x = torch.from_numpy(render(self.frame, req.vehicle[rows], req.pending[rows], d)).float()
-                mask = torch.zeros(len(rows), n_slots, dtype=torch.bool)
-                mask[torch.arange(len(rows))[:, None], torch.from_numpy(req.pending[rows])] = True
-                net = self.net(p, x)
-                with torch.inference_mode():
-                    scores = net(x).masked_fill(~mask, float("-inf"))
-                chosen[rows] = scores.argmax(1).numpy()
-        return chosen
-
-
 def run(layout_dir: Path, policy: str, states_path: Path, artifacts_root: Path = Path("artifacts"),
         model_path: Path | None = None, out=None) -> list[dict]:
     import sys
 
-    from .ingest import load_layout
-    from .stage import begin
+    from ..artifacts import load_layout, load_policy
+    from ..stage import begin
     settings, art, log = begin("dispatch", layout_dir, artifacts_root,
                                extra_config={"policy": policy, "states": str(states_path)})
     with log:
@@ -178,7 +89,7 @@ def run(layout_dir: Path, policy: str, states_path: Path, artifacts_root: Path =
         req = parse_requests(Path(states_path), grid, settings.reach)
         model = None
         if policy == "model":
-            model = ModelPolicy.load(art, grid, Path(model_path) if model_path else art / "promoted", log)
+            model = load_policy(art, grid, Path(model_path) if model_path else art / "promoted", log)
         chosen = choose(grid, req, policy, model)
         tisa = 1 + req.counts[np.arange(len(chosen)), grid.task_aisle[chosen]]
         h, w = grid.shape

@@ -1,27 +1,26 @@
 """`make validate`: CI's check of every promoted model in artifacts/*/promoted/.
 
 For each: the weights' SHA-256 equal the card's; the card's layout inputs equal the layout folder's
-files now; the layout is ingested and segmented afresh (in a temporary folder, so nothing under
-artifacts/ changes) and the models, re-evaluated on fresh seeded states, still clear their gate.
+files now; the layout is ingested and segmented afresh (in memory, so nothing under artifacts/
+changes) and the models, re-evaluated on fresh seeded states, still clear their gate.
 """
 from __future__ import annotations
 
-import tempfile
 from pathlib import Path
 
-from .config import LayoutError, load_settings
+from ..artifacts import card_layout_dir, layout_fingerprint, load_model, read_card, verify_weights
+from ..config import LayoutError, load_settings
+from ..core.grid import build_layout
+from ..core.metrics import checks, evaluate_model
+from ..core.segmentation import segment
+from ..core.states import draw, frame_of
 
 
 def validate_one(promoted: Path, n_states: int) -> list[str]:
     """Problems found with one promoted folder (empty: valid)."""
-    from . import ingest, segment
-    from .evaluate import evaluate_model
-    from .gate import checks, layout_fingerprint, read_card, verify_weights
-    from .scenarios import draw, frame_of
-    from .train import _regions, load_model
     card = read_card(promoted)
     verify_weights(promoted, card)
-    layout_dir = Path(card["layout_dir"])
+    layout_dir = card_layout_dir(promoted, card)
     if not (layout_dir / "map.yaml").exists():
         return [f"{promoted}: the card's layout folder {layout_dir} is not here"]
     now = layout_fingerprint(layout_dir)
@@ -31,24 +30,24 @@ def validate_one(promoted: Path, n_states: int) -> list[str]:
                 f"({', '.join(changed or sorted(set(now) ^ set(card['layout_inputs'])))} changed)"]
     settings = load_settings(layout_dir)
     problems = []
-    with tempfile.TemporaryDirectory() as tmp:
-        grid = ingest.run(layout_dir, Path(tmp))
-        segment.run(layout_dir, Path(tmp))
-        out = Path(tmp) / grid.name
-        regions, frame = _regions(out), frame_of(grid)
-        for name, sc_card in card["scenarios"].items():
-            sc = next((s for s in settings.scenarios if s.name == name), None)
-            if sc is None:
-                problems.append(f"{promoted}: scenario {name} of the card is not in the layout's settings")
-                continue
-            net, _, _ = load_model(promoted / f"model-{name}.pt", grid, regions, frame)
-            states = draw(grid, sc, n_states, settings.seed, "eval", 9)   # a stream no other stage uses
-            m = evaluate_model(net, grid, frame, states, settings.seed)
-            failed = [c for c in checks(m, name, settings) if not c["ok"]]
-            print(f"validate {grid.name} {name}: accuracy {m['accuracy_pending']:.4f}, TISA {m['tisa_model']:.3f} "
-                  f"(oracle {m['tisa_oracle']:.3f}, STD {m['tisa_std']:.3f}) on {n_states} fresh states: "
-                  f"{'ok' if not failed else 'FAILED'}")
-            problems += [f"{promoted}: {name}: {c['check']} is {c['value']}, bar {c['bar']}" for c in failed]
+    grid, _ = build_layout(layout_dir, settings)
+    seg = segment(grid, settings.max_aisle_width)
+    if seg.problems:
+        return [f"{layout_dir}: segmentation no longer matches the annotation: {'; '.join(seg.problems[:3])}"]
+    regions, frame = seg.regions, frame_of(grid)
+    for name, sc_card in card["scenarios"].items():
+        sc = next((s for s in settings.scenarios if s.name == name), None)
+        if sc is None:
+            problems.append(f"{promoted}: scenario {name} of the card is not in the layout's settings")
+            continue
+        net, _, _ = load_model(promoted / f"model-{name}.pt", grid, regions, frame)
+        states = draw(grid, sc, n_states, settings.seed, "eval", 9)   # a stream no other stage uses
+        m = evaluate_model(net, grid, frame, states, settings.seed)
+        failed = [c for c in checks(m, name, settings) if not c["ok"]]
+        print(f"validate {grid.name} {name}: accuracy {m['accuracy_pending']:.4f}, TISA {m['tisa_model']:.3f} "
+              f"(oracle {m['tisa_oracle']:.3f}, STD {m['tisa_std']:.3f}) on {n_states} fresh states: "
+              f"{'ok' if not failed else 'FAILED'}")
+        problems += [f"{promoted}: {name}: {c['check']} is {c['value']}, bar {c['bar']}" for c in failed]
     return problems
 
 

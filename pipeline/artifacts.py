@@ -1,0 +1,269 @@
+"""The one home of every artifact: its path, how it is loaded and saved, and the model card.
+
+Everything a run produces for a layout lives under artifacts/<layout folder name>/:
+    layout.npz           planning grid, pick cells, path distances (ingest)
+    segment.npz          aisle regions (segment)
+    scenarios/<s>-{train,test}.npz   labelled states (scenarios)
+    train/<s>/{checkpoint.pt, model.pt}   (train)
+    eval/<s>.json        metrics with their provenance (evaluate)
+    promoted/{model-<s>.pt, card.json}, promoted.prev/   (gate)
+    gate.json, stamps.json, report/, logs/, sim/
+
+Every file is written to a temporary name beside it and renamed, so a reader never sees half of one.
+"""
+from __future__ import annotations
+
+import io
+import json
+import shutil
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+from .config import LayoutError
+
+CARD = "card.json"
+
+
+def artifacts_of(layout_dir: Path, artifacts_root: Path) -> Path:
+    """artifacts/<layout folder name>/ for a layout folder anywhere on disk."""
+    return Path(artifacts_root) / Path(layout_dir).resolve().name
+
+
+def need(path: Path) -> Path:
+    """`path`, or a clear error naming it and what makes it."""
+    if not Path(path).exists():
+        raise LayoutError(f"{path}: not found; run the earlier stages first (make layout runs them all)")
+    return Path(path)
+
+
+# ---------------------------------------------------------------- atomic writes
+
+def _tmp(path: Path) -> Path:
+    return path.with_name(path.name + ".tmp")
+
+
+def write_bytes(path: Path, data: bytes) -> None:
+    path = Path(path)
+    tmp = _tmp(path)
+    tmp.write_bytes(data)
+    tmp.replace(path)
+
+
+def write_text(path: Path, text: str) -> None:
+    write_bytes(path, text.encode())
+
+
+def write_json(path: Path, obj, **kw) -> None:
+    write_text(path, json.dumps(obj, indent=2, **kw) + "\n")
+
+
+def read_json(path: Path) -> dict | None:
+    """The JSON object in `path`, or None when it is missing or unreadable."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """A .npz whose bytes depend only on the arrays (fixed zip timestamps), written atomically."""
+    tmp = _tmp(Path(path))
+    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+        for key in sorted(arrays):
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.require(arrays[key], requirements="C"), allow_pickle=False)
+            zf.writestr(zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0)), buf.getvalue())
+    tmp.replace(path)
+
+
+def save_torch(obj, path: Path) -> None:
+    import torch
+    tmp = _tmp(Path(path))
+    torch.save(obj, tmp)
+    tmp.replace(path)
+
+
+# ---------------------------------------------------------------- layout.npz, segment.npz, states
+
+def save_layout(grid, path: Path) -> None:
+    save_npz(path, {
+        "name": np.array(grid.name), "cell_size": np.array(grid.cell_size), "origin": grid.origin,
+        "cells": grid.cells, "task_ids": np.array(grid.task_ids), "aisle_names": np.array(grid.aisle_names),
+        "task_aisle": grid.task_aisle, "task_xy": grid.task_xy, "pick": grid.pick, "dist": grid.dist,
+        "dock_ids": np.array(grid.dock_ids, dtype=str), "dock_xy": grid.dock_xy,
+        "map_shape": np.array(grid.map_shape), "resolution": np.array(grid.resolution)})
+
+
+def load_layout(path: Path):
+    from .core.grid import Layout
+    if not Path(path).is_file():
+        raise LayoutError(f"{path}: not found; run `python -m pipeline ingest LAYOUT_DIR` first")
+    with np.load(path, allow_pickle=False) as z:
+        return Layout(name=str(z["name"]), cell_size=float(z["cell_size"]), origin=z["origin"],
+                      cells=z["cells"], task_ids=[str(t) for t in z["task_ids"]],
+                      aisle_names=[str(a) for a in z["aisle_names"]], task_aisle=z["task_aisle"],
+                      task_xy=z["task_xy"], pick=z["pick"], dist=z["dist"],
+                      dock_ids=[str(d) for d in z["dock_ids"]], dock_xy=z["dock_xy"].reshape(-1, 2),
+                      map_shape=tuple(int(v) for v in z["map_shape"]), resolution=float(z["resolution"]))
+
+
+def load_regions(out: Path) -> np.ndarray:
+    """The segment stage's (H, W) region map of artifacts/<layout>/."""
+    with np.load(need(Path(out) / "segment.npz"), allow_pickle=False) as z:
+        return z["regions"]
+
+
+def load_states(path: Path):
+    from .core.states import States
+    with np.load(need(path), allow_pickle=False) as z:
+        return States(z["vehicle"], z["pending"], z["dest"], z["oracle"], z["std"])
+
+
+# ---------------------------------------------------------------- models
+
+def save_model(net, cfg, path: Path, extra: dict) -> None:
+    """Weights and what is needed to rebuild the network; loadable with torch.load(weights_only=True)."""
+    weights = {k: v.cpu() for k, v in net.state_dict().items()}       # loadable on a machine without a GPU
+    save_torch({"model": weights, "model_config": cfg.to_dict(), **extra}, path)
+
+
+def load_model(path: Path, grid, regions: np.ndarray, frame):
+    """(network in eval mode, its ModelConfig, the saved dict) from a model file."""
+    import torch
+
+    from .core.learn import build_net
+    from .core.model import ModelConfig
+    state = torch.load(path, weights_only=True, map_location="cpu")
+    raw = dict(state["model_config"])
+    raw["dilations"] = tuple(raw["dilations"])
+    if "group_norm" in raw:                       # models saved with the earlier boolean `group_norm`
+        raw["norm"] = "group" if raw.pop("group_norm") else "joint"
+    cfg = ModelConfig(**raw)
+    net = build_net(grid, regions, frame, cfg)
+    net.load_state_dict(state["model"])
+    net.eval()
+    return net, cfg, state
+
+
+# ---------------------------------------------------------------- provenance of metrics
+
+def eval_code_sha256() -> str:
+    """The code that draws the states, runs the network and computes the metrics (and all it imports)."""
+    from .codehash import code_sha256
+    return code_sha256("pipeline.core.metrics", "pipeline.artifacts")
+
+
+def provenance(out: Path, model: Path, settings) -> dict:
+    """What a set of metrics was measured on: the gate reuses metrics whose provenance matches."""
+    from .audit import sha256_file
+    return {"model_sha256": sha256_file(model), "layout_npz_sha256": sha256_file(Path(out) / "layout.npz"),
+            "eval_seed": settings.seed, "eval_code_sha256": eval_code_sha256()}
+
+
+# ---------------------------------------------------------------- the model card and the promoted folder
+
+def layout_fingerprint(layout_dir: Path) -> dict:
+    """SHA-256 of every input file of a layout, by role: what a model card claims to be trained on."""
+    from .audit import sha256_file
+    from .core.mapio import parse_map_yaml
+    layout_dir = Path(layout_dir)
+    files = {"map.yaml": layout_dir / "map.yaml", "tasks.yaml": layout_dir / "tasks.yaml"}
+    files["image"] = parse_map_yaml(files["map.yaml"]).image
+    if (layout_dir / "layout.yaml").exists():
+        files["layout.yaml"] = layout_dir / "layout.yaml"
+    return {role: sha256_file(path) for role, path in files.items()}
+
+
+def promote(out: Path, models: dict[str, Path], card: dict) -> Path:
+    """Write promoted/ atomically: build it beside, move the old one to promoted.prev/, rename."""
+    from .audit import sha256_file
+    tmp = out / f"promoted.tmp-{time.time_ns()}"
+    tmp.mkdir(parents=True)
+    card = dict(card, weights={})
+    for name, src in models.items():
+        dst = tmp / f"model-{name}.pt"
+        shutil.copyfile(src, dst)
+        card["weights"][dst.name] = sha256_file(dst)
+    (tmp / CARD).write_text(json.dumps(card, indent=2, sort_keys=True) + "\n")
+    final, prev = out / "promoted", out / "promoted.prev"
+    if final.exists():
+        if prev.exists():
+            shutil.rmtree(prev)
+        final.rename(prev)
+    tmp.rename(final)
+    return final
+
+
+def read_card(promoted: Path) -> dict:
+    path = Path(promoted) / CARD
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise LayoutError(f"{path}: cannot read the model card ({exc})") from None
+
+
+def verify_weights(promoted: Path, card: dict) -> None:
+    """Every weights file's SHA-256 equals the card's, before anything loads it."""
+    from .audit import sha256_file
+    for name, want in card.get("weights", {}).items():
+        path = Path(promoted) / name
+        if not path.exists():
+            raise LayoutError(f"{path}: weights named by {Path(promoted) / CARD} are missing")
+        got = sha256_file(path)
+        if got != want:
+            raise LayoutError(f"{path}: SHA-256 is {got}; the model card expects {want}")
+
+
+def card_layout_dir(promoted: Path, card: dict) -> Path:
+    """The card's layout folder: as written when absolute, else against the repository root the
+    artifacts folder sits in (artifacts/<layout>/promoted -> ../../..), not the working directory."""
+    path = Path(card["layout_dir"])
+    if path.is_absolute():
+        return path
+    beside = Path(promoted).resolve().parents[2] / path
+    return beside if beside.exists() else path
+
+
+def load_policy(art: Path, grid, promoted: Path, log=None):
+    """The promoted networks of a layout as a core.policy.ModelPolicy, after checking the card."""
+    import hashlib
+
+    from .core.policy import ModelPolicy
+    from .core.states import frame_of
+    card = read_card(promoted)
+    verify_weights(promoted, card)                      # SHA-256 before torch.load
+    tasks_hash = hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest()
+    if card.get("layout") != grid.name or card.get("task_ids_sha256") != tasks_hash:
+        raise LayoutError(f"{Path(promoted) / CARD}: model card is for layout {card.get('layout')!r} with "
+                          f"other task slots; expected {grid.name!r} with the {len(grid.task_ids)} slots of its tasks.yaml")
+    frame = frame_of(grid)
+    regions = load_regions(art)
+    nets = {}
+    for name, sc in card["scenarios"].items():
+        path = Path(promoted) / f"model-{name}.pt"
+        if log is not None:
+            log.add_input(path.name, path)
+        nets[int(sc["pending"])] = load_model(path, grid, regions, frame)[0]
+    return ModelPolicy(nets, frame)
+
+
+class Checkpoint:
+    """A training run's checkpoint file: the loop saves after every epoch and loads to resume."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def load(self) -> dict | None:
+        import torch
+        if not self.path.exists():
+            return None
+        return torch.load(self.path, weights_only=True, map_location="cpu")   # the RNG state must stay on the CPU
+
+    def save(self, state: dict) -> None:
+        save_torch(state, self.path)
+
+    def __str__(self) -> str:
+        return str(self.path)

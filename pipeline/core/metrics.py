@@ -1,0 +1,117 @@
+"""How good a model is, and whether that is good enough: metrics on fresh states and the gate's bars.
+
+Per scenario, on `gate.eval_states` fresh states (a seed stream no training set uses): accuracy
+against the oracle with the argmax over all slots (as in the paper) and over the pending slots only;
+the errors split into wrong aisle and right aisle but wrong task; TISA of the model (pending
+argmax, the decision dispatch makes), the oracle, STD and a random pending choice; and the extra
+path length of the model's choices over the oracle's.
+
+The bars, per scenario (config `gate`): pending-slot accuracy at least the paper's for that scenario;
+model TISA at most the oracle's + `tisa_margin` and below STD's; and, when a model is already
+promoted, no lower accuracy and no higher TISA than it on the same fresh test states beyond the
+noise of that comparison (`promoted_z` standard errors of the paired difference: `paired_se`,
+`paired_tisa_se`).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..config import Settings
+from .grid import Layout
+from .learn import batchable, predict
+from .oracle import tisa
+from .states import States, draw
+
+
+def metrics(grid: Layout, states: States, chosen: np.ndarray, chosen_all: np.ndarray,
+            rng: np.random.Generator) -> dict:
+    """Every figure of one evaluation; `chosen` is the pending-slot decision, `chosen_all` the all-slot argmax."""
+    a = grid.task_aisle
+    n_aisles = len(grid.aisle_names)
+    n = len(states)
+    random_choice = states.pending[np.arange(n), rng.integers(0, states.pending.shape[1], n)]
+    wrong = chosen != states.oracle
+    dist = grid.dist[:, states.vehicle]                                    # (S, N)
+    extra = dist[chosen, np.arange(n)] - dist[states.oracle, np.arange(n)]  # metres
+    return {
+        "states": int(n),
+        "accuracy_all_slots": float((chosen_all == states.oracle).mean()),
+        "accuracy_pending": float(1 - wrong.mean()),
+        "errors_wrong_aisle": float((a[chosen] != a[states.oracle]).mean()),
+        "errors_right_aisle_wrong_task": float((wrong & (a[chosen] == a[states.oracle])).mean()),
+        "tisa_model": float(tisa(a, n_aisles, chosen, states.dest).mean()),
+        "tisa_oracle": float(tisa(a, n_aisles, states.oracle, states.dest).mean()),
+        "tisa_std": float(tisa(a, n_aisles, states.std, states.dest).mean()),
+        "tisa_random": float(tisa(a, n_aisles, random_choice, states.dest).mean()),
+        "extra_path_m_mean": float(extra.mean()),
+        "extra_path_m_when_wrong": float(extra[wrong].mean()) if wrong.any() else 0.0,
+        "chosen_is_pending": bool((states.pending == chosen[:, None]).any(1).all()),
+    }
+
+
+def evaluate_model(net, grid: Layout, frame, states: States, seed: int) -> dict:
+    data = batchable(frame, states, grid)
+    chosen, chosen_all = predict(net, data)
+    return metrics(grid, states, chosen.numpy(), chosen_all.numpy(), np.random.default_rng(seed))
+
+
+def eval_states(grid: Layout, scenario, settings) -> States:
+    return draw(grid, scenario, settings.gate.eval_states, settings.seed, "eval", 0)
+
+
+def paired_se(a: dict, b: dict) -> float:
+    """Upper bound on the standard error of the accuracy difference of two models on the same N states.
+
+    Only the states where exactly one of them is right move the difference; there are at most
+    e_a + e_b of them (the two error counts), so the SE (as in McNemar's test) is at most
+    sqrt(e_a + e_b) / N.
+    """
+    n = a["states"]
+    errors = (1 - a["accuracy_pending"]) * n + (1 - b["accuracy_pending"]) * n
+    return float(errors) ** 0.5 / n
+
+
+def paired_tisa_se(a: dict, b: dict, vehicles: int) -> float:
+    """Upper bound on the standard error of the TISA difference of two models on the same N states.
+
+    On each state a model's TISA exceeds the oracle's (the least any pending choice can have) by an
+    integer e in 0..V-1. The two models differ there by e_a - e_b, whose square is at most
+    (V-1)(e_a + e_b); summed, at most (V-1)(E_a + E_b), with E = N (TISA - oracle TISA). So the SE is at
+    most sqrt((V-1)(E_a + E_b)) / N: 0 when both equal the oracle's.
+    """
+    n = a["states"]
+    excess = n * (a["tisa_model"] - a["tisa_oracle"]) + n * (b["tisa_model"] - b["tisa_oracle"])
+    return math.sqrt(max(vehicles - 1, 1) * max(excess, 0.0)) / n
+
+
+def checks(m: dict, scenario: str, settings: Settings, incumbent: dict | None = None) -> list[dict]:
+    """Each bar with its measured value and whether it passed."""
+    g = settings.gate
+    need = g.min_accuracy.get(scenario, g.default_min_accuracy)
+    out = [
+        {"check": "accuracy", "value": m["accuracy_pending"], "bar": f">= {need}", "ok": m["accuracy_pending"] >= need},
+        {"check": "tisa_vs_oracle", "value": m["tisa_model"], "bar": f"<= {m['tisa_oracle'] + g.tisa_margin:.4f}",
+         "ok": m["tisa_model"] <= m["tisa_oracle"] + g.tisa_margin},
+        {"check": "tisa_vs_std", "value": m["tisa_model"], "bar": f"< {m['tisa_std']:.4f}",
+         "ok": m["tisa_model"] < m["tisa_std"]},
+        {"check": "always_pending", "value": m["chosen_is_pending"], "bar": "true", "ok": m["chosen_is_pending"]},
+    ]
+    if incumbent is not None:
+        floor = incumbent["accuracy_pending"] - g.promoted_z * paired_se(m, incumbent)
+        ceiling = incumbent["tisa_model"] + g.promoted_z * paired_tisa_se(m, incumbent, m.get("vehicles", 1))
+        out += [{"check": "accuracy_vs_promoted", "value": m["accuracy_pending"],
+                 "bar": f">= {floor:.4f} (promoted {incumbent['accuracy_pending']:.4f} - {g.promoted_z:g} SE)",
+                 "ok": m["accuracy_pending"] >= floor},
+                {"check": "tisa_vs_promoted", "value": m["tisa_model"],
+                 "bar": f"<= {ceiling:.5f} (promoted {incumbent['tisa_model']:.5f} + {g.promoted_z:g} SE)",
+                 "ok": m["tisa_model"] <= ceiling + 1e-12}]
+    return out
+
+
+def reusable(m: dict | None, prov: dict, scenario, settings) -> bool:
+    """True when `m` was measured on the states `eval_states(grid, scenario, settings)` draws, by `prov`'s model."""
+    return (m is not None and all(m.get(k) == v for k, v in prov.items())
+            and m.get("states") == settings.gate.eval_states
+            and (m.get("vehicles"), m.get("pending")) == (scenario.vehicles, scenario.pending))

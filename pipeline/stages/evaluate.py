@@ -1,0 +1,47 @@
+"""Stage 5, evaluate: a trained model against the oracle on freshly drawn states.
+
+Reads:  artifacts/<layout>/{layout.npz, segment.npz, train/<scenario>/model.pt}
+Writes: artifacts/<layout>/eval/<scenario>.json, logs/evaluate-*.mcap
+
+Per scenario, on `gate.eval_states` fresh states (a seed stream no training set uses): accuracy
+against the oracle with the argmax over all slots (as in the paper) and over the pending slots only;
+the errors split into wrong aisle and right aisle but wrong task; TISA of the model (pending
+argmax, the decision dispatch makes), the oracle, STD and a random pending choice; and the extra
+path length of the model's choices over the oracle's.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..artifacts import load_layout, load_model, load_regions, need, provenance, write_json
+from ..core.metrics import eval_states, evaluate_model
+from ..core.states import frame_of
+from ..stage import begin
+
+
+
+def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
+    settings, out, log = begin("evaluate", Path(layout_dir), Path(artifacts_root or "artifacts"))
+    results = {}
+    with log:
+        grid = load_layout(out / "layout.npz")
+        regions = load_regions(out)
+        frame = frame_of(grid)
+        (out / "eval").mkdir(exist_ok=True)
+        for sc in settings.scenarios:
+            path = need(out / "train" / sc.name / "model.pt")
+            log.add_input(f"model-{sc.name}", path)
+            net, _, _ = load_model(path, grid, regions, frame)
+            m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
+                 **evaluate_model(net, grid, frame, eval_states(grid, sc, settings), settings.seed),
+                 **provenance(out, path, settings)}
+            results[sc.name] = m
+            log.log(f"/eval/{sc.name}", {"stage": "evaluate", "metrics": m}, "pipeline.Metrics")
+            write_json(out / "eval" / f"{sc.name}.json", m)
+            if progress:
+                print(f"evaluate {grid.name} {sc.name}: accuracy {m['accuracy_pending']:.4f} (pending) / "
+                      f"{m['accuracy_all_slots']:.4f} (all slots) on {m['states']} states; TISA model "
+                      f"{m['tisa_model']:.3f}, oracle {m['tisa_oracle']:.3f}, STD {m['tisa_std']:.3f}, "
+                      f"random {m['tisa_random']:.3f}")
+        log.metrics(results)
+    return results

@@ -1,0 +1,101 @@
+"""Stage 6, gate / promote: a trained model replaces the promoted one only if it clears every bar.
+
+Reads:  artifacts/<layout>/{layout.npz, segment.npz, train/<scenario>/model.pt, scenarios/*.npz},
+        artifacts/<layout>/promoted/ (the model to beat, if any)
+Writes: artifacts/<layout>/promoted/{model-<scenario>.pt, card.json} atomically; the previous
+        promoted folder is kept as artifacts/<layout>/promoted.prev/; logs/gate-*.mcap
+
+Bars, per scenario (config `gate`): pending-slot accuracy at least the paper's for that scenario;
+model TISA at most the oracle's + `tisa_margin` and below STD's; and, when a model is already
+promoted, no lower accuracy and no higher TISA than it on the same fresh test states beyond the
+noise of that comparison (`promoted_z` standard errors of the paired difference: `paired_se`,
+`paired_tisa_se`).
+
+Metrics are not measured twice: the candidate's come from evaluate's eval/<scenario>.json and the
+incumbent's from its model card, each used only when its provenance (weights SHA-256, layout.npz
+SHA-256, seed, number of states, scenario, SHA-256 of the evaluation code) shows it was measured on
+exactly the states drawn here; otherwise the model is evaluated again.
+"""
+from __future__ import annotations
+
+import hashlib
+import time
+from pathlib import Path
+
+from ..artifacts import (CARD, layout_fingerprint, load_layout, load_model, load_regions, need, promote, provenance,
+                         read_card, read_json, verify_weights, write_json)
+from ..audit import code_version, sha256_file
+from ..core.metrics import checks, eval_states, evaluate_model, reusable
+from ..core.states import frame_of
+from ..stage import begin
+
+
+def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
+    """Gate every scenario's trained model; promote all of them together if every check passes."""
+    settings, out, log = begin("gate", Path(layout_dir), Path(artifacts_root or "artifacts"))
+    with log:
+        grid = load_layout(out / "layout.npz")
+        regions = load_regions(out)
+        frame = frame_of(grid)
+        promoted = out / "promoted"
+        incumbent_card = None
+        if (promoted / CARD).exists():
+            incumbent_card = read_card(promoted)
+            verify_weights(promoted, incumbent_card)
+        report, models, all_ok = {}, {}, True
+        for sc in settings.scenarios:
+            path = need(out / "train" / sc.name / "model.pt")
+            log.add_input(f"model-{sc.name}", path)
+            states = None
+            net, cfg, _ = load_model(path, grid, regions, frame)
+            prov = provenance(out, path, settings)
+            m = read_json(out / "eval" / f"{sc.name}.json")
+            if not reusable(m, prov, sc, settings):
+                states = eval_states(grid, sc, settings)
+                m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
+                     **evaluate_model(net, grid, frame, states, settings.seed), **prov}
+            elif progress:
+                print(f"gate {grid.name} {sc.name}: using evaluate's metrics (same weights, same {m['states']} states)")
+            inc = None
+            inc_path = promoted / f"model-{sc.name}.pt"
+            if incumbent_card is not None and inc_path.exists():
+                inc = incumbent_card.get("scenarios", {}).get(sc.name, {}).get("metrics")
+                inc_prov = dict(prov, model_sha256=incumbent_card.get("weights", {}).get(inc_path.name))
+                if not reusable(inc, inc_prov, sc, settings):
+                    inc = None
+                    try:
+                        inc_net, _, _ = load_model(inc_path, grid, regions, frame)
+                        states = states if states is not None else eval_states(grid, sc, settings)
+                        inc = evaluate_model(inc_net, grid, frame, states, settings.seed)
+                    except (RuntimeError, KeyError, TypeError) as exc:   # a model for another grid or code
+                        why = str(exc).strip().splitlines()[0]
+                        print(f"gate {grid.name} {sc.name}: promoted model does not load here ({why}); not compared")
+            result = checks(m, sc.name, settings, inc)
+            ok = all(c["ok"] for c in result)
+            all_ok &= ok
+            report[sc.name] = {"metrics": m, "checks": result, "passed": ok,
+                               "incumbent": inc, "model_config": cfg.to_dict()}
+            models[sc.name] = path
+            log.log(f"/gate/{sc.name}", {"stage": "gate", "metrics": {"passed": ok, **m}}, "pipeline.Metrics")
+            if progress:
+                failed = [f"{c['check']} {c['value']:.4f} (bar {c['bar']})" for c in result if not c["ok"]]
+                print(f"gate {grid.name} {sc.name}: {'pass' if ok else 'FAIL: ' + '; '.join(failed)} — accuracy "
+                      f"{m['accuracy_pending']:.4f}, TISA {m['tisa_model']:.3f} (oracle {m['tisa_oracle']:.3f}, "
+                      f"STD {m['tisa_std']:.3f})")
+        decision = {"promoted": all_ok, "scenarios": report}
+        if all_ok:
+            datasets = {p.name: sha256_file(p) for p in sorted((out / "scenarios").glob("*.npz"))}
+            card = {"layout": grid.name, "layout_dir": str(layout_dir), "layout_inputs": layout_fingerprint(layout_dir),
+                    "layout_npz_sha256": sha256_file(out / "layout.npz"), "task_ids_sha256":
+                    hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest(),
+                    "datasets": datasets, "config": settings.to_dict(), "code_version": code_version(),
+                    "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                    "scenarios": {k: {"vehicles": s.vehicles, "pending": s.pending, "metrics": report[k]["metrics"],
+                                      "checks": report[k]["checks"], "model_config": report[k]["model_config"]}
+                                  for k, s in ((s.name, s) for s in settings.scenarios)}}
+            final = promote(out, models, card)
+            if progress:
+                print(f"gate {grid.name}: promoted -> {final}")
+        log.metrics({"promoted": all_ok, **{k: v["passed"] for k, v in report.items()}})
+        write_json(out / "gate.json", decision, default=str)
+    return decision

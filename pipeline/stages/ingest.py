@@ -1,0 +1,39 @@
+"""Stage 1, ingest: a layout folder in, a planning grid with snapped tasks and path distances out.
+
+Reads:  LAYOUT_DIR/map.yaml (+ its image), LAYOUT_DIR/tasks.yaml, LAYOUT_DIR/layout.yaml (optional)
+Writes: artifacts/<layout>/layout.npz, artifacts/<layout>/logs/ingest-*.mcap
+
+The planning grid has `cell_size` cells laid from the map origin (lower-left). A cell is drivable
+when the pixel under its centre is free after inflating occupied and unknown pixels by the vehicle
+radius, and no occupied or unknown pixel lies inside it (so a wall thinner than a cell never
+leaks). Vehicles move between 4-neighbours and diagonally when both side cells are drivable (no
+corner cutting). The operating area is the drivable region (4-connected) holding the pick cells.
+Path distances from every pick cell to every cell are computed once here, in metres, by Dijkstra.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..artifacts import save_layout
+from ..core.grid import AREA, Layout, build_layout, grid_codes
+from ..stage import begin
+
+
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> Layout:
+    settings, out, log = begin("ingest", layout_dir, artifacts_root)
+    with log:
+        for name in ("map.yaml", "tasks.yaml"):
+            log.add_input(name, Path(layout_dir) / name)
+        grid, inputs = build_layout(Path(layout_dir), settings)
+        log.add_input("image", inputs[1])
+        log.grid("/grid", grid_codes(grid), grid.cell_size, tuple(grid.origin), field="occupancy")
+        out.mkdir(parents=True, exist_ok=True)
+        save_layout(grid, out / "layout.npz")
+        metrics = {"map_pixels": f"{grid.map_shape[1]}x{grid.map_shape[0]}", "grid_cells": f"{grid.shape[1]}x{grid.shape[0]}",
+                   "drivable_cells": int((grid.cells > 0).sum()), "area_cells": int((grid.cells == AREA).sum()),
+                   "tasks": len(grid.task_ids), "aisles": len(grid.aisle_names)}
+        log.metrics(metrics)
+        print(f"ingest {grid.name}: map {metrics['map_pixels']} px -> grid {metrics['grid_cells']} cells of "
+              f"{grid.cell_size} m, operating area {metrics['area_cells']} cells, {len(grid.task_ids)} tasks in "
+              f"{len(grid.aisle_names)} aisles -> {out / 'layout.npz'}")
+    return grid
