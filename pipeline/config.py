@@ -147,7 +147,7 @@ def _scenario(path: Path, i: int, raw) -> Scenario:
     return Scenario(**values)
 
 
-CHOICES = {"train.preset": ("fast", "paper"), "train.loss": ("ranked", "first"),
+CHOICES = {"train.preset": ("fast", "floor", "paper"), "train.loss": ("ranked", "first"),
            "train.norm": ("group", "joint"), "train.device": ("cpu", "cuda"),
            "train.paper_hinge": ("all", "pending"), "train.stride": (0, 1, 2, 3, 4)}
 

@@ -167,10 +167,11 @@ def test_augmented_epochs_move_only_the_destinations(tiny):
     grid = artifacts.load_layout(out / "layout.npz")
     frame = core_states.frame_of(grid)
     states = artifacts.load_states(out / "scenarios/s1-train.npz")
-    original = learn.batchable(frame, states, grid).x
+    base = learn.batchable(frame, states, grid)
+    original = base.x
     augment = learn.augmenter(grid, frame, states, 0, "s1")
-    first, second = augment(0), augment(1)
-    assert torch.equal(augment(0), first)                         # seeded per epoch: a resumed run sees the same
+    assert torch.equal(augment(0), augment(0))                    # seeded per epoch: a resumed run sees the same
+    first, second = (replace(base, dest=augment(epoch)).x for epoch in (0, 1))   # rendered as the loop renders them
     for x in (first, second):
         assert torch.equal(x[:, [0, 1, 3, 4]], original[:, [0, 1, 3, 4]])   # vehicle, pending, static channels
         assert torch.equal(x[:, 2].sum((1, 2)), original[:, 2].sum((1, 2)))  # as many destinations

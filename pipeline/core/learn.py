@@ -30,7 +30,12 @@ from .states import Frame, States, relocate_destinations, render
 
 @dataclass
 class Batchable:
-    x: torch.Tensor          # (N, 5, h, w) uint8 rendered states
+    """Labelled states, rendered only a batch at a time: memory grows with the states, not with the
+    states x the floor's cells (a (N, 5, h, w) tensor of 32,000 states of a 60,000-cell floor is 9.6 GB)."""
+    frame: Frame
+    vehicle: torch.Tensor    # (N,) flat cell in the full planning grid
+    pending: torch.Tensor    # (N, P) slot indices
+    dest: torch.Tensor       # (N, V-1) slot indices
     mask: torch.Tensor       # (N, S) bool, True at pending slots
     y: torch.Tensor          # (N,) oracle slot
     order: torch.Tensor      # (N, P) the pending slots in the oracle's order (order[:, 0] == y)
@@ -38,24 +43,35 @@ class Batchable:
     def __len__(self) -> int:
         return len(self.y)
 
+    def images(self, idx) -> torch.Tensor:
+        """(B, 5, h, w) uint8 rendered states `idx` (a tensor of indices or a slice), on the mask's device."""
+        v, p, d = (a[idx].cpu().numpy() for a in (self.vehicle, self.pending, self.dest))
+        return torch.from_numpy(render(self.frame, v, p, d)).to(self.mask.device)
+
+    @property
+    def x(self) -> torch.Tensor:
+        """Every state rendered: for small sets only."""
+        return self.images(slice(None))
+
     def to(self, device) -> "Batchable":
-        return Batchable(self.x.to(device), self.mask.to(device), self.y.to(device), self.order.to(device))
+        return Batchable(self.frame, self.vehicle, self.pending, self.dest,
+                         self.mask.to(device), self.y.to(device), self.order.to(device))
 
 
 def batchable(frame: Frame, states: States, grid: Layout) -> Batchable:
-    x = torch.from_numpy(render(frame, states.vehicle, states.pending, states.dest))
     mask = torch.zeros(len(states), len(grid.task_ids), dtype=torch.bool)
     mask[torch.arange(len(states))[:, None], torch.from_numpy(states.pending)] = True
     order = oracle_order(grid.dist, grid.task_aisle, len(grid.aisle_names), states.vehicle, states.pending, states.dest)
-    return Batchable(x, mask, torch.from_numpy(states.oracle.astype(np.int64)), torch.from_numpy(order.astype(np.int64)))
+    return Batchable(frame, torch.from_numpy(states.vehicle), torch.from_numpy(states.pending),
+                     torch.from_numpy(states.dest), mask, torch.from_numpy(states.oracle.astype(np.int64)),
+                     torch.from_numpy(order.astype(np.int64)))
 
 
 def augmenter(grid: Layout, frame: Frame, states: States, seed: int, name: str):
-    """epoch -> the training states rendered with their destinations relocated (seeded per epoch)."""
+    """epoch -> the training states' destinations (N, V-1), relocated within their aisles (seeded per epoch)."""
     def augment(epoch: int) -> torch.Tensor:
         rng = np.random.default_rng([seed, zlib.crc32(name.encode()), epoch])
-        dest = relocate_destinations(grid.task_aisle, states.pending, states.dest, rng)
-        return torch.from_numpy(render(frame, states.vehicle, states.pending, dest))
+        return torch.from_numpy(relocate_destinations(grid.task_aisle, states.pending, states.dest, rng))
     return augment
 
 
@@ -90,7 +106,7 @@ def predict(net, data: Batchable, batch: int = 2048) -> tuple[torch.Tensor, torc
     net.eval()
     masked, full = [], []
     for i in range(0, len(data), batch):
-        s = net(data.x[i:i + batch].float())                      # (B, S)
+        s = net(data.images(slice(i, i + batch)).float())          # (B, S)
         full.append(s.argmax(1))
         masked.append(s.masked_fill(~data.mask[i:i + batch], float("-inf")).argmax(1))
     return torch.cat(masked), torch.cat(full)
@@ -108,13 +124,14 @@ def fingerprint(*parts) -> str:
 
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
                    fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
-                   augment=None) -> dict:
+                   augment=None, fresh=None) -> dict:
     """The training loop. Resumes from `ckpt` (load() -> dict or None, save(dict): artifacts.Checkpoint)
     when its fingerprint matches; returns the curves.
 
-    `augment(epoch)`, when given, returns the rendered training states (N, 5, h, w) for that epoch."""
+    `augment(epoch)`, when given, returns the training states' destinations (N, V-1) for that epoch;
+    `fresh(epoch)`, when given, returns that epoch's training states (a new draw each epoch)."""
     torch.set_num_threads(cfg.threads)
-    device = next(net.parameters()).device                  # the states move there once, batches index them there
+    device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
     batch = 10 if preset == "paper" else cfg.batch_size
     steps_per_epoch = len(train_set) // batch
@@ -140,15 +157,17 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     for epoch in range(start, epochs):
         t0 = time.perf_counter()
         net.train()
+        if fresh is not None:
+            train_set = fresh(epoch).to(device)
         if augment is not None:
-            train_set = replace(train_set, x=augment(epoch).to(device))
+            train_set = replace(train_set, dest=augment(epoch))
         order = torch.randperm(len(train_set), generator=gen)
         total, correct, seen = 0.0, 0, 0
         bar = tqdm(range(steps_per_epoch), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
         for step in bar:
             idx = order[step * batch:(step + 1) * batch].to(device)
-            x, mask, y = train_set.x[idx].float(), train_set.mask[idx], train_set.y[idx]  # (B, 5, h, w), (B, S), (B,)
+            x, mask, y = train_set.images(idx).float(), train_set.mask[idx], train_set.y[idx]  # (B, 5, h, w), (B, S), (B,)
             scores = net(x)                                           # (B, S)
             loss = loss_fn(preset, cfg, scores, y, mask, train_set.order[idx])
             opt.zero_grad(set_to_none=True)

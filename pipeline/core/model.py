@@ -24,6 +24,17 @@ Presets
   it gets wrong. Softmax over the pending slots only; trained on the oracle's whole order of the
   pending slots (`ranked_ce`) or on its choice alone (`masked_ce`).
 
+- `floor`: cost flat in the number of slots and at most linear in the floor's area, for large
+  floors (`FloorNet`). The highway trunk convolves the floor itself (the obstacle and free channels,
+  the same in every state of a layout, and the coordinates) once per batch, on s x s blocks; the
+  state's marks are single cells, so they enter where they are: the trunk's features at the
+  vehicle's cell and at each pending slot's pick cell, and the other vehicles' destinations counted
+  per aisle from the destination marks at the pick cells. Only the pending slots are scored, by one
+  MLP over the pair (vehicle, slot): its features, their product, the coordinates and their
+  difference, the slot's aisle count and how far it is above the least count among the pending
+  slots' aisles, and the slot's index (exact ties go to the lowest index). No layer has a weight
+  per slot or per cell.
+
 The paper net starts from He init (`he_init`): under PyTorch's default init its nine plain ReLU
 layers leave the scores independent of the input. It standardises each input pixel over the
 training states (`PaperNet.fit_input`): the static obstacle and floor channels then vanish and the
@@ -43,7 +54,7 @@ from torch import nn
 
 @dataclass(frozen=True)
 class ModelConfig:
-    preset: str = "fast"            # "fast" or "paper"
+    preset: str = "fast"            # "fast", "floor" or "paper"
     channels: int = 16              # fast: trunk width (the settings' train.channels)
     dilations: tuple[int, ...] = (1, 2, 4, 8, 1, 2, 4, 8)   # fast: one highway layer per entry
     head: int = 64                  # fast: hidden units of the per-slot scorer
@@ -61,7 +72,7 @@ NORMS = ("group", "joint")
 # The transform gates' initial bias by preset: the paper's -2 (its Figure 3's highway layers follow
 # Srivastava et al., who start the gates at -1 to -3 so that a layer first carries its input), and the
 # fast preset's -1, with which its figures were measured.
-GATE_BIAS = {"fast": -1.0, "paper": -2.0}
+GATE_BIAS = {"fast": -1.0, "floor": -1.0, "paper": -2.0}
 
 
 def conv(m: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
@@ -222,6 +233,78 @@ class FastNet(nn.Module):
         return s
 
 
+class FloorNet(nn.Module):
+    """The `floor` preset (see the module docstring): scores (B, S), -1e4 at every slot not pending."""
+
+    def __init__(self, pick: np.ndarray, slot_region: np.ndarray, shape: tuple[int, int], cfg: ModelConfig):
+        super().__init__()
+        c, (h, w) = cfg.channels, shape
+        self.register_buffer("pick", torch.as_tensor(pick, dtype=torch.long))               # (S,) crop flat index
+        self.register_buffer("slot_aisle", torch.as_tensor(slot_region, dtype=torch.long))  # (S,)
+        self.n_aisles = int(slot_region.max()) + 1
+        rows = torch.linspace(-1, 1, h).view(h, 1).expand(h, w)
+        cols = torch.linspace(-1, 1, w).view(1, w).expand(h, w)
+        self.register_buffer("cell_xy", torch.stack([rows, cols], -1).reshape(h * w, 2).clone())   # (h*w, 2)
+        self.register_buffer("slot_rank", torch.arange(len(pick), dtype=torch.float32) / max(1, len(pick) - 1))
+        self.stem = nn.Conv2d(2 + 2, c, 3, padding=1)          # obstacles, free + row and column coordinates
+        self.trunk = nn.Sequential(*[HighwayConv(c, d, cfg.gate_bias) for d in cfg.dilations])
+        if cfg.stride < 1:
+            raise ValueError(f"model stride {cfg.stride}; expected 1 or more")
+        self.stride = cfg.stride
+        if cfg.stride > 1:
+            self.down = nn.Conv2d(c, c, cfg.stride, stride=cfg.stride)
+            self.up = nn.ConvTranspose2d(c, c, cfg.stride, stride=cfg.stride)
+        self.norms = nn.ModuleList([nn.LayerNorm(c) for _ in range(3)])   # vehicle, slot, their product
+        n_in = 3 * c + 2 + 2 + 4 + 3 + 1
+        self.score = nn.Sequential(nn.Linear(n_in, cfg.head), nn.ReLU(), nn.Linear(cfg.head, cfg.head), nn.ReLU(),
+                                   nn.Linear(cfg.head, 1))
+        self._floor = None                                     # (static channels, features) in inference
+
+    def floor_features(self, static: torch.Tensor) -> torch.Tensor:
+        """(1, 2, h, w) obstacle and free channels -> (C, h*w) features of every cell. At inference the
+        result is kept and reused while the floor is the same (it is the same in every state of a layout)."""
+        keep = not self.training and not torch.is_grad_enabled()
+        if keep and self._floor is not None and torch.equal(self._floor[0], static):
+            return self._floor[1]
+        _, _, h, w = static.shape
+        xy = self.cell_xy.t().reshape(1, 2, h, w).to(static.dtype)
+        f = F.relu(self.stem(torch.cat([static, xy], 1)))    # (1, C, h, w)
+        s = self.stride
+        if s == 1:
+            f = self.trunk(f)
+        else:
+            coarse = F.relu(self.down(F.pad(f, (0, -w % s, 0, -h % s))))   # (1, C, h/s, w/s), padded up
+            f = f + self.up(self.trunk(coarse))[:, :, :h, :w]
+        f = f.flatten(2)[0]                                    # (C, h*w)
+        if keep:
+            self._floor = (static.clone(), f)
+        return f
+
+    def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
+        b = x.shape[0]
+        flat = x.flatten(2)                                    # (B, 5, h*w)
+        feats = self.floor_features(x[:1, 3:5])                # (C, h*w): the floor, the same for every state
+        vehicle = flat[:, 0].argmax(1)                         # (B,) the vehicle's one marked cell
+        pending = flat[:, 1][:, self.pick] > 0                 # (B, S)
+        counts = torch.zeros(b, self.n_aisles, device=x.device, dtype=x.dtype).index_add_(
+            1, self.slot_aisle, flat[:, 2][:, self.pick])       # (B, A) destinations per aisle
+        k = max(1, int(pending.sum(1).max()))
+        idx = pending.to(x.dtype).topk(k, dim=1).indices       # (B, k) the pending slots first
+        valid = pending.gather(1, idx)                         # (B, k)
+        cnt = counts.gather(1, self.slot_aisle[idx])           # (B, k)
+        least = cnt.masked_fill(~valid, float("inf")).min(1, keepdim=True).values
+        cell = self.pick[idx]                                  # (B, k) pick cells
+        fv = feats[:, vehicle].t().unsqueeze(1).expand(b, k, -1)   # (B, k, C)
+        fs = feats[:, cell].permute(1, 2, 0)                   # (B, k, C)
+        cv = self.cell_xy[vehicle].unsqueeze(1).expand(b, k, 2)
+        cs = self.cell_xy[cell]                                # (B, k, 2)
+        pair = torch.cat([self.norms[0](fv), self.norms[1](fs), self.norms[2](fv * fs), cv, cs, cs - cv,
+                          (cs - cv).abs(), cnt.unsqueeze(2), (cnt - least).unsqueeze(2),
+                          (cnt == least).to(x.dtype).unsqueeze(2), self.slot_rank[idx].unsqueeze(2)], 2)
+        s = self.score(pair).squeeze(2).masked_fill(~valid, -1e4)   # (B, k)
+        return torch.full((b, len(self.pick)), -1e4, device=x.device, dtype=s.dtype).scatter(1, idx, s)
+
+
 def frozen_for_one(net: nn.Module, example: torch.Tensor):
     """`net` traced on one state `example` (1, 5, h, w) and frozen for CPU inference: TorchScript packs
     the weights for oneDNN once and folds the constants, about 20% less time per decision than the
@@ -245,7 +328,9 @@ def build(cfg: ModelConfig, frame, slot_region: np.ndarray, region_masks: np.nda
         return PaperNet(n_slots, in_shape=(5, *frame.base.shape[1:]), gate_bias=cfg.gate_bias)  # model_config: -2
     if cfg.preset == "fast":
         return FastNet(frame.pick, slot_region, region_masks, cfg)
-    raise ValueError(f"model preset {cfg.preset!r}; expected 'fast' or 'paper'")
+    if cfg.preset == "floor":
+        return FloorNet(frame.pick, slot_region, frame.shape, cfg)
+    raise ValueError(f"model preset {cfg.preset!r}; expected 'fast', 'floor' or 'paper'")
 
 
 def n_params(net: nn.Module) -> int:

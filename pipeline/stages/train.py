@@ -67,7 +67,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                              sha256_file(init) if init is not None and init.exists() else None)
             if progress:
                 print(f"train {grid.name} {sc.name} (V={sc.vehicles}, P={sc.pending}): {cfg.preset} preset, "
-                      f"{sum(p.numel() for p in net.parameters()):,} parameters, input {tuple(train_set.x.shape[1:])}, "
+                      f"{sum(p.numel() for p in net.parameters()):,} parameters, input {(5, *frame.shape)}, "
                       f"{len(train_set)} states, up to {epochs} epochs")
             topic = f"/train/{sc.name}"
             history = train_scenario(
