@@ -108,16 +108,16 @@ def main(argv: list[str] | None = None) -> int:
             from .serve import dispatch
             dispatch.run(args.layout, args.policy, args.states, args.artifacts, args.model)
         elif args.command == "simulate":
-            from .sim import simulate
+            from .sim import run as sim
             knobs = {"vehicles": args.vehicles, "hours": args.hours, "task_rate_per_hour": args.rate,
                      "traffic_rule": args.traffic_rule, "scene_seconds": args.scene_seconds}
             if args.compare or args.sweep:
                 if args.compare:
-                    simulate.compare(args.layout, args.artifacts, args.seeds, **knobs)
+                    sim.compare(args.layout, args.artifacts, args.seeds, **knobs)
                 if args.sweep:
-                    simulate.sweep(args.layout, args.artifacts, args.seeds, **knobs)
+                    sim.sweep(args.layout, args.artifacts, args.seeds, **knobs)
             else:
-                simulate.run(args.layout, args.artifacts, args.policy, args.seed, **knobs)
+                sim.run(args.layout, args.artifacts, args.policy, args.seed, **knobs)
         elif args.command == "inspect":
             from .audit import inspect_main
             return inspect_main(args.log)

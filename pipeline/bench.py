@@ -295,7 +295,9 @@ def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
 
     from .config import LayoutError
     from .core.segmentation import segment
-    from .sim.simulate import load_promoted, plan_of, run_one
+    from .sim.fleet import run_one
+    from .sim.plan import plan_of
+    from .sim.run import load_promoted
     settings = load_settings(PAPER)
     grid = build_layout(PAPER, settings)[0]
     plan = plan_of(grid, segment(grid, settings.max_aisle_width).regions, settings.reach)

@@ -78,7 +78,7 @@ class Gate:
 
 @dataclass(frozen=True)
 class Simulate:
-    """Closed-loop fleet simulation (pipeline/simulate.py)."""
+    """Closed-loop fleet simulation (pipeline/sim/)."""
     hours: float = 8.0              # simulated shift length
     vehicles: int = 4               # fleet size
     task_rate_per_hour: float = 60.0   # Poisson arrivals of pickup tasks at random free slots

@@ -11,7 +11,9 @@ import numpy as np
 import pytest
 
 from conftest import PAPER_LAYOUT, run_cli
-from pipeline.sim import simulate
+from pipeline.sim import fleet, stats
+from pipeline.sim.plan import plan_of
+from pipeline.sim.run import load_plan, load_promoted
 from pipeline.stages import ingest, segment
 from pipeline import audit, bench
 from pipeline.audit import read_log
@@ -32,7 +34,7 @@ def art(tmp_path_factory):
 @pytest.fixture(scope="module")
 def plan(art):
     settings = load_settings(PAPER_LAYOUT)
-    return simulate.load_plan(art / PAPER_LAYOUT.name, settings, "tasks.yaml")
+    return load_plan(art / PAPER_LAYOUT.name, settings, "tasks.yaml")
 
 
 def shift(hours=2.0, rate=240.0, vehicles=4, rule="slowdown", **kw):
@@ -42,7 +44,7 @@ def shift(hours=2.0, rate=240.0, vehicles=4, rule="slowdown", **kw):
 
 
 def trace(plan, cfg, policy="oracle", seed=0, on_scene=None):
-    return simulate.simulate(plan, cfg, simulate.make_policy(plan.grid, policy), seed, on_scene)
+    return fleet.simulate(plan, cfg, fleet.make_policy(plan.grid, policy), seed, on_scene)
 
 
 # ---------------------------------------------------------------- paths and docks
@@ -73,14 +75,14 @@ def test_docks_from_tasks_yaml_and_the_default_corner(plan):
     assert plan.dock_field[plan.dock_cells[0]] == 0
     nodock = dataclasses.replace(grid, dock_ids=[], dock_xy=np.zeros((0, 2)))
     regions = np.where(plan.aisle.reshape(grid.shape) >= 0, plan.aisle.reshape(grid.shape), -2)
-    default = simulate.plan_of(nodock, regions, 1.3)
+    default = plan_of(nodock, regions, 1.3)
     # The lower-left corner of the map is the grid origin (-1.2, -1.2): the nearest area cell is row 22, column 1.
     assert default.dock_cells.tolist() == [22 * grid.shape[1] + 1]
     assert default.dock_names == ["default (lower-left)"]
-    other = simulate.plan_of(nodock, regions, 1.3, "upper-right")
+    other = plan_of(nodock, regions, 1.3, "upper-right")
     assert other.dock_cells.tolist() == [1 * grid.shape[1] + 10]
     with pytest.raises(LayoutError, match="default_dock"):
-        simulate.plan_of(nodock, regions, 1.3, "middle")
+        plan_of(nodock, regions, 1.3, "middle")
 
 
 # ---------------------------------------------------------------- the shift
@@ -101,14 +103,14 @@ def test_every_pallet_is_accounted_for(plan, rule, policy):
     assert ((np.array(tr.vehicle) >= 0) == np.isfinite(assigned)).all()
     # Picked ones are dropped unless still on the forks at the end, one per carrying vehicle at most.
     carried = np.isfinite(picked) & ~np.isfinite(dropped)
-    carrying = [v for v, p in enumerate(tr.end_phase) if p in (simulate.TO_DOCK, simulate.DROPPING)]
+    carrying = [v for v, p in enumerate(tr.end_phase) if p in (fleet.TO_DOCK, fleet.DROPPING)]
     assert sorted(np.array(tr.vehicle)[carried].tolist()) == carrying
     # A slot holds one task at a time: from its arrival until its pallet is picked.
     slots = np.array(tr.task_slot)
     for s in np.unique(slots):
         k = np.flatnonzero(slots == s)
         assert (arrived[k[1:]] >= picked[k[:-1]] - 1e-9).all()
-    summary = simulate.summarise(tr, cfg)
+    summary = fleet.summarise(tr, cfg)
     t = summary["tasks"]
     assert t["appeared"] == n == t["picked"] + t["pending_at_end"] + t["assigned_not_picked"]
     assert t["picked"] == t["dropped"] + t["carried_at_end"]
@@ -134,7 +136,7 @@ def test_no_two_vehicles_in_one_aisle_cell_under_no_passing(plan):
             snaps.append(1)
             if len(held) != len(set(held)):
                 clashes.append(snap["t"])
-        summary = simulate.summarise(trace(plan, cfg, "std", 1, look), cfg)
+        summary = fleet.summarise(trace(plan, cfg, "std", 1, look), cfg)
         assert len(snaps) == 7201
         return clashes, summary
     clashes, summary = shared("no_passing")
@@ -163,7 +165,7 @@ def single_lane_plan():
                   task_xy=np.zeros((10, 2)), pick=pick,
                   dist=dijkstra(move_graph(area, cs), directed=False, indices=pick).astype(np.float32),
                   dock_ids=["D"], dock_xy=np.array([[3.5, 0.5]]), map_shape=(7, 7), resolution=1.0)
-    return simulate.plan_of(grid, regions, reach=0.5)
+    return plan_of(grid, regions, reach=0.5)
 
 
 def test_no_passing_in_single_lane_aisles_keeps_going():
@@ -172,7 +174,7 @@ def test_no_passing_in_single_lane_aisles_keeps_going():
     lanes = single_lane_plan()
     assert lanes.dock_cells.tolist() == [6 * 7 + 3]
     cfg = shift(hours=1.0, rate=200.0, vehicles=4, rule="no_passing")
-    summary = simulate.summarise(trace(lanes, cfg, "std", 0), cfg)
+    summary = fleet.summarise(trace(lanes, cfg, "std", 0), cfg)
     t = summary["tasks"]
     assert t["appeared"] == t["picked"] + t["pending_at_end"] + t["assigned_not_picked"]
     assert summary["aisle_cell_sharing_s"] == 0 and summary["blocked_s"] > 0 and summary["sidesteps"] > 0
@@ -181,7 +183,7 @@ def test_no_passing_in_single_lane_aisles_keeps_going():
 
 def test_same_seed_same_shift_other_seed_other_shift(plan):
     cfg = shift()
-    runs = [simulate.run_one(plan, cfg, "random", seed) for seed in (5, 5, 6)]
+    runs = [fleet.run_one(plan, cfg, "random", seed) for seed in (5, 5, 6)]
     for r in runs:
         r.pop("wall_s")
     assert runs[0] == runs[1]
@@ -193,11 +195,11 @@ def test_traffic_aware_dispatch_lowers_tisa_in_the_loop(plan):
     """Over three busy seeds: random's and STD's TISA are at least the oracle's; a quiet shift (one pending task
     at a time) leaves nothing to choose, so every policy does the same."""
     cfg = shift()
-    tisa = {p: np.mean([simulate.run_one(plan, cfg, p, s)["tisa_mean"] for s in range(3)])
+    tisa = {p: np.mean([fleet.run_one(plan, cfg, p, s)["tisa_mean"] for s in range(3)])
             for p in ("oracle", "std", "random")}
     assert tisa["random"] >= tisa["oracle"] and tisa["std"] >= tisa["oracle"]
     quiet = shift(rate=20.0)
-    runs = [simulate.run_one(plan, quiet, p, 0) for p in ("oracle", "std")]
+    runs = [fleet.run_one(plan, quiet, p, 0) for p in ("oracle", "std")]
     assert runs[0]["dispatches"] == runs[1]["dispatches"] and runs[0]["tisa_mean"] == runs[1]["tisa_mean"]
 
 
@@ -205,17 +207,17 @@ def test_bad_settings_are_refused():
     for bad in ({"traffic_rule": "overtake"}, {"speed_empty": 0.0}, {"sweep_fleets": [2, 0]}):
         cfg = dataclasses.replace(shift(), **bad)
         with pytest.raises(LayoutError, match=next(iter(bad))):
-            simulate.check_settings(cfg)
+            fleet.check_settings(cfg)
 
 
 def test_statistics():
-    m, h = simulate.mean_ci([1.0, 2.0, 3.0])
+    m, h = stats.mean_ci([1.0, 2.0, 3.0])
     assert m == 2.0 and h == pytest.approx(4.302653 * 1 / math.sqrt(3), rel=1e-5)   # t(0.975, 2) = 4.3027
-    assert math.isnan(simulate.mean_ci([1.0])[1])
-    rows = {"std": [{"seed": s, **{k: float(s) for k, _, _ in simulate.METRICS}} for s in range(3)],
-            "oracle": [{"seed": s, **{k: s + 1.0 for k, _, _ in simulate.METRICS}} for s in range(3)]}
-    assert "| oracle | 3 | +1.00 ± 0.00 |" in simulate.paired_table(rows)
-    assert simulate.compare_table(rows).splitlines()[2].startswith("| std | 3 | 1.00 ± 2.48 |")
+    assert math.isnan(stats.mean_ci([1.0])[1])
+    rows = {"std": [{"seed": s, **{k: float(s) for k, _, _ in stats.METRICS}} for s in range(3)],
+            "oracle": [{"seed": s, **{k: s + 1.0 for k, _, _ in stats.METRICS}} for s in range(3)]}
+    assert "| oracle | 3 | +1.00 ± 0.00 |" in stats.paired_table(rows)
+    assert stats.compare_table(rows).splitlines()[2].startswith("| std | 3 | 1.00 ± 2.48 |")
 
 
 # ---------------------------------------------------------------- the command line
@@ -310,10 +312,10 @@ def test_model_policy_in_the_loop(art, tmp_path):
     promote(out, {"s1": tmp_path / "m.pt"}, {
         "layout": grid.name, "task_ids_sha256": hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest(),
         "scenarios": {"s1": {"vehicles": 4, "pending": 3}}})
-    plan_ = simulate.load_plan(out, load_settings(PAPER_LAYOUT), "tasks.yaml")
-    model = simulate.load_promoted(out, plan_)
+    plan_ = load_plan(out, load_settings(PAPER_LAYOUT), "tasks.yaml")
+    model = load_promoted(out, plan_)
     cfg_sim = shift(hours=0.5)
-    summary = simulate.run_one(plan_, cfg_sim, "model", 0, model)
+    summary = fleet.run_one(plan_, cfg_sim, "model", 0, model)
     t = summary["tasks"]
     assert summary["dispatches"] > 50 and t["appeared"] == t["picked"] + t["pending_at_end"] + t["assigned_not_picked"]
     row = bench.shift_seconds(artifacts_root=own)

@@ -1,0 +1,126 @@
+"""The plan: what the simulator needs of a layout, as arrays built once (neighbours, next hops, aisles, docks).
+
+Vehicles drive on the planning grid, one cell move at a time (cell_size or cell_size * sqrt 2 metres): the same
+moves as ingest's move graph, diagonals only when both side cells are drivable. Each move goes to the neighbour
+that lies on a shortest path to the target: the descent of the target's path field (ingest's `dist` row for a
+pick cell; for the docks one multi-source Dijkstra field, so a loaded vehicle heads for the nearest dock). Docks
+are tasks.yaml's `docks:`; without them, the operating-area cell nearest the map corner `default_dock`
+(lower-left unless configured). Vehicles start on operating-area cells outside the aisles.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.sparse.csgraph import dijkstra
+
+from ..config import LayoutError
+from ..core.grid import AREA, Layout, move_graph
+
+CORNERS = ("lower-left", "lower-right", "upper-left", "upper-right")
+# Grid moves (row, col): the four straight ones first, so an exact tie on a path prefers a straight move.
+OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+
+
+def neighbours(area: np.ndarray, cell_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 8) neighbour flat index (-1: no move) and (N, 8) move length in metres (inf: no move), N = H*W.
+    The same moves as ingest.move_graph: 4-moves, and diagonals only when both side cells are drivable."""
+    h, w = area.shape
+    pad = np.pad(area, 1)                                    # False outside the grid
+    r, c = np.divmod(np.arange(h * w), w)
+    nbr = np.full((h * w, 8), -1, np.int64)
+    step = np.full((h * w, 8), np.inf)
+    for k, (dr, dc) in enumerate(OFFSETS):
+        ok = area & pad[1 + dr:h + 1 + dr, 1 + dc:w + 1 + dc]
+        if dr and dc:                                        # no corner cutting
+            ok &= pad[1 + dr:h + 1 + dr, 1:w + 1] & pad[1:h + 1, 1 + dc:w + 1 + dc]
+        ok = ok.ravel()
+        nbr[ok, k] = (r[ok] + dr) * w + c[ok] + dc
+        step[ok, k] = cell_size * (math.sqrt(2) if dr and dc else 1.0)
+    return nbr, step
+
+
+def next_hops(field_: np.ndarray, nbr: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """(N,) int64 next cell on a shortest path towards the field's zero (-1 at the target or off the area):
+    the neighbour minimising move length + remaining path, for every cell at once."""
+    f = np.asarray(field_, np.float64)
+    cand = step + np.where(nbr >= 0, f[np.maximum(nbr, 0)], np.inf)        # (N, 8) metres via each move
+    best = np.argmin(cand, axis=1)
+    hop = nbr[np.arange(len(f)), best]
+    return np.where(np.isfinite(f) & (f > 0) & np.isfinite(cand.min(axis=1)), hop, -1)
+
+
+def corner_cell(grid: Layout, corner: str) -> int:
+    """The operating-area cell nearest a corner of the map (ties: the smallest flat index)."""
+    h, w = grid.shape
+    x = grid.origin[0] + (w * grid.cell_size if corner.endswith("right") else 0.0)
+    y = grid.origin[1] + (h * grid.cell_size if corner.startswith("upper") else 0.0)
+    area = grid.area_cells
+    gap = np.hypot(*(grid.cell_centres(area) - (x, y)).T)
+    return int(area[np.argmin(gap)])
+
+
+@dataclass
+class Plan:
+    """What the simulator needs of a layout, as arrays, built once per layout (see plan_of)."""
+    grid: Layout
+    nbr: np.ndarray                  # (N, 8) neighbour flat index, -1: no move
+    step: np.ndarray                 # (N, 8) metres, inf: no move
+    aisle: np.ndarray                # (N,) aisle index of each cell, -1 outside aisles
+    dock_cells: np.ndarray           # (D,) flat cells
+    dock_field: np.ndarray           # (N,) float64 path metres to the nearest dock
+    start_cells: np.ndarray          # (M,) cells vehicles may start on: operating area, outside aisles
+    dock_names: list[str]
+    aisle_boxes: np.ndarray          # (A, 4) x0, y0, x1, y1 metres: bounding box of each aisle region (scenes)
+    _hops: dict = field(default_factory=dict)
+
+    @property
+    def n_slots(self) -> int:
+        return len(self.grid.task_ids)
+
+    def hops(self, target: int) -> np.ndarray:
+        """Next-hop row towards task slot `target`, or towards the nearest dock for target == n_slots; cached."""
+        row = self._hops.get(target)
+        if row is None:
+            f = self.dock_field if target == self.n_slots else self.grid.dist[target]
+            row = self._hops[target] = next_hops(f, self.nbr, self.step)
+        return row
+
+    def path_field(self, target: int) -> np.ndarray:
+        """(N,) path metres to task slot `target`, or to the nearest dock for target == n_slots."""
+        return self.dock_field if target == self.n_slots else self.grid.dist[target]
+
+
+def plan_of(grid: Layout, regions: np.ndarray, reach: float, default_dock: str = "lower-left",
+            where: str = "tasks.yaml") -> Plan:
+    """Neighbours, aisle of each cell, dock cells and their path field. `where` names the tasks file in errors."""
+    area = grid.cells == AREA
+    if regions.shape != area.shape:
+        raise LayoutError(f"segment.npz: regions are {regions.shape}, the grid {area.shape}; expected the same "
+                          f"(run `python -m pipeline segment LAYOUT_DIR` again after ingest)")
+    nbr, step = neighbours(area, grid.cell_size)
+    aisle = np.where(area.ravel() & (regions.ravel() >= 0), regions.ravel(), -1).astype(np.int64)
+    if len(grid.dock_ids):
+        cells, _ = grid.snap(grid.dock_xy, reach)
+        if (cells < 0).any():
+            i = int(np.flatnonzero(cells < 0)[0])
+            x, y = grid.dock_xy[i]
+            raise LayoutError(f"{where}: dock {grid.dock_ids[i]} at ({x:.2f}, {y:.2f}) has no operating-area cell "
+                              f"within reach {reach} m; expected a dock on the drivable floor")
+        dock_cells, names = np.unique(cells), list(grid.dock_ids)
+    else:
+        if default_dock not in CORNERS:
+            raise LayoutError(f"layout.yaml: 'simulate.default_dock' is {default_dock!r}; expected one of "
+                              f"{', '.join(CORNERS)}")
+        dock_cells, names = np.array([corner_cell(grid, default_dock)]), [f"default ({default_dock})"]
+    dock_field = dijkstra(move_graph(area, grid.cell_size), directed=False, indices=dock_cells, min_only=True)
+    start = np.flatnonzero(area.ravel() & (aisle < 0))
+    boxes = np.zeros((len(grid.aisle_names), 4))
+    for a in range(len(grid.aisle_names)):
+        xy = grid.cell_centres(np.flatnonzero(aisle == a))
+        if len(xy):
+            half = grid.cell_size / 2
+            boxes[a] = (*(xy.min(0) - half), *(xy.max(0) + half))
+    return Plan(grid, nbr, step, aisle, dock_cells, dock_field, start if len(start) else grid.area_cells, names, boxes)
+

@@ -1,0 +1,193 @@
+"""Simulate: a closed-loop fleet simulation of one shift, to see whether traffic-aware dispatch moves more pallets.
+
+Reads:  artifacts/<layout>/layout.npz (grid, pick cells, path fields, docks), artifacts/<layout>/segment.npz
+        (aisle regions), artifacts/<layout>/promoted/ (only for --policy model), layouts/<name>/layout.yaml
+Writes: artifacts/<layout>/sim/<policy>-seed<S>.json (summary; also printed), logs/simulate-*.mcap
+        (foxglove.SceneUpdate on /scene every `scene_seconds` of simulated time, the grid on /grid, pallets per
+        hour on /progress, the summary on /metrics); with --compare sim/compare.{md,png}, with --sweep sim/sweep.md
+
+The three command-line modes over the simulator's parts: plan.py (the layout as arrays), fleet.py (the shift
+and its summary), stats.py (tables and plot over seeds), scene.py (Foxglove scenes).
+
+Commands (layout.yaml `simulate: {traffic_rule: no_passing, ...}` sets any field of config.Simulate):
+  python -m pipeline simulate --layout DIR [--policy std|oracle|model|random] [--vehicles 4] [--hours 8]
+                              [--rate 60] [--seed 0] [--traffic-rule slowdown|no_passing|none] [--scene-seconds 10]
+  python -m pipeline simulate --layout DIR --compare [--seeds 10]   std, oracle, model (if promoted), random
+  python -m pipeline simulate --layout DIR --sweep [--seeds 10]     std vs oracle, sweep_rates x sweep_fleets
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..artifacts import load_layout, load_policy, load_regions, write_json, write_text
+from ..config import LayoutError, Settings
+from .fleet import POLICIES, check_settings, run_one
+from .plan import Plan, plan_of
+from .scene import scene_update
+from .stats import METRICS, compare_png, compare_table, mean_ci, paired_table, sweep_table
+
+
+def load_plan(art: Path, settings: Settings, where: str) -> Plan:
+    """The plan of the layout in `art` (layout.npz, segment.npz); `where` names the tasks file in errors."""
+    grid = load_layout(art / "layout.npz")
+    return plan_of(grid, load_regions(art), settings.reach, settings.simulate.default_dock, where)
+
+
+def load_promoted(art: Path, plan: Plan, log=None):
+    """The promoted model of `art` as a policy for the loop, or an error saying how to promote one."""
+    promoted = art / "promoted"
+    if not (promoted / "card.json").is_file():
+        raise LayoutError(f"{promoted}: no promoted model for layout {plan.grid.name}; expected one from "
+                          f"`python -m pipeline layout LAYOUT_DIR` (train, evaluate, gate) before --policy model")
+    return load_policy(art, plan.grid, promoted, log)
+
+
+def sim_overrides(layout_dir: Path, **cli) -> dict:
+    """settings overrides: layout.yaml's `simulate:` section with the command line's values on top (the
+    overrides replace whole top-level keys, so the section is merged here)."""
+    import yaml
+    values = {k: v for k, v in cli.items() if v is not None}
+    if not values:
+        return {}
+    base = {}
+    path = Path(layout_dir) / "layout.yaml"
+    if path.is_file():
+        try:
+            raw = yaml.safe_load(path.read_text()) or {}
+            base = raw.get("simulate") or {} if isinstance(raw, dict) else {}
+        except yaml.YAMLError:
+            base = {}                                    # load_settings reports the file properly
+    return {"simulate": {**(base if isinstance(base, dict) else {}), **values}}
+
+
+def _summary_line(s: dict) -> str:
+    return (f"{s['policy']:>7} seed {s['seed']:>3}: {s['pallets_per_hour']:.1f} pallets/h, wait "
+            f"{s['wait_mean_s'] or 0:.0f} s (p95 {s['wait_p95_s'] or 0:.0f}), TISA {s['tisa_mean'] or 0:.2f}, "
+            f"traffic {s['traffic_lost_s']:.0f} s, {s['distance_m']:.0f} m, {s['wall_s']:.2f} s")
+
+
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str = "oracle", seed: int | None = None,
+        **cli) -> dict:
+    """`simulate --policy P`: one shift, the summary printed and written to sim/<policy>-seed<S>.json."""
+    import sys
+
+    from ..core.grid import grid_codes
+    from ..stage import begin
+    overrides = sim_overrides(layout_dir, **cli)
+    if seed is not None:
+        overrides["seed"] = seed
+    settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
+                               extra_config={"policy": policy, "mode": "single"})
+    with log:
+        cfg = settings.simulate
+        check_settings(cfg)
+        if policy not in POLICIES:
+            raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
+        log.add_input("layout.npz", art / "layout.npz")
+        log.add_input("segment.npz", art / "segment.npz")
+        plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
+        model = load_promoted(art, plan, log) if policy == "model" else None
+        grid = plan.grid
+        log.grid("/grid", grid_codes(grid), grid.cell_size, tuple(grid.origin), field="occupancy")
+        summary = run_one(plan, cfg, policy, settings.seed, model,
+                          on_scene=lambda snap: log.log("/scene", scene_update(plan, snap, log.started_ns),
+                                                        "foxglove.SceneUpdate",
+                                                        log_time_ns=log.started_ns + int(snap["t"] * 1e9)))
+        out = art / "sim" / f"{policy}-seed{settings.seed}.json"
+        out.parent.mkdir(parents=True, exist_ok=True)                 # artifacts' writers make no folders
+        write_json(out, summary)
+        for hour, pallets in enumerate(summary["pallets_by_hour"]):
+            log.progress("/progress", hour + 1, pallets=pallets)        # pallets dropped in that simulated hour
+        log.metrics(summary)
+        print(json.dumps(summary, indent=2))
+        print(f"simulate {grid.name}: {_summary_line(summary)} -> {out}", file=sys.stderr)
+    return summary
+
+
+def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None,
+            policies=("std", "oracle", "model", "random"), **cli) -> dict[str, list[dict]]:
+    """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png."""
+    overrides = sim_overrides(layout_dir, **cli, seeds=seeds)
+    from ..stage import begin
+    settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
+                               extra_config={"mode": "compare", "policies": list(policies)})
+    with log:
+        cfg = dataclasses.replace(settings.simulate, scene_seconds=0.0)      # no scenes: figures only
+        check_settings(cfg)
+        plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
+        notes, runs = [], {}
+        sim = art / "sim"
+        sim.mkdir(parents=True, exist_ok=True)                        # artifacts' writers make no folders
+        model = None
+        if "model" in policies:
+            if (art / "promoted" / "card.json").is_file():
+                model = load_promoted(art, plan, log)
+            else:
+                notes.append(f"model: skipped, no promoted model in {art / 'promoted'}")
+                print(f"simulate {plan.grid.name}: {notes[-1]}")
+        for name in policies:
+            if name == "model" and model is None:
+                continue
+            runs[name] = []
+            for s in range(cfg.seeds):
+                summary = run_one(plan, cfg, name, s, model)
+                write_json(sim / f"{name}-seed{s}.json", summary)
+                runs[name].append(summary)
+                log.progress(f"/compare/{name}", s, **{k: summary[k] for k, _, _ in METRICS if summary[k] is not None})
+            print(f"simulate {plan.grid.name}: {name} done, {cfg.seeds} seeds, "
+                  f"{np.mean([r['wall_s'] for r in runs[name]]):.2f} s per shift")
+        title = (f"{plan.grid.name}: {cfg.vehicles} vehicles, {cfg.hours:g} h, {cfg.task_rate_per_hour:g} tasks/h, "
+                 f"traffic {cfg.traffic_rule}; mean ± 95% CI over {cfg.seeds} seeds")
+        table, paired = compare_table(runs), paired_table(runs)
+        md = (f"# Closed-loop simulation: {title}\n\n{table}\n\n"
+              + (f"Paired by seed (the same arrival times for every policy):\n\n{paired}\n\n" if paired else "")
+              + "".join(f"- {n}\n" for n in notes)
+              + "\nColumns: pallets dropped per hour; wait from a task's arrival to a vehicle reaching its slot; "
+                "TISA = 1 + other vehicles' destinations in the chosen aisle at each dispatch; vehicle-seconds lost "
+                "to traffic vs free flow; metres driven by the fleet; pending tasks a free vehicle chose among "
+                "(1: no choice).\n")
+        write_text(sim / "compare.md", md)
+        compare_png(runs, sim / "compare.png", title)
+        log.metrics({"runs": {n: [{k: r[k] for k, _, _ in METRICS} for r in rs] for n, rs in runs.items()},
+                     "notes": notes})
+        print(md)
+    return runs
+
+
+def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, **cli) -> dict:
+    """`simulate --sweep`: std vs oracle over sweep_rates x sweep_fleets (seeds each) -> sim/sweep.md."""
+    overrides = sim_overrides(layout_dir, **cli, seeds=seeds)
+    from ..stage import begin
+    settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
+                               extra_config={"mode": "sweep"})
+    with log:
+        base = dataclasses.replace(settings.simulate, scene_seconds=0.0)
+        check_settings(base)
+        plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
+        cells = {}
+        for fleet in base.sweep_fleets:
+            for rate in base.sweep_rates:
+                cfg = dataclasses.replace(base, task_rate_per_hour=float(rate), vehicles=int(fleet))
+                runs = {name: [run_one(plan, cfg, name, s) for s in range(cfg.seeds)] for name in ("std", "oracle")}
+                cells[(float(rate), int(fleet))] = runs
+                log.progress("/sweep", len(cells), rate=float(rate), fleet=int(fleet),
+                             **{f"{n}_pallets_per_hour": float(np.mean([r["pallets_per_hour"] for r in rs]))
+                                for n, rs in runs.items()})
+                print(f"simulate {plan.grid.name}: sweep rate {rate:g}/h fleet {fleet} done")
+        table = sweep_table(cells)
+        md = (f"# Sweep on {plan.grid.name}: std vs oracle, {base.hours:g} h shifts, traffic {base.traffic_rule}, "
+              f"{base.seeds} seeds per cell\n\n{table}\n\nΔ = oracle − std, paired by seed, mean ± 95% CI "
+              "(t-distribution). Wait: arrival to a vehicle reaching the slot; 'incl. unreached' also counts the "
+              "tasks no vehicle reached, until the end of the shift. Lost arrivals: tasks that found every slot "
+              "busy.\n")
+        (art / "sim").mkdir(parents=True, exist_ok=True)              # artifacts' writers make no folders
+        write_text(art / "sim" / "sweep.md", md)
+        log.metrics({"cells": [{"rate": k[0], "fleet": k[1], **{n: {m: mean_ci([r[m] for r in rs])[0]
+                                                                   for m, _, _ in METRICS} for n, rs in v.items()}}
+                               for k, v in sorted(cells.items())]})
+        print(md)
+    return cells
