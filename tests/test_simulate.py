@@ -10,12 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from conftest import PAPER_LAYOUT, run_cli
+from conftest import PAPER_LAYOUT
 from pipeline.sim import fleet, stats
 from pipeline.sim.plan import plan_of
 from pipeline.sim.run import load_plan, load_promoted
 from pipeline.stages import ingest, segment
 from pipeline import audit, bench
+from pipeline.__main__ import main
 from pipeline.audit import read_log
 from pipeline.config import LayoutError, load_settings
 from pipeline.artifacts import load_layout
@@ -41,6 +42,15 @@ def shift(hours=2.0, rate=240.0, vehicles=4, rule="slowdown", **kw):
     """Busy settings: at 240 tasks/h four vehicles are saturated, so pending queues form and policies differ."""
     return dataclasses.replace(load_settings(PAPER_LAYOUT).simulate, hours=hours, task_rate_per_hour=rate,
                                vehicles=vehicles, traffic_rule=rule, **{"scene_seconds": 0.0, **kw})
+
+
+def cli(capsys, *args) -> tuple[int, str, str]:
+    """`python -m pipeline ARGS...` run in this process (test_cli.py runs the real one): (exit status, stdout,
+    stderr)."""
+    capsys.readouterr()                                              # drop what earlier steps printed
+    code = main([str(a) for a in args])
+    out = capsys.readouterr()
+    return code, out.out, out.err
 
 
 def trace(plan, cfg, policy="oracle", seed=0, on_scene=None):
@@ -222,12 +232,12 @@ def test_statistics():
 
 # ---------------------------------------------------------------- the command line
 
-def test_cli_single_run_writes_summary_and_replayable_log(art):
+def test_cli_single_run_writes_summary_and_replayable_log(art, capsys):
     import jsonschema
-    result = run_cli("--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--policy", "std", "--hours", "0.5",
-                     "--seed", "7", "--traffic-rule", "no_passing", "--scene-seconds", "30")
-    assert result.returncode == 0, result.stderr
-    summary = json.loads(result.stdout)
+    code, out, err = cli(capsys, "--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--policy", "std",
+                         "--hours", "0.5", "--seed", "7", "--traffic-rule", "no_passing", "--scene-seconds", "30")
+    assert code == 0, err
+    summary = json.loads(out)
     out = art / PAPER_LAYOUT.name / "sim" / "std-seed7.json"
     assert json.loads(out.read_text()) == summary
     assert [summary[k] for k in ("policy", "seed", "hours", "traffic_rule")] == ["std", 7, 0.5, "no_passing"]
@@ -249,31 +259,31 @@ def test_cli_single_run_writes_summary_and_replayable_log(art):
     assert log["messages"]["/metrics"][-1]["metrics"]["pallets_per_hour"] == summary["pallets_per_hour"]
 
 
-def test_cli_compare_and_sweep(art):
-    result = run_cli("--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--compare", "--seeds", "2",
-                     "--hours", "0.25", "--rate", "200")
-    assert result.returncode == 0, result.stderr
+def test_cli_compare_and_sweep(art, capsys):
+    code, out, err = cli(capsys, "--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--compare", "--seeds", "2",
+                         "--hours", "0.25", "--rate", "200")
+    assert code == 0, err
     sim = art / PAPER_LAYOUT.name / "sim"
     md = (sim / "compare.md").read_text()
     for name in ("std", "oracle", "random"):
         assert f"| {name} | 2 |" in md
     assert "model: skipped, no promoted model" in md and "| model |" not in md
     assert (sim / "compare.png").read_bytes()[:4] == b"\x89PNG"
-    assert md.split("\n\n")[1] in result.stdout                       # the table is printed
-    result = run_cli("--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--sweep", "--seeds", "2",
-                     "--hours", "0.1")
-    assert result.returncode == 0, result.stderr
+    assert md.split("\n\n")[1] in out                                # the table is printed
+    code, out, err = cli(capsys, "--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--sweep", "--seeds", "2",
+                         "--hours", "0.1")
+    assert code == 0, err
     diffs, levels = (sim / "sweep.md").read_text().split("Levels")
     for table in (diffs, levels):                                     # 4 rates x 3 fleets in each
         assert len([line for line in table.splitlines() if line.startswith("| ") and line[2].isdigit()]) == 12
 
 
-def test_cli_bad_input(art, tmp_path):
+def test_cli_bad_input(art, tmp_path, capsys):
     def refused(*args):
-        result = run_cli("--artifacts", *args)
-        assert result.returncode == 2, result.stdout + result.stderr
-        lines = result.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
+        code, out, err = cli(capsys, "--artifacts", *args)
+        assert code == 2, out + err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), err
         return lines[0]
     line = refused(tmp_path / "empty", "simulate", "--layout", PAPER_LAYOUT)
     assert "layout.npz: not found" in line
