@@ -31,7 +31,8 @@ class Scenario:
 
 @dataclass(frozen=True)
 class Train:
-    preset: str = "fast"            # network: "fast" (default) or "paper" (see pipeline/model.py)
+    preset: str = "fast"            # network: "fast" (default), "floor" (large floors), "auto" (fast while its
+                                    # cells x slots layer is small, floor beyond) or "paper" (see pipeline/core/model.py)
     channels: int = 16              # fast: width of the highway trunk
     dilations: list = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])   # fast: one highway layer each
     epochs: int = 14                # at most this many passes over the training states
@@ -62,6 +63,9 @@ class Train:
     # smallest stride that leaves at most train.AUTO_TRUNK_CELLS blocks (1 on paper_two_aisle's
     # 22 x 10, 2 on Isaac's 49 x 32, 3 on Nav2's 74 x 44)
     stride: int = 0
+    # every epoch after the first trains on states drawn anew from the scenario (the oracle labels them
+    # as they are drawn), instead of the same training states again; the floor preset always does
+    fresh: bool = False
 
 
 @dataclass(frozen=True)
@@ -147,9 +151,9 @@ def _scenario(path: Path, i: int, raw) -> Scenario:
     return Scenario(**values)
 
 
-CHOICES = {"train.preset": ("fast", "floor", "paper"), "train.loss": ("ranked", "first"),
+CHOICES = {"train.preset": ("fast", "floor", "auto", "paper"), "train.loss": ("ranked", "first"),
            "train.norm": ("group", "joint"), "train.device": ("cpu", "cuda"),
-           "train.paper_hinge": ("all", "pending"), "train.stride": (0, 1, 2, 3, 4)}
+           "train.paper_hinge": ("all", "pending"), "train.stride": tuple(range(17))}
 
 
 def _section(path: Path, name: str, cls, raw):

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import ast
-from pathlib import Path
 
 from pipeline.codehash import PKG, closure, code_sha256, direct_imports
 

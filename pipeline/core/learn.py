@@ -11,6 +11,7 @@ they are.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import time
@@ -79,20 +80,47 @@ def augmenter(grid: Layout, frame: Frame, states: States, seed: int, name: str):
 # costs about the same on any floor. Set from three floors (Isaac's 49 x 32 at stride 2 is 400 blocks).
 AUTO_TRUNK_CELLS = 400
 MAX_STRIDE = 4
+# The floor preset runs its trunk once per batch, not once per state, so it affords more blocks; its
+# stride grows with the floor so that the trunk's cost per batch stays about the same on any floor.
+AUTO_FLOOR_BLOCKS = 1000
+MAX_FLOOR_STRIDE = 16
+# `train.preset: auto` takes the fast preset while its vehicle-to-slot layer (cells x slots weights)
+# stays small, and the floor preset beyond: that layer is what grows with the floor and the slots.
+FAST_MAX_CELL_SLOTS = 1_000_000
 
 
-def trunk_stride(train: Train, floor: tuple[int, int]) -> int:
-    """train.stride, or for 0 the smallest stride that leaves at most AUTO_TRUNK_CELLS blocks of the floor (h, w)."""
+def resolve_preset(train: Train, floor: tuple[int, int], n_slots: int) -> str:
+    """train.preset, or for "auto" the fast preset on floors whose (h * w) x slots is at most FAST_MAX_CELL_SLOTS."""
+    if train.preset != "auto":
+        return train.preset
+    return "fast" if floor[0] * floor[1] * n_slots <= FAST_MAX_CELL_SLOTS else "floor"
+
+
+def trunk_stride(train: Train, floor: tuple[int, int], preset: str = "fast") -> int:
+    """train.stride, or for 0 the smallest stride that leaves at most AUTO_TRUNK_CELLS blocks of the floor (h, w)
+    (AUTO_FLOOR_BLOCKS for the floor preset)."""
     if train.stride:
         return train.stride
     h, w = floor
-    return next((s for s in range(1, MAX_STRIDE) if -(-h // s) * -(-w // s) <= AUTO_TRUNK_CELLS), MAX_STRIDE)
+    budget, top = (AUTO_FLOOR_BLOCKS, MAX_FLOOR_STRIDE) if preset == "floor" else (AUTO_TRUNK_CELLS, MAX_STRIDE)
+    return next((s for s in range(1, top) if -(-h // s) * -(-w // s) <= budget), top)
 
 
-def model_config(train: Train, floor: tuple[int, int]) -> ModelConfig:
-    """The network `train` asks for on a floor of (h, w) cells (the operating area's bounding box)."""
-    return ModelConfig(preset=train.preset, channels=train.channels, dilations=tuple(train.dilations), norm=train.norm,
-                       stride=trunk_stride(train, floor), gate_bias=GATE_BIAS[train.preset])
+def model_config(train: Train, floor: tuple[int, int], n_slots: int = 0) -> ModelConfig:
+    """The network `train` asks for on a floor of (h, w) cells (the operating area's bounding box) with n_slots slots."""
+    preset = resolve_preset(train, floor, n_slots)
+    return ModelConfig(preset=preset, channels=train.channels, dilations=tuple(train.dilations), norm=train.norm,
+                       stride=trunk_stride(train, floor, preset), gate_bias=GATE_BIAS[preset])
+
+
+def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int):
+    """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
+    training states, which are round 0 of the same stream)."""
+    from .states import draw
+
+    def fresh(epoch: int) -> Batchable:
+        return batchable(frame, draw(grid, scenario, n, seed, "train", epoch), grid)
+    return fresh
 
 
 def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig) -> torch.nn.Module:
@@ -120,6 +148,19 @@ def loss_fn(preset: str, cfg: Train, scores, y, mask, order):
 
 def fingerprint(*parts) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+# Train settings added after models were promoted, with their defaults: left out of the seed text while
+# at the default, so that adding a setting does not change an existing run's batch order (and figures).
+SEED_TEXT_SINCE = {"fresh": False}
+
+
+def seed_text(train: Train) -> str:
+    """The train settings as they enter a run's fingerprint (its batch-order seed): the dataclass repr,
+    without the settings of SEED_TEXT_SINCE that are at their defaults."""
+    shown = [f"{f.name}={getattr(train, f.name)!r}" for f in dataclasses.fields(train)
+             if not (f.name in SEED_TEXT_SINCE and getattr(train, f.name) == SEED_TEXT_SINCE[f.name])]
+    return f"{type(train).__name__}({', '.join(shown)})"
 
 
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,

@@ -260,6 +260,14 @@ class FloorNet(nn.Module):
                                    nn.Linear(cfg.head, 1))
         self._floor = None                                     # (static channels, features) in inference
 
+    def train(self, mode: bool = True):
+        self._floor = None                                     # the weights may change from here on
+        return super().train(mode)
+
+    def load_state_dict(self, *args, **kwargs):
+        self._floor = None
+        return super().load_state_dict(*args, **kwargs)
+
     def floor_features(self, static: torch.Tensor) -> torch.Tensor:
         """(1, 2, h, w) obstacle and free channels -> (C, h*w) features of every cell. At inference the
         result is kept and reused while the floor is the same (it is the same in every state of a layout)."""

@@ -14,6 +14,7 @@ they are. `device: cuda` trains on a GPU; the saved weights are always CPU tenso
 """
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -21,7 +22,8 @@ import torch
 from ..artifacts import Checkpoint, load_layout, load_regions, load_states, need, save_model
 from ..audit import sha256_file
 from ..config import LayoutError
-from ..core.learn import augmenter, batchable, build_net, fingerprint, model_config, train_scenario
+from ..core.learn import (augmenter, batchable, build_net, fingerprint, fresh_states, model_config, seed_text,
+                          train_scenario)
 from ..core.model import PaperNet
 from ..core.states import draw, frame_of
 from ..stage import begin
@@ -42,7 +44,10 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         grid = load_layout(out / "layout.npz")
         regions = load_regions(out)
         frame = frame_of(grid)
-        cfg = model_config(settings.train, frame.shape)
+        cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
+        # The settings as this floor resolves them ("auto" -> the preset it takes): the batch order's seed.
+        resolved = replace(settings.train, preset=cfg.preset)
+        fresh = settings.train.fresh or cfg.preset == "floor"     # a new draw every epoch (the floor preset always)
         shared = max(settings.scenarios, key=lambda sc: sc.pending) if settings.train.share else None
         others = [sc for sc in settings.scenarios if sc is not shared] if shared else []   # served by `shared`
         for sc in [shared] if shared else settings.scenarios:
@@ -63,7 +68,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             net.to(device)
             sc_dir = out / "train" / sc.name
             sc_dir.mkdir(parents=True, exist_ok=True)
-            fp = fingerprint(sha256_file(data_path), settings.train, cfg.to_dict(), sc,
+            fp = fingerprint(sha256_file(data_path), seed_text(resolved), cfg.to_dict(), sc,
                              sha256_file(init) if init is not None and init.exists() else None)
             if progress:
                 print(f"train {grid.name} {sc.name} (V={sc.vehicles}, P={sc.pending}): {cfg.preset} preset, "
@@ -76,7 +81,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                                                            holdout_acc=h["holdout_acc"][-1], seconds=h["seconds"][-1]),
                 on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
                 progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
-                if settings.train.augment else None)
+                if settings.train.augment and not fresh else None,
+                fresh=fresh_states(grid, frame, sc, len(states), settings.seed) if fresh else None)
             for other in others:
                 # The model trained on the most pending tasks serves the others (same weights, own file).
                 other_dir = out / "train" / other.name

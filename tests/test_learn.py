@@ -1,0 +1,85 @@
+"""The floor preset (no weight per slot or per cell) and the settings that seed a run."""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import torch
+
+from pipeline.config import Train, load_settings
+from pipeline.core.learn import fingerprint, model_config, resolve_preset, seed_text, trunk_stride
+from pipeline.core.model import FloorNet, ModelConfig, n_params
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_the_default_run_keeps_its_batch_order_seed():
+    # The promoted paper_two_aisle model was trained with this fingerprint: a new setting at its default,
+    # or the "auto" preset resolving to "fast", must not move it (it seeds the batch order).
+    s = load_settings(REPO / "layouts" / "paper_two_aisle")
+    cfg = model_config(s.train, (10, 22), 64)
+    assert fingerprint("x", seed_text(replace(s.train, preset=cfg.preset)), cfg.to_dict(), s.scenarios[1],
+                       None) == "97bfc6bac179f082"
+    assert seed_text(s.train) != seed_text(replace(s.train, fresh=True))   # a set new setting does enter
+
+
+def test_auto_takes_the_floor_preset_where_the_fast_one_would_grow_with_cells_x_slots():
+    auto = Train(preset="auto")
+    assert resolve_preset(auto, (22, 10), 64) == "fast"
+    assert resolve_preset(auto, (225, 251), 200) == "floor"
+    assert resolve_preset(Train(preset="fast"), (225, 251), 200) == "fast"   # a set preset is kept
+    assert trunk_stride(auto, (225, 251), "floor") > trunk_stride(auto, (74, 44), "floor")
+
+
+def floor_net(h, w, n_slots, n_aisles, stride=1):
+    rng = np.random.default_rng(0)
+    pick = rng.choice(h * w, n_slots, replace=False)
+    aisle = np.arange(n_slots) % n_aisles
+    cfg = ModelConfig(preset="floor", channels=8, dilations=(1, 2), head=16, stride=stride)
+    torch.manual_seed(0)
+    return FloorNet(pick, aisle, (h, w), cfg), SimpleNamespace(pick=pick, aisle=aisle)
+
+
+def state(h, w, pick, pending, dest, vehicle):
+    x = torch.zeros(1, 5, h * w)
+    x[0, 0, vehicle] = 1
+    x[0, 1, pick[pending]] = 1
+    x[0, 2, pick[dest]] = 1
+    x[0, 4] = 1
+    return x.reshape(1, 5, h, w)
+
+
+def test_the_floor_net_has_no_weight_per_slot_or_cell():
+    small, _ = floor_net(10, 12, 20, 2)
+    large, _ = floor_net(60, 70, 400, 9)
+    assert n_params(small) == n_params(large)
+
+
+def test_the_floor_net_scores_the_pending_slots_only_and_counts_destinations():
+    net, f = floor_net(10, 12, 20, 2)
+    x = state(10, 12, f.pick, [1, 4, 7], [0, 2], 5)
+    s = net(x)
+    assert s.shape == (1, 20)
+    pending = torch.zeros(20, dtype=torch.bool)
+    pending[[1, 4, 7]] = True
+    assert (s[0, ~pending] == -1e4).all() and (s[0, pending] > -1e4).all()
+    s.sum().backward()                                            # the trunk learns through the gathers
+    assert net.stem.weight.grad.abs().sum() > 0
+    # Moving a destination to another slot of the same aisle changes no aisle count.
+    same_aisle = state(10, 12, f.pick, [1, 4, 7], [0, 12], 5)     # slot 12 is in aisle 0, as slot 2
+    with torch.no_grad():
+        a, b = net(x), net(same_aisle)
+    assert torch.allclose(a, b)
+
+
+def test_the_floor_is_computed_once_in_inference_and_matches_training_mode():
+    net, f = floor_net(12, 14, 30, 3, stride=2)
+    xs = torch.cat([state(12, 14, f.pick, [1, 2, 9], [3], v) for v in (0, 40, 90)])
+    net.eval()
+    with torch.no_grad():
+        batch = net(xs)
+        one_by_one = torch.cat([net(xs[i:i + 1]) for i in range(3)])   # the cached floor features
+    assert net._floor is not None
+    assert torch.allclose(batch, one_by_one, atol=1e-5)
