@@ -64,8 +64,25 @@ def main(argv: list[str] | None = None) -> int:
     sp = sub.add_parser("bench", help="speed figures, each against a baseline in the same run")
     sp.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke test)")
 
+    sp = sub.add_parser("config-doc", help="write the configuration reference generated from the settings")
+    sp.add_argument("--out", type=Path, default=Path("docs/configuration.md"), help="(default: docs/configuration.md)")
+    sp.add_argument("--check", action="store_true", help="only compare: exit 1 if the file differs")
+
     args = p.parse_args(argv)
     try:
+        if args.command == "config-doc":
+            from .config import reference_markdown
+            text = reference_markdown()
+            if args.check:
+                same = args.out.is_file() and args.out.read_text() == text
+                if not same:
+                    print(f"{args.out}: differs from pipeline/config.py's fields; expected the output of "
+                          f"`python -m pipeline config-doc`", file=sys.stderr)
+                return 0 if same else 1
+            args.out.parent.mkdir(parents=True, exist_ok=True)
+            args.out.write_text(text)
+            print(f"config-doc: {args.out}")
+            return 0
         if args.command == "ingest":
             from .stages import ingest
             ingest.run(args.layout, args.artifacts)
@@ -89,20 +106,18 @@ def main(argv: list[str] | None = None) -> int:
             return validate.main(args.artifacts, args.states)
         elif args.command == "scenarios":
             from .stages import scenarios
-            overrides = {}
-            if args.seed is not None:
-                overrides["seed"] = args.seed
-            if any(v is not None for v in (args.vehicles, args.pending, args.train, args.test)):
+            overrides = {"seed": args.seed} if args.seed is not None else {}
+            sizes = {k: v for k, v in (("train", args.train), ("test", args.test)) if v is not None}
+            if args.vehicles is not None or args.pending is not None or sizes:
                 from .config import load_settings
                 base = load_settings(args.layout).scenarios
-                one = {k: v for k, v in (("vehicles", args.vehicles), ("pending", args.pending),
-                                         ("train", args.train), ("test", args.test)) if v is not None}
-                if args.vehicles is None and args.pending is None:
-                    overrides["scenarios"] = [{"name": s.name, "vehicles": s.vehicles, "pending": s.pending, **one}
+                if args.vehicles is None and args.pending is None:       # the layout's scenarios, resized
+                    overrides["scenarios"] = [{"name": s.name, "vehicles": s.vehicles, "pending": s.pending, **sizes}
                                               for s in base]
-                else:
-                    v, pnd = one.get("vehicles", base[0].vehicles), one.get("pending", base[0].pending)
-                    overrides["scenarios"] = [{**one, "name": f"v{v}p{pnd}", "vehicles": v, "pending": pnd}]
+                else:                                                     # one scenario, named after them
+                    v = base[0].vehicles if args.vehicles is None else args.vehicles
+                    pnd = base[0].pending if args.pending is None else args.pending
+                    overrides["scenarios"] = [{"name": f"v{v}p{pnd}", "vehicles": v, "pending": pnd, **sizes}]
             scenarios.run(args.layout, args.artifacts, overrides)
         elif args.command == "dispatch":
             from .serve import dispatch

@@ -1,182 +1,323 @@
-"""Pipeline settings: typed defaults, overridden per layout by `layouts/<name>/layout.yaml`.
+"""Pipeline settings: typed defaults, overridden per layout by `layouts/<name>/layout.yaml`, then by the
+command line.
 
-Every knob is a field with a comment giving its unit. Unknown keys in layout.yaml are errors, so a
-typo never silently falls back to a default.
+Every knob is a field with a docstring giving its meaning and unit; docs/configuration.md is generated
+from them (`python -m pipeline config-doc`). The classes are plain frozen dataclasses (code builds and
+`dataclasses.replace`s them freely, and their str() is part of the training fingerprint); pydantic
+validates the one tree that `load_settings` merges from layout.yaml and the command line against
+their types: choices, bounds, unknown keys (a typo never silently falls back to a default).
 """
 from __future__ import annotations
 
 import dataclasses
+import json
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
+from typing import Annotated, Literal
 
 import yaml
+from pydantic import BeforeValidator, ConfigDict, Field, Strict, TypeAdapter, ValidationError, with_config
 
 
 class LayoutError(Exception):
     """Bad input. The message names the file, the key or task, what was found and what was expected."""
 
 
+# Value types. Strict: a YAML `true` is not the number 1 and "3" is not 3; an int is a float.
+PositiveInt = Annotated[int, Strict(), Field(gt=0)]
+NonNegativeInt = Annotated[int, Strict(), Field(ge=0)]
+PositiveFloat = Annotated[float, Strict(), Field(gt=0)]
+NonNegativeFloat = Annotated[float, Strict(), Field(ge=0)]
+Fraction = Annotated[float, Strict(), Field(ge=0, le=1)]
+Text = Annotated[str, Strict()]
+Flag = Annotated[bool, Strict()]
+
+
+def _exactly_int(v):
+    """Literal[0, 1, ...] alone would take 1.0 or true for 1."""
+    if type(v) is not int:
+        raise ValueError("expected an integer")
+    return v
+
+
+Preset = Literal["fast", "paper"]
+Norm = Literal["group", "joint"]
+Stride = Annotated[Literal[0, 1, 2, 3, 4], BeforeValidator(_exactly_int)]
+TrafficRule = Literal["slowdown", "no_passing", "none"]
+Corner = Literal["lower-left", "lower-right", "upper-left", "upper-right"]
+
+# Unknown keys are errors; the docstring under each field is its description in the reference.
+SECTION = ConfigDict(extra="forbid", use_attribute_docstrings=True)
+
+
+@with_config(SECTION)
 @dataclass(frozen=True)
 class Scenario:
-    name: str = "s1"
-    vehicles: int = 4          # fleet size; the deciding vehicle plus vehicles-1 others with destinations
-    pending: int = 3           # pending tasks the deciding vehicle chooses among
-    train: int = 32000         # training states (the paper's 32,000)
-    test: int = 50000          # test states (the paper's 50,000)
+    """One dispatch scenario: a fleet size and a number of pending tasks, with its own training and
+    test states."""
+    name: Text = "s1"
+    """file and topic name of the scenario (default in layout.yaml: s1, s2, ... by position)"""
+    vehicles: PositiveInt = 4
+    """fleet size; the deciding vehicle plus vehicles-1 others with destinations"""
+    pending: PositiveInt = 3
+    """pending tasks the deciding vehicle chooses among"""
+    train: PositiveInt = 32000
+    """training states (the paper's 32,000)"""
+    test: PositiveInt = 50000
+    """test states (the paper's 50,000)"""
 
     @property
     def others(self) -> int:
         return self.vehicles - 1
 
 
+@with_config(SECTION)
 @dataclass(frozen=True)
 class Train:
-    preset: str = "fast"            # network: "fast" (default) or "paper" (see pipeline/model.py)
-    channels: int = 16              # fast: width of the highway trunk
-    dilations: list = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])   # fast: one highway layer each
-    epochs: int = 14                # at most this many passes over the training states
-    batch_size: int = 64            # the paper preset uses the paper's 10
-    lr: float = 3e-3                # peak learning rate of the one-cycle schedule (AdamW)
-    paper_lr: float = 3e-4          # the same for the paper preset (at 1e-3 it sits at chance)
-    paper_hinge: str = "all"        # paper preset: the hinge over "all" slots (the paper's) or the "pending" ones
-    weight_decay: float = 1e-4
-    saturation: float = 0.02        # the loss saturates when an epoch lowers it by less than this fraction ...
-    patience: int = 2               # ... this many epochs in a row: then training stops
-    target_accuracy: float = 0.999  # ... or when held-out accuracy (pending slots) reaches this
-    holdout: int = 5000             # held-out states (fresh seed) for the stop rule and the curves
-    threads: int = 2                # torch CPU threads
-    fine_tune_epochs: int = 4       # epochs when starting from a promoted model
-    # fast preset's loss: "ranked" learns the oracle's whole order of the pending tasks (Plackett-Luce,
-    # the rule applied again with the chosen task removed); "first" only its choice (cross-entropy).
-    loss: str = "ranked"
-    # relocate the other vehicles' destinations within their aisles every epoch (the rule's choice and
-    # order do not change: it counts destinations per aisle); the same states, seen in new arrangements
-    augment: bool = True
-    # one model for every scenario, trained on the one with the most pending tasks (the most
-    # comparisons per state); the others' model files hold the same weights
-    share: bool = True
-    device: str = "cpu"             # "cuda" trains on a GPU (needs a CUDA build of torch 2.13.0)
-    norm: str = "group"             # fast: the scorer's LayerNorm: "group" (one per feature group) or "joint"
-    # fast: the highway trunk runs on blocks of stride x stride cells, 1/stride^2 of its cost per
-    # decision and per epoch; each cell keeps its own stem features beside its block's. 0 (auto): the
-    # smallest stride that leaves at most train.AUTO_TRUNK_CELLS blocks (1 on paper_two_aisle's
-    # 22 x 10, 2 on Isaac's 49 x 32, 3 on Nav2's 74 x 44)
-    stride: int = 0
+    """The network and its training (stages/train.py, core/learn.py, core/model.py)."""
+    preset: Preset = "fast"
+    """network: "fast" (default) or "paper" (see pipeline/core/model.py)"""
+    channels: PositiveInt = 16
+    """fast: width of the highway trunk"""
+    dilations: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])
+    """fast: one highway layer each, with this dilation"""
+    epochs: PositiveInt = 14
+    """at most this many passes over the training states"""
+    batch_size: PositiveInt = 64
+    """states per batch; the paper preset uses the paper's 10"""
+    lr: PositiveFloat = 3e-3
+    """peak learning rate of the one-cycle schedule (AdamW)"""
+    paper_lr: PositiveFloat = 3e-4
+    """the same for the paper preset (at 1e-3 it sits at chance)"""
+    paper_hinge: Literal["all", "pending"] = "all"
+    """paper preset: the hinge over "all" slots (the paper's) or the "pending" ones"""
+    weight_decay: NonNegativeFloat = 1e-4
+    """AdamW weight decay"""
+    saturation: NonNegativeFloat = 0.02
+    """the loss saturates when an epoch lowers it by less than this fraction ..."""
+    patience: PositiveInt = 2
+    """... this many epochs in a row: then training stops"""
+    target_accuracy: Fraction = 0.999
+    """... or when held-out accuracy (pending slots) reaches this"""
+    holdout: PositiveInt = 5000
+    """held-out states (fresh seed) for the stop rule and the curves"""
+    threads: PositiveInt = 2
+    """torch CPU threads"""
+    fine_tune_epochs: PositiveInt = 4
+    """epochs when starting from a promoted model"""
+    loss: Literal["ranked", "first"] = "ranked"
+    """fast preset's loss: "ranked" learns the oracle's whole order of the pending tasks (Plackett-Luce,
+    the rule applied again with the chosen task removed); "first" only its choice (cross-entropy)"""
+    augment: Flag = True
+    """relocate the other vehicles' destinations within their aisles every epoch (the rule's choice and
+    order do not change: it counts destinations per aisle); the same states, seen in new arrangements"""
+    share: Flag = True
+    """one model for every scenario, trained on the one with the most pending tasks (the most
+    comparisons per state); the others' model files hold the same weights"""
+    device: Literal["cpu", "cuda"] = "cpu"
+    """"cuda" trains on a GPU (needs a CUDA build of torch 2.13.0)"""
+    norm: Norm = "group"
+    """fast: the scorer's LayerNorm: "group" (one per feature group) or "joint" """
+    stride: Stride = 0
+    """fast: the highway trunk runs on blocks of stride x stride cells, 1/stride^2 of its cost per
+    decision and per epoch; each cell keeps its own stem features beside its block's. 0 (auto): the
+    smallest stride that leaves at most learn.AUTO_TRUNK_CELLS blocks (1 on paper_two_aisle's 22 x 10,
+    2 on Isaac's 49 x 32, 3 on Nav2's 74 x 44)"""
 
 
+@with_config(SECTION)
 @dataclass(frozen=True)
 class Gate:
-    min_accuracy: dict = field(default_factory=lambda: {"s1": 0.940, "s2": 0.931})  # the paper's, by scenario
-    default_min_accuracy: float = 0.93   # for scenarios not named above
-    tisa_margin: float = 0.05       # model TISA at most oracle TISA + this, and below STD's
-    eval_states: int = 50000        # fresh test states per scenario (the paper's 50,000)
-    # "no lower accuracy and no higher TISA than the promoted model" allow a change of at most this many
-    # standard errors of the two models' paired difference on the same states (bounded from their error
-    # counts and their TISA above the oracle's: gate.paired_se, gate.paired_tisa_se); 0: none
-    promoted_z: float = 2.0
+    """The bars a trained model must clear to be promoted (stages/gate.py)."""
+    min_accuracy: dict[str, Fraction] = field(default_factory=lambda: {"s1": 0.940, "s2": 0.931})
+    """pending-slot accuracy at least this, by scenario name (the paper's)"""
+    default_min_accuracy: Fraction = 0.93
+    """for scenarios not named in min_accuracy"""
+    tisa_margin: NonNegativeFloat = 0.05
+    """model TISA at most oracle TISA + this, and below STD's"""
+    eval_states: PositiveInt = 50000
+    """fresh test states per scenario (the paper's 50,000)"""
+    promoted_z: NonNegativeFloat = 2.0
+    """"no lower accuracy and no higher TISA than the promoted model" allow a change of at most this
+    many standard errors of the two models' paired difference on the same states (bounded from their
+    error counts and their TISA above the oracle's: gate.paired_se, gate.paired_tisa_se); 0: none"""
 
 
+@with_config(SECTION)
 @dataclass(frozen=True)
 class Simulate:
-    """Closed-loop fleet simulation (pipeline/simulate.py)."""
-    hours: float = 8.0              # simulated shift length
-    vehicles: int = 4               # fleet size
-    task_rate_per_hour: float = 60.0   # Poisson arrivals of pickup tasks at random free slots
-    speed_empty: float = 2.0        # m/s, driving to a pickup
-    speed_loaded: float = 1.5       # m/s, carrying a pallet to the dock
-    pick_seconds: float = 30.0      # service time at the slot
-    drop_seconds: float = 20.0      # service time at the dock
-    traffic_rule: str = "slowdown"  # "slowdown" (default): a move into an aisle cell runs at speed / (1 +
-                                    # slowdown_per_vehicle * other vehicles in that aisle); "no_passing": a
-                                    # vehicle waits rather than enter an aisle cell another one holds; "none"
-    slowdown_per_vehicle: float = 0.5   # fraction of free-flow time added per other vehicle in the aisle
-    no_passing_patience: float = 10.0   # s; a vehicle blocked this long may sidestep to any free neighbour cell
-    default_dock: str = "lower-left"    # when tasks.yaml has no docks: the operating-area cell nearest this
-                                        # corner of the map ("lower-left", "lower-right", "upper-left", "upper-right")
-    scene_seconds: float = 10.0     # simulated s between foxglove.SceneUpdate messages on /scene; 0: none
-    seeds: int = 10                 # seeds per policy in --compare and per condition in --sweep
-    sweep_rates: list = field(default_factory=lambda: [30.0, 60.0, 120.0, 240.0])   # tasks/hour in --sweep
-    sweep_fleets: list = field(default_factory=lambda: [2, 4, 8])                   # vehicles in --sweep
+    """Closed-loop fleet simulation (pipeline/sim/simulate.py)."""
+    hours: PositiveFloat = 8.0
+    """simulated shift length, hours"""
+    vehicles: PositiveInt = 4
+    """fleet size"""
+    task_rate_per_hour: PositiveFloat = 60.0
+    """Poisson arrivals of pickup tasks at random free slots, per hour"""
+    speed_empty: PositiveFloat = 2.0
+    """m/s, driving to a pickup"""
+    speed_loaded: PositiveFloat = 1.5
+    """m/s, carrying a pallet to the dock"""
+    pick_seconds: NonNegativeFloat = 30.0
+    """s, service time at the slot"""
+    drop_seconds: NonNegativeFloat = 20.0
+    """s, service time at the dock"""
+    traffic_rule: TrafficRule = "slowdown"
+    """"slowdown" (default): a move into an aisle cell runs at speed / (1 + slowdown_per_vehicle *
+    other vehicles in that aisle); "no_passing": a vehicle waits rather than enter an aisle cell another
+    one holds; "none" """
+    slowdown_per_vehicle: NonNegativeFloat = 0.5
+    """fraction of free-flow time added per other vehicle in the aisle"""
+    no_passing_patience: NonNegativeFloat = 10.0
+    """s; a vehicle blocked this long may sidestep to any free neighbour cell"""
+    default_dock: Corner = "lower-left"
+    """when tasks.yaml has no docks: the operating-area cell nearest this corner of the map"""
+    scene_seconds: NonNegativeFloat = 10.0
+    """simulated s between foxglove.SceneUpdate messages on /scene; 0: none"""
+    seeds: PositiveInt = 10
+    """seeds per policy in --compare and per condition in --sweep"""
+    sweep_rates: Annotated[list[PositiveFloat], Field(min_length=1)] = field(
+        default_factory=lambda: [30.0, 60.0, 120.0, 240.0])
+    """tasks/hour in --sweep"""
+    sweep_fleets: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [2, 4, 8])
+    """vehicles in --sweep"""
 
 
+def _name_by_position(raw):
+    """A scenario without a name in layout.yaml is s1, s2, ... by its position."""
+    if not isinstance(raw, list):
+        return raw
+    return [{**s, "name": str(s.get("name", f"s{i + 1}"))} if isinstance(s, dict) else s for i, s in enumerate(raw)]
+
+
+@with_config(SECTION)
 @dataclass(frozen=True)
 class Settings:
-    cell_size: float = 0.6          # metres per planning-grid cell
-    vehicle_radius: float = 0.4     # metres; occupied and unknown space is inflated by this
-    reach: float = 1.5              # metres; a slot snaps to the nearest drivable cell within this
-    max_aisle_width: float = 9.0    # metres; a drivable corridor at most this wide across is an aisle
-    max_image_pixels: int = 50_000_000  # refuse map images whose header claims more pixels
-    seed: int = 0                   # base seed; each scenario and split derives its own from it
-    scenarios: tuple[Scenario, ...] = field(default_factory=lambda: (
-        Scenario("s1", 4, 3, 32000, 50000),
-        Scenario("s2", 4, 5, 32000, 50000),
-    ))
+    """The top level of layout.yaml: the planning grid, the base seed, and one section per stage."""
+    cell_size: PositiveFloat = 0.6
+    """metres per planning-grid cell"""
+    vehicle_radius: NonNegativeFloat = 0.4
+    """metres; occupied and unknown space is inflated by this"""
+    reach: PositiveFloat = 1.5
+    """metres; a slot snaps to the nearest drivable cell within this"""
+    max_aisle_width: PositiveFloat = 9.0
+    """metres; a drivable corridor at most this wide across is an aisle"""
+    max_image_pixels: NonNegativeInt = 50_000_000
+    """refuse map images whose header claims more pixels"""
+    seed: NonNegativeInt = 0
+    """base seed; each scenario and split derives its own from it"""
+    scenarios: Annotated[tuple[Scenario, ...], Field(min_length=1), BeforeValidator(_name_by_position)] = field(
+        default_factory=lambda: (Scenario("s1", 4, 3, 32000, 50000), Scenario("s2", 4, 5, 32000, 50000)))
+    """the dispatch scenarios, each a mapping of the scenarios[i] keys below"""
     train: Train = field(default_factory=Train)
+    """the network and its training (section train)"""
     gate: Gate = field(default_factory=Gate)
+    """the promotion bars (section gate)"""
     simulate: Simulate = field(default_factory=Simulate)
+    """the fleet simulation (section simulate)"""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
 
-def _check_number(path: Path, key: str, value, positive: bool = True) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise LayoutError(f"{path}: '{key}' is {value!r}; expected a number")
-    if positive and not value > 0:
-        raise LayoutError(f"{path}: '{key}' is {value}; expected a positive number")
-    if not value >= 0:
-        raise LayoutError(f"{path}: '{key}' is {value}; expected a number >= 0")
-    return value
+# ---------------------------------------------------------------- the schema: errors and the reference
+
+@cache
+def _adapter() -> TypeAdapter:
+    return TypeAdapter(Settings)
 
 
-def _scenario(path: Path, i: int, raw) -> Scenario:
-    where = f"scenarios[{i}]"
-    if not isinstance(raw, dict):
-        raise LayoutError(f"{path}: '{where}' is {raw!r}; expected a mapping with vehicles and pending")
-    known = {f.name for f in dataclasses.fields(Scenario)}
-    for key in raw:
-        if key not in known:
-            raise LayoutError(f"{path}: unknown key '{where}.{key}'; expected one of {sorted(known)}")
-    values = {"name": str(raw.get("name", f"s{i + 1}"))}
-    for key in ("vehicles", "pending", "train", "test"):
-        if key in raw:
-            v = raw[key]
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise LayoutError(f"{path}: '{where}.{key}' is {v!r}; expected a positive integer")
-            values[key] = v
-    return Scenario(**values)
+@cache
+def _schema() -> dict:
+    return _adapter().json_schema()
 
 
-CHOICES = {"train.preset": ("fast", "paper"), "train.loss": ("ranked", "first"),
-           "train.norm": ("group", "joint"), "train.device": ("cpu", "cuda"),
-           "train.paper_hinge": ("all", "pending"), "train.stride": (0, 1, 2, 3, 4)}
+def _resolve(node: dict) -> dict:
+    """A schema node with its $ref followed (the sections live in $defs)."""
+    while "$ref" in node:
+        node = _schema()["$defs"][node["$ref"].rsplit("/", 1)[1]]
+    return node
 
 
-def _section(path: Path, name: str, cls, raw):
-    """A nested settings block: known keys only, each of its default's type."""
-    if not isinstance(raw, dict):
-        raise LayoutError(f"{path}: '{name}' is {raw!r}; expected a mapping")
-    defaults = cls()
-    out = {}
-    for key, v in raw.items():
-        if not hasattr(defaults, key):
-            known = sorted(f.name for f in dataclasses.fields(cls))
-            raise LayoutError(f"{path}: unknown key '{name}.{key}'; expected one of {known}")
-        want = type(getattr(defaults, key))
-        if want is float and isinstance(v, int) and not isinstance(v, bool):
-            v = float(v)
-        if not isinstance(v, want) or isinstance(v, bool) != (want is bool):
-            raise LayoutError(f"{path}: '{name}.{key}' is {v!r}; expected {want.__name__}")
-        choices = CHOICES.get(f"{name}.{key}")
-        if choices and v not in choices:
-            raise LayoutError(f"{path}: '{name}.{key}' is {v!r}; expected one of {list(choices)}")
-        out[key] = v
-    return dataclasses.replace(defaults, **out)
+def expected(node: dict) -> str:
+    """What a schema node accepts, in words: 'a positive integer', "one of ['fast', 'paper']"."""
+    node = _resolve(node)
+    if "enum" in node:
+        return f"one of {node['enum']}"
+    kind = node.get("type")
+    if kind == "boolean":
+        return "true or false"
+    if kind == "string":
+        return "a string"
+    if kind in ("integer", "number"):
+        noun = "integer" if kind == "integer" else "number"
+        low, high = node.get("exclusiveMinimum", node.get("minimum")), node.get("maximum")
+        if low == 0 and high == 1:
+            return f"a number in {'(' if 'exclusiveMinimum' in node else '['}0, 1]"
+        if node.get("exclusiveMinimum") == 0:
+            return f"a positive {noun}"
+        if node.get("minimum") == 0:
+            return "a non-negative integer" if kind == "integer" else "a number >= 0"
+        return f"an {noun}" if kind == "integer" else "a number"
+    if kind == "array":
+        return f"a {'non-empty ' if node.get('minItems') else ''}list of {_plural(expected(node['items']))}"
+    if kind == "object" and isinstance(node.get("additionalProperties"), dict):
+        return f"a mapping of names to {_plural(expected(node['additionalProperties']))}"
+    return "a mapping"
+
+
+def _plural(words: str) -> str:
+    words = words.removeprefix("a ").removeprefix("an ")
+    for noun in ("integer", "number", "mapping", "string"):
+        if noun in words:
+            return words.replace(noun, noun + "s", 1)
+    return words
+
+
+def _dig(tree, parts: list):
+    for p in parts:
+        try:
+            tree = tree[p]
+        except (KeyError, IndexError, TypeError):
+            return dataclasses.MISSING
+    return tree
+
+
+def _message(path: Path, error: dict, tree: dict, overrides: dict) -> str:
+    """One line for the first of pydantic's errors: where, the key path, what was found and expected."""
+    node, key, parts = _resolve(_schema()), "", []
+    for item in error["loc"]:
+        props = node.get("properties")
+        if props is not None and isinstance(item, str):
+            name = f"{key}.{item}" if key else item
+            if item not in props:
+                where = "command line" if _dig(overrides, parts + [item]) is not dataclasses.MISSING else path
+                return f"{where}: unknown key '{name}'; expected one of {sorted(props)}"
+            node, key = _resolve(props[item]), name
+        elif node.get("type") == "array" and isinstance(item, int) and "properties" in _resolve(node["items"]):
+            node, key = _resolve(node["items"]), f"{key}[{item}]"
+        else:
+            break                                  # inside a list or mapping of values: report the whole of it
+        parts.append(item)
+    found = _dig(tree, parts)
+    where = "command line" if _dig(overrides, parts) is not dataclasses.MISSING else path
+    return f"{where}: '{key}' is {error['input'] if found is dataclasses.MISSING else found!r}; expected {expected(node)}"
+
+
+# ---------------------------------------------------------------- loading
+
+def merge(base: dict, over: dict) -> dict:
+    """`over` on top of `base`: mappings merge key by key, anything else (a list too) replaces."""
+    out = dict(base)
+    for key, v in over.items():
+        out[key] = merge(out[key], v) if isinstance(v, dict) and isinstance(out.get(key), dict) else v
+    return out
 
 
 def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
-    """Defaults, then layout.yaml (if present), then `overrides` (from the command line)."""
-    path = layout_dir / "layout.yaml"
+    """Defaults, then layout.yaml (if present), then `overrides` (from the command line: a nested dict
+    such as {"simulate": {"vehicles": 8}}, merged into layout.yaml's tree)."""
+    path = Path(layout_dir) / "layout.yaml"
     raw: dict = {}
     if path.exists():
         try:
@@ -185,26 +326,45 @@ def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
             raise LayoutError(f"{path}: not valid YAML ({' '.join(str(exc).split())}); expected a mapping of settings") from None
         if not isinstance(raw, dict):
             raise LayoutError(f"{path}: expected a mapping of settings, found {type(raw).__name__}")
-    raw = {**raw, **(overrides or {})}
-    known = {f.name for f in dataclasses.fields(Settings)}
-    for key in raw:
-        if key not in known:
-            raise LayoutError(f"{path}: unknown key '{key}'; expected one of {sorted(known)}")
-    values = {}
-    for key in ("cell_size", "vehicle_radius", "reach", "max_aisle_width"):
-        if key in raw:
-            values[key] = float(_check_number(path, key, raw[key], positive=key != "vehicle_radius"))
-    for key in ("max_image_pixels", "seed"):
-        if key in raw:
-            v = raw[key]
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise LayoutError(f"{path}: '{key}' is {v!r}; expected a non-negative integer")
-            values[key] = v
-    for key, cls in (("train", Train), ("gate", Gate), ("simulate", Simulate)):
-        if key in raw:
-            values[key] = _section(path, key, cls, raw[key])
-    if "scenarios" in raw:
-        if not isinstance(raw["scenarios"], list) or not raw["scenarios"]:
-            raise LayoutError(f"{path}: 'scenarios' is {raw['scenarios']!r}; expected a non-empty list")
-        values["scenarios"] = tuple(_scenario(path, i, s) for i, s in enumerate(raw["scenarios"]))
-    return Settings(**values)
+    tree = merge(raw, overrides or {})
+    try:
+        return _adapter().validate_python(tree)
+    except ValidationError as exc:
+        raise LayoutError(_message(path, exc.errors()[0], tree, overrides or {})) from None
+
+
+# ---------------------------------------------------------------- the reference (docs/configuration.md)
+
+def _cell(text: str) -> str:
+    return " ".join(text.split()).replace("|", "\\|")
+
+
+def _table(cls, prefix: str, default) -> list[str]:
+    node = _resolve(_schema()) if cls is Settings else _schema()["$defs"][cls.__name__]
+    rows = ["| key | type | default | description |", "|---|---|---|---|"]
+    for f in dataclasses.fields(cls):
+        prop = node["properties"][f.name]
+        value = getattr(default, f.name)
+        if dataclasses.is_dataclass(value):
+            continue                               # a section: its own table
+        shown = json.dumps([dataclasses.asdict(v) for v in value] if f.name == "scenarios" else value)
+        kind = expected(prop).removeprefix("a ").removeprefix("an ")
+        rows.append(f"| `{prefix}{f.name}` | {_cell(kind)} | `{shown}` | {_cell(prop.get('description', ''))} |")
+    return rows
+
+
+def reference_markdown() -> str:
+    """docs/configuration.md: every section and field of layout.yaml with its type, default and description."""
+    lines = ["# Configuration reference", "",
+             "<!-- Generated from pipeline/config.py by `python -m pipeline config-doc`; do not edit. -->", "",
+             "Settings come from the field defaults, then `layouts/<name>/layout.yaml`, then the command line",
+             "(nested mappings merge key by key; a list replaces the whole list). Unknown keys are errors, and so",
+             "is a value of the wrong type or out of range: the error names the file, the key path, what was",
+             "found and what was expected.", "",
+             "## Top level", "", _cell(Settings.__doc__), "", *_table(Settings, "", Settings()), "",
+             "## scenarios", "", _cell(Scenario.__doc__), "", *_table(Scenario, "scenarios[i].", Scenario())]
+    for f in dataclasses.fields(Settings):
+        section = getattr(Settings(), f.name)
+        if dataclasses.is_dataclass(section):
+            lines += ["", f"## {f.name}", "", _cell(type(section).__doc__), "", *_table(type(section), f"{f.name}.", section)]
+    return "\n".join(lines) + "\n"

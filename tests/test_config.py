@@ -6,7 +6,9 @@ import hashlib
 import json
 from pathlib import Path
 
-from pipeline.config import Settings, load_settings
+import pytest
+
+from pipeline.config import LayoutError, Settings, load_settings
 from pipeline.core.learn import fingerprint, model_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,3 +32,77 @@ def test_to_dict_is_unchanged():
     """settings.to_dict() goes into model cards and stamps: same keys, same values."""
     assert digest(load_settings(PAPER).to_dict()) == "0675257519287c96"
     assert digest(Settings().to_dict()) == "d136556f5387b5cc"
+
+
+def test_model_config_defaults_are_the_settings_defaults():
+    from pipeline.config import Train
+    from pipeline.core.model import GATE_BIAS, NORMS, ModelConfig
+    cfg, train = ModelConfig(), Train()
+    assert (cfg.preset, cfg.channels, list(cfg.dilations), cfg.norm) == (train.preset, train.channels,
+                                                                         train.dilations, train.norm)
+    assert cfg.gate_bias == GATE_BIAS["fast"] == -1.0 and cfg.stride == 1 and NORMS == ("group", "joint")
+
+
+# ---------------------------------------------------------------- layout.yaml and the command line, merged
+
+def layout_with(tmp_path: Path, text: str) -> Path:
+    (tmp_path / "layout.yaml").write_text(text)
+    return tmp_path
+
+
+BAD = {   # layout.yaml: the one line it gives
+    "train: {lr: fast}\n": "'train.lr' is 'fast'; expected a positive number",
+    "train: {norm: batch}\n": "'train.norm' is 'batch'; expected one of ['group', 'joint']",
+    "train: {stride: 2.0}\n": "'train.stride' is 2.0; expected one of [0, 1, 2, 3, 4]",
+    "train: {augment: 1}\n": "'train.augment' is 1; expected true or false",
+    "train: {epoch: 3}\n": "unknown key 'train.epoch'; expected one of ['augment', 'batch_size', 'channels', ",
+    "train: [1]\n": "'train' is [1]; expected a mapping",
+    "scenarios: [{vehicles: 4}, {pending: 0}]\n": "'scenarios[1].pending' is 0; expected a positive integer",
+    "scenarios: [{vehicles: 4, others: 3}]\n": "unknown key 'scenarios[0].others'; expected one of ['name', 'pending'",
+    "scenarios: []\n": "'scenarios' is []; expected a non-empty list of mappings",
+    "simulate: {sweep_rates: [30, -1]}\n": "'simulate.sweep_rates' is [30, -1]; expected a non-empty list of positive numbers",
+    "simulate: {default_dock: middle}\n": "'simulate.default_dock' is 'middle'; expected one of ['lower-left', ",
+    "gate: {min_accuracy: {s1: 1.5}}\n": "'gate.min_accuracy' is {'s1': 1.5}; expected a mapping of names to numbers in [0, 1]",
+    "seed: -1\n": "'seed' is -1; expected a non-negative integer",
+}
+
+
+def test_bad_settings_name_file_key_found_and_expected(tmp_path):
+    for text, message in BAD.items():
+        with pytest.raises(LayoutError) as exc:
+            load_settings(layout_with(tmp_path, text))
+        assert str(exc.value).startswith(f"{tmp_path / 'layout.yaml'}: {message}"), (text, str(exc.value))
+        assert "\n" not in str(exc.value)
+    with pytest.raises(LayoutError, match=r"^command line: 'simulate.hours' is -1.0; expected a positive number$"):
+        load_settings(layout_with(tmp_path, "seed: 3\n"), {"simulate": {"hours": -1.0}})
+
+
+def test_overrides_merge_into_layout_yaml(tmp_path):
+    layout = layout_with(tmp_path, "train: {epochs: 2}\nsimulate: {vehicles: 6, traffic_rule: none}\n"
+                                   "scenarios: [{vehicles: 3, pending: 2}, {name: big, vehicles: 5, pending: 4}]\n")
+    s = load_settings(layout, {"simulate": {"hours": 1}, "seed": 4})
+    assert (s.simulate.vehicles, s.simulate.traffic_rule, s.simulate.hours, s.seed) == (6, "none", 1.0, 4)
+    assert s.train.epochs == 2 and s.train.lr == 3e-3
+    assert [sc.name for sc in s.scenarios] == ["s1", "big"] and s.scenarios[0].train == 32000
+    assert [sc.name for sc in load_settings(layout, {"scenarios": [{"vehicles": 2}]}).scenarios] == ["s1"]
+
+
+# ---------------------------------------------------------------- the generated reference
+
+def test_committed_reference_is_generated_from_the_fields():
+    from pipeline.config import reference_markdown
+    text = reference_markdown()
+    assert (ROOT / "docs" / "configuration.md").read_text() == text, "run `python -m pipeline config-doc`"
+    for key in ("`train.stride`", "`scenarios[i].pending`", "`simulate.traffic_rule`", "`gate.promoted_z`", "`seed`"):
+        assert key in text
+    assert "| `train.norm` | one of ['group', 'joint'] | `\"group\"` |" in text
+
+
+def test_config_doc_check(tmp_path):
+    from pipeline.__main__ import main
+    out = tmp_path / "configuration.md"
+    assert main(["config-doc", "--check", "--out", str(out)]) == 1          # missing
+    assert main(["config-doc", "--out", str(out)]) == 0
+    assert main(["config-doc", "--check", "--out", str(out)]) == 0
+    out.write_text(out.read_text() + "edited\n")
+    assert main(["config-doc", "--check", "--out", str(out)]) == 1

@@ -203,9 +203,8 @@ def test_traffic_aware_dispatch_lowers_tisa_in_the_loop(plan):
 
 def test_bad_settings_are_refused():
     for bad in ({"traffic_rule": "overtake"}, {"speed_empty": 0.0}, {"sweep_fleets": [2, 0]}):
-        cfg = dataclasses.replace(shift(), **bad)
         with pytest.raises(LayoutError, match=next(iter(bad))):
-            simulate.check_settings(cfg)
+            load_settings(PAPER_LAYOUT, {"simulate": bad})
 
 
 def test_statistics():

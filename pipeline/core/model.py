@@ -34,34 +34,40 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import asdict, dataclass
+from typing import get_args
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
-
-@dataclass(frozen=True)
-class ModelConfig:
-    preset: str = "fast"            # "fast" or "paper"
-    channels: int = 16              # fast: trunk width (the settings' train.channels)
-    dilations: tuple[int, ...] = (1, 2, 4, 8, 1, 2, 4, 8)   # fast: one highway layer per entry
-    head: int = 64                  # fast: hidden units of the per-slot scorer
-    slot_embedding: int = 8         # fast: learned features per slot (lets ties follow the slot order)
-    gate_bias: float = -1.0         # initial bias of every transform gate T (negative: carry first): GATE_BIAS
-    vehicle_fc: bool = True         # fast: a fully connected path from the vehicle's cell to every slot's score
-    norm: str = "group"             # fast: scorer LayerNorm, "group" (one per feature group) or "joint" (one)
-    stride: int = 1                 # fast: the trunk runs on blocks of stride x stride cells (1: every cell)
-
-    def to_dict(self) -> dict:
-        return asdict(self)
+from ..config import Norm, Preset, Train
 
 
-NORMS = ("group", "joint")
+NORMS = get_args(Norm)
 # The transform gates' initial bias by preset: the paper's -2 (its Figure 3's highway layers follow
 # Srivastava et al., who start the gates at -1 to -3 so that a layer first carries its input), and the
 # fast preset's -1, with which its figures were measured.
 GATE_BIAS = {"fast": -1.0, "paper": -2.0}
+_TRAIN = Train()    # the settings' defaults, the one source of the knobs a layout can set
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    preset: Preset = _TRAIN.preset                # "fast" or "paper"
+    channels: int = _TRAIN.channels               # fast: trunk width (the settings' train.channels)
+    dilations: tuple[int, ...] = tuple(_TRAIN.dilations)   # fast: one highway layer per entry
+    head: int = 64                  # fast: hidden units of the per-slot scorer
+    slot_embedding: int = 8         # fast: learned features per slot (lets ties follow the slot order)
+    gate_bias: float = GATE_BIAS["fast"]   # initial bias of every transform gate T (negative: carry first)
+    vehicle_fc: bool = True         # fast: a fully connected path from the vehicle's cell to every slot's score
+    norm: Norm = _TRAIN.norm        # fast: scorer LayerNorm, "group" (one per feature group) or "joint" (one)
+    # fast: the trunk runs on blocks of stride x stride cells (1: every cell). Not train.stride's default:
+    # its 0 means "auto", which learn.trunk_stride resolves to a stride >= 1 for a floor.
+    stride: int = 1
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
 
 def conv(m: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:

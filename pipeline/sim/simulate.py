@@ -56,17 +56,16 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, get_args
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from ..config import LayoutError, Settings, Simulate
+from ..config import Corner, LayoutError, Settings, Simulate
 from ..core.grid import AREA, Layout, move_graph
 
 POLICIES = ("std", "oracle", "model", "random")
-TRAFFIC_RULES = ("slowdown", "no_passing", "none")
-CORNERS = ("lower-left", "lower-right", "upper-left", "upper-right")
+CORNERS = get_args(Corner)
 IDLE, TO_PICK, PICKING, TO_DOCK, DROPPING = range(5)
 PHASES = ("idle", "to_pick", "picking", "to_dock", "dropping")
 # Grid moves (row, col): the four straight ones first, so an exact tie on a path prefers a straight move.
@@ -198,29 +197,6 @@ def make_policy(grid: Layout, name: str, model=None) -> Policy:
         req = Requests(np.array([cell]), pending[None, :], np.array([len(pending)]), counts, [dest.tolist()])
         return int(choose(grid, req, name, model)[0])
     return decide
-
-
-def check_settings(cfg: Simulate) -> None:
-    """What config.py's type check cannot say: allowed names and positive values."""
-    if cfg.traffic_rule not in TRAFFIC_RULES:
-        raise LayoutError(f"--traffic-rule / layout.yaml 'simulate.traffic_rule' is {cfg.traffic_rule!r}; expected "
-                          f"one of {', '.join(TRAFFIC_RULES)}")
-    for key in ("hours", "speed_empty", "speed_loaded", "task_rate_per_hour"):
-        if not getattr(cfg, key) > 0:
-            raise LayoutError(f"'simulate.{key}' is {getattr(cfg, key)}; expected a positive number")
-    for key in ("pick_seconds", "drop_seconds", "slowdown_per_vehicle", "no_passing_patience", "scene_seconds"):
-        if not getattr(cfg, key) >= 0:
-            raise LayoutError(f"'simulate.{key}' is {getattr(cfg, key)}; expected a number >= 0")
-    if cfg.vehicles < 1 or cfg.seeds < 1:
-        raise LayoutError(f"'simulate.vehicles' is {cfg.vehicles}, 'simulate.seeds' {cfg.seeds}; "
-                          f"expected positive integers")
-    if cfg.default_dock not in CORNERS:
-        raise LayoutError(f"layout.yaml: 'simulate.default_dock' is {cfg.default_dock!r}; expected one of "
-                          f"{', '.join(CORNERS)}")
-    for key, kind in (("sweep_rates", (int, float)), ("sweep_fleets", int)):
-        v = getattr(cfg, key)
-        if not v or not all(isinstance(x, kind) and not isinstance(x, bool) and x > 0 for x in v):
-            raise LayoutError(f"layout.yaml: 'simulate.{key}' is {v!r}; expected a non-empty list of positive numbers")
 
 
 # ---------------------------------------------------------------- the simulation
@@ -752,22 +728,11 @@ def write_text(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
-def sim_overrides(layout_dir: Path, **cli) -> dict:
-    """settings overrides: layout.yaml's `simulate:` section with the command line's values on top (the
-    overrides replace whole top-level keys, so the section is merged here)."""
-    import yaml
+def sim_overrides(**cli) -> dict:
+    """settings overrides from the command line's simulate knobs (None: not given); load_settings merges
+    them into layout.yaml's `simulate:` section and validates the result."""
     values = {k: v for k, v in cli.items() if v is not None}
-    if not values:
-        return {}
-    base = {}
-    path = Path(layout_dir) / "layout.yaml"
-    if path.is_file():
-        try:
-            raw = yaml.safe_load(path.read_text()) or {}
-            base = raw.get("simulate") or {} if isinstance(raw, dict) else {}
-        except yaml.YAMLError:
-            base = {}                                    # load_settings reports the file properly
-    return {"simulate": {**(base if isinstance(base, dict) else {}), **values}}
+    return {"simulate": values} if values else {}
 
 
 def _summary_line(s: dict) -> str:
@@ -783,14 +748,13 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
 
     from ..core.grid import grid_codes
     from ..stage import begin
-    overrides = sim_overrides(layout_dir, **cli)
+    overrides = sim_overrides(**cli)
     if seed is not None:
         overrides["seed"] = seed
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"policy": policy, "mode": "single"})
     with log:
         cfg = settings.simulate
-        check_settings(cfg)
         if policy not in POLICIES:
             raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
         log.add_input("layout.npz", art / "layout.npz")
@@ -816,13 +780,12 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
 def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None,
             policies=("std", "oracle", "model", "random"), **cli) -> dict[str, list[dict]]:
     """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png."""
-    overrides = sim_overrides(layout_dir, **cli, seeds=seeds)
+    overrides = sim_overrides(**cli, seeds=seeds)
     from ..stage import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "compare", "policies": list(policies)})
     with log:
         cfg = dataclasses.replace(settings.simulate, scene_seconds=0.0)      # no scenes: figures only
-        check_settings(cfg)
         plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
         notes, runs = [], {}
         model = None
@@ -863,13 +826,12 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
 
 def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, **cli) -> dict:
     """`simulate --sweep`: std vs oracle over sweep_rates x sweep_fleets (seeds each) -> sim/sweep.md."""
-    overrides = sim_overrides(layout_dir, **cli, seeds=seeds)
+    overrides = sim_overrides(**cli, seeds=seeds)
     from ..stage import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "sweep"})
     with log:
         base = dataclasses.replace(settings.simulate, scene_seconds=0.0)
-        check_settings(base)
         plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
         cells = {}
         for fleet in base.sweep_fleets:
