@@ -42,10 +42,9 @@ import numpy as np
 
 from ..config import LayoutError, Simulate
 from ..core.grid import Layout
-from .plan import CORNERS, Plan
+from .plan import Plan
 
 POLICIES = ("std", "oracle", "model", "random")
-TRAFFIC_RULES = ("slowdown", "no_passing", "none")
 IDLE, TO_PICK, PICKING, TO_DOCK, DROPPING = range(5)
 PHASES = ("idle", "to_pick", "picking", "to_dock", "dropping")
 EPS = 1e-9   # seconds / metres: what counts as "now" when events coincide
@@ -71,29 +70,6 @@ def make_policy(grid: Layout, name: str, model=None) -> Policy:
         req = Requests(np.array([cell]), pending[None, :], np.array([len(pending)]), counts, [dest.tolist()])
         return int(choose(grid, req, name, model)[0])
     return decide
-
-
-def check_settings(cfg: Simulate) -> None:
-    """What config.py's type check cannot say: allowed names and positive values."""
-    if cfg.traffic_rule not in TRAFFIC_RULES:
-        raise LayoutError(f"--traffic-rule / layout.yaml 'simulate.traffic_rule' is {cfg.traffic_rule!r}; expected "
-                          f"one of {', '.join(TRAFFIC_RULES)}")
-    for key in ("hours", "speed_empty", "speed_loaded", "task_rate_per_hour"):
-        if not getattr(cfg, key) > 0:
-            raise LayoutError(f"'simulate.{key}' is {getattr(cfg, key)}; expected a positive number")
-    for key in ("pick_seconds", "drop_seconds", "slowdown_per_vehicle", "no_passing_patience", "scene_seconds"):
-        if not getattr(cfg, key) >= 0:
-            raise LayoutError(f"'simulate.{key}' is {getattr(cfg, key)}; expected a number >= 0")
-    if cfg.vehicles < 1 or cfg.seeds < 1:
-        raise LayoutError(f"'simulate.vehicles' is {cfg.vehicles}, 'simulate.seeds' {cfg.seeds}; "
-                          f"expected positive integers")
-    if cfg.default_dock not in CORNERS:
-        raise LayoutError(f"layout.yaml: 'simulate.default_dock' is {cfg.default_dock!r}; expected one of "
-                          f"{', '.join(CORNERS)}")
-    for key, kind in (("sweep_rates", (int, float)), ("sweep_fleets", int)):
-        v = getattr(cfg, key)
-        if not v or not all(isinstance(x, kind) and not isinstance(x, bool) and x > 0 for x in v):
-            raise LayoutError(f"layout.yaml: 'simulate.{key}' is {v!r}; expected a non-empty list of positive numbers")
 
 
 # ---------------------------------------------------------------- the simulation

@@ -11,14 +11,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import get_args
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from ..config import LayoutError
+from ..config import Corner, LayoutError
 from ..core.grid import AREA, Layout, move_graph
 
-CORNERS = ("lower-left", "lower-right", "upper-left", "upper-right")
+CORNERS = get_args(Corner)
 # Grid moves (row, col): the four straight ones first, so an exact tie on a path prefers a straight move.
 OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from ..artifacts import load_layout, load_policy, load_regions, write_json, write_text
 from ..config import LayoutError, Settings
-from .fleet import POLICIES, check_settings, run_one
+from .fleet import POLICIES, run_one
 from .plan import Plan, plan_of
 from .scene import scene_update
 from .stats import METRICS, compare_png, compare_table, mean_ci, paired_table, sweep_table
@@ -46,22 +46,11 @@ def load_promoted(art: Path, plan: Plan, log=None):
     return load_policy(art, plan.grid, promoted, log)
 
 
-def sim_overrides(layout_dir: Path, **cli) -> dict:
-    """settings overrides: layout.yaml's `simulate:` section with the command line's values on top (the
-    overrides replace whole top-level keys, so the section is merged here)."""
-    import yaml
+def sim_overrides(**cli) -> dict:
+    """settings overrides from the command line's simulate knobs (None: not given); load_settings merges
+    them into layout.yaml's `simulate:` section and validates the result."""
     values = {k: v for k, v in cli.items() if v is not None}
-    if not values:
-        return {}
-    base = {}
-    path = Path(layout_dir) / "layout.yaml"
-    if path.is_file():
-        try:
-            raw = yaml.safe_load(path.read_text()) or {}
-            base = raw.get("simulate") or {} if isinstance(raw, dict) else {}
-        except yaml.YAMLError:
-            base = {}                                    # load_settings reports the file properly
-    return {"simulate": {**(base if isinstance(base, dict) else {}), **values}}
+    return {"simulate": values} if values else {}
 
 
 def _summary_line(s: dict) -> str:
@@ -77,14 +66,13 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
 
     from ..core.grid import grid_codes
     from ..stage import begin
-    overrides = sim_overrides(layout_dir, **cli)
+    overrides = sim_overrides(**cli)
     if seed is not None:
         overrides["seed"] = seed
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"policy": policy, "mode": "single"})
     with log:
         cfg = settings.simulate
-        check_settings(cfg)
         if policy not in POLICIES:
             raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
         log.add_input("layout.npz", art / "layout.npz")
@@ -111,13 +99,12 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
 def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None,
             policies=("std", "oracle", "model", "random"), **cli) -> dict[str, list[dict]]:
     """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png."""
-    overrides = sim_overrides(layout_dir, **cli, seeds=seeds)
+    overrides = sim_overrides(**cli, seeds=seeds)
     from ..stage import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "compare", "policies": list(policies)})
     with log:
         cfg = dataclasses.replace(settings.simulate, scene_seconds=0.0)      # no scenes: figures only
-        check_settings(cfg)
         plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
         notes, runs = [], {}
         sim = art / "sim"
@@ -160,13 +147,12 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
 
 def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, **cli) -> dict:
     """`simulate --sweep`: std vs oracle over sweep_rates x sweep_fleets (seeds each) -> sim/sweep.md."""
-    overrides = sim_overrides(layout_dir, **cli, seeds=seeds)
+    overrides = sim_overrides(**cli, seeds=seeds)
     from ..stage import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "sweep"})
     with log:
         base = dataclasses.replace(settings.simulate, scene_seconds=0.0)
-        check_settings(base)
         plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
         cells = {}
         for fleet in base.sweep_fleets:
