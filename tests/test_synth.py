@@ -1,0 +1,128 @@
+"""The synthetic warehouse generator (pipeline/synth.py): the paper's layout byte for byte, seeded bytes,
+every SLAM artefact on the map, the tiny preset through the whole pipeline, and clean refusals."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from conftest import PAPER_LAYOUT
+from pipeline import synth
+from pipeline.__main__ import main
+from pipeline.core.mapio import load_map
+
+# Small enough to draw in a blink, with every artefact on: outline racks with gaps, an open floor with
+# speckle and unknown patches, a mid cross-aisle and a shifted origin.
+NOISY = dataclasses.replace(synth.PRESETS["tiny"], slots_per_face=8, cross_aisles=1, cross_width=2.0,
+                            open_floor=10.0, speckle=0.1, unknown_patches=2, rack_gaps=0.2,
+                            origin=(-7.35, 12.5), seed=3)
+
+
+def test_the_paper_preset_is_layouts_paper_two_aisle_byte_for_byte():
+    # A promoted model is committed against these files' SHA-256.
+    for name, data in synth.files(synth.PRESETS["paper_two_aisle"]).items():
+        assert data == (PAPER_LAYOUT / name).read_bytes(), name
+
+
+def test_same_seed_same_bytes_other_seed_other_map():
+    first, again = synth.files(NOISY), synth.files(NOISY)
+    assert first == again
+    other = synth.files(dataclasses.replace(NOISY, seed=4))
+    assert other["map.pgm"] != first["map.pgm"] and other["tasks.yaml"] == first["tasks.yaml"]
+
+
+def test_every_slam_artefact_is_on_the_map(tmp_path):
+    synth.write(tmp_path / "noisy", NOISY)
+    occ = load_map(tmp_path / "noisy" / "map.yaml", 10**8)
+    assert occ.meta.origin[:2] == (-7.35, 12.5)
+    img = synth.draw(NOISY)
+    assert np.array_equal(occ.data == -1, img == synth.UNKNOWN)        # map_server reads 205 as unknown
+    assert np.array_equal(occ.data == 100, img == synth.WALL)
+    p = synth.plan(NOISY)
+    res, pad = NOISY.resolution, synth.pad_of(NOISY)
+    ht = img.shape[0]
+
+    def window(x0, y0, x1, y1):
+        return img[ht - synth.px(y1 + pad, res):ht - synth.px(y0 + pad, res),
+                   synth.px(x0 + pad, res):synth.px(x1 + pad, res)]
+
+    floor = window(0, 0, p.width, p.height)
+    t = NOISY.rack_outline
+    # Racks: an outline around an unknown interior, with free gaps in the outline.
+    for x0, y0, x1, y1 in p.racks:
+        assert (window(x0 + t, y0 + t, x1 - t, y1 - t) == synth.UNKNOWN).all()
+    gaps = sum(int((window(x0, y0, x1, y1) == synth.FREE).sum()) for x0, y0, x1, y1 in p.racks)
+    assert gaps > 0
+    # Unknown outside the wall and in patches on the open floor (beyond the rack rows).
+    assert (img[0] == synth.UNKNOWN).all() and (img[:, 0] == synth.UNKNOWN).all()
+    racks_right = max(x1 for _, _, x1, _ in p.racks)
+    open_floor = window(racks_right + 0.5, 0.5, p.width - 0.5, p.height - 0.5)
+    patches, n = ndimage.label(open_floor == synth.UNKNOWN)
+    assert n >= 1 and np.bincount(patches.ravel())[1:].max() > 20
+    # Speckle: single non-free pixels with free all around, none inside an aisle.
+    blocked = floor != synth.FREE
+    lonely = blocked & (ndimage.convolve(blocked.astype(int), np.ones((3, 3), int), mode="constant") == 1)
+    assert lonely.sum() >= 3
+    for rect in p.aisle_rects:
+        assert (window(*rect) == synth.FREE).all()
+
+
+def test_a_noisy_floor_ingests_and_segments_as_annotated(tmp_path):
+    from pipeline.core.segmentation import OPEN_FLOOR
+    from pipeline.stages import ingest, segment
+    layout = tmp_path / "noisy"
+    synth.write(layout, NOISY)
+    grid = ingest.run(layout, tmp_path / "art")
+    seg = segment.run(layout, tmp_path / "art")
+    assert seg.ok and len(grid.task_ids) == 32 and grid.aisle_names == ["A1", "A2"]
+    assert (seg.regions == OPEN_FLOOR).sum() > 100
+
+
+def test_the_tiny_preset_goes_through_every_stage(tmp_path, capsys):
+    from pipeline.stages import evaluate, gate, ingest, scenarios, segment, train
+    layout, art = tmp_path / "tiny", tmp_path / "art"
+    assert main(["synth", str(layout), "--preset", "tiny"]) == 0
+    assert "16 slots in 2 aisles" in capsys.readouterr().out
+    with open(layout / "layout.yaml", "a") as f:
+        f.write("scenarios:\n  - {name: s1, vehicles: 3, pending: 3, train: 200, test: 200}\n"
+                "train: {epochs: 1, holdout: 200, batch_size: 32, channels: 4, dilations: [1, 2]}\n"
+                "gate: {eval_states: 200, min_accuracy: {s1: 0.0}, tisa_margin: 5.0}\n")
+    grid = ingest.run(layout, art)
+    assert grid.shape[0] * grid.shape[1] < 1000
+    assert segment.run(layout, art).ok
+    scenarios.run(layout, art)
+    train.run(layout, art, progress=False)
+    evaluated = evaluate.run(layout, art, progress=False)["s1"]
+    assert 0.0 <= evaluated["accuracy_pending"] <= 1.0
+    decision = gate.run(layout, art, progress=False)
+    assert set(decision["scenarios"]) == {"s1"}
+    assert json.loads((art / "tiny" / "eval" / "s1.json").read_text())["states"] == 200
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--aisles", "3", "--aisle-width", "1.2"], "--aisle-width 1.2 m is too narrow for the vehicle"),
+    (["--preset", "S", "--cross-aisles", "5"], "are no longer than max_aisle_width"),
+    (["--aisles", "2", "--rack-gaps", "0.1"], "--rack-gaps is 0.1 with solid racks"),
+    (["--preset", "XL"], "--preset is 'XL'; expected one of"),
+    ([], "--aisles is missing"),
+])
+def test_a_bad_flag_is_one_clean_error_line(tmp_path, capsys, argv, says):
+    assert main(["synth", str(tmp_path / "out"), *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and says in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "out").exists()
+
+
+def test_an_existing_folder_is_kept_unless_forced(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")
+    assert main(["synth", str(out), "--preset", "tiny"]) == 2
+    assert "--force" in capsys.readouterr().err and (out / "notes.txt").exists()
+    assert main(["synth", str(out), "--preset", "tiny", "--seed", "5", "--force"]) == 0
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["out"]            # no temp folder left beside it
+    assert sorted(q.name for q in out.iterdir()) == ["layout.yaml", "map.pgm", "map.yaml", "tasks.yaml"]
+    assert (out / "map.pgm").read_bytes() == synth.files(dataclasses.replace(synth.PRESETS["tiny"], seed=5))["map.pgm"]
