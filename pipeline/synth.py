@@ -84,7 +84,7 @@ PRESETS = {
         cross_width=3.6, free_thresh=0.25, cell_size=1.2, vehicle_radius=0.4, reach=1.3, max_aisle_width=9.0,
         creator="scripts/draw_paper_two_aisle.py", title="the paper's two-aisle warehouse (Figure 1)",
         layout_comment="One planning cell per pallet slot keeps the network input small (10 x 22 cells)."),
-    # The smallest narrow-aisle floor: 16 slots, about 500 cells, for smoke tests.
+    # The smallest narrow-aisle floor: 16 slots, about 600 cells, for smoke tests.
     "tiny": Warehouse(
         aisles=2, aisle_width=1.55, rack_depth=0.8, slots_per_face=4, slot_pitch=1.0, cross_width=1.6,
         wall=0.1, unknown_border=0.2, cell_size=0.3, vehicle_radius=0.35, rack_outline=0.1, rack_gaps=0.1,
@@ -388,12 +388,15 @@ def write(out: Path, w: Warehouse, force: bool = False) -> str:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp, old = out.with_name(f".{out.name}.tmp-{os.getpid()}"), out.with_name(f".{out.name}.old-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
-    for name, data in content.items():
-        (tmp / name).write_bytes(data)
-    if out.exists():
-        out.rename(old)
-    tmp.rename(out)
+    try:
+        tmp.mkdir()
+        for name, data in content.items():
+            (tmp / name).write_bytes(data)
+        if out.exists():
+            out.rename(old)
+        tmp.rename(out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
     shutil.rmtree(old, ignore_errors=True)
     p = plan(w)
     return f"synth {out}: {describe(w, p, image_shape(w, p))}"
@@ -407,5 +410,4 @@ def from_flags(preset: str | None, flags: dict) -> Warehouse:
     if preset is None and flags.get("aisles") is None:
         raise LayoutError("--aisles is missing; expected a number of aisles, or --preset")
     given = {k: (tuple(v) if k == "origin" else v) for k, v in flags.items() if v is not None}
-    known = {f.name for f in dataclasses.fields(Warehouse)}
-    return dataclasses.replace(base, **{k: v for k, v in given.items() if k in known})
+    return dataclasses.replace(base, **given)
