@@ -376,6 +376,17 @@ def describe(w: Warehouse, p: Plan, shape: tuple[int, int]) -> str:
             f"of {w.cell_size} m, seed {w.seed}")
 
 
+def from_flags(preset: str | None, flags: dict) -> Warehouse:
+    """A preset (or the defaults) with the flags given on the command line (None: not given) on top."""
+    if preset is not None and preset not in PRESETS:
+        raise LayoutError(f"--preset is {preset!r}; expected one of {sorted(PRESETS)}")
+    base = PRESETS[preset] if preset else Warehouse()
+    if preset is None and flags.get("aisles") is None:
+        raise LayoutError("--aisles is missing; expected a number of aisles, or --preset")
+    given = {k: (tuple(v) if k == "origin" else v) for k, v in flags.items() if v is not None}
+    return dataclasses.replace(base, **given)
+
+
 def write(out: Path, w: Warehouse, force: bool = False) -> str:
     """Write the layout folder OUT atomically (a temp folder beside it, then a rename); returns a summary.
     An existing non-empty OUT is refused unless `force`, which replaces it whole."""
@@ -400,14 +411,3 @@ def write(out: Path, w: Warehouse, force: bool = False) -> str:
     shutil.rmtree(old, ignore_errors=True)
     p = plan(w)
     return f"synth {out}: {describe(w, p, image_shape(w, p))}"
-
-
-def from_flags(preset: str | None, flags: dict) -> Warehouse:
-    """A preset (or the defaults) with the flags given on the command line (None: not given) on top."""
-    if preset is not None and preset not in PRESETS:
-        raise LayoutError(f"--preset is {preset!r}; expected one of {sorted(PRESETS)}")
-    base = PRESETS[preset] if preset else Warehouse()
-    if preset is None and flags.get("aisles") is None:
-        raise LayoutError("--aisles is missing; expected a number of aisles, or --preset")
-    given = {k: (tuple(v) if k == "origin" else v) for k, v in flags.items() if v is not None}
-    return dataclasses.replace(base, **given)
