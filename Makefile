@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 LAYOUT  ?= paper_two_aisle
 LAYOUT_DIR := $(if $(findstring /,$(LAYOUT)),$(LAYOUT),layouts/$(LAYOUT))
 
-.PHONY: setup layout test bench inspect validate real-layouts
+.PHONY: setup layout test bench inspect validate real-layouts paper-gpu
 
 setup: .venv/.installed
 
@@ -34,3 +34,14 @@ validate: setup
 # Layout folders for the real maps in ../shared/maps with the annotations from tests/annotations.
 real-layouts: setup
 	$(PY) scripts/real_layouts.py
+
+# The paper's own network trained to length on a GPU, sized to BUDGET_S seconds (docs/paper_gpu.md).
+# No setup step: a GPU machine without network brings its own torch (2.11 or later); PAPER_PY is the
+# project's venv where there is one, else python3. ARGS passes more flags (e.g. ARGS=--tiny).
+OUT      ?= artifacts/paper_gpu
+BUDGET_S ?= 600
+DEVICE   ?= cuda
+PAPER_PY ?= $(if $(wildcard $(PY)),$(PY),python3)
+
+paper-gpu:
+	$(PAPER_PY) scripts/paper_gpu.py --out $(OUT) --budget-s $(BUDGET_S) --device $(DEVICE) $(ARGS)

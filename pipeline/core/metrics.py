@@ -52,9 +52,10 @@ def metrics(grid: Layout, states: States, chosen: np.ndarray, chosen_all: np.nda
 
 
 def evaluate_model(net, grid: Layout, frame, states: States, seed: int) -> dict:
-    data = batchable(frame, states, grid)
+    """metrics() of `net`'s decisions; the states go to the net's device (train.device: cuda), the decisions come back."""
+    data = batchable(frame, states, grid).to(next(net.parameters()).device)
     chosen, chosen_all = predict(net, data)
-    return metrics(grid, states, chosen.numpy(), chosen_all.numpy(), np.random.default_rng(seed))
+    return metrics(grid, states, chosen.cpu().numpy(), chosen_all.cpu().numpy(), np.random.default_rng(seed))
 
 
 def eval_states(grid: Layout, scenario, settings) -> States:
