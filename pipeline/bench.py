@@ -224,7 +224,7 @@ def decisions(b: Bench, figures: dict) -> dict:
         for name, grid, settings in _layouts(b):
             frame = frame_of(grid)
             seg = segment(grid, settings.max_aisle_width)
-            cfg = model_config(settings.train, frame.shape)
+            cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
             net = build(cfg, frame, *region_inputs(seg.regions, frame, grid.task_aisle)).eval()
             graph = move_graph(grid.cells == AREA, grid.cell_size)
             rows = {}

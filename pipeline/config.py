@@ -76,9 +76,9 @@ class Scenario:
 @dataclass(frozen=True)
 class Train:
     """The network and its training (stages/train.py, core/learn.py, core/model.py)."""
-    preset: Preset = "fast"
-    """network: "fast" (default), "floor" (large floors: no weight per slot or cell), "auto" (fast while its
-    cells x slots layer is small, floor beyond: learn.FAST_MAX_CELL_SLOTS) or "paper" (see pipeline/core/model.py)"""
+    preset: Preset = "auto"
+    """network: "fast", "floor" (large floors: no weight per slot or cell), "auto" (fast while its
+    cells x slots layer is small, floor beyond: learn.FAST_MAX_CELL_SLOTS; the default) or "paper" (see pipeline/core/model.py)"""
     channels: PositiveInt = 16
     """fast: width of the highway trunk"""
     dilations: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])

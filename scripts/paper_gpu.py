@@ -224,7 +224,7 @@ def main(argv=None) -> dict:
     if not seg.ok:
         raise LayoutError(f"{a.layout}: segmentation failed: {'; '.join(seg.problems)}")
     frame = frame_of(grid)
-    cfg = model_config(settings.train, frame.shape)
+    cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
     ctx = {"settings": settings, "grid": grid, "frame": frame, "cfg": cfg, "regions": seg.regions}
     torch.set_num_threads(settings.train.threads)
     out = a.out

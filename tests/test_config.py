@@ -24,13 +24,16 @@ def test_training_fingerprint_is_unchanged():
     Scenario with default=str: their str() is part of it. Values recorded before the pydantic move."""
     s = load_settings(PAPER)
     assert str(s.scenarios[1]) == "Scenario(name='s2', vehicles=4, pending=5, train=32000, test=50000)"
-    assert fingerprint("x", seed_text(s.train), model_config(s.train, (10, 22)).to_dict(), s.scenarios[1], None) == "97bfc6bac179f082"
-    assert fingerprint("x", seed_text(s.train), model_config(s.train, (74, 44)).to_dict(), s.scenarios[0], None) == "895a930b4226ac0b"
+    assert fingerprint("x", seed_text(s.train, "fast"), model_config(s.train, (10, 22), 64).to_dict(), s.scenarios[1], None) == "97bfc6bac179f082"
+    assert fingerprint("x", seed_text(s.train, "fast"), model_config(s.train, (74, 44), 91).to_dict(), s.scenarios[0], None) == "895a930b4226ac0b"
 
 
 def without_later_settings(d: dict) -> dict:
-    """to_dict() without the settings added after these digests were recorded (train.fresh, at its default)."""
+    """to_dict() as it was when these digests were recorded: without train.fresh (at its default), and with
+    the preset then the default ("fast"; "auto" takes it on these floors)."""
     assert d["train"].pop("fresh") is False
+    assert d["train"]["preset"] == "auto"
+    d["train"]["preset"] = "fast"
     return d
 
 
@@ -44,8 +47,8 @@ def test_model_config_defaults_are_the_settings_defaults():
     from pipeline.config import Train
     from pipeline.core.model import GATE_BIAS, NORMS, ModelConfig
     cfg, train = ModelConfig(), Train()
-    assert (cfg.preset, cfg.channels, list(cfg.dilations), cfg.norm) == (train.preset, train.channels,
-                                                                         train.dilations, train.norm)
+    assert (cfg.channels, list(cfg.dilations), cfg.norm) == (train.channels, train.dilations, train.norm)
+    assert train.preset == "auto" and cfg.preset == "fast"        # a model is always one concrete preset
     assert cfg.gate_bias == GATE_BIAS["fast"] == -1.0 and cfg.stride == 1 and NORMS == ("group", "joint")
 
 

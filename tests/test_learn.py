@@ -20,9 +20,9 @@ def test_the_default_run_keeps_its_batch_order_seed():
     # or the "auto" preset resolving to "fast", must not move it (it seeds the batch order).
     s = load_settings(REPO / "layouts" / "paper_two_aisle")
     cfg = model_config(s.train, (10, 22), 64)
-    assert fingerprint("x", seed_text(replace(s.train, preset=cfg.preset)), cfg.to_dict(), s.scenarios[1],
-                       None) == "97bfc6bac179f082"
-    assert seed_text(s.train) != seed_text(replace(s.train, fresh=True))   # a set new setting does enter
+    assert cfg.preset == "fast"                                            # "auto" on this floor
+    assert fingerprint("x", seed_text(s.train, cfg.preset), cfg.to_dict(), s.scenarios[1], None) == "97bfc6bac179f082"
+    assert seed_text(s.train, "fast") != seed_text(replace(s.train, fresh=True), "fast")   # a set new setting enters
 
 
 def test_auto_takes_the_floor_preset_where_the_fast_one_would_grow_with_cells_x_slots():

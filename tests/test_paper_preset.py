@@ -28,7 +28,7 @@ def preset():
     seg = segment(grid, settings.max_aisle_width)
     assert seg.ok, seg.problems
     frame = frame_of(grid)
-    return settings, grid, seg.regions, frame, learn.model_config(settings.train, frame.shape)
+    return settings, grid, seg.regions, frame, learn.model_config(settings.train, frame.shape, len(grid.task_ids))
 
 
 class Memory:

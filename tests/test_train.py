@@ -58,7 +58,7 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
         raise Killed
 
     torch.manual_seed(0)
-    net = learn.build_net(grid, regions, frame, learn.model_config(settings.train, frame.shape))
+    net = learn.build_net(grid, regions, frame, learn.model_config(settings.train, frame.shape, len(grid.task_ids)))
     with pytest.raises(Killed):
         learn.train_scenario(net, data, hold, settings.train, "fast", ckpt, "fp", 2, on_epoch=kill_after_first,
                              on_batch=lambda step, loss, acc: losses.append(loss), progress=False)
@@ -68,7 +68,7 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
     assert losses[-1] < losses[0] - 0.1
     first = torch.load(ckpt.path, weights_only=True)
     assert first["epoch"] == 0 and len(first["history"]["loss"]) == 1
-    net2 = learn.build_net(grid, regions, frame, learn.model_config(settings.train, frame.shape))
+    net2 = learn.build_net(grid, regions, frame, learn.model_config(settings.train, frame.shape, len(grid.task_ids)))
     history = learn.train_scenario(net2, data, hold, settings.train, "fast", ckpt, "fp", 2, progress=True)
     assert "resuming" in capsys.readouterr().out
     assert history["epoch"] == [1, 2]
@@ -200,7 +200,7 @@ def test_a_model_saved_before_the_norm_and_stride_choices_still_loads(tiny, tmp_
     regions = artifacts.load_regions(out)
     settings = load_settings(layout)
     for old_flag, norm in ((True, "group"), (False, "joint")):
-        cfg = replace(learn.model_config(settings.train, frame.shape), norm=norm)
+        cfg = replace(learn.model_config(settings.train, frame.shape, len(grid.task_ids)), norm=norm)
         net = learn.build_net(grid, regions, frame, cfg)
         raw = {k: v for k, v in cfg.to_dict().items() if k not in ("norm", "stride")}   # neither was saved then
         torch.save({"model": net.state_dict(), "model_config": {**raw, "group_norm": old_flag}}, tmp_path / "old.pt")
@@ -219,7 +219,7 @@ def test_auto_stride_keeps_the_trunk_within_its_block_budget():
             assert -(-h // stride) * -(-w // stride) <= learn.AUTO_TRUNK_CELLS
             assert stride == 1 or -(-h // (stride - 1)) * -(-w // (stride - 1)) > learn.AUTO_TRUNK_CELLS
     assert learn.trunk_stride(replace(auto, stride=2), (22, 10)) == 2          # a set stride is kept
-    assert learn.model_config(auto, (74, 44)).stride == 3
+    assert learn.model_config(auto, (74, 44), 91).stride == 3
 
 
 def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):

@@ -106,7 +106,7 @@ def trunk_stride(train: Train, floor: tuple[int, int], preset: str = "fast") -> 
     return next((s for s in range(1, top) if -(-h // s) * -(-w // s) <= budget), top)
 
 
-def model_config(train: Train, floor: tuple[int, int], n_slots: int = 0) -> ModelConfig:
+def model_config(train: Train, floor: tuple[int, int], n_slots: int) -> ModelConfig:
     """The network `train` asks for on a floor of (h, w) cells (the operating area's bounding box) with n_slots slots."""
     preset = resolve_preset(train, floor, n_slots)
     return ModelConfig(preset=preset, channels=train.channels, dilations=tuple(train.dilations), norm=train.norm,
@@ -128,10 +128,17 @@ def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig)
     return build(cfg, frame, slot_region, masks)
 
 
+# Rendered input values per chunk in `predict`: a chunk of (B, 5, h, w) float32 stays near 128 MB on
+# any floor (2,048 states of paper_two_aisle's 22 x 10, about 100 of a 60,000-cell floor).
+PREDICT_VALUES = 2 ** 25
+
+
 @torch.no_grad()
-def predict(net, data: Batchable, batch: int = 2048) -> tuple[torch.Tensor, torch.Tensor]:
+def predict(net, data: Batchable, batch: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(pending-only argmax, all-slot argmax) for every state, on the data's device."""
     net.eval()
+    h, w = data.frame.shape
+    batch = batch or max(1, min(2048, PREDICT_VALUES // (5 * h * w)))
     masked, full = [], []
     for i in range(0, len(data), batch):
         s = net(data.images(slice(i, i + batch)).float())          # (B, S)
@@ -155,9 +162,11 @@ def fingerprint(*parts) -> str:
 SEED_TEXT_SINCE = {"fresh": False}
 
 
-def seed_text(train: Train) -> str:
-    """The train settings as they enter a run's fingerprint (its batch-order seed): the dataclass repr,
-    without the settings of SEED_TEXT_SINCE that are at their defaults."""
+def seed_text(train: Train, preset: str) -> str:
+    """The train settings as they enter a run's fingerprint (its batch-order seed): the dataclass repr
+    with the preset as resolved for the floor ("auto" -> the one it takes), without the settings of
+    SEED_TEXT_SINCE that are at their defaults."""
+    train = dataclasses.replace(train, preset=preset)
     shown = [f"{f.name}={getattr(train, f.name)!r}" for f in dataclasses.fields(train)
              if not (f.name in SEED_TEXT_SINCE and getattr(train, f.name) == SEED_TEXT_SINCE[f.name])]
     return f"{type(train).__name__}({', '.join(shown)})"

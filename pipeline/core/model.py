@@ -65,7 +65,7 @@ _TRAIN = Train()    # the settings' defaults, the one source of the knobs a layo
 
 @dataclass(frozen=True)
 class ModelConfig:
-    preset: Preset = _TRAIN.preset                # "fast", "floor" or "paper" (an "auto" is resolved before)
+    preset: Preset = "fast"                       # "fast", "floor" or "paper" (learn.model_config resolves "auto")
     channels: int = _TRAIN.channels               # fast: trunk width (the settings' train.channels)
     dilations: tuple[int, ...] = tuple(_TRAIN.dilations)   # fast: one highway layer per entry
     head: int = 64                  # fast: hidden units of the per-slot scorer

@@ -14,7 +14,6 @@ they are. `device: cuda` trains on a GPU; the saved weights are always CPU tenso
 """
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -45,8 +44,6 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         regions = load_regions(out)
         frame = frame_of(grid)
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
-        # The settings as this floor resolves them ("auto" -> the preset it takes): the batch order's seed.
-        resolved = replace(settings.train, preset=cfg.preset)
         fresh = settings.train.fresh or cfg.preset == "floor"     # a new draw every epoch (the floor preset always)
         shared = max(settings.scenarios, key=lambda sc: sc.pending) if settings.train.share else None
         others = [sc for sc in settings.scenarios if sc is not shared] if shared else []   # served by `shared`
@@ -68,7 +65,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             net.to(device)
             sc_dir = out / "train" / sc.name
             sc_dir.mkdir(parents=True, exist_ok=True)
-            fp = fingerprint(sha256_file(data_path), seed_text(resolved), cfg.to_dict(), sc,
+            fp = fingerprint(sha256_file(data_path), seed_text(settings.train, cfg.preset), cfg.to_dict(), sc,
                              sha256_file(init) if init is not None and init.exists() else None)
             if progress:
                 print(f"train {grid.name} {sc.name} (V={sc.vehicles}, P={sc.pending}): {cfg.preset} preset, "
