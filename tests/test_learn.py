@@ -83,3 +83,25 @@ def test_the_floor_is_computed_once_in_inference_and_matches_training_mode():
         one_by_one = torch.cat([net(xs[i:i + 1]) for i in range(3)])   # the cached floor features
     assert net._floor is not None
     assert torch.allclose(batch, one_by_one, atol=1e-5)
+
+
+def test_the_floor_net_reads_the_same_marks_from_the_images_and_from_the_states():
+    # Training and evaluation take the floor preset's inputs straight from the states; dispatch renders
+    # them. The two must give the same scores.
+    from pipeline.core.learn import batchable, build_net
+    from pipeline.core.grid import build_layout
+    from pipeline.core.segmentation import segment
+    from pipeline.core.states import draw, frame_of
+    s = load_settings(REPO / "layouts" / "paper_two_aisle")
+    grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
+    frame = frame_of(grid)
+    regions = segment(grid, s.max_aisle_width).regions
+    cfg = replace(model_config(replace(s.train, preset="floor"), frame.shape, len(grid.task_ids)), channels=8)
+    torch.manual_seed(0)
+    net = build_net(grid, regions, frame, cfg)
+    data = batchable(frame, draw(grid, s.scenarios[1], 64, 0, "eval", 3), grid)
+    net.train()
+    assert torch.equal(data.scores(net, slice(None)), net(data.x.float()))
+    net.eval()
+    with torch.no_grad():
+        assert torch.equal(data.scores(net, slice(None)), net(data.x.float()))

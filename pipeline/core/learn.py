@@ -49,6 +49,23 @@ class Batchable:
         v, p, d = (a[idx].cpu().numpy() for a in (self.vehicle, self.pending, self.dest))
         return torch.from_numpy(render(self.frame, v, p, d)).to(self.mask.device)
 
+    def marks(self, idx) -> tuple:
+        """What a network that reads single-cell marks takes from the rendered states `idx` (model.FloorNet's
+        score_marks): the floor's static channels, the vehicle's crop cell, the pending mask, the
+        destination marks at the pick cells; the same values as reading them off images(idx)."""
+        dev = self.mask.device
+        static = torch.from_numpy(self.frame.base).to(dev, torch.float32).unsqueeze(0)           # (1, 2, h, w)
+        vehicle = torch.from_numpy(self.frame.crop_of_cell[self.vehicle[idx].cpu().numpy()]).to(dev)
+        dest = torch.zeros(self.mask[idx].shape, device=dev).scatter_(1, self.dest[idx].to(dev), 1.0)
+        return static, vehicle, self.mask[idx], dest
+
+    def scores(self, net, idx) -> torch.Tensor:
+        """(B, S) the network's scores of the states `idx`: from their marks where the network reads only
+        those (no B x 5 x h x w images), else from the rendered images."""
+        if hasattr(net, "score_marks"):
+            return net.score_marks(*self.marks(idx))
+        return net(self.images(idx).float())
+
     @property
     def x(self) -> torch.Tensor:
         """Every state rendered: for small sets only."""
@@ -141,7 +158,7 @@ def predict(net, data: Batchable, batch: int | None = None) -> tuple[torch.Tenso
     batch = batch or max(1, min(2048, PREDICT_VALUES // (5 * h * w)))
     masked, full = [], []
     for i in range(0, len(data), batch):
-        s = net(data.images(slice(i, i + batch)).float())          # (B, S)
+        s = data.scores(net, slice(i, i + batch))                  # (B, S)
         full.append(s.argmax(1))
         masked.append(s.masked_fill(~data.mask[i:i + batch], float("-inf")).argmax(1))
     return torch.cat(masked), torch.cat(full)
@@ -217,8 +234,8 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
                    leave=False, unit="batch", mininterval=1.0)
         for step in bar:
             idx = order[step * batch:(step + 1) * batch].to(device)
-            x, mask, y = train_set.images(idx).float(), train_set.mask[idx], train_set.y[idx]  # (B, 5, h, w), (B, S), (B,)
-            scores = net(x)                                           # (B, S)
+            mask, y = train_set.mask[idx], train_set.y[idx]             # (B, S), (B,)
+            scores = train_set.scores(net, idx)                       # (B, S) from (B, 5, h, w) states
             loss = loss_fn(preset, cfg, scores, y, mask, train_set.order[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -295,15 +295,21 @@ class FloorNet(nn.Module):
         return f
 
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
-        b = x.shape[0]
         flat = x.flatten(2)                                    # (B, 5, h*w)
-        feats = self.floor_features(x[:1, 3:5])                # (C, h*w): the floor, the same for every state
-        vehicle = flat[:, 0].argmax(1)                         # (B,) the vehicle's one marked cell
-        pending = flat[:, 1][:, self.pick] > 0                 # (B, S)
-        counts = torch.zeros(b, self.n_aisles, device=x.device, dtype=x.dtype).index_add_(
-            1, self.slot_aisle, flat[:, 2][:, self.pick])       # (B, A) destinations per aisle
+        return self.score_marks(x[:1, 3:5], flat[:, 0].argmax(1),   # the vehicle's one marked cell
+                                flat[:, 1][:, self.pick] > 0, flat[:, 2][:, self.pick])
+
+    def score_marks(self, static, vehicle, pending, dest):
+        """The forward pass from what it reads off the rendered state: the floor's static channels
+        (1, 2, h, w), the vehicle's cell (B,) in the crop, the pending slots (B, S) bool and the
+        destination marks at the pick cells (B, S). Training calls it directly (the same numbers as
+        forward() on the rendered states, without rendering B x 5 x h x w values a batch)."""
+        b = len(vehicle)
+        feats = self.floor_features(static)                    # (C, h*w): the floor, the same for every state
+        counts = torch.zeros(b, self.n_aisles, device=dest.device, dtype=dest.dtype).index_add_(
+            1, self.slot_aisle, dest)                          # (B, A) destinations per aisle
         k = max(1, int(pending.sum(1).max()))
-        idx = pending.to(x.dtype).topk(k, dim=1).indices       # (B, k) the pending slots first
+        idx = pending.to(dest.dtype).topk(k, dim=1).indices    # (B, k) the pending slots first
         valid = pending.gather(1, idx)                         # (B, k)
         cnt = counts.gather(1, self.slot_aisle[idx])           # (B, k)
         least = cnt.masked_fill(~valid, float("inf")).min(1, keepdim=True).values
@@ -314,9 +320,9 @@ class FloorNet(nn.Module):
         cs = self.cell_xy[cell]                                # (B, k, 2)
         pair = torch.cat([self.norms[0](fv), self.norms[1](fs), self.norms[2](fv * fs), cv, cs, cs - cv,
                           (cs - cv).abs(), cnt.unsqueeze(2), (cnt - least).unsqueeze(2),
-                          (cnt == least).to(x.dtype).unsqueeze(2), self.slot_rank[idx].unsqueeze(2)], 2)
+                          (cnt == least).to(dest.dtype).unsqueeze(2), self.slot_rank[idx].unsqueeze(2)], 2)
         s = self.score(pair).squeeze(2).masked_fill(~valid, -1e4)   # (B, k)
-        return torch.full((b, len(self.pick)), -1e4, device=x.device, dtype=s.dtype).scatter(1, idx, s)
+        return torch.full((b, len(self.pick)), -1e4, device=dest.device, dtype=s.dtype).scatter(1, idx, s)
 
 
 def frozen_for_one(net: nn.Module, example: torch.Tensor):
