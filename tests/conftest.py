@@ -1,13 +1,20 @@
 """Shared helpers: synthetic layouts written from numpy arrays, the paper layout drawn into tmp_path,
-one ingested copy of it per test session, and a runner for the command line.
+one ingested copy of it per test session, one tiny layout taken through `make layout` per session,
+and two runners for the command line: `cli` in this process (every test but one), `run_cli` in a
+fresh interpreter (the end-to-end smoke test in test_cli.py).
 
 Nothing here writes into the repository: every artifact goes under pytest's tmp_path.
 """
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import io
+import os
+import shutil
 import subprocess
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -88,7 +95,8 @@ def paper_map_with_pocket() -> np.ndarray:
 
 
 def run_cli(*args, cwd: Path = REPO, timeout: float = 120) -> subprocess.CompletedProcess:
-    """`python -m pipeline ARGS...` in a fresh interpreter, as a user runs it."""
+    """`python -m pipeline ARGS...` in a fresh interpreter, as a user runs it (about a second to start:
+    only the smoke test pays it; everything else runs `main` in-process through the `cli` fixture)."""
     return subprocess.run([sys.executable, "-m", "pipeline", *map(str, args)], cwd=cwd,
                           capture_output=True, text=True, timeout=timeout)
 
@@ -126,6 +134,47 @@ def grid_dijkstra(area: np.ndarray, cell_size: float, source: int) -> np.ndarray
     return dist
 
 
+@dataclass
+class Ran:
+    """What one command-line run gave: main's return code and what it printed."""
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def cli(capfd, tmp_path, monkeypatch):
+    """`python -m pipeline ARGS...` in this process: `pipeline.__main__.main(ARGS)` with its return code
+    (argparse's exit status for a usage error) and its stdout and stderr, read at the file descriptors
+    as a subprocess's would be. Runs in tmp_path, so a relative default (`--artifacts artifacts`) never
+    lands in the repository. An exception other than the ones main turns into 'error: ...' is not caught:
+    it fails the test with its traceback, which is what 'no Traceback on stderr' rules out."""
+    from pipeline.__main__ import main
+    monkeypatch.chdir(tmp_path)
+
+    def run(*args) -> Ran:
+        capfd.readouterr()                           # drop what the test printed before
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as exc:                    # argparse: --help, usage errors
+            code = exc.code
+        out, err = capfd.readouterr()
+        return Ran(code, out, err)
+    return run
+
+
+@pytest.fixture(autouse=True)
+def no_leaks_between_tests():
+    """In-process runs share the interpreter: each test leaves the working directory and torch's thread
+    count (train sets it from train.threads) as it found them."""
+    cwd = os.getcwd()
+    threads = sys.modules["torch"].get_num_threads() if "torch" in sys.modules else None
+    yield
+    os.chdir(cwd)
+    if threads is not None:
+        sys.modules["torch"].set_num_threads(threads)
+
+
 @pytest.fixture(scope="session")
 def paper(tmp_path_factory):
     """(layout_dir, artifacts_root) of paper_two_aisle drawn by its script, ingested and segmented once."""
@@ -145,9 +194,62 @@ def paper_grid(paper):
     return load_layout(artifacts / layout.name / "layout.npz")
 
 
+def skip_without_shared() -> None:
+    if not SHARED_MAPS.is_dir():
+        pytest.skip(f"{SHARED_MAPS} not found: CI clones the repository with ../shared beside it "
+                    f"(the public test maps); nothing to check them against here")
+
+
+def pytest_collection_modifyitems(items):
+    """A test that takes `shared_maps` carries the `needs_shared` marker (so `-m "not needs_shared"` works)."""
+    for item in items:
+        if "shared_maps" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.needs_shared)
+
+
+def pytest_runtest_setup(item):
+    if item.get_closest_marker("needs_shared"):
+        skip_without_shared()
+
+
 @pytest.fixture
 def shared_maps() -> Path:
-    if not SHARED_MAPS.is_dir():
-        pytest.skip(f"{SHARED_MAPS} is missing: the public test maps live beside the repository "
-                    f"(CI clones it with ../shared); nothing to check them against here")
+    """../shared/maps, the real maps some tests read; the test is skipped, with the reason, without it."""
+    skip_without_shared()
     return SHARED_MAPS
+
+
+# ---------------------------------------------------------------- one tiny layout through `make layout`
+
+# Small enough to train in seconds (about 5 s of CPU), trained enough to pass the one bar that cannot
+# be set low: TISA below STD's (about 0.85 accuracy, TISA 1.9 against STD's 2.4; chance is worse than STD).
+TINY_LAYOUT_YAML = """\
+scenarios:
+  - {name: s1, vehicles: 4, pending: 3, train: 1600, test: 100}
+train: {epochs: 2, channels: 8, dilations: [1, 2], holdout: 100, batch_size: 32, lr: 0.01, threads: 1}
+gate: {default_min_accuracy: 0.0, min_accuracy: {}, tisa_margin: 5.0, eval_states: 200}
+"""
+
+
+@pytest.fixture(scope="session")
+def onboarded(tmp_path_factory):
+    """A repository-like root with layouts/tiny (paper_two_aisle's map and tasks, tiny scenarios and
+    training) taken through onboard.run once per session: (root, what that first run printed, its return
+    code). The card names the layout relative to the root, as `make layout` in a checkout does, so a
+    copy of the root (`onboarded_copy`) is a self-contained repository that tests may change."""
+    from pipeline import onboard
+    root = tmp_path_factory.mktemp("onboarded")
+    layout = draw_paper_layout(root / "layouts" / "tiny")
+    (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + TINY_LAYOUT_YAML)
+    printed = io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):
+        mp.chdir(root)
+        code = onboard.run(Path("layouts/tiny"), Path("artifacts"))
+    return root, printed.getvalue(), code
+
+
+@pytest.fixture
+def onboarded_copy(onboarded, tmp_path) -> Path:
+    """A private copy of the onboarded root (layouts/tiny, artifacts/tiny) for a test to change."""
+    root, _, _ = onboarded
+    return Path(shutil.copytree(root, tmp_path / "repo", symlinks=True))

@@ -1,6 +1,7 @@
 """End-to-end smoke test of the command line on the committed paper_two_aisle layout: ingest, segment,
 scenarios at small sizes and inspect of every log, into a temporary artifacts root; the layout folder
-is input only and stays as it was."""
+is input only and stays as it was. That one test starts `python -m pipeline` as a user does (a fresh
+interpreter each step, a bad input refused without a traceback); the rest run main() in-process."""
 from __future__ import annotations
 
 import hashlib
@@ -53,21 +54,29 @@ def test_ingest_segment_scenarios_inspect(tmp_path):
             for name in ("layout.yaml", "map.yaml", "tasks.yaml", "map.pgm"):
                 sha = hashlib.sha256((PAPER_LAYOUT / name).read_bytes()).hexdigest()
                 assert f"  {sha}  {PAPER_LAYOUT / name}" in report, name
+
+    # A bad input through the real entry point: one 'error: ' line and exit 2, no traceback.
+    missing = tmp_path / "no_such_layout"
+    result = run_cli("--artifacts", art, "ingest", missing)
+    assert result.returncode == 2 and result.stdout == "", result.stderr
+    assert "Traceback" not in result.stderr
+    (line,) = result.stderr.splitlines()
+    assert line.startswith(f"error: {missing}")
     assert files_under(PAPER_LAYOUT) == layout_before          # inputs are never written
 
 
-def test_inspect_of_a_refused_run_shows_the_error(tmp_path):
+def test_inspect_of_a_refused_run_shows_the_error(tmp_path, cli):
     art = tmp_path / "artifacts"
-    result = run_cli("--artifacts", art, "segment", PAPER_LAYOUT)     # no ingest yet: no layout.npz
+    result = cli("--artifacts", art, "segment", PAPER_LAYOUT)     # no ingest yet: no layout.npz
     assert result.returncode == 2 and result.stderr.startswith("error: ") and "layout.npz: not found" in result.stderr
     (log,) = (art / "paper_two_aisle" / "logs").iterdir()
-    report = run_cli("inspect", log).stdout
+    report = cli("inspect", log).stdout
     assert re.search(r"^stage:\s+segment$", report, re.M)
     assert re.search(r"^status:\s+error ", report, re.M)
     assert "errors:\n  LayoutError: " in report and "layout.npz: not found" in report
 
 
-def test_inspect_of_a_missing_file(tmp_path):
-    result = run_cli("inspect", tmp_path / "nothing.mcap")
+def test_inspect_of_a_missing_file(tmp_path, cli):
+    result = cli("inspect", tmp_path / "nothing.mcap")
     assert result.returncode == 2 and result.stdout == ""
     assert result.stderr.startswith("inspect: ") and len(result.stderr.splitlines()) == 1

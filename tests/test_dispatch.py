@@ -10,7 +10,7 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import draw_paper_layout, grid_dijkstra, paper_map_with_pocket, run_cli, write_pgm
+from conftest import draw_paper_layout, grid_dijkstra, paper_map_with_pocket, write_pgm
 from pipeline.serve import dispatch
 from pipeline.config import LayoutError
 from pipeline.core.grid import AREA
@@ -58,10 +58,10 @@ def expected(grid, state, policy, reach=1.3):
 
 
 @pytest.mark.parametrize("policy", ["oracle", "std"])
-def test_contract_through_the_cli(paper, paper_grid, art, tmp_path, policy):
+def test_contract_through_the_cli(paper, paper_grid, art, tmp_path, cli, policy):
     layout, _ = paper
     states = write_states(tmp_path / "states.jsonl", STATES)
-    result = run_cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", policy, "--states", states)
+    result = cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", policy, "--states", states)
     assert result.returncode == 0, result.stderr
     out = [json.loads(line) for line in result.stdout.splitlines()]
     assert out == [expected(paper_grid, s, policy) for s in STATES]
@@ -104,11 +104,11 @@ BAD_LINES = {
 
 
 @pytest.mark.parametrize("case", list(BAD_LINES))
-def test_bad_line_is_refused_with_its_number(paper, art, tmp_path, case):
+def test_bad_line_is_refused_with_its_number(paper, art, tmp_path, cli, case):
     layout, _ = paper
     bad, fragments = BAD_LINES[case]
     states = write_states(tmp_path / "states.jsonl", [GOOD, "", bad, GOOD])   # the bad one is line 3
-    result = run_cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "oracle", "--states", states)
+    result = cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "oracle", "--states", states)
     assert result.returncode == 2
     assert result.stdout == ""
     assert "Traceback" not in result.stderr
@@ -119,10 +119,10 @@ def test_bad_line_is_refused_with_its_number(paper, art, tmp_path, case):
         assert fragment in line, (fragment, line)
 
 
-def test_unknown_policy_and_missing_files(paper, art, tmp_path):
+def test_unknown_policy_and_missing_files(paper, art, tmp_path, cli):
     layout, _ = paper
     states = write_states(tmp_path / "states.jsonl", [GOOD])
-    result = run_cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "nearest", "--states", states)
+    result = cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "nearest", "--states", states)
     assert result.returncode == 2 and result.stdout == ""
     assert result.stderr.splitlines() == ["error: --policy is 'nearest'; expected one of oracle, std, model"]
     with pytest.raises(LayoutError, match="states file not found"):
@@ -133,15 +133,15 @@ def test_unknown_policy_and_missing_files(paper, art, tmp_path):
         dispatch.run(layout, "oracle", states, tmp_path / "elsewhere", out=io.StringIO())
 
 
-def test_a_vehicle_in_a_walled_off_room_is_refused(tmp_path):
+def test_a_vehicle_in_a_walled_off_room_is_refused(tmp_path, cli):
     """The room's cells are drivable but outside the operating area: a vehicle there has no path to
     any task, so it is refused rather than snapped into the room."""
     layout = draw_paper_layout(tmp_path / "paper_two_aisle")
     write_pgm(layout / "map.pgm", paper_map_with_pocket())
     art = tmp_path / "art"
-    assert run_cli("--artifacts", art, "ingest", layout).returncode == 0
+    assert cli("--artifacts", art, "ingest", layout).returncode == 0
     states = write_states(tmp_path / "states.jsonl", [GOOD, {**GOOD, "vehicle": {"x": 9.6, "y": 1.8}}])
-    result = run_cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "oracle", "--states", states)
+    result = cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "oracle", "--states", states)
     assert result.returncode == 2 and result.stdout == ""
     assert result.stderr.startswith(f"error: {states}:2: vehicle at (9.6, 1.8) is more than 1.3 m from the "
                                     f"operating area")

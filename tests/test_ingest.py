@@ -13,7 +13,7 @@ import pytest
 from scipy.sparse.csgraph import dijkstra
 
 from conftest import (FREE, PAPER_LAYOUT, WALL, draw_paper_layout, files_under, grid_dijkstra,
-                      load_draw_script, paper_map_with_pocket, run_cli, tasks_yaml_text, write_layout,
+                      load_draw_script, paper_map_with_pocket, tasks_yaml_text, write_layout,
                       write_pgm)
 from pipeline.audit import read_log
 from pipeline.config import Settings
@@ -260,23 +260,23 @@ def assert_refused(result, layout: Path, artifacts: Path, file: str, fragments: 
 
 
 @pytest.mark.parametrize("case", list(BAD))
-def test_bad_input_is_refused(tmp_path, case):
+def test_bad_input_is_refused(tmp_path, cli, case):
     breaker, file, fragments = BAD[case]
     layout = draw_paper_layout(tmp_path / "paper_two_aisle")
     breaker(layout)
     artifacts = tmp_path / "artifacts"
-    result = run_cli("--artifacts", artifacts, "ingest", layout)
+    result = cli("--artifacts", artifacts, "ingest", layout)
     assert_refused(result, layout, artifacts, file, fragments)
 
 
-def test_a_refused_run_leaves_earlier_artifacts_untouched(tmp_path):
+def test_a_refused_run_leaves_earlier_artifacts_untouched(tmp_path, cli):
     layout = draw_paper_layout(tmp_path / "paper_two_aisle")
     artifacts = tmp_path / "artifacts"
-    assert run_cli("--artifacts", artifacts, "ingest", layout).returncode == 0
+    assert cli("--artifacts", artifacts, "ingest", layout).returncode == 0
     before = files_under(artifacts / layout.name)
     assert "layout.npz" in before
     edit("tasks.yaml", "id: T002", "id: T001")(layout)
-    result = run_cli("--artifacts", artifacts, "ingest", layout)
+    result = cli("--artifacts", artifacts, "ingest", layout)
     assert result.returncode == 2 and "duplicate task id T001" in result.stderr
     after = files_under(artifacts / layout.name)
     new = sorted(set(after) - set(before))
@@ -284,11 +284,11 @@ def test_a_refused_run_leaves_earlier_artifacts_untouched(tmp_path):
     assert {k: v for k, v in after.items() if k not in new} == before
 
 
-def test_eight_slots_are_enough_for_the_default_scenarios(tmp_path):
+def test_eight_slots_are_enough_for_the_default_scenarios(tmp_path, cli):
     # The default scenarios need max(pending + vehicles - 1) = max(3 + 3, 5 + 3) = 8 distinct slots.
     assert max(s.pending + s.vehicles - 1 for s in Settings().scenarios) == 8
     layout = draw_paper_layout(tmp_path / "paper_two_aisle")
     few_tasks(8)(layout)
-    result = run_cli("--artifacts", tmp_path / "artifacts", "ingest", layout)
+    result = cli("--artifacts", tmp_path / "artifacts", "ingest", layout)
     assert result.returncode == 0, result.stderr
     assert "8 tasks in 2 aisles" in result.stdout

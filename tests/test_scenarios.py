@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import files_under, run_cli
+from conftest import files_under
 from pipeline.stages import scenarios
 from pipeline.audit import read_log
 from pipeline.config import Scenario
@@ -145,10 +145,10 @@ def test_stage_files_and_samples(paper, tmp_path):
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 1000
 
 
-def test_scenarios_cli_with_small_sizes(paper, tmp_path):
+def test_scenarios_cli_with_small_sizes(paper, tmp_path, cli):
     layout, _ = paper
     art = artifacts_with_layout(paper, tmp_path / "art")
-    result = run_cli("--artifacts", art, "scenarios", layout, "--train", 40, "--test", 30, "--seed", 5)
+    result = cli("--artifacts", art, "scenarios", layout, "--train", 40, "--test", 30, "--seed", 5)
     assert result.returncode == 0, result.stderr
     out = art / layout.name / "scenarios"
     for sc in ("s1", "s2"):
@@ -158,17 +158,17 @@ def test_scenarios_cli_with_small_sizes(paper, tmp_path):
             assert len(z["vehicle"]) == 30
     assert "s1 (V=4, P=3) train: 40 states" in result.stdout
     # One scenario from --vehicles/--pending, named after them.
-    result = run_cli("--artifacts", art, "scenarios", layout, "--vehicles", 3, "--pending", 4,
+    result = cli("--artifacts", art, "scenarios", layout, "--vehicles", 3, "--pending", 4,
                      "--train", 20, "--test", 10)
     assert result.returncode == 0, result.stderr
     with np.load(out / "v3p4-train.npz") as z:
         assert z["pending"].shape == (20, 4) and z["dest"].shape == (20, 2)
 
 
-def test_scenarios_cli_refuses_too_many_slots(paper, tmp_path):
+def test_scenarios_cli_refuses_too_many_slots(paper, tmp_path, cli):
     layout, _ = paper
     art = artifacts_with_layout(paper, tmp_path / "art")
-    result = run_cli("--artifacts", art, "scenarios", layout, "--vehicles", 40, "--pending", 30,
+    result = cli("--artifacts", art, "scenarios", layout, "--vehicles", 40, "--pending", 30,
                      "--train", 5, "--test", 5)
     assert result.returncode == 2 and "Traceback" not in result.stderr
     (line,) = result.stderr.splitlines()

@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from conftest import draw_paper_layout, files_under, run_cli, tasks_yaml_text
+from conftest import draw_paper_layout, files_under, tasks_yaml_text
 from pipeline.audit import read_log
 from pipeline.core.segmentation import BLOCKED_REGION, CROSS_AISLE, OPEN_FLOOR, floor_span, segment
 
@@ -69,15 +69,15 @@ def test_swapped_labels_are_reported_by_task(paper_grid):
     assert seg.problems[1].startswith("task T033:") and seg.problems[1].endswith("lies in A2; expected aisle A1")
 
 
-def test_swapped_labels_through_the_cli(tmp_path):
+def test_swapped_labels_through_the_cli(tmp_path, cli):
     layout = draw_paper_layout(tmp_path / "paper_two_aisle")
     text = (layout / "tasks.yaml").read_text()
     text = text.replace("{id: T001, aisle: A1,", "{id: T001, aisle: A2,").replace("{id: T033, aisle: A2,",
                                                                                    "{id: T033, aisle: A1,")
     (layout / "tasks.yaml").write_text(text)
     artifacts = tmp_path / "artifacts"
-    assert run_cli("--artifacts", artifacts, "ingest", layout).returncode == 0
-    result = run_cli("--artifacts", artifacts, "segment", layout)
+    assert cli("--artifacts", artifacts, "ingest", layout).returncode == 0
+    result = cli("--artifacts", artifacts, "segment", layout)
     assert result.returncode == 2 and result.stdout == "" and "Traceback" not in result.stderr
     (line,) = result.stderr.splitlines()
     assert line.startswith(f"error: {layout / 'tasks.yaml'}: segmentation does not match the annotation (2 problems")
@@ -94,7 +94,7 @@ DEPOT_PILLARS_X = (16.65, 17.8, 20.5, 21.68, 24.25, 25.45)
 DEPOT_PILLARS_Y = (13.05, 10.45, 7.88)
 
 
-def test_an_aisle_that_the_map_does_not_have(shared_maps, tmp_path):
+def test_an_aisle_that_the_map_does_not_have(shared_maps, tmp_path, cli):
     """Slots around the pillars of nav2_depot's open floor, annotated as one aisle A1: ingest accepts
     them (each has a pick cell), segment finds no aisle there and says so."""
     layout = tmp_path / "depot_pillars"
@@ -106,10 +106,10 @@ def test_an_aisle_that_the_map_does_not_have(shared_maps, tmp_path):
     (layout / "tasks.yaml").write_text(tasks_yaml_text(tasks))
     (layout / "layout.yaml").write_text("cell_size: 0.5\n")
     artifacts = tmp_path / "artifacts"
-    ingest = run_cli("--artifacts", artifacts, "ingest", layout)
+    ingest = cli("--artifacts", artifacts, "ingest", layout)
     assert ingest.returncode == 0, ingest.stderr
     assert "36 tasks in 1 aisles" in ingest.stdout
-    result = run_cli("--artifacts", artifacts, "segment", layout)
+    result = cli("--artifacts", artifacts, "segment", layout)
     assert result.returncode == 2 and result.stdout == "" and "Traceback" not in result.stderr
     (line,) = result.stderr.splitlines()
     assert line.startswith(f"error: {layout / 'tasks.yaml'}: segmentation does not match the annotation (37 problems")
