@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 LAYOUT  ?= paper_two_aisle
 LAYOUT_DIR := $(if $(findstring /,$(LAYOUT)),$(LAYOUT),layouts/$(LAYOUT))
 
-.PHONY: setup layout test bench inspect validate real-layouts
+.PHONY: setup layout test test-fast bench inspect validate real-layouts
 
 setup: .venv/.installed
 
@@ -17,8 +17,13 @@ setup: .venv/.installed
 layout: setup
 	$(PY) -m pipeline layout $(LAYOUT_DIR)
 
+# Every test, the slow ones (training) included.
 test: setup
 	$(PY) -m pytest
+
+# The tests not marked slow: a quick check while editing.
+test-fast: setup
+	$(PY) -m pytest -m "not slow"
 
 bench: setup
 	$(PY) -m pipeline bench

@@ -30,6 +30,7 @@ def test_paper_net_has_the_papers_layers_and_parameter_count():
     print(f"paper preset: {n_params(net):,} parameters")
 
 
+@pytest.mark.slow                      # the full paper network on CPU
 def test_paper_net_one_optimisation_step_lowers_the_hinge_loss():
     torch.manual_seed(0)
     net = PaperNet(n_slots=64)
@@ -57,6 +58,7 @@ def test_paper_net_scores_depend_on_the_input_at_the_start():
     assert torch.all(gates == -2.0)                              # the gate biases survive the init
 
 
+@pytest.mark.slow                      # the full paper network on CPU
 def test_paper_net_input_standardisation_removes_the_static_channels():
     # The obstacle and free channels are the same in every state: fitted, they contribute nothing, and
     # the one-pixel marks are scaled to unit spread (without this the net sat at chance).

@@ -1,8 +1,7 @@
 """Training, resuming, evaluation, gating and promotion on a tiny paper_two_aisle run."""
 import json
-import subprocess
+import shutil
 from dataclasses import replace
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,7 @@ from pipeline.core import states as core_states
 from pipeline.stages import gate, ingest, scenarios, segment, train
 from pipeline.config import load_settings
 
-ROOT = Path(__file__).resolve().parents[1]
+from conftest import PAPER_LAYOUT, draw_paper_layout
 
 
 @pytest.fixture(scope="module")
@@ -23,10 +22,11 @@ def tiny(tmp_path_factory):
     """paper_two_aisle with one small scenario, ingested, segmented and sampled."""
     base = tmp_path_factory.mktemp("tiny")
     layout = base / "tiny_two_aisle"
-    subprocess.run([sys.executable, str(ROOT / "scripts/draw_paper_two_aisle.py"), str(layout)], check=True)
+    draw_paper_layout(layout)
     with open(layout / "layout.yaml", "a") as f:
         f.write("scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 6400, test: 500}\n"
-                "train: {epochs: 2, holdout: 500, batch_size: 32, lr: 0.003, channels: 16, dilations: [1, 2, 4]}\n"
+                "train: {epochs: 2, holdout: 500, batch_size: 32, lr: 0.003, channels: 16, dilations: [1, 2, 4], "
+                "threads: 1}\n"   # one thread: two spin-wait on a loaded machine
                 "gate: {eval_states: 2000, min_accuracy: {s1: 0.5}, tisa_margin: 0.3}\n")
     return layout, prepare(layout, base / "artifacts")
 
@@ -39,6 +39,7 @@ def prepare(layout, art):
     return art
 
 
+@pytest.mark.slow
 def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
     layout, art = tiny
     out = art / layout.name
@@ -75,7 +76,8 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
     assert history["holdout_acc"][-1] > 0.5                      # chance is 1/3 with 3 pending
 
 
-def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path):
+@pytest.mark.slow
+def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path, cli):
     layout, art = tiny
     out = art / layout.name
     from pipeline.stages import evaluate
@@ -102,9 +104,7 @@ def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path):
         {"vehicle": {"x": 3.0, "y": 5.0}, "pending": ["T001", "T040", "T020"], "destinations": ["T002", "T003"]},
         {"vehicle": {"x": 8.0, "y": 20.0}, "pending": ["T050", "T010"], "destinations": []},
     ]) + "\n")
-    run = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", str(art), "dispatch", "--layout",
-                          str(layout), "--policy", "model", "--states", str(states)],
-                         capture_output=True, text=True, cwd=ROOT)
+    run = cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "model", "--states", states)
     assert run.returncode == 0, run.stderr
     lines = [json.loads(line) for line in run.stdout.splitlines()]
     assert [r["task"] in p for r, p in zip(lines, (["T001", "T040", "T020"], ["T050", "T010"]))] == [True, True]
@@ -112,9 +112,7 @@ def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path):
     # Tampered weights are refused before they are loaded.
     weights = out / "promoted/model-s1.pt"
     weights.write_bytes(weights.read_bytes() + b"x")
-    run = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", str(art), "dispatch", "--layout",
-                          str(layout), "--policy", "model", "--states", str(states)],
-                         capture_output=True, text=True, cwd=ROOT)
+    run = cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "model", "--states", states)
     assert run.returncode == 2 and "SHA-256" in run.stderr and "Traceback" not in run.stderr
 
 
@@ -178,15 +176,14 @@ def test_augmented_epochs_move_only_the_destinations(tiny):
 
 
 @pytest.mark.skipif(torch.cuda.is_available(), reason="checks the refusal on a machine without a GPU")
-def test_training_on_cuda_without_a_gpu_is_refused_clearly(tiny, tmp_path):
+def test_training_on_cuda_without_a_gpu_is_refused_clearly(tiny, tmp_path, cli):
     layout, art = tiny
     bad = tmp_path / layout.name
-    subprocess.run(["cp", "-r", str(layout), str(bad)], check=True)
+    shutil.copytree(layout, bad)
     text = (bad / "layout.yaml").read_text().replace("train: {epochs: 2,", "train: {device: cuda, epochs: 2,")
     assert "device: cuda" in text
     (bad / "layout.yaml").write_text(text)
-    run = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", str(art), "train", str(bad)],
-                         capture_output=True, text=True, cwd=ROOT)
+    run = cli("--artifacts", art, "train", bad)
     assert run.returncode == 2, run.stderr
     assert "'train.device' is 'cuda'" in run.stderr and "Traceback" not in run.stderr
 
@@ -208,7 +205,7 @@ def test_a_model_saved_before_the_norm_and_stride_choices_still_loads(tiny, tmp_
 
 
 def test_auto_stride_keeps_the_trunk_within_its_block_budget():
-    auto = load_settings(ROOT / "layouts" / "paper_two_aisle").train          # stride 0: auto
+    auto = load_settings(PAPER_LAYOUT).train          # stride 0: auto
     assert auto.stride == 0
     floors = {(22, 10): 1, (20, 20): 1, (49, 32): 2, (74, 44): 3, (40, 41): 3, (300, 300): learn.MAX_STRIDE}
     for floor, stride in floors.items():
@@ -221,11 +218,12 @@ def test_auto_stride_keeps_the_trunk_within_its_block_budget():
     assert learn.model_config(auto, (74, 44)).stride == 3
 
 
+@pytest.mark.slow
 def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):
     # The stage's paper path: input standardisation fitted, its learning rate and hinge, saved and reloaded.
     layout, _ = tiny
     paper = tmp_path / "paper_preset"
-    subprocess.run(["cp", "-r", str(layout), str(paper)], check=True)
+    shutil.copytree(layout, paper)
     (paper / "layout.yaml").write_text(
         "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 100, test: 50}\n"
         "train: {preset: paper, epochs: 1, holdout: 50, paper_hinge: pending}\n")
@@ -243,10 +241,11 @@ def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):
     assert all(int(p) in set(row.tolist()) for p, row in zip(pending, states.pending))
 
 
+@pytest.mark.slow
 def test_a_shared_model_is_trained_once_on_the_most_pending_tasks(tiny, tmp_path, capsys):
     layout, _ = tiny
     shared = tmp_path / "shared_model"
-    subprocess.run(["cp", "-r", str(layout), str(shared)], check=True)
+    shutil.copytree(layout, shared)
     (shared / "layout.yaml").write_text(
         "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 320, test: 50}\n"
         "  - {name: s2, vehicles: 4, pending: 5, train: 320, test: 50}\n"
