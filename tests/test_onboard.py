@@ -1,0 +1,100 @@
+"""`make layout` (pipeline.onboard.run) on a tiny layout: a first run runs every stage, a second one
+none, and after a change exactly the stages whose inputs changed: a layout file reruns everything
+from ingest on; an edit of a module a stage imports reruns that stage (and nothing its unchanged
+outputs feed). The first run is the session's `onboarded` fixture; each test changes its own copy."""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import pytest
+
+from pipeline import codehash, onboard
+from pipeline.artifacts import layout_fingerprint
+
+pytestmark = pytest.mark.slow          # the session's `onboarded` fixture trains the tiny model
+
+
+def stages_in(printed: str) -> tuple[list[str], list[str]]:
+    """(stages run, stages skipped as up to date), in the order onboard printed them."""
+    ran = re.findall(r"^\[(\w+)\]$", printed, re.M)
+    skipped = re.findall(r"^\[(\w+)\] up to date, skipped$", printed, re.M)
+    return ran, skipped
+
+
+def run_in(root: Path, monkeypatch, capsys) -> tuple[int, str]:
+    """`make layout LAYOUT=layouts/tiny` in the repository-like root: (return code, what it printed)."""
+    monkeypatch.chdir(root)
+    capsys.readouterr()
+    code = onboard.run(Path("layouts/tiny"), Path("artifacts"))
+    return code, capsys.readouterr().out
+
+
+def test_a_first_run_runs_every_stage_and_writes_the_stamps_and_the_report(onboarded):
+    root, printed, code = onboarded
+    assert code == 0, printed
+    assert stages_in(printed) == (list(onboard.STAGES), [])
+    out = root / "artifacts" / "tiny"
+    assert sorted(json.loads((out / "stamps.json").read_text())) == sorted(onboard.STAGES)
+    assert (out / "report" / "index.md").is_file() and (out / "promoted" / "card.json").is_file()
+    assert f"[report] {Path('artifacts/tiny/report/index.md')}" in printed
+    assert re.search(r"^layout tiny: promoted in \d+ s \(ingest \d+ s, ", printed, re.M)
+
+
+def test_a_second_run_skips_every_stage(onboarded_copy, monkeypatch, capsys):
+    stamps = (onboarded_copy / "artifacts/tiny/stamps.json").read_bytes()
+    code, printed = run_in(onboarded_copy, monkeypatch, capsys)
+    assert code == 0, printed
+    assert stages_in(printed) == ([], list(onboard.STAGES))
+    assert (onboarded_copy / "artifacts/tiny/stamps.json").read_bytes() == stamps
+    assert "layout tiny: promoted in" in printed          # the report is rebuilt from what is there
+
+
+def test_a_comment_in_tasks_yaml_reruns_ingest_and_nothing_its_unchanged_grid_feeds(onboarded_copy, monkeypatch,
+                                                                                     capsys):
+    tasks = onboarded_copy / "layouts/tiny/tasks.yaml"
+    layout_npz = (onboarded_copy / "artifacts/tiny/layout.npz").read_bytes()
+    tasks.write_text("# the same slots, one comment line more\n" + tasks.read_text())
+    code, printed = run_in(onboarded_copy, monkeypatch, capsys)
+    assert code == 0, printed
+    # ingest writes the same layout.npz (bytes), so every later stage's inputs are unchanged
+    assert (onboarded_copy / "artifacts/tiny/layout.npz").read_bytes() == layout_npz
+    assert stages_in(printed) == (["ingest"], list(onboard.STAGES[1:]))
+
+
+@pytest.mark.xfail(strict=True, reason="onboard: the gate's stamp does not cover the layout files, so after an edit "
+                   "that leaves layout.npz as it was the card keeps the old files' SHA-256 and `make validate` then "
+                   "reports the layout as changed")
+def test_after_make_layout_the_card_names_the_layout_as_it_is(onboarded_copy, monkeypatch, capsys):
+    tasks = onboarded_copy / "layouts/tiny/tasks.yaml"
+    tasks.write_text("# the same slots, one comment line more\n" + tasks.read_text())
+    assert run_in(onboarded_copy, monkeypatch, capsys)[0] == 0
+    card = json.loads((onboarded_copy / "artifacts/tiny/promoted/card.json").read_text())
+    assert card["layout_inputs"] == layout_fingerprint(onboarded_copy / "layouts/tiny")
+
+
+def test_a_slot_fewer_in_tasks_yaml_reruns_every_stage(onboarded_copy, monkeypatch, capsys):
+    tasks = onboarded_copy / "layouts/tiny/tasks.yaml"
+    text = tasks.read_text()
+    last = next(line for line in text.splitlines() if "id: T064" in line)
+    tasks.write_text(text.replace(last + "\n", ""))
+    _, printed = run_in(onboarded_copy, monkeypatch, capsys)     # promoted or not: this tiny model is a coin toss
+    assert stages_in(printed) == (list(onboard.STAGES), [])
+    assert "ingest tiny: " in printed and "63 tasks in 2 aisles" in printed
+
+
+def test_an_edited_module_reruns_the_stages_that_import_it(onboarded_copy, monkeypatch, capsys, tmp_path):
+    """The code part of a stamp is codehash.code_sha256 over the stage's imports, read from the source:
+    here pipeline/core/segmentation.py is read with one comment line more, as after an edit."""
+    edited_module = "pipeline.core.segmentation"
+    edited = tmp_path / "segmentation.py"
+    edited.write_bytes(codehash.source_of(edited_module).read_bytes() + b"\n# an edit\n")
+    real_source_of = codehash.source_of
+    monkeypatch.setattr(codehash, "source_of", lambda m: edited if m == edited_module else real_source_of(m))
+    importing = [s for s in onboard.STAGES if edited_module in codehash.closure(f"pipeline.stages.{s}")]
+    assert "segment" in importing and "ingest" not in importing and "train" not in importing
+    code, printed = run_in(onboarded_copy, monkeypatch, capsys)
+    assert code == 0, printed
+    # segment writes the same segment.npz again (deterministic), so train and what follows stay skipped
+    assert stages_in(printed) == (importing, [s for s in onboard.STAGES if s not in importing])
