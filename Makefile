@@ -15,7 +15,7 @@ setup: .venv/.installed
 	touch $@
 
 layout: setup
-	$(PY) -m pipeline layout $(LAYOUT_DIR)
+	$(PY) -m pipeline layout $(LAYOUT_DIR) $(if $(STRICT),--strict)
 
 # Every test, the slow ones (training) included.
 test: setup

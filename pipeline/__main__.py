@@ -27,6 +27,10 @@ def main(argv: list[str] | None = None) -> int:
         sp.add_argument("layout", type=Path)
         if name == "train":
             sp.add_argument("--init-from", type=Path, help="promoted model folder to fine-tune from")
+        if name in ("layout", "gate"):
+            sp.add_argument("--strict", action="store_true",
+                            help="exit 1 when the promoted model is kept (default: 0, a normal outcome; "
+                                 "a new model below a bar of its own exits 1 either way)")
 
     sp = sub.add_parser("validate", help="re-check every promoted model in ARTIFACTS/*/promoted")
     sp.add_argument("--states", type=int, default=5000, help="fresh test states per scenario")
@@ -130,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
             segment.run(args.layout, args.artifacts)
         elif args.command == "layout":
             from . import onboard
-            return onboard.run(args.layout, args.artifacts)
+            return onboard.run(args.layout, args.artifacts, strict=args.strict)
         elif args.command == "train":
             from .stages import train
             train.run(args.layout, args.artifacts, init_from=args.init_from)
@@ -138,8 +142,11 @@ def main(argv: list[str] | None = None) -> int:
             from .stages import evaluate
             evaluate.run(args.layout, args.artifacts)
         elif args.command == "gate":
+            from .onboard import outcome
             from .stages import gate
-            return 0 if gate.run(args.layout, args.artifacts)["promoted"] else 1
+            status, what = outcome(gate.run(args.layout, args.artifacts), args.strict)
+            print(f"gate {args.layout}: {what}")
+            return status
         elif args.command == "validate":
             from .stages import validate
             return validate.main(args.artifacts, args.states)

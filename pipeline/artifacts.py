@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import io
 import json
+import os
 import shutil
 import time
 import zipfile
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -267,3 +269,34 @@ class Checkpoint:
 
     def __str__(self) -> str:
         return str(self.path)
+
+
+# ---------------------------------------------------------------- one run per layout
+
+LOCK = ".lock"          # artifacts/<layout>/.lock, held (flock) by the run processing the layout
+LOCK_HOLDER = "lock.json"
+
+
+@contextmanager
+def layout_lock(out: Path, what: str):
+    """Hold artifacts/<layout>/.lock for the duration, or stop at once, naming the lock and the process
+    that holds it. The lock is an OS file lock (filelock), so a process that dies drops it and the next
+    run takes it over. Re-entrant within a process (make layout holds it while its gate runs)."""
+    from filelock import FileLock, Timeout
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    lock = FileLock(out / LOCK, timeout=0, is_singleton=True, thread_local=False)
+    try:
+        lock.acquire()
+    except Timeout:
+        holder = read_json(out / LOCK_HOLDER) or {}
+        raise LayoutError(f"{out / LOCK}: layout {out.name} is being processed by process {holder.get('pid', '?')} "
+                          f"({holder.get('what', '?')}, since {holder.get('since', '?')}); expected one run per "
+                          f"layout at a time: wait for it, or stop that process") from None
+    try:
+        if lock.lock_counter == 1:
+            write_json(out / LOCK_HOLDER, {"pid": os.getpid(), "what": what,
+                                           "since": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())})
+        yield
+    finally:
+        lock.release()

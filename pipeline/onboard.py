@@ -12,7 +12,7 @@ import json
 import time
 from pathlib import Path
 
-from .artifacts import artifacts_of, write_json
+from .artifacts import artifacts_of, layout_lock, write_json
 from .codehash import code_sha256
 from .config import LayoutError, load_settings
 
@@ -49,12 +49,30 @@ def fingerprints(layout_dir: Path, out: Path, settings) -> dict:
     }
 
 
-def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> int:
-    from .stages import evaluate, gate, ingest, report, scenarios, segment, train
+def outcome(decision: dict, strict: bool = False) -> tuple[int, str]:
+    """(exit status, what happened) of a gate decision. Keeping an equally good promoted model (the
+    candidate clears every bar of its own and fails only the comparison with the promoted model, within
+    or beyond its noise) is a normal outcome: 0, or 1 with `strict`. A candidate below a bar of its own is 1."""
+    if decision["promoted"]:
+        return 0, "promoted"
+    own = [c["check"] for sc in decision["scenarios"].values() for c in sc["checks"]
+           if not c["ok"] and not c["check"].endswith("_vs_promoted")]
+    if own:
+        return 1, f"NOT promoted: the new model fails {', '.join(sorted(set(own)))}"
+    return (1 if strict else 0), "kept the promoted model: the new one is not better than it"
+
+
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), strict: bool = False) -> int:
     layout_dir = Path(layout_dir)
     if not layout_dir.is_dir():
         raise LayoutError(f"{layout_dir}: layout folder not found; expected a folder with map.yaml and tasks.yaml")
     out = artifacts_of(layout_dir, artifacts_root)
+    with layout_lock(out, "make layout"):
+        return _run(layout_dir, artifacts_root, out, strict)
+
+
+def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool) -> int:
+    from .stages import evaluate, gate, ingest, report, scenarios, segment, train
     settings = load_settings(layout_dir)
     stamps_path = out / "stamps.json"
     stamps = json.loads(stamps_path.read_text()) if stamps_path.exists() else {}
@@ -83,6 +101,6 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> int:
     index = report.build(out, out.name)
     total = time.perf_counter() - t_all
     print(f"[report] {index}")
-    print(f"layout {out.name}: {'promoted' if decision['promoted'] else 'NOT promoted'} in {total:.0f} s "
-          f"({', '.join(f'{k} {v:.0f} s' for k, v in timings.items())})")
-    return 0 if decision["promoted"] else 1
+    status, what = outcome(decision, strict)
+    print(f"layout {out.name}: {what} in {total:.0f} s ({', '.join(f'{k} {v:.0f} s' for k, v in timings.items())})")
+    return status

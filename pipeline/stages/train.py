@@ -18,7 +18,7 @@ from pathlib import Path
 
 import torch
 
-from ..artifacts import Checkpoint, load_layout, load_regions, load_states, need, save_model
+from ..artifacts import Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model
 from ..audit import sha256_file
 from ..config import LayoutError
 from ..core.learn import (augmenter, batchable, build_net, fingerprint, fresh_states, model_config, seed_text,
@@ -33,7 +33,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
     settings, out, log = begin("train", Path(layout_dir), Path(artifacts_root or "artifacts"),
                                extra_config={"init_from": str(init_from) if init_from else None})
     results = {}
-    with log:
+    with log, layout_lock(out, "train"):
         device = torch.device(settings.train.device)
         if device.type == "cuda" and not torch.cuda.is_available():
             raise LayoutError(f"{Path(layout_dir) / 'layout.yaml'}: 'train.device' is 'cuda', but this torch "
