@@ -90,7 +90,7 @@ class Train:
     lr: PositiveFloat = 3e-3
     """peak learning rate of the one-cycle schedule (AdamW)"""
     paper_lr: PositiveFloat = 3e-4
-    """the same for the paper preset (at 1e-3 it sits at chance)"""
+    """the same for the paper preset (docs/experiments.md: higher rates did not learn)"""
     paper_hinge: Literal["all", "pending"] = "all"
     """paper preset: the hinge over "all" slots (the paper's) or the "pending" ones"""
     weight_decay: NonNegativeFloat = 1e-4
@@ -123,8 +123,8 @@ class Train:
     stride: Stride = 0
     """fast: the highway trunk runs on blocks of stride x stride cells, 1/stride^2 of its cost per
     decision and per epoch; each cell keeps its own stem features beside its block's. 0 (auto): the
-    smallest stride that leaves at most learn.AUTO_TRUNK_CELLS blocks (1 on paper_two_aisle's 22 x 10,
-    2 on Isaac's 49 x 32, 3 on Nav2's 74 x 44; the floor preset: learn.AUTO_FLOOR_BLOCKS blocks)"""
+    smallest stride that leaves at most learn.AUTO_TRUNK_CELLS blocks (learn.AUTO_FLOOR_BLOCKS for the
+    floor preset)"""
     fresh: Flag = False
     """every epoch after the first trains on states drawn anew from the scenario (the oracle labels them
     as they are drawn), instead of the same training states again; the floor preset always does"""

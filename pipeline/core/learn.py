@@ -94,7 +94,7 @@ def augmenter(grid: Layout, frame: Frame, states: States, seed: int, name: str):
 
 
 # `train.stride: 0` picks the smallest stride whose blocks number at most this many: one decision then
-# costs about the same on any floor. Set from three floors (Isaac's 49 x 32 at stride 2 is 400 blocks).
+# costs about the same on any floor (docs/experiments.md: how it was set).
 AUTO_TRUNK_CELLS = 400
 MAX_STRIDE = 4
 # The floor preset runs its trunk once per batch, not once per state, so it affords more blocks; its

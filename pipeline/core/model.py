@@ -38,7 +38,7 @@ Presets
 The paper net starts from He init (`he_init`): under PyTorch's default init its nine plain ReLU
 layers leave the scores independent of the input. It standardises each input pixel over the
 training states (`PaperNet.fit_input`): the static obstacle and floor channels then vanish and the
-one-pixel marks reach unit spread; without it the net sat at chance. The fast net's layers sit
+one-pixel marks reach unit spread (docs/experiments.md: why it is needed). The fast net's layers sit
 behind highway carries or a LayerNorm and keep PyTorch's default.
 """
 from __future__ import annotations
@@ -58,7 +58,7 @@ from ..config import Norm, Preset, Train
 NORMS = get_args(Norm)
 # The transform gates' initial bias by preset: the paper's -2 (its Figure 3's highway layers follow
 # Srivastava et al., who start the gates at -1 to -3 so that a layer first carries its input), and the
-# fast preset's -1, with which its figures were measured.
+# fast and floor presets' -1 (the fast preset's promoted models were trained with it).
 GATE_BIAS = {"fast": -1.0, "floor": -1.0, "paper": -2.0}
 _TRAIN = Train()    # the settings' defaults, the one source of the knobs a layout can set
 
@@ -83,8 +83,8 @@ class ModelConfig:
 
 def conv(m: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
     """m(x); a dilated conv at CPU inference through oneDNN whatever the size. PyTorch sends one small
-    image (a single dispatch decision) to its reference kernels, which are 2x slower for a dilated conv
-    than oneDNN (and about as fast for an undilated one)."""
+    image (a single dispatch decision) to its reference kernels, which are slower for a dilated conv
+    than oneDNN (`make bench` and docs/experiments.md have the figures)."""
     if (m.dilation != (1, 1) and x.is_cpu and x.dtype == torch.float32 and not torch.is_grad_enabled()
             and torch.backends.mkldnn.is_available()):
         return torch.ops.aten.mkldnn_convolution(x, m.weight, m.bias, m.padding, m.stride, m.dilation, m.groups)
@@ -109,9 +109,9 @@ class HighwayConv(nn.Module):
 def he_init(net: nn.Module) -> None:
     """He (Kaiming) normal weights and zero biases for every conv and linear layer; gate biases kept.
 
-    PyTorch's default init scales each ReLU layer's output variance by about 1/6, so through the
-    paper net's nine plain layers the scores hardly depend on the input (their spread over inputs is
-    ~1e-7 at the start) and training sits at chance. He init keeps the variance through ReLUs.
+    PyTorch's default init (Kaiming-uniform with a = sqrt(5): weight variance 1/(3 fan_in)) shrinks each
+    ReLU layer's output variance, so through the paper net's nine plain layers the scores hardly depend
+    on the input at the start. He init keeps the variance through ReLUs (docs/experiments.md).
     """
     for m in net.modules():
         if isinstance(m, (nn.Conv2d, nn.Linear)):
@@ -151,9 +151,9 @@ class PaperNet(nn.Module):
     def fit_input(self, x: torch.Tensor, floor: float = 0.01) -> None:
         """Standardise each input pixel to zero mean and unit spread over the states x (N, 5, h, w).
 
-        The static channels (obstacles, free floor) are the same in every state and carry ~95% of
-        the activations at the start; they become 0, and the one-pixel marks of the vehicle, the
-        tasks and the destinations are scaled up by 1/std. Without it the paper net sat at chance.
+        The static channels (obstacles, free floor) are the same in every state and carry most of the
+        activations at the start; they become 0, and the one-pixel marks of the vehicle, the tasks and
+        the destinations are scaled up by 1/std (docs/experiments.md: the measurements behind it).
         """
         x = x.float()
         self.in_mean.copy_(x.mean(0))
@@ -327,13 +327,13 @@ class FloorNet(nn.Module):
 
 def frozen_for_one(net: nn.Module, example: torch.Tensor):
     """`net` traced on one state `example` (1, 5, h, w) and frozen for CPU inference: TorchScript packs
-    the weights for oneDNN once and folds the constants, about 20% less time per decision than the
-    eager net (`make bench` prints both). Only for inputs of example's shape; `net` itself when the
-    traced scores differ from the eager ones on `example`.
+    the weights for oneDNN once and folds the constants, less time per decision than the eager net
+    (`make bench` prints both). Only for inputs of example's shape; `net` itself when the traced scores
+    differ from the eager ones on `example`.
 
-    torch 2.13 marks torch.jit deprecated in favour of torch.compile. On Nav2's floor torch.compile
-    took 15 s at its first call (it builds C++) and then 1.71 ms a decision, this 1.5 ms at once; the
-    pinned torch still has torch.jit, so its deprecation warnings are silenced here."""
+    torch 2.13 marks torch.jit deprecated in favour of torch.compile, which compiles C++ at its first
+    call and was not faster here (docs/experiments.md); the pinned torch still has torch.jit, so its
+    deprecation warnings are silenced here, and tests/test_model.py pins the traced copy's scores."""
     net.eval()
     with torch.no_grad(), warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)

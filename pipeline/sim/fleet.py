@@ -374,8 +374,8 @@ def run_one(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, 
     threads = None
     if model is not None and policy_name == "model":
         import torch
-        # One state per forward pass: one thread. Several threads on a busy machine made each decision
-        # ~70x slower (300 ms instead of 4 ms on 2 loaded cores), and the goal is per core anyway.
+        # One state per forward pass: one thread. Several threads for one small state contend with each
+        # other on a busy machine (docs/experiments.md has the measurement), and the goal is per core anyway.
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
     t0 = time.perf_counter()
