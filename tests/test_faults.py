@@ -73,3 +73,41 @@ def test_keeping_an_equally_good_promoted_model_is_a_normal_outcome():
     assert outcome(kept, strict=True)[0] == 1
     below = decision(False, ["accuracy", "accuracy_vs_promoted"])
     assert outcome(below) == (1, "NOT promoted: the new model fails accuracy")
+
+
+@pytest.mark.slow
+def test_a_training_run_killed_with_sigkill_resumes_and_ends_with_the_same_weights(tmp_path, capsys):
+    import shutil
+    import time
+
+    import torch
+
+    from conftest import draw_paper_layout
+    from pipeline.stages import ingest, scenarios, segment, train
+    layout = tmp_path / "killed"
+    draw_paper_layout(layout)
+    with open(layout / "layout.yaml", "a") as f:
+        f.write("scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 4800, test: 100}\n"
+                "train: {epochs: 3, holdout: 200, batch_size: 32, channels: 8, dilations: [1, 2], threads: 1,"
+                " target_accuracy: 1.0, saturation: 0.0}\n")
+    art, ref = tmp_path / "art", tmp_path / "ref"
+    for stage in (ingest, segment, scenarios):
+        stage.run(layout, art)
+    shutil.copytree(art, ref)
+    train.run(layout, ref, progress=False)                               # the run nobody kills
+    ckpt = art / layout.name / "train/s1/checkpoint.pt"
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", "--artifacts", str(art), "train", str(layout)],
+                         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while not ckpt.exists() and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(p.pid, signal.SIGKILL)                                       # a real kill, mid-epoch 2
+    p.wait()
+    state = torch.load(ckpt, weights_only=True)
+    assert not state["done"], "the run finished before the kill; the test needs longer epochs"
+    capsys.readouterr()
+    train.run(layout, art, progress=True)
+    assert f"resuming from {ckpt} after epoch {state['epoch'] + 1}" in capsys.readouterr().out
+    resumed = torch.load(art / layout.name / "train/s1/model.pt", weights_only=True)["model"]
+    fresh = torch.load(ref / layout.name / "train/s1/model.pt", weights_only=True)["model"]
+    assert all(torch.equal(resumed[k], fresh[k]) for k in fresh)
