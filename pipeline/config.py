@@ -86,7 +86,7 @@ class Train:
     epochs: PositiveInt = 14
     """at most this many passes over the training states"""
     batch_size: PositiveInt = 64
-    """states per batch; the paper preset uses the paper's 10"""
+    """states per batch (the fast preset); the paper preset uses the paper's 10, the floor preset floor_batch_size"""
     lr: PositiveFloat = 3e-3
     """peak learning rate of the one-cycle schedule (AdamW)"""
     paper_lr: PositiveFloat = 3e-4
@@ -128,6 +128,8 @@ class Train:
     fresh: Flag = False
     """every epoch after the first trains on states drawn anew from the scenario (the oracle labels them
     as they are drawn), instead of the same training states again; the floor preset always does"""
+    floor_batch_size: PositiveInt = 256
+    """states per batch of the floor preset: its trunk runs once per batch, so larger batches cost little more"""
 
 
 @with_config(SECTION)

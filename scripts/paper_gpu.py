@@ -217,7 +217,7 @@ def main(argv=None) -> dict:
     if a.threads is not None:
         overrides["train"]["threads"] = a.threads
     if not a.stop_rule:                                 # the paper trains a fixed number of epochs
-        overrides["train"].update(patience=10 ** 9, target_accuracy=2.0)
+        overrides["train"].update(patience=10 ** 9, target_accuracy=1.0)   # stops only at 100% held-out
     settings = load_settings(a.layout, overrides)
     grid, _ = build_layout(a.layout, settings)          # ingest and segment, in memory
     seg = segment(grid, settings.max_aisle_width)

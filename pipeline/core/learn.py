@@ -176,7 +176,7 @@ def fingerprint(*parts) -> str:
 
 # Train settings added after models were promoted, with their defaults: left out of the seed text while
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
-SEED_TEXT_SINCE = {"fresh": False}
+SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256}
 
 
 def seed_text(train: Train, preset: str) -> str:
@@ -200,7 +200,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     torch.set_num_threads(cfg.threads)
     device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
-    batch = 10 if preset == "paper" else cfg.batch_size
+    batch = {"paper": 10, "floor": cfg.floor_batch_size}.get(preset, cfg.batch_size)
     steps_per_epoch = len(train_set) // batch
     lr = cfg.paper_lr if preset == "paper" else cfg.lr
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=cfg.weight_decay)
