@@ -130,7 +130,7 @@ def measure(ctx, device: torch.device, seconds: float) -> dict:
         if n_steps is None:
             n_steps = int(min(5000, max(2, rate * seconds)))
         idx = torch.arange(n_steps * 10) % len(pool)   # more states than the pool holds: repeat it
-        data = type(pool)(pool.x[idx], pool.mask[idx], pool.y[idx], pool.order[idx])
+        data = pool.subset(idx)
         sync(device)
         t0 = time.perf_counter()
         h = train_scenario(net, data, tiny_hold, train, "paper", NoCheckpoint(), "measure", 1, progress=False)
@@ -141,8 +141,8 @@ def measure(ctx, device: torch.device, seconds: float) -> dict:
     # Decisions on test states (what the per-epoch evaluation costs): batches of predict's 2048.
     n_eval = int(min(len(pool), max(16, rate * 10 * seconds / 4)))
     ev = pool.to(device)
-    ev = type(ev)(ev.x[:n_eval], ev.mask[:n_eval], ev.y[:n_eval], ev.order[:n_eval])
-    predict(net, type(ev)(ev.x[:8], ev.mask[:8], ev.y[:8], ev.order[:8]))       # warm-up
+    ev = ev.subset(slice(0, n_eval))
+    predict(net, ev.subset(slice(0, 8)))       # warm-up
     sync(device)
     t0 = time.perf_counter()
     predict(net, ev)

@@ -71,6 +71,11 @@ class Batchable:
         """Every state rendered: for small sets only."""
         return self.images(slice(None))
 
+    def subset(self, idx) -> "Batchable":
+        """The states `idx` (indices, repeats allowed, or a slice)."""
+        return Batchable(self.frame, self.vehicle[idx], self.pending[idx], self.dest[idx],
+                         self.mask[idx], self.y[idx], self.order[idx])
+
     def to(self, device) -> "Batchable":
         return Batchable(self.frame, self.vehicle, self.pending, self.dest,
                          self.mask.to(device), self.y.to(device), self.order.to(device))
