@@ -27,6 +27,58 @@ class Requests:
     dest: list[list[int]]
 
 
+class StateError(LayoutError):
+    """A refused state: `index` in its batch, `field` the key at fault (vehicle, pending, destinations)."""
+
+    def __init__(self, index: int, field: str, message: str):
+        super().__init__(message)
+        self.index, self.field = index, field
+
+
+def requests_of(states: list, grid: Layout, reach: float) -> tuple[Requests, np.ndarray]:
+    """(Requests, (N, 2) vehicle positions as given) of a batch of contract states; StateError on the
+    first bad one."""
+    slot_of = {tid: i for i, tid in enumerate(grid.task_ids)}
+    xy, pend, dests = [], [], []
+    for i, state in enumerate(states):
+        if not isinstance(state, dict):
+            raise StateError(i, "", f"found {type(state).__name__}; expected an object with vehicle, pending, destinations")
+        v = state.get("vehicle")
+        if not (isinstance(v, dict) and all(isinstance(v.get(k), (int, float)) and not isinstance(v.get(k), bool)
+                                            for k in ("x", "y"))):
+            raise StateError(i, "vehicle", f"'vehicle' is {v!r}; expected {{\"x\": metres, \"y\": metres}}")
+        lists = {}
+        for key in ("pending", "destinations"):
+            ids = state.get(key, [] if key == "destinations" else None)
+            if not isinstance(ids, list) or not all(isinstance(t, str) for t in ids):
+                raise StateError(i, key, f"'{key}' is {ids!r}; expected a list of task ids")
+            unknown = [t for t in ids if t not in slot_of]
+            if unknown:
+                raise StateError(i, key, f"'{key}' names unknown task {unknown[0]}; expected ids from tasks.yaml")
+            if len(set(ids)) < len(ids):
+                raise StateError(i, key, f"'{key}' lists a task twice; expected distinct ids")
+            lists[key] = [slot_of[t] for t in ids]
+        if not lists["pending"]:
+            raise StateError(i, "pending", "'pending' is empty; expected at least one task to choose from")
+        xy.append((v["x"], v["y"]))
+        pend.append(lists["pending"])
+        dests.append(lists["destinations"])
+    if not xy:
+        raise StateError(0, "", "no states; expected at least one state object")
+    cells, _ = grid.snap(np.array(xy, float), reach)
+    bad = np.flatnonzero(cells < 0)
+    if len(bad):
+        i = int(bad[0])
+        raise StateError(i, "vehicle", f"vehicle at ({xy[i][0]}, {xy[i][1]}) is more than {reach} m from the "
+                                       f"operating area; expected a position on the drivable floor")
+    n, width = len(pend), max(len(p) for p in pend)
+    pending = np.array([p + [p[0]] * (width - len(p)) for p in pend], np.int64)
+    counts = np.zeros((n, len(grid.aisle_names)), np.int64)
+    rows = np.repeat(np.arange(n), [len(d) for d in dests])
+    np.add.at(counts, (rows, grid.task_aisle[np.concatenate(dests).astype(np.int64)] if len(rows) else []), 1)
+    return Requests(cells, pending, np.array([len(p) for p in pend]), counts, dests), np.array(xy, float)
+
+
 def choose(grid: Layout, req: Requests, policy: str, model=None) -> np.ndarray:
     """(N,) chosen slot per request."""
     if policy == "oracle":
@@ -43,8 +95,9 @@ class ModelPolicy:
     """The promoted networks of a layout, one per scenario; a state goes to the scenario whose number
     of pending tasks is closest to its own. The decision is the best-scoring pending slot."""
 
-    def __init__(self, nets: dict[int, object], frame):
+    def __init__(self, nets: dict[int, object], frame, weights_sha256: dict[int, str] | None = None):
         self.nets, self.frame = nets, frame
+        self.weights_sha256 = weights_sha256 or {}   # pending count -> SHA-256 of its weights file (the card's)
         self.for_one: dict[int, object] = {}   # pending count -> its net frozen for one state (model.frozen_for_one)
 
     def net(self, p: int, x):
@@ -55,11 +108,18 @@ class ModelPolicy:
             self.for_one[p] = frozen_for_one(self.nets[p], x)
         return self.for_one[p]
 
-    def choose(self, grid: Layout, req: Requests) -> np.ndarray:
+    def scenario_of(self, n_pending: np.ndarray) -> np.ndarray:
+        """(N,) the pending count of the network that decides each state (the nearest scenario)."""
+        keys = np.array(sorted(self.nets))
+        return keys[np.abs(keys[None, :] - np.asarray(n_pending)[:, None]).argmin(1)]
+
+    def decide(self, grid: Layout, req: Requests) -> tuple[np.ndarray, np.ndarray]:
+        """((N,) chosen slot, (N,) confidence): the best-scoring pending slot, and the softmax margin
+        between the two best pending slots (1.0 when one task is pending). Pure: no clock, no log."""
         n, n_slots = len(req.vehicle), len(grid.task_ids)
         chosen = np.empty(n, np.int64)
-        keys = np.array(sorted(self.nets))
-        which = keys[np.abs(keys[None, :] - req.n_pending[:, None]).argmin(1)]   # (N,) scenario's pending count
+        confidence = np.empty(n, np.float64)
+        which = self.scenario_of(req.n_pending)                                   # (N,)
         has_dest = np.array([len(d) > 0 for d in req.dest])
         width = max([len(d) for d in req.dest] + [1])
         dest = np.array([d + [d[0]] * (width - len(d)) if d else [0] * width for d in req.dest], np.int64)
@@ -74,6 +134,32 @@ class ModelPolicy:
                 mask[torch.arange(len(rows))[:, None], torch.from_numpy(req.pending[rows])] = True
                 net = self.net(p, x)
                 with torch.inference_mode():
-                    scores = net(x).masked_fill(~mask, float("-inf"))
+                    scores = net(x).masked_fill(~mask, float("-inf"))             # (B, S)
                 chosen[rows] = scores.argmax(1).numpy()
-        return chosen
+                # Padding repeats a slot, and the mask is a set, so a single pending task leaves one
+                # finite score: its probability is 1, the runner-up's 0, the margin 1.0.
+                top = torch.softmax(scores.double(), 1).topk(min(2, n_slots), 1).values   # (B, 2)
+                confidence[rows] = (top[:, 0] - (top[:, 1] if top.shape[1] > 1 else 0.0)).numpy()
+        return chosen, confidence
+
+    def choose(self, grid: Layout, req: Requests) -> np.ndarray:
+        return self.decide(grid, req)[0]
+
+
+def decision_messages(grid: Layout, req: Requests, chosen: np.ndarray, confidence: np.ndarray,
+                      model_sha256: list[str], latency_ms: float, xy: np.ndarray | None = None,
+                      source: str = "") -> list[dict]:
+    """One `/decisions` message (schema pipeline.Decision) per state: the state in the dispatch contract,
+    the chosen task and aisle, the confidence, the deciding weights' SHA-256 and the latency (ms per
+    state). `xy` (N, 2) metres: the positions as asked; default the centres of the vehicles' cells."""
+    xy = grid.cell_centres(req.vehicle) if xy is None else np.asarray(xy, float)
+    tisa = 1 + req.counts[np.arange(len(chosen)), grid.task_aisle[chosen]]
+    h, w = grid.shape
+    ids = grid.task_ids
+    return [{"state": {"vehicle": {"x": float(xy[i, 0]), "y": float(xy[i, 1])},
+                       "pending": [ids[s] for s in req.pending[i, :req.n_pending[i]]],
+                       "destinations": [ids[s] for s in req.dest[i]]},
+             "task": ids[c], "aisle": grid.aisle_names[grid.task_aisle[c]], "tisa": int(tisa[i]),
+             "confidence": float(confidence[i]), "model_sha256": model_sha256[i], "latency_ms": float(latency_ms),
+             "vehicle_cell": [int(req.vehicle[i] // w), int(req.vehicle[i] % w)], "source": source}
+            for i, c in enumerate(chosen)]

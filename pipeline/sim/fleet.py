@@ -55,10 +55,12 @@ EPS = 1e-9   # seconds / metres: what counts as "now" when events coincide
 Policy = Callable[[int, np.ndarray, np.ndarray, np.random.Generator], int]
 
 
-def make_policy(grid: Layout, name: str, model=None) -> Policy:
+def make_policy(grid: Layout, name: str, model=None, on_decision: Callable[[dict], None] | None = None) -> Policy:
     """policy(vehicle_cell, pending slots (P,), other vehicles' destination slots (K,), rng) -> chosen slot.
-    oracle / std / model go through dispatch.choose on a one-state Requests, exactly as `dispatch` decides."""
-    from ..core.policy import Requests, choose
+    oracle / std / model go through dispatch.choose on a one-state Requests, exactly as `dispatch` decides.
+    With `on_decision`, the model decides through ModelPolicy.decide (the same argmax) and each decision
+    goes to on_decision(message) as a pipeline.Decision message; the sink never changes a choice."""
+    from ..core.policy import Requests, choose, decision_messages
     if name == "random":
         return lambda cell, pending, dest, rng: int(pending[rng.integers(len(pending))])
     if name not in POLICIES:
@@ -68,7 +70,14 @@ def make_policy(grid: Layout, name: str, model=None) -> Policy:
     def decide(cell, pending, dest, rng):
         counts = np.bincount(grid.task_aisle[dest], minlength=n_aisles)[None, :]       # (1, A)
         req = Requests(np.array([cell]), pending[None, :], np.array([len(pending)]), counts, [dest.tolist()])
-        return int(choose(grid, req, name, model)[0])
+        if name != "model" or on_decision is None:
+            return int(choose(grid, req, name, model)[0])
+        t0 = time.perf_counter()
+        chosen, confidence = model.decide(grid, req)
+        ms = 1000 * (time.perf_counter() - t0)
+        sha = model.weights_sha256.get(int(model.scenario_of(req.n_pending)[0]), "")
+        on_decision(decision_messages(grid, req, chosen, confidence, [sha], ms, source="simulate")[0])
+        return int(chosen[0])
     return decide
 
 
@@ -368,9 +377,11 @@ def summarise(tr: Trace, cfg: Simulate) -> dict:
     }
 
 
-def run_one(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, on_scene=None) -> dict:
-    """Simulate and summarise one (policy, seed); `wall_s` is the only field that is not deterministic."""
-    policy = make_policy(plan.grid, policy_name, model)
+def run_one(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, on_scene=None,
+            on_decision=None) -> dict:
+    """Simulate and summarise one (policy, seed); `wall_s` is the only field that is not deterministic.
+    on_decision(message): every model decision (make_policy)."""
+    policy = make_policy(plan.grid, policy_name, model, on_decision)
     threads = None
     if model is not None and policy_name == "model":
         import torch

@@ -4,7 +4,8 @@ Reads:  artifacts/<layout>/layout.npz (grid, pick cells, path fields, docks), ar
         (aisle regions), artifacts/<layout>/promoted/ (only for --policy model), layouts/<name>/layout.yaml
 Writes: artifacts/<layout>/sim/<policy>-seed<S>.json (summary; also printed), logs/simulate-*.mcap
         (foxglove.SceneUpdate on /scene every `scene_seconds` of simulated time, the grid on /grid, pallets per
-        hour on /progress, the summary on /metrics); with --compare sim/compare.{md,png}, with --sweep sim/sweep.md
+        hour on /progress, the summary on /metrics, with --policy model every decision on /decisions);
+        with --compare sim/compare.{md,png}, with --sweep sim/sweep.md
 
 The three command-line modes over the simulator's parts: plan.py (the layout as arrays), fleet.py (the shift
 and its summary), stats.py (tables and plot over seeds), scene.py (Foxglove scenes).
@@ -84,7 +85,8 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
         summary = run_one(plan, cfg, policy, settings.seed, model,
                           on_scene=lambda snap: log.log("/scene", scene_update(plan, snap, log.started_ns),
                                                         "foxglove.SceneUpdate",
-                                                        log_time_ns=log.started_ns + int(snap["t"] * 1e9)))
+                                                        log_time_ns=log.started_ns + int(snap["t"] * 1e9)),
+                          on_decision=lambda m: log.log("/decisions", m, "pipeline.Decision"))
         out = art / "sim" / f"{policy}-seed{settings.seed}.json"
         out.parent.mkdir(parents=True, exist_ok=True)                 # artifacts' writers make no folders
         write_json(out, summary)
