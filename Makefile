@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 LAYOUT  ?= paper_two_aisle
 LAYOUT_DIR := $(if $(findstring /,$(LAYOUT)),$(LAYOUT),layouts/$(LAYOUT))
 
-.PHONY: setup layout test bench inspect validate real-layouts
+.PHONY: setup layout test bench bench-serve serve inspect validate real-layouts
 
 setup: .venv/.installed
 
@@ -34,3 +34,12 @@ validate: setup
 # Layout folders for the real maps in ../shared/maps with the annotations from tests/annotations.
 real-layouts: setup
 	$(PY) scripts/real_layouts.py
+
+# The promoted model of LAYOUT over HTTP on 127.0.0.1:$(PORT) (docs/serve.md); Ctrl-C stops it.
+PORT ?= 8000
+serve: setup
+	$(PY) -m pipeline serve --layout $(LAYOUT_DIR) --port $(PORT)
+
+# Load test of the service: SECONDS at RATE requests/s from several clients, then a burst of batches.
+bench-serve: setup
+	$(PY) -m pipeline bench --serve --seconds $(or $(SECONDS),60) --rate $(or $(RATE),200)

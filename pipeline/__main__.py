@@ -45,6 +45,18 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--states", type=Path, required=True, help="JSONL, one state per line")
     sp.add_argument("--model", type=Path, help="model folder (default: the layout's promoted model)")
 
+    sp = sub.add_parser("serve", help="the promoted model over HTTP: POST /v1/dispatch, GET /v1/health, /v1/model")
+    sp.add_argument("--layout", type=Path, required=True, help="layout folder (its model in ARTIFACTS/<name>/promoted)")
+    sp.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    sp.add_argument("--port", type=int, default=8000, help="(default 8000)")
+    sp.add_argument("--log-dir", type=Path, help="decision logs (default: ARTIFACTS/<name>/logs)")
+    sp.add_argument("--rotate-decisions", type=int, default=10_000, metavar="N",
+                    help="start a new decision log file every N decisions (default 10000)")
+    sp.add_argument("--rotate-seconds", type=float, default=3600.0, metavar="M",
+                    help="... or every M seconds (default 3600)")
+    sp.add_argument("--check-seconds", type=float, default=1.0, metavar="S",
+                    help="look for a newly promoted model at most every S seconds (default 1)")
+
     sp = sub.add_parser("simulate", help="closed-loop fleet simulation of a shift; --compare / --sweep policies")
     sp.add_argument("--layout", type=Path, required=True, help="layout folder (ingested and segmented)")
     sp.add_argument("--policy", default="oracle", help="std, oracle, model or random (default: oracle)")
@@ -60,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
 
     sp = sub.add_parser("inspect", help="print what an MCAP audit log holds (an unfinished one too)")
     sp.add_argument("log", type=Path)
+    sp.add_argument("--layout", type=Path, help="layout folder: recompute the oracle on the logged decisions and "
+                                                "print the agreement")
 
     sp = sub.add_parser("synth", help="write a synthetic warehouse layout folder (tests, benchmarks)",
                         description="Write OUT/{map.yaml, map.pgm, tasks.yaml, layout.yaml}: parallel aisles between "
@@ -102,6 +116,10 @@ def main(argv: list[str] | None = None) -> int:
 
     sp = sub.add_parser("bench", help="speed figures, each against a baseline in the same run")
     sp.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke test)")
+    sp.add_argument("--serve", action="store_true", help="only the load test of the HTTP service (serve)")
+    sp.add_argument("--seconds", type=float, default=60.0, help="--serve: steady load duration, s (default 60)")
+    sp.add_argument("--rate", type=float, default=200.0, help="--serve: requests per second (default 200)")
+    sp.add_argument("--clients", type=int, default=8, help="--serve: concurrent client threads (default 8)")
 
     sp = sub.add_parser("config-doc", help="write the configuration reference generated from the settings")
     sp.add_argument("--out", type=Path, default=Path("docs/configuration.md"), help="(default: docs/configuration.md)")
@@ -161,6 +179,10 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "dispatch":
             from .serve import dispatch
             dispatch.run(args.layout, args.policy, args.states, args.artifacts, args.model)
+        elif args.command == "serve":
+            from .serve import app
+            app.run(args.layout, args.artifacts, args.host, args.port, args.log_dir, args.rotate_decisions,
+                    args.rotate_seconds, args.check_seconds)
         elif args.command == "simulate":
             from .sim import run as sim
             knobs = {"vehicles": args.vehicles, "hours": args.hours, "task_rate_per_hour": args.rate,
@@ -174,14 +196,23 @@ def main(argv: list[str] | None = None) -> int:
                 sim.run(args.layout, args.artifacts, args.policy, args.seed, **knobs)
         elif args.command == "inspect":
             from .audit import inspect_main
-            return inspect_main(args.log)
+            grid = reach = None
+            if args.layout is not None:                  # read-only: the layout's grid, built in memory if need be
+                from .artifacts import layout_grid
+                from .config import load_settings
+                settings = load_settings(args.layout)
+                grid, reach = layout_grid(args.layout, args.artifacts, settings), settings.reach
+            return inspect_main(args.log, grid, reach)
         elif args.command == "synth":
             from . import synth
             flags = {k: v for k, v in vars(args).items() if k not in ("command", "artifacts", "out", "preset", "force")}
             print(synth.write(args.out, synth.from_flags(args.preset, flags), force=args.force))
         elif args.command == "bench":
             from . import bench
-            bench.main(quick=args.quick)
+            if args.serve:
+                bench.serving(seconds=args.seconds, rate=args.rate, clients=args.clients)
+            else:
+                bench.main(quick=args.quick)
     except LayoutError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,199 @@
+"""Serve: the promoted model of one layout over HTTP, for fleet managers (docs/serve.md).
+
+Reads:  layouts/<name>/ (settings; layout.npz and segment.npz are rebuilt from it when missing),
+        artifacts/<layout>/promoted/ (watched: a newly promoted model is loaded without a restart)
+Writes: every decision to LOG_DIR (default artifacts/<layout>/logs/) serve-*.mcap, rotated (service.DecisionLog)
+
+Endpoints:
+  POST /v1/dispatch   one state of DESIGN.md's contract, or a list of them -> for each {task, aisle, tisa,
+                      vehicle_cell, confidence, model_sha256, latency_ms} (an object for an object, a list
+                      for a list). A bad request is a 422 {"detail": [{"field": "body[2].pending", "message"}]}.
+  GET  /v1/health     status, the weights' SHA-256, uptime, decisions served, the last reload error
+  GET  /v1/model      the promoted model card
+
+`create_app` builds the app (tests drive it with FastAPI's TestClient); `run` is `python -m pipeline serve`.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+from fastapi import Body, FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+
+from ..artifacts import artifacts_of, ensure_derived, load_layout
+from ..config import load_settings
+from ..core.policy import StateError, requests_of
+from .dispatch import answers, model_decisions
+from .service import DecisionLog, ModelWatch
+
+MAX_BATCH = 4096     # states per request: a bigger batch is refused rather than holding the service
+
+
+class Vehicle(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    x: float = Field(strict=True, allow_inf_nan=False, description="metres, map frame")
+    y: float = Field(strict=True, allow_inf_nan=False, description="metres, map frame")
+
+
+class State(BaseModel):
+    """One dispatch state (DESIGN.md): the deciding vehicle, the pending task ids, the other vehicles'
+    assigned pickups."""
+    model_config = ConfigDict(extra="forbid")
+    vehicle: Vehicle
+    pending: list[str] = Field(description="task ids from tasks.yaml to choose from (at least one)")
+    destinations: list[str] = Field(default_factory=list, description="other vehicles' assigned pickups")
+
+
+STATES = TypeAdapter(list[State])
+
+
+def field_name(loc) -> str:
+    """("body", 2, "pending") -> "body[2].pending"."""
+    out = ""
+    for part in loc:
+        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
+    return out
+
+
+def refused(errors: list[tuple[str, str]], status: int = 422) -> JSONResponse:
+    return JSONResponse({"detail": [{"field": f, "message": m} for f, m in errors]}, status_code=status)
+
+
+def pydantic_errors(exc, prefix: tuple = ()) -> list[tuple[str, str]]:
+    out = []
+    for e in exc.errors():
+        if e["type"] == "json_invalid":              # FastAPI puts the character position in the location
+            out.append(("body", f"not valid JSON ({e.get('ctx', {}).get('error', e['msg'])} at character "
+                                f"{e['loc'][-1]}); expected a state object or a list of them"))
+        elif e["type"] == "missing":
+            out.append((field_name(prefix + tuple(e["loc"])), f"{e['msg']}; expected it"))
+        else:
+            out.append((field_name(prefix + tuple(e["loc"])), f"{e['msg']} (found {e['input']!r})"))
+    return out
+
+
+def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_dir: Path | None = None,
+               rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0, check_seconds: float = 1.0) -> FastAPI:
+    """The service for one layout: its derived artifacts rebuilt if missing, its promoted model loaded
+    (refused at start with a LayoutError when there is none or it does not check out)."""
+    layout_dir = Path(layout_dir)
+    settings = load_settings(layout_dir)
+    art = artifacts_of(layout_dir, artifacts_root)
+    ensure_derived(layout_dir, art, settings)
+    grid = load_layout(art / "layout.npz")
+    watch = ModelWatch(art, grid, art / "promoted", check_seconds)
+    dlog = DecisionLog(log_dir or art / "logs", {"layout_dir": str(layout_dir), "artifacts": str(art),
+                                                 "rotate_decisions": rotate_decisions, "rotate_seconds": rotate_seconds,
+                                                 **settings.to_dict()}, rotate_decisions, rotate_seconds)
+    started = time.monotonic()
+    served = {"decisions": 0, "requests": 0, "refused": 0}
+    lock = threading.Lock()
+
+    @asynccontextmanager
+    async def lifespan(app):
+        stop = threading.Event()
+
+        def timer():                       # a quiet service still rotates its log and sees a new model
+            while not stop.wait(min(1.0, rotate_seconds)):
+                dlog.tick()
+                watch.get()
+        thread = threading.Thread(target=timer, name="serve-timer", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join(timeout=5)
+            dlog.close()
+
+    app = FastAPI(title="forklift dispatch", version="1", lifespan=lifespan,
+                  description="Which pending pickup a free forklift should take (docs/serve.md)")
+    app.state.watch, app.state.decision_log, app.state.grid = watch, dlog, grid
+
+    def count_refused():
+        with lock:
+            served["refused"] += 1
+
+    @app.exception_handler(RequestValidationError)
+    async def bad_body(request: Request, exc: RequestValidationError):
+        count_refused()
+        return refused(pydantic_errors(exc))
+
+    @app.exception_handler(Exception)
+    async def unexpected(request: Request, exc: Exception):       # a bug answers 500; the service lives on
+        count_refused()
+        return refused([("", f"internal error: {type(exc).__name__}: {exc}")], 500)
+
+    @app.post("/v1/dispatch")
+    def dispatch(body: Any = Body(..., description="a state object or a list of them")):
+        if isinstance(body, dict):
+            raw, prefix = [body], ("body",)
+        elif isinstance(body, list):
+            raw, prefix = body, None
+        else:
+            count_refused()
+            return refused([("body", f"found {type(body).__name__}; expected a state object or a list of them")])
+        if not raw or len(raw) > MAX_BATCH:
+            count_refused()
+            return refused([("body", f"{len(raw)} states; expected 1 to {MAX_BATCH}")])
+        try:
+            states = STATES.validate_python(raw)
+        except ValidationError as exc:
+            count_refused()
+            return refused(pydantic_errors(exc, ("body",)) if prefix is None else
+                           [(f.replace("body[0]", "body", 1), m) for f, m in pydantic_errors(exc, ("body",))])
+        plain = [s.model_dump() for s in states]
+        try:
+            req, xy = requests_of(plain, grid, settings.reach)
+        except StateError as exc:
+            count_refused()
+            where = "body" if prefix is not None else f"body[{exc.index}]"
+            return refused([(f"{where}.{exc.field}" if exc.field else where, str(exc))])
+        model = watch.get()                # this request decides with this model to its end
+        chosen, messages = model_decisions(grid, req, model.policy, xy, "serve")
+        dlog.write(messages)
+        with lock:
+            served["decisions"] += len(messages)
+            served["requests"] += 1
+        out = [{**a, "confidence": m["confidence"], "model_sha256": m["model_sha256"], "latency_ms": m["latency_ms"]}
+               for a, m in zip(answers(grid, req, chosen), messages)]
+        return out[0] if prefix is not None else out
+
+    @app.get("/v1/health")
+    def health():
+        model = watch.get()
+        return {"status": "degraded" if watch.error else "ok", "layout": grid.name,
+                "model_sha256": model.card.get("weights", {}), "card_sha256": model.card_sha256,
+                "model_loaded_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(model.loaded_at)),
+                "model_reloads": watch.reloads, "model_error": watch.error,
+                "uptime_s": round(time.monotonic() - started, 3), "decisions_served": served["decisions"],
+                "requests_answered": served["requests"], "requests_refused": served["refused"],
+                "decisions_logged": dlog.written, "decision_log": str(dlog.path) if dlog.path else None}
+
+    @app.get("/v1/model")
+    def model_card():
+        return watch.get().card
+
+    return app
+
+
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), host: str = "127.0.0.1", port: int = 8000,
+        log_dir: Path | None = None, rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0,
+        check_seconds: float = 1.0) -> None:
+    """`python -m pipeline serve`: uvicorn on host:port until interrupted (the open log is closed then)."""
+    import sys
+
+    import torch
+    import uvicorn
+    # One state per forward pass is fastest on one thread, and requests already run in parallel threads.
+    torch.set_num_threads(1)
+    app = create_app(layout_dir, artifacts_root, log_dir, rotate_decisions, rotate_seconds, check_seconds)
+    print(f"serve {app.state.grid.name}: http://{host}:{port}/v1/dispatch (decision log in "
+          f"{app.state.decision_log.logs_dir})", file=sys.stderr, flush=True)
+    uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)
