@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 LAYOUT  ?= paper_two_aisle
 LAYOUT_DIR := $(if $(findstring /,$(LAYOUT)),$(LAYOUT),layouts/$(LAYOUT))
 
-.PHONY: setup layout test test-fast bench inspect validate real-layouts paper-gpu
+.PHONY: setup layout test test-fast bench bench-serve serve inspect validate real-layouts paper-gpu
 
 setup: .venv/.installed
 
@@ -50,3 +50,12 @@ PAPER_PY ?= $(if $(wildcard $(PY)),$(PY),python3)
 
 paper-gpu:
 	$(PAPER_PY) scripts/paper_gpu.py --out $(OUT) --budget-s $(BUDGET_S) --device $(DEVICE) $(ARGS)
+
+# The promoted model of LAYOUT over HTTP on 127.0.0.1:$(PORT) (docs/serve.md); Ctrl-C stops it.
+PORT ?= 8000
+serve: setup
+	$(PY) -m pipeline serve --layout $(LAYOUT_DIR) --port $(PORT)
+
+# Load test of the service: SECONDS at RATE requests/s from several clients, then a burst of batches.
+bench-serve: setup
+	$(PY) -m pipeline bench --serve --seconds $(or $(SECONDS),60) --rate $(or $(RATE),200)
