@@ -119,6 +119,8 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--force", action="store_true", help="replace OUT if it exists and is not empty")
 
     sp = sub.add_parser("bench", help="speed figures, each against a baseline in the same run")
+    sp.add_argument("--scale", default="S", help="synthetic size classes in the floor rows, comma-separated "
+                    "(tiny, S, M, L; 'none'); default S (M and L take minutes and GBs to ingest)")
     sp.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke test)")
     sp.add_argument("--serve", action="store_true", help="only the load test of the HTTP service (serve)")
     sp.add_argument("--seconds", type=float, default=60.0, help="--serve: steady load duration, s (default 60)")
@@ -219,7 +221,7 @@ def main(argv: list[str] | None = None) -> int:
             if args.serve:
                 bench.serving(seconds=args.seconds, rate=args.rate, clients=args.clients)
             else:
-                bench.main(quick=args.quick)
+                bench.main(quick=args.quick, scale=tuple(c for c in args.scale.split(",") if c and c != "none"))
     except LayoutError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

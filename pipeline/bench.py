@@ -98,6 +98,8 @@ class Bench:
     grid: Layout
     frame: Frame
     repeat: int = 3
+    scale: tuple[str, ...] = ("S",)        # synthetic size classes (pipeline/synth.py presets) in the floor rows
+    floors: list | None = None             # (name, grid, settings) of every floor, built once (_layouts)
 
     def size(self, key: str) -> int:
         return SIZES[key][self.quick]
@@ -195,7 +197,10 @@ def _layouts(b: Bench) -> list[tuple[str, Layout, Settings]]:
     with its own settings (the model as `make layout` would train it there)."""
     import importlib.util
     import tempfile
+    if b.floors is not None:
+        return b.floors
     out = [("paper_two_aisle", b.grid, b.settings)]
+    b.floors = out
     maps = ROOT.parent / "shared" / "maps"
     if b.quick or not maps.is_dir():
         return out
@@ -207,6 +212,20 @@ def _layouts(b: Bench) -> list[tuple[str, Layout, Settings]]:
             folder = real.assemble(name, maps, Path(tmp))
             settings = load_settings(folder)
             out.append((name, build_layout(folder, settings)[0], settings))
+        out += synth_layouts(Path(tmp), b.scale)
+    return out
+
+
+def synth_layouts(tmp: Path, classes: tuple[str, ...]) -> list[tuple[str, Layout, Settings]]:
+    """The synthetic floors of issue 11's size classes (pipeline/synth.py presets), ingested in memory."""
+    from .synth import PRESETS, from_flags, write
+    out = []
+    for name in classes:
+        folder = tmp / f"synth_{name}"
+        write(folder, from_flags(name, {}))
+        assert name in PRESETS
+        settings = load_settings(folder)
+        out.append((f"synth_{name}", build_layout(folder, settings)[0], settings))
     return out
 
 
@@ -271,6 +290,51 @@ def decisions(b: Bench, figures: dict) -> dict:
     finally:
         torch.set_num_threads(threads)
     return f
+
+
+def training(b: Bench, figures: dict) -> dict:
+    """Training cost per state on each floor (forward, backward and step at the preset's batch size, as
+    the train stage runs it), against paper_two_aisle's in the same run; and the network's parameters."""
+    import torch
+    from .core.learn import batchable, build_net, loss_fn, model_config
+    from .core.model import n_params
+    from .core.segmentation import segment
+    f = {}
+    base = None
+    for name, grid, settings in _layouts(b):
+        frame = frame_of(grid)
+        cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
+        torch.manual_seed(0)
+        net = build_net(grid, segment(grid, settings.max_aisle_width).regions, frame, cfg)
+        batch = {"paper": 10, "floor": settings.train.floor_batch_size}.get(cfg.preset, settings.train.batch_size)
+        sc = max(settings.scenarios, key=lambda s: s.pending)
+        data = batchable(frame, label_states(grid, sc, batch * 3), grid)
+        opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
+
+        def step(i):
+            idx = torch.arange(i * batch, (i + 1) * batch)
+            loss = loss_fn(cfg.preset, settings.train, data.scores(net, idx), data.y[idx], data.mask[idx],
+                           data.order[idx])
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+        step(0)                                                  # warm-up
+        t0 = time.perf_counter()
+        for i in (1, 2):
+            step(i)
+        per_state = (time.perf_counter() - t0) / (2 * batch) * 1000
+        base = base or per_state
+        f[name] = {"ms_per_state": per_state, "params": n_params(net), "preset": cfg.preset, "batch": batch}
+        h, w = frame.shape
+        show(f"train {name[:14]} {w}x{h}, {cfg.preset}", f"{per_state:.3f} ms/state",
+             f"paper_two_aisle {base:.3f} ms/state", per_state / base,
+             f"{n_params(net):,} parameters, {len(grid.task_ids)} slots, batch {batch}")
+    return f
+
+
+def label_states(grid: Layout, scenario, n: int):
+    from .core.states import label
+    return label(grid, *sample_states(grid, scenario, n, np.random.default_rng(SEED)))
 
 
 def _medians_ms(fns: dict, n: int, rounds: int = 5) -> dict:
@@ -488,14 +552,14 @@ def serving(b: Bench | None = None, figures: dict | None = None, **kw) -> dict:
     return f
 
 
-ROWS = [labelling, rendering, ingest, paper_datasets, decisions, simulation]
+ROWS = [labelling, rendering, ingest, paper_datasets, decisions, training, simulation]
 
 
-def main(quick: bool = False) -> dict:
+def main(quick: bool = False, scale: tuple[str, ...] = ("S",)) -> dict:
     start = time.perf_counter()
     settings = load_settings(PAPER)
     grid, _ = build_layout(PAPER, settings)
-    b = Bench(quick, settings, grid, frame_of(grid))
+    b = Bench(quick, settings, grid, frame_of(grid), scale=tuple(scale))
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"bench{' --quick' if quick else ''}: {grid.name}, grid {grid.shape[1]}x{grid.shape[0]} cells, "
           f"{len(grid.area_cells)} in the area, {len(grid.task_ids)} slots; {cpus} CPUs (goals are for 2); "

@@ -105,3 +105,18 @@ def test_the_floor_net_reads_the_same_marks_from_the_images_and_from_the_states(
     net.eval()
     with torch.no_grad():
         assert torch.equal(data.scores(net, slice(None)), net(data.x.float()))
+
+
+def test_a_floor_net_decides_single_states_with_any_pending_count():
+    # ModelPolicy traces single-state networks; the floor preset's scored slots follow the pending count,
+    # so it must not be traced on one count and then used for another.
+    from pipeline.core.policy import ModelPolicy
+    net, f = floor_net(10, 12, 20, 2)
+    net.eval()
+    policy = ModelPolicy({3: net}, frame=None)
+    for pending in ([1, 4, 7], [1, 2, 4, 7, 9, 11, 15]):
+        x = state(10, 12, f.pick, pending, [0], 5)
+        chosen = policy.net(3, x)
+        with torch.no_grad():
+            s = chosen(x)
+        assert (s[0, pending] > -1e4).all()

@@ -101,8 +101,10 @@ class ModelPolicy:
         self.for_one: dict[int, object] = {}   # pending count -> its net frozen for one state (model.frozen_for_one)
 
     def net(self, p: int, x):
-        """The network for states nearest p pending tasks; for a single state, its frozen copy (built once)."""
-        if len(x) != 1:
+        """The network for states nearest p pending tasks; for a single state, its frozen copy (built once).
+        The floor preset is never traced: its number of scored slots follows the state's pending count,
+        which a trace would fix to the example's (and it keeps its floor features between calls anyway)."""
+        if len(x) != 1 or hasattr(self.nets[p], "score_marks"):
             return self.nets[p]
         if p not in self.for_one:
             self.for_one[p] = frozen_for_one(self.nets[p], x)
