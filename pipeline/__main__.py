@@ -204,7 +204,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 sim.run(args.layout, args.artifacts, args.policy, args.seed, **knobs)
         elif args.command == "inspect":
-            from .audit import inspect_main
+            from .inspection import inspect_main
             grid = reach = None
             if args.layout is not None:                  # read-only: the layout's grid, built in memory if need be
                 from .artifacts import layout_grid

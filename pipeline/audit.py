@@ -25,7 +25,6 @@ from pathlib import Path, PurePath
 
 import cv2
 import numpy as np
-import yaml
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
 from mcap.records import Channel, Message, Metadata, Schema
@@ -66,96 +65,6 @@ def _stamp(ns: int) -> dict:
 
 def _iso(t: datetime) -> str:
     return t.strftime("%Y-%m-%dT%H:%M:%S.%fZ")
-
-
-def _flatten(d: dict, prefix: str = "") -> dict:
-    """{"a": {"b": 1}} -> {"a.b": 1}, so nested metrics print one per line."""
-    flat = {}
-    for k, v in d.items():
-        if isinstance(v, dict):
-            flat.update(_flatten(v, f"{prefix}{k}."))
-        else:
-            flat[f"{prefix}{k}"] = v
-    return flat
-
-
-def confidence_histogram(confidence, bins: int = 10, width: int = 40) -> list[str]:
-    """Text histogram of confidences in [0, 1]: one line per bin, `[lo, hi)` (the last closed), count, bar."""
-    counts = np.histogram(np.clip(np.asarray(confidence, float), 0, 1), bins=bins, range=(0.0, 1.0))[0]
-    top = max(int(counts.max()), 1)
-    return [f"  [{i / bins:.1f}, {(i + 1) / bins:.1f}{']' if i == bins - 1 else ')'} {int(n):7}  "
-            f"{'#' * round(width * n / top)}" for i, n in enumerate(counts)]
-
-
-def oracle_agreement(decisions: list[dict], grid, reach: float) -> dict:
-    """How often the logged choices equal the oracle's on the logged states, recomputed on `grid`;
-    states the layout cannot read (other task ids, a vehicle off its floor) are counted apart."""
-    from .core.policy import StateError, choose, requests_of
-    states = [d["state"] for d in decisions]
-    keep = list(range(len(states)))
-    try:
-        req, _ = requests_of(states, grid, reach)
-    except StateError:                                   # find the readable ones one by one
-        keep = []
-        for i, st in enumerate(states):
-            try:
-                requests_of([st], grid, reach)
-                keep.append(i)
-            except StateError:
-                pass
-        if not keep:
-            return {"compared": 0, "agree": 0, "unreadable": len(states)}
-        req, _ = requests_of([states[i] for i in keep], grid, reach)
-    oracle = choose(grid, req, "oracle")
-    agree = sum(grid.task_ids[o] == decisions[i]["task"] for o, i in zip(oracle, keep))
-    return {"compared": len(keep), "agree": int(agree), "unreadable": len(states) - len(keep)}
-
-
-def format_decisions(decisions: list[dict], agreement: dict | None = None) -> list[str]:
-    """inspect's /decisions block: count, confidence histogram, latency, agreement with the oracle."""
-    conf = np.array([d["confidence"] for d in decisions], float)
-    lat = np.array([d["latency_ms"] for d in decisions], float)
-    shas = sorted({d.get("model_sha256", "") for d in decisions})
-    lines = [f"decisions:     {len(decisions)} (confidence mean {conf.mean():.3f}, latency median "
-             f"{np.median(lat):.3f} ms, p99 {np.percentile(lat, 99):.3f} ms)",
-             "  weights:     " + ", ".join(s[:12] for s in shas), "  confidence (softmax margin of the two best):"]
-    lines += confidence_histogram(conf)
-    if agreement is not None:
-        n = agreement["compared"]
-        share = f"{agreement['agree'] / n:.2%}" if n else "n/a"
-        lines.append(f"  oracle agreement: {agreement['agree']} / {n} ({share})"
-                     + (f"; {agreement['unreadable']} states unreadable on this layout" if agreement["unreadable"] else ""))
-    return lines
-
-
-def format_inspect(summary: dict, path) -> str:
-    """The report of `python -m pipeline inspect`, from what read_log returned."""
-    meta, msgs = summary["metadata"], summary["messages"]
-    run = meta.get("run", {})
-    state = "complete" if summary["complete"] else f"unfinished: {summary['error']}"
-    lines = [f"file:          {path}", f"state:         {state}"]
-    for key in ("stage", "started", "code_version", "seed", "argv"):
-        lines.append(f"{key.replace('_', ' ') + ':':15}{run.get(key, '?')}")
-    config = json.loads(meta["config"]["json"]) if "config" in meta else "?"
-    lines += ["config:"] + ["  " + s for s in yaml.safe_dump(config, sort_keys=True).splitlines()]
-    lines.append("inputs (sha256, path):")
-    lines += [f"  {sha:64}  {p}" for p, sha in meta.get("inputs", {}).items()]
-    lines += [f"  {m['sha256']:64}  {m['path']}  ({m['name']}, found later)" for m in msgs.get("/inputs", [])]
-    lines.append("topics (messages, schema):")
-    lines += [f"  {t:28} {n:7}  {summary['schemas'][t]}" for t, n in sorted(summary["topics"].items())]
-    lines.append("metrics:")
-    final = msgs["/metrics"][-1]["metrics"] if msgs.get("/metrics") else {}
-    lines += [f"  {k}: {v}" for k, v in _flatten(final).items()] or ["  (none)"]
-    if msgs.get("/run_end"):
-        end = msgs["/run_end"][-1]
-        lines.append(f"status:        {end['status']} (finished {end['finished']}, {end['duration_s']} s)")
-    else:
-        lines.append("status:        unfinished (no /run_end)")
-    if msgs.get("/error"):
-        lines += ["errors:"] + [f"  {e['kind']}: {e['message']}" for e in msgs["/error"]]
-    if msgs.get("/decisions"):
-        lines += format_decisions(msgs["/decisions"], summary.get("agreement"))
-    return "\n".join(lines)
 
 
 def sha256_file(path) -> str:
@@ -336,20 +245,3 @@ def read_log(path: Path) -> dict:
         except (McapError, ValueError, struct.error, zstandard.ZstdError) as e:
             out["error"] = f"corrupt record: {type(e).__name__}: {e}"
     return out
-
-
-def inspect_main(path, grid=None, reach: float | None = None) -> int:
-    """`python -m pipeline inspect FILE.mcap [--layout DIR]`: print the report (with a layout's grid, the
-    logged decisions' agreement with the oracle, recomputed); 2 with one line on stderr if unreadable."""
-    try:
-        summary = read_log(Path(path))
-    except OSError as e:
-        print(f"inspect: {path}: {e.strerror or e}", file=sys.stderr)
-        return 2
-    except ValueError as e:  # read_log's message already starts with the path
-        print(f"inspect: {e}", file=sys.stderr)
-        return 2
-    if grid is not None and summary["messages"].get("/decisions"):
-        summary["agreement"] = oracle_agreement(summary["messages"]["/decisions"], grid, reach)
-    print(format_inspect(summary, path))
-    return 0

@@ -44,8 +44,10 @@ def fingerprints(layout_dir: Path, out: Path, settings) -> dict:
         + code["train"] + json.dumps(s["train"], sort_keys=True),
         "evaluate": lambda: _hash_files(sorted((out / "train").glob("*/model.pt"))) + code["evaluate"]
         + json.dumps(s["gate"], sort_keys=True),
-        "gate": lambda: _hash_files([*sorted((out / "train").glob("*/model.pt")), out / "promoted" / "card.json"])
-        + code["gate"] + json.dumps(s["gate"], sort_keys=True),
+        # the layout files too: the card records their SHA-256, and an edit that leaves layout.npz as it
+        # was (a comment in tasks.yaml) must still reach the card, or `make validate` finds it stale
+        "gate": lambda: _hash_files([*sorted((out / "train").glob("*/model.pt")), out / "promoted" / "card.json",
+                                     *layout_files]) + code["gate"] + json.dumps(s["gate"], sort_keys=True),
     }
 
 

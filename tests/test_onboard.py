@@ -51,25 +51,24 @@ def test_a_second_run_skips_every_stage(onboarded_copy, monkeypatch, capsys):
     assert "layout tiny: promoted in" in printed          # the report is rebuilt from what is there
 
 
-def test_a_comment_in_tasks_yaml_reruns_ingest_and_nothing_its_unchanged_grid_feeds(onboarded_copy, monkeypatch,
-                                                                                     capsys):
+def test_a_comment_in_tasks_yaml_reruns_ingest_and_the_gate_only(onboarded_copy, monkeypatch, capsys):
     tasks = onboarded_copy / "layouts/tiny/tasks.yaml"
     layout_npz = (onboarded_copy / "artifacts/tiny/layout.npz").read_bytes()
     tasks.write_text("# the same slots, one comment line more\n" + tasks.read_text())
     code, printed = run_in(onboarded_copy, monkeypatch, capsys)
     assert code == 0, printed
-    # ingest writes the same layout.npz (bytes), so every later stage's inputs are unchanged
+    # ingest writes the same layout.npz (bytes), so segment, scenarios, train and evaluate are skipped;
+    # the gate reruns, as it records the layout files' SHA-256 in the card
     assert (onboarded_copy / "artifacts/tiny/layout.npz").read_bytes() == layout_npz
-    assert stages_in(printed) == (["ingest"], list(onboard.STAGES[1:]))
+    assert stages_in(printed) == (["ingest", "gate"], ["segment", "scenarios", "train", "evaluate"])
 
 
-@pytest.mark.xfail(strict=True, reason="onboard: the gate's stamp does not cover the layout files, so after an edit "
-                   "that leaves layout.npz as it was the card keeps the old files' SHA-256 and `make validate` then "
-                   "reports the layout as changed")
 def test_after_make_layout_the_card_names_the_layout_as_it_is(onboarded_copy, monkeypatch, capsys):
     tasks = onboarded_copy / "layouts/tiny/tasks.yaml"
     tasks.write_text("# the same slots, one comment line more\n" + tasks.read_text())
-    assert run_in(onboarded_copy, monkeypatch, capsys)[0] == 0
+    # layout.npz comes out the same, so only ingest and the gate (which stamps the layout files) rerun
+    code, printed = run_in(onboarded_copy, monkeypatch, capsys)
+    assert code == 0, printed
     card = json.loads((onboarded_copy / "artifacts/tiny/promoted/card.json").read_text())
     assert card["layout_inputs"] == layout_fingerprint(onboarded_copy / "layouts/tiny")
 

@@ -17,7 +17,8 @@ from fastapi.testclient import TestClient
 from conftest import REPO
 from pipeline import bench
 from pipeline.__main__ import main
-from pipeline.artifacts import ensure_derived, load_layout, load_regions, promote, read_card
+from pipeline.artifacts import load_layout, load_regions, promote, read_card
+from pipeline.deploy import ensure_derived
 from pipeline.audit import SCHEMA_DIR, read_log, sha256_file
 from pipeline.config import LayoutError, load_settings
 from pipeline.core.policy import ModelPolicy, Requests

@@ -26,7 +26,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 
-from ..artifacts import artifacts_of, ensure_derived, load_layout
+from ..artifacts import artifacts_of, load_layout
+from ..deploy import ensure_derived
 from ..config import load_settings
 from ..core.policy import StateError, requests_of
 from .dispatch import answers, model_decisions

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artifacts import CARD, load_policy
+from ..artifacts import CARD
+from ..deploy import load_policy
 from ..audit import AuditLog
 from ..config import LayoutError
 from ..core.policy import ModelPolicy, Requests

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artifacts import load_layout, load_policy, load_regions, write_json, write_text
+from ..artifacts import load_layout, load_regions, write_json, write_text
+from ..deploy import load_policy
 from ..config import LayoutError, Settings
 from .fleet import POLICIES, run_one
 from .plan import Plan, plan_of

@@ -1,0 +1,75 @@
+"""What dispatch, the service and the simulator load to decide: the promoted policy, and the derived
+artifacts (layout.npz, segment.npz) rebuilt on demand for a committed model, never by retraining.
+
+Apart from artifacts.py so that the stages, which never deploy, do not import the segmentation and
+the policy through it (make layout's skip logic reads a stage's code from its imports: codehash).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from .artifacts import (CARD, layout_fingerprint, load_layout, load_model, load_regions, read_card, save_layout,
+                        save_npz, verify_weights)
+from .config import LayoutError
+
+
+def load_policy(art: Path, grid, promoted: Path, log=None):
+    """The promoted networks of a layout as a core.policy.ModelPolicy, after checking the card."""
+    import hashlib
+
+    from .core.policy import ModelPolicy
+    from .core.states import frame_of
+    card = read_card(promoted)
+    verify_weights(promoted, card)                      # SHA-256 before torch.load
+    tasks_hash = hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest()
+    if card.get("layout") != grid.name or card.get("task_ids_sha256") != tasks_hash:
+        raise LayoutError(f"{Path(promoted) / CARD}: model card is for layout {card.get('layout')!r} with "
+                          f"other task slots; expected {grid.name!r} with the {len(grid.task_ids)} slots of its tasks.yaml")
+    frame = frame_of(grid)
+    regions = load_regions(art)
+    nets, shas = {}, {}
+    for name, sc in card["scenarios"].items():
+        path = Path(promoted) / f"model-{name}.pt"
+        if log is not None:
+            log.add_input(path.name, path)
+        nets[int(sc["pending"])] = load_model(path, grid, regions, frame)[0]
+        shas[int(sc["pending"])] = card.get("weights", {}).get(path.name, "")
+    return ModelPolicy(nets, frame, shas)
+
+
+def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]:
+    """Rebuild what ingest and segment derive from the layout folder (layout.npz, segment.npz) when it is
+    missing, as a fresh clone with a committed promoted model has it; returns the names rebuilt.
+    When out/promoted/ holds a card, the layout folder must still be the one the model was trained on
+    (its `layout_inputs`); a model is never retrained here."""
+    from .core.grid import build_layout
+    from .core.segmentation import segment
+    out, layout_dir = Path(out), Path(layout_dir)
+    missing = [name for name in ("layout.npz", "segment.npz") if not (out / name).is_file()]
+    if not missing:
+        return []
+    promoted = out / "promoted"
+    if (promoted / CARD).is_file():
+        card = read_card(promoted)
+        want, now = card.get("layout_inputs", {}), layout_fingerprint(layout_dir)
+        changed = sorted(k for k in set(want) | set(now) if want.get(k) != now.get(k))
+        if changed:
+            raise LayoutError(f"{promoted / CARD}: the model was trained on other layout inputs than {layout_dir} "
+                              f"({', '.join(changed)} differ); expected the same files to rebuild "
+                              f"{', '.join(missing)} for it (run `make layout` to train for the new layout)")
+    out.mkdir(parents=True, exist_ok=True)
+    if "layout.npz" in missing:
+        grid = build_layout(layout_dir, settings)[0]
+        save_layout(grid, out / "layout.npz")
+    else:
+        grid = load_layout(out / "layout.npz")
+    if "segment.npz" in missing:
+        seg = segment(grid, settings.max_aisle_width)
+        if seg.problems:
+            raise LayoutError(f"{layout_dir / 'tasks.yaml'}: segmentation does not match the annotation "
+                              f"({len(seg.problems)} problems, first: {seg.problems[0]}); expected every aisle found")
+        save_npz(out / "segment.npz", {"regions": seg.regions})
+    if log is not None:
+        for name in missing:
+            log.add_input(f"{name} (rebuilt)", out / name)
+    return missing
