@@ -3,12 +3,8 @@
 Reads:  LAYOUT_DIR/map.yaml (+ its image), LAYOUT_DIR/tasks.yaml, LAYOUT_DIR/layout.yaml (optional)
 Writes: artifacts/<layout>/layout.npz, artifacts/<layout>/logs/ingest-*.mcap
 
-The planning grid has `cell_size` cells laid from the map origin (lower-left). A cell is drivable
-when the pixel under its centre is free after inflating occupied and unknown pixels by the vehicle
-radius, and no occupied or unknown pixel lies inside it (so a wall thinner than a cell never
-leaks). Vehicles move between 4-neighbours and diagonally when both side cells are drivable (no
-corner cutting). The operating area is the drivable region (4-connected) holding the pick cells.
-Path distances from every pick cell to every cell are computed once here, in metres, by Dijkstra.
+How the grid is built (cells, inflation, moves, the operating area, path distances) is
+core/grid.py's; this stage reads the layout folder, writes layout.npz and logs the grid.
 """
 from __future__ import annotations
 

@@ -4,15 +4,8 @@ Reads:  artifacts/<layout>/layout.npz
 Writes: artifacts/<layout>/segment.npz (regions), artifacts/<layout>/segment.png (preview),
         artifacts/<layout>/logs/segment-*.mcap
 
-Method. A cell is in a corridor across x when the run of drivable cells through it along its row
-is at most `max_aisle_width` long (it is bounded left and right, as in a vertical aisle), and
-likewise across y. Connected components of each direction's corridor cells are candidate aisles;
-a candidate takes the annotated aisle of the pick cells it holds. Drivable cells outside aisles
-are cross-aisle where no disk of diameter `max_aisle_width` fits around them (a morphological
-opening of the free space), open floor where one does. Widths are measured through obstacles no
-longer than `max_aisle_width` either way (pillars, loose boxes): they cannot be an aisle's sides,
-so open floor with pillars is not an aisle. The check: every task's pick cell lies in its own
-aisle's region, every annotated aisle is found, no region holds two aisles' tasks.
+The method and the check against the annotation are core/segmentation.py's; this stage writes the
+regions and a preview, and refuses a segmentation that does not match the annotation.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Place pallet slots along hand-measured rack faces and write tasks.yaml.
 
 The rack rectangles below were measured by hand from the map images in
-/work/shared/maps (black outline / solid rack pixels, world metres, map frame).
+../shared/maps beside the repository (black outline / solid rack pixels, world metres, map frame).
 This script only reads those maps (to check that every slot really lies on a
 rack pixel) and prints or writes YAML.
 
@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 import yaml
 
-MAPS_DIR = "/work/shared/maps"
+MAPS_DIR = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "..", "..", "shared", "maps")   # ../shared beside the repo
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 # rack: (x_min, x_max, y_min, y_max) in metres.
