@@ -75,9 +75,11 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--seeds", type=int, help="seeds per policy / condition for --compare, --sweep (default 10)")
 
     sp = sub.add_parser("inspect", help="print what an MCAP audit log holds (an unfinished one too)")
-    sp.add_argument("log", type=Path)
+    sp.add_argument("log", type=Path, nargs="?")
     sp.add_argument("--layout", type=Path, help="layout folder: recompute the oracle on the logged decisions and "
                                                 "print the agreement")
+    sp.add_argument("--recover", type=Path, nargs=2, metavar=("IN", "OUT"),
+                    help="write a finished, indexed copy of an unfinished log IN (a crashed run's) to OUT, a new file")
 
     sp = sub.add_parser("synth", help="write a synthetic warehouse layout folder (tests, benchmarks)",
                         description="Write OUT/{map.yaml, map.pgm, tasks.yaml, layout.yaml}: parallel aisles between "
@@ -204,7 +206,11 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 sim.run(args.layout, args.artifacts, args.policy, args.seed, **knobs)
         elif args.command == "inspect":
-            from .inspection import inspect_main
+            from .inspection import inspect_main, recover_main
+            if (args.recover is None) == (args.log is None):
+                raise LayoutError("inspect: expected either FILE.mcap or --recover IN OUT")
+            if args.recover is not None:
+                return recover_main(*args.recover)
             grid = reach = None
             if args.layout is not None:                  # read-only: the layout's grid, built in memory if need be
                 from .artifacts import layout_grid

@@ -8,13 +8,15 @@ JSON Schemas named so that Foxglove picks the right panel (foxglove.Grid, foxglo
   messages  /run (the same facts, for Foxglove), /inputs (inputs found later), /metrics, /error,
             /log, whatever the stage logs (grids, images, progress curves), and /run_end last.
 The file is flushed after every message, so a stage that crashes leaves a readable prefix:
-read_log reads such a prefix, and `python -m pipeline inspect FILE.mcap` prints it (inspect_main).
+read_log reads such a prefix, and `python -m pipeline inspect FILE.mcap` prints it (inspect_main);
+recover (`inspect --recover IN OUT`) copies it into a finished, indexed file that Foxglove opens.
 """
 
 import base64
 import hashlib
 import json
 import math
+import os
 import shlex
 import struct
 import subprocess
@@ -27,7 +29,7 @@ import cv2
 import numpy as np
 import zstandard
 from mcap.exceptions import EndOfFile, McapError
-from mcap.records import Channel, Message, Metadata, Schema
+from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import LIBRARY_IDENTIFIER, Writer
 
@@ -210,12 +212,10 @@ class _Exact:
         return data
 
 
-def read_log(path: Path) -> dict:
-    """Everything in an audit log, up to the first incomplete or corrupt record (unfinished runs too).
-    Raises OSError when the file cannot be opened, ValueError when it is not an MCAP file."""
-    out = {"metadata": {}, "topics": {}, "schemas": {}, "messages": {}, "complete": False, "error": None}
-    schema_names: dict[int, str] = {}  # schema id -> name
-    topics: dict[int, str] = {}  # channel id -> topic
+def _scan(path: Path, on_record) -> tuple[bool, str | None]:
+    """Call on_record(record) for every record of an MCAP file up to the first incomplete or corrupt one:
+    (complete, why it stopped). Raises OSError when the file cannot be opened, ValueError when it is not
+    an MCAP file. A KeyError from on_record means a message on a channel that was never declared."""
     with open(path, "rb") as f:
         head = f.read(len(MAGIC))
         if head != MAGIC:
@@ -223,25 +223,92 @@ def read_log(path: Path) -> dict:
         try:
             # skip_magic: the opening magic is checked above (the closing one is still read)
             for record in StreamReader(_Exact(f), skip_magic=True, validate_crcs=True).records:
-                if isinstance(record, Schema):
-                    schema_names[record.id] = record.name
-                elif isinstance(record, Channel):
-                    topics[record.id] = record.topic
-                    out["schemas"][record.topic] = schema_names.get(record.schema_id, "")
-                elif isinstance(record, Metadata):
-                    out["metadata"][record.name] = dict(record.metadata)
-                elif isinstance(record, Message):
-                    topic = topics[record.channel_id]
-                    kept = out["messages"].setdefault(topic, [])
-                    if out["schemas"][topic] in HEAVY_SCHEMAS:
-                        kept.clear()  # images and grids: only the last one, or memory grows with the run
-                    kept.append(json.loads(record.data))
-                    out["topics"][topic] = out["topics"].get(topic, 0) + 1
-            out["complete"] = True  # the reader stops only after the footer and the closing magic
+                on_record(record)
+            return True, None  # the reader stops only after the footer and the closing magic
         except EndOfFile:
-            out["error"] = "file ends before its footer (stage still running, crashed, or file truncated)"
+            return False, "file ends before its footer (stage still running, crashed, or file truncated)"
         except KeyError as e:
-            out["error"] = f"message on channel {e} that was never declared"
+            return False, f"message on channel {e} that was never declared"
         except (McapError, ValueError, struct.error, zstandard.ZstdError) as e:
-            out["error"] = f"corrupt record: {type(e).__name__}: {e}"
+            return False, f"corrupt record: {type(e).__name__}: {e}"
+
+
+def read_log(path: Path) -> dict:
+    """Everything in an audit log, up to the first incomplete or corrupt record (unfinished runs too).
+    Raises OSError when the file cannot be opened, ValueError when it is not an MCAP file."""
+    out = {"metadata": {}, "topics": {}, "schemas": {}, "messages": {}, "complete": False, "error": None}
+    schema_names: dict[int, str] = {}  # schema id -> name
+    topics: dict[int, str] = {}  # channel id -> topic
+
+    def take(record):
+        if isinstance(record, Schema):
+            schema_names[record.id] = record.name
+        elif isinstance(record, Channel):
+            topics[record.id] = record.topic
+            out["schemas"][record.topic] = schema_names.get(record.schema_id, "")
+        elif isinstance(record, Metadata):
+            out["metadata"][record.name] = dict(record.metadata)
+        elif isinstance(record, Message):
+            topic = topics[record.channel_id]
+            kept = out["messages"].setdefault(topic, [])
+            if out["schemas"][topic] in HEAVY_SCHEMAS:
+                kept.clear()  # images and grids: only the last one, or memory grows with the run
+            kept.append(json.loads(record.data))
+            out["topics"][topic] = out["topics"].get(topic, 0) + 1
+    out["complete"], out["error"] = _scan(Path(path), take)
     return out
+
+
+def recover(src: Path, dst: Path) -> dict:
+    """Copy what an unfinished (or finished) log holds before its cut into a finished, indexed MCAP file
+    `dst` that any MCAP reader opens with its summary: every schema, channel, metadata record, attachment
+    and message, in their order, with their ids renumbered by the writer. Written to a temporary name
+    beside `dst` and renamed, so `dst` is whole or absent. Returns {"messages", "complete", "error"} of
+    the source. Raises OSError when `src` cannot be opened, ValueError when it is not MCAP or `dst` exists."""
+    src, dst = Path(src), Path(dst)
+    if dst.exists():
+        raise ValueError(f"{dst}: already exists; expected a new file name for the recovered copy")
+    tmp = dst.with_name(f".{dst.name}.tmp-{os.getpid()}")
+    schema_ids: dict[int, int] = {0: 0}  # source schema id -> written id (0: a channel without a schema)
+    channel_ids: dict[int, int] = {}     # source channel id -> written id
+    count = 0
+    started = False
+    try:
+        with open(src, "rb") as probe:  # refuse a missing or foreign file before creating anything
+            if probe.read(len(MAGIC)) != MAGIC:
+                raise ValueError(f"{src}: not an MCAP file (expected it to start with {MAGIC!r})")
+        with open(tmp, "xb") as f:
+            writer = Writer(f)
+
+            def copy(record):
+                nonlocal count, started
+                if isinstance(record, Header):
+                    writer.start(profile=record.profile, library=f"{record.library}; recovered by pipeline.audit")
+                    started = True
+                elif not started:
+                    raise McapError("the file does not open with a header record")
+                elif isinstance(record, Schema):
+                    schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+                elif isinstance(record, Channel):
+                    channel_ids[record.id] = writer.register_channel(record.topic, record.message_encoding,
+                                                                     schema_ids[record.schema_id], dict(record.metadata))
+                elif isinstance(record, Metadata):
+                    writer.add_metadata(record.name, dict(record.metadata))
+                elif isinstance(record, Attachment):
+                    writer.add_attachment(record.create_time, record.log_time, record.name, record.media_type,
+                                          record.data)
+                elif isinstance(record, Message):
+                    writer.add_message(channel_ids[record.channel_id], log_time=record.log_time, data=record.data,
+                                       publish_time=record.publish_time, sequence=record.sequence)
+                    count += 1
+            complete, error = _scan(src, copy)
+            if not started:
+                raise ValueError(f"{src}: ends before its header record; nothing to recover")
+            writer.finish()
+            f.flush()
+            os.fsync(f.fileno())  # the bytes reach the disk before the name does
+        os.replace(tmp, dst)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return {"messages": count, "complete": complete, "error": error}

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .audit import read_log
+from .audit import read_log, recover
 
 
 def flatten(d: dict, prefix: str = "") -> dict:
@@ -120,4 +120,20 @@ def inspect_main(path, grid=None, reach: float | None = None) -> int:
     if grid is not None and summary["messages"].get("/decisions"):
         summary["agreement"] = oracle_agreement(summary["messages"]["/decisions"], grid, reach)
     print(format_inspect(summary, path))
+    return 0
+
+
+def recover_main(src, dst) -> int:
+    """`python -m pipeline inspect --recover IN OUT`: a finished, indexed copy of what an unfinished log
+    holds (audit.recover); 2 with one line on stderr when IN is missing or not MCAP, or OUT exists."""
+    try:
+        done = recover(Path(src), Path(dst))
+    except OSError as e:
+        print(f"inspect --recover: {e.filename or src}: {e.strerror or e}", file=sys.stderr)
+        return 2
+    except ValueError as e:  # recover's message already starts with the path
+        print(f"inspect --recover: {e}", file=sys.stderr)
+        return 2
+    state = "complete" if done["complete"] else f"unfinished: {done['error']}"
+    print(f"recovered {done['messages']} messages of {src} ({state}) into {dst}")
     return 0

@@ -248,3 +248,100 @@ def test_code_version_never_raises(monkeypatch):
 
 def test_sha256():
     assert audit.sha256_bytes(b"abc") == hashlib.sha256(b"abc").hexdigest()
+
+
+# ---------------------------------------------------------------- inspect --recover
+
+WRITE_AND_HANG = """
+import sys, time
+from pathlib import Path
+from pipeline.audit import AuditLog
+log = AuditLog(Path(sys.argv[1]), "train", {"epochs": 2}, seed=3)
+for step in range(int(sys.argv[2])):
+    log.progress("/train/progress", step, loss=1.0 / (step + 1))
+print("ready", log.path, flush=True)
+time.sleep(60)
+"""
+
+
+def assert_foxglove_opens(path: Path) -> list:
+    """What Foxglove needs: mcap's reader finds the summary and reads every message through it."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None, f"{path}: no summary"
+        messages = [(channel.topic, message.data) for _, channel, message in reader.iter_messages()]
+    assert summary.statistics.message_count == len(messages)
+    return messages
+
+
+def test_recover_a_log_left_by_a_process_killed_with_sigkill(tmp_path, cli):
+    import os
+    import signal
+    import subprocess
+    import sys
+    p = subprocess.Popen([sys.executable, "-c", WRITE_AND_HANG, str(tmp_path / "logs"), "40"],
+                         cwd=Path(__file__).resolve().parents[1], stdout=subprocess.PIPE, text=True)
+    try:
+        word, path = p.stdout.readline().split()
+        assert word == "ready"
+    finally:
+        os.kill(p.pid, signal.SIGKILL)                      # a real kill: no close(), no footer
+        p.wait()
+    unfinished = read_log(Path(path))
+    assert not unfinished["complete"] and unfinished["topics"] == {"/run": 1, "/train/progress": 40}
+    with open(path, "rb") as f:
+        with pytest.raises(Exception):
+            make_reader(f).get_summary()  # what Foxglove is given before the recovery: unreadable
+    out = tmp_path / "recovered.mcap"
+    ran = cli("inspect", "--recover", path, out)
+    assert ran.returncode == 0, ran.stderr
+    assert "recovered 41 messages" in ran.stdout and "unfinished" in ran.stdout
+    messages = assert_foxglove_opens(out)
+    assert len(messages) == sum(unfinished["topics"].values())
+    recovered = read_log(out)
+    assert recovered["complete"] and recovered["topics"] == unfinished["topics"]
+    assert recovered["metadata"] == unfinished["metadata"] and recovered["schemas"] == unfinished["schemas"]
+    assert recovered["messages"] == unfinished["messages"]
+    assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
+
+
+def test_recover_a_file_cut_mid_record_keeps_its_prefix(full_log, tmp_path, cli):
+    data = full_log[0].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:len(data) // 2])
+    prefix = read_log(cut)
+    assert not prefix["complete"] and prefix["topics"]
+    out = tmp_path / "out.mcap"
+    assert cli("inspect", "--recover", cut, out).returncode == 0
+    messages = assert_foxglove_opens(out)
+    assert len(messages) == sum(prefix["topics"].values())
+    recovered = read_log(out)
+    assert recovered["complete"] and recovered["topics"] == prefix["topics"]
+    assert recovered["messages"] == prefix["messages"] and recovered["metadata"] == prefix["metadata"]
+    whole = tmp_path / "whole.mcap"                         # a finished log copies whole
+    assert cli("inspect", "--recover", full_log[0], whole).returncode == 0
+    assert len(assert_foxglove_opens(whole)) == 15
+
+
+@pytest.mark.parametrize("case", ["missing", "empty", "not mcap", "magic only", "out exists", "no out"])
+def test_recover_refuses_bad_input(tmp_path, cli, full_log, case):
+    src, out = tmp_path / "in.mcap", tmp_path / "out.mcap"
+    content = {"empty": b"", "not mcap": b"hello, not an mcap\n", "magic only": audit.MAGIC}.get(case)
+    if content is not None:
+        src.write_bytes(content)
+    if case in ("out exists", "no out"):
+        src = full_log[0]
+    if case == "out exists":
+        out.write_bytes(b"keep me")
+    args = ("inspect", "--recover", src) if case == "no out" else ("inspect", "--recover", src, out)
+    ran = cli(*args)
+    assert ran.returncode == 2, (case, ran.stdout, ran.stderr)
+    if case == "no out":                                    # argparse's usage error, with its usage lines
+        assert "--recover: expected 2 arguments" in ran.stderr and "Traceback" not in ran.stderr
+        return
+    assert len(ran.stderr.strip().splitlines()) == 1 and "Traceback" not in ran.stderr, ran.stderr
+    named = out if case == "out exists" else src
+    assert str(named) in ran.stderr, ran.stderr
+    assert (out.read_bytes() == b"keep me") if case == "out exists" else not out.exists()
+    assert [p.name for p in tmp_path.iterdir() if ".tmp-" in p.name] == []
