@@ -32,6 +32,11 @@ def main(argv: list[str] | None = None) -> int:
                             help="exit 1 when the promoted model is kept (default: 0, a normal outcome; "
                                  "a new model below a bar of its own exits 1 either way)")
 
+    sp = sub.add_parser("promote", help="promoted model registry: --rollback restores promoted.prev/ as promoted/")
+    sp.add_argument("layout", type=Path, help="layout folder (its models in ARTIFACTS/<name>/promoted)")
+    sp.add_argument("--rollback", action="store_true", help="swap promoted.prev/ and promoted/ back (renames only, "
+                    "after the SHA-256 check of the restored weights; a second rollback undoes the first)")
+
     sp = sub.add_parser("validate", help="re-check every promoted model in ARTIFACTS/*/promoted")
     sp.add_argument("--states", type=int, default=5000, help="fresh test states per scenario")
 
@@ -169,6 +174,15 @@ def main(argv: list[str] | None = None) -> int:
             status, what = outcome(gate.run(args.layout, args.artifacts), args.strict)
             print(f"gate {args.layout}: {what}")
             return status
+        elif args.command == "promote":
+            from .artifacts import artifacts_of, read_card, rollback
+            if not args.rollback:
+                raise LayoutError("promote: expected --rollback; a new model is promoted by "
+                                  f"`python -m pipeline gate {args.layout}` when it clears every bar")
+            final = rollback(artifacts_of(args.layout, args.artifacts))
+            card = read_card(final)
+            print(f"promote --rollback: {final} holds the model created {card.get('created', '?')} again; "
+                  f"the one it replaced is in {final.with_name('promoted.prev')}")
         elif args.command == "validate":
             from .stages import validate
             return validate.main(args.artifacts, args.states)

@@ -6,7 +6,7 @@ Everything a run produces for a layout lives under artifacts/<layout folder name
     scenarios/<s>-{train,test}.npz   labelled states (scenarios)
     train/<s>/{checkpoint.pt, model.pt}   (train)
     eval/<s>.json        metrics with their provenance (evaluate)
-    promoted/{model-<s>.pt, card.json}, promoted.prev/   (gate)
+    promoted/{model-<s>.pt, card.json}, promoted.prev/   (gate; promote --rollback swaps them)
     gate.json, stamps.json, report/, logs/, sim/
 
 Every file is written to a temporary name beside it and renamed, so a reader never sees half of one.
@@ -17,6 +17,7 @@ import io
 import json
 import os
 import shutil
+import sys
 import time
 import zipfile
 from contextlib import contextmanager
@@ -186,24 +187,116 @@ def layout_fingerprint(layout_dir: Path) -> dict:
     return {role: sha256_file(path) for role, path in files.items()}
 
 
+PROMOTED, PREV = "promoted", "promoted.prev"
+# Folders beside promoted/ that only a promotion or a rollback in progress has: promoted.tmp-* is being
+# built, promoted.old-* is the discarded promoted.prev/ being deleted, promoted.swap-* is the model a
+# rollback moved aside. A crash can leave any of them; heal_promoted settles them.
+
+
+def _reached(step: str) -> None:
+    """Called between the steps of promote and rollback; does nothing. The kill tests replace it to stop a
+    real process at each step (tests/test_faults.py)."""
+
+
+def _leftovers(out: Path, kind: str) -> list[Path]:
+    return sorted(Path(out).glob(f"{PROMOTED}.{kind}-*"))
+
+
+def heal_promoted(out: Path) -> list[str]:
+    """Settle what a promotion or rollback killed midway left, so that promoted/ is a whole model (the old
+    one or the new one, never a mix) wherever there was one: a promoted/ missing while promoted.swap-*
+    (a rollback's first step) or promoted.prev/ (a promotion's middle step) exists is renamed back; a
+    rollback stopped after its second step is finished; half-built and half-deleted folders are removed.
+    Returns one sentence per repair (empty: nothing to settle). Call it holding the layout's lock."""
+    out = Path(out)
+    final, prev = out / PROMOTED, out / PREV
+    said = []
+    swaps = _leftovers(out, "swap")
+    if not final.exists() and swaps:
+        swaps[-1].rename(final)
+        said.append(f"{final}: missing after a rollback was stopped; restored from {swaps[-1].name} (rollback undone)")
+    elif not final.exists() and prev.exists():
+        prev.rename(final)
+        said.append(f"{final}: missing after a promotion was stopped; restored from {PREV}/ (the model before it)")
+    elif final.exists() and not prev.exists() and swaps:
+        swaps[-1].rename(prev)
+        said.append(f"{prev}: missing after a rollback was stopped; finished the rollback ({swaps[-1].name} -> {PREV}/)")
+    for path in _leftovers(out, "tmp") + _leftovers(out, "old"):
+        shutil.rmtree(path)
+        said.append(f"{path}: left by a stopped promotion; removed")
+    return said
+
+
+def settle_promoted(out: Path) -> list[str]:
+    """For a reader of promoted/: heal_promoted when a stopped promotion or rollback left something to
+    settle and no run holds the layout's lock (one that does is promoting, and renames promoted/ in a moment)."""
+    out = Path(out)
+    left = any(_leftovers(out, kind) for kind in ("tmp", "old", "swap"))
+    if not left and ((out / PROMOTED).exists() or not (out / PREV).exists()):
+        return []
+    try:
+        with layout_lock(out, "restore promoted/"):
+            return heal_promoted(out)
+    except LayoutError:
+        return []
+
+
 def promote(out: Path, models: dict[str, Path], card: dict) -> Path:
-    """Write promoted/ atomically: build it beside, move the old one to promoted.prev/, rename."""
+    """Write promoted/ atomically: build it beside as promoted.tmp-*, discard promoted.prev/ (renamed away,
+    then deleted), move promoted/ to promoted.prev/, rename the new one in. Renames only, so a crash at any
+    point leaves the old or the new model whole (heal_promoted, run first here, settles the rest).
+    Call it holding the layout's lock."""
     from .audit import sha256_file
-    tmp = out / f"promoted.tmp-{time.time_ns()}"
+    for said in heal_promoted(out):
+        print(f"promote: {said}", file=sys.stderr)
+    stamp = time.time_ns()
+    tmp = out / f"{PROMOTED}.tmp-{stamp}"
     tmp.mkdir(parents=True)
     card = dict(card, weights={})
     for name, src in models.items():
         dst = tmp / f"model-{name}.pt"
         shutil.copyfile(src, dst)
         card["weights"][dst.name] = sha256_file(dst)
+        _reached("copied " + dst.name)
     (tmp / CARD).write_text(json.dumps(card, indent=2, sort_keys=True) + "\n")
-    final, prev = out / "promoted", out / "promoted.prev"
+    _reached("built")
+    final, prev, old = out / PROMOTED, out / PREV, out / f"{PROMOTED}.old-{stamp}"
     if final.exists():
         if prev.exists():
-            shutil.rmtree(prev)
+            prev.rename(old)
+            _reached("prev discarded")
         final.rename(prev)
+        _reached("moved aside")             # the one moment without promoted/: heal_promoted restores it
     tmp.rename(final)
+    _reached("renamed")
+    if old.exists():
+        shutil.rmtree(old)
     return final
+
+
+def rollback(out: Path) -> Path:
+    """`promote --rollback`: promoted.prev/ becomes promoted/ again and the replaced model becomes
+    promoted.prev/ (a second rollback undoes the first), after the restored folder's weights are checked
+    against its card. Three renames (promoted -> promoted.swap-*, promoted.prev -> promoted, swap ->
+    promoted.prev): a crash between them is settled by heal_promoted, never leaving a mix."""
+    out = Path(out)
+    final, prev = out / PROMOTED, out / PREV
+    with layout_lock(out, "promote --rollback"):
+        for said in heal_promoted(out):
+            print(f"promote --rollback: {said}", file=sys.stderr)
+        if not prev.exists():
+            raise LayoutError(f"{prev}: not found, so there is no earlier model to roll back to; expected the "
+                              f"folder a promotion leaves (the gate keeps the replaced model there)")
+        verify_weights(prev, read_card(prev))      # the model to restore is whole, before anything moves
+        swap = out / f"{PROMOTED}.swap-{time.time_ns()}"
+        if final.exists():
+            final.rename(swap)
+            _reached("swap aside")
+        prev.rename(final)
+        _reached("prev restored")
+        if swap.exists():
+            swap.rename(prev)
+        return final
 
 
 def read_card(promoted: Path) -> dict:

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .artifacts import (CARD, layout_fingerprint, load_layout, load_model, load_regions, read_card, save_layout,
-                        save_npz, verify_weights)
+from .artifacts import (CARD, PROMOTED, layout_fingerprint, load_layout, load_model, load_regions, read_card, save_layout,
+                        save_npz, settle_promoted, verify_weights)
 from .config import LayoutError
 
 
@@ -19,6 +19,8 @@ def load_policy(art: Path, grid, promoted: Path, log=None):
 
     from .core.policy import ModelPolicy
     from .core.states import frame_of
+    if Path(promoted).name == PROMOTED:                 # a promotion killed midway left no promoted/
+        settle_promoted(Path(promoted).parent)
     card = read_card(promoted)
     verify_weights(promoted, card)                      # SHA-256 before torch.load
     tasks_hash = hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest()

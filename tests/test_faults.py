@@ -9,7 +9,7 @@ import textwrap
 
 import pytest
 
-from conftest import PAPER_LAYOUT
+from conftest import PAPER_LAYOUT, REPO
 from pipeline.artifacts import LOCK, layout_lock
 from pipeline.config import LayoutError
 from pipeline.onboard import outcome
@@ -111,3 +111,131 @@ def test_a_training_run_killed_with_sigkill_resumes_and_ends_with_the_same_weigh
     resumed = torch.load(art / layout.name / "train/s1/model.pt", weights_only=True)["model"]
     fresh = torch.load(ref / layout.name / "train/s1/model.pt", weights_only=True)["model"]
     assert all(torch.equal(resumed[k], fresh[k]) for k in fresh)
+
+
+# ---------------------------------------------------------------- promotion and rollback, killed at each step
+
+PROMOTE_STEPS = ["copied model-s1.pt", "copied model-s2.pt", "built", "prev discarded", "moved aside", "renamed"]
+ROLLBACK_STEPS = ["swap aside", "prev restored"]
+
+STOP_AT = textwrap.dedent("""
+    import sys, time
+    from pathlib import Path
+    from pipeline import artifacts
+
+    out, what, stop = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
+
+    def reached(step):
+        if step == stop:
+            print(step, flush=True)
+            time.sleep(60)                           # killed here by the test
+    artifacts._reached = reached
+    if what == "promote":
+        with artifacts.layout_lock(out, "a test promotion"):
+            artifacts.promote(out, {"s1": out / "new-s1.pt", "s2": out / "new-s2.pt"}, {"name": "new"})
+    else:
+        artifacts.rollback(out)
+    print("done", flush=True)
+""")
+
+
+def promoted_layout(out, names=("prev", "old")):
+    """out/promoted.prev/ holding model `names[0]` and out/promoted/ holding `names[1]`, both promoted
+    for real (two scenarios each, so a mix of two models would show), and the files of model "new" beside."""
+    from pipeline.artifacts import promote
+    out.mkdir(parents=True)
+    for name in (*names, "new"):
+        for s in ("s1", "s2"):
+            (out / f"{name}-{s}.pt").write_bytes(f"weights of {name} {s}\n".encode() * 1000)
+    for name in names:
+        promote(out, {s: out / f"{name}-{s}.pt" for s in ("s1", "s2")}, {"name": name})
+
+
+def whole_model(folder) -> str:
+    """The name of the one model `folder` holds whole: its card verifies and every weights file is that model's."""
+    from pipeline.artifacts import read_card, verify_weights
+    card = read_card(folder)
+    verify_weights(folder, card)
+    assert sorted(card["weights"]) == ["model-s1.pt", "model-s2.pt"], card
+    for s in ("s1", "s2"):
+        assert (folder / f"model-{s}.pt").read_bytes() == f"weights of {card['name']} {s}\n".encode() * 1000, folder
+    return card["name"]
+
+
+def kill_at(out, what, step):
+    p = subprocess.Popen([sys.executable, "-c", STOP_AT, str(out), what, step], cwd=REPO,  # this checkout's pipeline
+                         stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == step
+    finally:
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+
+
+def settled(out) -> tuple[str, str | None]:
+    """After a read (settle_promoted, as load_policy does): (promoted model, promoted.prev model or None)."""
+    from pipeline.artifacts import settle_promoted
+    settle_promoted(out)
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith("promoted")) in (
+        ["promoted"], ["promoted", "promoted.prev"]), sorted(out.iterdir())   # no half-built or half-deleted folder
+    prev = out / "promoted.prev"
+    return whole_model(out / "promoted"), whole_model(prev) if prev.exists() else None
+
+
+@pytest.mark.parametrize("step", PROMOTE_STEPS)
+def test_a_promotion_killed_at_any_step_leaves_the_old_or_the_new_model_whole(tmp_path, step, cli):
+    out = tmp_path / "artifacts" / "lay"
+    promoted_layout(out)
+    kill_at(out, "promote", step)
+    if step == "moved aside":
+        assert not (out / "promoted").exists()                          # the moment a crash would strand
+    now, before = settled(out)
+    assert (now, before) == (("new", "old") if step == "renamed" else ("old", None) if step == "moved aside"
+                             else ("old", "prev" if step != "prev discarded" else None)), step
+    ran = cli("--artifacts", tmp_path / "artifacts", "promote", "--rollback", tmp_path / "lay")
+    if before is None:                                                   # the killed run had discarded it
+        assert ran.returncode == 2 and "promoted.prev: not found" in ran.stderr, ran.stderr
+    else:
+        assert ran.returncode == 0, ran.stderr
+        assert settled(out) == (before, now)
+
+
+@pytest.mark.parametrize("step", ROLLBACK_STEPS)
+def test_a_rollback_killed_at_any_step_leaves_one_model_whole(tmp_path, step, cli):
+    out = tmp_path / "artifacts" / "lay"
+    promoted_layout(out)
+    kill_at(out, "rollback", step)
+    assert settled(out) == (("old", "prev") if step == "swap aside" else ("prev", "old"))
+
+
+def test_rollback_swaps_back_and_forth_and_refuses_what_it_cannot_restore(tmp_path, cli):
+    art, layout = tmp_path / "artifacts", tmp_path / "lay"
+    out = art / "lay"
+    rollback = ("--artifacts", art, "promote", "--rollback", layout)
+    promoted_layout(out)
+    ran = cli(*rollback)
+    assert ran.returncode == 0 and "promoted" in ran.stdout, ran.stderr
+    assert settled(out) == ("prev", "old")
+    assert cli(*rollback).returncode == 0 and settled(out) == ("old", "prev")   # a second rollback undoes the first
+    (out / "promoted.prev" / "model-s2.pt").write_bytes(b"damaged")
+    ran = cli(*rollback)
+    assert ran.returncode == 2 and "SHA-256" in ran.stderr and "model-s2.pt" in ran.stderr, ran.stderr
+    assert whole_model(out / "promoted") == "old"                      # nothing moved
+    import shutil
+    shutil.rmtree(out / "promoted.prev")
+    ran = cli(*rollback)
+    assert ran.returncode == 2 and f"{out / 'promoted.prev'}: not found" in ran.stderr, ran.stderr
+    assert len(ran.stderr.strip().splitlines()) == 1 and "Traceback" not in ran.stderr
+    ran = cli("--artifacts", art, "promote", layout)
+    assert ran.returncode == 2 and "expected --rollback" in ran.stderr
+
+
+def test_a_promotion_after_one_killed_midway_restores_promoted_first(tmp_path, capsys):
+    from pipeline.artifacts import layout_lock, promote
+    out = tmp_path / "lay"
+    promoted_layout(out)
+    kill_at(out, "promote", "moved aside")
+    with layout_lock(out, "test"):
+        promote(out, {s: out / f"new-{s}.pt" for s in ("s1", "s2")}, {"name": "new"})
+    assert "missing after a promotion was stopped" in capsys.readouterr().err
+    assert settled(out) == ("new", "old")

@@ -19,10 +19,11 @@ exactly the states drawn here; otherwise the model is evaluated again.
 from __future__ import annotations
 
 import hashlib
+import sys
 import time
 from pathlib import Path
 
-from ..artifacts import (CARD, layout_fingerprint, layout_lock, load_layout, load_model, load_regions, need, promote, provenance,
+from ..artifacts import (CARD, heal_promoted, layout_fingerprint, layout_lock, load_layout, load_model, load_regions, need, promote, provenance,
                          read_card, read_json, verify_weights, write_json)
 from ..audit import code_version, sha256_file
 from ..core.metrics import checks, eval_states, evaluate_model, reusable
@@ -34,6 +35,8 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
     """Gate every scenario's trained model; promote all of them together if every check passes."""
     settings, out, log = begin("gate", Path(layout_dir), Path(artifacts_root or "artifacts"))
     with log, layout_lock(out, "gate"):
+        for said in heal_promoted(out):                  # a promotion killed midway: compare with a whole model
+            print(f"gate: {said}", file=sys.stderr)
         grid = load_layout(out / "layout.npz")
         regions = load_regions(out)
         frame = frame_of(grid)
