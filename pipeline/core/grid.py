@@ -22,7 +22,7 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from ..config import LayoutError, Settings
-from .mapio import OccupancyMap, load_map, yaml_problem
+from .mapio import OccupancyMap, is_number, load_map, yaml_problem
 
 # Cell codes of Layout.cells
 BLOCKED, DRIVABLE, AREA = 0, 1, 2   # AREA: drivable and part of the operating area
@@ -99,7 +99,7 @@ def parse_tasks(path: Path) -> Tasks:
         raise LayoutError(f"{path}: missing required key 'tasks'; expected a mapping with a 'tasks' list")
     unknown = set(doc) - {"tasks", "docks"}
     if unknown:
-        raise LayoutError(f"{path}: unknown key '{sorted(unknown)[0]}'; expected 'tasks' and optionally 'docks'")
+        raise LayoutError(f"{path}: unknown key '{sorted(map(str, unknown))[0]}'; expected 'tasks' and optionally 'docks'")
     raw = doc["tasks"]
     if not isinstance(raw, list) or not raw:
         raise LayoutError(f"{path}: 'tasks' is {raw!r}; expected a non-empty list of {{id, aisle, x, y}}")
@@ -126,11 +126,11 @@ def parse_tasks(path: Path) -> Tasks:
                 aisles.append(str(aisle))
             for key in ("x", "y"):
                 v = t.get(key)
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                if not is_number(v):
                     raise LayoutError(f"{path}: {name} '{key}' is {v!r}; expected a number (metres, map frame)")
             extra = set(t) - {"id", "aisle", "x", "y"} if need_aisle else set(t) - {"id", "x", "y"}
             if extra:
-                raise LayoutError(f"{path}: {name} has unknown key '{sorted(extra)[0]}'; expected "
+                raise LayoutError(f"{path}: {name} has unknown key '{sorted(map(str, extra))[0]}'; expected "
                                   f"{'id, aisle, x, y' if need_aisle else 'id, x, y'}")
             ids.append(tid)
             xy.append((float(t["x"]), float(t["y"])))

@@ -18,7 +18,10 @@ Rules (ros-planning/navigation map_server image_loader.cpp; nav2_map_server map_
 from __future__ import annotations
 
 import math
+import os
 import struct
+import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -61,6 +64,16 @@ def yaml_problem(exc: Exception) -> str:
     return " ".join(str(exc).split())
 
 
+def is_number(v) -> bool:
+    """A finite int or float; not a bool, and not an int too large for a float (float() would overflow)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def parse_map_yaml(path: Path) -> MapMeta:
     """The keys of map.yaml, checked one by one; errors name the key, found and expected."""
     if not path.is_file():
@@ -79,7 +92,7 @@ def parse_map_yaml(path: Path) -> MapMeta:
 
     def number(key: str) -> float:
         v = doc[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if not is_number(v):
             raise LayoutError(f"{path}: '{key}' is {v!r}; expected a number")
         return float(v)
 
@@ -87,8 +100,7 @@ def parse_map_yaml(path: Path) -> MapMeta:
     if resolution <= 0:
         raise LayoutError(f"{path}: 'resolution' is {resolution}; expected a positive number (metres per pixel)")
     origin = doc["origin"]
-    if (not isinstance(origin, list) or len(origin) != 3
-            or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in origin)):
+    if not isinstance(origin, list) or len(origin) != 3 or not all(is_number(v) for v in origin):
         raise LayoutError(f"{path}: 'origin' is {origin!r}; expected three numbers [x, y, yaw]")
     occ, free = number("occupied_thresh"), number("free_thresh")
     for key, v in (("occupied_thresh", occ), ("free_thresh", free)):
@@ -162,6 +174,27 @@ def _check_image_bytes(path: Path, raw: bytes, max_pixels: int) -> None:
         raise LayoutError(f"{path}: image header claims {width}x{height} pixels; expected a non-empty image")
 
 
+def _imdecode(raw: bytes) -> tuple[np.ndarray | None, str]:
+    """cv2.imdecode, and what its codecs said on stderr as one line of text (libpng writes there directly,
+    OpenCV's logger too): kept off the terminal, so a refusal stays one line and can quote it."""
+    log = cv2.utils.logging
+    previous = log.getLogLevel()
+    log.setLogLevel(log.LOG_LEVEL_SILENT)
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as said:
+        os.dup2(said.fileno(), 2)
+        try:
+            img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            log.setLogLevel(previous)
+        said.seek(0)
+        text = " ".join(said.read().decode(errors="replace").split())
+    return img, text[:200]
+
+
 def decode_image(path: Path, max_pixels: int) -> np.ndarray:
     """(H, W) or (H, W, C) uint8 array in the file's channel order converted to RGB(A)."""
     if not path.is_file():
@@ -169,9 +202,10 @@ def decode_image(path: Path, max_pixels: int) -> np.ndarray:
                           f"('image' is relative to the YAML's folder)")
     raw = path.read_bytes()
     _check_image_bytes(path, raw, max_pixels)
-    img = cv2.imdecode(np.frombuffer(raw, np.uint8), cv2.IMREAD_UNCHANGED)
+    img, said = _imdecode(raw)
     if img is None or img.size == 0:
-        raise LayoutError(f"{path}: could not decode the image; expected a PGM or PNG file")
+        raise LayoutError(f"{path}: could not decode the image{f' ({said})' if said else ''}; "
+                          f"expected a PGM or PNG file")
     if img.dtype == np.uint16:
         img = (img >> 8).astype(np.uint8)
     if img.ndim == 3 and img.shape[2] == 3:
