@@ -294,7 +294,7 @@ def _message(path: Path, error: dict, tree: dict, overrides: dict) -> str:
     node, key, parts = _resolve(_schema()), "", []
     for item in error["loc"]:
         props = node.get("properties")
-        if props is not None and isinstance(item, str):
+        if props is not None and (isinstance(item, str) or error["type"] == "invalid_key"):   # a key like 0: unknown
             name = f"{key}.{item}" if key else item
             if item not in props:
                 where = "command line" if _dig(overrides, parts + [item]) is not dataclasses.MISSING else path
@@ -306,7 +306,7 @@ def _message(path: Path, error: dict, tree: dict, overrides: dict) -> str:
             break                                  # inside a list or mapping of values: report the whole of it
         parts.append(item)
     found = _dig(tree, parts)
-    where = "command line" if _dig(overrides, parts) is not dataclasses.MISSING else path
+    where = "command line" if parts and _dig(overrides, parts) is not dataclasses.MISSING else path
     return f"{where}: '{key}' is {error['input'] if found is dataclasses.MISSING else found!r}; expected {expected(node)}"
 
 
@@ -328,7 +328,7 @@ def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
     if path.exists():
         try:
             raw = yaml.safe_load(path.read_text()) or {}
-        except yaml.YAMLError as exc:
+        except (yaml.YAMLError, UnicodeDecodeError) as exc:
             raise LayoutError(f"{path}: not valid YAML ({' '.join(str(exc).split())}); expected a mapping of settings") from None
         if not isinstance(raw, dict):
             raise LayoutError(f"{path}: expected a mapping of settings, found {type(raw).__name__}")
