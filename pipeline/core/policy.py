@@ -11,6 +11,7 @@ import torch
 
 from ..config import LayoutError
 from .grid import Layout
+from .mapio import is_number
 from .model import frozen_for_one
 from .oracle import oracle_from_counts
 from .states import render
@@ -44,8 +45,7 @@ def requests_of(states: list, grid: Layout, reach: float) -> tuple[Requests, np.
         if not isinstance(state, dict):
             raise StateError(i, "", f"found {type(state).__name__}; expected an object with vehicle, pending, destinations")
         v = state.get("vehicle")
-        if not (isinstance(v, dict) and all(isinstance(v.get(k), (int, float)) and not isinstance(v.get(k), bool)
-                                            for k in ("x", "y"))):
+        if not (isinstance(v, dict) and all(is_number(v.get(k)) for k in ("x", "y"))):   # finite, fits a float
             raise StateError(i, "vehicle", f"'vehicle' is {v!r}; expected {{\"x\": metres, \"y\": metres}}")
         lists = {}
         for key in ("pending", "destinations"):

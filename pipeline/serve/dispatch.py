@@ -34,14 +34,20 @@ def parse_states_file(path: Path, grid: Layout, reach: float) -> tuple[Requests,
     """requests_of over a JSONL file, its errors named by file and line number."""
     if not path.is_file():
         raise LayoutError(f"{path}: states file not found")
+    try:
+        text = path.read_text()
+    except UnicodeDecodeError as exc:
+        raise LayoutError(f"{path}: not UTF-8 text (byte {exc.start}); expected one JSON state object per line") from None
     states, numbers = [], []
-    for no, line in enumerate(path.read_text().splitlines(), 1):
+    for no, line in enumerate(text.splitlines(), 1):
         if not line.strip():
             continue
         try:
             states.append(json.loads(line))
         except json.JSONDecodeError as exc:
             raise LayoutError(f"{path}:{no}: not valid JSON ({exc.msg}); expected one state object per line") from None
+        except RecursionError:
+            raise LayoutError(f"{path}:{no}: JSON nested too deeply; expected one state object per line") from None
         numbers.append(no)
     if not states:
         raise LayoutError(f"{path}: no states; expected one JSON object per line")
