@@ -22,9 +22,11 @@ from pathlib import Path
 from typing import Any
 
 from fastapi import Body, FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..artifacts import artifacts_of, load_layout
 from ..deploy import ensure_derived
@@ -125,6 +127,13 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
     async def bad_body(request: Request, exc: RequestValidationError):
         count_refused()
         return refused(pydantic_errors(exc))
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException):
+        if exc.status_code != 400:                                  # 404, 405: FastAPI's own answer
+            return await http_exception_handler(request, exc)
+        count_refused()                    # a body FastAPI could not parse (JSON nested too deeply)
+        return refused([("body", f"{exc.detail}; expected a state object or a list of them")], 400)
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception):       # a bug answers 500; the service lives on
