@@ -225,6 +225,10 @@ def main(argv: list[str] | None = None) -> int:
     except LayoutError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:              # a read-only artifacts folder, a full disk: one line, no traceback
+        print(f"error: {exc.filename or args.artifacts}: {exc.strerror or exc}; expected a writable artifacts "
+              f"folder with free space", file=sys.stderr)
+        return 2
     return 0
 
 

@@ -47,11 +47,22 @@ def _tmp(path: Path) -> Path:
     return path.with_name(path.name + ".tmp")
 
 
+@contextmanager
+def _atomic(path: Path):
+    """Write to PATH.tmp, then rename it over PATH; on any failure (a full disk) the .tmp is removed and
+    PATH is left as it was."""
+    tmp = _tmp(Path(path))
+    try:
+        yield tmp
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
 def write_bytes(path: Path, data: bytes) -> None:
-    path = Path(path)
-    tmp = _tmp(path)
-    tmp.write_bytes(data)
-    tmp.replace(path)
+    with _atomic(path) as tmp:
+        tmp.write_bytes(data)
 
 
 def write_text(path: Path, text: str) -> None:
@@ -72,20 +83,17 @@ def read_json(path: Path) -> dict | None:
 
 def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """A .npz whose bytes depend only on the arrays (fixed zip timestamps), written atomically."""
-    tmp = _tmp(Path(path))
-    with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
+    with _atomic(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for key in sorted(arrays):
             buf = io.BytesIO()
             np.lib.format.write_array(buf, np.require(arrays[key], requirements="C"), allow_pickle=False)
             zf.writestr(zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0)), buf.getvalue())
-    tmp.replace(path)
 
 
 def save_torch(obj, path: Path) -> None:
     import torch
-    tmp = _tmp(Path(path))
-    torch.save(obj, tmp)
-    tmp.replace(path)
+    with _atomic(path) as tmp:
+        torch.save(obj, tmp)
 
 
 # ---------------------------------------------------------------- layout.npz, segment.npz, states
