@@ -7,7 +7,8 @@ Writes: every decision to LOG_DIR (default artifacts/<layout>/logs/) serve-*.mca
 Endpoints:
   POST /v1/dispatch   one state of DESIGN.md's contract, or a list of them -> for each {task, aisle, tisa,
                       vehicle_cell, confidence, model_sha256, latency_ms} (an object for an object, a list
-                      for a list). A bad request is a 422 {"detail": [{"field": "body[2].pending", "message"}]}.
+                      for a list). A bad request is a 422 {"detail": [{"field": "body[2].pending", "message"}]}
+                      (a 400 of the same shape, field "body", for a body that cannot be parsed).
   GET  /v1/health     status, the weights' SHA-256, uptime, decisions served, the last reload error
   GET  /v1/model      the promoted model card
 
