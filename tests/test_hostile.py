@@ -26,7 +26,7 @@ import yaml
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from conftest import PAPER_LAYOUT, REPO, files_under, write_pgm
+from conftest import PAPER_LAYOUT, REPO, files_under
 from pipeline.config import LayoutError, Settings, load_settings
 from pipeline.core.grid import Tasks, build_layout, parse_tasks
 from pipeline.core.mapio import MapMeta, decode_image, parse_map_yaml
