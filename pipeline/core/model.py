@@ -239,9 +239,6 @@ class FastNet(nn.Module):
         return s
 
 
-CELL_SCALE = 64.0    # cells: the floor preset's grid distances in these units (order 1 on a large floor)
-
-
 class FloorNet(nn.Module):
     """The `floor` preset (see the module docstring): scores (B, S), -1e4 at every slot not pending."""
 
@@ -254,10 +251,6 @@ class FloorNet(nn.Module):
         rows = torch.linspace(-1, 1, h).view(h, 1).expand(h, w)
         cols = torch.linspace(-1, 1, w).view(1, w).expand(h, w)
         self.register_buffer("cell_xy", torch.stack([rows, cols], -1).reshape(h * w, 2).clone())   # (h*w, 2)
-        # Row and column in units of CELL_SCALE cells: the pair's straight-line (octile) distance on the
-        # 8-connected grid, obstacles ignored, is a feature; the path's detours are the network's to learn.
-        r, q = torch.meshgrid(torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij")
-        self.register_buffer("cell_rc", torch.stack([r, q], -1).reshape(h * w, 2) / CELL_SCALE)
         self.register_buffer("slot_rank", torch.arange(len(pick), dtype=torch.float32) / max(1, len(pick) - 1))
         self.stem = nn.Conv2d(2 + 2, c, 3, padding=1)          # obstacles, free + row and column coordinates
         self.trunk = nn.Sequential(*[HighwayConv(c, d, cfg.gate_bias) for d in cfg.dilations])
@@ -268,7 +261,7 @@ class FloorNet(nn.Module):
             self.down = nn.Conv2d(c, c, cfg.stride, stride=cfg.stride)
             self.up = nn.ConvTranspose2d(c, c, cfg.stride, stride=cfg.stride)
         self.norms = nn.ModuleList([nn.LayerNorm(c) for _ in range(3)])   # vehicle, slot, their product
-        n_in = 3 * c + 2 + 2 + 4 + 3 + 1 + 3
+        n_in = 3 * c + 2 + 2 + 4 + 3 + 1
         self.score = nn.Sequential(nn.Linear(n_in, cfg.head), nn.ReLU(), nn.Linear(cfg.head, cfg.head), nn.ReLU(),
                                    nn.Linear(cfg.head, 1))
         self._floor = None                                     # (static channels, features) in inference
@@ -325,13 +318,9 @@ class FloorNet(nn.Module):
         fs = feats[:, cell].permute(1, 2, 0)                   # (B, k, C)
         cv = self.cell_xy[vehicle].unsqueeze(1).expand(b, k, 2)
         cs = self.cell_xy[cell]                                # (B, k, 2)
-        gap = (self.cell_rc[cell] - self.cell_rc[vehicle].unsqueeze(1)).abs()          # (B, k, 2) |rows|, |cols|
-        lo, hi = gap.min(2, keepdim=True).values, gap.max(2, keepdim=True).values
-        octile = hi + (2 ** 0.5 - 1) * lo                      # (B, k, 1) straight-line grid distance
         pair = torch.cat([self.norms[0](fv), self.norms[1](fs), self.norms[2](fv * fs), cv, cs, cs - cv,
                           (cs - cv).abs(), cnt.unsqueeze(2), (cnt - least).unsqueeze(2),
-                          (cnt == least).to(dest.dtype).unsqueeze(2), self.slot_rank[idx].unsqueeze(2),
-                          gap, octile], 2)
+                          (cnt == least).to(dest.dtype).unsqueeze(2), self.slot_rank[idx].unsqueeze(2)], 2)
         s = self.score(pair).squeeze(2).masked_fill(~valid, -1e4)   # (B, k)
         return torch.full((b, len(self.pick)), -1e4, device=dest.device, dtype=s.dtype).scatter(1, idx, s)
 
