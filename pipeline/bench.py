@@ -373,6 +373,8 @@ def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
     policies = [("oracle", None)]
     if (art / "promoted" / "card.json").is_file():
         try:
+            from .deploy import ensure_derived
+            ensure_derived(PAPER, art, settings)      # a fresh clone has the model, not layout.npz / segment.npz
             policies.append(("model", load_promoted(art, plan)))
         except LayoutError as exc:
             out["model_error"] = str(exc)
