@@ -130,6 +130,9 @@ class Train:
     as they are drawn), instead of the same training states again; the floor preset always does"""
     floor_batch_size: PositiveInt = 256
     """states per batch of the floor preset: its trunk runs once per batch, so larger batches cost little more"""
+    floor_epochs: PositiveInt = 60
+    """at most this many epochs for the floor preset (instead of `epochs`): each sees fresh states, and the
+    loss-saturation rule does not apply to fresh states (target_accuracy still stops a run)"""
 
 
 @with_config(SECTION)

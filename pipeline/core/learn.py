@@ -181,7 +181,7 @@ def fingerprint(*parts) -> str:
 
 # Train settings added after models were promoted, with their defaults: left out of the seed text while
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
-SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256}
+SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60}
 
 
 def seed_text(train: Train, preset: str) -> str:
@@ -259,7 +259,9 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
             history[key].append(v)
         losses = history["loss"]
         flat = [losses[i - 1] - losses[i] < cfg.saturation * losses[i - 1] for i in range(1, len(losses))]
-        saturated = len(flat) >= cfg.patience and all(flat[-cfg.patience:])
+        # On fresh states every epoch the loss keeps falling slowly while accuracy still climbs: the
+        # saturation rule (made for epochs over the same states) would stop such a run early.
+        saturated = fresh is None and len(flat) >= cfg.patience and all(flat[-cfg.patience:])
         done = hold >= cfg.target_accuracy or saturated or epoch + 1 == epochs
         ckpt.save({"fingerprint": fp, "model": net.state_dict(), "optimizer": opt.state_dict(),
                   "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history,

@@ -57,7 +57,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             net = build_net(grid, regions, frame, cfg)
             if isinstance(net, PaperNet):                 # its input standardisation (a fine-tune loads its own)
                 net.fit_input(train_set.x)
-            epochs = settings.train.epochs
+            epochs = settings.train.floor_epochs if cfg.preset == "floor" else settings.train.epochs
             init = (init_from / f"model-{sc.name}.pt") if init_from else None
             if init is not None and init.exists():
                 net.load_state_dict(torch.load(init, weights_only=True, map_location="cpu")["model"])
