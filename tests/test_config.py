@@ -2,6 +2,8 @@
 cannot drift from the fields."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import hashlib
 import json
 from pathlib import Path
@@ -25,7 +27,8 @@ def test_training_fingerprint_is_unchanged():
     s = load_settings(PAPER)
     assert str(s.scenarios[1]) == "Scenario(name='s2', vehicles=4, pending=5, train=32000, test=50000)"
     assert fingerprint("x", seed_text(s.train, "fast"), model_config(s.train, (10, 22), 64).to_dict(), s.scenarios[1], None) == "97bfc6bac179f082"
-    assert fingerprint("x", seed_text(s.train, "fast"), model_config(s.train, (74, 44), 91).to_dict(), s.scenarios[0], None) == "895a930b4226ac0b"
+    assert fingerprint("x", seed_text(s.train, "fast"), model_config(replace(s.train, preset="fast"), (74, 44), 91).to_dict(),
+                       s.scenarios[0], None) == "895a930b4226ac0b"   # the fast preset on Nav2's floor (auto: floor)
 
 
 def without_later_settings(d: dict) -> dict:

@@ -215,7 +215,8 @@ def test_auto_stride_keeps_the_trunk_within_its_block_budget():
             assert -(-h // stride) * -(-w // stride) <= learn.AUTO_TRUNK_CELLS
             assert stride == 1 or -(-h // (stride - 1)) * -(-w // (stride - 1)) > learn.AUTO_TRUNK_CELLS
     assert learn.trunk_stride(replace(auto, stride=2), (22, 10)) == 2          # a set stride is kept
-    assert learn.model_config(auto, (74, 44), 91).stride == 3
+    assert learn.model_config(replace(auto, preset="fast"), (74, 44), 91).stride == 3
+    assert learn.model_config(auto, (74, 44), 91).preset == "floor"          # auto on Nav2's floor
 
 
 @pytest.mark.slow

@@ -108,7 +108,9 @@ AUTO_FLOOR_BLOCKS = 1000
 MAX_FLOOR_STRIDE = 16
 # `train.preset: auto` takes the fast preset while its vehicle-to-slot layer (cells x slots weights)
 # stays small, and the floor preset beyond: that layer is what grows with the floor and the slots.
-FAST_MAX_CELL_SLOTS = 1_000_000
+# paper_two_aisle (14,080) and Isaac (94,080) keep the fast preset; Nav2 (296,296) takes the floor
+# preset, which did better there (docs/results.md).
+FAST_MAX_CELL_SLOTS = 200_000
 
 
 def resolve_preset(train: Train, floor: tuple[int, int], n_slots: int) -> str:
