@@ -120,3 +120,15 @@ def test_a_floor_net_decides_single_states_with_any_pending_count():
         with torch.no_grad():
             s = chosen(x)
         assert (s[0, pending] > -1e4).all()
+
+
+def test_fresh_epochs_cycle_through_the_pending_mix():
+    from pipeline.core.grid import build_layout
+    from pipeline.core.learn import fresh_states
+    from pipeline.core.states import frame_of
+    s = load_settings(REPO / "layouts" / "paper_two_aisle")
+    grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
+    sc = s.scenarios[1]                                         # 4 vehicles, 5 pending
+    fresh = fresh_states(grid, frame_of(grid), sc, 50, 0, [3, 20, 70])
+    assert [fresh(e).pending.shape[1] for e in range(5)] == [5, 3, 20, 61, 3]   # 70 capped at 64 - 3 slots
+    assert all(len(fresh(e).order[0]) == fresh(e).pending.shape[1] for e in (1, 2))

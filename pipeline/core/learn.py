@@ -137,13 +137,18 @@ def model_config(train: Train, floor: tuple[int, int], n_slots: int) -> ModelCon
                        stride=trunk_stride(train, floor, preset), gate_bias=GATE_BIAS[preset])
 
 
-def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int):
+def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=()):
     """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
-    training states, which are round 0 of the same stream)."""
+    training states, which are round 0 of the same stream). With `pending_mix`, epoch e >= 1 draws its
+    states with pending_mix[(e - 1) % len] pending tasks (at most the slots the fleet leaves free)."""
     from .states import draw
 
     def fresh(epoch: int) -> Batchable:
-        return batchable(frame, draw(grid, scenario, n, seed, "train", epoch), grid)
+        sc = scenario
+        if pending_mix and epoch > 0:
+            p = min(pending_mix[(epoch - 1) % len(pending_mix)], len(grid.task_ids) - scenario.others)
+            sc = dataclasses.replace(scenario, pending=p)
+        return batchable(frame, draw(grid, sc, n, seed, "train", epoch), grid)
     return fresh
 
 
@@ -183,7 +188,7 @@ def fingerprint(*parts) -> str:
 
 # Train settings added after models were promoted, with their defaults: left out of the seed text while
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
-SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60}
+SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60, "pending_mix": []}
 
 
 def seed_text(train: Train, preset: str) -> str:

@@ -79,7 +79,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
                 progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
                 if settings.train.augment and not fresh else None,
-                fresh=fresh_states(grid, frame, sc, len(states), settings.seed) if fresh else None)
+                fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix)
+                if fresh else None)
             for other in others:
                 # The model trained on the most pending tasks serves the others (same weights, own file).
                 other_dir = out / "train" / other.name
