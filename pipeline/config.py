@@ -130,9 +130,10 @@ class Train:
     as they are drawn), instead of the same training states again; the floor preset always does"""
     floor_batch_size: PositiveInt = 256
     """states per batch of the floor preset: its trunk runs once per batch, so larger batches cost little more"""
-    pending_mix: list[PositiveInt] = field(default_factory=list)
-    """pending-task counts that the epochs of fresh states cycle through (e.g. [3, 5, 10, 20, 40, 70]:
-    what a saturated fleet's free vehicle meets); empty: the scenario's own count every epoch"""
+    pending_mix: list[PositiveInt] = field(default_factory=lambda: [3, 5, 10, 20, 40, 70])
+    """pending-task counts that the epochs of fresh states (train.fresh, the floor preset) cycle through:
+    from the paper's scenarios to what a saturated fleet's free vehicle meets; empty: the scenario's
+    own count every epoch"""
     floor_epochs: PositiveInt = 60
     """at most this many epochs for the floor preset (instead of `epochs`): each sees fresh states, and the
     loss-saturation rule does not apply to fresh states (target_accuracy still stops a run)"""

@@ -35,7 +35,7 @@ def without_later_settings(d: dict) -> dict:
     """to_dict() as it was when these digests were recorded: without train.fresh (at its default), and with
     the preset then the default ("fast"; "auto" takes it on these floors)."""
     assert d["train"].pop("fresh") is False and d["train"].pop("floor_batch_size") == 256
-    assert d["train"].pop("floor_epochs") == 60 and d["train"].pop("pending_mix") == []
+    assert d["train"].pop("floor_epochs") == 60 and d["train"].pop("pending_mix") == [3, 5, 10, 20, 40, 70]
     assert d["train"]["preset"] == "auto"
     d["train"]["preset"] = "fast"
     return d

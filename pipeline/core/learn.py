@@ -188,7 +188,8 @@ def fingerprint(*parts) -> str:
 
 # Train settings added after models were promoted, with their defaults: left out of the seed text while
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
-SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60, "pending_mix": []}
+SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
+                   "pending_mix": [3, 5, 10, 20, 40, 70]}
 
 
 def seed_text(train: Train, preset: str) -> str:
