@@ -22,7 +22,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_LAYOUT = REPO / "layouts" / "paper_two_aisle"
-# CI clones the repository with shared/ beside it (.ci/run); locally that is /work/shared.
+# CI clones the repository with shared/ beside it (.ci/run), as the development checkout has it.
 SHARED_MAPS = REPO.parent / "shared" / "maps"
 
 FREE, WALL, UNKNOWN = 254, 0, 205      # map_saver's gray levels
