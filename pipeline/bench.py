@@ -218,12 +218,11 @@ def _layouts(b: Bench) -> list[tuple[str, Layout, Settings]]:
 
 def synth_layouts(tmp: Path, classes: tuple[str, ...]) -> list[tuple[str, Layout, Settings]]:
     """The synthetic floors of issue 11's size classes (pipeline/synth.py presets), ingested in memory."""
-    from .synth import PRESETS, from_flags, write
+    from .synth import from_flags, write
     out = []
     for name in classes:
         folder = tmp / f"synth_{name}"
-        write(folder, from_flags(name, {}))
-        assert name in PRESETS
+        write(folder, from_flags(name, {}))                # an unknown class: a LayoutError naming the presets
         settings = load_settings(folder)
         out.append((f"synth_{name}", build_layout(folder, settings)[0], settings))
     return out

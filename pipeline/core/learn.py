@@ -26,7 +26,7 @@ from ..config import Train
 from .grid import Layout
 from .model import GATE_BIAS, ModelConfig, build, hinge_loss, masked_ce, pending_hinge, ranked_ce, region_inputs
 from .oracle import oracle_order
-from .states import Frame, States, relocate_destinations, render
+from .states import Frame, States, draw, relocate_destinations, render
 
 
 @dataclass
@@ -141,8 +141,6 @@ def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pendin
     """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
     training states, which are round 0 of the same stream). With `pending_mix`, epoch e >= 1 draws its
     states with pending_mix[(e - 1) % len] pending tasks (at most the slots the fleet leaves free)."""
-    from .states import draw
-
     def fresh(epoch: int) -> Batchable:
         sc = scenario
         if pending_mix and epoch > 0:
@@ -209,7 +207,8 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     when its fingerprint matches; returns the curves.
 
     `augment(epoch)`, when given, returns the training states' destinations (N, V-1) for that epoch;
-    `fresh(epoch)`, when given, returns that epoch's training states (a new draw each epoch)."""
+    `fresh(epoch)`, when given, returns that epoch's training states (a new draw each epoch from the
+    second on; `train_set` is epoch 0's)."""
     torch.set_num_threads(cfg.threads)
     device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
@@ -237,7 +236,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     for epoch in range(start, epochs):
         t0 = time.perf_counter()
         net.train()
-        if fresh is not None:
+        if fresh is not None and epoch > 0:                   # epoch 0's draw is the train_set given
             train_set = fresh(epoch).to(device)
         if augment is not None:
             train_set = replace(train_set, dest=augment(epoch))
