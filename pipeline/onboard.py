@@ -32,22 +32,24 @@ def fingerprints(layout_dir: Path, out: Path, settings) -> dict:
     """Fingerprint of every stage's inputs, computed in order (later ones read earlier outputs)."""
     from .core.mapio import parse_map_yaml
     s = settings.to_dict()
-    code = {k: code_sha256(f"pipeline.stages.{k}") for k in STAGES}
+
+    def code(stage: str) -> str:                      # only the stage asked for is hashed
+        return code_sha256(f"pipeline.stages.{stage}")
     layout_files = [layout_dir / "map.yaml", parse_map_yaml(layout_dir / "map.yaml").image,
                     layout_dir / "tasks.yaml", layout_dir / "layout.yaml"]
     return {
-        "ingest": lambda: _hash_files(layout_files) + code["ingest"] + json.dumps(s, sort_keys=True, default=str),
-        "segment": lambda: _hash_files([out / "layout.npz"]) + code["segment"] + str(s["max_aisle_width"]),
-        "scenarios": lambda: _hash_files([out / "layout.npz"]) + code["scenarios"] + json.dumps(
+        "ingest": lambda: _hash_files(layout_files) + code("ingest") + json.dumps(s, sort_keys=True, default=str),
+        "segment": lambda: _hash_files([out / "layout.npz"]) + code("segment") + str(s["max_aisle_width"]),
+        "scenarios": lambda: _hash_files([out / "layout.npz"]) + code("scenarios") + json.dumps(
             [s["scenarios"], s["seed"]], default=str),
         "train": lambda: _hash_files([out / "segment.npz", *sorted((out / "scenarios").glob("*-train.npz"))])
-        + code["train"] + json.dumps(s["train"], sort_keys=True),
-        "evaluate": lambda: _hash_files(sorted((out / "train").glob("*/model.pt"))) + code["evaluate"]
+        + code("train") + json.dumps(s["train"], sort_keys=True),
+        "evaluate": lambda: _hash_files(sorted((out / "train").glob("*/model.pt"))) + code("evaluate")
         + json.dumps(s["gate"], sort_keys=True),
         # the layout files too: the card records their SHA-256, and an edit that leaves layout.npz as it
         # was (a comment in tasks.yaml) must still reach the card, or `make validate` finds it stale
         "gate": lambda: _hash_files([*sorted((out / "train").glob("*/model.pt")), out / "promoted" / "card.json",
-                                     *layout_files]) + code["gate"] + json.dumps(s["gate"], sort_keys=True),
+                                     *layout_files]) + code("gate") + json.dumps(s["gate"], sort_keys=True),
     }
 
 
