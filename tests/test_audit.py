@@ -63,7 +63,9 @@ def full_log(tmp_path):
 def schema_for(name: str) -> dict:
     if name.startswith("foxglove."):
         official = FOXGLOVE_SCHEMAS / f"{name.removeprefix('foxglove.')}.json"
-        assert official.is_file(), f"{official}: official Foxglove schema not found (is shared/ beside the repo?)"
+        if not FOXGLOVE_SCHEMAS.is_dir():          # a clone without ../shared: nothing official to check against
+            pytest.skip(f"{FOXGLOVE_SCHEMAS} not found: CI clones the repository with ../shared beside it")
+        assert official.is_file(), f"{official}: official Foxglove schema not found in {FOXGLOVE_SCHEMAS}"
         return json.loads(official.read_text())
     return json.loads((audit.SCHEMA_DIR / f"{name}.json").read_text())
 
