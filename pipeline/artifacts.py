@@ -6,6 +6,7 @@ Everything a run produces for a layout lives under artifacts/<layout folder name
     scenarios/<s>-{train,test}.npz   labelled states (scenarios)
     train/<s>/{checkpoint.pt, model.pt}   (train)
     eval/<s>.json        metrics with their provenance (evaluate)
+    eval/chunks/<s>-<key>/<i>.npz   an unfinished evaluation's decisions, chunk by chunk (evaluate, gate)
     promoted/{model-<s>.pt, card.json}, promoted.prev/   (gate; promote --rollback swaps them)
     gate.json, stamps.json, report/, logs/, sim/
 
@@ -13,6 +14,7 @@ Every file is written to a temporary name beside it and renamed, so a reader nev
 """
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -179,6 +181,49 @@ def provenance(out: Path, model: Path, settings) -> dict:
     from .audit import sha256_file
     return {"model_sha256": sha256_file(model), "layout_npz_sha256": sha256_file(Path(out) / "layout.npz"),
             "eval_seed": settings.seed, "eval_code_sha256": eval_code_sha256()}
+
+
+class EvalChunks:
+    """The finished chunks of one evaluation (core.metrics.evaluate_model), so that a killed evaluate or
+    gate resumes from them: eval/chunks/<scenario>-<key>/<i>.npz holding that chunk's decisions (chosen,
+    chosen_all), each written atomically. The key is a SHA-256 over everything that decides them (the
+    model's weights, layout.npz, segment.npz, the seed, the number of states, the scenario, the device and
+    the evaluation code), so a changed model, layout, setting or code never reuses another run's chunks."""
+
+    def __init__(self, out: Path, scenario, model: Path, settings, device="cpu"):
+        from .audit import sha256_file
+        parts = {**provenance(out, model, settings), "segment_npz_sha256": sha256_file(Path(out) / "segment.npz"),
+                 "states": settings.gate.eval_states, "scenario": str(scenario), "device": str(device)}
+        key = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:16]
+        self.scenario = scenario.name
+        self.dir = Path(out) / "eval" / "chunks" / f"{scenario.name}-{key}"
+
+    def done(self) -> int:
+        """How many chunks earlier runs finished."""
+        return len(list(self.dir.glob("*.npz"))) if self.dir.is_dir() else 0
+
+    def resuming(self) -> str | None:
+        """The sentence a resumed run logs (None: nothing to resume from)."""
+        done = self.done()
+        return f"resuming {self.scenario} from {done} chunks already evaluated in {self.dir}" if done else None
+
+    def get(self, i: int):
+        try:
+            with np.load(self.dir / f"{i}.npz", allow_pickle=False) as z:
+                return z["chosen"], z["chosen_all"]
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile):     # not there, or not whole: measure it again
+            return None
+
+    def put(self, i: int, chosen: np.ndarray, chosen_all: np.ndarray) -> None:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        save_npz(self.dir / f"{i}.npz", {"chosen": chosen, "chosen_all": chosen_all})
+
+    def clear(self) -> None:
+        """Once the results are written: the chunks are in them."""
+        shutil.rmtree(self.dir, ignore_errors=True)
+
+    def __str__(self) -> str:
+        return str(self.dir)
 
 
 # ---------------------------------------------------------------- the model card and the promoted folder

@@ -36,7 +36,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, Writer
 SCHEMA_DIR = Path(__file__).parent / "schemas"
 MAGIC = b"\x89MCAP0\r\n"  # opens and closes every MCAP file
 HEAVY_SCHEMAS = {"foxglove.Grid", "foxglove.CompressedImage", "foxglove.RawImage", "foxglove.SceneUpdate"}
-LOG_ERROR = 4  # foxglove.LogLevel ERROR
+LOG_INFO, LOG_ERROR = 2, 4  # foxglove.LogLevel INFO, ERROR
 UINT8 = 1  # foxglove.NumericType UINT8
 
 
@@ -182,6 +182,11 @@ class AuditLog:
 
     def progress(self, topic: str, step: int, **values: float) -> None:
         self.log(topic, {"step": step, **values}, "pipeline.Progress")
+
+    def info(self, message: str) -> None:
+        """One line on /log at INFO (Foxglove's Log panel), e.g. that a run resumed from earlier work."""
+        self.log("/log", {"timestamp": _stamp(time.time_ns()), "level": LOG_INFO, "message": message,
+                          "name": self.stage, "file": "", "line": 0}, "foxglove.Log")
 
     def error(self, message: str, kind: str = "error") -> None:
         self.log("/error", {"message": message, "kind": kind}, "pipeline.Error")

@@ -239,3 +239,87 @@ def test_a_promotion_after_one_killed_midway_restores_promoted_first(tmp_path, c
         promote(out, {s: out / f"new-{s}.pt" for s in ("s1", "s2")}, {"name": "new"})
     assert "missing after a promotion was stopped" in capsys.readouterr().err
     assert settled(out) == ("new", "old")
+
+
+# ---------------------------------------------------------------- evaluate and simulation sweeps, killed and resumed
+
+def kill_when(cmd, ready, what: str):
+    """Run `python -m pipeline CMD...` as a real process, poll until ready() holds, then SIGKILL it."""
+    import time
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", *map(str, cmd)], cwd=REPO,   # this checkout's pipeline
+                         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 300
+    try:
+        while not ready() and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert p.poll() is None, f"{what} ended before the kill: {p.stderr.read()}"
+        assert ready(), f"{what} made no progress in 300 s"
+    finally:
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait()
+
+
+def newest_log(out, stage):
+    from pipeline.audit import read_log
+    return read_log(sorted((out / "logs").glob(f"{stage}-*.mcap"))[-1])
+
+
+@pytest.mark.slow
+def test_an_evaluation_killed_with_sigkill_resumes_from_its_chunks_and_gives_the_same_results(onboarded_copy, capsys):
+    import json
+    import shutil
+
+    from pipeline.core.metrics import EVAL_CHUNK
+    from pipeline.stages import evaluate
+    root = onboarded_copy
+    layout, art = root / "layouts" / "tiny", root / "artifacts"
+    states = 5 * EVAL_CHUNK                                             # enough chunks for the kill to land mid-way
+    yaml = layout / "layout.yaml"
+    yaml.write_text(yaml.read_text().replace("eval_states: 200", f"eval_states: {states}"))
+    out, ref = art / "tiny", root / "ref"
+    shutil.copytree(art, ref)
+    evaluate.run(layout, ref, progress=False)                           # the run nobody kills
+    chunks = out / "eval" / "chunks"
+    kill_when(["--artifacts", art, "evaluate", layout], lambda: len(list(chunks.glob("s1-*/*.npz"))) >= 1, "evaluate")
+    done = len(list(chunks.glob("s1-*/*.npz")))
+    assert 1 <= done < 5, done
+    assert json.loads((out / "eval" / "s1.json").read_text())["states"] == 200   # the killed run wrote no result
+    capsys.readouterr()
+    evaluate.run(layout, art, progress=True)
+    assert f"resuming s1 from {done} chunks already evaluated in {chunks}" in capsys.readouterr().out
+    assert (json.loads((out / "eval" / "s1.json").read_text())
+            == json.loads((ref / "tiny" / "eval" / "s1.json").read_text()))
+    assert not chunks.exists()                                           # folded into the results
+    log = newest_log(out, "evaluate")
+    assert any(f"resuming s1 from {done} chunks" in m["message"] for m in log["messages"]["/log"])
+    assert [m["reused"] for m in log["messages"]["/eval/s1/chunks"]] == [1] * done + [0] * (5 - done)
+
+
+def test_evaluation_chunks_are_keyed_by_everything_that_decides_them(tmp_path):
+    from dataclasses import replace
+
+    import numpy as np
+
+    from pipeline.artifacts import EvalChunks
+    from pipeline.config import Settings
+    out = tmp_path / "lay"
+    out.mkdir()
+    for name in ("layout.npz", "segment.npz", "a.pt", "b.pt"):
+        (out / name).write_bytes(name.encode())
+    settings = Settings()
+    sc = settings.scenarios[0]
+    chosen = np.arange(4)
+    EvalChunks(out, sc, out / "a.pt", settings).put(0, chosen, chosen[::-1])
+    again = EvalChunks(out, sc, out / "a.pt", settings)
+    assert again.done() == 1 and [list(a) for a in again.get(0)] == [[0, 1, 2, 3], [3, 2, 1, 0]]
+    others = [EvalChunks(out, sc, out / "b.pt", settings),                                  # another model
+              EvalChunks(out, settings.scenarios[1], out / "a.pt", settings),               # another scenario
+              EvalChunks(out, sc, out / "a.pt", replace(settings, seed=1)),                 # another seed
+              EvalChunks(out, sc, out / "a.pt", replace(settings, gate=replace(settings.gate, eval_states=7))),
+              EvalChunks(out, sc, out / "a.pt", settings, device="cuda:0")]
+    (out / "segment.npz").write_bytes(b"other regions")
+    others.append(EvalChunks(out, sc, out / "a.pt", settings))
+    assert len({c.dir for c in others + [again]}) == len(others) + 1
+    assert all(c.done() == 0 and c.get(0) is None for c in others)
+    (again.dir / "0.npz").write_bytes(b"cut short")                      # not whole: measured again
+    assert again.get(0) is None

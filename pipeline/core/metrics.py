@@ -51,11 +51,38 @@ def metrics(grid: Layout, states: States, chosen: np.ndarray, chosen_all: np.nda
     }
 
 
-def evaluate_model(net, grid: Layout, frame, states: States, seed: int) -> dict:
-    """metrics() of `net`'s decisions; the states go to the net's device (train.device: cuda), the decisions come back."""
-    data = batchable(frame, states, grid).to(next(net.parameters()).device)
-    chosen, chosen_all = predict(net, data)
-    return metrics(grid, states, chosen.cpu().numpy(), chosen_all.cpu().numpy(), np.random.default_rng(seed))
+# States per chunk of an evaluation: the unit a killed evaluation resumes from. Every run cuts the
+# states at the same boundaries, so a resumed run computes each chunk exactly as an uninterrupted one.
+EVAL_CHUNK = 2048
+
+
+def evaluate_model(net, grid: Layout, frame, states: States, seed: int, chunks=None, on_chunk=None) -> dict:
+    """metrics() of `net`'s decisions, computed chunk by chunk (EVAL_CHUNK states); the states go to the
+    net's device (train.device: cuda), the decisions come back. `chunks` (artifacts.EvalChunks: get(i) ->
+    (chosen, chosen_all) or None, put(i, chosen, chosen_all)) keeps each finished chunk's decisions, so a
+    killed run resumes from them; on_chunk(i, n_chunks, reused) is called after each chunk."""
+    device = next(net.parameters()).device
+    n = len(states)
+    n_chunks = -(-n // EVAL_CHUNK)
+    chosen, chosen_all = [], []
+    for i in range(n_chunks):
+        done = chunks.get(i) if chunks is not None else None
+        reused = done is not None
+        if not reused:
+            part = take(states, slice(i * EVAL_CHUNK, (i + 1) * EVAL_CHUNK))
+            c, c_all = predict(net, batchable(frame, part, grid).to(device))
+            done = (c.cpu().numpy(), c_all.cpu().numpy())
+            if chunks is not None:
+                chunks.put(i, *done)
+        chosen.append(done[0])
+        chosen_all.append(done[1])
+        if on_chunk is not None:
+            on_chunk(i, n_chunks, reused)
+    return metrics(grid, states, np.concatenate(chosen), np.concatenate(chosen_all), np.random.default_rng(seed))
+
+
+def take(states: States, rows: slice) -> States:
+    return States(**{k: a[rows] for k, a in states.arrays().items()})
 
 
 def eval_states(grid: Layout, scenario, settings) -> States:

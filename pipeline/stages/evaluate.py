@@ -1,19 +1,25 @@
 """Stage 5, evaluate: a trained model against the oracle on freshly drawn states.
 
 Reads:  artifacts/<layout>/{layout.npz, segment.npz, train/<scenario>/model.pt}
-Writes: artifacts/<layout>/eval/<scenario>.json, logs/evaluate-*.mcap
+Writes: artifacts/<layout>/eval/<scenario>.json, logs/evaluate-*.mcap; while it runs,
+        eval/chunks/<scenario>-<key>/<i>.npz (removed at the end)
 
 Per scenario, on `gate.eval_states` fresh states (a seed stream no training set uses): accuracy
 against the oracle with the argmax over all slots (as in the paper) and over the pending slots only;
 the errors split into wrong aisle and right aisle but wrong task; TISA of the model (pending
 argmax, the decision dispatch makes), the oracle, STD and a random pending choice; and the extra
 path length of the model's choices over the oracle's.
+
+The states are evaluated in chunks (core.metrics.EVAL_CHUNK), each chunk's decisions saved as it
+finishes (artifacts.EvalChunks), so a killed run resumes from the chunks done and ends with the same
+results as an uninterrupted one; the log's /log says from how many chunks it resumed.
 """
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
-from ..artifacts import load_layout, load_model, load_regions, need, provenance, write_json
+from ..artifacts import EvalChunks, load_layout, load_model, load_regions, need, provenance, write_json
 from ..core.metrics import eval_states, evaluate_model
 from ..core.states import frame_of
 from ..stage import begin
@@ -32,8 +38,15 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             path = need(out / "train" / sc.name / "model.pt")
             log.add_input(f"model-{sc.name}", path)
             net, _, _ = load_model(path, grid, regions, frame)
+            chunks = EvalChunks(out, sc, path, settings, next(net.parameters()).device)
+            if (said := chunks.resuming()) is not None:
+                log.info(said)
+                if progress:
+                    print(f"evaluate {grid.name}: {said}")
             m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                 **evaluate_model(net, grid, frame, eval_states(grid, sc, settings), settings.seed),
+                 **evaluate_model(net, grid, frame, eval_states(grid, sc, settings), settings.seed, chunks,
+                                  lambda i, n, reused, sc=sc: log.progress(f"/eval/{sc.name}/chunks", i, of=n,
+                                                                           reused=int(reused))),
                  **provenance(out, path, settings)}
             results[sc.name] = m
             log.log(f"/eval/{sc.name}", {"stage": "evaluate", "metrics": m}, "pipeline.Metrics")
@@ -44,4 +57,6 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                       f"{m['tisa_model']:.3f}, oracle {m['tisa_oracle']:.3f}, STD {m['tisa_std']:.3f}, "
                       f"random {m['tisa_random']:.3f}")
         log.metrics(results)
+        shutil.rmtree(out / "eval" / "chunks", ignore_errors=True)   # this run's are in the results; others are stale
     return results
+

@@ -14,7 +14,8 @@ noise of that comparison (`promoted_z` standard errors of the paired difference:
 Metrics are not measured twice: the candidate's come from evaluate's eval/<scenario>.json and the
 incumbent's from its model card, each used only when its provenance (weights SHA-256, layout.npz
 SHA-256, seed, number of states, scenario, SHA-256 of the evaluation code) shows it was measured on
-exactly the states drawn here; otherwise the model is evaluated again.
+exactly the states drawn here; otherwise the model is evaluated again, chunk by chunk as evaluate
+does (artifacts.EvalChunks), so a killed gate resumes its measurement too.
 """
 from __future__ import annotations
 
@@ -23,7 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..artifacts import (CARD, heal_promoted, layout_fingerprint, layout_lock, load_layout, load_model, load_regions, need, promote, provenance,
+from ..artifacts import (CARD, EvalChunks, heal_promoted, layout_fingerprint, layout_lock, load_layout, load_model, load_regions, need, promote, provenance,
                          read_card, read_json, verify_weights, write_json)
 from ..audit import code_version, sha256_file
 from ..core.metrics import checks, eval_states, evaluate_model, reusable
@@ -46,6 +47,17 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             incumbent_card = read_card(promoted)
             verify_weights(promoted, incumbent_card)
         report, models, all_ok = {}, {}, True
+        used = []                                        # the EvalChunks of what is measured again here
+
+        def measuring(model, net):
+            chunks = EvalChunks(out, sc, model, settings, next(net.parameters()).device)
+            if (said := chunks.resuming()) is not None:
+                log.info(said)
+                if progress:
+                    print(f"gate {grid.name}: {said}")
+            used.append(chunks)
+            return chunks
+
         for sc in settings.scenarios:
             path = need(out / "train" / sc.name / "model.pt")
             log.add_input(f"model-{sc.name}", path)
@@ -56,7 +68,7 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             if not reusable(m, prov, sc, settings):
                 states = eval_states(grid, sc, settings)
                 m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                     **evaluate_model(net, grid, frame, states, settings.seed), **prov}
+                     **evaluate_model(net, grid, frame, states, settings.seed, measuring(path, net)), **prov}
             elif progress:
                 print(f"gate {grid.name} {sc.name}: using evaluate's metrics (same weights, same {m['states']} states)")
             inc = None
@@ -69,7 +81,7 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                     try:
                         inc_net, _, _ = load_model(inc_path, grid, regions, frame)
                         states = states if states is not None else eval_states(grid, sc, settings)
-                        inc = evaluate_model(inc_net, grid, frame, states, settings.seed)
+                        inc = evaluate_model(inc_net, grid, frame, states, settings.seed, measuring(inc_path, inc_net))
                     except (RuntimeError, KeyError, TypeError) as exc:   # a model for another grid or code
                         why = str(exc).strip().splitlines()[0]
                         print(f"gate {grid.name} {sc.name}: promoted model does not load here ({why}); not compared")
@@ -101,4 +113,6 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                 print(f"gate {grid.name}: promoted -> {final}")
         log.metrics({"promoted": all_ok, **{k: v["passed"] for k, v in report.items()}})
         write_json(out / "gate.json", decision, default=str)
+        for chunks in used:                              # their decisions are in gate.json now
+            chunks.clear()
     return decision
