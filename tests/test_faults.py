@@ -323,3 +323,52 @@ def test_evaluation_chunks_are_keyed_by_everything_that_decides_them(tmp_path):
     assert all(c.done() == 0 and c.get(0) is None for c in others)
     (again.dir / "0.npz").write_bytes(b"cut short")                      # not whole: measured again
     assert again.get(0) is None
+
+
+def sim_layout(tmp_path):
+    """paper_two_aisle, ingested and segmented, with a sweep of 2 rates x 1 fleet: (layout, artifacts, out)."""
+    from conftest import draw_paper_layout
+    from pipeline.stages import ingest, segment
+    layout = draw_paper_layout(tmp_path / "swept")
+    with open(layout / "layout.yaml", "a") as f:
+        f.write("simulate: {sweep_rates: [60, 120], sweep_fleets: [2]}\n")
+    art = tmp_path / "art"
+    for stage in (ingest, segment):
+        stage.run(layout, art)
+    return layout, art, art / layout.name
+
+
+@pytest.mark.slow
+def test_a_simulation_sweep_killed_with_sigkill_resumes_from_its_finished_shifts(tmp_path, cli):
+    import shutil
+    layout, art, out = sim_layout(tmp_path)
+    ref = tmp_path / "ref"
+    shutil.copytree(art, ref)
+    sweep = ("simulate", "--layout", layout, "--sweep", "--seeds", "4", "--hours", "0.5")   # 2 x 2 policies x 4 = 16 shifts
+    assert cli("--artifacts", ref, *sweep).returncode == 0                # the run nobody kills
+    shifts = out / "sim" / "shifts"
+    kill_when(["--artifacts", art, *sweep], lambda: len(list(shifts.glob("*.json"))) >= 2, "simulate --sweep")
+    done = len(list(shifts.glob("*.json")))
+    assert 2 <= done < 16 and not (out / "sim" / "sweep.md").exists(), done   # the table comes only at the end
+    ran = cli("--artifacts", art, *sweep)
+    assert ran.returncode == 0, ran.stderr
+    said = f"resumed: {done} of 16 shifts taken from {shifts} (finished by an earlier run)"
+    assert said in ran.stdout
+    assert (out / "sim" / "sweep.md").read_text() == (ref / layout.name / "sim" / "sweep.md").read_text()
+    log = newest_log(out, "simulate")
+    assert said in [m["message"] for m in log["messages"]["/log"]]
+    assert sum(m["reused"] for m in log["messages"]["/sweep"]) == done
+
+
+def test_compare_takes_finished_shifts_and_reruns_what_changed(tmp_path, cli):
+    layout, art, out = sim_layout(tmp_path)
+    compare = ("--artifacts", art, "simulate", "--layout", layout, "--compare", "--seeds", "1", "--hours", "0.05")
+    assert "resumed" not in cli(*compare).stdout
+    first = (out / "sim" / "compare.md").read_text()
+    again = cli(*compare)
+    assert "resumed: 3 of 3 shifts" in again.stdout                     # std, oracle, random x 1 seed
+    assert (out / "sim" / "compare.md").read_text() == first
+    longer = cli(*compare[:-1], "0.1")                                   # another shift length: nothing to take
+    assert longer.returncode == 0 and "resumed" not in longer.stdout
+    more = cli(*compare[:-3], "2", "--hours", "0.05")                   # a second seed: the first is taken
+    assert "resumed: 3 of 6 shifts" in more.stdout

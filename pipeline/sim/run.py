@@ -5,7 +5,13 @@ Reads:  artifacts/<layout>/layout.npz (grid, pick cells, path fields, docks), ar
 Writes: artifacts/<layout>/sim/<policy>-seed<S>.json (summary; also printed), logs/simulate-*.mcap
         (foxglove.SceneUpdate on /scene every `scene_seconds` of simulated time, the grid on /grid, pallets per
         hour on /progress, the summary on /metrics, with --policy model every decision on /decisions);
-        with --compare sim/compare.{md,png}, with --sweep sim/sweep.md
+        with --compare sim/compare.{md,png}, with --sweep sim/sweep.md (both written at the end); during
+        --compare and --sweep each finished shift's summary in sim/shifts/<policy>-seed<S>-<key>.json
+
+A killed --compare or --sweep resumes: a shift whose summary is in sim/shifts/ under the same key (a
+SHA-256 over everything that decides it: layout.npz, segment.npz, the simulate settings of that shift,
+the policy, the seed, the model's weights and the simulator's code) is taken from there, not run again;
+the tables come out the same, and the log's /log says how many shifts were taken.
 
 The three command-line modes over the simulator's parts: plan.py (the layout as arrays), fleet.py (the shift
 and its summary), stats.py (tables and plot over seeds), scene.py (Foxglove scenes).
@@ -19,12 +25,15 @@ Commands (layout.yaml `simulate: {traffic_rule: no_passing, ...}` sets any field
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 
-from ..artifacts import load_layout, load_regions, write_json, write_text
+from ..artifacts import load_layout, load_regions, read_json, write_json, write_text
+from ..audit import sha256_file
+from ..codehash import code_sha256
 from ..deploy import load_policy
 from ..config import LayoutError, Settings
 from .fleet import POLICIES, run_one
@@ -55,10 +64,56 @@ def sim_overrides(**cli) -> dict:
     return {"simulate": values} if values else {}
 
 
+# Settings that do not change what one shift does: how many seeds, and which conditions a sweep runs.
+NOT_OF_A_SHIFT = ("seeds", "sweep_rates", "sweep_fleets")
+
+
+class Shifts:
+    """The finished shifts of --compare and --sweep, one summary file each under sim/shifts/, so that a
+    killed run takes them instead of running them again (`reused` counts those taken)."""
+
+    def __init__(self, art: Path, settings: Settings, plan: Plan):
+        self.dir = Path(art) / "sim" / "shifts"
+        self.plan = plan
+        self.base = {"layout_npz_sha256": sha256_file(Path(art) / "layout.npz"),
+                     "segment_npz_sha256": sha256_file(Path(art) / "segment.npz"), "reach": settings.reach,
+                     "code_sha256": code_sha256("pipeline.sim.fleet", "pipeline.sim.plan", "pipeline.deploy")}
+        self.reused = self.total = 0
+
+    def run(self, cfg, policy: str, seed: int, model=None) -> dict:
+        """run_one's summary of (cfg, policy, seed), from sim/shifts/ when an earlier run finished it."""
+        simulate = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in NOT_OF_A_SHIFT}
+        weights = model.weights_sha256 if policy == "model" and model is not None else None
+        parts = {**self.base, "simulate": simulate, "policy": policy, "seed": seed, "model_sha256": weights}
+        key = hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
+        path = self.dir / f"{policy}-seed{seed}-{key}.json"
+        self.total += 1
+        kept = read_json(path)
+        if kept is not None and kept.get("key") == key and isinstance(kept.get("summary"), dict):
+            self.reused += 1
+            return kept["summary"]
+        summary = run_one(self.plan, cfg, policy, seed, model)
+        self.dir.mkdir(parents=True, exist_ok=True)                    # artifacts' writers make no folders
+        write_json(path, {"key": key, "determined_by": parts, "summary": summary})
+        return summary
+
+    def said(self) -> str | None:
+        """The sentence a resumed run logs (None: every shift was run here)."""
+        if not self.reused:
+            return None
+        return f"resumed: {self.reused} of {self.total} shifts taken from {self.dir} (finished by an earlier run)"
+
+
 def _summary_line(s: dict) -> str:
     return (f"{s['policy']:>7} seed {s['seed']:>3}: {s['pallets_per_hour']:.1f} pallets/h, wait "
             f"{s['wait_mean_s'] or 0:.0f} s (p95 {s['wait_p95_s'] or 0:.0f}), TISA {s['tisa_mean'] or 0:.2f}, "
             f"traffic {s['traffic_lost_s']:.0f} s, {s['distance_m']:.0f} m, {s['wall_s']:.2f} s")
+
+
+def resumed(log, layout: str, shifts: Shifts) -> None:
+    if (said := shifts.said()) is not None:
+        log.info(said)
+        print(f"simulate {layout}: {said}")
 
 
 def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str = "oracle", seed: int | None = None,
@@ -110,6 +165,7 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
         cfg = dataclasses.replace(settings.simulate, scene_seconds=0.0)      # no scenes: figures only
         plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
         notes, runs = [], {}
+        shifts = Shifts(art, settings, plan)
         sim = art / "sim"
         sim.mkdir(parents=True, exist_ok=True)                        # artifacts' writers make no folders
         model = None
@@ -124,12 +180,15 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
                 continue
             runs[name] = []
             for s in range(cfg.seeds):
-                summary = run_one(plan, cfg, name, s, model)
+                before = shifts.reused
+                summary = shifts.run(cfg, name, s, model)
                 write_json(sim / f"{name}-seed{s}.json", summary)
                 runs[name].append(summary)
-                log.progress(f"/compare/{name}", s, **{k: summary[k] for k, _, _ in METRICS if summary[k] is not None})
+                log.progress(f"/compare/{name}", s, reused=shifts.reused - before,
+                             **{k: summary[k] for k, _, _ in METRICS if summary[k] is not None})
             print(f"simulate {plan.grid.name}: {name} done, {cfg.seeds} seeds, "
                   f"{np.mean([r['wall_s'] for r in runs[name]]):.2f} s per shift")
+        resumed(log, plan.grid.name, shifts)
         title = (f"{plan.grid.name}: {cfg.vehicles} vehicles, {cfg.hours:g} h, {cfg.task_rate_per_hour:g} tasks/h, "
                  f"traffic {cfg.traffic_rule}; mean ± 95% CI over {cfg.seeds} seeds")
         table, paired = compare_table(runs), paired_table(runs)
@@ -158,15 +217,18 @@ def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int
         base = dataclasses.replace(settings.simulate, scene_seconds=0.0)
         plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
         cells = {}
+        shifts = Shifts(art, settings, plan)
         for fleet in base.sweep_fleets:
             for rate in base.sweep_rates:
                 cfg = dataclasses.replace(base, task_rate_per_hour=float(rate), vehicles=int(fleet))
-                runs = {name: [run_one(plan, cfg, name, s) for s in range(cfg.seeds)] for name in ("std", "oracle")}
+                before = shifts.reused
+                runs = {name: [shifts.run(cfg, name, s) for s in range(cfg.seeds)] for name in ("std", "oracle")}
                 cells[(float(rate), int(fleet))] = runs
-                log.progress("/sweep", len(cells), rate=float(rate), fleet=int(fleet),
+                log.progress("/sweep", len(cells), rate=float(rate), fleet=int(fleet), reused=shifts.reused - before,
                              **{f"{n}_pallets_per_hour": float(np.mean([r["pallets_per_hour"] for r in rs]))
                                 for n, rs in runs.items()})
                 print(f"simulate {plan.grid.name}: sweep rate {rate:g}/h fleet {fleet} done")
+        resumed(log, plan.grid.name, shifts)
         table = sweep_table(cells)
         md = (f"# Sweep on {plan.grid.name}: std vs oracle, {base.hours:g} h shifts, traffic {base.traffic_rule}, "
               f"{base.seeds} seeds per cell\n\n{table}\n\nΔ = oracle − std, paired by seed, mean ± 95% CI "
