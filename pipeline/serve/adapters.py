@@ -108,7 +108,7 @@ def from_open_rmf(fleet_state: dict, robot: str, requests: list[dict], heading_t
 
 
 def to_open_rmf(message: dict, fleet: str, robot: str) -> dict:
-    """The chosen dispatch_task_request as a robot_task_request for `robot`: RMF then skips its bidding and
-    gives the task to that robot. It goes, as JSON text, in the `json_msg` of an rmf_task_msgs ApiRequest
+    """The chosen dispatch_task_request as a robot_task_request for `robot`, which RMF assigns to that robot
+    directly, with no bidding among fleets. It goes, as JSON text, in the `json_msg` of an rmf_task_msgs ApiRequest
     on the ROS 2 topic `task_api_requests` (rmf_ros2: rmf_fleet_adapter/StandardNames.hpp)."""
     return {"type": "robot_task_request", "fleet": fleet, "robot": robot, "request": message["request"]}
