@@ -295,6 +295,31 @@ def test_an_evaluation_killed_with_sigkill_resumes_from_its_chunks_and_gives_the
     assert [m["reused"] for m in log["messages"]["/eval/s1/chunks"]] == [1] * done + [0] * (5 - done)
 
 
+@pytest.mark.slow
+def test_a_gate_killed_while_it_measures_again_resumes_from_its_chunks(onboarded_copy, capsys):
+    import json
+    import shutil
+
+    from pipeline.core.metrics import EVAL_CHUNK
+    from pipeline.stages import gate
+    root = onboarded_copy
+    layout, art = root / "layouts" / "tiny", root / "artifacts"
+    yaml = layout / "layout.yaml"                                       # evaluate's 200-state metrics no longer do:
+    yaml.write_text(yaml.read_text().replace("eval_states: 200", f"eval_states: {3 * EVAL_CHUNK}"))  # both models measured again
+    out, ref = art / "tiny", root / "ref"
+    shutil.copytree(art, ref)
+    gate.run(layout, ref, progress=False)                               # the run nobody kills
+    chunks = out / "eval" / "chunks"
+    kill_when(["--artifacts", art, "gate", layout], lambda: len(list(chunks.glob("s1-*/*.npz"))) >= 1, "gate")
+    done = len(list(chunks.glob("s1-*/*.npz")))
+    assert 1 <= done < 6, done
+    capsys.readouterr()
+    gate.run(layout, art, progress=True)
+    assert "gate tiny: resuming s1 from" in capsys.readouterr().out
+    assert json.loads((out / "gate.json").read_text()) == json.loads((ref / "tiny" / "gate.json").read_text())
+    assert not list(chunks.glob("*/*.npz"))                              # folded into gate.json
+
+
 def test_evaluation_chunks_are_keyed_by_everything_that_decides_them(tmp_path):
     from dataclasses import replace
 
