@@ -32,6 +32,14 @@ def main(argv: list[str] | None = None) -> int:
                             help="exit 1 when the promoted model is kept (default: 0, a normal outcome; "
                                  "a new model below a bar of its own exits 1 either way)")
 
+    sp = sub.add_parser("coverage", help="accuracy and TISA by pending count x fleet size -> report/coverage.{md,png}")
+    sp.add_argument("layout", type=Path)
+    sp.add_argument("--model", type=Path, help="promoted folder or model.pt file (default: the layout's promoted model)")
+    sp.add_argument("--states", type=int, default=2000, help="fresh states per cell (default 2000)")
+    sp.add_argument("--pending", type=_counts, default=None, help="pending counts, comma-separated "
+                    "(default 1,2,3,5,10,20,40,70; capped at the free slots)")
+    sp.add_argument("--fleets", type=_counts, default=None, help="fleet sizes, comma-separated (default 2,4,6,8)")
+
     sp = sub.add_parser("promote", help="promoted model registry: --rollback restores promoted.prev/ as promoted/")
     sp.add_argument("layout", type=Path, help="layout folder (its models in ARTIFACTS/<name>/promoted)")
     sp.add_argument("--rollback", action="store_true", help="swap promoted.prev/ and promoted/ back (renames only, "
@@ -174,6 +182,11 @@ def main(argv: list[str] | None = None) -> int:
             status, what = outcome(gate.run(args.layout, args.artifacts), args.strict)
             print(f"gate {args.layout}: {what}")
             return status
+        elif args.command == "coverage":
+            from . import coverage
+            from .core.metrics import COVERAGE_FLEETS, COVERAGE_PENDING
+            coverage.run(args.layout, args.artifacts, args.model, args.states, args.pending or COVERAGE_PENDING,
+                         args.fleets or COVERAGE_FLEETS)
         elif args.command == "promote":
             from .artifacts import artifacts_of, read_card, rollback
             if not args.rollback:
@@ -250,6 +263,17 @@ def main(argv: list[str] | None = None) -> int:
               f"folder with free space", file=sys.stderr)
         return 2
     return 0
+
+
+def _counts(text: str) -> tuple[int, ...]:
+    """'1,2,3' -> (1, 2, 3): positive integers, for argparse (which prints the message and exits 2)."""
+    try:
+        out = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        out = ()
+    if not out or min(out) < 1:
+        raise argparse.ArgumentTypeError(f"found {text!r}; expected positive integers, comma-separated")
+    return out
 
 
 if __name__ == "__main__":

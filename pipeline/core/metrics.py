@@ -18,7 +18,7 @@ import math
 
 import numpy as np
 
-from ..config import Settings
+from ..config import Scenario, Settings
 from .grid import Layout
 from .learn import batchable, predict
 from .oracle import tisa
@@ -60,6 +60,24 @@ def evaluate_model(net, grid: Layout, frame, states: States, seed: int) -> dict:
 
 def eval_states(grid: Layout, scenario, settings) -> States:
     return draw(grid, scenario, settings.gate.eval_states, settings.seed, "eval", 0)
+
+
+# The coverage grid's default axes: pending counts from a lone task to a saturated floor's backlog, and
+# fleet sizes around the paper's 4 vehicles.
+COVERAGE_PENDING = (1, 2, 3, 5, 10, 20, 40, 70)
+COVERAGE_FLEETS = (2, 4, 6, 8)
+
+
+def coverage_cells(n_slots: int, pending=COVERAGE_PENDING, fleets=COVERAGE_FLEETS) -> list[tuple[int, int, int]]:
+    """(vehicles, pending asked, pending drawn) per cell of the coverage grid: the drawn count is capped at
+    the slots the other vehicles leave free (n_slots - (vehicles - 1)); fleets that leave no slot free are
+    left out."""
+    return [(v, p, min(p, n_slots - (v - 1))) for v in fleets if n_slots - (v - 1) >= 1 for p in pending]
+
+
+def coverage_states(grid: Layout, vehicles: int, pending: int, n: int, seed: int) -> States:
+    """n states of one coverage cell, from the "coverage" split: a stream no training or test set draws."""
+    return draw(grid, Scenario(f"coverage-v{vehicles}p{pending}", vehicles, pending, n, n), n, seed, "coverage")
 
 
 def paired_se(a: dict, b: dict) -> float:

@@ -18,7 +18,7 @@ from .grid import AREA, Layout
 from .oracle import oracle_choice, std_choice
 
 CHANNELS = ("vehicle", "pending", "destinations", "obstacles", "free")
-SPLITS = {"train": 0, "test": 1, "eval": 2}
+SPLITS = {"train": 0, "test": 1, "eval": 2, "coverage": 3}   # coverage: the coverage stage's own stream
 # The paper's Figure 4 colours, one per channel (RGB).
 PAPER_COLOURS = {"vehicle": (40, 90, 230), "pending": (90, 90, 90), "destinations": (190, 190, 190),
                  "obstacles": (255, 255, 255), "free": (0, 0, 0)}

@@ -1,0 +1,152 @@
+"""Coverage (`python -m pipeline coverage LAYOUT`): how a model does across the states a fleet meets, by pending count x fleet size.
+
+Reads:  artifacts/<layout>/{layout.npz, segment.npz, promoted/} (or the model given with --model)
+Writes: artifacts/<layout>/report/{coverage.md, coverage.png, coverage.json}, logs/coverage-*.mcap
+
+The paper's two scenarios fix 4 vehicles and 3 or 5 pending tasks; a saturated fleet's free vehicle
+chooses among dozens. Per cell (vehicles V, pending P; P capped at the slots the V-1 other vehicles
+leave free), `states` fresh states from the "coverage" seed stream, which no training, test or
+held-out set draws: accuracy against the oracle (pending-slot argmax, the decision dispatch makes)
+and TISA of the model and of the oracle. A promoted folder's networks answer the states as dispatch
+does: each state goes to the scenario whose pending count is nearest its own.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .artifacts import load_layout, load_model, load_regions, write_json, write_text
+from .config import LayoutError
+from .core.metrics import COVERAGE_FLEETS, COVERAGE_PENDING, coverage_cells, coverage_states, evaluate_model
+from .core.policy import ModelPolicy
+from .core.states import frame_of
+from .deploy import ensure_derived, load_policy
+from .figures import save_png
+from .stage import begin
+
+GOAL = 0.995     # issue 12's bar: this accuracy at every pending count and fleet size
+
+
+def table(rows: list[dict], goal: float = GOAL) -> str:
+    """Markdown: one row per fleet size, one column per pending count asked; a cell drawn at fewer pending
+    tasks (the free slots) names its count; cells below `goal` in bold."""
+    fleets = sorted({r["vehicles"] for r in rows})
+    pending = sorted({r["pending_asked"] for r in rows})
+    cell = {(r["vehicles"], r["pending_asked"]): r for r in rows}
+    lines = ["| vehicles \\ pending | " + " | ".join(map(str, pending)) + " | worst |",
+             "|---|" + "---|" * (len(pending) + 1)]
+    for v in fleets:
+        out = []
+        for p in pending:
+            r = cell.get((v, p))
+            if r is None:
+                out.append("")
+                continue
+            text = f"{100 * r['accuracy_pending']:.2f}%" + (f" (P={r['pending']})" if r["pending"] != p else "")
+            out.append(f"**{text}**" if r["accuracy_pending"] < goal else text)
+        worst = min(cell[(v, p)]["accuracy_pending"] for p in pending if (v, p) in cell)
+        lines.append(f"| {v} | " + " | ".join(out) + f" | {100 * worst:.2f}% |")
+    return "\n".join(lines)
+
+
+def tisa_table(rows: list[dict]) -> str:
+    """Markdown: the model's TISA minus the oracle's per cell (0: as few vehicles in the chosen aisles as the rule)."""
+    fleets = sorted({r["vehicles"] for r in rows})
+    pending = sorted({r["pending_asked"] for r in rows})
+    cell = {(r["vehicles"], r["pending_asked"]): r for r in rows}
+    lines = ["| vehicles \\ pending | " + " | ".join(map(str, pending)) + " |", "|---|" + "---|" * len(pending)]
+    for v in fleets:
+        lines.append(f"| {v} | " + " | ".join(
+            f"{cell[(v, p)]['tisa_model'] - cell[(v, p)]['tisa_oracle']:+.4f}" if (v, p) in cell else ""
+            for p in pending) + " |")
+    return "\n".join(lines)
+
+
+def heatmap(rows: list[dict], path: Path, title: str, goal: float = GOAL) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fleets = sorted({r["vehicles"] for r in rows})
+    pending = sorted({r["pending_asked"] for r in rows})
+    acc = np.full((len(fleets), len(pending)), np.nan)
+    for r in rows:
+        acc[fleets.index(r["vehicles"]), pending.index(r["pending_asked"])] = r["accuracy_pending"]
+    fig, ax = plt.subplots(figsize=(1.0 + 0.85 * len(pending), 1.2 + 0.5 * len(fleets)), dpi=110)
+    low = min(0.95, float(np.nanmin(acc)))
+    im = ax.imshow(acc, cmap="RdYlGn", vmin=low, vmax=1.0, aspect="auto")
+    for i in range(len(fleets)):
+        for j in range(len(pending)):
+            if not np.isnan(acc[i, j]):
+                ax.text(j, i, f"{100 * acc[i, j]:.2f}", ha="center", va="center", fontsize=7,
+                        fontweight="bold" if acc[i, j] < goal else "normal")
+    ax.set_xticks(range(len(pending)), pending)
+    ax.set_yticks(range(len(fleets)), fleets)
+    ax.set(xlabel="pending tasks", ylabel="vehicles", title=f"{title} (bold: below {100 * goal:g}%)")
+    fig.colorbar(im, ax=ax, label="accuracy vs the oracle")
+    save_png(fig, path)
+
+
+def load_nets(out: Path, model: Path, grid, frame, log) -> tuple[ModelPolicy, str]:
+    """The networks of a promoted folder (card checked, as dispatch loads them) or of one model file
+    (train/<scenario>/model.pt), and what they are (for the report)."""
+    if model.is_file():
+        log.add_input(model.name, model)
+        net, _, saved = load_model(model, grid, load_regions(out), frame)
+        return ModelPolicy({int(saved.get("pending", 0)): net}, frame), str(model)
+    return load_policy(out, grid, model, log), str(model)
+
+
+def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int = 2000,
+        pending=COVERAGE_PENDING, fleets=COVERAGE_FLEETS, progress: bool = True) -> dict:
+    """Accuracy and TISA of `model` (default: the layout's promoted folder) per cell; returns the report's dict."""
+    if states < 1:
+        raise LayoutError(f"coverage: --states is {states}; expected a positive number of states per cell")
+    settings, out, log = begin("coverage", Path(layout_dir), Path(artifacts_root or "artifacts"),
+                               extra_config={"model": str(model) if model else None, "states": states,
+                                             "pending": list(pending), "fleets": list(fleets)})
+    with log:
+        ensure_derived(Path(layout_dir), out, settings, log)       # a committed model in a fresh clone
+        log.add_input("layout.npz", out / "layout.npz")
+        grid = load_layout(out / "layout.npz")
+        frame = frame_of(grid)
+        policy, what = load_nets(out, Path(model) if model else out / "promoted", grid, frame, log)
+        cells = coverage_cells(len(grid.task_ids), pending, fleets)
+        if not cells:
+            raise LayoutError(f"coverage: no fleet of {list(fleets)} leaves a slot free among the "
+                              f"{len(grid.task_ids)} slots of {grid.name}; expected smaller fleets")
+        rows, done = [], {}
+        bar = tqdm(cells, desc=f"coverage {grid.name}", unit="cell", disable=not progress)
+        for v, asked, p in bar:
+            bar.set_postfix(V=v, P=p)
+            if (v, p) not in done:                       # a capped count already measured for this fleet
+                s = coverage_states(grid, v, p, states, settings.seed)
+                net = policy.nets[int(policy.scenario_of(np.array([p]))[0])]
+                m = evaluate_model(net, grid, frame, s, settings.seed)
+                done[(v, p)] = {k: m[k] for k in ("states", "accuracy_pending", "accuracy_all_slots",
+                                                  "errors_wrong_aisle", "tisa_model", "tisa_oracle", "tisa_std")}
+            row = {"vehicles": v, "pending_asked": asked, "pending": p, **done[(v, p)]}
+            rows.append(row)
+            log.progress("/coverage", len(rows), **{k: float(x) for k, x in row.items()})
+        worst = min(rows, key=lambda r: r["accuracy_pending"])
+        result = {"layout": grid.name, "model": what, "states_per_cell": states, "seed": settings.seed,
+                  "goal": GOAL, "cells": rows, "worst": worst,
+                  "cells_below_goal": sum(r["accuracy_pending"] < GOAL for r in rows)}
+        rep = out / "report"
+        rep.mkdir(parents=True, exist_ok=True)
+        write_json(rep / "coverage.json", result)
+        heatmap(rows, rep / "coverage.png", grid.name)
+        acc, tisa = table(rows), tisa_table(rows)
+        write_text(rep / "coverage.md", "\n".join([
+            f"# {grid.name}: accuracy by pending count x fleet size", "",
+            f"Model: {what}. {states:,} fresh states per cell (seed {settings.seed}, the coverage stream), "
+            f"against the oracle, pending-slot argmax. Bold: below {100 * GOAL:g}%.", "", acc, "",
+            "TISA of the model minus the oracle's:", "", tisa, "", "![coverage](coverage.png)", ""]))
+        log.metrics({"worst_accuracy": worst["accuracy_pending"], "cells": len(rows),
+                     "cells_below_goal": result["cells_below_goal"]})
+        if progress:
+            print(f"coverage {grid.name}: {what}, {states:,} states per cell\n{acc}\n\nTISA model - oracle:\n{tisa}\n"
+                  f"worst {100 * worst['accuracy_pending']:.2f}% at V={worst['vehicles']}, P={worst['pending']}; "
+                  f"{result['cells_below_goal']} of {len(rows)} cells below {100 * GOAL:g}% -> {rep / 'coverage.md'}")
+    return result
