@@ -100,7 +100,7 @@ class Train:
     patience: PositiveInt = 2
     """... this many epochs in a row: then training stops"""
     target_accuracy: Fraction = 0.999
-    """... or when held-out accuracy (pending slots) reaches this"""
+    """... or when held-out accuracy (pending slots) reaches this (not with fresh epochs from a mix: see floor_epochs)"""
     holdout: PositiveInt = 5000
     """held-out states (fresh seed) for the stop rule and the curves"""
     threads: PositiveInt = 2
@@ -134,9 +134,14 @@ class Train:
     """pending-task counts that the epochs of fresh states (train.fresh, the floor preset) cycle through:
     from the paper's scenarios to what a saturated fleet's free vehicle meets; empty: the scenario's
     own count every epoch"""
+    fleet_mix: list[PositiveInt] = field(default_factory=list)
+    """fleet sizes (vehicles, the deciding one included) that the epochs of fresh states step through
+    beside pending_mix, so that every pair of the two is seen (learn.mix_of); empty: the scenario's own
+    fleet every epoch"""
     floor_epochs: PositiveInt = 60
     """at most this many epochs for the floor preset (instead of `epochs`): each sees fresh states, and the
-    loss-saturation rule does not apply to fresh states (target_accuracy still stops a run)"""
+    loss-saturation rule does not apply to fresh states (target_accuracy still stops a run, unless the
+    epochs draw from pending_mix or fleet_mix: the scenario's held-out states do not represent those)"""
 
 
 @with_config(SECTION)

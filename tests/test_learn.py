@@ -132,3 +132,28 @@ def test_fresh_epochs_cycle_through_the_pending_mix():
     fresh = fresh_states(grid, frame_of(grid), sc, 50, 0, [3, 20, 70])
     assert [fresh(e).pending.shape[1] for e in range(5)] == [5, 3, 20, 61, 3]   # 70 capped at 64 - 3 slots
     assert all(len(fresh(e).order[0]) == fresh(e).pending.shape[1] for e in (1, 2))
+
+
+def test_fresh_epochs_see_every_pair_of_the_pending_and_fleet_mixes():
+    from itertools import product
+
+    from pipeline.core.learn import mix_of
+    pending, fleets = [3, 5, 10, 20, 40, 70], [2, 4, 6, 8]
+    seen = [mix_of(e, pending, fleets) for e in range(1, 1 + len(pending) * len(fleets))]
+    assert sorted(seen) == sorted(product(pending, fleets))        # each pair once in 24 epochs
+    assert mix_of(1, [], fleets) == (None, 2) and mix_of(2, pending, []) == (5, None)
+
+
+def test_fresh_epochs_draw_the_fleet_mix_capped_at_the_slots():
+    from pipeline.core.grid import build_layout
+    from pipeline.core.learn import fresh_states
+    from pipeline.core.states import frame_of
+    s = load_settings(REPO / "layouts" / "paper_two_aisle")
+    grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
+    sc = s.scenarios[1]                                         # 4 vehicles, 5 pending, 64 slots
+    fresh = fresh_states(grid, frame_of(grid), sc, 50, 0, [3, 70], [2, 8])
+    shapes = [(fresh(e).pending.shape[1], fresh(e).dest.shape[1]) for e in range(5)]
+    # epoch 0: the scenario's own; then (3, 2), (70, 8), (3, 8), (70, 2) vehicles; 70 capped at the free slots
+    assert shapes == [(5, 3), (3, 1), (57, 7), (3, 7), (63, 1)]
+    e2 = fresh(2)
+    assert (e2.mask.sum(1) == 57).all() and len(np.unique(np.c_[e2.pending.numpy(), e2.dest.numpy()][0])) == 64

@@ -137,15 +137,31 @@ def model_config(train: Train, floor: tuple[int, int], n_slots: int) -> ModelCon
                        stride=trunk_stride(train, floor, preset), gate_bias=GATE_BIAS[preset])
 
 
-def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=()):
+def mix_of(epoch: int, pending_mix=(), fleet_mix=()) -> tuple[int | None, int | None]:
+    """(pending, vehicles) of fresh epoch `epoch` >= 1 (None: the scenario's own). The pending counts cycle
+    every epoch; the fleet sizes step once per epoch and once more per cycle of the pending counts, so
+    that len(pending_mix) x len(fleet_mix) epochs see every pair (a plain joint cycle of 6 and 4 values
+    would only ever pair even with even)."""
+    k = epoch - 1
+    lp = len(pending_mix) or 1
+    p = pending_mix[k % lp] if pending_mix else None
+    v = fleet_mix[(k + k // lp) % len(fleet_mix)] if fleet_mix else None
+    return p, v
+
+
+def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=(), fleet_mix=()):
     """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
-    training states, which are round 0 of the same stream). With `pending_mix`, epoch e >= 1 draws its
-    states with pending_mix[(e - 1) % len] pending tasks (at most the slots the fleet leaves free)."""
+    training states, which are round 0 of the same stream). With `pending_mix` / `fleet_mix`, epoch
+    e >= 1 draws its states with the pending count and fleet size mix_of(e) gives (the fleet at most
+    the slots, the pending count at most the slots the fleet's other vehicles leave free)."""
+    n_slots = len(grid.task_ids)
+
     def fresh(epoch: int) -> Batchable:
         sc = scenario
-        if pending_mix and epoch > 0:
-            p = min(pending_mix[(epoch - 1) % len(pending_mix)], len(grid.task_ids) - scenario.others)
-            sc = dataclasses.replace(scenario, pending=p)
+        if epoch > 0 and (pending_mix or fleet_mix):
+            p, v = mix_of(epoch, pending_mix, fleet_mix)
+            v = min(v or scenario.vehicles, n_slots)
+            sc = dataclasses.replace(scenario, vehicles=v, pending=min(p or scenario.pending, n_slots - (v - 1)))
         return batchable(frame, draw(grid, sc, n, seed, "train", epoch), grid)
     return fresh
 
@@ -187,7 +203,7 @@ def fingerprint(*parts) -> str:
 # Train settings added after models were promoted, with their defaults: left out of the seed text while
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
-                   "pending_mix": [3, 5, 10, 20, 40, 70]}
+                   "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": []}
 
 
 def seed_text(train: Train, preset: str) -> str:
@@ -202,13 +218,15 @@ def seed_text(train: Train, preset: str) -> str:
 
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
                    fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
-                   augment=None, fresh=None) -> dict:
+                   augment=None, fresh=None, target_stop: bool = True) -> dict:
     """The training loop. Resumes from `ckpt` (load() -> dict or None, save(dict): artifacts.Checkpoint)
     when its fingerprint matches; returns the curves.
 
     `augment(epoch)`, when given, returns the training states' destinations (N, V-1) for that epoch;
     `fresh(epoch)`, when given, returns that epoch's training states (a new draw each epoch from the
-    second on; `train_set` is epoch 0's)."""
+    second on; `train_set` is epoch 0's). `target_stop=False` leaves out the target_accuracy stop: for
+    epochs drawn from a mix of pending counts and fleets, which the scenario's own held-out states do
+    not represent (a model that has learnt the scenario's states may not yet have learnt the mix's)."""
     torch.set_num_threads(cfg.threads)
     device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
@@ -269,7 +287,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         # On fresh states every epoch the loss keeps falling slowly while accuracy still climbs: the
         # saturation rule (made for epochs over the same states) would stop such a run early.
         saturated = fresh is None and len(flat) >= cfg.patience and all(flat[-cfg.patience:])
-        done = hold >= cfg.target_accuracy or saturated or epoch + 1 == epochs
+        done = (target_stop and hold >= cfg.target_accuracy) or saturated or epoch + 1 == epochs
         ckpt.save({"fingerprint": fp, "model": net.state_dict(), "optimizer": opt.state_dict(),
                   "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history,
                   "epoch": epoch, "done": done})

@@ -70,7 +70,9 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             if progress:
                 print(f"train {grid.name} {sc.name} (V={sc.vehicles}, P={sc.pending}): {cfg.preset} preset, "
                       f"{sum(p.numel() for p in net.parameters()):,} parameters, input {(5, *frame.shape)}, "
-                      f"{len(train_set)} states, up to {epochs} epochs")
+                      f"{len(train_set)} states, up to {epochs} epochs"
+                      + (f" of fresh states (pending {settings.train.pending_mix or sc.pending}, "
+                         f"vehicles {settings.train.fleet_mix or sc.vehicles})" if fresh else ""))
             topic = f"/train/{sc.name}"
             history = train_scenario(
                 net, train_set, holdout, settings.train, cfg.preset, Checkpoint(sc_dir / "checkpoint.pt"), fp, epochs,
@@ -79,8 +81,9 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
                 progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
                 if settings.train.augment and not fresh else None,
-                fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix)
-                if fresh else None)
+                fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix,
+                                   settings.train.fleet_mix) if fresh else None,
+                target_stop=not (fresh and (settings.train.pending_mix or settings.train.fleet_mix)))
             for other in others:
                 # The model trained on the most pending tasks serves the others (same weights, own file).
                 other_dir = out / "train" / other.name
