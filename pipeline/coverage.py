@@ -18,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from .artifacts import load_layout, load_model, load_regions, write_json, write_text
+from .audit import sha256_file
 from .config import LayoutError
 from .core.metrics import COVERAGE_FLEETS, COVERAGE_PENDING, coverage_cells, coverage_states, evaluate_model
 from .core.policy import ModelPolicy
@@ -94,7 +95,7 @@ def load_nets(out: Path, model: Path, grid, frame, log) -> tuple[ModelPolicy, st
     if model.is_file():
         log.add_input(model.name, model)
         net, _, saved = load_model(model, grid, load_regions(out), frame)
-        return ModelPolicy({int(saved.get("pending", 0)): net}, frame), str(model)
+        return ModelPolicy({int(saved.get("pending", 0)): net}, frame, {0: sha256_file(model)}), str(model)
     return load_policy(out, grid, model, log), str(model)
 
 
@@ -130,7 +131,8 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int 
             rows.append(row)
             log.progress("/coverage", len(rows), **{k: float(x) for k, x in row.items()})
         worst = min(rows, key=lambda r: r["accuracy_pending"])
-        result = {"layout": grid.name, "model": what, "states_per_cell": states, "seed": settings.seed,
+        result = {"layout": grid.name, "model": what, "weights_sha256": sorted(set(policy.weights_sha256.values())),
+                  "states_per_cell": states, "seed": settings.seed,
                   "goal": GOAL, "cells": rows, "worst": worst,
                   "cells_below_goal": sum(r["accuracy_pending"] < GOAL for r in rows)}
         rep = out / "report"

@@ -10,6 +10,7 @@ import pytest
 from conftest import REPO
 from pipeline.core.metrics import coverage_cells, coverage_states, eval_states
 from pipeline.coverage import table
+from pipeline.stages.report import coverage_section
 
 NAME = "paper_two_aisle"
 
@@ -58,12 +59,15 @@ def test_coverage_of_the_promoted_model(clone, cli):
     assert result["worst"]["accuracy_pending"] == min(c["accuracy_pending"] for c in cells.values())
     assert (rep / "coverage.png").stat().st_size > 0 and "| 8 |" in (rep / "coverage.md").read_text()
     assert "worst" in ran.stdout and "| vehicles \\ pending | 1 | 5 | 70 | worst |" in ran.stdout
+    assert "worst" in coverage_section(art / NAME, rep)                # the report links it: the promoted weights
     model = art / NAME / "promoted" / "model-s2.pt"                   # one model file: the same network
     ran = cli("--artifacts", art, "coverage", layout, "--model", model, "--states", "300", "--pending", "5",
               "--fleets", "8")
     assert ran.returncode == 0, ran.stderr
     one = json.loads((rep / "coverage.json").read_text())["cells"]
     assert one[0]["accuracy_pending"] == cells[(8, 5)]["accuracy_pending"]
+    card = json.loads((art / NAME / "promoted" / "card.json").read_text())
+    assert one and set(json.loads((rep / "coverage.json").read_text())["weights_sha256"]) <= set(card["weights"].values())
 
 
 @pytest.mark.parametrize("args, says", [
@@ -75,6 +79,13 @@ def test_bad_arguments_get_one_line(clone, cli, args, says):
     layout, art = clone
     ran = cli("--artifacts", art, "coverage", layout, *args)
     assert ran.returncode == 2 and says in ran.stderr and "Traceback" not in ran.stderr
+
+
+def test_the_report_does_not_show_coverage_of_other_weights(tmp_path):
+    rep = tmp_path / NAME / "report"
+    rep.mkdir(parents=True)
+    (rep / "coverage.json").write_text(json.dumps({"weights_sha256": ["ab"], "worst": {}, "cells": [], "goal": 0.995}))
+    assert coverage_section(tmp_path / NAME, rep).startswith("Not measured on the promoted model")
 
 
 def test_a_layout_without_a_model_is_refused(clone, cli, tmp_path):

@@ -1,6 +1,8 @@
 """The layout report: training curves, accuracy and TISA beside the paper's, the segmentation, samples.
 
-Reads:  artifacts/<layout>/{gate.json, train/<scenario>/checkpoint.pt, segment.png, scenarios/*-samples.png}
+Reads:  artifacts/<layout>/{gate.json, train/<scenario>/checkpoint.pt, segment.png, scenarios/*-samples.png},
+        report/coverage.json when `python -m pipeline coverage` measured the promoted model (not run here:
+        it draws and decides 32 cells of states, minutes on a large floor)
 Writes: artifacts/<layout>/report/{index.md, curves.png, tisa.png, accuracy.png, segment.png, samples-*.png}
 """
 from __future__ import annotations
@@ -111,8 +113,22 @@ def build(out: Path, layout_name: str) -> Path:
               "![segment](segment.png)", "", "## Sample states (paper colours: vehicle blue, pending dark gray, "
               "other destinations light gray, obstacles white, free black)", ""]
     lines += [f"![{p.name}]({p.name})" for p in sorted(rep.glob("samples-*.png"))]
+    lines += ["", "## Coverage: accuracy by pending count x fleet size", "", coverage_section(out, rep)]
     (rep / "index.md").write_text("\n".join(lines) + "\n")
     return rep / "index.md"
+
+
+def coverage_section(out: Path, rep: Path) -> str:
+    """A link to coverage.md when it was measured on the promoted weights, else how to measure it."""
+    cov = json.loads((rep / "coverage.json").read_text()) if (rep / "coverage.json").exists() else None
+    card = out / "promoted" / "card.json"
+    weights = set(json.loads(card.read_text()).get("weights", {}).values()) if card.exists() else set()
+    if cov and cov.get("weights_sha256") and set(cov["weights_sha256"]) <= weights:
+        w = cov["worst"]
+        return (f"[coverage.md](coverage.md): worst {100 * w['accuracy_pending']:.2f}% at {w['vehicles']} vehicles, "
+                f"{w['pending']} pending; {cov['cells_below_goal']} of {len(cov['cells'])} cells below "
+                f"{100 * cov['goal']:g}%.\n\n![coverage](coverage.png)")
+    return "Not measured on the promoted model: `python -m pipeline coverage <layout folder>`."
 
 
 def _pending(entry: dict) -> int:
