@@ -110,6 +110,9 @@ class Train:
     loss: Literal["ranked", "first"] = "ranked"
     """fast preset's loss: "ranked" learns the oracle's whole order of the pending tasks (Plackett-Luce,
     the rule applied again with the chosen task removed); "first" only its choice (cross-entropy)"""
+    rank_depth: NonNegativeInt = 0
+    """"ranked" loss: learn only the oracle's first this many choices of each state (0: all P - 1); the
+    loss averages its terms, so at 70 pending tasks the decision itself is 1/69 of it with 0"""
     augment: Flag = True
     """relocate the other vehicles' destinations within their aisles every epoch (the rule's choice and
     order do not change: it counts destinations per aisle); the same states, seen in new arrangements"""

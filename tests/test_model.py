@@ -106,6 +106,8 @@ def test_ranked_loss_is_the_cross_entropy_of_each_next_choice():
     assert torch.isclose(ranked_ce(scores, order, mask), -(first + second) / 2)
     two = torch.tensor([[True, True, False, False]])             # two pending: only the choice counts
     assert torch.isclose(ranked_ce(scores, torch.tensor([[1, 0]]), two), masked_ce(scores, torch.tensor([1]), two))
+    assert torch.isclose(ranked_ce(scores, order, mask, depth=1), -first)          # train.rank_depth: the first choice
+    assert torch.isclose(ranked_ce(scores, order, mask, depth=5), -(first + second) / 2)   # deeper than P - 1: all
 
 
 def test_highway_layer_carries_its_input_when_the_gate_is_closed():

@@ -193,7 +193,7 @@ def predict(net, data: Batchable, batch: int | None = None) -> tuple[torch.Tenso
 def loss_fn(preset: str, cfg: Train, scores, y, mask, order):
     if preset == "paper":
         return hinge_loss(scores, y, scores.shape[1]) if cfg.paper_hinge == "all" else pending_hinge(scores, order)
-    return ranked_ce(scores, order, mask) if cfg.loss == "ranked" else masked_ce(scores, y, mask)
+    return ranked_ce(scores, order, mask, cfg.rank_depth) if cfg.loss == "ranked" else masked_ce(scores, y, mask)
 
 
 def fingerprint(*parts) -> str:
@@ -203,7 +203,7 @@ def fingerprint(*parts) -> str:
 # Train settings added after models were promoted, with their defaults: left out of the seed text while
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
-                   "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": []}
+                   "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0}
 
 
 def seed_text(train: Train, preset: str) -> str:

@@ -375,12 +375,14 @@ def masked_ce(scores, target, pending_mask):
     return F.cross_entropy(scores.masked_fill(~pending_mask, -1e4), target)
 
 
-def ranked_ce(scores, order, pending_mask):
+def ranked_ce(scores, order, pending_mask, depth: int = 0):
     """Plackett-Luce loss of the oracle's whole order of the pending slots: the cross-entropy of each
-    next choice among the slots still pending (order (B, P); the last choice is forced, so P - 1 terms)."""
+    next choice among the slots still pending (order (B, P); the last choice is forced, so P - 1 terms).
+    `depth` > 0 keeps only the first `depth` choices: the decision's own term then weighs as much at 70
+    pending tasks as at 5, instead of 1/69 of the loss."""
     mask, loss = pending_mask.clone(), 0.0
     rows = torch.arange(len(order))
-    depth = max(1, order.shape[1] - 1)
+    depth = max(1, order.shape[1] - 1 if depth <= 0 else min(depth, order.shape[1] - 1))
     for k in range(depth):
         loss = loss + F.cross_entropy(scores.masked_fill(~mask, -1e4), order[:, k])
         mask[rows, order[:, k]] = False
