@@ -141,6 +141,9 @@ class Train:
     """fleet sizes (vehicles, the deciding one included) that the epochs of fresh states step through
     beside pending_mix, so that every pair of the two is seen (learn.mix_of); empty: the scenario's own
     fleet every epoch"""
+    mix_per: Literal["epoch", "batch"] = "epoch"
+    """how the epochs of fresh states take the mixes: "epoch", one pair of pending count and fleet size
+    per epoch (learn.mix_of); "batch", every pair in every epoch, each batch from one pair"""
     floor_epochs: PositiveInt = 60
     """at most this many epochs for the floor preset (instead of `epochs`): each sees fresh states, and the
     loss-saturation rule does not apply to fresh states (target_accuracy still stops a run, unless the

@@ -37,6 +37,7 @@ def without_later_settings(d: dict) -> dict:
     assert d["train"].pop("fresh") is False and d["train"].pop("floor_batch_size") == 256
     assert d["train"].pop("floor_epochs") == 60 and d["train"].pop("pending_mix") == [3, 5, 10, 20, 40, 70]
     assert d["train"].pop("fleet_mix") == [] and d["train"].pop("rank_depth") == 0
+    assert d["train"].pop("mix_per") == "epoch"
     assert d["train"]["preset"] == "auto"
     d["train"]["preset"] = "fast"
     return d

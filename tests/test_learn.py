@@ -157,3 +157,19 @@ def test_fresh_epochs_draw_the_fleet_mix_capped_at_the_slots():
     assert shapes == [(5, 3), (3, 1), (57, 7), (3, 7), (63, 1)]
     e2 = fresh(2)
     assert (e2.mask.sum(1) == 57).all() and len(np.unique(np.c_[e2.pending.numpy(), e2.dest.numpy()][0])) == 64
+
+
+def test_per_batch_mixes_draw_every_pair_in_every_epoch():
+    from pipeline.core.grid import build_layout
+    from pipeline.core.learn import batches, fresh_states
+    from pipeline.core.states import frame_of
+    s = load_settings(REPO / "layouts" / "paper_two_aisle")
+    grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
+    parts = fresh_states(grid, frame_of(grid), s.scenarios[1], 80, 0, [3, 70], [2, 8], per="batch")(1)
+    assert sorted((p.pending.shape[1], p.dest.shape[1]) for p in parts) == [(3, 1), (3, 7), (57, 7), (63, 1)]
+    assert sum(len(p) for p in parts) == 80
+    assert len({p.vehicle[:5].numpy().tobytes() for p in parts}) == 4      # a stream of its own per pair
+    schedule = batches(parts, 8, 10, torch.Generator().manual_seed(0))
+    assert len(schedule) == 8 and sorted(j for j, _ in schedule) == [0, 0, 1, 1, 2, 2, 3, 3]   # 2 full batches each
+    assert len(batches(parts, 8, 6, torch.Generator().manual_seed(0))) == 6                    # at most `steps`
+    assert all(len(idx) == 8 and int(idx.max()) < 20 for _, idx in schedule)

@@ -149,19 +149,30 @@ def mix_of(epoch: int, pending_mix=(), fleet_mix=()) -> tuple[int | None, int | 
     return p, v
 
 
-def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=(), fleet_mix=()):
+def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=(), fleet_mix=(),
+                 per: str = "epoch"):
     """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
     training states, which are round 0 of the same stream). With `pending_mix` / `fleet_mix`, epoch
     e >= 1 draws its states with the pending count and fleet size mix_of(e) gives (the fleet at most
-    the slots, the pending count at most the slots the fleet's other vehicles leave free)."""
+    the slots, the pending count at most the slots the fleet's other vehicles leave free). With
+    per="batch", epoch e >= 1 is instead a list of Batchables, one per pair of the mixes, n in all:
+    the loop's batches then come from every pair within each epoch (each batch from one pair)."""
     n_slots = len(grid.task_ids)
 
-    def fresh(epoch: int) -> Batchable:
+    def scenario_of(p, v):
+        v = min(v or scenario.vehicles, n_slots)
+        return dataclasses.replace(scenario, vehicles=v, pending=min(p or scenario.pending, n_slots - (v - 1)))
+
+    def fresh(epoch: int):
+        if epoch > 0 and (pending_mix or fleet_mix) and per == "batch":
+            pairs = sorted({mix_of(e, pending_mix, fleet_mix) for e in
+                            range(1, 1 + max(1, len(pending_mix)) * max(1, len(fleet_mix)))}, key=str)
+            # each pair its own stream: round (epoch, pair) as one integer past any epoch-only round
+            return [batchable(frame, draw(grid, scenario_of(p, v), n // len(pairs), seed, "train",
+                                          epoch * 4096 + 1 + j), grid) for j, (p, v) in enumerate(pairs)]
         sc = scenario
         if epoch > 0 and (pending_mix or fleet_mix):
-            p, v = mix_of(epoch, pending_mix, fleet_mix)
-            v = min(v or scenario.vehicles, n_slots)
-            sc = dataclasses.replace(scenario, vehicles=v, pending=min(p or scenario.pending, n_slots - (v - 1)))
+            sc = scenario_of(*mix_of(epoch, pending_mix, fleet_mix))
         return batchable(frame, draw(grid, sc, n, seed, "train", epoch), grid)
     return fresh
 
@@ -203,7 +214,7 @@ def fingerprint(*parts) -> str:
 # Train settings added after models were promoted, with their defaults: left out of the seed text while
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
-                   "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0}
+                   "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0, "mix_per": "epoch"}
 
 
 def seed_text(train: Train, preset: str) -> str:
@@ -214,6 +225,20 @@ def seed_text(train: Train, preset: str) -> str:
     shown = [f"{f.name}={getattr(train, f.name)!r}" for f in dataclasses.fields(train)
              if not (f.name in SEED_TEXT_SINCE and getattr(train, f.name) == SEED_TEXT_SINCE[f.name])]
     return f"{type(train).__name__}({', '.join(shown)})"
+
+
+def batches(parts: list[Batchable], batch: int, steps: int, gen: torch.Generator) -> list[tuple[int, torch.Tensor]]:
+    """(part, state indices) of each step of an epoch: one part is the plain shuffled order of its states
+    (the batch order of a run before per-batch mixes, unchanged); several are each shuffled and cut into
+    batches, and the batches of all parts are shuffled together (at most `steps` in all)."""
+    if len(parts) == 1:
+        order = torch.randperm(len(parts[0]), generator=gen)
+        return [(0, order[i * batch:(i + 1) * batch]) for i in range(steps)]
+    out = []
+    for j, p in enumerate(parts):
+        order = torch.randperm(len(p), generator=gen)
+        out += [(j, order[i:i + batch]) for i in range(0, len(p) - batch + 1, batch)]
+    return [out[i] for i in torch.randperm(len(out), generator=gen)[:steps].tolist()]
 
 
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
@@ -255,15 +280,17 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         t0 = time.perf_counter()
         net.train()
         if fresh is not None and epoch > 0:                   # epoch 0's draw is the train_set given
-            train_set = fresh(epoch).to(device)
+            train_set = fresh(epoch)
         if augment is not None:
             train_set = replace(train_set, dest=augment(epoch))
-        order = torch.randperm(len(train_set), generator=gen)
+        schedule = batches(train_set if isinstance(train_set, list) else [train_set], batch, steps_per_epoch, gen)
+        parts = [p.to(device) for p in (train_set if isinstance(train_set, list) else [train_set])]
         total, correct, seen = 0.0, 0, 0
-        bar = tqdm(range(steps_per_epoch), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
+        bar = tqdm(range(len(schedule)), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
         for step in bar:
-            idx = order[step * batch:(step + 1) * batch].to(device)
+            part, idx = schedule[step]
+            train_set, idx = parts[part], idx.to(device)
             mask, y = train_set.mask[idx], train_set.y[idx]             # (B, S), (B,)
             scores = train_set.scores(net, idx)                       # (B, S) from (B, 5, h, w) states
             loss = loss_fn(preset, cfg, scores, y, mask, train_set.order[idx])

@@ -82,7 +82,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
                 if settings.train.augment and not fresh else None,
                 fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix,
-                                   settings.train.fleet_mix) if fresh else None,
+                                   settings.train.fleet_mix, settings.train.mix_per) if fresh else None,
                 target_stop=not (fresh and (settings.train.pending_mix or settings.train.fleet_mix)))
             for other in others:
                 # The model trained on the most pending tasks serves the others (same weights, own file).
