@@ -100,7 +100,7 @@ class Train:
     patience: PositiveInt = 2
     """... this many epochs in a row: then training stops"""
     target_accuracy: Fraction = 0.999
-    """... or when held-out accuracy (pending slots) reaches this"""
+    """... or when held-out accuracy (pending slots) reaches this (not with fresh epochs from a mix: see floor_epochs)"""
     holdout: PositiveInt = 5000
     """held-out states (fresh seed) for the stop rule and the curves"""
     threads: PositiveInt = 2
@@ -110,6 +110,9 @@ class Train:
     loss: Literal["ranked", "first"] = "ranked"
     """fast preset's loss: "ranked" learns the oracle's whole order of the pending tasks (Plackett-Luce,
     the rule applied again with the chosen task removed); "first" only its choice (cross-entropy)"""
+    rank_depth: NonNegativeInt = 0
+    """"ranked" loss: learn only the oracle's first this many choices of each state (0: all P - 1); the
+    loss averages its terms, so at 70 pending tasks the decision itself is 1/69 of it with 0"""
     augment: Flag = True
     """relocate the other vehicles' destinations within their aisles every epoch (the rule's choice and
     order do not change: it counts destinations per aisle); the same states, seen in new arrangements"""
@@ -134,9 +137,17 @@ class Train:
     """pending-task counts that the epochs of fresh states (train.fresh, the floor preset) cycle through:
     from the paper's scenarios to what a saturated fleet's free vehicle meets; empty: the scenario's
     own count every epoch"""
+    fleet_mix: list[PositiveInt] = field(default_factory=list)
+    """fleet sizes (vehicles, the deciding one included) that the epochs of fresh states step through
+    beside pending_mix, so that every pair of the two is seen (learn.mix_of); empty: the scenario's own
+    fleet every epoch"""
+    mix_per: Literal["epoch", "batch"] = "epoch"
+    """how the epochs of fresh states take the mixes: "epoch", one pair of pending count and fleet size
+    per epoch (learn.mix_of); "batch", every pair in every epoch, each batch from one pair"""
     floor_epochs: PositiveInt = 60
     """at most this many epochs for the floor preset (instead of `epochs`): each sees fresh states, and the
-    loss-saturation rule does not apply to fresh states (target_accuracy still stops a run)"""
+    loss-saturation rule does not apply to fresh states (target_accuracy still stops a run, unless the
+    epochs draw from pending_mix or fleet_mix: the scenario's held-out states do not represent those)"""
 
 
 @with_config(SECTION)

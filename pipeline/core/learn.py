@@ -137,15 +137,42 @@ def model_config(train: Train, floor: tuple[int, int], n_slots: int) -> ModelCon
                        stride=trunk_stride(train, floor, preset), gate_bias=GATE_BIAS[preset])
 
 
-def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=()):
+def mix_of(epoch: int, pending_mix=(), fleet_mix=()) -> tuple[int | None, int | None]:
+    """(pending, vehicles) of fresh epoch `epoch` >= 1 (None: the scenario's own). The pending counts cycle
+    every epoch; the fleet sizes step once per epoch and once more per cycle of the pending counts, so
+    that len(pending_mix) x len(fleet_mix) epochs see every pair (a plain joint cycle of 6 and 4 values
+    would only ever pair even with even)."""
+    k = epoch - 1
+    lp = len(pending_mix) or 1
+    p = pending_mix[k % lp] if pending_mix else None
+    v = fleet_mix[(k + k // lp) % len(fleet_mix)] if fleet_mix else None
+    return p, v
+
+
+def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=(), fleet_mix=(),
+                 per: str = "epoch"):
     """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
-    training states, which are round 0 of the same stream). With `pending_mix`, epoch e >= 1 draws its
-    states with pending_mix[(e - 1) % len] pending tasks (at most the slots the fleet leaves free)."""
-    def fresh(epoch: int) -> Batchable:
+    training states, which are round 0 of the same stream). With `pending_mix` / `fleet_mix`, epoch
+    e >= 1 draws its states with the pending count and fleet size mix_of(e) gives (the fleet at most
+    the slots, the pending count at most the slots the fleet's other vehicles leave free). With
+    per="batch", epoch e >= 1 is instead a list of Batchables, one per pair of the mixes, n in all:
+    the loop's batches then come from every pair within each epoch (each batch from one pair)."""
+    n_slots = len(grid.task_ids)
+
+    def scenario_of(p, v):
+        v = min(v or scenario.vehicles, n_slots)
+        return dataclasses.replace(scenario, vehicles=v, pending=min(p or scenario.pending, n_slots - (v - 1)))
+
+    def fresh(epoch: int):
+        if epoch > 0 and (pending_mix or fleet_mix) and per == "batch":
+            pairs = sorted({mix_of(e, pending_mix, fleet_mix) for e in
+                            range(1, 1 + max(1, len(pending_mix)) * max(1, len(fleet_mix)))}, key=str)
+            # each pair its own stream: round (epoch, pair) as one integer past any epoch-only round
+            return [batchable(frame, draw(grid, scenario_of(p, v), n // len(pairs), seed, "train",
+                                          epoch * 4096 + 1 + j), grid) for j, (p, v) in enumerate(pairs)]
         sc = scenario
-        if pending_mix and epoch > 0:
-            p = min(pending_mix[(epoch - 1) % len(pending_mix)], len(grid.task_ids) - scenario.others)
-            sc = dataclasses.replace(scenario, pending=p)
+        if epoch > 0 and (pending_mix or fleet_mix):
+            sc = scenario_of(*mix_of(epoch, pending_mix, fleet_mix))
         return batchable(frame, draw(grid, sc, n, seed, "train", epoch), grid)
     return fresh
 
@@ -177,7 +204,7 @@ def predict(net, data: Batchable, batch: int | None = None) -> tuple[torch.Tenso
 def loss_fn(preset: str, cfg: Train, scores, y, mask, order):
     if preset == "paper":
         return hinge_loss(scores, y, scores.shape[1]) if cfg.paper_hinge == "all" else pending_hinge(scores, order)
-    return ranked_ce(scores, order, mask) if cfg.loss == "ranked" else masked_ce(scores, y, mask)
+    return ranked_ce(scores, order, mask, cfg.rank_depth) if cfg.loss == "ranked" else masked_ce(scores, y, mask)
 
 
 def fingerprint(*parts) -> str:
@@ -187,7 +214,7 @@ def fingerprint(*parts) -> str:
 # Train settings added after models were promoted, with their defaults: left out of the seed text while
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
-                   "pending_mix": [3, 5, 10, 20, 40, 70]}
+                   "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0, "mix_per": "epoch"}
 
 
 def seed_text(train: Train, preset: str) -> str:
@@ -200,15 +227,31 @@ def seed_text(train: Train, preset: str) -> str:
     return f"{type(train).__name__}({', '.join(shown)})"
 
 
+def batches(parts: list[Batchable], batch: int, steps: int, gen: torch.Generator) -> list[tuple[int, torch.Tensor]]:
+    """(part, state indices) of each step of an epoch: one part is the plain shuffled order of its states
+    (the batch order of a run before per-batch mixes, unchanged); several are each shuffled and cut into
+    batches, and the batches of all parts are shuffled together (at most `steps` in all)."""
+    if len(parts) == 1:
+        order = torch.randperm(len(parts[0]), generator=gen)
+        return [(0, order[i * batch:(i + 1) * batch]) for i in range(steps)]
+    out = []
+    for j, p in enumerate(parts):
+        order = torch.randperm(len(p), generator=gen)
+        out += [(j, order[i:i + batch]) for i in range(0, len(p) - batch + 1, batch)]
+    return [out[i] for i in torch.randperm(len(out), generator=gen)[:steps].tolist()]
+
+
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
                    fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
-                   augment=None, fresh=None) -> dict:
+                   augment=None, fresh=None, target_stop: bool = True) -> dict:
     """The training loop. Resumes from `ckpt` (load() -> dict or None, save(dict): artifacts.Checkpoint)
     when its fingerprint matches; returns the curves.
 
     `augment(epoch)`, when given, returns the training states' destinations (N, V-1) for that epoch;
     `fresh(epoch)`, when given, returns that epoch's training states (a new draw each epoch from the
-    second on; `train_set` is epoch 0's)."""
+    second on; `train_set` is epoch 0's). `target_stop=False` leaves out the target_accuracy stop: for
+    epochs drawn from a mix of pending counts and fleets, which the scenario's own held-out states do
+    not represent (a model that has learnt the scenario's states may not yet have learnt the mix's)."""
     torch.set_num_threads(cfg.threads)
     device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
@@ -237,15 +280,17 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         t0 = time.perf_counter()
         net.train()
         if fresh is not None and epoch > 0:                   # epoch 0's draw is the train_set given
-            train_set = fresh(epoch).to(device)
+            train_set = fresh(epoch)
         if augment is not None:
             train_set = replace(train_set, dest=augment(epoch))
-        order = torch.randperm(len(train_set), generator=gen)
+        schedule = batches(train_set if isinstance(train_set, list) else [train_set], batch, steps_per_epoch, gen)
+        parts = [p.to(device) for p in (train_set if isinstance(train_set, list) else [train_set])]
         total, correct, seen = 0.0, 0, 0
-        bar = tqdm(range(steps_per_epoch), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
+        bar = tqdm(range(len(schedule)), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
         for step in bar:
-            idx = order[step * batch:(step + 1) * batch].to(device)
+            part, idx = schedule[step]
+            train_set, idx = parts[part], idx.to(device)
             mask, y = train_set.mask[idx], train_set.y[idx]             # (B, S), (B,)
             scores = train_set.scores(net, idx)                       # (B, S) from (B, 5, h, w) states
             loss = loss_fn(preset, cfg, scores, y, mask, train_set.order[idx])
@@ -269,7 +314,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         # On fresh states every epoch the loss keeps falling slowly while accuracy still climbs: the
         # saturation rule (made for epochs over the same states) would stop such a run early.
         saturated = fresh is None and len(flat) >= cfg.patience and all(flat[-cfg.patience:])
-        done = hold >= cfg.target_accuracy or saturated or epoch + 1 == epochs
+        done = (target_stop and hold >= cfg.target_accuracy) or saturated or epoch + 1 == epochs
         ckpt.save({"fingerprint": fp, "model": net.state_dict(), "optimizer": opt.state_dict(),
                   "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history,
                   "epoch": epoch, "done": done})
