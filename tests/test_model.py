@@ -5,8 +5,7 @@ import torch
 
 from pipeline.core.model import (NORMS, FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params,
                             pending_hinge, ranked_ce)
-from pipeline.core.model import conv as inference_conv
-from pipeline.core.model import frozen_for_one
+from pipeline.core.runtime import OnnxNet, for_one
 
 
 def conv(cin, cout, k=3):
@@ -180,25 +179,15 @@ def test_strided_fast_net_keeps_every_cell_of_a_block_apart(shape):
     assert all(p.grad is not None for p in net.parameters())
 
 
-def test_inference_convolution_matches_the_module():
-    # One image at inference goes to oneDNN for a dilated conv; it computes the same as the module.
-    torch.manual_seed(0)
-    for dilation in (1, 4):
-        m = torch.nn.Conv2d(8, 16, 3, padding=dilation, dilation=dilation)
-        x = torch.randn(1, 8, 11, 7)
-        with torch.no_grad():
-            assert torch.allclose(inference_conv(m, x), m(x), atol=1e-5)
-        assert inference_conv(m, x).requires_grad                                 # with gradients: the module itself
-
-
 def test_fast_net_refuses_a_stride_below_one():
     with pytest.raises(ValueError, match="stride 0"):
         FastNet(np.array([0]), np.array([0]), np.ones((1, 4), np.float32), ModelConfig(stride=0))
 
 
 @pytest.mark.parametrize("stride", [1, 2])
-def test_the_frozen_network_scores_other_states_as_the_network_does(stride):
-    # Traced on one state, it must not have baked that state in: other vehicles, tasks and destinations.
+def test_the_onnx_runtime_copy_decides_other_states_as_the_network_does(stride):
+    # Exported on one state, it must not have baked that state in: other vehicles, tasks and destinations
+    # get the same best pending slot as from the eager network, and scores within the export's tolerance.
     torch.manual_seed(0)
     h, w = 7, 9
     pick = np.array([1, 5, 30, 40, 55, 60])
@@ -214,14 +203,38 @@ def test_the_frozen_network_scores_other_states_as_the_network_does(stride):
     def state():
         x = torch.zeros(1, 5, h, w)
         x.view(1, 5, -1)[0, 0, rng.integers(h * w)] = 1
-        x.view(1, 5, -1)[0, 1, pick[rng.choice(6, 3, replace=False)]] = 1
+        pending = rng.choice(6, 3, replace=False)
+        x.view(1, 5, -1)[0, 1, pick[pending]] = 1
         x.view(1, 5, -1)[0, 2, pick[rng.choice(6, 2, replace=False)]] = 1
         x[0, 4] = 1
-        return x
+        return x, torch.from_numpy(pending)
 
-    frozen = frozen_for_one(net, state())
-    assert frozen is not net                                        # it did freeze
+    fast = for_one(net, state()[0])
+    assert isinstance(fast, OnnxNet)                                # it did export
+    for _ in range(20):
+        x, pending = state()
+        with torch.inference_mode():
+            want = net(x)
+        got = fast(x)
+        assert got.shape == want.shape
+        assert torch.allclose(got, want, rtol=1e-4, atol=1e-4)
+        assert pending[got[0, pending].argmax()] == pending[want[0, pending].argmax()]
+
+
+def test_the_export_cache_key_follows_the_weights_the_layers_and_the_shape():
+    from pipeline.core.runtime import fingerprint
+    pick, masks = np.array([1, 5, 30]), np.ones((1, 63), np.float32)
+
+    def net(dilations=(1, 2), seed=0):
+        torch.manual_seed(seed)
+        return FastNet(pick, np.zeros(3, int), masks, ModelConfig(channels=4, dilations=dilations, head=8)).eval()
+    x = torch.zeros(1, 5, 7, 9)
+    key = fingerprint(net(), x)
+    assert fingerprint(net(), x) == key                                   # the same network built again
+    assert fingerprint(net(seed=1), x) != key                             # other weights
+    assert fingerprint(net(dilations=(1, 4)), x) != key                   # same weights' shapes, other dilation
+    assert fingerprint(net(), torch.zeros(1, 5, 7, 10)) != key            # another input shape
+    changed = net()
     with torch.no_grad():
-        for _ in range(20):
-            x = state()
-            assert torch.allclose(frozen(x), net(x), atol=1e-5)
+        changed.vehicle_fc[0, 0] += 1
+    assert fingerprint(changed, x) != key

@@ -43,7 +43,6 @@ behind highway carries or a LayerNorm and keep PyTorch's default.
 """
 from __future__ import annotations
 
-import warnings
 from dataclasses import asdict, dataclass
 from typing import get_args
 
@@ -81,16 +80,6 @@ class ModelConfig:
         return asdict(self)
 
 
-def conv(m: nn.Conv2d, x: torch.Tensor) -> torch.Tensor:
-    """m(x); a dilated conv at CPU inference through oneDNN whatever the size. PyTorch sends one small
-    image (a single dispatch decision) to its reference kernels, which are slower for a dilated conv
-    than oneDNN (`make bench` and docs/experiments.md have the figures)."""
-    if (m.dilation != (1, 1) and x.is_cpu and x.dtype == torch.float32 and not torch.is_grad_enabled()
-            and torch.backends.mkldnn.is_available()):
-        return torch.ops.aten.mkldnn_convolution(x, m.weight, m.bias, m.padding, m.stride, m.dilation, m.groups)
-    return m(x)
-
-
 class HighwayConv(nn.Module):
     """y = H(x) * T(x) + x * (1 - T(x)) with 3x3 convolutions; shape-preserving."""
 
@@ -102,7 +91,7 @@ class HighwayConv(nn.Module):
         self.channels, self.gate_bias = channels, gate_bias
 
     def forward(self, x):                                  # (B, C, H, W)
-        h, t = conv(self.ht, x).split(self.channels, 1)
+        h, t = self.ht(x).split(self.channels, 1)
         return torch.lerp(x, F.relu(h), torch.sigmoid(t))  # x + T * (H - x): one op instead of four
 
 
@@ -323,23 +312,6 @@ class FloorNet(nn.Module):
                           (cnt == least).to(dest.dtype).unsqueeze(2), self.slot_rank[idx].unsqueeze(2)], 2)
         s = self.score(pair).squeeze(2).masked_fill(~valid, -1e4)   # (B, k)
         return torch.full((b, len(self.pick)), -1e4, device=dest.device, dtype=s.dtype).scatter(1, idx, s)
-
-
-def frozen_for_one(net: nn.Module, example: torch.Tensor):
-    """`net` traced on one state `example` (1, 5, h, w) and frozen for CPU inference: TorchScript packs
-    the weights for oneDNN once and folds the constants, less time per decision than the eager net
-    (`make bench` prints both). Only for inputs of example's shape; `net` itself when the traced scores
-    differ from the eager ones on `example`.
-
-    torch 2.13 marks torch.jit deprecated in favour of torch.compile, which compiles C++ at its first
-    call and was not faster here (docs/experiments.md); the pinned torch still has torch.jit, so its
-    deprecation warnings are silenced here, and tests/test_model.py pins the traced copy's scores."""
-    net.eval()
-    with torch.no_grad(), warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        frozen = torch.jit.optimize_for_inference(torch.jit.trace(net, example))
-        same = torch.allclose(frozen(example), net(example), rtol=1e-4, atol=1e-4)
-    return frozen if same else net
 
 
 def build(cfg: ModelConfig, frame, slot_region: np.ndarray, region_masks: np.ndarray) -> nn.Module:

@@ -12,8 +12,8 @@ import torch
 from ..config import LayoutError
 from .grid import Layout
 from .mapio import is_number
-from .model import frozen_for_one
 from .oracle import oracle_from_counts
+from .runtime import for_one
 from .states import render
 
 POLICIES = ("oracle", "std", "model")
@@ -98,16 +98,16 @@ class ModelPolicy:
     def __init__(self, nets: dict[int, object], frame, weights_sha256: dict[int, str] | None = None):
         self.nets, self.frame = nets, frame
         self.weights_sha256 = weights_sha256 or {}   # pending count -> SHA-256 of its weights file (the card's)
-        self.for_one: dict[int, object] = {}   # pending count -> its net frozen for one state (model.frozen_for_one)
+        self.for_one: dict[int, object] = {}   # pending count -> its net for one state (runtime.for_one)
 
     def net(self, p: int, x):
-        """The network for states nearest p pending tasks; for a single state, its frozen copy (built once).
-        The floor preset is never traced: its number of scored slots follows the state's pending count,
-        which a trace would fix to the example's (and it keeps its floor features between calls anyway)."""
+        """The network for states nearest p pending tasks; for a single state, its ONNX Runtime copy
+        (runtime.for_one, built at the first one). The floor preset stays eager: its number of scored
+        slots follows the state's pending count, which an export would fix to the example's."""
         if len(x) != 1 or hasattr(self.nets[p], "score_marks"):
             return self.nets[p]
         if p not in self.for_one:
-            self.for_one[p] = frozen_for_one(self.nets[p], x)
+            self.for_one[p] = for_one(self.nets[p], x)
         return self.for_one[p]
 
     def scenario_of(self, n_pending: np.ndarray) -> np.ndarray:

@@ -1,0 +1,75 @@
+"""A single state's forward pass through ONNX Runtime: the network exported once, in memory.
+
+Why: at batch 1 the eager network spends most of a decision dispatching its few dozen small ops from
+Python, one at a time; ONNX Runtime runs the same graph from C++ with its own fused CPU kernels
+(`make bench`'s decide rows time both, and docs/experiments.md#decision-time says what was tried).
+The export is torch's own, `torch.onnx.export(dynamo=True)` (torch.export underneath); nothing here
+writes a file. Batches stay on the eager network, whose per-op cost is spread over the batch.
+
+The floor preset is not exported: the number of slots it scores follows the state's pending count
+(a data-dependent shape), and it keeps its floor's features between calls anyway.
+"""
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import torch
+from torch import nn
+
+# Scores of the exported graph against the eager network's on the example state: float32 sums in
+# another order, so equal to a few units in the last place of scores of order 1e2.
+RTOL, ATOL = 1e-4, 1e-4
+# The export takes seconds and the session milliseconds, so the exported models are kept for the
+# process, keyed by content (`fingerprint`): the service's model swap, the simulator's seeds and the
+# tests load the same networks again and again.
+_EXPORTED: dict[str, bytes] = {}
+
+
+class OnnxNet:
+    """Callable as the network on states of one shape: (1, 5, h, w) float32 -> (1, S) scores."""
+
+    def __init__(self, model: bytes, threads: int):
+        import onnxruntime as ort
+        opts = ort.SessionOptions()
+        opts.intra_op_num_threads = threads        # as torch's own setting (bench: 1, one core per decision)
+        opts.inter_op_num_threads = 1              # one graph, run in order: no parallel branches to feed
+        opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        self.session = ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
+        self.input = self.session.get_inputs()[0].name
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        x = np.ascontiguousarray(x.numpy(), dtype=np.float32)
+        return torch.from_numpy(self.session.run(None, {self.input: x})[0])
+
+
+def fingerprint(net: nn.Module, example: torch.Tensor) -> str:
+    """SHA-256 of what the exported graph depends on: the modules as printed (their kinds, kernel sizes,
+    dilations, strides), every parameter and buffer, and the input's shape and dtype."""
+    h = hashlib.sha256(f"{type(net).__qualname__}\n{net}\n{tuple(example.shape)} {example.dtype}".encode())
+    for name, t in net.state_dict().items():
+        h.update(f"{name} {tuple(t.shape)} {t.dtype}".encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def exported(net: nn.Module, example: torch.Tensor) -> bytes:
+    """The ONNX model (serialised) of `net` in eval mode for inputs of `example`'s shape."""
+    net.eval()
+    key = fingerprint(net, example)
+    if key not in _EXPORTED:
+        program = torch.onnx.export(net, (example,), dynamo=True, verbose=False, external_data=False)
+        _EXPORTED[key] = program.model_proto.SerializeToString()
+    return _EXPORTED[key]
+
+
+def for_one(net: nn.Module, example: torch.Tensor) -> OnnxNet | nn.Module:
+    """`net` as an ONNX Runtime session for single states of `example`'s shape (1, 5, h, w); `net` itself
+    for the floor preset (see the module docstring) or when the session's scores on `example` differ
+    from the network's beyond RTOL / ATOL (an exporter fault must not change a decision)."""
+    if hasattr(net, "score_marks"):                # FloorNet
+        return net
+    fast = OnnxNet(exported(net, example), torch.get_num_threads())
+    with torch.inference_mode():
+        same = torch.allclose(fast(example), net(example), rtol=RTOL, atol=ATOL)
+    return fast if same else net
