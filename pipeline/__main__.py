@@ -129,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--scale", default="S", help="synthetic size classes in the floor rows, comma-separated "
                     "(tiny, S, M, L; 'none'); default S (M and L take minutes and GBs to ingest)")
     sp.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke test)")
+    sp.add_argument("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
+                    "paper_datasets, decisions, inference, training, simulation); default all")
     sp.add_argument("--serve", action="store_true", help="only the load test of the HTTP service (serve)")
     sp.add_argument("--seconds", type=float, default=60.0, help="--serve: steady load duration, s (default 60)")
     sp.add_argument("--rate", type=float, default=200.0, help="--serve: requests per second (default 200)")
@@ -241,7 +243,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.serve:
                 bench.serving(seconds=args.seconds, rate=args.rate, clients=args.clients)
             else:
-                bench.main(quick=args.quick, scale=tuple(c for c in args.scale.split(",") if c and c != "none"))
+                bench.main(quick=args.quick, scale=tuple(c for c in args.scale.split(",") if c and c != "none"),
+                           rows=tuple(r for r in args.rows.split(",") if r))
     except LayoutError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

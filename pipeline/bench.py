@@ -229,9 +229,10 @@ def synth_layouts(tmp: Path, classes: tuple[str, ...]) -> list[tuple[str, Layout
 
 
 def decisions(b: Bench, figures: dict) -> dict:
-    """One dispatch decision on one core, model (dispatch's path: render, the frozen network, best pending
-    slot) vs the oracle, as the floor grows; the same network not frozen beside it. Each floor's model is
-    built as its settings train it (`train.stride` auto: larger blocks on a larger floor)."""
+    """One dispatch decision on one core, model (dispatch's path: render, the network through ONNX Runtime,
+    best pending slot) vs the oracle, as the floor grows; beside it the same decision on the path it
+    replaced (todays_path) and on the eager network. Each floor's model is built as its settings train it
+    (`train.stride` auto: larger blocks on a larger floor)."""
     import torch
     from .core.learn import model_config
     from .core.model import build, region_inputs
@@ -252,14 +253,20 @@ def decisions(b: Bench, figures: dict) -> dict:
                 sc = type(b.scenario)(f"p{p}", 4, p, 1, 1)
                 v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
 
-                policy = ModelPolicy({p: net}, frame)          # dispatch's path: one state at a time, frozen
+                policy = ModelPolicy({p: net}, frame)          # dispatch's path: one state at a time, ONNX Runtime
+                before = ModelPolicy({p: net}, frame)          # the same, on the path it replaced (todays_path)
+                if cfg.preset != "floor":
+                    before.for_one[p] = todays_path(net, torch.from_numpy(render(frame, v[:1], pend[:1], d[:1])).float())
 
-                def model_once(i=[0]):
+                def model_once(i=[0], policy=policy):
                     i[0] = (i[0] + 1) % 64
                     j = slice(i[0], i[0] + 1)
                     req = Requests(v[j], pend[j], np.array([p]), np.zeros((1, len(grid.aisle_names)), np.int64),
                                    [list(d[i[0]])])
                     return int(policy.choose(grid, req)[0])
+
+                def today_once(i=[0]):
+                    return model_once(i, before)
 
                 def eager_once(i=[0]):                         # the same network, not frozen
                     i[0] = (i[0] + 1) % 64
@@ -276,8 +283,8 @@ def decisions(b: Bench, figures: dict) -> dict:
                     i[0] = (i[0] + 1) % 64
                     return naive_labels(graph, grid, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])
 
-                rows[p] = _medians_ms({"model_ms": model_once, "eager_ms": eager_once, "oracle_ms": oracle_once,
-                                       "naive_ms": naive_once}, 5 if b.quick else 300)
+                rows[p] = _medians_ms({"model_ms": model_once, "today_ms": today_once, "eager_ms": eager_once,
+                                       "oracle_ms": oracle_once, "naive_ms": naive_once}, 5 if b.quick else 300)
             h, w = frame.shape
             f[name] = {**rows, "stride": cfg.stride}
             for p, r in rows.items():
@@ -285,7 +292,112 @@ def decisions(b: Bench, figures: dict) -> dict:
                      f"{r['model_ms']:.2f} ms",
                      f"oracle {r['oracle_ms']:.3f} ms, search {r['naive_ms']:.2f} ms",
                      r["model_ms"] / r["oracle_ms"],
-                     f"not frozen {r['eager_ms']:.2f} ms" + ("; model median, 1 core; goal <= 2 ms" if p == 3 else ""))
+                     f"before {r['today_ms']:.2f} ms (x{r['model_ms'] / r['today_ms']:.2f}), eager {r['eager_ms']:.2f} ms"
+                     + ("; model median, 1 core; goal <= 2 ms" if p == 3 else ""))
+    finally:
+        torch.set_num_threads(threads)
+    return f
+
+
+def todays_path(net, example):
+    """The single-state network as dispatch ran it up to 22cec89, kept only as the baseline of the
+    decide rows: torch.jit.trace + optimize_for_inference (deprecated in torch 2.13) of the network
+    whose dilated highway convs called the private torch.ops.aten.mkldnn_convolution. The trace records
+    the ops that ran, so the convs are swapped for that op while it traces, and only then."""
+    import torch
+    import torch.nn.functional as F
+
+    from .core.model import HighwayConv
+
+    def forward(self, x):
+        m = self.ht
+        out = (torch.ops.aten.mkldnn_convolution(x, m.weight, m.bias, m.padding, m.stride, m.dilation, m.groups)
+               if m.dilation != (1, 1) else m(x))
+        h, t = out.split(self.channels, 1)
+        return torch.lerp(x, F.relu(h), torch.sigmoid(t))
+    plain = HighwayConv.forward
+    HighwayConv.forward = forward
+    try:
+        net.eval()
+        with torch.no_grad():
+            frozen = torch.jit.optimize_for_inference(torch.jit.trace(net, example))
+            assert torch.allclose(frozen(example), net(example), rtol=1e-4, atol=1e-4)
+    finally:
+        HighwayConv.forward = plain
+    return frozen
+
+
+def inference(b: Bench, figures: dict) -> dict:
+    """One decision, batch 1, 1 thread, dispatch's whole path (render, network, best pending slot), for
+    each way of running the network, against today's (todays_path) in the same run: paper_two_aisle's
+    promoted fast model (artifacts/, skipped when absent) and an untrained floor-preset model of the same
+    floor (timing only). Median over `n` decisions in five interleaved rounds (_medians_ms). The scores
+    of every candidate are checked against the eager network's on the states timed."""
+    import copy
+    import dataclasses
+
+    import torch
+
+    from .artifacts import load_model
+    from .core.learn import build_net, model_config
+    from .core.policy import ModelPolicy, Requests
+    from .core.runtime import for_one
+    from .core.segmentation import segment
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    n = 10 if b.quick else 1000
+    grid, frame = b.grid, b.frame
+    regions = segment(grid, b.settings.max_aisle_width).regions
+    sc = b.scenario
+    v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
+    xs = [torch.from_numpy(render(frame, v[i:i + 1], pend[i:i + 1], d[i:i + 1])).float() for i in range(64)]
+    models = []
+    promoted = ROOT / "artifacts" / grid.name / "promoted" / f"model-{sc.name}.pt"
+    if promoted.is_file():
+        models.append(("fast", load_model(promoted, grid, regions, frame)[0]))
+    else:
+        show("decide promoted fast model", "skipped", note=f"{promoted} not found")
+    floor_cfg = model_config(dataclasses.replace(b.settings.train, preset="floor"), frame.shape, len(grid.task_ids))
+    torch.manual_seed(SEED)
+    models.append(("floor", build_net(grid, regions, frame, floor_cfg).eval()))
+    f = {}
+    try:
+        for name, net in models:
+            floor = hasattr(net, "score_marks")
+            ways = {"onnxruntime" if not floor else "eager": for_one(net, xs[0])}
+            if not floor:
+                ways["today (jit)"] = todays_path(net, xs[0])
+                last = copy.deepcopy(net).to(memory_format=torch.channels_last)
+                ways["eager"] = net
+                ways["eager chlast"] = lambda x, last=last: last(x.contiguous(memory_format=torch.channels_last))
+            else:
+                ways["today (eager)"] = net                # the floor preset ran eager, and still does
+            with torch.inference_mode():
+                want = [net(x) for x in xs]
+                for way, fn in ways.items():
+                    worst = max(float((fn(x) - w).abs().max() / w.abs().max()) for x, w in zip(xs, want))
+                    assert worst < 1e-4, f"{name}, {way}: scores off by {worst:.1e} of their range"
+
+            def once(fn, i=None):
+                i = i if i is not None else [0]
+                policy = ModelPolicy({sc.pending: net}, frame)
+                policy.for_one[sc.pending] = fn
+
+                def run():
+                    i[0] = (i[0] + 1) % 64
+                    j = slice(i[0], i[0] + 1)
+                    req = Requests(v[j], pend[j], np.array([sc.pending]), np.zeros((1, len(grid.aisle_names)), np.int64),
+                                   [list(d[i[0]])])
+                    return int(policy.choose(grid, req)[0])
+                return run
+            ms = _medians_ms({way: once(fn) for way, fn in ways.items()}, n)
+            today = ms[next(k for k in ms if k.startswith("today"))]
+            h, w = frame.shape
+            for way, t in ms.items():
+                show(f"decide {name} {w}x{h}, {way}", f"{t:.3f} ms", f"today's path {today:.3f} ms", today / t,
+                     f"{'promoted' if not floor else 'untrained'}, P={sc.pending}, batch 1, 1 thread, median of {n}; "
+                     f"ratio: today / this" + ("; the decision path" if way == next(iter(ms)) else ""))
+            f[name] = {"preset": "floor" if floor else "fast", "ms": ms, "today_ms": today, "n": n}
     finally:
         torch.set_num_threads(threads)
     return f
@@ -553,10 +665,17 @@ def serving(b: Bench | None = None, figures: dict | None = None, **kw) -> dict:
     return f
 
 
-ROWS = [labelling, rendering, ingest, paper_datasets, decisions, training, simulation]
+ROWS = [labelling, rendering, ingest, paper_datasets, decisions, inference, training, simulation]
 
 
-def main(quick: bool = False, scale: tuple[str, ...] = ("S",)) -> dict:
+def main(quick: bool = False, scale: tuple[str, ...] = ("S",), rows: tuple[str, ...] = ()) -> dict:
+    """Every row of ROWS, or only those named in `rows` (the functions' names; a row that reads another's
+    figures, paper_datasets, needs that one named too)."""
+    names = [r.__name__ for r in ROWS]
+    unknown = [r for r in rows if r not in names]
+    if unknown:
+        from .config import LayoutError
+        raise LayoutError(f"bench --rows names {unknown[0]!r}; expected some of {', '.join(names)}")
     start = time.perf_counter()
     settings = load_settings(PAPER)
     grid, _ = build_layout(PAPER, settings)
@@ -568,7 +687,8 @@ def main(quick: bool = False, scale: tuple[str, ...] = ("S",)) -> dict:
     print(ROW.format("row", "measured", "baseline (same run)", "ratio", "notes"))
     figures = {}
     for row in ROWS:
-        figures[row.__name__] = row(b, figures)
+        if not rows or row.__name__ in rows:
+            figures[row.__name__] = row(b, figures)
     figures["total_s"] = time.perf_counter() - start
     print(f"bench took {figures['total_s']:.1f} s")
     return figures

@@ -19,3 +19,24 @@ def test_quick_bench_runs_and_baselines_agree(capsys):
     for scenario in figures["paper_datasets"].values():
         assert scenario["states"] > 0 and "total_s" in scenario
     assert "agree: yes" in capsys.readouterr().out
+
+
+def test_quick_bench_can_run_only_the_inference_rows(capsys):
+    # The inference rows time each way of running one decision against the path it replaced; each way's
+    # scores were checked against the eager network inside the row (an assertion there), so here only
+    # what was timed is checked: a floor model always, the promoted fast model where artifacts/ has it.
+    figures = bench.main(quick=True, rows=("inference",))
+    assert set(figures) == {"inference", "total_s"}
+    floor = figures["inference"]["floor"]
+    assert floor["preset"] == "floor" and set(floor["ms"]) == {"eager", "today (eager)"}
+    if "fast" in figures["inference"]:
+        assert set(figures["inference"]["fast"]["ms"]) == {"onnxruntime", "today (jit)", "eager", "eager chlast"}
+    assert "today's path" in capsys.readouterr().out
+
+
+def test_bench_refuses_an_unknown_row():
+    import pytest
+
+    from pipeline.config import LayoutError
+    with pytest.raises(LayoutError, match="'nope'.*inference"):
+        bench.main(quick=True, rows=("nope",))
