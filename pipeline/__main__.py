@@ -131,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke test)")
     sp.add_argument("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
                     "paper_datasets, decisions, inference, training, simulation); default all")
+    sp.add_argument("--aoti", action="store_true", help="the inference rows add torch.export + AOTInductor (a minute of C++)")
     sp.add_argument("--serve", action="store_true", help="only the load test of the HTTP service (serve)")
     sp.add_argument("--seconds", type=float, default=60.0, help="--serve: steady load duration, s (default 60)")
     sp.add_argument("--rate", type=float, default=200.0, help="--serve: requests per second (default 200)")
@@ -244,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
                 bench.serving(seconds=args.seconds, rate=args.rate, clients=args.clients)
             else:
                 bench.main(quick=args.quick, scale=tuple(c for c in args.scale.split(",") if c and c != "none"),
-                           rows=tuple(r for r in args.rows.split(",") if r))
+                           rows=tuple(r for r in args.rows.split(",") if r), aoti=args.aoti)
     except LayoutError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -100,6 +100,7 @@ class Bench:
     repeat: int = 3
     scale: tuple[str, ...] = ("S",)        # synthetic size classes (pipeline/synth.py presets) in the floor rows
     floors: list | None = None             # (name, grid, settings) of every floor, built once (_layouts)
+    aoti: bool = False                     # the inference rows add torch.export + AOTInductor (compiles C++: a minute)
 
     def size(self, key: str) -> int:
         return SIZES[key][self.quick]
@@ -327,6 +328,23 @@ def todays_path(net, example):
     return frozen
 
 
+def aoti_compiled(net, example):
+    """`net` for inputs of example's shape through torch.export and AOTInductor: C++ compiled into a
+    package in a temporary folder, loaded back (a candidate of the inference rows, `bench --aoti`)."""
+    import tempfile
+
+    import torch
+    with tempfile.TemporaryDirectory() as tmp:
+        program = torch.export.export(net.eval(), (example,))
+        path = torch._inductor.aoti_compile_and_package(program, package_path=str(Path(tmp) / "net.pt2"))
+        compiled = torch._inductor.aoti_load_package(path)
+
+    def run(x):
+        with torch.inference_mode():
+            return compiled(x)
+    return run
+
+
 def inference(b: Bench, figures: dict) -> dict:
     """One decision, batch 1, 1 thread, dispatch's whole path (render, network, best pending slot), for
     each way of running the network, against today's (todays_path) in the same run: paper_two_aisle's
@@ -370,6 +388,8 @@ def inference(b: Bench, figures: dict) -> dict:
                 last = copy.deepcopy(net).to(memory_format=torch.channels_last)
                 ways["eager"] = net
                 ways["eager chlast"] = lambda x, last=last: last(x.contiguous(memory_format=torch.channels_last))
+                if b.aoti:
+                    ways["aotinductor"] = aoti_compiled(net, xs[0])
             else:
                 ways["today (eager)"] = net                # the floor preset ran eager, and still does
             with torch.inference_mode():
@@ -668,7 +688,7 @@ def serving(b: Bench | None = None, figures: dict | None = None, **kw) -> dict:
 ROWS = [labelling, rendering, ingest, paper_datasets, decisions, inference, training, simulation]
 
 
-def main(quick: bool = False, scale: tuple[str, ...] = ("S",), rows: tuple[str, ...] = ()) -> dict:
+def main(quick: bool = False, scale: tuple[str, ...] = ("S",), rows: tuple[str, ...] = (), aoti: bool = False) -> dict:
     """Every row of ROWS, or only those named in `rows` (the functions' names; a row that reads another's
     figures, paper_datasets, needs that one named too)."""
     names = [r.__name__ for r in ROWS]
@@ -679,7 +699,7 @@ def main(quick: bool = False, scale: tuple[str, ...] = ("S",), rows: tuple[str, 
     start = time.perf_counter()
     settings = load_settings(PAPER)
     grid, _ = build_layout(PAPER, settings)
-    b = Bench(quick, settings, grid, frame_of(grid), scale=tuple(scale))
+    b = Bench(quick, settings, grid, frame_of(grid), scale=tuple(scale), aoti=aoti)
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"bench{' --quick' if quick else ''}: {grid.name}, grid {grid.shape[1]}x{grid.shape[0]} cells, "
           f"{len(grid.area_cells)} in the area, {len(grid.task_ids)} slots; {cpus} CPUs (goals are for 2); "
