@@ -54,7 +54,7 @@ paper-gpu:
 # The promoted model of LAYOUT over HTTP on 127.0.0.1:$(PORT) (docs/serve.md); Ctrl-C stops it.
 PORT ?= 8000
 serve: setup
-	$(PY) -m pipeline serve --layout $(LAYOUT_DIR) --port $(PORT)
+	$(PY) -m pipeline serve $(LAYOUT_DIR) --port $(PORT)
 
 # Load test of the service: SECONDS at RATE requests/s from several clients, then a burst of batches.
 bench-serve: setup

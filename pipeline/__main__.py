@@ -8,6 +8,12 @@ from pathlib import Path
 from .config import LayoutError
 
 
+def layout_argument(sp, help_: str) -> None:
+    """LAYOUT positionally, as every stage takes it, with `--layout LAYOUT` kept as an alias."""
+    sp.add_argument("layout", type=Path, nargs="?", help=help_)
+    sp.add_argument("--layout", dest="layout_flag", type=Path, metavar="LAYOUT", help="the same, as an option")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__)
     p.add_argument("--artifacts", type=Path, default=Path("artifacts"),
@@ -49,13 +55,13 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--seed", type=int, help="base seed")
 
     sp = sub.add_parser("dispatch", help="choose a task for each state of a JSONL file")
-    sp.add_argument("--layout", type=Path, required=True)
+    layout_argument(sp, "layout folder (ingested; its model in ARTIFACTS/<name>/promoted)")
     sp.add_argument("--policy", required=True, help="oracle, std or model")
     sp.add_argument("--states", type=Path, required=True, help="JSONL, one state per line")
     sp.add_argument("--model", type=Path, help="model folder (default: the layout's promoted model)")
 
     sp = sub.add_parser("serve", help="the promoted model over HTTP: POST /v1/dispatch, GET /v1/health, /v1/model")
-    sp.add_argument("--layout", type=Path, required=True, help="layout folder (its model in ARTIFACTS/<name>/promoted)")
+    layout_argument(sp, "layout folder (its model in ARTIFACTS/<name>/promoted)")
     sp.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     sp.add_argument("--port", type=int, default=8000, help="(default 8000)")
     sp.add_argument("--log-dir", type=Path, help="decision logs (default: ARTIFACTS/<name>/logs)")
@@ -67,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="look for a newly promoted model at most every S seconds (default 1)")
 
     sp = sub.add_parser("simulate", help="closed-loop fleet simulation of a shift; --compare / --sweep policies")
-    sp.add_argument("--layout", type=Path, required=True, help="layout folder (ingested and segmented)")
+    layout_argument(sp, "layout folder (ingested and segmented)")
     sp.add_argument("--policy", default="oracle", help="std, oracle, model or random (default: oracle)")
     sp.add_argument("--vehicles", type=int, help="fleet size (default: settings simulate.vehicles, 4)")
     sp.add_argument("--hours", type=float, help="shift length in simulated hours (default: 8)")
@@ -142,6 +148,12 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--check", action="store_true", help="only compare: exit 1 if the file differs")
 
     args = p.parse_args(argv)
+    if hasattr(args, "layout_flag"):                   # dispatch, serve, simulate: LAYOUT or --layout LAYOUT
+        if args.layout is not None and args.layout_flag is not None and args.layout != args.layout_flag:
+            p.error(f"{args.command}: two layout folders, {args.layout} and --layout {args.layout_flag}; expected one")
+        args.layout = args.layout if args.layout is not None else args.layout_flag
+        if args.layout is None:
+            p.error(f"{args.command}: the layout folder is missing; expected `{args.command} LAYOUT` (or --layout LAYOUT)")
     try:
         if args.command == "config-doc":
             from .config import reference_markdown

@@ -577,7 +577,7 @@ def serve_load(seconds: float = 60.0, rate: float = 200.0, clients: int = 8, bur
         shutil.copytree(promoted, art / lay.name / "promoted")
         logs, port = Path(tmp) / "logs", _free_port()
         url = f"http://127.0.0.1:{port}"
-        server = subprocess.Popen([sys.executable, "-m", "pipeline", "--artifacts", str(art), "serve", "--layout",
+        server = subprocess.Popen([sys.executable, "-m", "pipeline", "--artifacts", str(art), "serve",
                                    str(lay), "--port", str(port), "--log-dir", str(logs), "--rotate-decisions", "5000"],
                                   cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         try:

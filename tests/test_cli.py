@@ -80,3 +80,19 @@ def test_inspect_of_a_missing_file(tmp_path, cli):
     result = cli("inspect", tmp_path / "nothing.mcap")
     assert result.returncode == 2 and result.stdout == ""
     assert result.stderr.startswith("inspect: ") and len(result.stderr.splitlines()) == 1
+
+
+def test_dispatch_simulate_serve_take_the_layout_positionally_or_as_an_option(tmp_path, cli):
+    states = tmp_path / "states.jsonl"
+    states.write_text('{"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001", "T040"], "destinations": ["T002"]}\n')
+    art = tmp_path / "art"
+    positional = cli("--artifacts", art, "dispatch", PAPER_LAYOUT, "--policy", "oracle", "--states", states)
+    option = cli("--artifacts", art, "dispatch", "--layout", PAPER_LAYOUT, "--policy", "oracle", "--states", states)
+    assert positional.returncode == option.returncode == 0, positional.stderr + option.stderr
+    assert positional.stdout == option.stdout and '"task": "T040"' in positional.stdout
+    for command, *extra in (("dispatch", "--policy", "oracle", "--states", states), ("simulate",), ("serve",)):
+        missing = cli("--artifacts", art, command, *extra)
+        assert missing.returncode == 2 and missing.stdout == ""
+        assert f"error: {command}: the layout folder is missing; expected `{command} LAYOUT`" in missing.stderr
+        two = cli("--artifacts", art, command, PAPER_LAYOUT, "--layout", tmp_path / "other", *extra)
+        assert two.returncode == 2 and "two layout folders" in two.stderr

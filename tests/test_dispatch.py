@@ -61,7 +61,7 @@ def expected(grid, state, policy, reach=1.3):
 def test_contract_through_the_cli(paper, paper_grid, art, tmp_path, cli, policy):
     layout, _ = paper
     states = write_states(tmp_path / "states.jsonl", STATES)
-    result = cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", policy, "--states", states)
+    result = cli("--artifacts", art, "dispatch", layout, "--policy", policy, "--states", states)
     assert result.returncode == 0, result.stderr
     out = [json.loads(line) for line in result.stdout.splitlines()]
     assert out == [expected(paper_grid, s, policy) for s in STATES]
@@ -108,7 +108,7 @@ def test_bad_line_is_refused_with_its_number(paper, art, tmp_path, cli, case):
     layout, _ = paper
     bad, fragments = BAD_LINES[case]
     states = write_states(tmp_path / "states.jsonl", [GOOD, "", bad, GOOD])   # the bad one is line 3
-    result = cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "oracle", "--states", states)
+    result = cli("--artifacts", art, "dispatch", layout, "--policy", "oracle", "--states", states)
     assert result.returncode == 2
     assert result.stdout == ""
     assert "Traceback" not in result.stderr

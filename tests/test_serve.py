@@ -99,7 +99,7 @@ def test_fresh_clone_dispatches_the_committed_model(tmp_path, capsys):
     layout, artifacts = fresh_clone(tmp_path)
     states = tmp_path / "states.jsonl"
     states.write_text("".join(json.dumps(s) + "\n" for s in STATES))
-    assert main(["--artifacts", str(artifacts), "dispatch", "--layout", str(layout), "--policy", "model",
+    assert main(["--artifacts", str(artifacts), "dispatch", str(layout), "--policy", "model",
                  "--states", str(states)]) == 0
     out = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [o["task"] for o in out] == ["T040", "T007", "T001"]             # the oracle's answers

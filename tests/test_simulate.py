@@ -259,7 +259,7 @@ def test_cli_single_run_writes_summary_and_replayable_log(art, capsys):
 
 
 def test_cli_compare_and_sweep(art, capsys):
-    code, out, err = cli(capsys, "--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--compare", "--seeds", "2",
+    code, out, err = cli(capsys, "--artifacts", art, "simulate", PAPER_LAYOUT, "--compare", "--seeds", "2",
                          "--hours", "0.25", "--rate", "200")
     assert code == 0, err
     sim = art / PAPER_LAYOUT.name / "sim"
@@ -269,7 +269,7 @@ def test_cli_compare_and_sweep(art, capsys):
     assert "model: skipped, no promoted model" in md and "| model |" not in md
     assert (sim / "compare.png").read_bytes()[:4] == b"\x89PNG"
     assert md.split("\n\n")[1] in out                                # the table is printed
-    code, out, err = cli(capsys, "--artifacts", art, "simulate", "--layout", PAPER_LAYOUT, "--sweep", "--seeds", "2",
+    code, out, err = cli(capsys, "--artifacts", art, "simulate", PAPER_LAYOUT, "--sweep", "--seeds", "2",
                          "--hours", "0.1")
     assert code == 0, err
     diffs, levels = (sim / "sweep.md").read_text().split("Levels")
@@ -284,7 +284,7 @@ def test_cli_bad_input(art, tmp_path, capsys):
         lines = err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: "), err
         return lines[0]
-    line = refused(tmp_path / "empty", "simulate", "--layout", PAPER_LAYOUT)
+    line = refused(tmp_path / "empty", "simulate", PAPER_LAYOUT)
     assert "layout.npz: not found" in line
     line = refused(art, "simulate", "--layout", PAPER_LAYOUT, "--policy", "model", "--hours", "0.1")
     assert "no promoted model" in line
