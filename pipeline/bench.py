@@ -269,7 +269,7 @@ def decisions(b: Bench, figures: dict) -> dict:
                 def today_once(i=[0]):
                     return model_once(i, before)
 
-                def eager_once(i=[0]):                         # the same network, not frozen
+                def eager_once(i=[0]):                         # the same network, eager
                     i[0] = (i[0] + 1) % 64
                     x = torch.from_numpy(render(frame, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])).float()
                     with torch.inference_mode():
@@ -293,7 +293,7 @@ def decisions(b: Bench, figures: dict) -> dict:
                      f"{r['model_ms']:.2f} ms",
                      f"oracle {r['oracle_ms']:.3f} ms, search {r['naive_ms']:.2f} ms",
                      r["model_ms"] / r["oracle_ms"],
-                     f"before {r['today_ms']:.2f} ms (x{r['model_ms'] / r['today_ms']:.2f}), eager {r['eager_ms']:.2f} ms"
+                     f"before {r['today_ms']:.2f} ms (x{r['today_ms'] / r['model_ms']:.1f}), eager {r['eager_ms']:.2f} ms"
                      + ("; model median, 1 core; goal <= 2 ms" if p == 3 else ""))
     finally:
         torch.set_num_threads(threads)

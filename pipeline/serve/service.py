@@ -43,7 +43,7 @@ def card_stamp(promoted: Path) -> tuple | None:
 
 def warm(policy: ModelPolicy, grid) -> None:
     """One decision per network on a state of its own pending count, so that the first request does not
-    pay for building the frozen one-state copy (ModelPolicy.net)."""
+    pay for exporting the one-state ONNX Runtime copy (ModelPolicy.net, core.runtime)."""
     n_aisles = len(grid.aisle_names)
     for p in policy.nets:
         k = min(p, len(grid.task_ids))
