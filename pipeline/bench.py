@@ -1,6 +1,7 @@
 """Bench: speed figures of the data path, each against a plain baseline measured in the same run.
 
-Reads:  layouts/paper_two_aisle/ (no artifacts needed), ../shared/maps/nav2_warehouse/ (optional)
+Reads:  layouts/paper_two_aisle/, ../shared/maps/ (optional), artifacts/paper_two_aisle/promoted/ (optional:
+        the inference and simulation rows time the committed model when it is there)
 Writes: nothing; prints a table and returns the figures.
 
 Rows: labelling (vectorised oracle + STD vs one Dijkstra per state and the plain rule), rendering

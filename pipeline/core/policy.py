@@ -99,12 +99,13 @@ class ModelPolicy:
         self.nets, self.frame = nets, frame
         self.weights_sha256 = weights_sha256 or {}   # pending count -> SHA-256 of its weights file (the card's)
         self.for_one: dict[int, object] = {}   # pending count -> its net for one state (runtime.for_one)
+        self.export_one = True                 # False: single states too run on the eager network
 
     def net(self, p: int, x):
         """The network for states nearest p pending tasks; for a single state, its ONNX Runtime copy
         (runtime.for_one, built at the first one). The floor preset stays eager: its number of scored
         slots follows the state's pending count, which an export would fix to the example's."""
-        if len(x) != 1 or hasattr(self.nets[p], "score_marks"):
+        if len(x) != 1 or not self.export_one or hasattr(self.nets[p], "score_marks"):
             return self.nets[p]
         if p not in self.for_one:
             self.for_one[p] = for_one(self.nets[p], x)

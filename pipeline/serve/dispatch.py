@@ -94,6 +94,7 @@ def run(layout_dir: Path, policy: str, states_path: Path, artifacts_root: Path =
         req, xy = parse_states_file(Path(states_path), grid, settings.reach)
         if policy == "model":
             model = load_policy(art, grid, Path(model_path) if model_path else art / "promoted", log)
+            model.export_one = False     # a file is decided once: exporting for a lone state costs more than it saves
             chosen, messages = model_decisions(grid, req, model, xy, "dispatch")
             for m in messages:
                 log.log("/decisions", m, "pipeline.Decision")
