@@ -8,6 +8,12 @@ from pathlib import Path
 from .config import LayoutError
 
 
+def layout_argument(sp, help_: str) -> None:
+    """LAYOUT positionally, as every stage takes it, with `--layout LAYOUT` kept as an alias."""
+    sp.add_argument("layout", type=Path, nargs="?", help=help_)
+    sp.add_argument("--layout", dest="layout_flag", type=Path, metavar="LAYOUT", help="the same, as an option")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__)
     p.add_argument("--artifacts", type=Path, default=Path("artifacts"),
@@ -57,13 +63,13 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--seed", type=int, help="base seed")
 
     sp = sub.add_parser("dispatch", help="choose a task for each state of a JSONL file")
-    sp.add_argument("--layout", type=Path, required=True)
+    layout_argument(sp, "layout folder (ingested; its model in ARTIFACTS/<name>/promoted)")
     sp.add_argument("--policy", required=True, help="oracle, std or model")
     sp.add_argument("--states", type=Path, required=True, help="JSONL, one state per line")
     sp.add_argument("--model", type=Path, help="model folder (default: the layout's promoted model)")
 
     sp = sub.add_parser("serve", help="the promoted model over HTTP: POST /v1/dispatch, GET /v1/health, /v1/model")
-    sp.add_argument("--layout", type=Path, required=True, help="layout folder (its model in ARTIFACTS/<name>/promoted)")
+    layout_argument(sp, "layout folder (its model in ARTIFACTS/<name>/promoted)")
     sp.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     sp.add_argument("--port", type=int, default=8000, help="(default 8000)")
     sp.add_argument("--log-dir", type=Path, help="decision logs (default: ARTIFACTS/<name>/logs)")
@@ -75,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="look for a newly promoted model at most every S seconds (default 1)")
 
     sp = sub.add_parser("simulate", help="closed-loop fleet simulation of a shift; --compare / --sweep policies")
-    sp.add_argument("--layout", type=Path, required=True, help="layout folder (ingested and segmented)")
+    layout_argument(sp, "layout folder (ingested and segmented)")
     sp.add_argument("--policy", default="oracle", help="std, oracle, model or random (default: oracle)")
     sp.add_argument("--vehicles", type=int, help="fleet size (default: settings simulate.vehicles, 4)")
     sp.add_argument("--hours", type=float, help="shift length in simulated hours (default: 8)")
@@ -137,6 +143,9 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--scale", default="S", help="synthetic size classes in the floor rows, comma-separated "
                     "(tiny, S, M, L; 'none'); default S (M and L take minutes and GBs to ingest)")
     sp.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke test)")
+    sp.add_argument("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
+                    "paper_datasets, decisions, inference, training, simulation); default all")
+    sp.add_argument("--aoti", action="store_true", help="the inference rows add torch.export + AOTInductor (a minute of C++)")
     sp.add_argument("--serve", action="store_true", help="only the load test of the HTTP service (serve)")
     sp.add_argument("--seconds", type=float, default=60.0, help="--serve: steady load duration, s (default 60)")
     sp.add_argument("--rate", type=float, default=200.0, help="--serve: requests per second (default 200)")
@@ -147,6 +156,12 @@ def main(argv: list[str] | None = None) -> int:
     sp.add_argument("--check", action="store_true", help="only compare: exit 1 if the file differs")
 
     args = p.parse_args(argv)
+    if hasattr(args, "layout_flag"):                   # dispatch, serve, simulate: LAYOUT or --layout LAYOUT
+        if args.layout is not None and args.layout_flag is not None and args.layout != args.layout_flag:
+            p.error(f"{args.command}: two layout folders, {args.layout} and --layout {args.layout_flag}; expected one")
+        args.layout = args.layout if args.layout is not None else args.layout_flag
+        if args.layout is None:
+            p.error(f"{args.command}: the layout folder is missing; expected `{args.command} LAYOUT` (or --layout LAYOUT)")
     try:
         if args.command == "config-doc":
             from .config import reference_markdown
@@ -254,7 +269,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.serve:
                 bench.serving(seconds=args.seconds, rate=args.rate, clients=args.clients)
             else:
-                bench.main(quick=args.quick, scale=tuple(c for c in args.scale.split(",") if c and c != "none"))
+                bench.main(quick=args.quick, scale=tuple(c for c in args.scale.split(",") if c and c != "none"),
+                           rows=tuple(r for r in args.rows.split(",") if r), aoti=args.aoti)
     except LayoutError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
