@@ -1,7 +1,7 @@
 """The one home of every artifact: its path, how it is loaded and saved, and the model card.
 
 Everything a run produces for a layout lives under artifacts/<layout folder name>/:
-    layout.npz           planning grid, pick cells, path distances (ingest)
+    layout.npz           planning grid, pick cells, path distances (ingest; core.grid.DistTable)
     segment.npz          aisle regions (segment)
     scenarios/<s>-{train,test}.npz   labelled states (scenarios)
     train/<s>/{checkpoint.pt, model.pt}   (train)
@@ -82,13 +82,24 @@ def read_json(path: Path) -> dict | None:
         return None
 
 
+NPZ_CHUNK = 16 * 2**20      # bytes of an array streamed into the zip at a time (no second copy of a large one)
+
+
 def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """A .npz whose bytes depend only on the arrays (fixed zip timestamps), written atomically."""
+    """A .npz whose bytes depend only on the arrays (fixed zip timestamps), written atomically. Each array
+    is streamed into the zip in chunks, so saving holds no copy of it; the bytes are np.save's."""
     with _atomic(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as zf:
         for key in sorted(arrays):
-            buf = io.BytesIO()
-            np.lib.format.write_array(buf, np.require(arrays[key], requirements="C"), allow_pickle=False)
-            zf.writestr(zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0)), buf.getvalue())
+            arr = np.require(arrays[key], requirements="C")
+            head = io.BytesIO()
+            np.lib.format.write_array_header_1_0(head, np.lib.format.header_data_from_array_1_0(arr))
+            info = zipfile.ZipInfo(key + ".npy", date_time=(1980, 1, 1, 0, 0, 0))
+            info.file_size = len(head.getvalue()) + arr.nbytes     # tells zipfile whether it needs zip64
+            raw = arr.reshape(-1).view(np.uint8)
+            with zf.open(info, "w") as dest:
+                dest.write(head.getvalue())
+                for i in range(0, raw.size, NPZ_CHUNK):
+                    dest.write(raw[i:i + NPZ_CHUNK].data)
 
 
 def save_torch(obj, path: Path) -> None:
@@ -103,20 +114,27 @@ def save_layout(grid, path: Path) -> None:
     save_npz(path, {
         "name": np.array(grid.name), "cell_size": np.array(grid.cell_size), "origin": grid.origin,
         "cells": grid.cells, "task_ids": np.array(grid.task_ids), "aisle_names": np.array(grid.aisle_names),
-        "task_aisle": grid.task_aisle, "task_xy": grid.task_xy, "pick": grid.pick, "dist": grid.dist,
+        "task_aisle": grid.task_aisle, "task_xy": grid.task_xy, "pick": grid.pick,
+        "dist_codes": grid.dist.codes, "dist_unit": np.array(grid.dist.unit), "dist_cols": grid.dist.cols,
         "dock_ids": np.array(grid.dock_ids, dtype=str), "dock_xy": grid.dock_xy,
         "map_shape": np.array(grid.map_shape), "resolution": np.array(grid.resolution)})
 
 
 def load_layout(path: Path):
-    from .core.grid import Layout
+    """layout.npz as a Layout. A file written before the compact distance table (a full float32 `dist`) reads
+    as it did: its metres are kept, over the operating-area cells."""
+    from .core.grid import AREA, DistTable, Layout
     if not Path(path).is_file():
         raise LayoutError(f"{path}: not found; run `python -m pipeline ingest LAYOUT_DIR` first")
     with np.load(path, allow_pickle=False) as z:
+        if "dist_codes" in z:
+            dist = DistTable(z["dist_codes"], float(z["dist_unit"]), z["dist_cols"])
+        else:
+            dist = DistTable.from_full(z["dist"], np.flatnonzero(z["cells"].ravel() == AREA))
         return Layout(name=str(z["name"]), cell_size=float(z["cell_size"]), origin=z["origin"],
                       cells=z["cells"], task_ids=[str(t) for t in z["task_ids"]],
                       aisle_names=[str(a) for a in z["aisle_names"]], task_aisle=z["task_aisle"],
-                      task_xy=z["task_xy"], pick=z["pick"], dist=z["dist"],
+                      task_xy=z["task_xy"], pick=z["pick"], dist=dist,
                       dock_ids=[str(d) for d in z["dock_ids"]], dock_xy=z["dock_xy"].reshape(-1, 2),
                       map_shape=tuple(int(v) for v in z["map_shape"]), resolution=float(z["resolution"]))
 

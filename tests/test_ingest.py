@@ -90,10 +90,11 @@ def test_path_distances_match_an_independent_search(paper_grid):
     area = g.cells == AREA
     for slot in range(len(g.task_ids)):
         expected = grid_dijkstra(area, g.cell_size, int(g.pick[slot]))
-        assert np.allclose(g.dist[slot], expected, rtol=0, atol=1e-4), g.task_ids[slot]
+        # the table keeps uint16 multiples of its unit: within half a unit of the exact metres
+        assert np.allclose(g.dist[slot], expected, rtol=0, atol=g.dist.unit / 2 + 1e-6), g.task_ids[slot]
     # Across the middle rack from T017 (A1, x 5.1, y 4.2) to T033 (A2, x 6.9, y 4.2): one cell down
     # into the bottom cross-aisle, three along it, one up (diagonals would cut the rack's corners).
-    assert math.isclose(g.dist[16][g.pick[32]], 5 * 1.2, abs_tol=1e-5)
+    assert math.isclose(g.dist[16][g.pick[32]], 5 * 1.2, abs_tol=g.dist.unit / 2)
     assert np.isinf(g.dist[0][~area.ravel()]).all()
 
 

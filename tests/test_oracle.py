@@ -73,7 +73,8 @@ def test_ties_on_the_real_grid(paper_grid):
     g = paper_grid
     h, w = g.shape
     cell = int(np.flatnonzero((np.abs(g.cell_centres(np.arange(h * w)) - [3.0, 4.2]) < 1e-6).all(axis=1))[0])
-    assert np.isclose(g.dist[0, cell], 1.2) and np.isclose(g.dist[16, cell], 1.2)
+    tol = g.dist.unit / 2                                     # the table keeps multiples of its unit
+    assert np.isclose(g.dist[0, cell], 1.2, atol=tol) and g.dist[0, cell] == g.dist[16, cell]
     pending = np.array([[16, 0]])
     assert std_choice(g.dist, np.array([cell]), pending).tolist() == [0]
     assert oracle_choice(g.dist, g.task_aisle, 2, np.array([cell]), pending, np.array([[40]])).tolist() == [0]

@@ -75,7 +75,7 @@ def test_next_hops_follow_shortest_paths(plan):
             walked[moving] += plan.step[here[moving], k]
             here[moving] = nxt
         assert (here == grid.pick[slot]).all()
-        np.testing.assert_allclose(walked, grid.dist[slot, area], atol=1e-4)
+        np.testing.assert_allclose(walked, grid.dist[slot, area], atol=grid.dist.unit / 2 + 1e-6)
         assert set(np.round(plan.step[np.isfinite(plan.step)], 6)) == {1.2, round(1.2 * math.sqrt(2), 6)}
 
 

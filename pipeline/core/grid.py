@@ -5,7 +5,11 @@ when the pixel under its centre is free after inflating occupied and unknown pix
 radius, and no occupied or unknown pixel lies inside it (so a wall thinner than a cell never
 leaks). Vehicles move between 4-neighbours and diagonally when both side cells are drivable (no
 corner cutting). The operating area is the drivable region (4-connected) holding the pick cells.
-Path distances from every pick cell to every cell are computed once here, in metres, by Dijkstra.
+Path distances from every pick cell to every operating-area cell are computed once here by Dijkstra, in
+row blocks, and kept compact (DistTable): one column per operating-area cell, not per grid cell, and
+uint16 counts of a power-of-two fraction of the cell (`unit`), the finest that the path from any pick cell
+to any cell fits; the oracle compares these as it compared float32 metres (tests/test_grid_table.py checks
+its labels are unchanged, ties included).
 """
 from __future__ import annotations
 
@@ -20,6 +24,7 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
+from tqdm import tqdm
 
 from ..config import LayoutError, Settings
 from .mapio import OccupancyMap, is_number, load_map, yaml_problem
@@ -37,6 +42,91 @@ class Tasks:
     dock_xy: np.ndarray                # (D, 2) metres, map frame
 
 
+UNREACHED = np.iinfo(np.uint16).max     # DistTable code of "no path" (a cell off the operating area)
+BLOCK_BYTES = 64 * 2**20                 # bytes of one float64 row block of Dijkstra output (bounds ingest's peak)
+
+
+class DistTable:
+    """Path metres from each pick cell to each cell, indexed like the (S, H*W) float32 array it replaces:
+    `table[slot]`, `table[slots, cells]`, `table[:, cells]` give float32 metres, inf off the operating area.
+
+    Stored as `codes` (S, A): one column per operating-area cell (`cols` maps a flat cell to its column,
+    -1 off the area), uint16 multiples of `unit` metres (UNREACHED: no path), or float32 metres with
+    unit 0.0 (the full tables of layout.npz files written before the compact one, read as they were)."""
+
+    def __init__(self, codes: np.ndarray, unit: float, cols: np.ndarray):
+        self.codes, self.unit, self.cols = codes, float(unit), cols
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.codes.shape[0], len(self.cols)
+
+    @property
+    def nbytes(self) -> int:
+        return self.codes.nbytes + self.cols.nbytes
+
+    def __len__(self) -> int:
+        return self.codes.shape[0]
+
+    def __getitem__(self, key) -> np.ndarray:
+        rows, cells = key if isinstance(key, tuple) else (key, slice(None))
+        col = self.cols[cells]                               # -1 off the area
+        raw = self.codes[rows, np.maximum(col, 0)]
+        if self.unit:
+            out = (raw * self.unit).astype(np.float32)       # metres
+            return np.where((col < 0) | (raw == UNREACHED), np.float32(np.inf), out)
+        return np.where(col < 0, np.float32(np.inf), raw)
+
+    def __array__(self, dtype=None, copy=None):
+        """The full (S, H*W) float32 table (small layouts and tests only: it is what the compact form avoids)."""
+        full = self[np.arange(len(self))[:, None], np.arange(len(self.cols))[None, :]]
+        return full if dtype is None else full.astype(dtype)
+
+    @classmethod
+    def empty(cls, cells: int) -> "DistTable":
+        return cls(np.zeros((0, 0), np.uint16), 1.0, np.full(cells, -1, np.int32))
+
+    @classmethod
+    def from_full(cls, full: np.ndarray, area: np.ndarray) -> "DistTable":
+        """A full (S, H*W) float32 table of metres (an earlier layout.npz) over the area's flat cells."""
+        cols = np.full(full.shape[1], -1, np.int32)
+        cols[area] = np.arange(len(area))
+        return cls(np.ascontiguousarray(full[:, area], np.float32), 0.0, cols)
+
+
+def dist_unit(bound: float, cell_size: float) -> float:
+    """The finest power-of-two fraction of a cell whose uint16 codes reach `bound` metres (below UNREACHED).
+    A fraction of the cell keeps paths of straight moves exact."""
+    return cell_size * 2.0 ** math.ceil(math.log2(max(bound, cell_size) / cell_size / (UNREACHED - 1)))
+
+
+def path_table(area: np.ndarray, cell_size: float, pick: np.ndarray, progress: bool = False) -> DistTable:
+    """Dijkstra from every pick cell over the area's move graph, in row blocks written into the uint16 table,
+    so no float64 table of every row is ever held; `progress` shows a bar with an ETA (stderr)."""
+    flat = np.flatnonzero(area.ravel())                      # (A,) operating-area cells, ascending
+    cols = np.full(area.size, -1, np.int32)
+    cols[flat] = np.arange(len(flat))
+    graph = move_graph(area, cell_size)[flat][:, flat]       # over the area's cells only
+    src = cols[pick]
+    # A bound on every path from a pick cell: d(p, c) <= d(p, p0) + d(p0, c) (triangle inequality).
+    d0 = dijkstra(graph, directed=False, indices=src[:1])[0]
+    reach = np.isfinite(d0)
+    unit = dist_unit(float(d0[reach].max() + d0[src][np.isfinite(d0[src])].max()), cell_size)
+    codes = np.empty((len(pick), len(flat)), np.uint16)
+    block = max(1, BLOCK_BYTES // (8 * max(len(flat), 1)))
+    bar = tqdm(total=len(pick), desc="  distance table", unit="slot", disable=not progress, leave=False,
+               mininterval=1.0)
+    for i in range(0, len(pick), block):
+        d = dijkstra(graph, directed=False, indices=src[i:i + block])      # (B, A) float64 metres
+        np.divide(d, unit, out=d)
+        np.rint(d, out=d)
+        d[~np.isfinite(d)] = UNREACHED
+        codes[i:i + block] = d
+        bar.update(len(d))
+    bar.close()
+    return DistTable(codes, unit, cols)
+
+
 @dataclass
 class Layout:
     """Everything later stages need about a layout, as arrays. Saved as layout.npz."""
@@ -49,7 +139,7 @@ class Layout:
     task_aisle: np.ndarray             # (S,) int index into aisle_names
     task_xy: np.ndarray                # (S, 2) slot position, metres
     pick: np.ndarray                   # (S,) flat index of each task's pick cell
-    dist: np.ndarray                   # (S, H*W) float32 path metres from pick cell; inf off the area
+    dist: DistTable                    # [slot, flat cell] -> float32 path metres from pick cell; inf off the area
     dock_ids: list[str]
     dock_xy: np.ndarray                # (D, 2)
     map_shape: tuple[int, int]         # pixels of the source image
@@ -189,8 +279,9 @@ def move_graph(area: np.ndarray, cell_size: float):
                       shape=(h * w, h * w)).tocsr()
 
 
-def build_layout(layout_dir: Path, settings: Settings) -> tuple[Layout, list[Path]]:
-    """Read and check a layout folder; returns the Layout and the input files it read."""
+def build_layout(layout_dir: Path, settings: Settings, progress: bool = False) -> tuple[Layout, list[Path]]:
+    """Read and check a layout folder; returns the Layout and the input files it read (`progress`: a bar
+    with an ETA over the distance table's rows)."""
     yaml_path = layout_dir / "map.yaml"
     occ = load_map(yaml_path, settings.max_image_pixels)
     tasks_path = layout_dir / "tasks.yaml"
@@ -217,7 +308,7 @@ def build_layout(layout_dir: Path, settings: Settings) -> tuple[Layout, list[Pat
     grid = Layout(name=layout_dir.resolve().name, cell_size=cs, origin=lo.copy(),
                   cells=drivable.astype(np.uint8) * DRIVABLE, task_ids=tasks.ids, aisle_names=[],
                   task_aisle=np.zeros(0, int), task_xy=tasks.xy, pick=np.zeros(0, int),
-                  dist=np.zeros((0, h * w), np.float32), dock_ids=tasks.dock_ids, dock_xy=tasks.dock_xy,
+                  dist=DistTable.empty(h * w), dock_ids=tasks.dock_ids, dock_xy=tasks.dock_xy,
                   map_shape=(h_px, w_px), resolution=res)
     pick, gap = grid.snap(tasks.xy, settings.reach, area_only=False)
     if (pick < 0).any():
@@ -245,7 +336,7 @@ def build_layout(layout_dir: Path, settings: Settings) -> tuple[Layout, list[Pat
                           f"{' ...' if len(stray) > 5 else ''}); expected every pick cell in one connected area")
     area = labels == area_label
     grid.cells[area] = AREA
-    grid.dist = dijkstra(move_graph(area, cs), directed=False, indices=pick).astype(np.float32)  # (S, H*W)
+    grid.dist = path_table(area, cs, pick, progress)
     grid.pick = pick
     grid.aisle_names = list(dict.fromkeys(tasks.aisles))
     grid.task_aisle = np.array([grid.aisle_names.index(a) for a in tasks.aisles])

@@ -33,8 +33,7 @@ def metrics(grid: Layout, states: States, chosen: np.ndarray, chosen_all: np.nda
     n = len(states)
     random_choice = states.pending[np.arange(n), rng.integers(0, states.pending.shape[1], n)]
     wrong = chosen != states.oracle
-    dist = grid.dist[:, states.vehicle]                                    # (S, N)
-    extra = dist[chosen, np.arange(n)] - dist[states.oracle, np.arange(n)]  # metres
+    extra = grid.dist[chosen, states.vehicle] - grid.dist[states.oracle, states.vehicle]  # (N,) metres
     return {
         "states": int(n),
         "accuracy_all_slots": float((chosen_all == states.oracle).mean()),

@@ -15,12 +15,12 @@ from ..core.grid import AREA, Layout, build_layout, grid_codes
 from ..stage import begin
 
 
-def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> Layout:
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), progress: bool = True) -> Layout:
     settings, out, log = begin("ingest", layout_dir, artifacts_root)
     with log:
         for name in ("map.yaml", "tasks.yaml"):
             log.add_input(name, Path(layout_dir) / name)
-        grid, inputs = build_layout(Path(layout_dir), settings)
+        grid, inputs = build_layout(Path(layout_dir), settings, progress)
         log.add_input("image", inputs[1])
         log.grid("/grid", grid_codes(grid), grid.cell_size, tuple(grid.origin), field="occupancy")
         out.mkdir(parents=True, exist_ok=True)
