@@ -331,6 +331,81 @@ def training(b: Bench, figures: dict) -> dict:
     return f
 
 
+MEMORY_STAGES = ("ingest", "segment", "scenarios", "train", "evaluate")
+# The bounded training budget of the memory rows: one epoch (of the fast and the floor preset both).
+MEMORY_BUDGET = {"train": {"epochs": 1, "floor_epochs": 1}}
+MEMORY_QUICK = {"scenarios": [{"train": 2000, "test": 1000}, {"pending": 5, "train": 2000, "test": 1000}]}
+
+
+# Runs argv[2:] as its own child and writes that child's peak RSS (KiB) to argv[1]. A child started from
+# this process directly would count this process's memory too: exec records the peak of the memory it
+# leaves (the parent's, copied by fork or shared by vfork) as the child's; this launcher's is small.
+LAUNCHER = ("import resource, subprocess, sys; code = subprocess.call(sys.argv[2:]); "
+            "open(sys.argv[1], 'w').write(str(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)); "
+            "sys.exit(code)")
+
+
+def child_peak(argv: list[str], cwd: Path, log: Path) -> tuple[int, float, float]:
+    """(exit code, peak RSS in bytes, wall seconds) of one child process: its own peak (through LAUNCHER),
+    not this process's nor its other children's."""
+    import subprocess
+    import sys
+    peak_file = Path(str(log) + ".peak")
+    t0 = time.perf_counter()
+    with open(log, "wb") as out:
+        code = subprocess.call([sys.executable, "-c", LAUNCHER, str(peak_file), *argv], cwd=cwd, stdout=out,
+                               stderr=subprocess.STDOUT)
+    wall = time.perf_counter() - t0
+    return code, int(peak_file.read_text() or 0) * 1024, wall      # ru_maxrss: KiB on Linux
+
+
+def stage_memory(b: Bench, figures: dict) -> dict:
+    """Peak RSS of each stage of `make layout` (ingest, segment, scenarios, train on a bounded budget,
+    evaluate), each its own `python -m pipeline STAGE` child process, on paper_two_aisle and the synthetic
+    size classes; baseline: paper_two_aisle's same stage, and an interpreter that only imports the
+    stages (torch and all), in the same run. --quick: paper_two_aisle's ingest, segment and scenarios only,
+    with small datasets."""
+    import shutil
+    import sys
+    import tempfile
+
+    import yaml
+
+    from .config import merge
+    from .synth import from_flags, write
+    f: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        code, idle, _ = child_peak([sys.executable, "-c", "import pipeline.stages.train, pipeline.stages.evaluate"],
+                                   ROOT, tmp / "import.log")
+        f["import_bytes"] = idle
+        show("peak RSS import (no stage)", f"{idle / 1e9:.2f} GB", note="python + numpy + torch + the stages")
+        floors = [("paper_two_aisle", None)] + ([] if b.quick else [(f"synth_{c}", c) for c in b.scale])
+        base: dict = {}
+        for name, preset in floors:
+            folder = tmp / name
+            if preset is None:
+                shutil.copytree(PAPER, folder)
+            else:
+                write(folder, from_flags(preset, {}))
+            over = merge(MEMORY_BUDGET, MEMORY_QUICK) if b.quick else MEMORY_BUDGET
+            ly = folder / "layout.yaml"
+            ly.write_text(yaml.safe_dump(merge((yaml.safe_load(ly.read_text()) if ly.exists() else None) or {}, over)))
+            f[name] = {}
+            for stage in MEMORY_STAGES[:3] if b.quick else MEMORY_STAGES:
+                argv = [sys.executable, "-m", "pipeline", "--artifacts", str(tmp / "art"), stage, str(folder)]
+                code, peak, wall = child_peak(argv, ROOT, tmp / f"{name}-{stage}.log")
+                if code != 0:
+                    tail = (tmp / f"{name}-{stage}.log").read_text(errors="replace").strip().splitlines()[-1:]
+                    show(f"peak RSS {stage} {name[:14]}", "failed", note=f"exit {code}: {' '.join(tail)}")
+                    break
+                f[name][stage] = {"peak_bytes": peak, "wall_s": wall}
+                base.setdefault(stage, peak)
+                show(f"peak RSS {stage} {name[:14]}", f"{peak / 1e9:.2f} GB", f"paper_two_aisle {base[stage] / 1e9:.2f} GB",
+                     peak / base[stage], f"{wall:.1f} s" + ("; 1 epoch" if stage == "train" else ""))
+    return f
+
+
 def label_states(grid: Layout, scenario, n: int):
     from .core.states import label
     return label(grid, *sample_states(grid, scenario, n, np.random.default_rng(SEED)))
@@ -553,7 +628,7 @@ def serving(b: Bench | None = None, figures: dict | None = None, **kw) -> dict:
     return f
 
 
-ROWS = [labelling, rendering, ingest, paper_datasets, decisions, training, simulation]
+ROWS = [labelling, rendering, ingest, paper_datasets, decisions, training, stage_memory, simulation]
 
 
 def main(quick: bool = False, scale: tuple[str, ...] = ("S",)) -> dict:

@@ -18,4 +18,25 @@ def test_quick_bench_runs_and_baselines_agree(capsys):
     assert {"load_s", "grid_s", "paths_s", "total_s"} <= set(figures["ingest"]["paper"])
     for scenario in figures["paper_datasets"].values():
         assert scenario["states"] > 0 and "total_s" in scenario
-    assert "agree: yes" in capsys.readouterr().out
+    # Peak memory per stage, each from its own child process: every stage the quick run covers ran and
+    # reported its own figure.
+    mem = figures["stage_memory"]
+    assert set(mem["paper_two_aisle"]) == set(bench.MEMORY_STAGES[:3]) and mem["import_bytes"] > 0
+    assert all(v["peak_bytes"] > 0 for v in mem["paper_two_aisle"].values())
+    out = capsys.readouterr().out
+    assert "agree: yes" in out and "peak RSS scenarios paper_two_aisl" in out
+
+
+def test_child_peak_is_each_childs_own(tmp_path):
+    """A big child then a small one, from a big parent: the small one's peak is its own, neither the
+    largest child's so far (RUSAGE_CHILDREN) nor the parent's (which exec counts for a child it starts)."""
+    import sys
+
+    import numpy as np
+    hold = np.ones(400 * 2**20 // 8)                       # this process: over 400 MiB resident
+    big = bench.child_peak([sys.executable, "-c", "import numpy as np; a = np.ones(300 * 2**20 // 8); print(a.sum())"],
+                           tmp_path, tmp_path / "big.log")
+    small = bench.child_peak([sys.executable, "-c", "pass"], tmp_path, tmp_path / "small.log")
+    fail = bench.child_peak([sys.executable, "-c", "raise SystemExit(3)"], tmp_path, tmp_path / "fail.log")
+    assert big[0] == 0 and small[0] == 0 and fail[0] == 3
+    assert big[1] > 300 * 2**20 > small[1] > 0 and hold.sum() > 0
