@@ -332,9 +332,11 @@ def training(b: Bench, figures: dict) -> dict:
 
 
 MEMORY_STAGES = ("ingest", "segment", "scenarios", "train", "evaluate")
-# The bounded training budget of the memory rows: one epoch (of the fast and the floor preset both).
-MEMORY_BUDGET = {"train": {"epochs": 1, "floor_epochs": 1}}
-MEMORY_QUICK = {"scenarios": [{"train": 2000, "test": 1000}, {"pending": 5, "train": 2000, "test": 1000}]}
+# The bounded budget of the memory rows: one epoch (of the fast and the floor preset both) over 1,280 training
+# states per scenario with 1,000 held out, and 10,000 evaluation states; the test sets keep their size.
+MEMORY_BUDGET = {"scenarios": [{"train": 1280}, {"pending": 5, "train": 1280}],
+                 "train": {"epochs": 1, "floor_epochs": 1, "holdout": 1000}, "gate": {"eval_states": 10000}}
+MEMORY_QUICK = {"scenarios": [{"train": 1280, "test": 1000}, {"pending": 5, "train": 1280, "test": 1000}]}
 
 
 # Runs argv[2:] as its own child and writes that child's peak RSS (KiB) to argv[1]. A child started from
@@ -402,7 +404,7 @@ def stage_memory(b: Bench, figures: dict) -> dict:
                 f[name][stage] = {"peak_bytes": peak, "wall_s": wall}
                 base.setdefault(stage, peak)
                 show(f"peak RSS {stage} {name[:14]}", f"{peak / 1e9:.2f} GB", f"paper_two_aisle {base[stage] / 1e9:.2f} GB",
-                     peak / base[stage], f"{wall:.1f} s" + ("; 1 epoch" if stage == "train" else ""))
+                     peak / base[stage], f"{wall:.1f} s" + ("; 1 epoch of 1,280 states" if stage == "train" else ""))
     return f
 
 

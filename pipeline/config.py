@@ -207,8 +207,10 @@ def _name_by_position(raw):
 @dataclass(frozen=True)
 class Settings:
     """The top level of layout.yaml: the planning grid, the base seed, and one section per stage."""
-    cell_size: PositiveFloat = 0.6
-    """metres per planning-grid cell"""
+    cell_size: PositiveFloat | Literal["auto"] = 0.6
+    """metres per planning-grid cell, or "auto": the largest multiple of the map's resolution (at most
+    AUTO_CELL_MAX metres) that keeps every slot on its own cell and every annotated aisle at least two
+    drivable cells wide (core/grid.py, choose_cell_size); ingest reports the choice and the reason"""
     vehicle_radius: NonNegativeFloat = 0.4
     """metres; occupied and unknown space is inflated by this"""
     reach: PositiveFloat = 1.5
@@ -255,6 +257,8 @@ def _resolve(node: dict) -> dict:
 def expected(node: dict) -> str:
     """What a schema node accepts, in words: 'a positive integer', "one of ['fast', 'paper']"."""
     node = _resolve(node)
+    if "anyOf" in node:                                        # cell_size: a positive number or "auto"
+        return " or ".join(expected(n) if "const" not in n else repr(n["const"]) for n in node["anyOf"])
     if "enum" in node:
         return f"one of {node['enum']}"
     kind = node.get("type")

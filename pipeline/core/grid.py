@@ -144,6 +144,7 @@ class Layout:
     dock_xy: np.ndarray                # (D, 2)
     map_shape: tuple[int, int]         # pixels of the source image
     resolution: float                  # metres per pixel of the source image
+    cell_choice: dict | None = None    # cell_size auto: {"cell_size", "reason"} (ingest reports it; not saved)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -236,15 +237,21 @@ def parse_tasks(path: Path) -> Tasks:
 
 # ---------------------------------------------------------------- planning grid
 
-def planning_grid(occ: OccupancyMap, cell_size: float, vehicle_radius: float) -> np.ndarray:
-    """(H, W) bool drivable cells; row 0 = top. See the module docstring for the rule."""
-    res = occ.meta.resolution
-    h_px, w_px = occ.shape
+def inflate(occ: OccupancyMap, vehicle_radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """(free, inflated_free) pixel masks: map_server free, and free farther than the radius from anything else."""
     free = (occ.data >= 0) & (occ.data < 50)   # map_server free (0) and low scale-mode costs
     # Distance from each free pixel to the nearest blocked one, with the outside of the image blocked.
     padded = np.pad(free, 1, constant_values=False).astype(np.uint8)
-    clearance = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1] * res
-    inflated_free = clearance > vehicle_radius
+    clearance = cv2.distanceTransform(padded, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1] * occ.meta.resolution
+    return free, clearance > vehicle_radius
+
+
+def planning_grid(occ: OccupancyMap, cell_size: float, vehicle_radius: float, masks=None) -> np.ndarray:
+    """(H, W) bool drivable cells; row 0 = top. See the module docstring for the rule. `masks`: inflate()'s
+    result for this radius, when the caller tries several cell sizes."""
+    res = occ.meta.resolution
+    h_px, w_px = occ.shape
+    free, inflated_free = masks if masks is not None else inflate(occ, vehicle_radius)
 
     h, w = math.ceil(h_px * res / cell_size - 1e-9), math.ceil(w_px * res / cell_size - 1e-9)
     # Cell of every pixel, by the pixel's centre.
@@ -279,9 +286,107 @@ def move_graph(area: np.ndarray, cell_size: float):
                       shape=(h * w, h * w)).tocsr()
 
 
+AUTO_CELL_MAX = 2.0      # metres: the coarsest cell `cell_size: auto` tries
+
+
+class SharedCellError(LayoutError):
+    """Two slots snap to one pick cell: the one refusal a smaller cell size fixes."""
+
+
+@dataclass
+class GridAt:
+    """The planning grid at one cell size, checked: drivable cells, each slot's pick cell, the operating area."""
+    cell_size: float
+    drivable: np.ndarray               # (H, W) bool
+    pick: np.ndarray                   # (S,) flat pick cell of each slot
+    area: np.ndarray                   # (H, W) bool operating area
+
+
+def grid_at(occ: OccupancyMap, tasks: Tasks, tasks_path: Path, cs: float, settings: Settings, masks=None) -> GridAt:
+    """The grid at cell size `cs`, or the LayoutError that refuses it (SharedCellError: two slots, one cell)."""
+    res, (h_px, w_px) = occ.meta.resolution, occ.shape
+    drivable = planning_grid(occ, cs, settings.vehicle_radius, masks)
+    h, w = drivable.shape
+    probe = Layout(name="", cell_size=cs, origin=np.array(occ.meta.origin[:2], float),
+                   cells=drivable.astype(np.uint8) * DRIVABLE, task_ids=tasks.ids, aisle_names=[],
+                   task_aisle=np.zeros(0, int), task_xy=tasks.xy, pick=np.zeros(0, int),
+                   dist=DistTable.empty(h * w), dock_ids=tasks.dock_ids, dock_xy=tasks.dock_xy,
+                   map_shape=(h_px, w_px), resolution=res)
+    pick, gap = probe.snap(tasks.xy, settings.reach, area_only=False)
+    if (pick < 0).any():
+        i = int(np.flatnonzero(pick < 0)[0])
+        raise LayoutError(f"{tasks_path}: task {tasks.ids[i]} has no drivable cell within reach "
+                          f"{settings.reach} m of ({tasks.xy[i, 0]:.2f}, {tasks.xy[i, 1]:.2f}); expected one "
+                          f"(raise 'reach' or lower 'vehicle_radius'/'cell_size' in layout.yaml)")
+    _, first = np.unique(pick, return_index=True)
+    if len(first) < len(pick):
+        dup = int(np.setdiff1d(np.arange(len(pick)), first)[0])
+        other = int(np.flatnonzero(pick == pick[dup])[0])
+        raise SharedCellError(f"{tasks_path}: tasks {tasks.ids[other]} and {tasks.ids[dup]} snap to the same "
+                              f"pick cell at cell_size {cs:g} m; expected distinct cells (lower 'cell_size' in "
+                              f"layout.yaml)")
+
+    # Operating area: the 4-connected drivable region holding most pick cells.
+    labels, _ = ndimage.label(drivable)
+    pick_label = labels.ravel()[pick]
+    area_label = np.bincount(pick_label).argmax()
+    stray = np.flatnonzero(pick_label != area_label)
+    if len(stray):
+        i = int(stray[0])
+        names = ", ".join(tasks.ids[j] for j in stray[:5])
+        raise LayoutError(f"{tasks_path}: task {tasks.ids[i]} is not reachable from the rest of the operating "
+                          f"area (its pick cell lies in a separate drivable region; unreachable: {names}"
+                          f"{' ...' if len(stray) > 5 else ''}); expected every pick cell in one connected area")
+    return GridAt(cs, drivable, pick, labels == area_label)
+
+
+def narrow_aisle(g: GridAt, tasks: Tasks) -> str | None:
+    """Why the grid is narrower than two drivable cells at some annotated aisle, or None: every pick cell
+    must lie on, or one move off, a 2 x 2 block of operating-area cells (a one-cell corridor has none; one
+    move off: a slot may snap into a one-cell pocket beside its aisle, where a SLAM map's rack has a gap)."""
+    a = g.area
+    block = a[:-1, :-1] & a[1:, :-1] & a[:-1, 1:] & a[1:, 1:]           # (H-1, W-1) top-left of a 2 x 2 block
+    wide = np.zeros_like(a)
+    for dr in (0, 1):
+        for dc in (0, 1):
+            wide[dr:dr + block.shape[0], dc:dc + block.shape[1]] |= block
+    near = ndimage.binary_dilation(wide, structure=np.ones((3, 3), bool))
+    narrow = np.flatnonzero(~near.ravel()[g.pick])
+    if not len(narrow):
+        return None
+    i = int(narrow[0])
+    return f"aisle {tasks.aisles[i]} is one drivable cell wide at task {tasks.ids[i]}"
+
+
+def choose_cell_size(occ: OccupancyMap, tasks: Tasks, tasks_path: Path, settings: Settings, masks=None
+                     ) -> tuple[GridAt, str]:
+    """`cell_size: auto`: the largest multiple of the map resolution, from AUTO_CELL_MAX down, whose grid keeps
+    every slot on its own cell, every aisle two drivable cells wide, and passes ingest's other checks;
+    returns that grid and the reason (what refused the next larger size)."""
+    res = occ.meta.resolution
+    masks = masks if masks is not None else inflate(occ, settings.vehicle_radius)
+    refused = None
+    for k in range(max(1, int(math.floor(AUTO_CELL_MAX / res + 1e-9))), 0, -1):
+        cs = round(k * res, 6)
+        try:
+            g = grid_at(occ, tasks, tasks_path, cs, settings, masks)
+            why = narrow_aisle(g, tasks)
+        except LayoutError as exc:
+            why = str(exc).removeprefix(f"{tasks_path}: ")
+        if why is None:
+            reason = (f"the largest multiple of the map's {res:g} m pixels up to {AUTO_CELL_MAX:g} m with every slot "
+                      f"on its own cell and every aisle at least two drivable cells wide"
+                      + (f"; {refused[0]:g} m: {refused[1]}" if refused else ""))
+            return g, reason
+        refused = (cs, why)
+    raise LayoutError(f"{tasks_path}: cell_size auto: no cell size from {AUTO_CELL_MAX:g} m down to the map's "
+                      f"{res:g} m pixels keeps every slot on its own cell and every aisle two cells wide (at "
+                      f"{refused[0]:g} m: {refused[1]}); expected slots and aisles the map can resolve")
+
+
 def build_layout(layout_dir: Path, settings: Settings, progress: bool = False) -> tuple[Layout, list[Path]]:
     """Read and check a layout folder; returns the Layout and the input files it read (`progress`: a bar
-    with an ETA over the distance table's rows)."""
+    with an ETA over the distance table's rows). With `cell_size: auto`, Layout.cell_choice says why."""
     yaml_path = layout_dir / "map.yaml"
     occ = load_map(yaml_path, settings.max_image_pixels)
     tasks_path = layout_dir / "tasks.yaml"
@@ -295,9 +400,6 @@ def build_layout(layout_dir: Path, settings: Settings, progress: bool = False) -
 
     res, (h_px, w_px) = occ.meta.resolution, occ.shape
     ox, oy = occ.meta.origin[:2]
-    cs = settings.cell_size
-    drivable = planning_grid(occ, cs, settings.vehicle_radius)
-    h, w = drivable.shape
     lo, hi = np.array([ox, oy]), np.array([ox + w_px * res, oy + h_px * res])
     off = ~np.all((tasks.xy >= lo) & (tasks.xy < hi), axis=1)
     if off.any():
@@ -305,39 +407,29 @@ def build_layout(layout_dir: Path, settings: Settings, progress: bool = False) -
         raise LayoutError(f"{tasks_path}: task {tasks.ids[i]} at ({tasks.xy[i, 0]:.2f}, {tasks.xy[i, 1]:.2f}) "
                           f"is off the map; expected x in [{lo[0]:.2f}, {hi[0]:.2f}), y in [{lo[1]:.2f}, {hi[1]:.2f})")
 
+    masks = inflate(occ, settings.vehicle_radius)
+    choice = None
+    if settings.cell_size == "auto":
+        g, reason = choose_cell_size(occ, tasks, tasks_path, settings, masks)
+        choice = {"cell_size": g.cell_size, "reason": reason}
+    else:
+        try:
+            g = grid_at(occ, tasks, tasks_path, settings.cell_size, settings, masks)
+        except SharedCellError as exc:
+            try:
+                works = f"cell_size: {choose_cell_size(occ, tasks, tasks_path, settings, masks)[0].cell_size:g} would work"
+            except LayoutError:
+                works = "no cell size down to the map's pixels would"
+            raise LayoutError(f"{str(exc).removesuffix(')')}; {works}, or set cell_size: auto)") from None
+    cs = g.cell_size
+    h, w = g.drivable.shape
     grid = Layout(name=layout_dir.resolve().name, cell_size=cs, origin=lo.copy(),
-                  cells=drivable.astype(np.uint8) * DRIVABLE, task_ids=tasks.ids, aisle_names=[],
-                  task_aisle=np.zeros(0, int), task_xy=tasks.xy, pick=np.zeros(0, int),
-                  dist=DistTable.empty(h * w), dock_ids=tasks.dock_ids, dock_xy=tasks.dock_xy,
-                  map_shape=(h_px, w_px), resolution=res)
-    pick, gap = grid.snap(tasks.xy, settings.reach, area_only=False)
-    if (pick < 0).any():
-        i = int(np.flatnonzero(pick < 0)[0])
-        raise LayoutError(f"{tasks_path}: task {tasks.ids[i]} has no drivable cell within reach "
-                          f"{settings.reach} m of ({tasks.xy[i, 0]:.2f}, {tasks.xy[i, 1]:.2f}); expected one "
-                          f"(raise 'reach' or lower 'vehicle_radius'/'cell_size' in layout.yaml)")
-    _, first = np.unique(pick, return_index=True)
-    if len(first) < len(pick):
-        dup = int(np.setdiff1d(np.arange(len(pick)), first)[0])
-        other = int(np.flatnonzero(pick == pick[dup])[0])
-        raise LayoutError(f"{tasks_path}: tasks {tasks.ids[other]} and {tasks.ids[dup]} snap to the same "
-                          f"pick cell; expected distinct cells (lower 'cell_size' in layout.yaml)")
-
-    # Operating area: the 4-connected drivable region holding most pick cells.
-    labels, _ = ndimage.label(drivable)
-    pick_label = labels.ravel()[pick]
-    area_label = np.bincount(pick_label).argmax()
-    stray = np.flatnonzero(pick_label != area_label)
-    if len(stray):
-        i = int(stray[0])
-        names = ", ".join(tasks.ids[j] for j in stray[:5])
-        raise LayoutError(f"{tasks_path}: task {tasks.ids[i]} is not reachable from the rest of the operating "
-                          f"area (its pick cell lies in a separate drivable region; unreachable: {names}"
-                          f"{' ...' if len(stray) > 5 else ''}); expected every pick cell in one connected area")
-    area = labels == area_label
-    grid.cells[area] = AREA
-    grid.dist = path_table(area, cs, pick, progress)
-    grid.pick = pick
+                  cells=g.drivable.astype(np.uint8) * DRIVABLE, task_ids=tasks.ids, aisle_names=[],
+                  task_aisle=np.zeros(0, int), task_xy=tasks.xy, pick=g.pick, dist=DistTable.empty(h * w),
+                  dock_ids=tasks.dock_ids, dock_xy=tasks.dock_xy, map_shape=(h_px, w_px), resolution=res,
+                  cell_choice=choice)
+    grid.cells[g.area] = AREA
+    grid.dist = path_table(g.area, cs, g.pick, progress)
     grid.aisle_names = list(dict.fromkeys(tasks.aisles))
     grid.task_aisle = np.array([grid.aisle_names.index(a) for a in tasks.aisles])
     return grid, inputs

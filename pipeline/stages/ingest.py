@@ -27,7 +27,10 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), progress: bo
         save_layout(grid, out / "layout.npz")
         metrics = {"map_pixels": f"{grid.map_shape[1]}x{grid.map_shape[0]}", "grid_cells": f"{grid.shape[1]}x{grid.shape[0]}",
                    "drivable_cells": int((grid.cells > 0).sum()), "area_cells": int((grid.cells == AREA).sum()),
-                   "tasks": len(grid.task_ids), "aisles": len(grid.aisle_names)}
+                   "tasks": len(grid.task_ids), "aisles": len(grid.aisle_names), "cell_size": grid.cell_size}
+        if grid.cell_choice is not None:
+            metrics["cell_size_auto"] = grid.cell_choice["reason"]
+            print(f"ingest {grid.name}: cell_size auto -> {grid.cell_size:g} m: {grid.cell_choice['reason']}")
         log.metrics(metrics)
         print(f"ingest {grid.name}: map {metrics['map_pixels']} px -> grid {metrics['grid_cells']} cells of "
               f"{grid.cell_size} m, operating area {metrics['area_cells']} cells, {len(grid.task_ids)} tasks in "
