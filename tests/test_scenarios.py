@@ -198,3 +198,13 @@ def test_relocated_destinations_fill_a_full_aisle_exactly():
     for seed in range(20):
         d = relocate_destinations(task_aisle, pending, dest, np.random.default_rng(seed))
         assert sorted(d[0][:2]) == [1, 2] and d[0][2] in (4, 5, 6)
+
+
+def test_the_draw_does_not_depend_on_its_chunks(paper_grid):
+    """sample_states draws its keys in chunks of states (bounded memory on floors of many slots): any chunk
+    size gives the same states."""
+    sc = Scenario("s", 4, 5, 0, 0)
+    whole = sample_states(paper_grid, sc, 1000, np.random.default_rng(5))
+    for chunk in (7, 1000):
+        part = sample_states(paper_grid, sc, 1000, np.random.default_rng(5), chunk=chunk)
+        assert all(np.array_equal(a, b) for a, b in zip(whole, part))

@@ -262,3 +262,43 @@ def test_a_shared_model_is_trained_once_on_the_most_pending_tasks(tiny, tmp_path
     assert s1["trained_on"] == "s2" and s1["pending"] == 3 and "trained_on" not in s2   # ... on the 5-pending states
     assert all(torch.equal(s1["model"][k], s2["model"][k]) for k in s2["model"])
     assert not (out / "train/s1/checkpoint.pt").exists()
+
+
+def test_the_training_estimate_comes_once_after_the_first_timed_batches(tiny, capsys):
+    """train_scenario times batches 2-11 of its first epoch and reports once what the run would take; the
+    train stage prints that line (what `make layout` shows before the bulk of training) and logs it."""
+    layout, art = tiny
+    out = art / layout.name
+    grid = artifacts.load_layout(out / "layout.npz")
+    settings = load_settings(layout)
+    frame = core_states.frame_of(grid)
+    s = artifacts.load_states(out / "scenarios/s1-train.npz")
+    small = core_states.States(s.vehicle[:200], s.pending[:200], s.dest[:200], s.oracle[:200], s.std[:200])
+    data = learn.batchable(frame, small, grid)
+    hold = learn.batchable(frame, core_states.draw(grid, settings.scenarios[0], 50, 0, "eval", 1), grid)
+    cfg = replace(settings.train, batch_size=8)
+    net = learn.build_net(grid, artifacts.load_regions(out), frame, learn.model_config(cfg, frame.shape, len(grid.task_ids)))
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def on_estimate(*args):
+        seen.append(args)
+        raise Stop
+    with pytest.raises(Stop):
+        learn.train_scenario(net, data, hold, cfg, "fast", artifacts.Checkpoint(out / "estimate-test.pt"), "fp", 3,
+                             progress=False, on_estimate=on_estimate)
+    (seconds, per_state, steps, batch), = seen
+    assert steps == 3 * 25 and batch == 8 and seconds > 0 and per_state > 0
+
+    class Log:
+        def __init__(self):
+            self.got = []
+
+        def progress(self, topic, step, **values):
+            self.got.append((topic, values))
+    log = Log()
+    train.estimate(log, "tiny", "s1", 3)(150.0, 0.002, 75, 8)
+    assert "train tiny s1: estimated 2.5 min for up to 3 epochs (75 batches of 8) at 2.00 ms a state" in capsys.readouterr().out
+    assert log.got == [("/train/s1/estimate", {"seconds": 150.0, "ms_per_state": 2.0, "batches": 75, "batch": 8})]

@@ -114,7 +114,7 @@ def path_table(area: np.ndarray, cell_size: float, pick: np.ndarray, progress: b
     unit = dist_unit(float(d0[reach].max() + d0[src][np.isfinite(d0[src])].max()), cell_size)
     codes = np.empty((len(pick), len(flat)), np.uint16)
     block = max(1, BLOCK_BYTES // (8 * max(len(flat), 1)))
-    bar = tqdm(total=len(pick), desc="  distance table", unit="slot", disable=not progress, leave=False,
+    bar = tqdm(total=len(pick), desc="  distance table", unit="slot", disable=None if progress else True, leave=False,
                mininterval=1.0)
     for i in range(0, len(pick), block):
         d = dijkstra(graph, directed=False, indices=src[i:i + block])      # (B, A) float64 metres

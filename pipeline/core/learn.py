@@ -161,13 +161,16 @@ PREDICT_VALUES = 2 ** 25
 
 
 @torch.no_grad()
-def predict(net, data: Batchable, batch: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """(pending-only argmax, all-slot argmax) for every state, on the data's device."""
+def predict(net, data: Batchable, batch: int | None = None, progress: str | None = None
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(pending-only argmax, all-slot argmax) for every state, on the data's device; `progress`: the label
+    of a bar with an ETA (stderr)."""
     net.eval()
     h, w = data.frame.shape
     batch = batch or max(1, min(2048, PREDICT_VALUES // (5 * h * w)))
     masked, full = [], []
-    for i in range(0, len(data), batch):
+    for i in tqdm(range(0, len(data), batch), desc=progress, disable=True if progress is None else None, leave=False, unit="batch",
+                  mininterval=1.0):
         s = data.scores(net, slice(i, i + batch))                  # (B, S)
         full.append(s.argmax(1))
         masked.append(s.masked_fill(~data.mask[i:i + batch], float("-inf")).argmax(1))
@@ -200,15 +203,21 @@ def seed_text(train: Train, preset: str) -> str:
     return f"{type(train).__name__}({', '.join(shown)})"
 
 
+ESTIMATE_BATCHES = 10    # batches timed for the training estimate, after one warm-up batch
+
+
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
                    fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
-                   augment=None, fresh=None) -> dict:
+                   augment=None, fresh=None, on_estimate=None) -> dict:
     """The training loop. Resumes from `ckpt` (load() -> dict or None, save(dict): artifacts.Checkpoint)
     when its fingerprint matches; returns the curves.
 
     `augment(epoch)`, when given, returns the training states' destinations (N, V-1) for that epoch;
     `fresh(epoch)`, when given, returns that epoch's training states (a new draw each epoch from the
-    second on; `train_set` is epoch 0's)."""
+    second on; `train_set` is epoch 0's).
+    `on_estimate(seconds, per_state_s, steps, batch)`, when given, is called once, after the first
+    ESTIMATE_BATCHES batches past a warm-up one: the seconds the epochs left would take at the rate measured
+    over them (an upper bound where a stop rule ends training early)."""
     torch.set_num_threads(cfg.threads)
     device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
@@ -245,6 +254,14 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         bar = tqdm(range(steps_per_epoch), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
         for step in bar:
+            if on_estimate is not None and epoch == start and step in (1, ESTIMATE_BATCHES + 1):
+                if step == 1:
+                    t_est = time.perf_counter()
+                else:                                        # batches 1..ESTIMATE_BATCHES timed
+                    per_batch = (time.perf_counter() - t_est) / ESTIMATE_BATCHES
+                    left = (epochs - start) * steps_per_epoch - step
+                    on_estimate(per_batch * left + (time.perf_counter() - t0), per_batch / batch,
+                                (epochs - start) * steps_per_epoch, batch)
             idx = order[step * batch:(step + 1) * batch].to(device)
             mask, y = train_set.mask[idx], train_set.y[idx]             # (B, S), (B,)
             scores = train_set.scores(net, idx)                       # (B, S) from (B, 5, h, w) states

@@ -50,15 +50,16 @@ def metrics(grid: Layout, states: States, chosen: np.ndarray, chosen_all: np.nda
     }
 
 
-def evaluate_model(net, grid: Layout, frame, states: States, seed: int) -> dict:
-    """metrics() of `net`'s decisions; the states go to the net's device (train.device: cuda), the decisions come back."""
+def evaluate_model(net, grid: Layout, frame, states: States, seed: int, progress: str | None = None) -> dict:
+    """metrics() of `net`'s decisions; the states go to the net's device (train.device: cuda), the decisions come
+    back. `progress`: the label of a bar with an ETA over the batches."""
     data = batchable(frame, states, grid).to(next(net.parameters()).device)
-    chosen, chosen_all = predict(net, data)
+    chosen, chosen_all = predict(net, data, progress=progress)
     return metrics(grid, states, chosen.cpu().numpy(), chosen_all.cpu().numpy(), np.random.default_rng(seed))
 
 
-def eval_states(grid: Layout, scenario, settings) -> States:
-    return draw(grid, scenario, settings.gate.eval_states, settings.seed, "eval", 0)
+def eval_states(grid: Layout, scenario, settings, progress: str | None = None) -> States:
+    return draw(grid, scenario, settings.gate.eval_states, settings.seed, "eval", 0, progress=progress)
 
 
 def paired_se(a: dict, b: dict) -> float:

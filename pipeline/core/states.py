@@ -12,6 +12,7 @@ import zlib
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 from ..config import Scenario
 from .grid import AREA, Layout
@@ -45,14 +46,20 @@ def split_rng(seed: int, scenario: Scenario, split: str, round_: int = 0) -> np.
     return np.random.default_rng([seed, zlib.crc32(scenario.name.encode()), SPLITS[split], round_])
 
 
+SAMPLE_KEYS = 2**23     # random keys (float64) drawn at a time: bounds sample_states' memory on floors of many slots
+
+
 def sample_states(grid: Layout, scenario: Scenario, n: int, rng: np.random.Generator,
-                  chunk: int = 65536) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(vehicle, pending, dest) for n states, drawn in chunks to bound memory."""
+                  chunk: int | None = None, progress: str | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(vehicle, pending, dest) for n states, drawn in chunks of states to bound memory (by default
+    SAMPLE_KEYS keys a chunk; the draw does not depend on the chunk); `progress`: a bar's label."""
     area = grid.area_cells
     n_slots, p, k = len(grid.task_ids), scenario.pending, scenario.pending + scenario.others
+    chunk = chunk or max(1, min(65536, SAMPLE_KEYS // n_slots))
     vehicle = area[rng.integers(0, len(area), n)]
     slots = np.empty((n, k), np.int64)
-    for lo in range(0, n, chunk):
+    for lo in tqdm(range(0, n, chunk), desc=progress, disable=True if progress is None else None, leave=False, unit="chunk",
+                   mininterval=1.0):
         hi = min(n, lo + chunk)
         # k distinct slots per state: the k smallest of S uniform keys, in random order.
         keys = rng.random((hi - lo, n_slots))
@@ -68,8 +75,9 @@ def label(grid: Layout, vehicle, pending, dest) -> States:
                   std_choice(grid.dist, vehicle, pending))
 
 
-def draw(grid: Layout, scenario: Scenario, n: int, seed: int, split: str, round_: int = 0) -> States:
-    return label(grid, *sample_states(grid, scenario, n, split_rng(seed, scenario, split, round_)))
+def draw(grid: Layout, scenario: Scenario, n: int, seed: int, split: str, round_: int = 0,
+         progress: str | None = None) -> States:
+    return label(grid, *sample_states(grid, scenario, n, split_rng(seed, scenario, split, round_), progress=progress))
 
 
 def relocate_destinations(task_aisle: np.ndarray, pending: np.ndarray, dest: np.ndarray,

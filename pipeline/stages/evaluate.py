@@ -33,7 +33,8 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             log.add_input(f"model-{sc.name}", path)
             net, _, _ = load_model(path, grid, regions, frame)
             m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                 **evaluate_model(net, grid, frame, eval_states(grid, sc, settings), settings.seed),
+                 **evaluate_model(net, grid, frame, eval_states(grid, sc, settings, f"  draw {sc.name}" if progress else None),
+                                  settings.seed, f"  evaluate {sc.name}" if progress else None),
                  **provenance(out, path, settings)}
             results[sc.name] = m
             log.log(f"/eval/{sc.name}", {"stage": "evaluate", "metrics": m}, "pipeline.Metrics")

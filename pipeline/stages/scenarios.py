@@ -67,7 +67,7 @@ def run(layout_dir, artifacts_root=None, overrides: dict | None = None) -> dict:
         n_aisles = len(grid.aisle_names)
         for sc in settings.scenarios:
             for split, n in (("train", sc.train), ("test", sc.test)):
-                states = draw(grid, sc, n, settings.seed, split)
+                states = draw(grid, sc, n, settings.seed, split, progress=f"  {sc.name} {split}")
                 path = out / "scenarios" / f"{sc.name}-{split}.npz"
                 save_npz(path, states.arrays())
                 hashes[path.name] = sha256_file(path)

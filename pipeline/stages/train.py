@@ -21,11 +21,25 @@ import torch
 from ..artifacts import Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model
 from ..audit import sha256_file
 from ..config import LayoutError
-from ..core.learn import (augmenter, batchable, build_net, fingerprint, fresh_states, model_config, seed_text,
+from ..core.learn import (ESTIMATE_BATCHES, augmenter, batchable, build_net, fingerprint, fresh_states, model_config, seed_text,
                           train_scenario)
 from ..core.model import PaperNet
 from ..core.states import draw, frame_of
 from ..stage import begin
+
+
+def estimate(log, layout: str, scenario: str, epochs: int):
+    """The line `make layout` prints once the first batches are timed: the training time to expect (also on
+    the log's /train/<scenario>/estimate)."""
+    def show(seconds: float, per_state_s: float, steps: int, batch: int) -> None:
+        log.progress(f"/train/{scenario}/estimate", 0, seconds=seconds, ms_per_state=per_state_s * 1000,
+                     batches=steps, batch=batch)
+        line = (f"train {layout} {scenario}: estimated {seconds / 60:.1f} min for up to {epochs} epochs "
+                f"({steps:,} batches of {batch}) at {per_state_s * 1000:.2f} ms a state, the rate of batches 2-"
+                f"{ESTIMATE_BATCHES + 1} (less if the held-out target or the saturation stop ends it early; the "
+                f"per-epoch held-out check and fresh draws come on top)")
+        print(line, flush=True)
+    return show
 
 
 def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress: bool = True) -> dict:
@@ -80,7 +94,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
                 if settings.train.augment and not fresh else None,
                 fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix)
-                if fresh else None)
+                if fresh else None, on_estimate=estimate(log, grid.name, sc.name, epochs) if progress else None)
             for other in others:
                 # The model trained on the most pending tasks serves the others (same weights, own file).
                 other_dir = out / "train" / other.name
