@@ -5,7 +5,8 @@ Writes: nothing; prints a table and returns the figures.
 
 Rows: labelling (vectorised oracle + STD vs one Dijkstra per state and the plain rule), rendering
 (batched vs a per-state loop), ingest (the 1006x1674 Nav2 warehouse map vs paper_two_aisle) and the
-paper's datasets (32,000 + 50,000 states per scenario, drawn, labelled and rendered). Times are the
+paper's datasets (32,000 + 50,000 states per scenario, drawn, labelled and rendered), and the peak
+memory of each stage, each in its own child process (stage_memory). Times are the
 best of `repeat` calls of time.perf_counter; ratios are printed, never asserted. A later row (a
 model's decisions per second, say) is a function `row(bench, figures) -> dict` appended to ROWS.
 `bench --serve` runs only the load test of the HTTP service (serve_load): the server in a subprocess,
