@@ -493,7 +493,7 @@ def test_a_failing_write_is_refused_cleanly(tmp_path, cli, monkeypatch, error):
     def failing(self, *args, **kwargs):
         raise error
     with monkeypatch.context() as mp:
-        mp.setattr(zipfile.ZipFile, "writestr", failing)
+        mp.setattr(zipfile.ZipFile, "open", failing)      # save_npz streams each array through it
         result = cli("--artifacts", artifacts, "ingest", layout)
     assert_write_refused(result, artifacts / layout.name, before)
     assert error.strerror in result.stderr
