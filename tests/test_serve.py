@@ -17,10 +17,11 @@ from fastapi.testclient import TestClient
 from conftest import REPO
 from pipeline import bench
 from pipeline.__main__ import main
-from pipeline.artifacts import load_layout, load_regions, promote, read_card
+from pipeline.artifacts import load_layout, load_regions, promote, read_card, save_layout
 from pipeline.deploy import ensure_derived
 from pipeline.audit import SCHEMA_DIR, read_log, sha256_file
 from pipeline.config import LayoutError, load_settings
+from pipeline.core.grid import build_layout
 from pipeline.core.policy import ModelPolicy, Requests
 from pipeline.core.states import frame_of
 from pipeline.serve.app import create_app
@@ -106,8 +107,13 @@ def test_fresh_clone_dispatches_the_committed_model(tmp_path, capsys):
     assert out[1]["confidence"] == 1.0 and all(0 <= o["confidence"] <= 1 for o in out)
     art = artifacts / NAME
     card = read_card(art / "promoted")
-    # Rebuilt, not retrained: the same bytes the model was evaluated on, the weights untouched.
-    assert sha256_file(art / "layout.npz") == card["layout_npz_sha256"] and (art / "segment.npz").is_file()
+    # Rebuilt, not retrained: the layout.npz ingest writes for this folder, the weights untouched. (The card's
+    # layout_npz_sha256 is of the float32 table it was evaluated with; the compact table's bytes differ, and
+    # its labels do not: tests/test_grid_table.py.)
+    ingest = tmp_path / "ingest.npz"
+    save_layout(build_layout(layout, load_settings(layout))[0], ingest)
+    assert sha256_file(art / "layout.npz") == sha256_file(ingest) and (art / "segment.npz").is_file()
+    assert all(sha256_file(art / "promoted" / name) == sha for name, sha in card["weights"].items())
     assert not (art / "train").exists()
     (log,) = art.glob("logs/dispatch-*.mcap")
     decisions = read_log(log)["messages"]["/decisions"]
