@@ -188,13 +188,16 @@ PREDICT_VALUES = 2 ** 25
 
 
 @torch.no_grad()
-def predict(net, data: Batchable, batch: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """(pending-only argmax, all-slot argmax) for every state, on the data's device."""
+def predict(net, data: Batchable, batch: int | None = None, progress: str | None = None
+            ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(pending-only argmax, all-slot argmax) for every state, on the data's device; `progress`: the label
+    of a bar with an ETA (stderr)."""
     net.eval()
     h, w = data.frame.shape
     batch = batch or max(1, min(2048, PREDICT_VALUES // (5 * h * w)))
     masked, full = [], []
-    for i in range(0, len(data), batch):
+    for i in tqdm(range(0, len(data), batch), desc=progress, disable=True if progress is None else None, leave=False, unit="batch",
+                  mininterval=1.0):
         s = data.scores(net, slice(i, i + batch))                  # (B, S)
         full.append(s.argmax(1))
         masked.append(s.masked_fill(~data.mask[i:i + batch], float("-inf")).argmax(1))
@@ -241,9 +244,12 @@ def batches(parts: list[Batchable], batch: int, steps: int, gen: torch.Generator
     return [out[i] for i in torch.randperm(len(out), generator=gen)[:steps].tolist()]
 
 
+ESTIMATE_BATCHES = 10    # batches timed for the training estimate, after one warm-up batch
+
+
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
                    fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
-                   augment=None, fresh=None, target_stop: bool = True) -> dict:
+                   augment=None, fresh=None, target_stop: bool = True, on_estimate=None) -> dict:
     """The training loop. Resumes from `ckpt` (load() -> dict or None, save(dict): artifacts.Checkpoint)
     when its fingerprint matches; returns the curves.
 
@@ -251,7 +257,10 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     `fresh(epoch)`, when given, returns that epoch's training states (a new draw each epoch from the
     second on; `train_set` is epoch 0's). `target_stop=False` leaves out the target_accuracy stop: for
     epochs drawn from a mix of pending counts and fleets, which the scenario's own held-out states do
-    not represent (a model that has learnt the scenario's states may not yet have learnt the mix's)."""
+    not represent (a model that has learnt the scenario's states may not yet have learnt the mix's).
+    `on_estimate(seconds, per_state_s, steps, batch)`, when given, is called once, after the first
+    ESTIMATE_BATCHES batches past a warm-up one: the seconds the epochs left would take at the rate measured
+    over them (an upper bound where a stop rule ends training early)."""
     torch.set_num_threads(cfg.threads)
     device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
@@ -289,6 +298,14 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         bar = tqdm(range(len(schedule)), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
         for step in bar:
+            if on_estimate is not None and epoch == start and step in (1, ESTIMATE_BATCHES + 1):
+                if step == 1:
+                    t_est = time.perf_counter()
+                else:                                        # batches 1..ESTIMATE_BATCHES timed
+                    per_batch = (time.perf_counter() - t_est) / ESTIMATE_BATCHES
+                    left = (epochs - start) * steps_per_epoch - step
+                    on_estimate(per_batch * left + (time.perf_counter() - t0), per_batch / batch,
+                                (epochs - start) * steps_per_epoch, batch)
             part, idx = schedule[step]
             train_set, idx = parts[part], idx.to(device)
             mask, y = train_set.mask[idx], train_set.y[idx]             # (B, S), (B,)

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from tqdm import tqdm
 
 from ..config import Scenario, Settings
 from .grid import Layout
@@ -33,8 +34,7 @@ def metrics(grid: Layout, states: States, chosen: np.ndarray, chosen_all: np.nda
     n = len(states)
     random_choice = states.pending[np.arange(n), rng.integers(0, states.pending.shape[1], n)]
     wrong = chosen != states.oracle
-    dist = grid.dist[:, states.vehicle]                                    # (S, N)
-    extra = dist[chosen, np.arange(n)] - dist[states.oracle, np.arange(n)]  # metres
+    extra = grid.dist[chosen, states.vehicle] - grid.dist[states.oracle, states.vehicle]  # (N,) metres
     return {
         "states": int(n),
         "accuracy_all_slots": float((chosen_all == states.oracle).mean()),
@@ -56,16 +56,19 @@ def metrics(grid: Layout, states: States, chosen: np.ndarray, chosen_all: np.nda
 EVAL_CHUNK = 2048
 
 
-def evaluate_model(net, grid: Layout, frame, states: States, seed: int, chunks=None, on_chunk=None) -> dict:
+def evaluate_model(net, grid: Layout, frame, states: States, seed: int, chunks=None, on_chunk=None,
+                   progress: str | None = None) -> dict:
     """metrics() of `net`'s decisions, computed chunk by chunk (EVAL_CHUNK states); the states go to the
     net's device (train.device: cuda), the decisions come back. `chunks` (artifacts.EvalChunks: get(i) ->
     (chosen, chosen_all) or None, put(i, chosen, chosen_all)) keeps each finished chunk's decisions, so a
-    killed run resumes from them; on_chunk(i, n_chunks, reused) is called after each chunk."""
+    killed run resumes from them; on_chunk(i, n_chunks, reused) is called after each chunk. `progress`: the label
+    of a bar with an ETA over the chunks."""
     device = next(net.parameters()).device
     n = len(states)
     n_chunks = -(-n // EVAL_CHUNK)
     chosen, chosen_all = [], []
-    for i in range(n_chunks):
+    for i in tqdm(range(n_chunks), desc=progress, disable=True if progress is None else None, leave=False,
+                  unit="chunk", mininterval=1.0):
         done = chunks.get(i) if chunks is not None else None
         reused = done is not None
         if not reused:
@@ -85,8 +88,8 @@ def take(states: States, rows: slice) -> States:
     return States(**{k: a[rows] for k, a in states.arrays().items()})
 
 
-def eval_states(grid: Layout, scenario, settings) -> States:
-    return draw(grid, scenario, settings.gate.eval_states, settings.seed, "eval", 0)
+def eval_states(grid: Layout, scenario, settings, progress: str | None = None) -> States:
+    return draw(grid, scenario, settings.gate.eval_states, settings.seed, "eval", 0, progress=progress)
 
 
 # The coverage grid's default axes: pending counts from a lone task to a saturated floor's backlog, and

@@ -44,9 +44,11 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                 if progress:
                     print(f"evaluate {grid.name}: {said}")
             m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                 **evaluate_model(net, grid, frame, eval_states(grid, sc, settings), settings.seed, chunks,
+                 **evaluate_model(net, grid, frame, eval_states(grid, sc, settings, f"  draw {sc.name}" if progress else None),
+                                  settings.seed, chunks,
                                   lambda i, n, reused, sc=sc: log.progress(f"/eval/{sc.name}/chunks", i, of=n,
-                                                                           reused=int(reused))),
+                                                                           reused=int(reused)),
+                                  f"  evaluate {sc.name}" if progress else None),
                  **provenance(out, path, settings)}
             results[sc.name] = m
             log.log(f"/eval/{sc.name}", {"stage": "evaluate", "metrics": m}, "pipeline.Metrics")

@@ -15,19 +15,22 @@ from ..core.grid import AREA, Layout, build_layout, grid_codes
 from ..stage import begin
 
 
-def run(layout_dir: Path, artifacts_root: Path = Path("artifacts")) -> Layout:
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), progress: bool = True) -> Layout:
     settings, out, log = begin("ingest", layout_dir, artifacts_root)
     with log:
         for name in ("map.yaml", "tasks.yaml"):
             log.add_input(name, Path(layout_dir) / name)
-        grid, inputs = build_layout(Path(layout_dir), settings)
+        grid, inputs = build_layout(Path(layout_dir), settings, progress)
         log.add_input("image", inputs[1])
         log.grid("/grid", grid_codes(grid), grid.cell_size, tuple(grid.origin), field="occupancy")
         out.mkdir(parents=True, exist_ok=True)
         save_layout(grid, out / "layout.npz")
         metrics = {"map_pixels": f"{grid.map_shape[1]}x{grid.map_shape[0]}", "grid_cells": f"{grid.shape[1]}x{grid.shape[0]}",
                    "drivable_cells": int((grid.cells > 0).sum()), "area_cells": int((grid.cells == AREA).sum()),
-                   "tasks": len(grid.task_ids), "aisles": len(grid.aisle_names)}
+                   "tasks": len(grid.task_ids), "aisles": len(grid.aisle_names), "cell_size": grid.cell_size}
+        if grid.cell_choice is not None:
+            metrics["cell_size_auto"] = grid.cell_choice["reason"]
+            print(f"ingest {grid.name}: cell_size auto -> {grid.cell_size:g} m: {grid.cell_choice['reason']}")
         log.metrics(metrics)
         print(f"ingest {grid.name}: map {metrics['map_pixels']} px -> grid {metrics['grid_cells']} cells of "
               f"{grid.cell_size} m, operating area {metrics['area_cells']} cells, {len(grid.task_ids)} tasks in "
