@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 LAYOUT  ?= paper_two_aisle
 LAYOUT_DIR := $(if $(findstring /,$(LAYOUT)),$(LAYOUT),layouts/$(LAYOUT))
 
-.PHONY: setup layout test test-fast bench bench-serve serve inspect validate real-layouts paper-gpu
+.PHONY: setup layout retrain test test-fast bench bench-serve serve inspect validate real-layouts paper-gpu
 
 setup: .venv/.installed
 
@@ -16,6 +16,10 @@ setup: .venv/.installed
 
 layout: setup
 	$(PY) -m pipeline layout $(LAYOUT_DIR) $(if $(STRICT),--strict)
+
+# DAgger from the promoted model's own states: LOGS= decision logs (files or folders), else simulator roll-outs.
+retrain: setup
+	$(PY) -m pipeline retrain $(LAYOUT_DIR) $(if $(LOGS),--logs $(LOGS)) $(if $(ROUNDS),--rounds $(ROUNDS))
 
 # Every test, the slow ones (training) included.
 test: setup

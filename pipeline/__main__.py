@@ -32,6 +32,15 @@ def main(argv: list[str] | None = None) -> int:
                             help="exit 1 when the promoted model is kept (default: 0, a normal outcome; "
                                  "a new model below a bar of its own exits 1 either way)")
 
+    sp = sub.add_parser("retrain", help="DAgger: label the promoted model's least confident states (decision logs or "
+                                        "roll-outs) with the oracle, fine-tune, gate, promote")
+    sp.add_argument("layout", type=Path)
+    sp.add_argument("--logs", type=Path, nargs="+", metavar="FILE_OR_DIR",
+                    help="decision logs (.mcap with /decisions) or folders of them (default: roll the model out)")
+    sp.add_argument("--rounds", type=int, help="rounds of the loop (default: retrain.rounds)")
+    sp.add_argument("--select", choices=("confidence", "random"), help="(default: retrain.select)")
+    sp.add_argument("--budget", type=int, help="states labelled per round (default: retrain.budget)")
+
     sp = sub.add_parser("promote", help="promoted model registry: --rollback restores promoted.prev/ as promoted/")
     sp.add_argument("layout", type=Path, help="layout folder (its models in ARTIFACTS/<name>/promoted)")
     sp.add_argument("--rollback", action="store_true", help="swap promoted.prev/ and promoted/ back (renames only, "
@@ -174,6 +183,10 @@ def main(argv: list[str] | None = None) -> int:
             status, what = outcome(gate.run(args.layout, args.artifacts), args.strict)
             print(f"gate {args.layout}: {what}")
             return status
+        elif args.command == "retrain":
+            from .stages import retrain
+            retrain.run(args.layout, args.artifacts, logs=args.logs, rounds=args.rounds, how=args.select,
+                        budget=args.budget)
         elif args.command == "promote":
             from .artifacts import artifacts_of, read_card, rollback
             if not args.rollback:

@@ -196,6 +196,41 @@ class Simulate:
     """vehicles in --sweep"""
 
 
+@with_config(SECTION)
+@dataclass(frozen=True)
+class Retrain:
+    """Self-training from the deployed model's own states, DAgger-style (stages/retrain.py): gather states
+    from decision logs or simulator roll-outs, label the least confident with the oracle, fine-tune, gate."""
+    rounds: PositiveInt = 1
+    """gather -> select -> label -> fine-tune -> gate loops per run (--rounds)"""
+    budget: PositiveInt = 4000
+    """states labelled and added per round (--budget)"""
+    select: Literal["confidence", "random"] = "confidence"
+    """"confidence": the least confident states first (plus random_share); "random": uniform (--select)"""
+    random_share: Fraction = 0.1
+    """with select "confidence", this fraction of the budget is drawn uniformly from the other states"""
+    rollout_rates: Annotated[list[PositiveFloat], Field(min_length=1)] = field(
+        default_factory=lambda: [120.0, 240.0])
+    """tasks/hour of the roll-out shifts (no --logs): every rate with every fleet size"""
+    rollout_fleets: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [4, 8])
+    """vehicles of the roll-out shifts"""
+    rollout_seeds: PositiveInt = 2
+    """roll-out shifts per (rate, fleet) and round; seeds differ by round and from the held-out ones"""
+    rollout_hours: PositiveFloat = 8.0
+    """simulated hours of each roll-out shift"""
+    heldout_seeds: PositiveInt = 1
+    """held-out on-policy shifts per (rate, fleet): the promoted model's states on other seeds, for the gate"""
+    replay: NonNegativeInt = 4000
+    """the original training states (each trained scenario's) mixed into every fine-tune"""
+    fine_tune_epochs: PositiveInt = 3
+    """epochs over the aggregated states per round"""
+    lr: PositiveFloat = 1e-3
+    """peak learning rate of the fine-tune (one-cycle, AdamW)"""
+    improve_z: NonNegativeFloat = 2.0
+    """the candidate must beat the promoted model by more than this many paired standard errors of accuracy
+    on the test states or on the held-out on-policy states (a tie on both is never promoted); 0: any gain"""
+
+
 def _name_by_position(raw):
     """A scenario without a name in layout.yaml is s1, s2, ... by its position."""
     if not isinstance(raw, list):
@@ -228,6 +263,8 @@ class Settings:
     """the promotion bars (section gate)"""
     simulate: Simulate = field(default_factory=Simulate)
     """the fleet simulation (section simulate)"""
+    retrain: Retrain = field(default_factory=Retrain)
+    """self-training from the model's own states (section retrain)"""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -1,0 +1,182 @@
+"""Retrain (DAgger): selection by confidence, logs read and bad logs refused, a failed gate leaves the
+promoted model byte-identical, a passing round promotes with the card's retrain fields, and a run killed
+with SIGKILL continues."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO, files_under
+from pipeline.audit import AuditLog, read_log, sha256_file
+from pipeline.stages.retrain import Pool, oracle_labels, select
+
+# Tiny budgets: one short roll-out shift per round, a few hundred states, one or two epochs.
+TINY_RETRAIN = """\
+retrain: {budget: 300, replay: 300, rollout_rates: [240.0], rollout_fleets: [4], rollout_seeds: 1,
+          rollout_hours: 0.5, heldout_seeds: 1, fine_tune_epochs: 1, lr: 0.003, %s}
+"""
+
+
+def with_retrain(root: Path, extra: str = "") -> Path:
+    layout = root / "layouts" / "tiny"
+    with open(layout / "layout.yaml", "a") as f:
+        f.write(TINY_RETRAIN % extra)
+    return layout
+
+
+def test_selection_by_confidence_keeps_the_least_confident():
+    conf = np.random.default_rng(0).random(1000)
+    rng = np.random.default_rng(1)
+    picked = select(conf, 100, "confidence", 0.0, rng)
+    assert sorted(picked) == sorted(np.argsort(conf)[:100])
+    mixed = select(conf, 100, "confidence", 0.2, rng)
+    assert len(set(mixed)) == 100 and set(np.argsort(conf)[:80]) <= set(mixed)
+    assert conf[mixed].max() > conf[np.argsort(conf)[:100]].max()     # the random fifth reaches past the 100 lowest
+    uniform = select(conf, 100, "random", 0.2, rng)
+    assert len(set(uniform)) == 100 and conf[uniform].mean() > 0.3
+    assert list(select(conf[:50], 100, "confidence", 0.1, rng)) == list(range(50))   # fewer than the budget: all
+
+
+def test_oracle_labels_of_states_of_any_size(paper_grid):
+    from pipeline.core.oracle import oracle_order
+    from pipeline.core.states import draw
+    from pipeline.config import Scenario
+    a = draw(paper_grid, Scenario("a", 4, 3), 50, 0, "test")
+    b = draw(paper_grid, Scenario("b", 2, 6), 50, 0, "test")
+    pool = Pool(np.concatenate([a.vehicle, b.vehicle]),
+                np.full((100, 6), -1), np.full((100, 3), -1),
+                np.zeros(100, np.int64))
+    pool.pending[:50, :3], pool.pending[50:] = a.pending, b.pending
+    pool.dest[:50], pool.dest[50:, :1] = a.dest, b.dest
+    y, order = oracle_labels(paper_grid, pool)
+    assert list(y) == list(a.oracle) + list(b.oracle)
+    want = oracle_order(paper_grid.dist, paper_grid.task_aisle, len(paper_grid.aisle_names), a.vehicle, a.pending, a.dest)
+    assert (order[:50, :3] == want).all() and (order[:50, 3:] == want[:, 2:3]).all()
+
+
+def retrain_cli(cli, root: Path, *args):
+    os.chdir(root)
+    return cli("retrain", "layouts/tiny", *args)
+
+
+def test_a_candidate_that_fails_the_gate_leaves_the_promoted_model_byte_identical(onboarded_copy, cli):
+    # A fine-tune at a learning rate that wrecks the network: every bar it regresses on fails.
+    with_retrain(onboarded_copy, "lr: 30.0, fine_tune_epochs: 2")
+    promoted = onboarded_copy / "artifacts" / "tiny" / "promoted"
+    before = files_under(promoted)
+    ran = retrain_cli(cli, onboarded_copy)
+    assert ran.returncode == 0, ran.stderr
+    assert "round 1: kept: a check failed" in ran.stdout
+    assert files_under(promoted) == before
+    result = json.loads((onboarded_copy / "artifacts/tiny/retrain/round-001/result.json").read_text())
+    assert not result["promoted"] and result["gathered"] > 0 and result["labelled"] == result["selected"] > 0
+
+
+def test_a_tie_on_both_sets_is_never_promoted(onboarded_copy, cli):
+    with_retrain(onboarded_copy, "improve_z: 1000000.0")
+    promoted = onboarded_copy / "artifacts" / "tiny" / "promoted"
+    before = files_under(promoted)
+    ran = retrain_cli(cli, onboarded_copy)
+    assert ran.returncode == 0, ran.stderr
+    assert "no gain beyond noise on either set" in ran.stdout
+    assert files_under(promoted) == before
+
+
+def simulate_log(cli, root: Path) -> Path:
+    """A decision log of the promoted tiny model: one short simulated shift (`simulate --policy model`)."""
+    os.chdir(root)
+    ran = cli("simulate", "--layout", "layouts/tiny", "--policy", "model", "--hours", "0.5", "--rate", "240",
+              "--scene-seconds", "0")
+    assert ran.returncode == 0, ran.stderr
+    return max((root / "artifacts/tiny/logs").glob("simulate-*.mcap"))
+
+
+def test_a_passing_round_from_logs_promotes_with_the_sources_in_the_card(onboarded_copy, cli):
+    # Lenient regression bars, any gain counts: the tiny model (about 85%) gains on its own states.
+    with_retrain(onboarded_copy, "improve_z: 0.0, fine_tune_epochs: 2")
+    log = simulate_log(cli, onboarded_copy)
+    n = len(read_log(log)["messages"]["/decisions"])
+    old = json.loads((onboarded_copy / "artifacts/tiny/promoted/card.json").read_text())
+    ran = retrain_cli(cli, onboarded_copy, "--logs", str(log))
+    assert ran.returncode == 0, ran.stderr
+    assert "round 1: promoted" in ran.stdout, ran.stdout
+    card = json.loads((onboarded_copy / "artifacts/tiny/promoted/card.json").read_text())
+    rt = card["retrain"]
+    assert rt["source_logs_sha256"] == {str(log): sha256_file(log)}
+    assert rt["states_per_source"][str(log)]["states"] == n
+    assert rt["rounds"] == 1 and rt["history"] == [1] and rt["previous_weights"] == old["weights"]
+    assert card["weights"] != old["weights"]
+    assert (onboarded_copy / "artifacts/tiny/promoted.prev/card.json").read_text() == json.dumps(
+        old, indent=2, sort_keys=True) + "\n"
+    # the audit log: gathered, selected, labelled, the histogram, before and after
+    mcap = max((onboarded_copy / "artifacts/tiny/logs").glob("retrain-*.mcap"))
+    msgs = read_log(mcap)["messages"]
+    gather = msgs["/retrain/round-001/gather"][-1]["metrics"]
+    assert gather["gathered"] == n and gather["labelled"] == gather["selected"] == min(n, 300)
+    assert sum(gather["confidence_histogram"]) == n
+    final = msgs["/retrain/round-001"][-1]["metrics"]
+    assert final["promoted"] and set(final["before"]["s1"]) == {"test_accuracy", "on_policy_accuracy"}
+
+
+@pytest.mark.parametrize("bad", ["not-mcap", "no-decisions", "foreign", "missing"])
+def test_bad_logs_get_one_clear_error_and_change_nothing(onboarded_copy, cli, bad):
+    with_retrain(onboarded_copy)
+    promoted = onboarded_copy / "artifacts" / "tiny" / "promoted"
+    before = files_under(promoted)
+    path = onboarded_copy / f"{bad}.mcap"
+    if bad == "not-mcap":
+        path.write_text("hello\n")
+    elif bad == "no-decisions":
+        path = min((onboarded_copy / "artifacts/tiny/logs").glob("ingest-*.mcap"))
+    elif bad == "foreign":
+        with AuditLog(onboarded_copy, "dispatch", {}) as log:
+            log.log("/decisions", {"state": {"vehicle": {"x": 1.0, "y": 1.0}, "pending": ["ELSEWHERE-1"],
+                                             "destinations": []}, "task": "ELSEWHERE-1", "aisle": "Z",
+                                   "confidence": 0.5, "model_sha256": "", "latency_ms": 1.0}, "pipeline.Decision")
+        path = log.path
+    ran = retrain_cli(cli, onboarded_copy, "--logs", str(path))
+    assert ran.returncode == 2
+    assert ran.stderr.count("\n") == 1 and "Traceback" not in ran.stderr and str(path) in ran.stderr
+    expect = {"not-mcap": "expected a decision log", "no-decisions": "no /decisions messages",
+              "foreign": "unknown task ELSEWHERE-1", "missing": "not found"}[bad]
+    assert expect in ran.stderr, ran.stderr
+    assert files_under(promoted) == before
+
+
+@pytest.mark.slow
+def test_a_retrain_killed_with_sigkill_continues_and_ends_with_the_same_model(onboarded_copy, tmp_path):
+    import shutil
+    import torch
+    from pipeline.stages import retrain
+    with_retrain(onboarded_copy, "improve_z: 0.0, budget: 1200, replay: 1200, fine_tune_epochs: 3, rollout_hours: 1.0")
+    ref = Path(shutil.copytree(onboarded_copy, tmp_path / "ref", symlinks=True))
+    layout, art = onboarded_copy / "layouts/tiny", onboarded_copy / "artifacts"
+    ckpt = art / "tiny/retrain/round-001/train/s1/checkpoint.pt"
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", "--artifacts", str(art), "retrain", str(layout)],
+                         cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 600
+    while not ckpt.exists() and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(p.pid, signal.SIGKILL)                                   # a real kill, in the fine-tune's epoch 2
+    p.wait()
+    state = torch.load(ckpt, weights_only=True)
+    assert not state["done"], "the fine-tune finished before the kill; the test needs longer epochs"
+    gathered = sha256_file(art / "tiny/retrain/round-001/gathered.npz")
+    resumed = retrain.run(layout, art, progress=False)["rounds"][0]
+    assert sha256_file(art / "tiny/retrain/round-001/gathered.npz") == gathered     # not gathered again
+    fresh = retrain.run(ref / "layouts/tiny", ref / "artifacts", progress=False)["rounds"][0]
+    assert resumed["after"] == fresh["after"] and resumed["promoted"] == fresh["promoted"]
+    a = torch.load(art / "tiny/retrain/round-001/model-s1.pt", weights_only=True)["model"]
+    b = torch.load(ref / "artifacts/tiny/retrain/round-001/model-s1.pt", weights_only=True)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    # a finished run, rerun with the same request, starts a new round (aggregating the first's states)
+    again = retrain.run(layout, art, progress=False)["rounds"][0]
+    assert again["round"] == 2 and again["aggregated"] > resumed["aggregated"]
