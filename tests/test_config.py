@@ -38,6 +38,7 @@ def without_later_settings(d: dict) -> dict:
     assert d["train"].pop("floor_epochs") == 60 and d["train"].pop("pending_mix") == [3, 5, 10, 20, 40, 70]
     assert d["train"]["preset"] == "auto"
     d["train"]["preset"] = "fast"
+    assert d.pop("retrain")["select"] == "confidence"          # the retrain section, added after them
     return d
 
 
