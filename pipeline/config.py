@@ -226,6 +226,9 @@ class Retrain:
     """epochs over the aggregated states per round"""
     lr: PositiveFloat = 1e-3
     """peak learning rate of the fine-tune (one-cycle, AdamW)"""
+    threads: PositiveInt = 1
+    """torch CPU threads of the whole run (scoring, fine-tune, evaluation): on a shared machine, intra-op
+    threads wait for each other at every operation, and one thread is many times faster than two there"""
     improve_z: NonNegativeFloat = 2.0
     """the candidate must beat the promoted model by more than this many paired standard errors of accuracy
     on the test states or on the held-out on-policy states (a tie on both is never promoted); 0: any gain"""

@@ -322,43 +322,55 @@ def run(layout_dir, artifacts_root=None, logs: list[Path] | None = None, rounds:
                                extra_config={"logs": [str(p) for p in logs or []]})
     r = settings.retrain
     results = []
-    with log, layout_lock(out, "retrain"):
-        promoted = out / "promoted"
-        if not (promoted / CARD).is_file():
-            raise LayoutError(f"{promoted}: no promoted model to retrain; expected one from `make layout LAYOUT=...`")
-        ensure_derived(layout_dir, out, settings, log)
-        grid = load_layout(out / "layout.npz")
-        regions = load_regions(out)
-        frame = frame_of(grid)
-        files = decision_files(logs) if logs else []
-        named = {Path(p) for p in logs or [] if Path(p).is_file()}
-        # The request: a rerun of the same one (a killed run) continues; another starts after the kept rounds.
-        request = fingerprint(r, [(str(f), sha256_file(f)) for f in files], settings.seed,
-                              seed_text(settings.train, settings.train.preset), [dataclasses.asdict(s) for s in settings.scenarios])
-        root = out / "retrain"
-        root.mkdir(parents=True, exist_ok=True)
-        state = read_json(root / "run.json") or {}
-        kept = sorted(int(p.name.split("-")[1]) for p in root.glob("round-*") if (p / "result.json").is_file())
-        for p in root.glob("round-*"):                     # a round another request left unfinished
-            if not (p / "result.json").is_file() and not (state.get("request") == request and not state.get("done")):
-                shutil.rmtree(p)
-        if state.get("request") == request and not state.get("done"):
-            first = state["first_round"]
-            if progress:
-                print(f"retrain {grid.name}: resuming the run that started at round {first}")
-        else:
-            first = (kept[-1] + 1) if kept else 1
-            write_json(root / "run.json", {"request": request, "first_round": first, "rounds": r.rounds, "done": False})
-        plan = None
-        if not files:
-            from ..sim.run import load_plan
-            plan = load_plan(out, settings, str(layout_dir / "tasks.yaml"))
-        for k in range(first, first + r.rounds):
-            result = one_round(k, layout_dir, out, settings, grid, regions, frame, files, named, plan, log, progress)
-            results.append(result)
-        write_json(root / "run.json", {"request": request, "first_round": first, "rounds": r.rounds, "done": True})
-        log.metrics({"rounds": [{k: v for k, v in res.items() if k != "checks"} for res in results]})
+    threads = torch.get_num_threads()
+    torch.set_num_threads(r.threads)
+    try:
+        with log, layout_lock(out, "retrain"):
+            results = rounds_of(layout_dir, out, settings, logs, log, progress)
+    finally:
+        torch.set_num_threads(threads)
     return {"rounds": results}
+
+
+def rounds_of(layout_dir: Path, out: Path, settings, logs, log, progress: bool) -> list[dict]:
+    """The run inside its log and the layout's lock: resume or start, then every round."""
+    r, results = settings.retrain, []
+    promoted = out / "promoted"
+    if not (promoted / CARD).is_file():
+        raise LayoutError(f"{promoted}: no promoted model to retrain; expected one from `make layout LAYOUT=...`")
+    ensure_derived(layout_dir, out, settings, log)
+    grid = load_layout(out / "layout.npz")
+    regions = load_regions(out)
+    frame = frame_of(grid)
+    files = decision_files(logs) if logs else []
+    named = {Path(p) for p in logs or [] if Path(p).is_file()}
+    # The request: a rerun of the same one (a killed run) continues; another starts after the kept rounds.
+    request = fingerprint(r, [(str(f), sha256_file(f)) for f in files], settings.seed,
+                          seed_text(settings.train, settings.train.preset), [dataclasses.asdict(s) for s in settings.scenarios])
+    root = out / "retrain"
+    root.mkdir(parents=True, exist_ok=True)
+    state = read_json(root / "run.json") or {}
+    kept = sorted(int(p.name.split("-")[1]) for p in root.glob("round-*") if (p / "result.json").is_file())
+    for p in root.glob("round-*"):                     # a round another request left unfinished
+        if not (p / "result.json").is_file() and not (state.get("request") == request and not state.get("done")):
+            shutil.rmtree(p)
+    if state.get("request") == request and not state.get("done"):
+        first = state["first_round"]
+        if progress:
+            print(f"retrain {grid.name}: resuming the run that started at round {first}")
+    else:
+        first = (kept[-1] + 1) if kept else 1
+        write_json(root / "run.json", {"request": request, "first_round": first, "rounds": r.rounds, "done": False})
+    plan = None
+    if not files:
+        from ..sim.run import load_plan
+        plan = load_plan(out, settings, str(layout_dir / "tasks.yaml"))
+    for k in range(first, first + r.rounds):
+        result = one_round(k, layout_dir, out, settings, grid, regions, frame, files, named, plan, log, progress)
+        results.append(result)
+    write_json(root / "run.json", {"request": request, "first_round": first, "rounds": r.rounds, "done": True})
+    log.metrics({"rounds": [{k: v for k, v in res.items() if k != "checks"} for res in results]})
+    return results
 
 
 def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, frame, files, named, plan, log,
@@ -448,7 +460,7 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
         keep = np.random.default_rng([settings.seed, k, 11]).permutation(len(original))[:r.replay]
         replay = pool_of_states(original, -1).take(np.sort(keep))
         train_set = Mixed(grid, frame, concat([part, replay]), depth=max(s.pending for s in settings.scenarios))
-        tcfg = dataclasses.replace(settings.train, lr=r.lr, target_accuracy=1.0)
+        tcfg = dataclasses.replace(settings.train, lr=r.lr, target_accuracy=1.0, threads=r.threads)
         fp = fingerprint(sha256_file(inc_path), [sha256_file(p) for p in sorted((out / "retrain").glob("round-*/selected.npz"))],
                          seed_text(tcfg, cfg.preset), r.fine_tune_epochs, r.replay, k)
         sc_dir = rd / "train" / sc.name
