@@ -44,7 +44,8 @@ from ..deploy import ensure_derived
 from ..stage import begin
 
 HIST_BINS = 10                      # confidence histogram over [0, 1]
-HELDOUT_SEED = 10_000               # roll-out seeds of the held-out shifts start here; gathering uses 1000 * round + i
+HELDOUT_SEED = 10_000               # held-out shifts: seeds 10,000 + 1000 * round + i; gathering: 1000 * round + i (a round
+                                    # 10 later gathers on a held-out seed of an earlier round, with another model)
 
 
 # ---------------------------------------------------------------- states of any size, as padded arrays
@@ -342,7 +343,8 @@ def rounds_of(layout_dir: Path, out: Path, settings, logs, log, progress: bool) 
     grid = load_layout(out / "layout.npz")
     regions = load_regions(out)
     frame = frame_of(grid)
-    files = decision_files(logs) if logs else []
+    # never this run's own log (a --logs folder may be the layout's logs/): it grows while the run goes
+    files = [f for f in decision_files(logs) if f.resolve() != log.path.resolve()] if logs else []
     named = {Path(p) for p in logs or [] if Path(p).is_file()}
     # The request: a rerun of the same one (a killed run) continues; another starts after the kept rounds.
     request = fingerprint(r, [(str(f), sha256_file(f)) for f in files], settings.seed,
