@@ -220,11 +220,11 @@ class Retrain:
     """simulated hours of each roll-out shift"""
     heldout_seeds: PositiveInt = 1
     """held-out on-policy shifts per (rate, fleet): the promoted model's states on other seeds, for the gate"""
-    replay: NonNegativeInt = 8000
+    replay: NonNegativeInt = 16000
     """the original training states (each trained scenario's) mixed into every fine-tune"""
     fine_tune_epochs: PositiveInt = 3
     """epochs over the aggregated states per round"""
-    lr: PositiveFloat = 5e-4
+    lr: PositiveFloat = 3e-4
     """peak learning rate of the fine-tune (one-cycle, AdamW); low, so that the promoted model's accuracy
     on the standard test states is kept while it learns its own states"""
     threads: PositiveInt = 1

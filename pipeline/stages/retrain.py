@@ -371,7 +371,8 @@ def rounds_of(layout_dir: Path, out: Path, settings, logs, log, progress: bool) 
         result = one_round(k, layout_dir, out, settings, grid, regions, frame, files, named, plan, log, progress)
         results.append(result)
     write_json(root / "run.json", {"request": request, "first_round": first, "rounds": r.rounds, "done": True})
-    log.metrics({"rounds": [{k: v for k, v in res.items() if k != "checks"} for res in results]})
+    log.metrics({f"round-{res['round']:03d}": {k: v for k, v in res.items() if k not in ("checks", "gains")}
+                 for res in results})                    # a mapping: inspect prints one figure per line
     return results
 
 
