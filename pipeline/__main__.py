@@ -46,6 +46,15 @@ def main(argv: list[str] | None = None) -> int:
                     "(default 1,2,3,5,10,20,40,70; capped at the free slots)")
     sp.add_argument("--fleets", type=_counts, default=None, help="fleet sizes, comma-separated (default 2,4,6,8)")
 
+    sp = sub.add_parser("retrain", help="DAgger: label the promoted model's least confident states (decision logs or "
+                                        "roll-outs) with the oracle, fine-tune, gate, promote")
+    sp.add_argument("layout", type=Path)
+    sp.add_argument("--logs", type=Path, nargs="+", metavar="FILE_OR_DIR",
+                    help="decision logs (.mcap with /decisions) or folders of them (default: roll the model out)")
+    sp.add_argument("--rounds", type=int, help="rounds of the loop (default: retrain.rounds)")
+    sp.add_argument("--select", choices=("confidence", "random"), help="(default: retrain.select)")
+    sp.add_argument("--budget", type=int, help="states labelled per round (default: retrain.budget)")
+
     sp = sub.add_parser("promote", help="promoted model registry: --rollback restores promoted.prev/ as promoted/")
     sp.add_argument("layout", type=Path, help="layout folder (its models in ARTIFACTS/<name>/promoted)")
     sp.add_argument("--rollback", action="store_true", help="swap promoted.prev/ and promoted/ back (renames only, "
@@ -202,6 +211,10 @@ def main(argv: list[str] | None = None) -> int:
             from .core.metrics import COVERAGE_FLEETS, COVERAGE_PENDING
             coverage.run(args.layout, args.artifacts, args.model, args.states, args.pending or COVERAGE_PENDING,
                          args.fleets or COVERAGE_FLEETS)
+        elif args.command == "retrain":
+            from .stages import retrain
+            retrain.run(args.layout, args.artifacts, logs=args.logs, rounds=args.rounds, how=args.select,
+                        budget=args.budget)
         elif args.command == "promote":
             from .artifacts import artifacts_of, read_card, rollback
             if not args.rollback:

@@ -40,6 +40,7 @@ def without_later_settings(d: dict) -> dict:
     assert d["train"].pop("mix_per") == "epoch"
     assert d["train"]["preset"] == "auto"
     d["train"]["preset"] = "fast"
+    assert d.pop("retrain")["select"] == "confidence"          # the retrain section, added after them
     return d
 
 
