@@ -15,7 +15,7 @@ setup: .venv/.installed
 	touch $@
 
 layout: setup
-	$(PY) -m pipeline layout $(LAYOUT_DIR) $(if $(STRICT),--strict)
+	$(PY) -m pipeline layout $(LAYOUT_DIR) $(if $(STRICT),--strict) $(if $(FROM),--from $(FROM))
 
 # Every test, the slow ones (training) included.
 test: setup

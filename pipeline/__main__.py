@@ -27,6 +27,10 @@ def main(argv: list[str] | None = None) -> int:
         sp.add_argument("layout", type=Path)
         if name == "train":
             sp.add_argument("--init-from", type=Path, help="promoted model folder to fine-tune from")
+        if name == "layout":
+            sp.add_argument("--from", dest="source", metavar="X",
+                            help="start training from X's promoted model (a layout name or folder, or a promoted "
+                                 "folder): what still fits is kept, the rest re-initialised (docs/adapt.md)")
         if name in ("layout", "gate"):
             sp.add_argument("--strict", action="store_true",
                             help="exit 1 when the promoted model is kept (default: 0, a normal outcome; "
@@ -161,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
             segment.run(args.layout, args.artifacts)
         elif args.command == "layout":
             from . import onboard
-            return onboard.run(args.layout, args.artifacts, strict=args.strict)
+            return onboard.run(args.layout, args.artifacts, strict=args.strict, source=args.source)
         elif args.command == "train":
             from .stages import train
             train.run(args.layout, args.artifacts, init_from=args.init_from)

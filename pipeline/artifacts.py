@@ -337,6 +337,40 @@ def card_layout_dir(promoted: Path, card: dict) -> Path:
     return beside if beside.exists() else path
 
 
+def source_layout_ids(promoted: Path) -> dict | None:
+    """The task ids and frame (core.learn.layout_ids) of the layout a promoted model was trained on: from
+    its model files, which record them; for a model saved before they did, from the layout.npz beside
+    promoted/ or the card's layout folder while either still matches the card; None when none does
+    (the layout changed since, and nothing recorded it)."""
+    import torch
+
+    from .core.learn import layout_ids
+    from .core.states import frame_of
+    promoted = Path(promoted)
+    for path in sorted(promoted.glob("model-*.pt")):
+        ids = torch.load(path, weights_only=True, map_location="cpu").get("layout_ids")
+        if ids:
+            return ids
+    card = read_card(promoted)
+    npz = promoted.parent / "layout.npz"
+    if npz.is_file():
+        from .audit import sha256_file
+        if sha256_file(npz) == card.get("layout_npz_sha256"):
+            grid = load_layout(npz)
+            return layout_ids(grid, frame_of(grid))
+    layout_dir = card_layout_dir(promoted, card)
+    try:
+        same = (layout_dir / "map.yaml").is_file() and layout_fingerprint(layout_dir) == card.get("layout_inputs")
+    except (OSError, LayoutError):
+        same = False
+    if same:
+        from .config import load_settings
+        from .core.grid import build_layout
+        grid = build_layout(layout_dir, load_settings(layout_dir))[0]
+        return layout_ids(grid, frame_of(grid))
+    return None
+
+
 class Checkpoint:
     """A training run's checkpoint file: the loop saves after every epoch and loads to resume."""
 

@@ -106,7 +106,12 @@ class Train:
     threads: PositiveInt = 2
     """torch CPU threads"""
     fine_tune_epochs: PositiveInt = 4
-    """epochs when starting from a promoted model"""
+    """epochs when starting from a promoted model (of this layout, of another one, or of this one before it
+    changed); such a run also stops early at target_accuracy, or when the loss saturates (patience)"""
+    adapt_states: NonNegativeInt = 8000
+    """labelled training states of a run adapted from a model of another layout or of this layout before
+    it changed (`layout --from`, or a changed layout): the first this many of the scenario's training
+    states (with fresh states: this many per epoch); 0: all of them. A fine-tune on the same layout uses all"""
     loss: Literal["ranked", "first"] = "ranked"
     """fast preset's loss: "ranked" learns the oracle's whole order of the pending tasks (Plackett-Luce,
     the rule applied again with the chosen task removed); "first" only its choice (cross-entropy)"""

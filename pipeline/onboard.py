@@ -4,6 +4,12 @@ ingest -> segment -> scenarios -> train -> evaluate -> gate -> report. Each stag
 its inputs (files, settings, and the code of the modules it runs) are unchanged since it last
 succeeded; the fingerprints live in artifacts/<layout>/stamps.json. "The modules it runs" are the
 stage module and every project module it imports (codehash), read from the source.
+
+Adapting instead of starting over: with `--from X` (a layout name, a layout folder or a promoted
+folder), training starts from X's promoted model; and when the layout's own promoted card no longer
+matches the layout's files (slots added, moved or removed, an aisle closed), it says so and starts
+from that model. stages/train.py takes over what still fits (core.transfer) and trains on fewer
+states (train.adapt_states, train.fine_tune_epochs), or says why nothing fits and trains from scratch.
 """
 from __future__ import annotations
 
@@ -12,7 +18,7 @@ import json
 import time
 from pathlib import Path
 
-from .artifacts import artifacts_of, layout_lock, write_json
+from .artifacts import CARD, artifacts_of, layout_fingerprint, layout_lock, read_card, source_layout_ids, write_json
 from .codehash import code_sha256
 from .config import LayoutError, load_settings
 
@@ -66,31 +72,75 @@ def outcome(decision: dict, strict: bool = False) -> tuple[int, str]:
     return (1 if strict else 0), "kept the promoted model: the new one is not better than it"
 
 
-def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), strict: bool = False) -> int:
+def promoted_of(source: str | Path, artifacts_root: Path) -> Path:
+    """The promoted folder `--from` names: a promoted folder itself, a layout folder's, or a layout name's
+    (ARTIFACTS/<name>/promoted); refused, naming what was looked for, when it holds no model card."""
+    p = Path(source)
+    for cand in (p, artifacts_of(p, artifacts_root) / "promoted", Path(artifacts_root) / p.name / "promoted"):
+        if (cand / CARD).is_file():
+            return cand
+    raise LayoutError(f"--from {source}: no promoted model found (looked for {p / CARD} and "
+                      f"{Path(artifacts_root) / p.name / 'promoted' / CARD}); expected a layout whose "
+                      f"`make layout` has promoted a model")
+
+
+def changed_files(layout_dir: Path, card: dict) -> list[str]:
+    """The layout's input files whose SHA-256 differs from the promoted card's (empty: unchanged)."""
+    now, then = layout_fingerprint(layout_dir), card.get("layout_inputs", {})
+    return sorted(k for k in set(now) | set(then) if now.get(k) != then.get(k))
+
+
+def start_model(layout_dir: Path, out: Path, source, artifacts_root: Path) -> tuple[Path | None, str]:
+    """(the promoted folder to start training from, or None to train from scratch; what to say)."""
+    if source is not None:
+        promoted = promoted_of(source, artifacts_root)
+        return promoted, f"starting from {promoted} (--from {source})"
+    promoted = out / "promoted"
+    if not (promoted / CARD).is_file():
+        return None, ""
+    changed = changed_files(layout_dir, read_card(promoted))
+    if not changed:
+        return None, ""
+    return promoted, (f"the layout changed since its promoted model ({', '.join(changed)} differ from "
+                      f"{promoted / CARD}): adapting from that model instead of starting over")
+
+
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), strict: bool = False, source=None) -> int:
+    """`source`: `--from`, the layout (name or folder) or promoted folder whose model training starts from."""
     layout_dir = Path(layout_dir)
     if not layout_dir.is_dir():
         raise LayoutError(f"{layout_dir}: layout folder not found; expected a folder with map.yaml and tasks.yaml")
     out = artifacts_of(layout_dir, artifacts_root)
     with layout_lock(out, "make layout"):
-        return _run(layout_dir, artifacts_root, out, strict)
+        return _run(layout_dir, artifacts_root, out, strict, source)
 
 
-def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool) -> int:
+def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source=None) -> int:
+    from .audit import sha256_file
     from .stages import evaluate, gate, ingest, report, scenarios, segment, train
     settings = load_settings(layout_dir)
     stamps_path = out / "stamps.json"
     stamps = json.loads(stamps_path.read_text()) if stamps_path.exists() else {}
+    init, said = start_model(layout_dir, out, source, artifacts_root)
+    init_sha = None
+    if init is not None:
+        print(f"[adapt] {said}")
+        init_sha = sha256_file(init / CARD)
+        ids = source_layout_ids(init)          # before ingest rewrites the layout.npz it may come from
     stages = [("ingest", lambda: ingest.run(layout_dir, artifacts_root)),
               ("segment", lambda: segment.run(layout_dir, artifacts_root)),
               ("scenarios", lambda: scenarios.run(layout_dir, artifacts_root)),
-              ("train", lambda: train.run(layout_dir, artifacts_root)),
+              ("train", lambda: train.run(layout_dir, artifacts_root, init_from=init,
+                                          source_ids=ids if init is not None else None)),
               ("evaluate", lambda: evaluate.run(layout_dir, artifacts_root)),
               ("gate", lambda: gate.run(layout_dir, artifacts_root))]
     t_all = time.perf_counter()
     timings = {}
     for name, stage in stages:
         fp = fingerprints(layout_dir, out, settings)[name]()
-        if stamps.get(name) == fp:
+        # a start model not yet trained from (its card's SHA-256) makes the train stage run
+        restart = name == "train" and init_sha is not None and stamps.get("train_from") != init_sha
+        if stamps.get(name) == fp and not restart:
             print(f"[{name}] up to date, skipped")
             continue
         t0 = time.perf_counter()
@@ -98,6 +148,8 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool) -> int
         result = stage()
         timings[name] = time.perf_counter() - t0
         stamps[name] = fingerprints(layout_dir, out, settings)[name]()
+        if name == "train":
+            stamps["train_from"] = init_sha
         if name == "gate" and not result["promoted"]:
             stamps.pop(name)
         write_json(stamps_path, stamps)

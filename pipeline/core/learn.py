@@ -24,9 +24,11 @@ from tqdm import tqdm
 
 from ..config import Train
 from .grid import Layout
-from .model import GATE_BIAS, ModelConfig, build, hinge_loss, masked_ce, pending_hinge, ranked_ce, region_inputs
+from .model import (GATE_BIAS, ModelConfig, build, hinge_loss, masked_ce, pending_hinge, ranked_ce, region_inputs,
+                    tied_axes)
 from .oracle import oracle_order
 from .states import Frame, States, draw, relocate_destinations, render
+from .transfer import Transfer, frame_cell_ids, transfer
 
 
 @dataclass
@@ -155,6 +157,33 @@ def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig)
     return build(cfg, frame, slot_region, masks)
 
 
+def layout_ids(grid: Layout, frame: Frame) -> dict:
+    """What a model file records of the layout it was trained on, so that a model for a changed or
+    another layout can take over its slot and cell rows (adapt): the task ids, and where its frame lies."""
+    return {"task_ids": list(grid.task_ids), "frame": {
+        "origin": [float(v) for v in grid.origin], "cell_size": float(grid.cell_size),
+        "grid_rows": int(grid.cells.shape[0]), "rows": [int(frame.rows.start), int(frame.rows.stop)],
+        "cols": [int(frame.cols.start), int(frame.cols.stop)]}}
+
+
+def cell_ids(ids: dict) -> list:
+    """The frame cells' ids (core.transfer.frame_cell_ids) from a layout_ids record."""
+    return frame_cell_ids(**ids["frame"])
+
+
+def adapt(net: torch.nn.Module, source_state: dict, source_ids: dict | None, grid: Layout, frame: Frame) -> Transfer:
+    """Load into `net` (built for `grid`) what still fits of a model trained on another layout (or on this
+    one before it changed): core.transfer's rules, with slots matched by task id and cells by place.
+    Without `source_ids` only what is not tied to slots or cells can be kept."""
+    own = layout_ids(grid, frame)
+    slots = (source_ids["task_ids"], own["task_ids"]) if source_ids else ([], own["task_ids"])
+    cells = (cell_ids(source_ids), cell_ids(own)) if source_ids else None
+    result = transfer(source_state, net.state_dict(), {n for n, _ in net.named_buffers()}, tied_axes(net),
+                      slots, cells)
+    net.load_state_dict(result.state)
+    return result
+
+
 # Rendered input values per chunk in `predict`: a chunk of (B, 5, h, w) float32 stays near 128 MB on
 # any floor (2,048 states of paper_two_aisle's 22 x 10, about 100 of a 60,000-cell floor).
 PREDICT_VALUES = 2 ** 25
@@ -187,7 +216,7 @@ def fingerprint(*parts) -> str:
 # Train settings added after models were promoted, with their defaults: left out of the seed text while
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
-                   "pending_mix": [3, 5, 10, 20, 40, 70]}
+                   "pending_mix": [3, 5, 10, 20, 40, 70], "adapt_states": 8000}
 
 
 def seed_text(train: Train, preset: str) -> str:

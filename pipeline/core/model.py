@@ -342,6 +342,17 @@ def frozen_for_one(net: nn.Module, example: torch.Tensor):
     return frozen if same else net
 
 
+def tied_axes(net: nn.Module) -> dict:
+    """Parameter name -> {"slot": axis, "cell": axis} for the parameters with a row per task slot or per
+    frame cell (core.transfer remaps them by task id and by place when the layout changes)."""
+    if isinstance(net, FastNet):
+        return {"slot_embedding": {"slot": 0}, "vehicle_fc": {"cell": 0, "slot": 1}}
+    if isinstance(net, PaperNet):                          # its output layer: one score per slot
+        last = f"classifier.{len(net.classifier) - 1}"
+        return {f"{last}.weight": {"slot": 0}, f"{last}.bias": {"slot": 0}}
+    return {}                                              # FloorNet: no weight per slot or cell
+
+
 def build(cfg: ModelConfig, frame, slot_region: np.ndarray, region_masks: np.ndarray) -> nn.Module:
     n_slots = len(frame.pick)
     if cfg.preset == "paper":

@@ -11,6 +11,13 @@ Training stops at `epochs`, when `patience` epochs in a row each lower the loss 
 `target_accuracy`. With `augment` (the default), each epoch sees the training states with the other
 vehicles' destinations moved within their aisles, which leaves the rule's choice and order as
 they are. `device: cuda` trains on a GPU; the saved weights are always CPU tensors.
+
+From a promoted model (`init_from`): what still fits is taken over (core.transfer: same-shape
+layers kept, rows of slots that kept their task ids and of cells at the same place remapped, the
+rest re-initialised; the counts go to stdout and to /train/adapt). On the same layout that is every
+weight, and the run fine-tunes on all the training states; on a changed or another layout it trains
+on the first `adapt_states` of them. Either way for at most `fine_tune_epochs`, with the same early
+stops. When nothing fits (another preset), it says why and trains from scratch.
 """
 from __future__ import annotations
 
@@ -18,18 +25,21 @@ from pathlib import Path
 
 import torch
 
-from ..artifacts import Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model
+from ..artifacts import (Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model,
+                         source_layout_ids)
 from ..audit import sha256_file
 from ..config import LayoutError
-from ..core.learn import (augmenter, batchable, build_net, fingerprint, fresh_states, model_config, seed_text,
-                          train_scenario)
+from ..core.learn import (adapt, augmenter, batchable, build_net, fingerprint, fresh_states, layout_ids, model_config,
+                          seed_text, train_scenario)
 from ..core.model import PaperNet
-from ..core.states import draw, frame_of
+from ..core.states import States, draw, frame_of
 from ..stage import begin
 
 
-def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress: bool = True) -> dict:
-    """Train one model per scenario; returns {scenario: history}."""
+def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress: bool = True,
+        source_ids: dict | None = None) -> dict:
+    """Train one model per scenario; returns {scenario: history}. `source_ids`: the init model's layout
+    ids (core.learn.layout_ids) when the caller read them before they could change (make layout)."""
     settings, out, log = begin("train", Path(layout_dir), Path(artifacts_root or "artifacts"),
                                extra_config={"init_from": str(init_from) if init_from else None})
     results = {}
@@ -43,6 +53,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         grid = load_layout(out / "layout.npz")
         regions = load_regions(out)
         frame = frame_of(grid)
+        ids = layout_ids(grid, frame)                     # saved with the model: what a later adapt maps from
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
         fresh = settings.train.fresh or cfg.preset == "floor"     # a new draw every epoch (the floor preset always)
         shared = max(settings.scenarios, key=lambda sc: sc.pending) if settings.train.share else None
@@ -51,22 +62,37 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             data_path = out / "scenarios" / f"{sc.name}-train.npz"
             log.add_input(data_path.name, data_path)
             states = load_states(need(data_path))
-            train_set = batchable(frame, states, grid)
             holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", 1), grid)
             torch.manual_seed(settings.seed)              # the same weights at the start of every run
             net = build_net(grid, regions, frame, cfg)
-            if isinstance(net, PaperNet):                 # its input standardisation (a fine-tune loads its own)
+            train_set = batchable(frame, states, grid)
+            if isinstance(net, PaperNet):                 # its input standardisation, fitted on this layout's states
                 net.fit_input(train_set.x)
             epochs = settings.train.floor_epochs if cfg.preset == "floor" else settings.train.epochs
             init = (init_from / f"model-{sc.name}.pt") if init_from else None
-            if init is not None and init.exists():
-                net.load_state_dict(torch.load(init, weights_only=True, map_location="cpu")["model"])
-                epochs = settings.train.fine_tune_epochs
+            if init is not None and not init.exists():
+                print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")
+                init = None
+            if init is not None:
+                saved = torch.load(init, weights_only=True, map_location="cpu")
+                moved = start_from(net, cfg, saved, source_ids or source_layout_ids(init_from), grid, frame, init)
+                log.log("/train/adapt", {"stage": "train", "metrics": {"scenario": sc.name, **moved}},
+                        "pipeline.Metrics")
+                if progress:
+                    print(f"train {grid.name} {sc.name}: {moved['said']}")
+                if moved["started_from"] is None:
+                    init = None
+                else:
+                    epochs = settings.train.fine_tune_epochs
+                    n = settings.train.adapt_states
+                    if moved["layout_changed"] and n and n < len(states):     # the labelled states it needs
+                        states = States(*(a[:n] for a in states.arrays().values()))
+                        train_set = batchable(frame, states, grid)
             net.to(device)
             sc_dir = out / "train" / sc.name
             sc_dir.mkdir(parents=True, exist_ok=True)
             fp = fingerprint(sha256_file(data_path), seed_text(settings.train, cfg.preset), cfg.to_dict(), sc,
-                             sha256_file(init) if init is not None and init.exists() else None)
+                             sha256_file(init) if init is not None else None)
             if progress:
                 print(f"train {grid.name} {sc.name} (V={sc.vehicles}, P={sc.pending}): {cfg.preset} preset, "
                       f"{sum(p.numel() for p in net.parameters()):,} parameters, input {(5, *frame.shape)}, "
@@ -88,10 +114,10 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 (other_dir / "checkpoint.pt").unlink(missing_ok=True)     # an earlier run's curves
                 save_model(net, cfg, other_dir / "model.pt", {"scenario": other.name, "pending": other.pending,
                                                               "vehicles": other.vehicles, "fingerprint": fp,
-                                                              "trained_on": sc.name})
+                                                              "trained_on": sc.name, "layout_ids": ids})
                 results[other.name] = history
             save_model(net, cfg, sc_dir / "model.pt", {"scenario": sc.name, "pending": sc.pending,
-                                                       "vehicles": sc.vehicles, "fingerprint": fp})
+                                                       "vehicles": sc.vehicles, "fingerprint": fp, "layout_ids": ids})
             results[sc.name] = history
         log.metrics({name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
                             "seconds": float(sum(h["seconds"])), "trained_on": shared.name if shared else name}
@@ -99,3 +125,26 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
     return results
 
 
+
+
+def start_from(net, cfg, saved: dict, source_ids: dict | None, grid, frame, path: Path) -> dict:
+    """Load what fits of the saved model into `net`; what happened, for stdout and the log."""
+    theirs = saved.get("model_config", {}).get("preset")
+    if theirs != cfg.preset:
+        return {"started_from": None, "layout_changed": True, "said": (
+            f"cannot adapt from {path}: it is the {theirs} preset and this layout takes the {cfg.preset} preset "
+            f"(train.preset), so no layer fits; training from scratch")}
+    moved = adapt(net, saved["model"], source_ids, grid, frame)
+    counts = moved.summary()
+    if counts["kept"] + counts["remapped"] == 0:
+        return {"started_from": None, "layout_changed": True, **counts,
+                "said": f"cannot adapt from {path}: no parameter fits this layout's network; training from scratch"}
+    same_slots = source_ids is not None and list(source_ids["task_ids"]) == list(grid.task_ids)
+    changed = counts["remapped"] + counts["reinitialised"] > 0 or not same_slots
+    kept_slots = len(set(source_ids["task_ids"]) & set(grid.task_ids)) if source_ids else 0
+    said = (f"{'adapting' if changed else 'fine-tuning'} from {path}: {counts['kept']:,} parameters kept, "
+            f"{counts['remapped']:,} remapped ({kept_slots} of {len(grid.task_ids)} slots kept their ids"
+            f"{'' if source_ids else '; the source layout is unknown, so no slot or cell rows were mapped'}), "
+            f"{counts['reinitialised']:,} re-initialised")
+    return {"started_from": str(path), "layout_changed": changed, "slots_kept": kept_slots,
+            "slots": len(grid.task_ids), **counts, "tensors": moved.tensors, "said": said}
