@@ -122,21 +122,24 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
     stamps_path = out / "stamps.json"
     stamps = json.loads(stamps_path.read_text()) if stamps_path.exists() else {}
     init, said = start_model(layout_dir, out, source, artifacts_root)
-    init_sha = None
-    if init is not None:
-        print(f"[adapt] {said}")
-        init_sha = sha256_file(init / CARD)
-        ids = source_layout_ids(init)          # before ingest rewrites the layout.npz it may come from
+    start = {"init": init, "ids": source_layout_ids(init) if init is not None else None}   # before ingest
+    init_sha = None                             # rewrites the layout.npz the ids may come from
     stages = [("ingest", lambda: ingest.run(layout_dir, artifacts_root)),
               ("segment", lambda: segment.run(layout_dir, artifacts_root)),
               ("scenarios", lambda: scenarios.run(layout_dir, artifacts_root)),
-              ("train", lambda: train.run(layout_dir, artifacts_root, init_from=init,
-                                          source_ids=ids if init is not None else None)),
+              ("train", lambda: train.run(layout_dir, artifacts_root, init_from=start["init"],
+                                          source_ids=start["ids"])),
               ("evaluate", lambda: evaluate.run(layout_dir, artifacts_root)),
               ("gate", lambda: gate.run(layout_dir, artifacts_root))]
     t_all = time.perf_counter()
     timings = {}
     for name, stage in stages:
+        if name == "segment" and start["init"] is not None:       # ingest has run (or was up to date)
+            if source is None and read_card(start["init"]).get("layout_npz_sha256") == sha256_file(out / "layout.npz"):
+                start["init"] = None            # the files changed, the layout did not (a comment): nothing to adapt
+            else:
+                print(f"[adapt] {said}")
+                init_sha = sha256_file(start["init"] / CARD)
         fp = fingerprints(layout_dir, out, settings)[name]()
         # a start model not yet trained from (its card's SHA-256) makes the train stage run
         restart = name == "train" and init_sha is not None and stamps.get("train_from") != init_sha
@@ -148,8 +151,10 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
         result = stage()
         timings[name] = time.perf_counter() - t0
         stamps[name] = fingerprints(layout_dir, out, settings)[name]()
-        if name == "train":
+        if name == "train" and init_sha is not None:
             stamps["train_from"] = init_sha
+        elif name == "train":
+            stamps.pop("train_from", None)
         if name == "gate" and not result["promoted"]:
             stamps.pop(name)
         write_json(stamps_path, stamps)

@@ -36,6 +36,7 @@ def without_later_settings(d: dict) -> dict:
     the preset then the default ("fast"; "auto" takes it on these floors)."""
     assert d["train"].pop("fresh") is False and d["train"].pop("floor_batch_size") == 256
     assert d["train"].pop("floor_epochs") == 60 and d["train"].pop("pending_mix") == [3, 5, 10, 20, 40, 70]
+    assert d["train"].pop("adapt_states") == 8000
     assert d["train"]["preset"] == "auto"
     d["train"]["preset"] = "fast"
     return d
@@ -68,7 +69,7 @@ BAD = {   # layout.yaml: the one line it gives
     "train: {norm: batch}\n": "'train.norm' is 'batch'; expected one of ['group', 'joint']",
     "train: {stride: 2.0}\n": "'train.stride' is 2.0; expected one of [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]",
     "train: {augment: 1}\n": "'train.augment' is 1; expected true or false",
-    "train: {epoch: 3}\n": "unknown key 'train.epoch'; expected one of ['augment', 'batch_size', 'channels', ",
+    "train: {epoch: 3}\n": "unknown key 'train.epoch'; expected one of ['adapt_states', 'augment', 'batch_size', ",
     "train: [1]\n": "'train' is [1]; expected a mapping",
     "scenarios: [{vehicles: 4}, {pending: 0}]\n": "'scenarios[1].pending' is 0; expected a positive integer",
     "scenarios: [{vehicles: 4, others: 3}]\n": "unknown key 'scenarios[0].others'; expected one of ['name', 'pending'",

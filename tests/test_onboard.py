@@ -97,3 +97,66 @@ def test_an_edited_module_reruns_the_stages_that_import_it(onboarded_copy, monke
     assert code == 0, printed
     # segment writes the same segment.npz again (deterministic), so train and what follows stay skipped
     assert stages_in(printed) == (importing, [s for s in onboard.STAGES if s not in importing])
+
+
+# ---------------------------------------------------------------- adapting instead of starting over
+
+def _drop_last_slot(root: Path) -> None:
+    tasks = root / "layouts/tiny/tasks.yaml"
+    text = tasks.read_text()
+    last = next(line for line in text.splitlines() if "id: T064" in line)
+    tasks.write_text(text.replace(last + "\n", ""))
+
+
+def _adapt_messages(out: Path) -> list[dict]:
+    from pipeline.audit import read_log
+    (log,) = sorted((out / "logs").glob("train-*.mcap"))[-1:]
+    return read_log(log)["messages"].get("/train/adapt", [])
+
+
+def test_a_changed_layout_says_so_and_adapts_from_its_promoted_model(onboarded_copy, monkeypatch, capsys):
+    out = onboarded_copy / "artifacts/tiny"
+    _drop_last_slot(onboarded_copy)
+    _, printed = run_in(onboarded_copy, monkeypatch, capsys)
+    assert re.search(r"^\[adapt\] the layout changed since its promoted model \(tasks.yaml differ", printed, re.M)
+    said = re.search(r"adapting from \S+model-s1.pt: ([\d,]+) parameters kept, ([\d,]+) remapped "
+                     r"\(63 of 63 slots kept their ids\), ([\d,]+) re-initialised", printed)
+    assert said, printed
+    kept, remapped, reinit = (int(g.replace(",", "")) for g in said.groups())
+    assert kept > 0 and remapped > 0                   # the trunk as it was; the slot and cell rows by id
+    (msg,) = _adapt_messages(out)
+    assert msg["metrics"]["kept"] == kept and msg["metrics"]["remapped"] == remapped
+    assert msg["metrics"]["reinitialised"] == reinit and msg["metrics"]["layout_changed"] is True
+    assert "up to 4 epochs" in printed                 # train.fine_tune_epochs, not train.epochs
+    # the next run does not train again from the same start model, promoted or not
+    _, again = run_in(onboarded_copy, monkeypatch, capsys)
+    assert "[train] up to date, skipped" in again
+
+
+def test_layout_from_another_layout_starts_from_its_promoted_model(onboarded_copy, monkeypatch, capsys):
+    import shutil
+    shutil.copytree(onboarded_copy / "layouts/tiny", onboarded_copy / "layouts/other")
+    (onboarded_copy / "layouts/tiny").rename(onboarded_copy / "layouts/tiny_moved")   # X is read from its artifacts
+    monkeypatch.chdir(onboarded_copy)
+    capsys.readouterr()
+    onboard.run(Path("layouts/other"), Path("artifacts"), source="tiny")
+    printed = capsys.readouterr().out
+    assert "[adapt] starting from artifacts/tiny/promoted (--from tiny)" in printed
+    # the same slots at the same places: every weight fits, and the slot and cell rows come over as they were
+    assert re.search(r"fine-tuning from \S+: [\d,]+ parameters kept, 0 remapped \(64 of 64 slots kept "
+                     r"their ids\), 0 re-initialised", printed), printed
+
+
+def test_layout_from_a_layout_without_a_promoted_model_is_refused_in_one_line(onboarded_copy, monkeypatch):
+    monkeypatch.chdir(onboarded_copy)
+    from pipeline.config import LayoutError
+    with pytest.raises(LayoutError, match=r"--from nowhere: no promoted model found .*expected a layout whose"):
+        onboard.run(Path("layouts/tiny"), Path("artifacts"), source="nowhere")
+
+
+def test_changed_files_names_the_files_that_differ_from_the_card(onboarded_copy):
+    layout = onboarded_copy / "layouts/tiny"
+    card = json.loads((onboarded_copy / "artifacts/tiny/promoted/card.json").read_text())
+    assert onboard.changed_files(layout, card) == []
+    (layout / "tasks.yaml").write_text((layout / "tasks.yaml").read_text() + "# edited\n")
+    assert onboard.changed_files(layout, card) == ["tasks.yaml"]

@@ -44,7 +44,7 @@ def index_map(old_ids, new_ids) -> np.ndarray:
 
 def frame_cell_ids(origin, cell_size: float, grid_rows: int, rows: tuple[int, int], cols: tuple[int, int]) -> list:
     """Ids of a network frame's cells in row-major crop order: each cell's centre in the map frame, whole
-    millimetres (x, y). `origin` is the planning grid's lower-left corner (metres), row 0 its top row;
+    millimetres (y, x). `origin` is the planning grid's lower-left corner (metres), row 0 its top row;
     `rows` and `cols` the crop's [start, stop) within the grid. Two layouts' cells share an id where they
     cover the same place."""
     r = np.arange(rows[0], rows[1])

@@ -42,7 +42,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
     ids (core.learn.layout_ids) when the caller read them before they could change (make layout)."""
     settings, out, log = begin("train", Path(layout_dir), Path(artifacts_root or "artifacts"),
                                extra_config={"init_from": str(init_from) if init_from else None})
-    results = {}
+    results, sizes = {}, {}
     with log, layout_lock(out, "train"):
         device = torch.device(settings.train.device)
         if device.type == "cuda" and not torch.cuda.is_available():
@@ -115,12 +115,13 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 save_model(net, cfg, other_dir / "model.pt", {"scenario": other.name, "pending": other.pending,
                                                               "vehicles": other.vehicles, "fingerprint": fp,
                                                               "trained_on": sc.name, "layout_ids": ids})
-                results[other.name] = history
+                results[other.name], sizes[other.name] = history, len(train_set)
             save_model(net, cfg, sc_dir / "model.pt", {"scenario": sc.name, "pending": sc.pending,
                                                        "vehicles": sc.vehicles, "fingerprint": fp, "layout_ids": ids})
-            results[sc.name] = history
+            results[sc.name], sizes[sc.name] = history, len(train_set)
         log.metrics({name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
-                            "seconds": float(sum(h["seconds"])), "trained_on": shared.name if shared else name}
+                            "seconds": float(sum(h["seconds"])), "trained_on": shared.name if shared else name,
+                            "states": sizes[name]}     # labelled training states (per epoch with fresh states)
                      for name, h in results.items()})
     return results
 
