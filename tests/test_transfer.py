@@ -146,3 +146,19 @@ def test_a_stride_the_source_lacks_adds_layers_that_start_fresh():
 def test_a_slot_tied_parameter_whose_other_axis_changed_is_reinitialised(bad):
     t = transfer({"emb": bad}, {"emb": torch.ones(2, 4)}, set(), {"emb": {"slot": 0}}, (["A", "B"], ["A", "B"]))
     assert t.tensors["emb"] == "reinitialised" and torch.equal(t.state["emb"], torch.ones(2, 4))
+
+
+def test_the_committed_changed_layout_is_paper_two_aisle_with_a_third_aisle(tmp_path):
+    """layouts/paper_two_aisle_third_aisle: synth's paper_two_aisle preset with 3 aisles (map bytes as
+    synth writes them), the 64 slots of paper_two_aisle under the same ids at the same places, 32 new."""
+    import yaml
+
+    from pipeline import synth
+    from conftest import REPO
+    new, old = (REPO / "layouts" / n for n in ("paper_two_aisle_third_aisle", "paper_two_aisle"))
+    synth.write(tmp_path / "w", synth.from_flags("paper_two_aisle", {"aisles": 3}), force=True)
+    for name in ("map.pgm", "map.yaml"):
+        assert (new / name).read_bytes() == (tmp_path / "w" / name).read_bytes()
+    tasks_new, tasks_old = (yaml.safe_load((d / "tasks.yaml").read_text())["tasks"] for d in (new, old))
+    assert tasks_new[:64] == tasks_old and len(tasks_new) == 96
+    assert {t["aisle"] for t in tasks_new[64:]} == {"A3"}
