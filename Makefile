@@ -15,7 +15,7 @@ setup: .venv/.installed
 	touch $@
 
 layout: setup
-	$(PY) -m pipeline layout $(LAYOUT_DIR) $(if $(STRICT),--strict)
+	$(PY) -m pipeline layout $(LAYOUT_DIR) $(if $(STRICT),--strict) $(if $(FROM),--from $(FROM))
 
 # DAgger from the promoted model's own states: LOGS= decision logs (files or folders), else simulator roll-outs.
 retrain: setup
