@@ -18,7 +18,8 @@ import json
 import time
 from pathlib import Path
 
-from .artifacts import CARD, artifacts_of, layout_fingerprint, layout_lock, read_card, source_layout_ids, write_json
+from .artifacts import (CARD, artifacts_of, layout_fingerprint, layout_lock, load_layout, read_card, source_layout_ids,
+                        write_json)
 from .codehash import code_sha256
 from .config import LayoutError, load_settings
 
@@ -105,6 +106,28 @@ def start_model(layout_dir: Path, out: Path, source, artifacts_root: Path) -> tu
                       f"{promoted / CARD}): adapting from that model instead of starting over")
 
 
+def trained_on_digest(out: Path, promoted: Path) -> str | None:
+    """core.grid.layout_digest of the layout.npz the promoted model was trained on, read before ingest
+    rewrites it; None when the file is gone or is not that one (its SHA-256 is not the card's)."""
+    from .audit import sha256_file
+    from .core.grid import layout_digest
+    npz = out / "layout.npz"
+    if not npz.is_file() or sha256_file(npz) != read_card(promoted).get("layout_npz_sha256"):
+        return None
+    return layout_digest(load_layout(npz))
+
+
+def same_layout(start: dict, out: Path) -> bool:
+    """Whether the layout ingest just built is the one the promoted model was trained on: by content
+    (layout_digest) where the old layout.npz was there to read, else by the card's layout.npz SHA-256
+    (which a change of the file's format alone also fails: then the model is adapted, all of it kept)."""
+    from .audit import sha256_file
+    from .core.grid import layout_digest
+    if start["digest"] is not None:
+        return start["digest"] == layout_digest(load_layout(out / "layout.npz"))
+    return read_card(start["init"]).get("layout_npz_sha256") == sha256_file(out / "layout.npz")
+
+
 def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), strict: bool = False, source=None) -> int:
     """`source`: `--from`, the layout (name or folder) or promoted folder whose model training starts from."""
     layout_dir = Path(layout_dir)
@@ -122,7 +145,8 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
     stamps_path = out / "stamps.json"
     stamps = json.loads(stamps_path.read_text()) if stamps_path.exists() else {}
     init, said = start_model(layout_dir, out, source, artifacts_root)
-    start = {"init": init, "ids": source_layout_ids(init) if init is not None else None}   # before ingest
+    start = {"init": init, "ids": source_layout_ids(init) if init is not None else None,   # before ingest
+             "digest": trained_on_digest(out, init) if init is not None and source is None else None}
     init_sha = None                             # rewrites the layout.npz the ids may come from
     stages = [("ingest", lambda: ingest.run(layout_dir, artifacts_root)),
               ("segment", lambda: segment.run(layout_dir, artifacts_root)),
@@ -135,8 +159,9 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
     timings = {}
     for name, stage in stages:
         if name == "segment" and start["init"] is not None:       # ingest has run (or was up to date)
-            if source is None and read_card(start["init"]).get("layout_npz_sha256") == sha256_file(out / "layout.npz"):
-                start["init"] = None            # the files changed, the layout did not (a comment): nothing to adapt
+            if source is None and same_layout(start, out):
+                start["init"] = None            # the files changed, the layout did not (a comment, a training
+                                                # setting): nothing to adapt, train anew
             else:
                 print(f"[adapt] {said}")
                 init_sha = sha256_file(start["init"] / CARD)

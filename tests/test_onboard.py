@@ -8,7 +8,9 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
+import yaml
 
 from pipeline import codehash, onboard
 from pipeline.artifacts import layout_fingerprint
@@ -131,6 +133,29 @@ def test_a_changed_layout_says_so_and_adapts_from_its_promoted_model(onboarded_c
     # the next run does not train again from the same start model, promoted or not
     _, again = run_in(onboarded_copy, monkeypatch, capsys)
     assert "[train] up to date, skipped" in again
+
+
+def test_a_training_setting_changed_trains_anew_instead_of_adapting(onboarded_copy, monkeypatch, capsys):
+    # layout.yaml differs from the card's, but the layout (cells, slots, docks) does not: nothing to adapt
+    layout = onboarded_copy / "layouts/tiny"
+    settings = yaml.safe_load((layout / "layout.yaml").read_text())
+    settings.setdefault("train", {})["weight_decay"] = 2e-4
+    (layout / "layout.yaml").write_text(yaml.safe_dump(settings))
+    _, printed = run_in(onboarded_copy, monkeypatch, capsys)
+    assert "[adapt]" not in printed and "fine-tuning from" not in printed and "adapting from" not in printed
+    assert "[train] up to date" not in printed         # the setting is new: it trains, from scratch
+
+
+def test_the_layout_digest_follows_the_layout_not_the_file(onboarded_copy, tmp_path):
+    from pipeline.artifacts import load_layout, save_layout
+    from pipeline.core.grid import layout_digest
+    grid = load_layout(onboarded_copy / "artifacts/tiny/layout.npz")
+    before = layout_digest(grid)
+    save_layout(grid, tmp_path / "again.npz")           # written again: the same layout
+    assert layout_digest(load_layout(tmp_path / "again.npz")) == before
+    grid.cells = grid.cells.copy()
+    grid.cells.flat[np.flatnonzero(grid.cells.ravel())[0]] = 0     # one drivable cell blocked
+    assert layout_digest(grid) != before
 
 
 def test_layout_from_another_layout_starts_from_its_promoted_model(onboarded_copy, monkeypatch, capsys):

@@ -13,6 +13,7 @@ its labels are unchanged, ties included).
 """
 from __future__ import annotations
 
+import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -92,6 +93,20 @@ class DistTable:
         cols = np.full(full.shape[1], -1, np.int32)
         cols[area] = np.arange(len(area))
         return cls(np.ascontiguousarray(full[:, area], np.float32), 0.0, cols)
+
+
+def layout_digest(grid: "Layout") -> str:
+    """SHA-256 of what a layout is, independent of how layout.npz stores it: the cells, the slots (ids,
+    aisles, places, pick cells), the docks and the frame. The path table is left out: it follows from them.
+    Equal digests mean a model trained on one fits the other as it is (make layout's adapt check)."""
+    h = hashlib.sha256()
+    for part in (grid.cells.astype(np.uint8), np.asarray(grid.origin, np.float64), np.float64(grid.cell_size),
+                 np.asarray(grid.task_aisle, np.int64), np.round(np.asarray(grid.task_xy, np.float64), 6),
+                 np.asarray(grid.pick, np.int64), np.round(np.asarray(grid.dock_xy, np.float64).reshape(-1), 6)):
+        h.update(np.ascontiguousarray(part).tobytes())
+    h.update("\0".join([*grid.task_ids, "|", *grid.aisle_names, "|", *grid.dock_ids]).encode())
+    h.update(str(tuple(grid.cells.shape)).encode())
+    return h.hexdigest()
 
 
 def dist_unit(bound: float, cell_size: float) -> float:
