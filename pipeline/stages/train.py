@@ -24,6 +24,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import torch
+from tqdm import tqdm
 
 from ..artifacts import (Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model,
                          source_layout_ids)
@@ -46,7 +47,7 @@ def estimate(log, layout: str, scenario: str, epochs: int):
                 f"({steps:,} batches of {batch}) at {per_state_s * 1000:.2f} ms a state, the rate of batches 2-"
                 f"{ESTIMATE_BATCHES + 1} (less if the held-out target or the saturation stop ends it early; the "
                 f"per-epoch held-out check and fresh draws come on top)")
-        print(line, flush=True)
+        tqdm.write(line)                # above the epoch's bar, not inside it
     return show
 
 
