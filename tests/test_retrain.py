@@ -67,27 +67,27 @@ def retrain_cli(cli, root: Path, *args):
     return cli("retrain", "layouts/tiny", *args)
 
 
+def kept_after_retrain(root: Path, cli, settings: str, said: str):
+    """A retrain with `settings` in layout.yaml's retrain section: it exits 0 with `said` on stdout,
+    and promoted/ is byte-identical to what it was before."""
+    with_retrain(root, settings)
+    promoted = root / "artifacts" / "tiny" / "promoted"
+    before = files_under(promoted)
+    ran = retrain_cli(cli, root)
+    assert ran.returncode == 0, ran.stderr
+    assert said in ran.stdout
+    assert files_under(promoted) == before
+
+
 def test_a_candidate_that_fails_the_gate_leaves_the_promoted_model_byte_identical(onboarded_copy, cli):
     # A fine-tune at a learning rate that wrecks the network: every bar it regresses on fails.
-    with_retrain(onboarded_copy, "lr: 30.0, fine_tune_epochs: 2")
-    promoted = onboarded_copy / "artifacts" / "tiny" / "promoted"
-    before = files_under(promoted)
-    ran = retrain_cli(cli, onboarded_copy)
-    assert ran.returncode == 0, ran.stderr
-    assert "round 1: kept: a check failed" in ran.stdout
-    assert files_under(promoted) == before
+    kept_after_retrain(onboarded_copy, cli, "lr: 30.0, fine_tune_epochs: 2", "round 1: kept: a check failed")
     result = json.loads((onboarded_copy / "artifacts/tiny/retrain/round-001/result.json").read_text())
     assert not result["promoted"] and result["gathered"] > 0 and result["labelled"] == result["selected"] > 0
 
 
 def test_a_tie_on_both_sets_is_never_promoted(onboarded_copy, cli):
-    with_retrain(onboarded_copy, "improve_z: 1000000.0")
-    promoted = onboarded_copy / "artifacts" / "tiny" / "promoted"
-    before = files_under(promoted)
-    ran = retrain_cli(cli, onboarded_copy)
-    assert ran.returncode == 0, ran.stderr
-    assert "no gain beyond noise on either set" in ran.stdout
-    assert files_under(promoted) == before
+    kept_after_retrain(onboarded_copy, cli, "improve_z: 1000000.0", "no gain beyond noise on either set")
 
 
 def simulate_log(cli, root: Path) -> Path:
