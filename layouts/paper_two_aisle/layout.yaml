@@ -3,3 +3,7 @@ cell_size: 1.2
 vehicle_radius: 0.4
 reach: 1.3
 max_aisle_width: 9.0
+# Fresh states every epoch, with every (pending count, fleet size) pair of the mixes in every epoch:
+# the model meets 1-70 pending tasks and 2-8 vehicles, not only the paper's 4 vehicles with 3 or 5
+# tasks (docs/results.md, "Coverage").
+train: {fresh: true, fleet_mix: [2, 3, 4, 5, 6, 7, 8], mix_per: batch}
