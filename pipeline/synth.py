@@ -75,6 +75,7 @@ class Warehouse:
     creator: str = "python -m pipeline synth"
     title: str = "a synthetic warehouse"
     layout_comment: str = ""
+    layout_extra: str = ""          # more layout.yaml lines, verbatim (the paper preset's training settings)
 
 
 PRESETS = {
@@ -83,7 +84,11 @@ PRESETS = {
         aisles=2, aisle_width=3.6, rack_depth=1.2, slots_per_face=16, slot_pitch=1.2, slot_inset=0.3,
         cross_width=3.6, free_thresh=0.25, cell_size=1.2, vehicle_radius=0.4, reach=1.3, max_aisle_width=9.0,
         creator="scripts/draw_paper_two_aisle.py", title="the paper's two-aisle warehouse (Figure 1)",
-        layout_comment="One planning cell per pallet slot keeps the network input small (10 x 22 cells)."),
+        layout_comment="One planning cell per pallet slot keeps the network input small (10 x 22 cells).",
+        layout_extra=("# Fresh states every epoch, with every (pending count, fleet size) pair of the mixes in every epoch:\n"
+                      "# the model meets 1-70 pending tasks and 2-8 vehicles, not only the paper's 4 vehicles with 3 or 5\n"
+                      "# tasks (docs/results.md, \"Coverage\").\n"
+                      "train: {fresh: true, fleet_mix: [2, 3, 4, 5, 6, 7, 8], mix_per: batch}\n")),
     # The smallest narrow-aisle floor: 16 slots, about 600 cells, for smoke tests.
     "tiny": Warehouse(
         aisles=2, aisle_width=1.55, rack_depth=0.8, slots_per_face=4, slot_pitch=1.0, cross_width=1.6,
@@ -358,7 +363,7 @@ def files(w: Warehouse) -> dict[str, bytes]:
     reach, max_aisle = settings_of(w)
     comment = w.layout_comment or f"Written by `{w.creator}` ({describe(w, p, img.shape)})."
     layout = (f"# {comment}\ncell_size: {w.cell_size}\nvehicle_radius: {w.vehicle_radius}\nreach: {reach}\n"
-              f"max_aisle_width: {max_aisle}\n")
+              f"max_aisle_width: {max_aisle}\n" + w.layout_extra)
     return {"map.yaml": map_yaml.encode(), "map.pgm": pgm, "tasks.yaml": ("\n".join(lines) + "\n").encode(),
             "layout.yaml": layout.encode()}
 

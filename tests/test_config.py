@@ -21,10 +21,19 @@ def digest(d: dict) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
+def paper_with_default_training():
+    """paper_two_aisle's settings with the default `train` section: the run these pins were recorded on
+    (the layout's own layout.yaml sets the mixes since 8a7bf6e; tests/test_learn.py pins that run)."""
+    from pipeline.config import Train
+    s = load_settings(PAPER)
+    assert s.train == replace(Train(), fresh=True, fleet_mix=[2, 3, 4, 5, 6, 7, 8], mix_per="batch")
+    return replace(s, train=Train())
+
+
 def test_training_fingerprint_is_unchanged():
     """The training stage seeds and resumes by this fingerprint, which json-dumps settings.train and the
     Scenario with default=str: their str() is part of it. Values recorded before the pydantic move."""
-    s = load_settings(PAPER)
+    s = paper_with_default_training()
     assert str(s.scenarios[1]) == "Scenario(name='s2', vehicles=4, pending=5, train=32000, test=50000)"
     assert fingerprint("x", seed_text(s.train, "fast"), model_config(s.train, (10, 22), 64).to_dict(), s.scenarios[1], None) == "97bfc6bac179f082"
     assert fingerprint("x", seed_text(s.train, "fast"), model_config(replace(s.train, preset="fast"), (74, 44), 91).to_dict(),
@@ -47,7 +56,7 @@ def without_later_settings(d: dict) -> dict:
 
 def test_to_dict_is_unchanged():
     """settings.to_dict() goes into model cards and stamps: same keys, same values (plus later settings)."""
-    assert digest(without_later_settings(load_settings(PAPER).to_dict())) == "0675257519287c96"
+    assert digest(without_later_settings(paper_with_default_training().to_dict())) == "0675257519287c96"
     assert digest(without_later_settings(Settings().to_dict())) == "d136556f5387b5cc"
 
 

@@ -229,7 +229,7 @@ BAD = {   # case: (break the layout, file named in the message, fragments the me
                                ["not valid YAML", "line 2"]),
     "bad value in layout.yaml": (edit("layout.yaml", "cell_size: 1.2", "cell_size: -1"), "layout.yaml",
                                  ["'cell_size'", "positive"]),
-    "trunk stride not offered": (edit("layout.yaml", "reach: 1.3", "reach: 1.3\ntrain: {stride: 17}"), "layout.yaml",
+    "trunk stride not offered": (edit("layout.yaml", "train: {", "train: {stride: 17, "), "layout.yaml",
                                  ["'train.stride'", "17", "[0, 1, 2, 3,"]),
 }
 
