@@ -20,6 +20,37 @@ import yaml
 from pydantic import BeforeValidator, ConfigDict, Field, Strict, TypeAdapter, ValidationError, with_config
 
 
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a key given twice in one mapping: PyYAML keeps the last silently, so
+    a second `train:` line would drop the first one's settings without a word."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if not isinstance(key, (str, int, float, bool)):
+                continue                                   # an unhashable key: the base class says so
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    "while reading a mapping", node.start_mark, f"found the key {key!r} twice; expected each key once",
+                    key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def load_yaml(text: str):
+    """yaml.safe_load, refusing duplicate keys (yaml.YAMLError with the line of the second one)."""
+    return yaml.load(text, Loader=_UniqueKeyLoader)
+
+
+def yaml_problem(exc: Exception) -> str:
+    """A YAML parse error on one line ("PROBLEM at line L, column C"): the CLI prints one line."""
+    mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None)
+    if problem and mark is not None:
+        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
+    return " ".join(str(exc).split())
+
+
 class LayoutError(Exception):
     """Bad input. The message names the file, the key or task, what was found and what was expected."""
 
@@ -395,9 +426,9 @@ def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
     raw: dict = {}
     if path.exists():
         try:
-            raw = yaml.safe_load(path.read_text()) or {}
+            raw = load_yaml(path.read_text()) or {}
         except (yaml.YAMLError, UnicodeDecodeError) as exc:
-            raise LayoutError(f"{path}: not valid YAML ({' '.join(str(exc).split())}); expected a mapping of settings") from None
+            raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected a mapping of settings") from None
         if not isinstance(raw, dict):
             raise LayoutError(f"{path}: expected a mapping of settings, found {type(raw).__name__}")
     tree = merge(raw, overrides or {})

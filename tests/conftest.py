@@ -74,9 +74,14 @@ def write_layout(folder: Path, img: np.ndarray, tasks: list[dict], layout_yaml: 
     return folder
 
 
-def draw_paper_layout(folder: Path) -> Path:
-    """layouts/paper_two_aisle, drawn afresh by its script into `folder` (so tests can break it)."""
+def draw_paper_layout(folder: Path, training: bool = False) -> Path:
+    """layouts/paper_two_aisle, drawn afresh by its script into `folder` (so tests can break it).
+    Without `training`, its layout.yaml leaves out the layout's `train:` line, so that a test can add
+    its own (small) training settings: a YAML mapping takes a key once."""
     load_draw_script().main(folder)
+    if not training:
+        path = folder / "layout.yaml"
+        path.write_text("".join(line for line in path.read_text().splitlines(True) if not line.startswith("train:")))
     return folder
 
 

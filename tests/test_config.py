@@ -78,6 +78,7 @@ def layout_with(tmp_path: Path, text: str) -> Path:
 
 BAD = {   # layout.yaml: the one line it gives
     "train: {lr: fast}\n": "'train.lr' is 'fast'; expected a positive number",
+    "train: {epochs: 2}\ngate: {}\ntrain: {lr: 0.1}\n": "not valid YAML (found the key 'train' twice; expected each key once at line 3",
     "train: {norm: batch}\n": "'train.norm' is 'batch'; expected one of ['group', 'joint']",
     "train: {stride: 2.0}\n": "'train.stride' is 2.0; expected one of [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]",
     "train: {augment: 1}\n": "'train.augment' is 1; expected true or false",

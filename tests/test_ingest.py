@@ -27,7 +27,7 @@ DRAW = load_draw_script()
 # ---------------------------------------------------------------- the planning grid
 
 def test_draw_script_reproduces_the_committed_layout(tmp_path):
-    draw_paper_layout(tmp_path / "paper_two_aisle")
+    draw_paper_layout(tmp_path / "paper_two_aisle", training=True)
     for name in ("map.pgm", "map.yaml", "tasks.yaml", "layout.yaml"):
         assert (tmp_path / "paper_two_aisle" / name).read_bytes() == (PAPER_LAYOUT / name).read_bytes(), name
 
@@ -223,13 +223,17 @@ BAD = {   # case: (break the layout, file named in the message, fragments the me
                           "tasks.yaml", ["T005", "reach", "1.3"]),
     "task in a walled-off pocket": (walled_pocket, "tasks.yaml", ["task T065 is not reachable", "unreachable: T065)"]),
     "fewer slots than a state needs": (few_tasks(7), "tasks.yaml", ["7 task slots", "at least 8"]),
+    "a key twice in tasks.yaml": (edit("tasks.yaml", "docks:", "tasks: []\ndocks:"), "tasks.yaml",
+                                  ["found the key 'tasks' twice", "line 67"]),
+    "a key twice in map.yaml": (edit("map.yaml", "resolution:", "image: other.pgm\nresolution:"), "map.yaml",
+                                ["found the key 'image' twice"]),
     "unknown key in layout.yaml": (edit("layout.yaml", "reach: 1.3", "reach: 1.3\ncellsize: 1.0"), "layout.yaml",
                                    ["'cellsize'", "cell_size"]),
     "layout.yaml unparsable": (write("layout.yaml", "cell_size: [1.2\nreach: 1.3\n"), "layout.yaml",
                                ["not valid YAML", "line 2"]),
     "bad value in layout.yaml": (edit("layout.yaml", "cell_size: 1.2", "cell_size: -1"), "layout.yaml",
                                  ["'cell_size'", "positive"]),
-    "trunk stride not offered": (edit("layout.yaml", "train: {", "train: {stride: 17, "), "layout.yaml",
+    "trunk stride not offered": (edit("layout.yaml", "reach: 1.3", "reach: 1.3\ntrain: {stride: 17}"), "layout.yaml",
                                  ["'train.stride'", "17", "[0, 1, 2, 3,"]),
 }
 

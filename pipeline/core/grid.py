@@ -27,8 +27,8 @@ from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 from tqdm import tqdm
 
-from ..config import LayoutError, Settings
-from .mapio import OccupancyMap, is_number, load_map, yaml_problem
+from ..config import LayoutError, Settings, load_yaml, yaml_problem
+from .mapio import OccupancyMap, is_number, load_map
 
 # Cell codes of Layout.cells
 BLOCKED, DRIVABLE, AREA = 0, 1, 2   # AREA: drivable and part of the operating area
@@ -198,7 +198,7 @@ def parse_tasks(path: Path) -> Tasks:
     if not path.is_file():
         raise LayoutError(f"{path}: tasks file not found; expected a tasks.yaml with a 'tasks' list")
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = load_yaml(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected a mapping with a 'tasks' list") from None
     if not isinstance(doc, dict) or "tasks" not in doc:

@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 import yaml
 
-from ..config import LayoutError
+from ..config import LayoutError, load_yaml, yaml_problem
 
 MODES = ("trinary", "scale", "raw")
 REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
@@ -56,14 +56,6 @@ class OccupancyMap:
         return self.data.shape
 
 
-def yaml_problem(exc: Exception) -> str:
-    """A YAML parse error on one line ("PROBLEM at line L, column C"): the CLI prints one line."""
-    mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None)
-    if problem and mark is not None:
-        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
-    return " ".join(str(exc).split())
-
-
 def is_number(v) -> bool:
     """A finite int or float; not a bool, and not an int too large for a float (float() would overflow)."""
     if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -79,7 +71,7 @@ def parse_map_yaml(path: Path) -> MapMeta:
     if not path.is_file():
         raise LayoutError(f"{path}: map YAML not found; expected a map_server YAML with keys {', '.join(REQUIRED)}")
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = load_yaml(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected a mapping with keys "
                           f"{', '.join(REQUIRED)}") from None
