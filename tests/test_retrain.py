@@ -19,16 +19,17 @@ from pipeline.audit import AuditLog, read_log, sha256_file
 from pipeline.stages.retrain import Pool, oracle_labels, select
 
 # Tiny budgets: one short roll-out shift per round, a few hundred states, one or two epochs.
-TINY_RETRAIN = """\
-retrain: {budget: 300, replay: 300, rollout_rates: [240.0], rollout_fleets: [4], rollout_seeds: 1,
-          rollout_hours: 0.5, heldout_seeds: 1, fine_tune_epochs: 1, lr: 0.003, %s}
-"""
+TINY_RETRAIN = {"budget": 300, "replay": 300, "rollout_rates": [240.0], "rollout_fleets": [4], "rollout_seeds": 1,
+                "rollout_hours": 0.5, "heldout_seeds": 1, "fine_tune_epochs": 1, "lr": 0.003}
 
 
 def with_retrain(root: Path, extra: str = "") -> Path:
+    """The tiny layout with TINY_RETRAIN's retrain section, `extra` ("key: value, ...") over it."""
+    import yaml
     layout = root / "layouts" / "tiny"
+    settings = {**TINY_RETRAIN, **(yaml.safe_load("{" + extra + "}") or {})}
     with open(layout / "layout.yaml", "a") as f:
-        f.write(TINY_RETRAIN % extra)
+        f.write(f"retrain: {json.dumps(settings)}\n")           # JSON is YAML's flow style
     return layout
 
 
