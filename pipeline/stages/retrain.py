@@ -453,9 +453,7 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
             raise LayoutError(f"{inc_path}: missing; expected a promoted model for scenario {sc.name}")
         net, cfg, _ = load_model(inc_path, grid, regions, frame)
         if shared is None:                         # each network learns the states it decides
-            keys = np.array(sorted(s.pending for s in settings.scenarios))
-            n_pend = (aggregated.pending >= 0).sum(1)
-            mine = keys[np.abs(keys[None, :] - n_pend[:, None]).argmin(1)] == sc.pending
+            mine = model.scenario_of((aggregated.pending >= 0).sum(1)) == sc.pending
             part = aggregated.take(np.flatnonzero(mine))
         else:
             part = aggregated
@@ -503,9 +501,7 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
                 inc = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
                        **evaluate_model(inc_net, grid, frame, states, settings.seed), **inc_prov}
             # the held-out states go to the network that decides them (ModelPolicy: nearest pending count)
-            keys = np.array(sorted(s.pending for s in settings.scenarios))
-            n_pend = (heldout.pool.pending >= 0).sum(1)
-            mine = np.flatnonzero(keys[np.abs(keys[None, :] - n_pend[:, None]).argmin(1)] == sc.pending)
+            mine = np.flatnonzero(model.scenario_of((heldout.pool.pending >= 0).sum(1)) == sc.pending)
             part = Mixed(grid, frame, heldout.pool.take(mine))
             ev["scenarios"][sc.name] = {"test": m, "incumbent": inc, "model_config": cfg.to_dict(),
                                         "on_policy": {"states": len(part), "accuracy": accuracy(net, part),
