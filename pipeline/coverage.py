@@ -30,12 +30,17 @@ from .stage import begin
 GOAL = 0.995     # issue 12's bar: this accuracy at every pending count and fleet size
 
 
+def axes(rows: list[dict]) -> tuple[list[int], list[int], dict]:
+    """(fleet sizes, pending counts asked, (fleet, pending) -> row) of a coverage run's cells."""
+    fleets = sorted({r["vehicles"] for r in rows})
+    pending = sorted({r["pending_asked"] for r in rows})
+    return fleets, pending, {(r["vehicles"], r["pending_asked"]): r for r in rows}
+
+
 def table(rows: list[dict], goal: float = GOAL) -> str:
     """Markdown: one row per fleet size, one column per pending count asked; a cell drawn at fewer pending
     tasks (the free slots) names its count; cells below `goal` in bold."""
-    fleets = sorted({r["vehicles"] for r in rows})
-    pending = sorted({r["pending_asked"] for r in rows})
-    cell = {(r["vehicles"], r["pending_asked"]): r for r in rows}
+    fleets, pending, cell = axes(rows)
     lines = ["| vehicles \\ pending | " + " | ".join(map(str, pending)) + " | worst |",
              "|---|" + "---|" * (len(pending) + 1)]
     for v in fleets:
@@ -54,9 +59,7 @@ def table(rows: list[dict], goal: float = GOAL) -> str:
 
 def tisa_table(rows: list[dict]) -> str:
     """Markdown: the model's TISA minus the oracle's per cell (0: as few vehicles in the chosen aisles as the rule)."""
-    fleets = sorted({r["vehicles"] for r in rows})
-    pending = sorted({r["pending_asked"] for r in rows})
-    cell = {(r["vehicles"], r["pending_asked"]): r for r in rows}
+    fleets, pending, cell = axes(rows)
     lines = ["| vehicles \\ pending | " + " | ".join(map(str, pending)) + " |", "|---|" + "---|" * len(pending)]
     for v in fleets:
         lines.append(f"| {v} | " + " | ".join(
@@ -69,8 +72,7 @@ def heatmap(rows: list[dict], path: Path, title: str, goal: float = GOAL) -> Non
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    fleets = sorted({r["vehicles"] for r in rows})
-    pending = sorted({r["pending_asked"] for r in rows})
+    fleets, pending, _ = axes(rows)
     acc = np.full((len(fleets), len(pending)), np.nan)
     for r in rows:
         acc[fleets.index(r["vehicles"]), pending.index(r["pending_asked"])] = r["accuracy_pending"]
