@@ -264,24 +264,30 @@ def newest_log(out, stage):
     return read_log(sorted((out / "logs").glob(f"{stage}-*.mcap"))[-1])
 
 
-@pytest.mark.slow
-def test_an_evaluation_killed_with_sigkill_resumes_from_its_chunks_and_gives_the_same_results(onboarded_copy, capsys):
-    import json
+def killed_after_a_chunk(root, stage, name: str, states: int):
+    """The tiny layout at `states` evaluation states: `stage` run to the end on a copy of the artifacts
+    (the reference), then as a real process killed with SIGKILL once it has written its first chunk.
+    (layout, artifacts, out, reference root, chunks folder, chunks the killed run left)."""
     import shutil
-
-    from pipeline.core.metrics import EVAL_CHUNK
-    from pipeline.stages import evaluate
-    root = onboarded_copy
     layout, art = root / "layouts" / "tiny", root / "artifacts"
-    states = 5 * EVAL_CHUNK                                             # enough chunks for the kill to land mid-way
     yaml = layout / "layout.yaml"
     yaml.write_text(yaml.read_text().replace("eval_states: 200", f"eval_states: {states}"))
     out, ref = art / "tiny", root / "ref"
     shutil.copytree(art, ref)
-    evaluate.run(layout, ref, progress=False)                           # the run nobody kills
+    stage.run(layout, ref, progress=False)                              # the run nobody kills
     chunks = out / "eval" / "chunks"
-    kill_when(["--artifacts", art, "evaluate", layout], lambda: len(list(chunks.glob("s1-*/*.npz"))) >= 1, "evaluate")
-    done = len(list(chunks.glob("s1-*/*.npz")))
+    kill_when(["--artifacts", art, name, layout], lambda: len(list(chunks.glob("s1-*/*.npz"))) >= 1, name)
+    return layout, art, out, ref, chunks, len(list(chunks.glob("s1-*/*.npz")))
+
+
+@pytest.mark.slow
+def test_an_evaluation_killed_with_sigkill_resumes_from_its_chunks_and_gives_the_same_results(onboarded_copy, capsys):
+    import json
+
+    from pipeline.core.metrics import EVAL_CHUNK
+    from pipeline.stages import evaluate
+    # enough chunks for the kill to land mid-way
+    layout, art, out, ref, chunks, done = killed_after_a_chunk(onboarded_copy, evaluate, "evaluate", 5 * EVAL_CHUNK)
     assert 1 <= done < 5, done
     assert json.loads((out / "eval" / "s1.json").read_text())["states"] == 200   # the killed run wrote no result
     capsys.readouterr()
@@ -298,20 +304,11 @@ def test_an_evaluation_killed_with_sigkill_resumes_from_its_chunks_and_gives_the
 @pytest.mark.slow
 def test_a_gate_killed_while_it_measures_again_resumes_from_its_chunks(onboarded_copy, capsys):
     import json
-    import shutil
 
     from pipeline.core.metrics import EVAL_CHUNK
     from pipeline.stages import gate
-    root = onboarded_copy
-    layout, art = root / "layouts" / "tiny", root / "artifacts"
-    yaml = layout / "layout.yaml"                                       # evaluate's 200-state metrics no longer do:
-    yaml.write_text(yaml.read_text().replace("eval_states: 200", f"eval_states: {3 * EVAL_CHUNK}"))  # both models measured again
-    out, ref = art / "tiny", root / "ref"
-    shutil.copytree(art, ref)
-    gate.run(layout, ref, progress=False)                               # the run nobody kills
-    chunks = out / "eval" / "chunks"
-    kill_when(["--artifacts", art, "gate", layout], lambda: len(list(chunks.glob("s1-*/*.npz"))) >= 1, "gate")
-    done = len(list(chunks.glob("s1-*/*.npz")))
+    # evaluate's 200-state metrics no longer do: both models are measured again
+    layout, art, out, ref, chunks, done = killed_after_a_chunk(onboarded_copy, gate, "gate", 3 * EVAL_CHUNK)
     assert 1 <= done < 6, done
     capsys.readouterr()
     gate.run(layout, art, progress=True)
