@@ -322,8 +322,8 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
             train_set = fresh(epoch)
         if augment is not None:
             train_set = replace(train_set, dest=augment(epoch))
-        schedule = batches(train_set if isinstance(train_set, list) else [train_set], batch, steps_per_epoch, gen)
-        parts = [p.to(device) for p in (train_set if isinstance(train_set, list) else [train_set])]
+        parts = [p.to(device) for p in (train_set if isinstance(train_set, list) else [train_set])]  # a mix: one per pair
+        schedule = batches(parts, batch, steps_per_epoch, gen)
         total, correct, seen = 0.0, 0, 0
         bar = tqdm(range(len(schedule)), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
@@ -337,10 +337,10 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
                     on_estimate(per_batch * left + (time.perf_counter() - t0), per_batch / batch,
                                 (epochs - start) * steps_per_epoch, batch)
             part, idx = schedule[step]
-            train_set, idx = parts[part], idx.to(device)
-            mask, y = train_set.mask[idx], train_set.y[idx]             # (B, S), (B,)
-            scores = train_set.scores(net, idx)                       # (B, S) from (B, 5, h, w) states
-            loss = loss_fn(preset, cfg, scores, y, mask, train_set.order[idx])
+            data, idx = parts[part], idx.to(device)
+            mask, y = data.mask[idx], data.y[idx]                     # (B, S), (B,)
+            scores = data.scores(net, idx)                            # (B, S) from (B, 5, h, w) states
+            loss = loss_fn(preset, cfg, scores, y, mask, data.order[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
