@@ -23,11 +23,11 @@ retrain: setup
 
 # Every test, the slow ones (training) included.
 test: setup
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto
 
 # The tests not marked slow: a quick check while editing.
 test-fast: setup
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -n auto -m "not slow"
 
 bench: setup
 	$(PY) -m pipeline bench

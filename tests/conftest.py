@@ -168,6 +168,15 @@ def cli(capfd, tmp_path, monkeypatch):
     return run
 
 
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    # `make test` runs one pytest-xdist worker per core: each worker's torch keeps to one thread, whatever
+    # train.threads asks for, so that the workers do not spin-wait on each other's cores.
+    import torch
+    _set_num_threads = torch.set_num_threads
+    torch.set_num_threads = lambda n: _set_num_threads(1)
+    _set_num_threads(1)
+
+
 @pytest.fixture(autouse=True)
 def no_leaks_between_tests():
     """In-process runs share the interpreter: each test leaves the working directory and torch's thread

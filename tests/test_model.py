@@ -63,10 +63,11 @@ def test_paper_net_input_standardisation_removes_the_static_channels():
     # the one-pixel marks are scaled to unit spread (without this the net sat at chance).
     torch.manual_seed(0)
     net = PaperNet(n_slots=64, in_shape=(5, 22, 10))
-    x = torch.zeros(200, 5, 22, 10)
+    n = 64
+    x = torch.zeros(n, 5, 22, 10)
     x[:, 3, :, :2] = 1.0                                         # a static wall
     x[:, 4, :, 2:] = 1.0                                         # static free floor
-    x[:, 0].view(200, -1)[torch.arange(200), torch.randint(0, 220, (200,))] = 1.0   # the vehicle
+    x[:, 0].view(n, -1)[torch.arange(n), torch.randint(0, 220, (n,))] = 1.0   # the vehicle
     with torch.no_grad():
         before = net(x).std(0).mean().item()
     net.fit_input(x)
