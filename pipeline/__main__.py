@@ -8,6 +8,34 @@ from pathlib import Path
 from .config import LayoutError
 
 
+SYNTH_FLAGS = (   # (pipeline.synth.Warehouse field, metavar, type, help; {default} is the field's default)
+    ("aisles", "N", int, "parallel aisles, each between two rack rows (required without --preset)"),
+    ("aisle_width", "M", float, "free width between two rack faces, m (default {default}; at least 2 x vehicle "
+                                "radius + 2 cells + 2 pixels)"),
+    ("slots_per_face", "K", int, "pallet slots along each rack face that borders an aisle, over all rack blocks "
+                                 "(default {default})"),
+    ("slot_pitch", "M", float, "rack face length per slot along the aisle, m (default {default})"),
+    ("rack_depth", "M", float, "depth of one pallet row, m; racks between aisles are two deep (default {default})"),
+    ("cross_aisles", "C", int, "mid-rack cross-aisles cutting every rack row (default {default}; front and back "
+                               "cross-aisles are always there)"),
+    ("cross_width", "M", float, "width of every cross-aisle, m (default {default})"),
+    ("open_floor", "M", float, "width of an open floor band right of the racks, m (default {default}: none)"),
+    ("docks", "N", int, "drop-off points along the front cross-aisle (default {default})"),
+    ("resolution", "M", float, "map resolution, m per pixel (default {default})"),
+    ("wall", "M", float, "outer wall thickness, m (default {default})"),
+    ("unknown_border", "M", float, "unknown space outside the wall, m (default {default})"),
+    ("unknown_patches", "N", int, "unknown blobs (0.3-0.9 m) on wide free floor (default {default})"),
+    ("speckle", "PER_M2", float, "isolated occupied/unknown pixels per square metre of free floor outside the "
+                                 "aisles, 2 m apart at least (default {default})"),
+    ("rack_outline", "M", float, "draw racks as an occupied outline this thick around unknown, m (default "
+                                 "{default}: solid racks)"),
+    ("rack_gaps", "FRACTION", float, "fraction of each rack outline left free, in gaps of 0.1-0.3 m (default "
+                                     "{default}; needs --rack-outline)"),
+    ("cell_size", "M", float, "planning cell written to layout.yaml, m (default {default})"),
+    ("vehicle_radius", "M", float, "vehicle radius written to layout.yaml, m (default {default})"),
+    ("seed", "S", int, "seed of the artefacts' placement (default {default}): same flags, same bytes"),
+)
+
 def layout_argument(sp, help_: str) -> None:
     """LAYOUT positionally, as every stage takes it, with `--layout LAYOUT` kept as an alias."""
     sp.add_argument("layout", type=Path, nargs="?", help=help_)
@@ -122,34 +150,13 @@ def main(argv: list[str] | None = None) -> int:
                                      "cells, 198 slots, 9 narrow aisles), M (~120,000 cells, 1,000 slots, 20 "
                                      "aisles), L (~200,000 cells, 4,000 slots, 40 aisles), paper_two_aisle "
                                      "(layouts/paper_two_aisle exactly)")
-    sp.add_argument("--aisles", metavar="N", type=int, help="parallel aisles, each between two rack rows (required without --preset)")
-    sp.add_argument("--aisle-width", metavar="M", type=float, help="free width between two rack faces, m (default 3.0; at least "
-                                                      "2 x vehicle radius + 2 cells + 2 pixels)")
-    sp.add_argument("--slots-per-face", metavar="K", type=int, help="pallet slots along each rack face that borders an aisle, "
-                                                       "over all rack blocks (default 10)")
-    sp.add_argument("--slot-pitch", metavar="M", type=float, help="rack face length per slot along the aisle, m (default 1.2)")
-    sp.add_argument("--rack-depth", metavar="M", type=float, help="depth of one pallet row, m; racks between aisles are two "
-                                                     "deep (default 1.2)")
-    sp.add_argument("--cross-aisles", metavar="C", type=int, help="mid-rack cross-aisles cutting every rack row (default 0; "
-                                                     "front and back cross-aisles are always there)")
-    sp.add_argument("--cross-width", metavar="M", type=float, help="width of every cross-aisle, m (default 3.6)")
-    sp.add_argument("--open-floor", metavar="M", type=float, help="width of an open floor band right of the racks, m (default 0: none)")
-    sp.add_argument("--docks", metavar="N", type=int, help="drop-off points along the front cross-aisle (default 1)")
-    sp.add_argument("--resolution", metavar="M", type=float, help="map resolution, m per pixel (default 0.05)")
+    from .synth import Warehouse
+    defaults = Warehouse()
+    for name, metavar, kind, text in SYNTH_FLAGS:
+        sp.add_argument("--" + name.replace("_", "-"), metavar=metavar, type=kind,
+                        help=text.format(default=getattr(defaults, name)))
     sp.add_argument("--origin", type=float, nargs=2, metavar=("X", "Y"),
                     help="map-frame position of the image's lower-left corner, m (default: the floor starts at 0, 0)")
-    sp.add_argument("--wall", metavar="M", type=float, help="outer wall thickness, m (default 0.2)")
-    sp.add_argument("--unknown-border", metavar="M", type=float, help="unknown space outside the wall, m (default 1.0)")
-    sp.add_argument("--unknown-patches", metavar="N", type=int, help="unknown blobs (0.3-0.9 m) on wide free floor (default 0)")
-    sp.add_argument("--speckle", metavar="PER_M2", type=float, help="isolated occupied/unknown pixels per square metre of free floor "
-                                                  "outside the aisles, 2 m apart at least (default 0)")
-    sp.add_argument("--rack-outline", metavar="M", type=float, help="draw racks as an occupied outline this thick around "
-                                                       "unknown, m (default 0: solid racks)")
-    sp.add_argument("--rack-gaps", metavar="FRACTION", type=float, help="fraction of each rack outline left free, in gaps of "
-                                                    "0.1-0.3 m (default 0; needs --rack-outline)")
-    sp.add_argument("--cell-size", metavar="M", type=float, help="planning cell written to layout.yaml, m (default 0.25)")
-    sp.add_argument("--vehicle-radius", metavar="M", type=float, help="vehicle radius written to layout.yaml, m (default 0.4)")
-    sp.add_argument("--seed", metavar="S", type=int, help="seed of the artefacts' placement (default 0): same flags, same bytes")
     sp.add_argument("--force", action="store_true", help="replace OUT if it exists and is not empty")
 
     sp = sub.add_parser("bench", help="speed figures, each against a baseline in the same run")

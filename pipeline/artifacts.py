@@ -269,6 +269,12 @@ def _reached(step: str) -> None:
     real process at each step (tests/test_faults.py)."""
 
 
+def _rename(src: Path, dst: Path, step: str) -> None:
+    """One rename of promote or rollback, then its kill point."""
+    src.rename(dst)
+    _reached(step)
+
+
 def _leftovers(out: Path, kind: str) -> list[Path]:
     return sorted(Path(out).glob(f"{PROMOTED}.{kind}-*"))
 
@@ -334,12 +340,9 @@ def promote(out: Path, models: dict[str, Path], card: dict) -> Path:
     final, prev, old = out / PROMOTED, out / PREV, out / f"{PROMOTED}.old-{stamp}"
     if final.exists():
         if prev.exists():
-            prev.rename(old)
-            _reached("prev discarded")
-        final.rename(prev)
-        _reached("moved aside")             # the one moment without promoted/: heal_promoted restores it
-    tmp.rename(final)
-    _reached("renamed")
+            _rename(prev, old, "prev discarded")
+        _rename(final, prev, "moved aside")     # the one moment without promoted/: heal_promoted restores it
+    _rename(tmp, final, "renamed")
     if old.exists():
         shutil.rmtree(old)
     return final
@@ -361,10 +364,8 @@ def rollback(out: Path) -> Path:
         verify_weights(prev, read_card(prev))      # the model to restore is whole, before anything moves
         swap = out / f"{PROMOTED}.swap-{time.time_ns()}"
         if final.exists():
-            final.rename(swap)
-            _reached("swap aside")
-        prev.rename(final)
-        _reached("prev restored")
+            _rename(final, swap, "swap aside")
+        _rename(prev, final, "prev restored")
         if swap.exists():
             swap.rename(prev)
         return final

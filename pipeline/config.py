@@ -43,6 +43,15 @@ def load_yaml(text: str):
     return yaml.load(text, Loader=_UniqueKeyLoader)
 
 
+def read_yaml(path: Path, expected: str):
+    """The YAML document in path (duplicate keys refused), or a LayoutError naming the file, the parse
+    problem with its line, and what the file should hold (`expected`, e.g. "a mapping of settings")."""
+    try:
+        return load_yaml(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected {expected}") from None
+
+
 def yaml_problem(exc: Exception) -> str:
     """A YAML parse error on one line ("PROBLEM at line L, column C"): the CLI prints one line."""
     mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None)
@@ -425,10 +434,7 @@ def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
     path = Path(layout_dir) / "layout.yaml"
     raw: dict = {}
     if path.exists():
-        try:
-            raw = load_yaml(path.read_text()) or {}
-        except (yaml.YAMLError, UnicodeDecodeError) as exc:
-            raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected a mapping of settings") from None
+        raw = read_yaml(path, "a mapping of settings") or {}
         if not isinstance(raw, dict):
             raise LayoutError(f"{path}: expected a mapping of settings, found {type(raw).__name__}")
     tree = merge(raw, overrides or {})

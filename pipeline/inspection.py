@@ -106,16 +106,23 @@ def format_inspect(summary: dict, path) -> str:
     return "\n".join(lines)
 
 
+def _or_say(command: str, path, read):
+    """read()'s result, or None after one line on stderr: an OSError with the file it names (else path),
+    a ValueError as it is (read_log's and recover's messages start with the path)."""
+    try:
+        return read()
+    except OSError as e:
+        print(f"{command}: {e.filename or path}: {e.strerror or e}", file=sys.stderr)
+    except ValueError as e:
+        print(f"{command}: {e}", file=sys.stderr)
+    return None
+
+
 def inspect_main(path, grid=None, reach: float | None = None) -> int:
     """`python -m pipeline inspect FILE.mcap [--layout DIR]`: print the report (with a layout's grid, the
     logged decisions' agreement with the oracle, recomputed); 2 with one line on stderr if unreadable."""
-    try:
-        summary = read_log(Path(path))
-    except OSError as e:
-        print(f"inspect: {path}: {e.strerror or e}", file=sys.stderr)
-        return 2
-    except ValueError as e:  # read_log's message already starts with the path
-        print(f"inspect: {e}", file=sys.stderr)
+    summary = _or_say("inspect", path, lambda: read_log(Path(path)))
+    if summary is None:
         return 2
     if grid is not None and summary["messages"].get("/decisions"):
         summary["agreement"] = oracle_agreement(summary["messages"]["/decisions"], grid, reach)
@@ -126,13 +133,8 @@ def inspect_main(path, grid=None, reach: float | None = None) -> int:
 def recover_main(src, dst) -> int:
     """`python -m pipeline inspect --recover IN OUT`: a finished, indexed copy of what an unfinished log
     holds (audit.recover); 2 with one line on stderr when IN is missing or not MCAP, or OUT exists."""
-    try:
-        done = recover(Path(src), Path(dst))
-    except OSError as e:
-        print(f"inspect --recover: {e.filename or src}: {e.strerror or e}", file=sys.stderr)
-        return 2
-    except ValueError as e:  # recover's message already starts with the path
-        print(f"inspect --recover: {e}", file=sys.stderr)
+    done = _or_say("inspect --recover", src, lambda: recover(Path(src), Path(dst)))
+    if done is None:
         return 2
     state = "complete" if done["complete"] else f"unfinished: {done['error']}"
     print(f"recovered {done['messages']} messages of {src} ({state}) into {dst}")

@@ -64,6 +64,19 @@ def assert_clean(exc: LayoutError, path: Path) -> None:
     assert str(path) in message, message
 
 
+def read_or_refused(tmp_path: Path, fmt: str, name: str, data: bytes, read):
+    """data written as a fresh file `name`, then read(path): what it read, or None when it refused
+    cleanly (one line naming the file). Counts the case under fmt."""
+    CASES[fmt] += 1
+    path = fresh(tmp_path) / name
+    path.write_bytes(data)
+    try:
+        return read(path)
+    except LayoutError as exc:
+        assert_clean(exc, path)
+        return None
+
+
 # ---------------------------------------------------------------- value strategies
 
 HUGE = 10 ** 400                    # an integer no float holds: float(HUGE) raises OverflowError
@@ -121,13 +134,8 @@ map_yaml_files = st.one_of(map_docs().map(lambda d: dump(d).encode()), file_text
               b"occupied_thresh: 0.65\nfree_thresh: 0.25\n")
 @example(data=b"image: map.pgm\nresolution: 0.05\norigin: [.nan, 0, 0]\noccupied_thresh: 0.65\nfree_thresh: 0.25\n")
 def test_map_yaml_is_read_or_refused(tmp_path, data):
-    CASES["map.yaml"] += 1
-    path = fresh(tmp_path) / "map.yaml"
-    path.write_bytes(data)
-    try:
-        meta = parse_map_yaml(path)
-    except LayoutError as exc:
-        assert_clean(exc, path)
+    meta = read_or_refused(tmp_path, "map.yaml", "map.yaml", data, parse_map_yaml)
+    if meta is None:
         return
     assert isinstance(meta, MapMeta)
     assert meta.resolution > 0 and 0 <= meta.free_thresh <= meta.occupied_thresh <= 1
@@ -190,13 +198,8 @@ images = st.one_of(
 @example(data=b"")
 @example(data=b"P5\n4000000 4000000\n255\n")
 def test_image_is_decoded_or_refused(tmp_path, data):
-    CASES["image"] += 1
-    path = fresh(tmp_path) / "map.pgm"
-    path.write_bytes(data)
-    try:
-        img = decode_image(path, max_pixels=1_000_000)
-    except LayoutError as exc:
-        assert_clean(exc, path)
+    img = read_or_refused(tmp_path, "image", "map.pgm", data, lambda p: decode_image(p, max_pixels=1_000_000))
+    if img is None:
         return
     assert img.dtype == np.uint8 and img.ndim in (2, 3) and img.size > 0
     assert img.shape[0] * img.shape[1] <= 1_000_000
@@ -242,13 +245,8 @@ tasks_files = st.one_of(task_docs().map(lambda d: dump(d).encode()), file_texts(
 @example(data=b"tasks: [{id: T1, aisle: A1, x: 1, y: 2, 3: c, w: d}]\n")
 @example(data=b"tasks: [{id: T1, aisle: A1, x: 1" + b"0" * 400 + b", y: 2}]\n")
 def test_tasks_yaml_is_read_or_refused(tmp_path, data):
-    CASES["tasks.yaml"] += 1
-    path = fresh(tmp_path) / "tasks.yaml"
-    path.write_bytes(data)
-    try:
-        tasks = parse_tasks(path)
-    except LayoutError as exc:
-        assert_clean(exc, path)
+    tasks = read_or_refused(tmp_path, "tasks.yaml", "tasks.yaml", data, parse_tasks)
+    if tasks is None:
         return
     assert isinstance(tasks, Tasks)
     assert len(set(tasks.ids)) == len(tasks.ids) > 0 and len(tasks.aisles) == len(tasks.ids)
@@ -295,16 +293,9 @@ layout_files = st.one_of(settings_docs().map(lambda d: dump(d).encode()), file_t
 @given(data=layout_files)
 @example(data=b"\xff\xfe cell_size: 1\n")
 def test_layout_yaml_is_read_or_refused(tmp_path, data):
-    CASES["layout.yaml"] += 1
-    folder = fresh(tmp_path)
-    path = folder / "layout.yaml"
-    path.write_bytes(data)
-    try:
-        loaded = load_settings(folder)
-    except LayoutError as exc:
-        assert_clean(exc, path)
-        return
-    assert isinstance(loaded, Settings)
+    loaded = read_or_refused(tmp_path, "layout.yaml", "layout.yaml", data, lambda p: load_settings(p.parent))
+    if loaded is not None:
+        assert isinstance(loaded, Settings)
 
 
 # ---------------------------------------------------------------- dispatch JSONL
@@ -356,14 +347,10 @@ def grid():
 @example(data=b"\xff\xfe\n")
 @example(data=b"[" * 3000)                     # json.loads: RecursionError
 def test_dispatch_lines_are_read_or_refused(tmp_path, grid, data):
-    CASES["dispatch.jsonl"] += 1
-    path = fresh(tmp_path) / "states.jsonl"
-    path.write_bytes(data)
     layout, reach = grid
-    try:
-        req = parse_requests(path, layout, reach)
-    except LayoutError as exc:
-        assert_clean(exc, path)
+    req = read_or_refused(tmp_path, "dispatch.jsonl", "states.jsonl", data,
+                          lambda p: parse_requests(p, layout, reach))
+    if req is None:
         return
     assert isinstance(req, Requests) and (req.vehicle >= 0).all()
 

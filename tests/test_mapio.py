@@ -32,61 +32,26 @@ GRAY = np.array([
     [0, 254, 254, 254, 254, 254, 254, 254, 255, 254],
     [0, 254, 254, 254, 254, 254, 254, 254, 254,   0]], np.uint8)
 
-# occupied_thresh 0.65, free_thresh 0.196 (map_saver's): p = (255 - gray) / 255;
-# 205 -> p 0.19608, just above 0.196: unknown (the "unknown" gray of map_saver); 206 -> free;
-# 100, 127, 200, 204 lie between the thresholds.
-TRINARY = np.array([
-    [100, 100, 100, 100, 100, 100, 100, 100, 100, 100],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,  -1,  -1,   0,   0, 100, 100,   0,   0],
-    [100,   0,  -1,  -1,   0,   0,  -1,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,   0,   0,  -1,  -1,  -1,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0, 100]])
 
+def per_level(values: dict[int, int]) -> np.ndarray:
+    """The occupancy each pixel of GRAY gets when a mode maps gray level -> value (every level named once)."""
+    assert set(values) == set(np.unique(GRAY).tolist())
+    return np.vectorize(values.__getitem__)(GRAY)
+
+
+# The gray levels of GRAY, and the occupancy each mode gives them. occupied_thresh 0.65, free_thresh 0.196
+# (map_saver's): p = (255 - gray) / 255; 205 -> p 0.19608, just above 0.196: unknown (map_saver's
+# "unknown" gray); 206 -> free; 100, 127, 200, 204 lie between the thresholds.
+LEVELS = (0, 50, 51, 100, 127, 200, 204, 205, 206, 254, 255)
+TRINARY = per_level(dict(zip(LEVELS, (100, 100, 100, -1, -1, -1, -1, -1, 0, 0, 0))))
 # Scale (ROS 1 image_loader): between the thresholds 1 + 98 * (p - free) / (occ - free), truncated:
 # 100 -> 89, 127 -> 67, 200 -> 5, 204 -> 1, 205 -> 1.
-SCALE = np.array([
-    [100, 100, 100, 100, 100, 100, 100, 100, 100, 100],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,   1,   1,   0,   0, 100, 100,   0,   0],
-    [100,   0,   1,   1,   0,   0,   1,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,   0,   0,  89,  67,   5,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [100,   0,   0,   0,   0,   0,   0,   0,   0, 100]])
-
+SCALE = per_level(dict(zip(LEVELS, (100, 100, 100, 89, 67, 5, 1, 1, 0, 0, 0))))
 # Raw: the gray level itself, and levels above 100 (no int8 occupancy value) are unknown.
-RAW = np.array([
-    [0,   0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [0,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1],
-    [0,  -1,  -1,  -1,  -1,  -1,  51,  50,  -1,  -1],
-    [0,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1],
-    [0,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1],
-    [0,  -1,  -1,  -1, 100,  -1,  -1,  -1,  -1,  -1],
-    [0,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1],
-    [0,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1],
-    [0,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1],
-    [0,  -1,  -1,  -1,  -1,  -1,  -1,  -1,  -1,   0]])
-
+RAW = per_level(dict(zip(LEVELS, (0, 50, 51, 100, -1, -1, -1, -1, -1, -1, -1))))
 # Trinary with negate: p = gray / 255, so black is free and white occupied; 205 -> 0.804 occupied,
 # 51 -> 0.2 and 50 -> 0.19608 unknown, 100 -> 0.392 and 127 -> 0.498 unknown, 200 -> 0.784 occupied.
-NEGATE = np.array([
-    [0,     0,   0,   0,   0,   0,   0,   0,   0,   0],
-    [0,   100, 100, 100, 100, 100, 100, 100, 100, 100],
-    [0,   100, 100, 100, 100, 100,  -1,  -1, 100, 100],
-    [0,   100, 100, 100, 100, 100, 100, 100, 100, 100],
-    [0,   100, 100, 100, 100, 100, 100, 100, 100, 100],
-    [0,   100, 100, 100,  -1,  -1, 100, 100, 100, 100],
-    [0,   100, 100, 100, 100, 100, 100, 100, 100, 100],
-    [0,   100, 100, 100, 100, 100, 100, 100, 100, 100],
-    [0,   100, 100, 100, 100, 100, 100, 100, 100, 100],
-    [0,   100, 100, 100, 100, 100, 100, 100, 100,   0]])
+NEGATE = per_level(dict(zip(LEVELS, (0, -1, -1, -1, -1, 100, 100, 100, 100, 100, 100))))
 
 
 def fixture_copy(tmp_path: Path, **changes) -> Path:

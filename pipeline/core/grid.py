@@ -20,14 +20,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 from tqdm import tqdm
 
-from ..config import LayoutError, Settings, load_yaml, yaml_problem
+from ..config import LayoutError, Settings, read_yaml
 from .mapio import OccupancyMap, is_number, load_map
 
 # Cell codes of Layout.cells
@@ -197,10 +196,7 @@ def nearest_cells(centres: np.ndarray, flat: np.ndarray, xy: np.ndarray, reach: 
 def parse_tasks(path: Path) -> Tasks:
     if not path.is_file():
         raise LayoutError(f"{path}: tasks file not found; expected a tasks.yaml with a 'tasks' list")
-    try:
-        doc = load_yaml(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected a mapping with a 'tasks' list") from None
+    doc = read_yaml(path, "a mapping with a 'tasks' list")
     if not isinstance(doc, dict) or "tasks" not in doc:
         raise LayoutError(f"{path}: missing required key 'tasks'; expected a mapping with a 'tasks' list")
     unknown = set(doc) - {"tasks", "docks"}

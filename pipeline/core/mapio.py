@@ -27,9 +27,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import yaml
 
-from ..config import LayoutError, load_yaml, yaml_problem
+from ..config import LayoutError, read_yaml
 
 MODES = ("trinary", "scale", "raw")
 REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")
@@ -70,11 +69,7 @@ def parse_map_yaml(path: Path) -> MapMeta:
     """The keys of map.yaml, checked one by one; errors name the key, found and expected."""
     if not path.is_file():
         raise LayoutError(f"{path}: map YAML not found; expected a map_server YAML with keys {', '.join(REQUIRED)}")
-    try:
-        doc = load_yaml(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected a mapping with keys "
-                          f"{', '.join(REQUIRED)}") from None
+    doc = read_yaml(path, f"a mapping with keys {', '.join(REQUIRED)}")
     if not isinstance(doc, dict):
         raise LayoutError(f"{path}: expected a mapping with keys image, resolution, origin, "
                           f"occupied_thresh, free_thresh; found {type(doc).__name__}")

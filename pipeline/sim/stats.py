@@ -94,13 +94,14 @@ def compare_png(runs: dict[str, list[dict]], path: Path, title: str) -> None:
     save_png(fig, path)
 
 
-SWEEP_DIFFS = (   # (summary key, column title, format) of the oracle − std columns in sweep.md
-    ("pallets_per_hour", "pallets/h", "{:.2f}"),
-    ("wait_mean_s", "mean wait s", "{:.1f}"),
+_METRIC = {m[0]: m for m in METRICS}
+# The oracle − std columns of sweep.md: METRICS' columns, with the mean wait that counts unreached tasks
+# beside the mean wait, and TISA to two places (a sweep has many rows).
+SWEEP_DIFFS = (
+    _METRIC["pallets_per_hour"], _METRIC["wait_mean_s"],
     ("wait_mean_all_s", "mean wait incl. unreached s", "{:.1f}"),
     ("tisa_mean", "TISA", "{:.2f}"),
-    ("traffic_lost_s", "traffic lost s", "{:.0f}"),
-    ("distance_m", "distance m", "{:.0f}"),
+    _METRIC["traffic_lost_s"], _METRIC["distance_m"],
 )
 
 
