@@ -66,6 +66,8 @@ def outcome(decision: dict, strict: bool = False) -> tuple[int, str]:
     or beyond its noise) is a normal outcome: 0, or 1 with `strict`. A candidate below a bar of its own is 1."""
     if decision["promoted"]:
         return 0, "promoted"
+    if decision.get("same_as_promoted"):
+        return 0, "the promoted model is the one trained (the same weights); kept it as it is"
     own = [c["check"] for sc in decision["scenarios"].values() for c in sc["checks"]
            if not c["ok"] and not c["check"].endswith("_vs_promoted")]
     if own:
@@ -180,7 +182,7 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
             stamps["train_from"] = init_sha
         elif name == "train":
             stamps.pop("train_from", None)
-        if name == "gate" and not result["promoted"]:
+        if name == "gate" and not (result["promoted"] or result.get("same_as_promoted")):
             stamps.pop(name)
         write_json(stamps_path, stamps)
     decision = json.loads((out / "gate.json").read_text())

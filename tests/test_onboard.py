@@ -53,6 +53,28 @@ def test_a_second_run_skips_every_stage(onboarded_copy, monkeypatch, capsys):
     assert "layout tiny: promoted in" in printed          # the report is rebuilt from what is there
 
 
+def test_a_fresh_clone_that_trains_the_same_weights_keeps_the_committed_card(onboarded_copy, monkeypatch, capsys):
+    # A fresh clone has only the committed promoted/ folder. Trained again, the same seeds give the same
+    # weights: the gate keeps the folder byte for byte (no new date or code version in the card, no
+    # promoted.prev/), and `make layout` says so and exits 0, with STRICT=1 too.
+    import shutil
+    out = onboarded_copy / "artifacts/tiny"
+    for child in out.iterdir():
+        if child.name != "promoted":
+            shutil.rmtree(child) if child.is_dir() else child.unlink()
+    card = (out / "promoted/card.json").read_bytes()
+    monkeypatch.chdir(onboarded_copy)
+    capsys.readouterr()
+    code = onboard.run(Path("layouts/tiny"), Path("artifacts"), strict=True)
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    assert stages_in(printed)[0] == list(onboard.STAGES)
+    assert (out / "promoted/card.json").read_bytes() == card
+    assert not (out / "promoted.prev").exists()
+    assert "layout tiny: the promoted model is the one trained (the same weights); kept it as it is" in printed
+    assert "gate" in json.loads((out / "stamps.json").read_text())          # a second run skips the gate too
+
+
 def test_a_comment_in_tasks_yaml_reruns_ingest_and_the_gate_only(onboarded_copy, monkeypatch, capsys):
     tasks = onboarded_copy / "layouts/tiny/tasks.yaml"
     layout_npz = (onboarded_copy / "artifacts/tiny/layout.npz").read_bytes()

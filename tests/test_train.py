@@ -94,9 +94,20 @@ def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path, cli):
     card = json.loads((out / "promoted/card.json").read_text())
     assert card["layout"] == layout.name and "model-s1.pt" in card["weights"]
     assert card["layout_inputs"] == gate.layout_fingerprint(layout)
-    # A second promotion keeps the first as promoted.prev.
+    # The same weights gated again leave the promoted folder as it is: no new card, no promoted.prev.
+    before = (out / "promoted/card.json").read_bytes()
+    again = gate.run(layout, art, progress=False)
+    assert not again["promoted"] and again["same_as_promoted"]
+    assert (out / "promoted/card.json").read_bytes() == before and not (out / "promoted.prev").exists()
+    # Other weights (nudged by 1e-6: as good, not the same) are promoted, and the first model is kept
+    # as promoted.prev.
+    import torch
+    saved = torch.load(out / "train/s1/model.pt", weights_only=True)
+    first = next(k for k, v in saved["model"].items() if v.is_floating_point())
+    saved["model"][first] = saved["model"][first] + 1e-6
+    torch.save(saved, out / "train/s1/model.pt")
     assert gate.run(layout, art, progress=False)["promoted"]
-    assert (out / "promoted.prev/card.json").exists()
+    assert json.loads((out / "promoted.prev/card.json").read_bytes()) == json.loads(before)
 
     states = tmp_path / "states.jsonl"
     states.write_text("\n".join(json.dumps(s) for s in [

@@ -20,6 +20,7 @@ does (artifacts.EvalChunks), so a killed gate resumes its measurement too.
 from __future__ import annotations
 
 import hashlib
+import json
 import sys
 import time
 from pathlib import Path
@@ -108,11 +109,36 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                     "scenarios": {k: {"vehicles": s.vehicles, "pending": s.pending, "metrics": report[k]["metrics"],
                                       "checks": report[k]["checks"], "model_config": report[k]["model_config"]}
                                   for k, s in ((s.name, s) for s in settings.scenarios)}}
-            final = promote(out, models, card)
-            if progress:
-                print(f"gate {grid.name}: promoted -> {final}")
-        log.metrics({"promoted": all_ok, **{k: v["passed"] for k, v in report.items()}})
+            if same_model(card, models, incumbent_card):
+                decision = {"promoted": False, "same_as_promoted": True, "scenarios": report}
+                if progress:
+                    print(f"gate {grid.name}: the trained weights and what they were trained on are the promoted "
+                          f"model's; kept {promoted} as it is")
+            else:
+                final = promote(out, models, card)
+                if progress:
+                    print(f"gate {grid.name}: promoted -> {final}")
+        log.metrics({"promoted": decision["promoted"], "same_as_promoted": decision.get("same_as_promoted", False),
+                     **{k: v["passed"] for k, v in report.items()}})
         write_json(out / "gate.json", decision, default=str)
         for chunks in used:                              # their decisions are in gate.json now
             chunks.clear()
     return decision
+
+
+# The card's fields that say what a model is and what it was trained and checked on; the others (when the
+# card was written, from which checkout) say when it was promoted.
+SAME_MODEL_KEYS = ("layout", "layout_inputs", "layout_npz_sha256", "task_ids_sha256", "datasets", "config")
+
+
+def same_model(card: dict, models: dict[str, Path], incumbent: dict | None) -> bool:
+    """True when the promoted model is the candidate: byte-identical weights for every scenario, trained and
+    checked on the same layout files, datasets and settings. Promoting it again would only rewrite the card
+    (its date and code version): a fresh clone's `make layout` that retrains the committed model to the bit
+    leaves the committed folder as it is."""
+    if incumbent is None or set(incumbent.get("weights", {})) != {f"model-{n}.pt" for n in models}:
+        return False
+    if any(incumbent["weights"][f"model-{n}.pt"] != sha256_file(path) for n, path in models.items()):
+        return False
+    as_read = json.loads(json.dumps({k: card.get(k) for k in SAME_MODEL_KEYS}, sort_keys=True))  # tuples -> lists
+    return all(as_read[k] == incumbent.get(k) for k in SAME_MODEL_KEYS)

@@ -87,7 +87,7 @@ def build(out: Path, layout_name: str) -> Path:
             shutil.copyfile(src, rep / (src.name if src.name == "segment.png" else f"samples-{src.name}"))
 
     lines = [f"# {layout_name}: dispatcher report", "",
-             f"Promoted: **{'yes' if decision['promoted'] else 'no'}**", "",
+             f"Promoted: **{'yes' if decision['promoted'] else 'kept: the same weights' if decision.get('same_as_promoted') else 'no'}**", "",
              "| scenario | V | P | accuracy (pending) | accuracy (all slots) | paper accuracy | TISA model | "
              "TISA oracle | TISA STD | TISA random | paper TISA DNN / STD | wrong aisle | right aisle, wrong task | "
              "extra path (m) | epochs | train time (s) | gate |",
