@@ -181,3 +181,35 @@ def test_a_retrain_killed_with_sigkill_continues_and_ends_with_the_same_model(on
     # a finished run, rerun with the same request, starts a new round (aggregating the first's states)
     again = retrain.run(layout, art, progress=False)["rounds"][0]
     assert again["round"] == 2 and again["aggregated"] > resumed["aggregated"]
+
+
+@pytest.mark.slow
+def test_a_roll_out_pool_holds_the_cells_and_tasks_the_simulator_decided_on(onboarded_copy, monkeypatch):
+    # rollouts reads the simulator's decision messages back as a decision log is read (positions snapped
+    # to cells): each state is the one the model decided, cell for cell and task for task.
+    from pipeline.artifacts import load_layout
+    from pipeline.config import load_settings
+    from pipeline.deploy import load_policy
+    from pipeline.sim import fleet
+    from pipeline.sim.run import load_plan
+    from pipeline.stages import retrain
+    layout = with_retrain(onboarded_copy)
+    out = onboarded_copy / "artifacts/tiny"
+    settings = load_settings(layout)
+    grid = load_layout(out / "layout.npz")
+    plan = load_plan(out, settings, str(layout / "tasks.yaml"))
+    model = load_policy(out, grid, out / "promoted")
+    seen = []
+    run_one = fleet.run_one
+    monkeypatch.setattr(fleet, "run_one", lambda *a, on_decision, **k: run_one(
+        *a, on_decision=lambda m: (seen.append(m), on_decision(m)), **k))
+    (pool,), (source,) = retrain.rollouts(plan, settings, model, [7], 3, progress=False)
+    assert source["states"] == len(seen) == len(pool) > 0 and (pool.source == 3).all()
+    w = grid.shape[1]
+    assert pool.vehicle.tolist() == [m["vehicle_cell"][0] * w + m["vehicle_cell"][1] for m in seen]
+    slot = {t: i for i, t in enumerate(grid.task_ids)}
+    for i, m in enumerate(seen):
+        pending = [s for s in pool.pending[i].tolist() if s >= 0]
+        dest = [s for s in pool.dest[i].tolist() if s >= 0]
+        assert pending == [slot[t] for t in m["state"]["pending"]]
+        assert dest == [slot[t] for t in m["state"]["destinations"]]

@@ -253,13 +253,9 @@ def rollouts(plan, settings, model: ModelPolicy, seeds: list[int], first_source:
                                   hours=r.rollout_hours, scene_seconds=0.0)
         got = []
         summary = run_one(plan, cfg, "model", seed, model, on_decision=got.append)
-        w = plan.grid.shape[1]
-        slot = {t: i for i, t in enumerate(plan.grid.task_ids)}
-        vehicle = np.array([m["vehicle_cell"][0] * w + m["vehicle_cell"][1] for m in got], np.int64)
-        pend = [[slot[t] for t in m["state"]["pending"]] for m in got]
-        dest = [[slot[t] for t in m["state"]["destinations"]] for m in got]
-        src = first_source + len(sources)
-        pools.append(Pool(vehicle, pad(pend), pad(dest), np.full(len(got), src, np.int64)))
+        # read back as a decision log is: the messages' positions are their cells' centres
+        pools.append(pool_from_decisions(Path(f"roll-out rate {rate} fleet {fleet} seed {seed}"), got, plan.grid,
+                                         settings.reach, first_source + len(sources)))
         sources.append({"kind": "rollout", "rate": rate, "fleet": fleet, "seed": seed, "hours": r.rollout_hours,
                         "states": len(got), "pallets_per_hour": summary["pallets_per_hour"]})
     return pools, sources
