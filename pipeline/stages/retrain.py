@@ -295,6 +295,23 @@ def histogram(confidence: np.ndarray) -> list[int]:
     return np.histogram(np.clip(confidence, 0, 1), bins=HIST_BINS, range=(0.0, 1.0))[0].tolist()
 
 
+# ---------------------------------------------------------------- the fine-tune's inputs
+
+def replay_pool(grid, sc, settings, k: int) -> Pool:
+    """`retrain.replay` of scenario `sc`'s original training states (the scenarios stage's seed stream,
+    drawn again), a different subset each round `k`; source -1."""
+    original = draw(grid, sc, sc.train, settings.seed, "train", 0)
+    keep = np.random.default_rng([settings.seed, k, 11]).permutation(len(original))[:settings.retrain.replay]
+    return pool_of_states(original, -1).take(np.sort(keep))
+
+
+def fine_tune_config(settings):
+    """The train settings of a fine-tune: retrain's rate and threads, and no early stop at the held-out
+    target (the on-policy states it is given are not the scenario's)."""
+    r = settings.retrain
+    return dataclasses.replace(settings.train, lr=r.lr, target_accuracy=1.0, threads=r.threads)
+
+
 # ---------------------------------------------------------------- the gate on two sets
 
 def on_policy_checks(cand: float, inc: float, n: int, settings) -> list[dict]:
@@ -457,11 +474,9 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
             part = aggregated.take(np.flatnonzero(mine))
         else:
             part = aggregated
-        original = draw(grid, sc, sc.train, settings.seed, "train", 0)    # the scenarios stage's training states
-        keep = np.random.default_rng([settings.seed, k, 11]).permutation(len(original))[:r.replay]
-        replay = pool_of_states(original, -1).take(np.sort(keep))
+        replay = replay_pool(grid, sc, settings, k)
         train_set = Mixed(grid, frame, concat([part, replay]), depth=max(s.pending for s in settings.scenarios))
-        tcfg = dataclasses.replace(settings.train, lr=r.lr, target_accuracy=1.0, threads=r.threads)
+        tcfg = fine_tune_config(settings)
         fp = fingerprint(sha256_file(inc_path), [sha256_file(p) for p in sorted((out / "retrain").glob("round-*/selected.npz"))],
                          seed_text(tcfg, cfg.preset), r.fine_tune_epochs, r.replay, k)
         sc_dir = rd / "train" / sc.name
