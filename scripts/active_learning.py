@@ -8,14 +8,17 @@ label budgets, from one under-trained model (docs/retrain.md, "Confidence agains
    rollout_fleets x `--pool-seeds` shifts of `--hours`, the seeds retrain's round 1 gathers on), scored
    with retrain's confidence. The held-out on-policy states: roll-outs on retrain's round-1 held-out
    seeds (`--heldout-seeds` per rate and fleet).
-3. For every budget, seed and method (confidence, random): retrain's `select` on that pool (the seed
-   draws the uniform states, and the random share of the confidence selection), the oracle's labels,
-   and retrain's fine-tune from the same start: the selected states plus retrain's replay of the
+3. For every budget, seed and method: "confidence" and "random", retrain's `select` over that pool (the
+   seed draws the uniform states and the random share of the confidence selection); "random-choices",
+   its uniform draw over the states with a choice only (two or more pending tasks). Then the oracle's
+   labels and retrain's fine-tune from the same start: the selected states plus retrain's replay of the
    start's own training states, `retrain.fine_tune_epochs` epochs at `retrain.lr`, the batch order
-   seeded by the seed alone (the same for both methods).
+   seeded by the seed alone (the same for every method). The control: the same fine-tune on the
+   replay alone, per seed.
 4. Each candidate on the same standard test states (the gate's stream, `--test-states` per scenario)
-   and the same held-out on-policy states. WORK/results.json holds every run; WORK/active_learning.png
-   plots accuracy against the budget (mean line, each seed a dot, the band their range).
+   and the same held-out on-policy states (all, and those with a choice). WORK/results.json holds every
+   run; WORK/active_learning.png plots accuracy against the budget (mean line, each seed a dot, the
+   band their range).
 
 Each run's result is kept under WORK/runs/, so a killed experiment, rerun with the same arguments,
 continues; other arguments need another WORK.
@@ -53,6 +56,7 @@ REPO = Path(__file__).resolve().parents[1]
 # "random-choices": the uniform draw over the states with a choice only, to tell the two things confidence
 # does apart: it never labels forced states (one pending task, no gradient), and it ranks the others
 METHODS = ("confidence", "random", "random-choices")
+CONTROL = "replay-only"
 # --quick: a tiny network, pool and budget, for the test (tests/conftest.py's TINY_LAYOUT_YAML network)
 QUICK = {"budgets": [15, 30], "seeds": [0, 1], "start_states": 300, "start_epochs": 1, "hours": 0.5,
          "pool_seeds": 1, "heldout_seeds": 1, "test_states": 100, "epochs": 1, "rates": [240.0], "fleets": [4],
@@ -216,32 +220,37 @@ def main(argv=None) -> int:
     replay = replay_pool(grid, shared, settings, 1)
     tcfg = fine_tune_config(settings)
     depth = max(sc.pending for sc in settings.scenarios)
-    runs = []
-    for budget in args.budgets:
-        for seed in args.seeds:
-            for how in METHODS:
-                rd = args.work / "runs" / f"{how}-{budget}-seed{seed}"
-                done = read_json(rd / "result.json")
-                if done is None:
-                    t0 = time.perf_counter()
-                    chosen = choose(how, conf, forced, budget, r.random_share, np.random.default_rng([seed, budget, 7]))
-                    data = Mixed(grid, frame, concat([pool.take(chosen), replay]), depth=depth)
-                    net, cfg, _ = load_model(start_path, grid, regions, frame)
-                    rd.mkdir(parents=True, exist_ok=True)
-                    h = train_scenario(net, data, heldout, tcfg, cfg.preset, Checkpoint(rd / "checkpoint.pt"),
-                                       fingerprint("active-learning", seed), r.fine_tune_epochs, progress=False)
-                    done = {"method": how, "budget": budget, "seed": seed, "labelled": len(chosen),
-                            "labelled_forced": int(forced[chosen].sum()),
-                            "labelled_confidence_mean": float(conf[chosen].mean()),
-                            "labelled_pending_mean": float((pool.pending[chosen] >= 0).sum(1).mean()),
-                            "train_states": len(data), "epochs": len(h["epoch"]), "final_loss": h["loss"][-1],
-                            "accuracy": evaluate(net, grid, frame, tests, heldout, choices, settings.seed),
-                            "seconds": round(time.perf_counter() - t0, 1)}
-                    write_json(rd / "result.json", done)
-                    (rd / "checkpoint.pt").unlink(missing_ok=True)            # the result is what is kept
-                say(args, f"{how:14s} budget {budget:5d} seed {seed}: "
-                          + ", ".join(f"{k} {v:.4f}" for k, v in done["accuracy"].items()) + f" ({done['seconds']:.0f} s)")
-                runs.append(done)
+
+    def run(how: str, budget: int, seed: int) -> dict:
+        """One fine-tune from the start (its result kept under WORK/runs/), evaluated on every set."""
+        rd = args.work / "runs" / f"{how}-{budget}-seed{seed}"
+        done = read_json(rd / "result.json")
+        if done is None:
+            t0 = time.perf_counter()
+            chosen = (np.zeros(0, np.int64) if how == CONTROL else
+                      choose(how, conf, forced, budget, r.random_share, np.random.default_rng([seed, budget, 7])))
+            data = Mixed(grid, frame, concat([pool.take(chosen), replay]), depth=depth)
+            net, cfg, _ = load_model(start_path, grid, regions, frame)
+            rd.mkdir(parents=True, exist_ok=True)
+            # the per-epoch curve on the held-out states with a choice (the forced ones only cost time)
+            h = train_scenario(net, data, choices, tcfg, cfg.preset, Checkpoint(rd / "checkpoint.pt"),
+                               fingerprint("active-learning", seed), r.fine_tune_epochs, progress=False)
+            done = {"method": how, "budget": budget, "seed": seed, "labelled": len(chosen),
+                    "labelled_forced": int(forced[chosen].sum()),
+                    "labelled_confidence_mean": float(conf[chosen].mean()) if len(chosen) else None,
+                    "labelled_pending_mean": float((pool.pending[chosen] >= 0).sum(1).mean()) if len(chosen) else None,
+                    "train_states": len(data), "epochs": len(h["epoch"]), "final_loss": h["loss"][-1],
+                    "accuracy": evaluate(net, grid, frame, tests, heldout, choices, settings.seed),
+                    "seconds": round(time.perf_counter() - t0, 1)}
+            write_json(rd / "result.json", done)
+            (rd / "checkpoint.pt").unlink(missing_ok=True)            # the result is what is kept
+        say(args, f"{how:14s} budget {budget:5d} seed {seed}: "
+                  + ", ".join(f"{k} {v:.4f}" for k, v in done["accuracy"].items()) + f" ({done['seconds']:.0f} s)")
+        return done
+
+    runs = [run(how, budget, seed) for budget in args.budgets for seed in args.seeds for how in METHODS]
+    # the control: the same fine-tune on the replay alone, no label bought (what the budget's states add to)
+    control = [run(CONTROL, 0, seed) for seed in args.seeds]
 
     results = {
         "commit": code_version(), "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
@@ -256,7 +265,7 @@ def main(argv=None) -> int:
         "test_states": {name: len(s) for name, s in tests.items()},
         "fine_tune": {"epochs": r.fine_tune_epochs, "lr": r.lr, "replay": len(replay), "random_share": r.random_share,
                       "batch_size": tcfg.batch_size, "threads": r.threads},
-        "runs": runs, "summary": summary(runs, args.budgets), "seconds": round(time.perf_counter() - t_all, 1)}
+        "runs": runs, "control": control, "summary": summary(runs, args.budgets), "seconds": round(time.perf_counter() - t_all, 1)}
     write_json(args.work / "results.json", results)
     plot(results, args.work / "active_learning.png")
     if args.png:
@@ -278,26 +287,27 @@ def summary(runs: list[dict], budgets: list[int]) -> dict:
 
 
 def table(results: dict) -> str:
-    """A markdown table: per budget and set, each method's mean (min-max) over the seeds, and confidence minus
-    random seed by seed."""
+    """A markdown table: per budget and set, the start's and the replay-only control's accuracy (its mean over
+    the seeds), each method's mean (min-max) over the seeds, and confidence minus random seed by seed."""
     s, runs = results["summary"], results["runs"]
     sets = list(results["start"]["accuracy"])
-    lines = ["| budget | set | start | " + " | ".join(f"{m}: mean (min-max)" for m in METHODS)
-             + " | confidence - random, by seed |", "|---|---|---|" + "---|" * len(METHODS) + "---|"]
+    lines = ["| budget | set | start | replay only | " + " | ".join(f"{m}: mean (min-max)" for m in METHODS)
+             + " | confidence - random, by seed |", "|---|---|---|---|" + "---|" * len(METHODS) + "---|"]
     for b in results["budgets"]:
         for k in sets:
             by = {(r["method"], r["seed"]): r["accuracy"][k] for r in runs if r["budget"] == b}
             diffs = [by[("confidence", sd)] - by[("random", sd)] for sd in results["seeds"]]
             cells = [f"{s[m][str(b)][k]['mean']:.2%} ({s[m][str(b)][k]['min']:.2%}-{s[m][str(b)][k]['max']:.2%})"
                      for m in METHODS]
-            lines.append(f"| {b:,} | {k} | {results['start']['accuracy'][k]:.2%} | " + " | ".join(cells) + " | "
+            ctl = np.mean([c["accuracy"][k] for c in results["control"]])
+            lines.append(f"| {b:,} | {k} | {results['start']['accuracy'][k]:.2%} | {ctl:.2%} | " + " | ".join(cells) + " | "
                          + ", ".join(f"{d * 100:+.2f}" for d in diffs) + " points |")
     return "\n".join(lines)
 
 
 def plot(results: dict, path: Path) -> None:
     """Accuracy against the label budget, one panel per evaluation set: each method's mean (line), seeds (dots)
-    and their range (band); the start model's accuracy dashed."""
+    and their range (band); the start model's accuracy dashed, the replay-only control's dotted (its range grey)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -317,6 +327,10 @@ def plot(results: dict, path: Path) -> None:
             for j in range(by.shape[1]):
                 ax.plot(budgets, by[:, j], ".", color=colour, alpha=0.6, ms=4)
         ax.axhline(results["start"]["accuracy"][k] * 100, color="gray", ls="--", lw=1, label="start model")
+        ctl = [c["accuracy"][k] * 100 for c in results.get("control", [])]
+        if ctl:
+            ax.axhspan(min(ctl), max(ctl), color="black", alpha=0.08)
+            ax.axhline(np.mean(ctl), color="black", ls=":", lw=1, label="replay only, no labels")
         ax.set_xscale("log")
         ax.set_xticks(budgets, [f"{b:,}" for b in budgets])
         ax.minorticks_off()

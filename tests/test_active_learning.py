@@ -45,9 +45,13 @@ def test_every_method_budget_and_seed_is_run_and_equal_budgets_label_equal_state
             conf, rand, choice = (next(r for r in mine if r["method"] == m and r["seed"] == s) for m in methods)
             assert conf["labelled_confidence_mean"] < rand["labelled_confidence_mean"]
             assert choice["labelled_forced"] == 0
+    assert sorted(c["seed"] for c in res["control"]) == sorted(seeds)
+    assert {c["labelled"] for c in res["control"]} == {0}
+    assert {c["train_states"] for c in res["control"]} == {res["fine_tune"]["replay"]}
+    assert {r["train_states"] - r["labelled"] for r in res["runs"]} == {res["fine_tune"]["replay"]}
     sets = set(res["start"]["accuracy"])
     assert {"test s1", "on-policy", "on-policy, a choice"} <= sets
-    for r in res["runs"]:
+    for r in res["runs"] + res["control"]:
         assert set(r["accuracy"]) == sets and all(0.0 <= v <= 1.0 for v in r["accuracy"].values())
     assert (work / "active_learning.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert set(res["summary"]) == set(methods)
