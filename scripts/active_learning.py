@@ -115,6 +115,7 @@ def layout_copy(args) -> Path:
     shutil.copytree(src, dst)
     raw = (load_yaml((src / "layout.yaml").read_text()) or {}) if (src / "layout.yaml").is_file() else {}
     settings = load_settings(src)
+    # the scenarios stage's own test files go unused (the candidates are scored on the gate's stream): few
     raw["scenarios"] = [{**dataclasses.asdict(sc), "train": args.start_states, "test": 100} for sc in settings.scenarios]
     # one thread, as retrain's: on a shared machine intra-op threads wait for each other (retrain.threads)
     raw["train"] = {**raw.get("train", {}), **args.train_extra, "epochs": args.start_epochs,
