@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
                     "(tiny, S, M, L; 'none'); default S (M and L take minutes and GBs to ingest)")
     sp.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke test)")
     sp.add_argument("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
-                    "paper_datasets, decisions, inference, training, simulation); default all")
+                    "paper_datasets, decisions, inference, training, stage_memory, simulation); default all")
     sp.add_argument("--aoti", action="store_true", help="the inference rows add torch.export + AOTInductor (a minute of C++)")
     sp.add_argument("--serve", action="store_true", help="only the load test of the HTTP service (serve)")
     sp.add_argument("--seconds", type=float, default=60.0, help="--serve: steady load duration, s (default 60)")

@@ -61,3 +61,15 @@ def test_child_peak_is_each_childs_own(tmp_path):
     fail = bench.child_peak([sys.executable, "-c", "raise SystemExit(3)"], tmp_path, tmp_path / "fail.log")
     assert big[0] == 0 and small[0] == 0 and fail[0] == 3
     assert big[1] > 300 * 2**20 > small[1] > 0 and hold.sum() > 0
+
+
+def test_bench_help_names_every_row(capsys):
+    # `--rows` takes the row functions' names; its help is where a user finds them, so it lists all of ROWS.
+    import pytest
+
+    from pipeline.__main__ import main
+    with pytest.raises(SystemExit):
+        main(["bench", "--help"])
+    text = " ".join(capsys.readouterr().out.split())       # argparse wraps the help over lines
+    missing = [r.__name__ for r in bench.ROWS if r.__name__ not in text]
+    assert not missing, f"bench --help does not name the rows {missing}"
