@@ -168,6 +168,9 @@ class Train:
     """"cuda" trains on a GPU (needs a CUDA build of torch 2.13.0)"""
     norm: Norm = "group"
     """fast: the scorer's LayerNorm: "group" (one per feature group) or "joint" """
+    aisle_counts: Flag = False
+    """fast: the scorer also gets log1p of the destination and pending marks summed over each slot's aisle,
+    outside the LayerNorms (which are blind to the aisle sums' scale: docs/results.md, "Coverage")"""
     stride: Stride = 0
     """fast: the highway trunk runs on blocks of stride x stride cells, 1/stride^2 of its cost per
     decision and per epoch; each cell keeps its own stem features beside its block's. 0 (auto): the

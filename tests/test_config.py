@@ -47,7 +47,7 @@ def without_later_settings(d: dict) -> dict:
     assert d["train"].pop("floor_epochs") == 60 and d["train"].pop("pending_mix") == [3, 5, 10, 20, 40, 70]
     assert d["train"].pop("fleet_mix") == [] and d["train"].pop("rank_depth") == 0
     assert d["train"].pop("mix_per") == "epoch"
-    assert d["train"].pop("adapt_states") == 8000
+    assert d["train"].pop("adapt_states") == 8000 and d["train"].pop("aisle_counts") is False
     assert d["train"]["preset"] == "auto"
     d["train"]["preset"] = "fast"
     assert d.pop("retrain")["select"] == "confidence"          # the retrain section, added after them
@@ -82,7 +82,7 @@ BAD = {   # layout.yaml: the one line it gives
     "train: {norm: batch}\n": "'train.norm' is 'batch'; expected one of ['group', 'joint']",
     "train: {stride: 2.0}\n": "'train.stride' is 2.0; expected one of [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]",
     "train: {augment: 1}\n": "'train.augment' is 1; expected true or false",
-    "train: {epoch: 3}\n": "unknown key 'train.epoch'; expected one of ['adapt_states', 'augment', 'batch_size', ",
+    "train: {epoch: 3}\n": "unknown key 'train.epoch'; expected one of ['adapt_states', 'aisle_counts', 'augment', ",
     "train: [1]\n": "'train' is [1]; expected a mapping",
     "scenarios: [{vehicles: 4}, {pending: 0}]\n": "'scenarios[1].pending' is 0; expected a positive integer",
     "scenarios: [{vehicles: 4, others: 3}]\n": "unknown key 'scenarios[0].others'; expected one of ['name', 'pending'",

@@ -187,8 +187,30 @@ def test_fast_net_refuses_a_stride_below_one():
         FastNet(np.array([0]), np.array([0]), np.ones((1, 4), np.float32), ModelConfig(stride=0))
 
 
-@pytest.mark.parametrize("stride", [1, 2])
-def test_the_onnx_runtime_copy_decides_other_states_as_the_network_does(stride):
+def test_fast_net_aisle_counts_are_the_rules_counts_and_off_by_default(paper_grid):
+    # The option's inputs are the counts the oracle compares (destinations per aisle), read off the image;
+    # off, the model's config dict has no such key, so earlier files and run fingerprints are unchanged.
+    from pipeline.core.metrics import coverage_states
+    from pipeline.core.oracle import aisle_counts
+    from pipeline.core.states import frame_of, render
+    frame, ta = frame_of(paper_grid), paper_grid.task_aisle
+    masks = np.zeros((2, frame.shape[0] * frame.shape[1]), np.float32)
+    for a in range(2):
+        masks[a, frame.pick[ta == a]] = 1                             # each aisle's pick cells
+    cfg = ModelConfig(channels=8, dilations=(1,), head=16, aisle_counts=True)
+    net = FastNet(frame.pick, ta, masks, cfg)
+    s = coverage_states(paper_grid, 8, 5, 64, 0)
+    x = torch.as_tensor(render(frame, s.vehicle, s.pending, s.dest)).float()
+    got = net.aisle_marks(x).numpy()                                  # (N, S, 2)
+    assert np.array_equal(got[:, :, 1], aisle_counts(ta, s.dest, 2)[:, ta])
+    assert np.array_equal(got[:, :, 0], aisle_counts(ta, s.pending, 2)[:, ta])
+    assert net.score[1].in_features == FastNet(frame.pick, ta, masks, ModelConfig(channels=8, dilations=(1,), head=16)
+                                               ).score[1].in_features + 2
+    assert "aisle_counts" not in ModelConfig().to_dict() and ModelConfig(**cfg.to_dict()) == cfg
+
+
+@pytest.mark.parametrize("stride,aisle_counts", [(1, False), (2, False), (1, True)])
+def test_the_onnx_runtime_copy_decides_other_states_as_the_network_does(stride, aisle_counts):
     # Exported on one state, it must not have baked that state in: other vehicles, tasks and destinations
     # get the same best pending slot as from the eager network, and scores within the export's tolerance.
     torch.manual_seed(0)
@@ -197,7 +219,7 @@ def test_the_onnx_runtime_copy_decides_other_states_as_the_network_does(stride):
     masks = np.zeros((2, h * w), np.float32)
     masks[0, :30], masks[1, 30:] = 1, 1
     net = FastNet(pick, np.array([0, 0, 0, 1, 1, 1]), masks,
-                  ModelConfig(channels=8, dilations=(1, 2), head=16, stride=stride)).eval()
+                  ModelConfig(channels=8, dilations=(1, 2), head=16, stride=stride, aisle_counts=aisle_counts)).eval()
     with torch.no_grad():
         for p in (net.slot_embedding, net.vehicle_fc):
             p.normal_()                                            # not their zero start: every path counts

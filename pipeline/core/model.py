@@ -17,7 +17,8 @@ Presets
   all slots, from: the trunk's features at the slot's pick cell, their sum over the slot's aisle
   region (from segment; a sum, so one more destination moves it by O(1)), their mean over the
   floor, the features at the vehicle's cell, a learned slot embedding (lets exact ties follow the
-  slot order); each group of trunk features gets its own LayerNorm (`norm: group`), since the aisle
+  slot order), and with `aisle_counts` log1p of the destination and pending marks in the slot's aisle
+  (off by default; outside the norms, so "4 destinations" stays unlike "3"); each group of trunk features gets its own LayerNorm (`norm: group`), since the aisle
   sums grow with the aisle's area and would drown the rest under one norm on a large floor
   (`joint`). A fully connected layer from the vehicle channel to the scores adds a learned
   correction per (vehicle cell, slot): the MLP gets distances roughly right, this fixes the near-ties
@@ -75,9 +76,17 @@ class ModelConfig:
     # fast: the trunk runs on blocks of stride x stride cells (1: every cell). Not train.stride's default:
     # its 0 means "auto", which learn.trunk_stride resolves to a stride >= 1 for a floor.
     stride: int = 1
+    # fast: the scorer also gets log1p of the input's destination and pending marks summed over the slot's
+    # aisle, outside any LayerNorm (a LayerNorm over channels is blind to its input's scale: docs/results.md,
+    # "Coverage"). Added after models were saved: to_dict leaves it out while off, so their files and
+    # run fingerprints stay as they were.
+    aisle_counts: bool = False
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if not d["aisle_counts"]:
+            del d["aisle_counts"]
+        return d
 
 
 class HighwayConv(nn.Module):
@@ -182,7 +191,8 @@ class FastNet(nn.Module):
             self.down = nn.Conv2d(c, c, cfg.stride, stride=cfg.stride)
             self.up = nn.ConvTranspose2d(c, c, cfg.stride, stride=cfg.stride)
         self.slot_embedding = nn.Parameter(torch.zeros(len(pick), cfg.slot_embedding))    # (S, E)
-        n_in = 4 * c + cfg.slot_embedding
+        self.aisle_counts = cfg.aisle_counts
+        n_in = 4 * c + cfg.slot_embedding + (2 if cfg.aisle_counts else 0)
         # Aisle sums grow with the aisle's area: one LayerNorm over everything would let them drown
         # the per-cell features on a large floor, so each group of C features is normalised alone.
         if cfg.norm not in NORMS:
@@ -203,6 +213,12 @@ class FastNet(nn.Module):
         coarse = F.relu(self.down(F.pad(f, (0, -w % s, 0, -h % s))))   # (B, C, h/s, w/s), padded up
         return f + self.up(self.trunk(coarse))[:, :, :h, :w]
 
+    def aisle_marks(self, x):                              # x (B, 5 or 7, h, w) -> (B, S, 2)
+        """Per slot, the pending tasks and the other vehicles' destinations marked in its aisle (the input's
+        channels 1 and 2 summed over the slot's region): the counts the rule compares, as plain numbers."""
+        marks = torch.einsum("bkn,rn->bkr", x[:, 1:3].flatten(2), self.region_avg)   # (B, 2, R)
+        return marks[:, :, self.slot_region].transpose(1, 2)
+
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
         b, _, h, w = x.shape
         ys = torch.linspace(-1, 1, h, device=x.device).view(1, 1, h, 1).expand(b, 1, h, w)
@@ -220,6 +236,8 @@ class FastNet(nn.Module):
         groups = [g.transpose(1, 2) for g in (at_slot, region, glob, at_vehicle, emb)]     # each (B, S, .)
         if self.norms is not None:
             groups[:4] = [norm(g) for norm, g in zip(self.norms, groups[:4])]
+        if self.aisle_counts:
+            groups.append(torch.log1p(self.aisle_marks(x)))
         s = self.score(torch.cat(groups, 2)).squeeze(-1)   # (B, S)
         if self.vehicle_fc is not None:
             s = s + self.vehicle_fc[vehicle]                                              # (B, S)
