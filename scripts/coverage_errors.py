@@ -12,11 +12,13 @@ busier aisle: there the rule's aisle count overrides the distance. Only for layo
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.artifacts import load_layout
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # this checkout's pipeline, not an installed one
+from pipeline.artifacts import load_layout  # noqa: E402
 from pipeline.core.learn import batchable, predict
 from pipeline.core.metrics import coverage_states
 from pipeline.core.oracle import aisle_counts
@@ -43,8 +45,9 @@ def main() -> None:
             raise SystemExit(f"{a.layout}: {n_aisles} aisles; this script splits states by two aisles' counts")
         ta = grid.task_aisle
         print(f"model: {what}")
-        print("| V | P | split (busier-quieter) | states | contested | errors | wrong aisle | errors in contested |")
-        print("|---|---|---|---|---|---|---|---|")
+        print("| V | P | split (busier-quieter) | states | contested | errors | wrong aisle | errors in contested "
+              "| path gap, contested / their errors (m) |")
+        print("|---|---|---|---|---|---|---|---|---|")
         for cell in a.cells.split(","):
             v, p = map(int, cell.split("x"))
             s = coverage_states(grid, v, p, a.states, settings.seed)
@@ -57,12 +60,18 @@ def main() -> None:
             contested = has.all(1) & (hi != lo) & (ta[s.std] == busier)
             wrong = chosen != s.oracle
             wrong_aisle = ta[chosen] != ta[s.oracle]
+            # how much longer the rule's task is than the nearest one: what the aisle count has to outweigh
+            gap = grid.dist[s.oracle, s.vehicle] - grid.dist[s.std, s.vehicle]
+
+            def gaps(m):
+                return f"{gap[m & contested].mean():.1f} / " + (f"{gap[m & contested & wrong].mean():.1f}"
+                                                               if (m & contested & wrong).any() else "-")
             for h, l in sorted({(int(x), int(y)) for x, y in zip(hi, lo)}, reverse=True):
                 m = (hi == h) & (lo == l)
                 print(f"| {v} | {p} | {h}-{l} | {m.sum()} | {(m & contested).sum()} | {(m & wrong).sum()} | "
-                      f"{(m & wrong_aisle).sum()} | {(m & wrong & contested).sum()} |")
+                      f"{(m & wrong_aisle).sum()} | {(m & wrong & contested).sum()} | {gaps(m)} |")
             print(f"| {v} | {p} | all | {len(s)} | {contested.sum()} | {wrong.sum()} | {wrong_aisle.sum()} | "
-                  f"{(wrong & contested).sum()} |")
+                  f"{(wrong & contested).sum()} | {gaps(np.ones(len(s), bool))} |")
 
 
 if __name__ == "__main__":

@@ -13,12 +13,14 @@ is normalised away. Only for a layout of two aisles and a promoted folder or mod
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from pipeline.artifacts import load_layout
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # this checkout's pipeline, not an installed one
+from pipeline.artifacts import load_layout  # noqa: E402
 from pipeline.core.metrics import coverage_states
 from pipeline.core.states import frame_of, render
 from pipeline.coverage import load_nets
