@@ -23,10 +23,11 @@ def digest(d: dict) -> str:
 
 def paper_with_default_training():
     """paper_two_aisle's settings with the default `train` section: the run these pins were recorded on
-    (the layout's own layout.yaml sets the mixes since 8a7bf6e; tests/test_learn.py pins that run)."""
+    (the layout's own layout.yaml sets the mixes since 8a7bf6e, and the joint norm since 71fd893;
+    tests/test_learn.py pins that run)."""
     from pipeline.config import Train
     s = load_settings(PAPER)
-    assert s.train == replace(Train(), fresh=True, fleet_mix=[2, 3, 4, 5, 6, 7, 8], mix_per="batch")
+    assert s.train == replace(Train(), fresh=True, fleet_mix=[2, 3, 4, 5, 6, 7, 8], mix_per="batch", norm="joint")
     return replace(s, train=Train())
 
 

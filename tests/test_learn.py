@@ -16,13 +16,14 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def test_the_default_run_keeps_its_batch_order_seed():
-    # The promoted paper_two_aisle model was trained with this fingerprint (its layout.yaml's mixes, since
-    # 8a7bf6e): a new setting at its default, or the "auto" preset resolving to "fast", must not move it (it
-    # seeds the batch order). tests/test_config.py pins the same floor with the default training settings.
+    # The promoted paper_two_aisle model was trained with this fingerprint (its layout.yaml's mixes since
+    # 8a7bf6e, and norm: joint since 71fd893, which moved it): a new setting at its default, or the "auto"
+    # preset resolving to "fast", must not move it (it seeds the batch order). tests/test_config.py pins the
+    # same floor with the default training settings.
     s = load_settings(REPO / "layouts" / "paper_two_aisle")
     cfg = model_config(s.train, (10, 22), 64)
     assert cfg.preset == "fast"                                            # "auto" on this floor
-    assert fingerprint("x", seed_text(s.train, cfg.preset), cfg.to_dict(), s.scenarios[1], None) == "337d856d807b3189"
+    assert fingerprint("x", seed_text(s.train, cfg.preset), cfg.to_dict(), s.scenarios[1], None) == "194077e8d0dd9921"
     assert seed_text(s.train, "fast") != seed_text(replace(s.train, rank_depth=2), "fast")   # a set new setting enters
 
 
