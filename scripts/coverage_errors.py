@@ -12,6 +12,7 @@ busier aisle: there the rule's aisle count overrides the distance. Only for layo
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -27,19 +28,32 @@ from pipeline.coverage import load_nets
 from pipeline.stage import begin
 
 
-def main() -> None:
+def arguments(**options) -> argparse.Namespace:
+    """ARTIFACTS LAYOUT_DIR [MODEL], and --NAME options given as name=(type, default)."""
     ap = argparse.ArgumentParser()
     ap.add_argument("artifacts")
     ap.add_argument("layout")
     ap.add_argument("model", nargs="?")
-    ap.add_argument("--cells", default="8x2,8x3,8x5,8x10,8x20,6x5,4x5")
-    ap.add_argument("--states", type=int, default=2000)
-    a = ap.parse_args()
-    settings, out, log = begin("coverage", Path(a.layout), Path(a.artifacts), extra_config={"diagnose": True})
+    for name, (kind, default) in options.items():
+        ap.add_argument("--" + name, type=kind, default=default)
+    return ap.parse_args()
+
+
+@contextlib.contextmanager
+def opened(a: argparse.Namespace, tag: str):
+    """Inside the coverage stage's audit log (tagged with `tag`): (settings, out, log, grid, frame, policy,
+    what), with the model that MODEL names (default: the promoted one)."""
+    settings, out, log = begin("coverage", Path(a.layout), Path(a.artifacts), extra_config={tag: True})
     with log:
         grid = load_layout(out / "layout.npz")
         frame = frame_of(grid)
         policy, what = load_nets(out, Path(a.model) if a.model else out / "promoted", grid, frame, log)
+        yield settings, out, log, grid, frame, policy, what
+
+
+def main() -> None:
+    a = arguments(cells=(str, "8x2,8x3,8x5,8x10,8x20,6x5,4x5"), states=(int, 2000))
+    with opened(a, "diagnose") as (settings, out, log, grid, frame, policy, what):
         n_aisles = len(grid.aisle_names)
         if n_aisles != 2:
             raise SystemExit(f"{a.layout}: {n_aisles} aisles; this script splits states by two aisles' counts")

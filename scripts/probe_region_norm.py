@@ -12,7 +12,6 @@ is normalised away. Only for a layout of two aisles and a promoted folder or mod
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
@@ -20,25 +19,14 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # this checkout's pipeline, not an installed one
-from pipeline.artifacts import load_layout  # noqa: E402
+from coverage_errors import arguments, opened  # noqa: E402  (scripts/ is on the path when run)
 from pipeline.core.metrics import coverage_states
-from pipeline.core.states import frame_of, render
-from pipeline.coverage import load_nets
-from pipeline.stage import begin
+from pipeline.core.states import render
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("artifacts")
-    ap.add_argument("layout")
-    ap.add_argument("model", nargs="?")
-    ap.add_argument("--states", type=int, default=300)
-    a = ap.parse_args()
-    settings, out, log = begin("coverage", Path(a.layout), Path(a.artifacts), extra_config={"probe": True})
-    with log:
-        grid = load_layout(out / "layout.npz")
-        frame = frame_of(grid)
-        policy, what = load_nets(out, Path(a.model) if a.model else out / "promoted", grid, frame, log)
+    a = arguments(states=(int, 300))
+    with opened(a, "probe") as (settings, out, log, grid, frame, policy, what):
         net = policy.nets[int(policy.scenario_of(np.array([5]))[0])]
         ta = grid.task_aisle
         s = coverage_states(grid, 8, 5, a.states, settings.seed)
