@@ -138,7 +138,8 @@ def same_model(card: dict, models: dict[str, Path], incumbent: dict | None) -> b
     leaves the committed folder as it is."""
     if incumbent is None or set(incumbent.get("weights", {})) != {f"model-{n}.pt" for n in models}:
         return False
-    if any(incumbent["weights"][f"model-{n}.pt"] != sha256_file(path) for n, path in models.items()):
+    # each scenario's metrics carry the SHA-256 of the weights they measured (artifacts.provenance)
+    if any(incumbent["weights"][f"model-{n}.pt"] != card["scenarios"][n]["metrics"]["model_sha256"] for n in models):
         return False
     as_read = json.loads(json.dumps({k: card.get(k) for k in SAME_MODEL_KEYS}, sort_keys=True))  # tuples -> lists
     return all(as_read[k] == incumbent.get(k) for k in SAME_MODEL_KEYS)
