@@ -10,6 +10,9 @@ Everything a run produces for a layout lives under artifacts/<layout folder name
     promoted/{model-<s>.pt, card.json}, promoted.prev/   (gate; promote --rollback swaps them)
     gate.json, stamps.json, report/, logs/, sim/
 
+One cache lives outside them, shared by every layout and process: the networks exported for ONNX Runtime,
+by content (OnnxCache; $FORKLIFT_DISPATCH_CACHE, else $XDG_CACHE_HOME or ~/.cache, /forklift-dispatch/onnx).
+
 Every file is written to a temporary name beside it and renamed, so a reader never sees half of one.
 """
 from __future__ import annotations
@@ -46,15 +49,17 @@ def need(path: Path) -> Path:
 
 # ---------------------------------------------------------------- atomic writes
 
-def _tmp(path: Path) -> Path:
-    return path.with_name(path.name + ".tmp")
+def _tmp(path: Path, shared: bool = False) -> Path:
+    # A folder that several processes write to at once (the ONNX cache) needs a name per process.
+    return path.with_name(path.name + (f".{os.getpid()}.tmp" if shared else ".tmp"))
 
 
 @contextmanager
-def _atomic(path: Path):
+def _atomic(path: Path, shared: bool = False):
     """Write to PATH.tmp, then rename it over PATH; on any failure (a full disk) the .tmp is removed and
-    PATH is left as it was."""
-    tmp = _tmp(Path(path))
+    PATH is left as it was. `shared`: other processes may write PATH at the same time (the last rename wins;
+    they write the same bytes)."""
+    tmp = _tmp(Path(path), shared)
     try:
         yield tmp
         tmp.replace(path)
@@ -63,8 +68,8 @@ def _atomic(path: Path):
         raise
 
 
-def write_bytes(path: Path, data: bytes) -> None:
-    with _atomic(path) as tmp:
+def write_bytes(path: Path, data: bytes, shared: bool = False) -> None:
+    with _atomic(path, shared) as tmp:
         tmp.write_bytes(data)
 
 
@@ -433,6 +438,36 @@ def source_layout_ids(promoted: Path) -> dict | None:
         grid = build_layout(layout_dir, load_settings(layout_dir))[0]
         return layout_ids(grid, frame_of(grid))
     return None
+
+
+class OnnxCache:
+    """The exported ONNX models (core.runtime.exported's `store`), one file per content key: an export takes
+    seconds, and `dispatch`, `serve`, `simulate` and `retrain` each start a process that loads the same
+    promoted networks. A file that cannot be read or written is skipped: the export is then made again,
+    never refused."""
+
+    def __init__(self, folder: Path | None = None):
+        if folder is None:
+            env = os.environ.get("FORKLIFT_DISPATCH_CACHE")
+            base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "forklift-dispatch"
+            folder = base / "onnx"
+        self.folder = Path(folder)
+
+    def path(self, key: str) -> Path:
+        return self.folder / f"{key}.onnx"
+
+    def get(self, key: str) -> bytes | None:
+        try:
+            return self.path(key).read_bytes()
+        except OSError:
+            return None
+
+    def put(self, key: str, model: bytes) -> None:
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            write_bytes(self.path(key), model, shared=True)
+        except OSError:
+            pass                                           # a read-only or full cache only costs the next export
 
 
 class Checkpoint:

@@ -239,6 +239,7 @@ def decisions(b: Bench, figures: dict) -> dict:
     replaced (todays_path) and on the eager network. Each floor's model is built as its settings train it
     (`train.stride` auto: larger blocks on a larger floor)."""
     import torch
+    from .artifacts import OnnxCache
     from .core.learn import model_config
     from .core.model import build, region_inputs
     from .core.policy import ModelPolicy, Requests
@@ -258,7 +259,7 @@ def decisions(b: Bench, figures: dict) -> dict:
                 sc = type(b.scenario)(f"p{p}", 4, p, 1, 1)
                 v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
 
-                policy = ModelPolicy({p: net}, frame)          # dispatch's path: one state at a time, ONNX Runtime
+                policy = ModelPolicy({p: net}, frame, onnx_store=OnnxCache())   # dispatch's path: one state at a time, ONNX Runtime
                 before = ModelPolicy({p: net}, frame)          # the same, on the path it replaced (todays_path)
                 if cfg.preset != "floor":
                     before.for_one[p] = todays_path(net, torch.from_numpy(render(frame, v[:1], pend[:1], d[:1])).float())
@@ -360,7 +361,7 @@ def inference(b: Bench, figures: dict) -> dict:
 
     import torch
 
-    from .artifacts import load_model
+    from .artifacts import OnnxCache, load_model
     from .core.learn import build_net, model_config
     from .core.policy import ModelPolicy, Requests
     from .core.runtime import for_one
@@ -386,7 +387,7 @@ def inference(b: Bench, figures: dict) -> dict:
     try:
         for name, net in models:
             floor = hasattr(net, "score_marks")
-            ways = {"onnxruntime" if not floor else "eager": for_one(net, xs[0])}
+            ways = {"onnxruntime" if not floor else "eager": for_one(net, xs[0], OnnxCache())}
             if not floor:
                 ways["today (jit)"] = todays_path(net, xs[0])
                 last = copy.deepcopy(net).to(memory_format=torch.channels_last)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .artifacts import (CARD, PROMOTED, layout_fingerprint, load_layout, load_model, load_regions, read_card, save_layout,
+from .artifacts import (CARD, PROMOTED, OnnxCache, layout_fingerprint, load_layout, load_model, load_regions, read_card, save_layout,
                         save_npz, settle_promoted, verify_weights)
 from .config import LayoutError
 
@@ -36,7 +36,7 @@ def load_policy(art: Path, grid, promoted: Path, log=None):
             log.add_input(path.name, path)
         nets[int(sc["pending"])] = load_model(path, grid, regions, frame)[0]
         shas[int(sc["pending"])] = card.get("weights", {}).get(path.name, "")
-    return ModelPolicy(nets, frame, shas)
+    return ModelPolicy(nets, frame, shas, OnnxCache())
 
 
 def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]:

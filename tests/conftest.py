@@ -177,6 +177,21 @@ if os.environ.get("PYTEST_XDIST_WORKER"):
     _set_num_threads(1)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def onnx_cache(tmp_path_factory):
+    """The exported networks' cache (artifacts.OnnxCache) in this run's temporary folder, shared by the
+    xdist workers and by the processes the tests start; never the user's ~/.cache."""
+    base = tmp_path_factory.getbasetemp()
+    folder = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "onnx-cache"
+    before = os.environ.get("FORKLIFT_DISPATCH_CACHE")
+    os.environ["FORKLIFT_DISPATCH_CACHE"] = str(folder)
+    yield folder / "onnx"
+    if before is None:
+        os.environ.pop("FORKLIFT_DISPATCH_CACHE", None)
+    else:
+        os.environ["FORKLIFT_DISPATCH_CACHE"] = before
+
+
 @pytest.fixture(autouse=True)
 def no_leaks_between_tests():
     """In-process runs share the interpreter: each test leaves the working directory and torch's thread

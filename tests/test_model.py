@@ -263,3 +263,35 @@ def test_the_export_cache_key_follows_the_weights_the_layers_and_the_shape():
     with torch.no_grad():
         changed.vehicle_fc[0, 0] += 1
     assert fingerprint(changed, x) != key
+
+
+def test_an_export_kept_in_the_cache_is_used_by_the_next_process_and_a_damaged_one_is_made_again(tmp_path,
+                                                                                                   monkeypatch):
+    from pipeline.artifacts import OnnxCache
+    from pipeline.core import runtime
+    torch.manual_seed(0)
+    pick, masks = np.array([1, 5, 30]), np.ones((1, 63), np.float32)
+    net = FastNet(pick, np.zeros(3, int), masks, ModelConfig(channels=4, dilations=(1,), head=8)).eval()
+    x = torch.zeros(1, 5, 7, 9)
+    x.view(1, 5, -1)[0, 0, 10] = x.view(1, 5, -1)[0, 1, pick] = 1
+    store = OnnxCache(tmp_path / "cache")
+    monkeypatch.setattr(runtime, "_EXPORTED", {})                   # a process that has exported nothing yet
+    first = runtime.for_one(net, x, store)
+    kept = store.path(runtime.store_key(net, x))
+    assert isinstance(first, OnnxNet) and kept.is_file() and list(store.folder.iterdir()) == [kept]
+    made = kept.read_bytes()
+
+    def no_export(*a, **k):
+        raise AssertionError("exported again")
+    real_export = torch.onnx.export
+    monkeypatch.setattr(torch.onnx, "export", no_export)
+    monkeypatch.setattr(runtime, "_EXPORTED", {})                   # the next process: from the cache
+    assert torch.equal(runtime.for_one(net, x, store)(x), first(x))
+    kept.write_bytes(b"not an onnx model")                          # a damaged file: exported again, stored anew
+    monkeypatch.setattr(torch.onnx, "export", real_export)
+    monkeypatch.setattr(runtime, "_EXPORTED", {})
+    assert torch.equal(runtime.for_one(net, x, store)(x), first(x)) and kept.read_bytes() == made
+    blocked = tmp_path / "a file"
+    blocked.write_text("")
+    monkeypatch.setattr(runtime, "_EXPORTED", {})                   # a cache that cannot be written: no error
+    assert isinstance(runtime.for_one(net, x, OnnxCache(blocked / "cache")), OnnxNet)

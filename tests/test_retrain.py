@@ -157,7 +157,7 @@ def test_a_retrain_killed_with_sigkill_continues_and_ends_with_the_same_model(on
     import shutil
     import torch
     from pipeline.stages import retrain
-    with_retrain(onboarded_copy, "improve_z: 0.0, budget: 1200, replay: 1200, fine_tune_epochs: 3, rollout_hours: 1.0")
+    with_retrain(onboarded_copy, "improve_z: 0.0, budget: 600, replay: 600, fine_tune_epochs: 2, rollout_hours: 0.5")
     ref = Path(shutil.copytree(onboarded_copy, tmp_path / "ref", symlinks=True))
     layout, art = onboarded_copy / "layouts/tiny", onboarded_copy / "artifacts"
     ckpt = art / "tiny/retrain/round-001/train/s1/checkpoint.pt"

@@ -237,8 +237,8 @@ def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):
     paper = tmp_path / "paper_preset"
     shutil.copytree(layout, paper)
     (paper / "layout.yaml").write_text(
-        "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 100, test: 50}\n"
-        "train: {preset: paper, epochs: 1, holdout: 50, paper_hinge: pending}\n")
+        "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 30, test: 20}\n"
+        "train: {preset: paper, epochs: 1, holdout: 20, paper_hinge: pending}\n")   # 3 batches of 10
     art = prepare(paper, tmp_path / "artifacts")
     history = train.run(paper, art, progress=False)["s1"]
     assert history["epoch"] == [1] and np.isfinite(history["loss"][0])

@@ -95,8 +95,10 @@ class ModelPolicy:
     """The promoted networks of a layout, one per scenario; a state goes to the scenario whose number
     of pending tasks is closest to its own. The decision is the best-scoring pending slot."""
 
-    def __init__(self, nets: dict[int, object], frame, weights_sha256: dict[int, str] | None = None):
+    def __init__(self, nets: dict[int, object], frame, weights_sha256: dict[int, str] | None = None,
+                 onnx_store=None):
         self.nets, self.frame = nets, frame
+        self.onnx_store = onnx_store           # runtime.exported's store (artifacts.OnnxCache), or None
         self.weights_sha256 = weights_sha256 or {}   # pending count -> SHA-256 of its weights file (the card's)
         self.for_one: dict[int, object] = {}   # pending count -> its net for one state (runtime.for_one)
         self.export_one = True                 # False: single states too run on the eager network
@@ -108,7 +110,7 @@ class ModelPolicy:
         if len(x) != 1 or not self.export_one or hasattr(self.nets[p], "score_marks"):
             return self.nets[p]
         if p not in self.for_one:
-            self.for_one[p] = for_one(self.nets[p], x)
+            self.for_one[p] = for_one(self.nets[p], x, self.onnx_store)
         return self.for_one[p]
 
     def scenario_of(self, n_pending: np.ndarray) -> np.ndarray:

@@ -4,7 +4,8 @@ Why: at batch 1 the eager network spends most of a decision dispatching its few 
 Python, one at a time; ONNX Runtime runs the same graph from C++ with its own fused CPU kernels
 (`make bench`'s decide rows time both, and docs/experiments.md#decision-time says what was tried).
 The export is torch's own, `torch.onnx.export(dynamo=True)` (torch.export underneath); nothing here
-writes a file. Batches stay on the eager network, whose per-op cost is spread over the batch.
+writes a file: a caller may pass a `store` (artifacts.OnnxCache) that keeps exports between processes.
+Batches stay on the eager network, whose per-op cost is spread over the batch.
 
 The floor preset is not exported: the number of slots it scores follows the state's pending count
 (a data-dependent shape), and it keeps its floor's features between calls anyway.
@@ -53,23 +54,47 @@ def fingerprint(net: nn.Module, example: torch.Tensor) -> str:
     return h.hexdigest()
 
 
-def exported(net: nn.Module, example: torch.Tensor) -> bytes:
-    """The ONNX model (serialised) of `net` in eval mode for inputs of `example`'s shape."""
+def store_key(net: nn.Module, example: torch.Tensor) -> str:
+    """The key of `net`'s export in a store kept between processes: its fingerprint and the versions of
+    what made the export (another torch or onnxscript may export another graph)."""
+    import onnxscript
+    return hashlib.sha256(f"{fingerprint(net, example)} torch {torch.__version__} onnxscript "
+                          f"{onnxscript.__version__}".encode()).hexdigest()
+
+
+def exported(net: nn.Module, example: torch.Tensor, store=None) -> bytes:
+    """The ONNX model (serialised) of `net` in eval mode for inputs of `example`'s shape. `store`, when
+    given, has get(key) -> bytes | None and put(key, bytes) (artifacts.OnnxCache): an export it holds is
+    taken from it, a new one is put in it."""
     net.eval()
     key = fingerprint(net, example)
     if key not in _EXPORTED:
-        program = torch.onnx.export(net, (example,), dynamo=True, verbose=False, external_data=False)
-        _EXPORTED[key] = program.model_proto.SerializeToString()
+        kept = store.get(store_key(net, example)) if store is not None else None
+        if kept is None:
+            program = torch.onnx.export(net, (example,), dynamo=True, verbose=False, external_data=False)
+            kept = program.model_proto.SerializeToString()
+            if store is not None:
+                store.put(store_key(net, example), kept)
+        _EXPORTED[key] = kept
     return _EXPORTED[key]
 
 
-def for_one(net: nn.Module, example: torch.Tensor) -> OnnxNet | nn.Module:
+def for_one(net: nn.Module, example: torch.Tensor, store=None) -> OnnxNet | nn.Module:
     """`net` as an ONNX Runtime session for single states of `example`'s shape (1, 5, h, w); `net` itself
     for the floor preset (see the module docstring) or when the session's scores on `example` differ
-    from the network's beyond RTOL / ATOL (an exporter fault must not change a decision)."""
+    from the network's beyond RTOL / ATOL (an exporter fault must not change a decision). A stored
+    export that ONNX Runtime cannot load (a damaged file) is exported again and stored anew."""
     if hasattr(net, "score_marks"):                # FloorNet
         return net
-    fast = OnnxNet(exported(net, example), torch.get_num_threads())
+    try:
+        fast = OnnxNet(exported(net, example, store), torch.get_num_threads())
+    except Exception:                              # onnxruntime's own errors: a store's damaged file
+        if store is None:
+            raise
+        _EXPORTED.pop(fingerprint(net, example), None)
+        fresh = exported(net, example)
+        store.put(store_key(net, example), fresh)
+        fast = OnnxNet(fresh, torch.get_num_threads())
     with torch.inference_mode():
         same = torch.allclose(fast(example), net(example), rtol=RTOL, atol=ATOL)
     return fast if same else net
