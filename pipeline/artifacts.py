@@ -445,6 +445,7 @@ class OnnxCache:
     seconds, and `dispatch`, `serve`, `simulate` and `retrain` each start a process that loads the same
     promoted networks. A file that cannot be read or written is skipped: the export is then made again,
     never refused."""
+    KEEP = 32                                              # the newest exports kept; older ones are removed
 
     def __init__(self, folder: Path | None = None):
         if folder is None:
@@ -466,6 +467,9 @@ class OnnxCache:
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
             write_bytes(self.path(key), model, shared=True)
+            kept = sorted(self.folder.glob("*.onnx"), key=lambda p: p.stat().st_mtime, reverse=True)
+            for old in kept[self.KEEP:]:                   # every retrained or swapped model adds one
+                old.unlink(missing_ok=True)
         except OSError:
             pass                                           # a read-only or full cache only costs the next export
 

@@ -239,7 +239,6 @@ def decisions(b: Bench, figures: dict) -> dict:
     replaced (todays_path) and on the eager network. Each floor's model is built as its settings train it
     (`train.stride` auto: larger blocks on a larger floor)."""
     import torch
-    from .artifacts import OnnxCache
     from .core.learn import model_config
     from .core.model import build, region_inputs
     from .core.policy import ModelPolicy, Requests
@@ -255,11 +254,11 @@ def decisions(b: Bench, figures: dict) -> dict:
             net = build(cfg, frame, *region_inputs(seg.regions, frame, grid.task_aisle)).eval()
             graph = move_graph(grid.cells == AREA, grid.cell_size)
             rows = {}
-            for p in (3, 5, 10, 20):
+            for p in (3,) if b.quick else (3, 5, 10, 20):
                 sc = type(b.scenario)(f"p{p}", 4, p, 1, 1)
                 v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
 
-                policy = ModelPolicy({p: net}, frame, onnx_store=OnnxCache())   # dispatch's path: one state at a time, ONNX Runtime
+                policy = ModelPolicy({p: net}, frame)          # dispatch's path: one state at a time, ONNX Runtime
                 before = ModelPolicy({p: net}, frame)          # the same, on the path it replaced (todays_path)
                 if cfg.preset != "floor":
                     before.for_one[p] = todays_path(net, torch.from_numpy(render(frame, v[:1], pend[:1], d[:1])).float())

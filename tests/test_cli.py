@@ -1,7 +1,8 @@
 """End-to-end smoke test of the command line on the committed paper_two_aisle layout: ingest, segment,
 scenarios at small sizes and inspect of every log, into a temporary artifacts root; the layout folder
 is input only and stays as it was. That one test starts `python -m pipeline` as a user does (a fresh
-interpreter each step, a bad input refused without a traceback); the rest run main() in-process."""
+interpreter for each stage and for the first inspect, a bad input refused without a traceback); the rest
+run main() in-process."""
 from __future__ import annotations
 
 import hashlib
@@ -18,7 +19,7 @@ STAGE_TOPICS = {   # stage: topics its log must hold
 }
 
 
-def test_ingest_segment_scenarios_inspect(tmp_path):
+def test_ingest_segment_scenarios_inspect(tmp_path, cli):
     layout_before = files_under(PAPER_LAYOUT)
     art = tmp_path / "artifacts"
     steps = [("ingest", []), ("segment", []), ("scenarios", ["--train", "64", "--test", "32"])]
@@ -41,7 +42,7 @@ def test_ingest_segment_scenarios_inspect(tmp_path):
 
     for name in logs[:3]:
         stage = re.match(r"logs/(\w+)-", name).group(1)
-        result = run_cli("inspect", out / name)
+        result = (run_cli if stage == "ingest" else cli)("inspect", out / name)   # one fresh interpreter is enough
         assert result.returncode == 0, result.stderr
         report = result.stdout
         assert f"file:          {out / name}" in report

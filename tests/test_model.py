@@ -267,6 +267,8 @@ def test_the_export_cache_key_follows_the_weights_the_layers_and_the_shape():
 
 def test_an_export_kept_in_the_cache_is_used_by_the_next_process_and_a_damaged_one_is_made_again(tmp_path,
                                                                                                    monkeypatch):
+    import os
+
     from pipeline.artifacts import OnnxCache
     from pipeline.core import runtime
     torch.manual_seed(0)
@@ -291,6 +293,10 @@ def test_an_export_kept_in_the_cache_is_used_by_the_next_process_and_a_damaged_o
     monkeypatch.setattr(torch.onnx, "export", real_export)
     monkeypatch.setattr(runtime, "_EXPORTED", {})
     assert torch.equal(runtime.for_one(net, x, store)(x), first(x)) and kept.read_bytes() == made
+    os.utime(kept, (0, 0))                                          # older than what comes next
+    store.KEEP = 1                                                  # the cache keeps its newest exports only
+    store.put("another", b"x")
+    assert [p.name for p in store.folder.iterdir()] == ["another.onnx"]
     blocked = tmp_path / "a file"
     blocked.write_text("")
     monkeypatch.setattr(runtime, "_EXPORTED", {})                   # a cache that cannot be written: no error
