@@ -13,7 +13,7 @@ from pipeline.core import states as core_states
 from pipeline.stages import gate, ingest, scenarios, segment, train
 from pipeline.config import load_settings
 
-from conftest import PAPER_LAYOUT, draw_paper_layout
+from conftest import PAPER_LAYOUT, draw_paper_layout, files_under
 
 
 @pytest.fixture(scope="module")
@@ -197,6 +197,33 @@ def test_training_on_cuda_without_a_gpu_is_refused_clearly(tiny, tmp_path, cli):
     run = cli("--artifacts", art, "train", bad)
     assert run.returncode == 2, run.stderr
     assert "'train.device' is 'cuda'" in run.stderr and "Traceback" not in run.stderr
+
+
+def test_per_batch_mixes_with_fewer_states_a_pair_than_a_batch_are_refused_before_training(tiny, tmp_path, cli):
+    # 6 pending counts x 2 fleets = 12 pairs share the 6,400 states: 533 a pair, less than a 1,024 batch
+    layout, art = tiny
+    bad = tmp_path / layout.name
+    shutil.copytree(layout, bad)
+    text = (bad / "layout.yaml").read_text().replace(
+        "train: {epochs: 2,", "train: {preset: floor, fleet_mix: [2, 3], mix_per: batch, floor_batch_size: 1024, epochs: 2,")
+    (bad / "layout.yaml").write_text(text)
+    trained = art / layout.name / "train"
+    before = files_under(trained) if trained.exists() else {}
+    run = cli("--artifacts", art, "train", bad)
+    assert run.returncode == 2, run.stderr
+    assert "Traceback" not in run.stderr
+    assert (files_under(trained) if trained.exists() else {}) == before          # nothing written
+    assert "train.mix_per 'batch'" in run.stderr and "6,400 fresh states among 12" in run.stderr, run.stderr
+    assert "533 each" in run.stderr and "at least 12,288 states" in run.stderr, run.stderr
+
+
+def test_the_per_batch_check_names_adapt_states_when_adapting_and_passes_at_one_batch_a_pair():
+    cfg = replace(load_settings(PAPER_LAYOUT).train, fleet_mix=[2, 3], mix_per="batch")    # 12 pairs
+    train.check_mix_batches(PAPER_LAYOUT, cfg, "floor", 12 * 256, adapting=True)         # one batch each: fine
+    with pytest.raises(train.LayoutError, match="train.adapt_states"):
+        train.check_mix_batches(PAPER_LAYOUT, cfg, "floor", 12 * 256 - 1, adapting=True)   # 255 a pair
+    train.check_mix_batches(PAPER_LAYOUT, cfg, "fast", 3000, adapting=True)             # 250 a pair, batches of 64
+    train.check_mix_batches(PAPER_LAYOUT, replace(cfg, mix_per="epoch"), "floor", 3000, adapting=True)
 
 
 def test_a_model_saved_before_the_norm_and_stride_choices_still_loads(tiny, tmp_path):

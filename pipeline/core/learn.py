@@ -152,6 +152,18 @@ def mix_of(epoch: int, pending_mix=(), fleet_mix=()) -> tuple[int | None, int | 
     return p, v
 
 
+def mix_pairs(pending_mix=(), fleet_mix=()) -> list[tuple[int | None, int | None]]:
+    """The (pending, vehicles) pairs of one full cycle of the mixes (mix_of): with mix_per "batch", every
+    epoch of fresh states shares its states among them, each pair its own batches."""
+    return sorted({mix_of(e, pending_mix, fleet_mix) for e in
+                   range(1, 1 + max(1, len(pending_mix)) * max(1, len(fleet_mix)))}, key=str)
+
+
+def batch_size(cfg: Train, preset: str) -> int:
+    """States per training batch: the paper's 10 for the paper preset, floor_batch_size for the floor one."""
+    return {"paper": 10, "floor": cfg.floor_batch_size}.get(preset, cfg.batch_size)
+
+
 def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=(), fleet_mix=(),
                  per: str = "epoch"):
     """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
@@ -168,8 +180,7 @@ def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pendin
 
     def fresh(epoch: int):
         if epoch > 0 and (pending_mix or fleet_mix) and per == "batch":
-            pairs = sorted({mix_of(e, pending_mix, fleet_mix) for e in
-                            range(1, 1 + max(1, len(pending_mix)) * max(1, len(fleet_mix)))}, key=str)
+            pairs = mix_pairs(pending_mix, fleet_mix)
             # each pair its own stream: round (epoch, pair) as one integer past any epoch-only round
             return [batchable(frame, draw(grid, scenario_of(p, v), n // len(pairs), seed, "train",
                                           epoch * 4096 + 1 + j), grid) for j, (p, v) in enumerate(pairs)]
@@ -295,7 +306,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     torch.set_num_threads(cfg.threads)
     device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
-    batch = {"paper": 10, "floor": cfg.floor_batch_size}.get(preset, cfg.batch_size)
+    batch = batch_size(cfg, preset)
     steps_per_epoch = len(train_set) // batch
     lr = cfg.paper_lr if preset == "paper" else cfg.lr
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=cfg.weight_decay)

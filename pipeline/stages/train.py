@@ -30,8 +30,8 @@ from ..artifacts import (Checkpoint, layout_lock, load_layout, load_regions, loa
                          source_layout_ids)
 from ..audit import sha256_file
 from ..config import LayoutError
-from ..core.learn import (ESTIMATE_BATCHES, adapt, augmenter, batchable, build_net, fingerprint, fresh_states,
-                          layout_ids, model_config, seed_text, train_scenario)
+from ..core.learn import (ESTIMATE_BATCHES, adapt, augmenter, batch_size, batchable, build_net, fingerprint,
+                          fresh_states, layout_ids, mix_pairs, model_config, seed_text, train_scenario)
 from ..core.model import PaperNet
 from ..core.states import States, draw, frame_of
 from ..stage import begin
@@ -103,6 +103,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                     if moved["layout_changed"] and n and n < len(states):     # the labelled states it needs
                         states = States(*(a[:n] for a in states.arrays().values()))
                         train_set = batchable(frame, states, grid)
+            if fresh:
+                check_mix_batches(Path(layout_dir), settings.train, cfg.preset, len(states), init is not None)
             net.to(device)
             sc_dir = out / "train" / sc.name
             sc_dir.mkdir(parents=True, exist_ok=True)
@@ -143,6 +145,24 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                             "states": sizes[name]}     # labelled training states (per epoch with fresh states)
                      for name, h in results.items()})
     return results
+
+
+def check_mix_batches(layout_dir: Path, train, preset: str, n: int, adapting: bool) -> None:
+    """With mix_per "batch", each (pending, fleet) pair of the mixes gets n // pairs of an epoch's n fresh
+    states and makes whole batches of them; a LayoutError before training when that is less than one
+    batch, since such an epoch would have no batch at all (a floor preset's 256-state batches, 42 pairs
+    and the 8,000 states an adapted run draws, for one)."""
+    if train.mix_per != "batch" or not (train.pending_mix or train.fleet_mix):
+        return
+    pairs, batch = len(mix_pairs(train.pending_mix, train.fleet_mix)), batch_size(train, preset)
+    if n // pairs >= batch:
+        return
+    source = "train.adapt_states (this run adapts from another model)" if adapting else "the scenario's train count"
+    raise LayoutError(
+        f"{layout_dir / 'layout.yaml'}: train.mix_per 'batch' shares each epoch's {n:,} fresh states among "
+        f"{pairs} (pending, fleet) pairs of train.pending_mix x train.fleet_mix, {n // pairs:,} each, fewer than "
+        f"one batch of {batch} ({preset} preset), so an epoch would have no batch; expected at least "
+        f"{pairs * batch:,} states an epoch ({source}), fewer pairs, a smaller batch, or train.mix_per: epoch")
 
 
 def start_from(net, cfg, saved: dict, source_ids: dict | None, grid, frame, path: Path) -> dict:
