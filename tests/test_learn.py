@@ -140,10 +140,13 @@ def test_fresh_epochs_see_every_pair_of_the_pending_and_fleet_mixes():
     from itertools import product
 
     from pipeline.core.learn import mix_of
-    pending, fleets = [3, 5, 10, 20, 40, 70], [2, 4, 6, 8]
-    seen = [mix_of(e, pending, fleets) for e in range(1, 1 + len(pending) * len(fleets))]
-    assert sorted(seen) == sorted(product(pending, fleets))        # each pair once in 24 epochs
-    assert mix_of(1, [], fleets) == (None, 2) and mix_of(2, pending, []) == (5, None)
+    for pending, fleets in (([3, 5, 10, 20, 40, 70], [2, 4, 6, 8]),         # 6 and 4 counts: gcd 2
+                            ([3, 5, 10, 20, 40, 70], [2, 3, 4, 5, 6, 7, 8]),  # 6 and 7: paper_two_aisle's
+                            ([3, 5], [2, 4, 6, 8])):                          # 2 and 4: one divides the other
+        seen = [mix_of(e, pending, fleets) for e in range(1, 1 + len(pending) * len(fleets))]
+        assert sorted(seen) == sorted(product(pending, fleets)), (pending, fleets)   # each pair once
+    assert [mix_of(e, [], [2, 4, 6, 8])[1] for e in range(1, 5)] == [2, 4, 6, 8]     # a fleet mix alone: all of it
+    assert mix_of(1, [], [2, 4]) == (None, 2) and mix_of(2, [3, 5, 10], []) == (5, None)
 
 
 def test_fresh_epochs_draw_the_fleet_mix_capped_at_the_slots():

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import math
 import time
 import zlib
 from dataclasses import dataclass, replace
@@ -141,14 +142,14 @@ def model_config(train: Train, floor: tuple[int, int], n_slots: int) -> ModelCon
 
 
 def mix_of(epoch: int, pending_mix=(), fleet_mix=()) -> tuple[int | None, int | None]:
-    """(pending, vehicles) of fresh epoch `epoch` >= 1 (None: the scenario's own). The pending counts cycle
-    every epoch; the fleet sizes step once per epoch and once more per cycle of the pending counts, so
-    that len(pending_mix) x len(fleet_mix) epochs see every pair (a plain joint cycle of 6 and 4 values
-    would only ever pair even with even)."""
+    """(pending, vehicles) of fresh epoch `epoch` >= 1 (None: the scenario's own). Both mixes step every
+    epoch; a plain joint cycle (k mod lp, k mod lf) meets only lcm(lp, lf) of the lp x lf pairs (6 and 4
+    values: even with even only), so the fleet sizes step once more every lcm(lp, lf) epochs, and
+    len(pending_mix) x len(fleet_mix) epochs see every pair once."""
     k = epoch - 1
-    lp = len(pending_mix) or 1
+    lp, lf = len(pending_mix) or 1, len(fleet_mix) or 1
     p = pending_mix[k % lp] if pending_mix else None
-    v = fleet_mix[(k + k // lp) % len(fleet_mix)] if fleet_mix else None
+    v = fleet_mix[(k + k // math.lcm(lp, lf)) % lf] if fleet_mix else None
     return p, v
 
 
