@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 
 from .artifacts import (CARD, artifacts_of, layout_fingerprint, layout_lock, load_layout, read_card, source_layout_ids,
-                        write_json)
+                        stage_outputs, write_json)
 from .codehash import code_sha256
 from .config import LayoutError, load_settings
 
@@ -170,11 +170,13 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
         fp = fingerprints(layout_dir, out, settings)[name]()
         # a start model not yet trained from (its card's SHA-256) makes the train stage run
         restart = name == "train" and init_sha is not None and stamps.get("train_from") != init_sha
-        if stamps.get(name) == fp and not restart:
+        missing = [p for p in stage_outputs(out, [sc.name for sc in settings.scenarios])[name] if not p.exists()]
+        if stamps.get(name) == fp and not restart and not missing:
             print(f"[{name}] up to date, skipped")
             continue
         t0 = time.perf_counter()
-        print(f"[{name}]")
+        print(f"[{name}]" + (f" up to date but {missing[0]} is missing: running it again"
+                             if stamps.get(name) == fp and not restart and missing else ""))
         result = stage()
         timings[name] = time.perf_counter() - t0
         stamps[name] = fingerprints(layout_dir, out, settings)[name]()

@@ -53,6 +53,17 @@ def test_a_second_run_skips_every_stage(onboarded_copy, monkeypatch, capsys):
     assert "layout tiny: promoted in" in printed          # the report is rebuilt from what is there
 
 
+def test_a_stage_whose_outputs_are_gone_runs_again(onboarded_copy, monkeypatch, capsys):
+    # Stamps say "up to date", but train/s1/model.pt was deleted: train runs again (from its finished
+    # checkpoint) instead of being skipped, and the stages after it find what they read.
+    out = onboarded_copy / "artifacts/tiny"
+    (out / "train/s1/model.pt").unlink()
+    code, printed = run_in(onboarded_copy, monkeypatch, capsys)
+    assert code == 0, printed
+    assert f"[train] up to date but {Path('artifacts/tiny/train/s1/model.pt')} is missing: running it again" in printed
+    assert (out / "train/s1/model.pt").is_file()
+
+
 def test_a_fresh_clone_that_trains_the_same_weights_keeps_the_committed_card(onboarded_copy, monkeypatch, capsys):
     # A fresh clone has only the committed promoted/ folder. Trained again, the same seeds give the same
     # weights: the gate keeps the folder byte for byte (no new date or code version in the card, no

@@ -75,6 +75,30 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
     assert history["holdout_acc"][-1] > 0.5                      # chance is 1/3 with 3 pending
 
 
+def test_a_checkpoint_that_other_training_code_wrote_is_not_resumed(tiny, tmp_path, capsys):
+    # The fingerprint seeds the batch order, so it leaves the code out; the checkpoint keeps the code's
+    # hash beside it, and a run of other code starts over instead of continuing another run.
+    layout, art = tiny
+    out = art / layout.name
+    grid, settings = artifacts.load_layout(out / "layout.npz"), load_settings(layout)
+    frame = core_states.frame_of(grid)
+    states = artifacts.load_states(out / "scenarios/s1-train.npz")
+    data = learn.batchable(frame, core_states.States(*(a[:64] for a in states.arrays().values())), grid)
+    cfg = replace(settings.train, holdout=32)
+    ckpt = artifacts.Checkpoint(tmp_path / "checkpoint.pt")
+
+    def run(code):
+        net = learn.build_net(grid, artifacts.load_regions(out), frame,
+                              learn.model_config(cfg, frame.shape, len(grid.task_ids)))
+        capsys.readouterr()
+        learn.train_scenario(net, data, data, cfg, "fast", ckpt, "fp", 1, progress=True, code=code)
+        return capsys.readouterr().out
+    assert "resuming" not in run("code a")
+    assert "resuming" in run("code a")                                   # the same code: its finished run
+    assert "resuming" not in run("code b")                               # other code: trained again
+    assert torch.load(ckpt.path, weights_only=True)["code"] == "code b"
+
+
 @pytest.mark.slow
 def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path, cli):
     layout, art = tiny

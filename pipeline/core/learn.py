@@ -292,9 +292,10 @@ ESTIMATE_BATCHES = 10    # batches timed for the training estimate, after one wa
 
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
                    fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
-                   augment=None, fresh=None, target_stop: bool = True, on_estimate=None) -> dict:
+                   augment=None, fresh=None, target_stop: bool = True, on_estimate=None, code: str = "") -> dict:
     """The training loop. Resumes from `ckpt` (load() -> dict or None, save(dict): artifacts.Checkpoint)
-    when its fingerprint matches; returns the curves.
+    when its fingerprint and `code` (a hash of the training code: a checkpoint that other code wrote is
+    another run, though it seeds the same batch order) match; returns the curves.
 
     `augment(epoch)`, when given, returns the training states' destinations (N, V-1) for that epoch;
     `fresh(epoch)`, when given, returns that epoch's training states (a new draw each epoch from the
@@ -318,7 +319,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     gen = torch.Generator().manual_seed(int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16))  # batch order
     state = ckpt.load()
     if state is not None:
-        if state.get("fingerprint") == fp:
+        if state.get("fingerprint") == fp and state.get("code", "") == code:
             net.load_state_dict(state["model"])
             opt.load_state_dict(state["optimizer"])
             sched.load_state_dict(state["schedule"])
@@ -375,7 +376,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         # saturation rule (made for epochs over the same states) would stop such a run early.
         saturated = fresh is None and len(flat) >= cfg.patience and all(flat[-cfg.patience:])
         done = (target_stop and hold >= cfg.target_accuracy) or saturated or epoch + 1 == epochs
-        ckpt.save({"fingerprint": fp, "model": net.state_dict(), "optimizer": opt.state_dict(),
+        ckpt.save({"fingerprint": fp, "code": code, "model": net.state_dict(), "optimizer": opt.state_dict(),
                   "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history,
                   "epoch": epoch, "done": done})
         if on_epoch:

@@ -34,6 +34,7 @@ from tqdm import tqdm
 from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model, load_regions, promote, provenance,
                          read_card, read_json, save_model, save_npz, verify_weights, write_json)
 from ..audit import read_log, sha256_file
+from ..codehash import code_sha256
 from ..config import LayoutError
 from ..core.learn import Batchable, fingerprint, seed_text, train_scenario
 from ..core.metrics import checks, eval_states, evaluate_model, paired_se, reusable
@@ -482,7 +483,7 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
                   f"states, {r.fine_tune_epochs} epochs")
         t_ft = time.perf_counter()
         train_scenario(net, train_set, heldout, tcfg, cfg.preset, Checkpoint(sc_dir / "checkpoint.pt"), fp,
-                       r.fine_tune_epochs, progress=progress,
+                       r.fine_tune_epochs, progress=progress, code=code_sha256("pipeline.stages.retrain"),
                        on_epoch=lambda e, h, t=topic: log.progress(t + "/train", e, loss=h["loss"][-1],
                                                                   train_acc=h["train_acc"][-1],
                                                                   on_policy_acc=h["holdout_acc"][-1]))

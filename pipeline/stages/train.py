@@ -29,6 +29,7 @@ from tqdm import tqdm
 from ..artifacts import (Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model,
                          source_layout_ids)
 from ..audit import sha256_file
+from ..codehash import code_sha256
 from ..config import LayoutError
 from ..core.learn import (ESTIMATE_BATCHES, adapt, augmenter, batch_size, batchable, build_net, fingerprint,
                           fresh_states, layout_ids, mix_pairs, model_config, seed_text, train_scenario)
@@ -122,7 +123,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 on_epoch=lambda e, h, t=topic: log.progress(t, e, loss=h["loss"][-1], train_acc=h["train_acc"][-1],
                                                            holdout_acc=h["holdout_acc"][-1], seconds=h["seconds"][-1]),
                 on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
-                progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
+                progress=progress, code=code_sha256("pipeline.stages.train"),
+                augment=augmenter(grid, frame, states, settings.seed, sc.name)
                 if settings.train.augment and not fresh else None,
                 fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix,
                                    settings.train.fleet_mix, settings.train.mix_per) if fresh else None,
