@@ -82,6 +82,17 @@ class DistTable:
         full = self[np.arange(len(self))[:, None], np.arange(len(self.cols))[None, :]]
         return full if dtype is None else full.astype(dtype)
 
+    def largest(self) -> float:
+        """The largest finite path distance in the table, metres (0.0 when there is none); read in row blocks,
+        so no mask of the whole table is held."""
+        top = 0.0
+        for i in range(0, self.codes.shape[0], 64):
+            block = self.codes[i:i + 64]
+            valid = block != UNREACHED if self.unit else np.isfinite(block)
+            if valid.any():
+                top = max(top, float(block[valid].max()) * (self.unit or 1.0))
+        return top
+
     @classmethod
     def empty(cls, cells: int) -> "DistTable":
         return cls(np.zeros((0, 0), np.uint16), 1.0, np.full(cells, -1, np.int32))

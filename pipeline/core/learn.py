@@ -24,8 +24,8 @@ from tqdm import tqdm
 
 from ..config import Train
 from .grid import Layout
-from .model import (GATE_BIAS, ModelConfig, build, hinge_loss, masked_ce, pending_hinge, ranked_ce, region_inputs,
-                    tied_axes)
+from .model import (GATE_BIAS, ModelConfig, build, distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce,
+                    region_inputs, tied_axes)
 from .oracle import oracle_order
 from .states import Frame, States, draw, relocate_destinations, render
 from .transfer import Transfer, frame_cell_ids, transfer
@@ -42,6 +42,9 @@ class Batchable:
     mask: torch.Tensor       # (N, S) bool, True at pending slots
     y: torch.Tensor          # (N,) oracle slot
     order: torch.Tensor      # (N, P) the pending slots in the oracle's order (order[:, 0] == y)
+    # (N, P) float32 path distance from the vehicle's cell to each pending slot (as `pending`), over the
+    # floor's largest finite distance: the distance head's target (train.distance_aux); None without it
+    dist: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return len(self.y)
@@ -68,6 +71,12 @@ class Batchable:
             return net.score_marks(*self.marks(idx))
         return net(self.images(idx).float())
 
+    def scores_distances(self, net, idx) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(scores (B, S), the distance head's predictions (B, P) and their targets (B, P), both at the
+        `pending` slots of the states `idx`): for a FloorNet with the distance head and data with `dist`."""
+        scores, pred = net.score_marks(*self.marks(idx), distances=True)
+        return scores, pred.gather(1, self.pending[idx].to(pred.device)), self.dist[idx]
+
     @property
     def x(self) -> torch.Tensor:
         """Every state rendered: for small sets only."""
@@ -76,20 +85,27 @@ class Batchable:
     def subset(self, idx) -> "Batchable":
         """The states `idx` (indices, repeats allowed, or a slice)."""
         return Batchable(self.frame, self.vehicle[idx], self.pending[idx], self.dest[idx],
-                         self.mask[idx], self.y[idx], self.order[idx])
+                         self.mask[idx], self.y[idx], self.order[idx],
+                         None if self.dist is None else self.dist[idx])
 
     def to(self, device) -> "Batchable":
         return Batchable(self.frame, self.vehicle, self.pending, self.dest,
-                         self.mask.to(device), self.y.to(device), self.order.to(device))
+                         self.mask.to(device), self.y.to(device), self.order.to(device),
+                         None if self.dist is None else self.dist.to(device))
 
 
-def batchable(frame: Frame, states: States, grid: Layout) -> Batchable:
+def batchable(frame: Frame, states: States, grid: Layout, dist_scale: float | None = None) -> Batchable:
+    """The states with their oracle labels; with `dist_scale` (metres), also their distance targets (Batchable.dist):
+    only the (N, P) entries of the distance table that the states' vehicles and pending slots read."""
+    dist = None
+    if dist_scale:
+        dist = torch.from_numpy(grid.dist[states.pending, states.vehicle[:, None]] / np.float32(dist_scale))
     mask = torch.zeros(len(states), len(grid.task_ids), dtype=torch.bool)
     mask[torch.arange(len(states))[:, None], torch.from_numpy(states.pending)] = True
     order = oracle_order(grid.dist, grid.task_aisle, len(grid.aisle_names), states.vehicle, states.pending, states.dest)
     return Batchable(frame, torch.from_numpy(states.vehicle), torch.from_numpy(states.pending),
                      torch.from_numpy(states.dest), mask, torch.from_numpy(states.oracle.astype(np.int64)),
-                     torch.from_numpy(order.astype(np.int64)))
+                     torch.from_numpy(order.astype(np.int64)), dist)
 
 
 def augmenter(grid: Layout, frame: Frame, states: States, seed: int, name: str):
@@ -137,7 +153,7 @@ def model_config(train: Train, floor: tuple[int, int], n_slots: int) -> ModelCon
     preset = resolve_preset(train, floor, n_slots)
     return ModelConfig(preset=preset, channels=train.channels, dilations=tuple(train.dilations), norm=train.norm,
                        stride=trunk_stride(train, floor, preset), gate_bias=GATE_BIAS[preset],
-                       aisle_counts=train.aisle_counts)
+                       aisle_counts=train.aisle_counts, distance_head=preset == "floor" and train.distance_aux > 0)
 
 
 def mix_of(epoch: int, pending_mix=(), fleet_mix=()) -> tuple[int | None, int | None]:
@@ -153,7 +169,7 @@ def mix_of(epoch: int, pending_mix=(), fleet_mix=()) -> tuple[int | None, int | 
 
 
 def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=(), fleet_mix=(),
-                 per: str = "epoch"):
+                 per: str = "epoch", dist_scale: float | None = None):
     """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
     training states, which are round 0 of the same stream). With `pending_mix` / `fleet_mix`, epoch
     e >= 1 draws its states with the pending count and fleet size mix_of(e) gives (the fleet at most
@@ -172,11 +188,11 @@ def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pendin
                             range(1, 1 + max(1, len(pending_mix)) * max(1, len(fleet_mix)))}, key=str)
             # each pair its own stream: round (epoch, pair) as one integer past any epoch-only round
             return [batchable(frame, draw(grid, scenario_of(p, v), n // len(pairs), seed, "train",
-                                          epoch * 4096 + 1 + j), grid) for j, (p, v) in enumerate(pairs)]
+                                          epoch * 4096 + 1 + j), grid, dist_scale) for j, (p, v) in enumerate(pairs)]
         sc = scenario
         if epoch > 0 and (pending_mix or fleet_mix):
             sc = scenario_of(*mix_of(epoch, pending_mix, fleet_mix))
-        return batchable(frame, draw(grid, sc, n, seed, "train", epoch), grid)
+        return batchable(frame, draw(grid, sc, n, seed, "train", epoch), grid, dist_scale)
     return fresh
 
 
@@ -248,7 +264,7 @@ def fingerprint(*parts) -> str:
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
                    "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0, "mix_per": "epoch",
-                   "adapt_states": 8000, "aisle_counts": False}
+                   "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0}
 
 
 def seed_text(train: Train, preset: str) -> str:
@@ -302,6 +318,10 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(1, epochs * steps_per_epoch),
                                                 pct_start=min(0.3, 0.3 / max(1, epochs)))  # warm up for ~0.3 epoch
     history = {"epoch": [], "loss": [], "train_acc": [], "holdout_acc": [], "seconds": []}
+    # train.distance_aux: the distance head's loss beside the ranking loss, where the net has the head
+    aux = cfg.distance_aux if getattr(net, "distance", None) is not None else 0.0
+    if aux:
+        history["distance_loss"] = []
     start = 0
     gen = torch.Generator().manual_seed(int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16))  # batch order
     state = ckpt.load()
@@ -325,7 +345,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
             train_set = replace(train_set, dest=augment(epoch))
         parts = [p.to(device) for p in (train_set if isinstance(train_set, list) else [train_set])]  # a mix: one per pair
         schedule = batches(parts, batch, steps_per_epoch, gen)
-        total, correct, seen = 0.0, 0, 0
+        total, correct, seen, dist_total = 0.0, 0, 0, 0.0
         bar = tqdm(range(len(schedule)), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
         for step in bar:
@@ -340,8 +360,14 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
             part, idx = schedule[step]
             data, idx = parts[part], idx.to(device)
             mask, y = data.mask[idx], data.y[idx]                     # (B, S), (B,)
-            scores = data.scores(net, idx)                            # (B, S) from (B, 5, h, w) states
-            loss = loss_fn(preset, cfg, scores, y, mask, data.order[idx])
+            if aux and data.dist is not None:                         # + predicted and true distances (B, P)
+                scores, pred, target = data.scores_distances(net, idx)
+                d_loss = distance_loss(pred, target)
+                loss = loss_fn(preset, cfg, scores, y, mask, data.order[idx]) + aux * d_loss
+                dist_total += d_loss.item() * len(y)
+            else:
+                scores = data.scores(net, idx)                        # (B, S) from (B, 5, h, w) states
+                loss = loss_fn(preset, cfg, scores, y, mask, data.order[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -357,6 +383,8 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         for key, v in (("epoch", epoch + 1), ("loss", total / seen), ("train_acc", correct / seen),
                        ("holdout_acc", hold), ("seconds", time.perf_counter() - t0)):
             history[key].append(v)
+        if aux:
+            history["distance_loss"].append(dist_total / seen)
         losses = history["loss"]
         flat = [losses[i - 1] - losses[i] < cfg.saturation * losses[i - 1] for i in range(1, len(losses))]
         # On fresh states every epoch the loss keeps falling slowly while accuracy still climbs: the
@@ -370,7 +398,8 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
             on_epoch(epoch + 1, history)
         if progress:
             print(f"  epoch {epoch + 1}: loss {total / seen:.4f}, train acc {correct / seen:.4f}, "
-                  f"held-out acc {hold:.4f} ({history['seconds'][-1]:.0f} s)")
+                  f"held-out acc {hold:.4f}" + (f", distance loss {dist_total / seen:.5f}" if aux else "")
+                  + f" ({history['seconds'][-1]:.0f} s)")
         if done:
             break
     return history

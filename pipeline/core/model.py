@@ -34,7 +34,9 @@ Presets
   MLP over the pair (vehicle, slot): its features, their product, the coordinates and their
   difference, the slot's aisle count and how far it is above the least count among the pending
   slots' aisles, and the slot's index (exact ties go to the lowest index). No layer has a weight
-  per slot or per cell.
+  per slot or per cell. With `distance_head` (train.distance_aux > 0), one more linear layer on the
+  scorer's second hidden layer predicts each pending slot's path distance from the vehicle, a
+  training signal only: the scores and the decision do not read it.
 
 The paper net starts from He init (`he_init`): under PyTorch's default init its nine plain ReLU
 layers leave the scores independent of the input. It standardises each input pixel over the
@@ -81,11 +83,15 @@ class ModelConfig:
     # "Coverage"). Added after models were saved: to_dict leaves it out while off, so their files and
     # run fingerprints stay as they were.
     aisle_counts: bool = False
+    # floor: a head on the scorer's second hidden layer that predicts each pending slot's path distance from
+    # the vehicle (train.distance_aux > 0; training only). Left out of to_dict while off, as aisle_counts.
+    distance_head: bool = False
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        if not d["aisle_counts"]:
-            del d["aisle_counts"]
+        for key in ("aisle_counts", "distance_head"):
+            if not d[key]:
+                del d[key]
         return d
 
 
@@ -271,6 +277,9 @@ class FloorNet(nn.Module):
         n_in = 3 * c + 2 + 2 + 4 + 3 + 1
         self.score = nn.Sequential(nn.Linear(n_in, cfg.head), nn.ReLU(), nn.Linear(cfg.head, cfg.head), nn.ReLU(),
                                    nn.Linear(cfg.head, 1))
+        # The distance head reads the same hidden units as the score's last layer, so that learning the
+        # distance shapes the features the ranking uses; forward() never calls it (nor does an ONNX export).
+        self.distance = nn.Linear(cfg.head, 1) if cfg.distance_head else None
         self._floor = None                                     # (static channels, features) in inference
 
     def train(self, mode: bool = True):
@@ -306,11 +315,13 @@ class FloorNet(nn.Module):
         return self.score_marks(x[:1, 3:5], flat[:, 0].argmax(1),   # the vehicle's one marked cell
                                 flat[:, 1][:, self.pick] > 0, flat[:, 2][:, self.pick])
 
-    def score_marks(self, static, vehicle, pending, dest):
+    def score_marks(self, static, vehicle, pending, dest, distances: bool = False):
         """The forward pass from what it reads off the rendered state: the floor's static channels
         (1, 2, h, w), the vehicle's cell (B,) in the crop, the pending slots (B, S) bool and the
         destination marks at the pick cells (B, S). Training calls it directly (the same numbers as
-        forward() on the rendered states, without rendering B x 5 x h x w values a batch)."""
+        forward() on the rendered states, without rendering B x 5 x h x w values a batch). With
+        `distances` (a net with the distance head), (scores, predicted distances (B, S), 0 off the
+        pending slots) instead of the scores alone."""
         b = len(vehicle)
         feats = self.floor_features(static)                    # (C, h*w): the floor, the same for every state
         counts = torch.zeros(b, self.n_aisles, device=dest.device, dtype=dest.dtype).index_add_(
@@ -328,8 +339,17 @@ class FloorNet(nn.Module):
         pair = torch.cat([self.norms[0](fv), self.norms[1](fs), self.norms[2](fv * fs), cv, cs, cs - cv,
                           (cs - cv).abs(), cnt.unsqueeze(2), (cnt - least).unsqueeze(2),
                           (cnt == least).to(dest.dtype).unsqueeze(2), self.slot_rank[idx].unsqueeze(2)], 2)
-        s = self.score(pair).squeeze(2).masked_fill(~valid, -1e4)   # (B, k)
-        return torch.full((b, len(self.pick)), -1e4, device=dest.device, dtype=s.dtype).scatter(1, idx, s)
+        if distances:                                          # the same layers, the hidden units kept
+            hidden = self.score[:-1](pair)                     # (B, k, head): what the score and distance read
+            raw = self.score[-1](hidden)
+        else:
+            raw = self.score(pair)                             # (B, k, 1)
+        s = raw.squeeze(2).masked_fill(~valid, -1e4)           # (B, k)
+        scores = torch.full((b, len(self.pick)), -1e4, device=dest.device, dtype=s.dtype).scatter(1, idx, s)
+        if not distances:
+            return scores
+        d = self.distance(hidden).squeeze(2).masked_fill(~valid, 0.0)     # (B, k) distance / the floor's largest
+        return scores, torch.zeros_like(scores).scatter(1, idx, d)
 
 
 def tied_axes(net: nn.Module) -> dict:
@@ -388,6 +408,19 @@ def ranked_ce(scores, order, pending_mask, depth: int = 0):
         loss = loss + F.cross_entropy(scores.masked_fill(~mask, -1e4), order[:, k])
         mask[rows, order[:, k]] = False
     return loss / depth
+
+
+# smooth L1's beta on distances over the floor's largest: quadratic only within this fraction of it (about
+# a cell or two on the floors the floor preset takes), linear beyond, so the gradient stays alive down to
+# the one-cell differences that near-ties of the oracle turn on (beta 1 would be a plain MSE on [0, 1]).
+DISTANCE_BETA = 0.01
+
+
+def distance_loss(pred, target):
+    """Smooth L1 between the distance head's predictions and the path distances (B, P), both over the
+    floor's largest finite distance, over the pairs with a finite target."""
+    ok = torch.isfinite(target)
+    return F.smooth_l1_loss(pred[ok], target[ok], beta=DISTANCE_BETA) if ok.any() else pred.sum() * 0.0
 
 
 def region_inputs(seg_regions: np.ndarray, frame, task_aisle: np.ndarray):

@@ -71,6 +71,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         ids = layout_ids(grid, frame)                     # saved with the model: what a later adapt maps from
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
         fresh = settings.train.fresh or cfg.preset == "floor"     # a new draw every epoch (the floor preset always)
+        # train.distance_aux: the distance head's targets, over the floor's largest finite path distance (metres)
+        dist_scale = grid.dist.largest() if cfg.distance_head else None
         shared = max(settings.scenarios, key=lambda sc: sc.pending) if settings.train.share else None
         others = [sc for sc in settings.scenarios if sc is not shared] if shared else []   # served by `shared`
         for sc in [shared] if shared else settings.scenarios:
@@ -80,7 +82,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", 1), grid)
             torch.manual_seed(settings.seed)              # the same weights at the start of every run
             net = build_net(grid, regions, frame, cfg)
-            train_set = batchable(frame, states, grid)
+            train_set = batchable(frame, states, grid, dist_scale)
             if isinstance(net, PaperNet):                 # its input standardisation, fitted on this layout's states
                 net.fit_input(train_set.x)
             epochs = settings.train.floor_epochs if cfg.preset == "floor" else settings.train.epochs
@@ -102,7 +104,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                     n = settings.train.adapt_states
                     if moved["layout_changed"] and n and n < len(states):     # the labelled states it needs
                         states = States(*(a[:n] for a in states.arrays().values()))
-                        train_set = batchable(frame, states, grid)
+                        train_set = batchable(frame, states, grid, dist_scale)
             net.to(device)
             sc_dir = out / "train" / sc.name
             sc_dir.mkdir(parents=True, exist_ok=True)
@@ -113,7 +115,9 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                       f"{sum(p.numel() for p in net.parameters()):,} parameters, input {(5, *frame.shape)}, "
                       f"{len(train_set)} states, up to {epochs} epochs"
                       + (f" of fresh states (pending {settings.train.pending_mix or sc.pending}, "
-                         f"vehicles {settings.train.fleet_mix or sc.vehicles})" if fresh else ""))
+                         f"vehicles {settings.train.fleet_mix or sc.vehicles})" if fresh else "")
+                      + (f", distance head at weight {settings.train.distance_aux:g} (distances over "
+                         f"{dist_scale:.1f} m)" if dist_scale else ""))
             topic = f"/train/{sc.name}"
             history = train_scenario(
                 net, train_set, holdout, settings.train, cfg.preset, Checkpoint(sc_dir / "checkpoint.pt"), fp, epochs,
@@ -123,7 +127,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 progress=progress, augment=augmenter(grid, frame, states, settings.seed, sc.name)
                 if settings.train.augment and not fresh else None,
                 fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix,
-                                   settings.train.fleet_mix, settings.train.mix_per) if fresh else None,
+                                   settings.train.fleet_mix, settings.train.mix_per, dist_scale) if fresh else None,
                 target_stop=not (fresh and (settings.train.pending_mix or settings.train.fleet_mix)),
                 on_estimate=estimate(log, grid.name, sc.name, epochs) if progress else None)
             for other in others:

@@ -1,0 +1,106 @@
+"""train.distance_aux: the floor preset's auxiliary head that learns the oracle's path distances."""
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline import artifacts
+from pipeline.config import load_settings
+from pipeline.core.grid import build_layout
+from pipeline.core.learn import batchable, build_net, model_config, seed_text, train_scenario
+from pipeline.core.model import distance_loss
+from pipeline.core.segmentation import segment
+from pipeline.core.states import draw, frame_of
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def floor():
+    """The paper floor (22 x 10 cells, 64 slots) with a tiny floor-preset network's settings."""
+    s = load_settings(REPO / "layouts" / "paper_two_aisle")
+    grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
+    frame = frame_of(grid)
+    regions = segment(grid, s.max_aisle_width).regions
+    train = replace(s.train, preset="floor", floor_batch_size=16, channels=8, dilations=[1, 2])
+    return s, grid, frame, regions, train
+
+
+def net_for(floor, train):
+    _, grid, frame, regions, _ = floor
+    torch.manual_seed(0)
+    return build_net(grid, regions, frame, model_config(train, frame.shape, len(grid.task_ids)))
+
+
+def test_off_by_default_with_no_head_and_the_same_seed_text(floor):
+    s, grid, frame, _, train = floor
+    assert s.train.distance_aux == 0.0
+    cfg = model_config(train, frame.shape, len(grid.task_ids))
+    assert not cfg.distance_head and "distance_head" not in cfg.to_dict()    # model files as before
+    assert net_for(floor, train).distance is None
+    assert seed_text(train, "floor") == seed_text(replace(train, distance_aux=0.0), "floor")
+    on = replace(train, distance_aux=1.0)
+    assert seed_text(on, "floor") != seed_text(train, "floor")
+    assert model_config(on, frame.shape, len(grid.task_ids)).to_dict()["distance_head"] is True
+    assert not model_config(replace(on, preset="fast"), frame.shape, len(grid.task_ids)).distance_head
+
+
+def test_the_targets_are_the_oracles_distances_over_the_floors_largest(floor):
+    s, grid, frame, _, _ = floor
+    full = np.asarray(grid.dist)                                   # (S, H*W) metres, inf off the area
+    scale = grid.dist.largest()
+    assert scale == full[np.isfinite(full)].max()
+    states = draw(grid, s.scenarios[1], 40, 0, "eval", 3)
+    data = batchable(frame, states, grid, scale)
+    want = full[states.pending, states.vehicle[:, None]] / scale   # (N, P)
+    assert data.dist.shape == states.pending.shape
+    np.testing.assert_allclose(data.dist.numpy(), want, rtol=1e-6)
+    assert float(data.dist.min()) >= 0 and float(data.dist.max()) <= 1
+    assert data.subset(torch.arange(5)).dist.shape == (5, states.pending.shape[1])
+    assert batchable(frame, states, grid).dist is None             # without a scale: no targets
+
+
+def test_the_head_leaves_the_scores_alone_and_learns_the_distances(floor):
+    s, grid, frame, _, train = floor
+    net = net_for(floor, replace(train, distance_aux=1.0))
+    data = batchable(frame, draw(grid, s.scenarios[1], 64, 0, "eval", 3), grid, grid.dist.largest())
+    idx = torch.arange(64)
+    net.train()
+    scores, pred, target = data.scores_distances(net, idx)
+    assert torch.equal(scores, data.scores(net, idx))             # the decision does not read the head
+    assert pred.shape == target.shape == data.pending.shape
+    first = distance_loss(pred, target)
+    assert torch.isfinite(first) and first > 0
+    first.backward()
+    assert net.score[0].weight.grad.abs().sum() > 0               # it reaches the scorer's shared hidden layer
+    opt = torch.optim.Adam(net.parameters(), lr=3e-3)
+    for _ in range(40):
+        opt.zero_grad()
+        loss = distance_loss(*data.scores_distances(net, idx)[1:])
+        loss.backward()
+        opt.step()
+    assert distance_loss(*data.scores_distances(net, idx)[1:]) < 0.5 * first
+
+
+def test_a_weight_changes_training_and_zero_trains_as_without_the_head(floor, tmp_path):
+    s, grid, frame, _, train = floor
+    scale = grid.dist.largest()
+    states = draw(grid, s.scenarios[1], 64, 0, "train", 0)
+    hold = batchable(frame, draw(grid, s.scenarios[1], 16, 0, "eval", 1), grid)
+
+    def trained(cfg, head: bool, name: str):
+        net = net_for(floor, replace(cfg, distance_aux=1.0) if head else cfg)
+        h = train_scenario(net, batchable(frame, states, grid, scale), hold, cfg, "floor",
+                           artifacts.Checkpoint(tmp_path / f"{name}.pt"), "fp", 2, progress=False)
+        return h, {k: v for k, v in net.state_dict().items() if not k.startswith("distance.")}
+    plain, w_plain = trained(train, False, "plain")
+    zero, w_zero = trained(train, True, "zero")                    # the head built, weight 0: not trained
+    aux, w_aux = trained(replace(train, distance_aux=1.0), True, "aux")
+    assert "distance_loss" not in plain and "distance_loss" not in zero
+    assert all(torch.equal(w_plain[k], w_zero[k]) for k in w_plain) and plain["loss"] == zero["loss"]
+    assert len(aux["distance_loss"]) == 2 and all(np.isfinite(aux["distance_loss"]))
+    assert any(not torch.equal(w_plain[k], w_aux[k]) for k in w_plain)
