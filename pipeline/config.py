@@ -196,6 +196,8 @@ class Train:
     """at most this many epochs for the floor preset (instead of `epochs`): each sees fresh states, and the
     loss-saturation rule does not apply to fresh states (target_accuracy still stops a run, unless the
     epochs draw from pending_mix or fleet_mix: the scenario's held-out states do not represent those)"""
+    head: PositiveInt = 64
+    """fast and floor: hidden units of each of the scorer's two hidden layers (the MLP that scores a slot)"""
     distance_aux: NonNegativeFloat = 0.0
     """floor preset: weight of an auxiliary loss beside the ranking loss: a head on the scorer's hidden layer
     predicts the path distance from the deciding vehicle's cell to each pending slot (the oracle's own

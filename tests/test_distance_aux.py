@@ -49,6 +49,15 @@ def test_off_by_default_with_no_head_and_the_same_seed_text(floor):
     assert not model_config(replace(on, preset="fast"), frame.shape, len(grid.task_ids)).distance_head
 
 
+def test_the_scorer_width_is_a_setting_whose_default_keeps_the_seed(floor):
+    _, grid, frame, _, train = floor
+    assert model_config(train, frame.shape, len(grid.task_ids)).head == 64 == train.head
+    wide = replace(train, head=128)
+    assert model_config(wide, frame.shape, len(grid.task_ids)).head == 128
+    assert net_for(floor, wide).score[0].out_features == 128
+    assert seed_text(wide, "floor") != seed_text(train, "floor") == seed_text(replace(train, head=64), "floor")
+
+
 def test_the_targets_are_the_oracles_distances_over_the_floors_largest(floor):
     s, grid, frame, _, _ = floor
     full = np.asarray(grid.dist)                                   # (S, H*W) metres, inf off the area

@@ -153,7 +153,8 @@ def model_config(train: Train, floor: tuple[int, int], n_slots: int) -> ModelCon
     preset = resolve_preset(train, floor, n_slots)
     return ModelConfig(preset=preset, channels=train.channels, dilations=tuple(train.dilations), norm=train.norm,
                        stride=trunk_stride(train, floor, preset), gate_bias=GATE_BIAS[preset],
-                       aisle_counts=train.aisle_counts, distance_head=preset == "floor" and train.distance_aux > 0)
+                       head=train.head, aisle_counts=train.aisle_counts,
+                       distance_head=preset == "floor" and train.distance_aux > 0)
 
 
 def mix_of(epoch: int, pending_mix=(), fleet_mix=()) -> tuple[int | None, int | None]:
@@ -264,7 +265,7 @@ def fingerprint(*parts) -> str:
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
                    "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0, "mix_per": "epoch",
-                   "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0}
+                   "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0, "head": 64}
 
 
 def seed_text(train: Train, preset: str) -> str:

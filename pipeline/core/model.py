@@ -70,7 +70,7 @@ class ModelConfig:
     preset: Preset = "fast"                       # "fast", "floor" or "paper" (learn.model_config resolves "auto")
     channels: int = _TRAIN.channels               # fast: trunk width (the settings' train.channels)
     dilations: tuple[int, ...] = tuple(_TRAIN.dilations)   # fast: one highway layer per entry
-    head: int = 64                  # fast: hidden units of the per-slot scorer
+    head: int = _TRAIN.head         # fast and floor: hidden units of the per-slot scorer
     slot_embedding: int = 8         # fast: learned features per slot (lets ties follow the slot order)
     gate_bias: float = GATE_BIAS["fast"]   # initial bias of every transform gate T (negative: carry first)
     vehicle_fc: bool = True         # fast: a fully connected path from the vehicle's cell to every slot's score
