@@ -410,9 +410,9 @@ def ranked_ce(scores, order, pending_mask, depth: int = 0):
     return loss / depth
 
 
-# smooth L1's beta on distances over the floor's largest: quadratic only within this fraction of it (about
-# a cell or two on the floors the floor preset takes), linear beyond, so the gradient stays alive down to
-# the one-cell differences that near-ties of the oracle turn on (beta 1 would be a plain MSE on [0, 1]).
+# smooth L1's beta on distances over the floor's largest: quadratic only within this fraction of it (a
+# metre on a floor whose longest path is 100 m), linear beyond, so that large errors do not dominate and
+# the gradient stays strong down to that scale (beta 1 would make it a plain MSE on targets in [0, 1]).
 DISTANCE_BETA = 0.01
 
 
