@@ -198,11 +198,12 @@ class Train:
     epochs draw from pending_mix or fleet_mix: the scenario's held-out states do not represent those)"""
     head: PositiveInt = 64
     """fast and floor: hidden units of each of the scorer's two hidden layers (the MLP that scores a slot)"""
-    distance_aux: NonNegativeFloat = 0.0
+    distance_aux: NonNegativeFloat = 3.0
     """floor preset: weight of an auxiliary loss beside the ranking loss: a head on the scorer's hidden layer
     predicts the path distance from the deciding vehicle's cell to each pending slot (the oracle's own
     distance, over the floor's largest finite distance), smooth L1; the decision does not use the head.
-    0: off (no head). Other presets ignore it"""
+    It sharpens the ranking of near-equal paths (docs/results.md, "The distance head"). 0: off (no head).
+    Other presets ignore it"""
 
 
 @with_config(SECTION)

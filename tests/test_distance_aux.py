@@ -26,7 +26,8 @@ def floor():
     grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
     frame = frame_of(grid)
     regions = segment(grid, s.max_aisle_width).regions
-    train = replace(s.train, preset="floor", floor_batch_size=16, channels=8, dilations=[1, 2])
+    train = replace(s.train, preset="floor", floor_batch_size=16, channels=8, dilations=[1, 2],
+                    distance_aux=0.0)                           # off: each test turns it on
     return s, grid, frame, regions, train
 
 
@@ -36,9 +37,11 @@ def net_for(floor, train):
     return build_net(grid, regions, frame, model_config(train, frame.shape, len(grid.task_ids)))
 
 
-def test_off_by_default_with_no_head_and_the_same_seed_text(floor):
+def test_off_with_no_head_and_the_seed_text_of_before(floor):
     s, grid, frame, _, train = floor
-    assert s.train.distance_aux == 0.0
+    assert s.train.distance_aux == 3.0                                   # on by default, for the floor preset
+    fast = replace(s.train, preset="fast")
+    assert seed_text(fast, "fast") == seed_text(replace(fast, distance_aux=0.0), "fast")   # the fast preset's seed
     cfg = model_config(train, frame.shape, len(grid.task_ids))
     assert not cfg.distance_head and "distance_head" not in cfg.to_dict()    # model files as before
     assert net_for(floor, train).distance is None

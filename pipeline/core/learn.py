@@ -285,6 +285,8 @@ def seed_text(train: Train, preset: str) -> str:
     with the preset as resolved for the floor ("auto" -> the one it takes), without the settings of
     SEED_TEXT_SINCE that are at their defaults."""
     train = dataclasses.replace(train, preset=preset)
+    if preset != "floor":                       # the distance head is the floor preset's only
+        train = dataclasses.replace(train, distance_aux=SEED_TEXT_SINCE["distance_aux"])
     shown = [f"{f.name}={getattr(train, f.name)!r}" for f in dataclasses.fields(train)
              if not (f.name in SEED_TEXT_SINCE and getattr(train, f.name) == SEED_TEXT_SINCE[f.name])]
     return f"{type(train).__name__}({', '.join(shown)})"
