@@ -54,13 +54,14 @@ def test_child_peak_is_each_childs_own(tmp_path):
     import sys
 
     import numpy as np
-    hold = np.ones(400 * 2**20 // 8)                       # this process: over 400 MiB resident
-    big = bench.child_peak([sys.executable, "-c", "import numpy as np; a = np.ones(300 * 2**20 // 8); print(a.sum())"],
+    # Sizes kept small: first-touch page faults are slow on these virtual machines.
+    hold = np.ones(160 * 2**20 // 8)                       # this process: over 160 MiB resident
+    big = bench.child_peak([sys.executable, "-c", "import numpy as np; a = np.ones(100 * 2**20 // 8); print(a.sum())"],
                            tmp_path, tmp_path / "big.log")
     small = bench.child_peak([sys.executable, "-c", "pass"], tmp_path, tmp_path / "small.log")
     fail = bench.child_peak([sys.executable, "-c", "raise SystemExit(3)"], tmp_path, tmp_path / "fail.log")
     assert big[0] == 0 and small[0] == 0 and fail[0] == 3
-    assert big[1] > 300 * 2**20 > small[1] > 0 and hold.sum() > 0
+    assert big[1] > 100 * 2**20 > small[1] > 0 and hold.sum() > 0
 
 
 def test_bench_help_names_every_row(capsys):
