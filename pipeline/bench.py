@@ -431,7 +431,7 @@ def training(b: Bench, figures: dict) -> dict:
     """Training cost per state on each floor (forward, backward and step at the preset's batch size, as
     the train stage runs it), against paper_two_aisle's in the same run; and the network's parameters."""
     import torch
-    from .core.learn import batchable, build_net, loss_fn, model_config
+    from .core.learn import batch_loss, batch_size, batchable, build_net, distance_weight, model_config
     from .core.model import n_params
     from .core.segmentation import segment
     f = {}
@@ -441,15 +441,16 @@ def training(b: Bench, figures: dict) -> dict:
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
         torch.manual_seed(0)
         net = build_net(grid, segment(grid, settings.max_aisle_width).regions, frame, cfg)
-        batch = {"paper": 10, "floor": settings.train.floor_batch_size}.get(cfg.preset, settings.train.batch_size)
+        batch = batch_size(settings.train, cfg.preset)
         sc = max(settings.scenarios, key=lambda s: s.pending)
-        data = batchable(frame, label_states(grid, sc, batch * 3), grid)
+        data = batchable(frame, label_states(grid, sc, batch * 3), grid,
+                         grid.dist.largest() if cfg.distance_head else None)   # the head's targets, as train's
+        aux = distance_weight(net, settings.train, data)
         opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
 
         def step(i):
             idx = torch.arange(i * batch, (i + 1) * batch)
-            loss = loss_fn(cfg.preset, settings.train, data.scores(net, idx), data.y[idx], data.mask[idx],
-                           data.order[idx])
+            loss = batch_loss(net, data, idx, cfg.preset, settings.train, aux)[0]
             opt.zero_grad()
             loss.backward()
             opt.step()

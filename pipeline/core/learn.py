@@ -269,6 +269,23 @@ def loss_fn(preset: str, cfg: Train, scores, y, mask, order):
     return ranked_ce(scores, order, mask, cfg.rank_depth) if cfg.loss == "ranked" else masked_ce(scores, y, mask)
 
 
+def distance_weight(net, cfg: Train, data: Batchable) -> float:
+    """train.distance_aux where it applies: a net with the distance head and data with its targets; else 0."""
+    return cfg.distance_aux if getattr(net, "distance", None) is not None and data.dist is not None else 0.0
+
+
+def batch_loss(net, data: Batchable, idx, preset: str, cfg: Train, aux: float = 0.0):
+    """(loss, scores (B, S), the distance head's loss or None) of the states `idx`: the ranking loss, plus
+    `aux` x the distance head's loss when aux > 0 (distance_weight)."""
+    mask, y = data.mask[idx], data.y[idx]
+    if aux:
+        scores, pred, target = data.scores_distances(net, idx)          # + predicted and true distances (B, P)
+        d_loss = distance_loss(pred, target)
+        return loss_fn(preset, cfg, scores, y, mask, data.order[idx]) + aux * d_loss, scores, d_loss
+    scores = data.scores(net, idx)                                       # (B, S) from (B, 5, h, w) states
+    return loss_fn(preset, cfg, scores, y, mask, data.order[idx]), scores, None
+
+
 def fingerprint(*parts) -> str:
     return hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -335,7 +352,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
                                                 pct_start=min(0.3, 0.3 / max(1, epochs)))  # warm up for ~0.3 epoch
     history = {"epoch": [], "loss": [], "train_acc": [], "holdout_acc": [], "seconds": []}
     # train.distance_aux: the distance head's loss beside the ranking loss, where the net has the head
-    aux = cfg.distance_aux if getattr(net, "distance", None) is not None else 0.0
+    aux = distance_weight(net, cfg, train_set[0] if isinstance(train_set, list) else train_set)
     if aux:
         history["distance_loss"] = []
     start = 0
@@ -376,14 +393,9 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
             part, idx = schedule[step]
             data, idx = parts[part], idx.to(device)
             mask, y = data.mask[idx], data.y[idx]                     # (B, S), (B,)
-            if aux and data.dist is not None:                         # + predicted and true distances (B, P)
-                scores, pred, target = data.scores_distances(net, idx)
-                d_loss = distance_loss(pred, target)
-                loss = loss_fn(preset, cfg, scores, y, mask, data.order[idx]) + aux * d_loss
+            loss, scores, d_loss = batch_loss(net, data, idx, preset, cfg, aux)
+            if d_loss is not None:
                 dist_total += d_loss.item() * len(y)
-            else:
-                scores = data.scores(net, idx)                        # (B, S) from (B, 5, h, w) states
-                loss = loss_fn(preset, cfg, scores, y, mask, data.order[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
