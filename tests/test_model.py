@@ -279,7 +279,7 @@ def test_an_export_kept_in_the_cache_is_used_by_the_next_process_and_a_damaged_o
     store = OnnxCache(tmp_path / "cache")
     monkeypatch.setattr(runtime, "_EXPORTED", {})                   # a process that has exported nothing yet
     first = runtime.for_one(net, x, store)
-    kept = store.path(runtime.store_key(net, x))
+    kept = store.path(runtime.store_key(runtime.fingerprint(net, x)))
     assert isinstance(first, OnnxNet) and kept.is_file() and list(store.folder.iterdir()) == [kept]
     made = kept.read_bytes()
 

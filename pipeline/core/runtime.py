@@ -54,11 +54,11 @@ def fingerprint(net: nn.Module, example: torch.Tensor) -> str:
     return h.hexdigest()
 
 
-def store_key(net: nn.Module, example: torch.Tensor) -> str:
-    """The key of `net`'s export in a store kept between processes: its fingerprint and the versions of
-    what made the export (another torch or onnxscript may export another graph)."""
+def store_key(net_fingerprint: str) -> str:
+    """The key of an export in a store kept between processes: the network's fingerprint and the versions
+    of what made the export (another torch or onnxscript may export another graph)."""
     import onnxscript
-    return hashlib.sha256(f"{fingerprint(net, example)} torch {torch.__version__} onnxscript "
+    return hashlib.sha256(f"{net_fingerprint} torch {torch.__version__} onnxscript "
                           f"{onnxscript.__version__}".encode()).hexdigest()
 
 
@@ -69,12 +69,12 @@ def exported(net: nn.Module, example: torch.Tensor, store=None) -> bytes:
     net.eval()
     key = fingerprint(net, example)
     if key not in _EXPORTED:
-        kept = store.get(store_key(net, example)) if store is not None else None
+        kept = store.get(store_key(key)) if store is not None else None
         if kept is None:
             program = torch.onnx.export(net, (example,), dynamo=True, verbose=False, external_data=False)
             kept = program.model_proto.SerializeToString()
             if store is not None:
-                store.put(store_key(net, example), kept)
+                store.put(store_key(key), kept)
         _EXPORTED[key] = kept
     return _EXPORTED[key]
 
@@ -91,9 +91,10 @@ def for_one(net: nn.Module, example: torch.Tensor, store=None) -> OnnxNet | nn.M
     except Exception:                              # onnxruntime's own errors: a store's damaged file
         if store is None:
             raise
-        _EXPORTED.pop(fingerprint(net, example), None)
+        key = fingerprint(net, example)
+        _EXPORTED.pop(key, None)
         fresh = exported(net, example)
-        store.put(store_key(net, example), fresh)
+        store.put(store_key(key), fresh)
         fast = OnnxNet(fresh, torch.get_num_threads())
     with torch.inference_mode():
         same = torch.allclose(fast(example), net(example), rtol=RTOL, atol=ATOL)
