@@ -256,7 +256,9 @@ def main(argv=None) -> int:
     results = {
         "commit": code_version(), "date": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "command": " ".join(["python", "scripts/active_learning.py", *(argv if argv is not None else sys.argv[1:])]),
-        "layout": str(args.layout), "budgets": args.budgets, "seeds": args.seeds, "methods": list(METHODS),
+        # relative to the checkout when it is in it: the results name no machine's folders
+        "layout": str(args.layout.resolve().relative_to(REPO) if args.layout.resolve().is_relative_to(REPO)
+                      else args.layout), "budgets": args.budgets, "seeds": args.seeds, "methods": list(METHODS),
         "start": {"model": str(start_path), "train_states": args.start_states, "preset": start_cfg.preset,
                   "epochs": len(history[shared.name]["epoch"]), "accuracy": start},
         "pool": {"states": len(pool), "forced": int(forced.sum()), "confidence_mean": float(conf.mean()),
