@@ -273,7 +273,8 @@ class Retrain:
     budget: PositiveInt = 4000
     """states labelled and added per round (--budget)"""
     select: Literal["confidence", "random"] = "confidence"
-    """"confidence": the least confident states first (plus random_share); "random": uniform (--select)"""
+    """"confidence": the least confident states first (plus random_share); "random": uniform (--select); either
+    among the states with two or more pending tasks only"""
     random_share: Fraction = 0.1
     """with select "confidence", this fraction of the budget is drawn uniformly from the other states"""
     rollout_rates: Annotated[list[PositiveFloat], Field(min_length=1)] = field(

@@ -121,7 +121,11 @@ def test_a_passing_round_from_logs_promotes_with_the_sources_in_the_card(onboard
     mcap = max((onboarded_copy / "artifacts/tiny/logs").glob("retrain-*.mcap"))
     msgs = read_log(mcap)["messages"]
     gather = msgs["/retrain/round-001/gather"][-1]["metrics"]
-    assert gather["gathered"] == n and gather["labelled"] == gather["selected"] == min(n, 300)
+    # the states with one pending task are left out: their label teaches nothing
+    selected = np.load(onboarded_copy / "artifacts/tiny/retrain/round-001/selected.npz")
+    assert ((selected["pending"] >= 0).sum(1) >= 2).all()
+    assert gather["gathered"] == n and gather["forced"] > 0
+    assert gather["labelled"] == gather["selected"] == min(n - gather["forced"], 300)
     assert sum(gather["confidence_histogram"]) == n
     final = msgs["/retrain/round-001"][-1]["metrics"]
     assert final["promoted"] and set(final["before"]["s1"]) == {"test_accuracy", "on_policy_accuracy"}

@@ -277,6 +277,28 @@ def test_cli_compare_and_sweep(art, capsys):
         assert len([line for line in table.splitlines() if line.startswith("| ") and line[2].isdigit()]) == 12
 
 
+def test_the_model_against_the_oracle_paired_by_seed():
+    def row(seed, distance):
+        return {"seed": seed, **{k: 1.0 for k, _, _ in stats.METRICS}, "distance_m": distance}
+    runs = {"std": [row(0, 90.0), row(1, 90.0)], "oracle": [row(0, 100.0), row(1, 200.0)],
+            "model": [row(0, 101.0), row(1, 204.0), row(2, 50.0)]}        # seed 2: no oracle run to pair with
+    table = stats.paired_table(runs, "oracle", ("model",))
+    assert "| policy − oracle |" in table and "| model | 2 |" in table and "| std |" not in table
+    mean, half = stats.relative_diff(runs, "model", "oracle", "distance_m")
+    assert mean == pytest.approx(1.5) and half > 0                    # +1% and +2%
+
+
+def test_compare_with_a_promoted_model_sets_it_against_the_oracle(onboarded_copy, capsys):
+    root = onboarded_copy
+    code, out, err = cli(capsys, "--artifacts", root / "artifacts", "simulate", root / "layouts/tiny", "--compare",
+                         "--seeds", "2", "--hours", "0.05", "--rate", "200")
+    assert code == 0, err
+    md = (root / "artifacts/tiny/sim/compare.md").read_text()
+    against = md.split("The model against the oracle it imitates, paired by seed:")[1]
+    assert "| model | 2 |" in against and "| random |" not in against
+    assert "The model's distance is " in against and "% of the oracle's." in against
+
+
 def test_cli_bad_input(art, tmp_path, capsys):
     def refused(*args):
         code, out, err = cli(capsys, "--artifacts", *args)

@@ -39,7 +39,7 @@ from ..config import LayoutError, Settings
 from .fleet import POLICIES, run_one
 from .plan import Plan, plan_of
 from .scene import scene_update
-from .stats import METRICS, compare_png, compare_table, mean_ci, paired_table, sweep_table
+from .stats import METRICS, compare_png, compare_table, mean_ci, paired_table, relative_diff, sweep_table
 
 
 def load_plan(art: Path, settings: Settings, where: str) -> Plan:
@@ -192,8 +192,15 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
         title = (f"{plan.grid.name}: {cfg.vehicles} vehicles, {cfg.hours:g} h, {cfg.task_rate_per_hour:g} tasks/h, "
                  f"traffic {cfg.traffic_rule}; mean ± 95% CI over {cfg.seeds} seeds")
         table, paired = compare_table(runs), paired_table(runs)
+        against = ""
+        if "model" in runs and "oracle" in runs:       # how far the network is from the rule it imitates
+            m, h = relative_diff(runs, "model", "oracle", "distance_m")
+            against = (f"The model against the oracle it imitates, paired by seed:\n\n"
+                       f"{paired_table(runs, 'oracle', ('model',))}\n\n"
+                       f"The model's distance is {m:+.2f}% ± {h:.2f}% of the oracle's.\n\n")
         md = (f"# Closed-loop simulation: {title}\n\n{table}\n\n"
               + (f"Paired by seed (the same arrival times for every policy):\n\n{paired}\n\n" if paired else "")
+              + against
               + "".join(f"- {n}\n" for n in notes)
               + "\nColumns: pallets dropped per hour; wait from a task's arrival to a vehicle reaching its slot; "
                 "TISA = 1 + other vehicles' destinations in the chosen aisle at each dispatch; vehicle-seconds lost "

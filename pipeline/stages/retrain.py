@@ -10,7 +10,8 @@ Writes: artifacts/<layout>/retrain/round-<k>/{gathered.npz, selected.npz, heldou
 One round: gather states (the logged decisions' states, or the promoted model's roll-out shifts over
 `retrain.rollout_rates` x `rollout_fleets`); score them with the promoted model and keep the `budget`
 least confident (softmax margin of the two best pending tasks) plus a `random_share`, or a uniform
-draw (`select: random`); label them with the oracle; fine-tune the promoted weights on every round's
+draw (`select: random`), both among the states with a choice (a state with one pending task carries
+no gradient, so labelling it is wasted); label them with the oracle; fine-tune the promoted weights on every round's
 selected states so far plus `replay` of the original training states; evaluate on the standard test
 states and on held-out on-policy states (roll-outs of the promoted model on other seeds); gate: every
 bar of the gate stage, no regression beyond noise on either set, and a gain beyond `improve_z` paired
@@ -288,6 +289,12 @@ def select(confidence: np.ndarray, budget: int, how: str, random_share: float, r
     return np.sort(np.concatenate([low, rng.choice(rest, n_rand, replace=False)]))
 
 
+def with_choice(pool: Pool) -> np.ndarray:
+    """Indices of the states with two or more pending tasks: the only ones whose label teaches anything
+    (with one, the choice is forced and both losses are zero)."""
+    return np.flatnonzero((pool.pending >= 0).sum(1) >= 2)
+
+
 def histogram(confidence: np.ndarray) -> list[int]:
     return np.histogram(np.clip(confidence, 0, 1), bins=HIST_BINS, range=(0.0, 1.0))[0].tolist()
 
@@ -429,20 +436,22 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
 
     # 2. select and label
     rng = np.random.default_rng([settings.seed, k, 7])
-    chosen = select(conf, r.budget, r.select, r.random_share, rng)
+    choosable = with_choice(gathered)
+    chosen = choosable[select(conf[choosable], r.budget, r.select, r.random_share, rng)]
     selected = gathered.take(chosen)
     if not (rd / "selected.npz").is_file():
         y, _ = oracle_labels(grid, selected)
         save_npz(rd / "selected.npz", {**selected.arrays(), "oracle": y, "confidence": conf[chosen]})
     hist_all, hist_sel = histogram(conf), histogram(conf[chosen])
     log.log(topic + "/gather", {"stage": "retrain", "metrics": {
-        "round": k, "gathered": len(gathered), "selected": len(chosen), "labelled": len(chosen),
+        "round": k, "gathered": len(gathered), "forced": len(gathered) - len(choosable), "selected": len(chosen), "labelled": len(chosen),
         "select": r.select, "confidence_bins": [i / HIST_BINS for i in range(HIST_BINS + 1)],
         "confidence_histogram": hist_all, "selected_confidence_histogram": hist_sel,
         "confidence_mean": float(conf.mean()) if len(conf) else None,
         "sources": sources}}, "pipeline.Metrics")
     if progress:
-        print(f"retrain {grid.name} round {k}: gathered {len(gathered)} states from {len(sources)} sources, "
+        print(f"retrain {grid.name} round {k}: gathered {len(gathered)} states from {len(sources)} sources "
+              f"({len(gathered) - len(choosable)} with one pending task, left out), "
               f"selected and labelled {len(chosen)} ({r.select}); confidence mean {conf.mean():.3f}, "
               f"of the selected {conf[chosen].mean():.3f}")
 
