@@ -86,6 +86,27 @@ def test_a_fresh_clone_that_trains_the_same_weights_keeps_the_committed_card(onb
     assert "gate" in json.loads((out / "stamps.json").read_text())          # a second run skips the gate too
 
 
+def test_a_card_written_before_a_setting_was_added_still_names_the_same_model():
+    # A setting added to the code since the card was written, at its default, is the same training; at
+    # another value, or where the card names it with another value, it is not.
+    from pipeline.config import Settings
+    from pipeline.stages.gate import SAME_MODEL_KEYS, same_model
+    config = json.loads(json.dumps(Settings().to_dict()))
+    card = {"config": config, "scenarios": {"s1": {"metrics": {"model_sha256": "w"}}}}
+    models = {"s1": Path("model.pt")}
+
+    def promoted(edit):
+        old = json.loads(json.dumps({k: card.get(k) for k in SAME_MODEL_KEYS}))
+        edit(old["config"])
+        return {"weights": {"model-s1.pt": "w"}, **old}
+    assert same_model(card, models, promoted(lambda c: None))
+    older = promoted(lambda c: (c["train"].pop("head"), c.pop("retrain")))
+    assert same_model(card, models, older)
+    assert not same_model({**card, "config": {**config, "train": {**config["train"], "head": 128}}}, models, older)
+    assert not same_model(card, models, promoted(lambda c: c["train"].update(head=128)))
+    assert not same_model(card, models, promoted(lambda c: c.update(seed=7)))
+
+
 def test_a_comment_in_tasks_yaml_reruns_ingest_and_the_gate_only(onboarded_copy, monkeypatch, capsys):
     tasks = onboarded_copy / "layouts/tiny/tasks.yaml"
     layout_npz = (onboarded_copy / "artifacts/tiny/layout.npz").read_bytes()

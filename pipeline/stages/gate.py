@@ -28,6 +28,7 @@ from pathlib import Path
 from ..artifacts import (CARD, EvalChunks, heal_promoted, layout_fingerprint, layout_lock, load_layout, load_model, load_regions, need, promote, provenance,
                          read_card, read_json, verify_weights, write_json)
 from ..audit import code_version, sha256_file
+from ..config import Settings
 from ..core.metrics import checks, eval_states, evaluate_model, reusable
 from ..core.states import frame_of
 from ..stage import begin
@@ -142,4 +143,24 @@ def same_model(card: dict, models: dict[str, Path], incumbent: dict | None) -> b
     if any(incumbent["weights"][f"model-{n}.pt"] != card["scenarios"][n]["metrics"]["model_sha256"] for n in models):
         return False
     as_read = json.loads(json.dumps({k: card.get(k) for k in SAME_MODEL_KEYS}, sort_keys=True))  # tuples -> lists
+    defaults = json.loads(json.dumps(Settings().to_dict()))
+    as_read["config"] = as_promoted(as_read["config"], incumbent.get("config"), defaults)
     return all(as_read[k] == incumbent.get(k) for k in SAME_MODEL_KEYS)
+
+
+def as_promoted(config, promoted, defaults):
+    """`config` without the settings that the promoted card's `promoted` config lacks and that are at their
+    `defaults`: settings added to the code after that card was written. The model was trained without
+    them, and at their defaults they leave its training as it was (the weights are compared byte for byte
+    besides), so a card written before them still names the same model."""
+    if not (isinstance(config, dict) and isinstance(promoted, dict) and isinstance(defaults, dict)):
+        return config
+    out = {}
+    for key, value in config.items():
+        if key not in promoted:
+            if key in defaults and value == defaults[key]:
+                continue
+        else:
+            value = as_promoted(value, promoted[key], defaults.get(key))
+        out[key] = value
+    return out
