@@ -11,8 +11,8 @@ One round: gather states (the logged decisions' states, or the promoted model's 
 `retrain.rollout_rates` x `rollout_fleets`); score them with the promoted model and keep the `budget`
 least confident (softmax margin of the two best pending tasks) plus a `random_share`, or a uniform
 draw (`select: random`), both among the states with a choice (a state with one pending task carries
-no gradient, so labelling it is wasted); label them with the oracle; fine-tune the promoted weights on every round's
-selected states so far plus `replay` of the original training states; evaluate on the standard test
+no gradient, so labelling it is wasted); label them with the oracle; fine-tune the promoted weights
+on every round's selected states so far plus `replay` of the original training states; evaluate on the standard test
 states and on held-out on-policy states (roll-outs of the promoted model on other seeds); gate: every
 bar of the gate stage, no regression beyond noise on either set, and a gain beyond `improve_z` paired
 standard errors on at least one (a tie on both is never promoted); promote.
@@ -444,7 +444,8 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
         save_npz(rd / "selected.npz", {**selected.arrays(), "oracle": y, "confidence": conf[chosen]})
     hist_all, hist_sel = histogram(conf), histogram(conf[chosen])
     log.log(topic + "/gather", {"stage": "retrain", "metrics": {
-        "round": k, "gathered": len(gathered), "forced": len(gathered) - len(choosable), "selected": len(chosen), "labelled": len(chosen),
+        "round": k, "gathered": len(gathered), "forced": len(gathered) - len(choosable),
+        "selected": len(chosen), "labelled": len(chosen),
         "select": r.select, "confidence_bins": [i / HIST_BINS for i in range(HIST_BINS + 1)],
         "confidence_histogram": hist_all, "selected_confidence_histogram": hist_sel,
         "confidence_mean": float(conf.mean()) if len(conf) else None,
