@@ -116,3 +116,18 @@ def test_a_weight_changes_training_and_zero_trains_as_without_the_head(floor, tm
     assert all(torch.equal(w_plain[k], w_zero[k]) for k in w_plain) and plain["loss"] == zero["loss"]
     assert len(aux["distance_loss"]) == 2 and all(np.isfinite(aux["distance_loss"]))
     assert any(not torch.equal(w_plain[k], w_aux[k]) for k in w_plain)
+
+
+def test_a_retrain_fine_tune_of_a_net_with_the_head_trains_its_ranking(floor, tmp_path):
+    # retrain's states (any number of pending tasks) carry no distance targets: the fine-tune of a floor
+    # net with the head (the default on large floors) trains the ranking alone, and the weights move.
+    from pipeline.stages.retrain import Mixed, Pool
+    s, grid, frame, _, train = floor
+    cfg = replace(train, distance_aux=1.0)
+    states = draw(grid, s.scenarios[1], 64, 0, "train", 0)
+    data = Mixed(grid, frame, Pool(states.vehicle, states.pending, states.dest, np.zeros(len(states), np.int64)))
+    net = net_for(floor, cfg)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    h = train_scenario(net, data, data, cfg, "floor", artifacts.Checkpoint(tmp_path / "ft.pt"), "fp", 1, progress=False)
+    assert "distance_loss" not in h and np.isfinite(h["loss"]).all()
+    assert any(not torch.equal(before[k], v) for k, v in net.state_dict().items() if not k.startswith("distance."))

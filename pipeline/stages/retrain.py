@@ -138,6 +138,10 @@ class Mixed:
     each batch is scored in two groups, states with destinations (padded by repeating the first, which
     renders the same marks) and states without, as ModelPolicy.decide does."""
 
+    # No distance targets (Batchable.dist): a fine-tune of a floor net with the distance head trains its
+    # ranking only (core.learn.distance_weight gives 0); the head is for training, decisions never read it.
+    dist = None
+
     def __init__(self, grid, frame, pool: Pool, depth: int = 5):
         self.frame, self.pool = frame, pool
         y, order = oracle_labels(grid, pool)
