@@ -364,3 +364,38 @@ def test_the_training_estimate_comes_once_after_the_first_timed_batches(tiny, ca
     train.estimate(log, "tiny", "s1", 3)(150.0, 0.002, 75, 8)
     assert "train tiny s1: estimated 2.5 min for up to 3 epochs (75 batches of 8) at 2.00 ms a state" in capsys.readouterr().out
     assert log.got == [("/train/s1/estimate", {"seconds": 150.0, "ms_per_state": 2.0, "batches": 75, "batch": 8})]
+
+
+def test_after_one_cycle_of_the_mixes_train_says_what_is_left_at_their_rate(tiny, capsys):
+    # The first estimate is timed on the scenario's own states; a pending mix's epochs cost more, so after
+    # one cycle of it the loop reports the time left at those epochs' mean, once.
+    layout, art = tiny
+    out = art / layout.name
+    grid = artifacts.load_layout(out / "layout.npz")
+    settings = load_settings(layout)
+    frame = core_states.frame_of(grid)
+    sc = settings.scenarios[0]
+    data = learn.batchable(frame, core_states.draw(grid, sc, 64, 0, "train", 0), grid)
+    hold = learn.batchable(frame, core_states.draw(grid, sc, 20, 0, "eval", 1), grid)
+    cfg = replace(settings.train, batch_size=16, pending_mix=[2, 4], fleet_mix=[], saturation=0.0)
+    net = learn.build_net(grid, artifacts.load_regions(out), frame, learn.model_config(cfg, frame.shape, len(grid.task_ids)))
+    seen = []
+    history = learn.train_scenario(
+        net, data, hold, cfg, "fast", artifacts.Checkpoint(out / "cycle-test.pt"), "fp", 5, progress=False,
+        fresh=learn.fresh_states(grid, frame, sc, 64, 0, cfg.pending_mix), target_stop=False,
+        cycle=len(learn.mix_pairs(cfg.pending_mix)), on_cycle=lambda *a: seen.append(a))
+    (left, done), = seen
+    assert done == 3 and left == pytest.approx(np.mean(history["seconds"][1:3]) * 2)
+
+    class Log:
+        def __init__(self):
+            self.got = []
+
+        def progress(self, topic, step, **values):
+            self.got.append((topic, step, values))
+    log = Log()
+    capsys.readouterr()
+    train.re_estimate(log, "tiny", "s1", 60)(1500.0, 7)
+    assert ("train tiny s1: after 7 of 60 epochs (one cycle of the pending and fleet mixes), about 25.0 min left "
+            "at their mean epoch time") in capsys.readouterr().out
+    assert log.got == [("/train/s1/estimate", 7, {"seconds": 1500.0})]

@@ -328,7 +328,8 @@ ESTIMATE_BATCHES = 10    # batches timed for the training estimate, after one wa
 
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
                    fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
-                   augment=None, fresh=None, target_stop: bool = True, on_estimate=None, code: str = "") -> dict:
+                   augment=None, fresh=None, target_stop: bool = True, on_estimate=None, code: str = "",
+                   cycle: int = 0, on_cycle=None) -> dict:
     """The training loop. Resumes from `ckpt` (load() -> dict or None, save(dict): artifacts.Checkpoint)
     when its fingerprint and `code` (a hash of the training code: a checkpoint that other code wrote is
     another run, though it seeds the same batch order) match; returns the curves.
@@ -340,7 +341,10 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     not represent (a model that has learnt the scenario's states may not yet have learnt the mix's).
     `on_estimate(seconds, per_state_s, steps, batch)`, when given, is called once, after the first
     ESTIMATE_BATCHES batches past a warm-up one: the seconds the epochs left would take at the rate measured
-    over them (an upper bound where a stop rule ends training early)."""
+    over them (an upper bound where a stop rule ends training early). `on_cycle(seconds_left, epochs_done)`,
+    when given with `cycle` > 0, is called once, after the first `cycle` epochs past epoch 0 (one cycle of
+    the pending and fleet mixes, whose epochs cost more with more pending tasks), with what the epochs
+    left would take at those epochs' mean time: the estimate above is timed on the scenario's own states."""
     torch.set_num_threads(cfg.threads)
     device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
@@ -424,6 +428,8 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
                   "epoch": epoch, "done": done})
         if on_epoch:
             on_epoch(epoch + 1, history)
+        if on_cycle is not None and cycle > 0 and epoch == cycle and start <= cycle and not done:
+            on_cycle(float(np.mean(history["seconds"][-cycle:])) * (epochs - epoch - 1), epoch + 1)
         if progress:
             print(f"  epoch {epoch + 1}: loss {total / seen:.4f}, train acc {correct / seen:.4f}, "
                   f"held-out acc {hold:.4f}" + (f", distance loss {dist_total / seen:.5f}" if aux else "")

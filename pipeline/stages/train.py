@@ -52,6 +52,16 @@ def estimate(log, layout: str, scenario: str, epochs: int):
     return show
 
 
+def re_estimate(log, layout: str, scenario: str, epochs: int):
+    """The line printed after one full cycle of the pending and fleet mixes: the time left at those
+    epochs' own rate (also on the log's /train/<scenario>/estimate)."""
+    def show(seconds: float, done: int) -> None:
+        log.progress(f"/train/{scenario}/estimate", done, seconds=seconds)
+        tqdm.write(f"train {layout} {scenario}: after {done} of {epochs} epochs (one cycle of the pending and "
+                   f"fleet mixes), about {seconds / 60:.1f} min left at their mean epoch time")
+    return show
+
+
 def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress: bool = True,
         source_ids: dict | None = None) -> dict:
     """Train one model per scenario; returns {scenario: history}. `source_ids`: the init model's layout
@@ -133,7 +143,11 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix,
                                    settings.train.fleet_mix, settings.train.mix_per, dist_scale) if fresh else None,
                 target_stop=not (fresh and (settings.train.pending_mix or settings.train.fleet_mix)),
-                on_estimate=estimate(log, grid.name, sc.name, epochs) if progress else None)
+                on_estimate=estimate(log, grid.name, sc.name, epochs) if progress else None,
+                cycle=len(mix_pairs(settings.train.pending_mix, settings.train.fleet_mix))
+                if fresh and settings.train.mix_per == "epoch" and (settings.train.pending_mix or settings.train.fleet_mix)
+                else 0,
+                on_cycle=re_estimate(log, grid.name, sc.name, epochs) if progress else None)
             for other in others:
                 # The model trained on the most pending tasks serves the others (same weights, own file).
                 other_dir = out / "train" / other.name
