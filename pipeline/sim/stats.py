@@ -57,24 +57,27 @@ def paired_table(runs: dict[str, list[dict]], base: str = "std", names=None) -> 
     of the difference."""
     if base not in runs:
         return ""
-    by_seed = {r["seed"]: r for r in runs[base]}
     lines = [f"| policy − {base} | pairs | " + " | ".join(t for _, t, _ in METRICS) + " |",
              "|---|---:|" + "---:|" * len(METRICS)]
-    for name, rows in runs.items():
+    for name in runs:
         if name == base or (names is not None and name not in names):
             continue
-        pairs = [(r, by_seed[r["seed"]]) for r in rows if r["seed"] in by_seed]
+        pairs = paired(runs, name, base)
         diffs = {k: [a[k] - b[k] for a, b in pairs if a[k] is not None and b[k] is not None] for k, _, _ in METRICS}
         lines.append(f"| {name} | {len(pairs)} | " + " | ".join(
             cell(diffs[k], f, signed=True) for k, _, f in METRICS) + " |")
     return "\n".join(lines)
 
 
+def paired(runs: dict[str, list[dict]], name: str, base: str) -> list[tuple[dict, dict]]:
+    """(name's run, base's run) for every seed both ran: the same arrivals."""
+    by_seed = {r["seed"]: r for r in runs[base]}
+    return [(r, by_seed[r["seed"]]) for r in runs[name] if r["seed"] in by_seed]
+
+
 def relative_diff(runs: dict[str, list[dict]], name: str, base: str, key: str) -> tuple[float, float]:
     """(mean, 95% CI half-width) over the seeds both ran of (name - base) / base of `key`, in percent."""
-    by_seed = {r["seed"]: r for r in runs[base]}
-    return mean_ci([100.0 * (r[key] - by_seed[r["seed"]][key]) / by_seed[r["seed"]][key]
-                    for r in runs[name] if r["seed"] in by_seed and by_seed[r["seed"]][key]])
+    return mean_ci([100.0 * (a[key] - b[key]) / b[key] for a, b in paired(runs, name, base) if b[key]])
 
 
 def compare_png(runs: dict[str, list[dict]], path: Path, title: str) -> None:
