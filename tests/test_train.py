@@ -326,14 +326,28 @@ def test_a_shared_model_is_trained_once_on_the_most_pending_tasks(tiny, tmp_path
     assert not (out / "train/s1/checkpoint.pt").exists()
 
 
-def test_the_training_estimate_comes_once_after_the_first_timed_batches(tiny, capsys):
-    """train_scenario times batches 2-11 of its first epoch and reports once what the run would take; the
-    train stage prints that line (what `make layout` shows before the bulk of training) and logs it."""
+class RecordingLog:
+    """The train stage's log, as far as its estimate lines use it: what progress() was given."""
+    def __init__(self):
+        self.got, self.steps = [], []
+
+    def progress(self, topic, step, **values):
+        self.got.append((topic, values))
+        self.steps.append(step)
+
+
+def tiny_loaded(tiny):
+    """(its artifacts folder, layout, settings, frame) of the tiny layout the fixture took through scenarios."""
     layout, art = tiny
     out = art / layout.name
     grid = artifacts.load_layout(out / "layout.npz")
-    settings = load_settings(layout)
-    frame = core_states.frame_of(grid)
+    return out, grid, load_settings(layout), core_states.frame_of(grid)
+
+
+def test_the_training_estimate_comes_once_after_the_first_timed_batches(tiny, capsys):
+    """train_scenario times batches 2-11 of its first epoch and reports once what the run would take; the
+    train stage prints that line (what `make layout` shows before the bulk of training) and logs it."""
+    out, grid, settings, frame = tiny_loaded(tiny)
     s = artifacts.load_states(out / "scenarios/s1-train.npz")
     small = core_states.States(s.vehicle[:200], s.pending[:200], s.dest[:200], s.oracle[:200], s.std[:200])
     data = learn.batchable(frame, small, grid)
@@ -354,13 +368,7 @@ def test_the_training_estimate_comes_once_after_the_first_timed_batches(tiny, ca
     (seconds, per_state, steps, batch), = seen
     assert steps == 3 * 25 and batch == 8 and seconds > 0 and per_state > 0
 
-    class Log:
-        def __init__(self):
-            self.got = []
-
-        def progress(self, topic, step, **values):
-            self.got.append((topic, values))
-    log = Log()
+    log = RecordingLog()
     train.estimate(log, "tiny", "s1", 3)(150.0, 0.002, 75, 8)
     assert "train tiny s1: estimated 2.5 min for up to 3 epochs (75 batches of 8) at 2.00 ms a state" in capsys.readouterr().out
     assert log.got == [("/train/s1/estimate", {"seconds": 150.0, "ms_per_state": 2.0, "batches": 75, "batch": 8})]
@@ -369,11 +377,7 @@ def test_the_training_estimate_comes_once_after_the_first_timed_batches(tiny, ca
 def test_after_one_cycle_of_the_mixes_train_says_what_is_left_at_their_rate(tiny, capsys):
     # The first estimate is timed on the scenario's own states; a pending mix's epochs cost more, so after
     # one cycle of it the loop reports the time left at those epochs' mean, once.
-    layout, art = tiny
-    out = art / layout.name
-    grid = artifacts.load_layout(out / "layout.npz")
-    settings = load_settings(layout)
-    frame = core_states.frame_of(grid)
+    out, grid, settings, frame = tiny_loaded(tiny)
     sc = settings.scenarios[0]
     data = learn.batchable(frame, core_states.draw(grid, sc, 64, 0, "train", 0), grid)
     hold = learn.batchable(frame, core_states.draw(grid, sc, 20, 0, "eval", 1), grid)
@@ -387,15 +391,9 @@ def test_after_one_cycle_of_the_mixes_train_says_what_is_left_at_their_rate(tiny
     (left, done), = seen
     assert done == 3 and left == pytest.approx(np.mean(history["seconds"][1:3]) * 2)
 
-    class Log:
-        def __init__(self):
-            self.got = []
-
-        def progress(self, topic, step, **values):
-            self.got.append((topic, step, values))
-    log = Log()
+    log = RecordingLog()
     capsys.readouterr()
     train.re_estimate(log, "tiny", "s1", 60)(1500.0, 7)
     assert ("train tiny s1: after 7 of 60 epochs (one cycle of the pending and fleet mixes), about 25.0 min left "
             "at their mean epoch time") in capsys.readouterr().out
-    assert log.got == [("/train/s1/estimate", 7, {"seconds": 1500.0})]
+    assert log.got == [("/train/s1/estimate", {"seconds": 1500.0})] and log.steps == [7]
