@@ -158,6 +158,9 @@ class Train:
     rank_depth: NonNegativeInt = 0
     """"ranked" loss: learn only the oracle's first this many choices of each state (0: all P - 1); the
     loss averages its terms, so at 70 pending tasks the decision itself is 1/69 of it with 0"""
+    ties: Literal["slot", "any"] = "slot"
+    """"ranked" loss, where the rule ranks tasks exactly equal (the same aisle traffic and path): "slot"
+    learns the oracle's tie-break (the smaller slot index); "any" takes any of the tied tasks as right"""
     augment: Flag = True
     """relocate the other vehicles' destinations within their aisles every epoch (the rule's choice and
     order do not change: it counts destinations per aisle); the same states, seen in new arrangements"""

@@ -6,9 +6,10 @@ Writes: artifacts/<layout>/report/{coverage.md, coverage.png, coverage.json}, lo
 The paper's two scenarios fix 4 vehicles and 3 or 5 pending tasks; a saturated fleet's free vehicle
 chooses among dozens. Per cell (vehicles V, pending P; P capped at the slots the V-1 other vehicles
 leave free), `states` fresh states from the "coverage" seed stream, which no training, test or
-held-out set draws: accuracy against the oracle (pending-slot argmax, the decision dispatch makes)
-and TISA of the model and of the oracle. A promoted folder's networks answer the states as dispatch
-does: each state goes to the scenario whose pending count is nearest its own.
+held-out set draws: accuracy against the oracle (pending-slot argmax, the decision dispatch makes), the
+same with exact ties of the rule counted as agreement, and TISA of the model and of the oracle. A
+promoted folder's networks answer the states as dispatch does: each state goes to the scenario whose
+pending count is nearest its own.
 """
 from __future__ import annotations
 
@@ -37,9 +38,9 @@ def axes(rows: list[dict]) -> tuple[list[int], list[int], dict]:
     return fleets, pending, {(r["vehicles"], r["pending_asked"]): r for r in rows}
 
 
-def table(rows: list[dict], goal: float = GOAL) -> str:
-    """Markdown: one row per fleet size, one column per pending count asked; a cell drawn at fewer pending
-    tasks (the free slots) names its count; cells below `goal` in bold."""
+def table(rows: list[dict], goal: float = GOAL, key: str = "accuracy_pending") -> str:
+    """Markdown: one row per fleet size, one column per pending count asked, the figure `key` of each cell;
+    a cell drawn at fewer pending tasks (the free slots) names its count; cells below `goal` in bold."""
     fleets, pending, cell = axes(rows)
     lines = ["| vehicles \\ pending | " + " | ".join(map(str, pending)) + " | worst |",
              "|---|" + "---|" * (len(pending) + 1)]
@@ -50,9 +51,9 @@ def table(rows: list[dict], goal: float = GOAL) -> str:
             if r is None:
                 out.append("")
                 continue
-            text = f"{100 * r['accuracy_pending']:.2f}%" + (f" (P={r['pending']})" if r["pending"] != p else "")
-            out.append(f"**{text}**" if r["accuracy_pending"] < goal else text)
-        worst = min(cell[(v, p)]["accuracy_pending"] for p in pending if (v, p) in cell)
+            text = f"{100 * r[key]:.2f}%" + (f" (P={r['pending']})" if r["pending"] != p else "")
+            out.append(f"**{text}**" if r[key] < goal else text)
+        worst = min(cell[(v, p)][key] for p in pending if (v, p) in cell)
         lines.append(f"| {v} | " + " | ".join(out) + f" | {100 * worst:.2f}% |")
     return "\n".join(lines)
 
@@ -127,7 +128,7 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int 
                 s = coverage_states(grid, v, p, states, settings.seed)
                 net = policy.nets[int(policy.scenario_of(np.array([p]))[0])]
                 m = evaluate_model(net, grid, frame, s, settings.seed)
-                done[(v, p)] = {k: m[k] for k in ("states", "accuracy_pending", "accuracy_all_slots",
+                done[(v, p)] = {k: m[k] for k in ("states", "accuracy_pending", "accuracy_rule", "accuracy_all_slots",
                                                   "errors_wrong_aisle", "tisa_model", "tisa_oracle", "tisa_std")}
             row = {"vehicles": v, "pending_asked": asked, "pending": p, **done[(v, p)]}
             rows.append(row)
@@ -136,21 +137,29 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int 
         result = {"layout": grid.name, "model": what, "weights_sha256": sorted(set(policy.weights_sha256.values())),
                   "states_per_cell": states, "seed": settings.seed,
                   "goal": GOAL, "cells": rows, "worst": worst,
-                  "cells_below_goal": sum(r["accuracy_pending"] < GOAL for r in rows)}
+                  "cells_below_goal": sum(r["accuracy_pending"] < GOAL for r in rows),
+                  "worst_rule": min(rows, key=lambda r: r["accuracy_rule"]),
+                  "cells_below_goal_rule": sum(r["accuracy_rule"] < GOAL for r in rows)}
         rep = out / "report"
         rep.mkdir(parents=True, exist_ok=True)
         write_json(rep / "coverage.json", result)
         heatmap(rows, rep / "coverage.png", grid.name)
-        acc, tisa = table(rows), tisa_table(rows)
+        acc, tisa, rule = table(rows), tisa_table(rows), table(rows, key="accuracy_rule")
         write_text(rep / "coverage.md", "\n".join([
             f"# {grid.name}: accuracy by pending count x fleet size", "",
             f"Model: {what}. {states:,} fresh states per cell (seed {settings.seed}, the coverage stream), "
             f"against the oracle, pending-slot argmax. Bold: below {100 * GOAL:g}%.", "", acc, "",
+            "The same, with a task that ties the oracle's exactly under the rule (the same aisle traffic and "
+            "path to the micrometre; the oracle takes the smaller slot index) counted as agreement:", "", rule, "",
             "TISA of the model minus the oracle's:", "", tisa, "", "![coverage](coverage.png)", ""]))
         log.metrics({"worst_accuracy": worst["accuracy_pending"], "cells": len(rows),
-                     "cells_below_goal": result["cells_below_goal"]})
+                     "cells_below_goal": result["cells_below_goal"],
+                     "worst_accuracy_rule": result["worst_rule"]["accuracy_rule"],
+                     "cells_below_goal_rule": result["cells_below_goal_rule"]})
         if progress:
             print(f"coverage {grid.name}: {what}, {states:,} states per cell\n{acc}\n\nTISA model - oracle:\n{tisa}\n"
                   f"worst {100 * worst['accuracy_pending']:.2f}% at V={worst['vehicles']}, P={worst['pending']}; "
-                  f"{result['cells_below_goal']} of {len(rows)} cells below {100 * GOAL:g}% -> {rep / 'coverage.md'}")
+                  f"{result['cells_below_goal']} of {len(rows)} cells below {100 * GOAL:g}%; with exact ties of "
+                  f"the rule counted, worst {100 * result['worst_rule']['accuracy_rule']:.2f}%, "
+                  f"{result['cells_below_goal_rule']} below -> {rep / 'coverage.md'}")
     return result

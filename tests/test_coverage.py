@@ -43,6 +43,8 @@ def test_table_marks_the_cells_below_the_goal_and_the_capped_counts():
             {"vehicles": 2, "pending_asked": 70, "pending": 63, "accuracy_pending": 0.98}]
     text = table(rows)
     assert "| 2 | 99.90% | **98.00% (P=63)** | 98.00% |" in text
+    rows[1]["accuracy_rule"], rows[0]["accuracy_rule"] = 0.996, 0.999
+    assert "| 2 | 99.90% | 99.60% (P=63) | 99.60% |" in table(rows, key="accuracy_rule")
 
 
 def test_coverage_of_the_promoted_model(clone, cli):
@@ -57,6 +59,9 @@ def test_coverage_of_the_promoted_model(clone, cli):
     assert cells[(2, 1)]["accuracy_pending"] == 1.0                   # one pending task: no choice to get wrong
     assert all(0.5 < c["accuracy_pending"] <= 1 and c["tisa_model"] >= c["tisa_oracle"] for c in cells.values())
     assert result["worst"]["accuracy_pending"] == min(c["accuracy_pending"] for c in cells.values())
+    # exact ties of the rule counted as agreement: never fewer agreements, and the same bars counted on them
+    assert all(c["accuracy_pending"] <= c["accuracy_rule"] <= 1 for c in cells.values())
+    assert result["cells_below_goal_rule"] == sum(c["accuracy_rule"] < 0.995 for c in cells.values())
     assert (rep / "coverage.png").stat().st_size > 0 and "| 8 |" in (rep / "coverage.md").read_text()
     assert "worst" in ran.stdout and "| vehicles \\ pending | 1 | 5 | 70 | worst |" in ran.stdout
     assert "worst" in coverage_section(art / NAME, rep)                # the report links it: the promoted weights

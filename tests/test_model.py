@@ -110,6 +110,22 @@ def test_ranked_loss_is_the_cross_entropy_of_each_next_choice():
     assert torch.isclose(ranked_ce(scores, order, mask, depth=5), -(first + second) / 2)   # deeper than P - 1: all
 
 
+def test_ranked_loss_with_ties_takes_any_tied_task():
+    """train.ties "any": a term's target is every pending slot tied with the next choice; untied, the plain loss."""
+    scores = torch.tensor([[2.0, 0.5, -1.0, 3.0]])
+    mask = torch.tensor([[True, True, True, False]])
+    order = torch.tensor([[1, 0, 2]])
+    assert torch.isclose(ranked_ce(scores, order, mask, ties=torch.tensor([[0, 1, 2]])), ranked_ce(scores, order, mask))
+    tied = torch.tensor([[0, 0, 1]])                               # slots 1 and 0 tie first
+    p = torch.softmax(torch.tensor([2.0, 0.5, -1.0]), 0)
+    second = torch.log_softmax(torch.tensor([2.0, -1.0]), 0)[0]    # slot 0 among 0 and 2: it stays tied with itself
+    assert torch.isclose(ranked_ce(scores, order, mask, ties=tied), -(torch.log(p[0] + p[1]) + second) / 2)
+    # Swapping the scores of the two tied slots leaves the first term as it is.
+    swapped = torch.tensor([[0.5, 2.0, -1.0, 3.0]])
+    assert torch.isclose(ranked_ce(swapped, order, mask, ties=tied, depth=1), ranked_ce(scores, order, mask, ties=tied, depth=1))
+    assert not torch.isclose(ranked_ce(swapped, order, mask, depth=1), ranked_ce(scores, order, mask, depth=1))
+
+
 def test_highway_layer_carries_its_input_when_the_gate_is_closed():
     layer = HighwayConv(8, dilation=2, gate_bias=-30.0)
     x = torch.randn(2, 8, 6, 5)

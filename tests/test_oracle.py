@@ -13,7 +13,8 @@ from hypothesis import strategies as st
 from conftest import grid_dijkstra
 from pipeline.config import Scenario
 from pipeline.core.grid import AREA
-from pipeline.core.oracle import aisle_counts, naive_oracle, oracle_choice, oracle_order, std_choice, tisa
+from pipeline.core.oracle import (aisle_counts, naive_oracle, oracle_choice, oracle_order, std_choice, ties_oracle,
+                                  tie_groups, tisa)
 from pipeline.core.states import draw
 
 # A toy table: 6 slots over 3 aisles, 4 cells. dist[slot, cell] in metres.
@@ -58,6 +59,18 @@ def test_ties_go_to_the_task_listed_first():
     # Two micrometres are not a tie.
     dist = np.array([[3.000002], [3.0]], np.float32)
     assert std_choice(dist, np.array([0]), np.array([[0, 1]])).tolist() == [1]
+
+
+def test_tie_groups_mark_the_tasks_the_rule_ranks_equal():
+    # Cell 2: every slot is 5 m away. With slot 1's aisle 0 busy, slots 3 and 5 tie first, then slot 1.
+    v, pending, dest = np.array([2, 0]), np.array([[5, 3, 1], [0, 3, 5]]), np.array([[0], [4]])
+    order = oracle_order(TOY_DIST, TOY_AISLE, 3, v, pending, dest)
+    assert order.tolist() == [[3, 5, 1], [0, 3, 5]]
+    groups = tie_groups(TOY_DIST, TOY_AISLE, 3, v, order, dest)
+    assert groups.tolist() == [[0, 0, 1], [0, 1, 2]]          # cell 0: 1, 8 and 6 m (slot 5's aisle busy)
+    # A tied task is as good as the oracle's; a farther one, or one in a busier aisle, is not.
+    assert ties_oracle(TOY_DIST, TOY_AISLE, 3, v, dest, np.array([5, 3]), order[:, 0]).tolist() == [True, False]
+    assert ties_oracle(TOY_DIST, TOY_AISLE, 3, v[:1], dest[:1], np.array([1]), order[:1, 0]).tolist() == [False]
 
 
 def test_tisa_and_aisle_counts():

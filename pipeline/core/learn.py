@@ -27,7 +27,7 @@ from ..config import Train
 from .grid import Layout
 from .model import (GATE_BIAS, ModelConfig, build, distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce,
                     region_inputs, tied_axes)
-from .oracle import oracle_order
+from .oracle import oracle_order, tie_groups
 from .states import Frame, States, draw, relocate_destinations, render
 from .transfer import Transfer, frame_cell_ids, transfer
 
@@ -46,6 +46,9 @@ class Batchable:
     # (N, P) float32 path distance from the vehicle's cell to each pending slot (as `pending`), over the
     # floor's largest finite distance: the distance head's target (train.distance_aux); None without it
     dist: torch.Tensor | None = None
+    # (N, P) int64 beside `order`: equal numbers mark tasks the rule ranks exactly equal (oracle.tie_groups),
+    # for the ranked loss with train.ties "any"; None: no ties known (each choice its own)
+    ties: torch.Tensor | None = None
 
     def __len__(self) -> int:
         return len(self.y)
@@ -87,12 +90,13 @@ class Batchable:
         """The states `idx` (indices, repeats allowed, or a slice)."""
         return Batchable(self.frame, self.vehicle[idx], self.pending[idx], self.dest[idx],
                          self.mask[idx], self.y[idx], self.order[idx],
-                         None if self.dist is None else self.dist[idx])
+                         None if self.dist is None else self.dist[idx], None if self.ties is None else self.ties[idx])
 
     def to(self, device) -> "Batchable":
         return Batchable(self.frame, self.vehicle, self.pending, self.dest,
                          self.mask.to(device), self.y.to(device), self.order.to(device),
-                         None if self.dist is None else self.dist.to(device))
+                         None if self.dist is None else self.dist.to(device),
+                         None if self.ties is None else self.ties.to(device))
 
 
 def batchable(frame: Frame, states: States, grid: Layout, dist_scale: float | None = None) -> Batchable:
@@ -103,10 +107,12 @@ def batchable(frame: Frame, states: States, grid: Layout, dist_scale: float | No
         dist = torch.from_numpy(grid.dist[states.pending, states.vehicle[:, None]] / np.float32(dist_scale))
     mask = torch.zeros(len(states), len(grid.task_ids), dtype=torch.bool)
     mask[torch.arange(len(states))[:, None], torch.from_numpy(states.pending)] = True
-    order = oracle_order(grid.dist, grid.task_aisle, len(grid.aisle_names), states.vehicle, states.pending, states.dest)
+    n_aisles = len(grid.aisle_names)
+    order = oracle_order(grid.dist, grid.task_aisle, n_aisles, states.vehicle, states.pending, states.dest)
+    ties = tie_groups(grid.dist, grid.task_aisle, n_aisles, states.vehicle, order, states.dest)
     return Batchable(frame, torch.from_numpy(states.vehicle), torch.from_numpy(states.pending),
                      torch.from_numpy(states.dest), mask, torch.from_numpy(states.oracle.astype(np.int64)),
-                     torch.from_numpy(order.astype(np.int64)), dist)
+                     torch.from_numpy(order.astype(np.int64)), dist, torch.from_numpy(ties))
 
 
 def augmenter(grid: Layout, frame: Frame, states: States, seed: int, name: str):
@@ -263,10 +269,13 @@ def predict(net, data: Batchable, batch: int | None = None, progress: str | None
     return torch.cat(masked), torch.cat(full)
 
 
-def loss_fn(preset: str, cfg: Train, scores, y, mask, order):
+def loss_fn(preset: str, cfg: Train, scores, y, mask, order, ties=None):
+    """The preset's loss; `ties` (Batchable.ties) is read by the ranked loss with train.ties "any"."""
     if preset == "paper":
         return hinge_loss(scores, y, scores.shape[1]) if cfg.paper_hinge == "all" else pending_hinge(scores, order)
-    return ranked_ce(scores, order, mask, cfg.rank_depth) if cfg.loss == "ranked" else masked_ce(scores, y, mask)
+    if cfg.loss == "first":
+        return masked_ce(scores, y, mask)
+    return ranked_ce(scores, order, mask, cfg.rank_depth, ties if cfg.ties == "any" else None)
 
 
 def distance_weight(net, cfg: Train, data: Batchable) -> float:
@@ -278,12 +287,14 @@ def batch_loss(net, data: Batchable, idx, preset: str, cfg: Train, aux: float = 
     """(loss, scores (B, S), the distance head's loss or None) of the states `idx`: the ranking loss, plus
     `aux` x the distance head's loss when aux > 0 (distance_weight)."""
     mask, y = data.mask[idx], data.y[idx]
+    ties = getattr(data, "ties", None)                                   # retrain's Mixed has none
+    ties = None if ties is None else ties[idx]
     if aux:
         scores, pred, target = data.scores_distances(net, idx)          # + predicted and true distances (B, P)
         d_loss = distance_loss(pred, target)
-        return loss_fn(preset, cfg, scores, y, mask, data.order[idx]) + aux * d_loss, scores, d_loss
+        return loss_fn(preset, cfg, scores, y, mask, data.order[idx], ties) + aux * d_loss, scores, d_loss
     scores = data.scores(net, idx)                                       # (B, S) from (B, 5, h, w) states
-    return loss_fn(preset, cfg, scores, y, mask, data.order[idx]), scores, None
+    return loss_fn(preset, cfg, scores, y, mask, data.order[idx], ties), scores, None
 
 
 def fingerprint(*parts) -> str:
@@ -294,7 +305,8 @@ def fingerprint(*parts) -> str:
 # at the default, so that adding a setting does not change an existing run's batch order (and figures).
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
                    "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0, "mix_per": "epoch",
-                   "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0, "head": 64}
+                   "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0, "head": 64,
+                   "ties": "slot"}
 
 
 def seed_text(train: Train, preset: str) -> str:

@@ -1,7 +1,8 @@
 """How good a model is, and whether that is good enough: metrics on fresh states and the gate's bars.
 
 Per scenario, on `gate.eval_states` fresh states (a seed stream no training set uses): accuracy
-against the oracle with the argmax over all slots (as in the paper) and over the pending slots only;
+against the oracle with the argmax over all slots (as in the paper) and over the pending slots only,
+and the same with a task that ties the oracle's exactly under the rule counted as agreement;
 the errors split into wrong aisle and right aisle but wrong task; TISA of the model (pending
 argmax, the decision dispatch makes), the oracle, STD and a random pending choice; and the extra
 path length of the model's choices over the oracle's.
@@ -22,7 +23,7 @@ from tqdm import tqdm
 from ..config import Scenario, Settings
 from .grid import Layout
 from .learn import batchable, predict
-from .oracle import tisa
+from .oracle import ties_oracle, tisa
 from .states import States, draw
 
 
@@ -39,6 +40,9 @@ def metrics(grid: Layout, states: States, chosen: np.ndarray, chosen_all: np.nda
         "states": int(n),
         "accuracy_all_slots": float((chosen_all == states.oracle).mean()),
         "accuracy_pending": float(1 - wrong.mean()),
+        # an exact tie of the rule counted as agreement: the oracle's tie-break by slot index is a convention
+        "accuracy_rule": float(ties_oracle(grid.dist, a, n_aisles, states.vehicle, states.dest, chosen,
+                                           states.oracle).mean()),
         "errors_wrong_aisle": float((a[chosen] != a[states.oracle]).mean()),
         "errors_right_aisle_wrong_task": float((wrong & (a[chosen] == a[states.oracle])).mean()),
         "tisa_model": float(tisa(a, n_aisles, chosen, states.dest).mean()),

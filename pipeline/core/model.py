@@ -396,16 +396,29 @@ def masked_ce(scores, target, pending_mask):
     return F.cross_entropy(scores.masked_fill(~pending_mask, -1e4), target)
 
 
-def ranked_ce(scores, order, pending_mask, depth: int = 0):
+def ranked_ce(scores, order, pending_mask, depth: int = 0, ties=None):
     """Plackett-Luce loss of the oracle's whole order of the pending slots: the cross-entropy of each
     next choice among the slots still pending (order (B, P); the last choice is forced, so P - 1 terms).
     `depth` > 0 keeps only the first `depth` choices: the decision's own term then weighs as much at 70
-    pending tasks as at 5, instead of 1/69 of the loss."""
+    pending tasks as at 5, instead of 1/69 of the loss.
+
+    `ties` (B, P), beside `order` (oracle.tie_groups): each term's target is then every still-pending slot
+    that the rule ranks exactly equal to the next choice, and the term is minus the log of their summed
+    probability. The oracle breaks such ties by slot index, which no path or traffic on the floor shows;
+    with them, the network is not taught that index. Without ties it is the plain loss."""
     mask, loss = pending_mask.clone(), 0.0
     rows = torch.arange(len(order))
     depth = max(1, order.shape[1] - 1 if depth <= 0 else min(depth, order.shape[1] - 1))
+    group = None
+    if ties is not None:                                   # (B, S): each pending slot's tie group, -1 elsewhere
+        group = torch.full(scores.shape, -1, dtype=ties.dtype, device=scores.device).scatter_(1, order, ties)
     for k in range(depth):
-        loss = loss + F.cross_entropy(scores.masked_fill(~mask, -1e4), order[:, k])
+        masked = scores.masked_fill(~mask, -1e4)
+        if group is None:
+            loss = loss + F.cross_entropy(masked, order[:, k])
+        else:
+            tied = mask & (group == ties[:, k:k + 1])
+            loss = loss + (masked.logsumexp(1) - masked.masked_fill(~tied, -1e4).logsumexp(1)).mean()
         mask[rows, order[:, k]] = False
     return loss / depth
 

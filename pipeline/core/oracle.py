@@ -9,6 +9,8 @@ Oracle: among aisles holding a pending task, keep those with the fewest other-ve
 among their pending tasks take the smallest path distance from the vehicle. STD: the smallest path
 distance. Ties (the rule the tests and the dataset rely on): distances are compared rounded to the
 micrometre, and an exact tie goes to the task listed first in tasks.yaml (the smallest slot index).
+A choice that ties the oracle's exactly (ties_oracle) is as good under the rule; metrics report agreement
+with and without such ties counted (accuracy_pending, accuracy_rule).
 TISA of a choice: 1 + the number of other vehicles whose destination lies in the chosen task's aisle.
 """
 from __future__ import annotations
@@ -45,12 +47,34 @@ def oracle_choice(dist, task_aisle, n_aisles, vehicle, pending, dest) -> np.ndar
     return oracle_from_counts(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, pending)
 
 
+def rule_keys(dist, task_aisle, counts, vehicle, slots) -> np.ndarray:
+    """(N, K) int64 the rule's key of each of `slots` (N, K): smaller is better, equal is an exact tie that
+    only the slot index breaks. Traffic dominates: one more destination outweighs any path (1e10 um = 10 km)."""
+    traffic = np.take_along_axis(counts, task_aisle[slots], axis=1)
+    return traffic.astype(np.int64) * 10**10 + path_micrometres(dist, vehicle, slots)
+
+
 def oracle_from_counts(dist, task_aisle, counts, vehicle, pending) -> np.ndarray:
     """The hierarchical rule given (N, A) destination counts per aisle (states with any number of them)."""
-    traffic = np.take_along_axis(counts, task_aisle[pending], axis=1)
-    # Traffic dominates: one more destination outweighs any path (1e10 um = 10 km).
-    keys = traffic.astype(np.int64) * 10**10 + path_micrometres(dist, vehicle, pending)
-    return _pick(keys, pending, dist.shape[0])
+    return _pick(rule_keys(dist, task_aisle, counts, vehicle, pending), pending, dist.shape[0])
+
+
+def tie_groups(dist, task_aisle, n_aisles, vehicle, order, dest) -> np.ndarray:
+    """(N, P) int64 for the oracle's order (oracle_order): positions with the same number hold tasks the
+    rule ranks exactly equal (the same aisle traffic and path to the micrometre), numbered 0, 1, ... along
+    the order. Without ties it is 0..P-1."""
+    keys = rule_keys(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, order)
+    steps = np.diff(keys, axis=1) != 0
+    return np.concatenate([np.zeros((len(keys), 1), np.int64), np.cumsum(steps, axis=1)], axis=1)
+
+
+def ties_oracle(dist, task_aisle, n_aisles, vehicle, dest, choice, oracle) -> np.ndarray:
+    """(N,) bool: `choice` ranks exactly equal to the oracle's choice under the rule (the same task, or one
+    that only the tie-break by slot index puts after it)."""
+    counts = aisle_counts(task_aisle, dest, n_aisles)
+    both = np.stack([choice, oracle], axis=1)
+    keys = rule_keys(dist, task_aisle, counts, vehicle, both)
+    return keys[:, 0] == keys[:, 1]
 
 
 def oracle_order(dist, task_aisle, n_aisles, vehicle, pending, dest) -> np.ndarray:
