@@ -131,3 +131,16 @@ def test_a_retrain_fine_tune_of_a_net_with_the_head_trains_its_ranking(floor, tm
     h = train_scenario(net, data, data, cfg, "floor", artifacts.Checkpoint(tmp_path / "ft.pt"), "fp", 1, progress=False)
     assert "distance_loss" not in h and np.isfinite(h["loss"]).all()
     assert any(not torch.equal(before[k], v) for k, v in net.state_dict().items() if not k.startswith("distance."))
+
+
+def test_retrain_states_carry_the_same_ties_as_training_states(floor):
+    # train.ties "any" in a retrain fine-tune: retrain's Mixed marks the rule's exact ties along its order
+    # as core.learn.batchable does for fixed-size states (to the depth it keeps).
+    from pipeline.core.learn import batchable
+    from pipeline.stages.retrain import Mixed, Pool
+    s, grid, frame, _, _ = floor
+    states = draw(grid, s.scenarios[1], 256, 0, "train", 0)
+    mixed = Mixed(grid, frame, Pool(states.vehicle, states.pending, states.dest, np.zeros(len(states), np.int64)))
+    fixed = batchable(frame, states, grid)
+    assert torch.equal(mixed.order, fixed.order) and torch.equal(mixed.ties, fixed.ties)
+    assert (fixed.ties[:, 1:] == fixed.ties[:, :-1]).any()         # the states hold ties to compare

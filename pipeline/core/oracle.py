@@ -63,7 +63,11 @@ def tie_groups(dist, task_aisle, n_aisles, vehicle, order, dest) -> np.ndarray:
     """(N, P) int64 for the oracle's order (oracle_order): positions with the same number hold tasks the
     rule ranks exactly equal (the same aisle traffic and path to the micrometre), numbered 0, 1, ... along
     the order. Without ties it is 0..P-1."""
-    keys = rule_keys(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, order)
+    return key_groups(rule_keys(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, order))
+
+
+def key_groups(keys: np.ndarray) -> np.ndarray:
+    """(N, P) rule keys in the rule's order -> tie groups (tie_groups)."""
     steps = np.diff(keys, axis=1) != 0
     return np.concatenate([np.zeros((len(keys), 1), np.int64), np.cumsum(steps, axis=1)], axis=1)
 

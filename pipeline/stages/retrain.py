@@ -39,7 +39,7 @@ from ..codehash import code_sha256
 from ..config import LayoutError
 from ..core.learn import Batchable, fingerprint, seed_text, train_scenario
 from ..core.metrics import checks, eval_states, evaluate_model, paired_se, reusable
-from ..core.oracle import oracle_from_counts
+from ..core.oracle import key_groups, oracle_from_counts, rule_keys
 from ..core.policy import ModelPolicy, Requests, StateError, requests_of
 from ..core.states import draw, frame_of
 from ..deploy import ensure_derived
@@ -155,6 +155,9 @@ class Mixed:
         # The oracle's order to a depth of `depth` tasks: the ranked loss's terms are one pass each, and a
         # saturated floor's 60 pending tasks would cost 60 passes a batch for choices that never matter.
         self.y, self.order = torch.from_numpy(y), torch.from_numpy(order[:, :depth])
+        # the rule's exact ties along that order, for the ranked loss with train.ties "any" (core.learn.Batchable.ties)
+        counts = pool.requests(len(grid.aisle_names), grid.task_aisle).counts
+        self.ties = torch.from_numpy(key_groups(rule_keys(grid.dist, grid.task_aisle, counts, pool.vehicle, order))[:, :depth])
 
     def __len__(self) -> int:
         return len(self.y)
