@@ -74,8 +74,8 @@ def test_the_loop_trains_the_paper_preset_at_batch_10_on_the_all_slot_hinge(pres
     net.register_forward_pre_hook(lambda m, args: sizes.append(len(args[0])) if m.training else None)
     seen, real = [], learn.loss_fn
 
-    def spy(preset_name, train, scores, y, mask, order):
-        loss = real(preset_name, train, scores, y, mask, order)
+    def spy(preset_name, train, scores, y, mask, order, ties=None):
+        loss = real(preset_name, train, scores, y, mask, order, ties)
         seen.append((preset_name, scores.shape[1], loss.item(), hinge_loss(scores, y, 64).item()))
         return loss
     monkeypatch.setattr(learn, "loss_fn", spy)
