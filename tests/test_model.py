@@ -317,3 +317,48 @@ def test_an_export_kept_in_the_cache_is_used_by_the_next_process_and_a_damaged_o
     blocked.write_text("")
     monkeypatch.setattr(runtime, "_EXPORTED", {})                   # a cache that cannot be written: no error
     assert isinstance(runtime.for_one(net, x, OnnxCache(blocked / "cache")), OnnxNet)
+
+
+def loop_ranked_ce_ties(scores, order, pending_mask, depth, ties):
+    """ranked_ce's ties loss one pass per choice, as written first: the reference for the vectorised one."""
+    mask, loss = pending_mask.clone(), 0.0
+    rows = torch.arange(len(order))
+    group = torch.full(scores.shape, -1, dtype=ties.dtype).scatter_(1, order, ties)
+    for k in range(depth):
+        masked = scores.masked_fill(~mask, -1e4)
+        tied = mask & (group == ties[:, k:k + 1])
+        loss = loss + (masked.logsumexp(1) - masked.masked_fill(~tied, -1e4).logsumexp(1)).mean()
+        mask[rows, order[:, k]] = False
+    return loss / depth
+
+
+def test_ranked_loss_with_ties_equals_one_pass_per_choice():
+    # Rows of 1-12 pending slots among 12, orders cut at 5 and padded with their last slot (retrain's),
+    # tie groups of up to 3 along them.
+    g = torch.Generator().manual_seed(3)
+    n, s, width = 40, 12, 5
+    scores = torch.randn(n, s, generator=g) * 4
+    mask = torch.zeros(n, s, dtype=torch.bool)
+    order = torch.empty(n, width, dtype=torch.long)
+    ties = torch.empty(n, width, dtype=torch.long)
+    for i in range(n):
+        slots = torch.randperm(s, generator=g)[:1 + i % s]
+        mask[i, slots] = True
+        real = slots[:width]
+        order[i] = torch.cat([real, real[-1:].repeat(width - len(real))])
+        steps = (torch.rand(width - 1, generator=g) < 0.5).long()
+        grp = torch.cat([torch.zeros(1, dtype=torch.long), steps.cumsum(0)])
+        grp[len(real):] = grp[len(real) - 1]
+        ties[i] = grp
+    for depth in (1, 3, 4):
+        a = ranked_ce(scores, order, mask, depth, ties)
+        b = loop_ranked_ce_ties(scores, order, mask, depth, ties)
+        assert torch.allclose(a, b, atol=1e-5), (depth, a, b)
+    # gradients agree too, and a fully confident wrong model stays finite
+    x = scores.clone().requires_grad_(True)
+    ranked_ce(x, order, mask, 4, ties).backward()
+    y = scores.clone().requires_grad_(True)
+    loop_ranked_ce_ties(y, order, mask, 4, ties).backward()
+    assert torch.allclose(x.grad, y.grad, atol=1e-6)
+    far = torch.zeros(n, s).scatter_(1, order[:, -1:], 1e4)
+    assert torch.isfinite(ranked_ce(far, order, mask, 4, ties))

@@ -404,23 +404,43 @@ def ranked_ce(scores, order, pending_mask, depth: int = 0, ties=None):
 
     `ties` (B, P), beside `order` (oracle.tie_groups): each term's target is then every still-pending slot
     that the rule ranks exactly equal to the next choice, and the term is minus the log of their summed
-    probability. The oracle breaks such ties by slot index, which no path or traffic on the floor shows;
-    with them, the network is not taught that index. Without ties it is the plain loss."""
+    probability (ranked_ce_ties). The oracle breaks such ties by slot index, which no path or traffic on
+    the floor shows; with them, the network is not taught that index. Without ties it is the plain loss."""
+    depth = max(1, order.shape[1] - 1 if depth <= 0 else min(depth, order.shape[1] - 1))
+    if ties is not None:
+        return ranked_ce_ties(scores, order, pending_mask, depth, ties)
     mask, loss = pending_mask.clone(), 0.0
     rows = torch.arange(len(order))
-    depth = max(1, order.shape[1] - 1 if depth <= 0 else min(depth, order.shape[1] - 1))
-    group = None
-    if ties is not None:                                   # (B, S): each pending slot's tie group, -1 elsewhere
-        group = torch.full(scores.shape, -1, dtype=ties.dtype, device=scores.device).scatter_(1, order, ties)
     for k in range(depth):
-        masked = scores.masked_fill(~mask, -1e4)
-        if group is None:
-            loss = loss + F.cross_entropy(masked, order[:, k])
-        else:
-            tied = mask & (group == ties[:, k:k + 1])
-            loss = loss + (masked.logsumexp(1) - masked.masked_fill(~tied, -1e4).logsumexp(1)).mean()
+        loss = loss + F.cross_entropy(scores.masked_fill(~mask, -1e4), order[:, k])
         mask[rows, order[:, k]] = False
     return loss / depth
+
+
+def ranked_ce_ties(scores, order, pending_mask, depth: int, ties):
+    """ranked_ce with ties, every term at once rather than one pass per choice (a 70-task order would take 69).
+
+    Term k: logsumexp of the slots still pending at step k (the order's positions k.. and any pending slot
+    the order leaves out: retrain truncates it) minus logsumexp of those tied with position k. An order
+    padded past a state's pending count (retrain's, by repeating its last slot) has its padding left out."""
+    b, p = order.shape
+    neg = torch.finfo(scores.dtype).min
+    at = scores.gather(1, order)                                           # (B, P) the order's scores
+    real = torch.arange(p, device=order.device)[None, :] < pending_mask.sum(1, keepdim=True)
+    at = at.masked_fill(~real, neg)
+    listed = torch.zeros_like(pending_mask).scatter_(1, order, True)
+    rest = scores.masked_fill(~(pending_mask & ~listed), neg).logsumexp(1, keepdim=True)   # (B, 1) never listed
+    later = at.flip(1).logcumsumexp(1).flip(1)                             # (B, P) over positions k..P-1
+    denominator = torch.logaddexp(later, rest)
+    # The tied positions of a term are k and the next ones of its group: groups run along the order.
+    width = int(torch.zeros(b, p, dtype=torch.long, device=order.device).scatter_add_(
+        1, ties, torch.ones_like(ties)).max())
+    pad_at = F.pad(at, (0, width - 1), value=neg)
+    pad_ties = F.pad(ties, (0, width - 1), value=-1)
+    window = torch.stack([pad_at[:, d:d + p].masked_fill(pad_ties[:, d:d + p] != ties, neg)
+                          for d in range(width)], 2)                       # (B, P, width)
+    terms = (denominator - window.logsumexp(2)).masked_fill(~real, 0.0)   # 0 past the pending count
+    return terms[:, :depth].sum(1).mean() / depth
 
 
 # smooth L1's beta on distances over the floor's largest: quadratic only within this fraction of it (a
