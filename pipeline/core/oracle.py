@@ -83,15 +83,13 @@ def ties_oracle(dist, task_aisle, n_aisles, vehicle, dest, choice, oracle) -> np
 
 def oracle_order(dist, task_aisle, n_aisles, vehicle, pending, dest) -> np.ndarray:
     """(N, P) the pending slots in the order the rule takes them: the first is the oracle's choice, the
-    k-th is its choice once the first k-1 are gone (the other vehicles' destinations stay)."""
-    counts = aisle_counts(task_aisle, dest, n_aisles)
-    n, p = pending.shape
-    rest, order = pending, np.empty((n, p), pending.dtype)
-    for k in range(p):
-        order[:, k] = oracle_from_counts(dist, task_aisle, counts, vehicle, rest)
-        if k + 1 < p:                                        # pending slots are distinct within a state
-            rest = rest[rest != order[:, k:k + 1]].reshape(n, p - k - 1)
-    return order
+    k-th is its choice once the first k-1 are gone (the other vehicles' destinations stay).
+
+    The destinations stay, so every task keeps its key, and taking the best k times over is one sort by
+    (key, slot index): the order _pick applies, in one pass over the distance table instead of P."""
+    keys = rule_keys(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, pending)
+    by = np.argsort(keys * (dist.shape[0] + 1) + pending, axis=1, kind="stable")   # distinct: slots differ
+    return np.take_along_axis(pending, by, axis=1)
 
 
 def tisa(task_aisle, n_aisles, choice, dest) -> np.ndarray:
