@@ -63,6 +63,26 @@ def test_oracle_labels_of_states_of_any_size(paper_grid):
     assert (order[:50, :3] == want).all() and (order[:50, 3:] == want[:, 2:3]).all()
 
 
+def test_replay_over_the_training_mixes(paper_grid):
+    # A layout trained on fresh states from the mixes replays states from every pair of them (its own
+    # stream, another draw each round); without over_mixes, the scenario's own training states.
+    from dataclasses import replace
+    from pipeline.config import Scenario, Settings, Train
+    from pipeline.stages.retrain import replay_pool
+    settings = Settings()
+    settings = replace(settings, train=replace(Train(), pending_mix=[3, 40], fleet_mix=[2, 8]),
+                       retrain=replace(settings.retrain, replay=100))
+    sc = Scenario("s2", 4, 5, 200, 10)
+    pool = replay_pool(paper_grid, sc, settings, 1, over_mixes=True)
+    n_pending, n_dest = (pool.pending >= 0).sum(1), (pool.dest >= 0).sum(1)
+    assert len(pool) == 100 and (pool.source == -1).all()
+    assert set(zip(n_pending.tolist(), n_dest.tolist())) == {(3, 1), (3, 7), (40, 1), (40, 7)}
+    again, other = (replay_pool(paper_grid, sc, settings, k, over_mixes=True) for k in (1, 2))
+    assert np.array_equal(again.pending, pool.pending) and not np.array_equal(other.pending, pool.pending)
+    plain = replay_pool(paper_grid, sc, settings, 1)
+    assert ((plain.pending >= 0).sum(1) == 5).all() and len(plain) == 100
+
+
 def retrain_cli(cli, root: Path, *args):
     os.chdir(root)
     return cli("retrain", "layouts/tiny", *args)

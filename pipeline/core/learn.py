@@ -188,6 +188,13 @@ def batch_size(cfg: Train, preset: str) -> int:
     return {"paper": 10, "floor": cfg.floor_batch_size}.get(preset, cfg.batch_size)
 
 
+def mix_scenario(scenario, n_slots: int, pending: int | None, vehicles: int | None):
+    """`scenario` at one pair of the mixes (None: the scenario's own): the fleet at most the slots, the
+    pending count at most the slots the fleet's other vehicles leave free."""
+    v = min(vehicles or scenario.vehicles, n_slots)
+    return dataclasses.replace(scenario, vehicles=v, pending=min(pending or scenario.pending, n_slots - (v - 1)))
+
+
 def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=(), fleet_mix=(),
                  per: str = "epoch", dist_scale: float | None = None):
     """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
@@ -199,8 +206,7 @@ def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pendin
     n_slots = len(grid.task_ids)
 
     def scenario_of(p, v):
-        v = min(v or scenario.vehicles, n_slots)
-        return dataclasses.replace(scenario, vehicles=v, pending=min(p or scenario.pending, n_slots - (v - 1)))
+        return mix_scenario(scenario, n_slots, p, v)
 
     def fresh(epoch: int):
         if epoch > 0 and (pending_mix or fleet_mix) and per == "batch":

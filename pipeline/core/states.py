@@ -19,7 +19,8 @@ from .grid import AREA, Layout
 from .oracle import oracle_choice, std_choice
 
 CHANNELS = ("vehicle", "pending", "destinations", "obstacles", "free")
-SPLITS = {"train": 0, "test": 1, "eval": 2, "coverage": 3}   # coverage: the coverage stage's own stream
+# coverage: the coverage stage's own stream; replay: retrain's draws over the training mixes
+SPLITS = {"train": 0, "test": 1, "eval": 2, "coverage": 3, "replay": 4}
 # The paper's Figure 4 colours, one per channel (RGB).
 PAPER_COLOURS = {"vehicle": (40, 90, 230), "pending": (90, 90, 90), "destinations": (190, 190, 190),
                  "obstacles": (255, 255, 255), "free": (0, 0, 0)}

@@ -37,7 +37,7 @@ from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model,
 from ..audit import read_log, sha256_file
 from ..codehash import code_sha256
 from ..config import LayoutError
-from ..core.learn import Batchable, fingerprint, seed_text, train_scenario
+from ..core.learn import Batchable, fingerprint, mix_pairs, mix_scenario, seed_text, train_scenario
 from ..core.metrics import checks, eval_states, evaluate_model, paired_se, reusable
 from ..core.oracle import key_groups, oracle_from_counts, rule_keys
 from ..core.policy import ModelPolicy, Requests, StateError, requests_of
@@ -308,9 +308,20 @@ def histogram(confidence: np.ndarray) -> list[int]:
 
 # ---------------------------------------------------------------- the fine-tune's inputs
 
-def replay_pool(grid, sc, settings, k: int) -> Pool:
+def replay_pool(grid, sc, settings, k: int, over_mixes: bool = False) -> Pool:
     """`retrain.replay` of scenario `sc`'s original training states (the scenarios stage's seed stream,
-    drawn again), a different subset each round `k`; source -1."""
+    drawn again), a different subset each round `k`; source -1.
+
+    `over_mixes` (training drew fresh states from train.pending_mix / fleet_mix, as the floor preset does):
+    the replay is drawn instead over every pair of the mixes, an equal share each, from the "replay" stream
+    (round k), so that the fine-tune keeps seeing the crowded states training taught, not only the
+    scenario's own count."""
+    pairs = mix_pairs(settings.train.pending_mix, settings.train.fleet_mix)
+    if over_mixes and pairs != [(None, None)]:
+        n = -(-settings.retrain.replay // len(pairs))
+        return concat([pool_of_states(draw(grid, mix_scenario(sc, len(grid.task_ids), p, v), n, settings.seed,
+                                           "replay", k * 4096 + j), -1)
+                       for j, (p, v) in enumerate(pairs)]).take(np.arange(settings.retrain.replay))
     original = draw(grid, sc, sc.train, settings.seed, "train", 0)
     keep = np.random.default_rng([settings.seed, k, 11]).permutation(len(original))[:settings.retrain.replay]
     return pool_of_states(original, -1).take(np.sort(keep))
@@ -488,7 +499,7 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
             part = aggregated.take(np.flatnonzero(mine))
         else:
             part = aggregated
-        replay = replay_pool(grid, sc, settings, k)
+        replay = replay_pool(grid, sc, settings, k, over_mixes=settings.train.fresh or cfg.preset == "floor")
         train_set = Mixed(grid, frame, concat([part, replay]), depth=max(s.pending for s in settings.scenarios))
         tcfg = fine_tune_config(settings)
         fp = fingerprint(sha256_file(inc_path), [sha256_file(p) for p in sorted((out / "retrain").glob("round-*/selected.npz"))],
