@@ -13,8 +13,8 @@ from hypothesis import strategies as st
 from conftest import grid_dijkstra
 from pipeline.config import Scenario
 from pipeline.core.grid import AREA
-from pipeline.core.oracle import (aisle_counts, naive_oracle, oracle_choice, oracle_order, std_choice, ties_oracle,
-                                  tie_groups, tisa)
+from pipeline.core.oracle import (aisle_counts, naive_oracle, oracle_choice, oracle_order, oracle_ranking, std_choice,
+                                  ties_oracle, tisa)
 from pipeline.core.states import draw
 
 # A toy table: 6 slots over 3 aisles, 4 cells. dist[slot, cell] in metres.
@@ -66,7 +66,8 @@ def test_tie_groups_mark_the_tasks_the_rule_ranks_equal():
     v, pending, dest = np.array([2, 0]), np.array([[5, 3, 1], [0, 3, 5]]), np.array([[0], [4]])
     order = oracle_order(TOY_DIST, TOY_AISLE, 3, v, pending, dest)
     assert order.tolist() == [[3, 5, 1], [0, 3, 5]]
-    groups = tie_groups(TOY_DIST, TOY_AISLE, 3, v, order, dest)
+    ranked, groups = oracle_ranking(TOY_DIST, TOY_AISLE, 3, v, pending, dest)
+    assert np.array_equal(ranked, order)
     assert groups.tolist() == [[0, 0, 1], [0, 1, 2]]          # cell 0: 1, 8 and 6 m (slot 5's aisle busy)
     # A tied task is as good as the oracle's; a farther one, or one in a busier aisle, is not.
     assert ties_oracle(TOY_DIST, TOY_AISLE, 3, v, dest, np.array([5, 3]), order[:, 0]).tolist() == [True, False]

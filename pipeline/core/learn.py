@@ -27,7 +27,7 @@ from ..config import Train
 from .grid import Layout
 from .model import (GATE_BIAS, ModelConfig, build, distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce,
                     region_inputs, tied_axes)
-from .oracle import oracle_order, tie_groups
+from .oracle import oracle_ranking
 from .states import Frame, States, draw, relocate_destinations, render
 from .transfer import Transfer, frame_cell_ids, transfer
 
@@ -46,7 +46,7 @@ class Batchable:
     # (N, P) float32 path distance from the vehicle's cell to each pending slot (as `pending`), over the
     # floor's largest finite distance: the distance head's target (train.distance_aux); None without it
     dist: torch.Tensor | None = None
-    # (N, P) int64 beside `order`: equal numbers mark tasks the rule ranks exactly equal (oracle.tie_groups),
+    # (N, P) int64 beside `order`: equal numbers mark tasks the rule ranks exactly equal (oracle.key_groups),
     # for the ranked loss with train.ties "any"; None: no ties known (each choice its own)
     ties: torch.Tensor | None = None
 
@@ -108,8 +108,7 @@ def batchable(frame: Frame, states: States, grid: Layout, dist_scale: float | No
     mask = torch.zeros(len(states), len(grid.task_ids), dtype=torch.bool)
     mask[torch.arange(len(states))[:, None], torch.from_numpy(states.pending)] = True
     n_aisles = len(grid.aisle_names)
-    order = oracle_order(grid.dist, grid.task_aisle, n_aisles, states.vehicle, states.pending, states.dest)
-    ties = tie_groups(grid.dist, grid.task_aisle, n_aisles, states.vehicle, order, states.dest)
+    order, ties = oracle_ranking(grid.dist, grid.task_aisle, n_aisles, states.vehicle, states.pending, states.dest)
     return Batchable(frame, torch.from_numpy(states.vehicle), torch.from_numpy(states.pending),
                      torch.from_numpy(states.dest), mask, torch.from_numpy(states.oracle.astype(np.int64)),
                      torch.from_numpy(order.astype(np.int64)), dist, torch.from_numpy(ties))

@@ -402,7 +402,7 @@ def ranked_ce(scores, order, pending_mask, depth: int = 0, ties=None):
     `depth` > 0 keeps only the first `depth` choices: the decision's own term then weighs as much at 70
     pending tasks as at 5, instead of 1/69 of the loss.
 
-    `ties` (B, P), beside `order` (oracle.tie_groups): each term's target is then every still-pending slot
+    `ties` (B, P), beside `order` (oracle.key_groups): each term's target is then every still-pending slot
     that the rule ranks exactly equal to the next choice, and the term is minus the log of their summed
     probability (ranked_ce_ties). The oracle breaks such ties by slot index, which no path or traffic on
     the floor shows; with them, the network is not taught that index. Without ties it is the plain loss."""

@@ -59,15 +59,10 @@ def oracle_from_counts(dist, task_aisle, counts, vehicle, pending) -> np.ndarray
     return _pick(rule_keys(dist, task_aisle, counts, vehicle, pending), pending, dist.shape[0])
 
 
-def tie_groups(dist, task_aisle, n_aisles, vehicle, order, dest) -> np.ndarray:
-    """(N, P) int64 for the oracle's order (oracle_order): positions with the same number hold tasks the
-    rule ranks exactly equal (the same aisle traffic and path to the micrometre), numbered 0, 1, ... along
-    the order. Without ties it is 0..P-1."""
-    return key_groups(rule_keys(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, order))
-
-
 def key_groups(keys: np.ndarray) -> np.ndarray:
-    """(N, P) rule keys in the rule's order -> tie groups (tie_groups)."""
+    """(N, P) rule keys in the rule's order -> tie groups: positions with the same number hold tasks the rule
+    ranks exactly equal (the same aisle traffic and path to the micrometre), numbered 0, 1, ... along the
+    order. Without ties it is 0..P-1."""
     steps = np.diff(keys, axis=1) != 0
     return np.concatenate([np.zeros((len(keys), 1), np.int64), np.cumsum(steps, axis=1)], axis=1)
 
@@ -83,13 +78,18 @@ def ties_oracle(dist, task_aisle, n_aisles, vehicle, dest, choice, oracle) -> np
 
 def oracle_order(dist, task_aisle, n_aisles, vehicle, pending, dest) -> np.ndarray:
     """(N, P) the pending slots in the order the rule takes them: the first is the oracle's choice, the
-    k-th is its choice once the first k-1 are gone (the other vehicles' destinations stay).
+    k-th is its choice once the first k-1 are gone (the other vehicles' destinations stay)."""
+    return oracle_ranking(dist, task_aisle, n_aisles, vehicle, pending, dest)[0]
+
+
+def oracle_ranking(dist, task_aisle, n_aisles, vehicle, pending, dest) -> tuple[np.ndarray, np.ndarray]:
+    """(oracle_order, its tie groups (key_groups)) from one lookup of the rule's keys.
 
     The destinations stay, so every task keeps its key, and taking the best k times over is one sort by
     (key, slot index): the order _pick applies, in one pass over the distance table instead of P."""
     keys = rule_keys(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, pending)
     by = np.argsort(keys * (dist.shape[0] + 1) + pending, axis=1, kind="stable")   # distinct: slots differ
-    return np.take_along_axis(pending, by, axis=1)
+    return np.take_along_axis(pending, by, axis=1), key_groups(np.take_along_axis(keys, by, axis=1))
 
 
 def tisa(task_aisle, n_aisles, choice, dest) -> np.ndarray:
