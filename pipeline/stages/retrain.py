@@ -75,10 +75,14 @@ class Pool:
         first = self.pending[:, :1]
         pending = np.where(self.pending >= 0, self.pending, first)
         dests = [row[row >= 0].tolist() for row in self.dest]
+        return Requests(self.vehicle, pending, n_pend, self.counts(n_aisles, task_aisle), dests)
+
+    def counts(self, n_aisles: int, task_aisle: np.ndarray) -> np.ndarray:
+        """(N, A) other-vehicle destinations per aisle (the padding left out)."""
         counts = np.zeros((len(self), n_aisles), np.int64)
         rows, cols = np.nonzero(self.dest >= 0)
         np.add.at(counts, (rows, task_aisle[self.dest[rows, cols]]), 1)
-        return Requests(self.vehicle, pending, n_pend, counts, dests)
+        return counts
 
 
 def pad(rows: list[list[int]], width: int | None = None) -> np.ndarray:
@@ -156,7 +160,7 @@ class Mixed:
         # saturated floor's 60 pending tasks would cost 60 passes a batch for choices that never matter.
         self.y, self.order = torch.from_numpy(y), torch.from_numpy(order[:, :depth])
         # the rule's exact ties along that order, for the ranked loss with train.ties "any" (core.learn.Batchable.ties)
-        counts = pool.requests(len(grid.aisle_names), grid.task_aisle).counts
+        counts = pool.counts(len(grid.aisle_names), grid.task_aisle)
         self.ties = torch.from_numpy(key_groups(rule_keys(grid.dist, grid.task_aisle, counts, pool.vehicle, order))[:, :depth])
 
     def __len__(self) -> int:
