@@ -204,18 +204,15 @@ def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pendin
     the loop's batches then come from every pair within each epoch (each batch from one pair)."""
     n_slots = len(grid.task_ids)
 
-    def scenario_of(p, v):
-        return mix_scenario(scenario, n_slots, p, v)
-
     def fresh(epoch: int):
         if epoch > 0 and (pending_mix or fleet_mix) and per == "batch":
             pairs = mix_pairs(pending_mix, fleet_mix)
             # each pair its own stream: round (epoch, pair) as one integer past any epoch-only round
-            return [batchable(frame, draw(grid, scenario_of(p, v), n // len(pairs), seed, "train",
+            return [batchable(frame, draw(grid, mix_scenario(scenario, n_slots, p, v), n // len(pairs), seed, "train",
                                           epoch * 4096 + 1 + j), grid, dist_scale) for j, (p, v) in enumerate(pairs)]
         sc = scenario
         if epoch > 0 and (pending_mix or fleet_mix):
-            sc = scenario_of(*mix_of(epoch, pending_mix, fleet_mix))
+            sc = mix_scenario(scenario, n_slots, *mix_of(epoch, pending_mix, fleet_mix))
         return batchable(frame, draw(grid, sc, n, seed, "train", epoch), grid, dist_scale)
     return fresh
 
@@ -292,8 +289,7 @@ def batch_loss(net, data: Batchable, idx, preset: str, cfg: Train, aux: float = 
     """(loss, scores (B, S), the distance head's loss or None) of the states `idx`: the ranking loss, plus
     `aux` x the distance head's loss when aux > 0 (distance_weight)."""
     mask, y = data.mask[idx], data.y[idx]
-    ties = getattr(data, "ties", None)                                   # retrain's Mixed has none
-    ties = None if ties is None else ties[idx]
+    ties = None if data.ties is None else data.ties[idx]                 # Batchable and retrain's Mixed carry them
     if aux:
         scores, pred, target = data.scores_distances(net, idx)          # + predicted and true distances (B, P)
         d_loss = distance_loss(pred, target)
