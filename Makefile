@@ -42,7 +42,7 @@ validate: setup
 
 # Layout folders for the real maps in ../shared/maps with the annotations from tests/annotations.
 real-layouts: setup
-	$(PY) scripts/real_layouts.py
+	$(PY) -m pipeline.tools.real_layouts
 
 # The paper's own network trained to length on a GPU, sized to BUDGET_S seconds (docs/paper_gpu.md).
 # No setup step: a GPU machine without network brings its own torch (2.11 or later); PAPER_PY is the

@@ -8,7 +8,7 @@ from pathlib import Path
 from .config import LayoutError
 
 
-SYNTH_FLAGS = (   # (pipeline.synth.Warehouse field, metavar, type, help; {default} is the field's default)
+SYNTH_FLAGS = (   # (pipeline.tools.synth.Warehouse field, metavar, type, help; {default} is the field's default)
     ("aisles", "N", int, "parallel aisles, each between two rack rows (required without --preset)"),
     ("aisle_width", "M", float, "free width between two rack faces, m (default {default}; at least 2 x vehicle "
                                 "radius + 2 cells + 2 pixels)"),
@@ -150,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
                                      "cells, 198 slots, 9 narrow aisles), M (~120,000 cells, 1,000 slots, 20 "
                                      "aisles), L (~200,000 cells, 4,000 slots, 40 aisles), paper_two_aisle "
                                      "(layouts/paper_two_aisle exactly)")
-    from .synth import Warehouse
+    from .tools.synth import Warehouse
     defaults = Warehouse()
     for name, metavar, kind, text in SYNTH_FLAGS:
         sp.add_argument("--" + name.replace("_", "-"), metavar=metavar, type=kind,
@@ -218,7 +218,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"gate {args.layout}: {what}")
             return status
         elif args.command == "coverage":
-            from . import coverage
+            from .stages import coverage
             from .core.metrics import COVERAGE_FLEETS, COVERAGE_PENDING
             coverage.run(args.layout, args.artifacts, args.model, args.states, args.pending or COVERAGE_PENDING,
                          args.fleets or COVERAGE_FLEETS)
@@ -272,7 +272,7 @@ def main(argv: list[str] | None = None) -> int:
             else:
                 sim.run(args.layout, args.artifacts, args.policy, args.seed, **knobs)
         elif args.command == "inspect":
-            from .inspection import inspect_main, recover_main
+            from .audit.inspect import inspect_main, recover_main
             if (args.recover is None) == (args.log is None):
                 raise LayoutError("inspect: expected either FILE.mcap or --recover IN OUT")
             if args.recover is not None:
@@ -285,11 +285,11 @@ def main(argv: list[str] | None = None) -> int:
                 grid, reach = layout_grid(args.layout, args.artifacts, settings), settings.reach
             return inspect_main(args.log, grid, reach)
         elif args.command == "synth":
-            from . import synth
+            from .tools import synth
             flags = {k: v for k, v in vars(args).items() if k not in ("command", "artifacts", "out", "preset", "force")}
             print(synth.write(args.out, synth.from_flags(args.preset, flags), force=args.force))
         elif args.command == "bench":
-            from . import bench
+            from .tools import bench
             if args.serve:
                 bench.serving(seconds=args.seconds, rate=args.rate, clients=args.clients)
             else:

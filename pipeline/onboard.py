@@ -20,7 +20,7 @@ from pathlib import Path
 
 from .artifacts import (CARD, artifacts_of, layout_fingerprint, layout_lock, load_layout, read_card, source_layout_ids,
                         stage_outputs, write_json)
-from .codehash import code_sha256
+from .audit.codehash import code_sha256
 from .config import LayoutError, load_settings
 
 STAGES = ("ingest", "segment", "scenarios", "train", "evaluate", "gate")

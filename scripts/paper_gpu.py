@@ -184,7 +184,7 @@ def figure5(out: Path, curves: dict[str, list[dict]], meta: dict) -> str | None:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
-        from pipeline.figures import save_png
+        from pipeline.artifacts.figures import save_png
     except ImportError as exc:                         # a bare GPU image: the curves are in the JSON/CSV
         print(f"figure5.png not written: {exc}")
         return None

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import ast
 
-from pipeline.codehash import PKG, closure, code_sha256, direct_imports
+from pipeline.audit.codehash import PKG, closure, code_sha256, direct_imports
 
 MODULES = sorted("pipeline." + ".".join(p.relative_to(PKG).with_suffix("").parts).removesuffix(".__init__")
                  for p in PKG.rglob("*.py"))
@@ -68,3 +68,44 @@ def test_the_code_hash_follows_imports_inside_functions(tmp_path):
     assert "pipeline.core.segmentation" in closure("pipeline.stages.segment")
     assert "pipeline.stages.train" not in closure("pipeline.stages.evaluate")
     assert code_sha256("pipeline.stages.ingest") != code_sha256("pipeline.stages.train")
+
+
+def test_the_top_level_is_the_architecture():
+    # the rooms of the product, its developer tools, and the entry points (STYLE.md, "A layout that shows
+    # the architecture"): a new module goes into one of the rooms, not beside them
+    rooms = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
+    modules = {p.name for p in PKG.glob("*.py")}
+    assert rooms == {"core", "stages", "sim", "serve", "artifacts", "audit", "tools"}
+    assert modules == {"__init__.py", "__main__.py", "config.py", "onboard.py"}
+
+
+def test_the_product_does_not_import_the_developer_tools():
+    allowed = {"pipeline.__main__"}                   # `python -m pipeline bench|synth` dispatch to them
+    for m in MODULES:
+        if LAYER_OF[m] != "tools" and m not in allowed:
+            bad = {d for d in direct_imports(m) if LAYER_OF.get(d) == "tools"}
+            assert not bad, f"{m} imports developer tools {bad}"
+
+
+def test_the_simulator_and_the_service_import_no_stage_and_each_other_not():
+    # sim and serve stand on core, artifacts, audit and the settings; stages may use the sim library (retrain's
+    # roll-outs) but never serve (the HTTP service and the adapters are for other systems)
+    for m in MODULES:
+        deps = {LAYER_OF.get(d) for d in direct_imports(m)}
+        if LAYER_OF[m] == "sim":
+            assert not deps & {"stages", "serve", "tools"}, f"{m} imports {deps}"
+        if LAYER_OF[m] == "serve":
+            assert not deps & {"stages", "tools"}, f"{m} imports {deps}"
+        if LAYER_OF[m] == "stages":
+            assert "serve" not in deps, f"{m} imports the service"
+
+
+def test_nothing_in_the_package_loads_scripts_or_experiments():
+    # importlib.util.spec_from_file_location would hide such a dependency from every import graph
+    for path in PKG.rglob("*.py"):
+        text = path.read_text()
+        assert "spec_from_file_location" not in text, path
+        for node in ast.walk(ast.parse(text)):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
+                assert not any(n.split(".")[0] in {"scripts", "experiments"} for n in names), path

@@ -16,7 +16,7 @@ from mcap.reader import make_reader
 
 from pipeline import audit
 from pipeline.audit import AuditLog, read_log
-from pipeline.inspection import format_inspect, inspect_main
+from pipeline.audit.inspect import format_inspect, inspect_main
 
 # The official copies, not the project's: CI clones the repo with shared/ beside it (.ci/run).
 FOXGLOVE_SCHEMAS = Path(__file__).resolve().parents[2] / "shared" / "foxglove-schemas"

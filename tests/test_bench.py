@@ -1,7 +1,7 @@
-"""Smoke test of pipeline.bench: the quick run finishes, reports positive rates, and the naive
+"""Smoke test of pipeline.tools.bench: the quick run finishes, reports positive rates, and the naive
 per-state baselines give the same labels and pixels as the vectorised code (no timing asserted)."""
 
-from pipeline import bench
+from pipeline.tools import bench
 
 
 def test_quick_bench_runs_and_baselines_agree(capsys):

@@ -9,7 +9,7 @@ import pytest
 
 from conftest import REPO
 from pipeline.core.metrics import coverage_cells, coverage_states, eval_states
-from pipeline.coverage import table
+from pipeline.stages.coverage import table
 from pipeline.stages.report import coverage_section
 
 NAME = "paper_two_aisle"

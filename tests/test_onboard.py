@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 import yaml
 
-from pipeline import codehash, onboard
+from pipeline import onboard
+from pipeline.audit import codehash
 from pipeline.artifacts import layout_fingerprint
 
 pytestmark = pytest.mark.slow          # the session's `onboarded` fixture trains the tiny model

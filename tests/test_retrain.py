@@ -213,7 +213,7 @@ def test_a_roll_out_pool_holds_the_cells_and_tasks_the_simulator_decided_on(onbo
     # to cells): each state is the one the model decided, cell for cell and task for task.
     from pipeline.artifacts import load_layout
     from pipeline.config import load_settings
-    from pipeline.deploy import load_policy
+    from pipeline.artifacts.policy import load_policy
     from pipeline.sim import fleet
     from pipeline.sim.run import load_plan
     from pipeline.stages import retrain

@@ -15,7 +15,8 @@ from pipeline.sim import fleet, stats
 from pipeline.sim.plan import plan_of
 from pipeline.sim.run import load_plan, load_promoted
 from pipeline.stages import ingest, segment
-from pipeline import audit, bench
+from pipeline import audit
+from pipeline.tools import bench
 from pipeline.__main__ import main
 from pipeline.audit import read_log
 from pipeline.config import LayoutError, load_settings

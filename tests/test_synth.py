@@ -10,7 +10,7 @@ import pytest
 from scipy import ndimage
 
 from conftest import PAPER_LAYOUT
-from pipeline import synth
+from pipeline.tools import synth
 from pipeline.__main__ import main
 from pipeline.core.mapio import load_map
 

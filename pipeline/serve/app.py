@@ -30,7 +30,7 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..artifacts import artifacts_of, load_layout
-from ..deploy import ensure_derived
+from ..artifacts.policy import ensure_derived
 from ..config import load_settings
 from ..core.policy import StateError, requests_of
 from .dispatch import answers, model_decisions

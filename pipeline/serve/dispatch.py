@@ -80,8 +80,8 @@ def run(layout_dir: Path, policy: str, states_path: Path, artifacts_root: Path =
     import sys
 
     from ..artifacts import load_layout
-    from ..deploy import ensure_derived, load_policy
-    from ..stage import begin
+    from ..artifacts.policy import ensure_derived, load_policy
+    from ..audit.begin import begin
     settings, art, log = begin("dispatch", layout_dir, artifacts_root,
                                extra_config={"policy": policy, "states": str(states_path)})
     with log:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..artifacts import CARD
-from ..deploy import load_policy
+from ..artifacts.policy import load_policy
 from ..audit import AuditLog
 from ..config import LayoutError
 from ..core.policy import ModelPolicy, Requests

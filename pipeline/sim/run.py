@@ -33,8 +33,8 @@ import numpy as np
 
 from ..artifacts import load_layout, load_regions, read_json, write_json, write_text
 from ..audit import sha256_file
-from ..codehash import code_sha256
-from ..deploy import load_policy
+from ..audit.codehash import code_sha256
+from ..artifacts.policy import load_policy
 from ..config import LayoutError, Settings
 from .fleet import POLICIES, run_one
 from .plan import Plan, plan_of
@@ -77,7 +77,7 @@ class Shifts:
         self.plan = plan
         self.base = {"layout_npz_sha256": sha256_file(Path(art) / "layout.npz"),
                      "segment_npz_sha256": sha256_file(Path(art) / "segment.npz"), "reach": settings.reach,
-                     "code_sha256": code_sha256("pipeline.sim.fleet", "pipeline.sim.plan", "pipeline.deploy")}
+                     "code_sha256": code_sha256("pipeline.sim.fleet", "pipeline.sim.plan", "pipeline.artifacts.policy")}
         self.reused = self.total = 0
 
     def run(self, cfg, policy: str, seed: int, model=None) -> dict:
@@ -122,7 +122,7 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
     import sys
 
     from ..core.grid import grid_codes
-    from ..stage import begin
+    from ..audit.begin import begin
     overrides = sim_overrides(**cli)
     if seed is not None:
         overrides["seed"] = seed
@@ -158,7 +158,7 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
             policies=("std", "oracle", "model", "random"), **cli) -> dict[str, list[dict]]:
     """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png."""
     overrides = sim_overrides(**cli, seeds=seeds)
-    from ..stage import begin
+    from ..audit.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "compare", "policies": list(policies)})
     with log:
@@ -217,7 +217,7 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
 def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, **cli) -> dict:
     """`simulate --sweep`: std vs oracle over sweep_rates x sweep_fleets (seeds each) -> sim/sweep.md."""
     overrides = sim_overrides(**cli, seeds=seeds)
-    from ..stage import begin
+    from ..audit.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "sweep"})
     with log:

@@ -101,7 +101,7 @@ def compare_png(runs: dict[str, list[dict]], path: Path, title: str) -> None:
         ax.set_title(label, fontsize=9)
         ax.tick_params(labelsize=8)
     fig.suptitle(title, fontsize=9)
-    from ..figures import save_png
+    from ..artifacts.figures import save_png
     save_png(fig, path)
 
 

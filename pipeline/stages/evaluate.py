@@ -22,7 +22,7 @@ from pathlib import Path
 from ..artifacts import EvalChunks, load_layout, load_model, load_regions, need, provenance, write_json
 from ..core.metrics import eval_states, evaluate_model
 from ..core.states import frame_of
-from ..stage import begin
+from ..audit.begin import begin
 
 
 

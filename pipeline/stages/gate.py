@@ -31,7 +31,7 @@ from ..audit import code_version, sha256_file
 from ..config import Settings
 from ..core.metrics import checks, eval_states, evaluate_model, reusable
 from ..core.states import frame_of
-from ..stage import begin
+from ..audit.begin import begin
 
 
 def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..artifacts import save_layout
 from ..core.grid import AREA, Layout, build_layout, grid_codes
-from ..stage import begin
+from ..audit.begin import begin
 
 
 def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), progress: bool = True) -> Layout:

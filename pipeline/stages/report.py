@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..figures import save_png
+from ..artifacts.figures import save_png
 
 # The paper's Tables 2 and 3, by (vehicles, pending).
 PAPER = {(4, 3): {"accuracy": 0.940, "tisa_dnn": 1.93, "tisa_std": 2.48, "epochs": 50},

@@ -35,15 +35,15 @@ from tqdm import tqdm
 from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model, load_regions, promote, provenance,
                          read_card, read_json, save_model, save_npz, verify_weights, write_json)
 from ..audit import read_log, sha256_file
-from ..codehash import code_sha256
+from ..audit.codehash import code_sha256
 from ..config import LayoutError
 from ..core.learn import Batchable, fingerprint, mix_pairs, mix_scenario, seed_text, train_scenario
 from ..core.metrics import checks, eval_states, evaluate_model, paired_se, reusable
 from ..core.oracle import key_groups, oracle_from_counts, rule_keys
 from ..core.policy import ModelPolicy, Requests, StateError, requests_of
 from ..core.states import draw, frame_of
-from ..deploy import ensure_derived
-from ..stage import begin
+from ..artifacts.policy import ensure_derived
+from ..audit.begin import begin
 
 HIST_BINS = 10                      # confidence histogram over [0, 1]
 HELDOUT_SEED = 10_000               # held-out shifts: seeds 10,000 + 1000 * round + i; gathering: 1000 * round + i (a round
@@ -432,7 +432,7 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
     if (rd / "decision.json").is_file():
         return finish(out, rd, k, read_json(rd / "decision.json"), grid, settings, progress)
     t0 = time.perf_counter()
-    from ..deploy import load_policy
+    from ..artifacts.policy import load_policy
     promoted = out / "promoted"
     card = read_card(promoted)
     verify_weights(promoted, card)

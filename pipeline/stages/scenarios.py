@@ -22,8 +22,8 @@ from ..config import LayoutError
 from ..core.grid import Layout
 from ..core.oracle import tisa
 from ..core.states import Frame, States, draw, frame_of, render, to_rgb
-from ..figures import save_png
-from ..stage import begin
+from ..artifacts.figures import save_png
+from ..audit.begin import begin
 
 
 def samples_png(grid: Layout, frame: Frame, states: States, path, title: str, k: int = 4) -> np.ndarray:

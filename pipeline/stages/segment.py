@@ -17,8 +17,8 @@ from ..artifacts import load_layout, save_npz
 from ..config import LayoutError
 from ..core.grid import Layout
 from ..core.segmentation import AISLE_COLOURS, CROSS_AISLE, OPEN_FLOOR, Segmentation, region_rgb, segment
-from ..figures import save_png
-from ..stage import begin
+from ..artifacts.figures import save_png
+from ..audit.begin import begin
 
 
 

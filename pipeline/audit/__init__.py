@@ -2,7 +2,7 @@
 
 Writes  artifacts/<layout>/logs/<stage>-<UTC timestamp>.mcap  with JSON messages whose schemas are
 JSON Schemas named so that Foxglove picks the right panel (foxglove.Grid, foxglove.CompressedImage,
-...; pipeline/schemas/ holds every schema a log registers). A file holds
+...; pipeline/audit/schemas/ holds every schema a log registers). A file holds
   metadata  "run" (stage, start time, code version, seed, argv), "config" (the resolved config as
             JSON), "inputs" (path -> SHA-256 of every input known at the start);
   messages  /run (the same facts, for Foxglove), /inputs (inputs found later), /metrics, /error,
@@ -84,7 +84,7 @@ def _sha_or_missing(path) -> str:
 def code_version() -> str:
     """`git describe --always --dirty` of the checkout holding pipeline/, or "unknown"."""
     try:
-        done = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).resolve().parent.parent,
+        done = subprocess.run(["git", "describe", "--always", "--dirty"], cwd=Path(__file__).resolve().parents[2],
                               capture_output=True, text=True, timeout=10)
     except (OSError, subprocess.SubprocessError):  # no git, or it hung
         return "unknown"

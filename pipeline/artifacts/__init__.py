@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import LayoutError
+from ..config import LayoutError
 
 CARD = "card.json"
 
@@ -140,7 +140,7 @@ def save_layout(grid, path: Path) -> None:
 def load_layout(path: Path):
     """layout.npz as a Layout. A file written before the compact distance table (a full float32 `dist`) reads
     as it did: its metres are kept, over the operating-area cells."""
-    from .core.grid import AREA, DistTable, Layout
+    from ..core.grid import AREA, DistTable, Layout
     if not Path(path).is_file():
         raise LayoutError(f"{path}: not found; run `python -m pipeline ingest LAYOUT_DIR` first")
     with np.load(path, allow_pickle=False) as z:
@@ -158,7 +158,7 @@ def load_layout(path: Path):
 
 def layout_grid(layout_dir: Path, artifacts_root: Path, settings):
     """The layout's grid: its layout.npz when there is one, else built in memory from the folder (nothing written)."""
-    from .core.grid import build_layout
+    from ..core.grid import build_layout
     npz = artifacts_of(layout_dir, artifacts_root) / "layout.npz"
     return load_layout(npz) if npz.is_file() else build_layout(Path(layout_dir), settings)[0]
 
@@ -170,7 +170,7 @@ def load_regions(out: Path) -> np.ndarray:
 
 
 def load_states(path: Path):
-    from .core.states import States
+    from ..core.states import States
     with np.load(need(path), allow_pickle=False) as z:
         return States(z["vehicle"], z["pending"], z["dest"], z["oracle"], z["std"])
 
@@ -187,8 +187,8 @@ def load_model(path: Path, grid, regions: np.ndarray, frame):
     """(network in eval mode, its ModelConfig, the saved dict) from a model file."""
     import torch
 
-    from .core.learn import build_net
-    from .core.model import ModelConfig
+    from ..core.learn import build_net
+    from ..core.model import ModelConfig
     state = torch.load(path, weights_only=True, map_location="cpu")
     raw = dict(state["model_config"])
     raw["dilations"] = tuple(raw["dilations"])
@@ -205,13 +205,13 @@ def load_model(path: Path, grid, regions: np.ndarray, frame):
 
 def eval_code_sha256() -> str:
     """The code that draws the states, runs the network and computes the metrics (and all it imports)."""
-    from .codehash import code_sha256
+    from ..audit.codehash import code_sha256
     return code_sha256("pipeline.core.metrics", "pipeline.artifacts")
 
 
 def provenance(out: Path, model: Path, settings) -> dict:
     """What a set of metrics was measured on: the gate reuses metrics whose provenance matches."""
-    from .audit import sha256_file
+    from ..audit import sha256_file
     return {"model_sha256": sha256_file(model), "layout_npz_sha256": sha256_file(Path(out) / "layout.npz"),
             "eval_seed": settings.seed, "eval_code_sha256": eval_code_sha256()}
 
@@ -224,7 +224,7 @@ class EvalChunks:
     the evaluation code), so a changed model, layout, setting or code never reuses another run's chunks."""
 
     def __init__(self, out: Path, scenario, model: Path, settings, device="cpu"):
-        from .audit import sha256_file
+        from ..audit import sha256_file
         parts = {**provenance(out, model, settings), "segment_npz_sha256": sha256_file(Path(out) / "segment.npz"),
                  "states": settings.gate.eval_states, "scenario": str(scenario), "device": str(device)}
         key = hashlib.sha256(json.dumps(parts, sort_keys=True).encode()).hexdigest()[:16]
@@ -263,8 +263,8 @@ class EvalChunks:
 
 def layout_fingerprint(layout_dir: Path) -> dict:
     """SHA-256 of every input file of a layout, by role: what a model card claims to be trained on."""
-    from .audit import sha256_file
-    from .core.mapio import parse_map_yaml
+    from ..audit import sha256_file
+    from ..core.mapio import parse_map_yaml
     layout_dir = Path(layout_dir)
     files = {"map.yaml": layout_dir / "map.yaml", "tasks.yaml": layout_dir / "tasks.yaml"}
     files["image"] = parse_map_yaml(files["map.yaml"]).image
@@ -338,7 +338,7 @@ def promote(out: Path, models: dict[str, Path], card: dict) -> Path:
     then deleted), move promoted/ to promoted.prev/, rename the new one in. Renames only, so a crash at any
     point leaves the old or the new model whole (heal_promoted, run first here, settles the rest).
     Call it holding the layout's lock."""
-    from .audit import sha256_file
+    from ..audit import sha256_file
     for said in heal_promoted(out):
         print(f"promote: {said}", file=sys.stderr)
     stamp = time.time_ns()
@@ -396,7 +396,7 @@ def read_card(promoted: Path) -> dict:
 
 def verify_weights(promoted: Path, card: dict) -> None:
     """Every weights file's SHA-256 equals the card's, before anything loads it."""
-    from .audit import sha256_file
+    from ..audit import sha256_file
     for name, want in card.get("weights", {}).items():
         path = Path(promoted) / name
         if not path.exists():
@@ -423,8 +423,8 @@ def source_layout_ids(promoted: Path) -> dict | None:
     (the layout changed since, and nothing recorded it)."""
     import torch
 
-    from .core.learn import layout_ids
-    from .core.states import frame_of
+    from ..core.learn import layout_ids
+    from ..core.states import frame_of
     promoted = Path(promoted)
     for path in sorted(promoted.glob("model-*.pt")):
         ids = torch.load(path, weights_only=True, map_location="cpu").get("layout_ids")
@@ -433,7 +433,7 @@ def source_layout_ids(promoted: Path) -> dict | None:
     card = read_card(promoted)
     npz = promoted.parent / "layout.npz"
     if npz.is_file():
-        from .audit import sha256_file
+        from ..audit import sha256_file
         if sha256_file(npz) == card.get("layout_npz_sha256"):
             grid = load_layout(npz)
             return layout_ids(grid, frame_of(grid))
@@ -443,8 +443,8 @@ def source_layout_ids(promoted: Path) -> dict | None:
     except (OSError, LayoutError):
         same = False
     if same:
-        from .config import load_settings
-        from .core.grid import build_layout
+        from ..config import load_settings
+        from ..core.grid import build_layout
         grid = build_layout(layout_dir, load_settings(layout_dir))[0]
         return layout_ids(grid, frame_of(grid))
     return None

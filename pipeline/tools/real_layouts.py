@@ -2,7 +2,7 @@
 
 The maps stay out of the repository: each folder's map.yaml is the original with `image` pointing at
 the shared image by absolute path. Writes build/layouts/<map name>/{map.yaml, tasks.yaml, layout.yaml}.
-Run: python scripts/real_layouts.py [SHARED_MAPS_DIR]  ->  then `make layout LAYOUT=build/layouts/<name>`
+Run: python -m pipeline.tools.real_layouts [SHARED_MAPS_DIR]  ->  then `make layout LAYOUT=build/layouts/<name>`
 """
 import shutil
 import sys
@@ -10,7 +10,7 @@ from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 MAPS = {"isaac_iw_hub_warehouse": "iw_hub_warehouse_navigation.yaml", "nav2_warehouse": "warehouse.yaml"}
 
 

@@ -1,8 +1,8 @@
 """`python -m pipeline inspect`: what an MCAP audit log holds, finished or not, and a summary of the
 decisions it records (count, confidence, latency, agreement with the oracle on a given layout).
 
-Apart from audit.py, which every stage imports to write its log, so that the stages do not import the
-decision policy through it (make layout's skip logic reads a stage's code from its imports: codehash).
+A module of its own, not part of audit/__init__.py, which every stage imports to write its log: the
+stages do not import the decision policy through it (make layout's skip logic hashes what a stage imports).
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from .audit import read_log, recover
+from . import read_log, recover
 
 
 def flatten(d: dict, prefix: str = "") -> dict:
@@ -38,7 +38,7 @@ def confidence_histogram(confidence, bins: int = 10, width: int = 40) -> list[st
 def oracle_agreement(decisions: list[dict], grid, reach: float) -> dict:
     """How often the logged choices equal the oracle's on the logged states, recomputed on `grid`;
     states the layout cannot read (other task ids, a vehicle off its floor) are counted apart."""
-    from .core.policy import StateError, choose, requests_of
+    from ..core.policy import StateError, choose, requests_of
     states = [d["state"] for d in decisions]
     keep = list(range(len(states)))
     try:

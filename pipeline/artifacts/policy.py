@@ -1,24 +1,24 @@
-"""What dispatch, the service and the simulator load to decide: the promoted policy, and the derived
-artifacts (layout.npz, segment.npz) rebuilt on demand for a committed model, never by retraining.
+"""The promoted policy as dispatch, the service, the simulator, coverage and retrain load it, and the
+derived artifacts (layout.npz, segment.npz) rebuilt on demand for a committed model, never by retraining.
 
-Apart from artifacts.py so that the stages, which never deploy, do not import the segmentation and
-the policy through it (make layout's skip logic reads a stage's code from its imports: codehash).
+A module of its own, not part of artifacts/__init__.py: a stage that only reads and writes files does not
+import the segmentation and the policy through it (make layout's skip logic hashes what a stage imports).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
-from .artifacts import (CARD, PROMOTED, OnnxCache, layout_fingerprint, load_layout, load_model, load_regions, read_card, save_layout,
+from . import (CARD, PROMOTED, OnnxCache, layout_fingerprint, load_layout, load_model, load_regions, read_card, save_layout,
                         save_npz, settle_promoted, verify_weights)
-from .config import LayoutError
+from ..config import LayoutError
 
 
 def load_policy(art: Path, grid, promoted: Path, log=None):
     """The promoted networks of a layout as a core.policy.ModelPolicy, after checking the card."""
     import hashlib
 
-    from .core.policy import ModelPolicy
-    from .core.states import frame_of
+    from ..core.policy import ModelPolicy
+    from ..core.states import frame_of
     if Path(promoted).name == PROMOTED:                 # a promotion killed midway left no promoted/
         settle_promoted(Path(promoted).parent)
     card = read_card(promoted)
@@ -44,8 +44,8 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     missing, as a fresh clone with a committed promoted model has it; returns the names rebuilt.
     When out/promoted/ holds a card, the layout folder must still be the one the model was trained on
     (its `layout_inputs`); a model is never retrained here."""
-    from .core.grid import build_layout
-    from .core.segmentation import segment
+    from ..core.grid import build_layout
+    from ..core.segmentation import segment
     out, layout_dir = Path(out), Path(layout_dir)
     missing = [name for name in ("layout.npz", "segment.npz") if not (out / name).is_file()]
     if not missing:

@@ -33,7 +33,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .config import LayoutError
+from ..config import LayoutError
 
 FREE, WALL, UNKNOWN = 254, 0, 205            # map_saver's gray levels
 SPECKLE_CLEARANCE = 1.2                      # metres from any non-free pixel a speckle keeps
