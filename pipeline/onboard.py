@@ -19,11 +19,10 @@ import time
 from pathlib import Path
 
 from .artifacts import (CARD, artifacts_of, layout_fingerprint, layout_lock, load_layout, read_card, source_layout_ids,
-                        stage_outputs, write_json)
+                        write_json)
 from .audit.codehash import code_sha256
 from .config import LayoutError, load_settings
-
-STAGES = ("ingest", "segment", "scenarios", "train", "evaluate", "gate")
+from .stages import GRAPH, STAGES, Stage
 
 
 def _hash_files(paths) -> str:
@@ -35,29 +34,41 @@ def _hash_files(paths) -> str:
     return h.hexdigest()
 
 
-def fingerprints(layout_dir: Path, out: Path, settings) -> dict:
-    """Fingerprint of every stage's inputs, computed in order (later ones read earlier outputs)."""
+def stage_files(paths: tuple[str, ...], layout_dir: Path, out: Path, scenarios: list[str] | None = None) -> list[Path]:
+    """The files a graph entry names (stages.GRAPH's notation): `layout:` ones in the layout folder (`layout:image`
+    is map.yaml's image), the others in out/, a glob expanded in sorted order, `{s}` once per scenario."""
     from .core.mapio import parse_map_yaml
+    files = []
+    for p in paths:
+        if p == "layout:image":
+            files.append(parse_map_yaml(layout_dir / "map.yaml").image)
+        elif p.startswith("layout:"):
+            files.append(layout_dir / p.removeprefix("layout:"))
+        elif "*" in p:
+            files += sorted(out.glob(p))
+        elif "{s}" in p:
+            files += [out / p.format(s=s) for s in scenarios]
+        else:
+            files.append(out / p)
+    return files
+
+
+def fingerprints(layout_dir: Path, out: Path, settings) -> dict:
+    """Fingerprint of every stage of the graph, each computed when called (later ones read earlier outputs):
+    the bytes of the files it reads, the code of the modules it runs (codehash), the settings it reads."""
     s = settings.to_dict()
 
-    def code(stage: str) -> str:                      # only the stage asked for is hashed
-        return code_sha256(f"pipeline.stages.{stage}")
-    layout_files = [layout_dir / "map.yaml", parse_map_yaml(layout_dir / "map.yaml").image,
-                    layout_dir / "tasks.yaml", layout_dir / "layout.yaml"]
-    return {
-        "ingest": lambda: _hash_files(layout_files) + code("ingest") + json.dumps(s, sort_keys=True, default=str),
-        "segment": lambda: _hash_files([out / "layout.npz"]) + code("segment") + str(s["max_aisle_width"]),
-        "scenarios": lambda: _hash_files([out / "layout.npz"]) + code("scenarios") + json.dumps(
-            [s["scenarios"], s["seed"]], default=str),
-        "train": lambda: _hash_files([out / "segment.npz", *sorted((out / "scenarios").glob("*-train.npz"))])
-        + code("train") + json.dumps(s["train"], sort_keys=True),
-        "evaluate": lambda: _hash_files(sorted((out / "train").glob("*/model.pt"))) + code("evaluate")
-        + json.dumps(s["gate"], sort_keys=True),
-        # the layout files too: the card records their SHA-256, and an edit that leaves layout.npz as it
-        # was (a comment in tasks.yaml) must still reach the card, or `make validate` finds it stale
-        "gate": lambda: _hash_files([*sorted((out / "train").glob("*/model.pt")), out / "promoted" / "card.json",
-                                     *layout_files]) + code("gate") + json.dumps(s["gate"], sort_keys=True),
-    }
+    def fingerprint(st: Stage) -> str:
+        keyed = s if st.settings == ("*",) else {k: s[k] for k in st.settings}
+        return (_hash_files(stage_files(st.reads, layout_dir, out)) + code_sha256(f"pipeline.stages.{st.name}")
+                + json.dumps(keyed, sort_keys=True, default=str))
+    return {st.name: (lambda st=st: fingerprint(st)) for st in GRAPH}
+
+
+def stage_outputs(out: Path, scenarios: list[str]) -> dict[str, list[Path]]:
+    """What each stage leaves in out/ for the next ones: a stage whose fingerprint is unchanged is skipped
+    only while these are all there."""
+    return {st.name: stage_files(st.writes, out, out, scenarios) for st in GRAPH}
 
 
 def outcome(decision: dict, strict: bool = False) -> tuple[int, str]:
@@ -150,16 +161,15 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
     start = {"init": init, "ids": source_layout_ids(init) if init is not None else None,   # before ingest
              "digest": trained_on_digest(out, init) if init is not None and source is None else None}
     init_sha = None                             # rewrites the layout.npz the ids may come from
-    stages = [("ingest", lambda: ingest.run(layout_dir, artifacts_root)),
-              ("segment", lambda: segment.run(layout_dir, artifacts_root)),
-              ("scenarios", lambda: scenarios.run(layout_dir, artifacts_root)),
-              ("train", lambda: train.run(layout_dir, artifacts_root, init_from=start["init"],
-                                          source_ids=start["ids"])),
-              ("evaluate", lambda: evaluate.run(layout_dir, artifacts_root)),
-              ("gate", lambda: gate.run(layout_dir, artifacts_root))]
+    runners = {"ingest": lambda: ingest.run(layout_dir, artifacts_root),
+               "segment": lambda: segment.run(layout_dir, artifacts_root),
+               "scenarios": lambda: scenarios.run(layout_dir, artifacts_root),
+               "train": lambda: train.run(layout_dir, artifacts_root, init_from=start["init"], source_ids=start["ids"]),
+               "evaluate": lambda: evaluate.run(layout_dir, artifacts_root),
+               "gate": lambda: gate.run(layout_dir, artifacts_root)}
     t_all = time.perf_counter()
     timings = {}
-    for name, stage in stages:
+    for name in STAGES:
         if name == "segment" and start["init"] is not None:       # ingest has run (or was up to date)
             if source is None and same_layout(start, out):
                 start["init"] = None            # the files changed, the layout did not (a comment, a training
@@ -177,7 +187,7 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
         t0 = time.perf_counter()
         print(f"[{name}]" + (f" up to date but {missing[0]} is missing: running it again"
                              if stamps.get(name) == fp and not restart and missing else ""))
-        result = stage()
+        result = runners[name]()
         timings[name] = time.perf_counter() - t0
         stamps[name] = fingerprints(layout_dir, out, settings)[name]()
         if name == "train" and init_sha is not None:

@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import REPO
 from pipeline import onboard
-from pipeline.audit import codehash
 from pipeline.artifacts import layout_fingerprint
+from pipeline.audit import codehash
 
 pytestmark = pytest.mark.slow          # the session's `onboarded` fixture trains the tiny model
 
@@ -240,3 +241,19 @@ def test_changed_files_names_the_files_that_differ_from_the_card(onboarded_copy)
     assert onboard.changed_files(layout, card) == []
     (layout / "tasks.yaml").write_text((layout / "tasks.yaml").read_text() + "# edited\n")
     assert onboard.changed_files(layout, card) == ["tasks.yaml"]
+
+
+def test_the_docs_table_of_the_stage_graph_is_the_graph():
+    from pipeline.stages import graph_markdown
+    text = (REPO / "docs" / "pipeline.md").read_text()
+    assert graph_markdown() in text, "docs/pipeline.md's stage table is stale: paste pipeline.stages.graph_markdown()"
+
+
+def test_the_skip_rule_reads_the_graph(tmp_path):
+    # every output the graph declares is one the skip rule checks, and only those
+    from pipeline.stages import GRAPH
+    outs = onboard.stage_outputs(tmp_path, ["s1", "s2"])
+    assert list(outs) == [st.name for st in GRAPH]
+    assert outs["scenarios"] == [tmp_path / "scenarios/s1-train.npz", tmp_path / "scenarios/s2-train.npz",
+                                 tmp_path / "scenarios/s1-test.npz", tmp_path / "scenarios/s2-test.npz"]
+    assert outs["gate"] == [tmp_path / "gate.json"]

@@ -40,16 +40,6 @@ def artifacts_of(layout_dir: Path, artifacts_root: Path) -> Path:
     return Path(artifacts_root) / Path(layout_dir).resolve().name
 
 
-def stage_outputs(out: Path, scenarios: list[str]) -> dict[str, list[Path]]:
-    """What each stage of `make layout` leaves in out/ for the next ones (the tree above): a stage whose
-    inputs and code are unchanged is skipped only while these are all there."""
-    return {"ingest": [out / "layout.npz"], "segment": [out / "segment.npz"],
-            "scenarios": [out / "scenarios" / f"{s}-{part}.npz" for s in scenarios for part in ("train", "test")],
-            "train": [out / "train" / s / "model.pt" for s in scenarios],
-            "evaluate": [out / "eval" / f"{s}.json" for s in scenarios],
-            "gate": [out / "gate.json"]}
-
-
 def need(path: Path) -> Path:
     """`path`, or a clear error naming it and what makes it."""
     if not Path(path).exists():
