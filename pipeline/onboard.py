@@ -18,7 +18,7 @@ import json
 import time
 from pathlib import Path
 
-from .artifacts import (CARD, artifacts_of, layout_fingerprint, layout_lock, load_layout, read_card, source_layout_ids,
+from .artifacts import (CARD, artifacts_of, changed_inputs, layout_lock, load_layout, read_card, source_layout_ids,
                         write_json)
 from .audit.codehash import code_sha256
 from .config import LayoutError, load_settings
@@ -98,12 +98,6 @@ def promoted_of(source: str | Path, artifacts_root: Path) -> Path:
                       f"`make layout` has promoted a model")
 
 
-def changed_files(layout_dir: Path, card: dict) -> list[str]:
-    """The layout's input files whose SHA-256 differs from the promoted card's (empty: unchanged)."""
-    now, then = layout_fingerprint(layout_dir), card.get("layout_inputs", {})
-    return sorted(k for k in set(now) | set(then) if now.get(k) != then.get(k))
-
-
 def start_model(layout_dir: Path, out: Path, source, artifacts_root: Path) -> tuple[Path | None, str]:
     """(the promoted folder to start training from, or None to train from scratch; what to say)."""
     if source is not None:
@@ -112,7 +106,7 @@ def start_model(layout_dir: Path, out: Path, source, artifacts_root: Path) -> tu
     promoted = out / "promoted"
     if not (promoted / CARD).is_file():
         return None, ""
-    changed = changed_files(layout_dir, read_card(promoted))
+    changed = changed_inputs(layout_dir, read_card(promoted))
     if not changed:
         return None, ""
     return promoted, (f"the layout changed since its promoted model ({', '.join(changed)} differ from "

@@ -263,6 +263,18 @@ def layout_fingerprint(layout_dir: Path) -> dict:
     return {role: sha256_file(path) for role, path in files.items()}
 
 
+def changed_inputs(layout_dir: Path, card: dict) -> list[str]:
+    """The roles of the layout's input files (layout_fingerprint) that differ from the card's `layout_inputs`,
+    a file added or removed included, sorted; empty when the layout is the one the model was trained on."""
+    now, then = layout_fingerprint(layout_dir), card.get("layout_inputs", {})
+    return sorted(k for k in set(now) | set(then) if now.get(k) != then.get(k))
+
+
+def task_ids_sha256(task_ids) -> str:
+    """The card's `task_ids_sha256`: the slots a model scores, in their order (a model's output i is slot i)."""
+    return hashlib.sha256(",".join(task_ids).encode()).hexdigest()
+
+
 PROMOTED, PREV = "promoted", "promoted.prev"
 # Folders beside promoted/ that only a promotion or a rollback in progress has: promoted.tmp-* is being
 # built, promoted.old-* is the discarded promoted.prev/ being deleted, promoted.swap-* is the model a
@@ -429,7 +441,7 @@ def source_layout_ids(promoted: Path) -> dict | None:
             return layout_ids(grid, frame_of(grid))
     layout_dir = card_layout_dir(promoted, card)
     try:
-        same = (layout_dir / "map.yaml").is_file() and layout_fingerprint(layout_dir) == card.get("layout_inputs")
+        same = (layout_dir / "map.yaml").is_file() and not changed_inputs(layout_dir, card)
     except (OSError, LayoutError):
         same = False
     if same:

@@ -8,23 +8,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from . import (CARD, PROMOTED, OnnxCache, layout_fingerprint, load_layout, load_model, load_regions, read_card, save_layout,
-                        save_npz, settle_promoted, verify_weights)
 from ..config import LayoutError
+from . import (CARD, PROMOTED, OnnxCache, changed_inputs, load_layout, load_model, load_regions, read_card, save_layout,
+               save_npz, settle_promoted, task_ids_sha256, verify_weights)
 
 
 def load_policy(art: Path, grid, promoted: Path, log=None):
     """The promoted networks of a layout as a core.policy.ModelPolicy, after checking the card."""
-    import hashlib
-
     from ..core.policy import ModelPolicy
     from ..core.states import frame_of
     if Path(promoted).name == PROMOTED:                 # a promotion killed midway left no promoted/
         settle_promoted(Path(promoted).parent)
     card = read_card(promoted)
     verify_weights(promoted, card)                      # SHA-256 before torch.load
-    tasks_hash = hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest()
-    if card.get("layout") != grid.name or card.get("task_ids_sha256") != tasks_hash:
+    if card.get("layout") != grid.name or card.get("task_ids_sha256") != task_ids_sha256(grid.task_ids):
         raise LayoutError(f"{Path(promoted) / CARD}: model card is for layout {card.get('layout')!r} with "
                           f"other task slots; expected {grid.name!r} with the {len(grid.task_ids)} slots of its tasks.yaml")
     frame = frame_of(grid)
@@ -45,7 +42,7 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     When out/promoted/ holds a card, the layout folder must still be the one the model was trained on
     (its `layout_inputs`); a model is never retrained here."""
     from ..core.grid import build_layout
-    from ..core.segmentation import segment
+    from ..core.segmentation import mismatch_message, segment
     out, layout_dir = Path(out), Path(layout_dir)
     missing = [name for name in ("layout.npz", "segment.npz") if not (out / name).is_file()]
     if not missing:
@@ -53,8 +50,7 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     promoted = out / "promoted"
     if (promoted / CARD).is_file():
         card = read_card(promoted)
-        want, now = card.get("layout_inputs", {}), layout_fingerprint(layout_dir)
-        changed = sorted(k for k in set(want) | set(now) if want.get(k) != now.get(k))
+        changed = changed_inputs(layout_dir, card)
         if changed:
             raise LayoutError(f"{promoted / CARD}: the model was trained on other layout inputs than {layout_dir} "
                               f"({', '.join(changed)} differ); expected the same files to rebuild "
@@ -68,8 +64,7 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     if "segment.npz" in missing:
         seg = segment(grid, settings.max_aisle_width)
         if seg.problems:
-            raise LayoutError(f"{layout_dir / 'tasks.yaml'}: segmentation does not match the annotation "
-                              f"({len(seg.problems)} problems, first: {seg.problems[0]}); expected every aisle found")
+            raise LayoutError(mismatch_message(seg, layout_dir / "tasks.yaml"))
         save_npz(out / "segment.npz", {"regions": seg.regions})
     if log is not None:
         for name in missing:

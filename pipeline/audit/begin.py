@@ -8,8 +8,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..artifacts import artifacts_of
-from . import AuditLog
 from ..config import LayoutError, Settings, load_settings
+from . import AuditLog
 
 
 def begin(stage: str, layout_dir: Path, artifacts_root: Path, overrides: dict | None = None,

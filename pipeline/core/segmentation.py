@@ -108,6 +108,15 @@ AISLE_COLOURS = np.array([[228, 26, 28], [55, 126, 184], [77, 175, 74], [152, 78
                           [166, 86, 40], [247, 129, 191], [0, 170, 170], [200, 200, 0], [120, 120, 255]])
 
 
+def mismatch_message(seg: Segmentation, tasks_yaml, preview=None, shown: int = 10) -> str:
+    """The one refusal of a segmentation that does not match the annotation (segment, the rebuild of a committed
+    model's segment.npz, validate): one line, as the CLI prints one line per error."""
+    more = f"; ... and {len(seg.problems) - shown} more" if len(seg.problems) > shown else ""
+    where = f"; preview in {preview}" if preview is not None else ""
+    return (f"{tasks_yaml}: segmentation does not match the annotation ({len(seg.problems)} problems{where}): "
+            f"{'; '.join(seg.problems[:shown])}{more}; expected every annotated aisle found as one region")
+
+
 def region_rgb(grid: Layout, regions: np.ndarray) -> np.ndarray:
     """(H, W, 3) uint8 picture of the regions: aisles in colour, cross-aisles light, open floor paler."""
     rgb = np.zeros(regions.shape + (3,), np.uint8)

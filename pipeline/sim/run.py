@@ -32,9 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from ..artifacts import load_layout, load_regions, read_json, write_json, write_text
+from ..artifacts.policy import load_policy
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
-from ..artifacts.policy import load_policy
 from ..config import LayoutError, Settings
 from .fleet import POLICIES, run_one
 from .plan import Plan, plan_of

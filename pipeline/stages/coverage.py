@@ -19,14 +19,14 @@ import numpy as np
 from tqdm import tqdm
 
 from ..artifacts import load_layout, load_model, load_regions, write_json, write_text
+from ..artifacts.figures import save_png
+from ..artifacts.policy import ensure_derived, load_policy
 from ..audit import sha256_file
+from ..audit.begin import begin
 from ..config import LayoutError
 from ..core.metrics import COVERAGE_FLEETS, COVERAGE_PENDING, coverage_cells, coverage_states, evaluate_model
 from ..core.policy import ModelPolicy
 from ..core.states import frame_of
-from ..artifacts.policy import ensure_derived, load_policy
-from ..artifacts.figures import save_png
-from ..audit.begin import begin
 
 GOAL = 0.995     # issue 12's bar: this accuracy at every pending count and fleet size
 

@@ -20,9 +20,9 @@ import shutil
 from pathlib import Path
 
 from ..artifacts import EvalChunks, load_layout, load_model, load_regions, need, provenance, write_json
+from ..audit.begin import begin
 from ..core.metrics import eval_states, evaluate_model
 from ..core.states import frame_of
-from ..audit.begin import begin
 
 
 

@@ -11,8 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..artifacts import save_layout
-from ..core.grid import AREA, Layout, build_layout, grid_codes
 from ..audit.begin import begin
+from ..core.grid import AREA, Layout, build_layout, grid_codes
 
 
 def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), progress: bool = True) -> Layout:

@@ -17,13 +17,13 @@ from pathlib import Path
 import numpy as np
 
 from ..artifacts import load_layout, save_npz
+from ..artifacts.figures import save_png
 from ..audit import sha256_file
+from ..audit.begin import begin
 from ..config import LayoutError
 from ..core.grid import Layout
 from ..core.oracle import tisa
 from ..core.states import Frame, States, draw, frame_of, render, to_rgb
-from ..artifacts.figures import save_png
-from ..audit.begin import begin
 
 
 def samples_png(grid: Layout, frame: Frame, states: States, path, title: str, k: int = 4) -> np.ndarray:

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from ..artifacts import load_layout, save_npz
-from ..config import LayoutError
-from ..core.grid import Layout
-from ..core.segmentation import AISLE_COLOURS, CROSS_AISLE, OPEN_FLOOR, Segmentation, region_rgb, segment
 from ..artifacts.figures import save_png
 from ..audit.begin import begin
+from ..config import LayoutError
+from ..core.grid import Layout
+from ..core.segmentation import AISLE_COLOURS, CROSS_AISLE, OPEN_FLOOR, Segmentation, mismatch_message, region_rgb, segment
 
 
 
@@ -71,10 +71,7 @@ def run(layout_dir, artifacts_root=None) -> Segmentation:
                      "open_floor_cells": int((seg.regions == OPEN_FLOOR).sum()), "corridors": seg.candidates,
                      "mismatches": len(seg.problems)})
         if seg.problems:
-            shown = "; ".join(seg.problems[:10])    # one line: the CLI prints one line per error
-            more = f"; ... and {len(seg.problems) - 10} more" if len(seg.problems) > 10 else ""
-            raise LayoutError(f"{Path(layout_dir) / 'tasks.yaml'}: segmentation does not match the annotation "
-                              f"({len(seg.problems)} problems; preview in {out / 'segment.png'}): {shown}{more}")
+            raise LayoutError(mismatch_message(seg, Path(layout_dir) / "tasks.yaml", out / "segment.png"))
         save_npz(out / "segment.npz", {"regions": seg.regions})
         print(f"segment {grid.name}: {len(counts)} aisles found as annotated "
               f"({', '.join(f'{k}: {v} cells' for k, v in counts.items())}) -> {out / 'segment.png'}")

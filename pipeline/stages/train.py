@@ -29,13 +29,13 @@ from tqdm import tqdm
 from ..artifacts import (Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model,
                          source_layout_ids)
 from ..audit import sha256_file
+from ..audit.begin import begin
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
 from ..core.learn import (ESTIMATE_BATCHES, adapt, augmenter, batch_size, batchable, build_net, fingerprint,
                           fresh_states, layout_ids, mix_pairs, model_config, seed_text, train_scenario)
 from ..core.model import PaperNet
 from ..core.states import States, draw, frame_of
-from ..audit.begin import begin
 
 
 def estimate(log, layout: str, scenario: str, epochs: int):

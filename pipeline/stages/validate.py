@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..artifacts import card_layout_dir, layout_fingerprint, load_model, read_card, verify_weights
+from ..artifacts import card_layout_dir, changed_inputs, load_model, read_card, verify_weights
 from ..config import LayoutError, load_settings
 from ..core.grid import build_layout
 from ..core.metrics import checks, evaluate_model
-from ..core.segmentation import segment
+from ..core.segmentation import mismatch_message, segment
 from ..core.states import draw, frame_of
 
 
@@ -23,17 +23,16 @@ def validate_one(promoted: Path, n_states: int) -> list[str]:
     layout_dir = card_layout_dir(promoted, card)
     if not (layout_dir / "map.yaml").exists():
         return [f"{promoted}: the card's layout folder {layout_dir} is not here"]
-    now = layout_fingerprint(layout_dir)
-    changed = [k for k in card["layout_inputs"] if now.get(k) != card["layout_inputs"][k]]
-    if changed or set(now) != set(card["layout_inputs"]):
+    changed = changed_inputs(layout_dir, card)
+    if changed:
         return [f"{promoted}: layout {layout_dir} differs from the one the model was trained on "
-                f"({', '.join(changed or sorted(set(now) ^ set(card['layout_inputs'])))} changed)"]
+                f"({', '.join(changed)} changed)"]
     settings = load_settings(layout_dir)
     problems = []
     grid, _ = build_layout(layout_dir, settings)
     seg = segment(grid, settings.max_aisle_width)
     if seg.problems:
-        return [f"{layout_dir}: segmentation no longer matches the annotation: {'; '.join(seg.problems[:3])}"]
+        return [mismatch_message(seg, layout_dir / "tasks.yaml")]
     regions, frame = seg.regions, frame_of(grid)
     for name, sc_card in card["scenarios"].items():
         sc = next((s for s in settings.scenarios if s.name == name), None)
