@@ -26,13 +26,13 @@ from pathlib import Path
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from ..config import Settings, load_settings
-from ..core.grid import AREA, Layout, build_layout, move_graph, planning_grid
-from ..core.mapio import load_map
-from ..core.oracle import naive_oracle, oracle_choice, std_choice
-from ..core.states import Frame, frame_of, render, sample_states, split_rng
+from ...config import Settings, load_settings
+from ...core.grid import AREA, Layout, build_layout, move_graph, planning_grid
+from ...core.mapio import load_map
+from ...core.oracle import naive_oracle, oracle_choice, std_choice
+from ...core.states import Frame, frame_of, render, sample_states, split_rng
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PAPER = ROOT / "layouts" / "paper_two_aisle"
 NAV2 = ROOT.parent / "shared" / "maps" / "nav2_warehouse" / "warehouse.yaml"
 SEED = 0
@@ -202,7 +202,7 @@ def _layouts(b: Bench) -> list[tuple[str, Layout, Settings]]:
     with its own settings (the model as `make layout` would train it there)."""
     import tempfile
 
-    from . import real_layouts as real
+    from .. import real_layouts as real
     if b.floors is not None:
         return b.floors
     out = [("paper_two_aisle", b.grid, b.settings)]
@@ -221,7 +221,7 @@ def _layouts(b: Bench) -> list[tuple[str, Layout, Settings]]:
 
 def synth_layouts(tmp: Path, classes: tuple[str, ...]) -> list[tuple[str, Layout, Settings]]:
     """The synthetic floors of issue 11's size classes (pipeline/synth.py presets), ingested in memory."""
-    from .synth import from_flags, write
+    from ..synth import from_flags, write
     out = []
     for name in classes:
         folder = tmp / f"synth_{name}"
@@ -237,10 +237,10 @@ def decisions(b: Bench, figures: dict) -> dict:
     replaced (todays_path) and on the eager network. Each floor's model is built as its settings train it
     (`train.stride` auto: larger blocks on a larger floor)."""
     import torch
-    from ..core.learn import model_config
-    from ..core.model import build, region_inputs
-    from ..core.policy import ModelPolicy, Requests
-    from ..core.segmentation import segment
+    from ...core.learn import model_config
+    from ...core.model import build, region_inputs
+    from ...core.policy import ModelPolicy, Requests
+    from ...core.segmentation import segment
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     f = {}
@@ -310,7 +310,7 @@ def todays_path(net, example):
     import torch
     import torch.nn.functional as F
 
-    from ..core.model import HighwayConv
+    from ...core.model import HighwayConv
 
     def forward(self, x):
         m = self.ht
@@ -358,11 +358,11 @@ def inference(b: Bench, figures: dict) -> dict:
 
     import torch
 
-    from ..artifacts import OnnxCache, load_model
-    from ..core.learn import build_net, model_config
-    from ..core.policy import ModelPolicy, Requests
-    from ..core.runtime import for_one
-    from ..core.segmentation import segment
+    from ...artifacts import OnnxCache, load_model
+    from ...core.learn import build_net, model_config
+    from ...core.policy import ModelPolicy, Requests
+    from ...core.runtime import for_one
+    from ...core.segmentation import segment
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     n = 10 if b.quick else 1000
@@ -429,9 +429,9 @@ def training(b: Bench, figures: dict) -> dict:
     """Training cost per state on each floor (forward, backward and step at the preset's batch size, as
     the train stage runs it), against paper_two_aisle's in the same run; and the network's parameters."""
     import torch
-    from ..core.learn import batch_loss, batch_size, batchable, build_net, distance_weight, model_config
-    from ..core.model import n_params
-    from ..core.segmentation import segment
+    from ...core.learn import batch_loss, batch_size, batchable, build_net, distance_weight, model_config
+    from ...core.model import n_params
+    from ...core.segmentation import segment
     f = {}
     base = None
     for name, grid, settings in _layouts(b):
@@ -508,8 +508,8 @@ def stage_memory(b: Bench, figures: dict) -> dict:
 
     import yaml
 
-    from ..config import merge
-    from .synth import from_flags, write
+    from ...config import merge
+    from ..synth import from_flags, write
     f: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -544,7 +544,7 @@ def stage_memory(b: Bench, figures: dict) -> dict:
 
 
 def label_states(grid: Layout, scenario, n: int):
-    from ..core.states import label
+    from ...core.states import label
     return label(grid, *sample_states(grid, scenario, n, np.random.default_rng(SEED)))
 
 
@@ -570,11 +570,11 @@ def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
     oracle (ingest and segment run in memory)."""
     import dataclasses
 
-    from ..config import LayoutError
-    from ..core.segmentation import segment
-    from ..sim.fleet import run_one
-    from ..sim.plan import plan_of
-    from ..sim.run import load_promoted
+    from ...config import LayoutError
+    from ...core.segmentation import segment
+    from ...sim.fleet import run_one
+    from ...sim.plan import plan_of
+    from ...sim.run import load_promoted
     settings = load_settings(PAPER)
     grid = build_layout(PAPER, settings)[0]
     plan = plan_of(grid, segment(grid, settings.max_aisle_width).regions, settings.reach)
@@ -584,7 +584,7 @@ def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
     policies = [("oracle", None)]
     if (art / "promoted" / "card.json").is_file():
         try:
-            from ..artifacts.policy import ensure_derived
+            from ...artifacts.policy import ensure_derived
             ensure_derived(PAPER, art, settings)      # a fresh clone has the model, not layout.npz / segment.npz
             policies.append(("model", load_promoted(art, plan)))
         except LayoutError as exc:
@@ -647,7 +647,7 @@ def serve_load(seconds: float = 60.0, rate: float = 200.0, clients: int = 8, bur
 
     import httpx
 
-    from ..audit import read_log
+    from ...audit import read_log
     promoted = Path(promoted or ROOT / "artifacts" / Path(layout).name / "promoted")
     settings = load_settings(layout)
     grid = build_layout(Path(layout), settings)[0]
@@ -774,7 +774,7 @@ def main(quick: bool = False, scale: tuple[str, ...] = ("S",), rows: tuple[str, 
     names = [r.__name__ for r in ROWS]
     unknown = [r for r in rows if r not in names]
     if unknown:
-        from ..config import LayoutError
+        from ...config import LayoutError
         raise LayoutError(f"bench --rows names {unknown[0]!r}; expected some of {', '.join(names)}")
     start = time.perf_counter()
     settings = load_settings(PAPER)
