@@ -1,0 +1,173 @@
+"""The load test of the HTTP service (`bench --serve`, serve_load; one row, serving): `python -m pipeline
+serve` in a subprocess on a fresh copy of the layout and its promoted model, concurrent clients at a
+target rate, then bursts of batches; p50/p99 latency, errors, and decisions logged against answered.
+No baseline in the same run; the figures with their machine are in docs/results.md.
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ...config import Settings, load_settings
+from ...core.grid import Layout, build_layout
+from ...core.states import sample_states
+from .common import PAPER, ROOT, SEED, Bench, show
+
+
+def contract_states(grid: Layout, settings: Settings, n: int, seed: int = SEED) -> list[dict]:
+    """n states in DESIGN.md's dispatch contract, alternating the layout's scenarios."""
+    out = []
+    for i, sc in enumerate(settings.scenarios):
+        v, pend, d = sample_states(grid, sc, (n + len(settings.scenarios) - 1 - i) // len(settings.scenarios),
+                                   np.random.default_rng(seed + i))
+        xy = grid.cell_centres(v)
+        ids = grid.task_ids
+        out += [{"vehicle": {"x": float(x), "y": float(y)}, "pending": [ids[s] for s in p],
+                 "destinations": [ids[s] for s in dd]} for (x, y), p, dd in zip(xy, pend, d)]
+    return out[:n]
+
+
+def _free_port() -> int:
+    import socket
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def serve_load(seconds: float = 60.0, rate: float = 200.0, clients: int = 8, bursts: int = 20, batch: int = 32,
+               layout: Path = PAPER, promoted: Path | None = None, start_timeout: float = 180.0) -> dict:
+    """Load test of `python -m pipeline serve`: a fresh copy of the layout and its promoted model in a
+    temporary folder (so the derived artifacts are rebuilt as on a fresh clone, and nothing here is
+    written to), the server in a subprocess on a free 127.0.0.1 port, `clients` threads with their own
+    httpx client sending one state per request on a fixed schedule totalling `rate` requests/s for
+    `seconds` (a late request goes at once, never skipped: the latency includes queueing), then `bursts`
+    batches of `batch` states from all clients at once. Then the server is stopped (SIGINT: it closes its
+    log) and its decision logs are counted. Latencies are client-side, milliseconds."""
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import tempfile
+    import threading
+
+    import httpx
+
+    from ...audit import read_log
+    promoted = Path(promoted or ROOT / "artifacts" / Path(layout).name / "promoted")
+    settings = load_settings(layout)
+    grid = build_layout(Path(layout), settings)[0]
+    with tempfile.TemporaryDirectory() as tmp:
+        lay, art = Path(tmp) / "layouts" / Path(layout).name, Path(tmp) / "artifacts"
+        shutil.copytree(layout, lay)
+        shutil.copytree(promoted, art / lay.name / "promoted")
+        logs, port = Path(tmp) / "logs", _free_port()
+        url = f"http://127.0.0.1:{port}"
+        server = subprocess.Popen([sys.executable, "-m", "pipeline", "--artifacts", str(art), "serve",
+                                   str(lay), "--port", str(port), "--log-dir", str(logs), "--rotate-decisions", "5000"],
+                                  cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            t_start = time.perf_counter()
+            while True:
+                if server.poll() is not None:
+                    raise RuntimeError(f"serve exited with {server.returncode}: {server.stderr.read().strip()}")
+                try:
+                    if httpx.get(url + "/v1/health", timeout=2).status_code == 200:
+                        break
+                except httpx.HTTPError:
+                    pass
+                if time.perf_counter() - t_start > start_timeout:
+                    raise RuntimeError(f"serve did not answer {url}/v1/health within {start_timeout} s")
+                time.sleep(0.2)
+            start_s = time.perf_counter() - t_start
+            states = contract_states(grid, settings, 1024)
+            load_before = os.getloadavg()
+            steady = {"lat": [], "errors": 0, "answered": 0}
+            burst = {"lat": [], "errors": 0, "answered": 0}
+            lock = threading.Lock()
+
+            def record(into, latency, ok, n):
+                with lock:
+                    into["lat"].append(latency)
+                    into["errors"] += 0 if ok else 1
+                    into["answered"] += n if ok else 0
+
+            def post(client, into, body, n):
+                t = time.perf_counter()
+                try:
+                    r = client.post(url + "/v1/dispatch", json=body)
+                    ok = r.status_code == 200 and (len(r.json()) == n if isinstance(body, list) else "task" in r.json())
+                except httpx.HTTPError:
+                    ok = False
+                record(into, 1000 * (time.perf_counter() - t), ok, n)
+
+            t0 = time.perf_counter() + 0.1
+            period = clients / rate                                   # s between one client's requests
+
+            def steady_client(k):
+                with httpx.Client(timeout=30) as client:
+                    j = 0
+                    while True:
+                        due = t0 + k / rate + j * period
+                        if due - t0 >= seconds:
+                            return
+                        wait = due - time.perf_counter()
+                        if wait > 0:
+                            time.sleep(wait)
+                        post(client, steady, states[(k + j * clients) % len(states)], 1)
+                        j += 1
+
+            def burst_client(k):
+                with httpx.Client(timeout=60) as client:
+                    for j in range(k, bursts, clients):
+                        lo = (j * batch) % len(states)
+                        post(client, burst, (states + states)[lo:lo + batch], batch)
+
+            def drive(target) -> float:
+                threads = [threading.Thread(target=target, args=(k,)) for k in range(clients)]
+                t = time.perf_counter()
+                for th in threads:
+                    th.start()
+                for th in threads:
+                    th.join()
+                return time.perf_counter() - t
+            steady_s = drive(steady_client)
+            burst_s = drive(burst_client)
+            health = httpx.get(url + "/v1/health", timeout=10).json()
+            load_after = os.getloadavg()
+        finally:
+            server.send_signal(signal.SIGINT)                         # uvicorn shuts down, the log is closed
+            try:
+                server.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                server.kill()
+                server.wait()
+        logged = complete = files = 0
+        for f in sorted(logs.glob("*.mcap")):
+            summary = read_log(f)
+            files += 1
+            complete += summary["complete"]
+            logged += summary["topics"].get("/decisions", 0)
+
+    def pct(lat, q):
+        return round(float(np.percentile(lat, q)), 2) if lat else None
+    return {"seconds": seconds, "rate": rate, "clients": clients, "server_start_s": round(start_s, 2),
+            "requests": len(steady["lat"]), "achieved_rate": round(len(steady["lat"]) / steady_s, 1),
+            "errors": steady["errors"] + burst["errors"], "p50_ms": pct(steady["lat"], 50), "p99_ms": pct(steady["lat"], 99),
+            "burst_batches": len(burst["lat"]), "batch": batch, "burst_p50_ms": pct(burst["lat"], 50),
+            "burst_p99_ms": pct(burst["lat"], 99), "burst_states_per_s": round(burst["answered"] / burst_s, 1),
+            "answered": steady["answered"] + burst["answered"], "served": health.get("decisions_served"),
+            "logged": logged, "log_files": files, "log_files_complete": complete,
+            "load_before": [round(x, 2) for x in load_before], "load_after": [round(x, 2) for x in load_after]}
+
+
+def serving(b: Bench | None = None, figures: dict | None = None, **kw) -> dict:
+    """The service under load (serve_load), one row: steady-state latency, then the burst."""
+    f = serve_load(**kw)
+    show(f"serve {f['achieved_rate']:.0f} req/s, {f['clients']} clients",
+         f"p50 {f['p50_ms']} ms", f"p99 {f['p99_ms']} ms, {f['errors']} errors", None,
+         f"burst of {f['burst_batches']} x {f['batch']}: p50 {f['burst_p50_ms']} ms, {f['burst_states_per_s']} "
+         f"states/s; logged {f['logged']} / answered {f['answered']}; load {f['load_before'][0]} -> {f['load_after'][0]}")
+    return f

@@ -1,0 +1,56 @@
+"""The simulation row: seconds per 8-hour shift of 4 vehicles on paper_two_aisle (default settings, seed 0),
+the oracle against the promoted model when artifacts/paper_two_aisle/promoted has one (shift_seconds).
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from ...config import load_settings
+from ...core.grid import build_layout
+from .common import PAPER, ROOT, Bench, show
+
+
+def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
+    """Seconds per 8-hour shift with 4 vehicles (paper_two_aisle, default settings, seed 0) for the oracle and,
+    if a promoted model exists in ARTIFACTS/paper_two_aisle/promoted, the model; needs no artifacts for the
+    oracle (ingest and segment run in memory)."""
+    import dataclasses
+
+    from ...config import LayoutError
+    from ...core.segmentation import segment
+    from ...sim.fleet import run_one
+    from ...sim.plan import plan_of
+    from ...sim.run import load_promoted
+    settings = load_settings(PAPER)
+    grid = build_layout(PAPER, settings)[0]
+    plan = plan_of(grid, segment(grid, settings.max_aisle_width).regions, settings.reach)
+    cfg = dataclasses.replace(settings.simulate, hours=8.0, vehicles=4, scene_seconds=0.0)
+    out = {}
+    art = Path(artifacts_root or ROOT / "artifacts") / "paper_two_aisle"
+    policies = [("oracle", None)]
+    if (art / "promoted" / "card.json").is_file():
+        try:
+            from ...artifacts.policy import ensure_derived
+            ensure_derived(PAPER, art, settings)      # a fresh clone has the model, not layout.npz / segment.npz
+            policies.append(("model", load_promoted(art, plan)))
+        except LayoutError as exc:
+            out["model_error"] = str(exc)
+    for name, model in policies:
+        best, summary = math.inf, None
+        for _ in range(max(1, repeat)):                                       # best of `repeat` shifts
+            summary = run_one(plan, cfg, name, 0, model)
+            best = min(best, summary["wall_s"])
+        out[f"{name}_s_per_shift"] = best
+        out[f"{name}_dispatches"] = summary["dispatches"]
+    return out
+
+
+def simulation(b: Bench, figures: dict) -> dict:
+    """An 8-hour shift of 4 vehicles, oracle vs the promoted model (when one is)."""
+    f = shift_seconds()
+    model = f.get("model_s_per_shift")
+    show("simulate 8 h, 4 vehicles, oracle", f"{f['oracle_s_per_shift']:.2f} s",
+         f"model {model:.2f} s" if model else "model: none promoted", (model / f["oracle_s_per_shift"]) if model else None,
+         f"{f.get('oracle_dispatches', '?')} dispatches; goal oracle <= 10 s, model <= 2x")
+    return f
