@@ -236,9 +236,34 @@ def pytest_collection_modifyitems(items):
             item.add_marker(pytest.mark.needs_shared)
 
 
+# The tiers are honest by construction: a test not marked slow may not build an optimiser, in its body or in
+# any fixture it sets up (a session fixture that trains is built inside the first test that asks for it).
+# So `make test-fast` never trains a network, and a test that starts to gets told to carry the marker.
+TRAINING = {"allowed": True, "test": ""}
+
+
+def _guarded(init):
+    def __init__(self, *args, **kw):
+        if not TRAINING["allowed"]:
+            raise RuntimeError(f"{TRAINING['test']} builds a torch optimiser (it trains a network) but is not marked "
+                               f"slow: mark it @pytest.mark.slow, so that `make test-fast` stays free of training")
+        init(self, *args, **kw)
+    return __init__
+
+
+def pytest_configure(config):
+    import torch
+    torch.optim.Optimizer.__init__ = _guarded(torch.optim.Optimizer.__init__)
+
+
 def pytest_runtest_setup(item):
+    TRAINING.update(allowed=item.get_closest_marker("slow") is not None, test=item.nodeid)
     if item.get_closest_marker("needs_shared"):
         skip_without_shared()
+
+
+def pytest_runtest_teardown(item):
+    TRAINING.update(allowed=True, test="")
 
 
 @pytest.fixture

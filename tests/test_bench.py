@@ -1,9 +1,12 @@
 """Smoke test of pipeline.tools.bench: the quick run finishes, reports positive rates, and the naive
 per-state baselines give the same labels and pixels as the vectorised code (no timing asserted)."""
 
+import pytest
+
 from pipeline.tools import bench
 
 
+@pytest.mark.slow
 def test_quick_bench_runs_and_baselines_agree(capsys):
     figures = bench.main(quick=True)
 
@@ -27,6 +30,7 @@ def test_quick_bench_runs_and_baselines_agree(capsys):
     assert "agree: yes" in out and "peak RSS scenarios paper_two_aisl" in out
 
 
+@pytest.mark.slow
 def test_quick_bench_can_run_only_the_inference_rows(capsys):
     # The inference rows time each way of running one decision against the path it replaced; each way's
     # scores were checked against the eager network inside the row (an assertion there), so here only

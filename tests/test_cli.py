@@ -9,6 +9,7 @@ import hashlib
 import re
 
 import numpy as np
+import pytest
 
 from conftest import PAPER_LAYOUT, files_under, run_cli
 
@@ -19,6 +20,7 @@ STAGE_TOPICS = {   # stage: topics its log must hold
 }
 
 
+@pytest.mark.slow
 def test_ingest_segment_scenarios_inspect(tmp_path, cli):
     layout_before = files_under(PAPER_LAYOUT)
     art = tmp_path / "artifacts"

@@ -76,6 +76,7 @@ def test_the_targets_are_the_oracles_distances_over_the_floors_largest(floor):
     assert batchable(frame, states, grid).dist is None             # without a scale: no targets
 
 
+@pytest.mark.slow
 def test_the_head_leaves_the_scores_alone_and_learns_the_distances(floor):
     s, grid, frame, _, train = floor
     net = net_for(floor, replace(train, distance_aux=1.0))
@@ -98,6 +99,7 @@ def test_the_head_leaves_the_scores_alone_and_learns_the_distances(floor):
     assert distance_loss(*data.scores_distances(net, idx)[1:]) < 0.5 * first
 
 
+@pytest.mark.slow
 def test_a_weight_changes_training_and_zero_trains_as_without_the_head(floor, tmp_path):
     s, grid, frame, _, train = floor
     scale = grid.dist.largest()
@@ -118,6 +120,7 @@ def test_a_weight_changes_training_and_zero_trains_as_without_the_head(floor, tm
     assert any(not torch.equal(w_plain[k], w_aux[k]) for k in w_plain)
 
 
+@pytest.mark.slow
 def test_a_retrain_fine_tune_of_a_net_with_the_head_trains_its_ranking(floor, tmp_path):
     # retrain's states (any number of pending tasks) carry no distance targets: the fine-tune of a floor
     # net with the head (the default on large floors) trains the ranking alone, and the weights move.

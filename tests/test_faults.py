@@ -382,6 +382,7 @@ def test_a_simulation_sweep_killed_with_sigkill_resumes_from_its_finished_shifts
     assert sum(m["reused"] for m in log["messages"]["/sweep"]) == done
 
 
+@pytest.mark.slow
 def test_compare_takes_finished_shifts_and_reruns_what_changed(tmp_path, cli):
     layout, art, out = sim_layout(tmp_path)
     compare = ("--artifacts", art, "simulate", "--layout", layout, "--compare", "--seeds", "1", "--hours", "0.05")

@@ -281,6 +281,7 @@ def test_the_export_cache_key_follows_the_weights_the_layers_and_the_shape():
     assert fingerprint(changed, x) != key
 
 
+@pytest.mark.slow
 def test_an_export_kept_in_the_cache_is_used_by_the_next_process_and_a_damaged_one_is_made_again(tmp_path,
                                                                                                    monkeypatch):
     import os

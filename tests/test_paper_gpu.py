@@ -5,6 +5,7 @@ import json
 from pathlib import Path
 
 import cv2
+import pytest
 import torch
 
 SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "paper_gpu.py"
@@ -19,6 +20,7 @@ def load_script():
     return module
 
 
+@pytest.mark.slow
 def test_the_tiny_run_writes_curves_figure_models_and_measurements(tmp_path, capsys):
     script = load_script()
     summary = script.main([*ARGS, "--out", str(tmp_path)])

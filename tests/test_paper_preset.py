@@ -63,6 +63,7 @@ def test_the_paper_preset_keeps_the_papers_data_sizes_and_hinge(preset):
     assert settings.train.paper_hinge == "all" and settings.gate.eval_states == 50000
 
 
+@pytest.mark.slow
 def test_the_loop_trains_the_paper_preset_at_batch_10_on_the_all_slot_hinge(preset, monkeypatch):
     settings, grid, regions, frame, cfg = preset
     sc = settings.scenarios[0]

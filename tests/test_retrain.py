@@ -100,6 +100,7 @@ def kept_after_retrain(root: Path, cli, settings: str, said: str):
     assert files_under(promoted) == before
 
 
+@pytest.mark.slow
 def test_a_candidate_that_fails_the_gate_leaves_the_promoted_model_byte_identical(onboarded_copy, cli):
     # A fine-tune at a learning rate that wrecks the network: every bar it regresses on fails.
     kept_after_retrain(onboarded_copy, cli, "lr: 30.0, fine_tune_epochs: 2", "round 1: kept: a check failed")
@@ -107,6 +108,7 @@ def test_a_candidate_that_fails_the_gate_leaves_the_promoted_model_byte_identica
     assert not result["promoted"] and result["gathered"] > 0 and result["labelled"] == result["selected"] > 0
 
 
+@pytest.mark.slow
 def test_a_tie_on_both_sets_is_never_promoted(onboarded_copy, cli):
     kept_after_retrain(onboarded_copy, cli, "improve_z: 1000000.0", "no gain beyond noise on either set")
 
@@ -120,6 +122,7 @@ def simulate_log(cli, root: Path) -> Path:
     return max((root / "artifacts/tiny/logs").glob("simulate-*.mcap"))
 
 
+@pytest.mark.slow
 def test_a_passing_round_from_logs_promotes_with_the_sources_in_the_card(onboarded_copy, cli):
     # Lenient regression bars, any gain counts: the tiny model (about 85%) gains on its own states.
     with_retrain(onboarded_copy, "improve_z: 0.0, fine_tune_epochs: 2")
@@ -151,6 +154,7 @@ def test_a_passing_round_from_logs_promotes_with_the_sources_in_the_card(onboard
     assert final["promoted"] and set(final["before"]["s1"]) == {"test_accuracy", "on_policy_accuracy"}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("bad", ["not-mcap", "no-decisions", "foreign", "missing"])
 def test_bad_logs_get_one_clear_error_and_change_nothing(onboarded_copy, cli, bad):
     with_retrain(onboarded_copy)

@@ -267,6 +267,7 @@ def test_no_promoted_model_is_refused_at_start(clone, tmp_path):
 
 # ---------------------------------------------------------------- the load test, briefly
 
+@pytest.mark.slow
 def test_short_load_test_answers_and_logs_everything():
     f = bench.serve_load(seconds=2.0, rate=10.0, clients=2, bursts=2, batch=4)
     assert f["errors"] == 0 and f["requests"] > 0

@@ -289,6 +289,7 @@ def test_the_model_against_the_oracle_paired_by_seed():
     assert mean == pytest.approx(1.5) and half > 0                    # +1% and +2%
 
 
+@pytest.mark.slow
 def test_compare_with_a_promoted_model_sets_it_against_the_oracle(onboarded_copy, capsys):
     root = onboarded_copy
     code, out, err = cli(capsys, "--artifacts", root / "artifacts", "simulate", root / "layouts/tiny", "--compare",

@@ -81,6 +81,7 @@ def test_a_noisy_floor_ingests_and_segments_as_annotated(tmp_path):
     assert (seg.regions == OPEN_FLOOR).sum() > 100
 
 
+@pytest.mark.slow
 def test_the_tiny_preset_goes_through_every_stage(tmp_path, capsys):
     from pipeline.stages import evaluate, gate, ingest, scenarios, segment, train
     layout, art = tmp_path / "tiny", tmp_path / "art"

@@ -75,6 +75,7 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
     assert history["holdout_acc"][-1] > 0.5                      # chance is 1/3 with 3 pending
 
 
+@pytest.mark.slow
 def test_a_checkpoint_that_other_training_code_wrote_is_not_resumed(tiny, tmp_path, capsys):
     # The fingerprint seeds the batch order, so it leaves the code out; the checkpoint keeps the code's
     # hash beside it, and a run of other code starts over instead of continuing another run.
@@ -344,6 +345,7 @@ def tiny_loaded(tiny):
     return out, grid, load_settings(layout), core_states.frame_of(grid)
 
 
+@pytest.mark.slow
 def test_the_training_estimate_comes_once_after_the_first_timed_batches(tiny, capsys):
     """train_scenario times batches 2-11 of its first epoch and reports once what the run would take; the
     train stage prints that line (what `make layout` shows before the bulk of training) and logs it."""
@@ -374,6 +376,7 @@ def test_the_training_estimate_comes_once_after_the_first_timed_batches(tiny, ca
     assert log.got == [("/train/s1/estimate", {"seconds": 150.0, "ms_per_state": 2.0, "batches": 75, "batch": 8})]
 
 
+@pytest.mark.slow
 def test_after_one_cycle_of_the_mixes_train_says_what_is_left_at_their_rate(tiny, capsys):
     # The first estimate is timed on the scenario's own states; a pending mix's epochs cost more, so after
     # one cycle of it the loop reports the time left at those epochs' mean, once.
