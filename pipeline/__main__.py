@@ -224,7 +224,7 @@ def main(argv: list[str] | None = None) -> int:
                          args.fleets or COVERAGE_FLEETS)
         elif args.command == "retrain":
             from .stages import retrain
-            retrain.run(args.layout, args.artifacts, logs=args.logs, rounds=args.rounds, how=args.select,
+            retrain.run(args.layout, args.artifacts, logs=args.logs, rounds=args.rounds, select=args.select,
                         budget=args.budget)
         elif args.command == "promote":
             from .artifacts import artifacts_of, read_card, rollback
@@ -237,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"the one it replaced is in {final.with_name('promoted.prev')}")
         elif args.command == "validate":
             from .stages import validate
-            return validate.main(args.artifacts, args.states)
+            return validate.run(args.artifacts, args.states)
         elif args.command == "scenarios":
             from .stages import scenarios
             overrides = {"seed": args.seed} if args.seed is not None else {}

@@ -1,4 +1,4 @@
-"""The layout report (stages/report.build) from the tiny onboarded run: index.md with the scenario's
+"""The layout report (stages/report.run) from the tiny onboarded run: index.md with the scenario's
 row and gate checks, and every picture it names written beside it as a PNG."""
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def test_build_writes_the_index_and_every_picture_it_names(onboarded_copy):
     out = onboarded_copy / "artifacts" / "tiny"
     shutil.rmtree(out / "report")                       # built afresh, not left over from onboard's run
-    index = report.build(out, "tiny")
+    index = report.run(out, "tiny")
     assert index == out / "report" / "index.md"
     text = index.read_text()
     assert text.startswith("# tiny: dispatcher report\n") and "Promoted: **yes**" in text

@@ -1,4 +1,4 @@
-"""`make validate` (stages/validate.main) on the tiny promoted model of the session's `onboarded` run:
+"""`make validate` (stages/validate.run) on the tiny promoted model of the session's `onboarded` run:
 valid as promoted; refused, naming the input, once the layout changed; refused, naming the file and
 both checksums, once the weights changed. And the one test that reads the committed artifacts/:
 the paper_two_aisle model a checkout ships with verifies against its card and still decides well."""
@@ -19,7 +19,7 @@ STATES = 200          # fresh states per scenario: the tiny layout's gate.eval_s
 
 @pytest.mark.slow                      # `onboarded` trains the tiny model
 def test_a_promoted_model_is_valid(onboarded_copy, capsys):
-    assert validate.main(onboarded_copy / "artifacts", STATES) == 0
+    assert validate.run(onboarded_copy / "artifacts", STATES) == 0
     printed = capsys.readouterr().out
     assert f"validate {onboarded_copy / 'artifacts/tiny/promoted'}: weights checksum ok" in printed
     assert f"on {STATES} fresh states: ok" in printed
@@ -30,7 +30,7 @@ def test_a_promoted_model_is_valid(onboarded_copy, capsys):
 def test_a_changed_layout_input_is_named(onboarded_copy, capsys):
     tasks = onboarded_copy / "layouts/tiny/tasks.yaml"
     tasks.write_text(tasks.read_text() + "# edited after the model was promoted\n")
-    assert validate.main(onboarded_copy / "artifacts", STATES) == 1
+    assert validate.run(onboarded_copy / "artifacts", STATES) == 1
     printed = capsys.readouterr().out
     (line,) = [x for x in printed.splitlines() if x.startswith("error: ")]
     assert "differs from the one the model was trained on (tasks.yaml changed)" in line
@@ -41,7 +41,7 @@ def test_a_changed_layout_input_is_named(onboarded_copy, capsys):
 def test_tampered_weights_are_refused_before_they_load(onboarded_copy, capsys):
     weights = onboarded_copy / "artifacts/tiny/promoted/model-s1.pt"
     weights.write_bytes(weights.read_bytes() + b"x")
-    assert validate.main(onboarded_copy / "artifacts", STATES) == 1
+    assert validate.run(onboarded_copy / "artifacts", STATES) == 1
     (line,) = [x for x in capsys.readouterr().out.splitlines() if x.startswith("error: ")]
     assert line.startswith(f"error: {weights}: SHA-256 is ") and "; the model card expects " in line
 

@@ -21,7 +21,7 @@ PAPER = {(4, 3): {"accuracy": 0.940, "tisa_dnn": 1.93, "tisa_std": 2.48, "epochs
          (4, 5): {"accuracy": 0.931, "tisa_dnn": 1.80, "tisa_std": 2.48, "epochs": 25}}
 
 
-def build(out: Path, layout_name: str) -> Path:
+def run(out: Path, layout_name: str) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -137,3 +137,8 @@ def _pending(entry: dict) -> int:
 
 def _fmt(v) -> str:
     return f"{v:.4f}" if isinstance(v, float) else str(v)
+
+
+# The stage's entry is run(), as every stage's; onboard.py (being split elsewhere) still calls the old name,
+# so it stays as an alias until that one call says report.run (tests/test_onboard.py runs it via `layout`).
+build = run

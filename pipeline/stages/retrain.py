@@ -357,9 +357,9 @@ def gain(cand: dict, inc: dict, z: float) -> tuple[bool, float]:
 # ---------------------------------------------------------------- the run
 
 def run(layout_dir, artifacts_root=None, logs: list[Path] | None = None, rounds: int | None = None,
-        how: str | None = None, budget: int | None = None, progress: bool = True) -> dict:
+        select: str | None = None, budget: int | None = None, progress: bool = True) -> dict:
     """`retrain LAYOUT [--logs ...] [--rounds K] [--select ...] [--budget N]`; returns the rounds' results."""
-    over = {k: v for k, v in (("rounds", rounds), ("select", how), ("budget", budget)) if v is not None}
+    over = {k: v for k, v in (("rounds", rounds), ("select", select), ("budget", budget)) if v is not None}
     layout_dir = Path(layout_dir)
     settings, out, log = begin("retrain", layout_dir, Path(artifacts_root or "artifacts"),
                                {"retrain": over} if over else None,

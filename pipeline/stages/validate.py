@@ -51,7 +51,7 @@ def validate_one(promoted: Path, n_states: int) -> list[str]:
     return problems
 
 
-def main(artifacts_root: Path, n_states: int) -> int:
+def run(artifacts_root: Path, n_states: int) -> int:
     folders = sorted(Path(artifacts_root).glob("*/promoted"))
     if not folders:
         raise LayoutError(f"{artifacts_root}: no promoted models (expected {artifacts_root}/<layout>/promoted/card.json)")
