@@ -1,311 +1,75 @@
-"""Command line: `python -m pipeline <stage> ...`. Bad input exits 2 with one line, no traceback."""
+"""Command line: `python -m pipeline <command> ...`. Bad input exits 2 with one line, no traceback. A flag
+that sets a setting shows that field's docstring and default (pipeline/config.py, docs/configuration.md)
+and overrides the layout's layout.yaml; COMMANDS below is the table, one entry per command."""
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
-from .config import LayoutError
-
-
-SYNTH_FLAGS = (   # (pipeline.tools.synth.Warehouse field, metavar, type, help; {default} is the field's default)
-    ("aisles", "N", int, "parallel aisles, each between two rack rows (required without --preset)"),
-    ("aisle_width", "M", float, "free width between two rack faces, m (default {default}; at least 2 x vehicle "
-                                "radius + 2 cells + 2 pixels)"),
-    ("slots_per_face", "K", int, "pallet slots along each rack face that borders an aisle, over all rack blocks "
-                                 "(default {default})"),
-    ("slot_pitch", "M", float, "rack face length per slot along the aisle, m (default {default})"),
-    ("rack_depth", "M", float, "depth of one pallet row, m; racks between aisles are two deep (default {default})"),
-    ("cross_aisles", "C", int, "mid-rack cross-aisles cutting every rack row (default {default}; front and back "
-                               "cross-aisles are always there)"),
-    ("cross_width", "M", float, "width of every cross-aisle, m (default {default})"),
-    ("open_floor", "M", float, "width of an open floor band right of the racks, m (default {default}: none)"),
-    ("docks", "N", int, "drop-off points along the front cross-aisle (default {default})"),
-    ("resolution", "M", float, "map resolution, m per pixel (default {default})"),
-    ("wall", "M", float, "outer wall thickness, m (default {default})"),
-    ("unknown_border", "M", float, "unknown space outside the wall, m (default {default})"),
-    ("unknown_patches", "N", int, "unknown blobs (0.3-0.9 m) on wide free floor (default {default})"),
-    ("speckle", "PER_M2", float, "isolated occupied/unknown pixels per square metre of free floor outside the "
-                                 "aisles, 2 m apart at least (default {default})"),
-    ("rack_outline", "M", float, "draw racks as an occupied outline this thick around unknown, m (default "
-                                 "{default}: solid racks)"),
-    ("rack_gaps", "FRACTION", float, "fraction of each rack outline left free, in gaps of 0.1-0.3 m (default "
-                                     "{default}; needs --rack-outline)"),
-    ("cell_size", "M", float, "planning cell written to layout.yaml, m (default {default})"),
-    ("vehicle_radius", "M", float, "vehicle radius written to layout.yaml, m (default {default})"),
-    ("seed", "S", int, "seed of the artefacts' placement (default {default}): same flags, same bytes"),
-)
-
-def layout_argument(sp, help_: str) -> None:
-    """LAYOUT positionally, as every stage takes it, with `--layout LAYOUT` kept as an alias."""
-    sp.add_argument("layout", type=Path, nargs="?", help=help_)
-    sp.add_argument("--layout", dest="layout_flag", type=Path, metavar="LAYOUT", help="the same, as an option")
+from .config import LayoutError, Settings, load_settings, properties
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__)
-    p.add_argument("--artifacts", type=Path, default=Path("artifacts"),
-                   help="root of the per-layout output folders (default: artifacts)")
-    sub = p.add_subparsers(dest="command", required=True)
+# ---------------------------------------------------------------- the kinds of argument
 
-    for name, help_ in (("ingest", "map + tasks -> planning grid, pick cells, path distances"),
-                        ("segment", "aisle regions from the map, checked against the annotation")):
-        sp = sub.add_parser(name, help=help_)
-        sp.add_argument("layout", type=Path, help="layout folder (map.yaml, tasks.yaml, optional layout.yaml)")
+@dataclass(frozen=True)
+class Arg:
+    """An argument that is not a setting (a file, a mode, a developer tool's knob): add_argument's words."""
+    flags: tuple[str, ...]
+    kw: dict
 
-    for name, help_ in (("layout", "every stage, ingest to promoted model and report, skipping what is up to date"),
-                        ("train", "train one model per scenario (resumes a killed run)"),
-                        ("evaluate", "accuracy and TISA of the trained models on fresh states"),
-                        ("gate", "promote the trained models if they clear every bar")):
-        sp = sub.add_parser(name, help=help_)
-        sp.add_argument("layout", type=Path)
-        if name == "train":
-            sp.add_argument("--init-from", type=Path, help="promoted model folder to fine-tune from")
-        if name == "layout":
-            sp.add_argument("--from", dest="source", metavar="X",
-                            help="start training from X's promoted model (a layout name or folder, or a promoted "
-                                 "folder): what still fits is kept, the rest re-initialised (docs/adapt.md)")
-        if name in ("layout", "gate"):
-            sp.add_argument("--strict", action="store_true",
-                            help="exit 1 when the promoted model is kept (default: 0, a normal outcome; "
-                                 "a new model below a bar of its own exits 1 either way)")
-
-    sp = sub.add_parser("coverage", help="accuracy and TISA by pending count x fleet size -> report/coverage.{md,png}")
-    sp.add_argument("layout", type=Path)
-    sp.add_argument("--model", type=Path, help="promoted folder or model.pt file (default: the layout's promoted model)")
-    sp.add_argument("--states", type=int, default=2000, help="fresh states per cell (default 2000)")
-    sp.add_argument("--pending", type=_counts, default=None, help="pending counts, comma-separated "
-                    "(default 1,2,3,5,10,20,40,70; capped at the free slots)")
-    sp.add_argument("--fleets", type=_counts, default=None, help="fleet sizes, comma-separated (default 2,4,6,8)")
-
-    sp = sub.add_parser("retrain", help="DAgger: label the promoted model's least confident states (decision logs or "
-                                        "roll-outs) with the oracle, fine-tune, gate, promote")
-    sp.add_argument("layout", type=Path)
-    sp.add_argument("--logs", type=Path, nargs="+", metavar="FILE_OR_DIR",
-                    help="decision logs (.mcap with /decisions) or folders of them (default: roll the model out)")
-    sp.add_argument("--rounds", type=int, help="rounds of the loop (default: retrain.rounds)")
-    sp.add_argument("--select", choices=("confidence", "random"), help="(default: retrain.select)")
-    sp.add_argument("--budget", type=int, help="states labelled per round (default: retrain.budget)")
-
-    sp = sub.add_parser("promote", help="promoted model registry: --rollback restores promoted.prev/ as promoted/")
-    sp.add_argument("layout", type=Path, help="layout folder (its models in ARTIFACTS/<name>/promoted)")
-    sp.add_argument("--rollback", action="store_true", help="swap promoted.prev/ and promoted/ back (renames only, "
-                    "after the SHA-256 check of the restored weights; a second rollback undoes the first)")
-
-    sp = sub.add_parser("validate", help="re-check every promoted model in ARTIFACTS/*/promoted")
-    sp.add_argument("--states", type=int, default=5000, help="fresh test states per scenario")
-
-    sp = sub.add_parser("scenarios", help="seeded labelled dispatch states for each scenario")
-    sp.add_argument("layout", type=Path)
-    sp.add_argument("--vehicles", type=int, help="one scenario with this fleet size (default: layout's scenarios)")
-    sp.add_argument("--pending", type=int, help="pending tasks of that scenario")
-    sp.add_argument("--train", type=int, help="training states per scenario")
-    sp.add_argument("--test", type=int, help="test states per scenario")
-    sp.add_argument("--seed", type=int, help="base seed")
-
-    sp = sub.add_parser("dispatch", help="choose a task for each state of a JSONL file")
-    layout_argument(sp, "layout folder (ingested; its model in ARTIFACTS/<name>/promoted)")
-    sp.add_argument("--policy", required=True, help="oracle, std or model")
-    sp.add_argument("--states", type=Path, required=True, help="JSONL, one state per line")
-    sp.add_argument("--model", type=Path, help="model folder (default: the layout's promoted model)")
-
-    sp = sub.add_parser("serve", help="the promoted model over HTTP: POST /v1/dispatch, GET /v1/health, /v1/model")
-    layout_argument(sp, "layout folder (its model in ARTIFACTS/<name>/promoted)")
-    sp.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
-    sp.add_argument("--port", type=int, default=8000, help="(default 8000)")
-    sp.add_argument("--log-dir", type=Path, help="decision logs (default: ARTIFACTS/<name>/logs)")
-    sp.add_argument("--rotate-decisions", type=int, default=10_000, metavar="N",
-                    help="start a new decision log file every N decisions (default 10000)")
-    sp.add_argument("--rotate-seconds", type=float, default=3600.0, metavar="M",
-                    help="... or every M seconds (default 3600)")
-    sp.add_argument("--check-seconds", type=float, default=1.0, metavar="S",
-                    help="look for a newly promoted model at most every S seconds (default 1)")
-
-    sp = sub.add_parser("simulate", help="closed-loop fleet simulation of a shift; --compare / --sweep policies")
-    layout_argument(sp, "layout folder (ingested and segmented)")
-    sp.add_argument("--policy", default="oracle", help="std, oracle, model or random (default: oracle)")
-    sp.add_argument("--vehicles", type=int, help="fleet size (default: settings simulate.vehicles, 4)")
-    sp.add_argument("--hours", type=float, help="shift length in simulated hours (default: 8)")
-    sp.add_argument("--rate", type=float, help="task arrivals per hour (default: simulate.task_rate_per_hour, 60)")
-    sp.add_argument("--seed", type=int, help="seed of one run (default: the layout's seed, 0)")
-    sp.add_argument("--traffic-rule", help="slowdown (default), no_passing or none")
-    sp.add_argument("--scene-seconds", type=float, help="simulated s between /scene messages (0: none; default 10)")
-    sp.add_argument("--compare", action="store_true", help="every policy over seeds -> sim/compare.md, compare.png")
-    sp.add_argument("--sweep", action="store_true", help="std vs oracle over task rates x fleet sizes -> sim/sweep.md")
-    sp.add_argument("--seeds", type=int, help="seeds per policy / condition for --compare, --sweep (default 10)")
-
-    sp = sub.add_parser("inspect", help="print what an MCAP audit log holds (an unfinished one too)")
-    sp.add_argument("log", type=Path, nargs="?")
-    sp.add_argument("--layout", type=Path, help="layout folder: recompute the oracle on the logged decisions and "
-                                                "print the agreement")
-    sp.add_argument("--recover", type=Path, nargs=2, metavar=("IN", "OUT"),
-                    help="write a finished, indexed copy of an unfinished log IN (a crashed run's) to OUT, a new file")
-
-    sp = sub.add_parser("synth", help="write a synthetic warehouse layout folder (tests, benchmarks)",
-                        description="Write OUT/{map.yaml, map.pgm, tasks.yaml, layout.yaml}: parallel aisles between "
-                                    "rack rows, cross-aisles, an optional open floor, and the artefacts of a SLAM map. "
-                                    "Lengths in metres. A flag given with --preset overrides the preset's value.")
-    sp.add_argument("out", type=Path, help="layout folder to write (refused if it exists and is not empty)")
-    sp.add_argument("--preset", metavar="NAME", help="start from a preset: tiny (16 slots, ~600 cells, for tests), S (~60,000 "
-                                     "cells, 198 slots, 9 narrow aisles), M (~120,000 cells, 1,000 slots, 20 "
-                                     "aisles), L (~200,000 cells, 4,000 slots, 40 aisles), paper_two_aisle "
-                                     "(layouts/paper_two_aisle exactly)")
-    from .tools.synth import Warehouse
-    defaults = Warehouse()
-    for name, metavar, kind, text in SYNTH_FLAGS:
-        sp.add_argument("--" + name.replace("_", "-"), metavar=metavar, type=kind,
-                        help=text.format(default=getattr(defaults, name)))
-    sp.add_argument("--origin", type=float, nargs=2, metavar=("X", "Y"),
-                    help="map-frame position of the image's lower-left corner, m (default: the floor starts at 0, 0)")
-    sp.add_argument("--force", action="store_true", help="replace OUT if it exists and is not empty")
-
-    sp = sub.add_parser("bench", help="speed figures, each against a baseline in the same run")
-    sp.add_argument("--scale", default="S", help="synthetic size classes in the floor rows, comma-separated "
-                    "(tiny, S, M, L; 'none'); default S (M and L take minutes and GBs to ingest)")
-    sp.add_argument("--quick", action="store_true", help="smaller sizes (for a smoke test)")
-    sp.add_argument("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
-                    "paper_datasets, decisions, inference, training, stage_memory, simulation); default all")
-    sp.add_argument("--aoti", action="store_true", help="the inference rows add torch.export + AOTInductor (a minute of C++)")
-    sp.add_argument("--serve", action="store_true", help="only the load test of the HTTP service (serve)")
-    sp.add_argument("--seconds", type=float, default=60.0, help="--serve: steady load duration, s (default 60)")
-    sp.add_argument("--rate", type=float, default=200.0, help="--serve: requests per second (default 200)")
-    sp.add_argument("--clients", type=int, default=8, help="--serve: concurrent client threads (default 8)")
-
-    sp = sub.add_parser("config-doc", help="write the configuration reference generated from the settings")
-    sp.add_argument("--out", type=Path, default=Path("docs/configuration.md"), help="(default: docs/configuration.md)")
-    sp.add_argument("--check", action="store_true", help="only compare: exit 1 if the file differs")
-
-    args = p.parse_args(argv)
-    if hasattr(args, "layout_flag"):                   # dispatch, serve, simulate: LAYOUT or --layout LAYOUT
-        if args.layout is not None and args.layout_flag is not None and args.layout != args.layout_flag:
-            p.error(f"{args.command}: two layout folders, {args.layout} and --layout {args.layout_flag}; expected one")
-        args.layout = args.layout if args.layout is not None else args.layout_flag
-        if args.layout is None:
-            p.error(f"{args.command}: the layout folder is missing; expected `{args.command} LAYOUT` (or --layout LAYOUT)")
-    try:
-        if args.command == "config-doc":
-            from .config import reference_markdown
-            text = reference_markdown()
-            if args.check:
-                same = args.out.is_file() and args.out.read_text() == text
-                if not same:
-                    print(f"{args.out}: differs from pipeline/config.py's fields; expected the output of "
-                          f"`python -m pipeline config-doc`", file=sys.stderr)
-                return 0 if same else 1
-            args.out.parent.mkdir(parents=True, exist_ok=True)
-            args.out.write_text(text)
-            print(f"config-doc: {args.out}")
-            return 0
-        if args.command == "ingest":
-            from .stages import ingest
-            ingest.run(args.layout, args.artifacts)
-        elif args.command == "segment":
-            from .stages import segment
-            segment.run(args.layout, args.artifacts)
-        elif args.command == "layout":
-            from . import onboard
-            return onboard.run(args.layout, args.artifacts, strict=args.strict, source=args.source)
-        elif args.command == "train":
-            from .stages import train
-            train.run(args.layout, args.artifacts, init_from=args.init_from)
-        elif args.command == "evaluate":
-            from .stages import evaluate
-            evaluate.run(args.layout, args.artifacts)
-        elif args.command == "gate":
-            from .onboard import outcome
-            from .stages import gate
-            status, what = outcome(gate.run(args.layout, args.artifacts), args.strict)
-            print(f"gate {args.layout}: {what}")
-            return status
-        elif args.command == "coverage":
-            from .stages import coverage
-            from .core.metrics import COVERAGE_FLEETS, COVERAGE_PENDING
-            coverage.run(args.layout, args.artifacts, args.model, args.states, args.pending or COVERAGE_PENDING,
-                         args.fleets or COVERAGE_FLEETS)
-        elif args.command == "retrain":
-            from .stages import retrain
-            retrain.run(args.layout, args.artifacts, logs=args.logs, rounds=args.rounds, select=args.select,
-                        budget=args.budget)
-        elif args.command == "promote":
-            from .artifacts import artifacts_of, read_card, rollback
-            if not args.rollback:
-                raise LayoutError("promote: expected --rollback; a new model is promoted by "
-                                  f"`python -m pipeline gate {args.layout}` when it clears every bar")
-            final = rollback(artifacts_of(args.layout, args.artifacts))
-            card = read_card(final)
-            print(f"promote --rollback: {final} holds the model created {card.get('created', '?')} again; "
-                  f"the one it replaced is in {final.with_name('promoted.prev')}")
-        elif args.command == "validate":
-            from .stages import validate
-            return validate.run(args.artifacts, args.states)
-        elif args.command == "scenarios":
-            from .stages import scenarios
-            overrides = {"seed": args.seed} if args.seed is not None else {}
-            sizes = {k: v for k, v in (("train", args.train), ("test", args.test)) if v is not None}
-            if args.vehicles is not None or args.pending is not None or sizes:
-                from .config import load_settings
-                base = load_settings(args.layout).scenarios
-                if args.vehicles is None and args.pending is None:       # the layout's scenarios, resized
-                    overrides["scenarios"] = [{"name": s.name, "vehicles": s.vehicles, "pending": s.pending, **sizes}
-                                              for s in base]
-                else:                                                     # one scenario, named after them
-                    v = base[0].vehicles if args.vehicles is None else args.vehicles
-                    pnd = base[0].pending if args.pending is None else args.pending
-                    overrides["scenarios"] = [{"name": f"v{v}p{pnd}", "vehicles": v, "pending": pnd, **sizes}]
-            scenarios.run(args.layout, args.artifacts, overrides)
-        elif args.command == "dispatch":
-            from .serve import dispatch
-            dispatch.run(args.layout, args.policy, args.states, args.artifacts, args.model)
-        elif args.command == "serve":
-            from .serve import app
-            app.run(args.layout, args.artifacts, args.host, args.port, args.log_dir, args.rotate_decisions,
-                    args.rotate_seconds, args.check_seconds)
-        elif args.command == "simulate":
-            from .sim import run as sim
-            knobs = {"vehicles": args.vehicles, "hours": args.hours, "task_rate_per_hour": args.rate,
-                     "traffic_rule": args.traffic_rule, "scene_seconds": args.scene_seconds}
-            if args.compare or args.sweep:
-                if args.compare:
-                    sim.compare(args.layout, args.artifacts, args.seeds, **knobs)
-                if args.sweep:
-                    sim.sweep(args.layout, args.artifacts, args.seeds, **knobs)
-            else:
-                sim.run(args.layout, args.artifacts, args.policy, args.seed, **knobs)
-        elif args.command == "inspect":
-            from .audit.inspect import inspect_main, recover_main
-            if (args.recover is None) == (args.log is None):
-                raise LayoutError("inspect: expected either FILE.mcap or --recover IN OUT")
-            if args.recover is not None:
-                return recover_main(*args.recover)
-            grid = reach = None
-            if args.layout is not None:                  # read-only: the layout's grid, built in memory if need be
-                from .artifacts import layout_grid
-                from .config import load_settings
-                settings = load_settings(args.layout)
-                grid, reach = layout_grid(args.layout, args.artifacts, settings), settings.reach
-            return inspect_main(args.log, grid, reach)
-        elif args.command == "synth":
-            from .tools import synth
-            flags = {k: v for k, v in vars(args).items() if k not in ("command", "artifacts", "out", "preset", "force")}
-            print(synth.write(args.out, synth.from_flags(args.preset, flags), force=args.force))
-        elif args.command == "bench":
-            from .tools import bench
-            if args.serve:
-                bench.serving(seconds=args.seconds, rate=args.rate, clients=args.clients)
-            else:
-                bench.main(quick=args.quick, scale=tuple(c for c in args.scale.split(",") if c and c != "none"),
-                           rows=tuple(r for r in args.rows.split(",") if r), aoti=args.aoti)
-    except LayoutError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:              # a read-only artifacts folder, a full disk: one line, no traceback
-        print(f"error: {exc.filename or args.artifacts}: {exc.strerror or exc}; expected a writable artifacts "
-              f"folder with free space", file=sys.stderr)
-        return 2
-    return 0
+    def add_to(self, sp: argparse.ArgumentParser) -> None:
+        sp.add_argument(*self.flags, **self.kw)
 
 
-def _counts(text: str) -> tuple[int, ...]:
+def arg(*flags: str, **kw) -> Arg:
+    return Arg(flags, kw)
+
+
+@dataclass(frozen=True)
+class Setting:
+    """A flag that overrides one settings field, by its key in layout.yaml ("coverage.states", "seed",
+    "scenarios[i].train"). Its help is the field's docstring and its default the field's, both read from
+    pipeline/config.py; it stays None unless given, so that the layout's layout.yaml still decides. The
+    parsed value is named as the field is (`--rate` is task_rate_per_hour): one name per knob."""
+    flag: str
+    key: str
+    kw: dict = field(default_factory=dict)
+    note: str = ""                                 # what the flag means here, before the field's docstring
+
+    @property
+    def dest(self) -> str:
+        return self.key.rsplit(".", 1)[-1]
+
+    def add_to(self, sp: argparse.ArgumentParser) -> None:
+        default, doc = describe(self.key)
+        text = f"{self.note + ': ' if self.note else ''}{doc} (settings {self.key}; default {shown(default)})"
+        metavar = {} if "choices" in self.kw else {"metavar": self.flag.lstrip("-").replace("-", "_").upper()}
+        sp.add_argument(self.flag, dest=self.dest, default=None, help=text.replace("%", "%%"), **{**metavar, **self.kw})
+
+
+def setting(flag: str, key: str, note: str = "", **kw) -> Setting:
+    return Setting(flag, key, kw, note)
+
+
+def describe(key: str) -> tuple[object, str]:
+    """The default and the docstring of the settings field at `key` (a scenario's: the first default one's)."""
+    value, cls, name = Settings(), Settings, key
+    for part in key.split("."):
+        name = part.removesuffix("[i]")
+        cls, value = type(value), getattr(value, name)
+        value = value[0] if part.endswith("[i]") else value
+    return value, " ".join(properties(cls)[name].get("description", "").split())
+
+
+def shown(value) -> str:
+    """A default as its flag is written: lists comma-separated."""
+    return ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
+def counts(text: str) -> tuple[int, ...]:
     """'1,2,3' -> (1, 2, 3): positive integers, for argparse (which prints the message and exits 2)."""
     try:
         out = tuple(int(t) for t in text.split(",") if t.strip())
@@ -314,6 +78,367 @@ def _counts(text: str) -> tuple[int, ...]:
     if not out or min(out) < 1:
         raise argparse.ArgumentTypeError(f"found {text!r}; expected positive integers, comma-separated")
     return out
+
+
+def knobs(args) -> dict:
+    """The values of the command's settings flags, by field name (None: not given)."""
+    return {a.dest: getattr(args, a.dest) for a in args.entry.args if isinstance(a, Setting)}
+
+
+def overrides(args) -> dict:
+    """The settings flags given, as load_settings' nested overrides: {"serve": {"port": 9000}}."""
+    out: dict = {}
+    for a in args.entry.args:
+        if isinstance(a, Setting) and getattr(args, a.dest) is not None:
+            section, _, name = a.key.rpartition(".")
+            (out.setdefault(section, {}) if section else out)[name] = getattr(args, a.dest)
+    return out
+
+
+def layout_(help_: str | None = None) -> Arg:
+    return arg("layout", type=Path, help=help_)
+
+
+def either_layout(help_: str) -> tuple[Arg, Arg]:
+    """LAYOUT positionally, as every stage takes it, with `--layout LAYOUT` kept as an alias."""
+    return (arg("layout", type=Path, nargs="?", help=help_),
+            arg("--layout", dest="layout_flag", type=Path, metavar="LAYOUT", help="the same, as an option"))
+
+
+STRICT = arg("--strict", action="store_true", help="exit 1 when the promoted model is kept (default: 0, a normal "
+             "outcome; a new model below a bar of its own exits 1 either way)")
+
+
+class SynthFlags:
+    """synth's flags, one per pipeline.tools.synth.Warehouse field: its default read from the field."""
+    FLAGS = (   # (field, metavar, type, help; {default} is the field's default)
+        ("aisles", "N", int, "parallel aisles, each between two rack rows (required without --preset)"),
+        ("aisle_width", "M", float, "free width between two rack faces, m (default {default}; at least 2 x vehicle "
+                                    "radius + 2 cells + 2 pixels)"),
+        ("slots_per_face", "K", int, "pallet slots along each rack face that borders an aisle, over all rack blocks "
+                                     "(default {default})"),
+        ("slot_pitch", "M", float, "rack face length per slot along the aisle, m (default {default})"),
+        ("rack_depth", "M", float, "depth of one pallet row, m; racks between aisles are two deep (default {default})"),
+        ("cross_aisles", "C", int, "mid-rack cross-aisles cutting every rack row (default {default}; front and back "
+                                   "cross-aisles are always there)"),
+        ("cross_width", "M", float, "width of every cross-aisle, m (default {default})"),
+        ("open_floor", "M", float, "width of an open floor band right of the racks, m (default {default}: none)"),
+        ("docks", "N", int, "drop-off points along the front cross-aisle (default {default})"),
+        ("resolution", "M", float, "map resolution, m per pixel (default {default})"),
+        ("wall", "M", float, "outer wall thickness, m (default {default})"),
+        ("unknown_border", "M", float, "unknown space outside the wall, m (default {default})"),
+        ("unknown_patches", "N", int, "unknown blobs (0.3-0.9 m) on wide free floor (default {default})"),
+        ("speckle", "PER_M2", float, "isolated occupied/unknown pixels per square metre of free floor outside the "
+                                     "aisles, 2 m apart at least (default {default})"),
+        ("rack_outline", "M", float, "draw racks as an occupied outline this thick around unknown, m (default "
+                                     "{default}: solid racks)"),
+        ("rack_gaps", "FRACTION", float, "fraction of each rack outline left free, in gaps of 0.1-0.3 m (default "
+                                         "{default}; needs --rack-outline)"),
+        ("cell_size", "M", float, "planning cell written to layout.yaml, m (default {default})"),
+        ("vehicle_radius", "M", float, "vehicle radius written to layout.yaml, m (default {default})"),
+        ("seed", "S", int, "seed of the artefacts' placement (default {default}): same flags, same bytes"),
+    )
+
+    def add_to(self, sp: argparse.ArgumentParser) -> None:
+        from .tools.synth import Warehouse
+        defaults = Warehouse()
+        for name, metavar, kind, text in self.FLAGS:
+            sp.add_argument("--" + name.replace("_", "-"), metavar=metavar, type=kind,
+                            help=text.format(default=getattr(defaults, name)))
+
+
+# ---------------------------------------------------------------- what each command does
+
+def _config_doc(args) -> int:
+    from .core.reference import reference_markdown
+    text = reference_markdown()
+    if args.check:
+        same = args.out.is_file() and args.out.read_text() == text
+        if not same:
+            print(f"{args.out}: differs from pipeline/config.py's fields; expected the output of "
+                  f"`python -m pipeline config-doc`", file=sys.stderr)
+        return 0 if same else 1
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(text)
+    print(f"config-doc: {args.out}")
+    return 0
+
+
+def _ingest(args):
+    from .stages import ingest
+    ingest.run(args.layout, args.artifacts)
+
+
+def _segment(args):
+    from .stages import segment
+    segment.run(args.layout, args.artifacts)
+
+
+def _layout(args):
+    from . import onboard
+    return onboard.run(args.layout, args.artifacts, strict=args.strict, source=args.source)
+
+
+def _train(args):
+    from .stages import train
+    train.run(args.layout, args.artifacts, init_from=args.init_from)
+
+
+def _evaluate(args):
+    from .stages import evaluate
+    evaluate.run(args.layout, args.artifacts)
+
+
+def _gate(args):
+    from .onboard import outcome
+    from .stages import gate
+    status, what = outcome(gate.run(args.layout, args.artifacts), args.strict)
+    print(f"gate {args.layout}: {what}")
+    return status
+
+
+def _coverage(args):
+    from .stages import coverage
+    coverage.run(args.layout, args.artifacts, args.model, **knobs(args))
+
+
+def _retrain(args):
+    from .stages import retrain
+    retrain.run(args.layout, args.artifacts, logs=args.logs, **knobs(args))
+
+
+def _promote(args):
+    from .artifacts import artifacts_of, read_card, rollback
+    if not args.rollback:
+        raise LayoutError("promote: expected --rollback; a new model is promoted by "
+                          f"`python -m pipeline gate {args.layout}` when it clears every bar")
+    final = rollback(artifacts_of(args.layout, args.artifacts))
+    card = read_card(final)
+    print(f"promote --rollback: {final} holds the model created {card.get('created', '?')} again; "
+          f"the one it replaced is in {final.with_name('promoted.prev')}")
+
+
+def _validate(args):
+    from .stages import validate
+    return validate.run(args.artifacts, args.states)
+
+
+def _scenarios(args):
+    from .stages import scenarios
+    overrides = {"seed": args.seed} if args.seed is not None else {}
+    sizes = {k: v for k, v in (("train", args.train), ("test", args.test)) if v is not None}
+    if args.vehicles is not None or args.pending is not None or sizes:
+        base = load_settings(args.layout).scenarios
+        if args.vehicles is None and args.pending is None:       # the layout's scenarios, resized
+            overrides["scenarios"] = [{"name": s.name, "vehicles": s.vehicles, "pending": s.pending, **sizes}
+                                      for s in base]
+        else:                                                     # one scenario, named after them
+            v = base[0].vehicles if args.vehicles is None else args.vehicles
+            pnd = base[0].pending if args.pending is None else args.pending
+            overrides["scenarios"] = [{"name": f"v{v}p{pnd}", "vehicles": v, "pending": pnd, **sizes}]
+    scenarios.run(args.layout, args.artifacts, overrides)
+
+
+def _dispatch(args):
+    from .serve import dispatch
+    dispatch.run(args.layout, args.policy, args.states, args.artifacts, args.model)
+
+
+def _serve(args):
+    from .serve import app
+    s = load_settings(args.layout, overrides(args)).serve
+    app.run(args.layout, args.artifacts, s.host, s.port, args.log_dir, s.rotate_decisions, s.rotate_seconds,
+            s.check_seconds)
+
+
+def _simulate(args):
+    from .sim import run as sim
+    shift = {k: v for k, v in knobs(args).items() if k not in ("seed", "seeds")}
+    if args.compare:
+        sim.compare(args.layout, args.artifacts, args.seeds, **shift)
+    if args.sweep:
+        sim.sweep(args.layout, args.artifacts, args.seeds, **shift)
+    if not (args.compare or args.sweep):
+        sim.run(args.layout, args.artifacts, args.policy, args.seed, **shift)
+
+
+def _inspect(args):
+    from .audit.inspect import inspect_main, recover_main
+    if (args.recover is None) == (args.log is None):
+        raise LayoutError("inspect: expected either FILE.mcap or --recover IN OUT")
+    if args.recover is not None:
+        return recover_main(*args.recover)
+    grid = reach = None
+    if args.layout is not None:                  # read-only: the layout's grid, built in memory if need be
+        from .artifacts import layout_grid
+        settings = load_settings(args.layout)
+        grid, reach = layout_grid(args.layout, args.artifacts, settings), settings.reach
+    return inspect_main(args.log, grid, reach)
+
+
+def _synth(args):
+    from .tools import synth
+    flags = {name: getattr(args, name) for name, *_ in SynthFlags.FLAGS} | {"origin": args.origin}
+    print(synth.write(args.out, synth.from_flags(args.preset, flags), force=args.force))
+
+
+def _bench(args):
+    from .tools import bench
+    if args.serve:
+        bench.serving(seconds=args.seconds, rate=args.rate, clients=args.clients)
+    else:
+        bench.main(quick=args.quick, scale=tuple(c for c in args.scale.split(",") if c and c != "none"),
+                   rows=tuple(r for r in args.rows.split(",") if r), aoti=args.aoti)
+
+
+# ---------------------------------------------------------------- the table
+
+@dataclass(frozen=True)
+class Command:
+    name: str
+    help: str
+    args: tuple
+    call: Callable[[argparse.Namespace], int | None]
+    description: str | None = None
+
+
+COMMANDS = (
+    Command("ingest", "map + tasks -> planning grid, pick cells, path distances",
+            (layout_("layout folder (map.yaml, tasks.yaml, optional layout.yaml)"),), _ingest),
+    Command("segment", "aisle regions from the map, checked against the annotation",
+            (layout_("layout folder (map.yaml, tasks.yaml, optional layout.yaml)"),), _segment),
+    Command("layout", "every stage, ingest to promoted model and report, skipping what is up to date", (
+        layout_(),
+        arg("--from", dest="source", metavar="X", help="start training from X's promoted model (a layout name or "
+            "folder, or a promoted folder): what still fits is kept, the rest re-initialised (docs/adapt.md)"),
+        STRICT), _layout),
+    Command("train", "train one model per scenario (resumes a killed run)", (
+        layout_(), arg("--init-from", type=Path, help="promoted model folder to fine-tune from")), _train),
+    Command("evaluate", "accuracy and TISA of the trained models on fresh states", (layout_(),), _evaluate),
+    Command("gate", "promote the trained models if they clear every bar", (layout_(), STRICT), _gate),
+    Command("coverage", "accuracy and TISA by pending count x fleet size -> report/coverage.{md,png}", (
+        layout_(),
+        arg("--model", type=Path, help="promoted folder or model.pt file (default: the layout's promoted model)"),
+        setting("--states", "coverage.states", type=int),
+        setting("--pending", "coverage.pending", type=counts),
+        setting("--fleets", "coverage.fleets", type=counts)), _coverage),
+    Command("retrain", "DAgger: label the promoted model's least confident states (decision logs or roll-outs) "
+            "with the oracle, fine-tune, gate, promote", (
+        layout_(),
+        arg("--logs", type=Path, nargs="+", metavar="FILE_OR_DIR",
+            help="decision logs (.mcap with /decisions) or folders of them (default: roll the model out)"),
+        setting("--rounds", "retrain.rounds", type=int),
+        setting("--select", "retrain.select", choices=("confidence", "random")),
+        setting("--budget", "retrain.budget", type=int)), _retrain),
+    Command("promote", "promoted model registry: --rollback restores promoted.prev/ as promoted/", (
+        layout_("layout folder (its models in ARTIFACTS/<name>/promoted)"),
+        arg("--rollback", action="store_true", help="swap promoted.prev/ and promoted/ back (renames only, after "
+            "the SHA-256 check of the restored weights; a second rollback undoes the first)")), _promote),
+    Command("validate", "re-check every promoted model in ARTIFACTS/*/promoted",
+            (setting("--states", "validate.states", type=int),), _validate),
+    Command("scenarios", "seeded labelled dispatch states for each scenario", (
+        layout_(),
+        setting("--vehicles", "scenarios[i].vehicles", type=int),
+        setting("--pending", "scenarios[i].pending", type=int),
+        setting("--train", "scenarios[i].train", type=int),
+        setting("--test", "scenarios[i].test", type=int),
+        setting("--seed", "seed", type=int)), _scenarios,
+        "Without --vehicles or --pending, --train and --test resize every scenario of the layout; with "
+        "either, one scenario named v<V>p<P> (the count not given from the layout's first scenario)."),
+    Command("dispatch", "choose a task for each state of a JSONL file", (
+        *either_layout("layout folder (ingested; its model in ARTIFACTS/<name>/promoted)"),
+        arg("--policy", required=True, help="oracle, std or model"),
+        arg("--states", type=Path, required=True, help="JSONL, one state per line"),
+        arg("--model", type=Path, help="model folder (default: the layout's promoted model)")), _dispatch),
+    Command("serve", "the promoted model over HTTP: POST /v1/dispatch, GET /v1/health, /v1/model", (
+        *either_layout("layout folder (its model in ARTIFACTS/<name>/promoted)"),
+        setting("--host", "serve.host"),
+        setting("--port", "serve.port", type=int),
+        arg("--log-dir", type=Path, help="decision logs (default: ARTIFACTS/<name>/logs)"),
+        setting("--rotate-decisions", "serve.rotate_decisions", type=int, metavar="N"),
+        setting("--rotate-seconds", "serve.rotate_seconds", type=float, metavar="M"),
+        setting("--check-seconds", "serve.check_seconds", type=float, metavar="S")), _serve),
+    Command("simulate", "closed-loop fleet simulation of a shift; --compare / --sweep policies", (
+        *either_layout("layout folder (ingested and segmented)"),
+        arg("--policy", default="oracle", help="std, oracle, model or random (default: %(default)s)"),
+        setting("--vehicles", "simulate.vehicles", type=int),
+        setting("--hours", "simulate.hours", type=float),
+        setting("--rate", "simulate.task_rate_per_hour", type=float),
+        setting("--seed", "seed", "the seed of one run", type=int),
+        setting("--traffic-rule", "simulate.traffic_rule"),
+        setting("--scene-seconds", "simulate.scene_seconds", type=float),
+        arg("--compare", action="store_true", help="every policy over seeds -> sim/compare.md, compare.png"),
+        arg("--sweep", action="store_true", help="std vs oracle over task rates x fleet sizes -> sim/sweep.md"),
+        setting("--seeds", "simulate.seeds", type=int)), _simulate),
+    Command("inspect", "print what an MCAP audit log holds (an unfinished one too)", (
+        arg("log", type=Path, nargs="?"),
+        arg("--layout", type=Path, help="layout folder: recompute the oracle on the logged decisions and print "
+            "the agreement"),
+        arg("--recover", type=Path, nargs=2, metavar=("IN", "OUT"), help="write a finished, indexed copy of an "
+            "unfinished log IN (a crashed run's) to OUT, a new file")), _inspect),
+    Command("synth", "write a synthetic warehouse layout folder (tests, benchmarks)", (
+        arg("out", type=Path, help="layout folder to write (refused if it exists and is not empty)"),
+        arg("--preset", metavar="NAME", help="start from a preset: tiny (16 slots, ~600 cells, for tests), S "
+            "(~60,000 cells, 198 slots, 9 narrow aisles), M (~120,000 cells, 1,000 slots, 20 aisles), L (~200,000 "
+            "cells, 4,000 slots, 40 aisles), paper_two_aisle (layouts/paper_two_aisle exactly)"),
+        SynthFlags(),
+        arg("--origin", type=float, nargs=2, metavar=("X", "Y"), help="map-frame position of the image's "
+            "lower-left corner, m (default: the floor starts at 0, 0)"),
+        arg("--force", action="store_true", help="replace OUT if it exists and is not empty")), _synth,
+        "Write OUT/{map.yaml, map.pgm, tasks.yaml, layout.yaml}: parallel aisles between rack rows, cross-aisles, "
+        "an optional open floor, and the artefacts of a SLAM map. Lengths in metres. A flag given with --preset "
+        "overrides the preset's value."),
+    Command("bench", "speed figures, each against a baseline in the same run", (
+        arg("--scale", default="S", help="synthetic size classes in the floor rows, comma-separated (tiny, S, M, "
+            "L; 'none'); default %(default)s (M and L take minutes and GBs to ingest)"),
+        arg("--quick", action="store_true", help="smaller sizes (for a smoke test)"),
+        arg("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
+            "paper_datasets, decisions, inference, training, stage_memory, simulation); default all"),
+        arg("--aoti", action="store_true", help="the inference rows add torch.export + AOTInductor (a minute of C++)"),
+        arg("--serve", action="store_true", help="only the load test of the HTTP service (serve)"),
+        arg("--seconds", type=float, default=60.0, help="--serve: steady load duration, s (default %(default)s)"),
+        arg("--rate", type=float, default=200.0, help="--serve: requests per second (default %(default)s)"),
+        arg("--clients", type=int, default=8, help="--serve: concurrent client threads (default %(default)s)")),
+        _bench),
+    Command("config-doc", "write the configuration reference generated from the settings", (
+        arg("--out", type=Path, default=Path("docs/configuration.md"), help="(default: %(default)s)"),
+        arg("--check", action="store_true", help="only compare: exit 1 if the file differs")), _config_doc),
+)
+
+
+def parser() -> argparse.ArgumentParser:
+    """COMMANDS as argparse subcommands: each one's arguments added in the table's order."""
+    p = argparse.ArgumentParser(prog="python -m pipeline", description=__doc__)
+    p.add_argument("--artifacts", type=Path, default=Path("artifacts"),
+                   help="root of the per-layout output folders (default: %(default)s)")
+    sub = p.add_subparsers(dest="command", required=True)
+    for c in COMMANDS:
+        sp = sub.add_parser(c.name, help=c.help, description=c.description or c.help)
+        for a in c.args:
+            a.add_to(sp)
+        sp.set_defaults(entry=c)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = parser()
+    args = p.parse_args(argv)
+    if hasattr(args, "layout_flag"):                   # dispatch, serve, simulate: LAYOUT or --layout LAYOUT
+        if args.layout is not None and args.layout_flag is not None and args.layout != args.layout_flag:
+            p.error(f"{args.command}: two layout folders, {args.layout} and --layout {args.layout_flag}; expected one")
+        args.layout = args.layout if args.layout is not None else args.layout_flag
+        if args.layout is None:
+            p.error(f"{args.command}: the layout folder is missing; expected `{args.command} LAYOUT` (or --layout LAYOUT)")
+    try:
+        status = args.entry.call(args)
+    except LayoutError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:              # a read-only artifacts folder, a full disk: one line, no traceback
+        print(f"error: {exc.filename or args.artifacts}: {exc.strerror or exc}; expected a writable artifacts "
+              f"folder with free space", file=sys.stderr)
+        return 2
+    return 0 if status is None else status
 
 
 if __name__ == "__main__":

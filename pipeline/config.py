@@ -10,7 +10,6 @@ their types: choices, bounds, unknown keys (a typo never silently falls back to 
 from __future__ import annotations
 
 import dataclasses
-import json
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -19,28 +18,8 @@ from typing import Annotated, Literal
 import yaml
 from pydantic import BeforeValidator, ConfigDict, Field, Strict, TypeAdapter, ValidationError, with_config
 
-
-class _UniqueKeyLoader(yaml.SafeLoader):
-    """yaml.SafeLoader that refuses a key given twice in one mapping: PyYAML keeps the last silently, so
-    a second `train:` line would drop the first one's settings without a word."""
-
-    def construct_mapping(self, node, deep=False):
-        seen = set()
-        for key_node, _ in node.value:
-            key = self.construct_object(key_node, deep=deep)
-            if not isinstance(key, (str, int, float, bool)):
-                continue                                   # an unhashable key: the base class says so
-            if key in seen:
-                raise yaml.constructor.ConstructorError(
-                    "while reading a mapping", node.start_mark, f"found the key {key!r} twice; expected each key once",
-                    key_node.start_mark)
-            seen.add(key)
-        return super().construct_mapping(node, deep=deep)
-
-
-def load_yaml(text: str):
-    """yaml.safe_load, refusing duplicate keys (yaml.YAMLError with the line of the second one)."""
-    return yaml.load(text, Loader=_UniqueKeyLoader)
+from .core.schema import expected, resolve
+from .core.yamlio import load_yaml, yaml_problem
 
 
 def read_yaml(path: Path, expected: str):
@@ -50,14 +29,6 @@ def read_yaml(path: Path, expected: str):
         return load_yaml(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected {expected}") from None
-
-
-def yaml_problem(exc: Exception) -> str:
-    """A YAML parse error on one line ("PROBLEM at line L, column C"): the CLI prints one line."""
-    mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None)
-    if problem and mark is not None:
-        return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
-    return " ".join(str(exc).split())
 
 
 class LayoutError(Exception):
@@ -306,6 +277,43 @@ class Retrain:
     on the test states or on the held-out on-policy states (a tie on both is never promoted); 0: any gain"""
 
 
+@with_config(SECTION)
+@dataclass(frozen=True)
+class Coverage:
+    """Accuracy and TISA by pending count x fleet size (stages/coverage.py, `python -m pipeline coverage`)."""
+    states: PositiveInt = 2000
+    """fresh states per cell (the coverage seed stream, which no training, test or held-out set draws)"""
+    pending: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [1, 2, 3, 5, 10, 20, 40, 70])
+    """pending counts, from a lone task to a saturated floor's backlog; each capped at the slots that the
+    fleet's other vehicles leave free"""
+    fleets: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [2, 4, 6, 8])
+    """fleet sizes around the paper's 4 vehicles (vehicles, the deciding one included)"""
+
+
+@with_config(SECTION)
+@dataclass(frozen=True)
+class Validate:
+    """The re-check of every promoted model, `make validate` (stages/validate.py)."""
+    states: PositiveInt = 5000
+    """fresh test states per scenario on which each promoted model is re-evaluated against its gate"""
+
+
+@with_config(SECTION)
+@dataclass(frozen=True)
+class Serve:
+    """The promoted model over HTTP (serve/app.py, `python -m pipeline serve`)."""
+    host: Text = "127.0.0.1"
+    """address to bind; 127.0.0.1: this machine only"""
+    port: NonNegativeInt = 8000
+    """TCP port to listen on"""
+    rotate_decisions: PositiveInt = 10_000
+    """start a new decision log file every this many decisions ..."""
+    rotate_seconds: PositiveFloat = 3600.0
+    """... or every this many seconds"""
+    check_seconds: NonNegativeFloat = 1.0
+    """look for a newly promoted model at most every this many seconds"""
+
+
 def _name_by_position(raw):
     """A scenario without a name in layout.yaml is s1, s2, ... by its position."""
     if not isinstance(raw, list):
@@ -342,6 +350,12 @@ class Settings:
     """the fleet simulation (section simulate)"""
     retrain: Retrain = field(default_factory=Retrain)
     """self-training from the model's own states (section retrain)"""
+    coverage: Coverage = field(default_factory=Coverage)
+    """accuracy by pending count x fleet size (section coverage)"""
+    validate: Validate = field(default_factory=Validate)
+    """the re-check of the promoted models (section validate)"""
+    serve: Serve = field(default_factory=Serve)
+    """the HTTP service (section serve)"""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -355,52 +369,19 @@ def _adapter() -> TypeAdapter:
 
 
 @cache
-def _schema() -> dict:
+def schema() -> dict:
+    """The settings' JSON schema (the sections in its "$defs"), field docstrings as 'description'."""
     return _adapter().json_schema()
 
 
 def _resolve(node: dict) -> dict:
-    """A schema node with its $ref followed (the sections live in $defs)."""
-    while "$ref" in node:
-        node = _schema()["$defs"][node["$ref"].rsplit("/", 1)[1]]
-    return node
+    return resolve(node, schema()["$defs"])
 
 
-def expected(node: dict) -> str:
-    """What a schema node accepts, in words: 'a positive integer', "one of ['fast', 'paper']"."""
-    node = _resolve(node)
-    if "anyOf" in node:                                        # cell_size: a positive number or "auto"
-        return " or ".join(expected(n) if "const" not in n else repr(n["const"]) for n in node["anyOf"])
-    if "enum" in node:
-        return f"one of {node['enum']}"
-    kind = node.get("type")
-    if kind == "boolean":
-        return "true or false"
-    if kind == "string":
-        return "a string"
-    if kind in ("integer", "number"):
-        noun = "integer" if kind == "integer" else "number"
-        low, high = node.get("exclusiveMinimum", node.get("minimum")), node.get("maximum")
-        if low == 0 and high == 1:
-            return f"a number in {'(' if 'exclusiveMinimum' in node else '['}0, 1]"
-        if node.get("exclusiveMinimum") == 0:
-            return f"a positive {noun}"
-        if node.get("minimum") == 0:
-            return "a non-negative integer" if kind == "integer" else "a number >= 0"
-        return f"an {noun}" if kind == "integer" else "a number"
-    if kind == "array":
-        return f"a {'non-empty ' if node.get('minItems') else ''}list of {_plural(expected(node['items']))}"
-    if kind == "object" and isinstance(node.get("additionalProperties"), dict):
-        return f"a mapping of names to {_plural(expected(node['additionalProperties']))}"
-    return "a mapping"
-
-
-def _plural(words: str) -> str:
-    words = words.removeprefix("a ").removeprefix("an ")
-    for noun in ("integer", "number", "mapping", "string"):
-        if noun in words:
-            return words.replace(noun, noun + "s", 1)
-    return words
+def properties(cls) -> dict:
+    """The JSON-schema properties of one settings class: its fields' types, and their docstrings as
+    'description' (for docs/configuration.md and the command line's --help)."""
+    return _resolve(schema())["properties"] if cls is Settings else schema()["$defs"][cls.__name__]["properties"]
 
 
 def _dig(tree, parts: list):
@@ -414,7 +395,7 @@ def _dig(tree, parts: list):
 
 def _message(path: Path, error: dict, tree: dict, overrides: dict) -> str:
     """One line for the first of pydantic's errors: where, the key path, what was found and expected."""
-    node, key, parts = _resolve(_schema()), "", []
+    node, key, parts = _resolve(schema()), "", []
     for item in error["loc"]:
         props = node.get("properties")
         if props is not None and (isinstance(item, str) or error["type"] == "invalid_key"):   # a key like 0: unknown
@@ -430,7 +411,8 @@ def _message(path: Path, error: dict, tree: dict, overrides: dict) -> str:
         parts.append(item)
     found = _dig(tree, parts)
     where = "command line" if parts and _dig(overrides, parts) is not dataclasses.MISSING else path
-    return f"{where}: '{key}' is {error['input'] if found is dataclasses.MISSING else found!r}; expected {expected(node)}"
+    found = error["input"] if found is dataclasses.MISSING else found
+    return f"{where}: '{key}' is {found!r}; expected {expected(node, schema()['$defs'])}"
 
 
 # ---------------------------------------------------------------- loading
@@ -457,40 +439,3 @@ def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
         return _adapter().validate_python(tree)
     except ValidationError as exc:
         raise LayoutError(_message(path, exc.errors()[0], tree, overrides or {})) from None
-
-
-# ---------------------------------------------------------------- the reference (docs/configuration.md)
-
-def _cell(text: str) -> str:
-    return " ".join(text.split()).replace("|", "\\|")
-
-
-def _table(cls, prefix: str, default) -> list[str]:
-    node = _resolve(_schema()) if cls is Settings else _schema()["$defs"][cls.__name__]
-    rows = ["| key | type | default | description |", "|---|---|---|---|"]
-    for f in dataclasses.fields(cls):
-        prop = node["properties"][f.name]
-        value = getattr(default, f.name)
-        if dataclasses.is_dataclass(value):
-            continue                               # a section: its own table
-        shown = json.dumps([dataclasses.asdict(v) for v in value] if f.name == "scenarios" else value)
-        kind = expected(prop).removeprefix("a ").removeprefix("an ")
-        rows.append(f"| `{prefix}{f.name}` | {_cell(kind)} | `{shown}` | {_cell(prop.get('description', ''))} |")
-    return rows
-
-
-def reference_markdown() -> str:
-    """docs/configuration.md: every section and field of layout.yaml with its type, default and description."""
-    lines = ["# Configuration reference", "",
-             "<!-- Generated from pipeline/config.py by `python -m pipeline config-doc`; do not edit. -->", "",
-             "Settings come from the field defaults, then `layouts/<name>/layout.yaml`, then the command line",
-             "(nested mappings merge key by key; a list replaces the whole list). Unknown keys are errors, and so",
-             "is a value of the wrong type or out of range: the error names the file, the key path, what was",
-             "found and what was expected.", "",
-             "## Top level", "", _cell(Settings.__doc__), "", *_table(Settings, "", Settings()), "",
-             "## scenarios", "", _cell(Scenario.__doc__), "", *_table(Scenario, "scenarios[i].", Scenario())]
-    for f in dataclasses.fields(Settings):
-        section = getattr(Settings(), f.name)
-        if dataclasses.is_dataclass(section):
-            lines += ["", f"## {f.name}", "", _cell(type(section).__doc__), "", *_table(type(section), f"{f.name}.", section)]
-    return "\n".join(lines) + "\n"

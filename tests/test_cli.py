@@ -97,3 +97,27 @@ def test_dispatch_simulate_serve_take_the_layout_positionally_or_as_an_option(tm
         assert f"error: {command}: the layout folder is missing; expected `{command} LAYOUT`" in missing.stderr
         two = cli("--artifacts", art, command, PAPER_LAYOUT, "--layout", tmp_path / "other", *extra)
         assert two.returncode == 2 and "two layout folders" in two.stderr
+
+
+def test_every_settings_flag_shows_the_settings_field_and_its_default(capsys):
+    """A flag that sets a setting takes its help and default from the field (STYLE.md habit 11): read
+    here from Settings() and the schema, so --help and docs/configuration.md cannot drift apart."""
+    import pytest
+    from pipeline.__main__ import COMMANDS, Setting, main
+    from pipeline.config import Settings, schema
+    flags = 0
+    for command in COMMANDS:
+        with pytest.raises(SystemExit) as exc:
+            main([command.name, "--help"])
+        assert exc.value.code == 0
+        text = " ".join(capsys.readouterr().out.split())
+        for a in (a for a in command.args if isinstance(a, Setting)):
+            section, _, name = a.key.rpartition(".")            # "scenarios[i].train": the Scenario class
+            node = schema()["$defs"][section.removesuffix("s[i]").capitalize()] if section else schema()
+            field = node["properties"][name]
+            owner = Settings().scenarios[0] if section == "scenarios[i]" else getattr(Settings(), section, Settings())
+            doc, value = " ".join(field["description"].split()), getattr(owner, name)
+            default = ",".join(map(str, value)) if isinstance(value, list) else str(value)
+            assert f"{doc} (settings {a.key}; default {default})" in text, (command.name, a.flag)
+            flags += 1
+    assert flags >= 20

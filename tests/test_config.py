@@ -54,6 +54,8 @@ def without_later_settings(d: dict) -> dict:
     assert d["train"]["preset"] == "auto"
     d["train"]["preset"] = "fast"
     assert d.pop("retrain")["select"] == "confidence"          # the retrain section, added after them
+    assert d.pop("coverage")["states"] == 2000 and d.pop("validate") == {"states": 5000}   # the command line's
+    assert d.pop("serve")["port"] == 8000                      # knobs, sections of their own since then
     return d
 
 
@@ -120,7 +122,7 @@ def test_overrides_merge_into_layout_yaml(tmp_path):
 # ---------------------------------------------------------------- the generated reference
 
 def test_committed_reference_is_generated_from_the_fields():
-    from pipeline.config import reference_markdown
+    from pipeline.core.reference import reference_markdown
     text = reference_markdown()
     assert (ROOT / "docs" / "configuration.md").read_text() == text, "run `python -m pipeline config-doc`"
     for key in ("`train.stride`", "`scenarios[i].pending`", "`simulate.traffic_rule`", "`gate.promoted_z`", "`seed`"):

@@ -20,7 +20,7 @@ import math
 import numpy as np
 from tqdm import tqdm
 
-from ..config import Scenario, Settings
+from ..config import Coverage, Scenario, Settings
 from .grid import Layout
 from .learn import batchable, predict
 from .oracle import ties_oracle, tisa
@@ -96,10 +96,9 @@ def eval_states(grid: Layout, scenario, settings, progress: str | None = None) -
     return draw(grid, scenario, settings.gate.eval_states, settings.seed, "eval", 0, progress=progress)
 
 
-# The coverage grid's default axes: pending counts from a lone task to a saturated floor's backlog, and
-# fleet sizes around the paper's 4 vehicles.
-COVERAGE_PENDING = (1, 2, 3, 5, 10, 20, 40, 70)
-COVERAGE_FLEETS = (2, 4, 6, 8)
+# The coverage grid's default axes: the settings' coverage.pending and coverage.fleets.
+COVERAGE_PENDING = tuple(Coverage().pending)
+COVERAGE_FLEETS = tuple(Coverage().fleets)
 
 
 def coverage_cells(n_slots: int, pending=COVERAGE_PENDING, fleets=COVERAGE_FLEETS) -> list[tuple[int, int, int]]:

@@ -21,7 +21,7 @@ from tqdm import tqdm
 from ..artifacts import load_layout, load_model, load_regions, write_json, write_text
 from ..audit import sha256_file
 from ..config import LayoutError
-from ..core.metrics import COVERAGE_FLEETS, COVERAGE_PENDING, coverage_cells, coverage_states, evaluate_model
+from ..core.metrics import coverage_cells, coverage_states, evaluate_model
 from ..core.policy import ModelPolicy
 from ..core.states import frame_of
 from ..artifacts.policy import ensure_derived, load_policy
@@ -102,14 +102,18 @@ def load_nets(out: Path, model: Path, grid, frame, log) -> tuple[ModelPolicy, st
     return load_policy(out, grid, model, log), str(model)
 
 
-def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int = 2000,
-        pending=COVERAGE_PENDING, fleets=COVERAGE_FLEETS, progress: bool = True) -> dict:
-    """Accuracy and TISA of `model` (default: the layout's promoted folder) per cell; returns the report's dict."""
-    if states < 1:
+def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int | None = None,
+        pending=None, fleets=None, progress: bool = True) -> dict:
+    """Accuracy and TISA of `model` (default: the layout's promoted folder) per cell; returns the report's dict.
+    `states`, `pending`, `fleets` override the settings' coverage section (None: the layout's)."""
+    if states is not None and states < 1:
         raise LayoutError(f"coverage: --states is {states}; expected a positive number of states per cell")
+    over = {k: list(v) if k != "states" else v for k, v in (("states", states), ("pending", pending),
+                                                             ("fleets", fleets)) if v is not None}
     settings, out, log = begin("coverage", Path(layout_dir), Path(artifacts_root or "artifacts"),
-                               extra_config={"model": str(model) if model else None, "states": states,
-                                             "pending": list(pending), "fleets": list(fleets)})
+                               {"coverage": over} if over else None,
+                               extra_config={"model": str(model) if model else None})
+    states, pending, fleets = settings.coverage.states, settings.coverage.pending, settings.coverage.fleets
     with log:
         ensure_derived(Path(layout_dir), out, settings, log)       # a committed model in a fresh clone
         log.add_input("layout.npz", out / "layout.npz")

@@ -16,8 +16,9 @@ from ..core.segmentation import segment
 from ..core.states import draw, frame_of
 
 
-def validate_one(promoted: Path, n_states: int) -> list[str]:
-    """Problems found with one promoted folder (empty: valid)."""
+def validate_one(promoted: Path, n_states: int | None = None) -> list[str]:
+    """Problems found with one promoted folder (empty: valid), re-evaluated on `n_states` fresh states per
+    scenario (None: the layout's validate.states)."""
     card = read_card(promoted)
     verify_weights(promoted, card)
     layout_dir = card_layout_dir(promoted, card)
@@ -29,6 +30,7 @@ def validate_one(promoted: Path, n_states: int) -> list[str]:
         return [f"{promoted}: layout {layout_dir} differs from the one the model was trained on "
                 f"({', '.join(changed or sorted(set(now) ^ set(card['layout_inputs'])))} changed)"]
     settings = load_settings(layout_dir)
+    n_states = settings.validate.states if n_states is None else n_states
     problems = []
     grid, _ = build_layout(layout_dir, settings)
     seg = segment(grid, settings.max_aisle_width)
@@ -51,7 +53,7 @@ def validate_one(promoted: Path, n_states: int) -> list[str]:
     return problems
 
 
-def run(artifacts_root: Path, n_states: int) -> int:
+def run(artifacts_root: Path, n_states: int | None = None) -> int:
     folders = sorted(Path(artifacts_root).glob("*/promoted"))
     if not folders:
         raise LayoutError(f"{artifacts_root}: no promoted models (expected {artifacts_root}/<layout>/promoted/card.json)")
