@@ -192,7 +192,7 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
             stamps.pop(name)
         write_json(stamps_path, stamps)
     decision = json.loads((out / "gate.json").read_text())
-    index = report.build(out, out.name)
+    index = report.run(out, out.name)
     total = time.perf_counter() - t_all
     print(f"[report] {index}")
     status, what = outcome(decision, strict)

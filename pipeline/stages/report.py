@@ -21,7 +21,7 @@ PAPER = {(4, 3): {"accuracy": 0.940, "tisa_dnn": 1.93, "tisa_std": 2.48, "epochs
          (4, 5): {"accuracy": 0.931, "tisa_dnn": 1.80, "tisa_std": 2.48, "epochs": 25}}
 
 
-def build(out: Path, layout_name: str) -> Path:
+def run(out: Path, layout_name: str) -> Path:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
