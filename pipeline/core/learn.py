@@ -28,6 +28,7 @@ from .grid import Layout
 from .model import (GATE_BIAS, ModelConfig, build, distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce,
                     region_inputs, tied_axes)
 from .oracle import oracle_ranking
+from .recipe import fresh_pair_round
 from .states import Frame, States, draw, relocate_destinations, render
 from .transfer import Transfer, frame_cell_ids, transfer
 
@@ -209,7 +210,7 @@ def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pendin
             pairs = mix_pairs(pending_mix, fleet_mix)
             # each pair its own stream: round (epoch, pair) as one integer past any epoch-only round
             return [batchable(frame, draw(grid, mix_scenario(scenario, n_slots, p, v), n // len(pairs), seed, "train",
-                                          epoch * 4096 + 1 + j), grid, dist_scale) for j, (p, v) in enumerate(pairs)]
+                                          fresh_pair_round(epoch, j)), grid, dist_scale) for j, (p, v) in enumerate(pairs)]
         sc = scenario
         if epoch > 0 and (pending_mix or fleet_mix):
             sc = mix_scenario(scenario, n_slots, *mix_of(epoch, pending_mix, fleet_mix))

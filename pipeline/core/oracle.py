@@ -87,7 +87,13 @@ def oracle_ranking(dist, task_aisle, n_aisles, vehicle, pending, dest) -> tuple[
 
     The destinations stay, so every task keeps its key, and taking the best k times over is one sort by
     (key, slot index): the order _pick applies, in one pass over the distance table instead of P."""
-    keys = rule_keys(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, pending)
+    return ranking_from_counts(dist, task_aisle, aisle_counts(task_aisle, dest, n_aisles), vehicle, pending)
+
+
+def ranking_from_counts(dist, task_aisle, counts, vehicle, pending) -> tuple[np.ndarray, np.ndarray]:
+    """oracle_ranking given (N, A) destination counts per aisle (states with any number of them), as
+    oracle_from_counts is oracle_choice."""
+    keys = rule_keys(dist, task_aisle, counts, vehicle, pending)
     by = np.argsort(keys * (dist.shape[0] + 1) + pending, axis=1, kind="stable")   # distinct: slots differ
     return np.take_along_axis(pending, by, axis=1), key_groups(np.take_along_axis(keys, by, axis=1))
 

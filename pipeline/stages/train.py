@@ -34,6 +34,7 @@ from ..config import LayoutError
 from ..core.learn import (ESTIMATE_BATCHES, adapt, augmenter, batch_size, batchable, build_net, fingerprint,
                           fresh_states, layout_ids, mix_pairs, model_config, seed_text, train_scenario)
 from ..core.model import PaperNet
+from ..core.recipe import HOLDOUT_ROUND, draws_fresh, networks
 from ..core.states import States, draw, frame_of
 from ..audit.begin import begin
 
@@ -81,16 +82,16 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         frame = frame_of(grid)
         ids = layout_ids(grid, frame)                     # saved with the model: what a later adapt maps from
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
-        fresh = settings.train.fresh or cfg.preset == "floor"     # a new draw every epoch (the floor preset always)
+        fresh = draws_fresh(settings.train, cfg.preset)         # a new draw every epoch (the floor preset always)
         # train.distance_aux: the distance head's targets, over the floor's largest finite path distance (metres)
         dist_scale = grid.dist.largest() if cfg.distance_head else None
-        shared = max(settings.scenarios, key=lambda sc: sc.pending) if settings.train.share else None
-        others = [sc for sc in settings.scenarios if sc is not shared] if shared else []   # served by `shared`
-        for sc in [shared] if shared else settings.scenarios:
+        nets = networks(settings)                         # train.share: one network serves every scenario
+        trained_on = {other.name: sc.name for sc, served in nets for other in served}
+        for sc, served in nets:
             data_path = out / "scenarios" / f"{sc.name}-train.npz"
             log.add_input(data_path.name, data_path)
             states = load_states(need(data_path))
-            holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", 1), grid)
+            holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", HOLDOUT_ROUND), grid)
             torch.manual_seed(settings.seed)              # the same weights at the start of every run
             net = build_net(grid, regions, frame, cfg)
             train_set = batchable(frame, states, grid, dist_scale)
@@ -148,7 +149,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 if fresh and settings.train.mix_per == "epoch" and (settings.train.pending_mix or settings.train.fleet_mix)
                 else 0,
                 on_cycle=re_estimate(log, grid.name, sc.name, epochs) if progress else None)
-            for other in others:
+            for other in (o for o in served if o is not sc):
                 # The model trained on the most pending tasks serves the others (same weights, own file).
                 other_dir = out / "train" / other.name
                 other_dir.mkdir(parents=True, exist_ok=True)
@@ -161,7 +162,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                                                        "vehicles": sc.vehicles, "fingerprint": fp, "layout_ids": ids})
             results[sc.name], sizes[sc.name] = history, len(train_set)
         log.metrics({name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
-                            "seconds": float(sum(h["seconds"])), "trained_on": shared.name if shared else name,
+                            "seconds": float(sum(h["seconds"])), "trained_on": trained_on[name],
                             "states": sizes[name]}     # labelled training states (per epoch with fresh states)
                      for name, h in results.items()})
     return results
