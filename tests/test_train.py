@@ -117,7 +117,8 @@ def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path, cli):
             == evaluated["accuracy_pending"])
     card = json.loads((out / "promoted/card.json").read_text())
     assert card["layout"] == layout.name and "model-s1.pt" in card["weights"]
-    assert card["layout_inputs"] == gate.layout_fingerprint(layout)
+    from pipeline.artifacts import layout_fingerprint
+    assert card["layout_inputs"] == layout_fingerprint(layout)
     # The same weights gated again leave the promoted folder as it is: no new card, no promoted.prev.
     before = (out / "promoted/card.json").read_bytes()
     again = gate.run(layout, art, progress=False)

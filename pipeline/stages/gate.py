@@ -19,15 +19,13 @@ does (artifacts.EvalChunks), so a killed gate resumes its measurement too.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
-import time
 from pathlib import Path
 
-from ..artifacts import (CARD, EvalChunks, heal_promoted, layout_fingerprint, layout_lock, load_layout, load_model, load_regions, need, promote, provenance,
+from ..artifacts import (CARD, EvalChunks, heal_promoted, layout_lock, load_layout, load_model, load_regions, need, promote, provenance,
                          read_card, read_json, verify_weights, write_json)
-from ..audit import code_version, sha256_file
+from ..artifacts.card import layout_card, model_card
 from ..config import Settings
 from ..core.metrics import checks, eval_states, evaluate_model, reusable
 from ..core.states import frame_of
@@ -101,15 +99,7 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                       f"STD {m['tisa_std']:.3f})")
         decision = {"promoted": all_ok, "scenarios": report}
         if all_ok:
-            datasets = {p.name: sha256_file(p) for p in sorted((out / "scenarios").glob("*.npz"))}
-            card = {"layout": grid.name, "layout_dir": str(layout_dir), "layout_inputs": layout_fingerprint(layout_dir),
-                    "layout_npz_sha256": sha256_file(out / "layout.npz"), "task_ids_sha256":
-                    hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest(),
-                    "datasets": datasets, "config": settings.to_dict(), "code_version": code_version(),
-                    "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                    "scenarios": {k: {"vehicles": s.vehicles, "pending": s.pending, "metrics": report[k]["metrics"],
-                                      "checks": report[k]["checks"], "model_config": report[k]["model_config"]}
-                                  for k, s in ((s.name, s) for s in settings.scenarios)}}
+            card = model_card(layout_card(out, layout_dir, grid, settings), settings, report)
             if same_model(card, models, incumbent_card):
                 decision = {"promoted": False, "same_as_promoted": True, "scenarios": report}
                 if progress:
