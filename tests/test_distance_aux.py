@@ -121,7 +121,7 @@ def test_a_weight_changes_training_and_zero_trains_as_without_the_head(floor, tm
 def test_a_retrain_fine_tune_of_a_net_with_the_head_trains_its_ranking(floor, tmp_path):
     # retrain's states (any number of pending tasks) carry no distance targets: the fine-tune of a floor
     # net with the head (the default on large floors) trains the ranking alone, and the weights move.
-    from pipeline.stages.retrain import Mixed, Pool
+    from pipeline.core.dagger import Mixed, Pool
     s, grid, frame, _, train = floor
     cfg = replace(train, distance_aux=1.0)
     states = draw(grid, s.scenarios[1], 64, 0, "train", 0)
@@ -137,7 +137,7 @@ def test_retrain_states_carry_the_same_ties_as_training_states(floor):
     # train.ties "any" in a retrain fine-tune: retrain's Mixed marks the rule's exact ties along its order
     # as core.learn.batchable does for fixed-size states (to the depth it keeps).
     from pipeline.core.learn import batchable
-    from pipeline.stages.retrain import Mixed, Pool
+    from pipeline.core.dagger import Mixed, Pool
     s, grid, frame, _, _ = floor
     states = draw(grid, s.scenarios[1], 256, 0, "train", 0)
     mixed = Mixed(grid, frame, Pool(states.vehicle, states.pending, states.dest, np.zeros(len(states), np.int64)))

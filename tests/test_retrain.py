@@ -16,7 +16,7 @@ import pytest
 
 from conftest import REPO, files_under
 from pipeline.audit import AuditLog, read_log, sha256_file
-from pipeline.stages.retrain import Pool, oracle_labels, select
+from pipeline.core.dagger import Pool, oracle_labels, select
 
 # Tiny budgets: one short roll-out shift per round, a few hundred states, one or two epochs.
 TINY_RETRAIN = {"budget": 300, "replay": 300, "rollout_rates": [240.0], "rollout_fleets": [4], "rollout_seeds": 1,
@@ -63,12 +63,52 @@ def test_oracle_labels_of_states_of_any_size(paper_grid):
     assert (order[:50, :3] == want).all() and (order[:50, 3:] == want[:, 2:3]).all()
 
 
+def per_rank_labels(grid, pool: Pool) -> tuple[np.ndarray, np.ndarray]:
+    """The oracle's order taken as retrain once did: one pass of core.oracle.oracle_from_counts per rank,
+    the chosen slot removed each time, padded with the last real slot (the reference for oracle_labels)."""
+    from pipeline.core.oracle import oracle_from_counts
+    counts, n_pend = pool.counts(len(grid.aisle_names), grid.task_aisle), (pool.pending >= 0).sum(1)
+    order = np.empty_like(pool.pending)
+    for p in np.unique(n_pend):
+        rows = np.flatnonzero(n_pend == p)
+        rest = pool.pending[rows, :p]
+        for k in range(p):
+            order[rows, k] = oracle_from_counts(grid.dist, grid.task_aisle, counts[rows], pool.vehicle[rows], rest)
+            if k + 1 < p:
+                rest = rest[rest != order[rows, k:k + 1]].reshape(len(rows), p - k - 1)
+        order[rows, p:] = order[rows, p - 1:p]
+    return order[:, 0].copy(), order
+
+
+def test_oracle_labels_equal_one_pass_per_rank_on_random_states(paper_grid):
+    # core.oracle's one sort by (key, slot) against taking the best one rank at a time, on pools that mix
+    # pending counts and fleets (exact ties included: the paper grid's mirrored aisles hold many), and the
+    # tie groups Mixed keeps against the rule's keys along that order.
+    from pipeline.core.dagger import Mixed, concat, pool_of_states
+    from pipeline.core.oracle import key_groups, rule_keys
+    from pipeline.core.states import draw, frame_of
+    from pipeline.config import Scenario
+    rng = np.random.default_rng(5)
+    for trial in range(4):
+        sizes = [(int(v), int(p)) for v, p in zip(rng.integers(1, 9, 5), rng.integers(1, 12, 5))]
+        pools = [pool_of_states(draw(paper_grid, Scenario(f"r{trial}-{i}", v, p), 40, trial, "test"), i)
+                 for i, (v, p) in enumerate(sizes)]
+        pool = concat(pools).take(rng.permutation(200))
+        y, order = oracle_labels(paper_grid, pool)
+        want_y, want = per_rank_labels(paper_grid, pool)
+        assert np.array_equal(y, want_y) and np.array_equal(order, want)
+        counts = pool.counts(len(paper_grid.aisle_names), paper_grid.task_aisle)
+        ties = key_groups(rule_keys(paper_grid.dist, paper_grid.task_aisle, counts, pool.vehicle, want))
+        mixed = Mixed(paper_grid, frame_of(paper_grid), pool, depth=12)
+        assert np.array_equal(mixed.ties.numpy(), ties[:, :12]) and np.array_equal(mixed.order.numpy(), want[:, :12])
+
+
 def test_replay_over_the_training_mixes(paper_grid):
     # A layout trained on fresh states from the mixes replays states from every pair of them (its own
     # stream, another draw each round); without over_mixes, the scenario's own training states.
     from dataclasses import replace
     from pipeline.config import Scenario, Settings, Train
-    from pipeline.stages.retrain import replay_pool
+    from pipeline.core.dagger import replay_pool
     settings = Settings()
     settings = replace(settings, train=replace(Train(), pending_mix=[3, 40], fleet_mix=[2, 8]),
                        retrain=replace(settings.retrain, replay=100))

@@ -34,164 +34,24 @@ from tqdm import tqdm
 
 from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model, load_regions, promote, provenance,
                          read_card, read_json, save_model, save_npz, verify_weights, write_json)
+from ..artifacts.card import model_card
+from ..artifacts.policy import ensure_derived, load_policy
 from ..audit import read_log, sha256_file
+from ..audit.begin import begin
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
-from ..core.learn import Batchable, fingerprint, mix_pairs, mix_scenario, seed_text, train_scenario
-from ..core.metrics import checks, eval_states, evaluate_model, paired_se, reusable
-from ..core.oracle import key_groups, oracle_from_counts, rule_keys
-from ..core.policy import ModelPolicy, Requests, StateError, requests_of
-from ..core.states import draw, frame_of
-from ..artifacts.policy import ensure_derived
-from ..audit.begin import begin
-
-HIST_BINS = 10                      # confidence histogram over [0, 1]
-HELDOUT_SEED = 10_000               # held-out shifts: seeds 10,000 + 1000 * round + i; gathering: 1000 * round + i (a round
-                                    # 10 later gathers on a held-out seed of an earlier round, with another model)
-
-
-# ---------------------------------------------------------------- states of any size, as padded arrays
-
-@dataclasses.dataclass
-class Pool:
-    """States with any number of pending tasks and destinations: rows padded with -1."""
-    vehicle: np.ndarray      # (N,) flat cell
-    pending: np.ndarray      # (N, Pmax) slot indices, -1 past the row's count
-    dest: np.ndarray         # (N, Dmax) slot indices, -1 past the row's count
-    source: np.ndarray       # (N,) index into the run's list of sources
-
-    def __len__(self) -> int:
-        return len(self.vehicle)
-
-    def arrays(self) -> dict:
-        return {"vehicle": self.vehicle, "pending": self.pending, "dest": self.dest, "source": self.source}
-
-    def take(self, idx) -> "Pool":
-        return Pool(self.vehicle[idx], self.pending[idx], self.dest[idx], self.source[idx])
-
-    def requests(self, n_aisles: int, task_aisle: np.ndarray) -> Requests:
-        """The states as core.policy.Requests (short rows padded with their first slot, as dispatch pads them)."""
-        n_pend = (self.pending >= 0).sum(1)
-        first = self.pending[:, :1]
-        pending = np.where(self.pending >= 0, self.pending, first)
-        dests = [row[row >= 0].tolist() for row in self.dest]
-        return Requests(self.vehicle, pending, n_pend, self.counts(n_aisles, task_aisle), dests)
-
-    def counts(self, n_aisles: int, task_aisle: np.ndarray) -> np.ndarray:
-        """(N, A) other-vehicle destinations per aisle (the padding left out)."""
-        counts = np.zeros((len(self), n_aisles), np.int64)
-        rows, cols = np.nonzero(self.dest >= 0)
-        np.add.at(counts, (rows, task_aisle[self.dest[rows, cols]]), 1)
-        return counts
-
-
-def pad(rows: list[list[int]], width: int | None = None) -> np.ndarray:
-    width = max([len(r) for r in rows] + [width or 0, 1])
-    out = np.full((len(rows), width), -1, np.int64)
-    for i, r in enumerate(rows):
-        out[i, :len(r)] = r
-    return out
-
-
-def concat(pools: list[Pool]) -> Pool:
-    """One Pool of several, padded to the widest."""
-    pools = [p for p in pools if len(p)]
-    if not pools:
-        return Pool(np.zeros(0, np.int64), np.full((0, 1), -1, np.int64), np.full((0, 1), -1, np.int64),
-                    np.zeros(0, np.int64))
-    pw, dw = max(p.pending.shape[1] for p in pools), max(p.dest.shape[1] for p in pools)
-
-    def widen(a, w):
-        return np.pad(a, ((0, 0), (0, w - a.shape[1])), constant_values=-1)
-    return Pool(np.concatenate([p.vehicle for p in pools]), np.concatenate([widen(p.pending, pw) for p in pools]),
-                np.concatenate([widen(p.dest, dw) for p in pools]), np.concatenate([p.source for p in pools]))
-
-
-def pool_of_states(states, source: int) -> Pool:
-    """A core.states.States (fixed counts) as a Pool."""
-    return Pool(states.vehicle.astype(np.int64), states.pending.astype(np.int64),
-                states.dest.astype(np.int64) if states.dest.shape[1] else np.full((len(states), 1), -1, np.int64),
-                np.full(len(states), source, np.int64))
+from ..core.dagger import (HIST_BINS, Mixed, Pool, accuracy, concat, confidences, decide, fine_tune_config, histogram,
+                           oracle_labels, pool_from_decisions, replay_pool, selection, with_choice)
+from ..core.learn import fingerprint, seed_text, train_scenario
+from ..core.metrics import eval_states, evaluate_model, reusable
+from ..core.policy import ModelPolicy
+from ..core.recipe import draws_fresh, gather_seeds, heldout_seeds, networks
+from ..core.states import frame_of
 
 
 def load_pool(path: Path) -> Pool:
     with np.load(path, allow_pickle=False) as z:
         return Pool(z["vehicle"], z["pending"], z["dest"], z["source"])
-
-
-def oracle_labels(grid, pool: Pool) -> tuple[np.ndarray, np.ndarray]:
-    """((N,) the oracle's slot, (N, Pmax) its order of the pending slots, padded with its last real one:
-    core.model.ranked_ce then adds a forced term (zero loss) and terms with every slot masked, which add a
-    constant (log of the slots) to the loss and nothing to its gradient)."""
-    req = pool.requests(len(grid.aisle_names), grid.task_aisle)
-    order = np.empty_like(pool.pending)
-    n_pend = req.n_pending
-    for p in np.unique(n_pend):
-        rows = np.flatnonzero(n_pend == p)
-        rest, counts, veh = pool.pending[rows, :p], req.counts[rows], pool.vehicle[rows]
-        for k in range(p):
-            order[rows, k] = oracle_from_counts(grid.dist, grid.task_aisle, counts, veh, rest)
-            if k + 1 < p:
-                rest = rest[rest != order[rows, k:k + 1]].reshape(len(rows), p - k - 1)
-        order[rows, p:] = order[rows, p - 1:p]
-    return order[:, 0].copy(), order
-
-
-class Mixed:
-    """Labelled states of any size for core.learn.train_scenario and predict (the interface of Batchable):
-    each batch is scored in two groups, states with destinations (padded by repeating the first, which
-    renders the same marks) and states without, as ModelPolicy.decide does."""
-
-    # No distance targets (Batchable.dist): a fine-tune of a floor net with the distance head trains its
-    # ranking only (core.learn.distance_weight gives 0); the head is for training, decisions never read it.
-    dist = None
-
-    def __init__(self, grid, frame, pool: Pool, depth: int = 5):
-        self.frame, self.pool = frame, pool
-        y, order = oracle_labels(grid, pool)
-        n, n_slots = len(pool), len(grid.task_ids)
-        self.vehicle = torch.from_numpy(pool.vehicle)
-        self.pending = torch.from_numpy(np.where(pool.pending >= 0, pool.pending, pool.pending[:, :1]))
-        self.dest = torch.from_numpy(np.where(pool.dest >= 0, pool.dest, pool.dest[:, :1]))
-        self.has_dest = torch.from_numpy(pool.dest[:, 0] >= 0)
-        self.mask = torch.zeros(n, n_slots, dtype=torch.bool)
-        self.mask[torch.arange(n)[:, None], self.pending] = True
-        # The oracle's order to a depth of `depth` tasks: the ranked loss's terms are one pass each, and a
-        # saturated floor's 60 pending tasks would cost 60 passes a batch for choices that never matter.
-        self.y, self.order = torch.from_numpy(y), torch.from_numpy(order[:, :depth])
-        # the rule's exact ties along that order, for the ranked loss with train.ties "any" (core.learn.Batchable.ties)
-        counts = pool.counts(len(grid.aisle_names), grid.task_aisle)
-        self.ties = torch.from_numpy(key_groups(rule_keys(grid.dist, grid.task_aisle, counts, pool.vehicle, order))[:, :depth])
-
-    def __len__(self) -> int:
-        return len(self.y)
-
-    def to(self, device) -> "Mixed":
-        if torch.device(device).type != "cpu":
-            raise LayoutError("retrain: fine-tunes on the CPU only; expected train.device: cpu")
-        return self
-
-    def scores(self, net, idx) -> torch.Tensor:
-        """(B, S) the network's scores of the states `idx` (indices or a slice)."""
-        idx = torch.arange(len(self))[idx] if isinstance(idx, slice) else idx
-        out = None
-        for with_dest in (True, False):
-            sel = self.has_dest[idx] == with_dest
-            rows = idx[sel]
-            if not len(rows):
-                continue
-            dest = self.dest[rows] if with_dest else self.dest[rows, :0]
-            part = Batchable(self.frame, self.vehicle[rows], self.pending[rows], dest, self.mask[rows],
-                             self.y[rows], self.order[rows]).scores(net, slice(None))
-            if out is None:
-                out = part.new_empty((len(idx), part.shape[1]))
-            out[sel] = part
-        return out
-
-
-def accuracy(net, data: Mixed) -> float:
-    from ..core.learn import predict
-    return float((predict(net, data)[0] == data.y).float().mean()) if len(data) else float("nan")
 
 
 # ---------------------------------------------------------------- gathering
@@ -211,22 +71,6 @@ def decision_files(paths: list[Path]) -> list[Path]:
         else:
             raise LayoutError(f"{p}: not found; expected a decision log (.mcap) or a folder of them")
     return files
-
-
-def pool_from_decisions(path: Path, decisions: list[dict], grid, reach: float, source: int) -> Pool:
-    """The states of logged decisions; one clear error for a state this layout cannot read."""
-    states = []
-    for i, d in enumerate(decisions):
-        if not isinstance(d, dict) or "state" not in d:
-            raise LayoutError(f"{path}: /decisions message {i} has no 'state'; expected pipeline.Decision messages")
-        states.append(d["state"])
-    try:
-        req, _ = requests_of(states, grid, reach)
-    except StateError as exc:
-        raise LayoutError(f"{path}: /decisions message {exc.index}, {exc} (layout {grid.name}); expected "
-                          f"decisions made on this layout") from None
-    pend = [list(r[:n]) for r, n in zip(req.pending.tolist(), req.n_pending)]
-    return Pool(req.vehicle.astype(np.int64), pad(pend), pad(req.dest), np.full(len(states), source, np.int64))
 
 
 def read_logs(files: list[Path], grid, reach: float, named: set) -> tuple[list[Pool], list[dict]]:
@@ -274,86 +118,6 @@ def rollouts(plan, settings, model: ModelPolicy, seeds: list[int], first_source:
     return pools, sources
 
 
-# ---------------------------------------------------------------- selection
-
-def confidences(model: ModelPolicy, grid, pool: Pool, chunk: int = 4096) -> np.ndarray:
-    """(N,) the model's confidence (softmax margin of its two best pending tasks) on each state."""
-    out = np.empty(len(pool))
-    for lo in range(0, len(pool), chunk):
-        part = pool.take(slice(lo, lo + chunk))
-        out[lo:lo + chunk] = model.decide(grid, part.requests(len(grid.aisle_names), grid.task_aisle))[1]
-    return out
-
-
-def select(confidence: np.ndarray, budget: int, how: str, random_share: float, rng: np.random.Generator) -> np.ndarray:
-    """Indices of the states to label: the `budget` least confident (a `random_share` of the budget drawn
-    uniformly from the rest instead), or `budget` uniform ones; every state when there are fewer."""
-    n = len(confidence)
-    if n <= budget:
-        return np.arange(n)
-    if how == "random":
-        return np.sort(rng.choice(n, budget, replace=False))
-    n_rand = int(round(budget * random_share))
-    ranked = np.argsort(confidence, kind="stable")              # least confident first
-    low = ranked[:budget - n_rand]
-    rest = ranked[budget - n_rand:]
-    return np.sort(np.concatenate([low, rng.choice(rest, n_rand, replace=False)]))
-
-
-def with_choice(pool: Pool) -> np.ndarray:
-    """Indices of the states with two or more pending tasks: the only ones whose label teaches anything
-    (with one, the choice is forced and both losses are zero)."""
-    return np.flatnonzero((pool.pending >= 0).sum(1) >= 2)
-
-
-def histogram(confidence: np.ndarray) -> list[int]:
-    return np.histogram(np.clip(confidence, 0, 1), bins=HIST_BINS, range=(0.0, 1.0))[0].tolist()
-
-
-# ---------------------------------------------------------------- the fine-tune's inputs
-
-def replay_pool(grid, sc, settings, k: int, over_mixes: bool = False) -> Pool:
-    """`retrain.replay` of scenario `sc`'s original training states (the scenarios stage's seed stream,
-    drawn again), a different subset each round `k`; source -1.
-
-    `over_mixes` (training drew fresh states from train.pending_mix / fleet_mix, as the floor preset does):
-    the replay is drawn instead over every pair of the mixes, an equal share each, from the "replay" stream
-    (round k), so that the fine-tune keeps seeing the crowded states training taught, not only the
-    scenario's own count."""
-    pairs = mix_pairs(settings.train.pending_mix, settings.train.fleet_mix)
-    if over_mixes and pairs != [(None, None)]:
-        n = -(-settings.retrain.replay // len(pairs))
-        return concat([pool_of_states(draw(grid, mix_scenario(sc, len(grid.task_ids), p, v), n, settings.seed,
-                                           "replay", k * 4096 + j), -1)
-                       for j, (p, v) in enumerate(pairs)]).take(np.arange(settings.retrain.replay))
-    original = draw(grid, sc, sc.train, settings.seed, "train", 0)
-    keep = np.random.default_rng([settings.seed, k, 11]).permutation(len(original))[:settings.retrain.replay]
-    return pool_of_states(original, -1).take(np.sort(keep))
-
-
-def fine_tune_config(settings):
-    """The train settings of a fine-tune: retrain's rate and threads, and no early stop at the held-out
-    target (the on-policy states it is given are not the scenario's)."""
-    r = settings.retrain
-    return dataclasses.replace(settings.train, lr=r.lr, target_accuracy=1.0, threads=r.threads)
-
-
-# ---------------------------------------------------------------- the gate on two sets
-
-def on_policy_checks(cand: float, inc: float, n: int, settings) -> list[dict]:
-    """No regression beyond noise on the held-out on-policy states (the gate's promoted_z)."""
-    se = paired_se({"states": n, "accuracy_pending": cand}, {"states": n, "accuracy_pending": inc})
-    floor = inc - settings.gate.promoted_z * se
-    return [{"check": "on_policy_vs_promoted", "value": cand, "ok": cand >= floor,
-             "bar": f">= {floor:.4f} (promoted {inc:.4f} - {settings.gate.promoted_z:g} SE)"}]
-
-
-def gain(cand: dict, inc: dict, z: float) -> tuple[bool, float]:
-    """(beats the incumbent by more than z paired SE, the margin it needed)."""
-    se = paired_se(cand, inc)
-    return cand["accuracy_pending"] - inc["accuracy_pending"] > z * se, z * se
-
-
 # ---------------------------------------------------------------- the run
 
 def run(layout_dir, artifacts_root=None, logs: list[Path] | None = None, rounds: int | None = None,
@@ -364,21 +128,18 @@ def run(layout_dir, artifacts_root=None, logs: list[Path] | None = None, rounds:
     settings, out, log = begin("retrain", layout_dir, Path(artifacts_root or "artifacts"),
                                {"retrain": over} if over else None,
                                extra_config={"logs": [str(p) for p in logs or []]})
-    r = settings.retrain
-    results = []
     threads = torch.get_num_threads()
-    torch.set_num_threads(r.threads)
+    torch.set_num_threads(settings.retrain.threads)
     try:
         with log, layout_lock(out, "retrain"):
-            results = rounds_of(layout_dir, out, settings, logs, log, progress)
+            return {"rounds": rounds_of(layout_dir, out, settings, logs, log, progress)}
     finally:
         torch.set_num_threads(threads)
-    return {"rounds": results}
 
 
 def rounds_of(layout_dir: Path, out: Path, settings, logs, log, progress: bool) -> list[dict]:
     """The run inside its log and the layout's lock: resume or start, then every round."""
-    r, results = settings.retrain, []
+    r = settings.retrain
     promoted = out / "promoted"
     if not (promoted / CARD).is_file():
         raise LayoutError(f"{promoted}: no promoted model to retrain; expected one from `make layout LAYOUT=...`")
@@ -410,219 +171,280 @@ def rounds_of(layout_dir: Path, out: Path, settings, logs, log, progress: bool) 
     if not files:
         from ..sim.run import load_plan
         plan = load_plan(out, settings, str(layout_dir / "tasks.yaml"))
-    for k in range(first, first + r.rounds):
-        result = one_round(k, layout_dir, out, settings, grid, regions, frame, files, named, plan, log, progress)
-        results.append(result)
+    results = [one_round(k, layout_dir, out, settings, grid, regions, frame, files, named, plan, log, progress)
+               for k in range(first, first + r.rounds)]
     write_json(root / "run.json", {"request": request, "first_round": first, "rounds": r.rounds, "done": True})
     log.metrics({f"round-{res['round']:03d}": {k: v for k, v in res.items() if k not in ("checks", "gains")}
                  for res in results})                    # a mapping: inspect prints one figure per line
     return results
 
 
+# ---------------------------------------------------------------- one round, one function per step
+
+@dataclasses.dataclass
+class Round:
+    """What every step of round `k` reads: its folder, the layout, and (once loaded) the promoted model."""
+    k: int
+    dir: Path                       # artifacts/<layout>/retrain/round-<k>/
+    out: Path                       # artifacts/<layout>/
+    layout_dir: Path
+    settings: object
+    grid: object
+    regions: np.ndarray
+    frame: object
+    log: object
+    progress: bool
+    card: dict | None = None        # the promoted model's card
+    model: ModelPolicy | None = None
+
+    @property
+    def promoted(self) -> Path:
+        return self.out / "promoted"
+
+    @property
+    def topic(self) -> str:
+        return f"/retrain/round-{self.k:03d}"
+
+    @property
+    def incumbent(self) -> dict:
+        """The promoted weights' SHA-256 by file name."""
+        return dict(sorted(self.card["weights"].items()))
+
+    def selected_files(self) -> list[Path]:
+        """Every round's selected.npz so far, this one's included: the states a fine-tune aggregates."""
+        return sorted((self.out / "retrain").glob("round-*/selected.npz"))
+
+    def say(self, text: str) -> None:
+        if self.progress:
+            print(f"retrain {self.grid.name} round {self.k}{text}")
+
+
 def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, frame, files, named, plan, log,
               progress: bool) -> dict:
-    r = settings.retrain
-    rd = out / "retrain" / f"round-{k:03d}"
-    if (rd / "result.json").is_file():
-        result = read_json(rd / "result.json")
-        if progress:
-            print(f"retrain {grid.name} round {k}: done before ({'promoted' if result['promoted'] else 'kept'})")
-        return result
-    rd.mkdir(parents=True, exist_ok=True)
-    if (rd / "decision.json").is_file():
-        return finish(out, rd, k, read_json(rd / "decision.json"), grid, settings, progress)
+    """Round k; each step's output is a file of the round, so a rerun continues at the first one missing."""
+    rnd = Round(k, out / "retrain" / f"round-{k:03d}", out, layout_dir, settings, grid, regions, frame, log, progress)
+    if (done := resumed(rnd)) is not None:
+        return done
     t0 = time.perf_counter()
-    from ..artifacts.policy import load_policy
-    promoted = out / "promoted"
-    card = read_card(promoted)
-    verify_weights(promoted, card)
-    model = load_policy(out, grid, promoted)
-    inc_sha = dict(sorted(card["weights"].items()))
-    topic = f"/retrain/round-{k:03d}"
+    rnd.card = read_card(rnd.promoted)
+    verify_weights(rnd.promoted, rnd.card)                  # the weights the card names, before anything loads them
+    rnd.model = load_policy(rnd.out, rnd.grid, rnd.promoted)
+    gathered, conf, sources = gather(rnd, files, named, plan)
+    chosen = selection(gathered, conf, settings.retrain, settings.seed, k)
+    selected = label(rnd, gathered, conf, chosen)
+    log_gathering(rnd, gathered, conf, chosen, sources)
+    heldout = heldout_states(rnd, plan)
+    candidates, fine_tuned, aggregated = fine_tune(rnd, heldout)
+    ev = measure(rnd, candidates, heldout)
+    decision = decide(ev, settings)
+    card = retrain_card(rnd, decision, ev, sources, selected, len(aggregated)) if decision["promoted"] else None
+    sizes = {"gathered": len(gathered), "selected": len(chosen), "labelled": len(chosen),
+             "aggregated": len(aggregated), "sources": len(sources)}
+    return conclude(rnd, decision, card, candidates, sizes, fine_tuned, t0)
 
-    # 1. gather
+
+def resumed(rnd: Round) -> dict | None:
+    """The round's result when an earlier run finished it (result.json) or decided it (decision.json, then
+    promoted here if it must be); None when it is still to run."""
+    if (rnd.dir / "result.json").is_file():
+        result = read_json(rnd.dir / "result.json")
+        rnd.say(f": done before ({'promoted' if result['promoted'] else 'kept'})")
+        return result
+    rnd.dir.mkdir(parents=True, exist_ok=True)
+    if (rnd.dir / "decision.json").is_file():
+        return finish(rnd, read_json(rnd.dir / "decision.json"))
+    return None
+
+
+def gather(rnd: Round, files: list[Path], named: set, plan) -> tuple[Pool, np.ndarray, list[dict]]:
+    """1. Gather: (states, (N,) the promoted model's confidence on each, their sources): the logged
+    decisions' states, or the model's roll-out shifts on the round's gathering seeds. Once: gathered.npz
+    and sources.json."""
+    rd, r = rnd.dir, rnd.settings.retrain
     meta = read_json(rd / "sources.json")
     if meta is None or not (rd / "gathered.npz").is_file():
         if files:
-            pools, sources = read_logs(files, grid, settings.reach, named)
+            pools, sources = read_logs(files, rnd.grid, rnd.settings.reach, named)
         else:
-            pools, sources = rollouts(plan, settings, model, [1000 * k + i for i in range(r.rollout_seeds)], 0, progress)
+            pools, sources = rollouts(plan, rnd.settings, rnd.model, gather_seeds(rnd.k, r.rollout_seeds), 0,
+                                      rnd.progress)
         gathered = concat(pools)
-        conf = confidences(model, grid, gathered)
+        conf = confidences(rnd.model, rnd.grid, gathered)
         save_npz(rd / "gathered.npz", {**gathered.arrays(), "confidence": conf})
-        write_json(rd / "sources.json", {"sources": sources, "incumbent": inc_sha})
+        write_json(rd / "sources.json", {"sources": sources, "incumbent": rnd.incumbent})
         meta = read_json(rd / "sources.json")
     with np.load(rd / "gathered.npz", allow_pickle=False) as z:
         gathered, conf = Pool(z["vehicle"], z["pending"], z["dest"], z["source"]), z["confidence"]
-    sources = meta["sources"]
+    return gathered, conf, meta["sources"]
 
-    # 2. select and label
-    rng = np.random.default_rng([settings.seed, k, 7])
-    choosable = with_choice(gathered)
-    chosen = choosable[select(conf[choosable], r.budget, r.select, r.random_share, rng)]
+
+def label(rnd: Round, gathered: Pool, conf: np.ndarray, chosen: np.ndarray) -> Pool:
+    """3. Label (after 2., core.dagger.selection): the selected states with the oracle's choice and the
+    model's confidence on each. Once: selected.npz."""
     selected = gathered.take(chosen)
-    if not (rd / "selected.npz").is_file():
-        y, _ = oracle_labels(grid, selected)
-        save_npz(rd / "selected.npz", {**selected.arrays(), "oracle": y, "confidence": conf[chosen]})
-    hist_all, hist_sel = histogram(conf), histogram(conf[chosen])
-    log.log(topic + "/gather", {"stage": "retrain", "metrics": {
-        "round": k, "gathered": len(gathered), "forced": len(gathered) - len(choosable),
-        "selected": len(chosen), "labelled": len(chosen),
+    if not (rnd.dir / "selected.npz").is_file():
+        y, _ = oracle_labels(rnd.grid, selected)
+        save_npz(rnd.dir / "selected.npz", {**selected.arrays(), "oracle": y, "confidence": conf[chosen]})
+    return selected
+
+
+def log_gathering(rnd: Round, gathered: Pool, conf: np.ndarray, chosen: np.ndarray, sources: list[dict]) -> None:
+    """What was gathered, selected and labelled: on the log's /retrain/round-<k>/gather and to stdout."""
+    r = rnd.settings.retrain
+    forced = len(gathered) - len(with_choice(gathered))           # one pending task: left out
+    rnd.log.log(rnd.topic + "/gather", {"stage": "retrain", "metrics": {
+        "round": rnd.k, "gathered": len(gathered), "forced": forced, "selected": len(chosen), "labelled": len(chosen),
         "select": r.select, "confidence_bins": [i / HIST_BINS for i in range(HIST_BINS + 1)],
-        "confidence_histogram": hist_all, "selected_confidence_histogram": hist_sel,
+        "confidence_histogram": histogram(conf), "selected_confidence_histogram": histogram(conf[chosen]),
         "confidence_mean": float(conf.mean()) if len(conf) else None,
         "sources": sources}}, "pipeline.Metrics")
-    if progress:
-        print(f"retrain {grid.name} round {k}: gathered {len(gathered)} states from {len(sources)} sources "
-              f"({len(gathered) - len(choosable)} with one pending task, left out), "
-              f"selected and labelled {len(chosen)} ({r.select}); confidence mean {conf.mean():.3f}, "
-              f"of the selected {conf[chosen].mean():.3f}")
+    rnd.say(f": gathered {len(gathered)} states from {len(sources)} sources ({forced} with one pending task, "
+            f"left out), selected and labelled {len(chosen)} ({r.select}); confidence mean {conf.mean():.3f}, "
+            f"of the selected {conf[chosen].mean():.3f}")
 
-    # 3. held-out on-policy states (the promoted model's roll-outs on other seeds; none needed from logs)
-    if not (rd / "heldout.npz").is_file():
+
+def heldout_states(rnd: Round, plan) -> Mixed:
+    """The held-out on-policy states: the promoted model's roll-outs on the round's held-out seeds (also
+    when the round gathers from logs). Once: heldout.npz."""
+    if not (rnd.dir / "heldout.npz").is_file():
         if plan is None:
             from ..sim.run import load_plan
-            plan = load_plan(out, settings, str(layout_dir / "tasks.yaml"))
-        pools, _ = rollouts(plan, settings, model, [HELDOUT_SEED + 1000 * k + i for i in range(r.heldout_seeds)],
-                            0, progress)
-        save_npz(rd / "heldout.npz", concat(pools).arrays())
-    heldout = Mixed(grid, frame, load_pool(rd / "heldout.npz"))
+            plan = load_plan(rnd.out, rnd.settings, str(rnd.layout_dir / "tasks.yaml"))
+        seeds = heldout_seeds(rnd.k, rnd.settings.retrain.heldout_seeds)
+        pools, _ = rollouts(plan, rnd.settings, rnd.model, seeds, 0, rnd.progress)
+        save_npz(rnd.dir / "heldout.npz", concat(pools).arrays())
+    return Mixed(rnd.grid, rnd.frame, load_pool(rnd.dir / "heldout.npz"))
 
-    # 4. aggregate and fine-tune, one network per trained scenario (train.share: the one with most pending)
-    aggregated = concat([load_pool(p) for p in sorted((out / "retrain").glob("round-*/selected.npz"))])
-    shared = max(settings.scenarios, key=lambda sc: sc.pending) if settings.train.share else None
-    trained = [shared] if shared else list(settings.scenarios)
+
+def fine_tune(rnd: Round, heldout: Mixed) -> tuple[dict[str, Path], dict, Pool]:
+    """4. Fine-tune: every round's selected states so far (aggregated) plus a replay of the original
+    training states, one network per trained scenario (core.recipe.networks). Returns (candidate model
+    path per scenario, what each network was fine-tuned on, the aggregated states)."""
+    aggregated = concat([load_pool(p) for p in rnd.selected_files()])
     candidates, fine_tuned = {}, {}
-    for sc in trained:
-        inc_path = promoted / f"model-{sc.name}.pt"
-        if not inc_path.is_file():
-            raise LayoutError(f"{inc_path}: missing; expected a promoted model for scenario {sc.name}")
-        net, cfg, _ = load_model(inc_path, grid, regions, frame)
-        if shared is None:                         # each network learns the states it decides
-            mine = model.scenario_of((aggregated.pending >= 0).sum(1)) == sc.pending
-            part = aggregated.take(np.flatnonzero(mine))
-        else:
-            part = aggregated
-        replay = replay_pool(grid, sc, settings, k, over_mixes=settings.train.fresh or cfg.preset == "floor")
-        train_set = Mixed(grid, frame, concat([part, replay]), depth=max(s.pending for s in settings.scenarios))
-        tcfg = fine_tune_config(settings)
-        fp = fingerprint(sha256_file(inc_path), [sha256_file(p) for p in sorted((out / "retrain").glob("round-*/selected.npz"))],
-                         seed_text(tcfg, cfg.preset), r.fine_tune_epochs, r.replay, k)
-        sc_dir = rd / "train" / sc.name
-        sc_dir.mkdir(parents=True, exist_ok=True)
-        if progress:
-            print(f"retrain {grid.name} round {k}: fine-tune {sc.name} on {len(part)} retrain + {len(replay)} original "
-                  f"states, {r.fine_tune_epochs} epochs")
-        t_ft = time.perf_counter()
-        train_scenario(net, train_set, heldout, tcfg, cfg.preset, Checkpoint(sc_dir / "checkpoint.pt"), fp,
-                       r.fine_tune_epochs, progress=progress, code=code_sha256("pipeline.stages.retrain"),
-                       on_epoch=lambda e, h, t=topic: log.progress(t + "/train", e, loss=h["loss"][-1],
-                                                                  train_acc=h["train_acc"][-1],
-                                                                  on_policy_acc=h["holdout_acc"][-1]))
-        fine_tuned[sc.name] = {"retrain_states": len(part), "original_states": len(replay),
-                               "seconds": round(time.perf_counter() - t_ft, 1)}
-        for other in settings.scenarios if shared else [sc]:
-            path = rd / f"model-{other.name}.pt"
-            save_model(net, cfg, path, {"scenario": other.name, "pending": other.pending, "vehicles": other.vehicles,
-                                        "fingerprint": fp, "trained_on": sc.name, "retrain_round": k})
-            candidates[other.name] = path
+    for sc, served in networks(rnd.settings):
+        fine_tuned[sc.name], paths = fine_tune_network(rnd, sc, served, aggregated, heldout)
+        candidates.update(paths)
+    return candidates, fine_tuned, aggregated
 
-    # 5. evaluate: the standard test states and the held-out on-policy states, candidate and promoted
-    ev = read_json(rd / "eval.json")
+
+def fine_tune_network(rnd: Round, sc, served: list, aggregated: Pool, heldout: Mixed) -> tuple[dict, dict]:
+    """The promoted network of scenario `sc`, fine-tuned (resuming from its per-epoch checkpoint) and saved
+    as the candidate of every scenario it serves: (its fine-tune's figures, {scenario: model path})."""
+    settings, r, grid, frame = rnd.settings, rnd.settings.retrain, rnd.grid, rnd.frame
+    inc_path = rnd.promoted / f"model-{sc.name}.pt"
+    if not inc_path.is_file():
+        raise LayoutError(f"{inc_path}: missing; expected a promoted model for scenario {sc.name}")
+    net, cfg, _ = load_model(inc_path, grid, rnd.regions, frame)
+    if settings.train.share:
+        part = aggregated
+    else:                                          # each network learns the states it decides
+        part = aggregated.take(np.flatnonzero(rnd.model.scenario_of((aggregated.pending >= 0).sum(1)) == sc.pending))
+    replay = replay_pool(grid, sc, settings, rnd.k, over_mixes=draws_fresh(settings.train, cfg.preset))
+    train_set = Mixed(grid, frame, concat([part, replay]), depth=max(s.pending for s in settings.scenarios))
+    tcfg = fine_tune_config(settings)
+    fp = fingerprint(sha256_file(inc_path), [sha256_file(p) for p in rnd.selected_files()],
+                     seed_text(tcfg, cfg.preset), r.fine_tune_epochs, r.replay, rnd.k)
+    sc_dir = rnd.dir / "train" / sc.name
+    sc_dir.mkdir(parents=True, exist_ok=True)
+    rnd.say(f": fine-tune {sc.name} on {len(part)} retrain + {len(replay)} original states, "
+            f"{r.fine_tune_epochs} epochs")
+    t_ft = time.perf_counter()
+    train_scenario(net, train_set, heldout, tcfg, cfg.preset, Checkpoint(sc_dir / "checkpoint.pt"), fp,
+                   r.fine_tune_epochs, progress=rnd.progress, code=code_sha256("pipeline.stages.retrain"),
+                   on_epoch=lambda e, h, t=rnd.topic: rnd.log.progress(t + "/train", e, loss=h["loss"][-1],
+                                                                      train_acc=h["train_acc"][-1],
+                                                                      on_policy_acc=h["holdout_acc"][-1]))
+    figures = {"retrain_states": len(part), "original_states": len(replay),
+               "seconds": round(time.perf_counter() - t_ft, 1)}
+    paths = {}
+    for other in served:
+        paths[other.name] = rnd.dir / f"model-{other.name}.pt"
+        save_model(net, cfg, paths[other.name], {"scenario": other.name, "pending": other.pending,
+                                                 "vehicles": other.vehicles, "fingerprint": fp,
+                                                 "trained_on": sc.name, "retrain_round": rnd.k})
+    return figures, paths
+
+
+def measure(rnd: Round, candidates: dict[str, Path], heldout: Mixed) -> dict:
+    """5. Measure: candidate and promoted model on the standard test states and on the held-out on-policy
+    states, per scenario. Once: eval.json."""
+    ev = read_json(rnd.dir / "eval.json")
     if ev is None:
-        ev = {"scenarios": {}}
-        for sc in settings.scenarios:
-            path = candidates[sc.name]
-            net, cfg, _ = load_model(path, grid, regions, frame)
-            inc_net = load_model(promoted / f"model-{sc.name}.pt", grid, regions, frame)[0]
-            prov = provenance(out, path, settings)
-            states = eval_states(grid, sc, settings)
-            m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                 **evaluate_model(net, grid, frame, states, settings.seed), **prov}
-            inc = card.get("scenarios", {}).get(sc.name, {}).get("metrics")
-            inc_prov = dict(prov, model_sha256=card["weights"].get(f"model-{sc.name}.pt"))
-            if not reusable(inc, inc_prov, sc, settings):
-                inc = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                       **evaluate_model(inc_net, grid, frame, states, settings.seed), **inc_prov}
-            # the held-out states go to the network that decides them (ModelPolicy: nearest pending count)
-            mine = np.flatnonzero(model.scenario_of((heldout.pool.pending >= 0).sum(1)) == sc.pending)
-            part = Mixed(grid, frame, heldout.pool.take(mine))
-            ev["scenarios"][sc.name] = {"test": m, "incumbent": inc, "model_config": cfg.to_dict(),
-                                        "on_policy": {"states": len(part), "accuracy": accuracy(net, part),
-                                                      "incumbent_accuracy": accuracy(inc_net, part)}}
-        write_json(rd / "eval.json", ev)
-
-    # 6. gate
-    report, all_ok, gains = {}, True, []
-    for sc in settings.scenarios:
-        e = ev["scenarios"][sc.name]
-        m, inc, op = e["test"], e["incumbent"], e["on_policy"]
-        result = checks(m, sc.name, settings, inc)
-        if op["states"]:
-            result += on_policy_checks(op["accuracy"], op["incumbent_accuracy"], op["states"], settings)
-            g, need = gain({"states": op["states"], "accuracy_pending": op["accuracy"]},
-                           {"states": op["states"], "accuracy_pending": op["incumbent_accuracy"]}, r.improve_z)
-            gains.append({"scenario": sc.name, "set": "on_policy", "gain": op["accuracy"] - op["incumbent_accuracy"],
-                          "needed": need, "ok": g})
-        g, need = gain(m, inc, r.improve_z)
-        gains.append({"scenario": sc.name, "set": "test", "gain": m["accuracy_pending"] - inc["accuracy_pending"],
-                      "needed": need, "ok": g})
-        ok = all(c["ok"] for c in result)
-        all_ok &= ok
-        report[sc.name] = {"checks": result, "passed": ok}
-    better = any(g["ok"] for g in gains)
-    promote_it = all_ok and better
-    before = {sc: {"test_accuracy": e["incumbent"]["accuracy_pending"], "on_policy_accuracy": e["on_policy"]["incumbent_accuracy"]}
-              for sc, e in ev["scenarios"].items()}
-    after = {sc: {"test_accuracy": e["test"]["accuracy_pending"], "on_policy_accuracy": e["on_policy"]["accuracy"]}
-             for sc, e in ev["scenarios"].items()}
-    why = ("promoted" if promote_it else "kept: " + ("no gain beyond noise on either set (a tie is not promoted)"
-                                                     if all_ok else "a check failed: " + ", ".join(
-        f"{n} {c['check']}" for n, rep in report.items() for c in rep["checks"] if not c["ok"])))
-    new_card = None
-    if promote_it:
-        sel_shas = {p.parent.name: sha256_file(p) for p in sorted((out / "retrain").glob("round-*/selected.npz"))}
-        per_source = {}
-        for s in sources:
-            key = s.get("path") or f"rollout rate {s['rate']:g} fleet {s['fleet']} seed {s['seed']}"
-            per_source[key] = {**s, "selected": int((selected.source == sources.index(s)).sum())}
-        history = card.get("retrain", {}).get("history", [])
-        new_card = dict(card, created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                        scenarios={n: {**card["scenarios"].get(n, {}), "vehicles": sc.vehicles, "pending": sc.pending,
-                                       "metrics": ev["scenarios"][n]["test"], "checks": report[n]["checks"],
-                                       "model_config": ev["scenarios"][n]["model_config"]}
-                                   for n, sc in ((s.name, s) for s in settings.scenarios)},
-                        retrain={"round": k, "rounds": len(history) + 1, "history": history + [k],
-                                 "source_logs_sha256": {s["path"]: s["sha256"] for s in sources if s["kind"] == "log"},
-                                 "states_per_source": per_source, "selected_npz_sha256": sel_shas,
-                                 "aggregated_states": len(aggregated), "select": r.select, "budget": r.budget,
-                                 "replay": r.replay, "before": before, "after": after,
-                                 "previous_weights": inc_sha})
-    result = {"round": k, "promoted": promote_it, "outcome": why, "gathered": len(gathered), "selected": len(chosen),
-              "labelled": len(chosen), "aggregated": len(aggregated), "sources": len(sources), "fine_tune": fine_tuned,
-              "before": before, "after": after, "gains": gains, "checks": report,
-              "seconds": round(time.perf_counter() - t0, 1)}
-    log.log(topic, {"stage": "retrain", "metrics": {k2: v for k2, v in result.items() if k2 != "checks"}},
-            "pipeline.Metrics")
-    # The decision first, then the promotion, then result.json: a run killed between them promotes on its rerun.
-    write_json(rd / "decision.json", {"result": result, "card": new_card,
-                                      "candidates": {n: str(p) for n, p in candidates.items()}}, default=str)
-    return finish(out, rd, k, read_json(rd / "decision.json"), grid, settings, progress)
+        ev = {"scenarios": {sc.name: measure_scenario(rnd, sc, candidates[sc.name], heldout)
+                            for sc in rnd.settings.scenarios}}
+        write_json(rnd.dir / "eval.json", ev)
+    return ev
 
 
-def finish(out: Path, rd: Path, k: int, decision: dict, grid, settings, progress: bool) -> dict:
+def measure_scenario(rnd: Round, sc, path: Path, heldout: Mixed) -> dict:
+    """One scenario's eval.json entry: the candidate's test metrics, the promoted model's (from its card when
+    measured on the same states), and both accuracies on the held-out states its network decides."""
+    settings, grid, frame = rnd.settings, rnd.grid, rnd.frame
+    net, cfg, _ = load_model(path, grid, rnd.regions, frame)
+    inc_net = load_model(rnd.promoted / f"model-{sc.name}.pt", grid, rnd.regions, frame)[0]
+    prov = provenance(rnd.out, path, settings)
+    states = eval_states(grid, sc, settings)
+    m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
+         **evaluate_model(net, grid, frame, states, settings.seed), **prov}
+    inc = rnd.card.get("scenarios", {}).get(sc.name, {}).get("metrics")
+    inc_prov = dict(prov, model_sha256=rnd.card["weights"].get(f"model-{sc.name}.pt"))
+    if not reusable(inc, inc_prov, sc, settings):
+        inc = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
+               **evaluate_model(inc_net, grid, frame, states, settings.seed), **inc_prov}
+    # the held-out states go to the network that decides them (ModelPolicy: nearest pending count)
+    mine = np.flatnonzero(rnd.model.scenario_of((heldout.pool.pending >= 0).sum(1)) == sc.pending)
+    part = Mixed(grid, frame, heldout.pool.take(mine))
+    return {"test": m, "incumbent": inc, "model_config": cfg.to_dict(),
+            "on_policy": {"states": len(part), "accuracy": accuracy(net, part),
+                          "incumbent_accuracy": accuracy(inc_net, part)}}
+
+
+def retrain_card(rnd: Round, decision: dict, ev: dict, sources: list[dict], selected: Pool, aggregated: int) -> dict:
+    """The candidate's model card (6. decide promoted it, core.dagger.decide): the promoted card with this
+    round's metrics and checks, and what the retraining learned from."""
+    r, card = rnd.settings.retrain, rnd.card
+    per_source = {s.get("path") or f"rollout rate {s['rate']:g} fleet {s['fleet']} seed {s['seed']}":
+                  {**s, "selected": int((selected.source == sources.index(s)).sum())} for s in sources}
+    history = card.get("retrain", {}).get("history", [])
+    measured = {n: {"metrics": e["test"], "checks": decision["checks"][n]["checks"], "model_config": e["model_config"]}
+                for n, e in ev["scenarios"].items()}
+    return model_card(card, rnd.settings, measured, retrain={
+        "round": rnd.k, "rounds": len(history) + 1, "history": history + [rnd.k],
+        "source_logs_sha256": {s["path"]: s["sha256"] for s in sources if s["kind"] == "log"},
+        "states_per_source": per_source,
+        "selected_npz_sha256": {p.parent.name: sha256_file(p) for p in rnd.selected_files()},
+        "aggregated_states": aggregated, "select": r.select, "budget": r.budget,
+        "replay": r.replay, "before": decision["before"], "after": decision["after"],
+        "previous_weights": rnd.incumbent})
+
+
+def conclude(rnd: Round, decision: dict, card: dict | None, candidates: dict[str, Path], sizes: dict,
+             fine_tuned: dict, t0: float) -> dict:
+    """The round's result on the log and in decision.json (with the card and the candidates), then
+    finish: the promotion, then result.json. A run killed between them promotes on its rerun."""
+    result = {"round": rnd.k, "promoted": decision["promoted"], "outcome": decision["outcome"], **sizes,
+              "fine_tune": fine_tuned, "before": decision["before"], "after": decision["after"],
+              "gains": decision["gains"], "checks": decision["checks"], "seconds": round(time.perf_counter() - t0, 1)}
+    rnd.log.log(rnd.topic, {"stage": "retrain", "metrics": {k2: v for k2, v in result.items() if k2 != "checks"}},
+                "pipeline.Metrics")
+    write_json(rnd.dir / "decision.json", {"result": result, "card": card,
+                                           "candidates": {n: str(p) for n, p in candidates.items()}}, default=str)
+    return finish(rnd, read_json(rnd.dir / "decision.json"))
+
+
+def finish(rnd: Round, decision: dict) -> dict:
     """Promote a round's candidate when its decision says so (unless a killed run already did), then write
     result.json, which marks the round done."""
     result = decision["result"]
     want = {f"model-{n}.pt": sha256_file(p) for n, p in decision["candidates"].items()}
-    if result["promoted"] and read_card(out / "promoted").get("weights") != want:
-        promote(out, {n: Path(p) for n, p in decision["candidates"].items()}, decision["card"])
-    write_json(rd / "result.json", result, default=str)
-    before, after, why = result["before"], result["after"], result["outcome"]
-    if progress:
-        for sc in settings.scenarios:
-            b, a = before[sc.name], after[sc.name]
-            print(f"retrain {grid.name} round {k} {sc.name}: test accuracy {b['test_accuracy']:.4f} -> "
-                  f"{a['test_accuracy']:.4f}, on-policy {b['on_policy_accuracy']:.4f} -> {a['on_policy_accuracy']:.4f}")
-        print(f"retrain {grid.name} round {k}: {why} ({result['seconds']:.0f} s)")
+    if result["promoted"] and read_card(rnd.promoted).get("weights") != want:
+        promote(rnd.out, {n: Path(p) for n, p in decision["candidates"].items()}, decision["card"])
+    write_json(rnd.dir / "result.json", result, default=str)
+    before, after = result["before"], result["after"]
+    for sc in rnd.settings.scenarios:
+        b, a = before[sc.name], after[sc.name]
+        rnd.say(f" {sc.name}: test accuracy {b['test_accuracy']:.4f} -> {a['test_accuracy']:.4f}, "
+                f"on-policy {b['on_policy_accuracy']:.4f} -> {a['on_policy_accuracy']:.4f}")
+    rnd.say(f": {result['outcome']} ({result['seconds']:.0f} s)")
     return json.loads(json.dumps(result, default=str))
