@@ -277,3 +277,26 @@ def test_a_roll_out_pool_holds_the_cells_and_tasks_the_simulator_decided_on(onbo
         dest = [s for s in pool.dest[i].tolist() if s >= 0]
         assert pending == [slot[t] for t in m["state"]["pending"]]
         assert dest == [slot[t] for t in m["state"]["destinations"]]
+
+
+def test_one_card_builder_keeps_the_promoted_card_and_adds_the_round(monkeypatch):
+    # artifacts.card.model_card builds the gate's card (over layout_card) and retrain's (over the promoted
+    # card): base fields kept in their order, created stamped, each scenario's entry over the base's own,
+    # retrain's section last.
+    import time as clock
+    from pipeline.artifacts.card import model_card
+    from pipeline.config import Scenario, Settings
+    from dataclasses import replace
+    monkeypatch.setattr(clock, "gmtime", lambda *a: clock.struct_time((2026, 1, 2, 3, 4, 5, 4, 2, 0)))
+    settings = replace(Settings(), scenarios=[Scenario("s1", 4, 3), Scenario("s2", 2, 6)])
+    base = {"layout": "x", "weights": {"model-s1.pt": "ab"}, "created": "old",
+            "scenarios": {"s1": {"note": 1, "metrics": "old"}}}
+    measured = {n: {"metrics": {"a": i}, "checks": [i], "model_config": {"c": i}, "passed": True}
+                for i, n in enumerate(("s1", "s2"))}
+    card = model_card(base, settings, measured, retrain={"round": 3})
+    assert list(card) == ["layout", "weights", "created", "scenarios", "retrain"]
+    assert card["created"] == "2026-01-02T03:04:05Z" and card["retrain"] == {"round": 3}
+    assert card["scenarios"] == {
+        "s1": {"note": 1, "metrics": {"a": 0}, "vehicles": 4, "pending": 3, "checks": [0], "model_config": {"c": 0}},
+        "s2": {"vehicles": 2, "pending": 6, "metrics": {"a": 1}, "checks": [1], "model_config": {"c": 1}}}
+    assert base["created"] == "old" and base["scenarios"]["s1"]["metrics"] == "old"      # the base is not changed
