@@ -11,19 +11,18 @@ is measured.
 """
 from __future__ import annotations
 
-import hashlib
 import time
 from pathlib import Path
 
 from ..audit import code_version, sha256_file
-from . import layout_fingerprint
+from . import layout_fingerprint, task_ids_sha256
 
 
 def layout_card(out: Path, layout_dir: Path, grid, settings) -> dict:
     """The card's fields that say what a model is trained and checked on, and the checkout's version."""
     return {"layout": grid.name, "layout_dir": str(layout_dir), "layout_inputs": layout_fingerprint(layout_dir),
             "layout_npz_sha256": sha256_file(out / "layout.npz"),
-            "task_ids_sha256": hashlib.sha256(",".join(grid.task_ids).encode()).hexdigest(),
+            "task_ids_sha256": task_ids_sha256(grid.task_ids),
             "datasets": {p.name: sha256_file(p) for p in sorted((out / "scenarios").glob("*.npz"))},
             "config": settings.to_dict(), "code_version": code_version()}
 
