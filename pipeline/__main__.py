@@ -208,7 +208,8 @@ def _retrain(args):
 
 
 def _promote(args):
-    from .artifacts import artifacts_of, read_card, rollback
+    from .artifacts import artifacts_of
+    from .artifacts.promotion import read_card, rollback
     if not args.rollback:
         raise LayoutError("promote: expected --rollback; a new model is promoted by "
                           f"`python -m pipeline gate {args.layout}` when it clears every bar")

@@ -201,7 +201,7 @@ class Gate:
 @with_config(SECTION)
 @dataclass(frozen=True)
 class Simulate:
-    """Closed-loop fleet simulation (pipeline/sim/simulate.py)."""
+    """Closed-loop fleet simulation (pipeline/sim/: `python -m pipeline simulate`)."""
     hours: PositiveFloat = 8.0
     """simulated shift length, hours"""
     vehicles: PositiveInt = 4

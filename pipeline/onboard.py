@@ -18,8 +18,8 @@ import json
 import time
 from pathlib import Path
 
-from .artifacts import (CARD, artifacts_of, changed_inputs, layout_lock, load_layout, read_card, source_layout_ids,
-                        write_json)
+from .artifacts import CARD, artifacts_of, changed_inputs, layout_lock, load_layout, write_json
+from .artifacts.promotion import read_card, source_layout_ids
 from .audit.codehash import code_sha256
 from .config import LayoutError, load_settings
 from .stages import GRAPH, STAGES, Stage

@@ -129,7 +129,7 @@ def test_unknown_policy_and_missing_files(paper, art, tmp_path, cli):
         dispatch.run(layout, "oracle", tmp_path / "none.jsonl", art, out=io.StringIO())
     with pytest.raises(LayoutError, match="no states"):
         dispatch.run(layout, "oracle", write_states(tmp_path / "empty.jsonl", [""]), art, out=io.StringIO())
-    # No layout.npz yet: it is rebuilt from the layout folder (deploy.ensure_derived), not refused.
+    # No layout.npz yet: it is rebuilt from the layout folder (artifacts.policy.ensure_derived), not refused.
     assert dispatch.run(layout, "oracle", states, tmp_path / "elsewhere", out=io.StringIO())[0]["task"] == "T040"
     assert (tmp_path / "elsewhere" / layout.name / "layout.npz").is_file()
 

@@ -122,6 +122,7 @@ STOP_AT = textwrap.dedent("""
     import sys, time
     from pathlib import Path
     from pipeline import artifacts
+    from pipeline.artifacts import promotion
 
     out, what, stop = Path(sys.argv[1]), sys.argv[2], sys.argv[3]
 
@@ -129,12 +130,12 @@ STOP_AT = textwrap.dedent("""
         if step == stop:
             print(step, flush=True)
             time.sleep(60)                           # killed here by the test
-    artifacts._reached = reached
+    promotion._reached = reached
     if what == "promote":
         with artifacts.layout_lock(out, "a test promotion"):
-            artifacts.promote(out, {"s1": out / "new-s1.pt", "s2": out / "new-s2.pt"}, {"name": "new"})
+            promotion.promote(out, {"s1": out / "new-s1.pt", "s2": out / "new-s2.pt"}, {"name": "new"})
     else:
-        artifacts.rollback(out)
+        promotion.rollback(out)
     print("done", flush=True)
 """)
 
@@ -142,7 +143,7 @@ STOP_AT = textwrap.dedent("""
 def promoted_layout(out, names=("prev", "old")):
     """out/promoted.prev/ holding model `names[0]` and out/promoted/ holding `names[1]`, both promoted
     for real (two scenarios each, so a mix of two models would show), and the files of model "new" beside."""
-    from pipeline.artifacts import promote
+    from pipeline.artifacts.promotion import promote
     out.mkdir(parents=True)
     for name in (*names, "new"):
         for s in ("s1", "s2"):
@@ -153,7 +154,7 @@ def promoted_layout(out, names=("prev", "old")):
 
 def whole_model(folder) -> str:
     """The name of the one model `folder` holds whole: its card verifies and every weights file is that model's."""
-    from pipeline.artifacts import read_card, verify_weights
+    from pipeline.artifacts.promotion import read_card, verify_weights
     card = read_card(folder)
     verify_weights(folder, card)
     assert sorted(card["weights"]) == ["model-s1.pt", "model-s2.pt"], card
@@ -174,7 +175,7 @@ def kill_at(out, what, step):
 
 def settled(out) -> tuple[str, str | None]:
     """After a read (settle_promoted, as load_policy does): (promoted model, promoted.prev model or None)."""
-    from pipeline.artifacts import settle_promoted
+    from pipeline.artifacts.promotion import settle_promoted
     settle_promoted(out)
     assert sorted(p.name for p in out.iterdir() if p.name.startswith("promoted")) in (
         ["promoted"], ["promoted", "promoted.prev"]), sorted(out.iterdir())   # no half-built or half-deleted folder
@@ -231,7 +232,8 @@ def test_rollback_swaps_back_and_forth_and_refuses_what_it_cannot_restore(tmp_pa
 
 
 def test_a_promotion_after_one_killed_midway_restores_promoted_first(tmp_path, capsys):
-    from pipeline.artifacts import layout_lock, promote
+    from pipeline.artifacts import layout_lock
+    from pipeline.artifacts.promotion import promote
     out = tmp_path / "lay"
     promoted_layout(out)
     kill_at(out, "promote", "moved aside")

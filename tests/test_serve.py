@@ -17,7 +17,8 @@ from fastapi.testclient import TestClient
 from conftest import REPO
 from pipeline.tools import bench
 from pipeline.__main__ import main
-from pipeline.artifacts import load_layout, load_regions, promote, read_card, save_layout
+from pipeline.artifacts import load_layout, load_regions, save_layout
+from pipeline.artifacts.promotion import promote, read_card
 from pipeline.artifacts.policy import ensure_derived
 from pipeline.audit import SCHEMA_DIR, read_log, sha256_file
 from pipeline.config import LayoutError, load_settings

@@ -327,7 +327,7 @@ def test_model_policy_in_the_loop(art, tmp_path):
     import hashlib
     import shutil
 
-    from pipeline.artifacts import promote
+    from pipeline.artifacts.promotion import promote
     from pipeline.core.model import ModelConfig
     from pipeline.core.states import frame_of
     from pipeline.artifacts import save_model

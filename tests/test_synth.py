@@ -1,4 +1,4 @@
-"""The synthetic warehouse generator (pipeline/synth.py): the paper's layout byte for byte, seeded bytes,
+"""The synthetic warehouse generator (pipeline/tools/synth.py): the paper's layout byte for byte, seeded bytes,
 every SLAM artefact on the map, the tiny preset through the whole pipeline, and clean refusals."""
 from __future__ import annotations
 

@@ -7,8 +7,8 @@ from __future__ import annotations
 import pytest
 
 from conftest import PAPER_LAYOUT, REPO
-from pipeline.artifacts import (card_layout_dir, layout_fingerprint, load_layout, load_model, load_regions, read_card,
-                                verify_weights)
+from pipeline.artifacts import layout_fingerprint, load_layout, load_model, load_regions
+from pipeline.artifacts.promotion import card_layout_dir, read_card, verify_weights
 from pipeline.core.metrics import evaluate_model
 from pipeline.core.states import draw, frame_of
 from pipeline.config import load_settings

@@ -9,8 +9,9 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..config import LayoutError
-from . import (CARD, PROMOTED, OnnxCache, changed_inputs, load_layout, load_model, load_regions, read_card, save_layout,
-               save_npz, settle_promoted, task_ids_sha256, verify_weights)
+from . import (CARD, OnnxCache, changed_inputs, load_layout, load_model, load_regions, save_layout, save_npz,
+               task_ids_sha256)
+from .promotion import PROMOTED, read_card, settle_promoted, verify_weights
 
 
 def load_policy(art: Path, grid, promoted: Path, log=None):

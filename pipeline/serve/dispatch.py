@@ -1,7 +1,7 @@
 """Dispatch: choose a task for each given state with a rule or a model, for scripts and other systems.
 
 Reads:  artifacts/<layout>/layout.npz (+ segment.npz and promoted/ for --policy model; the two .npz are
-        rebuilt from the layout folder when missing, deploy.ensure_derived), a JSONL file of states
+        rebuilt from the layout folder when missing, artifacts.policy.ensure_derived), a JSONL file of states
         (DESIGN.md's contract), one per line:
         {"vehicle": {"x": 1.0, "y": 2.0}, "pending": ["T001", "T007"], "destinations": ["T020"]}
 Writes: one JSON object per input line to standard output, in input order:

@@ -23,8 +23,9 @@ import json
 import sys
 from pathlib import Path
 
-from ..artifacts import (CARD, EvalChunks, heal_promoted, layout_lock, load_layout, load_model, load_regions, need, promote, provenance,
-                         read_card, read_json, verify_weights, write_json)
+from ..artifacts import (CARD, EvalChunks, layout_lock, load_layout, load_model, load_regions, need, provenance,
+                         read_json, write_json)
+from ..artifacts.promotion import heal_promoted, promote, read_card, verify_weights
 from ..artifacts.card import layout_card, model_card
 from ..config import Settings
 from ..core.metrics import checks, eval_states, evaluate_model, reusable

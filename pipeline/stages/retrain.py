@@ -32,8 +32,9 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model, load_regions, promote, provenance,
-                         read_card, read_json, save_model, save_npz, verify_weights, write_json)
+from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model, load_regions, provenance, read_json,
+                         save_model, save_npz, write_json)
+from ..artifacts.promotion import promote, read_card, verify_weights
 from ..artifacts.card import model_card
 from ..artifacts.policy import ensure_derived, load_policy
 from ..audit import read_log, sha256_file

@@ -26,8 +26,8 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from ..artifacts import (Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model,
-                         source_layout_ids)
+from ..artifacts import Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model
+from ..artifacts.promotion import source_layout_ids
 from ..audit import sha256_file
 from ..audit.begin import begin
 from ..audit.codehash import code_sha256

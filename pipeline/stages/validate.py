@@ -8,7 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..artifacts import card_layout_dir, changed_inputs, load_model, read_card, verify_weights
+from ..artifacts import changed_inputs, load_model
+from ..artifacts.promotion import card_layout_dir, read_card, verify_weights
 from ..config import LayoutError, load_settings
 from ..core.grid import build_layout
 from ..core.metrics import checks, evaluate_model

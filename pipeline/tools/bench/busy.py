@@ -1,0 +1,130 @@
+"""The training row quiet and beside a CPU-bound neighbour (issue 23): how each way of running torch's CPU
+threads holds when another process wants a core.
+
+Each variant trains the same network on the same states for a fixed number of batches in a child process
+of its own (the OpenMP settings are read once, when torch loads), first alone, then with one busy-loop
+process beside it. The variants:
+  today     torch's defaults before this row existed: train.threads threads, libgomp's default waiting
+            (spinning about 300,000 turns at every barrier before it sleeps)
+  product   what `python -m pipeline` runs with now (pipeline/__init__.py sets the waiting)
+  1 thread  one intra-op thread: no barrier to wait at, half the cores
+  PASSIVE   OMP_WAIT_POLICY=PASSIVE: a thread that waits sleeps at once
+Printed: each variant's quiet seconds (ratio against today's quiet), and its busy seconds (ratio against its
+own quiet). Nothing is asserted: the machine is shared and noisy.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from .common import PAPER, ROOT, show
+
+# (name, environment over the parent's, train threads); None removes a variable
+VARIANTS = (("today", {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": None, "FORKLIFT_DISPATCH_OMP": "keep"}, None),
+            ("product", {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": None}, None),
+            ("1 thread", {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": None, "FORKLIFT_DISPATCH_OMP": "keep"}, 1),
+            ("PASSIVE", {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": "PASSIVE"}, None))
+NEIGHBOUR = "while True: pass"
+
+
+def child(layout: str, steps: int, threads: int | None) -> dict:
+    """Train `steps` batches of the layout's own network on its largest scenario; returns seconds and the
+    weights' digest (this process's torch, with the environment it was started with)."""
+    import dataclasses
+    import hashlib
+
+    import torch
+
+    from ...config import load_settings
+    from ...core.grid import build_layout
+    from ...core.learn import batch_loss, batch_size, batchable, build_net, distance_weight, model_config
+    from ...core.segmentation import segment
+    from ...core.states import draw, frame_of
+    folder = Path(layout)
+    settings = load_settings(folder)
+    grid = build_layout(folder, settings)[0]
+    frame = frame_of(grid)
+    cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
+    torch.set_num_threads(threads or settings.train.threads)        # as train_scenario sets it
+    # the costliest states training meets: the pending mix's largest count (train.pending_mix), as many vehicles
+    # as the scenario's
+    sc = max(settings.scenarios, key=lambda s: s.pending)
+    sc = dataclasses.replace(sc, pending=max([sc.pending, *settings.train.pending_mix]))
+    batch = batch_size(settings.train, cfg.preset)
+    data = batchable(frame, draw(grid, sc, batch * (steps + 1), settings.seed, "train"), grid,
+                     grid.dist.largest() if cfg.distance_head else None)
+    torch.manual_seed(0)
+    net = build_net(grid, segment(grid, settings.max_aisle_width).regions, frame, cfg)
+    aux = distance_weight(net, settings.train, data)
+    opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
+
+    def step(i):
+        loss = batch_loss(net, data, torch.arange(i * batch, (i + 1) * batch), cfg.preset, settings.train, aux)[0]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    step(0)                                                        # warm-up
+    t0 = time.perf_counter()
+    for i in range(1, steps + 1):
+        step(i)
+    seconds = time.perf_counter() - t0
+    digest = hashlib.sha256(b"".join(p.detach().numpy().tobytes() for p in net.parameters())).hexdigest()[:16]
+    return {"seconds": seconds, "threads": torch.get_num_threads(), "batch": batch, "preset": cfg.preset,
+            "weights": digest}
+
+
+def timed(layout: Path, steps: int, env: dict, threads: int | None, busy: bool) -> dict:
+    """One child run, with a busy-loop neighbour beside it when `busy`."""
+    full = {k: v for k, v in os.environ.items() if k not in env or env[k] is not None}
+    full.update({k: v for k, v in env.items() if v is not None})
+    full["PYTHONPATH"] = str(ROOT) + os.pathsep + full.get("PYTHONPATH", "")
+    neighbour = subprocess.Popen([sys.executable, "-c", NEIGHBOUR]) if busy else None
+    try:
+        done = subprocess.run([sys.executable, "-m", "pipeline.tools.bench.busy", str(layout), str(steps),
+                               str(threads or 0)], env=full, capture_output=True, text=True, check=True)
+    finally:
+        if neighbour is not None:
+            neighbour.kill()
+            neighbour.wait()
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def floors(b) -> list[tuple[str, Path, int]]:
+    """(name, layout folder, batches) of the floors the row trains on: paper_two_aisle (fast preset), and the
+    synthetic S floor (floor preset) unless --quick."""
+    out = [("paper_two_aisle", PAPER, 4 if b.quick else 30)]
+    if not b.quick:
+        import tempfile
+
+        from ..synth import from_flags, write
+        folder = Path(tempfile.mkdtemp(prefix="bench-busy-")) / "synth_S"
+        write(folder, from_flags("S", {}))
+        out.append(("synth_S", folder, 6))
+    return out
+
+
+def busy_training(b, figures: dict) -> dict:
+    f = {}
+    for name, folder, steps in floors(b):
+        rows = {}
+        for variant, env, threads in VARIANTS[:2] if b.quick else VARIANTS:
+            quiet = timed(folder, steps, env, threads, busy=False)
+            loaded = timed(folder, steps, env, threads, busy=True)
+            rows[variant] = {"quiet_s": quiet["seconds"], "busy_s": loaded["seconds"], "threads": quiet["threads"],
+                             "weights": quiet["weights"], "batch": quiet["batch"]}
+            base = rows["today"]["quiet_s"]
+            show(f"busy {name[:15]} {variant}", f"{quiet['seconds']:.2f} s quiet", f"today's quiet {base:.2f} s",
+                 quiet["seconds"] / base, f"{steps} batches of {quiet['batch']}, {quiet['threads']} threads")
+            show(f"busy {name[:15]} {variant}", f"{loaded['seconds']:.2f} s busy", f"its quiet {quiet['seconds']:.2f} s",
+                 loaded["seconds"] / quiet["seconds"], "one busy-loop neighbour")
+        f[name] = rows
+    return f
+
+
+if __name__ == "__main__":
+    layout, steps, threads = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
+    print(json.dumps(child(layout, steps, threads or None)))
