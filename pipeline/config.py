@@ -115,7 +115,11 @@ class Train:
     holdout: PositiveInt = 5000
     """held-out states (fresh seed) for the stop rule and the curves"""
     threads: PositiveInt = 2
-    """torch CPU threads"""
+    """torch CPU threads (the most: see threads_from_load)"""
+    threads_from_load: Flag = True
+    """lower the training's threads, about once a second, to the cores other processes leave free (Linux:
+    /proc/stat), and raise them again when the cores are free: two threads beside a busy neighbour wait for
+    each other at every operation (core/threads.py). A quiet machine keeps `threads` throughout"""
     fine_tune_epochs: PositiveInt = 4
     """epochs when starting from a promoted model (of this layout, of another one, or of this one before it
     changed); such a run also stops early at target_accuracy, or when the loss saturates (patience)"""

@@ -30,6 +30,7 @@ from .model import (GATE_BIAS, ModelConfig, build, distance_loss, hinge_loss, ma
 from .oracle import oracle_ranking
 from .recipe import fresh_pair_round
 from .states import Frame, States, draw, relocate_destinations, render
+from .threads import Threads
 from .transfer import Transfer, frame_cell_ids, transfer
 
 
@@ -308,7 +309,7 @@ def fingerprint(*parts) -> str:
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
                    "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0, "mix_per": "epoch",
                    "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0, "head": 64,
-                   "ties": "slot"}
+                   "ties": "slot", "threads_from_load": True}
 
 
 def seed_text(train: Train, preset: str) -> str:
@@ -343,7 +344,7 @@ ESTIMATE_BATCHES = 10    # batches timed for the training estimate, after one wa
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
                    fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
                    augment=None, fresh=None, target_stop: bool = True, on_estimate=None, code: str = "",
-                   cycle: int = 0, on_cycle=None) -> dict:
+                   cycle: int = 0, on_cycle=None, on_threads=None) -> dict:
     """The training loop. Resumes from `ckpt` (load() -> dict or None, save(dict): artifacts.Checkpoint)
     when its fingerprint and `code` (a hash of the training code: a checkpoint that other code wrote is
     another run, though it seeds the same batch order) match; returns the curves.
@@ -358,8 +359,9 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     over them (an upper bound where a stop rule ends training early). `on_cycle(seconds_left, epochs_done)`,
     when given with `cycle` > 0, is called once, after the first `cycle` epochs past epoch 0 (one cycle of
     the pending and fleet mixes, whose epochs cost more with more pending tasks), with what the epochs
-    left would take at those epochs' mean time: the estimate above is timed on the scenario's own states."""
-    torch.set_num_threads(cfg.threads)
+    left would take at those epochs' mean time: the estimate above is timed on the scenario's own states.
+    `on_threads(threads, others)`, when given, is told of every change of the thread count (core.threads)."""
+    threads = Threads(cfg.threads, cfg.threads_from_load, on_change=on_threads)
     device = next(net.parameters()).device                  # labels move there once; images are rendered per batch
     train_set, holdout = train_set.to(device), holdout.to(device)
     batch = batch_size(cfg, preset)
@@ -408,6 +410,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
                     left = (epochs - start) * steps_per_epoch - step
                     on_estimate(per_batch * left + (time.perf_counter() - t0), per_batch / batch,
                                 (epochs - start) * steps_per_epoch, batch)
+            threads.tick()
             part, idx = schedule[step]
             data, idx = parts[part], idx.to(device)
             mask, y = data.mask[idx], data.y[idx]                     # (B, S), (B,)

@@ -53,6 +53,19 @@ def estimate(log, layout: str, scenario: str, epochs: int):
     return show
 
 
+def thread_notice(log, layout: str, scenario: str, most: int, progress: bool):
+    """What training says when it changes its thread count (core.threads): on /train/<scenario>/threads, and a
+    line above the epoch's bar."""
+    count = iter(range(1 << 62))
+
+    def show(threads: int, others: float) -> None:
+        log.progress(f"/train/{scenario}/threads", next(count), threads=threads, others_cores=others)
+        if progress:
+            tqdm.write(f"train {layout} {scenario}: {threads} of {most} threads (other processes hold "
+                       f"{others:.1f} cores)")
+    return show
+
+
 def re_estimate(log, layout: str, scenario: str, epochs: int):
     """The line printed after one full cycle of the pending and fleet mixes: the time left at those
     epochs' own rate (also on the log's /train/<scenario>/estimate)."""
@@ -148,7 +161,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 cycle=len(mix_pairs(settings.train.pending_mix, settings.train.fleet_mix))
                 if fresh and settings.train.mix_per == "epoch" and (settings.train.pending_mix or settings.train.fleet_mix)
                 else 0,
-                on_cycle=re_estimate(log, grid.name, sc.name, epochs) if progress else None)
+                on_cycle=re_estimate(log, grid.name, sc.name, epochs) if progress else None,
+                on_threads=thread_notice(log, grid.name, sc.name, settings.train.threads, progress))
             for other in (o for o in served if o is not sc):
                 # The model trained on the most pending tasks serves the others (same weights, own file).
                 other_dir = out / "train" / other.name

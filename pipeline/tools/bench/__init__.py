@@ -13,6 +13,8 @@ ROWS, one module per family of rows (each module's docstring says what its rows 
                the path it replaced)
   train.py     training (cost per state per floor) and stage_memory (the peak memory of each stage, each
                in its own child process)
+  busy.py      busy_training (a training run quiet and beside a busy-loop neighbour, per way of running
+               torch's threads: fixed, the product's, one thread, OMP_WAIT_POLICY=PASSIVE)
   shift.py     simulation (an 8-hour shift, oracle vs the promoted model)
 common.py holds what the rows share (Bench, show, best_of, the floors). Times are the best of `repeat`
 calls of time.perf_counter; ratios are printed, never asserted. A later row (a model's decisions per
@@ -32,6 +34,7 @@ from ...config import load_settings
 from ...core.grid import build_layout
 from ...core.states import frame_of
 from .common import GOALS, NAV2, PAPER, ROOT, ROW, SEED, SIZES, Bench, best_of, rate, show, synth_layouts
+from .busy import busy_training
 from .data import ingest, ingest_seconds, label_batch, labelling, naive_labels, paper_datasets, render_loop, rendering
 from .decide import aoti_compiled, decisions, inference, todays_path
 from .load import contract_states, serve_load, serving
@@ -40,12 +43,13 @@ from .train import (LAUNCHER, MEMORY_BUDGET, MEMORY_QUICK, MEMORY_STAGES, child_
                     training)
 
 __all__ = ["GOALS", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES", "NAV2", "PAPER", "ROOT", "ROW",
-           "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "best_of", "child_peak", "contract_states", "decisions",
+           "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "best_of", "busy_training", "child_peak", "contract_states", "decisions",
            "inference", "ingest", "ingest_seconds", "label_batch", "label_states", "labelling", "main", "naive_labels",
            "paper_datasets", "rate", "render_loop", "rendering", "serve_load", "serving", "shift_seconds", "show",
            "simulation", "stage_memory", "synth_layouts", "todays_path", "training"]
 
-ROWS = [labelling, rendering, ingest, paper_datasets, decisions, inference, training, stage_memory, simulation]
+ROWS = [labelling, rendering, ingest, paper_datasets, decisions, inference, training, busy_training, stage_memory,
+        simulation]
 
 
 def main(quick: bool = False, scale: tuple[str, ...] = ("S",), rows: tuple[str, ...] = (), aoti: bool = False) -> dict:

@@ -1,15 +1,15 @@
 """The training row quiet and beside a CPU-bound neighbour (issue 23): how each way of running torch's CPU
 threads holds when another process wants a core.
 
-Each variant trains the same network on the same states for a fixed number of batches in a child process
+Each variant trains the same network on the same states for a fixed number of batches, in a child process
 of its own (the OpenMP settings are read once, when torch loads), first alone, then with one busy-loop
 process beside it. The variants:
-  today     torch's defaults before this row existed: train.threads threads, libgomp's default waiting
-            (spinning about 300,000 turns at every barrier before it sleeps)
-  product   what `python -m pipeline` runs with now (pipeline/__init__.py sets the waiting)
-  1 thread  one intra-op thread: no barrier to wait at, half the cores
-  PASSIVE   OMP_WAIT_POLICY=PASSIVE: a thread that waits sleeps at once
-Printed: each variant's quiet seconds (ratio against today's quiet), and its busy seconds (ratio against its
+  fixed     train.threads threads throughout (the product before core.threads; libgomp's default waiting)
+  product   the training loop's own choice: train.threads, lowered to the cores the others leave free
+            (train.threads_from_load, core.threads)
+  1 thread  one intra-op thread throughout: no barrier to wait at, half the cores
+  PASSIVE   train.threads threads throughout with OMP_WAIT_POLICY=PASSIVE: a waiting thread sleeps at once
+Printed: each variant's quiet seconds (ratio against fixed's quiet), and its busy seconds (ratio against its
 own quiet). Nothing is asserted: the machine is shared and noisy.
 """
 from __future__ import annotations
@@ -23,15 +23,15 @@ from pathlib import Path
 
 from .common import PAPER, ROOT, show
 
-# (name, environment over the parent's, train threads); None removes a variable
-VARIANTS = (("today", {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": None, "FORKLIFT_DISPATCH_OMP": "keep"}, None),
-            ("product", {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": None}, None),
-            ("1 thread", {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": None, "FORKLIFT_DISPATCH_OMP": "keep"}, 1),
-            ("PASSIVE", {"GOMP_SPINCOUNT": None, "OMP_WAIT_POLICY": "PASSIVE"}, None))
+# (name, environment over the parent's, threads (0: train.threads), adapt to the load); None removes a variable
+VARIANTS = (("fixed", {"OMP_WAIT_POLICY": None}, 0, False),
+            ("product", {"OMP_WAIT_POLICY": None}, 0, True),
+            ("1 thread", {"OMP_WAIT_POLICY": None}, 1, False),
+            ("PASSIVE", {"OMP_WAIT_POLICY": "PASSIVE"}, 0, False))
 NEIGHBOUR = "while True: pass"
 
 
-def child(layout: str, steps: int, threads: int | None) -> dict:
+def child(layout: str, steps: int, threads: int | None, adapt: bool) -> dict:
     """Train `steps` batches of the layout's own network on its largest scenario; returns seconds and the
     weights' digest (this process's torch, with the environment it was started with)."""
     import dataclasses
@@ -44,16 +44,18 @@ def child(layout: str, steps: int, threads: int | None) -> dict:
     from ...core.learn import batch_loss, batch_size, batchable, build_net, distance_weight, model_config
     from ...core.segmentation import segment
     from ...core.states import draw, frame_of
+    from ...core.threads import Threads
     folder = Path(layout)
     settings = load_settings(folder)
     grid = build_layout(folder, settings)[0]
     frame = frame_of(grid)
     cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
-    torch.set_num_threads(threads or settings.train.threads)        # as train_scenario sets it
-    # the costliest states training meets: the pending mix's largest count (train.pending_mix), as many vehicles
-    # as the scenario's
+    governor = Threads(threads or settings.train.threads, adapt)    # as train_scenario runs it
+    # the costliest states training meets: the pending mix's largest count (train.pending_mix) that the slots
+    # the other vehicles leave free allow, with as many vehicles as the scenario's
     sc = max(settings.scenarios, key=lambda s: s.pending)
-    sc = dataclasses.replace(sc, pending=max([sc.pending, *settings.train.pending_mix]))
+    most = min(max([sc.pending, *settings.train.pending_mix]), len(grid.task_ids) - sc.vehicles + 1)
+    sc = dataclasses.replace(sc, pending=most)
     batch = batch_size(settings.train, cfg.preset)
     data = batchable(frame, draw(grid, sc, batch * (steps + 1), settings.seed, "train"), grid,
                      grid.dist.largest() if cfg.distance_head else None)
@@ -63,6 +65,7 @@ def child(layout: str, steps: int, threads: int | None) -> dict:
     opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
 
     def step(i):
+        governor.tick()
         loss = batch_loss(net, data, torch.arange(i * batch, (i + 1) * batch), cfg.preset, settings.train, aux)[0]
         opt.zero_grad()
         loss.backward()
@@ -73,11 +76,11 @@ def child(layout: str, steps: int, threads: int | None) -> dict:
         step(i)
     seconds = time.perf_counter() - t0
     digest = hashlib.sha256(b"".join(p.detach().numpy().tobytes() for p in net.parameters())).hexdigest()[:16]
-    return {"seconds": seconds, "threads": torch.get_num_threads(), "batch": batch, "preset": cfg.preset,
-            "weights": digest}
+    return {"seconds": seconds, "threads": governor.most, "changes": len(governor.changes), "batch": batch,
+            "preset": cfg.preset, "weights": digest}
 
 
-def timed(layout: Path, steps: int, env: dict, threads: int | None, busy: bool) -> dict:
+def timed(layout: Path, steps: int, env: dict, threads: int, adapt: bool, busy: bool) -> dict:
     """One child run, with a busy-loop neighbour beside it when `busy`."""
     full = {k: v for k, v in os.environ.items() if k not in env or env[k] is not None}
     full.update({k: v for k, v in env.items() if v is not None})
@@ -85,7 +88,7 @@ def timed(layout: Path, steps: int, env: dict, threads: int | None, busy: bool) 
     neighbour = subprocess.Popen([sys.executable, "-c", NEIGHBOUR]) if busy else None
     try:
         done = subprocess.run([sys.executable, "-m", "pipeline.tools.bench.busy", str(layout), str(steps),
-                               str(threads or 0)], env=full, capture_output=True, text=True, check=True)
+                               str(threads), str(int(adapt))], env=full, capture_output=True, text=True, check=True)
     finally:
         if neighbour is not None:
             neighbour.kill()
@@ -111,20 +114,21 @@ def busy_training(b, figures: dict) -> dict:
     f = {}
     for name, folder, steps in floors(b):
         rows = {}
-        for variant, env, threads in VARIANTS[:2] if b.quick else VARIANTS:
-            quiet = timed(folder, steps, env, threads, busy=False)
-            loaded = timed(folder, steps, env, threads, busy=True)
+        for variant, env, threads, adapt in VARIANTS[:2] if b.quick else VARIANTS:
+            quiet = timed(folder, steps, env, threads, adapt, busy=False)
+            loaded = timed(folder, steps, env, threads, adapt, busy=True)
             rows[variant] = {"quiet_s": quiet["seconds"], "busy_s": loaded["seconds"], "threads": quiet["threads"],
-                             "weights": quiet["weights"], "batch": quiet["batch"]}
-            base = rows["today"]["quiet_s"]
-            show(f"busy {name[:15]} {variant}", f"{quiet['seconds']:.2f} s quiet", f"today's quiet {base:.2f} s",
+                             "weights": quiet["weights"], "batch": quiet["batch"], "changes_quiet": quiet["changes"],
+                             "changes_busy": loaded["changes"]}
+            base = rows["fixed"]["quiet_s"]
+            show(f"busy {name[:15]} {variant}", f"{quiet['seconds']:.2f} s quiet", f"fixed's quiet {base:.2f} s",
                  quiet["seconds"] / base, f"{steps} batches of {quiet['batch']}, {quiet['threads']} threads")
             show(f"busy {name[:15]} {variant}", f"{loaded['seconds']:.2f} s busy", f"its quiet {quiet['seconds']:.2f} s",
-                 loaded["seconds"] / quiet["seconds"], "one busy-loop neighbour")
+                 loaded["seconds"] / quiet["seconds"], f"one busy-loop neighbour; {loaded['changes']} thread changes")
         f[name] = rows
     return f
 
 
 if __name__ == "__main__":
-    layout, steps, threads = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
-    print(json.dumps(child(layout, steps, threads or None)))
+    layout, steps, threads, adapt = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
+    print(json.dumps(child(layout, steps, threads or None, adapt)))
