@@ -268,8 +268,8 @@ def test_a_roll_out_pool_holds_the_cells_and_tasks_the_simulator_decided_on(onbo
     plan = load_plan(out, settings, str(layout / "tasks.yaml"))
     model = load_policy(out, grid, out / "promoted")
     seen = []
-    run_one = fleet.run_one
-    monkeypatch.setattr(fleet, "run_one", lambda *a, on_decision, **k: run_one(
+    shift = fleet.shift
+    monkeypatch.setattr(fleet, "shift", lambda *a, on_decision, **k: shift(
         *a, on_decision=lambda m: (seen.append(m), on_decision(m)), **k))
     (pool,), (source,) = retrain.rollouts(plan, settings, model, [7], 3, progress=False)
     assert source["states"] == len(seen) == len(pool) > 0 and (pool.source == 3).all()

@@ -148,8 +148,8 @@ def test_simulator_decision_sink_changes_nothing(clone):
     model = load_promoted(art, plan)
     cfg = dataclasses.replace(settings.simulate, hours=0.5, task_rate_per_hour=240.0, scene_seconds=0.0)
     sink = []
-    plain = fleet.run_one(plan, cfg, "model", 3, model)
-    logged = fleet.run_one(plan, cfg, "model", 3, model, on_decision=sink.append)
+    plain = fleet.shift(plan, cfg, "model", 3, model)
+    logged = fleet.shift(plan, cfg, "model", 3, model, on_decision=sink.append)
     assert {**plain, "wall_s": 0} == {**logged, "wall_s": 0}
     assert len(sink) == plain["dispatches"] > 20
     assert all(d["source"] == "simulate" and d["task"] in d["state"]["pending"] for d in sink)

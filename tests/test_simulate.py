@@ -55,7 +55,7 @@ def cli(capsys, *args) -> tuple[int, str, str]:
 
 
 def trace(plan, cfg, policy="oracle", seed=0, on_scene=None):
-    return fleet.simulate(plan, cfg, fleet.make_policy(plan.grid, policy), seed, on_scene)
+    return fleet.Fleet(plan, cfg, fleet.make_policy(plan.grid, policy), seed, on_scene).run()
 
 
 # ---------------------------------------------------------------- paths and docks
@@ -194,7 +194,7 @@ def test_no_passing_in_single_lane_aisles_keeps_going():
 
 def test_same_seed_same_shift_other_seed_other_shift(plan):
     cfg = shift()
-    runs = [fleet.run_one(plan, cfg, "random", seed) for seed in (5, 5, 6)]
+    runs = [fleet.shift(plan, cfg, "random", seed) for seed in (5, 5, 6)]
     for r in runs:
         r.pop("wall_s")
     assert runs[0] == runs[1]
@@ -206,11 +206,11 @@ def test_traffic_aware_dispatch_lowers_tisa_in_the_loop(plan):
     """Over three busy seeds: random's and STD's TISA are at least the oracle's; a quiet shift (one pending task
     at a time) leaves nothing to choose, so every policy does the same."""
     cfg = shift()
-    tisa = {p: np.mean([fleet.run_one(plan, cfg, p, s)["tisa_mean"] for s in range(3)])
+    tisa = {p: np.mean([fleet.shift(plan, cfg, p, s)["tisa_mean"] for s in range(3)])
             for p in ("oracle", "std", "random")}
     assert tisa["random"] >= tisa["oracle"] and tisa["std"] >= tisa["oracle"]
     quiet = shift(rate=20.0)
-    runs = [fleet.run_one(plan, quiet, p, 0) for p in ("oracle", "std")]
+    runs = [fleet.shift(plan, quiet, p, 0) for p in ("oracle", "std")]
     assert runs[0]["dispatches"] == runs[1]["dispatches"] and runs[0]["tisa_mean"] == runs[1]["tisa_mean"]
 
 
@@ -348,7 +348,7 @@ def test_model_policy_in_the_loop(art, tmp_path):
     plan_ = load_plan(out, load_settings(PAPER_LAYOUT), "tasks.yaml")
     model = load_promoted(out, plan_)
     cfg_sim = shift(hours=0.5)
-    summary = fleet.run_one(plan_, cfg_sim, "model", 0, model)
+    summary = fleet.shift(plan_, cfg_sim, "model", 0, model)
     t = summary["tasks"]
     assert summary["dispatches"] > 50 and t["appeared"] == t["picked"] + t["pending_at_end"] + t["assigned_not_picked"]
     row = bench.shift_seconds(artifacts_root=own)

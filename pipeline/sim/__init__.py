@@ -1,2 +1,3 @@
-"""The fleet simulator, split by concern: plan (the layout as arrays), fleet (one shift and its summary),
-stats (tables and plot over seeds), scene (Foxglove scenes), run (the `simulate` command's three modes)."""
+"""The fleet simulator, split by concern: plan (the layout as arrays), fleet (one shift and its summary:
+`fleet.shift`, the one entry every caller runs a shift through), stats (tables and plot over seeds), scene
+(Foxglove scenes), run (the `simulate` command's three modes over `shift`: one shift, --compare, --sweep)."""

@@ -332,11 +332,6 @@ class Fleet:
         return np.bincount([a for a in where if a >= 0], minlength=len(self.plan.grid.aisle_names))
 
 
-def simulate(plan: Plan, cfg: Simulate, policy: Policy, seed: int, on_scene=None) -> Trace:
-    """One shift of `cfg.hours` with `cfg.vehicles` vehicles; on_scene(snapshot) every cfg.scene_seconds."""
-    return Fleet(plan, cfg, policy, seed, on_scene).run()
-
-
 # ---------------------------------------------------------------- summary
 
 def summarise(tr: Trace, cfg: Simulate) -> dict:
@@ -377,10 +372,11 @@ def summarise(tr: Trace, cfg: Simulate) -> dict:
     }
 
 
-def run_one(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, on_scene=None,
+def shift(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, on_scene=None,
             on_decision=None) -> dict:
-    """Simulate and summarise one (policy, seed); `wall_s` is the only field that is not deterministic.
-    on_decision(message): every model decision (make_policy)."""
+    """The simulator's one entry: a shift of `cfg.hours` with `cfg.vehicles` vehicles under the policy named
+    (Fleet.run), summarised; `wall_s` is the only field that is not deterministic. on_scene(snapshot): every
+    cfg.scene_seconds; on_decision(message): every model decision (make_policy)."""
     policy = make_policy(plan.grid, policy_name, model, on_decision)
     threads = None
     if model is not None and policy_name == "model":
@@ -391,7 +387,7 @@ def run_one(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, 
         torch.set_num_threads(1)
     t0 = time.perf_counter()
     try:
-        tr = simulate(plan, cfg, policy, seed, on_scene)
+        tr = Fleet(plan, cfg, policy, seed, on_scene).run()
     finally:
         if threads is not None:
             torch.set_num_threads(threads)

@@ -36,7 +36,7 @@ from ..artifacts.policy import load_policy
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError, Settings
-from .fleet import POLICIES, run_one
+from .fleet import POLICIES, shift
 from .plan import Plan, plan_of
 from .scene import scene_update
 from .stats import METRICS, compare_png, compare_table, mean_ci, paired_table, relative_diff, sweep_table
@@ -81,7 +81,7 @@ class Shifts:
         self.reused = self.total = 0
 
     def run(self, cfg, policy: str, seed: int, model=None) -> dict:
-        """run_one's summary of (cfg, policy, seed), from sim/shifts/ when an earlier run finished it."""
+        """shift's summary of (cfg, policy, seed), from sim/shifts/ when an earlier run finished it."""
         simulate = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in NOT_OF_A_SHIFT}
         weights = model.weights_sha256 if policy == "model" and model is not None else None
         parts = {**self.base, "simulate": simulate, "policy": policy, "seed": seed, "model_sha256": weights}
@@ -92,7 +92,7 @@ class Shifts:
         if kept is not None and kept.get("key") == key and isinstance(kept.get("summary"), dict):
             self.reused += 1
             return kept["summary"]
-        summary = run_one(self.plan, cfg, policy, seed, model)
+        summary = shift(self.plan, cfg, policy, seed, model)
         self.dir.mkdir(parents=True, exist_ok=True)                    # artifacts' writers make no folders
         write_json(path, {"key": key, "determined_by": parts, "summary": summary})
         return summary
@@ -138,7 +138,7 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
         model = load_promoted(art, plan, log) if policy == "model" else None
         grid = plan.grid
         log.grid("/grid", grid_codes(grid), grid.cell_size, tuple(grid.origin), field="occupancy")
-        summary = run_one(plan, cfg, policy, settings.seed, model,
+        summary = shift(plan, cfg, policy, settings.seed, model,
                           on_scene=lambda snap: log.log("/scene", scene_update(plan, snap, log.started_ns),
                                                         "foxglove.SceneUpdate",
                                                         log_time_ns=log.started_ns + int(snap["t"] * 1e9)),

@@ -102,7 +102,7 @@ def read_logs(files: list[Path], grid, reach: float, named: set) -> tuple[list[P
 def rollouts(plan, settings, model: ModelPolicy, seeds: list[int], first_source: int,
              progress: bool) -> tuple[list[Pool], list[dict]]:
     """The states the model decides in simulated shifts: every rollout rate x fleet x seed."""
-    from ..sim.fleet import run_one
+    from ..sim.fleet import shift
     r = settings.retrain
     runs = [(rate, fleet, s) for rate in r.rollout_rates for fleet in r.rollout_fleets for s in seeds]
     pools, sources = [], []
@@ -110,7 +110,7 @@ def rollouts(plan, settings, model: ModelPolicy, seeds: list[int], first_source:
         cfg = dataclasses.replace(settings.simulate, task_rate_per_hour=float(rate), vehicles=int(fleet),
                                   hours=r.rollout_hours, scene_seconds=0.0)
         got = []
-        summary = run_one(plan, cfg, "model", seed, model, on_decision=got.append)
+        summary = shift(plan, cfg, "model", seed, model, on_decision=got.append)
         # read back as a decision log is: the messages' positions are their cells' centres
         pools.append(pool_from_decisions(Path(f"roll-out rate {rate} fleet {fleet} seed {seed}"), got, plan.grid,
                                          settings.reach, first_source + len(sources)))

@@ -19,7 +19,7 @@ def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
 
     from ...config import LayoutError
     from ...core.segmentation import segment
-    from ...sim.fleet import run_one
+    from ...sim.fleet import shift
     from ...sim.plan import plan_of
     from ...sim.run import load_promoted
     settings = load_settings(PAPER)
@@ -39,7 +39,7 @@ def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
     for name, model in policies:
         best, summary = math.inf, None
         for _ in range(max(1, repeat)):                                       # best of `repeat` shifts
-            summary = run_one(plan, cfg, name, 0, model)
+            summary = shift(plan, cfg, name, 0, model)
             best = min(best, summary["wall_s"])
         out[f"{name}_s_per_shift"] = best
         out[f"{name}_dispatches"] = summary["dispatches"]
