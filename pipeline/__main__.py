@@ -110,41 +110,21 @@ STRICT = arg("--strict", action="store_true", help="exit 1 when the promoted mod
 
 
 class SynthFlags:
-    """synth's flags, one per pipeline.tools.synth.Warehouse field: its default read from the field."""
-    FLAGS = (   # (field, metavar, type, help; {default} is the field's default)
-        ("aisles", "N", int, "parallel aisles, each between two rack rows (required without --preset)"),
-        ("aisle_width", "M", float, "free width between two rack faces, m (default {default}; at least 2 x vehicle "
-                                    "radius + 2 cells + 2 pixels)"),
-        ("slots_per_face", "K", int, "pallet slots along each rack face that borders an aisle, over all rack blocks "
-                                     "(default {default})"),
-        ("slot_pitch", "M", float, "rack face length per slot along the aisle, m (default {default})"),
-        ("rack_depth", "M", float, "depth of one pallet row, m; racks between aisles are two deep (default {default})"),
-        ("cross_aisles", "C", int, "mid-rack cross-aisles cutting every rack row (default {default}; front and back "
-                                   "cross-aisles are always there)"),
-        ("cross_width", "M", float, "width of every cross-aisle, m (default {default})"),
-        ("open_floor", "M", float, "width of an open floor band right of the racks, m (default {default}: none)"),
-        ("docks", "N", int, "drop-off points along the front cross-aisle (default {default})"),
-        ("resolution", "M", float, "map resolution, m per pixel (default {default})"),
-        ("wall", "M", float, "outer wall thickness, m (default {default})"),
-        ("unknown_border", "M", float, "unknown space outside the wall, m (default {default})"),
-        ("unknown_patches", "N", int, "unknown blobs (0.3-0.9 m) on wide free floor (default {default})"),
-        ("speckle", "PER_M2", float, "isolated occupied/unknown pixels per square metre of free floor outside the "
-                                     "aisles, 2 m apart at least (default {default})"),
-        ("rack_outline", "M", float, "draw racks as an occupied outline this thick around unknown, m (default "
-                                     "{default}: solid racks)"),
-        ("rack_gaps", "FRACTION", float, "fraction of each rack outline left free, in gaps of 0.1-0.3 m (default "
-                                         "{default}; needs --rack-outline)"),
-        ("cell_size", "M", float, "planning cell written to layout.yaml, m (default {default})"),
-        ("vehicle_radius", "M", float, "vehicle radius written to layout.yaml, m (default {default})"),
-        ("seed", "S", int, "seed of the artefacts' placement (default {default}): same flags, same bytes"),
-    )
+    """synth's flags, one per pipeline.tools.synth.Warehouse field with a docstring: its help the docstring,
+    its default the field's."""
+
+    @staticmethod
+    def names() -> list[str]:
+        from .tools.synth import flag_help
+        return list(flag_help())
 
     def add_to(self, sp: argparse.ArgumentParser) -> None:
-        from .tools.synth import Warehouse
+        from .tools.synth import Warehouse, flag_help
         defaults = Warehouse()
-        for name, metavar, kind, text in self.FLAGS:
-            sp.add_argument("--" + name.replace("_", "-"), metavar=metavar, type=kind,
-                            help=text.format(default=getattr(defaults, name)))
+        for name, text in flag_help().items():
+            kind = type(getattr(defaults, name))
+            sp.add_argument("--" + name.replace("_", "-"), metavar="N" if kind is int else "M", type=kind,
+                            help=f"{text} (default {getattr(defaults, name)})")
 
 
 # ---------------------------------------------------------------- what each command does
@@ -279,7 +259,7 @@ def _inspect(args):
 
 def _synth(args):
     from .tools import synth
-    flags = {name: getattr(args, name) for name, *_ in SynthFlags.FLAGS} | {"origin": args.origin}
+    flags = {name: getattr(args, name) for name in SynthFlags.names()} | {"origin": args.origin}
     print(synth.write(args.out, synth.from_flags(args.preset, flags), force=args.force))
 
 

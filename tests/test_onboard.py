@@ -236,11 +236,12 @@ def test_layout_from_a_layout_without_a_promoted_model_is_refused_in_one_line(on
 
 
 def test_changed_files_names_the_files_that_differ_from_the_card(onboarded_copy):
+    from pipeline.artifacts import changed_inputs              # onboard's changed_files, kept in one place
     layout = onboarded_copy / "layouts/tiny"
     card = json.loads((onboarded_copy / "artifacts/tiny/promoted/card.json").read_text())
-    assert onboard.changed_files(layout, card) == []
+    assert changed_inputs(layout, card) == []
     (layout / "tasks.yaml").write_text((layout / "tasks.yaml").read_text() + "# edited\n")
-    assert onboard.changed_files(layout, card) == ["tasks.yaml"]
+    assert changed_inputs(layout, card) == ["tasks.yaml"]
 
 
 def test_the_docs_table_of_the_stage_graph_is_the_graph():

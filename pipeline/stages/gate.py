@@ -25,12 +25,12 @@ from pathlib import Path
 
 from ..artifacts import (CARD, EvalChunks, layout_lock, load_layout, load_model, load_regions, need, provenance,
                          read_json, write_json)
-from ..artifacts.promotion import heal_promoted, promote, read_card, verify_weights
 from ..artifacts.card import layout_card, model_card
+from ..artifacts.promotion import heal_promoted, promote, read_card, verify_weights
+from ..audit.begin import begin
 from ..config import Settings
 from ..core.metrics import checks, eval_states, evaluate_model, reusable
 from ..core.states import frame_of
-from ..audit.begin import begin
 
 
 def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
@@ -98,24 +98,29 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                 print(f"gate {grid.name} {sc.name}: {'pass' if ok else 'FAIL: ' + '; '.join(failed)} — accuracy "
                       f"{m['accuracy_pending']:.4f}, TISA {m['tisa_model']:.3f} (oracle {m['tisa_oracle']:.3f}, "
                       f"STD {m['tisa_std']:.3f})")
-        decision = {"promoted": all_ok, "scenarios": report}
-        if all_ok:
-            card = model_card(layout_card(out, layout_dir, grid, settings), settings, report)
-            if same_model(card, models, incumbent_card):
-                decision = {"promoted": False, "same_as_promoted": True, "scenarios": report}
-                if progress:
-                    print(f"gate {grid.name}: the trained weights and what they were trained on are the promoted "
-                          f"model's; kept {promoted} as it is")
-            else:
-                final = promote(out, models, card)
-                if progress:
-                    print(f"gate {grid.name}: promoted -> {final}")
+        decision = promote_if_new(out, layout_dir, grid, settings, report, models, incumbent_card, progress) \
+            if all_ok else {"promoted": False, "scenarios": report}
         log.metrics({"promoted": decision["promoted"], "same_as_promoted": decision.get("same_as_promoted", False),
                      **{k: v["passed"] for k, v in report.items()}})
         write_json(out / "gate.json", decision, default=str)
         for chunks in used:                              # their decisions are in gate.json now
             chunks.clear()
     return decision
+
+
+def promote_if_new(out: Path, layout_dir, grid, settings: Settings, report: dict, models: dict, incumbent_card,
+                   progress: bool) -> dict:
+    """The decision for candidates that passed every bar: promoted, unless they are the promoted model itself."""
+    card = model_card(layout_card(out, layout_dir, grid, settings), settings, report)
+    if same_model(card, models, incumbent_card):
+        if progress:
+            print(f"gate {grid.name}: the trained weights and what they were trained on are the promoted "
+                  f"model's; kept {out / 'promoted'} as it is")
+        return {"promoted": False, "same_as_promoted": True, "scenarios": report}
+    final = promote(out, models, card)
+    if progress:
+        print(f"gate {grid.name}: promoted -> {final}")
+    return {"promoted": True, "scenarios": report}
 
 
 # The card's fields that say what a model is and what it was trained and checked on; the others (when the

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from ..artifacts import write_text
 from ..artifacts.figures import save_png
 
 # The paper's Tables 2 and 3, by (vehicles, pending).
@@ -22,19 +23,38 @@ PAPER = {(4, 3): {"accuracy": 0.940, "tisa_dnn": 1.93, "tisa_std": 2.48, "epochs
 
 
 def run(out: Path, layout_name: str) -> Path:
+    """Write report/index.md with its figures from gate.json, the checkpoints' curves and the previews."""
     import matplotlib
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     rep = out / "report"
     rep.mkdir(exist_ok=True)
     decision = json.loads((out / "gate.json").read_text())
     scen = decision["scenarios"]
+    histories = load_histories(out, scen)
+    curves_png(histories, scen, rep / "curves.png")
+    tisa_png(scen, layout_name, rep / "tisa.png")
+    accuracy_png(scen, rep / "accuracy.png")
+    for src in [out / "segment.png", *sorted((out / "scenarios").glob("*-samples.png"))]:
+        if src.exists():
+            shutil.copyfile(src, rep / (src.name if src.name == "segment.png" else f"samples-{src.name}"))
+    lines = index_lines(decision, histories, layout_name, rep) + ["", "## Coverage: accuracy by pending count x "
+                                                                 "fleet size", "", coverage_section(out, rep)]
+    write_text(rep / "index.md", "\n".join(lines) + "\n")
+    return rep / "index.md"
+
+
+def load_histories(out: Path, scen: dict) -> dict:
+    """Each scenario's training curves, from its checkpoint where there is one."""
     histories = {}
     for name in scen:
         ckpt = out / "train" / name / "checkpoint.pt"
         if ckpt.exists():
             histories[name] = torch.load(ckpt, weights_only=True, map_location="cpu")["history"]
+    return histories
 
+
+def curves_png(histories: dict, scen: dict, path: Path) -> None:
+    import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), dpi=110)
     for name, h in histories.items():
         axes[0].plot(h["epoch"], h["loss"], marker="o", label=name)
@@ -50,8 +70,11 @@ def run(out: Path, layout_name: str) -> Path:
     for ax in axes:
         ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
-    save_png(fig, rep / "curves.png")
+    save_png(fig, path)
 
+
+def tisa_png(scen: dict, layout_name: str, path: Path) -> None:
+    import matplotlib.pyplot as plt
     names = list(scen)
     fig, ax = plt.subplots(figsize=(7, 3.4), dpi=110)
     kinds = [("tisa_model", "model"), ("tisa_oracle", "oracle"), ("tisa_std", "STD"), ("tisa_random", "random")]
@@ -69,8 +92,12 @@ def run(out: Path, layout_name: str) -> Path:
     ax.set(ylabel="TISA (vehicles in the chosen aisle)", title=f"{layout_name}: traffic in the selected aisle")
     ax.legend(fontsize=7, ncol=3)
     ax.grid(axis="y", alpha=0.3)
-    save_png(fig, rep / "tisa.png")
+    save_png(fig, path)
 
+
+def accuracy_png(scen: dict, path: Path) -> None:
+    import matplotlib.pyplot as plt
+    names = list(scen)
     fig, ax = plt.subplots(figsize=(6, 3.2), dpi=110)
     ax.bar(np.arange(len(names)) - 0.2, [scen[n]["metrics"]["accuracy_pending"] for n in names], 0.2, label="model, pending slots")
     ax.bar(np.arange(len(names)), [scen[n]["metrics"]["accuracy_all_slots"] for n in names], 0.2, label="model, all slots")
@@ -80,12 +107,13 @@ def run(out: Path, layout_name: str) -> Path:
     ax.set(ylim=(0.85, 1.0), ylabel="test accuracy vs the oracle", title="agreement with the hierarchical rule")
     ax.legend(fontsize=7)
     ax.grid(axis="y", alpha=0.3)
-    save_png(fig, rep / "accuracy.png")
+    save_png(fig, path)
 
-    for src in [out / "segment.png", *sorted((out / "scenarios").glob("*-samples.png"))]:
-        if src.exists():
-            shutil.copyfile(src, rep / (src.name if src.name == "segment.png" else f"samples-{src.name}"))
 
+def index_lines(decision: dict, histories: dict, layout_name: str, rep: Path) -> list[str]:
+    """index.md down to its coverage section: the figures beside the paper's, the gate's checks, the pictures."""
+    scen = decision["scenarios"]
+    names = list(scen)
     lines = [f"# {layout_name}: dispatcher report", "",
              f"Promoted: **{'yes' if decision['promoted'] else 'kept: the same weights' if decision.get('same_as_promoted') else 'no'}**", "",
              "| scenario | V | P | accuracy (pending) | accuracy (all slots) | paper accuracy | TISA model | "
@@ -112,10 +140,7 @@ def run(out: Path, layout_name: str) -> Path:
               "", "## Traffic in the selected aisle", "", "![tisa](tisa.png)", "", "## Segmentation", "",
               "![segment](segment.png)", "", "## Sample states (paper colours: vehicle blue, pending dark gray, "
               "other destinations light gray, obstacles white, free black)", ""]
-    lines += [f"![{p.name}]({p.name})" for p in sorted(rep.glob("samples-*.png"))]
-    lines += ["", "## Coverage: accuracy by pending count x fleet size", "", coverage_section(out, rep)]
-    (rep / "index.md").write_text("\n".join(lines) + "\n")
-    return rep / "index.md"
+    return lines + [f"![{p.name}]({p.name})" for p in sorted(rep.glob("samples-*.png"))]
 
 
 def coverage_section(out: Path, rep: Path) -> str:

@@ -1,5 +1,4 @@
-"""Retrain: the promoted model keeps learning from the states it meets itself (DAgger, with the oracle
-as a free teacher).
+"""Retrain: the promoted model keeps learning from the states it meets itself (DAgger, the oracle the teacher).
 
 Reads:  artifacts/<layout>/{layout.npz, segment.npz, promoted/}, decision logs (`--logs`, MCAP
         /decisions) or none (then the simulator rolls the promoted model out)
@@ -34,9 +33,9 @@ from tqdm import tqdm
 
 from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model, load_regions, provenance, read_json,
                          save_model, save_npz, write_json)
-from ..artifacts.promotion import promote, read_card, verify_weights
 from ..artifacts.card import model_card
 from ..artifacts.policy import ensure_derived, load_policy
+from ..artifacts.promotion import promote, read_card, verify_weights
 from ..audit import read_log, sha256_file
 from ..audit.begin import begin
 from ..audit.codehash import code_sha256

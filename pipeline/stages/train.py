@@ -111,25 +111,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             if isinstance(net, PaperNet):                 # its input standardisation, fitted on this layout's states
                 net.fit_input(train_set.x)
             epochs = settings.train.floor_epochs if cfg.preset == "floor" else settings.train.epochs
-            init = (init_from / f"model-{sc.name}.pt") if init_from else None
-            if init is not None and not init.exists():
-                print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")
-                init = None
-            if init is not None:
-                saved = torch.load(init, weights_only=True, map_location="cpu")
-                moved = start_from(net, cfg, saved, source_ids or source_layout_ids(init_from), grid, frame, init)
-                log.log("/train/adapt", {"stage": "train", "metrics": {"scenario": sc.name, **moved}},
-                        "pipeline.Metrics")
-                if progress:
-                    print(f"train {grid.name} {sc.name}: {moved['said']}")
-                if moved["started_from"] is None:
-                    init = None
-                else:
-                    epochs = settings.train.fine_tune_epochs
-                    n = settings.train.adapt_states
-                    if moved["layout_changed"] and n and n < len(states):     # the labelled states it needs
-                        states = States(*(a[:n] for a in states.arrays().values()))
-                        train_set = batchable(frame, states, grid, dist_scale)
+            init, epochs, states, train_set = adapted_start(log, net, cfg, grid, frame, sc, settings, init_from,
+                                                            source_ids, epochs, states, train_set, dist_scale, progress)
             if fresh:
                 check_mix_batches(Path(layout_dir), settings.train, cfg.preset, len(states), init is not None)
             net.to(device)
@@ -163,23 +146,57 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 else 0,
                 on_cycle=re_estimate(log, grid.name, sc.name, epochs) if progress else None,
                 on_threads=thread_notice(log, grid.name, sc.name, settings.train.threads, progress))
-            for other in (o for o in served if o is not sc):
-                # The model trained on the most pending tasks serves the others (same weights, own file).
-                other_dir = out / "train" / other.name
-                other_dir.mkdir(parents=True, exist_ok=True)
-                (other_dir / "checkpoint.pt").unlink(missing_ok=True)     # an earlier run's curves
-                save_model(net, cfg, other_dir / "model.pt", {"scenario": other.name, "pending": other.pending,
-                                                              "vehicles": other.vehicles, "fingerprint": fp,
-                                                              "trained_on": sc.name, "layout_ids": ids})
-                results[other.name], sizes[other.name] = history, len(train_set)
-            save_model(net, cfg, sc_dir / "model.pt", {"scenario": sc.name, "pending": sc.pending,
-                                                       "vehicles": sc.vehicles, "fingerprint": fp, "layout_ids": ids})
-            results[sc.name], sizes[sc.name] = history, len(train_set)
+            for name in save_trained(out, net, cfg, sc, served, fp, ids):
+                results[name], sizes[name] = history, len(train_set)
         log.metrics({name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
                             "seconds": float(sum(h["seconds"])), "trained_on": trained_on[name],
                             "states": sizes[name]}     # labelled training states (per epoch with fresh states)
                      for name, h in results.items()})
     return results
+
+
+def save_trained(out: Path, net, cfg, sc, served, fp: str, ids) -> list[str]:
+    """train/<s>/model.pt of the scenario trained on and of every other it serves (the same weights, a file
+    of their own); returns their names, the others first."""
+    names = []
+    for other in (o for o in served if o is not sc):
+        # The model trained on the most pending tasks serves the others (same weights, own file).
+        other_dir = out / "train" / other.name
+        other_dir.mkdir(parents=True, exist_ok=True)
+        (other_dir / "checkpoint.pt").unlink(missing_ok=True)     # an earlier run's curves
+        save_model(net, cfg, other_dir / "model.pt", {"scenario": other.name, "pending": other.pending,
+                                                      "vehicles": other.vehicles, "fingerprint": fp,
+                                                      "trained_on": sc.name, "layout_ids": ids})
+        names.append(other.name)
+    save_model(net, cfg, out / "train" / sc.name / "model.pt", {"scenario": sc.name, "pending": sc.pending,
+                                                               "vehicles": sc.vehicles, "fingerprint": fp,
+                                                               "layout_ids": ids})
+    return names + [sc.name]
+
+
+def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | None, source_ids, epochs: int,
+                  states, train_set, dist_scale, progress: bool):
+    """(the start model's file or None, epochs, states, training set) of a run: with `init_from` (a promoted
+    folder) the network takes over what fits of that model (core.transfer) and fine-tunes for
+    train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; else as given."""
+    init = (init_from / f"model-{sc.name}.pt") if init_from else None
+    if init is not None and not init.exists():
+        print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")
+        init = None
+    if init is None:
+        return None, epochs, states, train_set
+    saved = torch.load(init, weights_only=True, map_location="cpu")
+    moved = start_from(net, cfg, saved, source_ids or source_layout_ids(init_from), grid, frame, init)
+    log.log("/train/adapt", {"stage": "train", "metrics": {"scenario": sc.name, **moved}}, "pipeline.Metrics")
+    if progress:
+        print(f"train {grid.name} {sc.name}: {moved['said']}")
+    if moved["started_from"] is None:
+        return None, epochs, states, train_set
+    n = settings.train.adapt_states
+    if moved["layout_changed"] and n and n < len(states):     # the labelled states it needs
+        states = States(*(a[:n] for a in states.arrays().values()))
+        train_set = batchable(frame, states, grid, dist_scale)
+    return init, settings.train.fine_tune_epochs, states, train_set
 
 
 def check_mix_batches(layout_dir: Path, train, preset: str, n: int, adapting: bool) -> None:

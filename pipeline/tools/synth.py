@@ -44,31 +44,51 @@ DOCK_CLEARANCE = 1.5                         # metres around a dock kept free of
 
 @dataclass(frozen=True)
 class Warehouse:
-    """Every knob of a synthetic floor. Lengths in metres; the flag of each is its name with dashes."""
-    aisles: int = 4                 # parallel aisles (rack rows: aisles + 1)
-    aisle_width: float = 3.0        # free width between two rack faces
-    rack_depth: float = 1.2         # depth of one pallet row; racks between aisles are two deep
-    slots_per_face: int = 10        # pallet slots along each rack face that borders an aisle (over all blocks)
-    slot_pitch: float = 1.2         # metres of rack face per slot, along the aisle
+    """Every knob of a synthetic floor. Lengths in metres. A field with a docstring is a flag of
+    `python -m pipeline synth` (its name with dashes; the docstring is its help: flag_help)."""
+    aisles: int = 4
+    """parallel aisles, each between two rack rows (required without --preset)"""
+    aisle_width: float = 3.0
+    """free width between two rack faces, m (at least 2 x vehicle radius + 2 cells + 2 pixels)"""
+    rack_depth: float = 1.2
+    """depth of one pallet row, m; racks between aisles are two deep"""
+    slots_per_face: int = 10
+    """pallet slots along each rack face that borders an aisle, over all rack blocks"""
+    slot_pitch: float = 1.2
+    """rack face length per slot along the aisle, m"""
     slot_inset: float = 0.1         # metres a slot's point lies inside its rack face
-    cross_width: float = 3.6        # width of every cross-aisle (front, back, mid-rack)
-    cross_aisles: int = 0           # mid-rack cross-aisles (each cuts every rack row)
-    open_floor: float = 0.0         # width of an open floor band right of the racks; 0: none
-    wall: float = 0.2               # wall thickness
-    unknown_border: float = 1.0     # unknown space outside the wall
-    resolution: float = 0.05        # metres per pixel
+    cross_width: float = 3.6
+    """width of every cross-aisle (front, back, mid-rack), m"""
+    cross_aisles: int = 0
+    """mid-rack cross-aisles cutting every rack row (front and back cross-aisles are always there)"""
+    open_floor: float = 0.0
+    """width of an open floor band right of the racks, m (0: none)"""
+    wall: float = 0.2
+    """outer wall thickness, m"""
+    unknown_border: float = 1.0
+    """unknown space outside the wall, m"""
+    resolution: float = 0.05
+    """map resolution, m per pixel"""
     origin: tuple | None = None     # map frame x, y of the image's lower-left corner; None: the floor starts at (0, 0)
-    rack_outline: float = 0.0       # racks as an occupied outline this thick around unknown; 0: solid racks
-    rack_gaps: float = 0.0          # fraction of each rack outline left free, in gaps of 0.1-0.3 m
-    speckle: float = 0.0            # isolated occupied / unknown pixels per square metre of open floor
-    unknown_patches: int = 0        # unknown blobs (0.3-0.9 m across each way) on wide free floor
-    docks: int = 1                  # drop-off points along the front cross-aisle
-    seed: int = 0                   # seed of every artefact's placement
+    rack_outline: float = 0.0
+    """draw racks as an occupied outline this thick around unknown, m (0: solid racks)"""
+    rack_gaps: float = 0.0
+    """fraction of each rack outline left free, in gaps of 0.1-0.3 m (needs --rack-outline)"""
+    speckle: float = 0.0
+    """isolated occupied/unknown pixels per square metre of free floor outside the aisles, 2 m apart at least"""
+    unknown_patches: int = 0
+    """unknown blobs (0.3-0.9 m) on wide free floor"""
+    docks: int = 1
+    """drop-off points along the front cross-aisle"""
+    seed: int = 0
+    """seed of the artefacts' placement: same flags, same bytes"""
     # map_saver's thresholds: unknown gray 205 (p = 0.196) is neither free nor occupied
     free_thresh: float = 0.196
     # Settings the floor needs, written to layout.yaml
-    cell_size: float = 0.25         # planning-grid cell
+    cell_size: float = 0.25
+    """planning cell written to layout.yaml, m"""
     vehicle_radius: float = 0.4
+    """vehicle radius written to layout.yaml, m"""
     reach: float | None = None      # None: far enough for a slot to reach its aisle's first drivable cell
     max_aisle_width: float | None = None   # None: a little wider than the aisles and cross-aisles
     # Text of the files (the paper preset reproduces scripts/draw_paper_two_aisle.py's)
@@ -76,6 +96,16 @@ class Warehouse:
     title: str = "a synthetic warehouse"
     layout_comment: str = ""
     layout_extra: str = ""          # more layout.yaml lines, verbatim (the paper preset's training settings)
+
+
+def flag_help() -> dict[str, str]:
+    """{field: its docstring} of Warehouse's fields that have one (the synth command's flags), in order:
+    read from the class's source, as pydantic reads attribute docstrings."""
+    import ast
+    import inspect
+    body = ast.parse(inspect.getsource(Warehouse)).body[0].body
+    return {a.target.id: b.value.value for a, b in zip(body, body[1:])
+            if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)}
 
 
 PRESETS = {

@@ -33,8 +33,8 @@ import numpy as np
 from ...config import load_settings
 from ...core.grid import build_layout
 from ...core.states import frame_of
-from .common import GOALS, NAV2, PAPER, ROOT, ROW, SEED, SIZES, Bench, best_of, rate, show, synth_layouts
 from .busy import busy_training
+from .common import GOALS, NAV2, PAPER, ROOT, ROW, SEED, SIZES, Bench, best_of, rate, show, synth_layouts
 from .data import ingest, ingest_seconds, label_batch, labelling, naive_labels, paper_datasets, render_loop, rendering
 from .decide import aoti_compiled, decisions, inference, todays_path
 from .load import contract_states, serve_load, serving
