@@ -148,7 +148,7 @@ class Train:
     """fast: the scorer's LayerNorm: "group" (one per feature group) or "joint" """
     aisle_counts: Flag = False
     """fast: the scorer also gets log1p of the destination and pending marks summed over each slot's aisle,
-    outside the LayerNorms (which are blind to the aisle sums' scale: docs/results.md, "Coverage")"""
+    outside the LayerNorms (which are blind to the aisle sums' scale: docs/results-history.md, "Coverage")"""
     stride: Stride = 0
     """fast: the highway trunk runs on blocks of stride x stride cells, 1/stride^2 of its cost per
     decision and per epoch; each cell keeps its own stem features beside its block's. 0 (auto): the
@@ -180,7 +180,7 @@ class Train:
     """floor preset: weight of an auxiliary loss beside the ranking loss: a head on the scorer's hidden layer
     predicts the path distance from the deciding vehicle's cell to each pending slot (the oracle's own
     distance, over the floor's largest finite distance), smooth L1; the decision does not use the head.
-    It sharpens the ranking of near-equal paths (docs/results.md, "The distance head"). 0: off (no head).
+    It sharpens the ranking of near-equal paths (docs/results-history.md, "The distance head"). 0: off (no head).
     Other presets ignore it"""
 
 

@@ -135,7 +135,7 @@ MAX_FLOOR_STRIDE = 16
 # `train.preset: auto` takes the fast preset while its vehicle-to-slot layer (cells x slots weights)
 # stays small, and the floor preset beyond: that layer is what grows with the floor and the slots.
 # paper_two_aisle (14,080) and Isaac (94,080) keep the fast preset; Nav2 (296,296) takes the floor
-# preset, which did better there (docs/results.md).
+# preset, which did better there (docs/results-history.md).
 FAST_MAX_CELL_SLOTS = 200_000
 
 

@@ -79,7 +79,7 @@ class ModelConfig:
     # its 0 means "auto", which learn.trunk_stride resolves to a stride >= 1 for a floor.
     stride: int = 1
     # fast: the scorer also gets log1p of the input's destination and pending marks summed over the slot's
-    # aisle, outside any LayerNorm (a LayerNorm over channels is blind to its input's scale: docs/results.md,
+    # aisle, outside any LayerNorm (a LayerNorm over channels is blind to its input's scale: docs/results-history.md,
     # "Coverage"). Added after models were saved: to_dict leaves it out while off, so their files and
     # run fingerprints stay as they were.
     aisle_counts: bool = False

@@ -1,7 +1,7 @@
 """The load test of the HTTP service (`bench --serve`, serve_load; one row, serving): `python -m pipeline
 serve` in a subprocess on a fresh copy of the layout and its promoted model, concurrent clients at a
 target rate, then bursts of batches; p50/p99 latency, errors, and decisions logged against answered.
-No baseline in the same run; the figures with their machine are in docs/results.md.
+No baseline in the same run; the figures with their machine are in docs/results-history.md.
 """
 from __future__ import annotations
 
