@@ -1,19 +1,30 @@
-"""The openTCS and Open-RMF adapters: their messages, shaped as their own schemas are (cited in
-pipeline/serve/adapters.py), become states the service accepts, and the answer becomes their assignment."""
+"""The openTCS and Open-RMF adapters against the projects' own specifications (copies in tests/specs/):
+every message the adapters read or write is validated against them, what the specs refuse the adapters
+refuse, and one end-to-end test per adapter runs task in, decision out, assignment made, against a fake
+kernel that answers as the spec says (tests/fake_kernels.py)."""
 from __future__ import annotations
 
-import pytest
+import copy
+import json
+import shutil
 
+import pytest
+from fastapi.testclient import TestClient
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import PAPER_LAYOUT, REPO
+from fake_kernels import FakeRmf, opentcs_kernel, opentcs_vehicle
+from fleet_specs import opentcs_body, opentcs_component, opentcs_statuses, rmf_schema, valid
 from pipeline.config import LayoutError, load_settings
 from pipeline.core.policy import requests_of
 from pipeline.serve import adapters
-from conftest import PAPER_LAYOUT
 
-# An openTCS v8 Vehicle (trimmed: the fields the adapter reads and a few beside them), as GET /v8/vehicles
-# answers it: pose.position in integer millimetres.
-VEHICLE = {"name": "Vehicle-0002", "procState": {"state": "IDLE", "timestamp": "2026-12-15T06:00:00Z"},
-           "integrationLevel": "TO_BE_UTILIZED", "currentPosition": "Point-0007", "transportOrder": None,
-           "pose": {"position": {"x": 3000, "y": 10000, "z": 0}, "orientationAngle": 90.0}}
+# An openTCS v8 Vehicle as GET /v8/vehicles answers it: pose.position in integer millimetres.
+VEHICLE = opentcs_vehicle("Vehicle-0002", 3000, 10000)
+VEHICLE_SPEC = opentcs_component("schemas/objects-states/vehicle.yaml", "Vehicle")
+ORDER_SPEC = opentcs_body("/transportOrders/{NAME}", "post")
+CREATED_SPEC = opentcs_body("/transportOrders/{NAME}", "post", 200)
 
 
 def order(slot: str) -> dict:
@@ -22,7 +33,7 @@ def order(slot: str) -> dict:
                                                       {"locationName": "D1", "operation": "Unload cargo"}]}
 
 
-def rmf_request(slot: str) -> dict:
+def rmf_request(slot) -> dict:
     """A dispatch_task_request for a delivery (task_description__delivery.json) from the slot to a dock."""
     return {"type": "dispatch_task_request",
             "request": {"category": "delivery", "unix_millis_earliest_start_time": 0, "requester": "wms",
@@ -39,10 +50,27 @@ FLEET = {"name": "forklifts", "robots": {
                    "location": {"map": "L1", "x": 9.0, "y": 4.0, "yaw": 0.0}}}}
 
 
+def rmf_valid(message: dict) -> bool:
+    """RMF takes `message` as a pending delivery: dispatch_task_request.json, and the delivery description
+    (task_description__delivery.json), which the fleet adapter checks for the category."""
+    if not rmf_schema("dispatch_task_request").is_valid(message):
+        return False
+    request = message["request"]
+    return request["category"] != "delivery" or rmf_schema("task_description__delivery").is_valid(request["description"])
+
+
 def accepted(state, paper_grid):
     """The state passes the service's own check (core.policy.requests_of, as POST /v1/dispatch runs it)."""
     req, xy = requests_of([state], paper_grid, load_settings(PAPER_LAYOUT).reach)
     return len(xy) == 1
+
+
+def test_the_fixtures_are_what_the_specs_describe():
+    valid(VEHICLE_SPEC, VEHICLE)
+    valid(ORDER_SPEC, order("T001"))
+    valid(rmf_schema("fleet_state"), FLEET)
+    assert rmf_valid(rmf_request("T001")) and rmf_valid(rmf_request(7))
+    assert rmf_valid(rmf_request({"waypoint": "T040", "orientation": 0.0}))
 
 
 def test_an_opentcs_vehicle_and_its_pending_orders_become_a_dispatch_state(paper_grid):
@@ -51,23 +79,45 @@ def test_an_opentcs_vehicle_and_its_pending_orders_become_a_dispatch_state(paper
     assert state == {"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001", "T040", "T060"],
                      "destinations": ["T002", "T033"]}
     assert accepted(state, paper_grid)
-    calls = adapters.to_opentcs("PICK-T040-0001", order("T040"), "Vehicle-0002")
-    assert [(m, p) for m, p, _ in calls] == [("POST", "/transportOrders/PICK-T040-0001"),
-                                            ("POST", "/transportOrders/PICK-T040-0001/immediateAssignment")]
-    assert calls[0][2]["intendedVehicle"] == "Vehicle-0002" and calls[0][2]["destinations"] == order("T040")["destinations"]
-    assert calls[1][2] is None
+    method, path, body = adapters.to_opentcs("PICK-T040-", order("T040"), "Vehicle-0002")
+    assert (method, path) == ("POST", "/transportOrders/PICK-T040-")
+    assert body["intendedVehicle"] == "Vehicle-0002" and body["destinations"] == order("T040")["destinations"]
+    valid(ORDER_SPEC, body)
+    # The kernel completes the name (incompleteName): the assignment names the order it answered with.
+    created = {"name": "PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P", "intendedVehicle": "Vehicle-0002"}
+    assert adapters.opentcs_assignment(created, "Vehicle-0002") == (
+        "POST", "/transportOrders/PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P/immediateAssignment", None)
+    assert adapters.to_opentcs("Storage 01/a", order("T040"), "V")[1] == "/transportOrders/Storage%2001%2Fa"
+    with pytest.raises(LayoutError, match="intendedVehicle is 'Vehicle-0001'; expected 'Vehicle-0002'"):
+        adapters.opentcs_assignment({**created, "intendedVehicle": "Vehicle-0001"}, "Vehicle-0002")
 
 
 def test_an_open_rmf_robot_and_its_pending_requests_become_a_dispatch_state(paper_grid):
     requests = [rmf_request("T001"), rmf_request("T040")]
     requests[1]["request"]["description"]["pickup"]["place"] = {"waypoint": "T040", "orientation": 0.0}  # place.json's other form
-    state = adapters.from_open_rmf(FLEET, "forklift_1", requests, {"forklift_2": "T033"})
+    state = adapters.from_open_rmf(FLEET, "forklift_1", requests, {"forklift_2": "T033"}, map_name="L1")
     assert state == {"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001", "T040"], "destinations": ["T033"]}
     assert accepted(state, paper_grid)
     direct = adapters.to_open_rmf(requests[1], "forklifts", "forklift_1")
     # robot_task_request.json requires type, robot, fleet, request; task_request.json category, description
     assert direct == {"type": "robot_task_request", "fleet": "forklifts", "robot": "forklift_1",
                       "request": requests[1]["request"]}
+    valid(rmf_schema("robot_task_request"), direct)
+    envelope = adapters.api_request(direct, "req-1")
+    assert set(envelope) == {"json_msg", "request_id"} and json.loads(envelope["json_msg"]) == direct
+
+
+def test_open_rmf_waypoints_by_name_and_by_index_go_through_the_layouts_mapping(paper_grid):
+    waypoints = adapters.waypoints_of(paper_grid.task_ids)
+    index = paper_grid.task_ids.index("T040")
+    requests = [rmf_request("T001"), rmf_request(index), rmf_request({"waypoint": index + 1})]
+    state = adapters.from_open_rmf(FLEET, "forklift_1", requests, {}, map_name="L1", waypoints=waypoints)
+    assert state["pending"] == ["T001", "T040", paper_grid.task_ids[index + 1]]
+    assert all(rmf_valid(r) for r in requests)
+    with pytest.raises(LayoutError, match="waypoint index 3; expected a waypoint name, or a waypoint mapping"):
+        adapters.from_open_rmf(FLEET, "forklift_1", [rmf_request(3)], {}, map_name="L1")
+    with pytest.raises(LayoutError, match="waypoint 'Z9'; expected one of the layout's slots"):
+        adapters.from_open_rmf(FLEET, "forklift_1", [rmf_request("Z9")], {}, map_name="L1", waypoints=waypoints)
 
 
 @pytest.mark.parametrize("change, says", [
@@ -75,9 +125,13 @@ def test_an_open_rmf_robot_and_its_pending_requests_become_a_dispatch_state(pape
     (lambda v, o: v["pose"]["position"].update(x="3000"), "pose.position.x is '3000'; expected a number"),
     (lambda v, o: o[0].update(destinations=[]), "orders[0].destinations is []"),
     (lambda v, o: o[0]["destinations"][0].pop("locationName"), "orders[0].destinations[0]: no 'locationName'"),
+    # Triple: integer millimetres. Accepting 3000.5 silently was a bug (the issue).
+    (lambda v, o: v["pose"]["position"].update(x=3000.5), "pose.position.x is 3000.5; expected an integer number of millimetres"),
+    (lambda v, o: o[0]["destinations"][0].pop("operation"), "orders[0].destinations[0]: no 'operation'"),
+    (lambda v, o: o[0].update(priority=1), "orders[0]: unknown key 'priority'"),
+    (lambda v, o: o[0].update(properties={"a": 1}), "orders[0].properties is {'a': 1}; expected an object of strings"),
 ])
 def test_bad_opentcs_messages_are_refused_naming_the_field(change, says):
-    import copy
     vehicle, orders = copy.deepcopy(VEHICLE), [order("T001")]
     change(vehicle, orders)
     with pytest.raises(LayoutError) as exc:
@@ -87,14 +141,184 @@ def test_bad_opentcs_messages_are_refused_naming_the_field(change, says):
 
 @pytest.mark.parametrize("change, says", [
     (lambda r: r["request"].update(category="clean"), "requests[0].request.category is 'clean'; expected \"delivery\""),
-    (lambda r: r["request"]["description"]["pickup"].update(place=3), "expected a waypoint name"),
+    (lambda r: r["request"]["description"]["pickup"].update(place=-3), "expected a waypoint name or index"),
     (lambda r: r["request"]["description"].pop("pickup"), "requests[0].request.description: no 'pickup'"),
+    (lambda r: r["request"]["description"].pop("dropoff"), "requests[0].request.description: no 'dropoff'"),
+    (lambda r: r["request"]["description"]["pickup"].pop("payload"), "description.pickup: no 'payload'"),
+    (lambda r: r.update(type="robot_task_request"), "requests[0].type is 'robot_task_request'; expected \"dispatch_task_request\""),
 ])
 def test_bad_open_rmf_messages_are_refused_naming_the_field(change, says):
     request = rmf_request("T001")
     change(request)
     with pytest.raises(LayoutError) as exc:
-        adapters.from_open_rmf(FLEET, "forklift_1", [request], {})
+        adapters.from_open_rmf(FLEET, "forklift_1", [request], {}, map_name="L1")
     assert says in str(exc.value)
     with pytest.raises(LayoutError, match="fleet_state.robots: no 'forklift_9'"):
-        adapters.from_open_rmf(FLEET, "forklift_9", [rmf_request("T001")], {})
+        adapters.from_open_rmf(FLEET, "forklift_9", [rmf_request("T001")], {}, map_name="L1")
+
+
+def test_an_open_rmf_robot_on_another_map_or_not_idle_is_refused():
+    fleet = copy.deepcopy(FLEET)
+    with pytest.raises(LayoutError, match="location.map is 'L1'; expected 'B2-L1'"):
+        adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="B2-L1")
+    for status in ("error", "working", "charging", "offline"):
+        fleet["robots"]["forklift_1"]["status"] = status
+        valid(rmf_schema("fleet_state"), fleet)
+        with pytest.raises(LayoutError, match=f"status is '{status}'; expected \"idle\""):
+            adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
+
+
+# ---------------------------------------------------------------- what the specs refuse, the adapters refuse
+
+json_leaves = st.one_of(st.none(), st.booleans(), st.integers(-3, 3), st.floats(allow_nan=False), st.text(max_size=4),
+                        st.sampled_from([[], {}, -1, 2.5, 3.0, "T001", [{"sku": "x"}]]))
+
+
+def paths_of(tree, prefix=()):
+    yield prefix
+    if isinstance(tree, dict):
+        for k, v in tree.items():
+            yield from paths_of(v, prefix + (k,))
+    elif isinstance(tree, list):
+        for i, v in enumerate(tree):
+            yield from paths_of(v, prefix + (i,))
+
+
+@st.composite
+def mutated(draw, base):
+    """`base` with one to three of its nodes dropped or replaced by a JSON value, or a key added."""
+    message = copy.deepcopy(base)
+    for _ in range(draw(st.integers(1, 3))):
+        paths = list(paths_of(message))[1:]
+        if not paths:
+            break
+        path = draw(st.sampled_from(paths))
+        parent = message
+        for p in path[:-1]:
+            parent = parent[p]
+        how = draw(st.sampled_from(["drop", "replace", "add"]))
+        if how == "drop":
+            del parent[path[-1]]
+        elif how == "replace":
+            parent[path[-1]] = draw(json_leaves)
+        elif isinstance(parent[path[-1]], dict):
+            parent[path[-1]][draw(st.sampled_from(["extra", "priority", "x"]))] = draw(json_leaves)
+    return message
+
+
+PROPERTY = settings(max_examples=300, deadline=None, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+
+
+@PROPERTY
+@given(message=mutated(rmf_request("T001")))
+def test_a_request_rmf_refuses_the_adapter_refuses(message):
+    if rmf_valid(message):
+        try:
+            adapters.rmf_slot(message)
+        except LayoutError:
+            pass                                 # the adapter may refuse more (a category, a mapped waypoint)
+        return
+    with pytest.raises(LayoutError):
+        adapters.rmf_slot(message)
+
+
+@PROPERTY
+@given(message=mutated(order("T001")))
+def test_an_order_the_opentcs_spec_refuses_the_adapter_refuses(message):
+    if ORDER_SPEC.is_valid(message):
+        adapters.opentcs_slot(message)
+        return
+    with pytest.raises(LayoutError):
+        adapters.opentcs_slot(message)
+
+
+@PROPERTY
+@given(position=mutated({"x": 3000, "y": 10000, "z": 0}))
+def test_a_position_the_opentcs_spec_refuses_the_adapter_refuses(position):
+    """The adapter reads x and y (not z): a Triple the spec refuses for its x or y, it refuses."""
+    def vehicle(at):
+        return {**VEHICLE, "pose": {"position": at, "orientationAngle": 90.0}}
+    with_z = {**position, "z": 0} if isinstance(position, dict) else position
+    if VEHICLE_SPEC.is_valid(vehicle(with_z)):
+        adapters.from_opentcs(vehicle(position), [order("T001")], {})
+        return
+    with pytest.raises(LayoutError):
+        adapters.from_opentcs(vehicle(position), [order("T001")], {})
+
+
+# ---------------------------------------------------------------- end to end, against the fake kernels
+
+@pytest.fixture(scope="module")
+def service(tmp_path_factory):
+    """The service on a fresh copy of paper_two_aisle and its committed promoted model."""
+    from pipeline.serve.app import create_app
+    root = tmp_path_factory.mktemp("adapters_serve")
+    layout = shutil.copytree(PAPER_LAYOUT, root / "layouts" / PAPER_LAYOUT.name)
+    shutil.copytree(REPO / "artifacts" / PAPER_LAYOUT.name / "promoted", root / "artifacts" / layout.name / "promoted")
+    with TestClient(create_app(layout, root / "artifacts", log_dir=root / "logs")) as client:
+        yield client
+
+
+def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_grid):
+    kernel = opentcs_kernel(set(paper_grid.task_ids) | {"D1"},
+                            [opentcs_vehicle("Vehicle-0001", 9000, 4000, "PROCESSING_ORDER", "PICK-T002-0"), VEHICLE])
+    with TestClient(kernel) as tcs:
+        (free,) = tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json()
+        valid(VEHICLE_SPEC, free)
+        orders = [order("T001"), order("T040"), order("T060")]
+        state = adapters.from_opentcs(free, orders, {"Vehicle-0001": "T002"})
+        decision = service.post("/v1/dispatch", json=state).json()
+        assert decision["task"] == "T040"
+        chosen = orders[state["pending"].index(decision["task"])]
+        method, path, body = adapters.to_opentcs(f"PICK-{decision['task']}-", chosen, free["name"])
+        created = tcs.request(method, "/v8" + path, json=body)
+        assert created.status_code == 200, created.text
+        valid(CREATED_SPEC, created.json())
+        assert created.json()["name"] != f"PICK-{decision['task']}-"           # the kernel completed the name
+        # Naming the order by the name sent finds none, as the spec answers:
+        assert tcs.post(f"/v8{path}/immediateAssignment").status_code == 404
+        method, path, body = adapters.opentcs_assignment(created.json(), free["name"])
+        assigned = tcs.request(method, "/v8" + path)
+        assert assigned.status_code == 200 and assigned.status_code in opentcs_statuses(
+            "/transportOrders/{NAME}/immediateAssignment", "post")
+        final = tcs.get(f"/v8/transportOrders/{created.json()['name']}").json()
+        assert final["state"] == "BEING_PROCESSED" and final["processingVehicle"] == "Vehicle-0002"
+        assert final["driveOrders"][0]["destination"]["destination"] == "T040"
+        assert tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json() == []
+
+
+def test_opentcs_fake_kernel_refuses_as_the_spec_says(paper_grid):
+    with TestClient(opentcs_kernel({"T001", "D1"}, [VEHICLE])) as tcs:
+        r = tcs.post("/v8/transportOrders/X", json={"destinations": [{"locationName": "T001"}]})
+        assert r.status_code == 400 and "'operation' is a required property" in r.json()[0]
+        assert tcs.post("/v8/transportOrders/X", json=order("T999")).status_code == 404
+        assert tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False}).status_code == 200
+        assert tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False}).status_code == 409
+
+
+def test_open_rmf_end_to_end_task_in_decision_out_task_assigned(service, paper_grid):
+    rmf = FakeRmf(copy.deepcopy(FLEET))
+    waypoints = adapters.waypoints_of(paper_grid.task_ids)
+    requests = [rmf_request("T001"), rmf_request(paper_grid.task_ids.index("T040"))]
+    for r in requests:
+        assert rmf_valid(r)
+    state = adapters.from_open_rmf(rmf.fleet_state, "forklift_1", requests, {"forklift_2": "T033"},
+                                   map_name="L1", waypoints=waypoints)
+    decision = service.post("/v1/dispatch", json=state).json()
+    chosen = requests[state["pending"].index(decision["task"])]
+    direct = adapters.to_open_rmf(chosen, rmf.fleet_state["name"], "forklift_1")
+    valid(rmf_schema("robot_task_request"), direct)
+    responses = rmf.publish(adapters.api_request(direct, "dispatch-req-0001"))
+    assert [adapters.read_api_response(r, "other-id") for r in responses] == [None, None]
+    task = [adapters.read_api_response(r, "dispatch-req-0001") for r in responses]
+    assert task[0] is None                                  # the acknowledgement
+    valid(rmf_schema("task_state"), task[1])
+    assert task[1]["assigned_to"] == {"group": "forklifts", "name": "forklift_1"}
+    assert rmf.fleet_state["robots"]["forklift_1"]["task_id"] == task[1]["booking"]["id"]
+    # A refusal comes back as RMF's errors.
+    broken = copy.deepcopy(direct)
+    del broken["request"]["description"]["dropoff"]
+    (ack, refusal) = rmf.publish(adapters.api_request(broken, "dispatch-req-0002"))
+    with pytest.raises(LayoutError, match="RMF refused the task.*dropoff"):
+        adapters.read_api_response(refusal, "dispatch-req-0002")
