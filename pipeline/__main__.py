@@ -249,7 +249,7 @@ def _serve(args):
     from .serve import app
     s = load_settings(args.layout, overrides(args)).serve
     app.run(args.layout, args.artifacts, s.host, s.port, args.log_dir, s.rotate_decisions, s.rotate_seconds,
-            s.check_seconds)
+            s.check_seconds, s.max_body_bytes, s.read_timeout_seconds)
 
 
 def _simulate(args):
@@ -358,7 +358,9 @@ COMMANDS = (
         arg("--log-dir", type=Path, help="decision logs (default: ARTIFACTS/<name>/logs)"),
         setting("--rotate-decisions", "serve.rotate_decisions", type=int, metavar="N"),
         setting("--rotate-seconds", "serve.rotate_seconds", type=float, metavar="M"),
-        setting("--check-seconds", "serve.check_seconds", type=float, metavar="S")), _serve),
+        setting("--check-seconds", "serve.check_seconds", type=float, metavar="S"),
+        setting("--max-body-bytes", "serve.max_body_bytes", type=int, metavar="B"),
+        setting("--read-timeout-seconds", "serve.read_timeout_seconds", type=float, metavar="T")), _serve),
     Command("simulate", "closed-loop fleet simulation of a shift; --compare / --sweep policies", (
         *either_layout("layout folder (ingested and segmented)"),
         arg("--policy", default="oracle", help="std, oracle, model or random (default: %(default)s)"),

@@ -312,6 +312,11 @@ class Serve:
     """... or every this many seconds"""
     check_seconds: NonNegativeFloat = 1.0
     """look for a newly promoted model at most every this many seconds"""
+    max_body_bytes: PositiveInt = 4 * 1024 * 1024
+    """refuse (413) a request body longer than this many bytes, before reading it when its Content-Length
+    says so; a full 4,096-state batch is about 0.5 MB"""
+    read_timeout_seconds: PositiveFloat = 10.0
+    """refuse (408) and close a request whose body has not all arrived this many seconds after it began"""
 
 
 def _name_by_position(raw):

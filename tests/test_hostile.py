@@ -484,3 +484,154 @@ def test_a_failing_write_is_refused_cleanly(tmp_path, cli, monkeypatch, error):
         result = cli("--artifacts", artifacts, "ingest", layout)
     assert_write_refused(result, artifacts / layout.name, before)
     assert error.strerror in result.stderr
+
+
+# ---------------------------------------------------------------- HTTP: any unicode, surrogates included
+
+any_char = st.characters(min_codepoint=0, max_codepoint=0x10FFFF, exclude_categories=())   # lone surrogates too
+any_text = st.text(alphabet=any_char, max_size=12)
+unicode_values = st.recursive(
+    st.one_of(st.none(), st.booleans(), st.floats(allow_nan=False), any_text, st.sampled_from(["T001", "T040"])),
+    lambda inner: st.one_of(st.lists(inner, max_size=4), st.dictionaries(any_text, inner, max_size=3)), max_leaves=8)
+
+
+@st.composite
+def unicode_states(draw):
+    """The good state with its ids, keys or values drawn from all of unicode."""
+    state = json.loads(json.dumps(GOOD_STATE))
+    for _ in range(draw(st.integers(1, 3))):
+        where = draw(st.sampled_from(["pending", "destinations", "key", "x", "vehicle key"]))
+        if where in ("pending", "destinations"):
+            state[where] = draw(st.lists(st.one_of(any_text, st.sampled_from(["T001", "T040"])), max_size=3))
+        elif where == "key":
+            state[draw(any_text)] = draw(unicode_values)
+        elif where == "x" and isinstance(state.get("vehicle"), dict):
+            state["vehicle"]["x"] = draw(unicode_values)
+        elif isinstance(state.get("vehicle"), dict):
+            state["vehicle"][draw(any_text)] = draw(unicode_values)
+    return state
+
+
+def unicode_bytes(value, how: str) -> bytes:
+    """JSON of `value` with non-ASCII escaped (\\ud800 as six characters), or as raw UTF-8 with lone
+    surrogates passed through as bytes (not valid UTF-8)."""
+    if how == "escaped":
+        return json.dumps(value, ensure_ascii=True).encode()
+    return json.dumps(value, ensure_ascii=False).encode("utf-8", "surrogatepass")
+
+
+unicode_bodies = st.one_of(
+    st.tuples(st.one_of(unicode_states(), st.lists(unicode_states(), min_size=1, max_size=3), unicode_values),
+              st.sampled_from(["escaped", "raw"])).map(lambda t: unicode_bytes(*t)),
+    any_text.map(lambda t: t.encode("utf-8", "surrogatepass")))
+
+
+def refusals(client) -> int:
+    return client.get("/v1/health").json()["requests_refused"]
+
+
+@settings(max_examples=300, **SETTINGS)
+@given(data=unicode_bodies)
+@example(data=b'{"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["\\ud800"]}')
+@example(data=b'{"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001"], "destinations": ["\\udfff"]}')
+@example(data=b'{"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001"], "\\ud800": 1}')
+@example(data='{"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["\ud800"]}'.encode("utf-8", "surrogatepass"))
+def test_http_unicode_body_is_answered_or_refused_once(client, data):
+    """No body, whatever its characters, is answered 500; a refusal is counted once."""
+    CASES["http"] += 1
+    before = refusals(client)
+    r = client.post("/v1/dispatch", content=data, headers={"content-type": "application/json"})
+    assert r.status_code in (200, 400, 422), (r.status_code, r.text)
+    assert refusals(client) - before == (r.status_code != 200)
+    if r.status_code != 200:
+        assert all(d["field"].startswith("body") and d["message"] for d in r.json()["detail"]), r.text
+    assert client.post("/v1/dispatch", json=GOOD_STATE).status_code == 200
+
+
+def test_a_huge_body_is_refused_unread_and_an_error_quotes_a_short_excerpt(client):
+    """A 50 MB body: 413 from its Content-Length; a long string under the limit is quoted by its start."""
+    CASES["http"] += 2
+    before = refusals(client)
+    huge = b'{"vehicle": {"x": "' + b"a" * 50_000_000 + b'", "y": 1}, "pending": ["T001"]}'
+    r = client.post("/v1/dispatch", content=huge, headers={"content-type": "application/json"})
+    assert r.status_code == 413 and len(r.content) < 500 and "serve.max_body_bytes" in r.text, r.text[:300]
+    long = {"vehicle": {"x": "a" * 3_000_000, "y": 1.0}, "pending": ["T001"]}
+    r = client.post("/v1/dispatch", json=long)
+    assert r.status_code == 422 and len(r.content) < 500 and "(3000000 characters)" in r.text, r.text[:300]
+    assert refusals(client) - before == 2
+
+
+# ---------------------------------------------------------------- HTTP over a socket: uvicorn itself
+
+@pytest.fixture(scope="module")
+def server(tmp_path_factory):
+    """The service under uvicorn on a free 127.0.0.1 port, a small body limit and a 0.5 s read timeout."""
+    import socket
+    import threading
+    import time
+
+    import uvicorn
+
+    from pipeline.serve.app import create_app
+    root = tmp_path_factory.mktemp("hostile_socket")
+    layout = Path(shutil.copytree(PAPER_LAYOUT, root / "layouts" / PAPER_LAYOUT.name))
+    shutil.copytree(REPO / "artifacts" / PAPER_LAYOUT.name / "promoted", root / "artifacts" / layout.name / "promoted")
+    app = create_app(layout, root / "artifacts", log_dir=root / "logs", max_body_bytes=10_000, read_timeout_seconds=0.5)
+    sock = socket.socket()
+    sock.bind(("127.0.0.1", 0))
+    srv = uvicorn.Server(uvicorn.Config(app, log_level="warning", access_log=False))
+    thread = threading.Thread(target=srv.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    while not srv.started:
+        time.sleep(0.05)
+    yield sock.getsockname()[1]
+    srv.should_exit = True
+    thread.join(timeout=10)
+
+
+def raw_exchange(port: int, data: bytes, wait: float = 5.0) -> tuple[bytes, float]:
+    """Send `data` on a fresh connection; (all the server sends until it closes or `wait` s pass, seconds taken)."""
+    import socket
+    import time
+    t0 = time.monotonic()
+    with socket.create_connection(("127.0.0.1", port), timeout=wait) as s:
+        s.sendall(data)
+        out = b""
+        try:
+            while chunk := s.recv(65536):
+                out += chunk
+        except TimeoutError:
+            pass
+    return out, time.monotonic() - t0
+
+
+def test_a_client_that_stops_sending_is_answered_408_and_closed(server):
+    CASES["http"] += 1
+    head = b"POST /v1/dispatch HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ncontent-length: 1000\r\n\r\n"
+    out, took = raw_exchange(server, head + b'{"vehicle"')
+    assert out.startswith(b"HTTP/1.1 408") and b"serve.read_timeout_seconds" in out, out[:300]
+    assert took < 3, took                       # closed by the server, not by our 5 s wait
+
+
+def test_a_chunked_body_over_the_limit_is_refused_413(server):
+    CASES["http"] += 1
+    chunk = b"a" * 4000
+    body = b"".join(b"%x\r\n%s\r\n" % (len(chunk), chunk) for _ in range(4)) + b"0\r\n\r\n"
+    head = b"POST /v1/dispatch HTTP/1.1\r\nhost: x\r\ncontent-type: application/json\r\ntransfer-encoding: chunked\r\n\r\n"
+    out, _ = raw_exchange(server, head + body)
+    assert out.startswith(b"HTTP/1.1 413") and b"serve.max_body_bytes" in out, out[:300]
+
+
+def test_a_surrogate_keeps_the_keep_alive_connection(server):
+    """A refusal quoting a lone surrogate is a 422 on the same connection, which then answers a good request."""
+    import http.client
+    CASES["http"] += 1
+    conn = http.client.HTTPConnection("127.0.0.1", server, timeout=5)
+    conn.request("POST", "/v1/dispatch", body=b'{"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["\\ud800"]}',
+                 headers={"content-type": "application/json"})
+    r = conn.getresponse()
+    assert r.status == 422 and b"\\\\ud800" in r.read()
+    conn.request("POST", "/v1/dispatch", body=json.dumps(GOOD_STATE), headers={"content-type": "application/json"})
+    r = conn.getresponse()
+    assert r.status == 200 and json.loads(r.read())["task"] in GOOD_STATE["pending"]
+    conn.close()

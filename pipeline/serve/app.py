@@ -16,6 +16,7 @@ Endpoints:
 """
 from __future__ import annotations
 
+import asyncio
 import threading
 import time
 from contextlib import asynccontextmanager
@@ -65,8 +66,27 @@ def field_name(loc) -> str:
     return out
 
 
-def refused(errors: list[tuple[str, str]], status: int = 422) -> JSONResponse:
-    return JSONResponse({"detail": [{"field": f, "message": m} for f, m in errors]}, status_code=status)
+EXCERPT = 80        # characters of the client's own input an error message quotes at most
+
+
+def printable(text: str) -> str:
+    """`text` with what UTF-8 cannot carry (a lone surrogate such as "\\ud800") written as its escape, so
+    that an answer quoting the client's input can always be encoded."""
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+def excerpt(value) -> str:
+    """repr(value), cut to EXCERPT characters: a 50 MB string is quoted by its start and its length."""
+    if isinstance(value, str) and len(value) > EXCERPT:
+        return printable(f"{value[:EXCERPT]!r}... ({len(value)} characters)")
+    text = repr(value)
+    return printable(text if len(text) <= EXCERPT else f"{text[:EXCERPT]}... ({len(text)} characters)")
+
+
+def refused(errors: list[tuple[str, str]], status: int = 422, headers: dict | None = None) -> JSONResponse:
+    """The refusal's JSON answer; every field and message made encodable and cut to a screen's worth."""
+    detail = [{"field": printable(f)[:200], "message": printable(m)[:400]} for f, m in errors]
+    return JSONResponse({"detail": detail}, status_code=status, headers=headers)
 
 
 def pydantic_errors(exc, prefix: tuple = ()) -> list[tuple[str, str]]:
@@ -78,16 +98,57 @@ def pydantic_errors(exc, prefix: tuple = ()) -> list[tuple[str, str]]:
         elif e["type"] == "missing":
             out.append((field_name(prefix + tuple(e["loc"])), f"{e['msg']}; expected it"))
         else:
-            out.append((field_name(prefix + tuple(e["loc"])), f"{e['msg']} (found {e['input']!r})"))
+            out.append((field_name(prefix + tuple(e["loc"])), f"{e['msg']} (found {excerpt(e['input'])})"))
     return out
 
 
+class BodyLimits:
+    """ASGI middleware: a request body of at most `max_bytes`, all arrived within `seconds` of the request's
+    start. A Content-Length over the limit is refused before reading (413); a longer or slower body is
+    refused when it crosses the limit, by an HTTPException raised from `receive`, which FastAPI passes on
+    to the app's handler (413, or 408 with the connection closed)."""
+
+    def __init__(self, app, max_bytes: int, seconds: float, on_refused):
+        self.app, self.max_bytes, self.seconds, self.on_refused = app, max_bytes, seconds, on_refused
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        length = dict(scope.get("headers") or []).get(b"content-length")
+        if length is not None and (not length.isdigit() or int(length) > self.max_bytes):
+            self.on_refused()
+            answer = refused([("body", f"Content-Length {excerpt(length.decode('latin-1'))}; expected at most "
+                                       f"{self.max_bytes} bytes (serve.max_body_bytes)")], 413, {"connection": "close"})
+            return await answer(scope, receive, send)
+        deadline = asyncio.get_running_loop().time() + self.seconds
+        got = 0
+
+        async def limited():
+            nonlocal got
+            left = deadline - asyncio.get_running_loop().time()
+            try:
+                message = await asyncio.wait_for(receive(), timeout=max(left, 0.001))
+            except asyncio.TimeoutError:
+                raise StarletteHTTPException(408, f"the body did not arrive within {self.seconds:g} s "
+                                                  f"(serve.read_timeout_seconds)") from None
+            got += len(message.get("body", b""))
+            if got > self.max_bytes:
+                raise StarletteHTTPException(413, f"the body is longer than {self.max_bytes} bytes "
+                                                  f"(serve.max_body_bytes)")
+            return message
+        return await self.app(scope, limited, send)
+
+
 def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_dir: Path | None = None,
-               rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0, check_seconds: float = 1.0) -> FastAPI:
+               rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0, check_seconds: float = 1.0,
+               max_body_bytes: int | None = None, read_timeout_seconds: float | None = None) -> FastAPI:
     """The service for one layout: its derived artifacts rebuilt if missing, its promoted model loaded
-    (refused at start with a LayoutError when there is none or it does not check out)."""
+    (refused at start with a LayoutError when there is none or it does not check out). The body limits
+    default to the layout's serve settings."""
     layout_dir = Path(layout_dir)
     settings = load_settings(layout_dir)
+    max_body_bytes = max_body_bytes or settings.serve.max_body_bytes
+    read_timeout_seconds = read_timeout_seconds or settings.serve.read_timeout_seconds
     art = artifacts_of(layout_dir, artifacts_root)
     ensure_derived(layout_dir, art, settings)
     grid = load_layout(art / "layout.npz")
@@ -124,6 +185,8 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
         with lock:
             served["refused"] += 1
 
+    app.add_middleware(BodyLimits, max_bytes=max_body_bytes, seconds=read_timeout_seconds, on_refused=count_refused)
+
     @app.exception_handler(RequestValidationError)
     async def bad_body(request: Request, exc: RequestValidationError):
         count_refused()
@@ -131,15 +194,18 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException):
+        if exc.status_code in (408, 413):                          # BodyLimits
+            count_refused()
+            return refused([("body", exc.detail)], exc.status_code, {"connection": "close"})
         if exc.status_code != 400:                                  # 404, 405: FastAPI's own answer
             return await http_exception_handler(request, exc)
-        count_refused()                    # a body FastAPI could not parse (JSON nested too deeply)
+        count_refused()                    # a body FastAPI could not parse (JSON nested too deeply, not UTF-8)
         return refused([("body", f"{exc.detail}; expected a state object or a list of them")], 400)
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception):       # a bug answers 500; the service lives on
         count_refused()
-        return refused([("", f"internal error: {type(exc).__name__}: {exc}")], 500)
+        return refused([("", f"internal error: {type(exc).__name__}: {excerpt(str(exc))}")], 500)
 
     @app.post("/v1/dispatch")
     def dispatch(body: Any = Body(..., description="a state object or a list of them")):
@@ -196,7 +262,7 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
 
 def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), host: str = "127.0.0.1", port: int = 8000,
         log_dir: Path | None = None, rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0,
-        check_seconds: float = 1.0) -> None:
+        check_seconds: float = 1.0, max_body_bytes: int | None = None, read_timeout_seconds: float | None = None) -> None:
     """`python -m pipeline serve`: uvicorn on host:port until interrupted (the open log is closed then)."""
     import sys
 
@@ -204,7 +270,8 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), host: str = 
     import uvicorn
     # One state per forward pass is fastest on one thread, and requests already run in parallel threads.
     torch.set_num_threads(1)
-    app = create_app(layout_dir, artifacts_root, log_dir, rotate_decisions, rotate_seconds, check_seconds)
+    app = create_app(layout_dir, artifacts_root, log_dir, rotate_decisions, rotate_seconds, check_seconds,
+                     max_body_bytes, read_timeout_seconds)
     print(f"serve {app.state.grid.name}: http://{host}:{port}/v1/dispatch (decision log in "
           f"{app.state.decision_log.logs_dir})", file=sys.stderr, flush=True)
     uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)
