@@ -91,6 +91,13 @@ def choose(grid: Layout, req: Requests, policy: str, model=None) -> np.ndarray:
     raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
 
 
+# States per eager forward pass in a batch. Past a few dozen states the activations of one pass outgrow
+# the CPU's caches and a state costs more, not less: on the 2-core project machine a 4,096-state pass took
+# about 2x the time per state of 32-state passes (docs/serve.md#batches). Short passes also let the
+# threads of other requests in between.
+PASS_STATES = 32
+
+
 class ModelPolicy:
     """The promoted networks of a layout, one per scenario; a state goes to the scenario whose number
     of pending tasks is closest to its own. The decision is the best-scoring pending slot."""
@@ -139,7 +146,8 @@ class ModelPolicy:
                 mask[torch.arange(len(rows))[:, None], torch.from_numpy(req.pending[rows])] = True
                 net = self.net(p, x)
                 with torch.inference_mode():
-                    scores = net(x).masked_fill(~mask, float("-inf"))             # (B, S)
+                    scores = torch.cat([net(x[i:i + PASS_STATES]) for i in range(0, len(x), PASS_STATES)])
+                    scores = scores.masked_fill(~mask, float("-inf"))             # (B, S)
                 chosen[rows] = scores.argmax(1).numpy()
                 # Padding repeats a slot, and the mask is a set, so a single pending task leaves one
                 # finite score: its probability is 1, the runner-up's 0, the margin 1.0.

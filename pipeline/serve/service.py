@@ -119,7 +119,15 @@ class DecisionLog:
     def path(self) -> Path | None:
         return self._log.path if self._log is not None else None
 
+    # Messages written per hold of the lock: a 4,096-state batch does not keep a single request's
+    # decisions waiting for the whole batch's (about 0.1 ms per message).
+    SLICE = 64
+
     def write(self, messages: list[dict]) -> None:
+        for start in range(0, len(messages), self.SLICE):
+            self._write(messages[start:start + self.SLICE])
+
+    def _write(self, messages: list[dict]) -> None:
         with self._lock:
             for m in messages:
                 self._rotate_if_due()
