@@ -157,8 +157,7 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
                                                  "rotate_decisions": rotate_decisions, "rotate_seconds": rotate_seconds,
                                                  **settings.to_dict()}, rotate_decisions, rotate_seconds)
     started = time.monotonic()
-    served = {"decisions": 0, "requests": 0, "refused": 0}
-    lock = threading.Lock()
+    counts = Counts()
 
     @asynccontextmanager
     async def lifespan(app):
@@ -181,12 +180,52 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
                   description="Which pending pickup a free forklift should take (docs/serve.md)")
     app.state.watch, app.state.decision_log, app.state.grid = watch, dlog, grid
 
-    def count_refused():
-        with lock:
-            served["refused"] += 1
-
+    count_refused = counts.refused
     app.add_middleware(BodyLimits, max_bytes=max_body_bytes, seconds=read_timeout_seconds, on_refused=count_refused)
+    add_error_handlers(app, count_refused)
 
+    @app.post("/v1/dispatch")
+    def dispatch(body: Any = Body(..., description="a state object or a list of them")):
+        return decide(body, grid, settings.reach, watch, dlog, counts)
+
+    @app.get("/v1/health")
+    def health():
+        model = watch.get()
+        return {"status": "degraded" if watch.error else "ok", "layout": grid.name,
+                "model_sha256": model.card.get("weights", {}), "card_sha256": model.card_sha256,
+                "model_loaded_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(model.loaded_at)),
+                "model_reloads": watch.reloads, "model_error": watch.error,
+                "uptime_s": round(time.monotonic() - started, 3), "decisions_served": counts.decisions,
+                "requests_answered": counts.requests, "requests_refused": counts.refusals,
+                "decisions_logged": dlog.written, "decision_log": str(dlog.path) if dlog.path else None}
+
+    @app.get("/v1/model")
+    def model_card():
+        return watch.get().card
+
+    return app
+
+
+class Counts:
+    """What /v1/health reports of the requests: decisions served, requests answered, requests refused (each
+    refusal counted once, whichever layer refuses it)."""
+
+    def __init__(self):
+        self.decisions = self.requests = self.refusals = 0
+        self.lock = threading.Lock()
+
+    def refused(self) -> None:
+        with self.lock:
+            self.refusals += 1
+
+    def answered(self, decisions: int) -> None:
+        with self.lock:
+            self.decisions += decisions
+            self.requests += 1
+
+
+def add_error_handlers(app: FastAPI, count_refused) -> None:
+    """Every refusal as one JSON body naming the field (app.refused), counted once; a bug answers 500."""
     @app.exception_handler(RequestValidationError)
     async def bad_body(request: Request, exc: RequestValidationError):
         count_refused()
@@ -207,58 +246,6 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
         count_refused()
         return refused([("", f"internal error: {type(exc).__name__}: {excerpt(str(exc))}")], 500)
 
-    @app.post("/v1/dispatch")
-    def dispatch(body: Any = Body(..., description="a state object or a list of them")):
-        if isinstance(body, dict):
-            raw, prefix = [body], ("body",)
-        elif isinstance(body, list):
-            raw, prefix = body, None
-        else:
-            count_refused()
-            return refused([("body", f"found {type(body).__name__}; expected a state object or a list of them")])
-        if not raw or len(raw) > MAX_BATCH:
-            count_refused()
-            return refused([("body", f"{len(raw)} states; expected 1 to {MAX_BATCH}")])
-        try:
-            states = STATES.validate_python(raw)
-        except ValidationError as exc:
-            count_refused()
-            return refused(pydantic_errors(exc, ("body",)) if prefix is None else
-                           [(f.replace("body[0]", "body", 1), m) for f, m in pydantic_errors(exc, ("body",))])
-        plain = [s.model_dump() for s in states]
-        try:
-            req, xy = requests_of(plain, grid, settings.reach)
-        except StateError as exc:
-            count_refused()
-            where = "body" if prefix is not None else f"body[{exc.index}]"
-            return refused([(f"{where}.{exc.field}" if exc.field else where, str(exc))])
-        model = watch.get()                # this request decides with this model to its end
-        chosen, messages = model_decisions(grid, req, model.policy, xy, "serve")
-        dlog.write(messages)
-        with lock:
-            served["decisions"] += len(messages)
-            served["requests"] += 1
-        out = [{**a, "confidence": m["confidence"], "model_sha256": m["model_sha256"], "latency_ms": m["latency_ms"]}
-               for a, m in zip(answers(grid, req, chosen), messages)]
-        return out[0] if prefix is not None else out
-
-    @app.get("/v1/health")
-    def health():
-        model = watch.get()
-        return {"status": "degraded" if watch.error else "ok", "layout": grid.name,
-                "model_sha256": model.card.get("weights", {}), "card_sha256": model.card_sha256,
-                "model_loaded_at": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(model.loaded_at)),
-                "model_reloads": watch.reloads, "model_error": watch.error,
-                "uptime_s": round(time.monotonic() - started, 3), "decisions_served": served["decisions"],
-                "requests_answered": served["requests"], "requests_refused": served["refused"],
-                "decisions_logged": dlog.written, "decision_log": str(dlog.path) if dlog.path else None}
-
-    @app.get("/v1/model")
-    def model_card():
-        return watch.get().card
-
-    return app
-
 
 def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), host: str = "127.0.0.1", port: int = 8000,
         log_dir: Path | None = None, rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0,
@@ -275,3 +262,37 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), host: str = 
     print(f"serve {app.state.grid.name}: http://{host}:{port}/v1/dispatch (decision log in "
           f"{app.state.decision_log.logs_dir})", file=sys.stderr, flush=True)
     uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)
+
+
+def decide(body, grid, reach: float, watch: ModelWatch, dlog: DecisionLog, counts: Counts):
+    """POST /v1/dispatch: one state or a list of them, checked, decided by the promoted model, logged."""
+    if isinstance(body, dict):
+        raw, prefix = [body], ("body",)
+    elif isinstance(body, list):
+        raw, prefix = body, None
+    else:
+        counts.refused()
+        return refused([("body", f"found {type(body).__name__}; expected a state object or a list of them")])
+    if not raw or len(raw) > MAX_BATCH:
+        counts.refused()
+        return refused([("body", f"{len(raw)} states; expected 1 to {MAX_BATCH}")])
+    try:
+        states = STATES.validate_python(raw)
+    except ValidationError as exc:
+        counts.refused()
+        return refused(pydantic_errors(exc, ("body",)) if prefix is None else
+                       [(f.replace("body[0]", "body", 1), m) for f, m in pydantic_errors(exc, ("body",))])
+    plain = [s.model_dump() for s in states]
+    try:
+        req, xy = requests_of(plain, grid, reach)
+    except StateError as exc:
+        counts.refused()
+        where = "body" if prefix is not None else f"body[{exc.index}]"
+        return refused([(f"{where}.{exc.field}" if exc.field else where, str(exc))])
+    model = watch.get()                # this request decides with this model to its end
+    chosen, messages = model_decisions(grid, req, model.policy, xy, "serve")
+    dlog.write(messages)
+    counts.answered(len(messages))
+    out = [{**a, "confidence": m["confidence"], "model_sha256": m["model_sha256"], "latency_ms": m["latency_ms"]}
+           for a, m in zip(answers(grid, req, chosen), messages)]
+    return out[0] if prefix is not None else out
