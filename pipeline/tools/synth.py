@@ -118,7 +118,7 @@ PRESETS = {
         layout_extra=("# Fresh states every epoch, with every (pending count, fleet size) pair of the mixes in every epoch:\n"
                       "# the model meets 1-70 pending tasks and 2-8 vehicles, not only the paper's 4 vehicles with 3 or 5\n"
                       "# tasks. One LayerNorm over all the scorer's features (\"joint\"): with one per feature group, the model\n"
-                      "# missed one more destination among 7 at 8 vehicles (docs/results-history.md, \"Coverage\").\n"
+                      "# missed one more destination among 7 at 8 vehicles (docs/results.md, \"Coverage\").\n"
                       "train: {fresh: true, fleet_mix: [2, 3, 4, 5, 6, 7, 8], mix_per: batch, norm: joint}\n")),
     # The smallest narrow-aisle floor: 16 slots, about 600 cells, for smoke tests.
     "tiny": Warehouse(

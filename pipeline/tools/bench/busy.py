@@ -3,14 +3,15 @@ threads holds when another process wants a core.
 
 Each variant trains the same network on the same states for a fixed number of batches, in a child process
 of its own (the OpenMP settings are read once, when torch loads), first alone, then with one busy-loop
-process beside it. The variants:
+process beside it, then two of them started together (as two `make layout` runs would be; the slower
+one's time). The variants:
   fixed     train.threads threads throughout (the product before core.threads; libgomp's default waiting)
   product   the training loop's own choice: train.threads, lowered to the cores the others leave free
             (train.threads_from_load, core.threads)
   1 thread  one intra-op thread throughout: no barrier to wait at, half the cores
   PASSIVE   train.threads threads throughout with OMP_WAIT_POLICY=PASSIVE: a waiting thread sleeps at once
-Printed: each variant's quiet seconds (ratio against fixed's quiet), and its busy seconds (ratio against its
-own quiet). Nothing is asserted: the machine is shared and noisy.
+Printed: each variant's quiet seconds (ratio against fixed's quiet), its busy and its pair seconds (ratios
+against its own quiet; for the pair the goal is 2x, as two trainings share two cores). Nothing is asserted: the machine is shared and noisy.
 """
 from __future__ import annotations
 
@@ -80,20 +81,24 @@ def child(layout: str, steps: int, threads: int | None, adapt: bool) -> dict:
             "preset": cfg.preset, "weights": digest}
 
 
-def timed(layout: Path, steps: int, env: dict, threads: int, adapt: bool, busy: bool) -> dict:
-    """One child run, with a busy-loop neighbour beside it when `busy`."""
+def timed(layout: Path, steps: int, env: dict, threads: int, adapt: bool, busy: bool, runs: int = 1) -> dict:
+    """`runs` child runs started together (the slowest one's figures), with a busy-loop neighbour beside them
+    when `busy`."""
     full = {k: v for k, v in os.environ.items() if k not in env or env[k] is not None}
     full.update({k: v for k, v in env.items() if v is not None})
     full["PYTHONPATH"] = str(ROOT) + os.pathsep + full.get("PYTHONPATH", "")
     neighbour = subprocess.Popen([sys.executable, "-c", NEIGHBOUR]) if busy else None
+    argv = [sys.executable, "-m", "pipeline.tools.bench.busy", str(layout), str(steps), str(threads), str(int(adapt))]
     try:
-        done = subprocess.run([sys.executable, "-m", "pipeline.tools.bench.busy", str(layout), str(steps),
-                               str(threads), str(int(adapt))], env=full, capture_output=True, text=True, check=True)
+        children = [subprocess.Popen(argv, env=full, stdout=subprocess.PIPE, text=True) for _ in range(runs)]
+        outs = [c.communicate()[0] for c in children]
     finally:
         if neighbour is not None:
             neighbour.kill()
             neighbour.wait()
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    if any(c.returncode for c in children):
+        raise RuntimeError(f"bench busy_training: a child run of {layout} failed")
+    return max((json.loads(o.strip().splitlines()[-1]) for o in outs), key=lambda r: r["seconds"])
 
 
 def floors(b) -> list[tuple[str, Path, int]]:
@@ -117,7 +122,9 @@ def busy_training(b, figures: dict) -> dict:
         for variant, env, threads, adapt in VARIANTS[:2] if b.quick else VARIANTS:
             quiet = timed(folder, steps, env, threads, adapt, busy=False)
             loaded = timed(folder, steps, env, threads, adapt, busy=True)
-            rows[variant] = {"quiet_s": quiet["seconds"], "busy_s": loaded["seconds"], "threads": quiet["threads"],
+            pair = timed(folder, steps, env, threads, adapt, busy=False, runs=2)
+            rows[variant] = {"quiet_s": quiet["seconds"], "busy_s": loaded["seconds"], "pair_s": pair["seconds"],
+                             "threads": quiet["threads"],
                              "weights": quiet["weights"], "batch": quiet["batch"], "changes_quiet": quiet["changes"],
                              "changes_busy": loaded["changes"]}
             base = rows["fixed"]["quiet_s"]
@@ -125,6 +132,8 @@ def busy_training(b, figures: dict) -> dict:
                  quiet["seconds"] / base, f"{steps} batches of {quiet['batch']}, {quiet['threads']} threads")
             show(f"busy {name[:15]} {variant}", f"{loaded['seconds']:.2f} s busy", f"its quiet {quiet['seconds']:.2f} s",
                  loaded["seconds"] / quiet["seconds"], f"one busy-loop neighbour; {loaded['changes']} thread changes")
+            show(f"busy {name[:15]} {variant}", f"{pair['seconds']:.2f} s pair", f"its quiet {quiet['seconds']:.2f} s",
+                 pair["seconds"] / quiet["seconds"], "two such trainings started together (the slower one)")
         f[name] = rows
     return f
 
