@@ -12,7 +12,7 @@ from pipeline import artifacts
 from pipeline.config import load_settings
 from pipeline.core.grid import build_layout
 from pipeline.core.learn import batchable, build_net, model_config, seed_text, train_scenario
-from pipeline.core.model import distance_loss
+from pipeline.core.losses import distance_loss
 from pipeline.core.segmentation import segment
 from pipeline.core.states import draw, frame_of
 

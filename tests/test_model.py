@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.core.model import (NORMS, FastNet, HighwayConv, ModelConfig, PaperNet, hinge_loss, masked_ce, n_params,
-                            pending_hinge, ranked_ce)
+from pipeline.core.losses import hinge_loss, masked_ce, pending_hinge, ranked_ce
+from pipeline.core.model import NORMS, FastNet, HighwayConv, ModelConfig, PaperNet, n_params
 from pipeline.core.runtime import OnnxNet, for_one
 
 

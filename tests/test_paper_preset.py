@@ -12,8 +12,9 @@ import torch
 from pipeline.config import load_settings
 from pipeline.core import learn
 from pipeline.core.grid import build_layout
+from pipeline.core.losses import hinge_loss
 from pipeline.core.metrics import evaluate_model
-from pipeline.core.model import GATE_BIAS, HighwayConv, PaperNet, hinge_loss, n_params
+from pipeline.core.model import GATE_BIAS, HighwayConv, PaperNet, n_params
 from pipeline.core.segmentation import segment
 from pipeline.core.states import draw, frame_of
 

@@ -120,7 +120,7 @@ def oracle_ranks(grid, pool: Pool) -> tuple[np.ndarray, np.ndarray]:
 
 def oracle_labels(grid, pool: Pool) -> tuple[np.ndarray, np.ndarray]:
     """((N,) the oracle's slot, (N, Pmax) its order of the pending slots, padded with its last real one:
-    core.model.ranked_ce then adds a forced term (zero loss) and terms with every slot masked, which add a
+    core.losses.ranked_ce then adds a forced term (zero loss) and terms with every slot masked, which add a
     constant (log of the slots) to the loss and nothing to its gradient)."""
     order = oracle_ranks(grid, pool)[0]
     return order[:, 0].copy(), order

@@ -25,8 +25,8 @@ from tqdm import tqdm
 
 from ..config import Train
 from .grid import Layout
-from .model import (GATE_BIAS, ModelConfig, build, distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce,
-                    region_inputs, tied_axes)
+from .losses import distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce
+from .model import GATE_BIAS, ModelConfig, build, region_inputs, tied_axes
 from .oracle import oracle_ranking
 from .recipe import fresh_pair_round
 from .states import Frame, States, draw, relocate_destinations, render
