@@ -19,7 +19,8 @@ from scipy.sparse.csgraph import dijkstra
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pipeline.config import Scenario, load_settings  # noqa: E402
-from pipeline.core.grid import AREA, build_layout, move_graph  # noqa: E402
+from pipeline.core.distances import move_graph  # noqa: E402
+from pipeline.core.grid import AREA, build_layout  # noqa: E402
 from pipeline.core.oracle import oracle_choice, std_choice  # noqa: E402
 from pipeline.core.states import sample_states  # noqa: E402
 

@@ -12,8 +12,9 @@ from scipy.sparse.csgraph import dijkstra
 from pipeline.tools import synth
 from pipeline.artifacts import load_layout, save_layout, save_npz
 from pipeline.config import Scenario, load_settings
-from pipeline.core import grid as core_grid
-from pipeline.core.grid import AREA, UNREACHED, build_layout, move_graph, path_table
+from pipeline.core import distances as core_distances
+from pipeline.core.distances import UNREACHED, move_graph, path_table
+from pipeline.core.grid import AREA, build_layout
 from pipeline.core.oracle import oracle_choice, oracle_order, path_micrometres, std_choice
 from pipeline.core.states import sample_states
 
@@ -67,7 +68,7 @@ def test_the_table_reads_as_float32_metres(paper_grid):
 def test_row_blocks_give_the_table_of_one_call(paper_grid, monkeypatch):
     area = paper_grid.cells == AREA
     whole = path_table(area, paper_grid.cell_size, paper_grid.pick)
-    monkeypatch.setattr(core_grid, "BLOCK_BYTES", 8 * int(area.sum()) * 5)   # rows of 5 sources
+    monkeypatch.setattr(core_distances, "BLOCK_BYTES", 8 * int(area.sum()) * 5)   # rows of 5 sources
     blocked = path_table(area, paper_grid.cell_size, paper_grid.pick)
     assert np.array_equal(blocked.codes, whole.codes) and blocked.unit == whole.unit
 

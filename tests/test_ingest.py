@@ -18,7 +18,8 @@ from conftest import (FREE, PAPER_LAYOUT, WALL, draw_paper_layout, files_under, 
 from pipeline.audit import read_log
 from pipeline.config import Settings
 from pipeline.artifacts import load_layout, save_layout
-from pipeline.core.grid import AREA, build_layout, move_graph, planning_grid
+from pipeline.core.distances import move_graph
+from pipeline.core.grid import AREA, build_layout, planning_grid
 from pipeline.core.mapio import load_map
 
 DRAW = load_draw_script()

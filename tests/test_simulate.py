@@ -162,7 +162,8 @@ def single_lane_plan():
     the bottom cross-aisle: vehicles meet head-on in an aisle, where no_passing leaves nothing to pass by."""
     from scipy.sparse.csgraph import dijkstra
 
-    from pipeline.core.grid import Layout, move_graph
+    from pipeline.core.distances import move_graph
+    from pipeline.core.grid import Layout
     from pipeline.core.segmentation import BLOCKED_REGION, CROSS_AISLE
     h, w, cs = 7, 7, 1.0
     area = np.zeros((h, w), bool)

@@ -129,7 +129,8 @@ def save_layout(grid, path: Path) -> None:
 def load_layout(path: Path):
     """layout.npz as a Layout. A file written before the compact distance table (a full float32 `dist`) reads
     as it did: its metres are kept, over the operating-area cells."""
-    from ..core.grid import AREA, DistTable, Layout
+    from ..core.distances import DistTable
+    from ..core.grid import AREA, Layout
     if not Path(path).is_file():
         raise LayoutError(f"{path}: not found; run `python -m pipeline ingest LAYOUT_DIR` first")
     with np.load(path, allow_pickle=False) as z:

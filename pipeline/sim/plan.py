@@ -17,7 +17,8 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from ..config import Corner, LayoutError
-from ..core.grid import AREA, Layout, move_graph
+from ..core.distances import move_graph
+from ..core.grid import AREA, Layout
 
 CORNERS = get_args(Corner)
 # Grid moves (row, col): the four straight ones first, so an exact tie on a path prefers a straight move.

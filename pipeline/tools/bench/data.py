@@ -15,7 +15,8 @@ from pathlib import Path
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-from ...core.grid import AREA, Layout, move_graph, planning_grid
+from ...core.distances import move_graph
+from ...core.grid import AREA, Layout, planning_grid
 from ...core.mapio import load_map
 from ...core.oracle import naive_oracle, oracle_choice, std_choice
 from ...core.states import Frame, render, sample_states, split_rng

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ...core.grid import AREA, move_graph
+from ...core.distances import move_graph
+from ...core.grid import AREA
 from ...core.states import frame_of, render, sample_states
 from .common import ROOT, SEED, Bench, floor_layouts, medians_ms, show
 from .data import label_batch, naive_labels
