@@ -43,7 +43,8 @@ sys.path.insert(0, str(ROOT))
 from pipeline.artifacts import Checkpoint, read_json, save_model, write_json, write_text  # noqa: E402
 from pipeline.config import LayoutError, load_settings  # noqa: E402
 from pipeline.core.grid import build_layout  # noqa: E402
-from pipeline.core.learn import batchable, build_net, fingerprint, model_config, predict, train_scenario  # noqa: E402
+from pipeline.core.batching import batchable  # noqa: E402
+from pipeline.core.learn import build_net, fingerprint, model_config, predict, train_scenario  # noqa: E402
 from pipeline.core.metrics import evaluate_model  # noqa: E402
 from pipeline.core.model import n_params  # noqa: E402
 from pipeline.core.segmentation import segment  # noqa: E402

@@ -11,7 +11,8 @@ import torch
 from pipeline import artifacts
 from pipeline.config import load_settings
 from pipeline.core.grid import build_layout
-from pipeline.core.learn import batchable, build_net, model_config, seed_text, train_scenario
+from pipeline.core.batching import batchable
+from pipeline.core.learn import build_net, model_config, seed_text, train_scenario
 from pipeline.core.losses import distance_loss
 from pipeline.core.segmentation import segment
 from pipeline.core.states import draw, frame_of
@@ -139,7 +140,7 @@ def test_a_retrain_fine_tune_of_a_net_with_the_head_trains_its_ranking(floor, tm
 def test_retrain_states_carry_the_same_ties_as_training_states(floor):
     # train.ties "any" in a retrain fine-tune: retrain's Mixed marks the rule's exact ties along its order
     # as core.learn.batchable does for fixed-size states (to the depth it keeps).
-    from pipeline.core.learn import batchable
+    from pipeline.core.batching import batchable
     from pipeline.core.dagger import Mixed, Pool
     s, grid, frame, _, _ = floor
     states = draw(grid, s.scenarios[1], 256, 0, "train", 0)

@@ -90,7 +90,8 @@ def test_the_floor_is_computed_once_in_inference_and_matches_training_mode():
 def test_the_floor_net_reads_the_same_marks_from_the_images_and_from_the_states():
     # Training and evaluation take the floor preset's inputs straight from the states; dispatch renders
     # them. The two must give the same scores.
-    from pipeline.core.learn import batchable, build_net
+    from pipeline.core.batching import batchable
+    from pipeline.core.learn import build_net
     from pipeline.core.grid import build_layout
     from pipeline.core.segmentation import segment
     from pipeline.core.states import draw, frame_of
@@ -166,7 +167,8 @@ def test_fresh_epochs_draw_the_fleet_mix_capped_at_the_slots():
 
 def test_per_batch_mixes_draw_every_pair_in_every_epoch():
     from pipeline.core.grid import build_layout
-    from pipeline.core.learn import batches, fresh_states
+    from pipeline.core.batching import batches
+    from pipeline.core.learn import fresh_states
     from pipeline.core.states import frame_of
     s = load_settings(REPO / "layouts" / "paper_two_aisle")
     grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from pipeline.config import load_settings
-from pipeline.core import learn
+from pipeline.core import batching, learn
 from pipeline.core.grid import build_layout
 from pipeline.core.losses import hinge_loss
 from pipeline.core.metrics import evaluate_model
@@ -68,8 +68,8 @@ def test_the_paper_preset_keeps_the_papers_data_sizes_and_hinge(preset):
 def test_the_loop_trains_the_paper_preset_at_batch_10_on_the_all_slot_hinge(preset, monkeypatch):
     settings, grid, regions, frame, cfg = preset
     sc = settings.scenarios[0]
-    data = learn.batchable(frame, draw(grid, sc, 30, 0, "train"), grid)
-    hold = learn.batchable(frame, draw(grid, sc, 4, 0, "eval", 1), grid)
+    data = batching.batchable(frame, draw(grid, sc, 30, 0, "train"), grid)
+    hold = batching.batchable(frame, draw(grid, sc, 4, 0, "eval", 1), grid)
     torch.manual_seed(0)
     net = learn.build_net(grid, regions, frame, cfg)
     sizes = []
@@ -102,8 +102,8 @@ def test_the_loop_trains_the_paper_preset_at_batch_10_on_the_all_slot_hinge(pres
 def test_the_loop_and_the_evaluation_run_on_cuda(preset):
     settings, grid, regions, frame, cfg = preset
     sc = settings.scenarios[0]
-    data = learn.batchable(frame, draw(grid, sc, 20, 0, "train"), grid)
-    hold = learn.batchable(frame, draw(grid, sc, 4, 0, "eval", 1), grid)
+    data = batching.batchable(frame, draw(grid, sc, 20, 0, "train"), grid)
+    hold = batching.batchable(frame, draw(grid, sc, 4, 0, "eval", 1), grid)
     net = learn.build_net(grid, regions, frame, cfg).to("cuda")
     ckpt = Memory()
     learn.train_scenario(net, data, hold, settings.train, cfg.preset, ckpt, "fp", 1, progress=False)

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from pipeline import artifacts
-from pipeline.core import learn, metrics
+from pipeline.core import batching, learn, metrics
 from pipeline.core import states as core_states
 from pipeline.stages import gate, ingest, scenarios, segment, train
 from pipeline.config import load_settings
@@ -46,8 +46,8 @@ def test_loss_falls_in_the_first_epoch_and_a_killed_run_resumes(tiny, capsys):
     settings = load_settings(layout)
     frame = core_states.frame_of(grid)
     regions = artifacts.load_regions(out)
-    data = learn.batchable(frame, artifacts.load_states(out / "scenarios/s1-train.npz"), grid)
-    hold = learn.batchable(frame, core_states.draw(grid, settings.scenarios[0], 500, 0, "eval", 1), grid)
+    data = batching.batchable(frame, artifacts.load_states(out / "scenarios/s1-train.npz"), grid)
+    hold = batching.batchable(frame, core_states.draw(grid, settings.scenarios[0], 500, 0, "eval", 1), grid)
     ckpt = artifacts.Checkpoint(out / "resume-test.pt")
     losses = []
 
@@ -84,7 +84,7 @@ def test_a_checkpoint_that_other_training_code_wrote_is_not_resumed(tiny, tmp_pa
     grid, settings = artifacts.load_layout(out / "layout.npz"), load_settings(layout)
     frame = core_states.frame_of(grid)
     states = artifacts.load_states(out / "scenarios/s1-train.npz")
-    data = learn.batchable(frame, core_states.States(*(a[:64] for a in states.arrays().values())), grid)
+    data = batching.batchable(frame, core_states.States(*(a[:64] for a in states.arrays().values())), grid)
     cfg = replace(settings.train, holdout=32)
     ckpt = artifacts.Checkpoint(tmp_path / "checkpoint.pt")
 
@@ -201,7 +201,7 @@ def test_augmented_epochs_move_only_the_destinations(tiny):
     grid = artifacts.load_layout(out / "layout.npz")
     frame = core_states.frame_of(grid)
     states = artifacts.load_states(out / "scenarios/s1-train.npz")
-    base = learn.batchable(frame, states, grid)
+    base = batching.batchable(frame, states, grid)
     original = base.x
     augment = learn.augmenter(grid, frame, states, 0, "s1")
     assert torch.equal(augment(0), augment(0))                    # seeded per epoch: a resumed run sees the same
@@ -301,7 +301,7 @@ def test_the_paper_preset_trains_through_the_stage(tiny, tmp_path):
     net, cfg, _ = artifacts.load_model(out / "train/s1/model.pt", grid, artifacts.load_regions(out), frame)
     assert cfg.preset == "paper" and net.in_mean[3:].abs().sum() > 0          # fitted on the training states
     states = artifacts.load_states(out / "scenarios/s1-train.npz")
-    data = learn.batchable(frame, states, grid)
+    data = batching.batchable(frame, states, grid)
     pending, _ = learn.predict(net, data)
     assert all(int(p) in set(row.tolist()) for p, row in zip(pending, states.pending))
 
@@ -353,8 +353,8 @@ def test_the_training_estimate_comes_once_after_the_first_timed_batches(tiny, ca
     out, grid, settings, frame = tiny_loaded(tiny)
     s = artifacts.load_states(out / "scenarios/s1-train.npz")
     small = core_states.States(s.vehicle[:200], s.pending[:200], s.dest[:200], s.oracle[:200], s.std[:200])
-    data = learn.batchable(frame, small, grid)
-    hold = learn.batchable(frame, core_states.draw(grid, settings.scenarios[0], 50, 0, "eval", 1), grid)
+    data = batching.batchable(frame, small, grid)
+    hold = batching.batchable(frame, core_states.draw(grid, settings.scenarios[0], 50, 0, "eval", 1), grid)
     cfg = replace(settings.train, batch_size=8)
     net = learn.build_net(grid, artifacts.load_regions(out), frame, learn.model_config(cfg, frame.shape, len(grid.task_ids)))
     seen = []
@@ -383,8 +383,8 @@ def test_after_one_cycle_of_the_mixes_train_says_what_is_left_at_their_rate(tiny
     # one cycle of it the loop reports the time left at those epochs' mean, once.
     out, grid, settings, frame = tiny_loaded(tiny)
     sc = settings.scenarios[0]
-    data = learn.batchable(frame, core_states.draw(grid, sc, 64, 0, "train", 0), grid)
-    hold = learn.batchable(frame, core_states.draw(grid, sc, 20, 0, "eval", 1), grid)
+    data = batching.batchable(frame, core_states.draw(grid, sc, 64, 0, "train", 0), grid)
+    hold = batching.batchable(frame, core_states.draw(grid, sc, 20, 0, "eval", 1), grid)
     cfg = replace(settings.train, batch_size=16, pending_mix=[2, 4], fleet_mix=[], saturation=0.0)
     net = learn.build_net(grid, artifacts.load_regions(out), frame, learn.model_config(cfg, frame.shape, len(grid.task_ids)))
     seen = []

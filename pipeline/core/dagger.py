@@ -10,7 +10,8 @@ import numpy as np
 import torch
 
 from ..config import LayoutError
-from .learn import Batchable, mix_pairs, mix_scenario, predict
+from .batching import Batchable
+from .learn import mix_pairs, mix_scenario, predict
 from .metrics import checks, paired_se
 from .oracle import ranking_from_counts
 from .policy import ModelPolicy, Requests, StateError, requests_of
@@ -148,7 +149,7 @@ class Mixed:
         # The oracle's order to a depth of `depth` tasks: the ranked loss's terms are one pass each, and a
         # saturated floor's 60 pending tasks would cost 60 passes a batch for choices that never matter.
         self.y, self.order = torch.from_numpy(order[:, 0].copy()), torch.from_numpy(order[:, :depth])
-        # the rule's exact ties along that order, for the ranked loss with train.ties "any" (core.learn.Batchable.ties)
+        # the rule's exact ties along that order, for the ranked loss with train.ties "any" (core.batching.Batchable.ties)
         self.ties = torch.from_numpy(groups[:, :depth])
 
     def __len__(self) -> int:

@@ -1,5 +1,6 @@
-"""Learning the oracle's choice: batches of rendered states, the network a setting asks for, the loss,
-and the one plain training loop.
+"""Learning the oracle's choice: the network a setting asks for, each epoch's training states (fresh draws
+and the mixes, augmented destinations), the loss, and the one plain training loop (the labelled states
+and their batch order: core.batching).
 
 One loop per scenario: render a batch, score every slot, loss, step. A checkpoint after every
 epoch holds the model, optimiser, schedule, RNG and curves, so a killed run resumes where it was.
@@ -17,103 +18,21 @@ import json
 import math
 import time
 import zlib
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 import torch
 from tqdm import tqdm
 
 from ..config import Train
+from .batching import Batchable, batchable, batches
 from .grid import Layout
 from .losses import distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce
 from .model import GATE_BIAS, ModelConfig, build, region_inputs, tied_axes
-from .oracle import oracle_ranking
 from .recipe import fresh_pair_round
-from .states import Frame, States, draw, relocate_destinations, render
+from .states import Frame, States, draw, relocate_destinations
 from .threads import Threads
 from .transfer import Transfer, frame_cell_ids, transfer
-
-
-@dataclass
-class Batchable:
-    """Labelled states, rendered only a batch at a time: memory grows with the states, not with the
-    states x the floor's cells (a (N, 5, h, w) tensor of 32,000 states of a 60,000-cell floor is 9.6 GB)."""
-    frame: Frame
-    vehicle: torch.Tensor    # (N,) flat cell in the full planning grid
-    pending: torch.Tensor    # (N, P) slot indices
-    dest: torch.Tensor       # (N, V-1) slot indices
-    mask: torch.Tensor       # (N, S) bool, True at pending slots
-    y: torch.Tensor          # (N,) oracle slot
-    order: torch.Tensor      # (N, P) the pending slots in the oracle's order (order[:, 0] == y)
-    # (N, P) float32 path distance from the vehicle's cell to each pending slot (as `pending`), over the
-    # floor's largest finite distance: the distance head's target (train.distance_aux); None without it
-    dist: torch.Tensor | None = None
-    # (N, P) int64 beside `order`: equal numbers mark tasks the rule ranks exactly equal (oracle.key_groups),
-    # for the ranked loss with train.ties "any"; None: no ties known (each choice its own)
-    ties: torch.Tensor | None = None
-
-    def __len__(self) -> int:
-        return len(self.y)
-
-    def images(self, idx) -> torch.Tensor:
-        """(B, 5, h, w) uint8 rendered states `idx` (a tensor of indices or a slice), on the mask's device."""
-        v, p, d = (a[idx].cpu().numpy() for a in (self.vehicle, self.pending, self.dest))
-        return torch.from_numpy(render(self.frame, v, p, d)).to(self.mask.device)
-
-    def marks(self, idx) -> tuple:
-        """What a network that reads single-cell marks takes from the rendered states `idx` (model.FloorNet's
-        score_marks): the floor's static channels, the vehicle's crop cell, the pending mask, the
-        destination marks at the pick cells; the same values as reading them off images(idx)."""
-        dev = self.mask.device
-        static = torch.from_numpy(self.frame.base).to(dev, torch.float32).unsqueeze(0)           # (1, 2, h, w)
-        vehicle = torch.from_numpy(self.frame.crop_of_cell[self.vehicle[idx].cpu().numpy()]).to(dev)
-        dest = torch.zeros(self.mask[idx].shape, device=dev).scatter_(1, self.dest[idx].to(dev), 1.0)
-        return static, vehicle, self.mask[idx], dest
-
-    def scores(self, net, idx) -> torch.Tensor:
-        """(B, S) the network's scores of the states `idx`: from their marks where the network reads only
-        those (no B x 5 x h x w images), else from the rendered images."""
-        if hasattr(net, "score_marks"):
-            return net.score_marks(*self.marks(idx))
-        return net(self.images(idx).float())
-
-    def scores_distances(self, net, idx) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(scores (B, S), the distance head's predictions (B, P) and their targets (B, P), both at the
-        `pending` slots of the states `idx`): for a FloorNet with the distance head and data with `dist`."""
-        scores, pred = net.score_marks(*self.marks(idx), distances=True)
-        return scores, pred.gather(1, self.pending[idx].to(pred.device)), self.dist[idx]
-
-    @property
-    def x(self) -> torch.Tensor:
-        """Every state rendered: for small sets only."""
-        return self.images(slice(None))
-
-    def subset(self, idx) -> "Batchable":
-        """The states `idx` (indices, repeats allowed, or a slice)."""
-        return Batchable(self.frame, self.vehicle[idx], self.pending[idx], self.dest[idx],
-                         self.mask[idx], self.y[idx], self.order[idx],
-                         None if self.dist is None else self.dist[idx], None if self.ties is None else self.ties[idx])
-
-    def to(self, device) -> "Batchable":
-        return Batchable(self.frame, self.vehicle, self.pending, self.dest,
-                         self.mask.to(device), self.y.to(device), self.order.to(device),
-                         None if self.dist is None else self.dist.to(device),
-                         None if self.ties is None else self.ties.to(device))
-
-
-def batchable(frame: Frame, states: States, grid: Layout, dist_scale: float | None = None) -> Batchable:
-    """The states with their oracle labels; with `dist_scale` (metres), also their distance targets (Batchable.dist):
-    only the (N, P) entries of the distance table that the states' vehicles and pending slots read."""
-    dist = None
-    if dist_scale:
-        dist = torch.from_numpy(grid.dist[states.pending, states.vehicle[:, None]] / np.float32(dist_scale))
-    mask = torch.zeros(len(states), len(grid.task_ids), dtype=torch.bool)
-    mask[torch.arange(len(states))[:, None], torch.from_numpy(states.pending)] = True
-    n_aisles = len(grid.aisle_names)
-    order, ties = oracle_ranking(grid.dist, grid.task_aisle, n_aisles, states.vehicle, states.pending, states.dest)
-    return Batchable(frame, torch.from_numpy(states.vehicle), torch.from_numpy(states.pending),
-                     torch.from_numpy(states.dest), mask, torch.from_numpy(states.oracle.astype(np.int64)),
-                     torch.from_numpy(order.astype(np.int64)), dist, torch.from_numpy(ties))
 
 
 def augmenter(grid: Layout, frame: Frame, states: States, seed: int, name: str):
@@ -324,21 +243,98 @@ def seed_text(train: Train, preset: str) -> str:
     return f"{type(train).__name__}({', '.join(shown)})"
 
 
-def batches(parts: list[Batchable], batch: int, steps: int, gen: torch.Generator) -> list[tuple[int, torch.Tensor]]:
-    """(part, state indices) of each step of an epoch: one part is the plain shuffled order of its states
-    (the batch order of a run before per-batch mixes, unchanged); several are each shuffled and cut into
-    batches, and the batches of all parts are shuffled together (at most `steps` in all)."""
-    if len(parts) == 1:
-        order = torch.randperm(len(parts[0]), generator=gen)
-        return [(0, order[i * batch:(i + 1) * batch]) for i in range(steps)]
-    out = []
-    for j, p in enumerate(parts):
-        order = torch.randperm(len(p), generator=gen)
-        out += [(j, order[i:i + batch]) for i in range(0, len(p) - batch + 1, batch)]
-    return [out[i] for i in torch.randperm(len(out), generator=gen)[:steps].tolist()]
-
-
 ESTIMATE_BATCHES = 10    # batches timed for the training estimate, after one warm-up batch
+
+
+def optimiser(net, cfg: Train, preset: str, epochs: int, steps_per_epoch: int):
+    """(AdamW, its one-cycle schedule over every step of the run): the paper preset at its own rate."""
+    lr = cfg.paper_lr if preset == "paper" else cfg.lr
+    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=cfg.weight_decay)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(1, epochs * steps_per_epoch),
+                                                pct_start=min(0.3, 0.3 / max(1, epochs)))  # warm up for ~0.3 epoch
+    return opt, sched
+
+
+def resume(ckpt, fp: str, code: str, net, opt, sched, gen: torch.Generator, history: dict, progress: bool
+           ) -> tuple[dict, int, bool]:
+    """(history, first epoch to run, done): from `ckpt` when its fingerprint and code match, loading the
+    model, optimiser, schedule and batch-order generator; else the fresh history from epoch 0."""
+    state = ckpt.load()
+    if state is None or state.get("fingerprint") != fp or state.get("code", "") != code:
+        return history, 0, False
+    net.load_state_dict(state["model"])
+    opt.load_state_dict(state["optimizer"])
+    sched.load_state_dict(state["schedule"])
+    gen.set_state(state["generator"])
+    if progress:
+        print(f"  resuming from {ckpt} after epoch {state['epoch'] + 1}")
+    return state["history"], state["epoch"] + 1, bool(state.get("done"))
+
+
+def epoch_states(train_set, epoch: int, fresh, augment):
+    """Epoch `epoch`'s training states: `fresh(epoch)` past epoch 0 (epoch 0's draw is the train_set given),
+    with `augment(epoch)`'s destinations."""
+    if fresh is not None and epoch > 0:
+        train_set = fresh(epoch)
+    if augment is not None:
+        train_set = replace(train_set, dest=augment(epoch))
+    return train_set
+
+
+class Estimate:
+    """Times batches 1..ESTIMATE_BATCHES of the first epoch run (after a warm-up batch) and tells
+    `on_estimate(seconds, per_state_s, steps, batch)` once what the `steps` of the run would take at that rate."""
+
+    def __init__(self, on_estimate, steps: int, batch: int):
+        self.on_estimate, self.steps, self.batch, self.t = on_estimate, steps, batch, 0.0
+
+    def at(self, step: int, t0: float) -> None:
+        if step == 1:
+            self.t = time.perf_counter()
+        elif step == ESTIMATE_BATCHES + 1:
+            per_batch = (time.perf_counter() - self.t) / ESTIMATE_BATCHES
+            self.on_estimate(per_batch * (self.steps - step) + (time.perf_counter() - t0), per_batch / self.batch,
+                             self.steps, self.batch)
+
+
+def train_step(net, opt, sched, data: Batchable, idx, preset: str, cfg: Train, aux: float):
+    """One optimiser step on the states `idx`: (loss, scores (B, S), the distance head's loss or None)."""
+    loss, scores, d_loss = batch_loss(net, data, idx, preset, cfg, aux)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    opt.step()
+    sched.step()
+    return loss, scores, d_loss
+
+
+def record(history: dict, epoch: int, loss: float, train_acc: float, holdout_acc: float, seconds: float,
+           distance_loss: float | None) -> None:
+    """Append an epoch to the curves (`distance_loss`: only with the distance head)."""
+    for key, v in (("epoch", epoch), ("loss", loss), ("train_acc", train_acc), ("holdout_acc", holdout_acc),
+                   ("seconds", seconds)):
+        history[key].append(v)
+    if distance_loss is not None:
+        history["distance_loss"].append(distance_loss)
+
+
+def report(history: dict) -> None:
+    """The last epoch's line on stdout."""
+    h = {k: v[-1] for k, v in history.items()}
+    print(f"  epoch {h['epoch']}: loss {h['loss']:.4f}, train acc {h['train_acc']:.4f}, "
+          f"held-out acc {h['holdout_acc']:.4f}"
+          + (f", distance loss {h['distance_loss']:.5f}" if "distance_loss" in h else "")
+          + f" ({h['seconds']:.0f} s)")
+
+
+def stop_now(history: dict, cfg: Train, hold: float, epoch: int, epochs: int, fresh, target_stop: bool) -> bool:
+    """The stop rules after epoch `epoch`: the last epoch, held-out accuracy at target_accuracy, or the loss
+    saturated (`patience` epochs in a row each lower it by less than a `saturation` fraction)."""
+    losses = history["loss"]
+    flat = [losses[i - 1] - losses[i] < cfg.saturation * losses[i - 1] for i in range(1, len(losses))]
+    # On fresh states every epoch the loss keeps falling slowly while accuracy still climbs: the
+    # saturation rule (made for epochs over the same states) would stop such a run early.
+    saturated = fresh is None and len(flat) >= cfg.patience and all(flat[-cfg.patience:])
+    return (target_stop and hold >= cfg.target_accuracy) or saturated or epoch + 1 == epochs
 
 
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
@@ -366,61 +362,36 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     train_set, holdout = train_set.to(device), holdout.to(device)
     batch = batch_size(cfg, preset)
     steps_per_epoch = len(train_set) // batch
-    lr = cfg.paper_lr if preset == "paper" else cfg.lr
-    opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=cfg.weight_decay)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=max(1, epochs * steps_per_epoch),
-                                                pct_start=min(0.3, 0.3 / max(1, epochs)))  # warm up for ~0.3 epoch
+    opt, sched = optimiser(net, cfg, preset, epochs, steps_per_epoch)
     history = {"epoch": [], "loss": [], "train_acc": [], "holdout_acc": [], "seconds": []}
     # train.distance_aux: the distance head's loss beside the ranking loss, where the net has the head
     aux = distance_weight(net, cfg, train_set[0] if isinstance(train_set, list) else train_set)
     if aux:
         history["distance_loss"] = []
-    start = 0
     gen = torch.Generator().manual_seed(int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16))  # batch order
-    state = ckpt.load()
-    if state is not None:
-        if state.get("fingerprint") == fp and state.get("code", "") == code:
-            net.load_state_dict(state["model"])
-            opt.load_state_dict(state["optimizer"])
-            sched.load_state_dict(state["schedule"])
-            gen.set_state(state["generator"])
-            history, start = state["history"], state["epoch"] + 1
-            if progress:
-                print(f"  resuming from {ckpt} after epoch {state['epoch'] + 1}")
-            if state.get("done"):
-                return history
+    history, start, done = resume(ckpt, fp, code, net, opt, sched, gen, history, progress)
+    if done:
+        return history
     for epoch in range(start, epochs):
         t0 = time.perf_counter()
         net.train()
-        if fresh is not None and epoch > 0:                   # epoch 0's draw is the train_set given
-            train_set = fresh(epoch)
-        if augment is not None:
-            train_set = replace(train_set, dest=augment(epoch))
+        train_set = epoch_states(train_set, epoch, fresh, augment)
         parts = [p.to(device) for p in (train_set if isinstance(train_set, list) else [train_set])]  # a mix: one per pair
         schedule = batches(parts, batch, steps_per_epoch, gen)
+        estimate = Estimate(on_estimate, (epochs - start) * steps_per_epoch, batch) if on_estimate and epoch == start else None
         total, correct, seen, dist_total = 0.0, 0, 0, 0.0
         bar = tqdm(range(len(schedule)), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
         for step in bar:
-            if on_estimate is not None and epoch == start and step in (1, ESTIMATE_BATCHES + 1):
-                if step == 1:
-                    t_est = time.perf_counter()
-                else:                                        # batches 1..ESTIMATE_BATCHES timed
-                    per_batch = (time.perf_counter() - t_est) / ESTIMATE_BATCHES
-                    left = (epochs - start) * steps_per_epoch - step
-                    on_estimate(per_batch * left + (time.perf_counter() - t0), per_batch / batch,
-                                (epochs - start) * steps_per_epoch, batch)
+            if estimate is not None:
+                estimate.at(step, t0)
             threads.tick()
             part, idx = schedule[step]
             data, idx = parts[part], idx.to(device)
             mask, y = data.mask[idx], data.y[idx]                     # (B, S), (B,)
-            loss, scores, d_loss = batch_loss(net, data, idx, preset, cfg, aux)
+            loss, scores, d_loss = train_step(net, opt, sched, data, idx, preset, cfg, aux)
             if d_loss is not None:
                 dist_total += d_loss.item() * len(y)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            opt.step()
-            sched.step()
             total += loss.item() * len(y)
             correct += (scores.detach().masked_fill(~mask, float("-inf")).argmax(1) == y).sum().item()
             seen += len(y)
@@ -428,18 +399,11 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
                 bar.set_postfix(loss=f"{total / seen:.4f}", acc=f"{correct / seen:.3f}")
                 if on_batch:
                     on_batch(epoch * steps_per_epoch + step, total / seen, correct / seen)
+        # end of epoch: held-out accuracy, the curves, the stop rules, the checkpoint, the callbacks
         hold = (predict(net, holdout)[0] == holdout.y).float().mean().item()
-        for key, v in (("epoch", epoch + 1), ("loss", total / seen), ("train_acc", correct / seen),
-                       ("holdout_acc", hold), ("seconds", time.perf_counter() - t0)):
-            history[key].append(v)
-        if aux:
-            history["distance_loss"].append(dist_total / seen)
-        losses = history["loss"]
-        flat = [losses[i - 1] - losses[i] < cfg.saturation * losses[i - 1] for i in range(1, len(losses))]
-        # On fresh states every epoch the loss keeps falling slowly while accuracy still climbs: the
-        # saturation rule (made for epochs over the same states) would stop such a run early.
-        saturated = fresh is None and len(flat) >= cfg.patience and all(flat[-cfg.patience:])
-        done = (target_stop and hold >= cfg.target_accuracy) or saturated or epoch + 1 == epochs
+        record(history, epoch + 1, total / seen, correct / seen, hold, time.perf_counter() - t0,
+               dist_total / seen if aux else None)
+        done = stop_now(history, cfg, hold, epoch, epochs, fresh, target_stop)
         ckpt.save({"fingerprint": fp, "code": code, "model": net.state_dict(), "optimizer": opt.state_dict(),
                   "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history,
                   "epoch": epoch, "done": done})
@@ -448,11 +412,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         if on_cycle is not None and cycle > 0 and epoch == cycle and start <= cycle and not done:
             on_cycle(float(np.mean(history["seconds"][-cycle:])) * (epochs - epoch - 1), epoch + 1)
         if progress:
-            print(f"  epoch {epoch + 1}: loss {total / seen:.4f}, train acc {correct / seen:.4f}, "
-                  f"held-out acc {hold:.4f}" + (f", distance loss {dist_total / seen:.5f}" if aux else "")
-                  + f" ({history['seconds'][-1]:.0f} s)")
+            report(history)
         if done:
             break
     return history
-
-

@@ -22,7 +22,8 @@ from tqdm import tqdm
 
 from ..config import Coverage, Scenario, Settings
 from .grid import Layout
-from .learn import batchable, predict
+from .batching import batchable
+from .learn import predict
 from .oracle import ties_oracle, tisa
 from .states import States, draw
 

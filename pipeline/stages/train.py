@@ -32,8 +32,9 @@ from ..audit import sha256_file
 from ..audit.begin import begin
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
-from ..core.learn import (ESTIMATE_BATCHES, adapt, augmenter, batch_size, batchable, build_net, fingerprint,
-                          fresh_states, layout_ids, mix_pairs, model_config, seed_text, train_scenario)
+from ..core.batching import batchable
+from ..core.learn import (ESTIMATE_BATCHES, adapt, augmenter, batch_size, build_net, fingerprint, fresh_states,
+                          layout_ids, mix_pairs, model_config, seed_text, train_scenario)
 from ..core.model import PaperNet
 from ..core.recipe import HOLDOUT_ROUND, draws_fresh, networks
 from ..core.states import States, draw, frame_of

@@ -41,7 +41,8 @@ def child(layout: str, steps: int, threads: int | None, adapt: bool) -> dict:
 
     from ...config import load_settings
     from ...core.grid import build_layout
-    from ...core.learn import batch_loss, batch_size, batchable, build_net, distance_weight, model_config
+    from ...core.batching import batchable
+    from ...core.learn import batch_loss, batch_size, build_net, distance_weight, model_config
     from ...core.segmentation import segment
     from ...core.states import draw, frame_of
     from ...core.threads import Threads

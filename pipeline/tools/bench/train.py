@@ -28,7 +28,8 @@ def training(b: Bench, figures: dict) -> dict:
     """Training cost per state on each floor (forward, backward and step at the preset's batch size, as
     the train stage runs it), against paper_two_aisle's in the same run; and the network's parameters."""
     import torch
-    from ...core.learn import batch_loss, batch_size, batchable, build_net, distance_weight, model_config
+    from ...core.batching import batchable
+    from ...core.learn import batch_loss, batch_size, build_net, distance_weight, model_config
     from ...core.model import n_params
     from ...core.segmentation import segment
     f = {}
