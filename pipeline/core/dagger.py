@@ -10,7 +10,8 @@ import numpy as np
 import torch
 
 from ..config import LayoutError
-from .learn import Batchable, mix_pairs, mix_scenario, predict
+from .batching import Batchable
+from .learn import mix_pairs, mix_scenario, predict
 from .metrics import checks, paired_se
 from .oracle import ranking_from_counts
 from .policy import ModelPolicy, Requests, StateError, requests_of
@@ -120,7 +121,7 @@ def oracle_ranks(grid, pool: Pool) -> tuple[np.ndarray, np.ndarray]:
 
 def oracle_labels(grid, pool: Pool) -> tuple[np.ndarray, np.ndarray]:
     """((N,) the oracle's slot, (N, Pmax) its order of the pending slots, padded with its last real one:
-    core.model.ranked_ce then adds a forced term (zero loss) and terms with every slot masked, which add a
+    core.losses.ranked_ce then adds a forced term (zero loss) and terms with every slot masked, which add a
     constant (log of the slots) to the loss and nothing to its gradient)."""
     order = oracle_ranks(grid, pool)[0]
     return order[:, 0].copy(), order
@@ -148,7 +149,7 @@ class Mixed:
         # The oracle's order to a depth of `depth` tasks: the ranked loss's terms are one pass each, and a
         # saturated floor's 60 pending tasks would cost 60 passes a batch for choices that never matter.
         self.y, self.order = torch.from_numpy(order[:, 0].copy()), torch.from_numpy(order[:, :depth])
-        # the rule's exact ties along that order, for the ranked loss with train.ties "any" (core.learn.Batchable.ties)
+        # the rule's exact ties along that order, for the ranked loss with train.ties "any" (core.batching.Batchable.ties)
         self.ties = torch.from_numpy(groups[:, :depth])
 
     def __len__(self) -> int:
