@@ -314,6 +314,33 @@ class Serve:
     """look for a newly promoted model at most every this many seconds"""
 
 
+@with_config(SECTION)
+@dataclass(frozen=True)
+class Propose:
+    """A tasks.yaml proposed from the map alone: racks, faces, aisles, slots (core/racks.py,
+    `python -m pipeline propose`). Lengths in metres, map frame."""
+    slot_pitch: PositiveFloat = 1.2
+    """metres of rack face per pallet slot, along the aisle (synth's default; pass the building's bay)"""
+    standoff: float = -0.1
+    """metres from the rack face to a slot's point, positive into the aisle, negative into the rack
+    (synth's slots and the hand annotations lie 0.1-0.35 m inside the rack; ingest snaps them to the aisle)"""
+    end_margin: NonNegativeFloat = 0.0
+    """metres of each face's ends left without a slot (0: slots fill the face, as synth draws them)"""
+    rack_depth: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)] = field(
+        default_factory=lambda: [0.7, 3.0])
+    """[min, max] metres across a rack row (two pallet rows deep included); thinner is a wall, deeper a block"""
+    min_aisle_width: PositiveFloat = 1.2
+    """metres; free space narrower than this between a rack face and the next obstacle is not an aisle"""
+    max_aisle_width: PositiveFloat = 8.5
+    """metres; free space wider than this in front of a rack face is open floor, not an aisle"""
+    roi: Annotated[list[float], Field(min_length=4, max_length=4)] | None = None
+    """[x_min, y_min, x_max, y_max] metres, map frame: look for racks only inside (offices, docks left out);
+    null: the whole map"""
+    orientation: Literal["auto"] | float = "auto"
+    """direction of the rack rows, degrees from the map's x axis (only rows along it are read); "auto":
+    the map's dominant direction, rows along it and across it"""
+
+
 def _name_by_position(raw):
     """A scenario without a name in layout.yaml is s1, s2, ... by its position."""
     if not isinstance(raw, list):
@@ -356,6 +383,8 @@ class Settings:
     """the re-check of the promoted models (section validate)"""
     serve: Serve = field(default_factory=Serve)
     """the HTTP service (section serve)"""
+    propose: Propose = field(default_factory=Propose)
+    """the tasks.yaml proposed from the map (section propose)"""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
