@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 LAYOUT  ?= paper_two_aisle
 LAYOUT_DIR := $(if $(findstring /,$(LAYOUT)),$(LAYOUT),layouts/$(LAYOUT))
 
-.PHONY: setup layout retrain test test-fast bench bench-serve serve inspect validate real-layouts paper-gpu
+.PHONY: setup propose layout retrain test test-fast bench bench-serve serve inspect validate real-layouts paper-gpu
 
 setup: .venv/.installed
 
@@ -13,6 +13,10 @@ setup: .venv/.installed
 	.venv/bin/pip install --quiet torch==2.13.0
 	.venv/bin/pip install --quiet -e '.[test]'
 	touch $@
+
+# A tasks.yaml proposed from LAYOUT's map.yaml: LAYOUT/tasks.proposed.yaml, or WRITE= a new layout folder.
+propose: setup
+	$(PY) -m pipeline propose $(LAYOUT_DIR) $(if $(WRITE),--write $(WRITE))
 
 layout: setup
 	$(PY) -m pipeline layout $(LAYOUT_DIR) $(if $(STRICT),--strict) $(if $(FROM),--from $(FROM))

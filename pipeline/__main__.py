@@ -80,6 +80,16 @@ def counts(text: str) -> tuple[int, ...]:
     return out
 
 
+def orientation(text: str):
+    """'auto' or degrees, for --orientation."""
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"found {text!r}; expected auto or degrees from the map's x axis") from None
+
+
 def knobs(args) -> dict:
     """The values of the command's settings flags, by field name (None: not given)."""
     return {a.dest: getattr(args, a.dest) for a in args.entry.args if isinstance(a, Setting)}
@@ -172,6 +182,11 @@ def _ingest(args):
 def _segment(args):
     from .stages import segment
     segment.run(args.layout, args.artifacts)
+
+
+def _propose(args):
+    from .stages import propose
+    propose.run(args.layout, args.artifacts, overrides(args), write=args.write)
 
 
 def _layout(args):
@@ -308,6 +323,20 @@ COMMANDS = (
             (layout_("layout folder (map.yaml, tasks.yaml, optional layout.yaml)"),), _ingest),
     Command("segment", "aisle regions from the map, checked against the annotation",
             (layout_("layout folder (map.yaml, tasks.yaml, optional layout.yaml)"),), _segment),
+    Command("propose", "propose tasks.yaml from map.yaml alone: racks, faces, aisles, slots, for you to confirm", (
+        layout_("layout folder with a map.yaml (a tasks.yaml there is never touched)"),
+        arg("--write", type=Path, metavar="OUT", help="write a new layout folder OUT (map.yaml, the proposal as "
+            "tasks.yaml, layout.yaml) instead of LAYOUT/tasks.proposed.yaml"),
+        setting("--pitch", "propose.slot_pitch", type=float, metavar="M"),
+        setting("--standoff", "propose.standoff", type=float, metavar="M"),
+        setting("--end-margin", "propose.end_margin", type=float, metavar="M"),
+        setting("--rack-depth", "propose.rack_depth", type=float, nargs=2, metavar=("MIN", "MAX")),
+        setting("--min-aisle-width", "propose.min_aisle_width", type=float, metavar="M"),
+        setting("--max-aisle-width", "propose.max_aisle_width", type=float, metavar="M"),
+        setting("--roi", "propose.roi", type=float, nargs=4, metavar=("X_MIN", "Y_MIN", "X_MAX", "Y_MAX")),
+        setting("--orientation", "propose.orientation", type=orientation, metavar="DEG")), _propose,
+        "Writes LAYOUT/tasks.proposed.yaml (or, with --write OUT, a new layout folder) and "
+        "ARTIFACTS/<name>/propose/{preview.png, report.md}; a map it cannot read as racks gets one message and no file."),
     Command("layout", "every stage, ingest to promoted model and report, skipping what is up to date", (
         layout_(),
         arg("--from", dest="source", metavar="X", help="start training from X's promoted model (a layout name or "

@@ -91,24 +91,29 @@ class Frame:
                          self.origin[1] + (self.height - orig[:, 1]) * self.resolution], 1)
 
 
-def dominant_angle(solid: np.ndarray) -> float:
-    """Degrees in [-45, 45): the direction of the edges of `solid`, modulo 90: the peak of the histogram
-    of gradient directions (modulo 90, 0.25 degree bins, weighted by the squared magnitude), refined by
-    the weighted mean within a degree of it. A peak, not a mean: a few tilted boxes do not pull it."""
-    f = cv2.GaussianBlur(solid.astype(np.float32), (5, 5), 1.0)
-    gx, gy = cv2.Sobel(f, cv2.CV_32F, 1, 0), cv2.Sobel(f, cv2.CV_32F, 0, 1)
-    w = (gx * gx + gy * gy).ravel()
-    keep = w > 1e-6
-    if not keep.any():
+def dominant_angle(body: np.ndarray, res: float) -> float:
+    """Degrees in [-45, 45): the direction of the rack rows and walls, modulo 90. Each outline of `body`
+    of at least MIN_RACK gets the angle of its least-area rectangle (cv2.minAreaRect: exact on a
+    staircase edge, where gradients are not), weighted by its perimeter; the answer is the peak of their
+    histogram in half-degree bins, refined by the weighted mean within a degree of it."""
+    contours, _ = cv2.findContours(body.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    angles, weights = [], []
+    for c in contours:
+        length = cv2.arcLength(c, True) * res
+        if length >= 2 * MIN_RACK:
+            # cv2's angle is in image coordinates (rows down): the map frame's is its negative
+            angles.append(-cv2.minAreaRect(c)[2] % 90.0)
+            weights.append(length)
+    if not angles:
         return 0.0
-    # image rows grow downwards: an edge at +a degrees in the image is at -a in the map frame
-    a = np.mod(-np.degrees(np.arctan2(gy.ravel()[keep], gx.ravel()[keep])), 90.0)      # (N,) degrees
-    hist = np.bincount(np.minimum((a / 0.25).astype(int), 359), weights=w[keep], minlength=360)
-    peak = (hist.argmax() + 0.5) * 0.25
-    d = (a - peak + 45.0) % 90.0 - 45.0                                                # signed, around the peak
+    a, w = np.array(angles), np.array(weights)
+    hist = np.bincount(np.minimum((a / 0.5).astype(int), 179), weights=w, minlength=180)
+    hist = hist + np.roll(hist, 1) + np.roll(hist, -1)                   # a peak that straddles two bins
+    peak = (hist.argmax() + 0.5) * 0.5
+    d = (a - peak + 45.0) % 90.0 - 45.0                                  # signed, around the peak
     near = np.abs(d) <= 1.0
-    angle = peak + float(np.average(d[near], weights=w[keep][near]))
-    return (angle + 45.0) % 90.0 - 45.0
+    angle = peak + float(np.average(d[near], weights=w[near]))
+    return float((angle + 45.0) % 90.0 - 45.0)
 
 
 def turn(arrays: list[np.ndarray], angle: float, fill: list[int]) -> tuple[list[np.ndarray], np.ndarray]:
@@ -317,7 +322,7 @@ def propose(omap: OccupancyMap, cfg: Propose, source: str = "the map", vehicle_w
     res = omap.meta.resolution
     free, solid, body = masks(omap, cfg.roi)
     if cfg.orientation == "auto":
-        angle = dominant_angle(body)
+        angle = dominant_angle(body, res)
         orients = (0, 1)
     else:
         angle, orients = float(cfg.orientation), (1,)   # rows along the given direction: along the turned x axis

@@ -1,0 +1,148 @@
+"""Before the stages: a tasks.yaml proposed from the map alone, for a person to confirm (`python -m pipeline propose`).
+
+Reads:  <layout>/map.yaml and its image, <layout>/layout.yaml (optional: the propose section, vehicle_radius)
+Writes: <layout>/tasks.proposed.yaml (never tasks.yaml: a tasks.yaml there is the user's), or with
+        `--write OUT` a new layout folder OUT/{map.yaml (the image by absolute path), tasks.yaml, layout.yaml
+        (a copy, when the layout has one)}; and artifacts/<layout>/propose/{preview.png, report.md},
+        artifacts/<layout>/logs/propose-*.mcap. Every file atomically; on a refusal, no file but the log.
+
+The reading of the map is core/racks.py's (racks, faces, aisles, slots, what it was unsure of). The layout
+folder is an input everywhere else; tasks.proposed.yaml is the one file written beside it, because a
+proposal belongs next to the map it was read from, under a name no stage reads.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ..artifacts import write_text
+from ..artifacts.figures import save_png
+from ..audit.begin import begin
+from ..config import LayoutError, read_yaml
+from ..core.mapio import OccupancyMap, load_map
+from ..core.racks import Proposal, propose
+from ..core.segmentation import AISLE_COLOURS
+
+PROPOSED = "tasks.proposed.yaml"
+
+
+def num(v: float) -> str:
+    """A coordinate as tasks.yaml holds it: millimetres."""
+    return f"{round(v, 3) + 0.0}"
+
+
+def tasks_text(p: Proposal, source: Path) -> str:
+    lines = [f"# Proposed by `python -m pipeline propose` from {source}: {len(p.slots)} slots in {len(p.aisles)} "
+             f"aisles along {len(p.faces)} rack faces.", "# Check it against the building (the preview and report "
+             "are in artifacts/<layout>/propose/), then use it as tasks.yaml.", "tasks:"]
+    lines += [f"  - {{id: {tid}, aisle: {a}, x: {num(x)}, y: {num(y)}}}" for tid, a, x, y in p.slots]
+    lines += ["# docks (optional, drop-off points for the simulator), metres in the map frame:",
+              "# docks:", "#   - {id: D1, x: 0.0, y: 0.0}"]
+    return "\n".join(lines) + "\n"
+
+
+def report_text(p: Proposal, name: str, settings) -> str:
+    cfg = settings.propose
+    lines = [f"# Proposed tasks for {name}", "",
+             f"{len(p.racks)} rack rows, {len(p.faces)} faces onto {len(p.aisles)} aisles, {len(p.slots)} slots "
+             f"(pitch {cfg.slot_pitch} m, standoff {cfg.standoff} m, end margin {cfg.end_margin} m; rack rows at "
+             f"{p.angle:.2f} degrees in the map frame).", "",
+             "| aisle | faces | slots | narrowest (m) | centre (x, y) |", "|---|---|---|---|---|"]
+    lines += [f"| {a.name} | {a.faces} | {a.slots} | {a.width:.2f} | {a.centre[0]:.2f}, {a.centre[1]:.2f} |"
+              for a in p.aisles]
+    lines += ["", "## Unsure of", ""] + ([f"- {w}" for w in p.warnings] or ["- nothing"])
+    return "\n".join(lines) + "\n"
+
+
+def preview_png(omap: OccupancyMap, p: Proposal, name: str, path: Path) -> np.ndarray:
+    """The map with racks (outlines), faces (thick), slots (dots in their aisle's colour) and aisle ids."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    h, w = omap.shape
+    res, (ox, oy) = omap.meta.resolution, omap.meta.origin[:2]
+    gray = np.where(omap.data == 0, 1.0, np.where(omap.data < 0, 0.75, 0.0))
+    scale = 10.0 / max(h, w)
+    fig, ax = plt.subplots(figsize=(max(4.0, w * scale + 1.5), max(4.0, h * scale + 1.0)), dpi=120)
+    ax.imshow(gray, cmap="gray", vmin=0, vmax=1, extent=(ox, ox + w * res, oy, oy + h * res), interpolation="nearest")
+    for r in p.racks:
+        c = np.vstack([r.corners, r.corners[:1]])
+        ax.plot(c[:, 0], c[:, 1], color="tab:orange", lw=0.8)
+    colour = {a.name: AISLE_COLOURS[i % len(AISLE_COLOURS)] / 255.0 for i, a in enumerate(p.aisles)}
+    for f in p.faces:
+        ax.plot(f.ends[:, 0], f.ends[:, 1], color=colour[f.aisle], lw=2.0)
+    if p.slots:
+        xy = np.array([(x, y) for _, _, x, y in p.slots])
+        ax.scatter(xy[:, 0], xy[:, 1], s=6, c=[colour[a] for _, a, _, _ in p.slots], edgecolors="black", linewidths=0.3)
+    for a in p.aisles:
+        ax.text(*a.centre, a.name, fontsize=8, weight="bold", ha="center", va="center",
+                bbox={"facecolor": "white", "alpha": 0.7, "lw": 0, "pad": 1})
+    ax.set_title(f"{name}: {len(p.racks)} racks, {len(p.aisles)} aisles, {len(p.slots)} slots proposed"
+                 f"{f', {len(p.warnings)} notes' if p.warnings else ''}", fontsize=9)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    return save_png(fig, path)
+
+
+def write_layout(out: Path, layout_dir: Path, omap: OccupancyMap, tasks: str) -> None:
+    """A new layout folder OUT: map.yaml with the image by absolute path, tasks.yaml, layout.yaml if the
+    source has one; written to a temporary folder beside OUT, then renamed. OUT must be new or empty."""
+    import yaml
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise LayoutError(f"{out}: exists and is not an empty folder; expected a new folder for the proposed layout "
+                          f"(--write never replaces a layout)")
+    doc = read_yaml(layout_dir / "map.yaml", "a map_server YAML")
+    doc["image"] = str(omap.meta.image.resolve())
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        tmp.mkdir()
+        write_text(tmp / "map.yaml", f"# {layout_dir / 'map.yaml'} with its image by absolute path\n"
+                   + yaml.safe_dump(doc, sort_keys=False))
+        write_text(tmp / "tasks.yaml", tasks)
+        if (layout_dir / "layout.yaml").is_file():
+            write_text(tmp / "layout.yaml", (layout_dir / "layout.yaml").read_text())
+        if out.is_dir():
+            out.rmdir()
+        tmp.rename(out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+# ---------------------------------------------------------------- stage
+
+def run(layout_dir, artifacts_root=None, overrides: dict | None = None, write: Path | None = None) -> Proposal:
+    layout_dir = Path(layout_dir)
+    settings, out, log = begin("propose", layout_dir, Path(artifacts_root or "artifacts"), overrides)
+    with log:
+        map_yaml = layout_dir / "map.yaml"
+        omap = load_map(map_yaml, settings.max_image_pixels)
+        log.add_input("map.yaml", map_yaml)
+        log.add_input("image", omap.meta.image)
+        p = propose(omap, settings.propose, str(map_yaml), vehicle_width=2 * settings.vehicle_radius)
+        tasks = tasks_text(p, map_yaml)
+        if write is not None:
+            write_layout(Path(write), layout_dir, omap, tasks)
+            target = Path(write) / "tasks.yaml"
+        else:
+            target = layout_dir / PROPOSED
+            write_text(target, tasks)
+        (out / "propose").mkdir(parents=True, exist_ok=True)
+        rgb = preview_png(omap, p, layout_dir.resolve().name, out / "propose" / "preview.png")
+        write_text(out / "propose" / "report.md", report_text(p, layout_dir.resolve().name, settings))
+        log.image("/preview", rgb)
+        for w in p.warnings:
+            log.info(w)
+        log.metrics({"racks": len(p.racks), "faces": len(p.faces), "aisles": len(p.aisles), "slots": len(p.slots),
+                     "slots_per_aisle": {a.name: a.slots for a in p.aisles}, "warnings": len(p.warnings),
+                     "angle_deg": p.angle, "written": str(target)})
+        print(f"propose {layout_dir.resolve().name}: {len(p.racks)} racks, {len(p.aisles)} aisles, {len(p.slots)} "
+              f"slots ({', '.join(f'{a.name}: {a.slots}' for a in p.aisles)}) -> {target}; preview and report in "
+              f"{out / 'propose'}")
+        for w in p.warnings:
+            print(f"  unsure: {w}")
+    return p
