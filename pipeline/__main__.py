@@ -423,7 +423,7 @@ COMMANDS = (
             "L; 'none'); default %(default)s (M and L take minutes and GBs to ingest)"),
         arg("--quick", action="store_true", help="smaller sizes (for a smoke test)"),
         arg("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
-            "paper_datasets, decisions, inference, training, stage_memory, simulation); default all"),
+            "paper_datasets, decisions, inference, training, stage_memory, simulation, proposal); default all"),
         arg("--aoti", action="store_true", help="the inference rows add torch.export + AOTInductor (a minute of C++)"),
         arg("--serve", action="store_true", help="only the load test of the HTTP service (serve)"),
         arg("--seconds", type=float, default=60.0, help="--serve: steady load duration, s (default %(default)s)"),
