@@ -120,21 +120,11 @@ STRICT = arg("--strict", action="store_true", help="exit 1 when the promoted mod
 
 
 class SynthFlags:
-    """synth's flags, one per pipeline.tools.synth.Warehouse field with a docstring: its help the docstring,
-    its default the field's."""
-
-    @staticmethod
-    def names() -> list[str]:
-        from .tools.synth import flag_help
-        return list(flag_help())
+    """synth's flags (pipeline.tools.synth.add_flags: one per Warehouse field with a docstring)."""
 
     def add_to(self, sp: argparse.ArgumentParser) -> None:
-        from .tools.synth import Warehouse, flag_help
-        defaults = Warehouse()
-        for name, text in flag_help().items():
-            kind = type(getattr(defaults, name))
-            sp.add_argument("--" + name.replace("_", "-"), metavar="N" if kind is int else "M", type=kind,
-                            help=f"{text} (default {getattr(defaults, name)})")
+        from .tools.synth import add_flags
+        add_flags(sp)
 
 
 # ---------------------------------------------------------------- what each command does
@@ -274,7 +264,7 @@ def _inspect(args):
 
 def _synth(args):
     from .tools import synth
-    flags = {name: getattr(args, name) for name in SynthFlags.names()} | {"origin": args.origin}
+    flags = {name: getattr(args, name) for name in synth.flag_help()} | {"origin": args.origin}
     print(synth.write(args.out, synth.from_flags(args.preset, flags), force=args.force))
 
 

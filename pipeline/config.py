@@ -18,7 +18,7 @@ from typing import Annotated, Literal
 import yaml
 from pydantic import BeforeValidator, ConfigDict, Field, Strict, TypeAdapter, ValidationError, with_config
 
-from .core.schema import expected, resolve
+from .core.schema import error_line, resolve
 from .core.yamlio import load_yaml, yaml_problem
 
 
@@ -422,37 +422,6 @@ def properties(cls) -> dict:
     return _resolve(schema())["properties"] if cls is Settings else schema()["$defs"][cls.__name__]["properties"]
 
 
-def _dig(tree, parts: list):
-    for p in parts:
-        try:
-            tree = tree[p]
-        except (KeyError, IndexError, TypeError):
-            return dataclasses.MISSING
-    return tree
-
-
-def _message(path: Path, error: dict, tree: dict, overrides: dict) -> str:
-    """One line for the first of pydantic's errors: where, the key path, what was found and expected."""
-    node, key, parts = _resolve(schema()), "", []
-    for item in error["loc"]:
-        props = node.get("properties")
-        if props is not None and (isinstance(item, str) or error["type"] == "invalid_key"):   # a key like 0: unknown
-            name = f"{key}.{item}" if key else item
-            if item not in props:
-                where = "command line" if _dig(overrides, parts + [item]) is not dataclasses.MISSING else path
-                return f"{where}: unknown key '{name}'; expected one of {sorted(props)}"
-            node, key = _resolve(props[item]), name
-        elif node.get("type") == "array" and isinstance(item, int) and "properties" in _resolve(node["items"]):
-            node, key = _resolve(node["items"]), f"{key}[{item}]"
-        else:
-            break                                  # inside a list or mapping of values: report the whole of it
-        parts.append(item)
-    found = _dig(tree, parts)
-    where = "command line" if parts and _dig(overrides, parts) is not dataclasses.MISSING else path
-    found = error["input"] if found is dataclasses.MISSING else found
-    return f"{where}: '{key}' is {found!r}; expected {expected(node, schema()['$defs'])}"
-
-
 # ---------------------------------------------------------------- loading
 
 def merge(base: dict, over: dict) -> dict:
@@ -476,4 +445,4 @@ def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
     try:
         return _adapter().validate_python(tree)
     except ValidationError as exc:
-        raise LayoutError(_message(path, exc.errors()[0], tree, overrides or {})) from None
+        raise LayoutError(error_line(path, exc.errors()[0], tree, overrides or {}, schema())) from None

@@ -15,6 +15,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from pipeline.tools import synth  # noqa: E402
+from pipeline.tools.synth import draw as image, geometry  # noqa: E402
 
 SPEC = synth.PRESETS["paper_two_aisle"]
 RES = SPEC.resolution                        # metres per pixel
@@ -22,18 +23,18 @@ BORDER, WALL_T = SPEC.unknown_border, SPEC.wall   # metres of unknown outside th
 
 
 def px(metres: float) -> int:
-    return synth.px(metres, RES)
+    return geometry.px(metres, RES)
 
 
 def draw() -> np.ndarray:
     """(H, W) uint8 image, row 0 at the top; the floor's lower-left corner is BORDER + WALL_T in."""
-    return synth.draw(SPEC)
+    return image.draw(SPEC)
 
 
 def tasks() -> list[dict]:
     """The 64 slots, metres in the map frame (here the floor frame: the origin is -(BORDER + WALL_T))."""
     return [{"id": tid, "aisle": aisle, "x": round(x, 3), "y": round(y, 3)}
-            for tid, aisle, x, y in synth.plan(SPEC).slots]
+            for tid, aisle, x, y in geometry.plan(SPEC).slots]
 
 
 def main(out: Path) -> None:

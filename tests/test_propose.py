@@ -10,7 +10,7 @@ import pytest
 import yaml
 
 from pipeline.config import LayoutError, Propose
-from pipeline.core import racks
+from pipeline.core import racks, slotmatch
 from pipeline.core.mapio import load_map
 from pipeline.tools import synth
 
@@ -31,7 +31,7 @@ def true_faces(w: synth.Warehouse) -> int:
 
 
 def assert_exact(p: racks.Proposal, truth: list[tuple], pitch: float, faces: int):
-    s = racks.score(p.slots, truth, pitch / 2)
+    s = slotmatch.score(p.slots, truth, pitch / 2)
     assert (s.matched, s.proposed, s.true) == (len(truth), len(truth), len(truth)), s
     assert s.partition, s
     assert len(p.faces) == faces
@@ -173,11 +173,11 @@ def test_a_map_without_racks_is_refused_with_one_message(tmp_path, name):
 def test_score_matches_one_to_one_and_checks_the_partition():
     true = [("T1", "A1", 0.0, 0.0), ("T2", "A1", 0.0, 1.0), ("T3", "A2", 5.0, 0.0)]
     same = [("P1", "X", 0.1, 0.0), ("P2", "X", 0.0, 1.1), ("P3", "Y", 5.0, 0.2)]
-    s = racks.score(same, true, 0.5)
+    s = slotmatch.score(same, true, 0.5)
     assert (s.matched, s.precision, s.recall, s.partition) == (3, 1.0, 1.0, True)
-    s = racks.score([("P1", "X", 0.0, 0.0), ("P2", "Y", 0.0, 1.0), ("P3", "Y", 5.0, 0.0), ("P4", "Y", 9.0, 9.0)], true, 0.5)
+    s = slotmatch.score([("P1", "X", 0.0, 0.0), ("P2", "Y", 0.0, 1.0), ("P3", "Y", 5.0, 0.0), ("P4", "Y", 9.0, 9.0)], true, 0.5)
     assert (s.matched, s.proposed, s.split, s.merged, s.partition) == (3, 4, ["A1"], ["Y"], False)
-    assert racks.score([("P1", "X", 0.0, 0.6)], true[:1], 0.5).matched == 0
+    assert slotmatch.score([("P1", "X", 0.0, 0.6)], true[:1], 0.5).matched == 0
 
 
 # ---------------------------------------------------------------- the command line
@@ -194,7 +194,7 @@ def test_cli_never_touches_tasks_yaml_and_writes_the_proposal_beside_it(cli, tmp
     assert r.returncode == 0, r.stderr
     assert (folder / "tasks.yaml").read_bytes() == before
     proposed = yaml.safe_load((folder / "tasks.proposed.yaml").read_text())["tasks"]
-    s = racks.score([(t["id"], t["aisle"], t["x"], t["y"]) for t in proposed], truth_of(folder), 0.5)
+    s = slotmatch.score([(t["id"], t["aisle"], t["x"], t["y"]) for t in proposed], truth_of(folder), 0.5)
     assert s.matched == s.proposed == s.true == 16 and s.partition
     out = tmp_path / "art" / "tiny"
     assert (out / "propose" / "preview.png").stat().st_size > 0

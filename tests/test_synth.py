@@ -11,6 +11,8 @@ from scipy import ndimage
 
 from conftest import PAPER_LAYOUT
 from pipeline.tools import synth
+from pipeline.tools.synth import geometry as synth_geometry
+from pipeline.tools.synth import draw as synth_draw
 from pipeline.__main__ import main
 from pipeline.core.mapio import load_map
 
@@ -38,36 +40,36 @@ def test_every_slam_artefact_is_on_the_map(tmp_path):
     synth.write(tmp_path / "noisy", NOISY)
     occ = load_map(tmp_path / "noisy" / "map.yaml", 10**8)
     assert occ.meta.origin[:2] == (-7.35, 12.5)
-    img = synth.draw(NOISY)
-    assert np.array_equal(occ.data == -1, img == synth.UNKNOWN)        # map_server reads 205 as unknown
-    assert np.array_equal(occ.data == 100, img == synth.WALL)
-    p = synth.plan(NOISY)
-    res, pad = NOISY.resolution, synth.pad_of(NOISY)
+    img = synth_draw.draw(NOISY)
+    assert np.array_equal(occ.data == -1, img == synth_geometry.UNKNOWN)        # map_server reads 205 as unknown
+    assert np.array_equal(occ.data == 100, img == synth_geometry.WALL)
+    p = synth_geometry.plan(NOISY)
+    res, pad = NOISY.resolution, synth_geometry.pad_of(NOISY)
     ht = img.shape[0]
 
     def window(x0, y0, x1, y1):
-        return img[ht - synth.px(y1 + pad, res):ht - synth.px(y0 + pad, res),
-                   synth.px(x0 + pad, res):synth.px(x1 + pad, res)]
+        return img[ht - synth_geometry.px(y1 + pad, res):ht - synth_geometry.px(y0 + pad, res),
+                   synth_geometry.px(x0 + pad, res):synth_geometry.px(x1 + pad, res)]
 
     floor = window(0, 0, p.width, p.height)
     t = NOISY.rack_outline
     # Racks: an outline around an unknown interior, with free gaps in the outline.
     for x0, y0, x1, y1 in p.racks:
-        assert (window(x0 + t, y0 + t, x1 - t, y1 - t) == synth.UNKNOWN).all()
-    gaps = sum(int((window(x0, y0, x1, y1) == synth.FREE).sum()) for x0, y0, x1, y1 in p.racks)
+        assert (window(x0 + t, y0 + t, x1 - t, y1 - t) == synth_geometry.UNKNOWN).all()
+    gaps = sum(int((window(x0, y0, x1, y1) == synth_geometry.FREE).sum()) for x0, y0, x1, y1 in p.racks)
     assert gaps > 0
     # Unknown outside the wall and in patches on the open floor (beyond the rack rows).
-    assert (img[0] == synth.UNKNOWN).all() and (img[:, 0] == synth.UNKNOWN).all()
+    assert (img[0] == synth_geometry.UNKNOWN).all() and (img[:, 0] == synth_geometry.UNKNOWN).all()
     racks_right = max(x1 for _, _, x1, _ in p.racks)
     open_floor = window(racks_right + 0.5, 0.5, p.width - 0.5, p.height - 0.5)
-    patches, n = ndimage.label(open_floor == synth.UNKNOWN)
+    patches, n = ndimage.label(open_floor == synth_geometry.UNKNOWN)
     assert n >= 1 and np.bincount(patches.ravel())[1:].max() > 20
     # Speckle: single non-free pixels with free all around, none inside an aisle.
-    blocked = floor != synth.FREE
+    blocked = floor != synth_geometry.FREE
     lonely = blocked & (ndimage.convolve(blocked.astype(int), np.ones((3, 3), int), mode="constant") == 1)
     assert lonely.sum() >= 3
     for rect in p.aisle_rects:
-        assert (window(*rect) == synth.FREE).all()
+        assert (window(*rect) == synth_geometry.FREE).all()
 
 
 def test_a_noisy_floor_ingests_and_segments_as_annotated(tmp_path):

@@ -3,6 +3,8 @@ errors say was expected and what docs/configuration.md lists as each key's type.
 `defs` is the schema's "$defs" (where the settings' sections live)."""
 from __future__ import annotations
 
+import dataclasses
+
 
 def resolve(node: dict, defs: dict) -> dict:
     """A schema node with its $ref followed."""
@@ -46,3 +48,37 @@ def _plural(words: str) -> str:
         if noun in words:
             return words.replace(noun, noun + "s", 1)
     return words
+
+
+def dig(tree, parts: list):
+    """tree[parts[0]][parts[1]]..., or dataclasses.MISSING where the path is not in it."""
+    for p in parts:
+        try:
+            tree = tree[p]
+        except (KeyError, IndexError, TypeError):
+            return dataclasses.MISSING
+    return tree
+
+
+def error_line(path, error: dict, tree: dict, overrides: dict, schema: dict) -> str:
+    """One line for the first of pydantic's errors on the settings: where (the file, or the command line when
+    the key came from there), the key path, what was found and what was expected."""
+    defs = schema["$defs"]
+    node, key, parts = resolve(schema, defs), "", []
+    for item in error["loc"]:
+        props = node.get("properties")
+        if props is not None and (isinstance(item, str) or error["type"] == "invalid_key"):   # a key like 0: unknown
+            name = f"{key}.{item}" if key else item
+            if item not in props:
+                where = "command line" if dig(overrides, parts + [item]) is not dataclasses.MISSING else path
+                return f"{where}: unknown key '{name}'; expected one of {sorted(props)}"
+            node, key = resolve(props[item], defs), name
+        elif node.get("type") == "array" and isinstance(item, int) and "properties" in resolve(node["items"], defs):
+            node, key = resolve(node["items"], defs), f"{key}[{item}]"
+        else:
+            break                                  # inside a list or mapping of values: report the whole of it
+        parts.append(item)
+    found = dig(tree, parts)
+    where = "command line" if parts and dig(overrides, parts) is not dataclasses.MISSING else path
+    found = error["input"] if found is dataclasses.MISSING else found
+    return f"{where}: '{key}' is {found!r}; expected {expected(node, defs)}"

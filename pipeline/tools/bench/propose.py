@@ -18,7 +18,7 @@ import yaml
 
 from ...config import Propose
 from ...core.mapio import load_map
-from ...core.racks import score
+from ...core.slotmatch import score
 from .common import ROOT, best_of, show
 
 MAPS = ROOT.parent / "shared" / "maps"

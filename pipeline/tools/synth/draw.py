@@ -1,0 +1,107 @@
+"""The image of a synthetic floor (pipeline/tools/synth): walls, racks (solid, or outlines with gaps), and a
+SLAM map's unknown gray, speckle and unknown blobs, each where the Warehouse's flags ask, seeded."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .geometry import (DOCK_CLEARANCE, FREE, PATCH_CLEARANCE, SPECKLE_CLEARANCE, SPECKLE_SPACING, UNKNOWN, WALL, Plan,
+               Warehouse, image_shape, pad_of, plan, px)
+
+
+def draw(w: Warehouse, p: Plan | None = None) -> np.ndarray:
+    """(H, W) uint8 map_saver image of the floor, row 0 at the top (largest y)."""
+    p = p or plan(w)
+    res, pad = w.resolution, pad_of(w)
+    ht, wd = image_shape(w, p)
+    img = np.full((ht, wd), UNKNOWN, np.uint8)
+    rng = np.random.default_rng(w.seed)
+
+    def rows_cols(x0, y0, x1, y1):           # floor-frame metres -> image slices; row 0 is the top
+        return slice(ht - px(y1 + pad, res), ht - px(y0 + pad, res)), slice(px(x0 + pad, res), px(x1 + pad, res))
+
+    def fill(x0, y0, x1, y1, value):
+        img[rows_cols(x0, y0, x1, y1)] = value
+
+    fill(-w.wall, -w.wall, p.width + w.wall, p.height + w.wall, WALL)
+    fill(0, 0, p.width, p.height, FREE)
+    t = w.rack_outline
+    for x0, y0, x1, y1 in p.racks:
+        fill(x0, y0, x1, y1, WALL)
+        if t:
+            fill(x0 + t, y0 + t, x1 - t, y1 - t, UNKNOWN)
+    if t and w.rack_gaps:
+        rack_gaps(img, p, w, rng, rows_cols)
+
+    # Noise only on wide free floor: outside the aisles, away from racks, walls and docks.
+    free = img == FREE
+    clearance = cv2.distanceTransform(np.pad(free, 1).astype(np.uint8), cv2.DIST_L2,
+                                      cv2.DIST_MASK_PRECISE)[1:-1, 1:-1] * res        # (H, W) metres
+    keep_out = np.zeros_like(free)
+    for rect in p.aisle_rects:
+        keep_out[rows_cols(*rect)] = True
+    for _, dx, dy in p.docks:
+        keep_out[rows_cols(dx - DOCK_CLEARANCE, dy - DOCK_CLEARANCE, dx + DOCK_CLEARANCE, dy + DOCK_CLEARANCE)] = True
+    if w.unknown_patches:
+        unknown_patches(img, clearance, keep_out, w, rng)
+    if w.speckle:
+        speckle(img, clearance >= SPECKLE_CLEARANCE, keep_out, w, rng)
+    return img
+
+
+def rack_gaps(img, p: Plan, w: Warehouse, rng, rows_cols) -> None:
+    """Free gaps in each rack's outline: about `rack_gaps` of every side's length, 0.1-0.3 m each."""
+    t = w.rack_outline
+    for x0, y0, x1, y1 in p.racks:
+        sides = [("x", x0, x1, y0, y0 + t), ("x", x0, x1, y1 - t, y1),     # bottom, top
+                 ("y", y0, y1, x0, x0 + t), ("y", y0, y1, x1 - t, x1)]     # left, right
+        for axis, a0, a1, b0, b1 in sides:
+            n = int(rng.poisson(w.rack_gaps * (a1 - a0) / 0.2))
+            lengths = rng.uniform(0.1, 0.3, n)
+            starts = rng.uniform(a0 + t, np.maximum(a0 + t, a1 - t - lengths))   # not through a corner
+            for s, g in zip(starts, lengths):
+                rect = (s, b0, s + g, b1) if axis == "x" else (b0, s, b1, s + g)
+                r, c = rows_cols(*rect)
+                img[r, c][img[r, c] == WALL] = FREE
+
+
+def spaced(candidates: np.ndarray, spacing_px: float, limit: int) -> list[int]:
+    """The first `limit` of (N, 2) pixel positions that keep `spacing_px` from every one kept before."""
+    kept, buckets = [], {}
+    for i, (r, c) in enumerate(candidates):
+        br, bc = int(r // spacing_px), int(c // spacing_px)
+        near = (buckets.get((br + dr, bc + dc), ()) for dr in (-1, 0, 1) for dc in (-1, 0, 1))
+        if any((r - kr) ** 2 + (c - kc) ** 2 < spacing_px ** 2 for bucket in near for kr, kc in bucket):
+            continue
+        buckets.setdefault((br, bc), []).append((r, c))
+        kept.append(i)
+        if len(kept) == limit:
+            break
+    return kept
+
+
+def speckle(img, clear: np.ndarray, keep_out: np.ndarray, w: Warehouse, rng) -> None:
+    """Isolated occupied or unknown pixels, `speckle` a square metre of eligible floor, 2 m apart."""
+    eligible = np.flatnonzero(clear & ~keep_out & (img == FREE))
+    count = int(round(w.speckle * len(eligible) * w.resolution ** 2))
+    if not count:
+        return
+    picks = rng.choice(eligible, size=min(len(eligible), 4 * count), replace=False)
+    picks = picks[spaced(np.stack(np.divmod(picks, img.shape[1]), 1), SPECKLE_SPACING / w.resolution, count)]
+    img.ravel()[picks] = np.where(rng.random(len(picks)) < 0.5, WALL, UNKNOWN)
+
+
+def unknown_patches(img, clearance: np.ndarray, keep_out: np.ndarray, w: Warehouse, rng) -> None:
+    """`unknown_patches` elliptic blobs of unknown on wide free floor (open floor, wide cross-aisles)."""
+    res = w.resolution
+    radii = rng.uniform(0.15, 0.45, (w.unknown_patches, 2))                  # metres, half-axes
+    eligible = np.flatnonzero((clearance >= radii.max() + PATCH_CLEARANCE) & ~keep_out)
+    if not len(eligible):
+        return
+    picks = rng.choice(eligible, size=min(len(eligible), 20 * w.unknown_patches), replace=False)
+    picks = picks[spaced(np.stack(np.divmod(picks, img.shape[1]), 1), 3 * PATCH_CLEARANCE / res, w.unknown_patches)]
+    for flat, (ax, ay), angle in zip(picks, radii, rng.uniform(0, 180, len(picks))):
+        r, c = divmod(int(flat), img.shape[1])
+        cv2.ellipse(img, (c, r), (max(1, px(ax, res)), max(1, px(ay, res))), float(angle), 0, 360, UNKNOWN, -1)
+
+

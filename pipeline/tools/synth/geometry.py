@@ -1,0 +1,215 @@
+"""The geometry of a synthetic floor (pipeline/tools/synth), in metres in the floor frame, and its pixels: the
+plan of racks, aisles, slots and docks a Warehouse asks for, checked; the gray levels and clearances the image
+(draw.py) keeps."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from ...config import LayoutError
+
+
+@dataclass(frozen=True)
+class Warehouse:
+    """Every knob of a synthetic floor. Lengths in metres. A field with a docstring is a flag of
+    `python -m pipeline synth` (its name with dashes; the docstring is its help: flag_help)."""
+    aisles: int = 4
+    """parallel aisles, each between two rack rows (required without --preset)"""
+    aisle_width: float = 3.0
+    """free width between two rack faces, m (at least 2 x vehicle radius + 2 cells + 2 pixels)"""
+    rack_depth: float = 1.2
+    """depth of one pallet row, m; racks between aisles are two deep"""
+    slots_per_face: int = 10
+    """pallet slots along each rack face that borders an aisle, over all rack blocks"""
+    slot_pitch: float = 1.2
+    """rack face length per slot along the aisle, m"""
+    slot_inset: float = 0.1         # metres a slot's point lies inside its rack face
+    cross_width: float = 3.6
+    """width of every cross-aisle (front, back, mid-rack), m"""
+    cross_aisles: int = 0
+    """mid-rack cross-aisles cutting every rack row (front and back cross-aisles are always there)"""
+    open_floor: float = 0.0
+    """width of an open floor band right of the racks, m (0: none)"""
+    wall: float = 0.2
+    """outer wall thickness, m"""
+    unknown_border: float = 1.0
+    """unknown space outside the wall, m"""
+    resolution: float = 0.05
+    """map resolution, m per pixel"""
+    origin: tuple | None = None     # map frame x, y of the image's lower-left corner; None: the floor starts at (0, 0)
+    rack_outline: float = 0.0
+    """draw racks as an occupied outline this thick around unknown, m (0: solid racks)"""
+    rack_gaps: float = 0.0
+    """fraction of each rack outline left free, in gaps of 0.1-0.3 m (needs --rack-outline)"""
+    speckle: float = 0.0
+    """isolated occupied/unknown pixels per square metre of free floor outside the aisles, 2 m apart at least"""
+    unknown_patches: int = 0
+    """unknown blobs (0.3-0.9 m) on wide free floor"""
+    docks: int = 1
+    """drop-off points along the front cross-aisle"""
+    seed: int = 0
+    """seed of the artefacts' placement: same flags, same bytes"""
+    # map_saver's thresholds: unknown gray 205 (p = 0.196) is neither free nor occupied
+    free_thresh: float = 0.196
+    # Settings the floor needs, written to layout.yaml
+    cell_size: float = 0.25
+    """planning cell written to layout.yaml, m"""
+    vehicle_radius: float = 0.4
+    """vehicle radius written to layout.yaml, m"""
+    reach: float | None = None      # None: far enough for a slot to reach its aisle's first drivable cell
+    max_aisle_width: float | None = None   # None: a little wider than the aisles and cross-aisles
+    # Text of the files (the paper preset reproduces scripts/draw_paper_two_aisle.py's)
+    creator: str = "python -m pipeline synth"
+    title: str = "a synthetic warehouse"
+    layout_comment: str = ""
+    layout_extra: str = ""          # more layout.yaml lines, verbatim (the paper preset's training settings)
+
+
+def flag_help() -> dict[str, str]:
+    """{field: its docstring} of Warehouse's fields that have one (the synth command's flags), in order:
+    read from the class's source, as pydantic reads attribute docstrings."""
+    import ast
+    import inspect
+    body = ast.parse(inspect.getsource(Warehouse)).body[0].body
+    return {a.target.id: b.value.value for a, b in zip(body, body[1:])
+            if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr) and isinstance(b.value, ast.Constant)}
+
+
+FREE, WALL, UNKNOWN = 254, 0, 205            # map_saver's gray levels
+SPECKLE_CLEARANCE = 1.2                      # metres from any non-free pixel a speckle keeps
+SPECKLE_SPACING = 2.0                        # metres between two speckles (never two across a passage)
+PATCH_CLEARANCE = 2.0                        # metres an unknown patch keeps from anything not free, beyond its radius
+DOCK_CLEARANCE = 1.5                         # metres around a dock kept free of noise
+
+
+# ---------------------------------------------------------------- geometry (metres, floor frame)
+
+@dataclass(frozen=True)
+class Plan:
+    """The floor in the floor frame: x, y in metres from the lower-left corner inside the wall."""
+    width: float
+    height: float
+    racks: list          # (x0, y0, x1, y1) of every rack block
+    aisle_rects: list    # (x0, y0, x1, y1) of every aisle segment between two rack blocks
+    slots: list          # (id, aisle id, x, y)
+    docks: list          # (id, x, y)
+
+
+def settings_of(w: Warehouse) -> tuple[float, float]:
+    """(reach, max_aisle_width) for layout.yaml, derived where the Warehouse leaves them None."""
+    cs, r = w.cell_size, w.vehicle_radius
+    # A slot reaches the first drivable cell of its aisle: past the inset, the inflation and one cell
+    # (plus a pixel), and half a cell along the aisle.
+    reach = w.reach if w.reach is not None else \
+        math.ceil(20 * (math.hypot(w.slot_inset + r + cs + w.resolution, cs / 2) + 0.05)) / 20
+    widest = max(w.aisle_width, w.cross_width)
+    max_aisle = w.max_aisle_width if w.max_aisle_width is not None else float(math.ceil(widest + 1.0))
+    return reach, max_aisle
+
+
+def check(w: Warehouse) -> None:
+    """Refuse a floor the pipeline cannot use, naming the flag, what was found and what was expected."""
+    def need(ok: bool, message: str):
+        if not ok:
+            raise LayoutError(message)
+
+    for key in ("aisles", "slots_per_face", "docks"):
+        need(getattr(w, key) >= 1, f"--{key.replace('_', '-')} is {getattr(w, key)}; expected at least 1")
+    for key in ("cross_aisles", "unknown_patches"):
+        need(getattr(w, key) >= 0, f"--{key.replace('_', '-')} is {getattr(w, key)}; expected at least 0")
+    for key in ("aisle_width", "rack_depth", "slot_pitch", "cross_width", "resolution", "cell_size", "wall"):
+        need(getattr(w, key) > 0, f"--{key.replace('_', '-')} is {getattr(w, key)} m; expected a positive length")
+    for key in ("open_floor", "unknown_border", "rack_outline", "speckle", "vehicle_radius", "slot_inset"):
+        need(getattr(w, key) >= 0, f"--{key.replace('_', '-')} is {getattr(w, key)}; expected at least 0")
+    need(0 <= w.rack_gaps < 0.5, f"--rack-gaps is {w.rack_gaps}; expected a fraction in [0, 0.5)")
+    need(w.rack_gaps == 0 or w.rack_outline > 0,
+         f"--rack-gaps is {w.rack_gaps} with solid racks; expected --rack-outline > 0 (gaps are in the outline)")
+    need(w.cell_size >= w.resolution, f"--cell-size {w.cell_size} m is finer than a pixel ({w.resolution} m); "
+                                      f"expected at least --resolution")
+    need(2 * w.rack_outline < w.rack_depth, f"--rack-outline {w.rack_outline} m leaves no rack interior; "
+                                            f"expected less than half --rack-depth {w.rack_depth} m")
+    need(w.slot_inset < w.rack_depth, f"slot inset {w.slot_inset} m lies beyond the rack; expected less than "
+                                      f"--rack-depth {w.rack_depth} m")
+    # Two drivable cells across every aisle, so the slots of its two faces snap to distinct cells:
+    # a cell's centre must clear both faces by the vehicle radius, and pixels round the faces.
+    narrowest = 2 * w.vehicle_radius + 2 * w.cell_size + 2 * w.resolution
+    need(w.aisle_width >= narrowest - 1e-9,
+         f"--aisle-width {w.aisle_width} m is too narrow for the vehicle; expected at least {narrowest:.2f} m "
+         f"(2 x vehicle radius {w.vehicle_radius} m + 2 cells of {w.cell_size} m + 2 pixels of {w.resolution} m)")
+    need(w.cross_width >= narrowest - 1e-9,
+         f"--cross-width {w.cross_width} m is too narrow for the vehicle; expected at least {narrowest:.2f} m")
+    need(w.slot_pitch >= w.cell_size - 1e-9, f"--slot-pitch {w.slot_pitch} m is shorter than a cell "
+                                             f"({w.cell_size} m); expected one slot per cell at most")
+    blocks = w.cross_aisles + 1
+    need(w.slots_per_face >= blocks, f"--slots-per-face {w.slots_per_face} leaves a rack block empty; expected "
+                                     f"at least one slot per block ({blocks} blocks with --cross-aisles {w.cross_aisles})")
+    _, max_aisle = settings_of(w)
+    shortest = (w.slots_per_face // blocks) * w.slot_pitch
+    # segmentation counts an obstacle no longer than max_aisle_width as a pillar on open floor
+    need(shortest > max_aisle, f"rack blocks of {shortest:.2f} m (--slots-per-face {w.slots_per_face} x "
+                               f"--slot-pitch {w.slot_pitch} m over {blocks} blocks) are no longer than "
+                               f"max_aisle_width {max_aisle} m; expected longer racks (more slots or fewer "
+                               f"--cross-aisles), else segment takes them for pillars")
+    need(w.aisle_width <= max_aisle, f"--aisle-width {w.aisle_width} m is wider than max_aisle_width "
+                                     f"{max_aisle} m; expected at most that")
+
+
+def plan(w: Warehouse) -> Plan:
+    """Racks, aisle segments, slots and docks of a checked Warehouse, floor frame."""
+    check(w)
+    rows, aisles_x = [], []                  # x extents of the rack rows and of the aisles
+    x = 0.0
+    for i in range(w.aisles + 1):
+        depth = w.rack_depth if i in (0, w.aisles) else 2 * w.rack_depth
+        rows.append((x, x + depth))
+        x += depth
+        if i < w.aisles:
+            aisles_x.append((x, x + w.aisle_width))
+            x += w.aisle_width
+    racks_right = x
+    width = racks_right + w.open_floor if w.open_floor else racks_right
+
+    blocks = w.cross_aisles + 1
+    per_block = [w.slots_per_face // blocks + (b < w.slots_per_face % blocks) for b in range(blocks)]
+    spans = []                               # y extents of the rack blocks
+    y = w.cross_width
+    for b, k in enumerate(per_block):
+        spans.append((y, y + k * w.slot_pitch))
+        y += k * w.slot_pitch
+        if b < blocks - 1:
+            y += w.cross_width
+    height = y + w.cross_width
+
+    racks = [(x0, y0, x1, y1) for x0, x1 in rows for y0, y1 in spans]
+    aisle_rects = [(x0, y0, x1, y1) for x0, x1 in aisles_x for y0, y1 in spans]
+    digits = max(3, len(str(2 * w.aisles * w.slots_per_face)))
+    slots = []
+    for a, (x0, x1) in enumerate(aisles_x):
+        for sx in (x0 - w.slot_inset, x1 + w.slot_inset):   # left face, right face
+            for (y0, _), k in zip(spans, per_block):
+                for j in range(k):
+                    slots.append((f"T{len(slots) + 1:0{digits}d}", f"A{a + 1}", sx, y0 + (j + 0.5) * w.slot_pitch))
+    docks = [(f"D{i + 1}", width * (i + 0.5) / w.docks, w.cross_width / 2) for i in range(w.docks)]
+    return Plan(width, height, racks, aisle_rects, slots, docks)
+
+
+def pad_of(w: Warehouse) -> float:
+    """Metres from the image's edge to the floor: the unknown border and the wall."""
+    return w.unknown_border + w.wall
+
+
+def origin_of(w: Warehouse) -> tuple[float, float]:
+    pad = pad_of(w)
+    return (-pad, -pad) if w.origin is None else (float(w.origin[0]), float(w.origin[1]))
+
+
+def px(metres: float, resolution: float) -> int:
+    return int(round(metres / resolution))
+
+
+def image_shape(w: Warehouse, p: Plan) -> tuple[int, int]:
+    """(H, W) pixels of the image: the floor, the wall and the unknown border."""
+    pad = pad_of(w)
+    return px(p.height + 2 * pad, w.resolution), px(p.width + 2 * pad, w.resolution)
+
+
