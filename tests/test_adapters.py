@@ -223,6 +223,7 @@ def test_a_request_rmf_refuses_the_adapter_refuses(message):
         adapters.rmf_slot(message)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(message=mutated(order("T001")))
 def test_an_order_the_opentcs_spec_refuses_the_adapter_refuses(message):
@@ -233,6 +234,7 @@ def test_an_order_the_opentcs_spec_refuses_the_adapter_refuses(message):
         adapters.opentcs_slot(message)
 
 
+@pytest.mark.slow
 @PROPERTY
 @given(position=mutated({"x": 3000, "y": 10000, "z": 0}))
 def test_a_position_the_opentcs_spec_refuses_the_adapter_refuses(position):

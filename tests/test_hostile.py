@@ -530,6 +530,7 @@ def refusals(client) -> int:
     return client.get("/v1/health").json()["requests_refused"]
 
 
+@pytest.mark.slow
 @settings(max_examples=300, **SETTINGS)
 @given(data=unicode_bodies)
 @example(data=b'{"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["\\ud800"]}')

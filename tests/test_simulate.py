@@ -322,6 +322,7 @@ def test_cli_bad_input(art, tmp_path, capsys):
 
 # ---------------------------------------------------------------- the model policy in the loop
 
+@pytest.mark.slow
 def test_model_policy_in_the_loop(art, tmp_path):
     """An untrained network promoted by hand: the loop runs it through dispatch.ModelPolicy, one state per call,
     and it only ever picks pending tasks (conservation holds)."""

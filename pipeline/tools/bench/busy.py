@@ -89,7 +89,9 @@ def timed(layout: Path, steps: int, env: dict, threads: int, adapt: bool, busy: 
     full.update({k: v for k, v in env.items() if v is not None})
     full["PYTHONPATH"] = str(ROOT) + os.pathsep + full.get("PYTHONPATH", "")
     neighbour = subprocess.Popen([sys.executable, "-c", NEIGHBOUR]) if busy else None
-    argv = [sys.executable, "-m", "pipeline.tools.bench.busy", str(layout), str(steps), str(threads), str(int(adapt))]
+    # -c, not -m: the bench package imports this module, and runpy warns when a module it runs is already loaded
+    argv = [sys.executable, "-c", "import sys; from pipeline.tools.bench.busy import main; main(sys.argv[1:])",
+            str(layout), str(steps), str(threads), str(int(adapt))]
     try:
         children = [subprocess.Popen(argv, env=full, stdout=subprocess.PIPE, text=True) for _ in range(runs)]
         outs = [c.communicate()[0] for c in children]
@@ -105,14 +107,14 @@ def timed(layout: Path, steps: int, env: dict, threads: int, adapt: bool, busy: 
 def floors(b) -> list[tuple[str, Path, int]]:
     """(name, layout folder, batches) of the floors the row trains on: paper_two_aisle (fast preset), and the
     synthetic S floor (floor preset) unless --quick."""
-    out = [("paper_two_aisle", PAPER, 4 if b.quick else 30)]
+    out = [("paper_two_aisle", PAPER, 4 if b.quick else 60)]
     if not b.quick:
         import tempfile
 
         from ..synth import from_flags, write
         folder = Path(tempfile.mkdtemp(prefix="bench-busy-")) / "synth_S"
         write(folder, from_flags("S", {}))
-        out.append(("synth_S", folder, 6))
+        out.append(("synth_S", folder, 30))
     return out
 
 
@@ -139,6 +141,7 @@ def busy_training(b, figures: dict) -> dict:
     return f
 
 
-if __name__ == "__main__":
-    layout, steps, threads, adapt = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
+def main(argv: list[str]) -> None:
+    """A child run: LAYOUT STEPS THREADS (0: train.threads) ADAPT (1 or 0); prints child()'s figures as JSON."""
+    layout, steps, threads, adapt = argv[0], int(argv[1]), int(argv[2]), argv[3] == "1"
     print(json.dumps(child(layout, steps, threads or None, adapt)))
