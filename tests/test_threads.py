@@ -51,7 +51,7 @@ def test_a_quiet_machine_keeps_every_thread(machine):
 def test_a_neighbour_takes_a_thread_and_gives_it_back(machine):
     torch, window = machine
     seen = []
-    t = th.Threads(2, on_change=lambda n, others: seen.append((n, round(others, 2))))
+    t = th.Threads(2, patience=1, on_change=lambda n, others: seen.append((n, round(others, 2))))
     window(busy=2.0, own=1.3)                        # one busy neighbour beside two spinning threads
     assert t.tick() == 1 and torch.n == 1
     window(busy=2.0, own=1.0)                        # it is still there
@@ -59,6 +59,20 @@ def test_a_neighbour_takes_a_thread_and_gives_it_back(machine):
     window(busy=1.0, own=1.0)                        # gone: the second core is free again
     assert t.tick() == 2 and torch.n == 2
     assert seen == [(1, 0.7), (2, 0.0)]
+
+
+def test_a_burst_shorter_than_the_patience_moves_nothing(machine):
+    torch, window = machine
+    t = th.Threads(2)                                # patience 3 windows
+    for _ in range(2):
+        window(busy=2.0, own=1.0)                    # two seconds of a neighbour
+        assert t.tick() == 2
+    window(busy=2.0, own=2.0)                        # gone again: the count never moved
+    assert t.tick() == 2 and t.changes == []
+    for _ in range(3):
+        window(busy=2.0, own=1.0)                    # three in a row: it takes the thread
+        t.tick()
+    assert torch.n == 1 and t.changes == [(1, 1.0)]
 
 
 def test_between_windows_and_when_told_not_to_it_does_not_move(machine):
@@ -72,7 +86,7 @@ def test_between_windows_and_when_told_not_to_it_does_not_move(machine):
 
 def test_never_below_one_nor_above_the_setting(machine):
     torch, window = machine
-    t = th.Threads(2)
+    t = th.Threads(2, patience=1)
     window(busy=2.0, own=0.0)                        # two neighbours hold both cores
     assert t.tick() == 1
     window(busy=0.0, own=0.0)

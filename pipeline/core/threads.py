@@ -7,9 +7,11 @@ training many times slower than one thread. Fewer threads than free cores costs 
 
 So the training loop asks `Threads.tick()` once a batch; about once a second it reads the cores' busy time
 (/proc/stat, the cores this process may run on) and this process's own CPU time (os.times), takes the
-difference as what other processes use, and runs on the cores left, rounded, between 1 and `most`. A quiet
-machine keeps `most` threads from start to end, so its runs are those of a fixed thread count; where
-/proc/stat is not there (not Linux), the count stays fixed.
+difference as what other processes use, and runs on the cores left, rounded, between 1 and `most`, once the
+same count has been asked for `patience` windows in a row (a burst of a second or two moves nothing). A
+quiet machine keeps `most` threads from start to end, so its runs are those of a fixed thread count (the
+thread count decides the order of the sums, so a run that changed it has other weights, as one on another
+CPU has); where /proc/stat is not there (not Linux), the count stays fixed.
 """
 from __future__ import annotations
 
@@ -51,12 +53,13 @@ class Threads:
     when `adapt` (train.threads_from_load). `on_change(threads, others)` is told of every change, `others`
     being the cores the other processes used over the last window."""
 
-    def __init__(self, most: int, adapt: bool = True, window_s: float = 1.0, on_change=None):
+    def __init__(self, most: int, adapt: bool = True, window_s: float = 1.0, patience: int = 3, on_change=None):
         torch.set_num_threads(most)
         self.most = torch.get_num_threads()          # what torch took (a test may hold it at 1)
         self.cores = cores()
         self.adapt = adapt and self.most > 1 and STAT.is_file()
-        self.window_s, self.on_change = window_s, on_change
+        self.window_s, self.patience, self.on_change = window_s, patience, on_change
+        self.asked = (self.most, 0)                  # (the count the last windows asked for, how many in a row)
         self.changes: list[tuple[int, float]] = []   # (threads, others) at every change
         self.mark = self.sample() if self.adapt else None
 
@@ -76,9 +79,11 @@ class Threads:
         # cores busy over the window, minus what this process used of them: what the others hold
         others = max(0.0, busy / total * len(self.cores) - (self.mark[3] - then[3]) / wall)
         want = max(1, min(self.most, round(len(self.cores) - others)))
-        if want != now:
-            torch.set_num_threads(want)
-            self.changes.append((want, others))
-            if self.on_change is not None:
-                self.on_change(want, others)
+        self.asked = (want, self.asked[1] + 1 if self.asked[0] == want else 1)
+        if want == now or self.asked[1] < self.patience:
+            return now
+        torch.set_num_threads(want)
+        self.changes.append((want, others))
+        if self.on_change is not None:
+            self.on_change(want, others)
         return want
