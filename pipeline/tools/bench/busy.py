@@ -106,15 +106,16 @@ def timed(layout: Path, steps: int, env: dict, threads: int, adapt: bool, busy: 
 
 def floors(b) -> list[tuple[str, Path, int]]:
     """(name, layout folder, batches) of the floors the row trains on: paper_two_aisle (fast preset), and the
-    synthetic S floor (floor preset) unless --quick."""
-    out = [("paper_two_aisle", PAPER, 4 if b.quick else 60)]
+    synthetic S floor (floor preset) unless --quick. Long enough (10-15 s) that core.threads' patience of a
+    few seconds is a small part of a run, as it is of a real training's minutes."""
+    out = [("paper_two_aisle", PAPER, 4 if b.quick else 200)]
     if not b.quick:
         import tempfile
 
         from ..synth import from_flags, write
         folder = Path(tempfile.mkdtemp(prefix="bench-busy-")) / "synth_S"
         write(folder, from_flags("S", {}))
-        out.append(("synth_S", folder, 30))
+        out.append(("synth_S", folder, 100))
     return out
 
 
