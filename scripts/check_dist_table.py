@@ -1,4 +1,4 @@
-"""Does the compact distance table (uint16 codes, core.grid.DistTable) change any label on a floor?
+"""Does the compact distance table (uint16 codes, core.distances.DistTable) change any label on a floor?
 
     python scripts/check_dist_table.py LAYOUT_DIR [--states N]
 

@@ -139,7 +139,7 @@ def test_a_retrain_fine_tune_of_a_net_with_the_head_trains_its_ranking(floor, tm
 
 def test_retrain_states_carry_the_same_ties_as_training_states(floor):
     # train.ties "any" in a retrain fine-tune: retrain's Mixed marks the rule's exact ties along its order
-    # as core.learn.batchable does for fixed-size states (to the depth it keeps).
+    # as core.batching.batchable does for fixed-size states (to the depth it keeps).
     from pipeline.core.batching import batchable
     from pipeline.core.dagger import Mixed, Pool
     s, grid, frame, _, _ = floor

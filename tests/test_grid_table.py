@@ -1,4 +1,4 @@
-"""The compact distance table (core.grid.DistTable): uint16 codes over the operating-area cells give the
+"""The compact distance table (core.distances.DistTable): uint16 codes over the operating-area cells give the
 oracle and STD the labels the float32 table of every cell gave, ties included; it is built in row blocks
 that agree with one Dijkstra call; a layout.npz written with the earlier full float32 table still reads."""
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The one home of every artifact: its path, how it is loaded and saved, and the model card.
 
 Everything a run produces for a layout lives under artifacts/<layout folder name>/:
-    layout.npz           planning grid, pick cells, path distances (ingest; core.grid.DistTable)
+    layout.npz           planning grid, pick cells, path distances (ingest; core.distances.DistTable)
     segment.npz          aisle regions (segment)
     scenarios/<s>-{train,test}.npz   labelled states (scenarios)
     train/<s>/{checkpoint.pt, model.pt}   (train)

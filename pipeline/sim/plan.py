@@ -27,7 +27,7 @@ OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
 
 def neighbours(area: np.ndarray, cell_size: float) -> tuple[np.ndarray, np.ndarray]:
     """(N, 8) neighbour flat index (-1: no move) and (N, 8) move length in metres (inf: no move), N = H*W.
-    The same moves as ingest.move_graph: 4-moves, and diagonals only when both side cells are drivable."""
+    The same moves as core.distances.move_graph: 4-moves, and diagonals only when both side cells are drivable."""
     h, w = area.shape
     pad = np.pad(area, 1)                                    # False outside the grid
     r, c = np.divmod(np.arange(h * w), w)
