@@ -120,10 +120,10 @@ STRICT = arg("--strict", action="store_true", help="exit 1 when the promoted mod
 
 
 class SynthFlags:
-    """synth's flags (pipeline.tools.synth.add_flags: one per Warehouse field with a docstring)."""
+    """synth's flags (pipeline.synth.add_flags: one per Warehouse field with a docstring)."""
 
     def add_to(self, sp: argparse.ArgumentParser) -> None:
-        from .tools.synth import add_flags
+        from .synth import add_flags
         add_flags(sp)
 
 
@@ -263,7 +263,7 @@ def _inspect(args):
 
 
 def _synth(args):
-    from .tools import synth
+    from . import synth
     flags = {name: getattr(args, name) for name in synth.flag_help()} | {"origin": args.origin}
     print(synth.write(args.out, synth.from_flags(args.preset, flags), force=args.force))
 

@@ -14,8 +14,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-from pipeline.tools import synth  # noqa: E402
-from pipeline.tools.synth import draw as image, geometry  # noqa: E402
+from pipeline import synth  # noqa: E402
+from pipeline.synth import draw as image, geometry  # noqa: E402
 
 SPEC = synth.PRESETS["paper_two_aisle"]
 RES = SPEC.resolution                        # metres per pixel

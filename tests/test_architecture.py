@@ -75,7 +75,7 @@ def test_the_top_level_is_the_architecture():
     # the architecture"): a new module goes into one of the rooms, not beside them
     rooms = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
     modules = {p.name for p in PKG.glob("*.py")}
-    assert rooms == {"core", "stages", "sim", "serve", "artifacts", "audit", "tools"}
+    assert rooms == {"core", "stages", "sim", "serve", "artifacts", "audit", "synth", "tools"}
     assert modules == {"__init__.py", "__main__.py", "config.py", "onboard.py"}
 
 
@@ -85,6 +85,14 @@ def test_the_product_does_not_import_the_developer_tools():
         if LAYER_OF[m] != "tools" and m not in allowed:
             bad = {d for d in direct_imports(m) if LAYER_OF.get(d) == "tools"}
             assert not bad, f"{m} imports developer tools {bad}"
+
+
+def test_synth_draws_floors_from_core_and_the_settings_alone():
+    # stages (pretrain) and the tools draw floors with it; it knows nothing of them
+    for m in MODULES:
+        if LAYER_OF[m] == "synth":
+            bad = {d for d in direct_imports(m) if LAYER_OF.get(d) not in {"synth", "core"} and d != "pipeline.config"}
+            assert not bad, f"{m} imports {bad}"
 
 
 def test_the_simulator_and_the_service_import_no_stage_and_each_other_not():

@@ -10,7 +10,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from pipeline.tools import synth
+from pipeline import synth
 from pipeline.__main__ import main
 from pipeline.audit import read_log
 from pipeline.config import LayoutError, load_settings

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import dijkstra
 
-from pipeline.tools import synth
+from pipeline import synth
 from pipeline.artifacts import load_layout, save_layout, save_npz
 from pipeline.config import Scenario, load_settings
 from pipeline.core import distances as core_distances

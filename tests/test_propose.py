@@ -12,7 +12,7 @@ import yaml
 from pipeline.config import LayoutError, Propose
 from pipeline.core import racks, slotmatch
 from pipeline.core.mapio import load_map
-from pipeline.tools import synth
+from pipeline import synth
 
 from conftest import FREE, UNKNOWN, WALL, files_under, map_yaml_text, write_pgm
 
@@ -215,6 +215,33 @@ def test_cli_write_makes_a_new_layout_that_ingests(cli, tmp_path):
     assert "16 tasks in 2 aisles" in r.stdout
     r = cli("--artifacts", tmp_path / "art", "propose", folder, "--pitch", "1.0", "--write", tmp_path / "new")
     assert r.returncode == 2 and "exists and is not an empty folder" in r.stderr
+
+
+def test_cli_write_from_a_bare_map_needs_no_hand_edit(cli, tmp_path):
+    """A map alone (no tasks.yaml, no layout.yaml): the written layout.yaml sets what the proposal needs
+    (cell_size auto: the default cell can put two slots on one cell) and the options it was made with."""
+    folder = tiny_layout(tmp_path)
+    (folder / "tasks.yaml").unlink()
+    (folder / "layout.yaml").unlink()
+    r = cli("--artifacts", tmp_path / "art", "propose", folder, "--pitch", "1.0", "--max-aisle-width", "9.5",
+            "--write", tmp_path / "new")
+    assert r.returncode == 0, r.stderr
+    written = yaml.safe_load((tmp_path / "new" / "layout.yaml").read_text())
+    assert written == {"cell_size": "auto", "max_aisle_width": 9.5,
+                       "propose": {"slot_pitch": 1.0, "max_aisle_width": 9.5}}
+    r = cli("--artifacts", tmp_path / "art", "ingest", tmp_path / "new")
+    assert r.returncode == 0, r.stderr
+    assert "cell_size auto ->" in r.stdout and "16 tasks in 2 aisles" in r.stdout
+
+
+def test_cli_write_keeps_the_layouts_own_settings(cli, tmp_path):
+    folder = tiny_layout(tmp_path)
+    own = (folder / "layout.yaml").read_text()
+    r = cli("--artifacts", tmp_path / "art", "propose", folder, "--pitch", "1.0", "--write", tmp_path / "new")
+    assert r.returncode == 0, r.stderr
+    text = (tmp_path / "new" / "layout.yaml").read_text()
+    assert text.startswith(own.rstrip("\n"))                        # comments and keys as the user wrote them
+    assert yaml.safe_load(text) == {**yaml.safe_load(own), "propose": {"slot_pitch": 1.0}}
 
 
 def test_cli_refusal_writes_nothing(cli, tmp_path):

@@ -1,4 +1,4 @@
-"""The synthetic warehouse generator (pipeline/tools/synth.py): the paper's layout byte for byte, seeded bytes,
+"""The synthetic warehouse generator (pipeline/synth.py): the paper's layout byte for byte, seeded bytes,
 every SLAM artefact on the map, the tiny preset through the whole pipeline, and clean refusals."""
 from __future__ import annotations
 
@@ -10,9 +10,9 @@ import pytest
 from scipy import ndimage
 
 from conftest import PAPER_LAYOUT
-from pipeline.tools import synth
-from pipeline.tools.synth import geometry as synth_geometry
-from pipeline.tools.synth import draw as synth_draw
+from pipeline import synth
+from pipeline.synth import geometry as synth_geometry
+from pipeline.synth import draw as synth_draw
 from pipeline.__main__ import main
 from pipeline.core.mapio import load_map
 

@@ -153,7 +153,7 @@ def test_the_committed_changed_layout_is_paper_two_aisle_with_a_third_aisle(tmp_
     synth writes them), the 64 slots of paper_two_aisle under the same ids at the same places, 32 new."""
     import yaml
 
-    from pipeline.tools import synth
+    from pipeline import synth
     from conftest import REPO
     new, old = (REPO / "layouts" / n for n in ("paper_two_aisle_third_aisle", "paper_two_aisle"))
     synth.write(tmp_path / "w", synth.from_flags("paper_two_aisle", {"aisles": 3}), force=True)

@@ -3,7 +3,8 @@
 Reads:  <layout>/map.yaml and its image, <layout>/layout.yaml (optional: the propose section, vehicle_radius)
 Writes: <layout>/tasks.proposed.yaml (never tasks.yaml: a tasks.yaml there is the user's), or with
         `--write OUT` a new layout folder OUT/{map.yaml (the image by absolute path), tasks.yaml, layout.yaml
-        (a copy, when the layout has one)}; and artifacts/<layout>/propose/{preview.png, report.md},
+        (the layout's own, plus the keys a proposal needs that it does not set: layout_keys)}; and
+        artifacts/<layout>/propose/{preview.png, report.md},
         artifacts/<layout>/logs/propose-*.mcap. Every file atomically; on a refusal, no file but the log.
 
 The reading of the map is core/racks.py's (racks, faces, aisles, slots, what it was unsure of). The layout
@@ -87,9 +88,41 @@ def preview_png(omap: OccupancyMap, p: Proposal, name: str, path: Path) -> np.nd
     return save_png(fig, path)
 
 
-def write_layout(out: Path, layout_dir: Path, omap: OccupancyMap, tasks: str) -> None:
-    """A new layout folder OUT: map.yaml with the image by absolute path, tasks.yaml, layout.yaml if the
-    source has one; written to a temporary folder beside OUT, then renamed. OUT must be new or empty."""
+def layout_keys(settings, overrides: dict | None, own: dict) -> list[str]:
+    """layout.yaml lines for the keys a proposed layout needs and the layout's own layout.yaml does not set, so
+    that `make layout` runs on the written folder with no hand edit: `cell_size: auto` (the default 0.6 m
+    may put two slots of a short pitch on one cell; auto takes the largest that keeps them apart), the
+    aisle width the proposal allowed when it is wider than segment's, and the propose options given, so
+    that a later `propose` of the folder reads the map as this one did."""
+    lines = []
+    if "cell_size" not in own:
+        lines += ["# the largest planning cell that keeps every proposed slot on its own cell", "cell_size: auto"]
+    widest = settings.propose.max_aisle_width
+    if "max_aisle_width" not in own and widest > settings.max_aisle_width:
+        lines += ["# the widest corridor the proposal read as an aisle", f"max_aisle_width: {widest}"]
+    given = (overrides or {}).get("propose")
+    if given and "propose" not in own:
+        import yaml
+        lines += ["# the options the proposal was made with",
+                  "propose: " + yaml.safe_dump(given, default_flow_style=True, sort_keys=True).strip()]
+    return lines
+
+
+def layout_text(layout_dir: Path, settings, overrides: dict | None) -> str | None:
+    """OUT/layout.yaml: the layout's own text (its comments kept), then layout_keys; None when both are empty."""
+    src = layout_dir / "layout.yaml"
+    text = src.read_text() if src.is_file() else ""
+    own = (read_yaml(src, "layout settings") or {}) if text else {}
+    extra = layout_keys(settings, overrides, own if isinstance(own, dict) else {})
+    if extra:
+        text = (text.rstrip("\n") + "\n" if text.strip() else "") + \
+            "# Added by `python -m pipeline propose --write`:\n" + "\n".join(extra) + "\n"
+    return text or None
+
+
+def write_layout(out: Path, layout_dir: Path, omap: OccupancyMap, tasks: str, layout: str | None) -> None:
+    """A new layout folder OUT: map.yaml with the image by absolute path, tasks.yaml, layout.yaml (layout_text);
+    written to a temporary folder beside OUT, then renamed. OUT must be new or empty."""
     import yaml
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise LayoutError(f"{out}: exists and is not an empty folder; expected a new folder for the proposed layout "
@@ -104,8 +137,8 @@ def write_layout(out: Path, layout_dir: Path, omap: OccupancyMap, tasks: str) ->
         write_text(tmp / "map.yaml", f"# {layout_dir / 'map.yaml'} with its image by absolute path\n"
                    + yaml.safe_dump(doc, sort_keys=False))
         write_text(tmp / "tasks.yaml", tasks)
-        if (layout_dir / "layout.yaml").is_file():
-            write_text(tmp / "layout.yaml", (layout_dir / "layout.yaml").read_text())
+        if layout is not None:
+            write_text(tmp / "layout.yaml", layout)
         if out.is_dir():
             out.rmdir()
         tmp.rename(out)
@@ -126,7 +159,7 @@ def run(layout_dir, artifacts_root=None, overrides: dict | None = None, write: P
         p = propose(omap, settings.propose, str(map_yaml), vehicle_width=2 * settings.vehicle_radius)
         tasks = tasks_text(p, map_yaml)
         if write is not None:
-            write_layout(Path(write), layout_dir, omap, tasks)
+            write_layout(Path(write), layout_dir, omap, tasks, layout_text(layout_dir, settings, overrides))
             target = Path(write) / "tasks.yaml"
         else:
             target = layout_dir / PROPOSED

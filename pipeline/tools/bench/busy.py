@@ -112,7 +112,7 @@ def floors(b) -> list[tuple[str, Path, int]]:
     if not b.quick:
         import tempfile
 
-        from ..synth import from_flags, write
+        from ...synth import from_flags, write
         folder = Path(tempfile.mkdtemp(prefix="bench-busy-")) / "synth_S"
         write(folder, from_flags("S", {}))
         out.append(("synth_S", folder, 100))

@@ -43,7 +43,7 @@ class Bench:
     grid: Layout
     frame: Frame
     repeat: int = 3
-    scale: tuple[str, ...] = ("S",)        # synthetic size classes (pipeline/tools/synth.py presets) in the floor rows
+    scale: tuple[str, ...] = ("S",)        # synthetic size classes (pipeline/synth.py presets) in the floor rows
     floors: list | None = None             # (name, grid, settings) of every floor, built once (floor_layouts)
     aoti: bool = False                     # the inference rows add torch.export + AOTInductor (compiles C++: a minute)
 
@@ -91,8 +91,8 @@ def floor_layouts(b: Bench) -> list[tuple[str, Layout, Settings]]:
 
 
 def synth_layouts(tmp: Path, classes: tuple[str, ...]) -> list[tuple[str, Layout, Settings]]:
-    """The synthetic floors of issue 11's size classes (pipeline/tools/synth.py presets), ingested in memory."""
-    from ..synth import from_flags, write
+    """The synthetic floors of issue 11's size classes (pipeline/synth.py presets), ingested in memory."""
+    from ...synth import from_flags, write
     out = []
     for name in classes:
         folder = tmp / f"synth_{name}"

@@ -38,7 +38,7 @@ def truth(path: Path) -> list[tuple]:
 
 def floors(classes: tuple[str, ...], tmp: Path):
     """(name, map.yaml, true slots, true faces or None, Propose) per floor."""
-    from ..synth import PRESETS, write
+    from ...synth import PRESETS, write
     for name in classes:
         w = PRESETS[name]
         w = dataclasses.replace(w, speckle=w.speckle or 0.05, unknown_patches=w.unknown_patches or 2,

@@ -109,7 +109,7 @@ def stage_memory(b: Bench, figures: dict) -> dict:
     import yaml
 
     from ...config import merge
-    from ..synth import from_flags, write
+    from ...synth import from_flags, write
     f: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)

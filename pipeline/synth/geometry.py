@@ -1,4 +1,4 @@
-"""The geometry of a synthetic floor (pipeline/tools/synth), in metres in the floor frame, and its pixels: the
+"""The geometry of a synthetic floor (pipeline/synth), in metres in the floor frame, and its pixels: the
 plan of racks, aisles, slots and docks a Warehouse asks for, checked; the gray levels and clearances the image
 (draw.py) keeps."""
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ...config import LayoutError
+from ..config import LayoutError
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,4 @@
-"""Synthetic warehouse layouts of any size, for tests and benchmarks: `python -m pipeline synth OUT ...`.
+"""Synthetic warehouse layouts of any size, for pretraining, tests and benchmarks: `python -m pipeline synth OUT ...`.
 
 Writes: OUT/map.yaml, OUT/map.pgm, OUT/tasks.yaml, OUT/layout.yaml (a complete layout folder), atomically.
 
@@ -29,7 +29,7 @@ import os
 import shutil
 from pathlib import Path
 
-from ...config import LayoutError
+from ..config import LayoutError
 from .geometry import (Plan, Warehouse, flag_help, image_shape, origin_of, pad_of, plan, settings_of)
 
 def add_flags(parser) -> None:

@@ -1,4 +1,4 @@
-"""The image of a synthetic floor (pipeline/tools/synth): walls, racks (solid, or outlines with gaps), and a
+"""The image of a synthetic floor (pipeline/synth): walls, racks (solid, or outlines with gaps), and a
 SLAM map's unknown gray, speckle and unknown blobs, each where the Warehouse's flags ask, seeded."""
 from __future__ import annotations
 
