@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 LAYOUT  ?= paper_two_aisle
 LAYOUT_DIR := $(if $(findstring /,$(LAYOUT)),$(LAYOUT),layouts/$(LAYOUT))
 
-.PHONY: setup propose layout retrain test test-fast bench bench-serve serve inspect validate real-layouts paper-gpu
+.PHONY: setup propose pretrain layout retrain test test-fast bench bench-serve serve inspect validate real-layouts paper-gpu
 
 setup: .venv/.installed
 
@@ -17,6 +17,10 @@ setup: .venv/.installed
 # A tasks.yaml proposed from LAYOUT's map.yaml: LAYOUT/tasks.proposed.yaml, or WRITE= a new layout folder.
 propose: setup
 	$(PY) -m pipeline propose $(LAYOUT_DIR) $(if $(WRITE),--write $(WRITE))
+
+# One floor model pretrained on many synthetic floors: OUT= its folder (default artifacts/pretrained).
+pretrain: setup
+	$(PY) -m pipeline pretrain $(or $(OUT),artifacts/pretrained)
 
 layout: setup
 	$(PY) -m pipeline layout $(LAYOUT_DIR) $(if $(STRICT),--strict) $(if $(FROM),--from $(FROM))

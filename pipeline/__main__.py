@@ -154,6 +154,11 @@ def _segment(args):
     segment.run(args.layout, args.artifacts)
 
 
+def _pretrain(args):
+    from .stages import pretrain
+    pretrain.run(args.out, overrides(args), args.heldout_layout)
+
+
 def _propose(args):
     from .stages import propose
     propose.run(args.layout, args.artifacts, overrides(args), write=args.write)
@@ -307,6 +312,16 @@ COMMANDS = (
         setting("--orientation", "propose.orientation", type=orientation, metavar="DEG")), _propose,
         "Writes LAYOUT/tasks.proposed.yaml (or, with --write OUT, a new layout folder) and "
         "ARTIFACTS/<name>/propose/{preview.png, report.md}; a map it cannot read as racks gets one message and no file."),
+    Command("pretrain", "one floor-preset model pretrained on many synthetic floors, scored on floors it never saw", (
+        arg("out", type=Path, help="folder for the floors, the checkpoint, model.pt, card.json and report.md "
+            "(OUT/layout.yaml, optional: sections pretrain and train)"),
+        arg("--heldout-layout", type=Path, nargs="*", default=[], metavar="DIR",
+            help="real layout folders to score zero-shot every epoch (never trained on)"),
+        setting("--floors", "pretrain.floors", type=int, metavar="N"),
+        setting("--heldout", "pretrain.heldout", type=int, metavar="N"),
+        setting("--epochs", "pretrain.epochs", type=int, metavar="N"),
+        setting("--states", "pretrain.states", type=int, metavar="N")), _pretrain,
+        "A killed run resumes from OUT/checkpoint.pt; the floors are drawn once into OUT/floors/."),
     Command("layout", "every stage, ingest to promoted model and report, skipping what is up to date", (
         layout_(),
         arg("--from", dest="source", metavar="X", help="start training from X's promoted model (a layout name or "

@@ -350,6 +350,30 @@ class Propose:
     the map's dominant direction, rows along it and across it"""
 
 
+@with_config(SECTION)
+@dataclass(frozen=True)
+class Pretrain:
+    """One floor-preset network trained on many synthetic floors (`python -m pipeline pretrain OUT`;
+    the network's knobs and its training are section train's)."""
+    floors: PositiveInt = 24
+    """synthetic floors trained on, each drawn from `ranges` by its own seed"""
+    heldout: NonNegativeInt = 4
+    """more floors drawn the same way and never trained on: the zero-shot figures"""
+    epochs: PositiveInt = 20
+    """passes; each draws `states` fresh labelled states on every floor"""
+    states: PositiveInt = 1024
+    """fresh states per floor per epoch, in batches of train.floor_batch_size, each batch one
+    (pending, fleet) pair of train.pending_mix x train.fleet_mix"""
+    test_states: PositiveInt = 2000
+    """states per held-out floor and scenario (s1: 4 vehicles, 3 pending; s2: 4 vehicles, 5 pending)"""
+    ranges: dict[str, Annotated[list[float], Field(min_length=2, max_length=2)]] = field(default_factory=lambda: {
+        "aisles": [2, 8], "slots_per_face": [6, 20], "slot_pitch": [1.0, 4.0], "aisle_width": [1.55, 4.0],
+        "rack_depth": [0.8, 1.6], "cross_aisles": [0, 2], "open_floor": [0, 20], "cell_size": [0.25, 0.8],
+        "degraded": [0, 1]})
+    """synth field -> [low, high], drawn uniformly per floor (integer fields as integers; "degraded": the
+    share of floors drawn with a SLAM map's gaps, speckle and unknown blobs)"""
+
+
 def _name_by_position(raw):
     """A scenario without a name in layout.yaml is s1, s2, ... by its position."""
     if not isinstance(raw, list):
@@ -394,6 +418,8 @@ class Settings:
     """the HTTP service (section serve)"""
     propose: Propose = field(default_factory=Propose)
     """the tasks.yaml proposed from the map (section propose)"""
+    pretrain: Pretrain = field(default_factory=Pretrain)
+    """the floors and passes of `pretrain` (section pretrain)"""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

@@ -57,6 +57,7 @@ def without_later_settings(d: dict) -> dict:
     assert d.pop("coverage")["states"] == 2000 and d.pop("validate") == {"states": 5000}   # the command line's
     assert d.pop("serve")["port"] == 8000                      # knobs, sections of their own since then
     assert d.pop("propose")["slot_pitch"] == 1.2               # the propose helper's section, added after them
+    assert d.pop("pretrain")["floors"] == 24                   # pretrain's section, added after them
     return d
 
 

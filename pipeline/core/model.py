@@ -88,13 +88,28 @@ class ModelConfig:
     # floor: a head on the scorer's second hidden layer that predicts each pending slot's path distance from
     # the vehicle (train.distance_aux > 0; training only). Left out of to_dict while off, as aisle_counts.
     distance_head: bool = False
+    # floor: the coordinates the stem and the scorer read. "frame": -1 to 1 across the frame (one floor's
+    # own scale: a wider floor squeezes the same metres into other values); "cells": cells from the
+    # frame's centre over COORD_CELLS, the same scale on every floor (pretraining on many floors).
+    coords: str = "frame"
+    # floor: how the trunk runs on blocks of stride x stride cells. "conv": an s x s conv down and its
+    # transpose up (weights tied to s); "pool": an s x s mean down and a copy up, each with a 1 x 1 conv,
+    # so one set of weights serves every stride (the floor alone enters the trunk, never a one-cell mark).
+    blocks: str = "conv"
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        for key in ("aisle_counts", "distance_head"):
-            if not d[key]:
+        for key, default in (("aisle_counts", False), ("distance_head", False), ("coords", "frame"),
+                             ("blocks", "conv")):
+            if d[key] == default:          # added after models were saved: their files and fingerprints stay
                 del d[key]
         return d
+
+
+# coords "cells": a coordinate of 1 is this many cells from the frame's centre
+COORD_CELLS = 64.0
+COORDS = ("frame", "cells")
+BLOCKS = ("conv", "pool")
 
 
 class HighwayConv(nn.Module):
@@ -263,16 +278,24 @@ class FloorNet(nn.Module):
         self.register_buffer("pick", torch.as_tensor(pick, dtype=torch.long))               # (S,) crop flat index
         self.register_buffer("slot_aisle", torch.as_tensor(slot_region, dtype=torch.long))  # (S,)
         self.n_aisles = int(slot_region.max()) + 1
-        rows = torch.linspace(-1, 1, h).view(h, 1).expand(h, w)
-        cols = torch.linspace(-1, 1, w).view(1, w).expand(h, w)
+        if cfg.coords not in COORDS or cfg.blocks not in BLOCKS:
+            raise ValueError(f"model coords {cfg.coords!r}, blocks {cfg.blocks!r}; expected one of {COORDS}, {BLOCKS}")
+        if cfg.coords == "cells":
+            rows = ((torch.arange(h) - (h - 1) / 2) / COORD_CELLS).view(h, 1).expand(h, w)
+            cols = ((torch.arange(w) - (w - 1) / 2) / COORD_CELLS).view(1, w).expand(h, w)
+        else:
+            rows = torch.linspace(-1, 1, h).view(h, 1).expand(h, w)
+            cols = torch.linspace(-1, 1, w).view(1, w).expand(h, w)
         self.register_buffer("cell_xy", torch.stack([rows, cols], -1).reshape(h * w, 2).clone())   # (h*w, 2)
         self.register_buffer("slot_rank", torch.arange(len(pick), dtype=torch.float32) / max(1, len(pick) - 1))
         self.stem = nn.Conv2d(2 + 2, c, 3, padding=1)          # obstacles, free + row and column coordinates
         self.trunk = nn.Sequential(*[HighwayConv(c, d, cfg.gate_bias) for d in cfg.dilations])
         if cfg.stride < 1:
             raise ValueError(f"model stride {cfg.stride}; expected 1 or more")
-        self.stride = cfg.stride
-        if cfg.stride > 1:
+        self.stride, self.pool = cfg.stride, cfg.blocks == "pool"
+        if self.pool:                                          # present at any stride: one state dict for all floors
+            self.down, self.up = nn.Conv2d(c, c, 1), nn.Conv2d(c, c, 1)
+        elif cfg.stride > 1:
             self.down = nn.Conv2d(c, c, cfg.stride, stride=cfg.stride)
             self.up = nn.ConvTranspose2d(c, c, cfg.stride, stride=cfg.stride)
         self.norms = nn.ModuleList([nn.LayerNorm(c) for _ in range(3)])   # vehicle, slot, their product
@@ -304,6 +327,9 @@ class FloorNet(nn.Module):
         s = self.stride
         if s == 1:
             f = self.trunk(f)
+        elif self.pool:
+            coarse = F.relu(self.down(F.avg_pool2d(F.pad(f, (0, -w % s, 0, -h % s)), s)))   # (1, C, h/s, w/s)
+            f = f + self.up(self.trunk(coarse).repeat_interleave(s, 2).repeat_interleave(s, 3))[:, :, :h, :w]
         else:
             coarse = F.relu(self.down(F.pad(f, (0, -w % s, 0, -h % s))))   # (1, C, h/s, w/s), padded up
             f = f + self.up(self.trunk(coarse))[:, :, :h, :w]

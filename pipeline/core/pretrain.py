@@ -1,0 +1,150 @@
+"""One floor-preset network trained on many floors at once: the loop of `python -m pipeline pretrain`.
+
+Every floor gets its own FloorNet (its pick cells, aisles, coordinates and stride are buffers of that floor)
+and all of them share one set of weights (SHARED: the stem, the trunk, the stride-free blocks, the norms,
+the scorer, the distance head), so a batch of any floor steps the same parameters. Each epoch draws fresh
+labelled states on every floor, a batch per (pending, fleet) pair drawn at random, and shuffles the batches
+of all floors together. Held-out floors (never trained on) are scored every epoch: their accuracy is the
+model's zero-shot accuracy on a floor it has not seen. A checkpoint after every epoch resumes a killed run.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from ..config import Scenario, Train
+from .batching import Batchable, batchable, batches
+from .grid import Layout
+from .learn import (batch_size, build_net, distance_weight, mix_pairs, mix_scenario, optimiser, predict, train_step,
+                    trunk_stride)
+from .model import ModelConfig
+from .states import Frame, draw, frame_of
+from .threads import Threads
+
+SHARED = ("stem", "trunk", "down", "up", "norms", "score", "distance")
+# the scenarios every floor's zero-shot accuracy is reported on: the paper's 4 vehicles, 3 and 5 pending
+TEST_SCENARIOS = (Scenario("s1", 4, 3, 1, 1), Scenario("s2", 4, 5, 1, 1))
+TEST_ROUND = 1 << 20                  # the held-out floors' test states: a round no training draw reaches
+
+
+@dataclass
+class Floor:
+    """One floor ready to label and score: its grid, frame, net (the shared weights) and seed."""
+    name: str
+    grid: Layout
+    frame: Frame
+    net: torch.nn.Module
+    seed: int
+    dist_scale: float | None = None
+
+
+def floor_config(cfg: ModelConfig, train: Train, frame: Frame) -> ModelConfig:
+    """The pretrained network's config on one floor: the stride that floor's size asks for (learn.trunk_stride)."""
+    return dataclasses.replace(cfg, stride=trunk_stride(train, frame.shape, "floor"))
+
+
+def make_floor(name: str, grid: Layout, regions: np.ndarray, cfg: ModelConfig, train: Train, seed: int,
+               master: torch.nn.Module | None = None) -> Floor:
+    """A Floor whose net carries `master`'s weights (the very modules, not copies); the first floor's net
+    is the master itself."""
+    frame = frame_of(grid)
+    net = build_net(grid, regions, frame, floor_config(cfg, train, frame))
+    if master is not None:
+        for part in SHARED:
+            setattr(net, part, getattr(master, part))
+    return Floor(name, grid, frame, net, seed, grid.dist.largest() if cfg.distance_head else None)
+
+
+def epoch_parts(floors: list[Floor], train: Train, states: int, epoch: int) -> tuple[list[Batchable], list[int]]:
+    """(Batchables, the floor of each): `states` fresh states per floor, a batch per (pending, fleet) pair
+    drawn from the mixes by the floor's seed and the epoch."""
+    pairs, batch = mix_pairs(train.pending_mix, train.fleet_mix), batch_size(train, "floor")
+    parts, owner = [], []
+    for k, f in enumerate(floors):
+        rng = np.random.default_rng([f.seed, epoch, 7])
+        n_slots = len(f.grid.task_ids)
+        for j in range(max(1, states // batch)):
+            p, v = pairs[int(rng.integers(len(pairs)))]
+            sc = mix_scenario(TEST_SCENARIOS[1], n_slots, p, v)
+            parts.append(batchable(f.frame, draw(f.grid, sc, batch, f.seed, "train", epoch * 4096 + j), f.grid,
+                                   f.dist_scale))
+            owner.append(k)
+    return parts, owner
+
+
+def test_sets(floors: list[Floor], n: int) -> dict[str, dict[str, Batchable]]:
+    """floor -> scenario -> its n fixed test states (the same every epoch)."""
+    return {f.name: {sc.name: batchable(f.frame, draw(f.grid, dataclasses.replace(sc, pending=min(
+        sc.pending, len(f.grid.task_ids) - sc.vehicles + 1)), n, f.seed, "test", TEST_ROUND), f.grid)
+        for sc in TEST_SCENARIOS} for f in floors}
+
+
+def accuracies(floors: list[Floor], sets: dict) -> dict[str, dict[str, float]]:
+    """floor -> scenario -> accuracy (the pending slot the oracle picks) on its test states."""
+    out = {}
+    for f in floors:
+        out[f.name] = {name: float((predict(f.net, data)[0] == data.y).float().mean()) for name, data in sets[f.name].items()}
+        f.net.train()
+    return out
+
+
+def seed_of(fp: str) -> int:
+    return int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16)
+
+
+def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: int, states: int, test_states: int,
+             ckpt, fp: str, code: str = "", progress: bool = True, on_epoch=None) -> dict:
+    """Train the shared weights (floors[0].net's) for `epochs`; returns the curves, with every held-out
+    floor's accuracy per epoch. Resumes from `ckpt` (artifacts.Checkpoint) when fingerprint and code match."""
+    master = floors[0].net
+    steps = len(floors) * max(1, states // batch_size(train, "floor"))
+    opt, sched = optimiser(master, train, "floor", epochs, steps)
+    gen = torch.Generator().manual_seed(seed_of(fp))
+    history = {"epoch": [], "loss": [], "train_acc": [], "seconds": [], "heldout": []}
+    start, state = 0, ckpt.load()
+    if state is not None and state.get("fingerprint") == fp and state.get("code", "") == code:
+        master.load_state_dict(state["model"])
+        opt.load_state_dict(state["optimizer"])
+        sched.load_state_dict(state["schedule"])
+        gen.set_state(state["generator"])
+        history, start = state["history"], state["epoch"] + 1
+        if progress:
+            print(f"  resuming from {ckpt.path} after epoch {start}")
+    sets = test_sets(heldout, test_states)
+    threads = Threads(train.threads, train.threads_from_load)
+    for epoch in range(start, epochs):
+        t0 = time.perf_counter()
+        for f in floors:
+            f.net.train()
+        parts, owner = epoch_parts(floors, train, states, epoch)
+        schedule = batches(parts, batch_size(train, "floor"), steps, gen)
+        total, correct, seen = 0.0, 0, 0
+        for part, idx in tqdm(schedule, desc=f"  pretrain epoch {epoch + 1}/{epochs}", disable=not progress,
+                              leave=False, unit="batch", mininterval=1.0):
+            threads.tick()
+            net, data = floors[owner[part]].net, parts[part]
+            loss, scores, _ = train_step(net, opt, sched, data, idx, "floor", train, distance_weight(net, train, data))
+            y = data.y[idx]
+            total += loss.item() * len(y)
+            correct += (scores.detach().masked_fill(~data.mask[idx], float("-inf")).argmax(1) == y).sum().item()
+            seen += len(y)
+        held = accuracies(heldout, sets)
+        for key, v in (("epoch", epoch + 1), ("loss", total / seen), ("train_acc", correct / seen),
+                       ("seconds", time.perf_counter() - t0), ("heldout", held)):
+            history[key].append(v)
+        ckpt.save({"fingerprint": fp, "code": code, "model": master.state_dict(), "optimizer": opt.state_dict(),
+                   "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history, "epoch": epoch})
+        if on_epoch:
+            on_epoch(epoch + 1, history)
+    return history
+
+
+def shared_state(net: torch.nn.Module) -> dict:
+    """The shared weights alone (no floor's buffers): what the pretrained model file keeps."""
+    return {k: v.detach().cpu() for k, v in net.state_dict().items() if k.split(".")[0] in SHARED}

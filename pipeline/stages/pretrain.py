@@ -1,0 +1,160 @@
+"""Before any layout: one floor-preset network pretrained on many synthetic floors (`python -m pipeline pretrain OUT`).
+
+Reads:  OUT/layout.yaml (optional: sections pretrain and train), and any real layout folders given with
+        --heldout (scored zero-shot, never trained on)
+Writes: OUT/floors/{train,heldout}-<seed>/ (each a synth layout folder, drawn once and reused on a rerun),
+        OUT/checkpoint.pt (after every epoch: a killed run resumes), OUT/model.pt (the shared weights and
+        their ModelConfig), OUT/card.json (the floors' seeds, the ranges, the held-out floors' accuracy,
+        time, peak memory, the model's SHA-256), OUT/report.md, OUT/logs/pretrain-*.mcap.
+
+The floors are drawn by pipeline.synth.draws from settings pretrain.ranges, built into grids and aisle
+regions as ingest and segment build them, and trained on by core/pretrain.py's loop. The network reads its
+coordinates in cells (ModelConfig.coords "cells") and runs its trunk on stride-free blocks ("pool"), so one
+set of weights fits any floor.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import resource
+import shutil
+import time
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from ..artifacts import Checkpoint, save_torch, write_json, write_text
+from ..audit import AuditLog, sha256_file
+from ..audit.codehash import code_sha256
+from ..config import LayoutError, load_settings
+from ..core.grid import build_layout
+from ..core.learn import fingerprint, seed_text
+from ..core.model import GATE_BIAS, ModelConfig, n_params
+from ..core.pretrain import Floor, make_floor, pretrain, shared_state
+from ..core.segmentation import segment
+from ..synth import write as synth_write
+from ..synth.draws import floor as drawn_floor
+
+FLOOR_SEEDS = 10_000     # floor seeds: base seed x this + k (training), + HELDOUT_OFFSET + k (held out)
+HELDOUT_OFFSET = 5_000
+ATTEMPTS, RETRY_STEP = 10, 1_000_003      # a refused draw is replaced by seed + RETRY_STEP's
+
+
+def grid_of(folder: Path):
+    """(grid, aisle regions) of a layout folder, as ingest and segment build them; a LayoutError if segment
+    does not find its aisles as annotated."""
+    settings = load_settings(folder)
+    grid, _ = build_layout(folder, settings)
+    seg = segment(grid, settings.max_aisle_width)
+    if seg.problems:
+        raise LayoutError(f"{folder}: segment does not find its aisles as annotated ({seg.problems[0]})")
+    return grid, seg.regions
+
+
+def floor_at(root: Path, kind: str, k: int, seed: int, ranges: dict):
+    """(folder, grid, regions, seed) of OUT/floors/<kind>-<k>: drawn once from `seed` (a rerun reads the
+    folder as it is); a draw that ingest or segment refuses (two slots on one cell after the SLAM
+    artefacts, an aisle not found) is replaced by the next stream's, so every floor is one the stages take."""
+    folder = root / "floors" / f"{kind}-{k:03d}"
+    for attempt in range(ATTEMPTS):
+        if not (folder / "floor.json").exists():
+            used = seed + attempt * RETRY_STEP
+            synth_write(folder, drawn_floor(ranges, used), force=True)
+            write_json(folder / "floor.json", {"seed": used})
+        try:
+            return folder, *grid_of(folder), json.loads((folder / "floor.json").read_text())["seed"]
+        except LayoutError as exc:
+            last = exc
+            shutil.rmtree(folder)
+    raise LayoutError(f"pretrain: no floor for {kind}-{k:03d} in {ATTEMPTS} draws ({last}); expected wider ranges")
+
+
+def network_config(train) -> ModelConfig:
+    return ModelConfig(preset="floor", channels=train.channels, dilations=tuple(train.dilations), head=train.head,
+                       gate_bias=GATE_BIAS["floor"], distance_head=train.distance_aux > 0, coords="cells",
+                       blocks="pool")
+
+
+def floors_of(out: Path, settings, heldout_layouts, cfg: ModelConfig, log, progress: bool = True
+              ) -> tuple[list[Floor], list[Floor]]:
+    p, base = settings.pretrain, settings.seed * FLOOR_SEEDS
+    torch.manual_seed(settings.seed)                     # the same starting weights on every run
+    train_floors: list[Floor] = []
+    for k in tqdm(range(p.floors), desc="  floors", leave=False, unit="floor", disable=not progress):
+        folder, grid, regions, seed = floor_at(out, "train", k, base + k, p.ranges)
+        train_floors.append(make_floor(folder.name, grid, regions, cfg, settings.train, seed,
+                                       train_floors[0].net if train_floors else None))
+    heldout = []
+    for k in range(p.heldout):
+        folder, grid, regions, seed = floor_at(out, "heldout", k, base + HELDOUT_OFFSET + k, p.ranges)
+        heldout.append(make_floor(folder.name, grid, regions, cfg, settings.train, seed, train_floors[0].net))
+    for i, folder in enumerate(Path(d) for d in heldout_layouts):
+        grid, regions = grid_of(folder)
+        heldout.append(make_floor(folder.resolve().name, grid, regions, cfg, settings.train,
+                                  base + HELDOUT_OFFSET + p.heldout + i, train_floors[0].net))
+    for f in train_floors + heldout:
+        log.info(f"{f.name}: {len(f.grid.task_ids)} slots in {len(f.grid.aisle_names)} aisles, frame "
+                 f"{f.frame.shape[0]} x {f.frame.shape[1]} cells of {f.grid.cell_size} m, stride {f.net.stride}")
+    return train_floors, heldout
+
+
+def summary(f: Floor) -> dict:
+    return {"name": f.name, "seed": f.seed, "slots": len(f.grid.task_ids), "aisles": len(f.grid.aisle_names),
+            "frame": list(f.frame.shape), "cell_size": f.grid.cell_size, "stride": f.net.stride}
+
+
+def report_text(card: dict) -> str:
+    last = card["heldout"]
+    lines = [f"# Pretrained floor model ({card['parameters']:,} parameters)", "",
+             f"{len(card['floors'])} training floors, {card['epochs']} epochs, {card['seconds']:.0f} s, peak "
+             f"{card['peak_rss_mb']:.0f} MB. Zero-shot accuracy on floors never trained on "
+             f"({card['test_states']:,} states each):", "", "| floor | slots | frame | s1 | s2 |", "|---|---|---|---|---|"]
+    lines += [f"| {f['name']} | {f['slots']} | {f['frame'][0]} x {f['frame'][1]} | {last[f['name']]['s1']:.4f} | "
+              f"{last[f['name']]['s2']:.4f} |" for f in card["heldout_floors"]]
+    return "\n".join(lines) + "\n"
+
+
+def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bool = True) -> dict:
+    out = Path(out_dir)
+    settings = load_settings(out, overrides)
+    t_start = time.perf_counter()
+    config = {"out": str(out), **settings.to_dict(), "heldout_layouts": [str(d) for d in heldout_layouts]}
+    with AuditLog(out / "logs", "pretrain", config, seed=settings.seed) as log:
+        cfg = network_config(settings.train)
+        floors, heldout = floors_of(out, settings, heldout_layouts, cfg, log, progress)
+        p = settings.pretrain
+        fp = fingerprint(seed_text(settings.train, "floor"), cfg.to_dict(), dataclasses.asdict(p),
+                         [sha256_file(out / "floors" / f.name / "tasks.yaml") for f in floors])
+        if progress:
+            print(f"pretrain {out}: {len(floors)} floors ({sum(len(f.grid.task_ids) for f in floors):,} slots), "
+                  f"{len(heldout)} held out, {n_params(floors[0].net):,} parameters, {p.epochs} epochs of "
+                  f"{p.states:,} fresh states a floor")
+
+        def on_epoch(epoch: int, h: dict) -> None:
+            held = h["heldout"][-1]
+            log.progress("/pretrain", epoch, loss=h["loss"][-1], train_acc=h["train_acc"][-1], seconds=h["seconds"][-1],
+                         **{f"{name}/{sc}": v for name, accs in held.items() for sc, v in accs.items()})
+            if progress:
+                mean = sum(a["s2"] for a in held.values()) / max(1, len(held))
+                print(f"  epoch {epoch}: loss {h['loss'][-1]:.4f}, train acc {h['train_acc'][-1]:.4f}, held-out "
+                      f"floors s2 {mean:.4f} (" + ", ".join(f"{n} {a['s2']:.3f}" for n, a in held.items())
+                      + f") ({h['seconds'][-1]:.0f} s)")
+
+        history = pretrain(floors, heldout, settings.train, p.epochs, p.states, p.test_states,
+                           Checkpoint(out / "checkpoint.pt"), fp, code_sha256("pipeline.stages.pretrain"),
+                           progress, on_epoch)
+        save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp}, out / "model.pt")
+        card = {"model_sha256": sha256_file(out / "model.pt"), "parameters": n_params(floors[0].net),
+                "model_config": cfg.to_dict(), "ranges": p.ranges, "epochs": len(history["epoch"]),
+                "states_per_floor_epoch": p.states, "test_states": p.test_states, "seconds": time.perf_counter() - t_start,
+                "train_seconds": float(sum(history["seconds"])),
+                "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                "floors": [summary(f) for f in floors], "heldout_floors": [summary(f) for f in heldout],
+                "heldout": history["heldout"][-1] if history["heldout"] else {}, "curves": history}
+        write_json(out / "card.json", card)
+        write_text(out / "report.md", report_text(card))
+        log.metrics({k: card[k] for k in ("model_sha256", "parameters", "epochs", "seconds", "peak_rss_mb", "heldout")})
+        if progress:
+            print(f"pretrain {out}: model.pt, card.json and report.md in {card['seconds']:.0f} s")
+    return card

@@ -1,0 +1,96 @@
+"""pretrain: one set of weights over many floors (core/pretrain.py, stages/pretrain.py, synth/draws.py)."""
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+import torch
+
+from pipeline.artifacts import Checkpoint
+from pipeline.config import LayoutError, Pretrain, Train
+from pipeline.core import model as model_mod
+from pipeline.core.pretrain import SHARED, make_floor, pretrain
+from pipeline.stages import pretrain as stage
+from pipeline.synth.draws import floor as drawn_floor
+
+# floors of about 100 x 60 cells with 16-24 slots: a test's floors, not pretraining's
+TINY_RANGES = {"aisles": [2, 2], "slots_per_face": [6, 6], "slot_pitch": [1.0, 1.2], "aisle_width": [1.6, 2.0],
+               "rack_depth": [0.8, 0.8], "cross_aisles": [0, 0], "open_floor": [0, 0], "cell_size": [0.3, 0.3],
+               "degraded": [0, 0]}
+TRAIN = Train(channels=8, dilations=[1, 2], head=16, floor_batch_size=32, pending_mix=[3, 5], fleet_mix=[2, 4],
+              threads_from_load=False)
+
+
+def test_a_seed_draws_the_same_floor_and_unknown_ranges_are_refused():
+    assert drawn_floor(Pretrain().ranges, 3) == drawn_floor(Pretrain().ranges, 3)
+    assert drawn_floor(Pretrain().ranges, 3) != drawn_floor(Pretrain().ranges, 4)
+    with pytest.raises(LayoutError, match=r"\['aisle_count'\] are not synth fields"):
+        drawn_floor({"aisle_count": [1, 2]}, 0)
+
+
+def test_pooled_blocks_and_cell_coordinates_fit_every_floor_with_one_state_dict():
+    cfg = model_mod.ModelConfig(preset="floor", channels=8, dilations=(1, 2), head=16, coords="cells", blocks="pool")
+    nets = [model_mod.FloorNet(torch.arange(4), torch.tensor([0, 0, 1, 1]), shape, dataclasses.replace(cfg, stride=s))
+            for shape, s in (((10, 12), 1), ((40, 31), 3))]
+    shapes = [{k: v.shape for k, v in n.state_dict().items() if k.split(".")[0] in SHARED} for n in nets]
+    assert shapes[0] == shapes[1]
+    # a cell's coordinates are its offset from the frame's centre in cells, whatever the frame's size
+    step = [float(n.cell_xy[1, 1] - n.cell_xy[0, 1]) for n in nets]
+    assert step[0] == step[1] == pytest.approx(1 / model_mod.COORD_CELLS)
+    assert "coords" not in dataclasses.replace(cfg, coords="frame", blocks="conv").to_dict()   # old files unchanged
+
+
+def floors(tmp_path, n: int, heldout: int):
+    cfg = stage.network_config(TRAIN)
+    torch.manual_seed(0)
+    made = []
+    for k in range(n + heldout):
+        _, grid, regions, seed = stage.floor_at(tmp_path, "f", k, 100 + k, TINY_RANGES)
+        made.append(make_floor(f"f{k}", grid, regions, cfg, TRAIN, seed, made[0].net if made else None))
+    return made[:n], made[n:]
+
+
+@pytest.mark.slow
+def test_every_floor_steps_the_same_weights_and_a_killed_run_resumes_to_the_same_weights(tmp_path):
+    train, held = floors(tmp_path, 2, 1)
+    assert all(getattr(f.net, p) is getattr(train[0].net, p) for f in train + held for p in ("stem", "trunk", "score"))
+    full = pretrain(train, held, TRAIN, 3, 64, 50, Checkpoint(tmp_path / "full.pt"), "fp", progress=False)
+    want = {k: v.clone() for k, v in train[0].net.state_dict().items()}
+    assert len(full["epoch"]) == 3 and set(full["heldout"][-1]) == {"f2"}
+    assert 0.0 <= full["heldout"][-1]["f2"]["s1"] <= 1.0
+
+    train, held = floors(tmp_path, 2, 1)                   # the same floors, fresh weights: the run killed after epoch 2
+    ckpt = Checkpoint(tmp_path / "killed.pt")
+
+    def kill(epoch, history):
+        if epoch == 2:
+            raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        pretrain(train, held, TRAIN, 3, 64, 50, ckpt, "fp", progress=False, on_epoch=kill)
+    train, held = floors(tmp_path, 2, 1)
+    again = pretrain(train, held, TRAIN, 3, 64, 50, ckpt, "fp", progress=False)
+    assert again["epoch"] == [1, 2, 3] and again["loss"] == pytest.approx(full["loss"])
+    got = train[0].net.state_dict()
+    assert all(torch.equal(got[k], want[k]) for k in want)
+
+
+@pytest.mark.slow
+def test_the_command_writes_the_model_its_card_and_reuses_its_floors(cli, tmp_path):
+    out = tmp_path / "pre"
+    out.mkdir()
+    (out / "layout.yaml").write_text(
+        "train: {channels: 8, dilations: [1, 2], head: 16, floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4]}\n"
+        f"pretrain: {{ranges: {json.dumps(TINY_RANGES)}}}\n")
+    r = cli("pretrain", out, "--floors", "2", "--heldout", "1", "--epochs", "1", "--states", "64")
+    assert r.returncode == 0, r.stderr
+    card = json.loads((out / "card.json").read_text())
+    assert [f["name"] for f in card["floors"]] == ["train-000", "train-001"]
+    assert card["heldout_floors"][0]["name"] == "heldout-000" and set(card["heldout"]["heldout-000"]) == {"s1", "s2"}
+    saved = torch.load(out / "model.pt", weights_only=True)
+    assert saved["model_config"]["coords"] == "cells" and not any(k.startswith("pick") for k in saved["model"])
+    assert "| heldout-000 |" in (out / "report.md").read_text() and list((out / "logs").glob("pretrain-*.mcap"))
+    before = (out / "floors" / "train-000" / "map.pgm").read_bytes()
+    r = cli("pretrain", out, "--floors", "2", "--heldout", "1", "--epochs", "2", "--states", "64")
+    assert r.returncode == 0, r.stderr
+    assert (out / "floors" / "train-000" / "map.pgm").read_bytes() == before
