@@ -325,10 +325,11 @@ COMMANDS = (
     Command("layout", "every stage, ingest to promoted model and report, skipping what is up to date", (
         layout_(),
         arg("--from", dest="source", metavar="X", help="start training from X's promoted model (a layout name or "
-            "folder, or a promoted folder): what still fits is kept, the rest re-initialised (docs/adapt.md)"),
+            "folder, a promoted folder, or a pretrain OUT folder): what still fits is kept, the rest re-initialised "
+            "(docs/adapt.md, docs/pretrain.md)"),
         STRICT), _layout),
     Command("train", "train one model per scenario (resumes a killed run)", (
-        layout_(), arg("--init-from", type=Path, help="promoted model folder to fine-tune from")), _train),
+        layout_(), arg("--init-from", type=Path, help="promoted model folder, or a pretrain OUT folder, to fine-tune from")), _train),
     Command("evaluate", "accuracy and TISA of the trained models on fresh states", (layout_(),), _evaluate),
     Command("gate", "promote the trained models if they clear every bar", (layout_(), STRICT), _gate),
     Command("coverage", "accuracy and TISA by pending count x fleet size -> report/coverage.{md,png}", (

@@ -11,6 +11,7 @@ from pipeline.artifacts import Checkpoint
 from pipeline.config import LayoutError, Pretrain, Train
 from pipeline.core import model as model_mod
 from pipeline.core.pretrain import SHARED, make_floor, pretrain
+from pipeline import synth
 from pipeline.stages import pretrain as stage
 from pipeline.synth.draws import floor as drawn_floor
 
@@ -94,3 +95,28 @@ def test_the_command_writes_the_model_its_card_and_reuses_its_floors(cli, tmp_pa
     r = cli("pretrain", out, "--floors", "2", "--heldout", "1", "--epochs", "2", "--states", "64")
     assert r.returncode == 0, r.stderr
     assert (out / "floors" / "train-000" / "map.pgm").read_bytes() == before
+
+
+@pytest.mark.slow
+def test_a_layout_fine_tunes_from_the_pretrained_model_and_records_it(cli, tmp_path):
+    out = tmp_path / "pre"
+    out.mkdir()
+    (out / "layout.yaml").write_text(
+        "train: {channels: 8, dilations: [1, 2], head: 16, floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4]}\n"
+        f"pretrain: {{ranges: {json.dumps(TINY_RANGES)}}}\n")
+    assert cli("pretrain", out, "--floors", "2", "--heldout", "0", "--epochs", "1", "--states", "64").returncode == 0
+    layout = tmp_path / "tiny"
+    synth.write(layout, synth.PRESETS["tiny"])
+    (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + (
+        "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 1600, test: 100}\n"
+        "train: {floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4], fine_tune_epochs: 1, adapt_states: 256, "
+        "holdout: 100, threads: 1}\n"))
+    art = tmp_path / "art"
+    for stage_name in ("ingest", "segment", "scenarios"):
+        assert cli("--artifacts", art, stage_name, layout).returncode == 0
+    r = cli("--artifacts", art, "train", layout, "--init-from", out)
+    assert r.returncode == 0, r.stderr
+    assert "zero-shot held-out accuracy" in r.stdout and f"adapting from {out / 'model.pt'}" in r.stdout
+    saved = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
+    assert saved["model_config"]["coords"] == "cells" and saved["model_config"]["blocks"] == "pool"
+    assert saved["started_from"]["sha256"] == json.loads((out / "card.json").read_text())["model_sha256"]

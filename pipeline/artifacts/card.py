@@ -33,6 +33,9 @@ def model_card(base: dict, settings, measured: dict[str, dict], **fields) -> dic
     and `fields` (retrain's section)."""
     scenarios = {sc.name: {**base.get("scenarios", {}).get(sc.name, {}), "vehicles": sc.vehicles,
                            "pending": sc.pending, "metrics": measured[sc.name]["metrics"],
-                           "checks": measured[sc.name]["checks"], "model_config": measured[sc.name]["model_config"]}
+                           "checks": measured[sc.name]["checks"], "model_config": measured[sc.name]["model_config"],
+                           # the model training started from (a pretrained one, another layout's), when not scratch
+                           **({"started_from": measured[sc.name]["started_from"]}
+                              if measured[sc.name].get("started_from") else {})}
                  for sc in settings.scenarios}
     return dict(base, created=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), scenarios=scenarios, **fields)

@@ -158,6 +158,15 @@ def card_layout_dir(promoted: Path, card: dict) -> Path:
     return beside if beside.exists() else path
 
 
+PRETRAINED = "model.pt"      # a pretrain OUT folder's one model (stages/pretrain.py), for every scenario
+
+
+def is_pretrained(folder: Path) -> bool:
+    """Whether `folder` is a pretrain run's output (model.pt and a card of kind "pretrained"), not a promoted folder."""
+    folder = Path(folder)
+    return (folder / PRETRAINED).is_file() and (folder / CARD).is_file() and read_card(folder).get("kind") == "pretrained"
+
+
 def source_layout_ids(promoted: Path) -> dict | None:
     """The task ids and frame (core.learn.layout_ids) of the layout a promoted model was trained on: from
     its model files, which record them; for a model saved before they did, from the layout.npz beside
@@ -168,6 +177,8 @@ def source_layout_ids(promoted: Path) -> dict | None:
     from ..core.learn import layout_ids
     from ..core.states import frame_of
     promoted = Path(promoted)
+    if is_pretrained(promoted):                 # trained on many floors, none of them this one
+        return None
     for path in sorted(promoted.glob("model-*.pt")):
         ids = torch.load(path, weights_only=True, map_location="cpu").get("layout_ids")
         if ids:

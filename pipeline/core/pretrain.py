@@ -148,3 +148,11 @@ def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: in
 def shared_state(net: torch.nn.Module) -> dict:
     """The shared weights alone (no floor's buffers): what the pretrained model file keeps."""
     return {k: v.detach().cpu() for k, v in net.state_dict().items() if k.split(".")[0] in SHARED}
+
+
+def pretrained_config(saved: dict, train: Train, frame: Frame) -> ModelConfig:
+    """The network a layout fine-tunes from a pretrained model: the model's own config (its coordinates,
+    blocks, widths) at the stride this floor's size asks for."""
+    raw = dict(saved)
+    raw["dilations"] = tuple(raw["dilations"])
+    return floor_config(ModelConfig(**raw), train, frame)

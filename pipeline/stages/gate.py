@@ -63,7 +63,7 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             path = need(out / "train" / sc.name / "model.pt")
             log.add_input(f"model-{sc.name}", path)
             states = None
-            net, cfg, _ = load_model(path, grid, regions, frame)
+            net, cfg, saved = load_model(path, grid, regions, frame)
             prov = provenance(out, path, settings)
             m = read_json(out / "eval" / f"{sc.name}.json")
             if not reusable(m, prov, sc, settings):
@@ -90,7 +90,8 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             ok = all(c["ok"] for c in result)
             all_ok &= ok
             report[sc.name] = {"metrics": m, "checks": result, "passed": ok,
-                               "incumbent": inc, "model_config": cfg.to_dict()}
+                               "incumbent": inc, "model_config": cfg.to_dict(),
+                               **({"started_from": saved["started_from"]} if saved.get("started_from") else {})}
             models[sc.name] = path
             log.log(f"/gate/{sc.name}", {"stage": "gate", "metrics": {"passed": ok, **m}}, "pipeline.Metrics")
             if progress:

@@ -145,7 +145,7 @@ def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bo
                            Checkpoint(out / "checkpoint.pt"), fp, code_sha256("pipeline.stages.pretrain"),
                            progress, on_epoch)
         save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp}, out / "model.pt")
-        card = {"model_sha256": sha256_file(out / "model.pt"), "parameters": n_params(floors[0].net),
+        card = {"kind": "pretrained", "model_sha256": sha256_file(out / "model.pt"), "parameters": n_params(floors[0].net),
                 "model_config": cfg.to_dict(), "ranges": p.ranges, "epochs": len(history["epoch"]),
                 "states_per_floor_epoch": p.states, "test_states": p.test_states, "seconds": time.perf_counter() - t_start,
                 "train_seconds": float(sum(history["seconds"])),

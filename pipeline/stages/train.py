@@ -27,15 +27,16 @@ import torch
 from tqdm import tqdm
 
 from ..artifacts import Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model
-from ..artifacts.promotion import source_layout_ids
+from ..artifacts.promotion import PRETRAINED, is_pretrained, source_layout_ids
 from ..audit import sha256_file
 from ..audit.begin import begin
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
 from ..core.batching import batchable
 from ..core.learn import (ESTIMATE_BATCHES, adapt, augmenter, batch_size, build_net, fingerprint, fresh_states,
-                          layout_ids, mix_pairs, model_config, seed_text, train_scenario)
+                          layout_ids, mix_pairs, model_config, predict, seed_text, train_scenario)
 from ..core.model import PaperNet
+from ..core.pretrain import pretrained_config
 from ..core.recipe import HOLDOUT_ROUND, draws_fresh, networks
 from ..core.states import States, draw, frame_of
 
@@ -83,7 +84,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
     ids (core.learn.layout_ids) when the caller read them before they could change (make layout)."""
     settings, out, log = begin("train", Path(layout_dir), Path(artifacts_root or "artifacts"),
                                extra_config={"init_from": str(init_from) if init_from else None})
-    results, sizes = {}, {}
+    results, sizes, zero_shot = {}, {}, {}
     with log, layout_lock(out, "train"):
         device = torch.device(settings.train.device)
         if device.type == "cuda" and not torch.cuda.is_available():
@@ -96,6 +97,9 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         frame = frame_of(grid)
         ids = layout_ids(grid, frame)                     # saved with the model: what a later adapt maps from
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
+        if init_from is not None and is_pretrained(init_from):    # the pretrained network, at this floor's stride
+            cfg = pretrained_config(torch.load(init_from / PRETRAINED, weights_only=True)["model_config"],
+                                    settings.train, frame)
         fresh = draws_fresh(settings.train, cfg.preset)         # a new draw every epoch (the floor preset always)
         # train.distance_aux: the distance head's targets, over the floor's largest finite path distance (metres)
         dist_scale = grid.dist.largest() if cfg.distance_head else None
@@ -114,6 +118,14 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             epochs = settings.train.floor_epochs if cfg.preset == "floor" else settings.train.epochs
             init, epochs, states, train_set = adapted_start(log, net, cfg, grid, frame, sc, settings, init_from,
                                                             source_ids, epochs, states, train_set, dist_scale, progress)
+            if init is not None:                          # zero-shot: the start model before any step
+                zero_shot[sc.name] = float((predict(net, holdout)[0] == holdout.y).float().mean())
+                log.log("/train/zero_shot", {"stage": "train", "metrics": {"scenario": sc.name,
+                                                                            "holdout_acc": zero_shot[sc.name]}},
+                        "pipeline.Metrics")
+                if progress:
+                    print(f"train {grid.name} {sc.name}: zero-shot held-out accuracy {zero_shot[sc.name]:.4f} "
+                          f"({len(holdout):,} states, before any step)")
             if fresh:
                 check_mix_batches(Path(layout_dir), settings.train, cfg.preset, len(states), init is not None)
             net.to(device)
@@ -147,19 +159,24 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 else 0,
                 on_cycle=re_estimate(log, grid.name, sc.name, epochs) if progress else None,
                 on_threads=thread_notice(log, grid.name, sc.name, settings.train.threads, progress))
-            for name in save_trained(out, net, cfg, sc, served, fp, ids):
+            started = {"path": str(init), "sha256": sha256_file(init)} if init is not None else None
+            for name in save_trained(out, net, cfg, sc, served, fp, ids, started):
                 results[name], sizes[name] = history, len(train_set)
         log.metrics({name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
                             "seconds": float(sum(h["seconds"])), "trained_on": trained_on[name],
-                            "states": sizes[name]}     # labelled training states (per epoch with fresh states)
+                            "states": sizes[name],     # labelled training states (per epoch with fresh states)
+                            **({"zero_shot_holdout_acc": zero_shot[trained_on[name]]} if trained_on[name] in zero_shot
+                               else {})}
                      for name, h in results.items()})
     return results
 
 
-def save_trained(out: Path, net, cfg, sc, served, fp: str, ids) -> list[str]:
+def save_trained(out: Path, net, cfg, sc, served, fp: str, ids, started: dict | None = None) -> list[str]:
     """train/<s>/model.pt of the scenario trained on and of every other it serves (the same weights, a file
-    of their own); returns their names, the others first."""
+    of their own); returns their names, the others first. `started`: the model file training started
+    from ({"path", "sha256"}), recorded in each file (and from there in the promoted card)."""
     names = []
+    extra = {"started_from": started} if started else {}
     for other in (o for o in served if o is not sc):
         # The model trained on the most pending tasks serves the others (same weights, own file).
         other_dir = out / "train" / other.name
@@ -167,11 +184,11 @@ def save_trained(out: Path, net, cfg, sc, served, fp: str, ids) -> list[str]:
         (other_dir / "checkpoint.pt").unlink(missing_ok=True)     # an earlier run's curves
         save_model(net, cfg, other_dir / "model.pt", {"scenario": other.name, "pending": other.pending,
                                                       "vehicles": other.vehicles, "fingerprint": fp,
-                                                      "trained_on": sc.name, "layout_ids": ids})
+                                                      "trained_on": sc.name, "layout_ids": ids, **extra})
         names.append(other.name)
     save_model(net, cfg, out / "train" / sc.name / "model.pt", {"scenario": sc.name, "pending": sc.pending,
                                                                "vehicles": sc.vehicles, "fingerprint": fp,
-                                                               "layout_ids": ids})
+                                                               "layout_ids": ids, **extra})
     return names + [sc.name]
 
 
@@ -180,7 +197,7 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
     """(the start model's file or None, epochs, states, training set) of a run: with `init_from` (a promoted
     folder) the network takes over what fits of that model (core.transfer) and fine-tunes for
     train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; else as given."""
-    init = (init_from / f"model-{sc.name}.pt") if init_from else None
+    init = (init_from / (PRETRAINED if is_pretrained(init_from) else f"model-{sc.name}.pt")) if init_from else None
     if init is not None and not init.exists():
         print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")
         init = None
