@@ -118,14 +118,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             epochs = settings.train.floor_epochs if cfg.preset == "floor" else settings.train.epochs
             init, epochs, states, train_set = adapted_start(log, net, cfg, grid, frame, sc, settings, init_from,
                                                             source_ids, epochs, states, train_set, dist_scale, progress)
-            if init is not None:                          # zero-shot: the start model before any step
-                zero_shot[sc.name] = float((predict(net, holdout)[0] == holdout.y).float().mean())
-                log.log("/train/zero_shot", {"stage": "train", "metrics": {"scenario": sc.name,
-                                                                            "holdout_acc": zero_shot[sc.name]}},
-                        "pipeline.Metrics")
-                if progress:
-                    print(f"train {grid.name} {sc.name}: zero-shot held-out accuracy {zero_shot[sc.name]:.4f} "
-                          f"({len(holdout):,} states, before any step)")
+            if init is not None:
+                zero_shot[sc.name] = zero_shot_accuracy(log, net, holdout, f"{grid.name} {sc.name}", progress)
             if fresh:
                 check_mix_batches(Path(layout_dir), settings.train, cfg.preset, len(states), init is not None)
             net.to(device)
@@ -134,13 +128,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             fp = fingerprint(sha256_file(data_path), seed_text(settings.train, cfg.preset), cfg.to_dict(), sc,
                              sha256_file(init) if init is not None else None)
             if progress:
-                print(f"train {grid.name} {sc.name} (V={sc.vehicles}, P={sc.pending}): {cfg.preset} preset, "
-                      f"{sum(p.numel() for p in net.parameters()):,} parameters, input {(5, *frame.shape)}, "
-                      f"{len(train_set)} states, up to {epochs} epochs"
-                      + (f" of fresh states (pending {settings.train.pending_mix or sc.pending}, "
-                         f"vehicles {settings.train.fleet_mix or sc.vehicles})" if fresh else "")
-                      + (f", distance head at weight {settings.train.distance_aux:g} (distances over "
-                         f"{dist_scale:.1f} m)" if dist_scale else ""))
+                print(headline(grid.name, sc, cfg, net, frame, len(train_set), epochs, settings.train, fresh, dist_scale))
             topic = f"/train/{sc.name}"
             history = train_scenario(
                 net, train_set, holdout, settings.train, cfg.preset, Checkpoint(sc_dir / "checkpoint.pt"), fp, epochs,
@@ -169,6 +157,28 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                                else {})}
                      for name, h in results.items()})
     return results
+
+
+def headline(name: str, sc, cfg, net, frame, n: int, epochs: int, train, fresh: bool, dist_scale) -> str:
+    """What a scenario's training is about to do, in one line."""
+    return (f"train {name} {sc.name} (V={sc.vehicles}, P={sc.pending}): {cfg.preset} preset, "
+            f"{sum(p.numel() for p in net.parameters()):,} parameters, input {(5, *frame.shape)}, "
+            f"{n} states, up to {epochs} epochs"
+            + (f" of fresh states (pending {train.pending_mix or sc.pending}, "
+               f"vehicles {train.fleet_mix or sc.vehicles})" if fresh else "")
+            + (f", distance head at weight {train.distance_aux:g} (distances over "
+               f"{dist_scale:.1f} m)" if dist_scale else ""))
+
+
+def zero_shot_accuracy(log, net, holdout, name: str, progress: bool) -> float:
+    """The start model's held-out accuracy before any step (a pretrained or another layout's model), logged
+    on /train/zero_shot and printed."""
+    acc = float((predict(net, holdout)[0] == holdout.y).float().mean())
+    log.log("/train/zero_shot", {"stage": "train", "metrics": {"scenario": name.split()[-1], "holdout_acc": acc}},
+            "pipeline.Metrics")
+    if progress:
+        print(f"train {name}: zero-shot held-out accuracy {acc:.4f} ({len(holdout):,} states, before any step)")
+    return acc
 
 
 def save_trained(out: Path, net, cfg, sc, served, fp: str, ids, started: dict | None = None) -> list[str]:
