@@ -76,13 +76,19 @@ def test_every_floor_steps_the_same_weights_and_a_killed_run_resumes_to_the_same
     assert all(torch.equal(got[k], want[k]) for k in want)
 
 
-@pytest.mark.slow
-def test_the_command_writes_the_model_its_card_and_reuses_its_floors(cli, tmp_path):
+def pretrain_folder(tmp_path):
+    """A pretrain OUT folder whose layout.yaml asks for a tiny network on tiny floors."""
     out = tmp_path / "pre"
     out.mkdir()
     (out / "layout.yaml").write_text(
         "train: {channels: 8, dilations: [1, 2], head: 16, floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4]}\n"
         f"pretrain: {{ranges: {json.dumps(TINY_RANGES)}}}\n")
+    return out
+
+
+@pytest.mark.slow
+def test_the_command_writes_the_model_its_card_and_reuses_its_floors(cli, tmp_path):
+    out = pretrain_folder(tmp_path)
     r = cli("pretrain", out, "--floors", "2", "--heldout", "1", "--epochs", "1", "--states", "64")
     assert r.returncode == 0, r.stderr
     card = json.loads((out / "card.json").read_text())
@@ -99,11 +105,7 @@ def test_the_command_writes_the_model_its_card_and_reuses_its_floors(cli, tmp_pa
 
 @pytest.mark.slow
 def test_a_layout_fine_tunes_from_the_pretrained_model_and_records_it(cli, tmp_path):
-    out = tmp_path / "pre"
-    out.mkdir()
-    (out / "layout.yaml").write_text(
-        "train: {channels: 8, dilations: [1, 2], head: 16, floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4]}\n"
-        f"pretrain: {{ranges: {json.dumps(TINY_RANGES)}}}\n")
+    out = pretrain_folder(tmp_path)
     assert cli("pretrain", out, "--floors", "2", "--heldout", "0", "--epochs", "1", "--states", "64").returncode == 0
     layout = tmp_path / "tiny"
     synth.write(layout, synth.PRESETS["tiny"])

@@ -11,7 +11,7 @@ import torch
 
 from ..config import LayoutError
 from .batching import Batchable
-from .learn import mix_pairs, mix_scenario, predict
+from .learn import mix_pairs, mix_scenario
 from .metrics import checks, paired_se
 from .oracle import ranking_from_counts
 from .policy import ModelPolicy, Requests, StateError, requests_of
@@ -176,11 +176,6 @@ class Mixed:
                 out = part.new_empty((len(idx), part.shape[1]))
             out[sel] = part
         return out
-
-
-def accuracy(net, data: Mixed) -> float:
-    """The share of `data`'s states on which `net` takes the oracle's task (nan without states)."""
-    return float((predict(net, data)[0] == data.y).float().mean()) if len(data) else float("nan")
 
 
 # ---------------------------------------------------------------- selection

@@ -192,6 +192,11 @@ def predict(net, data: Batchable, batch: int | None = None, progress: str | None
     return torch.cat(masked), torch.cat(full)
 
 
+def accuracy(net, data) -> float:
+    """The share of `data`'s states on which `net` takes the oracle's task (nan without states)."""
+    return float((predict(net, data)[0] == data.y).float().mean()) if len(data) else float("nan")
+
+
 def loss_fn(preset: str, cfg: Train, scores, y, mask, order, ties=None):
     """The preset's loss; `ties` (Batchable.ties) is read by the ranked loss with train.ties "any"."""
     if preset == "paper":
@@ -217,6 +222,11 @@ def batch_loss(net, data: Batchable, idx, preset: str, cfg: Train, aux: float = 
         return loss_fn(preset, cfg, scores, y, mask, data.order[idx], ties) + aux * d_loss, scores, d_loss
     scores = data.scores(net, idx)                                       # (B, S) from (B, 5, h, w) states
     return loss_fn(preset, cfg, scores, y, mask, data.order[idx], ties), scores, None
+
+
+def order_seed(fp: str) -> int:
+    """The batch-order generator's seed of a run with fingerprint `fp`."""
+    return int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16)
 
 
 def fingerprint(*parts) -> str:
@@ -368,7 +378,7 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     aux = distance_weight(net, cfg, train_set[0] if isinstance(train_set, list) else train_set)
     if aux:
         history["distance_loss"] = []
-    gen = torch.Generator().manual_seed(int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16))  # batch order
+    gen = torch.Generator().manual_seed(order_seed(fp))          # batch order
     history, start, done = resume(ckpt, fp, code, net, opt, sched, gen, history, progress)
     if done:
         return history

@@ -10,7 +10,6 @@ model's zero-shot accuracy on a floor it has not seen. A checkpoint after every 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import time
 from dataclasses import dataclass
 
@@ -21,8 +20,8 @@ from tqdm import tqdm
 from ..config import Scenario, Train
 from .batching import Batchable, batchable, batches
 from .grid import Layout
-from .learn import (batch_size, build_net, distance_weight, mix_pairs, mix_scenario, optimiser, predict, train_step,
-                    trunk_stride)
+from .learn import (accuracy, batch_size, build_net, distance_weight, mix_pairs, mix_scenario, optimiser, order_seed,
+                    resume, train_step, trunk_stride)
 from .model import ModelConfig
 from .states import Frame, draw, frame_of
 from .threads import Threads
@@ -89,13 +88,9 @@ def accuracies(floors: list[Floor], sets: dict) -> dict[str, dict[str, float]]:
     """floor -> scenario -> accuracy (the pending slot the oracle picks) on its test states."""
     out = {}
     for f in floors:
-        out[f.name] = {name: float((predict(f.net, data)[0] == data.y).float().mean()) for name, data in sets[f.name].items()}
+        out[f.name] = {name: accuracy(f.net, data) for name, data in sets[f.name].items()}
         f.net.train()
     return out
-
-
-def seed_of(fp: str) -> int:
-    return int(hashlib.sha256(fp.encode()).hexdigest()[:8], 16)
 
 
 def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: int, states: int, test_states: int,
@@ -105,17 +100,9 @@ def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: in
     master = floors[0].net
     steps = len(floors) * max(1, states // batch_size(train, "floor"))
     opt, sched = optimiser(master, train, "floor", epochs, steps)
-    gen = torch.Generator().manual_seed(seed_of(fp))
-    history = {"epoch": [], "loss": [], "train_acc": [], "seconds": [], "heldout": []}
-    start, state = 0, ckpt.load()
-    if state is not None and state.get("fingerprint") == fp and state.get("code", "") == code:
-        master.load_state_dict(state["model"])
-        opt.load_state_dict(state["optimizer"])
-        sched.load_state_dict(state["schedule"])
-        gen.set_state(state["generator"])
-        history, start = state["history"], state["epoch"] + 1
-        if progress:
-            print(f"  resuming from {ckpt.path} after epoch {start}")
+    gen = torch.Generator().manual_seed(order_seed(fp))
+    history, start, _ = resume(ckpt, fp, code, master, opt, sched, gen,
+                               {"epoch": [], "loss": [], "train_acc": [], "seconds": [], "heldout": []}, progress)
     sets = test_sets(heldout, test_states)
     threads = Threads(train.threads, train.threads_from_load)
     for epoch in range(start, epochs):

@@ -40,9 +40,9 @@ from ..audit import read_log, sha256_file
 from ..audit.begin import begin
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
-from ..core.dagger import (HIST_BINS, Mixed, Pool, accuracy, concat, confidences, decide, fine_tune_config, histogram,
+from ..core.dagger import (HIST_BINS, Mixed, Pool, concat, confidences, decide, fine_tune_config, histogram,
                            oracle_labels, pool_from_decisions, replay_pool, selection, with_choice)
-from ..core.learn import fingerprint, seed_text, train_scenario
+from ..core.learn import accuracy, fingerprint, seed_text, train_scenario
 from ..core.metrics import eval_states, evaluate_model, reusable
 from ..core.policy import ModelPolicy
 from ..core.recipe import draws_fresh, gather_seeds, heldout_seeds, networks

@@ -33,8 +33,8 @@ from ..audit.begin import begin
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
 from ..core.batching import batchable
-from ..core.learn import (ESTIMATE_BATCHES, adapt, augmenter, batch_size, build_net, fingerprint, fresh_states,
-                          layout_ids, mix_pairs, model_config, predict, seed_text, train_scenario)
+from ..core.learn import (ESTIMATE_BATCHES, accuracy, adapt, augmenter, batch_size, build_net, fingerprint, fresh_states,
+                          layout_ids, mix_pairs, model_config, seed_text, train_scenario)
 from ..core.model import PaperNet
 from ..core.pretrain import pretrained_config
 from ..core.recipe import HOLDOUT_ROUND, draws_fresh, networks
@@ -173,7 +173,7 @@ def headline(name: str, sc, cfg, net, frame, n: int, epochs: int, train, fresh: 
 def zero_shot_accuracy(log, net, holdout, name: str, progress: bool) -> float:
     """The start model's held-out accuracy before any step (a pretrained or another layout's model), logged
     on /train/zero_shot and printed."""
-    acc = float((predict(net, holdout)[0] == holdout.y).float().mean())
+    acc = accuracy(net, holdout)
     log.log("/train/zero_shot", {"stage": "train", "metrics": {"scenario": name.split()[-1], "holdout_acc": acc}},
             "pipeline.Metrics")
     if progress:
