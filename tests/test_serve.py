@@ -7,6 +7,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+import threading
+import time
 
 import jsonschema
 import numpy as np
@@ -23,7 +25,7 @@ from pipeline.artifacts.policy import ensure_derived
 from pipeline.audit import SCHEMA_DIR, read_log, sha256_file
 from pipeline.config import LayoutError, load_settings
 from pipeline.core.grid import build_layout
-from pipeline.core.policy import ModelPolicy, Requests
+from pipeline.core.policy import ModelPolicy, Requests, requests_of
 from pipeline.core.states import frame_of
 from pipeline.serve.app import create_app
 from pipeline.sim import fleet
@@ -178,6 +180,8 @@ BAD = {   # body -> (field, fragment of the message)
     "empty pending": ([GOOD, {**GOOD, "pending": []}], "body[1].pending", "'pending' is empty"),
     "task twice": ({**GOOD, "pending": ["T001", "T001"]}, "body.pending", "twice"),
     "vehicle far off": ({**GOOD, "vehicle": {"x": 100.0, "y": 100.0}}, "body.vehicle", "more than 1.3 m"),
+    "bad state past the first check slice": ([GOOD] * 290 + [{**GOOD, "vehicle": {"x": 1.0, "y": "2"}}] + [GOOD] * 9,
+                                             "body[290].vehicle.y", "valid number"),
 }
 
 
@@ -213,6 +217,43 @@ def test_dispatch_health_model(service, clone):
     assert client.get("/v1/model").json() == card
 
 
+def test_a_batch_is_answered_as_its_states_one_by_one(service, clone):
+    """A batch runs on the exported graph with a batch axis, its passes on threads side by side; every answer
+    is the one the same state gets alone (the one-state graph) and the one the eager network gives."""
+    client, _ = service
+    layout, artifacts = clone
+    settings = load_settings(layout)
+    states = bench.load.contract_states(load_layout(artifacts / NAME / "layout.npz"), settings, 300)
+    batch = client.post("/v1/dispatch", json=states).json()
+    alone = [client.post("/v1/dispatch", json=s).json() for s in states[:40]]
+    assert [b["task"] for b in batch[:40]] == [a["task"] for a in alone]
+    policy = client.app.state.watch.get().policy
+    assert policy.batch_threads >= 1 and policy.for_batches
+    eager = ModelPolicy(policy.nets, policy.frame)
+    eager.export_one = False
+    grid = client.app.state.grid
+    req, _ = requests_of(states, grid, settings.reach)
+    assert [grid.task_ids[c] for c in eager.choose(grid, req)] == [b["task"] for b in batch]
+
+
+def wait_for(condition, seconds=60.0):
+    """Poll `condition` until it holds (the model watch runs in its own thread); False after `seconds`."""
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        if condition():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def promote_s2_for_both(art, tmp_path, card, tag="old"):
+    """gate.promote's folder swap with s2's network for both scenarios: a 3-pending state is then decided
+    by s2's weights."""
+    shutil.copytree(art / "promoted", tmp_path / tag)
+    promote(art, {"s1": tmp_path / tag / "model-s2.pt", "s2": tmp_path / tag / "model-s2.pt"},
+            {k: v for k, v in card.items() if k != "weights"})
+
+
 def test_a_new_model_is_swapped_in_and_a_bad_one_is_not(clone, tmp_path):
     layout, artifacts = own_artifacts(clone, tmp_path)
     art = artifacts / NAME
@@ -221,26 +262,54 @@ def test_a_new_model_is_swapped_in_and_a_bad_one_is_not(clone, tmp_path):
         card = read_card(art / "promoted")
         first = client.post("/v1/dispatch", json=GOOD).json()
         held = app.state.watch.get()                        # what a request in flight holds
-        # Promote s2's network for both scenarios (gate.promote's folder swap): the 3-pending state is
-        # then decided by s2's weights.
-        shutil.copytree(art / "promoted", tmp_path / "old")
-        promote(art, {"s1": tmp_path / "old" / "model-s2.pt", "s2": tmp_path / "old" / "model-s2.pt"},
-                {k: v for k, v in card.items() if k != "weights"})
+        promote_s2_for_both(art, tmp_path, card)
+        assert wait_for(lambda: client.get("/v1/health").json()["model_reloads"] == 1)
         second = client.post("/v1/dispatch", json=GOOD).json()
         assert first["model_sha256"] == card["weights"]["model-s1.pt"]
         assert second["model_sha256"] == card["weights"]["model-s2.pt"] and second["task"] == "T040"
         assert held.policy.weights_sha256[3] == card["weights"]["model-s1.pt"]     # the old object is intact
-        health = client.get("/v1/health").json()
-        assert health["model_reloads"] == 1 and health["status"] == "ok"
+        assert client.get("/v1/health").json()["status"] == "ok"
 
         # A card whose weights do not match: the model in use stays, /v1/health says why.
         bad = read_card(art / "promoted")
         bad["weights"]["model-s1.pt"] = "0" * 64
         (art / "promoted" / "card.json").write_text(json.dumps(bad))
+        assert wait_for(lambda: client.get("/v1/health").json()["status"] == "degraded")
         third = client.post("/v1/dispatch", json=GOOD).json()
         assert third["model_sha256"] == second["model_sha256"]
         health = client.get("/v1/health").json()
-        assert health["status"] == "degraded" and "SHA-256" in health["model_error"] and health["model_reloads"] == 1
+        assert "SHA-256" in health["model_error"] and health["model_reloads"] == 1
+
+
+def test_requests_keep_the_old_model_while_the_new_one_loads(clone, tmp_path, monkeypatch):
+    """The load (check, export, warm) runs in the watch's thread: requests answer at once with the old model
+    meanwhile, and a load that a later promotion overtook is dropped, never swapped in."""
+    from pipeline.serve import service
+    layout, artifacts = own_artifacts(clone, tmp_path)
+    art = artifacts / NAME
+    loading, release, real_load_policy = threading.Event(), threading.Event(), service.load_policy
+
+    def slow_load_policy(*args):                                 # after the load has read the card's stamp
+        loading.set()
+        assert release.wait(60)
+        return real_load_policy(*args)
+    app = create_app(layout, artifacts, log_dir=tmp_path / "logs", check_seconds=0)
+    monkeypatch.setattr(service, "load_policy", slow_load_policy)
+    with TestClient(app) as client:
+        card = read_card(art / "promoted")
+        promote_s2_for_both(art, tmp_path, card)
+        assert loading.wait(60)                                  # the watch is loading the new model ...
+        during = client.post("/v1/dispatch", json=GOOD).json()   # ... and a request is answered meanwhile
+        assert during["model_sha256"] == card["weights"]["model-s1.pt"]
+        # Promoted again (the first card back, as a rollback would) before the load ends.
+        promote(art, {n: tmp_path / "old" / f"model-{n}.pt" for n in ("s1", "s2")},
+                {k: v for k, v in card.items() if k != "weights"})
+        release.set()
+        watch = app.state.watch
+        assert wait_for(lambda: watch.dropped == 1 and watch.reloads == 1)
+        after = client.post("/v1/dispatch", json=GOOD).json()
+        assert after["model_sha256"] == card["weights"]["model-s1.pt"]      # never s2's overtaken model
+        assert watch.current.stamp == service.card_stamp(art / "promoted")
 
 
 def test_decision_log_rotates_into_complete_files(clone, tmp_path, capsys):

@@ -37,6 +37,21 @@ def load_policy(art: Path, grid, promoted: Path, log=None):
     return ModelPolicy(nets, frame, shas, OnnxCache())
 
 
+def export_ahead(art: Path, models: dict[str, Path], card: dict) -> None:
+    """Put the ONNX Runtime copies of models about to be promoted into the export store (OnnxCache), so that
+    a service swapping them in reads its exports instead of making them (seconds per network). Only the
+    weights and the layout's frame matter to an export, so this runs before the promotion's renames."""
+    from ..core.policy import ModelPolicy
+    from ..core.states import frame_of
+    grid = load_layout(Path(art) / "layout.npz")
+    regions, frame = load_regions(art), frame_of(grid)
+    nets = {int(card["scenarios"][name]["pending"]): load_model(Path(path), grid, regions, frame)[0]
+            for name, path in models.items()}
+    policy = ModelPolicy(nets, frame, {}, OnnxCache())
+    policy.batch_threads = 1                  # the batch graph too (serve.service.load's)
+    policy.warm(grid)
+
+
 def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]:
     """Rebuild what ingest and segment derive from the layout folder (layout.npz, segment.npz) when it is
     missing, as a fresh clone with a committed promoted model has it; returns the names rebuilt.

@@ -135,6 +135,18 @@ class AuditLog:
 
     def log(self, topic: str, message: dict, schema: str, log_time_ns: int | None = None) -> None:
         """One JSON message; `log_time_ns` places it on the timeline (default: now), e.g. at a simulated time."""
+        self._add(topic, message, schema, log_time_ns)
+        self._writer.flush()  # ends the chunk and flushes the file: a crash leaves every message so far
+
+    def log_many(self, topic: str, messages: list[dict], schema: str, plain: bool = False) -> None:
+        """Messages of one topic, logged now, in one chunk: one flush for all of them (a flush per message
+        was most of the time a 4,096-decision batch spent logging). `plain`: the messages are JSON-ready
+        already (dicts, lists, str, int, bool, None, finite floats), so the conversion is skipped."""
+        for m in messages:
+            self._add(topic, m, schema, None, plain)
+        self._writer.flush()
+
+    def _add(self, topic: str, message: dict, schema: str, log_time_ns: int | None, plain: bool = False) -> None:
         if self._closed:
             raise ValueError(f"{self.path}: log({topic!r}) after close()")
         if topic not in self._channels:
@@ -147,10 +159,9 @@ class AuditLog:
         channel_id, registered = self._channels[topic]
         if schema != registered:
             raise ValueError(f"topic {topic}: got schema {schema}, but the topic was registered as {registered}")
-        data = json.dumps(_plain(message), default=str, allow_nan=False).encode()
+        data = json.dumps(message if plain else _plain(message), default=str, allow_nan=False).encode()
         now = time.time_ns() if log_time_ns is None else int(log_time_ns)
         self._writer.add_message(channel_id, log_time=now, data=data, publish_time=now)
-        self._writer.flush()  # ends the chunk and flushes the file: a crash leaves every message so far
 
     def grid(self, topic: str, values: np.ndarray, resolution: float, origin_xy: tuple[float, float],
              field: str = "value") -> None:

@@ -13,7 +13,7 @@ from ..config import LayoutError
 from .grid import Layout
 from .mapio import is_number
 from .oracle import oracle_from_counts
-from .runtime import for_one
+from .runtime import for_batches, for_one
 from .states import render
 
 POLICIES = ("oracle", "std", "model")
@@ -109,16 +109,38 @@ class ModelPolicy:
         self.weights_sha256 = weights_sha256 or {}   # pending count -> SHA-256 of its weights file (the card's)
         self.for_one: dict[int, object] = {}   # pending count -> its net for one state (runtime.for_one)
         self.export_one = True                 # False: single states too run on the eager network
+        self.batch_threads = 0                 # > 0: a batch's passes run on that many threads at once, each
+        self.for_batches: dict[int, object] = {}     # on the graph with a batch axis (runtime.for_batches)
+        self._pool = None
 
     def net(self, p: int, x):
         """The network for states nearest p pending tasks; for a single state, its ONNX Runtime copy
-        (runtime.for_one, built at the first one). The floor preset stays eager: its number of scored
-        slots follows the state's pending count, which an export would fix to the example's."""
-        if len(x) != 1 or not self.export_one or hasattr(self.nets[p], "score_marks"):
+        (runtime.for_one, built at the first one), and with `batch_threads` for a batch its copy with a batch
+        axis (runtime.for_batches). The floor preset stays eager: its number of scored slots follows the
+        state's pending count, which an export would fix to the example's."""
+        if hasattr(self.nets[p], "score_marks"):
+            return self.nets[p]
+        if len(x) > 1 and self.batch_threads:
+            if p not in self.for_batches:
+                self.for_batches[p] = for_batches(self.nets[p], x[:2], self.onnx_store)
+            return self.for_batches[p]
+        if len(x) != 1 or not self.export_one:
             return self.nets[p]
         if p not in self.for_one:
             self.for_one[p] = for_one(self.nets[p], x, self.onnx_store)
         return self.for_one[p]
+
+    def passes(self, net, x: torch.Tensor) -> torch.Tensor:
+        """(B, S) scores of `x`, PASS_STATES states a pass; with `batch_threads`, the passes run on that many
+        threads at once (ONNX Runtime and torch's kernels let go of the GIL while they run)."""
+        chunks = [x[i:i + PASS_STATES] for i in range(0, len(x), PASS_STATES)]
+        with torch.inference_mode():
+            if self.batch_threads > 1 and len(chunks) > 1:
+                if self._pool is None:
+                    from concurrent.futures import ThreadPoolExecutor
+                    self._pool = ThreadPoolExecutor(self.batch_threads, thread_name_prefix="policy-pass")
+                return torch.cat(list(self._pool.map(lambda c: _scored(net, c), chunks)))
+            return torch.cat([net(c) for c in chunks])
 
     def scenario_of(self, n_pending: np.ndarray) -> np.ndarray:
         """(N,) the pending count of the network that decides each state (the nearest scenario)."""
@@ -144,10 +166,7 @@ class ModelPolicy:
                 x = torch.from_numpy(render(self.frame, req.vehicle[rows], req.pending[rows], d)).float()
                 mask = torch.zeros(len(rows), n_slots, dtype=torch.bool)
                 mask[torch.arange(len(rows))[:, None], torch.from_numpy(req.pending[rows])] = True
-                net = self.net(p, x)
-                with torch.inference_mode():
-                    scores = torch.cat([net(x[i:i + PASS_STATES]) for i in range(0, len(x), PASS_STATES)])
-                    scores = scores.masked_fill(~mask, float("-inf"))             # (B, S)
+                scores = self.passes(self.net(p, x), x).masked_fill(~mask, float("-inf"))   # (B, S)
                 chosen[rows] = scores.argmax(1).numpy()
                 # Padding repeats a slot, and the mask is a set, so a single pending task leaves one
                 # finite score: its probability is 1, the runner-up's 0, the margin 1.0.
@@ -157,6 +176,22 @@ class ModelPolicy:
 
     def choose(self, grid: Layout, req: Requests) -> np.ndarray:
         return self.decide(grid, req)[0]
+
+    def warm(self, grid: Layout) -> None:
+        """One decision per network on a state of its own pending count (and on two, with `batch_threads`),
+        so that the first request does not pay for exporting its ONNX Runtime copies (`net`; taken from
+        `onnx_store` when it holds them)."""
+        n_aisles = len(grid.aisle_names)
+        for p in self.nets:
+            k = min(p, len(grid.task_ids))
+            for n in (1, 2) if self.batch_threads else (1,):
+                self.decide(grid, Requests(np.repeat(grid.pick[:1], n), np.tile(np.arange(k), (n, 1)),
+                                           np.full(n, k), np.zeros((n, n_aisles), np.int64), [[]] * n))
+
+
+def _scored(net, x: torch.Tensor) -> torch.Tensor:
+    with torch.inference_mode():          # per thread: a pool's threads do not inherit the caller's mode
+        return net(x)
 
 
 def decision_messages(grid: Layout, req: Requests, chosen: np.ndarray, confidence: np.ndarray,

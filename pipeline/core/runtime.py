@@ -5,7 +5,8 @@ Python, one at a time; ONNX Runtime runs the same graph from C++ with its own fu
 (`make bench`'s decide rows time both, and docs/experiments.md#decision-time says what was tried).
 The export is torch's own, `torch.onnx.export(dynamo=True)` (torch.export underneath); nothing here
 writes a file: a caller may pass a `store` (artifacts.OnnxCache) that keeps exports between processes.
-Batches stay on the eager network, whose per-op cost is spread over the batch.
+Batches stay on the eager network, whose per-op cost is spread over the batch, except where a caller asks
+for `for_batches` (the service: a graph with a free batch axis, run from several threads at once).
 
 The floor preset is not exported: the number of slots it scores follows the state's pending count
 (a data-dependent shape), and it keeps its floor's features between calls anyway.
@@ -62,16 +63,21 @@ def store_key(net_fingerprint: str) -> str:
                           f"{onnxscript.__version__}".encode()).hexdigest()
 
 
-def exported(net: nn.Module, example: torch.Tensor, store=None) -> bytes:
-    """The ONNX model (serialised) of `net` in eval mode for inputs of `example`'s shape. `store`, when
-    given, has get(key) -> bytes | None and put(key, bytes) (artifacts.OnnxCache): an export it holds is
-    taken from it, a new one is put in it."""
+# The batch axis of `for_batches`' graph: its example has 2 states (torch.export specialises a size of 1).
+BATCH = torch.export.Dim("batch", min=1, max=1 << 16)
+
+
+def exported(net: nn.Module, example: torch.Tensor, store=None, batch_axis: bool = False) -> bytes:
+    """The ONNX model (serialised) of `net` in eval mode for inputs of `example`'s shape, or of any number of
+    states with `batch_axis` (then `example` holds 2 states). `store`, when given, has get(key) -> bytes |
+    None and put(key, bytes) (artifacts.OnnxCache): an export it holds is taken from it, a new one is put in it."""
     net.eval()
-    key = fingerprint(net, example)
+    key = fingerprint(net, example) + (" batch axis" if batch_axis else "")
     if key not in _EXPORTED:
         kept = store.get(store_key(key)) if store is not None else None
         if kept is None:
-            program = torch.onnx.export(net, (example,), dynamo=True, verbose=False, external_data=False)
+            program = torch.onnx.export(net, (example,), dynamo=True, verbose=False, external_data=False,
+                                        dynamic_shapes=({0: BATCH},) if batch_axis else None)
             kept = program.model_proto.SerializeToString()
             if store is not None:
                 store.put(store_key(key), kept)
@@ -84,18 +90,29 @@ def for_one(net: nn.Module, example: torch.Tensor, store=None) -> OnnxNet | nn.M
     for the floor preset (see the module docstring) or when the session's scores on `example` differ
     from the network's beyond RTOL / ATOL (an exporter fault must not change a decision). A stored
     export that ONNX Runtime cannot load (a damaged file) is exported again and stored anew."""
+    return _checked(net, example, store, False)
+
+
+def for_batches(net: nn.Module, example: torch.Tensor, store=None) -> OnnxNet | nn.Module:
+    """As `for_one`, for any number of states of `example`'s shape (2, 5, h, w) at once; one thread per
+    session run, so that several threads can run passes side by side."""
+    return _checked(net, example, store, True)
+
+
+def _checked(net: nn.Module, example: torch.Tensor, store, batch_axis: bool) -> OnnxNet | nn.Module:
     if hasattr(net, "score_marks"):                # FloorNet
         return net
+    threads = 1 if batch_axis else torch.get_num_threads()
     try:
-        fast = OnnxNet(exported(net, example, store), torch.get_num_threads())
+        fast = OnnxNet(exported(net, example, store, batch_axis), threads)
     except Exception:                              # onnxruntime's own errors: a store's damaged file
         if store is None:
             raise
-        key = fingerprint(net, example)
+        key = fingerprint(net, example) + (" batch axis" if batch_axis else "")
         _EXPORTED.pop(key, None)
-        fresh = exported(net, example)
+        fresh = exported(net, example, None, batch_axis)
         store.put(store_key(key), fresh)
-        fast = OnnxNet(fresh, torch.get_num_threads())
+        fast = OnnxNet(fresh, threads)
     with torch.inference_mode():
         same = torch.allclose(fast(example), net(example), rtol=RTOL, atol=ATOL)
     return fast if same else net

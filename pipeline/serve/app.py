@@ -17,6 +17,7 @@ Endpoints:
 from __future__ import annotations
 
 import asyncio
+import gc
 import threading
 import time
 from contextlib import asynccontextmanager
@@ -56,6 +57,21 @@ class State(BaseModel):
 
 
 STATES = TypeAdapter(list[State])
+# States checked per call of pydantic's validator, which holds the GIL for the whole call: a single request
+# beside a 4,096-state batch waits for one slice, not for the batch's whole check.
+CHECK_SLICE = 256
+
+
+def checked(raw: list) -> list[State]:
+    """STATES.validate_python, a slice at a time; a slice that fails is checked again as the whole list, so
+    that the errors name each state by its index in the body."""
+    states = []
+    for start in range(0, len(raw), CHECK_SLICE):
+        try:
+            states += STATES.validate_python(raw[start:start + CHECK_SLICE])
+        except ValidationError:
+            return STATES.validate_python(raw)
+    return states
 
 
 def field_name(loc) -> str:
@@ -163,16 +179,20 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
     async def lifespan(app):
         stop = threading.Event()
 
-        def timer():                       # a quiet service still rotates its log and sees a new model
+        def timer():                       # a quiet service still rotates its log
             while not stop.wait(min(1.0, rotate_seconds)):
                 dlog.tick()
-                watch.get()
         thread = threading.Thread(target=timer, name="serve-timer", daemon=True)
         thread.start()
+        watch.start()
+        # What start-up loaded (the libraries, the layout, the model) lives as long as the service: out of
+        # the cyclic collector's scans, whose full passes over it paused a batch for a fifth of its time.
+        gc.freeze()
         try:
             yield
         finally:
             stop.set()
+            watch.stop()
             thread.join(timeout=5)
             dlog.close()
 
@@ -277,7 +297,7 @@ def decide(body, grid, reach: float, watch: ModelWatch, dlog: DecisionLog, count
         counts.refused()
         return refused([("body", f"{len(raw)} states; expected 1 to {MAX_BATCH}")])
     try:
-        states = STATES.validate_python(raw)
+        states = checked(raw)
     except ValidationError as exc:
         counts.refused()
         return refused(pydantic_errors(exc, ("body",)) if prefix is None else
@@ -295,4 +315,5 @@ def decide(body, grid, reach: float, watch: ModelWatch, dlog: DecisionLog, count
     counts.answered(len(messages))
     out = [{**a, "confidence": m["confidence"], "model_sha256": m["model_sha256"], "latency_ms": m["latency_ms"]}
            for a, m in zip(answers(grid, req, chosen), messages)]
-    return out[0] if prefix is not None else out
+    # Plain JSON already (str, int, finite float): FastAPI's jsonable_encoder would walk it again.
+    return JSONResponse(out[0] if prefix is not None else out)

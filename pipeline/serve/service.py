@@ -13,13 +13,12 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
 from ..artifacts import CARD
 from ..artifacts.policy import load_policy
 from ..audit import AuditLog
 from ..config import LayoutError
-from ..core.policy import ModelPolicy, Requests
+from ..core.policy import ModelPolicy
+from ..core.threads import cores
 
 
 @dataclass(frozen=True)
@@ -41,65 +40,77 @@ def card_stamp(promoted: Path) -> tuple | None:
     return (st.st_ino, st.st_mtime_ns, st.st_size)
 
 
-def warm(policy: ModelPolicy, grid) -> None:
-    """One decision per network on a state of its own pending count, so that the first request does not
-    pay for exporting the one-state ONNX Runtime copy (ModelPolicy.net, core.runtime)."""
-    n_aisles = len(grid.aisle_names)
-    for p in policy.nets:
-        k = min(p, len(grid.task_ids))
-        req = Requests(np.array([grid.pick[0]]), np.arange(k)[None, :], np.array([k]),
-                       np.zeros((1, n_aisles), np.int64), [[]])
-        policy.decide(grid, req)
-
-
 def load(art: Path, grid, promoted: Path) -> Loaded:
-    """The promoted model, checked (load_policy: card, SHA-256 of the weights, task slots) and warmed."""
+    """The promoted model, checked (load_policy: card, SHA-256 of the weights, task slots) and warmed
+    (its ONNX Runtime copies made, or read from the store that promote() filled ahead)."""
     import json
-    stamp = card_stamp(promoted)          # before reading: a promotion during the load is seen next check
+    stamp = card_stamp(promoted)          # before reading: ModelWatch drops a load a promotion overtook
     if stamp is None:
         raise LayoutError(f"{Path(promoted) / CARD}: not found; expected a promoted model (make layout)")
     raw = (Path(promoted) / CARD).read_bytes()
     policy = load_policy(art, grid, promoted)
-    warm(policy, grid)
+    policy.batch_threads = len(cores())      # a batch's passes side by side, on the cores this process may use
+    policy.warm(grid)
     return Loaded(policy, json.loads(raw), hashlib.sha256(raw).hexdigest(), stamp, time.time())
 
 
 class ModelWatch:
-    """The current model, reloaded when card.json changes (checked at most every `check_seconds`).
-    A request takes `get()` once and decides with that object to the end, so a swap never changes a
-    request in flight. A card whose model fails to load keeps the old model; `error` says why."""
+    """The current model, and a thread of its own that looks for a newly promoted one every `check_seconds`
+    and loads it (checks, exports, warms) off the request path; the swap is one assignment once the new
+    model is ready. A request takes `get()` once and decides with that object to the end, so a swap never
+    changes a request in flight. A load that a later promotion overtook is dropped, never swapped in: the
+    watch loads the newer one next. A card whose model fails to load keeps the old model; `error` says why."""
 
     def __init__(self, art: Path, grid, promoted: Path, check_seconds: float = 1.0):
         self.art, self.grid, self.promoted, self.check_seconds = Path(art), grid, Path(promoted), check_seconds
         self.current = load(self.art, grid, self.promoted)    # a bad model at start is an error, not a service
         self.error: str | None = None
         self.reloads = 0
+        self.dropped = 0                                      # loads overtaken by a later promotion
         self._failed: tuple | None = None                     # the stamp whose load failed: not retried
-        self._checked = time.monotonic()
-        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
 
     def get(self) -> Loaded:
-        if time.monotonic() - self._checked >= self.check_seconds:
-            self.refresh()
         return self.current
 
-    def refresh(self) -> None:
-        if not self._lock.acquire(blocking=False):           # another request is loading: answer with the old
-            return
-        try:
-            self._checked = time.monotonic()
+    def start(self) -> None:
+        """Watch for promotions in a daemon thread until `stop()`."""
+        if self._thread is None:
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._watch, name="serve-model-watch", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=30)
+            self._thread = None
+
+    def _watch(self) -> None:
+        while not self._stop.wait(max(self.check_seconds, 0.05)):
+            self.refresh()
+
+    def refresh(self) -> bool:
+        """Load and swap in the promoted model if card.json changed since the current one was read;
+        True when a new model was swapped in. Called by the watch thread (and by tests)."""
+        while True:
             stamp = card_stamp(self.promoted)
             if stamp is None or stamp == self.current.stamp or stamp == self._failed:
-                return
+                return False
             try:
                 new = load(self.art, self.grid, self.promoted)
             except (LayoutError, OSError, ValueError, KeyError, RuntimeError) as exc:
+                if card_stamp(self.promoted) != stamp:            # overtaken while failing: try the newer one
+                    continue
                 self._failed, self.error = stamp, f"kept the model loaded at {time.ctime(self.current.loaded_at)}: {exc}"
-                return
+                return False
+            if new.stamp != card_stamp(self.promoted):            # promoted again during the load
+                self.dropped += 1
+                continue
             self.current, self.error, self._failed = new, None, None    # one assignment: the swap
             self.reloads += 1
-        finally:
-            self._lock.release()
+            return True
 
 
 class DecisionLog:
@@ -119,8 +130,8 @@ class DecisionLog:
     def path(self) -> Path | None:
         return self._log.path if self._log is not None else None
 
-    # Messages written per hold of the lock: a 4,096-state batch does not keep a single request's
-    # decisions waiting for the whole batch's (about 0.1 ms per message).
+    # Messages written per hold of the lock (and per MCAP chunk): a 4,096-state batch does not keep a single
+    # request's decisions waiting for the whole batch's.
     SLICE = 64
 
     def write(self, messages: list[dict]) -> None:
@@ -129,15 +140,18 @@ class DecisionLog:
 
     def _write(self, messages: list[dict]) -> None:
         with self._lock:
-            for m in messages:
+            done = 0
+            while done < len(messages):
                 self._rotate_if_due()
                 if self._log is None:
                     self._log = AuditLog(self.logs_dir, "serve", {**self.config, "part": len(self.files)})
                     self.files.append(self._log.path)
                     self._count, self._opened = 0, time.monotonic()
-                self._log.log("/decisions", m, "pipeline.Decision")
-                self._count += 1
-                self.written += 1
+                part = messages[done:done + self.every - self._count]        # up to the next rotation
+                self._log.log_many("/decisions", part, "pipeline.Decision", plain=True)
+                self._count += len(part)
+                self.written += len(part)
+                done += len(part)
             self._rotate_if_due()
 
     def tick(self) -> None:

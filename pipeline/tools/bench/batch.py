@@ -14,7 +14,6 @@ from pathlib import Path
 import numpy as np
 
 from ...config import load_settings
-from ...core import policy
 from ...core.grid import build_layout
 from .common import PAPER, ROOT
 from .load import contract_states
@@ -47,7 +46,6 @@ def main(n: int = 4096) -> dict:
     from fastapi.testclient import TestClient
 
     from ...serve.app import create_app
-    from ...serve.service import DecisionLog
     torch.set_num_threads(1)                      # as `python -m pipeline serve` runs
     root = Path(tempfile.mkdtemp())
     try:
@@ -58,14 +56,15 @@ def main(n: int = 4096) -> dict:
         out = {}
         with TestClient(create_app(layout, root / "artifacts", log_dir=root / "logs")) as client:
             client.post("/v1/dispatch", json=states[:8])
-            for name, pass_states, log_slice in (("one pass, log locked per batch", n, n),
-                                                 ("32-state passes, log per 64", 32, 64)):
-                policy.PASS_STATES, DecisionLog.SLICE = pass_states, log_slice
+            model = client.app.state.watch.get().policy
+            threads = model.batch_threads
+            for name, batch_threads in (("eager network, one thread", 0),
+                                        (f"batch graph, {threads} threads", threads)):
+                model.batch_threads = batch_threads
                 out[name] = measure(client, states[:n], states[n])
                 print(f"{name}: {out[name]}", flush=True)
         return out
     finally:
-        policy.PASS_STATES, DecisionLog.SLICE = 32, 64
         shutil.rmtree(root, ignore_errors=True)
 
 
