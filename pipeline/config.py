@@ -127,6 +127,14 @@ class Train:
     """labelled training states of a run adapted from a model of another layout or of this layout before
     it changed (`layout --from`, or a changed layout): the first this many of the scenario's training
     states (with fresh states: this many per epoch); 0: all of them. A fine-tune on the same layout uses all"""
+    pretrained: Literal["auto", "off"] = "auto"
+    """"auto": a floor-preset layout with no model of its own to start from fine-tunes the pretrained floor
+    model in ARTIFACTS/pretrained/ (`make pretrain`'s output; the repository commits one) when it is there;
+    "off": such a layout trains from scratch"""
+    pretrained_epochs: PositiveInt = 15
+    """epochs of a run that starts from a pretrained model (train.pretrained, or `layout --from` a pretrain folder)"""
+    pretrained_states: NonNegativeInt = 32000
+    """fresh labelled states an epoch of such a run draws; 0: the scenario's train count"""
     loss: Literal["ranked", "first"] = "ranked"
     """fast preset's loss: "ranked" learns the oracle's whole order of the pending tasks (Plackett-Luce,
     the rule applied again with the chosen task removed); "first" only its choice (cross-entropy)"""

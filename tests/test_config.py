@@ -51,6 +51,8 @@ def without_later_settings(d: dict) -> dict:
     assert d["train"].pop("adapt_states") == 8000 and d["train"].pop("aisle_counts") is False
     assert d["train"].pop("distance_aux") == 3.0 and d["train"].pop("head") == 64
     assert d["train"].pop("ties") == "slot" and d["train"].pop("threads_from_load") is True
+    assert (d["train"].pop("pretrained"), d["train"].pop("pretrained_epochs"), d["train"].pop("pretrained_states")) \
+        == ("auto", 15, 32000)
     assert d["train"]["preset"] == "auto"
     d["train"]["preset"] = "fast"
     assert d.pop("retrain")["select"] == "confidence"          # the retrain section, added after them

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 
 import pytest
 import torch
@@ -122,3 +123,30 @@ def test_a_layout_fine_tunes_from_the_pretrained_model_and_records_it(cli, tmp_p
     saved = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
     assert saved["model_config"]["coords"] == "cells" and saved["model_config"]["blocks"] == "pool"
     assert saved["started_from"]["sha256"] == json.loads((out / "card.json").read_text())["model_sha256"]
+
+
+@pytest.mark.slow
+def test_make_layout_starts_a_floor_layout_from_artifacts_pretrained_unless_turned_off(cli, tmp_path):
+    art = tmp_path / "art"
+    out = pretrain_folder(tmp_path)
+    assert cli("pretrain", out, "--floors", "2", "--heldout", "0", "--epochs", "1", "--states", "64").returncode == 0
+    shutil.copytree(out, art / "pretrained")                   # where `make pretrain` writes by default
+    layout = tmp_path / "tiny"
+    synth.write(layout, synth.PRESETS["tiny"])
+    text = (layout / "layout.yaml").read_text() + (
+        "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 1600, test: 100}\n"
+        "train: {preset: floor, floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4], floor_epochs: 1, "
+        "pretrained_epochs: 1, pretrained_states: 256, holdout: 100, threads: 1%s}\n")
+    (layout / "layout.yaml").write_text(text % "")
+    r = cli("--artifacts", art, "layout", layout)
+    assert r.returncode in (0, 1), r.stderr
+    assert f"starting from the pretrained floor model in {art / 'pretrained'}" in r.stdout
+    assert "zero-shot held-out accuracy" in r.stdout
+    saved = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
+    assert saved["started_from"]["sha256"] == json.loads((out / "card.json").read_text())["model_sha256"]
+
+    (layout / "layout.yaml").write_text(text % ", pretrained: 'off'")
+    r = cli("--artifacts", art, "layout", layout)
+    assert r.returncode in (0, 1), r.stderr
+    assert "pretrained floor model" not in r.stdout and "zero-shot" not in r.stdout
+    assert "started_from" not in torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)

@@ -206,8 +206,10 @@ def test_invalid_json_is_refused(service):
 def test_dispatch_health_model(service, clone):
     client, logs = service
     card = read_card(clone[1] / NAME / "promoted")
-    one = client.post("/v1/dispatch", json=GOOD).json()
+    r = client.post("/v1/dispatch", json=GOOD)
+    one = r.json()
     assert {"task", "aisle", "tisa", "confidence", "model_sha256", "latency_ms"} <= set(one)
+    assert 0 < bench.swap.server_ms(r) < 60_000                       # Server-Timing: app;dur=<ms>
     assert one["model_sha256"] == card["weights"]["model-s1.pt"] and (one["task"], one["aisle"], one["tisa"]) == ("T040", "A2", 1)
     many = client.post("/v1/dispatch", json=STATES).json()
     assert [m["task"] for m in many] == ["T040", "T007", "T001"] and many[1]["confidence"] == 1.0
@@ -339,7 +341,9 @@ def test_no_promoted_model_is_refused_at_start(clone, tmp_path):
 
 @pytest.mark.slow
 def test_short_load_test_answers_and_logs_everything():
-    f = bench.serve_load(seconds=2.0, rate=10.0, clients=2, bursts=2, batch=4)
-    assert f["errors"] == 0 and f["requests"] > 0
-    assert f["logged"] == f["answered"] == f["served"] == f["requests"] + 2 * 4
+    f = bench.serve_load(seconds=2.0, rate=10.0, clients=2, bursts=2, batch=4, full_batch=64, swap_seconds=4.0)
+    assert f["errors"] == 0 and f["requests"] > 0 and f["server_p99_ms"] > 0
+    swap = f["promotion"]
+    assert swap["failed"] == 0 and swap["to_first_new_s"] is not None and swap["old_after_new"] == 0
+    assert f["logged"] == f["answered"] == f["served"] == f["requests"] + 2 * 4 + 3 * 64 + swap["requests"]
     assert f["log_files"] == f["log_files_complete"] >= 1

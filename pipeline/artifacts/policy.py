@@ -11,7 +11,7 @@ from pathlib import Path
 from ..config import LayoutError
 from . import (CARD, OnnxCache, changed_inputs, load_layout, load_model, load_regions, save_layout, save_npz,
                task_ids_sha256)
-from .promotion import PROMOTED, read_card, settle_promoted, verify_weights
+from .promotion import PROMOTED, promote, read_card, settle_promoted, verify_weights
 
 
 def load_policy(art: Path, grid, promoted: Path, log=None):
@@ -37,10 +37,24 @@ def load_policy(art: Path, grid, promoted: Path, log=None):
     return ModelPolicy(nets, frame, shas, OnnxCache())
 
 
+def promote_exported(art: Path, models: dict[str, Path], card: dict) -> Path:
+    """promotion.promote, after putting the models' ONNX Runtime copies into the export store (export_ahead),
+    so that a service swapping them in reads its exports instead of making them (seconds per network).
+    Best effort: a model that cannot be exported ahead is promoted all the same (the service then exports
+    it as it loads it, or runs it eagerly). Here and not in promote(): promotion.py is imported by stages
+    that must not hash the policy's code."""
+    import sys
+    try:
+        export_ahead(art, models, card)
+    except Exception as exc:                  # noqa: BLE001 - a missing layout.npz, a foreign card, an exporter fault
+        print(f"promote: the ONNX exports were not made ahead ({type(exc).__name__}: {exc}); the service will "
+              f"make them when it loads the model", file=sys.stderr)
+    return promote(art, models, card)
+
+
 def export_ahead(art: Path, models: dict[str, Path], card: dict) -> None:
-    """Put the ONNX Runtime copies of models about to be promoted into the export store (OnnxCache), so that
-    a service swapping them in reads its exports instead of making them (seconds per network). Only the
-    weights and the layout's frame matter to an export, so this runs before the promotion's renames."""
+    """Put the ONNX Runtime copies (one-state and batch graphs) of the models into the export store
+    (OnnxCache). Only the weights and the layout's frame matter to an export."""
     from ..core.policy import ModelPolicy
     from ..core.states import frame_of
     grid = load_layout(Path(art) / "layout.npz")

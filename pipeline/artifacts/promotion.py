@@ -94,7 +94,6 @@ def promote(out: Path, models: dict[str, Path], card: dict) -> Path:
         _reached("copied " + dst.name)
     (tmp / CARD).write_text(json.dumps(card, indent=2, sort_keys=True) + "\n")
     _reached("built")
-    export_for_serving(out, models, card)
     final, prev, old = out / PROMOTED, out / PREV, out / f"{PROMOTED}.old-{stamp}"
     if final.exists():
         if prev.exists():
@@ -104,17 +103,6 @@ def promote(out: Path, models: dict[str, Path], card: dict) -> Path:
     if old.exists():
         shutil.rmtree(old)
     return final
-
-
-def export_for_serving(out: Path, models: dict[str, Path], card: dict) -> None:
-    """policy.export_ahead, best effort: a model that cannot be exported ahead is promoted all the same (the
-    service then exports it as it swaps it in, or runs it eagerly)."""
-    from .policy import export_ahead
-    try:
-        export_ahead(out, models, card)
-    except Exception as exc:                  # noqa: BLE001 - a missing layout.npz, a foreign card, an exporter fault
-        print(f"promote: the ONNX exports were not made ahead ({type(exc).__name__}: {exc}); the service will "
-              f"make them when it loads the model", file=sys.stderr)
 
 
 def rollback(out: Path) -> Path:
@@ -171,6 +159,7 @@ def card_layout_dir(promoted: Path, card: dict) -> Path:
 
 
 PRETRAINED = "model.pt"      # a pretrain OUT folder's one model (stages/pretrain.py), for every scenario
+PRETRAINED_DIR = "pretrained"   # ARTIFACTS/pretrained/: the one train.pretrained "auto" starts from
 
 
 def is_pretrained(folder: Path) -> bool:

@@ -238,7 +238,8 @@ def fingerprint(*parts) -> str:
 SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
                    "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0, "mix_per": "epoch",
                    "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0, "head": 64,
-                   "ties": "slot", "threads_from_load": True}
+                   "ties": "slot", "threads_from_load": True, "pretrained": "auto", "pretrained_epochs": 15,
+                   "pretrained_states": 32000}
 
 
 def seed_text(train: Train, preset: str) -> str:

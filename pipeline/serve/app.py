@@ -118,6 +118,27 @@ def pydantic_errors(exc, prefix: tuple = ()) -> list[tuple[str, str]]:
     return out
 
 
+class ServerTiming:
+    """ASGI middleware: each answer carries `Server-Timing: app;dur=<ms>` (W3C Server Timing), the time from
+    the request reaching the app to its answer starting, so a client can tell the service's own time from
+    its network's and its own queueing (the load test's server-side percentiles)."""
+
+    def __init__(self, app):
+        self.app = app
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] != "http":
+            return await self.app(scope, receive, send)
+        t0 = time.perf_counter()
+
+        async def timed(message):
+            if message["type"] == "http.response.start":
+                dur = f"app;dur={1000 * (time.perf_counter() - t0):.3f}".encode()
+                message = {**message, "headers": [*message.get("headers", []), (b"server-timing", dur)]}
+            await send(message)
+        return await self.app(scope, receive, timed)
+
+
 class BodyLimits:
     """ASGI middleware: a request body of at most `max_bytes`, all arrived within `seconds` of the request's
     start. A Content-Length over the limit is refused before reading (413); a longer or slower body is
@@ -202,6 +223,7 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
 
     count_refused = counts.refused
     app.add_middleware(BodyLimits, max_bytes=max_body_bytes, seconds=read_timeout_seconds, on_refused=count_refused)
+    app.add_middleware(ServerTiming)          # added last: the outermost, so it times the body limits too
     add_error_handlers(app, count_refused)
 
     @app.post("/v1/dispatch")

@@ -26,7 +26,8 @@ GRAPH = (
     Stage("ingest", LAYOUT_FILES, ("layout.npz",), ("*",)),
     Stage("segment", ("layout.npz",), ("segment.npz",), ("max_aisle_width",)),
     Stage("scenarios", ("layout.npz",), ("scenarios/{s}-train.npz", "scenarios/{s}-test.npz"), ("scenarios", "seed")),
-    Stage("train", ("segment.npz", "scenarios/*-train.npz"), ("train/{s}/model.pt",), ("train",)),
+    # ../pretrained/model.pt: the pretrained floor model (ARTIFACTS/pretrained/) train.pretrained "auto" starts from
+    Stage("train", ("segment.npz", "scenarios/*-train.npz", "../pretrained/model.pt"), ("train/{s}/model.pt",), ("train",)),
     Stage("evaluate", ("train/*/model.pt",), ("eval/{s}.json",), ("gate",)),
     # the layout files too: the card records their SHA-256, and an edit that leaves layout.npz as it was
     # (a comment in tasks.yaml) must still reach the card, or `make validate` finds it stale

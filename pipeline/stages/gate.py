@@ -26,7 +26,8 @@ from pathlib import Path
 from ..artifacts import (CARD, EvalChunks, layout_lock, load_layout, load_model, load_regions, need, provenance,
                          read_json, write_json)
 from ..artifacts.card import layout_card, model_card
-from ..artifacts.promotion import heal_promoted, promote, read_card, verify_weights
+from ..artifacts.policy import promote_exported
+from ..artifacts.promotion import heal_promoted, read_card, verify_weights
 from ..audit.begin import begin
 from ..config import Settings
 from ..core.metrics import checks, eval_states, evaluate_model, reusable
@@ -118,7 +119,7 @@ def promote_if_new(out: Path, layout_dir, grid, settings: Settings, report: dict
             print(f"gate {grid.name}: the trained weights and what they were trained on are the promoted "
                   f"model's; kept {out / 'promoted'} as it is")
         return {"promoted": False, "same_as_promoted": True, "scenarios": report}
-    final = promote(out, models, card)
+    final = promote_exported(out, models, card)
     if progress:
         print(f"gate {grid.name}: promoted -> {final}")
     return {"promoted": True, "scenarios": report}

@@ -34,8 +34,8 @@ from tqdm import tqdm
 from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model, load_regions, provenance, read_json,
                          save_model, save_npz, write_json)
 from ..artifacts.card import model_card
-from ..artifacts.policy import ensure_derived, load_policy
-from ..artifacts.promotion import promote, read_card, verify_weights
+from ..artifacts.policy import ensure_derived, load_policy, promote_exported
+from ..artifacts.promotion import read_card, verify_weights
 from ..audit import read_log, sha256_file
 from ..audit.begin import begin
 from ..audit.codehash import code_sha256
@@ -439,7 +439,7 @@ def finish(rnd: Round, decision: dict) -> dict:
     result = decision["result"]
     want = {f"model-{n}.pt": sha256_file(p) for n, p in decision["candidates"].items()}
     if result["promoted"] and read_card(rnd.promoted).get("weights") != want:
-        promote(rnd.out, {n: Path(p) for n, p in decision["candidates"].items()}, decision["card"])
+        promote_exported(rnd.out, {n: Path(p) for n, p in decision["candidates"].items()}, decision["card"])
     write_json(rnd.dir / "result.json", result, default=str)
     before, after = result["before"], result["after"]
     for sc in rnd.settings.scenarios:

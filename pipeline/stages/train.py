@@ -27,7 +27,7 @@ import torch
 from tqdm import tqdm
 
 from ..artifacts import Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model
-from ..artifacts.promotion import PRETRAINED, is_pretrained, source_layout_ids
+from ..artifacts.promotion import PRETRAINED, PRETRAINED_DIR, is_pretrained, source_layout_ids
 from ..audit import sha256_file
 from ..audit.begin import begin
 from ..audit.codehash import code_sha256
@@ -97,6 +97,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         frame = frame_of(grid)
         ids = layout_ids(grid, frame)                     # saved with the model: what a later adapt maps from
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
+        init_from = init_from or default_start(settings.train, cfg.preset, out, grid.name, progress)
         if init_from is not None and is_pretrained(init_from):    # the pretrained network, at this floor's stride
             cfg = pretrained_config(torch.load(init_from / PRETRAINED, weights_only=True)["model_config"],
                                     settings.train, frame)
@@ -202,12 +203,26 @@ def save_trained(out: Path, net, cfg, sc, served, fp: str, ids, started: dict | 
     return names + [sc.name]
 
 
+def default_start(train, preset: str, out: Path, name: str, progress: bool) -> Path | None:
+    """The pretrained floor model a run with nothing else to start from fine-tunes (train.pretrained
+    "auto", the floor preset, ARTIFACTS/pretrained/ holding a pretrain run's output), or None: from scratch."""
+    folder = Path(out).parent / PRETRAINED_DIR
+    if train.pretrained != "auto" or preset != "floor" or not is_pretrained(folder):
+        return None
+    if progress:
+        print(f"train {name}: starting from the pretrained floor model in {folder} (train.pretrained: auto; "
+              f"'off' trains from scratch)")
+    return folder
+
+
 def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | None, source_ids, epochs: int,
                   states, train_set, dist_scale, progress: bool):
     """(the start model's file or None, epochs, states, training set) of a run: with `init_from` (a promoted
     folder) the network takes over what fits of that model (core.transfer) and fine-tunes for
-    train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; else as given."""
-    init = (init_from / (PRETRAINED if is_pretrained(init_from) else f"model-{sc.name}.pt")) if init_from else None
+    train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; from a pretrain
+    folder for train.pretrained_epochs on train.pretrained_states; else as given."""
+    pretrained = init_from is not None and is_pretrained(init_from)
+    init = (init_from / (PRETRAINED if pretrained else f"model-{sc.name}.pt")) if init_from else None
     if init is not None and not init.exists():
         print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")
         init = None
@@ -220,11 +235,12 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
         print(f"train {grid.name} {sc.name}: {moved['said']}")
     if moved["started_from"] is None:
         return None, epochs, states, train_set
-    n = settings.train.adapt_states
+    t = settings.train
+    n = t.pretrained_states if pretrained else t.adapt_states
     if moved["layout_changed"] and n and n < len(states):     # the labelled states it needs
         states = States(*(a[:n] for a in states.arrays().values()))
         train_set = batchable(frame, states, grid, dist_scale)
-    return init, settings.train.fine_tune_epochs, states, train_set
+    return init, t.pretrained_epochs if pretrained else t.fine_tune_epochs, states, train_set
 
 
 def check_mix_batches(layout_dir: Path, train, preset: str, n: int, adapting: bool) -> None:

@@ -1,6 +1,8 @@
 """The load test of the HTTP service (`bench --serve`, serve_load; one row, serving): `python -m pipeline
 serve` in a subprocess on a fresh copy of the layout and its promoted model, concurrent clients at a
-target rate, then bursts of batches; p50/p99 latency, errors, and decisions logged against answered.
+target rate, then bursts of batches, full 4,096-state batches and a promotion under load (swap.py); p50/p99
+latency (client-side, and the service's own from its Server-Timing header), errors, and decisions logged
+against answered.
 No baseline in the same run; the figures with their machine are in docs/results-history.md.
 """
 from __future__ import annotations
@@ -22,6 +24,7 @@ from ...config import Settings, load_settings
 from ...core.grid import Layout, build_layout
 from ...core.states import sample_states
 from .common import PAPER, ROOT, SEED, Bench, show
+from .swap import full_batches, promotion_under_load, server_ms
 
 
 def contract_states(grid: Layout, settings: Settings, n: int, seed: int = SEED) -> list[dict]:
@@ -91,6 +94,7 @@ class Tally:
     """One phase of the load: client-side latencies (ms), failed requests and states answered, added to
     from every client thread."""
     lat: list = field(default_factory=list)
+    server: list = field(default_factory=list)      # the service's own ms (Server-Timing) of each answer
     errors: int = 0
     answered: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
@@ -102,11 +106,14 @@ class Tally:
         try:
             r = client.post(url + "/v1/dispatch", json=body)
             ok = r.status_code == 200 and (len(r.json()) == n if isinstance(body, list) else "task" in r.json())
+            own = server_ms(r)
         except httpx.HTTPError:
-            ok = False
+            ok, own = False, None
         latency = 1000 * (time.perf_counter() - t)
         with self.lock:
             self.lat.append(latency)
+            if own is not None:
+                self.server.append(own)
             self.errors += 0 if ok else 1
             self.answered += n if ok else 0
 
@@ -172,13 +179,15 @@ def count_logs(logs: Path) -> dict:
 
 
 def serve_load(seconds: float = 60.0, rate: float = 200.0, clients: int = 8, bursts: int = 20, batch: int = 32,
-               layout: Path = PAPER, promoted: Path | None = None, start_timeout: float = 180.0) -> dict:
+               layout: Path = PAPER, promoted: Path | None = None, start_timeout: float = 180.0,
+               full_batch: int = 4096, swap_seconds: float = 8.0) -> dict:
     """Load test of `python -m pipeline serve`: a fresh copy of the layout and its promoted model in a
     temporary folder (so the derived artifacts are rebuilt as on a fresh clone, and nothing here is
     written to), the server in a subprocess on a free 127.0.0.1 port, `clients` threads with their own
     httpx client sending one state per request on a fixed schedule totalling `rate` requests/s for
     `seconds` (a late request goes at once, never skipped: the latency includes queueing), then `bursts`
-    batches of `batch` states from all clients at once. Then the server is stopped (SIGINT: it closes its
+    batches of `batch` states from all clients at once, then three batches of `full_batch` states and a
+    promotion under 100 requests/s, the load running on for `swap_seconds` after it (swap.py). Then the server is stopped (SIGINT: it closes its
     log) and its decision logs are counted. Latencies are client-side, milliseconds."""
     import httpx
     promoted = Path(promoted or ROOT / "artifacts" / Path(layout).name / "promoted")
@@ -192,6 +201,9 @@ def serve_load(seconds: float = 60.0, rate: float = 200.0, clients: int = 8, bur
             load_before = os.getloadavg()
             steady, steady_s = steady_load(url, states, seconds, rate, clients)
             burst, burst_s = burst_load(url, states, bursts, batch, clients)
+            big = full_batches(url, states, full_batch)
+            swap = promotion_under_load(url, Path(tmp) / "artifacts" / Path(layout).name, states,
+                                        after=swap_seconds, at=min(4.0, swap_seconds))
             health = httpx.get(url + "/v1/health", timeout=10).json()
             load_after = os.getloadavg()
         finally:
@@ -203,17 +215,26 @@ def serve_load(seconds: float = 60.0, rate: float = 200.0, clients: int = 8, bur
     return {"seconds": seconds, "rate": rate, "clients": clients, "server_start_s": round(start_s, 2),
             "requests": len(steady.lat), "achieved_rate": round(len(steady.lat) / steady_s, 1),
             "errors": steady.errors + burst.errors, "p50_ms": pct(steady.lat, 50), "p99_ms": pct(steady.lat, 99),
+            "server_p50_ms": pct(steady.server, 50), "server_p99_ms": pct(steady.server, 99),
             "burst_batches": len(burst.lat), "batch": batch, "burst_p50_ms": pct(burst.lat, 50),
             "burst_p99_ms": pct(burst.lat, 99), "burst_states_per_s": round(burst.answered / burst_s, 1),
-            "answered": steady.answered + burst.answered, "served": health.get("decisions_served"), **logged,
+            "answered": steady.answered + burst.answered + big["n"] * big["repeats"] + swap["requests"] - swap["failed"],
+            "served": health.get("decisions_served"), **logged, "full_batches": big, "promotion": swap,
             "load_before": [round(x, 2) for x in load_before], "load_after": [round(x, 2) for x in load_after]}
 
 
 def serving(b: Bench | None = None, figures: dict | None = None, **kw) -> dict:
     """The service under load (serve_load), one row: steady-state latency, then the burst."""
     f = serve_load(**kw)
+    big, swap = f["full_batches"], f["promotion"]
     show(f"serve {f['achieved_rate']:.0f} req/s, {f['clients']} clients",
          f"p50 {f['p50_ms']} ms", f"p99 {f['p99_ms']} ms, {f['errors']} errors", None,
-         f"burst of {f['burst_batches']} x {f['batch']}: p50 {f['burst_p50_ms']} ms, {f['burst_states_per_s']} "
-         f"states/s; logged {f['logged']} / answered {f['answered']}; load {f['load_before'][0]} -> {f['load_after'][0]}")
+         f"server-side p50 {f['server_p50_ms']} ms, p99 {f['server_p99_ms']} ms; burst of {f['burst_batches']} x "
+         f"{f['batch']}: p50 {f['burst_p50_ms']} ms, {f['burst_states_per_s']} states/s; logged {f['logged']} / "
+         f"answered {f['answered']}; load {f['load_before'][0]} -> {f['load_after'][0]}")
+    show(f"serve {big['n']}-state batch", f"best {big['best_s']} s", f"median {big['median_s']} s", None,
+         f"server-side best {big['server_best_s']} s, median {big['server_median_s']} s, {big['repeats']} batches")
+    show("serve promotion at 100 req/s", f"new model in {swap['to_first_new_s']} s",
+         f"{swap['failed']} failed", None, f"{swap['old_after_new']} answers from the old model after the new one's "
+         f"first; promotion {swap['promote_s']} s (ONNX exports made ahead); {swap['requests']} requests")
     return f
