@@ -144,6 +144,10 @@ def test_make_layout_starts_a_floor_layout_from_artifacts_pretrained_unless_turn
     assert "zero-shot held-out accuracy" in r.stdout
     saved = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
     assert saved["started_from"]["sha256"] == json.loads((out / "card.json").read_text())["model_sha256"]
+    zero_shot = saved["started_from"]["zero_shot_holdout_acc"]
+    assert 0.0 <= zero_shot <= 1.0 and "zero-shot held-out accuracy here was" in r.stdout     # evaluate says it
+    assert json.loads((art / "tiny" / "eval" / "s1.json").read_text())["started_from"]["zero_shot_holdout_acc"] == zero_shot
+    assert f"zero-shot held-out accuracy {zero_shot:.4f} before any step" in (art / "tiny" / "report" / "index.md").read_text()
 
     (layout / "layout.yaml").write_text(text % ", pretrained: 'off'")
     r = cli("--artifacts", art, "layout", layout)

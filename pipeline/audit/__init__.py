@@ -95,7 +95,8 @@ class AuditLog:
     """Context manager. Opens logs_dir/<stage>-<UTC timestamp YYYYmmddTHHMMSSffffffZ>.mcap."""
 
     def __init__(self, logs_dir: Path, stage: str, config: dict, inputs: dict[str, Path] | None = None,
-                 seed: int | None = None):
+                 seed: int | None = None, version: str | None = None):
+        """`version`: the code_version() to record, when the caller has it (it runs git)."""
         started = datetime.now(timezone.utc)
         self.started_ns = time.time_ns()   # the timeline's origin for messages placed at a simulated time
         self.stage = stage
@@ -108,7 +109,7 @@ class AuditLog:
         self._t0 = time.monotonic()
         self._closed = False
         self._writer.start(profile="", library=f"forklift-dispatch pipeline.audit; {LIBRARY_IDENTIFIER}")
-        run = {"stage": stage, "started": _iso(started), "started_ns": str(self.started_ns), "code_version": code_version(),
+        run = {"stage": stage, "started": _iso(started), "started_ns": str(self.started_ns), "code_version": version or code_version(),
                "seed": "" if seed is None else str(seed), "argv": shlex.join(sys.argv)}
         config_json = json.dumps(config, sort_keys=True, default=str)
         hashes = {str(p): _sha_or_missing(p) for p in (inputs or {}).values()}

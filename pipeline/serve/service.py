@@ -15,7 +15,7 @@ from pathlib import Path
 
 from ..artifacts import CARD
 from ..artifacts.policy import load_policy
-from ..audit import AuditLog
+from ..audit import AuditLog, code_version
 from ..config import LayoutError
 from ..core.policy import ModelPolicy
 from ..core.threads import cores
@@ -125,6 +125,7 @@ class DecisionLog:
         self._log: AuditLog | None = None
         self._count, self._opened = 0, 0.0
         self._lock = threading.Lock()
+        self._version = code_version()   # once: a rotation inside a request would otherwise wait for git
 
     @property
     def path(self) -> Path | None:
@@ -144,7 +145,8 @@ class DecisionLog:
             while done < len(messages):
                 self._rotate_if_due()
                 if self._log is None:
-                    self._log = AuditLog(self.logs_dir, "serve", {**self.config, "part": len(self.files)})
+                    self._log = AuditLog(self.logs_dir, "serve", {**self.config, "part": len(self.files)},
+                                         version=self._version)
                     self.files.append(self._log.path)
                     self._count, self._opened = 0, time.monotonic()
                 part = messages[done:done + self.every - self._count]        # up to the next rotation

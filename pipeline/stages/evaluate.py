@@ -37,7 +37,7 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
         for sc in settings.scenarios:
             path = need(out / "train" / sc.name / "model.pt")
             log.add_input(f"model-{sc.name}", path)
-            net, _, _ = load_model(path, grid, regions, frame)
+            net, _, saved = load_model(path, grid, regions, frame)
             chunks = EvalChunks(out, sc, path, settings, next(net.parameters()).device)
             if (said := chunks.resuming()) is not None:
                 log.info(said)
@@ -49,7 +49,9 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                                   lambda i, n, reused, sc=sc: log.progress(f"/eval/{sc.name}/chunks", i, of=n,
                                                                            reused=int(reused)),
                                   f"  evaluate {sc.name}" if progress else None),
-                 **provenance(out, path, settings)}
+                 **provenance(out, path, settings),
+                 # the model training started from (a pretrained or another layout's), and its zero-shot accuracy
+                 **({"started_from": saved["started_from"]} if saved.get("started_from") else {})}
             results[sc.name] = m
             log.log(f"/eval/{sc.name}", {"stage": "evaluate", "metrics": m}, "pipeline.Metrics")
             write_json(out / "eval" / f"{sc.name}.json", m)
@@ -58,6 +60,9 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                       f"{m['accuracy_all_slots']:.4f} (all slots) on {m['states']} states; TISA model "
                       f"{m['tisa_model']:.3f}, oracle {m['tisa_oracle']:.3f}, STD {m['tisa_std']:.3f}, "
                       f"random {m['tisa_random']:.3f}")
+                if "zero_shot_holdout_acc" in m.get("started_from", {}):
+                    print(f"evaluate {grid.name} {sc.name}: fine-tuned from {m['started_from']['path']}, whose "
+                          f"zero-shot held-out accuracy here was {m['started_from']['zero_shot_holdout_acc']:.4f}")
         log.metrics(results)
         shutil.rmtree(out / "eval" / "chunks", ignore_errors=True)   # this run's are in the results; others are stale
     return results

@@ -131,8 +131,13 @@ def index_lines(decision: dict, histories: dict, layout_name: str, rep: Path) ->
             f"{paper.get('tisa_dnn', '')} / {paper.get('tisa_std', '')} | {m['errors_wrong_aisle']:.4f} | "
             f"{m['errors_right_aisle_wrong_task']:.4f} | {m['extra_path_m_mean']:.3f} | {len(h['epoch'])} | "
             f"{sum(h['seconds']):.0f} | {'pass' if scen[n]['passed'] else 'fail'} |")
-    lines += ["", f"Measured on {next(iter(scen.values()))['metrics']['states']} fresh states per scenario.", "",
-              "## Gate checks", ""]
+    lines += ["", f"Measured on {next(iter(scen.values()))['metrics']['states']} fresh states per scenario.", ""]
+    for n in names:
+        start = scen[n].get("started_from") or {}
+        if "zero_shot_holdout_acc" in start:
+            lines.append(f"- {n}: fine-tuned from `{start['path']}` (SHA-256 {start['sha256'][:12]}), zero-shot held-out "
+                         f"accuracy {start['zero_shot_holdout_acc']:.4f} before any step")
+    lines += ["", "## Gate checks", ""]
     for n in names:
         lines.append(f"- {n}: " + "; ".join(f"{c['check']} {_fmt(c['value'])} (bar {c['bar']}) "
                                             f"{'ok' if c['ok'] else 'FAILED'}" for c in scen[n]["checks"]))

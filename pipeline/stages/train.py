@@ -148,7 +148,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 else 0,
                 on_cycle=re_estimate(log, grid.name, sc.name, epochs) if progress else None,
                 on_threads=thread_notice(log, grid.name, sc.name, settings.train.threads, progress))
-            started = {"path": str(init), "sha256": sha256_file(init)} if init is not None else None
+            started = {"path": str(init), "sha256": sha256_file(init),      # and how it did here before any step
+                       "zero_shot_holdout_acc": zero_shot[sc.name]} if init is not None else None
             for name in save_trained(out, net, cfg, sc, served, fp, ids, started):
                 results[name], sizes[name] = history, len(train_set)
         log.metrics({name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
