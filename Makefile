@@ -3,7 +3,7 @@ PY      := .venv/bin/python
 LAYOUT  ?= paper_two_aisle
 LAYOUT_DIR := $(if $(findstring /,$(LAYOUT)),$(LAYOUT),layouts/$(LAYOUT))
 
-.PHONY: setup propose pretrain layout retrain test test-fast bench bench-serve serve inspect validate real-layouts paper-gpu
+.PHONY: setup propose pretrain layout layouts retrain test test-fast bench bench-serve serve inspect validate real-layouts paper-gpu
 
 setup: .venv/.installed
 
@@ -24,6 +24,10 @@ pretrain: setup
 
 layout: setup
 	$(PY) -m pipeline layout $(LAYOUT_DIR) $(if $(STRICT),--strict) $(if $(FROM),--from $(FROM))
+
+# `make layout` of several layouts, each a task on Ray: LAYOUTS="a b c" (names under layouts/ or paths), RAY=off|ADDRESS.
+layouts: setup
+	$(PY) -m pipeline layouts $(foreach l,$(LAYOUTS),$(if $(findstring /,$(l)),$(l),layouts/$(l))) $(if $(RAY),--ray $(RAY))
 
 # DAgger from the promoted model's own states: LOGS= decision logs (files or folders), else simulator roll-outs.
 retrain: setup

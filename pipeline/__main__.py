@@ -119,6 +119,11 @@ STRICT = arg("--strict", action="store_true", help="exit 1 when the promoted mod
              "outcome; a new model below a bar of its own exits 1 either way)")
 
 
+RAY = arg("--ray", default="auto", metavar="auto|off|ADDRESS", help="auto: a local Ray with this machine's cores "
+          "when there are two tasks or more; off: in this process, one after the other; ADDRESS: join that "
+          "cluster (`ray start --head` prints it); docs/cluster.md")
+
+
 class SynthFlags:
     """synth's flags (pipeline.synth.add_flags: one per Warehouse field with a docstring)."""
 
@@ -167,6 +172,11 @@ def _propose(args):
 def _layout(args):
     from . import onboard
     return onboard.run(args.layout, args.artifacts, strict=args.strict, source=args.source)
+
+
+def _layouts(args):
+    from . import onboard
+    return onboard.run_many(args.layouts, args.artifacts, args.ray)
 
 
 def _train(args):
@@ -328,6 +338,8 @@ COMMANDS = (
             "folder, a promoted folder, or a pretrain OUT folder): what still fits is kept, the rest re-initialised "
             "(docs/adapt.md, docs/pretrain.md)"),
         STRICT), _layout),
+    Command("layouts", "`layout` for every folder given, each a task on Ray (or in turn), then one table", (
+        arg("layouts", type=Path, nargs="+", help="layout folders"), RAY), _layouts),
     Command("train", "train one model per scenario (resumes a killed run)", (
         layout_(), arg("--init-from", type=Path, help="promoted model folder, or a pretrain OUT folder, to fine-tune from")), _train),
     Command("evaluate", "accuracy and TISA of the trained models on fresh states", (layout_(),), _evaluate),
@@ -411,7 +423,8 @@ COMMANDS = (
             "L; 'none'); default %(default)s (M and L take minutes and GBs to ingest)"),
         arg("--quick", action="store_true", help="smaller sizes (for a smoke test)"),
         arg("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
-            "paper_datasets, decisions, inference, training, busy_training, stage_memory, simulation, proposal); "
+            "paper_datasets, decisions, inference, training, busy_training, stage_memory, simulation, proposal, "
+            "layouts_fanout); "
             "default all"),
         arg("--aoti", action="store_true", help="the inference rows add torch.export + AOTInductor (a minute of C++)"),
         arg("--serve", action="store_true", help="only the load test of the HTTP service (serve)"),

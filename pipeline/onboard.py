@@ -135,6 +135,38 @@ def same_layout(start: dict, out: Path) -> bool:
     return read_card(start["init"]).get("layout_npz_sha256") == sha256_file(out / "layout.npz")
 
 
+def run_one(layout_dir: str, artifacts_root: str) -> dict:
+    """`make layout` of one folder, as `layouts` runs each: its output into ARTIFACTS/<layout>/layout.log;
+    {exit status, what happened, the gate's accuracy per scenario}. A refused layout raises its LayoutError."""
+    from contextlib import redirect_stderr, redirect_stdout
+    out = artifacts_of(Path(layout_dir), Path(artifacts_root))
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "layout.log", "w") as log, redirect_stdout(log), redirect_stderr(log):
+        status = run(Path(layout_dir), Path(artifacts_root))
+    decision = json.loads((out / "gate.json").read_text())
+    return {"status": status, "what": outcome(decision)[1],
+            "accuracy": {n: sc["metrics"]["accuracy_pending"] for n, sc in decision["scenarios"].items()}}
+
+
+def run_many(layout_dirs: list[Path], artifacts_root: Path = Path("artifacts"), ray: str = "auto") -> int:
+    """`python -m pipeline layouts DIR...`: run_one for every folder, each a task (cluster.fan_out), then one
+    table. A layout that fails does not stop the others; a rerun skips or resumes what each left. Exit 0 when
+    every layout ends as `make layout` would exit 0, else 1."""
+    from .cluster import fan_out
+    dirs = [Path(d).resolve() for d in layout_dirs]
+    root = Path(artifacts_root).resolve()
+    done = fan_out(run_one, [(str(d), str(root)) for d in dirs], [d.name for d in dirs], ray, "layouts")
+    print("| layout | result | time | accuracy (pending) |\n|---|---|---|---|")
+    for d in done:
+        if d.error is not None:
+            print(f"| {d.name} | refused: {d.error} | {d.seconds:.0f} s | |")
+        else:
+            acc = ", ".join(f"{n} {a:.4f}" for n, a in d.value["accuracy"].items())
+            print(f"| {d.name} | {d.value['what']} | {d.seconds:.0f} s | {acc} |")
+    print(f"logs: {root}/<layout>/layout.log")
+    return 0 if all(d.error is None and d.value["status"] == 0 for d in done) else 1
+
+
 def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), strict: bool = False, source=None) -> int:
     """`source`: `--from`, the layout (name or folder) or promoted folder whose model training starts from."""
     layout_dir = Path(layout_dir)

@@ -75,7 +75,7 @@ def test_the_top_level_is_the_architecture():
     # the architecture"): a new module goes into one of the rooms, not beside them
     rooms = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
     modules = {p.name for p in PKG.glob("*.py")}
-    assert rooms == {"core", "stages", "sim", "serve", "artifacts", "audit", "synth", "tools"}
+    assert rooms == {"core", "stages", "sim", "serve", "artifacts", "audit", "synth", "cluster", "tools"}
     assert modules == {"__init__.py", "__main__.py", "config.py", "onboard.py"}
 
 
@@ -85,6 +85,14 @@ def test_the_product_does_not_import_the_developer_tools():
         if LAYER_OF[m] != "tools" and m not in allowed:
             bad = {d for d in direct_imports(m) if LAYER_OF.get(d) == "tools"}
             assert not bad, f"{m} imports developer tools {bad}"
+
+
+def test_the_fan_out_knows_nothing_of_what_it_runs():
+    # cluster runs plain functions handed to it (onboard.run_one, ...): it imports none of the package
+    for m in MODULES:
+        if LAYER_OF[m] == "cluster":
+            bad = {d for d in direct_imports(m) if d.startswith("pipeline") and LAYER_OF.get(d) != "cluster"}
+            assert not bad, f"{m} imports {bad}"
 
 
 def test_synth_draws_floors_from_core_and_the_settings_alone():

@@ -1,0 +1,89 @@
+"""Fan-out on Ray: the one place that starts or joins Ray, submits work as tasks, collects the results and
+reports progress. What it runs are plain functions of the product (onboard.run_one, ...), which know nothing
+of Ray; `--ray off` runs the same functions one after the other in this process.
+
+`ray` is the `--ray` flag: "auto" starts a local Ray with this machine's cores when there are two tasks or
+more (one task runs in process: Ray's start-up would only add to it), "off" never starts one, anything else
+is the address of a running cluster to join (`ray start --head` prints it: "HOST:6379"). A task that raises
+comes back as a Done with its error (the others go on); a task whose worker dies is retried by Ray
+(`RETRIES` times), which the functions allow because each resumes what a killed run left (layout locks,
+checkpoints, stamps). Results come back in the order the work was given, whatever order it finished in.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from tqdm import tqdm
+
+RETRIES = 2              # a task's reruns after its worker died (Ray's max_retries)
+
+
+@dataclass(frozen=True)
+class Done:
+    """One task's outcome: its value, or the one-line error it raised; its wall seconds."""
+    name: str
+    value: Any = None
+    error: str | None = None
+    seconds: float = 0.0
+
+
+def timed(fn: Callable, name: str, *args) -> Done:
+    """fn(*args) as a Done: an exception becomes its message, so one task's failure is not the others'."""
+    t0 = time.perf_counter()
+    try:
+        return Done(name, fn(*args), None, time.perf_counter() - t0)
+    except Exception as exc:               # noqa: BLE001 - any task's error is reported, not raised
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        return Done(name, None, f"{type(exc).__name__}: {message}", time.perf_counter() - t0)
+
+
+def fan_out(fn: Callable, work: list[tuple], names: list[str], ray: str = "auto", what: str = "tasks",
+            progress: bool = True, cpus_per_task: float = 1.0) -> list[Done]:
+    """fn(*args) for every args of `work`, as Ray tasks or in process (see the module docstring); a Done per
+    item, in `work`'s order."""
+    if ray == "off" or (ray == "auto" and len(work) < 2):
+        bar = tqdm(total=len(work), desc=f"  {what}", unit="task", disable=not progress, leave=False)
+        out = []
+        for args, name in zip(work, names):
+            out.append(timed(fn, name, *args))
+            bar.update()
+        bar.close()
+        return out
+    import ray as ray_lib
+    started_here = not ray_lib.is_initialized()
+    if started_here:
+        start(ray_lib, ray)
+    try:
+        task = ray_lib.remote(num_cpus=cpus_per_task, max_retries=RETRIES)(timed)
+        refs = [task.remote(fn, name, *args) for args, name in zip(work, names)]
+        order = {ref: k for k, ref in enumerate(refs)}
+        out: list[Done | None] = [None] * len(refs)
+        pending = list(refs)
+        with tqdm(total=len(refs), desc=f"  {what} on Ray", unit="task", disable=not progress, leave=False) as bar:
+            while pending:
+                ready, pending = ray_lib.wait(pending, num_returns=1)
+                for ref in ready:
+                    k = order[ref]
+                    try:
+                        out[k] = ray_lib.get(ref)
+                    except Exception as exc:          # noqa: BLE001 - a task lost past its retries
+                        out[k] = Done(names[k], None, f"{type(exc).__name__}: {str(exc).strip().splitlines()[0]}")
+                    bar.update()
+        return out
+    finally:
+        if started_here:
+            ray_lib.shutdown()
+
+
+def start(ray_lib, ray: str) -> None:
+    """ray.init: a local instance with the cores this process may use ("auto"), or the cluster at the address
+    given. Workers run this interpreter and import the package as installed (`make setup`'s editable install;
+    on a cluster, the same checkout and .venv path on every node: docs/cluster.md)."""
+    if ray == "auto":
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        ray_lib.init(num_cpus=cores, include_dashboard=False, log_to_driver=False)
+    else:
+        ray_lib.init(address=ray, log_to_driver=False)
