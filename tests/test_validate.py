@@ -75,3 +75,23 @@ def test_the_committed_promoted_model_verifies_and_decides(paper):
         net, _, _ = load_model(COMMITTED / f"model-{sc.name}.pt", grid, regions, frame)
         m = evaluate_model(net, grid, frame, draw(grid, sc, 500, settings.seed, "eval", 9), settings.seed)
         assert m["accuracy_pending"] >= settings.gate.min_accuracy[sc.name], (sc.name, m["accuracy_pending"])
+
+
+@pytest.mark.slow                      # `onboarded` trains the tiny model
+def test_the_pretrained_model_is_checked_against_its_card(onboarded_copy, capsys):
+    """ARTIFACTS/pretrained/, which make layout starts floor layouts from: the committed one verifies; a
+    changed byte is named, by validate and by train before it loads the file."""
+    import shutil
+
+    from pipeline.artifacts.promotion import verify_pretrained
+    from pipeline.config import LayoutError
+    pretrained = onboarded_copy / "artifacts" / "pretrained"
+    shutil.copytree(REPO / "artifacts" / "pretrained", pretrained)
+    assert validate.run(onboarded_copy / "artifacts", STATES) == 0
+    assert f"validate {pretrained}: pretrained model checksum ok" in capsys.readouterr().out
+    (pretrained / "model.pt").write_bytes((pretrained / "model.pt").read_bytes() + b"x")
+    assert validate.run(onboarded_copy / "artifacts", STATES) == 1
+    (line,) = [x for x in capsys.readouterr().out.splitlines() if x.startswith("error: ")]
+    assert line.startswith(f"error: {pretrained / 'model.pt'}: SHA-256 ") and "differs from its card's" in line
+    with pytest.raises(LayoutError, match="differs from its card's model_sha256"):
+        verify_pretrained(pretrained)

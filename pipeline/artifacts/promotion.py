@@ -162,6 +162,16 @@ PRETRAINED = "model.pt"      # a pretrain OUT folder's one model (stages/pretrai
 PRETRAINED_DIR = "pretrained"   # ARTIFACTS/pretrained/: the one train.pretrained "auto" starts from
 
 
+def verify_pretrained(folder: Path) -> None:
+    """A LayoutError unless the pretrain folder's model.pt has the SHA-256 its card records."""
+    from ..audit import sha256_file
+    want, got = read_card(folder).get("model_sha256"), sha256_file(Path(folder) / PRETRAINED)
+    if want != got:
+        raise LayoutError(f"{Path(folder) / PRETRAINED}: SHA-256 {got[:12]}... differs from its card's "
+                          f"model_sha256 {str(want)[:12]}...; expected the file the card was written for "
+                          f"(make pretrain writes both)")
+
+
 def is_pretrained(folder: Path) -> bool:
     """Whether `folder` is a pretrain run's output (model.pt and a card of kind "pretrained"), not a promoted folder."""
     folder = Path(folder)

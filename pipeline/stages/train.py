@@ -27,7 +27,7 @@ import torch
 from tqdm import tqdm
 
 from ..artifacts import Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model
-from ..artifacts.promotion import PRETRAINED, PRETRAINED_DIR, is_pretrained, source_layout_ids
+from ..artifacts.promotion import PRETRAINED, PRETRAINED_DIR, is_pretrained, source_layout_ids, verify_pretrained
 from ..audit import sha256_file
 from ..audit.begin import begin
 from ..audit.codehash import code_sha256
@@ -222,6 +222,8 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
     train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; from a pretrain
     folder for train.pretrained_epochs on train.pretrained_states; else as given."""
     pretrained = init_from is not None and is_pretrained(init_from)
+    if pretrained:
+        verify_pretrained(init_from)                  # before torch.load, as promoted weights are
     init = (init_from / (PRETRAINED if pretrained else f"model-{sc.name}.pt")) if init_from else None
     if init is not None and not init.exists():
         print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")

@@ -2,14 +2,15 @@
 
 For each: the weights' SHA-256 equal the card's; the card's layout inputs equal the layout folder's
 files now; the layout is ingested and segmented afresh (in memory, so nothing under artifacts/
-changes) and the models, re-evaluated on fresh seeded states, still clear their gate.
+changes) and the models, re-evaluated on fresh seeded states, still clear their gate. And the pretrained
+floor model make layout starts from (artifacts/pretrained/, when there): its SHA-256 against its card.
 """
 from __future__ import annotations
 
 from pathlib import Path
 
 from ..artifacts import changed_inputs, load_model
-from ..artifacts.promotion import card_layout_dir, read_card, verify_weights
+from ..artifacts.promotion import PRETRAINED_DIR, card_layout_dir, is_pretrained, read_card, verify_pretrained, verify_weights
 from ..config import LayoutError, load_settings
 from ..core.grid import build_layout
 from ..core.metrics import checks, evaluate_model
@@ -61,6 +62,11 @@ def run(artifacts_root: Path, n_states: int | None = None) -> int:
     for promoted in folders:
         print(f"validate {promoted}: weights checksum ok" if not (p := _safe(validate_one, promoted, n_states))
               else "\n".join(f"error: {x}" for x in p))
+        problems += p
+    pretrained = Path(artifacts_root) / PRETRAINED_DIR
+    if is_pretrained(pretrained):                     # the floor model make layout starts from
+        p = _safe(lambda folder, _: verify_pretrained(folder) or [], pretrained, None)
+        print(f"validate {pretrained}: pretrained model checksum ok" if not p else "\n".join(f"error: {x}" for x in p))
         problems += p
     print(f"validate: {len(folders)} promoted layout(s), {'all valid' if not problems else f'{len(problems)} problems'}")
     return 0 if not problems else 1
