@@ -30,18 +30,23 @@ class Done:
     seconds: float = 0.0
 
 
+def one_line(exc: BaseException) -> str:
+    """`Kind: first line of the message` (the kind alone for an empty message)."""
+    text = str(exc).strip()
+    return f"{type(exc).__name__}: {text.splitlines()[0]}" if text else type(exc).__name__
+
+
 def timed(fn: Callable, name: str, *args) -> Done:
     """fn(*args) as a Done: an exception becomes its message, so one task's failure is not the others'."""
     t0 = time.perf_counter()
     try:
         return Done(name, fn(*args), None, time.perf_counter() - t0)
     except Exception as exc:               # noqa: BLE001 - any task's error is reported, not raised
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        return Done(name, None, f"{type(exc).__name__}: {message}", time.perf_counter() - t0)
+        return Done(name, None, one_line(exc), time.perf_counter() - t0)
 
 
 def fan_out(fn: Callable, work: list[tuple], names: list[str], ray: str = "auto", what: str = "tasks",
-            progress: bool = True, cpus_per_task: float = 1.0) -> list[Done]:
+            progress: bool = True) -> list[Done]:
     """fn(*args) for every args of `work`, as Ray tasks or in process (see the module docstring); a Done per
     item, in `work`'s order."""
     if ray == "off" or (ray == "auto" and len(work) < 2):
@@ -57,7 +62,7 @@ def fan_out(fn: Callable, work: list[tuple], names: list[str], ray: str = "auto"
     if started_here:
         start(ray_lib, ray)
     try:
-        task = ray_lib.remote(num_cpus=cpus_per_task, max_retries=RETRIES)(timed)
+        task = ray_lib.remote(num_cpus=1, max_retries=RETRIES)(timed)
         refs = [task.remote(fn, name, *args) for args, name in zip(work, names)]
         order = {ref: k for k, ref in enumerate(refs)}
         out: list[Done | None] = [None] * len(refs)
@@ -70,7 +75,7 @@ def fan_out(fn: Callable, work: list[tuple], names: list[str], ray: str = "auto"
                     try:
                         out[k] = ray_lib.get(ref)
                     except Exception as exc:          # noqa: BLE001 - a task lost past its retries
-                        out[k] = Done(names[k], None, f"{type(exc).__name__}: {str(exc).strip().splitlines()[0]}")
+                        out[k] = Done(names[k], None, one_line(exc))
                     bar.update()
         return out
     finally:

@@ -67,12 +67,17 @@ def store_key(net_fingerprint: str) -> str:
 BATCH = torch.export.Dim("batch", min=1, max=1 << 16)
 
 
+def export_key(net: nn.Module, example: torch.Tensor, batch_axis: bool) -> str:
+    """The process's key of an export: the fingerprint, and whether the graph has the batch axis."""
+    return fingerprint(net, example) + (" batch axis" if batch_axis else "")
+
+
 def exported(net: nn.Module, example: torch.Tensor, store=None, batch_axis: bool = False) -> bytes:
     """The ONNX model (serialised) of `net` in eval mode for inputs of `example`'s shape, or of any number of
     states with `batch_axis` (then `example` holds 2 states). `store`, when given, has get(key) -> bytes |
     None and put(key, bytes) (artifacts.OnnxCache): an export it holds is taken from it, a new one is put in it."""
     net.eval()
-    key = fingerprint(net, example) + (" batch axis" if batch_axis else "")
+    key = export_key(net, example, batch_axis)
     if key not in _EXPORTED:
         kept = store.get(store_key(key)) if store is not None else None
         if kept is None:
@@ -108,7 +113,7 @@ def _checked(net: nn.Module, example: torch.Tensor, store, batch_axis: bool) -> 
     except Exception:                              # onnxruntime's own errors: a store's damaged file
         if store is None:
             raise
-        key = fingerprint(net, example) + (" batch axis" if batch_axis else "")
+        key = export_key(net, example, batch_axis)
         _EXPORTED.pop(key, None)
         fresh = exported(net, example, None, batch_axis)
         store.put(store_key(key), fresh)

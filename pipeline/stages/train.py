@@ -99,6 +99,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
         init_from = init_from or default_start(settings.train, cfg.preset, out, grid.name, progress)
         if init_from is not None and is_pretrained(init_from):    # the pretrained network, at this floor's stride
+            verify_pretrained(init_from)                           # before its first torch.load
             cfg = pretrained_config(torch.load(init_from / PRETRAINED, weights_only=True)["model_config"], settings.train, frame)
         fresh = draws_fresh(settings.train, cfg.preset)         # a new draw every epoch (the floor preset always)
         # train.distance_aux: the distance head's targets, over the floor's largest finite path distance (metres)
@@ -221,9 +222,7 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
     folder) the network takes over what fits of that model (core.transfer) and fine-tunes for
     train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; from a pretrain
     folder for train.pretrained_epochs on train.pretrained_states; else as given."""
-    pretrained = init_from is not None and is_pretrained(init_from)
-    if pretrained:
-        verify_pretrained(init_from)                  # before torch.load, as promoted weights are
+    pretrained = init_from is not None and is_pretrained(init_from)     # checked against its card by run
     init = (init_from / (PRETRAINED if pretrained else f"model-{sc.name}.pt")) if init_from else None
     if init is not None and not init.exists():
         print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")

@@ -22,9 +22,9 @@ TRAIN = ("train: {preset: floor, pretrained: 'off', floor_batch_size: 64, pendin
 def small_layouts(root: Path, epochs: int) -> list[Path]:
     from ... import synth
     out = []
-    for k, preset in enumerate(("tiny", "tiny", "tiny")):
+    for k in range(3):                                   # the same tiny floor, three seeds of its training
         layout = root / f"small_{k}"
-        synth.write(layout, synth.PRESETS[preset])
+        synth.write(layout, synth.PRESETS["tiny"])
         (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + f"seed: {k + 1}\n" + (TRAIN % epochs)
                                             + "gate: {eval_states: 5000}\n")
         out.append(layout)
@@ -38,8 +38,11 @@ def table(fn) -> tuple[float, str]:
     with contextlib.redirect_stdout(buf):
         fn()
     wall = time.perf_counter() - t0
-    rows = [line.rsplit("|", 3)[0] + "|" + line.rsplit("|", 2)[-2] for line in buf.getvalue().splitlines()
-            if line.startswith("| small_")]
+    rows = []
+    for line in buf.getvalue().splitlines():
+        if line.startswith("| small_"):
+            layout, result, _seconds, accuracy = line.strip("|").split("|")
+            rows.append(f"{layout}|{result}|{accuracy}")
     return wall, "\n".join(rows)
 
 
