@@ -35,11 +35,11 @@ retrain: setup
 
 # Every test, the slow ones (training) included.
 test: setup
-	$(PY) -m pytest -n auto
+	$(PY) -m pytest -n auto --dist loadgroup
 
 # The tests not marked slow: a quick check while editing.
 test-fast: setup
-	$(PY) -m pytest -n auto -m "not slow"
+	$(PY) -m pytest -n auto --dist loadgroup -m "not slow"
 
 bench: setup
 	$(PY) -m pipeline bench

@@ -256,9 +256,9 @@ def _simulate(args):
     from .sim import run as sim
     shift = {k: v for k, v in knobs(args).items() if k not in ("seed", "seeds")}
     if args.compare:
-        sim.compare(args.layout, args.artifacts, args.seeds, **shift)
+        sim.compare(args.layout, args.artifacts, args.seeds, ray=args.ray, **shift)
     if args.sweep:
-        sim.sweep(args.layout, args.artifacts, args.seeds, **shift)
+        sim.sweep(args.layout, args.artifacts, args.seeds, ray=args.ray, **shift)
     if not (args.compare or args.sweep):
         sim.run(args.layout, args.artifacts, args.policy, args.seed, **shift)
 
@@ -399,7 +399,7 @@ COMMANDS = (
         setting("--scene-seconds", "simulate.scene_seconds", type=float),
         arg("--compare", action="store_true", help="every policy over seeds -> sim/compare.md, compare.png"),
         arg("--sweep", action="store_true", help="std vs oracle over task rates x fleet sizes -> sim/sweep.md"),
-        setting("--seeds", "simulate.seeds", type=int)), _simulate),
+        setting("--seeds", "simulate.seeds", type=int), RAY), _simulate),
     Command("inspect", "print what an MCAP audit log holds (an unfinished one too)", (
         arg("log", type=Path, nargs="?"),
         arg("--layout", type=Path, help="layout folder: recompute the oracle on the logged decisions and print "
@@ -424,7 +424,7 @@ COMMANDS = (
         arg("--quick", action="store_true", help="smaller sizes (for a smoke test)"),
         arg("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
             "paper_datasets, decisions, inference, training, busy_training, stage_memory, simulation, proposal, "
-            "layouts_fanout); "
+            "layouts_fanout, compare_fanout); "
             "default all"),
         arg("--aoti", action="store_true", help="the inference rows add torch.export + AOTInductor (a minute of C++)"),
         arg("--serve", action="store_true", help="only the load test of the HTTP service (serve)"),

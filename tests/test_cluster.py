@@ -1,14 +1,25 @@
-"""The fan-out (pipeline/cluster): results in the order given, one task's error not the others', and `layouts`
-over tiny layouts giving the same table in process and on a local Ray."""
+"""The fan-out (pipeline/cluster): results in the order given, one task's error not the others', and, on a real
+Ray cluster (a head and a worker node, each `ray start` as a process of its own, started once for the tests
+here), `layouts` and `simulate --compare` giving the results of `--ray off`, also when a worker node is killed
+while it runs a task."""
 from __future__ import annotations
 
 import json
+import os
 import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 import pytest
 
 from pipeline import synth
-from pipeline.cluster import Done, fan_out
+from pipeline.cluster import Done, fan_out, start
+
+RAY_TESTS = pytest.mark.xdist_group("ray")       # `make test` runs these on one xdist worker: one cluster
 
 
 def square_or_refuse(x: int) -> int:
@@ -49,12 +60,12 @@ def rows(stdout: str) -> dict[str, tuple[str, str]]:
 
 
 @pytest.mark.slow
-def test_layouts_in_process_and_on_ray_give_the_same_table_and_a_bad_folder_its_own_row(cli, tmp_path):
-    pytest.importorskip("ray")
+@RAY_TESTS
+def test_layouts_in_process_and_on_a_cluster_give_the_same_table_and_a_bad_folder_its_own_row(cli, tmp_path, cluster):
     a, b = tiny_layout(tmp_path, "tiny_a", 1), tiny_layout(tmp_path, "tiny_b", 2)
     missing = tmp_path / "no_such_layout"
     off = cli("--artifacts", tmp_path / "off", "layouts", a, b, missing, "--ray", "off")
-    on = cli("--artifacts", tmp_path / "on", "layouts", a, b, missing, "--ray", "auto")
+    on = cli("--artifacts", tmp_path / "on", "layouts", a, b, missing, "--ray", cluster.address)
     assert off.returncode == on.returncode == 1, off.stderr + on.stderr        # the missing folder
     got_off, got_on = rows(off.stdout), rows(on.stdout)
     assert set(got_off) == {"tiny_a", "tiny_b", "no_such_layout"}
@@ -63,3 +74,175 @@ def test_layouts_in_process_and_on_ray_give_the_same_table_and_a_bad_folder_its_
     assert all(re.fullmatch(r"s1 0\.\d{4}", got_off[k][1]) and got_off[k][0] == "promoted" for k in ("tiny_a", "tiny_b"))
     gate = json.loads((tmp_path / "on" / "tiny_b" / "gate.json").read_text())
     assert gate["promoted"] and (tmp_path / "on" / "tiny_b" / "layout.log").read_text().count("[train]") == 1
+
+
+def test_auto_starts_a_local_ray_with_the_cores_this_process_may_use_and_an_address_joins():
+    class FakeRay:
+        def __init__(self):
+            self.calls = []
+
+        def init(self, **kw):
+            self.calls.append(kw)
+    ray = FakeRay()
+    start(ray, "auto")
+    start(ray, "10.0.0.7:6379")
+    assert ray.calls[0]["num_cpus"] == len(os.sched_getaffinity(0)) and ray.calls[0]["address"] == "local"
+    assert ray.calls[1]["address"] == "10.0.0.7:6379"
+
+
+# ---------------------------------------------------------------- a real cluster: `ray start` processes
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Cluster:
+    """A Ray head and worker nodes on this machine, each a `ray start --block` in a session of its own, so
+    that killing a node's session kills its raylet and its workers and nothing else (`ray stop` would stop
+    every Ray on the machine)."""
+
+    def __init__(self, tmp: Path):
+        self.tmp, self.port = tmp, free_port()
+        self.address = f"127.0.0.1:{self.port}"
+        self.nodes: list[subprocess.Popen] = []
+        ray = str(Path(sys.executable).with_name("ray"))
+        self.ray = ray
+        self.node("--head", f"--port={self.port}", "--include-dashboard=false", "--disable-usage-stats")
+        try:
+            self.wait_for(1)
+        except BaseException:
+            self.stop()
+            raise
+
+    def node(self, *args) -> subprocess.Popen:
+        log = open(self.tmp / f"node{len(self.nodes)}.log", "w")
+        # Without token authentication, whatever this machine holds: Ray turns it on for a head started where
+        # a token is (any local ray.init writes one), and a worker node then joins only in token mode. The
+        # drivers (`--ray ADDRESS`) send a token when there is one, which such a cluster takes too.
+        env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+        p = subprocess.Popen([self.ray, "start", "--block", "--num-cpus=1", *args], stdout=log, env=env,
+                             stderr=subprocess.STDOUT, start_new_session=True)
+        self.nodes.append(p)
+        return p
+
+    def worker(self) -> subprocess.Popen:
+        p = self.node(f"--address={self.address}")
+        try:
+            self.wait_for(sum(n.poll() is None for n in self.nodes))
+        except BaseException:
+            self.stop()
+            raise
+        return p
+
+    def alive(self) -> int:
+        out = subprocess.run([sys.executable, "-c", "import ray; from pipeline.cluster import start; start(ray, %r); "
+                              "print(sum(n['Alive'] for n in ray.nodes()))" % self.address],      # joined as `--ray`
+                             capture_output=True, text=True, timeout=120)
+        return int(out.stdout.split()[-1]) if out.returncode == 0 and out.stdout.split() else 0
+
+    def wait_for(self, nodes: int) -> None:
+        deadline = time.monotonic() + 120
+        while self.alive() < nodes:
+            assert time.monotonic() < deadline, f"the Ray cluster at {self.address} did not reach {nodes} nodes: " + \
+                "".join(p.read_text() for p in sorted(self.tmp.glob("node*.log")))
+            time.sleep(1)
+
+    @staticmethod
+    def kill(node: subprocess.Popen) -> None:
+        os.killpg(node.pid, signal.SIGKILL)
+        node.wait()
+
+    def stop(self) -> None:
+        for node in reversed(self.nodes):
+            if node.poll() is None:
+                os.killpg(node.pid, signal.SIGTERM)       # ray start --block stops its processes on SIGTERM
+        for node in self.nodes:
+            try:
+                node.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.kill(node)
+        current = Path("/tmp/ray/ray_current_cluster")         # what `ray start --head` left for ray.init()
+        if current.is_file() and current.read_text().strip().endswith(f":{self.port}"):
+            current.unlink()
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    pytest.importorskip("ray")
+    c = Cluster(tmp_path_factory.mktemp("ray"))
+    try:
+        c.worker()
+        yield c
+    finally:
+        c.stop()
+
+
+def running_task_in(node: subprocess.Popen) -> bool:
+    """Whether a process of `node`'s session is running a task (Ray titles a worker `ray::<function>` while
+    it runs one, `ray::IDLE` while it waits)."""
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            title = (proc / "cmdline").read_bytes().split(b"\0")[0]
+            if title.startswith(b"ray::timed") and os.getsid(int(proc.name)) == node.pid:
+                return True
+        except (OSError, ProcessLookupError):
+            continue
+    return False
+
+
+def summaries(sim: Path) -> dict[str, dict]:
+    """policy-seed -> summary of a compare's sim folder, the wall seconds left out."""
+    out = {}
+    for f in sorted(sim.glob("*-seed*.json")):
+        summary = json.loads(f.read_text())
+        summary.pop("wall_s")
+        out[f.stem] = summary
+    return out
+
+
+@pytest.fixture(scope="module")
+def onboarded(tmp_path_factory):
+    """Two tiny layouts through `make layout`, in process: (layouts root, artifacts root)."""
+    from pipeline.__main__ import main
+    root = tmp_path_factory.mktemp("onboarded")
+    for name, seed in (("tiny_a", 1), ("tiny_b", 2)):
+        assert main(["--artifacts", str(root / "art"), "layout", str(tiny_layout(root, name, seed))]) == 0
+    return root, root / "art"
+
+
+@pytest.mark.slow
+@RAY_TESTS
+def test_compare_on_a_cluster_gives_the_serial_summaries_also_when_a_worker_node_dies(onboarded, cluster, tmp_path):
+    import shutil
+    root, art = onboarded
+    ref, killed = tmp_path / "ref", tmp_path / "killed"
+    shutil.copytree(art, ref)
+    shutil.copytree(art, killed)
+    compare = ["simulate", "--compare", "--seeds", "4", "--hours", "2"]     # 4 policies x 4 seeds = 16 shifts
+    for name in ("tiny_a", "tiny_b"):                       # in turn, and on the cluster: the same summaries
+        ran = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", ref, *compare[:1], root / name,
+                              *compare[1:], "--ray", "off"], capture_output=True, text=True)
+        assert ran.returncode == 0, ran.stderr
+    doomed = cluster.worker()                               # a second worker node, to be killed mid-run
+    p = subprocess.Popen([sys.executable, "-m", "pipeline", "--artifacts", killed, compare[0], root / "tiny_a",
+                          *compare[1:], "--ray", cluster.address], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    deadline, busy = time.monotonic() + 300, False
+    while not busy and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+        busy = running_task_in(doomed)
+    assert busy and p.poll() is None, f"no task ran on the doomed node while the compare ran: {p.communicate()}"
+    cluster.kill(doomed)                                    # its raylet and the worker running a shift, at once
+    out, err = p.communicate(timeout=600)
+    assert p.returncode == 0, err
+    sim = "tiny_a/sim"
+    assert (killed / sim / "compare.md").read_text() == (ref / sim / "compare.md").read_text()
+    assert summaries(killed / sim) == summaries(ref / sim) and len(summaries(ref / sim)) == 16
+    joined = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", killed, compare[0], root / "tiny_b",
+                             *compare[1:], "--ray", cluster.address], capture_output=True, text=True)
+    assert joined.returncode == 0, joined.stderr           # the cluster, one node short, takes the next layout
+    assert summaries(killed / "tiny_b/sim") == summaries(ref / "tiny_b/sim")

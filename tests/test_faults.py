@@ -368,7 +368,7 @@ def test_a_simulation_sweep_killed_with_sigkill_resumes_from_its_finished_shifts
     layout, art, out = sim_layout(tmp_path)
     ref = tmp_path / "ref"
     shutil.copytree(art, ref)
-    sweep = ("simulate", "--layout", layout, "--sweep", "--seeds", "4", "--hours", "0.5")   # 2 x 2 policies x 4 = 16 shifts
+    sweep = ("simulate", "--layout", layout, "--ray", "off", "--sweep", "--seeds", "4", "--hours", "0.5")   # 2 x 2 policies x 4 = 16 shifts
     assert cli("--artifacts", ref, *sweep).returncode == 0                # the run nobody kills
     shifts = out / "sim" / "shifts"
     kill_when(["--artifacts", art, *sweep], lambda: len(list(shifts.glob("*.json"))) >= 2, "simulate --sweep")
@@ -387,7 +387,7 @@ def test_a_simulation_sweep_killed_with_sigkill_resumes_from_its_finished_shifts
 @pytest.mark.slow
 def test_compare_takes_finished_shifts_and_reruns_what_changed(tmp_path, cli):
     layout, art, out = sim_layout(tmp_path)
-    compare = ("--artifacts", art, "simulate", "--layout", layout, "--compare", "--seeds", "1", "--hours", "0.05")
+    compare = ("--artifacts", art, "simulate", "--layout", layout, "--ray", "off", "--compare", "--seeds", "1", "--hours", "0.05")
     assert "resumed" not in cli(*compare).stdout
     first = (out / "sim" / "compare.md").read_text()
     again = cli(*compare)

@@ -262,7 +262,7 @@ def test_cli_single_run_writes_summary_and_replayable_log(art, capsys):
 
 def test_cli_compare_and_sweep(art, capsys):
     code, out, err = cli(capsys, "--artifacts", art, "simulate", PAPER_LAYOUT, "--compare", "--seeds", "2",
-                         "--hours", "0.25", "--rate", "200")
+                         "--hours", "0.25", "--rate", "200", "--ray", "off")
     assert code == 0, err
     sim = art / PAPER_LAYOUT.name / "sim"
     md = (sim / "compare.md").read_text()
@@ -272,7 +272,7 @@ def test_cli_compare_and_sweep(art, capsys):
     assert (sim / "compare.png").read_bytes()[:4] == b"\x89PNG"
     assert md.split("\n\n")[1] in out                                # the table is printed
     code, out, err = cli(capsys, "--artifacts", art, "simulate", PAPER_LAYOUT, "--sweep", "--seeds", "2",
-                         "--hours", "0.1")
+                         "--hours", "0.1", "--ray", "off")
     assert code == 0, err
     diffs, levels = (sim / "sweep.md").read_text().split("Levels")
     for table in (diffs, levels):                                     # 4 rates x 3 fleets in each
@@ -294,7 +294,7 @@ def test_the_model_against_the_oracle_paired_by_seed():
 def test_compare_with_a_promoted_model_sets_it_against_the_oracle(onboarded_copy, capsys):
     root = onboarded_copy
     code, out, err = cli(capsys, "--artifacts", root / "artifacts", "simulate", root / "layouts/tiny", "--compare",
-                         "--seeds", "2", "--hours", "0.05", "--rate", "200")
+                         "--seeds", "2", "--hours", "0.05", "--rate", "200", "--ray", "off")
     assert code == 0, err
     md = (root / "artifacts/tiny/sim/compare.md").read_text()
     against = md.split("The model against the oracle it imitates, paired by seed:")[1]

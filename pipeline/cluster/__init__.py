@@ -89,6 +89,26 @@ def start(ray_lib, ray: str) -> None:
     on a cluster, the same checkout and .venv path on every node: docs/cluster.md)."""
     if ray == "auto":
         cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-        ray_lib.init(num_cpus=cores, include_dashboard=False, log_to_driver=False)
+        # "local": a new instance of this process's own, never the cluster a `ray start` on this machine left
+        # its address for (ray.init() without an address joins that one, and refuses num_cpus then)
+        ray_lib.init(address="local", num_cpus=cores, include_dashboard=False, log_to_driver=False)
     else:
+        if "RAY_AUTH_MODE" not in os.environ and has_token():
+            # Ray turns token authentication on for a cluster that `ray start --head` starts where a token is
+            # (a local ray.init, --ray auto, writes one), but a driver joining by address sends it only in
+            # token mode: without it the join fails ("Missing authorization header"). A cluster without
+            # authentication takes a driver that sends one all the same. Ray reads the mode from the
+            # environment into its config once, at import: refreshed here as Ray's own ray.init does.
+            os.environ["RAY_AUTH_MODE"] = "token"
+            try:
+                from ray._raylet import Config
+                Config.initialize("")
+            except (ImportError, AttributeError):      # another Ray: the environment alone
+                pass
         ray_lib.init(address=ray, log_to_driver=False)
+
+
+def has_token() -> bool:
+    """Whether this machine has a Ray authentication token where Ray looks for one (docs: token-auth)."""
+    path = os.environ.get("RAY_AUTH_TOKEN_PATH") or os.path.expanduser("~/.ray/auth_token")
+    return bool(os.environ.get("RAY_AUTH_TOKEN")) or os.path.isfile(path)

@@ -102,7 +102,8 @@ def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: in
     opt, sched = optimiser(master, train, "floor", epochs, steps)
     gen = torch.Generator().manual_seed(order_seed(fp))
     history, start, _ = resume(ckpt, fp, code, master, opt, sched, gen,
-                               {"epoch": [], "loss": [], "train_acc": [], "seconds": [], "heldout": []}, progress)
+                               {"epoch": [], "loss": [], "train_acc": [], "seconds": [], "label_seconds": [],
+                                "heldout": []}, progress)
     sets = test_sets(heldout, test_states)
     threads = Threads(train.threads, train.threads_from_load)
     for epoch in range(start, epochs):
@@ -110,6 +111,7 @@ def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: in
         for f in floors:
             f.net.train()
         parts, owner = epoch_parts(floors, train, states, epoch)
+        label_s = time.perf_counter() - t0
         schedule = batches(parts, batch_size(train, "floor"), steps, gen)
         total, correct, seen = 0.0, 0, 0
         for part, idx in tqdm(schedule, desc=f"  pretrain epoch {epoch + 1}/{epochs}", disable=not progress,
@@ -123,8 +125,8 @@ def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: in
             seen += len(y)
         held = accuracies(heldout, sets)
         for key, v in (("epoch", epoch + 1), ("loss", total / seen), ("train_acc", correct / seen),
-                       ("seconds", time.perf_counter() - t0), ("heldout", held)):
-            history[key].append(v)
+                       ("seconds", time.perf_counter() - t0), ("label_seconds", label_s), ("heldout", held)):
+            history.setdefault(key, []).append(v)
         ckpt.save({"fingerprint": fp, "code": code, "model": master.state_dict(), "optimizer": opt.state_dict(),
                    "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history, "epoch": epoch})
         if on_epoch:

@@ -69,39 +69,83 @@ NOT_OF_A_SHIFT = ("seeds", "sweep_rates", "sweep_fleets")
 
 
 class Shifts:
-    """The finished shifts of --compare and --sweep, one summary file each under sim/shifts/, so that a
-    killed run takes them instead of running them again (`reused` counts those taken)."""
+    """The shifts of --compare and --sweep: those an earlier run finished are taken from their summary files
+    under sim/shifts/ (`reused` counts them), the others run as tasks (`cluster.fan_out`: on Ray with `--ray
+    auto` or an address, one after the other with `--ray off`), each writing its file as it ends, so that a
+    killed run, or a task whose worker died, loses no finished shift."""
 
-    def __init__(self, art: Path, settings: Settings, plan: Plan):
-        self.dir = Path(art) / "sim" / "shifts"
-        self.plan = plan
+    def __init__(self, art: Path, settings: Settings, plan: Plan, where: str, ray: str = "off"):
+        self.art, self.dir, self.plan, self.ray = Path(art), Path(art) / "sim" / "shifts", plan, ray
+        self.load = (str(art), where, settings.reach, settings.simulate.default_dock)   # a worker's load_plan
         self.base = {"layout_npz_sha256": sha256_file(Path(art) / "layout.npz"),
                      "segment_npz_sha256": sha256_file(Path(art) / "segment.npz"), "reach": settings.reach,
                      "code_sha256": code_sha256("pipeline.sim.fleet", "pipeline.sim.plan", "pipeline.artifacts.policy")}
         self.reused = self.total = 0
+        self.taken: list[bool] = []          # of the last run_all's jobs: taken from a file (not run)
 
-    def run(self, cfg, policy: str, seed: int, model=None) -> dict:
-        """shift's summary of (cfg, policy, seed), from sim/shifts/ when an earlier run finished it."""
+    def file(self, cfg, policy: str, seed: int, model=None) -> tuple[Path, str, dict]:
+        """(summary file, key, what the key is over) of the shift (cfg, policy, seed)."""
         simulate = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in NOT_OF_A_SHIFT}
         weights = model.weights_sha256 if policy == "model" and model is not None else None
         parts = {**self.base, "simulate": simulate, "policy": policy, "seed": seed, "model_sha256": weights}
         key = hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
-        path = self.dir / f"{policy}-seed{seed}-{key}.json"
-        self.total += 1
-        kept = read_json(path)
-        if kept is not None and kept.get("key") == key and isinstance(kept.get("summary"), dict):
-            self.reused += 1
-            return kept["summary"]
-        summary = shift(self.plan, cfg, policy, seed, model)
-        self.dir.mkdir(parents=True, exist_ok=True)                    # artifacts' writers make no folders
-        write_json(path, {"key": key, "determined_by": parts, "summary": summary})
-        return summary
+        return self.dir / f"{policy}-seed{seed}-{key}.json", key, parts
+
+    def run_all(self, jobs: list[tuple], model=None) -> list[dict]:
+        """The summaries of every (cfg, policy, seed) of `jobs`, in that order."""
+        from ..cluster import fan_out
+        files = [self.file(cfg, policy, seed, model) for cfg, policy, seed in jobs]
+        out: list[dict | None] = []
+        for path, key, _ in files:
+            kept = read_json(path)
+            ok = kept is not None and kept.get("key") == key and isinstance(kept.get("summary"), dict)
+            out.append(kept["summary"] if ok else None)
+        self.taken = [o is not None for o in out]
+        self.total += len(jobs)
+        self.reused += sum(self.taken)
+        todo = [k for k, o in enumerate(out) if o is None]
+        if todo:
+            self.dir.mkdir(parents=True, exist_ok=True)                # artifacts' writers make no folders
+            if self.ray == "off":                                       # this process's plan and model: no reload
+                LOADED[self.load] = (self.plan, model)
+            weights = model.weights_sha256 if model is not None else None
+            work = [(self.load, weights, jobs[k], str(files[k][0]), files[k][1], files[k][2]) for k in todo]
+            names = [f"{jobs[k][1]}-seed{jobs[k][2]}" for k in todo]
+            for k, done in zip(todo, fan_out(one_shift, work, names, self.ray, "shifts")):
+                if done.error is not None:
+                    raise RuntimeError(f"simulate: shift {done.name} failed: {done.error}")
+                out[k] = done.value
+        return out
 
     def said(self) -> str | None:
         """The sentence a resumed run logs (None: every shift was run here)."""
         if not self.reused:
             return None
         return f"resumed: {self.reused} of {self.total} shifts taken from {self.dir} (finished by an earlier run)"
+
+
+# (art, where, reach, dock) -> (plan, model): what a process has loaded for its shifts. A Ray worker runs many
+# shifts of one layout; it loads the plan and the promoted model at its first and keeps them.
+LOADED: dict[tuple, tuple] = {}
+
+
+def one_shift(load: tuple, weights: str | None, job: tuple, path: str, key: str, parts: dict) -> dict:
+    """One shift of a Shifts.run_all, in whichever process runs it: its summary, written to `path`."""
+    cfg, policy, seed = job
+    plan, model = LOADED.get(load, (None, None))
+    if plan is None:
+        art, where, reach, dock = load
+        plan = plan_of(load_layout(Path(art) / "layout.npz"), load_regions(Path(art)), reach, dock, where)
+        LOADED[load] = (plan, None)
+    if policy == "model" and (model is None or model.weights_sha256 != weights):
+        model = load_promoted(Path(load[0]), plan)
+        if model.weights_sha256 != weights:
+            raise LayoutError(f"{Path(load[0]) / 'promoted'}: the promoted model changed during the run; "
+                              "expected the one it started with (run it again)")
+        LOADED[load] = (plan, model)
+    summary = shift(plan, cfg, policy, seed, model if policy == "model" else None)
+    write_json(Path(path), {"key": key, "determined_by": parts, "summary": summary})
+    return summary
 
 
 def _summary_line(s: dict) -> str:
@@ -155,17 +199,19 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
 
 
 def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None,
-            policies=("std", "oracle", "model", "random"), **cli) -> dict[str, list[dict]]:
-    """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png."""
+            policies=("std", "oracle", "model", "random"), ray: str = "auto", **cli) -> dict[str, list[dict]]:
+    """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png; the shifts
+    as tasks (`ray`: the --ray flag, cluster.fan_out)."""
     overrides = sim_overrides(**cli, seeds=seeds)
     from ..audit.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "compare", "policies": list(policies)})
     with log:
         cfg = dataclasses.replace(settings.simulate, scene_seconds=0.0)      # no scenes: figures only
-        plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
+        where = str(Path(layout_dir) / "tasks.yaml")
+        plan = load_plan(art, settings, where)
         notes, runs = [], {}
-        shifts = Shifts(art, settings, plan)
+        shifts = Shifts(art, settings, plan, where, ray)
         sim = art / "sim"
         sim.mkdir(parents=True, exist_ok=True)                        # artifacts' writers make no folders
         model = None
@@ -175,17 +221,15 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
             else:
                 notes.append(f"model: skipped, no promoted model in {art / 'promoted'}")
                 print(f"simulate {plan.grid.name}: {notes[-1]}")
-        for name in policies:
-            if name == "model" and model is None:
-                continue
-            runs[name] = []
-            for s in range(cfg.seeds):
-                before = shifts.reused
-                summary = shifts.run(cfg, name, s, model)
-                write_json(sim / f"{name}-seed{s}.json", summary)
-                runs[name].append(summary)
-                log.progress(f"/compare/{name}", s, reused=shifts.reused - before,
-                             **{k: summary[k] for k, _, _ in METRICS if summary[k] is not None})
+        names = [n for n in policies if n != "model" or model is not None]
+        jobs = [(cfg, name, s) for name in names for s in range(cfg.seeds)]
+        summaries = shifts.run_all(jobs, model)
+        for (_, name, s), summary, reused in zip(jobs, summaries, shifts.taken):
+            write_json(sim / f"{name}-seed{s}.json", summary)
+            runs.setdefault(name, []).append(summary)
+            log.progress(f"/compare/{name}", s, reused=int(reused),
+                         **{m: summary[m] for m, _, _ in METRICS if summary[m] is not None})
+        for name in runs:
             print(f"simulate {plan.grid.name}: {name} done, {cfg.seeds} seeds, "
                   f"{np.mean([r['wall_s'] for r in runs[name]]):.2f} s per shift")
         resumed(log, plan.grid.name, shifts)
@@ -214,27 +258,37 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
     return runs
 
 
-def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, **cli) -> dict:
-    """`simulate --sweep`: std vs oracle over sweep_rates x sweep_fleets (seeds each) -> sim/sweep.md."""
+def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, ray: str = "auto",
+          **cli) -> dict:
+    """`simulate --sweep`: std vs oracle over sweep_rates x sweep_fleets (seeds each) -> sim/sweep.md; the
+    shifts as tasks (`ray`: the --ray flag)."""
     overrides = sim_overrides(**cli, seeds=seeds)
     from ..audit.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "sweep"})
     with log:
         base = dataclasses.replace(settings.simulate, scene_seconds=0.0)
-        plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
+        where = str(Path(layout_dir) / "tasks.yaml")
+        plan = load_plan(art, settings, where)
         cells = {}
-        shifts = Shifts(art, settings, plan)
-        for fleet in base.sweep_fleets:
-            for rate in base.sweep_rates:
-                cfg = dataclasses.replace(base, task_rate_per_hour=float(rate), vehicles=int(fleet))
-                before = shifts.reused
-                runs = {name: [shifts.run(cfg, name, s) for s in range(cfg.seeds)] for name in ("std", "oracle")}
-                cells[(float(rate), int(fleet))] = runs
-                log.progress("/sweep", len(cells), rate=float(rate), fleet=int(fleet), reused=shifts.reused - before,
-                             **{f"{n}_pallets_per_hour": float(np.mean([r["pallets_per_hour"] for r in rs]))
-                                for n, rs in runs.items()})
-                print(f"simulate {plan.grid.name}: sweep rate {rate:g}/h fleet {fleet} done")
+        shifts = Shifts(art, settings, plan, where, ray)
+        conditions = [(float(rate), int(fleet)) for fleet in base.sweep_fleets for rate in base.sweep_rates]
+        jobs = [(dataclasses.replace(base, task_rate_per_hour=rate, vehicles=fleet), name, s)
+                for rate, fleet in conditions for name in ("std", "oracle") for s in range(base.seeds)]
+        done = shifts.run_all(jobs)
+        summaries = iter(zip(done, shifts.taken))
+        for rate, fleet in conditions:
+            runs, reused = {}, 0
+            for name in ("std", "oracle"):
+                for _ in range(base.seeds):
+                    summary, taken = next(summaries)
+                    runs.setdefault(name, []).append(summary)
+                    reused += taken
+            cells[(rate, fleet)] = runs
+            log.progress("/sweep", len(cells), rate=rate, fleet=fleet, reused=reused,
+                         **{f"{n}_pallets_per_hour": float(np.mean([r["pallets_per_hour"] for r in rs]))
+                            for n, rs in runs.items()})
+            print(f"simulate {plan.grid.name}: sweep rate {rate:g}/h fleet {fleet} done")
         resumed(log, plan.grid.name, shifts)
         table = sweep_table(cells)
         md = (f"# Sweep on {plan.grid.name}: std vs oracle, {base.hours:g} h shifts, traffic {base.traffic_rule}, "

@@ -17,7 +17,8 @@ ROWS, one module per family of rows (each module's docstring says what its rows 
                torch's threads: fixed, the product's, one thread, OMP_WAIT_POLICY=PASSIVE)
   shift.py     simulation (an 8-hour shift, oracle vs the promoted model)
   propose.py   proposal (tasks.yaml read from the map: synth floors and the annotated real maps, against the truth)
-  fanout.py    layouts_fanout (`layouts` over three small layouts on a local Ray vs one after the other)
+  fanout.py    layouts_fanout (`layouts` over three small layouts on a local Ray vs one after the other) and
+               compare_fanout (`simulate --compare`, 10 seeds on Nav2, the same way)
 common.py holds what the rows share (Bench, show, best_of, the floors). Times are the best of `repeat`
 calls of time.perf_counter; ratios are printed, never asserted. A later row (a model's decisions per
 second, say) is a function `row(bench, figures) -> dict` in its family's module, appended to ROWS.
@@ -39,14 +40,14 @@ from .busy import busy_training
 from .common import GOALS, NAV2, PAPER, ROOT, ROW, SEED, SIZES, Bench, best_of, rate, show, synth_layouts
 from .data import ingest, ingest_seconds, label_batch, labelling, naive_labels, paper_datasets, render_loop, rendering
 from .decide import aoti_compiled, decisions, inference, todays_path
-from .fanout import layouts_fanout
+from .fanout import compare_fanout, layouts_fanout
 from .load import contract_states, serve_load, serving
 from .propose import proposal
 from .shift import shift_seconds, simulation
 from .train import (LAUNCHER, MEMORY_BUDGET, MEMORY_QUICK, MEMORY_STAGES, child_peak, label_states, stage_memory,
                     training)
 
-__all__ = ["GOALS", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES", "NAV2", "PAPER", "ROOT", "ROW",
+__all__ = ["GOALS", "compare_fanout", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES", "NAV2", "PAPER", "ROOT", "ROW",
            "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "best_of", "busy_training", "child_peak",
            "contract_states", "decisions", "inference", "ingest", "ingest_seconds", "label_batch", "label_states",
            "labelling", "layouts_fanout", "main", "naive_labels", "paper_datasets", "proposal", "rate", "render_loop", "rendering",
@@ -54,7 +55,7 @@ __all__ = ["GOALS", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES"
            "todays_path", "training"]
 
 ROWS = [labelling, rendering, ingest, paper_datasets, decisions, inference, training, busy_training, stage_memory,
-        simulation, proposal, layouts_fanout]
+        simulation, proposal, layouts_fanout, compare_fanout]
 
 
 def main(quick: bool = False, scale: tuple[str, ...] = ("S",), rows: tuple[str, ...] = (), aoti: bool = False) -> dict:

@@ -1,7 +1,11 @@
-"""Fan-out row (`layouts_fanout`): `python -m pipeline layouts` over three small synthetic layouts, one after
-the other in this process (`--ray off`, the baseline) and as tasks on a local Ray (`--ray auto`, Ray's
-start-up counted in), each from empty artifacts; the ratio of the wall times, and whether both runs give the
-same table (result and accuracy per layout: the trainings run on one thread, so they are bit-identical).
+"""Fan-out rows, each one after the other in this process (`--ray off`, the baseline) against tasks on a local
+Ray (`--ray auto`, Ray's start-up counted in), from the same artifacts, with the ratio of the wall times and
+whether both give the same results:
+- `layouts_fanout`: `python -m pipeline layouts` over three small synthetic layouts from empty artifacts (the
+  table's result and accuracy per layout: the trainings run on one thread, so they are bit-identical);
+- `compare_fanout`: `simulate --compare` on the Nav2 warehouse (../shared/maps), 10 seeds of std, oracle,
+  random and, when artifacts/nav2_warehouse/promoted holds one, the promoted model (the bench trains none),
+  from no finished shifts (every summary but its wall seconds).
 """
 from __future__ import annotations
 
@@ -12,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from .common import Bench, show
+from .common import ROOT, Bench, show
 
 # Three small floors with a short floor-preset training each (about a minute apiece on the project's 2 cores).
 TRAIN = ("train: {preset: floor, pretrained: 'off', floor_batch_size: 64, pending_mix: [3, 5, 10], "
@@ -58,3 +62,37 @@ def layouts_fanout(b: Bench, figures: dict) -> dict:
     show("layouts x3 on Ray (local)", f"{ray_s:.1f} s", f"in turn {serial_s:.1f} s", serial_s / ray_s,
          f"{epochs} floor epochs each; tables {'identical' if same else 'DIFFER'}")
     return {"serial_s": serial_s, "ray_s": ray_s, "speedup": serial_s / ray_s, "identical": same}
+
+
+def compare_fanout(b: Bench, figures: dict) -> dict:
+    from ...artifacts.policy import ensure_derived
+    from ...config import load_settings
+    from ...sim.run import compare
+    from ..real_layouts import assemble
+    from .common import NAV2
+    if not NAV2.is_file():
+        show("compare x10 seeds on Ray (local)", "skipped", "", None, f"{NAV2} not found")
+        return {}
+    seeds, hours = (4, 1.0) if b.quick else (10, 8.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        layout = assemble("nav2_warehouse", NAV2.parents[1], Path(tmp))
+        art = Path(tmp) / "art"
+        (art / layout.name).mkdir(parents=True)
+        ensure_derived(layout, art / layout.name, load_settings(layout))      # what ingest and segment write
+        promoted = ROOT / "artifacts" / layout.name / "promoted"
+        if (promoted / "card.json").is_file():             # `make layout LAYOUT=build/layouts/nav2_warehouse`'s
+            shutil.copytree(promoted, art / layout.name / "promoted")
+        results, walls = {}, {}
+        for ray in ("off", "auto"):
+            shutil.rmtree(art / layout.name / "sim", ignore_errors=True)      # no shift taken from the other run
+            t0 = time.perf_counter()
+            with contextlib.redirect_stdout(io.StringIO()):
+                runs = compare(layout, art, seeds, ray=ray, hours=hours)
+            walls[ray] = time.perf_counter() - t0
+            results[ray] = {name: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs] for name, rs in runs.items()}
+    same = results["off"] == results["auto"]
+    shifts = sum(len(rs) for rs in results["off"].values())
+    show(f"compare x{seeds} seeds on Ray (local)", f"{walls['auto']:.1f} s", f"in turn {walls['off']:.1f} s",
+         walls["off"] / walls["auto"], f"Nav2, {shifts} shifts of {hours:g} h; summaries {'identical' if same else 'DIFFER'}")
+    return {"serial_s": walls["off"], "ray_s": walls["auto"], "speedup": walls["off"] / walls["auto"], "shifts": shifts,
+            "identical": same}
