@@ -18,6 +18,21 @@ def load_policy(art: Path, grid, promoted: Path, log=None):
     """The promoted networks of a layout as a core.policy.ModelPolicy, after checking the card."""
     from ..core.policy import ModelPolicy
     from ..core.states import frame_of
+    card, shas = checked_card(grid, promoted)
+    frame = frame_of(grid)
+    regions = load_regions(art)
+    nets = {}
+    for name, sc in card["scenarios"].items():
+        path = Path(promoted) / f"model-{name}.pt"
+        if log is not None:
+            log.add_input(path.name, path)
+        nets[int(sc["pending"])] = load_model(path, grid, regions, frame)[0]
+    return ModelPolicy(nets, frame, shas, OnnxCache())
+
+
+def checked_card(grid, promoted: Path) -> tuple[dict, dict[int, str]]:
+    """(card, pending count -> its weights' SHA-256: ModelPolicy.weights_sha256) of the promoted model, its
+    weights checked against the card and the card against the layout; no network loaded."""
     if Path(promoted).name == PROMOTED:                 # a promotion killed midway left no promoted/
         settle_promoted(Path(promoted).parent)
     card = read_card(promoted)
@@ -25,16 +40,8 @@ def load_policy(art: Path, grid, promoted: Path, log=None):
     if card.get("layout") != grid.name or card.get("task_ids_sha256") != task_ids_sha256(grid.task_ids):
         raise LayoutError(f"{Path(promoted) / CARD}: model card is for layout {card.get('layout')!r} with "
                           f"other task slots; expected {grid.name!r} with the {len(grid.task_ids)} slots of its tasks.yaml")
-    frame = frame_of(grid)
-    regions = load_regions(art)
-    nets, shas = {}, {}
-    for name, sc in card["scenarios"].items():
-        path = Path(promoted) / f"model-{name}.pt"
-        if log is not None:
-            log.add_input(path.name, path)
-        nets[int(sc["pending"])] = load_model(path, grid, regions, frame)[0]
-        shas[int(sc["pending"])] = card.get("weights", {}).get(path.name, "")
-    return ModelPolicy(nets, frame, shas, OnnxCache())
+    return card, {int(sc["pending"]): card.get("weights", {}).get(f"model-{name}.pt", "")
+                  for name, sc in card["scenarios"].items()}
 
 
 def promote_exported(art: Path, models: dict[str, Path], card: dict) -> Path:

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..artifacts import load_layout, load_regions, read_json, write_json, write_text
-from ..artifacts.policy import load_policy
+from ..artifacts.policy import checked_card, load_policy
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError, Settings
@@ -83,18 +83,21 @@ class Shifts:
         self.reused = self.total = 0
         self.taken: list[bool] = []          # of the last run_all's jobs: taken from a file (not run)
 
-    def file(self, cfg, policy: str, seed: int, model=None) -> tuple[Path, str, dict]:
-        """(summary file, key, what the key is over) of the shift (cfg, policy, seed)."""
+    def file(self, cfg, policy: str, seed: int, weights: dict | None = None) -> tuple[Path, str, dict]:
+        """(summary file, key, what the key is over) of the shift (cfg, policy, seed); `weights`: the model's
+        (ModelPolicy.weights_sha256)."""
         simulate = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in NOT_OF_A_SHIFT}
-        weights = model.weights_sha256 if policy == "model" and model is not None else None
+        weights = weights if policy == "model" else None
         parts = {**self.base, "simulate": simulate, "policy": policy, "seed": seed, "model_sha256": weights}
         key = hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
         return self.dir / f"{policy}-seed{seed}-{key}.json", key, parts
 
-    def run_all(self, jobs: list[tuple], model=None) -> list[dict]:
-        """The summaries of every (cfg, policy, seed) of `jobs`, in that order."""
+    def run_all(self, jobs: list[tuple], model=None, weights: dict | None = None) -> list[dict]:
+        """The summaries of every (cfg, policy, seed) of `jobs`, in that order. `model`: the promoted policy
+        loaded here (--ray off), else `weights`, its weights' SHA-256s (the workers load it)."""
         from ..cluster import fan_out
-        files = [self.file(cfg, policy, seed, model) for cfg, policy, seed in jobs]
+        weights = model.weights_sha256 if model is not None else weights
+        files = [self.file(cfg, policy, seed, weights) for cfg, policy, seed in jobs]
         out: list[dict | None] = []
         for path, key, _ in files:
             kept = read_json(path)
@@ -106,9 +109,7 @@ class Shifts:
         todo = [k for k, o in enumerate(out) if o is None]
         if todo:
             self.dir.mkdir(parents=True, exist_ok=True)                # artifacts' writers make no folders
-            if self.ray == "off":                                       # this process's plan and model: no reload
-                LOADED[self.load] = (self.plan, model)
-            weights = model.weights_sha256 if model is not None else None
+            LOADED[self.load] = (self.plan, model)      # for the shifts run here (--ray off): no reload
             work = [(self.load, weights, jobs[k], str(files[k][0]), files[k][1], files[k][2]) for k in todo]
             names = [f"{jobs[k][1]}-seed{jobs[k][2]}" for k in todo]
             for k, done in zip(todo, fan_out(one_shift, work, names, self.ray, "shifts")):
@@ -214,16 +215,21 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
         shifts = Shifts(art, settings, plan, where, ray)
         sim = art / "sim"
         sim.mkdir(parents=True, exist_ok=True)                        # artifacts' writers make no folders
-        model = None
-        if "model" in policies:
-            if (art / "promoted" / "card.json").is_file():
+        model = weights = None
+        promoted = art / "promoted"
+        if "model" in policies and (promoted / "card.json").is_file():
+            if ray == "off":
                 model = load_promoted(art, plan, log)
-            else:
-                notes.append(f"model: skipped, no promoted model in {art / 'promoted'}")
-                print(f"simulate {plan.grid.name}: {notes[-1]}")
-        names = [n for n in policies if n != "model" or model is not None]
+            else:                                # the workers load it: here only its card, checked
+                weights = checked_card(plan.grid, promoted)[1]
+                for f in sorted(promoted.glob("model-*.pt")):
+                    log.add_input(f.name, f)
+        elif "model" in policies:
+            notes.append(f"model: skipped, no promoted model in {promoted}")
+            print(f"simulate {plan.grid.name}: {notes[-1]}")
+        names = [n for n in policies if n != "model" or model is not None or weights is not None]
         jobs = [(cfg, name, s) for name in names for s in range(cfg.seeds)]
-        summaries = shifts.run_all(jobs, model)
+        summaries = shifts.run_all(jobs, model, weights)
         for (_, name, s), summary, reused in zip(jobs, summaries, shifts.taken):
             write_json(sim / f"{name}-seed{s}.json", summary)
             runs.setdefault(name, []).append(summary)
