@@ -124,6 +124,11 @@ RAY = arg("--ray", default="auto", metavar="auto|off|ADDRESS", help="auto: a loc
           "cluster (`ray start --head` prints it); docs/cluster.md")
 
 
+RAY_LABELS = arg("--ray", default="off", metavar="off|auto|ADDRESS", help="where the floors' states are labelled: "
+                 "off (default), in this process; auto, a local Ray with this machine's cores, an epoch ahead of "
+                 "the training; ADDRESS, that cluster's workers; docs/cluster.md")
+
+
 class SynthFlags:
     """synth's flags (pipeline.synth.add_flags: one per Warehouse field with a docstring)."""
 
@@ -161,7 +166,7 @@ def _segment(args):
 
 def _pretrain(args):
     from .stages import pretrain
-    pretrain.run(args.out, overrides(args), args.heldout_layout)
+    pretrain.run(args.out, overrides(args), args.heldout_layout, ray=args.ray)
 
 
 def _propose(args):
@@ -330,7 +335,7 @@ COMMANDS = (
         setting("--floors", "pretrain.floors", type=int, metavar="N"),
         setting("--heldout", "pretrain.heldout", type=int, metavar="N"),
         setting("--epochs", "pretrain.epochs", type=int, metavar="N"),
-        setting("--states", "pretrain.states", type=int, metavar="N")), _pretrain,
+        setting("--states", "pretrain.states", type=int, metavar="N"), RAY_LABELS), _pretrain,
         "A killed run resumes from OUT/checkpoint.pt; the floors are drawn once into OUT/floors/."),
     Command("layout", "every stage, ingest to promoted model and report, skipping what is up to date", (
         layout_(),

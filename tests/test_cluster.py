@@ -246,3 +246,25 @@ def test_compare_on_a_cluster_gives_the_serial_summaries_also_when_a_worker_node
                              *compare[1:], "--ray", cluster.address], capture_output=True, text=True)
     assert joined.returncode == 0, joined.stderr           # the cluster, one node short, takes the next layout
     assert summaries(killed / "tiny_b/sim") == summaries(ref / "tiny_b/sim")
+
+
+@pytest.mark.slow
+@RAY_TESTS
+def test_pretraining_labelled_on_a_cluster_trains_the_weights_of_labelling_in_process(cli, tmp_path, cluster):
+    ranges = {"aisles": [2, 2], "slots_per_face": [6, 6], "slot_pitch": [1.0, 1.2], "aisle_width": [1.6, 2.0],
+              "rack_depth": [0.8, 0.8], "cross_aisles": [0, 0], "open_floor": [0, 0], "cell_size": [0.3, 0.3],
+              "degraded": [0, 0]}
+    cards = {}
+    for ray in ("off", cluster.address):
+        out = tmp_path / ("off" if ray == "off" else "on")
+        out.mkdir()
+        (out / "layout.yaml").write_text(
+            "train: {channels: 8, dilations: [1, 2], head: 16, floor_batch_size: 32, pending_mix: [3, 5], "
+            "fleet_mix: [2, 4], threads: 1, threads_from_load: false}\n"
+            f"pretrain: {{floors: 3, heldout: 1, epochs: 3, states: 64, test_states: 50, ranges: {json.dumps(ranges)}}}\n")
+        r = cli("pretrain", out, "--ray", ray)
+        assert r.returncode == 0, r.stderr
+        cards[ray] = json.loads((out / "card.json").read_text())
+    off, on = cards["off"], cards[cluster.address]
+    assert on["model_sha256"] == off["model_sha256"] and on["heldout"] == off["heldout"]
+    assert len(on["curves"]["label_seconds"]) == 3

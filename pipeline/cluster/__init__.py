@@ -11,6 +11,7 @@ checkpoints, stamps). Results come back in the order the work was given, whateve
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import dataclass
@@ -49,38 +50,66 @@ def fan_out(fn: Callable, work: list[tuple], names: list[str], ray: str = "auto"
             progress: bool = True) -> list[Done]:
     """fn(*args) for every args of `work`, as Ray tasks or in process (see the module docstring); a Done per
     item, in `work`'s order."""
-    if ray == "off" or (ray == "auto" and len(work) < 2):
-        bar = tqdm(total=len(work), desc=f"  {what}", unit="task", disable=not progress, leave=False)
-        out = []
-        for args, name in zip(work, names):
-            out.append(timed(fn, name, *args))
-            bar.update()
-        bar.close()
-        return out
+    if ray == "auto" and len(work) < 2:
+        ray = "off"
+    with session(ray) as on_ray:
+        return Submitted(fn, work, names, on_ray).results(what, progress)
+
+
+@contextlib.contextmanager
+def session(ray: str):
+    """Ray started ("auto") or joined (an address) for what runs inside, and shut down after unless it was
+    running already; "off": nothing. Yields whether Submitted work goes to Ray."""
+    if ray == "off":
+        yield False
+        return
     import ray as ray_lib
     started_here = not ray_lib.is_initialized()
     if started_here:
         start(ray_lib, ray)
     try:
-        task = ray_lib.remote(num_cpus=1, max_retries=RETRIES)(timed)
-        refs = [task.remote(fn, name, *args) for args, name in zip(work, names)]
-        order = {ref: k for k, ref in enumerate(refs)}
-        out: list[Done | None] = [None] * len(refs)
-        pending = list(refs)
-        with tqdm(total=len(refs), desc=f"  {what} on Ray", unit="task", disable=not progress, leave=False) as bar:
+        yield True
+    finally:
+        if started_here:
+            ray_lib.shutdown()
+
+
+class Submitted:
+    """fn(*args) for every args of `work`, handed to Ray now (inside a session that yielded True), collected
+    later by results(); in process (False), run when results() is called. So a caller can submit the next
+    piece of work before it does its own (pretraining labels an epoch ahead while it trains)."""
+
+    def __init__(self, fn: Callable, work: list[tuple], names: list[str], on_ray: bool):
+        self.fn, self.work, self.names, self.refs = fn, work, names, None
+        if on_ray:
+            import ray as ray_lib
+            task = ray_lib.remote(num_cpus=1, max_retries=RETRIES)(timed)
+            self.refs = [task.remote(fn, name, *args) for args, name in zip(work, names)]
+
+    def results(self, what: str = "tasks", progress: bool = False) -> list[Done]:
+        """A Done per item, in `work`'s order, whatever order they finished in."""
+        if self.refs is None:
+            with tqdm(total=len(self.work), desc=f"  {what}", unit="task", disable=not progress, leave=False) as bar:
+                out = []
+                for args, name in zip(self.work, self.names):
+                    out.append(timed(self.fn, name, *args))
+                    bar.update()
+            return out
+        import ray as ray_lib
+        order = {ref: k for k, ref in enumerate(self.refs)}
+        done: list[Done | None] = [None] * len(self.refs)
+        pending = list(self.refs)
+        with tqdm(total=len(pending), desc=f"  {what} on Ray", unit="task", disable=not progress, leave=False) as bar:
             while pending:
                 ready, pending = ray_lib.wait(pending, num_returns=1)
                 for ref in ready:
                     k = order[ref]
                     try:
-                        out[k] = ray_lib.get(ref)
+                        done[k] = ray_lib.get(ref)
                     except Exception as exc:          # noqa: BLE001 - a task lost past its retries
-                        out[k] = Done(names[k], None, one_line(exc))
+                        done[k] = Done(self.names[k], None, one_line(exc))
                     bar.update()
-        return out
-    finally:
-        if started_here:
-            ray_lib.shutdown()
+        return done
 
 
 def start(ray_lib, ray: str) -> None:

@@ -60,21 +60,24 @@ def make_floor(name: str, grid: Layout, regions: np.ndarray, cfg: ModelConfig, t
     return Floor(name, grid, frame, net, seed, grid.dist.largest() if cfg.distance_head else None)
 
 
-def epoch_parts(floors: list[Floor], train: Train, states: int, epoch: int) -> tuple[list[Batchable], list[int]]:
-    """(Batchables, the floor of each): `states` fresh states per floor, a batch per (pending, fleet) pair
-    drawn from the mixes by the floor's seed and the epoch."""
+def floor_parts(grid: Layout, frame: Frame, seed: int, dist_scale: float | None, train: Train, states: int,
+                epoch: int) -> list[Batchable]:
+    """One floor's labelled training states of `epoch`: `states` fresh states, a batch per (pending, fleet)
+    pair drawn from the mixes by the floor's seed and the epoch (a function of its arguments alone, so any
+    process labels the same states)."""
     pairs, batch = mix_pairs(train.pending_mix, train.fleet_mix), batch_size(train, "floor")
-    parts, owner = [], []
-    for k, f in enumerate(floors):
-        rng = np.random.default_rng([f.seed, epoch, 7])
-        n_slots = len(f.grid.task_ids)
-        for j in range(max(1, states // batch)):
-            p, v = pairs[int(rng.integers(len(pairs)))]
-            sc = mix_scenario(TEST_SCENARIOS[1], n_slots, p, v)
-            parts.append(batchable(f.frame, draw(f.grid, sc, batch, f.seed, "train", epoch * 4096 + j), f.grid,
-                                   f.dist_scale))
-            owner.append(k)
-    return parts, owner
+    rng = np.random.default_rng([seed, epoch, 7])
+    out = []
+    for j in range(max(1, states // batch)):
+        p, v = pairs[int(rng.integers(len(pairs)))]
+        sc = mix_scenario(TEST_SCENARIOS[1], len(grid.task_ids), p, v)
+        out.append(batchable(frame, draw(grid, sc, batch, seed, "train", epoch * 4096 + j), grid, dist_scale))
+    return out
+
+
+def epoch_parts(floors: list[Floor], train: Train, states: int, epoch: int) -> list[list[Batchable]]:
+    """Every floor's floor_parts of `epoch`, labelled in this process."""
+    return [floor_parts(f.grid, f.frame, f.seed, f.dist_scale, train, states, epoch) for f in floors]
 
 
 def test_sets(floors: list[Floor], n: int) -> dict[str, dict[str, Batchable]]:
@@ -94,9 +97,12 @@ def accuracies(floors: list[Floor], sets: dict) -> dict[str, dict[str, float]]:
 
 
 def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: int, states: int, test_states: int,
-             ckpt, fp: str, code: str = "", progress: bool = True, on_epoch=None) -> dict:
+             ckpt, fp: str, code: str = "", progress: bool = True, on_epoch=None, label=None) -> dict:
     """Train the shared weights (floors[0].net's) for `epochs`; returns the curves, with every held-out
-    floor's accuracy per epoch. Resumes from `ckpt` (artifacts.Checkpoint) when fingerprint and code match."""
+    floor's accuracy per epoch. Resumes from `ckpt` (artifacts.Checkpoint) when fingerprint and code match.
+    `label(epoch)`: every floor's floor_parts of that epoch, from wherever they are labelled (default: here,
+    epoch_parts); `label_seconds` is how long the loop waited for them."""
+    label = label or (lambda epoch: epoch_parts(floors, train, states, epoch))
     master = floors[0].net
     steps = len(floors) * max(1, states // batch_size(train, "floor"))
     opt, sched = optimiser(master, train, "floor", epochs, steps)
@@ -110,7 +116,9 @@ def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: in
         t0 = time.perf_counter()
         for f in floors:
             f.net.train()
-        parts, owner = epoch_parts(floors, train, states, epoch)
+        per_floor = label(epoch)
+        parts = [part for floor in per_floor for part in floor]
+        owner = [k for k, floor in enumerate(per_floor) for _ in floor]
         label_s = time.perf_counter() - t0
         schedule = batches(parts, batch_size(train, "floor"), steps, gen)
         total, correct, seen = 0.0, 0, 0

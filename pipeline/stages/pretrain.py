@@ -27,11 +27,12 @@ from tqdm import tqdm
 from ..artifacts import Checkpoint, save_torch, write_json, write_text
 from ..audit import AuditLog, sha256_file
 from ..audit.codehash import code_sha256
+from ..cluster import Submitted, session
 from ..config import LayoutError, load_settings
 from ..core.grid import build_layout
 from ..core.learn import fingerprint, seed_text
 from ..core.model import GATE_BIAS, ModelConfig, n_params
-from ..core.pretrain import Floor, make_floor, pretrain, shared_state
+from ..core.pretrain import Floor, epoch_parts, floor_parts, make_floor, pretrain, shared_state
 from ..core.segmentation import segment
 from ..synth import write as synth_write
 from ..synth.draws import floor as drawn_floor
@@ -99,6 +100,51 @@ def floors_of(out: Path, settings, heldout_layouts, cfg: ModelConfig, log, progr
     return train_floors, heldout
 
 
+class Labeller:
+    """label(epoch) for the pretraining loop. In process (`--ray off`): each epoch's states labelled when the
+    loop asks. On Ray: the first epoch labelled here (this process has the floors), and every next epoch's
+    floors submitted as tasks (`labelled`, one a floor) as soon as one is handed over, so that the workers
+    label epoch e + 1 while the loop trains epoch e."""
+
+    def __init__(self, out: Path, floors: list[Floor], settings, on_ray: bool):
+        self.out, self.floors, self.train, self.on_ray = out, floors, settings.train, on_ray
+        self.states, self.epochs = settings.pretrain.states, settings.pretrain.epochs
+        self.pending: dict[int, Submitted] = {}
+
+    def submit(self, epoch: int) -> None:
+        if epoch < self.epochs and epoch not in self.pending:
+            work = [(str(self.out / "floors" / f.name), f.seed, f.dist_scale is not None, self.train, self.states, epoch)
+                    for f in self.floors]
+            self.pending[epoch] = Submitted(labelled, work, [f.name for f in self.floors], True)
+
+    def __call__(self, epoch: int) -> list[list]:
+        if not self.on_ray or epoch not in self.pending:
+            if self.on_ray:
+                self.submit(epoch + 1)
+            return epoch_parts(self.floors, self.train, self.states, epoch)
+        done = self.pending.pop(epoch).results()
+        self.submit(epoch + 1)
+        failed = next((d for d in done if d.error is not None), None)
+        if failed is not None:
+            raise RuntimeError(f"pretrain: labelling floor {failed.name} of epoch {epoch + 1} failed: {failed.error}")
+        return [d.value for d in done]
+
+
+# floor folder -> (grid, frame, its dist_scale): the floors a worker process has built for `labelled`
+FLOORS: dict[str, tuple] = {}
+
+
+def labelled(folder: str, seed: int, distance: bool, train, states: int, epoch: int) -> list:
+    """One floor's floor_parts of `epoch`, in whichever process runs it (its grid built once per process from
+    the floor's folder, as floors_of builds it)."""
+    from ..core.states import frame_of
+    if folder not in FLOORS:
+        grid, _ = grid_of(Path(folder))
+        FLOORS[folder] = (grid, frame_of(grid), grid.dist.largest() if distance else None)
+    grid, frame, scale = FLOORS[folder]
+    return floor_parts(grid, frame, seed, scale, train, states, epoch)
+
+
 def summary(f: Floor) -> dict:
     return {"name": f.name, "seed": f.seed, "slots": len(f.grid.task_ids), "aisles": len(f.grid.aisle_names),
             "frame": list(f.frame.shape), "cell_size": f.grid.cell_size, "stride": f.net.stride}
@@ -115,7 +161,8 @@ def report_text(card: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bool = True) -> dict:
+def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bool = True, ray: str = "off") -> dict:
+    """`pretrain OUT`; `ray`: the --ray flag (where the training floors' states are labelled, cluster.session)."""
     out = Path(out_dir)
     settings = load_settings(out, overrides)
     t_start = time.perf_counter()
@@ -141,9 +188,10 @@ def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bo
                       f"floors s2 {mean:.4f} (" + ", ".join(f"{n} {a['s2']:.3f}" for n, a in held.items())
                       + f") ({h['seconds'][-1]:.0f} s)")
 
-        history = pretrain(floors, heldout, settings.train, p.epochs, p.states, p.test_states,
-                           Checkpoint(out / "checkpoint.pt"), fp, code_sha256("pipeline.stages.pretrain"),
-                           progress, on_epoch)
+        with session(ray) as on_ray:
+            history = pretrain(floors, heldout, settings.train, p.epochs, p.states, p.test_states,
+                               Checkpoint(out / "checkpoint.pt"), fp, code_sha256("pipeline.stages.pretrain"),
+                               progress, on_epoch, Labeller(out, floors, settings, on_ray))
         save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp}, out / "model.pt")
         card = {"kind": "pretrained", "model_sha256": sha256_file(out / "model.pt"), "parameters": n_params(floors[0].net),
                 "model_config": cfg.to_dict(), "ranges": p.ranges, "epochs": len(history["epoch"]),
