@@ -92,8 +92,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                               f"({torch.__version__}) sees no CUDA GPU; expected 'cpu' here, or a CUDA build of torch")
         log.add_input("layout.npz", out / "layout.npz")
         log.add_input("segment.npz", out / "segment.npz")
-        grid = load_layout(out / "layout.npz")
-        regions = load_regions(out)
+        grid, regions = load_layout(out / "layout.npz"), load_regions(out)
         frame = frame_of(grid)
         ids = layout_ids(grid, frame)                     # saved with the model: what a later adapt maps from
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
