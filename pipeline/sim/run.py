@@ -44,8 +44,11 @@ from .stats import METRICS, compare_png, compare_table, mean_ci, paired_table, r
 
 def load_plan(art: Path, settings: Settings, where: str) -> Plan:
     """The plan of the layout in `art` (layout.npz, segment.npz); `where` names the tasks file in errors."""
-    grid = load_layout(art / "layout.npz")
-    return plan_of(grid, load_regions(art), settings.reach, settings.simulate.default_dock, where)
+    return plan_at(art, where, settings.reach, settings.simulate.default_dock)
+
+
+def plan_at(art, where: str, reach: float, dock) -> Plan:
+    return plan_of(load_layout(Path(art) / "layout.npz"), load_regions(Path(art)), reach, dock, where)
 
 
 def load_promoted(art: Path, plan: Plan, log=None):
@@ -76,10 +79,12 @@ class Shifts:
 
     def __init__(self, art: Path, settings: Settings, plan: Plan, where: str, ray: str = "off"):
         self.art, self.dir, self.plan, self.ray = Path(art), Path(art) / "sim" / "shifts", plan, ray
-        self.load = (str(art), where, settings.reach, settings.simulate.default_dock)   # a worker's load_plan
         self.base = {"layout_npz_sha256": sha256_file(Path(art) / "layout.npz"),
                      "segment_npz_sha256": sha256_file(Path(art) / "segment.npz"), "reach": settings.reach,
                      "code_sha256": code_sha256("pipeline.sim.fleet", "pipeline.sim.plan", "pipeline.artifacts.policy")}
+        # a worker's plan_at, and what the plan is of: a worker keeps one plan per (folder, its files' contents)
+        self.load = (str(art), where, settings.reach, settings.simulate.default_dock, self.base["layout_npz_sha256"],
+                     self.base["segment_npz_sha256"])
         self.reused = self.total = 0
         self.taken: list[bool] = []          # of the last run_all's jobs: taken from a file (not run)
 
@@ -109,13 +114,18 @@ class Shifts:
         todo = [k for k, o in enumerate(out) if o is None]
         if todo:
             self.dir.mkdir(parents=True, exist_ok=True)                # artifacts' writers make no folders
-            LOADED[self.load] = (self.plan, model)      # for the shifts run here (--ray off): no reload
             work = [(self.load, weights, jobs[k], str(files[k][0]), files[k][1], files[k][2]) for k in todo]
             names = [f"{jobs[k][1]}-seed{jobs[k][2]}" for k in todo]
-            for k, done in zip(todo, fan_out(one_shift, work, names, self.ray, "shifts")):
-                if done.error is not None:
-                    raise RuntimeError(f"simulate: shift {done.name} failed: {done.error}")
-                out[k] = done.value
+            LOADED.clear()
+            LOADED[self.load] = (self.plan, model)      # for the shifts run here (--ray off): no reload
+            try:
+                done = fan_out(one_shift, work, names, self.ray, "shifts")
+            finally:
+                LOADED.clear()                          # this process keeps no plan past its command
+            for k, d in zip(todo, done):
+                if d.error is not None:
+                    raise LayoutError(f"simulate: shift {d.name} failed: {d.error}")    # one line, as in process
+                out[k] = d.value
         return out
 
     def said(self) -> str | None:
@@ -125,18 +135,18 @@ class Shifts:
         return f"resumed: {self.reused} of {self.total} shifts taken from {self.dir} (finished by an earlier run)"
 
 
-# (art, where, reach, dock) -> (plan, model): what a process has loaded for its shifts. A Ray worker runs many
-# shifts of one layout; it loads the plan and the promoted model at its first and keeps them.
+# Shifts.load -> (plan, model): the one layout a process has loaded for its shifts. A Ray worker runs many
+# shifts of one layout; it loads the plan and the promoted model at its first and keeps them for the next.
 LOADED: dict[tuple, tuple] = {}
 
 
-def one_shift(load: tuple, weights: str | None, job: tuple, path: str, key: str, parts: dict) -> dict:
+def one_shift(load: tuple, weights: dict | None, job: tuple, path: str, key: str, parts: dict) -> dict:
     """One shift of a Shifts.run_all, in whichever process runs it: its summary, written to `path`."""
     cfg, policy, seed = job
     plan, model = LOADED.get(load, (None, None))
     if plan is None:
-        art, where, reach, dock = load
-        plan = plan_of(load_layout(Path(art) / "layout.npz"), load_regions(Path(art)), reach, dock, where)
+        LOADED.clear()
+        plan = plan_at(*load[:4])
         LOADED[load] = (plan, None)
     if policy == "model" and (model is None or model.weights_sha256 != weights):
         model = load_promoted(Path(load[0]), plan)

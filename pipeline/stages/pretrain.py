@@ -126,7 +126,7 @@ class Labeller:
         self.submit(epoch + 1)
         failed = next((d for d in done if d.error is not None), None)
         if failed is not None:
-            raise RuntimeError(f"pretrain: labelling floor {failed.name} of epoch {epoch + 1} failed: {failed.error}")
+            raise LayoutError(f"pretrain: labelling floor {failed.name} of epoch {epoch + 1} failed: {failed.error}")
         return [d.value for d in done]
 
 

@@ -207,7 +207,12 @@ def default_start(train, preset: str, out: Path, name: str, progress: bool) -> P
     """The pretrained floor model a run with nothing else to start from fine-tunes (train.pretrained
     "auto", the floor preset, ARTIFACTS/pretrained/ holding a pretrain run's output), or None: from scratch."""
     folder = Path(out).parent / PRETRAINED_DIR
-    if train.pretrained != "auto" or preset != "floor" or not is_pretrained(folder):
+    if train.pretrained != "auto" or preset != "floor":
+        return None
+    if not is_pretrained(folder):
+        if progress:              # another --artifacts root than the repository's, or a clone without it
+            print(f"train {name}: no pretrained floor model in {folder} (train.pretrained: auto); training from "
+                  f"scratch (copy the repository's artifacts/pretrained/ there to start from it)")
         return None
     if progress:
         print(f"train {name}: starting from the pretrained floor model in {folder} (train.pretrained: auto; "
