@@ -78,7 +78,7 @@ class Shifts:
     killed run, or a task whose worker died, loses no finished shift."""
 
     def __init__(self, art: Path, settings: Settings, plan: Plan, where: str, ray: str = "off"):
-        self.art, self.dir, self.plan, self.ray = Path(art), Path(art) / "sim" / "shifts", plan, ray
+        self.dir, self.plan, self.ray = Path(art) / "sim" / "shifts", plan, ray
         self.base = {"layout_npz_sha256": sha256_file(Path(art) / "layout.npz"),
                      "segment_npz_sha256": sha256_file(Path(art) / "segment.npz"), "reach": settings.reach,
                      "code_sha256": code_sha256("pipeline.sim.fleet", "pipeline.sim.plan", "pipeline.artifacts.policy")}

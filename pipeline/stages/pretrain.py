@@ -34,6 +34,7 @@ from ..core.learn import fingerprint, seed_text
 from ..core.model import GATE_BIAS, ModelConfig, n_params
 from ..core.pretrain import Floor, epoch_parts, floor_parts, make_floor, pretrain, shared_state
 from ..core.segmentation import segment
+from ..core.states import frame_of
 from ..synth import write as synth_write
 from ..synth.draws import floor as drawn_floor
 
@@ -137,7 +138,6 @@ FLOORS: dict[str, tuple] = {}
 def labelled(folder: str, seed: int, distance: bool, train, states: int, epoch: int) -> list:
     """One floor's floor_parts of `epoch`, in whichever process runs it (its grid built once per process from
     the floor's folder, as floors_of builds it)."""
-    from ..core.states import frame_of
     if folder not in FLOORS:
         grid, _ = grid_of(Path(folder))
         FLOORS[folder] = (grid, frame_of(grid), grid.dist.largest() if distance else None)

@@ -47,9 +47,9 @@ from .shift import shift_seconds, simulation
 from .train import (LAUNCHER, MEMORY_BUDGET, MEMORY_QUICK, MEMORY_STAGES, child_peak, label_states, stage_memory,
                     training)
 
-__all__ = ["GOALS", "compare_fanout", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES", "NAV2", "PAPER", "ROOT", "ROW",
+__all__ = ["GOALS", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES", "NAV2", "PAPER", "ROOT", "ROW",
            "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "best_of", "busy_training", "child_peak",
-           "contract_states", "decisions", "inference", "ingest", "ingest_seconds", "label_batch", "label_states",
+           "compare_fanout", "contract_states", "decisions", "inference", "ingest", "ingest_seconds", "label_batch", "label_states",
            "labelling", "layouts_fanout", "main", "naive_labels", "paper_datasets", "proposal", "rate", "render_loop", "rendering",
            "serve_load", "serving", "shift_seconds", "show", "simulation", "stage_memory", "synth_layouts",
            "todays_path", "training"]
