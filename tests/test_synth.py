@@ -110,6 +110,8 @@ def test_the_tiny_preset_goes_through_every_stage(tmp_path, capsys):
     (["--preset", "S", "--cross-aisles", "5"], "are no longer than max_aisle_width"),
     (["--aisles", "2", "--rack-gaps", "0.1"], "--rack-gaps is 0.1 with solid racks"),
     (["--preset", "XL"], "--preset is 'XL'; expected one of"),
+    (["--preset", "tiny", "--rotate", "4"], "--rotate is 4; expected 0, 1, 2 or 3 quarter turns"),
+    (["--preset", "tiny", "--closed-ends", "1.5"], "--closed-ends is 1.5; expected a share in [0, 1]"),
     ([], "--aisles is missing"),
 ])
 def test_a_bad_flag_is_one_clean_error_line(tmp_path, capsys, argv, says):
@@ -129,3 +131,64 @@ def test_an_existing_folder_is_kept_unless_forced(tmp_path, capsys):
     assert sorted(q.name for q in tmp_path.iterdir()) == ["out"]            # no temp folder left beside it
     assert sorted(q.name for q in out.iterdir()) == ["layout.yaml", "map.pgm", "map.yaml", "tasks.yaml"]
     assert (out / "map.pgm").read_bytes() == synth.files(dataclasses.replace(synth.PRESETS["tiny"], seed=5))["map.pgm"]
+
+
+# A floor with pretraining's irregular artefacts: dead ends, racks with one face of slots, boxes on the open floor.
+IRREGULAR = dataclasses.replace(synth.PRESETS["tiny"], aisles=3, slots_per_face=8, cross_aisles=1, cross_width=2.0,
+                                open_floor=10.0, rack_outline=0.0, rack_gaps=0.0, closed_ends=1.0, empty_faces=1.0,
+                                clutter=8.0, seed=5)
+
+
+def slot_distances(grid) -> np.ndarray:
+    return np.asarray(grid.dist)[:, grid.pick]                  # (S, S) path metres between pick cells
+
+
+def test_a_turned_floor_is_the_same_floor_turned(tmp_path):
+    from pipeline.stages import ingest, segment
+    base = dataclasses.replace(IRREGULAR, origin=(0.0, 0.0))
+    grids = []
+    for k in range(4):
+        w = dataclasses.replace(base, rotate=k)
+        synth.write(tmp_path / f"r{k}", w)
+        img = synth_draw.draw(w)
+        assert np.array_equal(load_map(tmp_path / f"r{k}" / "map.yaml", 10**8).data == 100, np.rot90(img, k) == 0)
+        grids.append(ingest.run(tmp_path / f"r{k}", tmp_path / "art"))
+        assert segment.run(tmp_path / f"r{k}", tmp_path / "art").ok
+    h, wd = (n * base.resolution for n in synth_draw.image_shape(base, synth_geometry.plan(base)))
+    x, y = grids[0].task_xy.T                                  # origin (0, 0): map frame = image metres
+    for k, turned in enumerate([(x, y), (h - y, x), (wd - x, h - y), (y, wd - x)]):
+        assert grids[k].task_ids == grids[0].task_ids
+        assert np.allclose(grids[k].task_xy, np.stack(turned, 1), atol=1e-3)
+        # the same paths, up to where the planning grid's cells fall on the turned floor
+        assert np.abs(slot_distances(grids[k]) - slot_distances(grids[0])).max() <= 4 * base.cell_size
+
+
+def test_dead_ends_one_faced_racks_and_clutter_are_on_the_floor_and_the_stages_take_it(tmp_path):
+    from pipeline.stages import ingest, segment
+    p = synth_geometry.plan(IRREGULAR)
+    assert len(p.walls) == len(p.aisle_rects)                  # closed_ends 1: every segment has a dead end
+    per_aisle = {a: {x for _, b, x, _ in p.slots if b == a} for a in ("A1", "A2", "A3")}
+    assert all(len(faces) == 1 for faces in per_aisle.values())   # empty_faces 1: one face each, never none
+    img, res, pad = synth_draw.draw(IRREGULAR), IRREGULAR.resolution, synth_geometry.pad_of(IRREGULAR)
+    ht = img.shape[0]
+
+    def window(x0, y0, x1, y1):
+        return img[ht - synth_geometry.px(y1 + pad, res):ht - synth_geometry.px(y0 + pad, res),
+                   synth_geometry.px(x0 + pad, res):synth_geometry.px(x1 + pad, res)]
+
+    for rect in p.walls:
+        assert (window(*rect) == synth_geometry.WALL).all()
+    for rect in p.aisle_rects:
+        assert (window(*rect) == synth_geometry.FREE).all()
+    racks_right = max(x1 for _, _, x1, _ in p.racks)
+    boxes, n = ndimage.label(window(racks_right + 0.1, 0.1, p.width - 0.1, p.height - 0.1) == synth_geometry.WALL)
+    assert n >= 2 and np.bincount(boxes.ravel())[1:].min() >= (0.4 / res) ** 2 / 2
+    # The stages take it, every slot reachable, and the walls lengthen paths: a dead end's slots are
+    # farther from the aisle's other end than on the open floor.
+    layouts = {}
+    for name, w in (("irregular", IRREGULAR), ("open", dataclasses.replace(IRREGULAR, closed_ends=0.0))):
+        synth.write(tmp_path / name, w)
+        layouts[name] = ingest.run(tmp_path / name, tmp_path / "art")
+        assert segment.run(tmp_path / name, tmp_path / "art").ok
+    closed, opened = slot_distances(layouts["irregular"]), slot_distances(layouts["open"])
+    assert np.isfinite(closed).all() and (closed >= opened - 1e-3).all() and (closed > opened + 1.0).any()

@@ -17,6 +17,11 @@ free floor outside the aisles and at least 2 m apart, so it never closes a passa
 an occupied outline `rack_outline` thick around an unknown interior, with `rack_gaps` of the outline
 left free; any map origin. Seeded: the same Warehouse gives the same bytes.
 
+What makes a floor irregular, each on a flag (pretraining draws them, pipeline/synth/draws.py): racks with
+slots on one face only (`empty_faces`), aisle segments closed by a wall at one end (`closed_ends`),
+free-standing boxes on the open floor with a passage kept around each (`clutter`), and the whole floor
+turned by quarter turns (`rotate`: with 1 or 3 the aisles run along x).
+
 Gray levels and thresholds are map_saver's (free 254, occupied 0, unknown 205; occupied_thresh 0.65,
 free_thresh 0.196), so map_server's trinary rule reads unknown back as unknown. (The paper preset keeps
 free_thresh 0.25, under which 205 reads as free: its unknown lies outside the wall, off the floor.)
@@ -29,8 +34,10 @@ import os
 import shutil
 from pathlib import Path
 
+import numpy as np
+
 from ..config import LayoutError
-from .geometry import (Plan, Warehouse, flag_help, image_shape, origin_of, pad_of, plan, settings_of)
+from .geometry import Plan, Warehouse, flag_help, image_shape, origin_of, plan, settings_of, turn
 
 def add_flags(parser) -> None:
     """The synth command's flags on an argparse parser: one per field flag_help names, its help the docstring,
@@ -86,17 +93,19 @@ def files(w: Warehouse) -> dict[str, bytes]:
     """name -> bytes of the four files of the layout folder."""
     p = plan(w)
     from .draw import draw
-    img = draw(w, p)
+    img = np.ascontiguousarray(np.rot90(draw(w, p), w.rotate))
     h, wd = img.shape
-    pad = pad_of(w)
     ox, oy = origin_of(w)
-    dx, dy = ox + pad, oy + pad              # floor frame -> map frame
+
+    def at(x, y):                            # floor frame -> map frame "x, y"
+        tx, ty = turn(w, p, x, y)
+        return f"x: {num(tx + ox)}, y: {num(ty + oy)}"
     pgm = f"P5\n# CREATOR: {w.creator} {w.resolution:.3f} m/pix\n{wd} {h}\n255\n".encode() + img.tobytes()
     map_yaml = (f"image: map.pgm\nmode: trinary\nresolution: {w.resolution}\norigin: [{num(ox)}, {num(oy)}, 0.0]\n"
                 f"negate: 0\noccupied_thresh: 0.65\nfree_thresh: {w.free_thresh}\n")
     lines = [f"# Pallet slots of {w.title}, metres in the map frame.", "tasks:"]
-    lines += [f"  - {{id: {tid}, aisle: {aisle}, x: {num(x + dx)}, y: {num(y + dy)}}}" for tid, aisle, x, y in p.slots]
-    lines += ["docks:"] + [f"  - {{id: {did}, x: {num(x + dx)}, y: {num(y + dy)}}}" for did, x, y in p.docks]
+    lines += [f"  - {{id: {tid}, aisle: {aisle}, {at(x, y)}}}" for tid, aisle, x, y in p.slots]
+    lines += ["docks:"] + [f"  - {{id: {did}, {at(x, y)}}}" for did, x, y in p.docks]
     reach, max_aisle = settings_of(w)
     comment = w.layout_comment or f"Written by `{w.creator}` ({describe(w, p, img.shape)})."
     layout = (f"# {comment}\ncell_size: {w.cell_size}\nvehicle_radius: {w.vehicle_radius}\nreach: {reach}\n"
@@ -152,4 +161,4 @@ def write(out: Path, w: Warehouse, force: bool = False) -> str:
         shutil.rmtree(tmp, ignore_errors=True)
     shutil.rmtree(old, ignore_errors=True)
     p = plan(w)
-    return f"synth {out}: {describe(w, p, image_shape(w, p))}"
+    return f"synth {out}: {describe(w, p, image_shape(w, p, turned=True))}"

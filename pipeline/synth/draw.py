@@ -5,8 +5,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from .geometry import (DOCK_CLEARANCE, FREE, PATCH_CLEARANCE, SPECKLE_CLEARANCE, SPECKLE_SPACING, UNKNOWN, WALL, Plan,
-               Warehouse, image_shape, pad_of, plan, px)
+from .geometry import (CLUTTER_SIDES, DOCK_CLEARANCE, FREE, PATCH_CLEARANCE, SPECKLE_CLEARANCE, SPECKLE_SPACING, UNKNOWN,
+               WALL, Plan, Warehouse, image_shape, pad_of, plan, px)
 
 
 def draw(w: Warehouse, p: Plan | None = None) -> np.ndarray:
@@ -32,21 +32,51 @@ def draw(w: Warehouse, p: Plan | None = None) -> np.ndarray:
             fill(x0 + t, y0 + t, x1 - t, y1 - t, UNKNOWN)
     if t and w.rack_gaps:
         rack_gaps(img, p, w, rng, rows_cols)
+    for rect in p.walls:
+        fill(*rect, WALL)
 
-    # Noise only on wide free floor: outside the aisles, away from racks, walls and docks.
-    free = img == FREE
-    clearance = cv2.distanceTransform(np.pad(free, 1).astype(np.uint8), cv2.DIST_L2,
-                                      cv2.DIST_MASK_PRECISE)[1:-1, 1:-1] * res        # (H, W) metres
-    keep_out = np.zeros_like(free)
+    # Clutter and noise only on wide free floor: outside the aisles, away from racks, walls and docks.
+    keep_out = np.zeros(img.shape, bool)
     for rect in p.aisle_rects:
         keep_out[rows_cols(*rect)] = True
     for _, dx, dy in p.docks:
         keep_out[rows_cols(dx - DOCK_CLEARANCE, dy - DOCK_CLEARANCE, dx + DOCK_CLEARANCE, dy + DOCK_CLEARANCE)] = True
+    if w.clutter:
+        clutter(img, keep_out, w)
+    clearance = clearance_of(img == FREE, res)
     if w.unknown_patches:
         unknown_patches(img, clearance, keep_out, w, rng)
     if w.speckle:
         speckle(img, clearance >= SPECKLE_CLEARANCE, keep_out, w, rng)
     return img
+
+
+def clearance_of(free: np.ndarray, res: float) -> np.ndarray:
+    """(H, W) metres from each pixel to the nearest one not free (the image's edge counts as not free)."""
+    return cv2.distanceTransform(np.pad(free, 1).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)[1:-1, 1:-1] * res
+
+
+def clutter(img, keep_out: np.ndarray, w: Warehouse) -> None:
+    """`clutter` occupied boxes per 100 m^2 of eligible floor, each side 0.4-2.5 m and turned at random, each
+    centre as far from anything not free as its half-diagonal and a passage (two planning cells beyond the
+    vehicle's inflation) need, and the centres spaced so that two boxes keep a passage between them: the
+    floor stays connected, and the paths bend around them."""
+    res, rng = w.resolution, np.random.default_rng([w.seed, 4])
+    passage = 2 * w.vehicle_radius + 2 * w.cell_size + 0.2
+    lo, hi = CLUTTER_SIDES
+    clearance = clearance_of(img == FREE, res)
+    eligible = np.flatnonzero((clearance >= lo / 2 ** 0.5 + passage) & ~keep_out)
+    count = int(round(w.clutter * len(eligible) * res ** 2 / 100))
+    if not count:
+        return
+    picks = rng.choice(eligible, size=min(len(eligible), 20 * count), replace=False)
+    picks = picks[spaced(np.stack(np.divmod(picks, img.shape[1]), 1), (2 * hi / 2 ** 0.5 + passage) / res, count)]
+    for flat in picks:
+        r, c = divmod(int(flat), img.shape[1])
+        room = (clearance.ravel()[flat] - passage) * 2 ** 0.5          # the longest side that still fits, m
+        sides = rng.uniform(lo, max(lo, min(hi, room)), 2)
+        box = ((c, r), (sides[0] / res, sides[1] / res), float(rng.uniform(0, 90)))
+        cv2.fillPoly(img, [np.round(cv2.boxPoints(box)).astype(np.int32)], WALL)
 
 
 def rack_gaps(img, p: Plan, w: Warehouse, rng, rows_cols) -> None:

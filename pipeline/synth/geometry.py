@@ -4,7 +4,9 @@ plan of racks, aisles, slots and docks a Warehouse asks for, checked; the gray l
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+import numpy as np
 
 from ..config import LayoutError
 
@@ -47,6 +49,15 @@ class Warehouse:
     """unknown blobs (0.3-0.9 m) on wide free floor"""
     docks: int = 1
     """drop-off points along the front cross-aisle"""
+    empty_faces: float = 0.0
+    """share of rack faces left without slots (each aisle keeps one face with slots at least)"""
+    closed_ends: float = 0.0
+    """share of aisle segments closed by a wall across one end, a dead end"""
+    clutter: float = 0.0
+    """free-standing boxes (0.4-2.5 m a side) per 100 square metres of free floor outside the aisles and
+    docks, each with a passage for the vehicle all round"""
+    rotate: int = 0
+    """quarter turns of the whole floor, counter-clockwise (1 or 3: the aisles run along x)"""
     seed: int = 0
     """seed of the artefacts' placement: same flags, same bytes"""
     # map_saver's thresholds: unknown gray 205 (p = 0.196) is neither free nor occupied
@@ -80,6 +91,8 @@ SPECKLE_CLEARANCE = 1.2                      # metres from any non-free pixel a 
 SPECKLE_SPACING = 2.0                        # metres between two speckles (never two across a passage)
 PATCH_CLEARANCE = 2.0                        # metres an unknown patch keeps from anything not free, beyond its radius
 DOCK_CLEARANCE = 1.5                         # metres around a dock kept free of noise
+END_WALL = 0.3                               # metres: the thickness of the wall that closes an aisle's end
+CLUTTER_SIDES = (0.4, 2.5)                   # metres: the shortest and longest side of a box of clutter
 
 
 # ---------------------------------------------------------------- geometry (metres, floor frame)
@@ -93,6 +106,7 @@ class Plan:
     aisle_rects: list    # (x0, y0, x1, y1) of every aisle segment between two rack blocks
     slots: list          # (id, aisle id, x, y)
     docks: list          # (id, x, y)
+    walls: list = field(default_factory=list)   # (x0, y0, x1, y1) of every wall that closes an aisle's end
 
 
 def settings_of(w: Warehouse) -> tuple[float, float]:
@@ -121,6 +135,10 @@ def check(w: Warehouse) -> None:
         need(getattr(w, key) > 0, f"--{key.replace('_', '-')} is {getattr(w, key)} m; expected a positive length")
     for key in ("open_floor", "unknown_border", "rack_outline", "speckle", "vehicle_radius", "slot_inset"):
         need(getattr(w, key) >= 0, f"--{key.replace('_', '-')} is {getattr(w, key)}; expected at least 0")
+    need(w.rotate in (0, 1, 2, 3), f"--rotate is {w.rotate}; expected 0, 1, 2 or 3 quarter turns")
+    for key in ("empty_faces", "closed_ends"):
+        need(0 <= getattr(w, key) <= 1, f"--{key.replace('_', '-')} is {getattr(w, key)}; expected a share in [0, 1]")
+    need(w.clutter >= 0, f"--clutter is {w.clutter}; expected at least 0 boxes per 100 square metres")
     need(0 <= w.rack_gaps < 0.5, f"--rack-gaps is {w.rack_gaps}; expected a fraction in [0, 0.5)")
     need(w.rack_gaps == 0 or w.rack_outline > 0,
          f"--rack-gaps is {w.rack_gaps} with solid racks; expected --rack-outline > 0 (gaps are in the outline)")
@@ -184,13 +202,39 @@ def plan(w: Warehouse) -> Plan:
     aisle_rects = [(x0, y0, x1, y1) for x0, x1 in aisles_x for y0, y1 in spans]
     digits = max(3, len(str(2 * w.aisles * w.slots_per_face)))
     slots = []
-    for a, (x0, x1) in enumerate(aisles_x):
-        for sx in (x0 - w.slot_inset, x1 + w.slot_inset):   # left face, right face
+    for a, ((x0, x1), faces) in enumerate(zip(aisles_x, slotted_faces(w))):
+        for sx in [(x0 - w.slot_inset, x1 + w.slot_inset)[f] for f in faces]:   # left face, right face
             for (y0, _), k in zip(spans, per_block):
                 for j in range(k):
                     slots.append((f"T{len(slots) + 1:0{digits}d}", f"A{a + 1}", sx, y0 + (j + 0.5) * w.slot_pitch))
     docks = [(f"D{i + 1}", width * (i + 0.5) / w.docks, w.cross_width / 2) for i in range(w.docks)]
-    return Plan(width, height, racks, aisle_rects, slots, docks)
+    return Plan(width, height, racks, aisle_rects, slots, docks, end_walls(w, aisle_rects))
+
+
+def slotted_faces(w: Warehouse) -> list[tuple[int, ...]]:
+    """Per aisle, the faces that hold slots (0 left, 1 right): both, unless empty_faces drops some (seeded;
+    never both of one aisle)."""
+    if not w.empty_faces:
+        return [(0, 1)] * w.aisles
+    rng = np.random.default_rng([w.seed, 2])
+    out = []
+    for keep in rng.random((w.aisles, 2)) >= w.empty_faces:
+        out.append(tuple(int(f) for f in np.flatnonzero(keep)) or (int(rng.integers(2)),))
+    return out
+
+
+def end_walls(w: Warehouse, aisle_rects: list) -> list:
+    """A wall END_WALL thick across one end of `closed_ends` of the aisle segments (seeded), just outside
+    the rack block, so the segment's slots stay where they were and the cross-aisle stays open."""
+    if not w.closed_ends:
+        return []
+    rng = np.random.default_rng([w.seed, 3])
+    walls = []
+    for (x0, y0, x1, y1), closed, top in zip(aisle_rects, rng.random(len(aisle_rects)) < w.closed_ends,
+                                             rng.random(len(aisle_rects)) < 0.5):
+        if closed:
+            walls.append((x0, y1, x1, y1 + END_WALL) if top else (x0, y0 - END_WALL, x1, y0))
+    return walls
 
 
 def pad_of(w: Warehouse) -> float:
@@ -207,9 +251,19 @@ def px(metres: float, resolution: float) -> int:
     return int(round(metres / resolution))
 
 
-def image_shape(w: Warehouse, p: Plan) -> tuple[int, int]:
-    """(H, W) pixels of the image: the floor, the wall and the unknown border."""
+def image_shape(w: Warehouse, p: Plan, turned: bool = False) -> tuple[int, int]:
+    """(H, W) pixels of the image: the floor, the wall and the unknown border (`turned`: after `rotate`)."""
     pad = pad_of(w)
-    return px(p.height + 2 * pad, w.resolution), px(p.width + 2 * pad, w.resolution)
+    shape = px(p.height + 2 * pad, w.resolution), px(p.width + 2 * pad, w.resolution)
+    return shape[::-1] if turned and w.rotate % 2 else shape
+
+
+def turn(w: Warehouse, p: Plan, x: float, y: float) -> tuple[float, float]:
+    """A floor-frame point in metres -> metres from the lower-left corner of the image turned by `rotate`."""
+    h, wd = (n * w.resolution for n in image_shape(w, p))
+    x, y = x + pad_of(w), y + pad_of(w)                       # from the unturned image's lower-left corner
+    for _ in range(w.rotate):                                  # a quarter turn counter-clockwise
+        x, y, h, wd = h - y, x, wd, h
+    return x, y
 
 
