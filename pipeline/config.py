@@ -380,6 +380,14 @@ class Pretrain:
         "degraded": [0, 1]})
     """synth field -> [low, high], drawn uniformly per floor (integer fields as integers; "degraded": the
     share of floors drawn with a SLAM map's gaps, speckle and unknown blobs)"""
+    irregular: dict[str, Annotated[list[float], Field(min_length=2, max_length=2)]] = field(default_factory=lambda: {
+        "aisle_width": [1.55, 7.5], "empty_faces": [0, 0.3], "clutter": [0, 4], "rotate": [0, 3]})
+    """synth field -> [low, high] that replace or join `ranges` on the irregular floors: wider aisles, racks
+    with one face of slots, boxes on the open floor, turned floors (synth's flags; closed_ends and
+    partitions too)"""
+    irregular_share: Annotated[float, Field(ge=0, le=1)] = 0.5
+    """share of the floors (training and held out) drawn from `ranges` with `irregular` over them, each
+    floor by its own seeded coin"""
 
 
 def _name_by_position(raw):

@@ -261,7 +261,7 @@ def test_pretraining_labelled_on_a_cluster_trains_the_weights_of_labelling_in_pr
         (out / "layout.yaml").write_text(
             "train: {channels: 8, dilations: [1, 2], head: 16, floor_batch_size: 32, pending_mix: [3, 5], "
             "fleet_mix: [2, 4], threads: 1, threads_from_load: false}\n"
-            f"pretrain: {{floors: 3, heldout: 1, epochs: 3, states: 64, test_states: 50, ranges: {json.dumps(ranges)}}}\n")
+            f"pretrain: {{floors: 3, heldout: 1, epochs: 3, states: 64, test_states: 50, ranges: {json.dumps(ranges)}, irregular_share: 0}}\n")
         r = cli("pretrain", out, "--ray", ray)
         assert r.returncode == 0, r.stderr
         cards[ray] = json.loads((out / "card.json").read_text())

@@ -20,6 +20,7 @@ from pipeline.synth.draws import floor as drawn_floor
 TINY_RANGES = {"aisles": [2, 2], "slots_per_face": [6, 6], "slot_pitch": [1.0, 1.2], "aisle_width": [1.6, 2.0],
                "rack_depth": [0.8, 0.8], "cross_aisles": [0, 0], "open_floor": [0, 0], "cell_size": [0.3, 0.3],
                "degraded": [0, 0]}
+TINY_PRETRAIN = Pretrain(ranges=TINY_RANGES, irregular_share=0.0)
 TRAIN = Train(channels=8, dilations=[1, 2], head=16, floor_batch_size=32, pending_mix=[3, 5], fleet_mix=[2, 4],
               threads_from_load=False)
 
@@ -29,6 +30,18 @@ def test_a_seed_draws_the_same_floor_and_unknown_ranges_are_refused():
     assert drawn_floor(Pretrain().ranges, 3) != drawn_floor(Pretrain().ranges, 4)
     with pytest.raises(LayoutError, match=r"\['aisle_count'\] are not synth fields"):
         drawn_floor({"aisle_count": [1, 2]}, 0)
+    with pytest.raises(LayoutError, match=r"pretrain.irregular: \['turns'\] are not synth fields"):
+        drawn_floor(Pretrain().ranges, 0, {"turns": [0, 3]}, 0.0)
+
+
+def test_the_irregular_share_of_floors_takes_the_irregular_ranges():
+    p = Pretrain()
+    drawn = [drawn_floor(p.ranges, seed, p.irregular, p.irregular_share) for seed in range(40)]
+    irregular = [w for w in drawn if w.rotate or w.clutter or w.empty_faces or w.aisle_width > 4.0]
+    assert 10 <= len(irregular) <= 30                          # about half of 40
+    assert all(w.aisle_width <= 4.0 and not (w.rotate or w.clutter or w.empty_faces) for w in drawn
+               if w not in irregular)
+    assert drawn_floor(p.ranges, 3, p.irregular, 0.0) == drawn_floor(p.ranges, 3)
 
 
 def test_pooled_blocks_and_cell_coordinates_fit_every_floor_with_one_state_dict():
@@ -48,7 +61,7 @@ def floors(tmp_path, n: int, heldout: int):
     torch.manual_seed(0)
     made = []
     for k in range(n + heldout):
-        _, grid, regions, seed = stage.floor_at(tmp_path, "f", k, 100 + k, TINY_RANGES)
+        _, grid, regions, seed = stage.floor_at(tmp_path, "f", k, 100 + k, TINY_PRETRAIN)
         made.append(make_floor(f"f{k}", grid, regions, cfg, TRAIN, seed, made[0].net if made else None))
     return made[:n], made[n:]
 
@@ -83,7 +96,7 @@ def pretrain_folder(tmp_path):
     out.mkdir()
     (out / "layout.yaml").write_text(
         "train: {channels: 8, dilations: [1, 2], head: 16, floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4]}\n"
-        f"pretrain: {{ranges: {json.dumps(TINY_RANGES)}}}\n")
+        f"pretrain: {{ranges: {json.dumps(TINY_RANGES)}, irregular_share: 0}}\n")
     return out
 
 

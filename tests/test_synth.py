@@ -136,7 +136,7 @@ def test_an_existing_folder_is_kept_unless_forced(tmp_path, capsys):
 # A floor with pretraining's irregular artefacts: dead ends, racks with one face of slots, boxes on the open floor.
 IRREGULAR = dataclasses.replace(synth.PRESETS["tiny"], aisles=3, slots_per_face=8, cross_aisles=1, cross_width=2.0,
                                 open_floor=10.0, rack_outline=0.0, rack_gaps=0.0, closed_ends=1.0, empty_faces=1.0,
-                                clutter=8.0, seed=5)
+                                clutter=8.0, partitions=2, seed=5)
 
 
 def slot_distances(grid) -> np.ndarray:
@@ -166,7 +166,9 @@ def test_a_turned_floor_is_the_same_floor_turned(tmp_path):
 def test_dead_ends_one_faced_racks_and_clutter_are_on_the_floor_and_the_stages_take_it(tmp_path):
     from pipeline.stages import ingest, segment
     p = synth_geometry.plan(IRREGULAR)
-    assert len(p.walls) == len(p.aisle_rects)                  # closed_ends 1: every segment has a dead end
+    ends = [r for r in p.walls if r[2] <= max(x1 for _, _, x1, _ in p.racks)]
+    assert len(ends) == len(p.aisle_rects)                     # closed_ends 1: every segment has a dead end
+    assert len(p.walls) > len(ends)                            # and partitions on the open floor
     per_aisle = {a: {x for _, b, x, _ in p.slots if b == a} for a in ("A1", "A2", "A3")}
     assert all(len(faces) == 1 for faces in per_aisle.values())   # empty_faces 1: one face each, never none
     img, res, pad = synth_draw.draw(IRREGULAR), IRREGULAR.resolution, synth_geometry.pad_of(IRREGULAR)

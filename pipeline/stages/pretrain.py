@@ -54,7 +54,7 @@ def grid_of(folder: Path):
     return grid, seg.regions
 
 
-def floor_at(root: Path, kind: str, k: int, seed: int, ranges: dict):
+def floor_at(root: Path, kind: str, k: int, seed: int, p):
     """(folder, grid, regions, seed) of OUT/floors/<kind>-<k>: drawn once from `seed` (a rerun reads the
     folder as it is); a draw that ingest or segment refuses (two slots on one cell after the SLAM
     artefacts, an aisle not found) is replaced by the next stream's, so every floor is one the stages take."""
@@ -62,7 +62,7 @@ def floor_at(root: Path, kind: str, k: int, seed: int, ranges: dict):
     for attempt in range(ATTEMPTS):
         if not (folder / "floor.json").exists():
             used = seed + attempt * RETRY_STEP
-            synth_write(folder, drawn_floor(ranges, used), force=True)
+            synth_write(folder, drawn_floor(p.ranges, used, p.irregular, p.irregular_share), force=True)
             write_json(folder / "floor.json", {"seed": used})
         try:
             return folder, *grid_of(folder), json.loads((folder / "floor.json").read_text())["seed"]
@@ -84,12 +84,12 @@ def floors_of(out: Path, settings, heldout_layouts, cfg: ModelConfig, log, progr
     torch.manual_seed(settings.seed)                     # the same starting weights on every run
     train_floors: list[Floor] = []
     for k in tqdm(range(p.floors), desc="  floors", leave=False, unit="floor", disable=not progress):
-        folder, grid, regions, seed = floor_at(out, "train", k, base + k, p.ranges)
+        folder, grid, regions, seed = floor_at(out, "train", k, base + k, p)
         train_floors.append(make_floor(folder.name, grid, regions, cfg, settings.train, seed,
                                        train_floors[0].net if train_floors else None))
     heldout = []
     for k in range(p.heldout):
-        folder, grid, regions, seed = floor_at(out, "heldout", k, base + HELDOUT_OFFSET + k, p.ranges)
+        folder, grid, regions, seed = floor_at(out, "heldout", k, base + HELDOUT_OFFSET + k, p)
         heldout.append(make_floor(folder.name, grid, regions, cfg, settings.train, seed, train_floors[0].net))
     for i, folder in enumerate(Path(d) for d in heldout_layouts):
         grid, regions = grid_of(folder)
@@ -194,7 +194,8 @@ def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bo
                                progress, on_epoch, Labeller(out, floors, settings, on_ray))
         save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp}, out / "model.pt")
         card = {"kind": "pretrained", "model_sha256": sha256_file(out / "model.pt"), "parameters": n_params(floors[0].net),
-                "model_config": cfg.to_dict(), "ranges": p.ranges, "epochs": len(history["epoch"]),
+                "model_config": cfg.to_dict(), "ranges": p.ranges, "irregular": p.irregular,
+                "irregular_share": p.irregular_share, "epochs": len(history["epoch"]),
                 "states_per_floor_epoch": p.states, "test_states": p.test_states, "seconds": time.perf_counter() - t_start,
                 "train_seconds": float(sum(history["seconds"])),
                 "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,

@@ -27,10 +27,6 @@ def one_draw(ranges: dict, rng: np.random.Generator, seed: int) -> Warehouse:
             return int(rng.integers(int(lo), int(hi) + 1))
         return round(float(rng.uniform(lo, max(lo, hi))), 2)
 
-    unknown = set(ranges) - {f.name for f in dataclasses.fields(Warehouse)} - {"degraded"}
-    if unknown:
-        raise LayoutError(f"pretrain.ranges: {sorted(unknown)} are not synth fields; expected names of "
-                          f"pipeline.synth.Warehouse's fields, or degraded")
     w = Warehouse(seed=seed)
     cell = pick("cell_size") if "cell_size" in ranges else w.cell_size
     narrowest = 2 * w.vehicle_radius + 2 * cell + 2 * w.resolution + 0.01    # synth.check's two cells across
@@ -47,8 +43,16 @@ def one_draw(ranges: dict, rng: np.random.Generator, seed: int) -> Warehouse:
     return dataclasses.replace(w, **knobs)
 
 
-def floor(ranges: dict, seed: int) -> Warehouse:
-    """The floor of `seed`: the first of its draws that synth can lay out."""
+def floor(ranges: dict, seed: int, irregular: dict | None = None, share: float = 0.0) -> Warehouse:
+    """The floor of `seed`: the first of its draws that synth can lay out; with `irregular` over `ranges` when
+    the seed's own coin falls under `share` (settings pretrain.irregular and irregular_share)."""
+    for key, given in (("ranges", ranges), ("irregular", irregular or {})):
+        unknown = set(given) - {f.name for f in dataclasses.fields(Warehouse)} - {"degraded"}
+        if unknown:
+            raise LayoutError(f"pretrain.{key}: {sorted(unknown)} are not synth fields; expected names of "
+                              f"pipeline.synth.Warehouse's fields, or degraded")
+    if irregular and np.random.default_rng([seed, 9]).random() < share:
+        ranges = {**ranges, **irregular}
     last = None
     for attempt in range(TRIES):
         w = one_draw(ranges, np.random.default_rng([seed, attempt]), seed)

@@ -56,6 +56,8 @@ class Warehouse:
     clutter: float = 0.0
     """free-standing boxes (0.4-2.5 m a side) per 100 square metres of free floor outside the aisles and
     docks, each with a passage for the vehicle all round"""
+    partitions: int = 0
+    """walls on the open floor band (--open-floor), each along or across it with one doorway: rooms beside the racks"""
     rotate: int = 0
     """quarter turns of the whole floor, counter-clockwise (1 or 3: the aisles run along x)"""
     seed: int = 0
@@ -92,6 +94,8 @@ SPECKLE_SPACING = 2.0                        # metres between two speckles (neve
 PATCH_CLEARANCE = 2.0                        # metres an unknown patch keeps from anything not free, beyond its radius
 DOCK_CLEARANCE = 1.5                         # metres around a dock kept free of noise
 END_WALL = 0.3                               # metres: the thickness of the wall that closes an aisle's end
+PARTITION = 0.2                              # metres: the thickness of a partition wall on the open floor
+DOORWAY_MAX = 3.0                            # metres: the widest doorway in a partition
 CLUTTER_SIDES = (0.4, 2.5)                   # metres: the shortest and longest side of a box of clutter
 
 
@@ -106,7 +110,7 @@ class Plan:
     aisle_rects: list    # (x0, y0, x1, y1) of every aisle segment between two rack blocks
     slots: list          # (id, aisle id, x, y)
     docks: list          # (id, x, y)
-    walls: list = field(default_factory=list)   # (x0, y0, x1, y1) of every wall that closes an aisle's end
+    walls: list = field(default_factory=list)   # (x0, y0, x1, y1) of the walls inside: aisle ends, partitions
 
 
 def settings_of(w: Warehouse) -> tuple[float, float]:
@@ -139,6 +143,9 @@ def check(w: Warehouse) -> None:
     for key in ("empty_faces", "closed_ends"):
         need(0 <= getattr(w, key) <= 1, f"--{key.replace('_', '-')} is {getattr(w, key)}; expected a share in [0, 1]")
     need(w.clutter >= 0, f"--clutter is {w.clutter}; expected at least 0 boxes per 100 square metres")
+    need(w.partitions >= 0, f"--partitions is {w.partitions}; expected at least 0")
+    need(w.partitions == 0 or w.open_floor > 0, f"--partitions is {w.partitions} with no open floor; expected "
+                                                f"--open-floor > 0 (the partitions stand on it)")
     need(0 <= w.rack_gaps < 0.5, f"--rack-gaps is {w.rack_gaps}; expected a fraction in [0, 0.5)")
     need(w.rack_gaps == 0 or w.rack_outline > 0,
          f"--rack-gaps is {w.rack_gaps} with solid racks; expected --rack-outline > 0 (gaps are in the outline)")
@@ -208,7 +215,8 @@ def plan(w: Warehouse) -> Plan:
                 for j in range(k):
                     slots.append((f"T{len(slots) + 1:0{digits}d}", f"A{a + 1}", sx, y0 + (j + 0.5) * w.slot_pitch))
     docks = [(f"D{i + 1}", width * (i + 0.5) / w.docks, w.cross_width / 2) for i in range(w.docks)]
-    return Plan(width, height, racks, aisle_rects, slots, docks, end_walls(w, aisle_rects))
+    walls = end_walls(w, aisle_rects) + partition_walls(w, racks_right, width, height)
+    return Plan(width, height, racks, aisle_rects, slots, docks, walls)
 
 
 def slotted_faces(w: Warehouse) -> list[tuple[int, ...]]:
@@ -249,6 +257,44 @@ def origin_of(w: Warehouse) -> tuple[float, float]:
 
 def px(metres: float, resolution: float) -> int:
     return int(round(metres / resolution))
+
+
+def partition_walls(w: Warehouse, x0: float, x1: float, height: float) -> list:
+    """`partitions` walls PARTITION thick on the open floor band x0..x1 (seeded), each with one doorway wide
+    enough for the vehicle: along the band (from above the front cross-aisle to the back wall, so the rooms
+    open onto the front cross-aisle and the docks stay clear) or across it (between the cross-aisles). Each
+    wall is two rectangles, the doorway between them."""
+    if not w.partitions:
+        return []
+    rng = np.random.default_rng([w.seed, 5])
+    passage = 2 * w.vehicle_radius + 2 * w.cell_size + 0.3
+    margin = passage + PARTITION                     # metres kept free beside the band's edges and the cross-aisles
+    walls, placed = [], {"along": [], "across": []}      # where each kind stands (x or y), to keep them apart
+
+    def apart(kind: str, at: float) -> bool:             # two parallel walls closer than a passage would seal
+        return all(abs(at - other) >= margin + PARTITION for other in placed[kind])   # the doorways' offset
+
+    for _ in range(w.partitions):
+        door = float(rng.uniform(passage, max(passage, DOORWAY_MAX)))
+        if rng.random() < 0.5 and x1 - x0 > 2 * margin:             # along the band, at a random x
+            x = float(rng.uniform(x0 + margin, x1 - margin - PARTITION))
+            lo, hi = w.cross_width + margin, height
+            if hi - lo <= door + 1.0 or not apart("along", x):
+                continue
+            d = float(rng.uniform(lo, hi - door))
+            walls += [(x, lo, x + PARTITION, d), (x, d + door, x + PARTITION, hi)]
+            placed["along"].append(x)
+        else:                                                        # across the band, at a random y
+            lo, hi = w.cross_width + margin, height - w.cross_width - margin
+            if hi - lo <= PARTITION or x1 - x0 <= door + 1.0:
+                continue
+            y = float(rng.uniform(lo, hi - PARTITION))
+            if not apart("across", y):
+                continue
+            d = float(rng.uniform(x0, x1 - door))
+            walls += [(x0, y, d, y + PARTITION), (d + door, y, x1, y + PARTITION)]
+            placed["across"].append(y)
+    return [r for r in walls if r[2] - r[0] > 1e-6 and r[3] - r[1] > 1e-6]
 
 
 def image_shape(w: Warehouse, p: Plan, turned: bool = False) -> tuple[int, int]:
