@@ -19,8 +19,9 @@ left free; any map origin. Seeded: the same Warehouse gives the same bytes.
 
 What makes a floor irregular, each on a flag (pretraining draws them, pipeline/synth/draws.py): racks with
 slots on one face only (`empty_faces`), aisle segments closed by a wall at one end (`closed_ends`),
-free-standing boxes on the open floor with a passage kept around each (`clutter`), and the whole floor
-turned by quarter turns (`rotate`: with 1 or 3 the aisles run along x).
+free-standing boxes on the open floor with a passage kept around each (`clutter`), walls with one doorway on
+the open floor (`partitions`), and the whole floor turned by quarter turns (`rotate`: with 1 or 3 the aisles
+run along x).
 
 Gray levels and thresholds are map_saver's (free 254, occupied 0, unknown 205; occupied_thresh 0.65,
 free_thresh 0.196), so map_server's trinary rule reads unknown back as unknown. (The paper preset keeps
