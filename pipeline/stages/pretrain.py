@@ -28,7 +28,7 @@ from ..artifacts import Checkpoint, save_torch, write_json, write_text
 from ..audit import AuditLog, sha256_file
 from ..audit.codehash import code_sha256
 from ..cluster import Submitted, session
-from ..config import LayoutError, load_settings
+from ..config import LayoutError, Pretrain, load_settings
 from ..core.grid import build_layout
 from ..core.learn import fingerprint, seed_text
 from ..core.model import GATE_BIAS, ModelConfig, n_params
@@ -54,10 +54,11 @@ def grid_of(folder: Path):
     return grid, seg.regions
 
 
-def floor_at(root: Path, kind: str, k: int, seed: int, p):
-    """(folder, grid, regions, seed) of OUT/floors/<kind>-<k>: drawn once from `seed` (a rerun reads the
-    folder as it is); a draw that ingest or segment refuses (two slots on one cell after the SLAM
-    artefacts, an aisle not found) is replaced by the next stream's, so every floor is one the stages take."""
+def floor_at(root: Path, kind: str, k: int, seed: int, p: Pretrain):
+    """(folder, grid, regions, seed) of OUT/floors/<kind>-<k>: drawn once from `seed` by the settings `p` (their
+    ranges, with the irregular ones over them on their share of the seeds; a rerun reads the folder as it is);
+    a draw that ingest or segment refuses (two slots on one cell after the SLAM artefacts, an aisle not found,
+    a slot cut off) is replaced by the next stream's, so every floor is one the stages take."""
     folder = root / "floors" / f"{kind}-{k:03d}"
     for attempt in range(ATTEMPTS):
         if not (folder / "floor.json").exists():

@@ -1,4 +1,5 @@
-"""Random floors for pretraining: one Warehouse per seed, its knobs drawn from ranges (settings pretrain.ranges).
+"""Random floors for pretraining: one Warehouse per seed, its knobs drawn from ranges (settings pretrain.ranges,
+and on a seeded share of the seeds pretrain.irregular over them).
 
 A draw the floor cannot take (synth.geometry.check: an aisle too narrow for the vehicle at that cell, a rack
 block no longer than an aisle is wide) is drawn again from the next stream of the same seed, so a seed always
