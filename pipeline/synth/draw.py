@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from .geometry import (CLUTTER_SIDES, DOCK_CLEARANCE, FREE, PATCH_CLEARANCE, SPECKLE_CLEARANCE, SPECKLE_SPACING, UNKNOWN,
-               WALL, Plan, Warehouse, image_shape, pad_of, plan, px)
+               WALL, Plan, Warehouse, image_shape, pad_of, passage, plan, px)
 
 
 def draw(w: Warehouse, p: Plan | None = None) -> np.ndarray:
@@ -62,18 +62,18 @@ def clutter(img, keep_out: np.ndarray, w: Warehouse) -> None:
     vehicle's inflation) need, and the centres spaced so that two boxes keep a passage between them: the
     floor stays connected, and the paths bend around them."""
     res, rng = w.resolution, np.random.default_rng([w.seed, 4])
-    passage = 2 * w.vehicle_radius + 2 * w.cell_size + 0.2
+    gap = passage(w, 0.2)
     lo, hi = CLUTTER_SIDES
     clearance = clearance_of(img == FREE, res)
-    eligible = np.flatnonzero((clearance >= lo / 2 ** 0.5 + passage) & ~keep_out)
+    eligible = np.flatnonzero((clearance >= lo / 2 ** 0.5 + gap) & ~keep_out)
     count = int(round(w.clutter * len(eligible) * res ** 2 / 100))
     if not count:
         return
     picks = rng.choice(eligible, size=min(len(eligible), 20 * count), replace=False)
-    picks = picks[spaced(np.stack(np.divmod(picks, img.shape[1]), 1), (2 * hi / 2 ** 0.5 + passage) / res, count)]
+    picks = picks[spaced(np.stack(np.divmod(picks, img.shape[1]), 1), (2 * hi / 2 ** 0.5 + gap) / res, count)]
     for flat in picks:
         r, c = divmod(int(flat), img.shape[1])
-        room = (clearance.ravel()[flat] - passage) * 2 ** 0.5          # the longest side that still fits, m
+        room = (clearance.ravel()[flat] - gap) * 2 ** 0.5          # the longest side that still fits, m
         sides = rng.uniform(lo, max(lo, min(hi, room)), 2)
         box = ((c, r), (sides[0] / res, sides[1] / res), float(rng.uniform(0, 90)))
         cv2.fillPoly(img, [np.round(cv2.boxPoints(box)).astype(np.int32)], WALL)

@@ -113,6 +113,12 @@ class Plan:
     walls: list = field(default_factory=list)   # (x0, y0, x1, y1) of the walls inside: aisle ends, partitions
 
 
+def passage(w: Warehouse, slack: float) -> float:
+    """Metres a free gap needs for the vehicle: its inflation on both sides, two planning cells (so the grid
+    keeps drivable cells there), and `slack` metres for the pixels and cells that round it."""
+    return 2 * w.vehicle_radius + 2 * w.cell_size + slack
+
+
 def settings_of(w: Warehouse) -> tuple[float, float]:
     """(reach, max_aisle_width) for layout.yaml, derived where the Warehouse leaves them None."""
     cs, r = w.cell_size, w.vehicle_radius
@@ -157,7 +163,7 @@ def check(w: Warehouse) -> None:
                                       f"--rack-depth {w.rack_depth} m")
     # Two drivable cells across every aisle, so the slots of its two faces snap to distinct cells:
     # a cell's centre must clear both faces by the vehicle radius, and pixels round the faces.
-    narrowest = 2 * w.vehicle_radius + 2 * w.cell_size + 2 * w.resolution
+    narrowest = passage(w, 2 * w.resolution)
     need(w.aisle_width >= narrowest - 1e-9,
          f"--aisle-width {w.aisle_width} m is too narrow for the vehicle; expected at least {narrowest:.2f} m "
          f"(2 x vehicle radius {w.vehicle_radius} m + 2 cells of {w.cell_size} m + 2 pixels of {w.resolution} m)")
@@ -267,15 +273,16 @@ def partition_walls(w: Warehouse, x0: float, x1: float, height: float) -> list:
     if not w.partitions:
         return []
     rng = np.random.default_rng([w.seed, 5])
-    passage = 2 * w.vehicle_radius + 2 * w.cell_size + 0.3
-    margin = passage + PARTITION                     # metres kept free beside the band's edges and the cross-aisles
+    gap = passage(w, 0.3)
+    margin = gap + PARTITION                         # metres kept free beside the band's edges and the cross-aisles
     walls, placed = [], {"along": [], "across": []}      # where each kind stands (x or y), to keep them apart
 
-    def apart(kind: str, at: float) -> bool:             # two parallel walls closer than a passage would seal
-        return all(abs(at - other) >= margin + PARTITION for other in placed[kind])   # the doorways' offset
+    def apart(kind: str, at: float) -> bool:
+        # two parallel walls closer than a passage would seal the strip between their offset doorways
+        return all(abs(at - other) >= margin + PARTITION for other in placed[kind])
 
     for _ in range(w.partitions):
-        door = float(rng.uniform(passage, max(passage, DOORWAY_MAX)))
+        door = float(rng.uniform(gap, max(gap, DOORWAY_MAX)))
         if rng.random() < 0.5 and x1 - x0 > 2 * margin:             # along the band, at a random x
             x = float(rng.uniform(x0 + margin, x1 - margin - PARTITION))
             lo, hi = w.cross_width + margin, height
