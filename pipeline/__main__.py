@@ -1,5 +1,5 @@
 """Command line: `python -m pipeline <command> ...`. Bad input exits 2 with one line, no traceback. A flag
-that sets a setting shows that field's docstring and default (pipeline/config.py, docs/configuration.md)
+that sets a setting shows that field's docstring and default (pipeline/config/settings.py, docs/configuration.md)
 and overrides the layout's layout.yaml; COMMANDS below is the table, one entry per command."""
 from __future__ import annotations
 
@@ -32,7 +32,7 @@ def arg(*flags: str, **kw) -> Arg:
 class Setting:
     """A flag that overrides one settings field, by its key in layout.yaml ("coverage.states", "seed",
     "scenarios[i].train"). Its help is the field's docstring and its default the field's, both read from
-    pipeline/config.py; it stays None unless given, so that the layout's layout.yaml still decides. The
+    pipeline/config/settings.py; it stays None unless given, so that the layout's layout.yaml still decides. The
     parsed value is named as the field is (`--rate` is task_rate_per_hour): one name per knob."""
     flag: str
     key: str
@@ -145,7 +145,7 @@ def _config_doc(args) -> int:
     if args.check:
         same = args.out.is_file() and args.out.read_text() == text
         if not same:
-            print(f"{args.out}: differs from pipeline/config.py's fields; expected the output of "
+            print(f"{args.out}: differs from pipeline/config/settings.py's fields; expected the output of "
                   f"`python -m pipeline config-doc`", file=sys.stderr)
         return 0 if same else 1
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -10,6 +10,11 @@ MODULES = sorted("pipeline." + ".".join(p.relative_to(PKG).with_suffix("").parts
 LAYER_OF = {m: m.split(".")[1] if m.count(".") >= 2 else "top" for m in MODULES}
 
 
+def in_config(module: str) -> bool:
+    """The settings' room: pipeline.config and its modules (the base error and YAML reader among them)."""
+    return module == "pipeline.config" or module.startswith("pipeline.config.")
+
+
 def test_the_module_list_is_the_package():
     assert "pipeline.stages.train" in MODULES and "pipeline.core.model" in MODULES and "pipeline.artifacts" in MODULES
 
@@ -24,7 +29,7 @@ def test_no_stage_imports_another_stage():
 def test_core_imports_only_core_and_the_settings():
     for m in MODULES:
         if LAYER_OF[m] == "core":
-            bad = {d for d in direct_imports(m) if LAYER_OF.get(d) != "core" and d != "pipeline.config"}
+            bad = {d for d in direct_imports(m) if LAYER_OF.get(d) != "core" and not in_config(d)}
             assert not bad, f"{m} imports {bad}"
 
 
@@ -75,8 +80,8 @@ def test_the_top_level_is_the_architecture():
     # the architecture"): a new module goes into one of the rooms, not beside them
     rooms = {p.name for p in PKG.iterdir() if p.is_dir() and (p / "__init__.py").exists()}
     modules = {p.name for p in PKG.glob("*.py")}
-    assert rooms == {"core", "stages", "sim", "serve", "artifacts", "audit", "synth", "cluster", "tools"}
-    assert modules == {"__init__.py", "__main__.py", "config.py", "onboard.py"}
+    assert rooms == {"config", "core", "stages", "sim", "serve", "artifacts", "audit", "synth", "cluster", "tools"}
+    assert modules == {"__init__.py", "__main__.py", "onboard.py"}
 
 
 def test_the_product_does_not_import_the_developer_tools():
@@ -99,7 +104,7 @@ def test_synth_draws_floors_from_core_and_the_settings_alone():
     # stages (pretrain) and the tools draw floors with it; it knows nothing of them
     for m in MODULES:
         if LAYER_OF[m] == "synth":
-            bad = {d for d in direct_imports(m) if LAYER_OF.get(d) not in {"synth", "core"} and d != "pipeline.config"}
+            bad = {d for d in direct_imports(m) if LAYER_OF.get(d) not in {"synth", "core"} and not in_config(d)}
             assert not bad, f"{m} imports {bad}"
 
 

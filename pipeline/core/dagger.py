@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from ..config import LayoutError
+from ..config.errors import LayoutError
 from .batching import Batchable
 from .learn import mix_pairs, mix_scenario
 from .metrics import checks, paired_se

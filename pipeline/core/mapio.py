@@ -28,7 +28,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..config import LayoutError, read_yaml
+from ..config.errors import LayoutError
+from ..config.yamlio import read_yaml
 
 MODES = ("trinary", "scale", "raw")
 REQUIRED = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")

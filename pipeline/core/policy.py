@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..config import LayoutError
+from ..config.errors import LayoutError
 from .grid import Layout
 from .mapio import is_number
 from .oracle import oracle_from_counts

@@ -7,7 +7,7 @@ import dataclasses
 import json
 
 from ..config import Scenario, Settings, properties, schema
-from .schema import expected
+from ..config.schema_words import expected
 
 
 def _cell(text: str) -> str:
@@ -30,7 +30,7 @@ def _table(cls, prefix: str, default) -> list[str]:
 def reference_markdown() -> str:
     """docs/configuration.md: every section and field of layout.yaml with its type, default and description."""
     lines = ["# Configuration reference", "",
-             "<!-- Generated from pipeline/config.py by `python -m pipeline config-doc`; do not edit. -->", "",
+             "<!-- Generated from pipeline/config/settings.py by `python -m pipeline config-doc`; do not edit. -->", "",
              "Settings come from the field defaults, then `layouts/<name>/layout.yaml`, then the command line",
              "(nested mappings merge key by key; a list replaces the whole list). Unknown keys are errors, and so",
              "is a value of the wrong type or out of range: the error names the file, the key path, what was",

@@ -1,38 +1,18 @@
-"""Pipeline settings: typed defaults, overridden per layout by `layouts/<name>/layout.yaml`, then by the
-command line.
+"""The settings: typed defaults, one frozen dataclass per section of layout.yaml (config.load merges and
+validates them).
 
 Every knob is a field with a docstring giving its meaning and unit; docs/configuration.md is generated
 from them (`python -m pipeline config-doc`). The classes are plain frozen dataclasses (code builds and
 `dataclasses.replace`s them freely, and their str() is part of the training fingerprint); pydantic
-validates the one tree that `load_settings` merges from layout.yaml and the command line against
-their types: choices, bounds, unknown keys (a typo never silently falls back to a default).
+validates them through the annotations and the section config below: choices, bounds, unknown keys.
 """
 from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from functools import cache
-from pathlib import Path
 from typing import Annotated, Literal
 
-import yaml
-from pydantic import BeforeValidator, ConfigDict, Field, Strict, TypeAdapter, ValidationError, with_config
-
-from .core.schema import error_line, resolve
-from .core.yamlio import load_yaml, yaml_problem
-
-
-def read_yaml(path: Path, expected: str):
-    """The YAML document in path (duplicate keys refused), or a LayoutError naming the file, the parse
-    problem with its line, and what the file should hold (`expected`, e.g. "a mapping of settings")."""
-    try:
-        return load_yaml(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected {expected}") from None
-
-
-class LayoutError(Exception):
-    """Bad input. The message names the file, the key or task, what was found and what was expected."""
+from pydantic import BeforeValidator, ConfigDict, Field, Strict, with_config
 
 
 # Value types. Strict: a YAML `true` is not the number 1 and "3" is not 3; an int is a float.
@@ -439,52 +419,3 @@ class Settings:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
-
-
-# ---------------------------------------------------------------- the schema: errors and the reference
-
-@cache
-def _adapter() -> TypeAdapter:
-    return TypeAdapter(Settings)
-
-
-@cache
-def schema() -> dict:
-    """The settings' JSON schema (the sections in its "$defs"), field docstrings as 'description'."""
-    return _adapter().json_schema()
-
-
-def _resolve(node: dict) -> dict:
-    return resolve(node, schema()["$defs"])
-
-
-def properties(cls) -> dict:
-    """The JSON-schema properties of one settings class: its fields' types, and their docstrings as
-    'description' (for docs/configuration.md and the command line's --help)."""
-    return _resolve(schema())["properties"] if cls is Settings else schema()["$defs"][cls.__name__]["properties"]
-
-
-# ---------------------------------------------------------------- loading
-
-def merge(base: dict, over: dict) -> dict:
-    """`over` on top of `base`: mappings merge key by key, anything else (a list too) replaces."""
-    out = dict(base)
-    for key, v in over.items():
-        out[key] = merge(out[key], v) if isinstance(v, dict) and isinstance(out.get(key), dict) else v
-    return out
-
-
-def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
-    """Defaults, then layout.yaml (if present), then `overrides` (from the command line: a nested dict
-    such as {"simulate": {"vehicles": 8}}, merged into layout.yaml's tree)."""
-    path = Path(layout_dir) / "layout.yaml"
-    raw: dict = {}
-    if path.exists():
-        raw = read_yaml(path, "a mapping of settings") or {}
-        if not isinstance(raw, dict):
-            raise LayoutError(f"{path}: expected a mapping of settings, found {type(raw).__name__}")
-    tree = merge(raw, overrides or {})
-    try:
-        return _adapter().validate_python(tree)
-    except ValidationError as exc:
-        raise LayoutError(error_line(path, exc.errors()[0], tree, overrides or {}, schema())) from None

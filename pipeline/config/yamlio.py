@@ -1,8 +1,12 @@
-"""YAML text to data, refusing what PyYAML lets pass silently (a key given twice), and its parse errors
-in one line. Text in, data out: the files are read by config.read_yaml, which names them in its errors."""
+"""YAML files to data, refusing what PyYAML lets pass silently (a key given twice), with their parse errors
+in one line that names the file. Below everything else: it imports only the base error."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import yaml
+
+from .errors import LayoutError
 
 
 class _UniqueKeyLoader(yaml.SafeLoader):
@@ -34,3 +38,12 @@ def yaml_problem(exc: Exception) -> str:
     if problem and mark is not None:
         return f"{problem} at line {mark.line + 1}, column {mark.column + 1}"
     return " ".join(str(exc).split())
+
+
+def read_yaml(path: Path, expected: str):
+    """The YAML document in path (duplicate keys refused), or a LayoutError naming the file, the parse
+    problem with its line, and what the file should hold (`expected`, e.g. "a mapping of settings")."""
+    try:
+        return load_yaml(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as exc:
+        raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected {expected}") from None
