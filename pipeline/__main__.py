@@ -213,15 +213,15 @@ def _retrain(args):
 
 
 def _promote(args):
-    from .artifacts import artifacts_of
+    from .artifacts import paths
     from .artifacts.promotion import read_card, rollback
     if not args.rollback:
         raise LayoutError("promote: expected --rollback; a new model is promoted by "
                           f"`python -m pipeline gate {args.layout}` when it clears every bar")
-    final = rollback(artifacts_of(args.layout, args.artifacts))
+    final = rollback(paths.artifacts_of(args.layout, args.artifacts))
     card = read_card(final)
     print(f"promote --rollback: {final} holds the model created {card.get('created', '?')} again; "
-          f"the one it replaced is in {final.with_name('promoted.prev')}")
+          f"the one it replaced is in {paths.prev_dir(final.parent)}")
 
 
 def _validate(args):
@@ -276,7 +276,7 @@ def _inspect(args):
         return recover_main(*args.recover)
     grid = reach = None
     if args.layout is not None:                  # read-only: the layout's grid, built in memory if need be
-        from .artifacts import layout_grid
+        from .artifacts.npz import layout_grid
         settings = load_settings(args.layout)
         grid, reach = layout_grid(args.layout, args.artifacts, settings), settings.reach
     return inspect_main(args.log, grid, reach)

@@ -18,28 +18,33 @@ import json
 import time
 from pathlib import Path
 
-from .artifacts import CARD, artifacts_of, changed_inputs, layout_lock, load_layout, write_json
+from .artifacts import paths
+from .artifacts.atomic import write_json
+from .artifacts.lock import layout_lock
+from .artifacts.npz import load_layout
+from .artifacts.paths import artifacts_of
 from .artifacts.promotion import read_card, source_layout_ids
+from .artifacts.provenance import changed_inputs
 from .audit.codehash import code_sha256
 from .config import LayoutError, load_settings
 from .stages import GRAPH, STAGES, Stage
 
 
-def _hash_files(paths) -> str:
+def _hash_files(files) -> str:
     h = hashlib.sha256()
-    for p in paths:
+    for p in files:
         p = Path(p)
         h.update(str(p.name).encode())
         h.update(p.read_bytes() if p.exists() else b"<missing>")
     return h.hexdigest()
 
 
-def stage_files(paths: tuple[str, ...], layout_dir: Path, out: Path, scenarios: list[str] | None = None) -> list[Path]:
+def stage_files(names: tuple[str, ...], layout_dir: Path, out: Path, scenarios: list[str] | None = None) -> list[Path]:
     """The files a graph entry names (stages.GRAPH's notation): `layout:` ones in the layout folder (`layout:image`
     is map.yaml's image), the others in out/, a glob expanded in sorted order, `{s}` once per scenario."""
     from .core.mapio import parse_map_yaml
     files = []
-    for p in paths:
+    for p in names:
         if p == "layout:image":
             files.append(parse_map_yaml(layout_dir / "map.yaml").image)
         elif p.startswith("layout:"):
@@ -90,11 +95,11 @@ def promoted_of(source: str | Path, artifacts_root: Path) -> Path:
     """The promoted folder `--from` names: a promoted folder itself, a layout folder's, or a layout name's
     (ARTIFACTS/<name>/promoted); refused, naming what was looked for, when it holds no model card."""
     p = Path(source)
-    for cand in (p, artifacts_of(p, artifacts_root) / "promoted", Path(artifacts_root) / p.name / "promoted"):
-        if (cand / CARD).is_file():
+    for cand in (p, paths.promoted_dir(artifacts_of(p, artifacts_root)), paths.promoted_dir(Path(artifacts_root) / p.name)):
+        if paths.card_json(cand).is_file():
             return cand
-    raise LayoutError(f"--from {source}: no promoted model found (looked for {p / CARD} and "
-                      f"{Path(artifacts_root) / p.name / 'promoted' / CARD}); expected a layout whose "
+    raise LayoutError(f"--from {source}: no promoted model found (looked for {paths.card_json(p)} and "
+                      f"{paths.promoted_card(Path(artifacts_root) / p.name)}); expected a layout whose "
                       f"`make layout` has promoted a model")
 
 
@@ -103,14 +108,14 @@ def start_model(layout_dir: Path, out: Path, source, artifacts_root: Path) -> tu
     if source is not None:
         promoted = promoted_of(source, artifacts_root)
         return promoted, f"starting from {promoted} (--from {source})"
-    promoted = out / "promoted"
-    if not (promoted / CARD).is_file():
+    promoted = paths.promoted_dir(out)
+    if not paths.card_json(promoted).is_file():
         return None, ""
     changed = changed_inputs(layout_dir, read_card(promoted))
     if not changed:
         return None, ""
     return promoted, (f"the layout changed since its promoted model ({', '.join(changed)} differ from "
-                      f"{promoted / CARD}): adapting from that model instead of starting over")
+                      f"{paths.card_json(promoted)}): adapting from that model instead of starting over")
 
 
 def trained_on_digest(out: Path, promoted: Path) -> str | None:
@@ -118,7 +123,7 @@ def trained_on_digest(out: Path, promoted: Path) -> str | None:
     rewrites it; None when the file is gone or is not that one (its SHA-256 is not the card's)."""
     from .audit import sha256_file
     from .core.grid import layout_digest
-    npz = out / "layout.npz"
+    npz = paths.layout_npz(out)
     if not npz.is_file() or sha256_file(npz) != read_card(promoted).get("layout_npz_sha256"):
         return None
     return layout_digest(load_layout(npz))
@@ -131,8 +136,8 @@ def same_layout(start: dict, out: Path) -> bool:
     from .audit import sha256_file
     from .core.grid import layout_digest
     if start["digest"] is not None:
-        return start["digest"] == layout_digest(load_layout(out / "layout.npz"))
-    return read_card(start["init"]).get("layout_npz_sha256") == sha256_file(out / "layout.npz")
+        return start["digest"] == layout_digest(load_layout(paths.layout_npz(out)))
+    return read_card(start["init"]).get("layout_npz_sha256") == sha256_file(paths.layout_npz(out))
 
 
 def run_one(layout_dir: str, artifacts_root: str) -> dict:
@@ -141,9 +146,9 @@ def run_one(layout_dir: str, artifacts_root: str) -> dict:
     from contextlib import redirect_stderr, redirect_stdout
     out = artifacts_of(Path(layout_dir), Path(artifacts_root))
     out.mkdir(parents=True, exist_ok=True)
-    with open(out / "layout.log", "w") as log, redirect_stdout(log), redirect_stderr(log):
+    with open(paths.layout_log(out), "w") as log, redirect_stdout(log), redirect_stderr(log):
         status = run(Path(layout_dir), Path(artifacts_root))
-    decision = json.loads((out / "gate.json").read_text())
+    decision = json.loads(paths.gate_json(out).read_text())
     return {"status": status, "what": outcome(decision)[1],
             "accuracy": {n: sc["metrics"]["accuracy_pending"] for n, sc in decision["scenarios"].items()}}
 
@@ -163,7 +168,7 @@ def run_many(layout_dirs: list[Path], artifacts_root: Path = Path("artifacts"), 
         else:
             acc = ", ".join(f"{n} {a:.4f}" for n, a in d.value["accuracy"].items())
             print(f"| {d.name} | {d.value['what']} | {d.seconds:.0f} s | {acc} |")
-    print(f"logs: {root}/<layout>/layout.log")
+    print(f"logs: {paths.layout_log(root / '<layout>')}")
     return 0 if all(d.error is None and d.value["status"] == 0 for d in done) else 1
 
 
@@ -181,7 +186,7 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
     from .audit import sha256_file
     from .stages import evaluate, gate, ingest, report, scenarios, segment, train
     settings = load_settings(layout_dir)
-    stamps_path = out / "stamps.json"
+    stamps_path = paths.stamps_json(out)
     stamps = json.loads(stamps_path.read_text()) if stamps_path.exists() else {}
     init, said = start_model(layout_dir, out, source, artifacts_root)
     start = {"init": init, "ids": source_layout_ids(init) if init is not None else None,   # before ingest
@@ -202,7 +207,7 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
                                                 # setting): nothing to adapt, train anew
             else:
                 print(f"[adapt] {said}")
-                init_sha = sha256_file(start["init"] / CARD)
+                init_sha = sha256_file(paths.card_json(start["init"]))
         fp = fingerprints(layout_dir, out, settings)[name]()
         # a start model not yet trained from (its card's SHA-256) makes the train stage run
         restart = name == "train" and init_sha is not None and stamps.get("train_from") != init_sha
@@ -223,7 +228,7 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
         if name == "gate" and not (result["promoted"] or result.get("same_as_promoted")):
             stamps.pop(name)
         write_json(stamps_path, stamps)
-    decision = json.loads((out / "gate.json").read_text())
+    decision = json.loads(paths.gate_json(out).read_text())
     index = report.run(out, out.name)
     total = time.perf_counter() - t_all
     print(f"[report] {index}")

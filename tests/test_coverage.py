@@ -64,7 +64,7 @@ def test_coverage_of_the_promoted_model(clone, cli):
     assert result["cells_below_goal_rule"] == sum(c["accuracy_rule"] < 0.995 for c in cells.values())
     assert (rep / "coverage.png").stat().st_size > 0 and "| 8 |" in (rep / "coverage.md").read_text()
     assert "worst" in ran.stdout and "| vehicles \\ pending | 1 | 5 | 70 | worst |" in ran.stdout
-    assert "worst" in coverage_section(art / NAME, rep)                # the report links it: the promoted weights
+    assert "worst" in coverage_section(art / NAME)                # the report links it: the promoted weights
     model = art / NAME / "promoted" / "model-s2.pt"                   # one model file: the same network
     ran = cli("--artifacts", art, "coverage", layout, "--model", model, "--states", "300", "--pending", "5",
               "--fleets", "8")
@@ -90,7 +90,7 @@ def test_the_report_does_not_show_coverage_of_other_weights(tmp_path):
     rep = tmp_path / NAME / "report"
     rep.mkdir(parents=True)
     (rep / "coverage.json").write_text(json.dumps({"weights_sha256": ["ab"], "worst": {}, "cells": [], "goal": 0.995}))
-    assert coverage_section(tmp_path / NAME, rep).startswith("Not measured on the promoted model")
+    assert coverage_section(tmp_path / NAME).startswith("Not measured on the promoted model")
 
 
 def test_a_layout_without_a_model_is_refused(clone, cli, tmp_path):

@@ -5,9 +5,8 @@ gate.same_model compares), when and from which checkout it was promoted, and per
 and checks it passed; promote adds the weights' SHA-256. Retrain's card is the promoted one with the
 round's metrics and a `retrain` section over it.
 
-A module of its own, not in artifacts/__init__.py: that file is part of the evaluation code whose hash
-the metrics' provenance carries (artifacts.eval_code_sha256), and the card does not change how a model
-is measured.
+A module of its own: the card does not change how a model is measured, so it is not part of the
+evaluation code whose hash the metrics' provenance carries (provenance.eval_code_sha256).
 """
 from __future__ import annotations
 
@@ -15,15 +14,16 @@ import time
 from pathlib import Path
 
 from ..audit import code_version, sha256_file
-from . import layout_fingerprint, task_ids_sha256
+from . import paths
+from .provenance import layout_fingerprint, task_ids_sha256
 
 
 def layout_card(out: Path, layout_dir: Path, grid, settings) -> dict:
     """The card's fields that say what a model is trained and checked on, and the checkout's version."""
     return {"layout": grid.name, "layout_dir": str(layout_dir), "layout_inputs": layout_fingerprint(layout_dir),
-            "layout_npz_sha256": sha256_file(out / "layout.npz"),
+            "layout_npz_sha256": sha256_file(paths.layout_npz(out)),
             "task_ids_sha256": task_ids_sha256(grid.task_ids),
-            "datasets": {p.name: sha256_file(p) for p in sorted((out / "scenarios").glob("*.npz"))},
+            "datasets": {p.name: sha256_file(p) for p in paths.datasets(out)},
             "config": settings.to_dict(), "code_version": code_version()}
 
 

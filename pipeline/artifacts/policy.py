@@ -8,10 +8,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..config import LayoutError
-from . import (CARD, OnnxCache, changed_inputs, load_layout, load_model, load_regions, save_layout, save_npz,
-               task_ids_sha256)
-from .promotion import PROMOTED, promote, read_card, settle_promoted, verify_weights
+from ..config.errors import LayoutError
+from . import paths
+from .models import load_model
+from .npz import load_layout, load_regions, save_layout, save_regions
+from .onnx_cache import OnnxCache
+from .paths import LAYOUT_NPZ, PROMOTED, SEGMENT_NPZ
+from .promotion import promote, read_card, settle_promoted, verify_weights
+from .provenance import changed_inputs, task_ids_sha256
 
 
 def load_policy(art: Path, grid, promoted: Path, log=None):
@@ -23,7 +27,7 @@ def load_policy(art: Path, grid, promoted: Path, log=None):
     regions = load_regions(art)
     nets = {}
     for name, sc in card["scenarios"].items():
-        path = Path(promoted) / f"model-{name}.pt"
+        path = paths.scenario_model(promoted, name)
         if log is not None:
             log.add_input(path.name, path)
         nets[int(sc["pending"])] = load_model(path, grid, regions, frame)[0]
@@ -38,9 +42,9 @@ def checked_card(grid, promoted: Path) -> tuple[dict, dict[int, str]]:
     card = read_card(promoted)
     verify_weights(promoted, card)                      # SHA-256 before torch.load
     if card.get("layout") != grid.name or card.get("task_ids_sha256") != task_ids_sha256(grid.task_ids):
-        raise LayoutError(f"{Path(promoted) / CARD}: model card is for layout {card.get('layout')!r} with "
+        raise LayoutError(f"{paths.card_json(promoted)}: model card is for layout {card.get('layout')!r} with "
                           f"other task slots; expected {grid.name!r} with the {len(grid.task_ids)} slots of its tasks.yaml")
-    return card, {int(sc["pending"]): card.get("weights", {}).get(f"model-{name}.pt", "")
+    return card, {int(sc["pending"]): card.get("weights", {}).get(paths.model_file(name), "")
                   for name, sc in card["scenarios"].items()}
 
 
@@ -64,7 +68,7 @@ def export_ahead(art: Path, models: dict[str, Path], card: dict) -> None:
     (OnnxCache). Only the weights and the layout's frame matter to an export."""
     from ..core.policy import ModelPolicy
     from ..core.states import frame_of
-    grid = load_layout(Path(art) / "layout.npz")
+    grid = load_layout(paths.layout_npz(art))
     regions, frame = load_regions(art), frame_of(grid)
     nets = {int(card["scenarios"][name]["pending"]): load_model(Path(path), grid, regions, frame)[0]
             for name, path in models.items()}
@@ -81,29 +85,30 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     from ..core.grid import build_layout
     from ..core.segmentation import mismatch_message, segment
     out, layout_dir = Path(out), Path(layout_dir)
-    missing = [name for name in ("layout.npz", "segment.npz") if not (out / name).is_file()]
+    files = {LAYOUT_NPZ: paths.layout_npz(out), SEGMENT_NPZ: paths.segment_npz(out)}
+    missing = [name for name, path in files.items() if not path.is_file()]
     if not missing:
         return []
-    promoted = out / "promoted"
-    if (promoted / CARD).is_file():
+    promoted = paths.promoted_dir(out)
+    if paths.card_json(promoted).is_file():
         card = read_card(promoted)
         changed = changed_inputs(layout_dir, card)
         if changed:
-            raise LayoutError(f"{promoted / CARD}: the model was trained on other layout inputs than {layout_dir} "
+            raise LayoutError(f"{paths.card_json(promoted)}: the model was trained on other layout inputs than {layout_dir} "
                               f"({', '.join(changed)} differ); expected the same files to rebuild "
                               f"{', '.join(missing)} for it (run `make layout` to train for the new layout)")
     out.mkdir(parents=True, exist_ok=True)
-    if "layout.npz" in missing:
+    if LAYOUT_NPZ in missing:
         grid = build_layout(layout_dir, settings)[0]
-        save_layout(grid, out / "layout.npz")
+        save_layout(grid, files[LAYOUT_NPZ])
     else:
-        grid = load_layout(out / "layout.npz")
-    if "segment.npz" in missing:
+        grid = load_layout(files[LAYOUT_NPZ])
+    if SEGMENT_NPZ in missing:
         seg = segment(grid, settings.max_aisle_width)
         if seg.problems:
             raise LayoutError(mismatch_message(seg, layout_dir / "tasks.yaml"))
-        save_npz(out / "segment.npz", {"regions": seg.regions})
+        save_regions(out, seg.regions)
     if log is not None:
         for name in missing:
-            log.add_input(f"{name} (rebuilt)", out / name)
+            log.add_input(f"{name} (rebuilt)", files[name])
     return missing

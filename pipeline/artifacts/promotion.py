@@ -12,10 +12,13 @@ import sys
 import time
 from pathlib import Path
 
-from ..config import LayoutError
-from . import CARD, changed_inputs, layout_lock, load_layout
+from ..config.errors import LayoutError
+from . import paths
+from .lock import layout_lock
+from .npz import load_layout
+from .paths import PREV, PROMOTED
+from .provenance import changed_inputs
 
-PROMOTED, PREV = "promoted", "promoted.prev"
 # Folders beside promoted/ that only a promotion or a rollback in progress has: promoted.tmp-* is being
 # built, promoted.old-* is the discarded promoted.prev/ being deleted, promoted.swap-* is the model a
 # rollback moved aside. A crash can leave any of them; heal_promoted settles them.
@@ -43,7 +46,7 @@ def heal_promoted(out: Path) -> list[str]:
     rollback stopped after its second step is finished; half-built and half-deleted folders are removed.
     Returns one sentence per repair (empty: nothing to settle). Call it holding the layout's lock."""
     out = Path(out)
-    final, prev = out / PROMOTED, out / PREV
+    final, prev = paths.promoted_dir(out), paths.prev_dir(out)
     said = []
     swaps = _leftovers(out, "swap")
     if not final.exists() and swaps:
@@ -66,7 +69,7 @@ def settle_promoted(out: Path) -> list[str]:
     settle and no run holds the layout's lock (one that does is promoting, and renames promoted/ in a moment)."""
     out = Path(out)
     left = any(_leftovers(out, kind) for kind in ("tmp", "old", "swap"))
-    if not left and ((out / PROMOTED).exists() or not (out / PREV).exists()):
+    if not left and (paths.promoted_dir(out).exists() or not paths.prev_dir(out).exists()):
         return []
     try:
         with layout_lock(out, "restore promoted/"):
@@ -88,13 +91,13 @@ def promote(out: Path, models: dict[str, Path], card: dict) -> Path:
     tmp.mkdir(parents=True)
     card = dict(card, weights={})
     for name, src in models.items():
-        dst = tmp / f"model-{name}.pt"
+        dst = paths.scenario_model(tmp, name)
         shutil.copyfile(src, dst)
         card["weights"][dst.name] = sha256_file(dst)
         _reached("copied " + dst.name)
-    (tmp / CARD).write_text(json.dumps(card, indent=2, sort_keys=True) + "\n")
+    paths.card_json(tmp).write_text(json.dumps(card, indent=2, sort_keys=True) + "\n")
     _reached("built")
-    final, prev, old = out / PROMOTED, out / PREV, out / f"{PROMOTED}.old-{stamp}"
+    final, prev, old = paths.promoted_dir(out), paths.prev_dir(out), out / f"{PROMOTED}.old-{stamp}"
     if final.exists():
         if prev.exists():
             _rename(prev, old, "prev discarded")
@@ -111,7 +114,7 @@ def rollback(out: Path) -> Path:
     against its card. Three renames (promoted -> promoted.swap-*, promoted.prev -> promoted, swap ->
     promoted.prev): a crash between them is settled by heal_promoted, never leaving a mix."""
     out = Path(out)
-    final, prev = out / PROMOTED, out / PREV
+    final, prev = paths.promoted_dir(out), paths.prev_dir(out)
     with layout_lock(out, "promote --rollback"):
         for said in heal_promoted(out):
             print(f"promote --rollback: {said}", file=sys.stderr)
@@ -129,7 +132,7 @@ def rollback(out: Path) -> Path:
 
 
 def read_card(promoted: Path) -> dict:
-    path = Path(promoted) / CARD
+    path = paths.card_json(promoted)
     try:
         return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
@@ -142,7 +145,7 @@ def verify_weights(promoted: Path, card: dict) -> None:
     for name, want in card.get("weights", {}).items():
         path = Path(promoted) / name
         if not path.exists():
-            raise LayoutError(f"{path}: weights named by {Path(promoted) / CARD} are missing")
+            raise LayoutError(f"{path}: weights named by {paths.card_json(promoted)} are missing")
         got = sha256_file(path)
         if got != want:
             raise LayoutError(f"{path}: SHA-256 is {got}; the model card expects {want}")
@@ -158,16 +161,13 @@ def card_layout_dir(promoted: Path, card: dict) -> Path:
     return beside if beside.exists() else path
 
 
-PRETRAINED = "model.pt"      # a pretrain OUT folder's one model (stages/pretrain.py), for every scenario
-PRETRAINED_DIR = "pretrained"   # ARTIFACTS/pretrained/: the one train.pretrained "auto" starts from
-
 
 def verify_pretrained(folder: Path) -> None:
     """A LayoutError unless the pretrain folder's model.pt has the SHA-256 its card records."""
     from ..audit import sha256_file
-    want, got = read_card(folder).get("model_sha256"), sha256_file(Path(folder) / PRETRAINED)
+    want, got = read_card(folder).get("model_sha256"), sha256_file(paths.pretrained_model(folder))
     if want != got:
-        raise LayoutError(f"{Path(folder) / PRETRAINED}: SHA-256 {got[:12]}... differs from its card's "
+        raise LayoutError(f"{paths.pretrained_model(folder)}: SHA-256 {got[:12]}... differs from its card's "
                           f"model_sha256 {str(want)[:12]}...; expected the file the card was written for "
                           f"(make pretrain writes both)")
 
@@ -175,7 +175,8 @@ def verify_pretrained(folder: Path) -> None:
 def is_pretrained(folder: Path) -> bool:
     """Whether `folder` is a pretrain run's output (model.pt and a card of kind "pretrained"), not a promoted folder."""
     folder = Path(folder)
-    return (folder / PRETRAINED).is_file() and (folder / CARD).is_file() and read_card(folder).get("kind") == "pretrained"
+    return (paths.pretrained_model(folder).is_file() and paths.card_json(folder).is_file()
+            and read_card(folder).get("kind") == "pretrained")
 
 
 def source_layout_ids(promoted: Path) -> dict | None:
@@ -190,12 +191,12 @@ def source_layout_ids(promoted: Path) -> dict | None:
     promoted = Path(promoted)
     if is_pretrained(promoted):                 # trained on many floors, none of them this one
         return None
-    for path in sorted(promoted.glob("model-*.pt")):
+    for path in paths.scenario_models(promoted):
         ids = torch.load(path, weights_only=True, map_location="cpu").get("layout_ids")
         if ids:
             return ids
     card = read_card(promoted)
-    npz = promoted.parent / "layout.npz"
+    npz = paths.layout_npz(promoted.parent)
     if npz.is_file():
         from ..audit import sha256_file
         if sha256_file(npz) == card.get("layout_npz_sha256"):

@@ -48,8 +48,11 @@ def direct_imports(module: str) -> set[str]:
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):
             target = _resolve(module, node) if node.level else node.module or ""
-            # `from . import x` names modules; `from .x import y` names attributes of module x (or submodules)
-            names = [target] + [f"{target}.{a.name}" for a in node.names]
+            # `from .x import y` names attributes of module x (or submodules); `from . import x` of submodules
+            # alone names those modules, not the package that holds them (artifacts' `from . import paths`)
+            names = [f"{target}.{a.name}" for a in node.names]
+            if not all(source_of(n) is not None for n in names):
+                names.append(target)
         else:
             continue
         found |= {n for n in names if source_of(n) is not None and n != module}

@@ -31,7 +31,9 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from ..artifacts import artifacts_of, load_layout
+from ..artifacts import paths
+from ..artifacts.npz import load_layout
+from ..artifacts.paths import artifacts_of
 from ..artifacts.policy import ensure_derived
 from ..config import load_settings
 from ..core.policy import StateError, requests_of
@@ -188,9 +190,9 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
     read_timeout_seconds = read_timeout_seconds or settings.serve.read_timeout_seconds
     art = artifacts_of(layout_dir, artifacts_root)
     ensure_derived(layout_dir, art, settings)
-    grid = load_layout(art / "layout.npz")
-    watch = ModelWatch(art, grid, art / "promoted", check_seconds)
-    dlog = DecisionLog(log_dir or art / "logs", {"layout_dir": str(layout_dir), "artifacts": str(art),
+    grid = load_layout(paths.layout_npz(art))
+    watch = ModelWatch(art, grid, paths.promoted_dir(art), check_seconds)
+    dlog = DecisionLog(log_dir or paths.logs_dir(art), {"layout_dir": str(layout_dir), "artifacts": str(art),
                                                  "rotate_decisions": rotate_decisions, "rotate_seconds": rotate_seconds,
                                                  **settings.to_dict()}, rotate_decisions, rotate_seconds)
     started = time.monotonic()

@@ -79,21 +79,21 @@ def run(layout_dir: Path, policy: str, states_path: Path, artifacts_root: Path =
         model_path: Path | None = None, out=None) -> list[dict]:
     import sys
 
-    from ..artifacts import load_layout
+    from ..artifacts import paths
+    from ..artifacts.begin import begin
+    from ..artifacts.npz import load_layout_of
     from ..artifacts.policy import ensure_derived, load_policy
-    from ..audit.begin import begin
     settings, art, log = begin("dispatch", layout_dir, artifacts_root,
                                extra_config={"policy": policy, "states": str(states_path)})
     with log:
         if policy not in POLICIES:
             raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
         ensure_derived(layout_dir, art, settings, log)
-        log.add_input("layout.npz", art / "layout.npz")
+        grid = load_layout_of(art, log)
         log.add_input("states", Path(states_path))
-        grid = load_layout(art / "layout.npz")
         req, xy = parse_states_file(Path(states_path), grid, settings.reach)
         if policy == "model":
-            model = load_policy(art, grid, Path(model_path) if model_path else art / "promoted", log)
+            model = load_policy(art, grid, Path(model_path) if model_path else paths.promoted_dir(art), log)
             model.export_one = False     # a file is decided once: exporting for a lone state costs more than it saves
             chosen, messages = model_decisions(grid, req, model, xy, "dispatch")
             for m in messages:

@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..artifacts import CARD
+from ..artifacts import paths
 from ..artifacts.policy import load_policy
 from ..audit import AuditLog, code_version
 from ..config import LayoutError
@@ -34,7 +34,7 @@ class Loaded:
 def card_stamp(promoted: Path) -> tuple | None:
     """What changes when card.json is rewritten or its folder swapped in (gate.promote renames folders)."""
     try:
-        st = (Path(promoted) / CARD).stat()
+        st = paths.card_json(promoted).stat()
     except OSError:
         return None
     return (st.st_ino, st.st_mtime_ns, st.st_size)
@@ -46,8 +46,8 @@ def load(art: Path, grid, promoted: Path) -> Loaded:
     import json
     stamp = card_stamp(promoted)          # before reading: ModelWatch drops a load a promotion overtook
     if stamp is None:
-        raise LayoutError(f"{Path(promoted) / CARD}: not found; expected a promoted model (make layout)")
-    raw = (Path(promoted) / CARD).read_bytes()
+        raise LayoutError(f"{paths.card_json(promoted)}: not found; expected a promoted model (make layout)")
+    raw = paths.card_json(promoted).read_bytes()
     policy = load_policy(art, grid, promoted)
     policy.batch_threads = len(cores())      # a batch's passes side by side, on the cores this process may use
     policy.warm(grid)

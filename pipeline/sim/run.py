@@ -31,7 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artifacts import load_layout, load_regions, read_json, write_json, write_text
+from ..artifacts import paths
+from ..artifacts.atomic import read_json, write_json, write_text
+from ..artifacts.npz import load_layout, load_regions
 from ..artifacts.policy import checked_card, load_policy
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
@@ -48,13 +50,13 @@ def load_plan(art: Path, settings: Settings, where: str) -> Plan:
 
 
 def plan_at(art, where: str, reach: float, dock) -> Plan:
-    return plan_of(load_layout(Path(art) / "layout.npz"), load_regions(Path(art)), reach, dock, where)
+    return plan_of(load_layout(paths.layout_npz(art)), load_regions(Path(art)), reach, dock, where)
 
 
 def load_promoted(art: Path, plan: Plan, log=None):
     """The promoted model of `art` as a policy for the loop, or an error saying how to promote one."""
-    promoted = art / "promoted"
-    if not (promoted / "card.json").is_file():
+    promoted = paths.promoted_dir(art)
+    if not paths.card_json(promoted).is_file():
         raise LayoutError(f"{promoted}: no promoted model for layout {plan.grid.name}; expected one from "
                           f"`python -m pipeline layout LAYOUT_DIR` (train, evaluate, gate) before --policy model")
     return load_policy(art, plan.grid, promoted, log)
@@ -78,9 +80,9 @@ class Shifts:
     killed run, or a task whose worker died, loses no finished shift."""
 
     def __init__(self, art: Path, settings: Settings, plan: Plan, where: str, ray: str = "off"):
-        self.dir, self.plan, self.ray = Path(art) / "sim" / "shifts", plan, ray
-        self.base = {"layout_npz_sha256": sha256_file(Path(art) / "layout.npz"),
-                     "segment_npz_sha256": sha256_file(Path(art) / "segment.npz"), "reach": settings.reach,
+        self.art, self.dir, self.plan, self.ray = Path(art), paths.sim_shifts(art), plan, ray
+        self.base = {"layout_npz_sha256": sha256_file(paths.layout_npz(art)),
+                     "segment_npz_sha256": sha256_file(paths.segment_npz(art)), "reach": settings.reach,
                      "code_sha256": code_sha256("pipeline.sim.fleet", "pipeline.sim.plan", "pipeline.artifacts.policy")}
         # a worker's plan_at, and what the plan is of: a worker keeps one plan per (folder, its files' contents)
         self.load = (str(art), where, settings.reach, settings.simulate.default_dock, self.base["layout_npz_sha256"],
@@ -95,7 +97,7 @@ class Shifts:
         weights = weights if policy == "model" else None
         parts = {**self.base, "simulate": simulate, "policy": policy, "seed": seed, "model_sha256": weights}
         key = hashlib.sha256(json.dumps(parts, sort_keys=True, default=str).encode()).hexdigest()[:16]
-        return self.dir / f"{policy}-seed{seed}-{key}.json", key, parts
+        return paths.sim_shift(self.art, policy, seed, key), key, parts
 
     def run_all(self, jobs: list[tuple], model=None, weights: dict | None = None) -> list[dict]:
         """The summaries of every (cfg, policy, seed) of `jobs`, in that order. `model`: the promoted policy
@@ -151,7 +153,7 @@ def one_shift(load: tuple, weights: dict | None, job: tuple, path: str, key: str
     if policy == "model" and (model is None or model.weights_sha256 != weights):
         model = load_promoted(Path(load[0]), plan)
         if model.weights_sha256 != weights:
-            raise LayoutError(f"{Path(load[0]) / 'promoted'}: the promoted model changed during the run; "
+            raise LayoutError(f"{paths.promoted_dir(load[0])}: the promoted model changed during the run; "
                               "expected the one it started with (run it again)")
         LOADED[load] = (plan, model)
     summary = shift(plan, cfg, policy, seed, model if policy == "model" else None)
@@ -176,8 +178,8 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
     """`simulate --policy P`: one shift, the summary printed and written to sim/<policy>-seed<S>.json."""
     import sys
 
+    from ..artifacts.begin import begin
     from ..core.grid import grid_codes
-    from ..audit.begin import begin
     overrides = sim_overrides(**cli)
     if seed is not None:
         overrides["seed"] = seed
@@ -187,8 +189,8 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
         cfg = settings.simulate
         if policy not in POLICIES:
             raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
-        log.add_input("layout.npz", art / "layout.npz")
-        log.add_input("segment.npz", art / "segment.npz")
+        for path in (paths.layout_npz(art), paths.segment_npz(art)):
+            log.add_input(path.name, path)
         plan = load_plan(art, settings, str(Path(layout_dir) / "tasks.yaml"))
         model = load_promoted(art, plan, log) if policy == "model" else None
         grid = plan.grid
@@ -198,7 +200,7 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
                                                         "foxglove.SceneUpdate",
                                                         log_time_ns=log.started_ns + int(snap["t"] * 1e9)),
                           on_decision=lambda m: log.log("/decisions", m, "pipeline.Decision"))
-        out = art / "sim" / f"{policy}-seed{settings.seed}.json"
+        out = paths.sim_summary(art, policy, settings.seed)
         out.parent.mkdir(parents=True, exist_ok=True)                 # artifacts' writers make no folders
         write_json(out, summary)
         for hour, pallets in enumerate(summary["pallets_by_hour"]):
@@ -214,7 +216,7 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
     """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png; the shifts
     as tasks (`ray`: the --ray flag, cluster.fan_out)."""
     overrides = sim_overrides(**cli, seeds=seeds)
-    from ..audit.begin import begin
+    from ..artifacts.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "compare", "policies": list(policies)})
     with log:
@@ -223,16 +225,15 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
         plan = load_plan(art, settings, where)
         notes, runs = [], {}
         shifts = Shifts(art, settings, plan, where, ray)
-        sim = art / "sim"
-        sim.mkdir(parents=True, exist_ok=True)                        # artifacts' writers make no folders
+        paths.sim_dir(art).mkdir(parents=True, exist_ok=True)         # artifacts' writers make no folders
         model = weights = None
-        promoted = art / "promoted"
-        if "model" in policies and (promoted / "card.json").is_file():
+        promoted = paths.promoted_dir(art)
+        if "model" in policies and paths.card_json(promoted).is_file():
             if ray == "off":
                 model = load_promoted(art, plan, log)
             else:                                # the workers load it: here only its card, checked
                 weights = checked_card(plan.grid, promoted)[1]
-                for f in sorted(promoted.glob("model-*.pt")):
+                for f in paths.scenario_models(promoted):
                     log.add_input(f.name, f)
         elif "model" in policies:
             notes.append(f"model: skipped, no promoted model in {promoted}")
@@ -241,7 +242,7 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
         jobs = [(cfg, name, s) for name in names for s in range(cfg.seeds)]
         summaries = shifts.run_all(jobs, model, weights)
         for (_, name, s), summary, reused in zip(jobs, summaries, shifts.taken):
-            write_json(sim / f"{name}-seed{s}.json", summary)
+            write_json(paths.sim_summary(art, name, s), summary)
             runs.setdefault(name, []).append(summary)
             log.progress(f"/compare/{name}", s, reused=int(reused),
                          **{m: summary[m] for m, _, _ in METRICS if summary[m] is not None})
@@ -266,8 +267,8 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
                 "TISA = 1 + other vehicles' destinations in the chosen aisle at each dispatch; vehicle-seconds lost "
                 "to traffic vs free flow; metres driven by the fleet; pending tasks a free vehicle chose among "
                 "(1: no choice).\n")
-        write_text(sim / "compare.md", md)
-        compare_png(runs, sim / "compare.png", title)
+        write_text(paths.sim_compare_md(art), md)
+        compare_png(runs, paths.sim_compare_png(art), title)
         log.metrics({"runs": {n: [{k: r[k] for k, _, _ in METRICS} for r in rs] for n, rs in runs.items()},
                      "notes": notes})
         print(md)
@@ -279,7 +280,7 @@ def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int
     """`simulate --sweep`: std vs oracle over sweep_rates x sweep_fleets (seeds each) -> sim/sweep.md; the
     shifts as tasks (`ray`: the --ray flag)."""
     overrides = sim_overrides(**cli, seeds=seeds)
-    from ..audit.begin import begin
+    from ..artifacts.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "sweep"})
     with log:
@@ -312,8 +313,8 @@ def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int
               "(t-distribution). Wait: arrival to a vehicle reaching the slot; 'incl. unreached' also counts the "
               "tasks no vehicle reached, until the end of the shift. Lost arrivals: tasks that found every slot "
               "busy.\n")
-        (art / "sim").mkdir(parents=True, exist_ok=True)              # artifacts' writers make no folders
-        write_text(art / "sim" / "sweep.md", md)
+        paths.sim_dir(art).mkdir(parents=True, exist_ok=True)         # artifacts' writers make no folders
+        write_text(paths.sim_sweep(art), md)
         log.metrics({"cells": [{"rate": k[0], "fleet": k[1], **{n: {m: mean_ci([r[m] for r in rs])[0]
                                                                    for m, _, _ in METRICS} for n, rs in v.items()}}
                                for k, v in sorted(cells.items())]})

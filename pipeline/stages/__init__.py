@@ -11,7 +11,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ..artifacts.paths import (DATASET, EVAL_JSON, GATE_JSON, LAYOUT_NPZ, PRETRAINED_MODEL, PROMOTED_CARD, SEGMENT_NPZ,
+                               TRAINED)
+
 LAYOUT_FILES = ("layout:map.yaml", "layout:image", "layout:tasks.yaml", "layout:layout.yaml")
+EVERY, ANY = {"s": "{s}"}, {"s": "*"}        # a file per scenario; a glob over them
 
 
 @dataclass(frozen=True)
@@ -23,15 +27,17 @@ class Stage:
 
 
 GRAPH = (
-    Stage("ingest", LAYOUT_FILES, ("layout.npz",), ("*",)),
-    Stage("segment", ("layout.npz",), ("segment.npz",), ("max_aisle_width",)),
-    Stage("scenarios", ("layout.npz",), ("scenarios/{s}-train.npz", "scenarios/{s}-test.npz"), ("scenarios", "seed")),
+    Stage("ingest", LAYOUT_FILES, (LAYOUT_NPZ,), ("*",)),
+    Stage("segment", (LAYOUT_NPZ,), (SEGMENT_NPZ,), ("max_aisle_width",)),
+    Stage("scenarios", (LAYOUT_NPZ,), (DATASET.format(**EVERY, split="train"), DATASET.format(**EVERY, split="test")),
+          ("scenarios", "seed")),
     # ../pretrained/model.pt: the pretrained floor model (ARTIFACTS/pretrained/) train.pretrained "auto" starts from
-    Stage("train", ("segment.npz", "scenarios/*-train.npz", "../pretrained/model.pt"), ("train/{s}/model.pt",), ("train",)),
-    Stage("evaluate", ("train/*/model.pt",), ("eval/{s}.json",), ("gate",)),
+    Stage("train", (SEGMENT_NPZ, DATASET.format(**ANY, split="train"), PRETRAINED_MODEL), (TRAINED.format(**EVERY),),
+          ("train",)),
+    Stage("evaluate", (TRAINED.format(**ANY),), (EVAL_JSON.format(**EVERY),), ("gate",)),
     # the layout files too: the card records their SHA-256, and an edit that leaves layout.npz as it was
     # (a comment in tasks.yaml) must still reach the card, or `make validate` finds it stale
-    Stage("gate", ("train/*/model.pt", "promoted/card.json", *LAYOUT_FILES), ("gate.json",), ("gate",)),
+    Stage("gate", (TRAINED.format(**ANY), PROMOTED_CARD, *LAYOUT_FILES), (GATE_JSON,), ("gate",)),
 )
 STAGES = tuple(st.name for st in GRAPH)
 
@@ -40,7 +46,7 @@ def graph_markdown() -> str:
     """The table of docs/pipeline.md's "What make layout skips" section."""
     rows = ["| stage | keyed on the files | and the settings | writes |", "|---|---|---|---|"]
     for st in GRAPH:
-        def cell(paths):
-            return ", ".join(f"`{p}`" for p in paths)
+        def cell(names):
+            return ", ".join(f"`{p}`" for p in names)
         rows.append(f"| {st.name} | {cell(st.reads)} | {cell(st.settings)} | {cell(st.writes)} |")
     return "\n".join(rows) + "\n"

@@ -18,11 +18,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from ..artifacts import load_layout, load_model, load_regions, write_json, write_text
+from ..artifacts import paths
+from ..artifacts.atomic import write_json, write_text
+from ..artifacts.begin import begin
 from ..artifacts.figures import save_png
+from ..artifacts.models import load_model
+from ..artifacts.npz import load_layout_of, load_regions
 from ..artifacts.policy import ensure_derived, load_policy
 from ..audit import sha256_file
-from ..audit.begin import begin
 from ..config import LayoutError
 from ..core.metrics import coverage_cells, coverage_states, evaluate_model
 from ..core.policy import ModelPolicy
@@ -116,10 +119,9 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int 
     states, pending, fleets = settings.coverage.states, settings.coverage.pending, settings.coverage.fleets
     with log:
         ensure_derived(Path(layout_dir), out, settings, log)       # a committed model in a fresh clone
-        log.add_input("layout.npz", out / "layout.npz")
-        grid = load_layout(out / "layout.npz")
+        grid = load_layout_of(out, log)
         frame = frame_of(grid)
-        policy, what = load_nets(out, Path(model) if model else out / "promoted", grid, frame, log)
+        policy, what = load_nets(out, Path(model) if model else paths.promoted_dir(out), grid, frame, log)
         cells = coverage_cells(len(grid.task_ids), pending, fleets)
         if not cells:
             raise LayoutError(f"coverage: no fleet of {list(fleets)} leaves a slot free among the "
@@ -144,12 +146,11 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int 
                   "cells_below_goal": sum(r["accuracy_pending"] < GOAL for r in rows),
                   "worst_rule": min(rows, key=lambda r: r["accuracy_rule"]),
                   "cells_below_goal_rule": sum(r["accuracy_rule"] < GOAL for r in rows)}
-        rep = out / "report"
-        rep.mkdir(parents=True, exist_ok=True)
-        write_json(rep / "coverage.json", result)
-        heatmap(rows, rep / "coverage.png", grid.name)
+        paths.report_dir(out).mkdir(parents=True, exist_ok=True)
+        write_json(paths.coverage_json(out), result)
+        heatmap(rows, paths.report_figure(out, "coverage"), grid.name)
         acc, tisa, rule = table(rows), tisa_table(rows), table(rows, key="accuracy_rule")
-        write_text(rep / "coverage.md", "\n".join([
+        write_text(paths.coverage_md(out), "\n".join([
             f"# {grid.name}: accuracy by pending count x fleet size", "",
             f"Model: {what}. {states:,} fresh states per cell (seed {settings.seed}, the coverage stream), "
             f"against the oracle, pending-slot argmax. Bold: below {100 * GOAL:g}%.", "", acc, "",
@@ -165,5 +166,5 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int 
                   f"worst {100 * worst['accuracy_pending']:.2f}% at V={worst['vehicles']}, P={worst['pending']}; "
                   f"{result['cells_below_goal']} of {len(rows)} cells below {100 * GOAL:g}%; with exact ties of "
                   f"the rule counted, worst {100 * result['worst_rule']['accuracy_rule']:.2f}%, "
-                  f"{result['cells_below_goal_rule']} below -> {rep / 'coverage.md'}")
+                  f"{result['cells_below_goal_rule']} below -> {paths.coverage_md(out)}")
     return result

@@ -19,8 +19,14 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from ..artifacts import EvalChunks, load_layout, load_model, load_regions, need, provenance, write_json
-from ..audit.begin import begin
+from ..artifacts import paths
+from ..artifacts.atomic import write_json
+from ..artifacts.begin import begin
+from ..artifacts.chunks import EvalChunks
+from ..artifacts.models import load_model
+from ..artifacts.npz import load_layout, load_regions
+from ..artifacts.paths import need
+from ..artifacts.provenance import provenance
 from ..core.metrics import eval_states, evaluate_model
 from ..core.states import frame_of
 
@@ -30,12 +36,12 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
     settings, out, log = begin("evaluate", Path(layout_dir), Path(artifacts_root or "artifacts"))
     results = {}
     with log:
-        grid = load_layout(out / "layout.npz")
+        grid = load_layout(paths.layout_npz(out))
         regions = load_regions(out)
         frame = frame_of(grid)
-        (out / "eval").mkdir(exist_ok=True)
+        paths.eval_dir(out).mkdir(exist_ok=True)
         for sc in settings.scenarios:
-            path = need(out / "train" / sc.name / "model.pt")
+            path = need(paths.model_pt(out, sc.name))
             log.add_input(f"model-{sc.name}", path)
             net, _, saved = load_model(path, grid, regions, frame)
             chunks = EvalChunks(out, sc, path, settings, next(net.parameters()).device)
@@ -54,7 +60,7 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                  **({"started_from": saved["started_from"]} if saved.get("started_from") else {})}
             results[sc.name] = m
             log.log(f"/eval/{sc.name}", {"stage": "evaluate", "metrics": m}, "pipeline.Metrics")
-            write_json(out / "eval" / f"{sc.name}.json", m)
+            write_json(paths.eval_json(out, sc.name), m)
             if progress:
                 print(f"evaluate {grid.name} {sc.name}: accuracy {m['accuracy_pending']:.4f} (pending) / "
                       f"{m['accuracy_all_slots']:.4f} (all slots) on {m['states']} states; TISA model "
@@ -64,6 +70,6 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                     print(f"evaluate {grid.name} {sc.name}: fine-tuned from {m['started_from']['path']}, whose "
                           f"zero-shot held-out accuracy here was {m['started_from']['zero_shot_holdout_acc']:.4f}")
         log.metrics(results)
-        shutil.rmtree(out / "eval" / "chunks", ignore_errors=True)   # this run's are in the results; others are stale
+        shutil.rmtree(paths.eval_chunks(out), ignore_errors=True)   # this run's are in the results; others are stale
     return results
 

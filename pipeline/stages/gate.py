@@ -23,12 +23,18 @@ import json
 import sys
 from pathlib import Path
 
-from ..artifacts import (CARD, EvalChunks, layout_lock, load_layout, load_model, load_regions, need, provenance,
-                         read_json, write_json)
+from ..artifacts import paths
+from ..artifacts.atomic import read_json, write_json
+from ..artifacts.begin import begin
 from ..artifacts.card import layout_card, model_card
+from ..artifacts.chunks import EvalChunks
+from ..artifacts.lock import layout_lock
+from ..artifacts.models import load_model
+from ..artifacts.npz import load_layout, load_regions
+from ..artifacts.paths import need
 from ..artifacts.policy import promote_exported
 from ..artifacts.promotion import heal_promoted, read_card, verify_weights
-from ..audit.begin import begin
+from ..artifacts.provenance import provenance
 from ..config import Settings
 from ..core.metrics import checks, eval_states, evaluate_model, reusable
 from ..core.states import frame_of
@@ -40,12 +46,12 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
     with log, layout_lock(out, "gate"):
         for said in heal_promoted(out):                  # a promotion killed midway: compare with a whole model
             print(f"gate: {said}", file=sys.stderr)
-        grid = load_layout(out / "layout.npz")
+        grid = load_layout(paths.layout_npz(out))
         regions = load_regions(out)
         frame = frame_of(grid)
-        promoted = out / "promoted"
+        promoted = paths.promoted_dir(out)
         incumbent_card = None
-        if (promoted / CARD).exists():
+        if paths.card_json(promoted).exists():
             incumbent_card = read_card(promoted)
             verify_weights(promoted, incumbent_card)
         report, models, all_ok = {}, {}, True
@@ -61,12 +67,12 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             return chunks
 
         for sc in settings.scenarios:
-            path = need(out / "train" / sc.name / "model.pt")
+            path = need(paths.model_pt(out, sc.name))
             log.add_input(f"model-{sc.name}", path)
             states = None
             net, cfg, saved = load_model(path, grid, regions, frame)
             prov = provenance(out, path, settings)
-            m = read_json(out / "eval" / f"{sc.name}.json")
+            m = read_json(paths.eval_json(out, sc.name))
             if not reusable(m, prov, sc, settings):
                 states = eval_states(grid, sc, settings)
                 m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
@@ -74,7 +80,7 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             elif progress:
                 print(f"gate {grid.name} {sc.name}: using evaluate's metrics (same weights, same {m['states']} states)")
             inc = None
-            inc_path = promoted / f"model-{sc.name}.pt"
+            inc_path = paths.scenario_model(promoted, sc.name)
             if incumbent_card is not None and inc_path.exists():
                 inc = incumbent_card.get("scenarios", {}).get(sc.name, {}).get("metrics")
                 inc_prov = dict(prov, model_sha256=incumbent_card.get("weights", {}).get(inc_path.name))
@@ -104,7 +110,7 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             if all_ok else {"promoted": False, "scenarios": report}
         log.metrics({"promoted": decision["promoted"], "same_as_promoted": decision.get("same_as_promoted", False),
                      **{k: v["passed"] for k, v in report.items()}})
-        write_json(out / "gate.json", decision, default=str)
+        write_json(paths.gate_json(out), decision, default=str)
         for chunks in used:                              # their decisions are in gate.json now
             chunks.clear()
     return decision
@@ -117,7 +123,7 @@ def promote_if_new(out: Path, layout_dir, grid, settings: Settings, report: dict
     if same_model(card, models, incumbent_card):
         if progress:
             print(f"gate {grid.name}: the trained weights and what they were trained on are the promoted "
-                  f"model's; kept {out / 'promoted'} as it is")
+                  f"model's; kept {paths.promoted_dir(out)} as it is")
         return {"promoted": False, "same_as_promoted": True, "scenarios": report}
     final = promote_exported(out, models, card)
     if progress:
@@ -135,10 +141,10 @@ def same_model(card: dict, models: dict[str, Path], incumbent: dict | None) -> b
     checked on the same layout files, datasets and settings. Promoting it again would only rewrite the card
     (its date and code version): a fresh clone's `make layout` that retrains the committed model to the bit
     leaves the committed folder as it is."""
-    if incumbent is None or set(incumbent.get("weights", {})) != {f"model-{n}.pt" for n in models}:
+    if incumbent is None or set(incumbent.get("weights", {})) != {paths.model_file(n) for n in models}:
         return False
     # each scenario's metrics carry the SHA-256 of the weights they measured (artifacts.provenance)
-    if any(incumbent["weights"][f"model-{n}.pt"] != card["scenarios"][n]["metrics"]["model_sha256"] for n in models):
+    if any(incumbent["weights"][paths.model_file(n)] != card["scenarios"][n]["metrics"]["model_sha256"] for n in models):
         return False
     as_read = json.loads(json.dumps({k: card.get(k) for k in SAME_MODEL_KEYS}, sort_keys=True))  # tuples -> lists
     defaults = json.loads(json.dumps(Settings().to_dict()))

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..artifacts import save_layout
-from ..audit.begin import begin
+from ..artifacts import paths
+from ..artifacts.begin import begin
+from ..artifacts.npz import save_layout
 from ..core.grid import AREA, Layout, build_layout, grid_codes
 
 
@@ -24,7 +25,7 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), progress: bo
         log.add_input("image", inputs[1])
         log.grid("/grid", grid_codes(grid), grid.cell_size, tuple(grid.origin), field="occupancy")
         out.mkdir(parents=True, exist_ok=True)
-        save_layout(grid, out / "layout.npz")
+        save_layout(grid, paths.layout_npz(out))
         metrics = {"map_pixels": f"{grid.map_shape[1]}x{grid.map_shape[0]}", "grid_cells": f"{grid.shape[1]}x{grid.shape[0]}",
                    "drivable_cells": int((grid.cells > 0).sum()), "area_cells": int((grid.cells == AREA).sum()),
                    "tasks": len(grid.task_ids), "aisles": len(grid.aisle_names), "cell_size": grid.cell_size}
@@ -34,5 +35,5 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), progress: bo
         log.metrics(metrics)
         print(f"ingest {grid.name}: map {metrics['map_pixels']} px -> grid {metrics['grid_cells']} cells of "
               f"{grid.cell_size} m, operating area {metrics['area_cells']} cells, {len(grid.task_ids)} tasks in "
-              f"{len(grid.aisle_names)} aisles -> {out / 'layout.npz'}")
+              f"{len(grid.aisle_names)} aisles -> {paths.layout_npz(out)}")
     return grid

@@ -24,7 +24,9 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from ..artifacts import Checkpoint, save_torch, write_json, write_text
+from ..artifacts import paths
+from ..artifacts.atomic import save_torch, write_json, write_text
+from ..artifacts.checkpoint import Checkpoint
 from ..audit import AuditLog, sha256_file
 from ..audit.codehash import code_sha256
 from ..cluster import Submitted, session
@@ -59,14 +61,14 @@ def floor_at(root: Path, kind: str, k: int, seed: int, p: Pretrain):
     ranges, with the irregular ones over them on their share of the seeds; a rerun reads the folder as it is);
     a draw that ingest or segment refuses (two slots on one cell after the SLAM artefacts, an aisle not found,
     a slot cut off) is replaced by the next stream's, so every floor is one the stages take."""
-    folder = root / "floors" / f"{kind}-{k:03d}"
+    folder = paths.floor_dir(root, f"{kind}-{k:03d}")
     for attempt in range(ATTEMPTS):
-        if not (folder / "floor.json").exists():
+        if not paths.floor_json(folder).exists():
             used = seed + attempt * RETRY_STEP
             synth_write(folder, drawn_floor(p.ranges, used, p.irregular, p.irregular_share), force=True)
-            write_json(folder / "floor.json", {"seed": used})
+            write_json(paths.floor_json(folder), {"seed": used})
         try:
-            return folder, *grid_of(folder), json.loads((folder / "floor.json").read_text())["seed"]
+            return folder, *grid_of(folder), json.loads(paths.floor_json(folder).read_text())["seed"]
         except LayoutError as exc:
             last = exc
             shutil.rmtree(folder)
@@ -115,7 +117,7 @@ class Labeller:
 
     def submit(self, epoch: int) -> None:
         if epoch < self.epochs and epoch not in self.pending:
-            work = [(str(self.out / "floors" / f.name), f.seed, f.dist_scale is not None, self.train, self.states, epoch)
+            work = [(str(paths.floor_dir(self.out, f.name)), f.seed, f.dist_scale is not None, self.train, self.states, epoch)
                     for f in self.floors]
             self.pending[epoch] = Submitted(labelled, work, [f.name for f in self.floors], True)
 
@@ -168,12 +170,12 @@ def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bo
     settings = load_settings(out, overrides)
     t_start = time.perf_counter()
     config = {"out": str(out), **settings.to_dict(), "heldout_layouts": [str(d) for d in heldout_layouts]}
-    with AuditLog(out / "logs", "pretrain", config, seed=settings.seed) as log:
+    with AuditLog(paths.logs_dir(out), "pretrain", config, seed=settings.seed) as log:
         cfg = network_config(settings.train)
         floors, heldout = floors_of(out, settings, heldout_layouts, cfg, log, progress)
         p = settings.pretrain
         fp = fingerprint(seed_text(settings.train, "floor"), cfg.to_dict(), dataclasses.asdict(p),
-                         [sha256_file(out / "floors" / f.name / "tasks.yaml") for f in floors])
+                         [sha256_file(paths.floor_dir(out, f.name) / "tasks.yaml") for f in floors])
         if progress:
             print(f"pretrain {out}: {len(floors)} floors ({sum(len(f.grid.task_ids) for f in floors):,} slots), "
                   f"{len(heldout)} held out, {n_params(floors[0].net):,} parameters, {p.epochs} epochs of "
@@ -191,10 +193,10 @@ def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bo
 
         with session(ray) as on_ray:
             history = pretrain(floors, heldout, settings.train, p.epochs, p.states, p.test_states,
-                               Checkpoint(out / "checkpoint.pt"), fp, code_sha256("pipeline.stages.pretrain"),
+                               Checkpoint(paths.checkpoint_pt(out)), fp, code_sha256("pipeline.stages.pretrain"),
                                progress, on_epoch, Labeller(out, floors, settings, on_ray))
-        save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp}, out / "model.pt")
-        card = {"kind": "pretrained", "model_sha256": sha256_file(out / "model.pt"), "parameters": n_params(floors[0].net),
+        save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp}, paths.pretrained_model(out))
+        card = {"kind": "pretrained", "model_sha256": sha256_file(paths.pretrained_model(out)), "parameters": n_params(floors[0].net),
                 "model_config": cfg.to_dict(), "ranges": p.ranges, "irregular": p.irregular,
                 "irregular_share": p.irregular_share, "epochs": len(history["epoch"]),
                 "states_per_floor_epoch": p.states, "test_states": p.test_states, "seconds": time.perf_counter() - t_start,
@@ -202,8 +204,8 @@ def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bo
                 "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                 "floors": [summary(f) for f in floors], "heldout_floors": [summary(f) for f in heldout],
                 "heldout": history["heldout"][-1] if history["heldout"] else {}, "curves": history}
-        write_json(out / "card.json", card)
-        write_text(out / "report.md", report_text(card))
+        write_json(paths.card_json(out), card)
+        write_text(paths.pretrain_report(out), report_text(card))
         log.metrics({k: card[k] for k in ("model_sha256", "parameters", "epochs", "seconds", "peak_rss_mb", "heldout")})
         if progress:
             print(f"pretrain {out}: model.pt, card.json and report.md in {card['seconds']:.0f} s")

@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artifacts import write_text
+from ..artifacts import paths
+from ..artifacts.atomic import write_text
+from ..artifacts.begin import begin
 from ..artifacts.figures import save_png
-from ..audit.begin import begin
 from ..config import LayoutError, read_yaml
 from ..core.mapio import OccupancyMap, load_map
 from ..core.racks import Proposal, propose
@@ -164,9 +165,9 @@ def run(layout_dir, artifacts_root=None, overrides: dict | None = None, write: P
         else:
             target = layout_dir / PROPOSED
             write_text(target, tasks)
-        (out / "propose").mkdir(parents=True, exist_ok=True)
-        rgb = preview_png(omap, p, layout_dir.resolve().name, out / "propose" / "preview.png")
-        write_text(out / "propose" / "report.md", report_text(p, layout_dir.resolve().name, settings))
+        paths.propose_dir(out).mkdir(parents=True, exist_ok=True)
+        rgb = preview_png(omap, p, layout_dir.resolve().name, paths.propose_preview(out))
+        write_text(paths.propose_report(out), report_text(p, layout_dir.resolve().name, settings))
         log.image("/preview", rgb)
         for w in p.warnings:
             log.info(w)
@@ -175,7 +176,7 @@ def run(layout_dir, artifacts_root=None, overrides: dict | None = None, write: P
                      "angle_deg": p.angle, "written": str(target)})
         print(f"propose {layout_dir.resolve().name}: {len(p.racks)} racks, {len(p.aisles)} aisles, {len(p.slots)} "
               f"slots ({', '.join(f'{a.name}: {a.slots}' for a in p.aisles)}) -> {target}; preview and report in "
-              f"{out / 'propose'}")
+              f"{paths.propose_dir(out)}")
         for w in p.warnings:
             print(f"  unsure: {w}")
     return p

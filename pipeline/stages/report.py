@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from ..artifacts import write_text
+from ..artifacts import paths
+from ..artifacts.atomic import write_text
 from ..artifacts.figures import save_png
 
 # The paper's Tables 2 and 3, by (vehicles, pending).
@@ -26,28 +27,27 @@ def run(out: Path, layout_name: str) -> Path:
     """Write report/index.md with its figures from gate.json, the checkpoints' curves and the previews."""
     import matplotlib
     matplotlib.use("Agg")
-    rep = out / "report"
-    rep.mkdir(exist_ok=True)
-    decision = json.loads((out / "gate.json").read_text())
+    paths.report_dir(out).mkdir(exist_ok=True)
+    decision = json.loads(paths.gate_json(out).read_text())
     scen = decision["scenarios"]
     histories = load_histories(out, scen)
-    curves_png(histories, scen, rep / "curves.png")
-    tisa_png(scen, layout_name, rep / "tisa.png")
-    accuracy_png(scen, rep / "accuracy.png")
-    for src in [out / "segment.png", *sorted((out / "scenarios").glob("*-samples.png"))]:
+    curves_png(histories, scen, paths.report_figure(out, "curves"))
+    tisa_png(scen, layout_name, paths.report_figure(out, "tisa"))
+    accuracy_png(scen, paths.report_figure(out, "accuracy"))
+    for src in [paths.segment_png(out), *paths.samples_pngs(out)]:
         if src.exists():
-            shutil.copyfile(src, rep / (src.name if src.name == "segment.png" else f"samples-{src.name}"))
-    lines = index_lines(decision, histories, layout_name, rep) + ["", "## Coverage: accuracy by pending count x "
-                                                                 "fleet size", "", coverage_section(out, rep)]
-    write_text(rep / "index.md", "\n".join(lines) + "\n")
-    return rep / "index.md"
+            shutil.copyfile(src, paths.report_copy(out, src))
+    lines = index_lines(decision, histories, layout_name, out) + ["", "## Coverage: accuracy by pending count x "
+                                                                 "fleet size", "", coverage_section(out)]
+    write_text(paths.report_index(out), "\n".join(lines) + "\n")
+    return paths.report_index(out)
 
 
 def load_histories(out: Path, scen: dict) -> dict:
     """Each scenario's training curves, from its checkpoint where there is one."""
     histories = {}
     for name in scen:
-        ckpt = out / "train" / name / "checkpoint.pt"
+        ckpt = paths.checkpoint_pt(paths.train_dir(out, name))
         if ckpt.exists():
             histories[name] = torch.load(ckpt, weights_only=True, map_location="cpu")["history"]
     return histories
@@ -110,7 +110,7 @@ def accuracy_png(scen: dict, path: Path) -> None:
     save_png(fig, path)
 
 
-def index_lines(decision: dict, histories: dict, layout_name: str, rep: Path) -> list[str]:
+def index_lines(decision: dict, histories: dict, layout_name: str, out: Path) -> list[str]:
     """index.md down to its coverage section: the figures beside the paper's, the gate's checks, the pictures."""
     scen = decision["scenarios"]
     names = list(scen)
@@ -145,13 +145,14 @@ def index_lines(decision: dict, histories: dict, layout_name: str, rep: Path) ->
               "", "## Traffic in the selected aisle", "", "![tisa](tisa.png)", "", "## Segmentation", "",
               "![segment](segment.png)", "", "## Sample states (paper colours: vehicle blue, pending dark gray, "
               "other destinations light gray, obstacles white, free black)", ""]
-    return lines + [f"![{p.name}]({p.name})" for p in sorted(rep.glob("samples-*.png"))]
+    return lines + [f"![{p.name}]({p.name})" for p in paths.report_samples(out)]
 
 
-def coverage_section(out: Path, rep: Path) -> str:
+def coverage_section(out: Path) -> str:
     """A link to coverage.md when it was measured on the promoted weights, else how to measure it."""
-    cov = json.loads((rep / "coverage.json").read_text()) if (rep / "coverage.json").exists() else None
-    card = out / "promoted" / "card.json"
+    cov_json = paths.coverage_json(out)
+    cov = json.loads(cov_json.read_text()) if cov_json.exists() else None
+    card = paths.promoted_card(out)
     weights = set(json.loads(card.read_text()).get("weights", {}).values()) if card.exists() else set()
     if cov and cov.get("weights_sha256") and set(cov["weights_sha256"]) <= weights:
         w = cov["worst"]

@@ -31,13 +31,18 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model, load_regions, provenance, read_json,
-                         save_model, save_npz, write_json)
+from ..artifacts import paths
+from ..artifacts.atomic import read_json, write_json
+from ..artifacts.begin import begin
 from ..artifacts.card import model_card
+from ..artifacts.checkpoint import Checkpoint
+from ..artifacts.lock import layout_lock
+from ..artifacts.models import load_model, save_model
+from ..artifacts.npz import load_layout, load_regions, save_npz
 from ..artifacts.policy import ensure_derived, load_policy, promote_exported
 from ..artifacts.promotion import read_card, verify_weights
+from ..artifacts.provenance import provenance
 from ..audit import read_log, sha256_file
-from ..audit.begin import begin
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
 from ..core.dagger import (HIST_BINS, Mixed, Pool, concat, confidences, decide, fine_tune_config, histogram,
@@ -56,10 +61,10 @@ def load_pool(path: Path) -> Pool:
 
 # ---------------------------------------------------------------- gathering
 
-def decision_files(paths: list[Path]) -> list[Path]:
+def decision_files(given: list[Path]) -> list[Path]:
     """The MCAP files named, a folder giving every *.mcap under it (sorted); a missing path is an error."""
     files = []
-    for p in paths:
+    for p in given:
         p = Path(p)
         if p.is_dir():
             found = sorted(p.rglob("*.mcap"))
@@ -140,11 +145,11 @@ def run(layout_dir, artifacts_root=None, logs: list[Path] | None = None, rounds:
 def rounds_of(layout_dir: Path, out: Path, settings, logs, log, progress: bool) -> list[dict]:
     """The run inside its log and the layout's lock: resume or start, then every round."""
     r = settings.retrain
-    promoted = out / "promoted"
-    if not (promoted / CARD).is_file():
+    promoted = paths.promoted_dir(out)
+    if not paths.card_json(promoted).is_file():
         raise LayoutError(f"{promoted}: no promoted model to retrain; expected one from `make layout LAYOUT=...`")
     ensure_derived(layout_dir, out, settings, log)
-    grid = load_layout(out / "layout.npz")
+    grid = load_layout(paths.layout_npz(out))
     regions = load_regions(out)
     frame = frame_of(grid)
     # never this run's own log (a --logs folder may be the layout's logs/): it grows while the run goes
@@ -153,12 +158,11 @@ def rounds_of(layout_dir: Path, out: Path, settings, logs, log, progress: bool) 
     # The request: a rerun of the same one (a killed run) continues; another starts after the kept rounds.
     request = fingerprint(r, [(str(f), sha256_file(f)) for f in files], settings.seed,
                           seed_text(settings.train, settings.train.preset), [dataclasses.asdict(s) for s in settings.scenarios])
-    root = out / "retrain"
-    root.mkdir(parents=True, exist_ok=True)
-    state = read_json(root / "run.json") or {}
-    kept = sorted(int(p.name.split("-")[1]) for p in root.glob("round-*") if (p / "result.json").is_file())
-    for p in root.glob("round-*"):                     # a round another request left unfinished
-        if not (p / "result.json").is_file() and not (state.get("request") == request and not state.get("done")):
+    paths.retrain_dir(out).mkdir(parents=True, exist_ok=True)
+    state = read_json(paths.retrain_run(out)) or {}
+    kept = sorted(paths.round_number(p) for p in paths.rounds(out) if paths.result_json(p).is_file())
+    for p in paths.rounds(out):                        # a round another request left unfinished
+        if not paths.result_json(p).is_file() and not (state.get("request") == request and not state.get("done")):
             shutil.rmtree(p)
     if state.get("request") == request and not state.get("done"):
         first = state["first_round"]
@@ -166,14 +170,14 @@ def rounds_of(layout_dir: Path, out: Path, settings, logs, log, progress: bool) 
             print(f"retrain {grid.name}: resuming the run that started at round {first}")
     else:
         first = (kept[-1] + 1) if kept else 1
-        write_json(root / "run.json", {"request": request, "first_round": first, "rounds": r.rounds, "done": False})
+        write_json(paths.retrain_run(out), {"request": request, "first_round": first, "rounds": r.rounds, "done": False})
     plan = None
     if not files:
         from ..sim.run import load_plan
         plan = load_plan(out, settings, str(layout_dir / "tasks.yaml"))
     results = [one_round(k, layout_dir, out, settings, grid, regions, frame, files, named, plan, log, progress)
                for k in range(first, first + r.rounds)]
-    write_json(root / "run.json", {"request": request, "first_round": first, "rounds": r.rounds, "done": True})
+    write_json(paths.retrain_run(out), {"request": request, "first_round": first, "rounds": r.rounds, "done": True})
     log.metrics({f"round-{res['round']:03d}": {k: v for k, v in res.items() if k not in ("checks", "gains")}
                  for res in results})                    # a mapping: inspect prints one figure per line
     return results
@@ -199,7 +203,7 @@ class Round:
 
     @property
     def promoted(self) -> Path:
-        return self.out / "promoted"
+        return paths.promoted_dir(self.out)
 
     @property
     def topic(self) -> str:
@@ -212,7 +216,7 @@ class Round:
 
     def selected_files(self) -> list[Path]:
         """Every round's selected.npz so far, this one's included: the states a fine-tune aggregates."""
-        return sorted((self.out / "retrain").glob("round-*/selected.npz"))
+        return paths.selected_files(self.out)
 
     def say(self, text: str) -> None:
         if self.progress:
@@ -222,7 +226,7 @@ class Round:
 def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, frame, files, named, plan, log,
               progress: bool) -> dict:
     """Round k; each step's output is a file of the round, so a rerun continues at the first one missing."""
-    rnd = Round(k, out / "retrain" / f"round-{k:03d}", out, layout_dir, settings, grid, regions, frame, log, progress)
+    rnd = Round(k, paths.round_dir(out, k), out, layout_dir, settings, grid, regions, frame, log, progress)
     if (done := resumed(rnd)) is not None:
         return done
     t0 = time.perf_counter()
@@ -246,13 +250,13 @@ def one_round(k: int, layout_dir: Path, out: Path, settings, grid, regions, fram
 def resumed(rnd: Round) -> dict | None:
     """The round's result when an earlier run finished it (result.json) or decided it (decision.json, then
     promoted here if it must be); None when it is still to run."""
-    if (rnd.dir / "result.json").is_file():
-        result = read_json(rnd.dir / "result.json")
+    if paths.result_json(rnd.dir).is_file():
+        result = read_json(paths.result_json(rnd.dir))
         rnd.say(f": done before ({'promoted' if result['promoted'] else 'kept'})")
         return result
     rnd.dir.mkdir(parents=True, exist_ok=True)
-    if (rnd.dir / "decision.json").is_file():
-        return finish(rnd, read_json(rnd.dir / "decision.json"))
+    if paths.decision_json(rnd.dir).is_file():
+        return finish(rnd, read_json(paths.decision_json(rnd.dir)))
     return None
 
 
@@ -261,8 +265,8 @@ def gather(rnd: Round, files: list[Path], named: set, plan) -> tuple[Pool, np.nd
     decisions' states, or the model's roll-out shifts on the round's gathering seeds. Once: gathered.npz
     and sources.json."""
     rd, r = rnd.dir, rnd.settings.retrain
-    meta = read_json(rd / "sources.json")
-    if meta is None or not (rd / "gathered.npz").is_file():
+    meta = read_json(paths.sources_json(rd))
+    if meta is None or not paths.gathered_npz(rd).is_file():
         if files:
             pools, sources = read_logs(files, rnd.grid, rnd.settings.reach, named)
         else:
@@ -270,10 +274,10 @@ def gather(rnd: Round, files: list[Path], named: set, plan) -> tuple[Pool, np.nd
                                       rnd.progress)
         gathered = concat(pools)
         conf = confidences(rnd.model, rnd.grid, gathered)
-        save_npz(rd / "gathered.npz", {**gathered.arrays(), "confidence": conf})
-        write_json(rd / "sources.json", {"sources": sources, "incumbent": rnd.incumbent})
-        meta = read_json(rd / "sources.json")
-    with np.load(rd / "gathered.npz", allow_pickle=False) as z:
+        save_npz(paths.gathered_npz(rd), {**gathered.arrays(), "confidence": conf})
+        write_json(paths.sources_json(rd), {"sources": sources, "incumbent": rnd.incumbent})
+        meta = read_json(paths.sources_json(rd))
+    with np.load(paths.gathered_npz(rd), allow_pickle=False) as z:
         gathered, conf = Pool(z["vehicle"], z["pending"], z["dest"], z["source"]), z["confidence"]
     return gathered, conf, meta["sources"]
 
@@ -282,9 +286,9 @@ def label(rnd: Round, gathered: Pool, conf: np.ndarray, chosen: np.ndarray) -> P
     """3. Label (after 2., core.dagger.selection): the selected states with the oracle's choice and the
     model's confidence on each. Once: selected.npz."""
     selected = gathered.take(chosen)
-    if not (rnd.dir / "selected.npz").is_file():
+    if not paths.selected_npz(rnd.dir).is_file():
         y, _ = oracle_labels(rnd.grid, selected)
-        save_npz(rnd.dir / "selected.npz", {**selected.arrays(), "oracle": y, "confidence": conf[chosen]})
+        save_npz(paths.selected_npz(rnd.dir), {**selected.arrays(), "oracle": y, "confidence": conf[chosen]})
     return selected
 
 
@@ -306,14 +310,14 @@ def log_gathering(rnd: Round, gathered: Pool, conf: np.ndarray, chosen: np.ndarr
 def heldout_states(rnd: Round, plan) -> Mixed:
     """The held-out on-policy states: the promoted model's roll-outs on the round's held-out seeds (also
     when the round gathers from logs). Once: heldout.npz."""
-    if not (rnd.dir / "heldout.npz").is_file():
+    if not paths.heldout_npz(rnd.dir).is_file():
         if plan is None:
             from ..sim.run import load_plan
             plan = load_plan(rnd.out, rnd.settings, str(rnd.layout_dir / "tasks.yaml"))
         seeds = heldout_seeds(rnd.k, rnd.settings.retrain.heldout_seeds)
         pools, _ = rollouts(plan, rnd.settings, rnd.model, seeds, 0, rnd.progress)
-        save_npz(rnd.dir / "heldout.npz", concat(pools).arrays())
-    return Mixed(rnd.grid, rnd.frame, load_pool(rnd.dir / "heldout.npz"))
+        save_npz(paths.heldout_npz(rnd.dir), concat(pools).arrays())
+    return Mixed(rnd.grid, rnd.frame, load_pool(paths.heldout_npz(rnd.dir)))
 
 
 def fine_tune(rnd: Round, heldout: Mixed) -> tuple[dict[str, Path], dict, Pool]:
@@ -323,8 +327,8 @@ def fine_tune(rnd: Round, heldout: Mixed) -> tuple[dict[str, Path], dict, Pool]:
     aggregated = concat([load_pool(p) for p in rnd.selected_files()])
     candidates, fine_tuned = {}, {}
     for sc, served in networks(rnd.settings):
-        fine_tuned[sc.name], paths = fine_tune_network(rnd, sc, served, aggregated, heldout)
-        candidates.update(paths)
+        fine_tuned[sc.name], models = fine_tune_network(rnd, sc, served, aggregated, heldout)
+        candidates.update(models)
     return candidates, fine_tuned, aggregated
 
 
@@ -332,7 +336,7 @@ def fine_tune_network(rnd: Round, sc, served: list, aggregated: Pool, heldout: M
     """The promoted network of scenario `sc`, fine-tuned (resuming from its per-epoch checkpoint) and saved
     as the candidate of every scenario it serves: (its fine-tune's figures, {scenario: model path})."""
     settings, r, grid, frame = rnd.settings, rnd.settings.retrain, rnd.grid, rnd.frame
-    inc_path = rnd.promoted / f"model-{sc.name}.pt"
+    inc_path = paths.scenario_model(rnd.promoted, sc.name)
     if not inc_path.is_file():
         raise LayoutError(f"{inc_path}: missing; expected a promoted model for scenario {sc.name}")
     net, cfg, _ = load_model(inc_path, grid, rnd.regions, frame)
@@ -345,35 +349,35 @@ def fine_tune_network(rnd: Round, sc, served: list, aggregated: Pool, heldout: M
     tcfg = fine_tune_config(settings)
     fp = fingerprint(sha256_file(inc_path), [sha256_file(p) for p in rnd.selected_files()],
                      seed_text(tcfg, cfg.preset), r.fine_tune_epochs, r.replay, rnd.k)
-    sc_dir = rnd.dir / "train" / sc.name
+    sc_dir = paths.train_dir(rnd.dir, sc.name)
     sc_dir.mkdir(parents=True, exist_ok=True)
     rnd.say(f": fine-tune {sc.name} on {len(part)} retrain + {len(replay)} original states, "
             f"{r.fine_tune_epochs} epochs")
     t_ft = time.perf_counter()
-    train_scenario(net, train_set, heldout, tcfg, cfg.preset, Checkpoint(sc_dir / "checkpoint.pt"), fp,
+    train_scenario(net, train_set, heldout, tcfg, cfg.preset, Checkpoint(paths.checkpoint_pt(sc_dir)), fp,
                    r.fine_tune_epochs, progress=rnd.progress, code=code_sha256("pipeline.stages.retrain"),
                    on_epoch=lambda e, h, t=rnd.topic: rnd.log.progress(t + "/train", e, loss=h["loss"][-1],
                                                                       train_acc=h["train_acc"][-1],
                                                                       on_policy_acc=h["holdout_acc"][-1]))
     figures = {"retrain_states": len(part), "original_states": len(replay),
                "seconds": round(time.perf_counter() - t_ft, 1)}
-    paths = {}
+    models = {}
     for other in served:
-        paths[other.name] = rnd.dir / f"model-{other.name}.pt"
-        save_model(net, cfg, paths[other.name], {"scenario": other.name, "pending": other.pending,
-                                                 "vehicles": other.vehicles, "fingerprint": fp,
-                                                 "trained_on": sc.name, "retrain_round": rnd.k})
-    return figures, paths
+        models[other.name] = paths.scenario_model(rnd.dir, other.name)
+        save_model(net, cfg, models[other.name], {"scenario": other.name, "pending": other.pending,
+                                                  "vehicles": other.vehicles, "fingerprint": fp,
+                                                  "trained_on": sc.name, "retrain_round": rnd.k})
+    return figures, models
 
 
 def measure(rnd: Round, candidates: dict[str, Path], heldout: Mixed) -> dict:
     """5. Measure: candidate and promoted model on the standard test states and on the held-out on-policy
     states, per scenario. Once: eval.json."""
-    ev = read_json(rnd.dir / "eval.json")
+    ev = read_json(paths.round_eval(rnd.dir))
     if ev is None:
         ev = {"scenarios": {sc.name: measure_scenario(rnd, sc, candidates[sc.name], heldout)
                             for sc in rnd.settings.scenarios}}
-        write_json(rnd.dir / "eval.json", ev)
+        write_json(paths.round_eval(rnd.dir), ev)
     return ev
 
 
@@ -382,13 +386,13 @@ def measure_scenario(rnd: Round, sc, path: Path, heldout: Mixed) -> dict:
     measured on the same states), and both accuracies on the held-out states its network decides."""
     settings, grid, frame = rnd.settings, rnd.grid, rnd.frame
     net, cfg, _ = load_model(path, grid, rnd.regions, frame)
-    inc_net = load_model(rnd.promoted / f"model-{sc.name}.pt", grid, rnd.regions, frame)[0]
+    inc_net = load_model(paths.scenario_model(rnd.promoted, sc.name), grid, rnd.regions, frame)[0]
     prov = provenance(rnd.out, path, settings)
     states = eval_states(grid, sc, settings)
     m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
          **evaluate_model(net, grid, frame, states, settings.seed), **prov}
     inc = rnd.card.get("scenarios", {}).get(sc.name, {}).get("metrics")
-    inc_prov = dict(prov, model_sha256=rnd.card["weights"].get(f"model-{sc.name}.pt"))
+    inc_prov = dict(prov, model_sha256=rnd.card["weights"].get(paths.model_file(sc.name)))
     if not reusable(inc, inc_prov, sc, settings):
         inc = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
                **evaluate_model(inc_net, grid, frame, states, settings.seed), **inc_prov}
@@ -428,19 +432,19 @@ def conclude(rnd: Round, decision: dict, card: dict | None, candidates: dict[str
               "gains": decision["gains"], "checks": decision["checks"], "seconds": round(time.perf_counter() - t0, 1)}
     rnd.log.log(rnd.topic, {"stage": "retrain", "metrics": {k2: v for k2, v in result.items() if k2 != "checks"}},
                 "pipeline.Metrics")
-    write_json(rnd.dir / "decision.json", {"result": result, "card": card,
-                                           "candidates": {n: str(p) for n, p in candidates.items()}}, default=str)
-    return finish(rnd, read_json(rnd.dir / "decision.json"))
+    write_json(paths.decision_json(rnd.dir), {"result": result, "card": card,
+                                              "candidates": {n: str(p) for n, p in candidates.items()}}, default=str)
+    return finish(rnd, read_json(paths.decision_json(rnd.dir)))
 
 
 def finish(rnd: Round, decision: dict) -> dict:
     """Promote a round's candidate when its decision says so (unless a killed run already did), then write
     result.json, which marks the round done."""
     result = decision["result"]
-    want = {f"model-{n}.pt": sha256_file(p) for n, p in decision["candidates"].items()}
+    want = {paths.model_file(n): sha256_file(p) for n, p in decision["candidates"].items()}
     if result["promoted"] and read_card(rnd.promoted).get("weights") != want:
         promote_exported(rnd.out, {n: Path(p) for n, p in decision["candidates"].items()}, decision["card"])
-    write_json(rnd.dir / "result.json", result, default=str)
+    write_json(paths.result_json(rnd.dir), result, default=str)
     before, after = result["before"], result["after"]
     for sc in rnd.settings.scenarios:
         b, a = before[sc.name], after[sc.name]

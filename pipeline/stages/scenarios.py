@@ -16,10 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artifacts import load_layout, save_npz
+from ..artifacts import paths
+from ..artifacts.begin import begin
 from ..artifacts.figures import save_png
+from ..artifacts.npz import load_layout_of, save_npz
 from ..audit import sha256_file
-from ..audit.begin import begin
 from ..config import LayoutError
 from ..core.grid import Layout
 from ..core.oracle import tisa
@@ -55,20 +56,19 @@ def run(layout_dir, artifacts_root=None, overrides: dict | None = None) -> dict:
     settings, out, log = begin("scenarios", Path(layout_dir), Path(artifacts_root or "artifacts"), overrides)
     hashes = {}
     with log:
-        log.add_input("layout.npz", out / "layout.npz")
-        grid = load_layout(out / "layout.npz")
+        grid = load_layout_of(out, log)
         need = max(s.pending + s.others for s in settings.scenarios)
         if len(grid.task_ids) < need:
             raise LayoutError(f"{Path(layout_dir) / 'tasks.yaml'}: {len(grid.task_ids)} task slots; expected at "
                               f"least {need}, the distinct slots one state needs (pending + other vehicles' "
                               f"destinations)")
         frame = frame_of(grid)
-        (out / "scenarios").mkdir(parents=True, exist_ok=True)
+        paths.scenarios_dir(out).mkdir(parents=True, exist_ok=True)
         n_aisles = len(grid.aisle_names)
         for sc in settings.scenarios:
             for split, n in (("train", sc.train), ("test", sc.test)):
                 states = draw(grid, sc, n, settings.seed, split, progress=f"  {sc.name} {split}")
-                path = out / "scenarios" / f"{sc.name}-{split}.npz"
+                path = paths.dataset(out, sc.name, split)
                 save_npz(path, states.arrays())
                 hashes[path.name] = sha256_file(path)
                 m = {"scenario": sc.name, "split": split, "states": n, "sha256": hashes[path.name],
@@ -78,7 +78,7 @@ def run(layout_dir, artifacts_root=None, overrides: dict | None = None) -> dict:
                 log.log("/dataset", {"stage": "scenarios", "metrics": m}, "pipeline.Metrics")
                 print(f"scenarios {grid.name} {sc.name} (V={sc.vehicles}, P={sc.pending}) {split}: {n} states, "
                       f"TISA oracle {m['tisa_oracle']:.3f} / STD {m['tisa_std']:.3f}, sha256 {hashes[path.name][:12]}")
-            rgb = samples_png(grid, frame, states, out / "scenarios" / f"{sc.name}-samples.png",
+            rgb = samples_png(grid, frame, states, paths.samples_png(out, sc.name),
                               f"{grid.name} {sc.name}: {sc.vehicles} vehicles, {sc.pending} pending")
             log.image(f"/samples/{sc.name}", rgb)
         log.metrics({"datasets": hashes, "input_shape": [5, *frame.shape]})

@@ -13,9 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artifacts import load_layout, save_npz
+from ..artifacts import paths
+from ..artifacts.begin import begin
 from ..artifacts.figures import save_png
-from ..audit.begin import begin
+from ..artifacts.npz import load_layout_of, save_regions
 from ..config import LayoutError
 from ..core.grid import Layout
 from ..core.segmentation import AISLE_COLOURS, CROSS_AISLE, OPEN_FLOOR, Segmentation, mismatch_message, region_rgb, segment
@@ -56,10 +57,9 @@ def preview_png(grid: Layout, seg: Segmentation, path) -> np.ndarray:
 def run(layout_dir, artifacts_root=None) -> Segmentation:
     settings, out, log = begin("segment", Path(layout_dir), Path(artifacts_root or "artifacts"))
     with log:
-        log.add_input("layout.npz", out / "layout.npz")
-        grid = load_layout(out / "layout.npz")
+        grid = load_layout_of(out, log)
         seg = segment(grid, settings.max_aisle_width)
-        rgb = preview_png(grid, seg, out / "segment.png")
+        rgb = preview_png(grid, seg, paths.segment_png(out))
         log.image("/preview", rgb)
         log.grid("/regions", np.ascontiguousarray((seg.regions + 3).astype(np.uint8)[::-1]), grid.cell_size,
                  tuple(grid.origin), field="region")
@@ -71,8 +71,8 @@ def run(layout_dir, artifacts_root=None) -> Segmentation:
                      "open_floor_cells": int((seg.regions == OPEN_FLOOR).sum()), "corridors": seg.candidates,
                      "mismatches": len(seg.problems)})
         if seg.problems:
-            raise LayoutError(mismatch_message(seg, Path(layout_dir) / "tasks.yaml", out / "segment.png"))
-        save_npz(out / "segment.npz", {"regions": seg.regions})
+            raise LayoutError(mismatch_message(seg, Path(layout_dir) / "tasks.yaml", paths.segment_png(out)))
+        save_regions(out, seg.regions)
         print(f"segment {grid.name}: {len(counts)} aisles found as annotated "
-              f"({', '.join(f'{k}: {v} cells' for k, v in counts.items())}) -> {out / 'segment.png'}")
+              f"({', '.join(f'{k}: {v} cells' for k, v in counts.items())}) -> {paths.segment_png(out)}")
     return seg

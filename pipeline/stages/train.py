@@ -26,10 +26,15 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from ..artifacts import Checkpoint, layout_lock, load_layout, load_regions, load_states, need, save_model
-from ..artifacts.promotion import PRETRAINED, PRETRAINED_DIR, is_pretrained, source_layout_ids, verify_pretrained
+from ..artifacts import paths
+from ..artifacts.begin import begin
+from ..artifacts.checkpoint import Checkpoint
+from ..artifacts.lock import layout_lock
+from ..artifacts.models import save_model
+from ..artifacts.npz import load_layout, load_regions, load_states
+from ..artifacts.paths import need
+from ..artifacts.promotion import is_pretrained, source_layout_ids, verify_pretrained
 from ..audit import sha256_file
-from ..audit.begin import begin
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
 from ..core.batching import batchable
@@ -90,23 +95,23 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         if device.type == "cuda" and not torch.cuda.is_available():
             raise LayoutError(f"{Path(layout_dir) / 'layout.yaml'}: 'train.device' is 'cuda', but this torch "
                               f"({torch.__version__}) sees no CUDA GPU; expected 'cpu' here, or a CUDA build of torch")
-        log.add_input("layout.npz", out / "layout.npz")
-        log.add_input("segment.npz", out / "segment.npz")
-        grid, regions = load_layout(out / "layout.npz"), load_regions(out)
+        for path in (paths.layout_npz(out), paths.segment_npz(out)):
+            log.add_input(path.name, path)
+        grid, regions = load_layout(paths.layout_npz(out)), load_regions(out)
         frame = frame_of(grid)
         ids = layout_ids(grid, frame)                     # saved with the model: what a later adapt maps from
         cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
         init_from = init_from or default_start(settings.train, cfg.preset, out, grid.name, progress)
         if init_from is not None and is_pretrained(init_from):    # the pretrained network, at this floor's stride
             verify_pretrained(init_from)                           # before its first torch.load
-            cfg = pretrained_config(torch.load(init_from / PRETRAINED, weights_only=True)["model_config"], settings.train, frame)
+            cfg = pretrained_config(torch.load(paths.pretrained_model(init_from), weights_only=True)["model_config"], settings.train, frame)
         fresh = draws_fresh(settings.train, cfg.preset)         # a new draw every epoch (the floor preset always)
         # train.distance_aux: the distance head's targets, over the floor's largest finite path distance (metres)
         dist_scale = grid.dist.largest() if cfg.distance_head else None
         nets = networks(settings)                         # train.share: one network serves every scenario
         trained_on = {other.name: sc.name for sc, served in nets for other in served}
         for sc, served in nets:
-            data_path = out / "scenarios" / f"{sc.name}-train.npz"
+            data_path = paths.dataset(out, sc.name, "train")
             log.add_input(data_path.name, data_path)
             states = load_states(need(data_path))
             holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", HOLDOUT_ROUND), grid)
@@ -123,7 +128,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             if fresh:
                 check_mix_batches(Path(layout_dir), settings.train, cfg.preset, len(states), init is not None)
             net.to(device)
-            sc_dir = out / "train" / sc.name
+            sc_dir = paths.train_dir(out, sc.name)
             sc_dir.mkdir(parents=True, exist_ok=True)
             fp = fingerprint(sha256_file(data_path), seed_text(settings.train, cfg.preset), cfg.to_dict(), sc,
                              sha256_file(init) if init is not None else None)
@@ -131,7 +136,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 print(headline(grid.name, sc, cfg, net, frame, len(train_set), epochs, settings.train, fresh, dist_scale))
             topic = f"/train/{sc.name}"
             history = train_scenario(
-                net, train_set, holdout, settings.train, cfg.preset, Checkpoint(sc_dir / "checkpoint.pt"), fp, epochs,
+                net, train_set, holdout, settings.train, cfg.preset, Checkpoint(paths.checkpoint_pt(sc_dir)), fp, epochs,
                 on_epoch=lambda e, h, t=topic: log.progress(t, e, loss=h["loss"][-1], train_acc=h["train_acc"][-1],
                                                            holdout_acc=h["holdout_acc"][-1], seconds=h["seconds"][-1]),
                 on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
@@ -190,23 +195,23 @@ def save_trained(out: Path, net, cfg, sc, served, fp: str, ids, started: dict | 
     extra = {"started_from": started} if started else {}
     for other in (o for o in served if o is not sc):
         # The model trained on the most pending tasks serves the others (same weights, own file).
-        other_dir = out / "train" / other.name
+        other_dir = paths.train_dir(out, other.name)
         other_dir.mkdir(parents=True, exist_ok=True)
-        (other_dir / "checkpoint.pt").unlink(missing_ok=True)     # an earlier run's curves
-        save_model(net, cfg, other_dir / "model.pt", {"scenario": other.name, "pending": other.pending,
-                                                      "vehicles": other.vehicles, "fingerprint": fp,
-                                                      "trained_on": sc.name, "layout_ids": ids, **extra})
+        paths.checkpoint_pt(other_dir).unlink(missing_ok=True)     # an earlier run's curves
+        save_model(net, cfg, paths.model_pt(out, other.name), {"scenario": other.name, "pending": other.pending,
+                                                               "vehicles": other.vehicles, "fingerprint": fp,
+                                                               "trained_on": sc.name, "layout_ids": ids, **extra})
         names.append(other.name)
-    save_model(net, cfg, out / "train" / sc.name / "model.pt", {"scenario": sc.name, "pending": sc.pending,
-                                                               "vehicles": sc.vehicles, "fingerprint": fp,
-                                                               "layout_ids": ids, **extra})
+    save_model(net, cfg, paths.model_pt(out, sc.name), {"scenario": sc.name, "pending": sc.pending,
+                                                        "vehicles": sc.vehicles, "fingerprint": fp,
+                                                        "layout_ids": ids, **extra})
     return names + [sc.name]
 
 
 def default_start(train, preset: str, out: Path, name: str, progress: bool) -> Path | None:
     """The pretrained floor model a run with nothing else to start from fine-tunes (train.pretrained
     "auto", the floor preset, ARTIFACTS/pretrained/ holding a pretrain run's output), or None: from scratch."""
-    folder = Path(out).parent / PRETRAINED_DIR
+    folder = paths.pretrained_dir(Path(out).parent)
     if train.pretrained != "auto" or preset != "floor":
         return None
     if not is_pretrained(folder):
@@ -227,7 +232,8 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
     train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; from a pretrain
     folder for train.pretrained_epochs on train.pretrained_states; else as given."""
     pretrained = init_from is not None and is_pretrained(init_from)     # checked against its card by run
-    init = (init_from / (PRETRAINED if pretrained else f"model-{sc.name}.pt")) if init_from else None
+    init = None if init_from is None else (paths.pretrained_model(init_from) if pretrained
+                                           else paths.scenario_model(init_from, sc.name))
     if init is not None and not init.exists():
         print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")
         init = None

@@ -9,8 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..artifacts import changed_inputs, load_model
-from ..artifacts.promotion import PRETRAINED_DIR, card_layout_dir, is_pretrained, read_card, verify_pretrained, verify_weights
+from ..artifacts import paths
+from ..artifacts.models import load_model
+from ..artifacts.promotion import card_layout_dir, is_pretrained, read_card, verify_pretrained, verify_weights
+from ..artifacts.provenance import changed_inputs
 from ..config import LayoutError, load_settings
 from ..core.grid import build_layout
 from ..core.metrics import checks, evaluate_model
@@ -43,7 +45,7 @@ def validate_one(promoted: Path, n_states: int | None = None) -> list[str]:
         if sc is None:
             problems.append(f"{promoted}: scenario {name} of the card is not in the layout's settings")
             continue
-        net, _, _ = load_model(promoted / f"model-{name}.pt", grid, regions, frame)
+        net, _, _ = load_model(paths.scenario_model(promoted, name), grid, regions, frame)
         states = draw(grid, sc, n_states, settings.seed, "eval", 9)   # a stream no other stage uses
         m = evaluate_model(net, grid, frame, states, settings.seed)
         failed = [c for c in checks(m, name, settings) if not c["ok"]]
@@ -55,15 +57,15 @@ def validate_one(promoted: Path, n_states: int | None = None) -> list[str]:
 
 
 def run(artifacts_root: Path, n_states: int | None = None) -> int:
-    folders = sorted(Path(artifacts_root).glob("*/promoted"))
+    folders = sorted(Path(artifacts_root).glob(f"*/{paths.PROMOTED}"))
     if not folders:
-        raise LayoutError(f"{artifacts_root}: no promoted models (expected {artifacts_root}/<layout>/promoted/card.json)")
+        raise LayoutError(f"{artifacts_root}: no promoted models (expected {paths.promoted_card(Path(artifacts_root) / '<layout>')})")
     problems = []
     for promoted in folders:
         print(f"validate {promoted}: weights checksum ok" if not (p := _safe(validate_one, promoted, n_states))
               else "\n".join(f"error: {x}" for x in p))
         problems += p
-    pretrained = Path(artifacts_root) / PRETRAINED_DIR
+    pretrained = paths.pretrained_dir(artifacts_root)
     if is_pretrained(pretrained):                     # the floor model make layout starts from
         p = _safe(lambda folder, _: verify_pretrained(folder) or [], pretrained, None)
         print(f"validate {pretrained}: pretrained model checksum ok" if not p else "\n".join(f"error: {x}" for x in p))

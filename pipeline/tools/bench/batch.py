@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...artifacts import paths
 from ...config import load_settings
 from ...core.grid import build_layout
 from .common import PAPER, ROOT
@@ -50,11 +51,11 @@ def main(n: int = 4096) -> dict:
     root = Path(tempfile.mkdtemp())
     try:
         layout = shutil.copytree(PAPER, root / "layouts" / PAPER.name)
-        shutil.copytree(ROOT / "artifacts" / PAPER.name / "promoted", root / "artifacts" / PAPER.name / "promoted")
+        shutil.copytree(paths.promoted_dir(ROOT / "artifacts" / PAPER.name), paths.promoted_dir(root / "artifacts" / PAPER.name))
         settings = load_settings(layout)
         states = contract_states(build_layout(layout, settings)[0], settings, n + 1)
         out = {}
-        with TestClient(create_app(layout, root / "artifacts", log_dir=root / "logs")) as client:
+        with TestClient(create_app(layout, root / "artifacts", log_dir=paths.logs_dir(root))) as client:
             client.post("/v1/dispatch", json=states[:8])
             model = client.app.state.watch.get().policy
             threads = model.batch_threads

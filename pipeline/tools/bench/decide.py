@@ -148,7 +148,9 @@ def inference(b: Bench, figures: dict) -> dict:
 
     import torch
 
-    from ...artifacts import OnnxCache, load_model
+    from ...artifacts import paths
+    from ...artifacts.models import load_model
+    from ...artifacts.onnx_cache import OnnxCache
     from ...core.learn import build_net, model_config
     from ...core.policy import ModelPolicy, Requests
     from ...core.runtime import for_one
@@ -162,7 +164,7 @@ def inference(b: Bench, figures: dict) -> dict:
     v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
     xs = [torch.from_numpy(render(frame, v[i:i + 1], pend[i:i + 1], d[i:i + 1])).float() for i in range(64)]
     models = []
-    promoted = ROOT / "artifacts" / grid.name / "promoted" / f"model-{sc.name}.pt"
+    promoted = paths.scenario_model(paths.promoted_dir(ROOT / "artifacts" / grid.name), sc.name)
     if promoted.is_file():
         models.append(("fast", load_model(promoted, grid, regions, frame)[0]))
     else:

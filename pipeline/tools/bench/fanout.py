@@ -16,6 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from ...artifacts import paths
 from .common import ROOT, Bench, show
 
 # Three small floors with a short floor-preset training each (about a minute apiece on the project's 2 cores).
@@ -79,12 +80,12 @@ def compare_fanout(b: Bench, figures: dict) -> dict:
         art = Path(tmp) / "art"
         (art / layout.name).mkdir(parents=True)
         ensure_derived(layout, art / layout.name, load_settings(layout))      # what ingest and segment write
-        promoted = ROOT / "artifacts" / layout.name / "promoted"
-        if (promoted / "card.json").is_file():             # `make layout LAYOUT=build/layouts/nav2_warehouse`'s
-            shutil.copytree(promoted, art / layout.name / "promoted")
+        promoted = paths.promoted_dir(ROOT / "artifacts" / layout.name)
+        if paths.card_json(promoted).is_file():             # `make layout LAYOUT=build/layouts/nav2_warehouse`'s
+            shutil.copytree(promoted, paths.promoted_dir(art / layout.name))
         results, walls = {}, {}
         for ray in ("off", "auto"):
-            shutil.rmtree(art / layout.name / "sim", ignore_errors=True)      # no shift taken from the other run
+            shutil.rmtree(paths.sim_dir(art / layout.name), ignore_errors=True)      # no shift taken from the other run
             t0 = time.perf_counter()
             with contextlib.redirect_stdout(io.StringIO()):
                 runs = compare(layout, art, seeds, ray=ray, hours=hours)

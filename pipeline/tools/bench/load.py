@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...artifacts import paths
 from ...config import Settings, load_settings
 from ...core.grid import Layout, build_layout
 from ...core.states import sample_states
@@ -53,8 +54,8 @@ def start_server(layout: Path, promoted: Path, tmp: Path) -> tuple[subprocess.Po
     fresh clone and nothing outside `tmp` is written to."""
     lay, art = tmp / "layouts" / layout.name, tmp / "artifacts"
     shutil.copytree(layout, lay)
-    shutil.copytree(promoted, art / lay.name / "promoted")
-    logs, port = tmp / "logs", _free_port()
+    shutil.copytree(promoted, paths.promoted_dir(art / lay.name))
+    logs, port = paths.logs_dir(tmp), _free_port()
     server = subprocess.Popen([sys.executable, "-m", "pipeline", "--artifacts", str(art), "serve",
                                str(lay), "--port", str(port), "--log-dir", str(logs), "--rotate-decisions", "5000"],
                               cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -190,7 +191,7 @@ def serve_load(seconds: float = 60.0, rate: float = 200.0, clients: int = 8, bur
     promotion under 100 requests/s, the load running on for `swap_seconds` after it (swap.py). Then the server is stopped (SIGINT: it closes its
     log) and its decision logs are counted. Latencies are client-side, milliseconds."""
     import httpx
-    promoted = Path(promoted or ROOT / "artifacts" / Path(layout).name / "promoted")
+    promoted = Path(promoted or paths.promoted_dir(ROOT / "artifacts" / Path(layout).name))
     settings = load_settings(layout)
     grid = build_layout(Path(layout), settings)[0]
     with tempfile.TemporaryDirectory() as tmp:

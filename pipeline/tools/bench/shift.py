@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from ...artifacts import paths
 from ...config import load_settings
 from ...core.grid import build_layout
 from .common import PAPER, ROOT, Bench, show
@@ -27,9 +28,9 @@ def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
     plan = plan_of(grid, segment(grid, settings.max_aisle_width).regions, settings.reach)
     cfg = dataclasses.replace(settings.simulate, hours=8.0, vehicles=4, scene_seconds=0.0)
     out = {}
-    art = Path(artifacts_root or ROOT / "artifacts") / "paper_two_aisle"
+    art = paths.artifacts_of(PAPER, artifacts_root or ROOT / "artifacts")
     policies = [("oracle", None)]
-    if (art / "promoted" / "card.json").is_file():
+    if paths.promoted_card(art).is_file():
         try:
             from ...artifacts.policy import ensure_derived
             ensure_derived(PAPER, art, settings)      # a fresh clone has the model, not layout.npz / segment.npz

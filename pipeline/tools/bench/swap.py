@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...artifacts import CARD
+from ...artifacts import paths
 from ...artifacts.policy import promote_exported
 from ...artifacts.promotion import read_card
 
@@ -37,10 +37,10 @@ def perturbed_model(promoted: Path, out: Path, seed: int = 0) -> dict[str, Path]
     card, models = read_card(promoted), {}
     out.mkdir(parents=True, exist_ok=True)
     for name in card["scenarios"]:
-        saved = torch.load(promoted / f"model-{name}.pt", weights_only=False)
+        saved = torch.load(paths.scenario_model(promoted, name), weights_only=False)
         saved["model"] = {k: v + 1e-4 * v.abs().mean() * torch.randn(v.shape, generator=gen)
                           if v.is_floating_point() else v for k, v in saved["model"].items()}
-        models[name] = out / f"model-{name}.pt"
+        models[name] = paths.scenario_model(out, name)
         torch.save(saved, models[name])
     return models
 
@@ -51,8 +51,8 @@ def promotion_under_load(url: str, art: Path, states: list[dict], rate: float = 
     `at` seconds in, the perturbed model is promoted into `art` (the server's artifacts folder of the
     layout; promote_exported makes its ONNX exports first, which takes seconds, so the load runs on meanwhile)."""
     import httpx
-    old = read_card(art / "promoted")
-    models = perturbed_model(art / "promoted", art.parent / "perturbed")
+    old = read_card(paths.promoted_dir(art))
+    models = perturbed_model(paths.promoted_dir(art), art.parent / "perturbed")
     records, lock, promoted_at = [], threading.Lock(), {}
     t0 = time.perf_counter() + 0.1
     period = clients / rate
@@ -86,13 +86,13 @@ def promotion_under_load(url: str, art: Path, states: list[dict], rate: float = 
         th.start()
     for th in threads:
         th.join()
-    new = set(read_card(art / "promoted")["weights"].values())
+    new = set(read_card(paths.promoted_dir(art))["weights"].values())
     first_new = min((done for _, done, sha in records if sha in new), default=None)
     late_old = sum(1 for sent, _, sha in records if first_new is not None and sent > first_new and sha not in new)
     return {"requests": len(records), "failed": sum(sha is None for *_, sha in records),
             "promote_s": round(promoted_at["promote_s"], 2),
             "to_first_new_s": None if first_new is None else round(first_new - promoted_at["t"], 3),
-            "old_after_new": late_old, "card": str(art / "promoted" / CARD)}
+            "old_after_new": late_old, "card": str(paths.promoted_card(art))}
 
 
 def full_batches(url: str, states: list[dict], n: int = 4096, repeats: int = 3) -> dict:
