@@ -130,3 +130,46 @@ def test_nothing_in_the_package_loads_scripts_or_experiments():
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 names = [a.name for a in node.names] + [getattr(node, "module", None) or ""]
                 assert not any(n.split(".")[0] in {"scripts", "experiments"} for n in names), path
+
+
+# The layers, bottom up: a module may import its own layer and those below it, never one above (imports
+# inside functions count: direct_imports reads them). The rooms of one layer stand side by side.
+LAYERS = (
+    ("base", ("pipeline", "pipeline.config.errors", "pipeline.config.yamlio", "pipeline.config.schema_words")),
+    ("config", ("pipeline.config",)),
+    ("core", ("pipeline.core",)),
+    ("audit", ("pipeline.audit",)),
+    ("artifacts", ("pipeline.artifacts",)),
+    ("cluster, synth, sim, serve", ("pipeline.cluster", "pipeline.synth", "pipeline.sim", "pipeline.serve")),
+    ("stages", ("pipeline.stages",)),
+    ("onboard", ("pipeline.onboard",)),
+    ("tools", ("pipeline.tools",)),
+    ("the command line", ("pipeline.__main__",)),
+)
+
+
+def layer_of(module: str) -> int:
+    """The index in LAYERS of the longest prefix that names `module` (pipeline.config.errors is base, not config)."""
+    matches = [(len(p), i) for i, (_, prefixes) in enumerate(LAYERS) for p in prefixes
+               if module == p or module.startswith(p + ".")]
+    assert matches, f"{module} is in no layer of LAYERS"
+    return max(matches)[1]
+
+
+def test_no_module_imports_a_layer_above_its_own():
+    up = [f"{m} ({LAYERS[layer_of(m)][0]}) imports {d} ({LAYERS[layer_of(d)][0]})"
+          for m in MODULES for d in sorted(direct_imports(m)) if layer_of(d) > layer_of(m)]
+    assert not up, "imports that point up:\n" + "\n".join(up)
+
+
+def test_the_base_error_and_the_yaml_reader_import_nothing_above_them():
+    # every room may raise LayoutError and read YAML: they stand on nothing of the package but each other
+    for m in LAYERS[0][1][1:]:
+        assert {d for d in direct_imports(m)} <= set(LAYERS[0][1]), f"{m} imports {direct_imports(m)}"
+    assert direct_imports("pipeline.config.errors") == set()
+
+
+def test_the_layer_check_sees_an_import_inside_a_function():
+    assert layer_of("pipeline.config.errors") < layer_of("pipeline.config") < layer_of("pipeline.core.grid")
+    assert "pipeline.artifacts.begin" in direct_imports("pipeline.sim.run")        # imported in run(), compare()
+    assert layer_of("pipeline.artifacts.begin") < layer_of("pipeline.sim.run") < layer_of("pipeline.stages.retrain")
