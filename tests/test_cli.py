@@ -105,7 +105,8 @@ def test_every_settings_flag_shows_the_settings_field_and_its_default(capsys):
     """A flag that sets a setting takes its help and default from the field (STYLE.md habit 11): read
     here from Settings() and the schema, so --help and docs/configuration.md cannot drift apart."""
     import pytest
-    from pipeline.__main__ import COMMANDS, Setting, main
+    from pipeline.__main__ import COMMANDS, main
+    from pipeline.config.flags import Setting
     from pipeline.config import Settings, schema
     flags = 0
     for command in COMMANDS:

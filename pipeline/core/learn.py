@@ -282,6 +282,14 @@ def resume(ckpt, fp: str, code: str, net, opt, sched, gen: torch.Generator, hist
     return state["history"], state["epoch"] + 1, bool(state.get("done"))
 
 
+def save_state(ckpt, fp: str, code: str, net, opt, sched, gen: torch.Generator, history: dict, epoch: int,
+               done: bool) -> None:
+    """The checkpoint after `epoch`: what resume() loads to go on from the next one."""
+    ckpt.save({"fingerprint": fp, "code": code, "model": net.state_dict(), "optimizer": opt.state_dict(),
+               "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history,
+               "epoch": epoch, "done": done})
+
+
 def epoch_states(train_set, epoch: int, fresh, augment):
     """Epoch `epoch`'s training states: `fresh(epoch)` past epoch 0 (epoch 0's draw is the train_set given),
     with `augment(epoch)`'s destinations."""
@@ -348,6 +356,35 @@ def stop_now(history: dict, cfg: Train, hold: float, epoch: int, epochs: int, fr
     return (target_stop and hold >= cfg.target_accuracy) or saturated or epoch + 1 == epochs
 
 
+def epoch_batches(net, opt, sched, parts: list, schedule: list, bar, preset: str, cfg: Train, aux: float,
+                  threads, timing: tuple, on_batch=None) -> tuple[float, int, int, float]:
+    """One epoch's optimiser steps over `schedule` ((part, batch indices) pairs, shown by `bar`): (summed
+    loss, correct choices, states seen, summed distance loss). `timing`: (the Estimate told of each step or
+    None, the epoch's start); `on_batch(step, mean loss, accuracy)` every 50th step."""
+    device = next(net.parameters()).device
+    estimate, t0 = timing
+    net.train()
+    total, correct, seen, dist_total = 0.0, 0, 0, 0.0
+    for step in bar:
+        if estimate is not None:
+            estimate.at(step, t0)
+        threads.tick()
+        part, idx = schedule[step]
+        data, idx = parts[part], idx.to(device)
+        mask, y = data.mask[idx], data.y[idx]                     # (B, S), (B,)
+        loss, scores, d_loss = train_step(net, opt, sched, data, idx, preset, cfg, aux)
+        if d_loss is not None:
+            dist_total += d_loss.item() * len(y)
+        total += loss.item() * len(y)
+        correct += (scores.detach().masked_fill(~mask, float("-inf")).argmax(1) == y).sum().item()
+        seen += len(y)
+        if step % 50 == 0:
+            bar.set_postfix(loss=f"{total / seen:.4f}", acc=f"{correct / seen:.3f}")
+            if on_batch:
+                on_batch(step, total / seen, correct / seen)
+    return total, correct, seen, dist_total
+
+
 def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, preset: str, ckpt,
                    fp: str, epochs: int, on_epoch=None, on_batch=None, progress: bool = True,
                    augment=None, fresh=None, target_stop: bool = True, on_estimate=None, code: str = "",
@@ -374,50 +411,31 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
     batch = batch_size(cfg, preset)
     steps_per_epoch = len(train_set) // batch
     opt, sched = optimiser(net, cfg, preset, epochs, steps_per_epoch)
-    history = {"epoch": [], "loss": [], "train_acc": [], "holdout_acc": [], "seconds": []}
     # train.distance_aux: the distance head's loss beside the ranking loss, where the net has the head
     aux = distance_weight(net, cfg, train_set[0] if isinstance(train_set, list) else train_set)
-    if aux:
-        history["distance_loss"] = []
+    history = {"epoch": [], "loss": [], "train_acc": [], "holdout_acc": [], "seconds": [],
+               **({"distance_loss": []} if aux else {})}
     gen = torch.Generator().manual_seed(order_seed(fp))          # batch order
     history, start, done = resume(ckpt, fp, code, net, opt, sched, gen, history, progress)
     if done:
         return history
     for epoch in range(start, epochs):
         t0 = time.perf_counter()
-        net.train()
         train_set = epoch_states(train_set, epoch, fresh, augment)
         parts = [p.to(device) for p in (train_set if isinstance(train_set, list) else [train_set])]  # a mix: one per pair
         schedule = batches(parts, batch, steps_per_epoch, gen)
         estimate = Estimate(on_estimate, (epochs - start) * steps_per_epoch, batch) if on_estimate and epoch == start else None
-        total, correct, seen, dist_total = 0.0, 0, 0, 0.0
         bar = tqdm(range(len(schedule)), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
                    leave=False, unit="batch", mininterval=1.0)
-        for step in bar:
-            if estimate is not None:
-                estimate.at(step, t0)
-            threads.tick()
-            part, idx = schedule[step]
-            data, idx = parts[part], idx.to(device)
-            mask, y = data.mask[idx], data.y[idx]                     # (B, S), (B,)
-            loss, scores, d_loss = train_step(net, opt, sched, data, idx, preset, cfg, aux)
-            if d_loss is not None:
-                dist_total += d_loss.item() * len(y)
-            total += loss.item() * len(y)
-            correct += (scores.detach().masked_fill(~mask, float("-inf")).argmax(1) == y).sum().item()
-            seen += len(y)
-            if step % 50 == 0:
-                bar.set_postfix(loss=f"{total / seen:.4f}", acc=f"{correct / seen:.3f}")
-                if on_batch:
-                    on_batch(epoch * steps_per_epoch + step, total / seen, correct / seen)
+        total, correct, seen, dist_total = epoch_batches(
+            net, opt, sched, parts, schedule, bar, preset, cfg, aux, threads, (estimate, t0),
+            (lambda step, *figures: on_batch(epoch * steps_per_epoch + step, *figures)) if on_batch else None)
         # end of epoch: held-out accuracy, the curves, the stop rules, the checkpoint, the callbacks
         hold = (predict(net, holdout)[0] == holdout.y).float().mean().item()
         record(history, epoch + 1, total / seen, correct / seen, hold, time.perf_counter() - t0,
                dist_total / seen if aux else None)
         done = stop_now(history, cfg, hold, epoch, epochs, fresh, target_stop)
-        ckpt.save({"fingerprint": fp, "code": code, "model": net.state_dict(), "optimizer": opt.state_dict(),
-                  "schedule": sched.state_dict(), "generator": gen.get_state(), "history": history,
-                  "epoch": epoch, "done": done})
+        save_state(ckpt, fp, code, net, opt, sched, gen, history, epoch, done)
         if on_epoch:
             on_epoch(epoch + 1, history)
         if on_cycle is not None and cycle > 0 and epoch == cycle and start <= cycle and not done:

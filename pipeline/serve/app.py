@@ -178,28 +178,11 @@ class BodyLimits:
         return await self.app(scope, limited, send)
 
 
-def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_dir: Path | None = None,
-               rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0, check_seconds: float = 1.0,
-               max_body_bytes: int | None = None, read_timeout_seconds: float | None = None) -> FastAPI:
-    """The service for one layout: its derived artifacts rebuilt if missing, its promoted model loaded
-    (refused at start with a LayoutError when there is none or it does not check out). The body limits
-    default to the layout's serve settings."""
-    layout_dir = Path(layout_dir)
-    settings = load_settings(layout_dir)
-    max_body_bytes = max_body_bytes or settings.serve.max_body_bytes
-    read_timeout_seconds = read_timeout_seconds or settings.serve.read_timeout_seconds
-    art = artifacts_of(layout_dir, artifacts_root)
-    ensure_derived(layout_dir, art, settings)
-    grid = load_layout(paths.layout_npz(art))
-    watch = ModelWatch(art, grid, paths.promoted_dir(art), check_seconds)
-    dlog = DecisionLog(log_dir or paths.logs_dir(art), {"layout_dir": str(layout_dir), "artifacts": str(art),
-                                                 "rotate_decisions": rotate_decisions, "rotate_seconds": rotate_seconds,
-                                                 **settings.to_dict()}, rotate_decisions, rotate_seconds)
-    started = time.monotonic()
-    counts = Counts()
-
+def lifespan(watch: ModelWatch, dlog: DecisionLog, rotate_seconds: float):
+    """The service's life: the model watch and a timer that rotates a quiet service's decision log run from
+    start-up to shutdown, when the log is closed."""
     @asynccontextmanager
-    async def lifespan(app):
+    async def life(app):
         stop = threading.Event()
 
         def timer():                       # a quiet service still rotates its log
@@ -218,8 +201,30 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
             watch.stop()
             thread.join(timeout=5)
             dlog.close()
+    return life
 
-    app = FastAPI(title="forklift dispatch", version="1", lifespan=lifespan,
+
+def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_dir: Path | None = None,
+               rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0, check_seconds: float = 1.0,
+               max_body_bytes: int | None = None, read_timeout_seconds: float | None = None) -> FastAPI:
+    """The service for one layout: its derived artifacts rebuilt if missing, its promoted model loaded
+    (refused at start with a LayoutError when there is none or it does not check out). The body limits
+    default to the layout's serve settings."""
+    layout_dir = Path(layout_dir)
+    settings = load_settings(layout_dir)
+    max_body_bytes = max_body_bytes or settings.serve.max_body_bytes
+    read_timeout_seconds = read_timeout_seconds or settings.serve.read_timeout_seconds
+    art = artifacts_of(layout_dir, artifacts_root)
+    ensure_derived(layout_dir, art, settings)
+    grid = load_layout(paths.layout_npz(art))
+    watch = ModelWatch(art, grid, paths.promoted_dir(art), check_seconds)
+    dlog = DecisionLog(log_dir or paths.logs_dir(art), {"layout_dir": str(layout_dir), "artifacts": str(art),
+                                                        "rotate_decisions": rotate_decisions,
+                                                        "rotate_seconds": rotate_seconds, **settings.to_dict()},
+                       rotate_decisions, rotate_seconds)
+    started = time.monotonic()
+    counts = Counts()
+    app = FastAPI(title="forklift dispatch", version="1", lifespan=lifespan(watch, dlog, rotate_seconds),
                   description="Which pending pickup a free forklift should take (docs/serve.md)")
     app.state.watch, app.state.decision_log, app.state.grid = watch, dlog, grid
 

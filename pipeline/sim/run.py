@@ -252,27 +252,32 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
         resumed(log, plan.grid.name, shifts)
         title = (f"{plan.grid.name}: {cfg.vehicles} vehicles, {cfg.hours:g} h, {cfg.task_rate_per_hour:g} tasks/h, "
                  f"traffic {cfg.traffic_rule}; mean ± 95% CI over {cfg.seeds} seeds")
-        table, paired = compare_table(runs), paired_table(runs)
-        against = ""
-        if "model" in runs and "oracle" in runs:       # how far the network is from the rule it imitates
-            m, h = relative_diff(runs, "model", "oracle", "distance_m")
-            against = (f"The model against the oracle it imitates, paired by seed:\n\n"
-                       f"{paired_table(runs, 'oracle', ('model',))}\n\n"
-                       f"The model's distance is {m:+.2f}% ± {h:.2f}% of the oracle's.\n\n")
-        md = (f"# Closed-loop simulation: {title}\n\n{table}\n\n"
-              + (f"Paired by seed (the same arrival times for every policy):\n\n{paired}\n\n" if paired else "")
-              + against
-              + "".join(f"- {n}\n" for n in notes)
-              + "\nColumns: pallets dropped per hour; wait from a task's arrival to a vehicle reaching its slot; "
-                "TISA = 1 + other vehicles' destinations in the chosen aisle at each dispatch; vehicle-seconds lost "
-                "to traffic vs free flow; metres driven by the fleet; pending tasks a free vehicle chose among "
-                "(1: no choice).\n")
+        md = compare_markdown(title, runs, notes)
         write_text(paths.sim_compare_md(art), md)
         compare_png(runs, paths.sim_compare_png(art), title)
         log.metrics({"runs": {n: [{k: r[k] for k, _, _ in METRICS} for r in rs] for n, rs in runs.items()},
                      "notes": notes})
         print(md)
     return runs
+
+
+def compare_markdown(title: str, runs: dict[str, list[dict]], notes: list[str]) -> str:
+    """sim/compare.md: every policy's figures, paired by seed, the model against the oracle, the notes."""
+    table, paired = compare_table(runs), paired_table(runs)
+    against = ""
+    if "model" in runs and "oracle" in runs:       # how far the network is from the rule it imitates
+        m, h = relative_diff(runs, "model", "oracle", "distance_m")
+        against = (f"The model against the oracle it imitates, paired by seed:\n\n"
+                   f"{paired_table(runs, 'oracle', ('model',))}\n\n"
+                   f"The model's distance is {m:+.2f}% ± {h:.2f}% of the oracle's.\n\n")
+    return (f"# Closed-loop simulation: {title}\n\n{table}\n\n"
+            + (f"Paired by seed (the same arrival times for every policy):\n\n{paired}\n\n" if paired else "")
+            + against
+            + "".join(f"- {n}\n" for n in notes)
+            + "\nColumns: pallets dropped per hour; wait from a task's arrival to a vehicle reaching its slot; "
+              "TISA = 1 + other vehicles' destinations in the chosen aisle at each dispatch; vehicle-seconds lost "
+              "to traffic vs free flow; metres driven by the fleet; pending tasks a free vehicle chose among "
+              "(1: no choice).\n")
 
 
 def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, ray: str = "auto",

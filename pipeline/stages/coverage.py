@@ -105,6 +105,32 @@ def load_nets(out: Path, model: Path, grid, frame, log) -> tuple[ModelPolicy, st
     return load_policy(out, grid, model, log), str(model)
 
 
+def summary(rows: list[dict]) -> dict:
+    """The report's figures over the cells: the worst cell and how many are below GOAL, by the oracle's
+    choice and with exact ties of the rule counted."""
+    return {"goal": GOAL, "cells": rows, "worst": min(rows, key=lambda r: r["accuracy_pending"]),
+            "cells_below_goal": sum(r["accuracy_pending"] < GOAL for r in rows),
+            "worst_rule": min(rows, key=lambda r: r["accuracy_rule"]),
+            "cells_below_goal_rule": sum(r["accuracy_rule"] < GOAL for r in rows)}
+
+
+def write_report(out: Path, name: str, result: dict) -> tuple[str, str]:
+    """report/coverage.{json,png,md} of artifacts/<layout>/; returns the accuracy and TISA tables."""
+    rows, states, seed = result["cells"], result["states_per_cell"], result["seed"]
+    paths.report_dir(out).mkdir(parents=True, exist_ok=True)
+    write_json(paths.coverage_json(out), result)
+    heatmap(rows, paths.report_figure(out, "coverage"), name)
+    acc, tisa, rule = table(rows), tisa_table(rows), table(rows, key="accuracy_rule")
+    write_text(paths.coverage_md(out), "\n".join([
+        f"# {name}: accuracy by pending count x fleet size", "",
+        f"Model: {result['model']}. {states:,} fresh states per cell (seed {seed}, the coverage stream), "
+        f"against the oracle, pending-slot argmax. Bold: below {100 * GOAL:g}%.", "", acc, "",
+        "The same, with a task that ties the oracle's exactly under the rule (the same aisle traffic and "
+        "path to the micrometre; the oracle takes the smaller slot index) counted as agreement:", "", rule, "",
+        "TISA of the model minus the oracle's:", "", tisa, "", "![coverage](coverage.png)", ""]))
+    return acc, tisa
+
+
 def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int | None = None,
         pending=None, fleets=None, progress: bool = True) -> dict:
     """Accuracy and TISA of `model` (default: the layout's promoted folder) per cell; returns the report's dict.
@@ -139,24 +165,10 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int 
             row = {"vehicles": v, "pending_asked": asked, "pending": p, **done[(v, p)]}
             rows.append(row)
             log.progress("/coverage", len(rows), **{k: float(x) for k, x in row.items()})
-        worst = min(rows, key=lambda r: r["accuracy_pending"])
         result = {"layout": grid.name, "model": what, "weights_sha256": sorted(set(policy.weights_sha256.values())),
-                  "states_per_cell": states, "seed": settings.seed,
-                  "goal": GOAL, "cells": rows, "worst": worst,
-                  "cells_below_goal": sum(r["accuracy_pending"] < GOAL for r in rows),
-                  "worst_rule": min(rows, key=lambda r: r["accuracy_rule"]),
-                  "cells_below_goal_rule": sum(r["accuracy_rule"] < GOAL for r in rows)}
-        paths.report_dir(out).mkdir(parents=True, exist_ok=True)
-        write_json(paths.coverage_json(out), result)
-        heatmap(rows, paths.report_figure(out, "coverage"), grid.name)
-        acc, tisa, rule = table(rows), tisa_table(rows), table(rows, key="accuracy_rule")
-        write_text(paths.coverage_md(out), "\n".join([
-            f"# {grid.name}: accuracy by pending count x fleet size", "",
-            f"Model: {what}. {states:,} fresh states per cell (seed {settings.seed}, the coverage stream), "
-            f"against the oracle, pending-slot argmax. Bold: below {100 * GOAL:g}%.", "", acc, "",
-            "The same, with a task that ties the oracle's exactly under the rule (the same aisle traffic and "
-            "path to the micrometre; the oracle takes the smaller slot index) counted as agreement:", "", rule, "",
-            "TISA of the model minus the oracle's:", "", tisa, "", "![coverage](coverage.png)", ""]))
+                  "states_per_cell": states, "seed": settings.seed, **summary(rows)}
+        worst = result["worst"]
+        acc, tisa = write_report(out, grid.name, result)
         log.metrics({"worst_accuracy": worst["accuracy_pending"], "cells": len(rows),
                      "cells_below_goal": result["cells_below_goal"],
                      "worst_accuracy_rule": result["worst_rule"]["accuracy_rule"],

@@ -214,10 +214,6 @@ class Round:
         """The promoted weights' SHA-256 by file name."""
         return dict(sorted(self.card["weights"].items()))
 
-    def selected_files(self) -> list[Path]:
-        """Every round's selected.npz so far, this one's included: the states a fine-tune aggregates."""
-        return paths.selected_files(self.out)
-
     def say(self, text: str) -> None:
         if self.progress:
             print(f"retrain {self.grid.name} round {self.k}{text}")
@@ -324,7 +320,7 @@ def fine_tune(rnd: Round, heldout: Mixed) -> tuple[dict[str, Path], dict, Pool]:
     """4. Fine-tune: every round's selected states so far (aggregated) plus a replay of the original
     training states, one network per trained scenario (core.recipe.networks). Returns (candidate model
     path per scenario, what each network was fine-tuned on, the aggregated states)."""
-    aggregated = concat([load_pool(p) for p in rnd.selected_files()])
+    aggregated = concat([load_pool(p) for p in paths.selected_files(rnd.out)])   # every round's so far, this one's too
     candidates, fine_tuned = {}, {}
     for sc, served in networks(rnd.settings):
         fine_tuned[sc.name], models = fine_tune_network(rnd, sc, served, aggregated, heldout)
@@ -347,7 +343,7 @@ def fine_tune_network(rnd: Round, sc, served: list, aggregated: Pool, heldout: M
     replay = replay_pool(grid, sc, settings, rnd.k, over_mixes=draws_fresh(settings.train, cfg.preset))
     train_set = Mixed(grid, frame, concat([part, replay]), depth=max(s.pending for s in settings.scenarios))
     tcfg = fine_tune_config(settings)
-    fp = fingerprint(sha256_file(inc_path), [sha256_file(p) for p in rnd.selected_files()],
+    fp = fingerprint(sha256_file(inc_path), [sha256_file(p) for p in paths.selected_files(rnd.out)],
                      seed_text(tcfg, cfg.preset), r.fine_tune_epochs, r.replay, rnd.k)
     sc_dir = paths.train_dir(rnd.dir, sc.name)
     sc_dir.mkdir(parents=True, exist_ok=True)
@@ -417,7 +413,7 @@ def retrain_card(rnd: Round, decision: dict, ev: dict, sources: list[dict], sele
         "round": rnd.k, "rounds": len(history) + 1, "history": history + [rnd.k],
         "source_logs_sha256": {s["path"]: s["sha256"] for s in sources if s["kind"] == "log"},
         "states_per_source": per_source,
-        "selected_npz_sha256": {p.parent.name: sha256_file(p) for p in rnd.selected_files()},
+        "selected_npz_sha256": {p.parent.name: sha256_file(p) for p in paths.selected_files(rnd.out)},
         "aggregated_states": aggregated, "select": r.select, "budget": r.budget,
         "replay": r.replay, "before": decision["before"], "after": decision["after"],
         "previous_weights": rnd.incumbent})

@@ -134,35 +134,50 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                              sha256_file(init) if init is not None else None)
             if progress:
                 print(headline(grid.name, sc, cfg, net, frame, len(train_set), epochs, settings.train, fresh, dist_scale))
-            topic = f"/train/{sc.name}"
-            history = train_scenario(
-                net, train_set, holdout, settings.train, cfg.preset, Checkpoint(paths.checkpoint_pt(sc_dir)), fp, epochs,
-                on_epoch=lambda e, h, t=topic: log.progress(t, e, loss=h["loss"][-1], train_acc=h["train_acc"][-1],
-                                                           holdout_acc=h["holdout_acc"][-1], seconds=h["seconds"][-1]),
-                on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
-                progress=progress, code=code_sha256("pipeline.stages.train"),
-                augment=augmenter(grid, frame, states, settings.seed, sc.name)
-                if settings.train.augment and not fresh else None,
-                fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix,
-                                   settings.train.fleet_mix, settings.train.mix_per, dist_scale) if fresh else None,
-                target_stop=not (fresh and (settings.train.pending_mix or settings.train.fleet_mix)),
-                on_estimate=estimate(log, grid.name, sc.name, epochs) if progress else None,
-                cycle=len(mix_pairs(settings.train.pending_mix, settings.train.fleet_mix))
-                if fresh and settings.train.mix_per == "epoch" and (settings.train.pending_mix or settings.train.fleet_mix)
-                else 0,
-                on_cycle=re_estimate(log, grid.name, sc.name, epochs) if progress else None,
-                on_threads=thread_notice(log, grid.name, sc.name, settings.train.threads, progress))
+            history = fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp, epochs,
+                          dist_scale, progress)
             started = {"path": str(init), "sha256": sha256_file(init),      # and how it did here before any step
                        "zero_shot_holdout_acc": zero_shot[sc.name]} if init is not None else None
             for name in save_trained(out, net, cfg, sc, served, fp, ids, started):
                 results[name], sizes[name] = history, len(train_set)
-        log.metrics({name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
-                            "seconds": float(sum(h["seconds"])), "trained_on": trained_on[name],
-                            "states": sizes[name],     # labelled training states (per epoch with fresh states)
-                            **({"zero_shot_holdout_acc": zero_shot[trained_on[name]]} if trained_on[name] in zero_shot
-                               else {})}
-                     for name, h in results.items()})
+        log.metrics(summary(results, sizes, trained_on, zero_shot))
     return results
+
+
+def summary(results: dict, sizes: dict, trained_on: dict, zero_shot: dict) -> dict:
+    """The log's /metrics: each scenario's epochs, last loss and held-out accuracy, time, and what it was trained on."""
+    return {name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
+                   "seconds": float(sum(h["seconds"])), "trained_on": trained_on[name],
+                   "states": sizes[name],     # labelled training states (per epoch with fresh states)
+                   **({"zero_shot_holdout_acc": zero_shot[trained_on[name]]} if trained_on[name] in zero_shot
+                      else {})}
+            for name, h in results.items()}
+
+
+
+def fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir: Path, fp: str, epochs: int,
+        dist_scale, progress: bool) -> dict:
+    """Train one scenario's network (core.learn.train_scenario, resuming from train/<s>/checkpoint.pt), its
+    epochs, batches and estimates on the log; returns its history."""
+    fresh = draws_fresh(settings.train, cfg.preset)
+    topic = f"/train/{sc.name}"
+    return train_scenario(
+        net, train_set, holdout, settings.train, cfg.preset, Checkpoint(paths.checkpoint_pt(sc_dir)), fp, epochs,
+        on_epoch=lambda e, h, t=topic: log.progress(t, e, loss=h["loss"][-1], train_acc=h["train_acc"][-1],
+                                                   holdout_acc=h["holdout_acc"][-1], seconds=h["seconds"][-1]),
+        on_batch=lambda s, l, a, t=topic: log.progress(t + "/batch", s, loss=l, train_acc=a),
+        progress=progress, code=code_sha256("pipeline.stages.train"),
+        augment=augmenter(grid, frame, states, settings.seed, sc.name)
+        if settings.train.augment and not fresh else None,
+        fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix,
+                           settings.train.fleet_mix, settings.train.mix_per, dist_scale) if fresh else None,
+        target_stop=not (fresh and (settings.train.pending_mix or settings.train.fleet_mix)),
+        on_estimate=estimate(log, grid.name, sc.name, epochs) if progress else None,
+        cycle=len(mix_pairs(settings.train.pending_mix, settings.train.fleet_mix))
+        if fresh and settings.train.mix_per == "epoch" and (settings.train.pending_mix or settings.train.fleet_mix)
+        else 0,
+        on_cycle=re_estimate(log, grid.name, sc.name, epochs) if progress else None,
+        on_threads=thread_notice(log, grid.name, sc.name, settings.train.threads, progress))
 
 
 def headline(name: str, sc, cfg, net, frame, n: int, epochs: int, train, fresh: bool, dist_scale) -> str:

@@ -29,7 +29,6 @@ def decisions(b: Bench, figures: dict) -> dict:
     import torch
     from ...core.learn import model_config
     from ...core.model import build, region_inputs
-    from ...core.policy import ModelPolicy, Requests
     from ...core.segmentation import segment
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -43,53 +42,115 @@ def decisions(b: Bench, figures: dict) -> dict:
             graph = move_graph(grid.cells == AREA, grid.cell_size)
             rows = {}
             for p in (3,) if b.quick else (3, 5, 10, 20):
-                sc = type(b.scenario)(f"p{p}", 4, p, 1, 1)
-                v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
-
-                policy = ModelPolicy({p: net}, frame)          # dispatch's path: one state at a time, ONNX Runtime
-                before = ModelPolicy({p: net}, frame)          # the same, on the path it replaced (todays_path)
-                if cfg.preset != "floor":
-                    before.for_one[p] = todays_path(net, torch.from_numpy(render(frame, v[:1], pend[:1], d[:1])).float())
-
-                def model_once(i=[0], policy=policy):
-                    i[0] = (i[0] + 1) % 64
-                    j = slice(i[0], i[0] + 1)
-                    req = Requests(v[j], pend[j], np.array([p]), np.zeros((1, len(grid.aisle_names)), np.int64),
-                                   [list(d[i[0]])])
-                    return int(policy.choose(grid, req)[0])
-
-                def today_once(i=[0]):
-                    return model_once(i, before)
-
-                def eager_once(i=[0]):                         # the same network, eager
-                    i[0] = (i[0] + 1) % 64
-                    x = torch.from_numpy(render(frame, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])).float()
-                    with torch.inference_mode():
-                        scores = net(x)[0, torch.from_numpy(pend[i[0]])]
-                    return int(pend[i[0]][int(scores.argmax())])
-
-                def oracle_once(i=[0]):
-                    i[0] = (i[0] + 1) % 64
-                    return label_batch(grid, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])
-
-                def naive_once(i=[0]):
-                    i[0] = (i[0] + 1) % 64
-                    return naive_labels(graph, grid, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])
-
-                rows[p] = medians_ms({"model_ms": model_once, "today_ms": today_once, "eager_ms": eager_once,
-                                      "oracle_ms": oracle_once, "naive_ms": naive_once}, 5 if b.quick else 300)
-            h, w = frame.shape
+                rows[p] = decision_timings(b, grid, frame, net, cfg, graph, p)
             f[name] = {**rows, "stride": cfg.stride}
-            for p, r in rows.items():
-                show(f"decide {name[:14]} {w}x{h}{f'/{cfg.stride}' if cfg.stride > 1 else ''}, P={p}",
-                     f"{r['model_ms']:.2f} ms",
-                     f"oracle {r['oracle_ms']:.3f} ms, search {r['naive_ms']:.2f} ms",
-                     r["model_ms"] / r["oracle_ms"],
-                     f"before {r['today_ms']:.2f} ms (x{r['today_ms'] / r['model_ms']:.1f}), eager {r['eager_ms']:.2f} ms"
-                     + ("; model median, 1 core; goal <= 2 ms" if p == 3 else ""))
+            show_decisions(name, frame, cfg, rows)
     finally:
         torch.set_num_threads(threads)
     return f
+
+
+def decision_timings(b: Bench, grid, frame, net, cfg, graph, p: int) -> dict:
+    """Median ms of one decision with `p` pending tasks: the model on dispatch's path, on the path it replaced,
+    eager, the oracle and the naive search, on the same 64 sampled states."""
+    import torch
+    from ...core.policy import ModelPolicy, Requests
+    sc = type(b.scenario)(f"p{p}", 4, p, 1, 1)
+    v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
+
+    policy = ModelPolicy({p: net}, frame)          # dispatch's path: one state at a time, ONNX Runtime
+    before = ModelPolicy({p: net}, frame)          # the same, on the path it replaced (todays_path)
+    if cfg.preset != "floor":
+        before.for_one[p] = todays_path(net, torch.from_numpy(render(frame, v[:1], pend[:1], d[:1])).float())
+
+    def model_once(i=[0], policy=policy):
+        i[0] = (i[0] + 1) % 64
+        j = slice(i[0], i[0] + 1)
+        req = Requests(v[j], pend[j], np.array([p]), np.zeros((1, len(grid.aisle_names)), np.int64),
+                       [list(d[i[0]])])
+        return int(policy.choose(grid, req)[0])
+
+    def today_once(i=[0]):
+        return model_once(i, before)
+
+    def eager_once(i=[0]):                         # the same network, eager
+        i[0] = (i[0] + 1) % 64
+        x = torch.from_numpy(render(frame, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])).float()
+        with torch.inference_mode():
+            scores = net(x)[0, torch.from_numpy(pend[i[0]])]
+        return int(pend[i[0]][int(scores.argmax())])
+
+    def oracle_once(i=[0]):
+        i[0] = (i[0] + 1) % 64
+        return label_batch(grid, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])
+
+    def naive_once(i=[0]):
+        i[0] = (i[0] + 1) % 64
+        return naive_labels(graph, grid, v[i[0]:i[0] + 1], pend[i[0]:i[0] + 1], d[i[0]:i[0] + 1])
+
+    return medians_ms({"model_ms": model_once, "today_ms": today_once, "eager_ms": eager_once,
+                       "oracle_ms": oracle_once, "naive_ms": naive_once}, 5 if b.quick else 300)
+
+
+def show_decisions(name: str, frame, cfg, rows: dict) -> None:
+    h, w = frame.shape
+    for p, r in rows.items():
+        show(f"decide {name[:14]} {w}x{h}{f'/{cfg.stride}' if cfg.stride > 1 else ''}, P={p}",
+             f"{r['model_ms']:.2f} ms",
+             f"oracle {r['oracle_ms']:.3f} ms, search {r['naive_ms']:.2f} ms",
+             r["model_ms"] / r["oracle_ms"],
+             f"before {r['today_ms']:.2f} ms (x{r['today_ms'] / r['model_ms']:.1f}), eager {r['eager_ms']:.2f} ms"
+             + ("; model median, 1 core; goal <= 2 ms" if p == 3 else ""))
+
+
+
+def candidate_ways(b: Bench, name: str, net, xs: list) -> dict:
+    """The ways of running `net` for one state (name -> callable), the decision path's first and today's
+    among them, each checked against the eager network's scores on the states `xs`."""
+    import copy
+
+    import torch
+
+    from ...artifacts.onnx_cache import OnnxCache
+    from ...core.runtime import for_one
+    floor = hasattr(net, "score_marks")
+    ways = {"onnxruntime" if not floor else "eager": for_one(net, xs[0], OnnxCache())}
+    if not floor:
+        ways["today (jit)"] = todays_path(net, xs[0])
+        last = copy.deepcopy(net).to(memory_format=torch.channels_last)
+        ways["eager"] = net
+        ways["eager chlast"] = lambda x, last=last: last(x.contiguous(memory_format=torch.channels_last))
+        if b.aoti:
+            ways["aotinductor"] = aoti_compiled(net, xs[0])
+    else:
+        ways["today (eager)"] = net                # the floor preset ran eager, and still does
+    with torch.inference_mode():
+        want = [net(x) for x in xs]
+        for way, fn in ways.items():
+            worst = max(float((fn(x) - w).abs().max() / w.abs().max()) for x, w in zip(xs, want))
+            assert worst < 1e-4, f"{name}, {way}: scores off by {worst:.1e} of their range"
+    return ways
+
+
+def median_decisions(ways: dict, net, grid, frame, sc, states: tuple, n: int) -> dict:
+    """Median ms of one decision (ModelPolicy.choose, batch 1) with each of `ways` as the network, over
+    `n` decisions on the 64 sampled `states` (vehicle, pending, destinations)."""
+    from ...core.policy import ModelPolicy, Requests
+    v, pend, d = states
+
+    def once(fn, i=None):
+        i = i if i is not None else [0]
+        policy = ModelPolicy({sc.pending: net}, frame)
+        policy.for_one[sc.pending] = fn
+
+        def run():
+            i[0] = (i[0] + 1) % 64
+            j = slice(i[0], i[0] + 1)
+            req = Requests(v[j], pend[j], np.array([sc.pending]), np.zeros((1, len(grid.aisle_names)), np.int64),
+                           [list(d[i[0]])])
+            return int(policy.choose(grid, req)[0])
+        return run
+    return medians_ms({way: once(fn) for way, fn in ways.items()}, n)
 
 
 def todays_path(net, example):
@@ -143,17 +204,13 @@ def inference(b: Bench, figures: dict) -> dict:
     promoted fast model (artifacts/, skipped when absent) and an untrained floor-preset model of the same
     floor (timing only). Median over `n` decisions in five interleaved rounds (medians_ms). The scores
     of every candidate are checked against the eager network's on the states timed."""
-    import copy
     import dataclasses
 
     import torch
 
     from ...artifacts import paths
     from ...artifacts.models import load_model
-    from ...artifacts.onnx_cache import OnnxCache
     from ...core.learn import build_net, model_config
-    from ...core.policy import ModelPolicy, Requests
-    from ...core.runtime import for_one
     from ...core.segmentation import segment
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -176,35 +233,8 @@ def inference(b: Bench, figures: dict) -> dict:
     try:
         for name, net in models:
             floor = hasattr(net, "score_marks")
-            ways = {"onnxruntime" if not floor else "eager": for_one(net, xs[0], OnnxCache())}
-            if not floor:
-                ways["today (jit)"] = todays_path(net, xs[0])
-                last = copy.deepcopy(net).to(memory_format=torch.channels_last)
-                ways["eager"] = net
-                ways["eager chlast"] = lambda x, last=last: last(x.contiguous(memory_format=torch.channels_last))
-                if b.aoti:
-                    ways["aotinductor"] = aoti_compiled(net, xs[0])
-            else:
-                ways["today (eager)"] = net                # the floor preset ran eager, and still does
-            with torch.inference_mode():
-                want = [net(x) for x in xs]
-                for way, fn in ways.items():
-                    worst = max(float((fn(x) - w).abs().max() / w.abs().max()) for x, w in zip(xs, want))
-                    assert worst < 1e-4, f"{name}, {way}: scores off by {worst:.1e} of their range"
-
-            def once(fn, i=None):
-                i = i if i is not None else [0]
-                policy = ModelPolicy({sc.pending: net}, frame)
-                policy.for_one[sc.pending] = fn
-
-                def run():
-                    i[0] = (i[0] + 1) % 64
-                    j = slice(i[0], i[0] + 1)
-                    req = Requests(v[j], pend[j], np.array([sc.pending]), np.zeros((1, len(grid.aisle_names)), np.int64),
-                                   [list(d[i[0]])])
-                    return int(policy.choose(grid, req)[0])
-                return run
-            ms = medians_ms({way: once(fn) for way, fn in ways.items()}, n)
+            ways = candidate_ways(b, name, net, xs)
+            ms = median_decisions(ways, net, grid, frame, sc, (v, pend, d), n)
             today = ms[next(k for k in ms if k.startswith("today"))]
             h, w = frame.shape
             for way, t in ms.items():

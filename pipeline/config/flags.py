@@ -1,0 +1,102 @@
+"""The command line's kinds of argument, as the settings see them: a flag that overrides one settings field
+(Setting: its help is the field's docstring, its default the field's), an argument that is not a setting
+(Arg), the argparse types of a few, and the overrides the flags given make (load_settings merges them into
+layout.yaml's tree). pipeline/__main__.py's table is made of them."""
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass, field
+
+from .load import properties
+from .settings import Settings
+
+
+@dataclass(frozen=True)
+class Arg:
+    """An argument that is not a setting (a file, a mode, a developer tool's knob): add_argument's words."""
+    flags: tuple[str, ...]
+    kw: dict
+
+    def add_to(self, sp: argparse.ArgumentParser) -> None:
+        sp.add_argument(*self.flags, **self.kw)
+
+
+def arg(*flags: str, **kw) -> Arg:
+    return Arg(flags, kw)
+
+
+@dataclass(frozen=True)
+class Setting:
+    """A flag that overrides one settings field, by its key in layout.yaml ("coverage.states", "seed",
+    "scenarios[i].train"). Its help is the field's docstring and its default the field's, both read from
+    pipeline/config/settings.py; it stays None unless given, so that the layout's layout.yaml still decides. The
+    parsed value is named as the field is (`--rate` is task_rate_per_hour): one name per knob."""
+    flag: str
+    key: str
+    kw: dict = field(default_factory=dict)
+    note: str = ""                                 # what the flag means here, before the field's docstring
+
+    @property
+    def dest(self) -> str:
+        return self.key.rsplit(".", 1)[-1]
+
+    def add_to(self, sp: argparse.ArgumentParser) -> None:
+        default, doc = describe(self.key)
+        text = f"{self.note + ': ' if self.note else ''}{doc} (settings {self.key}; default {shown(default)})"
+        metavar = {} if "choices" in self.kw else {"metavar": self.flag.lstrip("-").replace("-", "_").upper()}
+        sp.add_argument(self.flag, dest=self.dest, default=None, help=text.replace("%", "%%"), **{**metavar, **self.kw})
+
+
+def setting(flag: str, key: str, note: str = "", **kw) -> Setting:
+    return Setting(flag, key, kw, note)
+
+
+def describe(key: str) -> tuple[object, str]:
+    """The default and the docstring of the settings field at `key` (a scenario's: the first default one's)."""
+    value, cls, name = Settings(), Settings, key
+    for part in key.split("."):
+        name = part.removesuffix("[i]")
+        cls, value = type(value), getattr(value, name)
+        value = value[0] if part.endswith("[i]") else value
+    return value, " ".join(properties(cls)[name].get("description", "").split())
+
+
+def shown(value) -> str:
+    """A default as its flag is written: lists comma-separated."""
+    return ",".join(map(str, value)) if isinstance(value, (list, tuple)) else str(value)
+
+
+def counts(text: str) -> tuple[int, ...]:
+    """'1,2,3' -> (1, 2, 3): positive integers, for argparse (which prints the message and exits 2)."""
+    try:
+        out = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        out = ()
+    if not out or min(out) < 1:
+        raise argparse.ArgumentTypeError(f"found {text!r}; expected positive integers, comma-separated")
+    return out
+
+
+def orientation(text: str):
+    """'auto' or degrees, for --orientation."""
+    if text == "auto":
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"found {text!r}; expected auto or degrees from the map's x axis") from None
+
+
+def knobs(args) -> dict:
+    """The values of the command's settings flags, by field name (None: not given)."""
+    return {a.dest: getattr(args, a.dest) for a in args.entry.args if isinstance(a, Setting)}
+
+
+def overrides(args) -> dict:
+    """The settings flags given, as load_settings' nested overrides: {"serve": {"port": 9000}}."""
+    out: dict = {}
+    for a in args.entry.args:
+        if isinstance(a, Setting) and getattr(args, a.dest) is not None:
+            section, _, name = a.key.rpartition(".")
+            (out.setdefault(section, {}) if section else out)[name] = getattr(args, a.dest)
+    return out
