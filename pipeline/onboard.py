@@ -95,7 +95,8 @@ def promoted_of(source: str | Path, artifacts_root: Path) -> Path:
     """The promoted folder `--from` names: a promoted folder itself, a layout folder's, or a layout name's
     (ARTIFACTS/<name>/promoted); refused, naming what was looked for, when it holds no model card."""
     p = Path(source)
-    for cand in (p, paths.promoted_dir(artifacts_of(p, artifacts_root)), paths.promoted_dir(Path(artifacts_root) / p.name)):
+    for cand in (p, paths.promoted_dir(artifacts_of(p, artifacts_root)),
+                 paths.promoted_dir(Path(artifacts_root) / p.name)):
         if paths.card_json(cand).is_file():
             return cand
     raise LayoutError(f"--from {source}: no promoted model found (looked for {paths.card_json(p)} and "

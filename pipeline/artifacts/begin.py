@@ -22,7 +22,8 @@ def begin(stage: str, layout_dir: Path, artifacts_root: Path, overrides: dict | 
     try:
         settings = load_settings(layout_dir, overrides)
     except LayoutError as exc:
-        with AuditLog(paths.logs_dir(out), stage, {"layout_dir": str(layout_dir), **(extra_config or {})}, inputs) as log:
+        refused = {"layout_dir": str(layout_dir), **(extra_config or {})}
+        with AuditLog(paths.logs_dir(out), stage, refused, inputs) as log:
             log.error(str(exc), kind="LayoutError")
             log.close("error")
         raise

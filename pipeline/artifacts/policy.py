@@ -94,8 +94,8 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
         card = read_card(promoted)
         changed = changed_inputs(layout_dir, card)
         if changed:
-            raise LayoutError(f"{paths.card_json(promoted)}: the model was trained on other layout inputs than {layout_dir} "
-                              f"({', '.join(changed)} differ); expected the same files to rebuild "
+            raise LayoutError(f"{paths.card_json(promoted)}: the model was trained on other layout inputs than "
+                              f"{layout_dir} ({', '.join(changed)} differ); expected the same files to rebuild "
                               f"{', '.join(missing)} for it (run `make layout` to train for the new layout)")
     out.mkdir(parents=True, exist_ok=True)
     if LAYOUT_NPZ in missing:

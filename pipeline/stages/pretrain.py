@@ -117,8 +117,8 @@ class Labeller:
 
     def submit(self, epoch: int) -> None:
         if epoch < self.epochs and epoch not in self.pending:
-            work = [(str(paths.floor_dir(self.out, f.name)), f.seed, f.dist_scale is not None, self.train, self.states, epoch)
-                    for f in self.floors]
+            work = [(str(paths.floor_dir(self.out, f.name)), f.seed, f.dist_scale is not None, self.train, self.states,
+                     epoch) for f in self.floors]
             self.pending[epoch] = Submitted(labelled, work, [f.name for f in self.floors], True)
 
     def __call__(self, epoch: int) -> list[list]:
@@ -195,8 +195,9 @@ def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bo
             history = pretrain(floors, heldout, settings.train, p.epochs, p.states, p.test_states,
                                Checkpoint(paths.checkpoint_pt(out)), fp, code_sha256("pipeline.stages.pretrain"),
                                progress, on_epoch, Labeller(out, floors, settings, on_ray))
-        save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp}, paths.pretrained_model(out))
-        card = {"kind": "pretrained", "model_sha256": sha256_file(paths.pretrained_model(out)), "parameters": n_params(floors[0].net),
+        model = paths.pretrained_model(out)
+        save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp}, model)
+        card = {"kind": "pretrained", "model_sha256": sha256_file(model), "parameters": n_params(floors[0].net),
                 "model_config": cfg.to_dict(), "ranges": p.ranges, "irregular": p.irregular,
                 "irregular_share": p.irregular_share, "epochs": len(history["epoch"]),
                 "states_per_floor_epoch": p.states, "test_states": p.test_states, "seconds": time.perf_counter() - t_start,

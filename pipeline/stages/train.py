@@ -104,7 +104,8 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         init_from = init_from or default_start(settings.train, cfg.preset, out, grid.name, progress)
         if init_from is not None and is_pretrained(init_from):    # the pretrained network, at this floor's stride
             verify_pretrained(init_from)                           # before its first torch.load
-            cfg = pretrained_config(torch.load(paths.pretrained_model(init_from), weights_only=True)["model_config"], settings.train, frame)
+            saved = torch.load(paths.pretrained_model(init_from), weights_only=True)
+            cfg = pretrained_config(saved["model_config"], settings.train, frame)
         fresh = draws_fresh(settings.train, cfg.preset)         # a new draw every epoch (the floor preset always)
         # train.distance_aux: the distance head's targets, over the floor's largest finite path distance (metres)
         dist_scale = grid.dist.largest() if cfg.distance_head else None

@@ -59,7 +59,8 @@ def validate_one(promoted: Path, n_states: int | None = None) -> list[str]:
 def run(artifacts_root: Path, n_states: int | None = None) -> int:
     folders = sorted(Path(artifacts_root).glob(f"*/{paths.PROMOTED}"))
     if not folders:
-        raise LayoutError(f"{artifacts_root}: no promoted models (expected {paths.promoted_card(Path(artifacts_root) / '<layout>')})")
+        expected = paths.promoted_card(Path(artifacts_root) / "<layout>")
+        raise LayoutError(f"{artifacts_root}: no promoted models (expected {expected})")
     problems = []
     for promoted in folders:
         print(f"validate {promoted}: weights checksum ok" if not (p := _safe(validate_one, promoted, n_states))

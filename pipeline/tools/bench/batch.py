@@ -51,7 +51,8 @@ def main(n: int = 4096) -> dict:
     root = Path(tempfile.mkdtemp())
     try:
         layout = shutil.copytree(PAPER, root / "layouts" / PAPER.name)
-        shutil.copytree(paths.promoted_dir(ROOT / "artifacts" / PAPER.name), paths.promoted_dir(root / "artifacts" / PAPER.name))
+        shutil.copytree(paths.promoted_dir(ROOT / "artifacts" / PAPER.name),
+                        paths.promoted_dir(root / "artifacts" / PAPER.name))
         settings = load_settings(layout)
         states = contract_states(build_layout(layout, settings)[0], settings, n + 1)
         out = {}
