@@ -22,6 +22,7 @@ from .artifacts import CARD, artifacts_of, changed_inputs, layout_lock, load_lay
 from .artifacts.promotion import read_card, source_layout_ids
 from .audit.codehash import code_sha256
 from .config import LayoutError, load_settings
+from .core.metrics import behind
 from .stages import GRAPH, STAGES, Stage
 
 
@@ -83,7 +84,10 @@ def outcome(decision: dict, strict: bool = False) -> tuple[int, str]:
            if not c["ok"] and not c["check"].endswith("_vs_promoted")]
     if own:
         return 1, f"NOT promoted: the new model fails {', '.join(sorted(set(own)))}"
-    return (1 if strict else 0), "kept the promoted model: the new one is not better than it"
+    why = "; ".join(f"{name}: {said}" for name, sc in decision["scenarios"].items() if (said := behind(sc["checks"])))
+    return (1 if strict else 0), ("kept the promoted model: the new one is not better than it beyond the noise of "
+                                  f"the comparison ({why})" if why else "kept the promoted model: the new one is "
+                                  "not better than it")
 
 
 def promoted_of(source: str | Path, artifacts_root: Path) -> Path:

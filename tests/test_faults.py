@@ -61,7 +61,8 @@ def test_a_lock_left_by_a_killed_process_is_taken_over(tmp_path):
 
 
 def decision(promoted, failed=()):
-    checks = [{"check": c, "ok": c not in failed} for c in
+    checks = [{"check": c, "ok": c not in failed, "value": 0.99966, "bar": ">= 0.9997", "limit": 0.999681,
+               "promoted": 0.9999, "z": 2.0} for c in
               ("accuracy", "tisa_vs_oracle", "tisa_vs_std", "accuracy_vs_promoted", "tisa_vs_promoted")]
     return {"promoted": promoted, "scenarios": {"s1": {"checks": checks}}}
 
@@ -69,7 +70,9 @@ def decision(promoted, failed=()):
 def test_keeping_an_equally_good_promoted_model_is_a_normal_outcome():
     assert outcome(decision(True)) == (0, "promoted")
     kept = decision(False, ["accuracy_vs_promoted"])
-    assert outcome(kept)[0] == 0 and "kept the promoted model" in outcome(kept)[1]
+    assert outcome(kept)[0] == 0 and outcome(kept)[1] == (
+        "kept the promoted model: the new one is not better than it beyond the noise of the comparison (s1: "
+        "accuracy 0.99966 against its 0.99990 less 2 standard errors, 0.99968)")
     assert outcome(kept, strict=True)[0] == 1
     below = decision(False, ["accuracy", "accuracy_vs_promoted"])
     assert outcome(below) == (1, "NOT promoted: the new model fails accuracy")

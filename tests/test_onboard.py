@@ -258,3 +258,33 @@ def test_the_skip_rule_reads_the_graph(tmp_path):
     assert outs["scenarios"] == [tmp_path / "scenarios/s1-train.npz", tmp_path / "scenarios/s2-train.npz",
                                  tmp_path / "scenarios/s1-test.npz", tmp_path / "scenarios/s2-test.npz"]
     assert outs["gate"] == [tmp_path / "gate.json"]
+
+
+def test_a_run_that_keeps_the_promoted_model_says_why_without_fail_and_without_redraws(onboarded_copy):
+    """Issue 39: `make layout` redirected to a file, as CI and schedulers run it, where the new model clears its
+    own bars but not the comparison with a better promoted one: no FAIL, no progress-bar redraws (carriage
+    returns), and a last line that says what was kept and why."""
+    import subprocess
+    import sys
+    out = onboarded_copy / "artifacts/tiny"
+    card_path = out / "promoted/card.json"
+    card = json.loads(card_path.read_text())
+    metrics = card["scenarios"]["s1"]["metrics"]                  # the promoted model, made better than any tiny one
+    metrics.update(accuracy_pending=1.0, tisa_model=metrics["tisa_oracle"])
+    card_path.write_text(json.dumps(card))
+    layout = onboarded_copy / "layouts/tiny"
+    settings = yaml.safe_load((layout / "layout.yaml").read_text())
+    settings["train"]["lr"] = 0.011                               # other weights, as good as the first run's
+    (layout / "layout.yaml").write_text(yaml.safe_dump(settings))
+    log = onboarded_copy / "layout.log"
+    with open(log, "w") as f:
+        ran = subprocess.run([sys.executable, "-m", "pipeline", "layout", "layouts/tiny"], cwd=onboarded_copy,
+                             stdout=f, stderr=subprocess.STDOUT, timeout=600)
+    text = log.read_text()
+    assert ran.returncode == 0, text
+    assert "\r" not in text and "FAIL" not in text, text
+    assert re.search(r"^gate tiny s1: not better than the promoted model: accuracy 0\.\d{5,} against its 1\.0{5,} less "
+                     r"2 standard errors, 0\.\d{5,}", text, re.M), text
+    assert re.match(r"layout tiny: kept the promoted model: the new one is not better than it beyond the noise of the "
+                    r"comparison \(s1: accuracy .* standard errors, .*\) in \d+ s", text.splitlines()[-1]), text
+    assert json.loads(card_path.read_text()) == card               # kept: the promoted folder as it was

@@ -401,3 +401,22 @@ def test_after_one_cycle_of_the_mixes_train_says_what_is_left_at_their_rate(tiny
     assert ("train tiny s1: after 7 of 60 epochs (one cycle of the pending and fleet mixes), about 25.0 min left "
             "at their mean epoch time") in capsys.readouterr().out
     assert log.got == [("/train/s1/estimate", {"seconds": 1500.0})] and log.steps == [7]
+
+
+def test_the_gate_says_fail_only_for_a_bar_of_the_models_own():
+    """A model that clears its own bars but not the comparison with the promoted one is 'not better', with
+    the decimals that show the difference; FAIL is kept for a bar of its own (issue 39's first-run line)."""
+    from pipeline.config import Settings
+    incumbent = {"accuracy_pending": 0.99990, "tisa_model": 1.922, "tisa_oracle": 1.922, "tisa_std": 2.483,
+                 "chosen_is_pending": True, "states": 50000}
+    candidate = dict(incumbent, accuracy_pending=0.99966)       # 17 errors against 5: 12 > 2 x sqrt(22) / ...
+    result = metrics.checks(candidate, "s1", Settings(), incumbent)
+    said = metrics.verdict(result)
+    floor = 0.99990 - 2 * (22 ** 0.5) / 50000
+    assert said == (f"not better than the promoted model: accuracy 0.99966 against its 0.99990 less 2 standard "
+                    f"errors, {floor:.5f}; kept the promoted model")
+    assert "FAIL" not in said and f"{floor:.4f}" == "0.9997"    # four decimals would show 0.9997 >= 0.9997
+    below = dict(candidate, accuracy_pending=0.90)
+    assert metrics.verdict(metrics.checks(below, "s1", Settings(), incumbent)).startswith("FAIL: accuracy 0.9000 (bar >= 0.94")
+    assert metrics.verdict(metrics.checks(incumbent, "s1", Settings(), incumbent)) == "pass"
+    assert metrics.digits_apart(0.99966, 0.999681, 0.9999) == 5 and metrics.digits_apart(1.0, 1.0) == 8

@@ -17,7 +17,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from tqdm import tqdm
+from ..core.progress import bar as progress_bar
 
 RETRIES = 2              # a task's reruns after its worker died (Ray's max_retries)
 
@@ -89,7 +89,7 @@ class Submitted:
     def results(self, what: str = "tasks", progress: bool = False) -> list[Done]:
         """A Done per item, in `work`'s order, whatever order they finished in."""
         if self.refs is None:
-            with tqdm(total=len(self.work), desc=f"  {what}", unit="task", disable=not progress, leave=False) as bar:
+            with progress_bar(None, progress, total=len(self.work), desc=f"  {what}", unit="task", leave=False) as bar:
                 out = []
                 for args, name in zip(self.work, self.names):
                     out.append(timed(self.fn, name, *args))
@@ -99,7 +99,8 @@ class Submitted:
         order = {ref: k for k, ref in enumerate(self.refs)}
         done: list[Done | None] = [None] * len(self.refs)
         pending = list(self.refs)
-        with tqdm(total=len(pending), desc=f"  {what} on Ray", unit="task", disable=not progress, leave=False) as bar:
+        with progress_bar(None, progress, total=len(pending), desc=f"  {what} on Ray", unit="task",
+                          leave=False) as bar:
             while pending:
                 ready, pending = ray_lib.wait(pending, num_returns=1)
                 for ref in ready:

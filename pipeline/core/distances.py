@@ -14,8 +14,8 @@ import math
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
-from tqdm import tqdm
 
+from .progress import bar as progress_bar
 
 UNREACHED = np.iinfo(np.uint16).max     # DistTable code of "no path" (a cell off the operating area)
 BLOCK_BYTES = 64 * 2**20                 # bytes of one float64 row block of Dijkstra output (bounds ingest's peak)
@@ -117,8 +117,7 @@ def path_table(area: np.ndarray, cell_size: float, pick: np.ndarray, progress: b
     unit = dist_unit(float(d0[reach].max() + d0[src][np.isfinite(d0[src])].max()), cell_size)
     codes = np.empty((len(pick), len(flat)), np.uint16)
     block = max(1, BLOCK_BYTES // (8 * max(len(flat), 1)))
-    bar = tqdm(total=len(pick), desc="  distance table", unit="slot", disable=None if progress else True, leave=False,
-               mininterval=1.0)
+    bar = progress_bar(None, progress, total=len(pick), desc="  distance table", unit="slot", leave=False)
     for i in range(0, len(pick), block):
         d = dijkstra(graph, directed=False, indices=src[i:i + block])      # (B, A) float64 metres
         np.divide(d, unit, out=d)

@@ -22,13 +22,13 @@ from dataclasses import replace
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from ..config import Train
 from .batching import Batchable, batchable, batches
 from .grid import Layout
 from .losses import distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce
 from .model import GATE_BIAS, ModelConfig, build, region_inputs, tied_axes
+from .progress import bar as progress_bar
 from .recipe import fresh_pair_round
 from .states import Frame, States, draw, relocate_destinations
 from .threads import Threads
@@ -184,8 +184,8 @@ def predict(net, data: Batchable, batch: int | None = None, progress: str | None
     h, w = data.frame.shape
     batch = batch or max(1, min(2048, PREDICT_VALUES // (5 * h * w)))
     masked, full = [], []
-    for i in tqdm(range(0, len(data), batch), desc=progress, disable=True if progress is None else None, leave=False, unit="batch",
-                  mininterval=1.0):
+    for i in progress_bar(range(0, len(data), batch), progress is not None, desc=progress, leave=False,
+                              unit="batch"):
         s = data.scores(net, slice(i, i + batch))                  # (B, S)
         full.append(s.argmax(1))
         masked.append(s.masked_fill(~data.mask[i:i + batch], float("-inf")).argmax(1))
@@ -391,8 +391,8 @@ def train_scenario(net, train_set: Batchable, holdout: Batchable, cfg: Train, pr
         schedule = batches(parts, batch, steps_per_epoch, gen)
         estimate = Estimate(on_estimate, (epochs - start) * steps_per_epoch, batch) if on_estimate and epoch == start else None
         total, correct, seen, dist_total = 0.0, 0, 0, 0.0
-        bar = tqdm(range(len(schedule)), desc=f"  epoch {epoch + 1}/{epochs}", disable=not progress,
-                   leave=False, unit="batch", mininterval=1.0)
+        bar = progress_bar(range(len(schedule)), progress, desc=f"  epoch {epoch + 1}/{epochs}", leave=False,
+                           unit="batch")
         for step in bar:
             if estimate is not None:
                 estimate.at(step, t0)

@@ -18,13 +18,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from tqdm import tqdm
 
 from ..config import Coverage, Scenario, Settings
 from .grid import Layout
 from .batching import batchable
 from .learn import predict
 from .oracle import ties_oracle, tisa
+from .progress import bar as progress_bar
 from .states import States, draw
 
 
@@ -72,8 +72,7 @@ def evaluate_model(net, grid: Layout, frame, states: States, seed: int, chunks=N
     n = len(states)
     n_chunks = -(-n // EVAL_CHUNK)
     chosen, chosen_all = [], []
-    for i in tqdm(range(n_chunks), desc=progress, disable=True if progress is None else None, leave=False,
-                  unit="chunk", mininterval=1.0):
+    for i in progress_bar(range(n_chunks), progress is not None, desc=progress, leave=False, unit="chunk"):
         done = chunks.get(i) if chunks is not None else None
         reused = done is not None
         if not reused:
@@ -154,13 +153,56 @@ def checks(m: dict, scenario: str, settings: Settings, incumbent: dict | None = 
     if incumbent is not None:
         floor = incumbent["accuracy_pending"] - g.promoted_z * paired_se(m, incumbent)
         ceiling = incumbent["tisa_model"] + g.promoted_z * paired_tisa_se(m, incumbent, m.get("vehicles", 1))
+        # `limit` and `promoted` keep the bar's figures unrounded, for words that show what decided it
         out += [{"check": "accuracy_vs_promoted", "value": m["accuracy_pending"],
                  "bar": f">= {floor:.4f} (promoted {incumbent['accuracy_pending']:.4f} - {g.promoted_z:g} SE)",
-                 "ok": m["accuracy_pending"] >= floor},
+                 "ok": m["accuracy_pending"] >= floor, "limit": floor,
+                 "promoted": incumbent["accuracy_pending"], "z": g.promoted_z},
                 {"check": "tisa_vs_promoted", "value": m["tisa_model"],
                  "bar": f"<= {ceiling:.5f} (promoted {incumbent['tisa_model']:.5f} + {g.promoted_z:g} SE)",
-                 "ok": m["tisa_model"] <= ceiling + 1e-12}]
+                 "ok": m["tisa_model"] <= ceiling + 1e-12, "limit": ceiling,
+                 "promoted": incumbent["tisa_model"], "z": g.promoted_z}]
     return out
+
+
+def digits_apart(*values: float, least: int = 4, most: int = 8) -> int:
+    """The fewest decimals (at least `least`) at which `values` print as different numbers, so that a
+    comparison decided in the fifth decimal does not read as 0.9997 >= 0.9997; `most` when they never do."""
+    for d in range(least, most + 1):
+        if len({f"{v:.{d}f}" for v in values}) == len(values):
+            return d
+    return most
+
+
+def verdict(result: list[dict]) -> str:
+    """One scenario's gate result in words. FAIL only for a bar of the model's own (accuracy, TISA, a pending
+    choice); a model that clears those and is not better than the promoted one beyond the paired noise is
+    said to be that, with the figures at the decimals that show the difference."""
+    own = [c for c in result if not c["ok"] and not c["check"].endswith("_vs_promoted")]
+    if own:
+        return "FAIL: " + "; ".join(f"{c['check']} {c['value']:.{digits_apart(c['value'])}f} (bar {c['bar']})"
+                                     for c in own)
+    if all(c["ok"] for c in result):
+        return "pass"
+    return f"not better than the promoted model: {behind(result)}; kept the promoted model"
+
+
+def behind(result: list[dict]) -> str:
+    """The comparisons with the promoted model that a scenario's candidate lost, in words: 'accuracy 0.99966
+    against its 0.99990 less 2 standard errors, 0.99968'."""
+    words = {"accuracy_vs_promoted": ("accuracy", "less", 5), "tisa_vs_promoted": ("TISA", "plus", 3)}
+    parts = []
+    for c in result:
+        if c["ok"] or c["check"] not in words:
+            continue
+        name, sign, least = words[c["check"]]
+        if "limit" not in c:                             # a gate.json written before the bars kept their figures
+            parts.append(f"{name} {c['value']} (bar {c['bar']})")
+            continue
+        d = digits_apart(c["value"], c["limit"], c["promoted"], least=least)
+        parts.append(f"{name} {c['value']:.{d}f} against its {c['promoted']:.{d}f} {sign} {c['z']:g} standard "
+                     f"errors, {c['limit']:.{d}f}")
+    return "; ".join(parts)
 
 
 def reusable(m: dict | None, prov: dict, scenario, settings) -> bool:

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from ..config import Scenario, Train
 from .batching import Batchable, batchable, batches
@@ -23,6 +22,7 @@ from .grid import Layout
 from .learn import (accuracy, batch_size, build_net, distance_weight, mix_pairs, mix_scenario, optimiser, order_seed,
                     resume, train_step, trunk_stride)
 from .model import ModelConfig
+from .progress import bar as progress_bar
 from .states import Frame, draw, frame_of
 from .threads import Threads
 
@@ -122,8 +122,8 @@ def pretrain(floors: list[Floor], heldout: list[Floor], train: Train, epochs: in
         label_s = time.perf_counter() - t0
         schedule = batches(parts, batch_size(train, "floor"), steps, gen)
         total, correct, seen = 0.0, 0, 0
-        for part, idx in tqdm(schedule, desc=f"  pretrain epoch {epoch + 1}/{epochs}", disable=not progress,
-                              leave=False, unit="batch", mininterval=1.0):
+        for part, idx in progress_bar(schedule, progress, desc=f"  pretrain epoch {epoch + 1}/{epochs}",
+                                      leave=False, unit="batch"):
             threads.tick()
             net, data = floors[owner[part]].net, parts[part]
             loss, scores, _ = train_step(net, opt, sched, data, idx, "floor", train, distance_weight(net, train, data))

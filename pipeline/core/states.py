@@ -12,11 +12,11 @@ import zlib
 from dataclasses import dataclass
 
 import numpy as np
-from tqdm import tqdm
 
 from ..config import Scenario
 from .grid import AREA, Layout
 from .oracle import oracle_choice, std_choice
+from .progress import bar as progress_bar
 
 CHANNELS = ("vehicle", "pending", "destinations", "obstacles", "free")
 # coverage: the coverage stage's own stream; replay: retrain's draws over the training mixes
@@ -59,8 +59,7 @@ def sample_states(grid: Layout, scenario: Scenario, n: int, rng: np.random.Gener
     chunk = chunk or max(1, min(65536, SAMPLE_KEYS // n_slots))
     vehicle = area[rng.integers(0, len(area), n)]
     slots = np.empty((n, k), np.int64)
-    for lo in tqdm(range(0, n, chunk), desc=progress, disable=True if progress is None else None, leave=False, unit="chunk",
-                   mininterval=1.0):
+    for lo in progress_bar(range(0, n, chunk), progress is not None, desc=progress, leave=False, unit="chunk"):
         hi = min(n, lo + chunk)
         # k distinct slots per state: the k smallest of S uniform keys, in random order.
         keys = rng.random((hi - lo, n_slots))

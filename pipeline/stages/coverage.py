@@ -16,7 +16,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from ..artifacts import load_layout, load_model, load_regions, write_json, write_text
 from ..artifacts.figures import save_png
@@ -26,6 +25,7 @@ from ..audit.begin import begin
 from ..config import LayoutError
 from ..core.metrics import coverage_cells, coverage_states, evaluate_model
 from ..core.policy import ModelPolicy
+from ..core.progress import bar as progress_bar
 from ..core.states import frame_of
 
 GOAL = 0.995     # issue 12's bar: this accuracy at every pending count and fleet size
@@ -125,7 +125,7 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int 
             raise LayoutError(f"coverage: no fleet of {list(fleets)} leaves a slot free among the "
                               f"{len(grid.task_ids)} slots of {grid.name}; expected smaller fleets")
         rows, done = [], {}
-        bar = tqdm(cells, desc=f"coverage {grid.name}", unit="cell", disable=not progress)
+        bar = progress_bar(cells, progress, desc=f"coverage {grid.name}", unit="cell")
         for v, asked, p in bar:
             bar.set_postfix(V=v, P=p)
             if (v, p) not in done:                       # a capped count already measured for this fleet

@@ -30,7 +30,7 @@ from ..artifacts.policy import promote_exported
 from ..artifacts.promotion import heal_promoted, read_card, verify_weights
 from ..audit.begin import begin
 from ..config import Settings
-from ..core.metrics import checks, eval_states, evaluate_model, reusable
+from ..core.metrics import checks, eval_states, evaluate_model, reusable, verdict
 from ..core.states import frame_of
 
 
@@ -96,10 +96,10 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             models[sc.name] = path
             log.log(f"/gate/{sc.name}", {"stage": "gate", "metrics": {"passed": ok, **m}}, "pipeline.Metrics")
             if progress:
-                failed = [f"{c['check']} {c['value']:.4f} (bar {c['bar']})" for c in result if not c["ok"]]
-                print(f"gate {grid.name} {sc.name}: {'pass' if ok else 'FAIL: ' + '; '.join(failed)} — accuracy "
-                      f"{m['accuracy_pending']:.4f}, TISA {m['tisa_model']:.3f} (oracle {m['tisa_oracle']:.3f}, "
-                      f"STD {m['tisa_std']:.3f})")
+                said = verdict(result)
+                accuracy = "" if said.startswith("not better") else f"accuracy {m['accuracy_pending']:.4f}, "
+                print(f"gate {grid.name} {sc.name}: {said} — {accuracy}TISA {m['tisa_model']:.3f} (oracle "
+                      f"{m['tisa_oracle']:.3f}, STD {m['tisa_std']:.3f})")
         decision = promote_if_new(out, layout_dir, grid, settings, report, models, incumbent_card, progress) \
             if all_ok else {"promoted": False, "scenarios": report}
         log.metrics({"promoted": decision["promoted"], "same_as_promoted": decision.get("same_as_promoted", False),

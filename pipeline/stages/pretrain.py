@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
 from ..artifacts import Checkpoint, save_torch, write_json, write_text
 from ..audit import AuditLog, sha256_file
@@ -33,6 +32,7 @@ from ..core.grid import build_layout
 from ..core.learn import fingerprint, seed_text
 from ..core.model import GATE_BIAS, ModelConfig, n_params
 from ..core.pretrain import Floor, epoch_parts, floor_parts, make_floor, pretrain, shared_state
+from ..core.progress import bar as progress_bar
 from ..core.segmentation import segment
 from ..core.states import frame_of
 from ..synth import write as synth_write
@@ -84,7 +84,7 @@ def floors_of(out: Path, settings, heldout_layouts, cfg: ModelConfig, log, progr
     p, base = settings.pretrain, settings.seed * FLOOR_SEEDS
     torch.manual_seed(settings.seed)                     # the same starting weights on every run
     train_floors: list[Floor] = []
-    for k in tqdm(range(p.floors), desc="  floors", leave=False, unit="floor", disable=not progress):
+    for k in progress_bar(range(p.floors), progress, desc="  floors", leave=False, unit="floor"):
         folder, grid, regions, seed = floor_at(out, "train", k, base + k, p)
         train_floors.append(make_floor(folder.name, grid, regions, cfg, settings.train, seed,
                                        train_floors[0].net if train_floors else None))

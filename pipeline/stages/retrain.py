@@ -29,7 +29,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from ..artifacts import (CARD, Checkpoint, layout_lock, load_layout, load_model, load_regions, provenance, read_json,
                          save_model, save_npz, write_json)
@@ -45,6 +44,7 @@ from ..core.dagger import (HIST_BINS, Mixed, Pool, concat, confidences, decide, 
 from ..core.learn import accuracy, fingerprint, seed_text, train_scenario
 from ..core.metrics import eval_states, evaluate_model, reusable
 from ..core.policy import ModelPolicy
+from ..core.progress import bar as progress_bar
 from ..core.recipe import draws_fresh, gather_seeds, heldout_seeds, networks
 from ..core.states import frame_of
 
@@ -105,7 +105,7 @@ def rollouts(plan, settings, model: ModelPolicy, seeds: list[int], first_source:
     r = settings.retrain
     runs = [(rate, fleet, s) for rate in r.rollout_rates for fleet in r.rollout_fleets for s in seeds]
     pools, sources = [], []
-    for rate, fleet, seed in tqdm(runs, desc="  roll-outs", disable=not progress, unit="shift"):
+    for rate, fleet, seed in progress_bar(runs, progress, desc="  roll-outs", unit="shift"):
         cfg = dataclasses.replace(settings.simulate, task_rate_per_hour=float(rate), vehicles=int(fleet),
                                   hours=r.rollout_hours, scene_seconds=0.0)
         got = []
