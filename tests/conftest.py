@@ -8,7 +8,6 @@ Nothing here writes into the repository: every artifact goes under pytest's tmp_
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import os
 import shutil
@@ -28,13 +27,12 @@ SHARED_MAPS = REPO.parent / "shared" / "maps"
 FREE, WALL, UNKNOWN = 254, 0, 205      # map_saver's gray levels
 
 
-def load_draw_script():
-    """scripts/draw_paper_two_aisle.py as a module (scripts/ is not a package)."""
-    spec = importlib.util.spec_from_file_location("draw_paper_two_aisle",
-                                                  REPO / "scripts" / "draw_paper_two_aisle.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def paper_tasks() -> list[dict]:
+    """paper_two_aisle's 64 slots as tasks.yaml lists them (metres in the map frame), from synth's preset."""
+    from pipeline import synth
+    from pipeline.synth import geometry
+    return [{"id": tid, "aisle": aisle, "x": round(x, 3), "y": round(y, 3)}
+            for tid, aisle, x, y in geometry.plan(synth.PRESETS["paper_two_aisle"]).slots]
 
 
 def write_pgm(path: Path, img: np.ndarray, comment: str | None = None) -> Path:
@@ -75,10 +73,12 @@ def write_layout(folder: Path, img: np.ndarray, tasks: list[dict], layout_yaml: 
 
 
 def draw_paper_layout(folder: Path, training: bool = False) -> Path:
-    """layouts/paper_two_aisle, drawn afresh by its script into `folder` (so tests can break it).
-    Without `training`, its layout.yaml leaves out the layout's `train:` line, so that a test can add
-    its own (small) training settings: a YAML mapping takes a key once."""
-    load_draw_script().main(folder)
+    """layouts/paper_two_aisle, drawn afresh into `folder` as `python -m pipeline synth FOLDER --preset
+    paper_two_aisle` draws it (so tests can break it). Without `training`, its layout.yaml leaves out the
+    layout's `train:` line, so that a test can add its own (small) training settings: a YAML mapping takes
+    a key once."""
+    from pipeline import synth
+    synth.write(folder, synth.PRESETS["paper_two_aisle"], force=True)
     if not training:
         path = folder / "layout.yaml"
         path.write_text("".join(line for line in path.read_text().splitlines(True) if not line.startswith("train:")))
@@ -88,12 +88,17 @@ def draw_paper_layout(folder: Path, training: bool = False) -> Path:
 def paper_map_with_pocket() -> np.ndarray:
     """paper_two_aisle's map with a closed room (walls 0.2 m) drawn in its bottom cross-aisle,
     x 7.6..11.8, y 0.4..3.4 m: drivable inside, but not reachable from the rest of the floor."""
-    draw = load_draw_script()
-    img = draw.draw()
-    h, pad = img.shape[0], draw.BORDER + draw.WALL_T
+    from pipeline import synth
+    from pipeline.synth import draw, geometry
+    spec = synth.PRESETS["paper_two_aisle"]
+    img = draw.draw(spec)
+    h, pad = img.shape[0], spec.unknown_border + spec.wall
+
+    def px(metres: float) -> int:
+        return geometry.px(metres, spec.resolution)
 
     def fill(x0, y0, x1, y1, value):
-        img[h - draw.px(y1 + pad):h - draw.px(y0 + pad), draw.px(x0 + pad):draw.px(x1 + pad)] = value
+        img[h - px(y1 + pad):h - px(y0 + pad), px(x0 + pad):px(x1 + pad)] = value
     fill(7.6, 0.4, 11.8, 3.4, WALL)
     fill(7.8, 0.6, 11.6, 3.2, FREE)
     return img

@@ -13,16 +13,13 @@ import pytest
 from scipy.sparse.csgraph import dijkstra
 
 from conftest import (FREE, PAPER_LAYOUT, WALL, draw_paper_layout, files_under, grid_dijkstra,
-                      load_draw_script, paper_map_with_pocket, tasks_yaml_text, write_layout,
-                      write_pgm)
+                      paper_map_with_pocket, paper_tasks, tasks_yaml_text, write_layout, write_pgm)
 from pipeline.audit import read_log
 from pipeline.config import Settings
 from pipeline.artifacts import load_layout, save_layout
 from pipeline.core.distances import move_graph
 from pipeline.core.grid import AREA, build_layout, planning_grid
 from pipeline.core.mapio import load_map
-
-DRAW = load_draw_script()
 
 
 # ---------------------------------------------------------------- the planning grid
@@ -165,12 +162,12 @@ def walled_pocket(layout: Path):
     """A closed room drawn in the bottom cross-aisle, with one extra slot inside it, listed first (the
     operating area is the region holding most pick cells, not the first one's)."""
     write_pgm(layout / "map.pgm", paper_map_with_pocket())
-    tasks = [{"id": "T065", "aisle": "A2", "x": 9.6, "y": 1.8}] + DRAW.tasks()
+    tasks = [{"id": "T065", "aisle": "A2", "x": 9.6, "y": 1.8}] + paper_tasks()
     (layout / "tasks.yaml").write_text(tasks_yaml_text(tasks))
 
 
 def few_tasks(n: int):
-    return write("tasks.yaml", tasks_yaml_text(DRAW.tasks()[::8][:n]))
+    return write("tasks.yaml", tasks_yaml_text(paper_tasks()[::8][:n]))
 
 
 MAP_KEYS = ("image", "resolution", "origin", "occupied_thresh", "free_thresh")

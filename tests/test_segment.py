@@ -14,7 +14,7 @@ from pipeline.core.segmentation import BLOCKED_REGION, CROSS_AISLE, OPEN_FLOOR, 
 
 
 def paper_regions() -> np.ndarray:
-    """The expected (24, 12) regions of paper_two_aisle at 1.2 m cells (see scripts/draw_paper_two_aisle.py):
+    """The expected (24, 12) regions of paper_two_aisle at 1.2 m cells (synth's paper_two_aisle preset):
     a wall ring, cross-aisles of 3 cells at both ends, A1 in columns 2-4 and A2 in 7-9 between racks."""
     r = np.full((24, 12), BLOCKED_REGION)
     r[1:4, 1:11] = CROSS_AISLE

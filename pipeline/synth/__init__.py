@@ -51,7 +51,9 @@ def add_flags(parser) -> None:
 
 
 PRESETS = {
-    # The paper's Figure 1: layouts/paper_two_aisle, byte for byte (tests/test_synth.py checks it).
+    # The paper's Figure 1: layouts/paper_two_aisle, byte for byte (tests/test_synth.py checks it). The
+    # creator is the retired script that first drew it: map.pgm's header carries the name, and the committed
+    # model's card the file's SHA-256.
     "paper_two_aisle": Warehouse(
         aisles=2, aisle_width=3.6, rack_depth=1.2, slots_per_face=16, slot_pitch=1.2, slot_inset=0.3,
         cross_width=3.6, free_thresh=0.25, cell_size=1.2, vehicle_radius=0.4, reach=1.3, max_aisle_width=9.0,

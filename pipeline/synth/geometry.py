@@ -71,7 +71,7 @@ class Warehouse:
     """vehicle radius written to layout.yaml, m"""
     reach: float | None = None      # None: far enough for a slot to reach its aisle's first drivable cell
     max_aisle_width: float | None = None   # None: a little wider than the aisles and cross-aisles
-    # Text of the files (the paper preset reproduces scripts/draw_paper_two_aisle.py's)
+    # Text of the files (the paper preset keeps the creator of the files it reproduces byte for byte)
     creator: str = "python -m pipeline synth"
     title: str = "a synthetic warehouse"
     layout_comment: str = ""
