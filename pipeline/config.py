@@ -394,7 +394,7 @@ def _name_by_position(raw):
     """A scenario without a name in layout.yaml is s1, s2, ... by its position."""
     if not isinstance(raw, list):
         return raw
-    return [{**s, "name": str(s.get("name", f"s{i + 1}"))} if isinstance(s, dict) else s for i, s in enumerate(raw)]
+    return [{"name": f"s{i + 1}", **s} if isinstance(s, dict) else s for i, s in enumerate(raw)]   # names: strings
 
 
 @with_config(SECTION)

@@ -295,7 +295,37 @@ layout_files = st.one_of(settings_docs().map(lambda d: dump(d).encode()), file_t
 def test_layout_yaml_is_read_or_refused(tmp_path, data):
     loaded = read_or_refused(tmp_path, "layout.yaml", "layout.yaml", data, lambda p: load_settings(p.parent))
     if loaded is not None:
-        assert isinstance(loaded, Settings)
+        # accepted: every value the file sets is the value the settings hold, and the rest are the defaults
+        doc = yaml.safe_load(data) or {}
+        held, defaults = plain(loaded.to_dict()), plain(Settings().to_dict())
+        for path, value in leaves(doc):
+            assert at(held, path) == plain(value), (path, value, at(held, path))
+        assert {k: v for k, v in held.items() if k not in doc} == {k: v for k, v in defaults.items() if k not in doc}
+
+
+def plain(tree):
+    """JSON's view of a tree (tuples as lists), to compare a file's values with the settings'."""
+    return json.loads(json.dumps(tree, default=str))
+
+
+def leaves(tree, path=()):
+    """(path, value) of every scalar or list a mapping sets, nested mappings followed, and the mappings of a
+    list of them (the scenarios: each sets some keys, the rest are defaults)."""
+    if isinstance(tree, dict) and (not path or tree):
+        for k, v in tree.items():
+            yield from leaves(v, path + (k,))
+    elif isinstance(tree, list) and tree and all(isinstance(x, dict) for x in tree):
+        yield path + ("len",), len(tree)
+        for i, x in enumerate(tree):
+            yield from leaves(x, path + (i,))
+    else:
+        yield path, tree
+
+
+def at(tree, path):
+    for part in path:
+        tree = len(tree) if part == "len" and isinstance(tree, list) else tree[part]
+    return tree
 
 
 # ---------------------------------------------------------------- dispatch JSONL

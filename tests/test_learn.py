@@ -121,8 +121,10 @@ def test_a_floor_net_decides_single_states_with_any_pending_count():
         x = state(10, 12, f.pick, pending, [0], 5)
         chosen = policy.net(3, x)
         with torch.no_grad():
-            s = chosen(x)
-        assert (s[0, pending] > -1e4).all()
+            s, eager = chosen(x), net(x)
+        # the network that decides scores the pending slots as the eager one does, whatever count it first saw
+        assert torch.allclose(s[0, pending], eager[0, pending], atol=1e-5), (s[0, pending], eager[0, pending])
+        assert s[0, pending].argmax() == eager[0, pending].argmax()
 
 
 def test_fresh_epochs_cycle_through_the_pending_mix():
