@@ -11,11 +11,15 @@ def test_quick_bench_runs_and_baselines_agree(capsys):
     figures = bench.main(quick=True)
 
     # What each row measured and that its baseline agrees; the seconds and rates are figures to read,
-    # not to assert (they follow the machine's load), so only their presence is checked.
+    # not to assert against a bar (they follow the machine's load): each is a measured rate (positive,
+    # finite), and each ratio printed is the quotient of the two rates it compares.
+    import math
     lab, ren = figures["labelling"], figures["rendering"]
     assert lab["states"] > 0 and lab["naive_states"] > 0 and ren["states"] > 0 and ren["loop_states"] > 0
     for rate in (lab["sample_per_s"], lab["label_per_s"], lab["naive_per_s"], ren["render_per_s"], ren["loop_per_s"]):
-        assert isinstance(rate, float)
+        assert isinstance(rate, float) and 0 < rate < math.inf
+    assert math.isclose(lab["speedup"], lab["label_per_s"] / lab["naive_per_s"])
+    assert math.isclose(ren["speedup"], ren["render_per_s"] / ren["loop_per_s"])
     assert lab["agree"], "vectorised oracle and per-state Dijkstra + naive_oracle disagree"
     assert ren["agree"], "batched render and per-state loop give different pixels"
     assert {"load_s", "grid_s", "paths_s", "total_s"} <= set(figures["ingest"]["paper"])
