@@ -79,7 +79,7 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     When out/promoted/ holds a card, the layout folder must still be the one the model was trained on
     (its `layout_inputs`); a model is never retrained here."""
     from ..core.grid import build_layout
-    from ..core.segmentation import mismatch_message, segment
+    from .derived import checked_regions
     out, layout_dir = Path(out), Path(layout_dir)
     missing = [name for name in ("layout.npz", "segment.npz") if not (out / name).is_file()]
     if not missing:
@@ -99,10 +99,7 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     else:
         grid = load_layout(out / "layout.npz")
     if "segment.npz" in missing:
-        seg = segment(grid, settings.max_aisle_width)
-        if seg.problems:
-            raise LayoutError(mismatch_message(seg, layout_dir / "tasks.yaml"))
-        save_npz(out / "segment.npz", {"regions": seg.regions})
+        save_npz(out / "segment.npz", {"regions": checked_regions(grid, layout_dir, settings)})
     if log is not None:
         for name in missing:
             log.add_input(f"{name} (rebuilt)", out / name)

@@ -24,16 +24,15 @@ from pathlib import Path
 import torch
 
 from ..artifacts import Checkpoint, save_torch, write_json, write_text
+from ..artifacts.derived import grid_and_regions
 from ..audit import AuditLog, sha256_file
 from ..audit.codehash import code_sha256
 from ..cluster import Submitted, session
 from ..config import LayoutError, Pretrain, load_settings
-from ..core.grid import build_layout
 from ..core.learn import fingerprint, seed_text
 from ..core.model import GATE_BIAS, ModelConfig, n_params
 from ..core.pretrain import Floor, epoch_parts, floor_parts, make_floor, pretrain, shared_state
 from ..core.progress import bar as progress_bar
-from ..core.segmentation import segment
 from ..core.states import frame_of
 from ..synth import write as synth_write
 from ..synth.draws import floor as drawn_floor
@@ -44,14 +43,9 @@ ATTEMPTS, RETRY_STEP = 10, 1_000_003      # a refused draw is replaced by seed +
 
 
 def grid_of(folder: Path):
-    """(grid, aisle regions) of a layout folder, as ingest and segment build them; a LayoutError if segment
-    does not find its aisles as annotated."""
-    settings = load_settings(folder)
-    grid, _ = build_layout(folder, settings)
-    seg = segment(grid, settings.max_aisle_width)
-    if seg.problems:
-        raise LayoutError(f"{folder}: segment does not find its aisles as annotated ({seg.problems[0]})")
-    return grid, seg.regions
+    """(grid, aisle regions) of a floor's folder with its own settings, as ingest and segment build them; a
+    LayoutError if segment does not find its aisles as annotated."""
+    return grid_and_regions(folder, load_settings(folder))
 
 
 def floor_at(root: Path, kind: str, k: int, seed: int, p: Pretrain):

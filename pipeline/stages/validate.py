@@ -10,11 +10,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..artifacts import changed_inputs, load_model
+from ..artifacts.derived import grid_and_regions
 from ..artifacts.promotion import PRETRAINED_DIR, card_layout_dir, is_pretrained, read_card, verify_pretrained, verify_weights
 from ..config import LayoutError, load_settings
-from ..core.grid import build_layout
 from ..core.metrics import checks, evaluate_model
-from ..core.segmentation import mismatch_message, segment
 from ..core.states import draw, frame_of
 
 
@@ -33,11 +32,8 @@ def validate_one(promoted: Path, n_states: int | None = None) -> list[str]:
     settings = load_settings(layout_dir)
     n_states = settings.validate.states if n_states is None else n_states
     problems = []
-    grid, _ = build_layout(layout_dir, settings)
-    seg = segment(grid, settings.max_aisle_width)
-    if seg.problems:
-        return [mismatch_message(seg, layout_dir / "tasks.yaml")]
-    regions, frame = seg.regions, frame_of(grid)
+    grid, regions = grid_and_regions(layout_dir, settings)       # a LayoutError is run's problem line (_safe)
+    frame = frame_of(grid)
     for name, sc_card in card["scenarios"].items():
         sc = next((s for s in settings.scenarios if s.name == name), None)
         if sc is None:
