@@ -58,14 +58,15 @@ real-layouts: setup
 
 # The paper's own network trained to length on a GPU, sized to BUDGET_S seconds (docs/paper_gpu.md).
 # No setup step: a GPU machine without network brings its own torch (2.11 or later); PAPER_PY is the
-# project's venv where there is one, else python3. ARGS passes more flags (e.g. ARGS=--tiny).
+# project's venv where there is one, else python3, which finds the package here, in the repository root,
+# without an install. ARGS passes more flags (e.g. ARGS=--tiny).
 OUT      ?= artifacts/paper_gpu
 BUDGET_S ?= 600
 DEVICE   ?= cuda
 PAPER_PY ?= $(if $(wildcard $(PY)),$(PY),python3)
 
 paper-gpu:
-	$(PAPER_PY) scripts/paper_gpu.py --out $(OUT) --budget-s $(BUDGET_S) --device $(DEVICE) $(ARGS)
+	$(PAPER_PY) -m pipeline.tools.paper_gpu --out $(OUT) --budget-s $(BUDGET_S) --device $(DEVICE) $(ARGS)
 
 # The promoted model of LAYOUT over HTTP on 127.0.0.1:$(PORT) (docs/serve.md); Ctrl-C stops it.
 PORT ?= 8000

@@ -1,29 +1,20 @@
-"""scripts/paper_gpu.py (make paper-gpu) in-process with --tiny on the CPU: what it writes, and a rerun
+"""pipeline.tools.paper_gpu (make paper-gpu) in-process with --tiny on the CPU: what it writes, and a rerun
 that resumes from its plan and checkpoints instead of training again."""
-import importlib.util
 import json
-from pathlib import Path
 
 import cv2
 import pytest
 import torch
 
-SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "paper_gpu.py"
+from pipeline.tools import paper_gpu
+
 ARGS = ["--tiny", "--device", "cpu", "--train-states", "10", "--eval-states", "10", "--holdout", "5",
         "--measure-s", "0.5"]
 
 
-def load_script():
-    spec = importlib.util.spec_from_file_location("paper_gpu", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 @pytest.mark.slow
 def test_the_tiny_run_writes_curves_figure_models_and_measurements(tmp_path, capsys):
-    script = load_script()
-    summary = script.main([*ARGS, "--out", str(tmp_path)])
+    summary = paper_gpu.main([*ARGS, "--out", str(tmp_path)])
     out = {p.name for p in tmp_path.iterdir()}
     for name in ("measure.json", "plan.json", "results.json", "figure5.png", "curves-s2.json", "curves-s2.csv",
                  "curves-s1.json", "curves-s1.csv", "model-s2.pt", "model-s1.pt"):
@@ -49,7 +40,7 @@ def test_the_tiny_run_writes_curves_figure_models_and_measurements(tmp_path, cap
     assert summary["scenarios"] == results["scenarios"]
 
     capsys.readouterr()
-    again = script.main([*ARGS, "--out", str(tmp_path)])       # resumes: the plan kept, nothing trained again
+    again = paper_gpu.main([*ARGS, "--out", str(tmp_path)])       # resumes: the plan kept, nothing trained again
     assert "resuming the plan" in capsys.readouterr().out
     assert again["scenarios"]["s2"]["epochs_run"] == 1
     assert len(json.loads((tmp_path / "curves-s2.json").read_text())) == 1
