@@ -37,7 +37,8 @@ def test_nothing_but_the_command_line_and_the_orchestrator_imports_stages():
 
 
 def test_no_private_name_is_imported_across_modules():
-    for path in [*PKG.rglob("*.py"), *PKG.parent.joinpath("scripts").glob("*.py"), *PKG.parent.joinpath("tests").rglob("*.py")]:
+    for path in [*PKG.rglob("*.py"), *PKG.parent.joinpath("scripts").glob("*.py"), *PKG.parent.joinpath("experiments").glob("*.py"),
+                 *PKG.parent.joinpath("tests").rglob("*.py")]:
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").startswith("pipeline")):
                 private = [a.name for a in node.names if a.name.startswith("_") and a.name != "__version__"]

@@ -1,6 +1,8 @@
 """Does the compact distance table (uint16 codes, core.distances.DistTable) change any label on a floor?
 
-    python scripts/check_dist_table.py LAYOUT_DIR [--states N]
+    python -m experiments.check_dist_table LAYOUT_DIR [--states N]      # from the repository root
+
+The question of issue 11's compact table, answered in docs/results-history.md (0 labels differ on synth L).
 
 Ingests LAYOUT_DIR in memory (the compact table), then builds the float32 table that ingest kept before,
 in row blocks over the whole grid (so no full float32 copy is held), gathering only the distances the
@@ -10,19 +12,16 @@ how many oracle and STD labels differ between the two tables; 0 and 0 is what th
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from pipeline.config import Scenario, load_settings  # noqa: E402
-from pipeline.core.distances import move_graph  # noqa: E402
-from pipeline.core.grid import AREA, build_layout  # noqa: E402
-from pipeline.core.oracle import oracle_choice, std_choice  # noqa: E402
-from pipeline.core.states import sample_states  # noqa: E402
+from pipeline.config import Scenario, load_settings
+from pipeline.core.distances import move_graph
+from pipeline.core.grid import AREA, build_layout
+from pipeline.core.oracle import oracle_choice, std_choice
+from pipeline.core.states import sample_states
 
 
 class Gathered:
