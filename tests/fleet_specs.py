@@ -38,7 +38,10 @@ def json_schema_of(node):
     return out
 
 
+@cache
 def _opentcs_resource(uri: str) -> Resource:
+    # Cached: a registry that retrieves keeps nothing between validations, and parsing the spec's YAML
+    # again for every instance made each check a quarter of a second.
     path = Path(uri.removeprefix("file://"))
     return DRAFT202012.create_resource(json_schema_of(yaml.safe_load(path.read_text())))
 

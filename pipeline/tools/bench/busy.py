@@ -123,7 +123,7 @@ def busy_training(b, figures: dict) -> dict:
     f = {}
     for name, folder, steps in floors(b):
         rows = {}
-        for variant, env, threads, adapt in VARIANTS[:2] if b.quick else VARIANTS:
+        for variant, env, threads, adapt in VARIANTS[:1] if b.quick else VARIANTS:     # --quick: a smoke run
             quiet = timed(folder, steps, env, threads, adapt, busy=False)
             loaded = timed(folder, steps, env, threads, adapt, busy=True)
             pair = timed(folder, steps, env, threads, adapt, busy=False, runs=2)

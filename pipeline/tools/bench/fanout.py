@@ -18,19 +18,21 @@ from pathlib import Path
 
 from .common import ROOT, Bench, show
 
-# Three small floors with a short floor-preset training each (about a minute apiece on the project's 2 cores).
+# Three small floors with a short floor-preset training each (about a minute apiece on the project's 2 cores;
+# --quick, the tests' smoke run, a few seconds: one epoch, 200 held-out and 500 test states).
 TRAIN = ("train: {preset: floor, pretrained: 'off', floor_batch_size: 64, pending_mix: [3, 5, 10], "
-         "fleet_mix: [2, 4, 6], floor_epochs: %d, holdout: 1000, threads: 1, threads_from_load: false}\n")
+         "fleet_mix: [2, 4, 6], floor_epochs: %d, holdout: %d, threads: 1, threads_from_load: false}\n")
 
 
-def small_layouts(root: Path, epochs: int) -> list[Path]:
+def small_layouts(root: Path, quick: bool) -> list[Path]:
     from ... import synth
+    epochs, holdout, tests = (1, 200, 500) if quick else (8, 1000, 5000)
     out = []
     for k in range(3):                                   # the same tiny floor, three seeds of its training
         layout = root / f"small_{k}"
         synth.write(layout, synth.PRESETS["tiny"])
-        (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + f"seed: {k + 1}\n" + (TRAIN % epochs)
-                                            + "gate: {eval_states: 5000}\n")
+        (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + f"seed: {k + 1}\n"
+                                            + TRAIN % (epochs, holdout) + f"gate: {{eval_states: {tests}}}\n")
         out.append(layout)
     return out
 
@@ -52,15 +54,14 @@ def table(fn) -> tuple[float, str]:
 
 def layouts_fanout(b: Bench, figures: dict) -> dict:
     from ...onboard import run_many
-    epochs = 2 if b.quick else 8
     with tempfile.TemporaryDirectory() as tmp:
-        layouts = small_layouts(Path(tmp), epochs)
+        layouts = small_layouts(Path(tmp), b.quick)
         serial_s, serial = table(lambda: run_many(layouts, Path(tmp) / "off", "off"))
         shutil.rmtree(Path(tmp) / "off", ignore_errors=True)
         ray_s, on_ray = table(lambda: run_many(layouts, Path(tmp) / "on", "auto"))
     same = serial == on_ray
     show("layouts x3 on Ray (local)", f"{ray_s:.1f} s", f"in turn {serial_s:.1f} s", serial_s / ray_s,
-         f"{epochs} floor epochs each; tables {'identical' if same else 'DIFFER'}")
+         f"{1 if b.quick else 8} floor epochs each; tables {'identical' if same else 'DIFFER'}")
     return {"serial_s": serial_s, "ray_s": ray_s, "speedup": serial_s / ray_s, "identical": same}
 
 
@@ -73,7 +74,7 @@ def compare_fanout(b: Bench, figures: dict) -> dict:
     if not NAV2.is_file():
         show("compare x10 seeds on Ray (local)", "skipped", "", None, f"{NAV2} not found")
         return {}
-    seeds, hours = (4, 1.0) if b.quick else (10, 8.0)
+    seeds, hours = (2, 0.25) if b.quick else (10, 8.0)
     with tempfile.TemporaryDirectory() as tmp:
         layout = assemble("nav2_warehouse", NAV2.parents[1], Path(tmp))
         art = Path(tmp) / "art"
