@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -191,6 +192,34 @@ def test_no_passing_in_single_lane_aisles_keeps_going():
     assert t["appeared"] == t["picked"] + t["pending_at_end"] + t["assigned_not_picked"]
     assert summary["aisle_cell_sharing_s"] == 0 and summary["blocked_s"] > 0 and summary["sidesteps"] > 0
     assert summary["pallets_per_hour"] > 20
+
+
+PINNED = Path(__file__).parent / "fixtures" / "sim_pinned.json"
+
+
+def pinned_shifts(plan, lanes) -> dict:
+    """The shifts whose figures tests/fixtures/sim_pinned.json holds: every rule of before aisle_exclusive, on
+    paper_two_aisle (busy, two policies) and on the single-lane floor (head-on meetings, sidesteps)."""
+    out = {}
+    for rule in ("slowdown", "no_passing", "none"):
+        for name, p, policies in (("paper_two_aisle", plan, ("oracle", "std")), ("lanes", lanes, ("std",))):
+            cfg = shift(hours=1.0, rate=200.0 if name == "lanes" else 240.0, rule=rule)
+            for policy in policies:
+                summary = fleet.shift(p, cfg, policy, 3)
+                summary.pop("wall_s")
+                out[f"{name}/{rule}/{policy}"] = summary
+    return out
+
+
+def test_todays_rules_give_the_figures_they_gave(plan):
+    """The figures of slowdown, no_passing and none are those of the simulator before aisle_exclusive (commit
+    b45f484 wrote the file with pinned_shifts): a new rule or field must leave them as they are. Fields added
+    since are not in the file, so only the ones it has are compared."""
+    kept = json.loads(PINNED.read_text())
+    now = pinned_shifts(plan, single_lane_plan())
+    assert set(now) == set(kept)
+    for key, summary in kept.items():
+        assert {k: now[key][k] for k in summary} == summary, key
 
 
 def test_same_seed_same_shift_other_seed_other_shift(plan):
