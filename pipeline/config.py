@@ -55,7 +55,7 @@ def _exactly_int(v):
 Preset = Literal["fast", "floor", "auto", "paper"]
 Norm = Literal["group", "joint"]
 Stride = Annotated[Literal[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16], BeforeValidator(_exactly_int)]
-TrafficRule = Literal["slowdown", "no_passing", "none"]
+TrafficRule = Literal["slowdown", "no_passing", "aisle_exclusive", "none"]
 Corner = Literal["lower-left", "lower-right", "upper-left", "upper-right"]
 
 # Unknown keys are errors; the docstring under each field is its description in the reference.
@@ -231,7 +231,8 @@ class Simulate:
     traffic_rule: TrafficRule = "slowdown"
     """"slowdown" (default): a move into an aisle cell runs at speed / (1 + slowdown_per_vehicle *
     other vehicles in that aisle); "no_passing": a vehicle waits rather than enter an aisle cell another
-    one holds; "none" """
+    one holds; "aisle_exclusive": one vehicle per aisle, the others wait at its mouth in order of arrival
+    (pipeline/sim/traffic.py); "none" """
     slowdown_per_vehicle: NonNegativeFloat = 0.5
     """fraction of free-flow time added per other vehicle in the aisle"""
     no_passing_patience: NonNegativeFloat = 10.0

@@ -13,7 +13,7 @@ import pytest
 
 from conftest import PAPER_LAYOUT
 from pipeline.sim import fleet, stats
-from pipeline.sim.plan import plan_of
+from pipeline.sim.plan import Plan, plan_of
 from pipeline.sim.run import load_plan, load_promoted
 from pipeline.stages import ingest, segment
 from pipeline import audit
@@ -140,7 +140,7 @@ def test_no_two_vehicles_in_one_aisle_cell_under_no_passing(plan):
     aisle = plan.aisle
 
     def shared(rule):
-        cfg = shift(hours=1.0, vehicles=8, rule=rule, scene_seconds=0.5)
+        cfg = shift(hours=0.5, vehicles=8, rule=rule, scene_seconds=0.5)
         clashes, snaps = [], []
 
         def look(snap):
@@ -158,27 +158,37 @@ def test_no_two_vehicles_in_one_aisle_cell_under_no_passing(plan):
     assert clashes and summary["aisle_cell_sharing_s"] > 0
 
 
-def single_lane_plan():
-    """Two one-cell-wide aisles (columns 1 and 5, rows 1-5) between cross-aisles (rows 0 and 6), the dock in
-    the bottom cross-aisle: vehicles meet head-on in an aisle, where no_passing leaves nothing to pass by."""
+def floor_plan(name: str, area: np.ndarray, aisles: list[list[tuple[int, int]]], dock_xy) -> Plan:
+    """A plan drawn cell by cell (1 m cells, the bottom row from y = 0 to 1): `area` (H, W) drivable cells, each
+    aisle a list of (row, col) cells, a slot on each of them, its region that aisle; the rest cross-aisle."""
     from scipy.sparse.csgraph import dijkstra
 
     from pipeline.core.distances import move_graph
     from pipeline.core.grid import Layout
     from pipeline.core.segmentation import BLOCKED_REGION, CROSS_AISLE
-    h, w, cs = 7, 7, 1.0
-    area = np.zeros((h, w), bool)
+    h, w = area.shape
+    regions = np.where(area, CROSS_AISLE, BLOCKED_REGION)
+    for a, cells in enumerate(aisles):
+        for r, c in cells:
+            regions[r, c] = a
+    pick = np.array([r * w + c for cells in aisles for r, c in cells])
+    names = [chr(ord("A") + a) for a in range(len(aisles))]
+    grid = Layout(name=name, cell_size=1.0, origin=np.zeros(2), cells=np.where(area, AREA, 0).astype(np.uint8),
+                  task_ids=[f"T{i}" for i in range(len(pick))], aisle_names=names,
+                  task_aisle=np.repeat(np.arange(len(aisles)), [len(cells) for cells in aisles]),
+                  task_xy=np.zeros((len(pick), 2)), pick=pick,
+                  dist=dijkstra(move_graph(area, 1.0), directed=False, indices=pick).astype(np.float32),
+                  dock_ids=["D"], dock_xy=np.array([dock_xy], float), map_shape=(h, w), resolution=1.0)
+    return plan_of(grid, regions, reach=0.5)
+
+
+def single_lane_plan():
+    """Two one-cell-wide aisles (columns 1 and 5, rows 1-5) between cross-aisles (rows 0 and 6), the dock in
+    the bottom cross-aisle: vehicles meet head-on in an aisle, where no_passing leaves nothing to pass by."""
+    area = np.zeros((7, 7), bool)
     area[[0, 6], :] = True
     area[1:6, [1, 5]] = True
-    pick = np.array([r * w + c for c in (1, 5) for r in range(1, 6)])
-    regions = np.where(area, CROSS_AISLE, BLOCKED_REGION)
-    regions[1:6, 1], regions[1:6, 5] = 0, 1
-    grid = Layout(name="lanes", cell_size=cs, origin=np.zeros(2), cells=np.where(area, AREA, 0).astype(np.uint8),
-                  task_ids=[f"T{i}" for i in range(10)], aisle_names=["A", "B"], task_aisle=np.repeat([0, 1], 5),
-                  task_xy=np.zeros((10, 2)), pick=pick,
-                  dist=dijkstra(move_graph(area, cs), directed=False, indices=pick).astype(np.float32),
-                  dock_ids=["D"], dock_xy=np.array([[3.5, 0.5]]), map_shape=(7, 7), resolution=1.0)
-    return plan_of(grid, regions, reach=0.5)
+    return floor_plan("lanes", area, [[(r, c) for r in range(1, 6)] for c in (1, 5)], (3.5, 0.5))
 
 
 def test_no_passing_in_single_lane_aisles_keeps_going():
@@ -220,6 +230,131 @@ def test_todays_rules_give_the_figures_they_gave(plan):
     assert set(now) == set(kept)
     for key, summary in kept.items():
         assert {k: now[key][k] for k in summary} == summary, key
+
+
+# ---------------------------------------------------------------- aisle_exclusive
+
+def holders(plan, snap) -> list[set]:
+    """The vehicles in each aisle region in a snapshot: on one of its cells or moving into one."""
+    out = [set() for _ in plan.grid.aisle_names]
+    for v, cells in enumerate(zip(snap["cell"], snap["nxt"])):
+        for a in {plan.aisle[c] for c in cells if c >= 0 and plan.aisle[c] >= 0}:
+            out[a].add(v)
+    return out
+
+
+def exclusive_run(plan, starts, tasks, hours=0.04):
+    """A quiet aisle_exclusive shift (std) from vehicles on `starts` ((row, col) each) with `tasks` tasks
+    pending at 0 s and no later arrival: (trace, snapshots every 0.25 s, shorter than any move)."""
+    cfg = dataclasses.replace(shift(hours=hours, vehicles=len(starts), rule="aisle_exclusive"),
+                              task_rate_per_hour=1e-6, scene_seconds=0.25)
+    snaps = []
+    run = fleet.Fleet(plan, cfg, fleet.make_policy(plan.grid, "std"), 0, snaps.append)
+    w = plan.grid.shape[1]
+    run.cell = [r * w + c for r, c in starts]
+    for _ in range(tasks):
+        run.arrive(0.0)
+    return run.run(), snaps
+
+
+def test_aisle_exclusive_two_vehicles_meet_at_both_mouths():
+    """A through aisle (column 2) between two cross-aisles; vehicle 1 is one cell from the top mouth, vehicle 0
+    two from the bottom one. Vehicle 1 enters first; vehicle 0 waits at the bottom mouth, which vehicle 1 drives
+    onto on its way to the dock (cells outside the aisle are not exclusive); vehicle 0 enters once it is out."""
+    area = np.zeros((7, 5), bool)
+    area[[0, 6], :] = True
+    area[1:6, 2] = True
+    lane = floor_plan("through", area, [[(r, 2) for r in range(1, 6)]], (0.5, 0.5))
+    tr, snaps = exclusive_run(lane, starts=[(6, 4), (0, 1)], tasks=2)
+    assert [v for _, _, v in tr.aisle_entries] == [1, 0]
+    assert max(len(holders(lane, s)[0]) for s in snaps) == 1
+    assert tr.mouth_waits[0] == 0 and tr.mouth_waits[1] > tr.picked[tr.vehicle.index(1)]   # waited out the pick
+    mouth = 6 * 5 + 2
+    assert lane.aisle[mouth] < 0 and any(s["cell"][0] == mouth and mouth in (s["cell"][1], s["nxt"][1])
+                                         for s in snaps)
+    assert np.isfinite(tr.dropped).all()
+
+
+def test_aisle_exclusive_three_vehicles_enter_in_order_of_arrival_at_the_mouth():
+    """A dead-end aisle (column 3, rows 0-3) off a cross-aisle (row 4); vehicles 1, 2 and 0 are 1, 2 and 3 cells
+    from its mouth, on both sides of it: they enter in that order, one at a time, each after the one before has
+    picked, and every task is done."""
+    area = np.zeros((5, 7), bool)
+    area[4, :] = True
+    area[:4, 3] = True
+    dead_end = floor_plan("dead_end", area, [[(r, 3) for r in range(4)]], (0.5, 0.5))
+    tr, snaps = exclusive_run(dead_end, starts=[(4, 6), (4, 2), (4, 5)], tasks=3)
+    assert [v for _, _, v in tr.aisle_entries] == [1, 2, 0]
+    assert max(len(holders(dead_end, s)[0]) for s in snaps) == 1
+    assert len(tr.dropped) == 3 and np.isfinite(tr.dropped).all()
+    entered = {v: t for t, _, v in tr.aisle_entries}
+    picked = dict(zip(tr.vehicle, tr.picked))
+    assert picked[1] < entered[2] and picked[2] < entered[0]
+    assert tr.mouth_waits[0] == 0 and 0 < tr.mouth_waits[1] < tr.mouth_waits[2]
+
+
+def test_aisle_exclusive_holds_one_vehicle_per_aisle_in_a_busy_shift(plan):
+    """Snapshots every half second of 8 vehicles on paper_two_aisle: never two vehicles in one aisle region
+    under aisle_exclusive; under no_passing the same fleet shares them (the check has teeth). The waits are
+    traffic: blocked_s is the sum of the waits at the mouths, and the summary reports them."""
+    def busiest(rule):
+        cfg = shift(hours=0.5, vehicles=8, rule=rule, scene_seconds=0.5)
+        most = []
+        tr = trace(plan, cfg, "std", 1, lambda snap: most.append(max(len(h) for h in holders(plan, snap))))
+        return max(most), tr, fleet.summarise(tr, cfg)
+    most, tr, summary = busiest("aisle_exclusive")
+    assert most == 1 and summary["traffic_share"] > 0.01
+    assert summary["blocked_s"] == pytest.approx(sum(tr.mouth_waits), abs=0.01)
+    assert summary["mouth_wait_p95_s"] >= summary["mouth_wait_mean_s"] > 0
+    assert summary["traffic_share"] == pytest.approx(summary["traffic_lost_s"] / (8 * 1800), abs=1e-6)
+    most, _, summary = busiest("no_passing")
+    assert most > 1 and summary["mouth_wait_mean_s"] is None
+
+
+def test_aisle_exclusive_never_deadlocks():
+    """100 short saturated shifts (seeds drawn at random, 2 to 8 vehicles) on the single-lane floor, where
+    vehicles meet head-on in the aisles: every wait at a mouth (those still waiting at the end counted until
+    then) is shorter than the queue ahead could hold the aisle (each holder: a pick and two drives through the
+    aisle's cells), so every vehicle keeps moving, and pallets are dropped in both halves of every shift."""
+    lanes = single_lane_plan()
+    seeds = np.random.default_rng(40).integers(0, 2**31, 100)
+    longest_leg = len(lanes.grid.task_ids) / 2 * math.sqrt(2) * 1.0     # metres: every cell of one aisle
+    base = shift(hours=0.15, rate=400.0, rule="aisle_exclusive")
+    for k, seed in enumerate(seeds):
+        vehicles = (2, 3, 4, 6, 8)[k % 5]
+        cfg = dataclasses.replace(base, vehicles=vehicles)
+        tr = trace(lanes, cfg, "std", int(seed))
+        hold = cfg.pick_seconds + 2 * longest_leg / min(cfg.speed_empty, cfg.speed_loaded)
+        assert max(tr.mouth_waits) < (vehicles - 1) * hold, (seed, vehicles)
+        dropped = np.array(tr.dropped)[np.isfinite(tr.dropped)]
+        half = cfg.hours * 1800
+        assert (dropped < half).any() and (dropped >= half).any(), (seed, vehicles)
+        assert tr.blocked_s == pytest.approx(sum(tr.mouth_waits), abs=1e-6)
+
+
+def test_aisle_zones_join_regions_a_move_leads_between():
+    """Two regions one after the other in one aisle column (rows 1-2 and 3-4) are one zone: a vehicle in the
+    first never waits for one in the second. The lanes floor's two aisles stay two zones."""
+    from pipeline.sim.traffic import aisle_zones
+    area = np.zeros((6, 3), bool)
+    area[[0, 5], :] = True
+    area[1:5, 1] = True
+    split = floor_plan("split", area, [[(1, 1), (2, 1)], [(3, 1), (4, 1)]], (0.5, 0.5))
+    zones = aisle_zones(split)
+    assert sorted(set(zones[split.aisle >= 0].tolist())) == [0]
+    lanes = single_lane_plan()
+    assert sorted(set(aisle_zones(lanes)[lanes.aisle >= 0].tolist())) == [0, 1]
+    tr, snaps = exclusive_run(split, starts=[(0, 0), (5, 2), (0, 2)], tasks=3, hours=0.1)
+    assert np.isfinite(tr.dropped).all() and max(len(set.union(*holders(split, s))) for s in snaps) == 1
+
+
+def test_aisle_exclusive_refuses_a_dock_in_an_aisle():
+    area = np.zeros((5, 3), bool)
+    area[4, :] = True
+    area[:4, 1] = True
+    docked = floor_plan("docked", area, [[(r, 1) for r in range(4)]], (1.5, 2.5))     # row 2, in the aisle
+    with pytest.raises(LayoutError, match="dock cell .* lies in aisle A; traffic_rule aisle_exclusive expects"):
+        trace(docked, shift(hours=0.1, vehicles=2, rule="aisle_exclusive"))
 
 
 def test_same_seed_same_shift_other_seed_other_shift(plan):

@@ -16,8 +16,14 @@ Where a vehicle is: the cell it is moving into while it moves, else its cell. Tr
                       takes another shortest-path-descending neighbour if one is free, waits otherwise, and
                       after `no_passing_patience` seconds may sidestep to any free neighbour (head-on
                       deadlocks); no slowdown;
+  aisle_exclusive     one vehicle per aisle: the others wait at its mouth, first come first in (traffic.py,
+                      which says why no shift can deadlock); outside the aisles cells are not exclusive; no
+                      slowdown;
   none                free flow (the reference the traffic loss is measured against).
-Time lost to traffic: the time every vehicle spent beyond free flow (slowed moves, waits), in seconds.
+Time lost to traffic: the time every vehicle spent beyond free flow (slowed moves, waits), in seconds; its
+share of the fleet's time (vehicles x shift seconds); under aisle_exclusive the mean and p95 wait at the mouths
+per entry into an aisle (0 when it was free; None under the other rules, where nobody waits at a mouth:
+no_passing's waits are at any held aisle cell, in blocked_s).
 
 The simulation is event driven and exact (no time step): between two events (a move or a service ends, a task
 arrives, a scene is due) every speed is constant. It is deterministic for a seed: arrivals, slot draws,
@@ -43,6 +49,7 @@ import numpy as np
 from ..config import LayoutError, Simulate
 from ..core.grid import Layout
 from .plan import Plan
+from .traffic import AisleExclusive
 
 POLICIES = ("std", "oracle", "model", "random")
 IDLE, TO_PICK, PICKING, TO_DOCK, DROPPING = range(5)
@@ -103,6 +110,8 @@ class Trace:
     busy_s: float = 0.0                                 # vehicle-seconds not idle
     sharing_s: float = 0.0                              # seconds during which two vehicles held one aisle cell
     sidesteps: int = 0
+    mouth_waits: list = field(default_factory=list)     # aisle_exclusive: s waited at the mouth, per entry
+    aisle_entries: list = field(default_factory=list)   # aisle_exclusive: (s, zone, vehicle) per entry, in order
     end_phase: list = field(default_factory=list)       # phase of each vehicle at the end
 
 
@@ -132,6 +141,7 @@ class Fleet:
         self.trace = Trace()
         self.no_passing = cfg.traffic_rule == "no_passing"
         self.slowdown = cfg.slowdown_per_vehicle if cfg.traffic_rule == "slowdown" else 0.0
+        self.exclusive = AisleExclusive(plan, v) if cfg.traffic_rule == "aisle_exclusive" else None
 
     # -- where vehicles are
 
@@ -176,7 +186,8 @@ class Fleet:
                     t_next = min(t_next, t + self.left[v] / sp[v])
                 elif self.phase[v] in (PICKING, DROPPING):
                     t_next = min(t_next, self.until[v])
-                elif self.blocked[v] == self.blocked[v] and self.blocked[v] + cfg.no_passing_patience > t:
+                elif (self.no_passing and self.blocked[v] == self.blocked[v]
+                      and self.blocked[v] + cfg.no_passing_patience > t):
                     t_next = min(t_next, self.blocked[v] + cfg.no_passing_patience)   # may sidestep then
             self.advance(t_next - t, sp)
             t = t_next
@@ -185,6 +196,8 @@ class Fleet:
             wants = []                                               # vehicles that need a next move
             for v in range(n):
                 if self.nxt[v] >= 0 and self.left[v] <= EPS:         # a move ends: the vehicle is on its new cell
+                    if self.exclusive is not None:
+                        self.exclusive.moved(v, self.cell[v], self.nxt[v])
                     self.cell[v], self.nxt[v] = self.nxt[v], -1
                     wants.append(v)
                 elif self.phase[v] in (PICKING, DROPPING) and self.until[v] <= t + EPS:
@@ -208,6 +221,8 @@ class Fleet:
         if self.on_scene is not None and math.isfinite(scene_every):
             self.on_scene(self.snapshot(end))
         tr.end_phase = list(self.phase)
+        if self.exclusive is not None:
+            tr.mouth_waits, tr.aisle_entries = self.exclusive.waits_at(end), self.exclusive.entries
         return tr
 
     def advance(self, dt: float, sp: list[float]) -> None:
@@ -273,7 +288,8 @@ class Fleet:
             self.phase[v], self.task[v], self.target[v] = IDLE, -1, -1
 
     def drive(self, v: int, t: float) -> None:
-        """Start the next move towards the target, or the service when there; under no_passing maybe wait."""
+        """Start the next move towards the target, or the service when there; under no_passing or
+        aisle_exclusive maybe wait."""
         here, plan = self.cell[v], self.plan
         nxt = int(plan.hops(self.target[v])[here])
         if nxt < 0:                                                  # at the target
@@ -284,12 +300,16 @@ class Fleet:
             else:
                 self.phase[v], self.until[v] = DROPPING, t + self.cfg.drop_seconds
             return
+        wait = False
         if self.no_passing and plan.aisle[nxt] >= 0 and self.held(nxt, v):
             nxt = self.detour(v, t)
-            if nxt < 0:
-                if self.blocked[v] != self.blocked[v]:
-                    self.blocked[v] = t
-                return
+            wait = nxt < 0
+        elif self.exclusive is not None:
+            wait = not self.exclusive.may_enter(v, here, nxt, t)     # at the mouth of an aisle another holds
+        if wait:
+            if self.blocked[v] != self.blocked[v]:
+                self.blocked[v] = t
+            return
         self.blocked[v] = math.nan
         k = int(np.flatnonzero(plan.nbr[here] == nxt)[0])
         self.nxt[v] = nxt
@@ -367,6 +387,9 @@ def summarise(tr: Trace, cfg: Simulate) -> dict:
         "oldest_pending_s": r(pending_age.max(), 2) if len(pending_age) else 0.0,
         "aisle_cell_sharing_s": r(tr.sharing_s, 2),
         "sidesteps": tr.sidesteps,
+        "traffic_share": r(tr.traffic_lost_s / (end * cfg.vehicles), 6),     # of the fleet's vehicle-seconds
+        "mouth_wait_mean_s": r(np.mean(tr.mouth_waits), 2) if tr.mouth_waits else None,
+        "mouth_wait_p95_s": r(np.percentile(tr.mouth_waits, 95), 2) if tr.mouth_waits else None,
         "pallets_by_hour": np.bincount((np.array(tr.dropped)[dropped] // 3600).astype(int),
                                        minlength=math.ceil(cfg.hours)).tolist(),
     }

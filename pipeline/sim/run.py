@@ -18,7 +18,7 @@ and its summary), stats.py (tables and plot over seeds), scene.py (Foxglove scen
 
 Commands (layout.yaml `simulate: {traffic_rule: no_passing, ...}` sets any field of config.Simulate):
   python -m pipeline simulate --layout DIR [--policy std|oracle|model|random] [--vehicles 4] [--hours 8]
-                              [--rate 60] [--seed 0] [--traffic-rule slowdown|no_passing|none] [--scene-seconds 10]
+                              [--rate 60] [--seed 0] [--traffic-rule slowdown|no_passing|aisle_exclusive|none] [--scene-seconds 10]
   python -m pipeline simulate --layout DIR --compare [--seeds 10]   std, oracle, model (if promoted), random
   python -m pipeline simulate --layout DIR --sweep [--seeds 10]     std vs oracle, sweep_rates x sweep_fleets
 """
