@@ -332,6 +332,13 @@ def test_aisle_exclusive_never_deadlocks():
         assert tr.blocked_s == pytest.approx(sum(tr.mouth_waits), abs=1e-6)
 
 
+def test_bench_times_aisle_exclusive_beside_no_passing(plan):
+    """The bench's rule row runs both rules on one seed: each a shift's seconds (read, not asserted: the load)."""
+    row = bench.rule_seconds(plan, shift(hours=0.1, vehicles=4))
+    assert sorted(row) == ["aisle_exclusive_s_per_shift", "no_passing_s_per_shift"]
+    assert all(isinstance(v, float) and v > 0 for v in row.values())
+
+
 def test_aisle_zones_join_regions_a_move_leads_between():
     """Two regions one after the other in one aisle column (rows 1-2 and 3-4) are one zone: a vehicle in the
     first never waits for one in the second. The lanes floor's two aisles stay two zones."""
@@ -426,12 +433,15 @@ def test_cli_single_run_writes_summary_and_replayable_log(art, capsys):
 
 def test_cli_compare_and_sweep(art, capsys):
     code, out, err = cli(capsys, "--artifacts", art, "simulate", PAPER_LAYOUT, "--compare", "--seeds", "2",
-                         "--hours", "0.25", "--rate", "200", "--ray", "off")
+                         "--hours", "0.25", "--rate", "200", "--ray", "off", "--traffic-rule", "aisle_exclusive")
     assert code == 0, err
     sim = art / PAPER_LAYOUT.name / "sim"
     md = (sim / "compare.md").read_text()
     for name in ("std", "oracle", "random"):
         assert f"| {name} | 2 |" in md
+    head = md.splitlines()[2].split(" | ")
+    row = dict(zip(head, next(line for line in md.splitlines() if line.startswith("| std | 2 |")).split(" | ")))
+    assert "traffic aisle_exclusive" in md and row["traffic share"].endswith("%") and row["mouth wait s"] != "n/a"
     assert "model: skipped, no promoted model" in md and "| model |" not in md
     assert (sim / "compare.png").read_bytes()[:4] == b"\x89PNG"
     assert md.split("\n\n")[1] in out                                # the table is printed
@@ -441,6 +451,9 @@ def test_cli_compare_and_sweep(art, capsys):
     diffs, levels = (sim / "sweep.md").read_text().split("Levels")
     for table in (diffs, levels):                                     # 4 rates x 3 fleets in each
         assert len([line for line in table.splitlines() if line.startswith("| ") and line[2].isdigit()]) == 12
+    head = diffs.splitlines()[2].split(" | ")
+    row = dict(zip(head, next(line for line in diffs.splitlines() if line.startswith("| 240 | 8 |")).split(" | ")))
+    assert row["Δ mouth wait s"] == "n/a" and row["Δ traffic share"].endswith("%")      # slowdown: no mouths
 
 
 def test_the_model_against_the_oracle_paired_by_seed():

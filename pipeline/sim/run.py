@@ -18,7 +18,8 @@ and its summary), stats.py (tables and plot over seeds), scene.py (Foxglove scen
 
 Commands (layout.yaml `simulate: {traffic_rule: no_passing, ...}` sets any field of config.Simulate):
   python -m pipeline simulate --layout DIR [--policy std|oracle|model|random] [--vehicles 4] [--hours 8]
-                              [--rate 60] [--seed 0] [--traffic-rule slowdown|no_passing|aisle_exclusive|none] [--scene-seconds 10]
+                              [--rate 60] [--seed 0] [--traffic-rule slowdown|no_passing|aisle_exclusive|none]
+                              [--scene-seconds 10]
   python -m pipeline simulate --layout DIR --compare [--seeds 10]   std, oracle, model (if promoted), random
   python -m pipeline simulate --layout DIR --sweep [--seeds 10]     std vs oracle, sweep_rates x sweep_fleets
 """
@@ -264,7 +265,9 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
               + "".join(f"- {n}\n" for n in notes)
               + "\nColumns: pallets dropped per hour; wait from a task's arrival to a vehicle reaching its slot; "
                 "TISA = 1 + other vehicles' destinations in the chosen aisle at each dispatch; vehicle-seconds lost "
-                "to traffic vs free flow; metres driven by the fleet; pending tasks a free vehicle chose among "
+                "to traffic vs free flow, and their share of the fleet's time (vehicles x shift seconds); under "
+                "aisle_exclusive the mean and p95 wait at an aisle's mouth per entry (0 when it was free; n/a under "
+                "the other rules); metres driven by the fleet; pending tasks a free vehicle chose among "
                 "(1: no choice).\n")
         write_text(sim / "compare.md", md)
         compare_png(runs, sim / "compare.png", title)
@@ -310,8 +313,9 @@ def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int
         md = (f"# Sweep on {plan.grid.name}: std vs oracle, {base.hours:g} h shifts, traffic {base.traffic_rule}, "
               f"{base.seeds} seeds per cell\n\n{table}\n\nΔ = oracle − std, paired by seed, mean ± 95% CI "
               "(t-distribution). Wait: arrival to a vehicle reaching the slot; 'incl. unreached' also counts the "
-              "tasks no vehicle reached, until the end of the shift. Lost arrivals: tasks that found every slot "
-              "busy.\n")
+              "tasks no vehicle reached, until the end of the shift. Traffic share: vehicle-seconds lost to "
+              "traffic over vehicles x shift seconds; mouth wait: aisle_exclusive's wait at an aisle's mouth per "
+              "entry (n/a under the other rules). Lost arrivals: tasks that found every slot busy.\n")
         (art / "sim").mkdir(parents=True, exist_ok=True)              # artifacts' writers make no folders
         write_text(art / "sim" / "sweep.md", md)
         log.metrics({"cells": [{"rate": k[0], "fleet": k[1], **{n: {m: mean_ci([r[m] for r in rs])[0]

@@ -17,6 +17,9 @@ METRICS = (   # (summary key, column title, format)
     ("wait_p95_s", "p95 wait s", "{:.1f}"),
     ("tisa_mean", "TISA", "{:.3f}"),
     ("traffic_lost_s", "traffic lost s", "{:.0f}"),
+    ("traffic_share", "traffic share", "{:.2%}"),              # of vehicles x shift seconds
+    ("mouth_wait_mean_s", "mouth wait s", "{:.1f}"),          # aisle_exclusive only (n/a under the others)
+    ("mouth_wait_p95_s", "p95 mouth wait s", "{:.1f}"),
     ("distance_m", "distance m", "{:.0f}"),
     ("pending_at_dispatch", "pending at dispatch", "{:.2f}"),   # 1.00: never a choice to make
 )
@@ -106,13 +109,13 @@ def compare_png(runs: dict[str, list[dict]], path: Path, title: str) -> None:
 
 
 _METRIC = {m[0]: m for m in METRICS}
-# The oracle − std columns of sweep.md: METRICS' columns, with the mean wait that counts unreached tasks
-# beside the mean wait, and TISA to two places (a sweep has many rows).
+# The oracle − std columns of sweep.md: METRICS' columns (the p95s left out), with the mean wait that counts
+# unreached tasks beside the mean wait, and TISA to two places (a sweep has many rows).
 SWEEP_DIFFS = (
     _METRIC["pallets_per_hour"], _METRIC["wait_mean_s"],
     ("wait_mean_all_s", "mean wait incl. unreached s", "{:.1f}"),
     ("tisa_mean", "TISA", "{:.2f}"),
-    _METRIC["traffic_lost_s"], _METRIC["distance_m"],
+    _METRIC["traffic_lost_s"], _METRIC["traffic_share"], _METRIC["mouth_wait_mean_s"], _METRIC["distance_m"],
 )
 
 

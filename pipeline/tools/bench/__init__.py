@@ -15,7 +15,7 @@ ROWS, one module per family of rows (each module's docstring says what its rows 
                in its own child process)
   busy.py      busy_training (a training run quiet and beside a busy-loop neighbour, per way of running
                torch's threads: fixed, the product's, one thread, OMP_WAIT_POLICY=PASSIVE)
-  shift.py     simulation (an 8-hour shift, oracle vs the promoted model)
+  shift.py     simulation (an 8-hour shift, oracle vs the promoted model; aisle_exclusive vs no_passing)
   propose.py   proposal (tasks.yaml read from the map: synth floors and the annotated real maps, against the truth)
   fanout.py    layouts_fanout (`layouts` over three small layouts on a local Ray vs one after the other) and
                compare_fanout (`simulate --compare`, 10 seeds on Nav2, the same way)
@@ -43,7 +43,7 @@ from .decide import aoti_compiled, decisions, inference, todays_path
 from .fanout import compare_fanout, layouts_fanout
 from .load import contract_states, serve_load, serving
 from .propose import proposal
-from .shift import shift_seconds, simulation
+from .shift import rule_seconds, shift_seconds, simulation
 from .train import (LAUNCHER, MEMORY_BUDGET, MEMORY_QUICK, MEMORY_STAGES, child_peak, label_states, stage_memory,
                     training)
 
@@ -51,8 +51,8 @@ __all__ = ["GOALS", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES"
            "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "best_of", "busy_training", "child_peak",
            "compare_fanout", "contract_states", "decisions", "inference", "ingest", "ingest_seconds", "label_batch", "label_states",
            "labelling", "layouts_fanout", "main", "naive_labels", "paper_datasets", "proposal", "rate", "render_loop", "rendering",
-           "serve_load", "serving", "shift_seconds", "show", "simulation", "stage_memory", "synth_layouts",
-           "todays_path", "training"]
+           "rule_seconds", "serve_load", "serving", "shift_seconds", "show", "simulation", "stage_memory",
+           "synth_layouts", "todays_path", "training"]
 
 ROWS = [labelling, rendering, ingest, paper_datasets, decisions, inference, training, busy_training, stage_memory,
         simulation, proposal, layouts_fanout, compare_fanout]

@@ -1,5 +1,6 @@
-"""The simulation row: seconds per 8-hour shift of 4 vehicles on paper_two_aisle (default settings, seed 0),
-the oracle against the promoted model when artifacts/paper_two_aisle/promoted has one (shift_seconds).
+"""The simulation rows: seconds per 8-hour shift of 4 vehicles on paper_two_aisle (default settings, seed 0),
+the oracle against the promoted model when artifacts/paper_two_aisle/promoted has one (shift_seconds); and a
+busy shift (8 vehicles, 240 tasks/h) under aisle_exclusive against no_passing, the same seed (rule_seconds).
 """
 from __future__ import annotations
 
@@ -43,6 +44,23 @@ def shift_seconds(artifacts_root: Path | None = None, repeat: int = 1) -> dict:
             best = min(best, summary["wall_s"])
         out[f"{name}_s_per_shift"] = best
         out[f"{name}_dispatches"] = summary["dispatches"]
+    return {**out, **rule_seconds(plan, dataclasses.replace(cfg, vehicles=8, task_rate_per_hour=240.0), repeat)}
+
+
+# The rules whose cost is set side by side: aisle_exclusive's goal is at most 1.5x no_passing's time.
+RULES = ("no_passing", "aisle_exclusive")
+
+
+def rule_seconds(plan, cfg, repeat: int = 1) -> dict:
+    """Seconds per shift (best of `repeat`) of the oracle under each of RULES, the same seed (the same arrivals):
+    busy enough that vehicles wait for each other under both."""
+    import dataclasses
+
+    from ...sim.fleet import shift
+    out = {}
+    for rule in RULES:
+        ruled = dataclasses.replace(cfg, traffic_rule=rule)
+        out[f"{rule}_s_per_shift"] = min(shift(plan, ruled, "oracle", 0)["wall_s"] for _ in range(max(1, repeat)))
     return out
 
 
@@ -53,4 +71,7 @@ def simulation(b: Bench, figures: dict) -> dict:
     show("simulate 8 h, 4 vehicles, oracle", f"{f['oracle_s_per_shift']:.2f} s",
          f"model {model:.2f} s" if model else "model: none promoted", (model / f["oracle_s_per_shift"]) if model else None,
          f"{f.get('oracle_dispatches', '?')} dispatches; goal oracle <= 10 s, model <= 2x")
+    slow, fast = f["aisle_exclusive_s_per_shift"], f["no_passing_s_per_shift"]
+    show("simulate 8 h, 8 vehicles, 240/h, aisle_exclusive", f"{slow:.2f} s", f"no_passing {fast:.2f} s",
+         slow / fast, "the oracle, seed 0; goal <= 1.5x")
     return f
