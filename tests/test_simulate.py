@@ -140,7 +140,7 @@ def test_no_two_vehicles_in_one_aisle_cell_under_no_passing(plan):
     aisle = plan.aisle
 
     def shared(rule):
-        cfg = shift(hours=0.5, vehicles=8, rule=rule, scene_seconds=0.5)
+        cfg = shift(hours=1.0, vehicles=8, rule=rule, scene_seconds=0.5)
         clashes, snaps = [], []
 
         def look(snap):
