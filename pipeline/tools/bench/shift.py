@@ -72,6 +72,6 @@ def simulation(b: Bench, figures: dict) -> dict:
          f"model {model:.2f} s" if model else "model: none promoted", (model / f["oracle_s_per_shift"]) if model else None,
          f"{f.get('oracle_dispatches', '?')} dispatches; goal oracle <= 10 s, model <= 2x")
     slow, fast = f["aisle_exclusive_s_per_shift"], f["no_passing_s_per_shift"]
-    show("simulate 8 h, 8 vehicles, 240/h, aisle_exclusive", f"{slow:.2f} s", f"no_passing {fast:.2f} s",
-         slow / fast, "the oracle, seed 0; goal <= 1.5x")
+    show("simulate aisle_exclusive, 8 veh", f"{slow:.2f} s", f"no_passing {fast:.2f} s", slow / fast,
+         "8 h, 240 tasks/h, the oracle, seed 0; goal <= 1.5x")
     return f
