@@ -22,8 +22,8 @@ Where a vehicle is: the cell it is moving into while it moves, else its cell. Tr
   none                free flow (the reference the traffic loss is measured against).
 Time lost to traffic: the time every vehicle spent beyond free flow (slowed moves, waits), in seconds; its
 share of the fleet's time (vehicles x shift seconds); under aisle_exclusive the mean and p95 wait at the mouths
-per entry into an aisle (0 when it was free; None under the other rules, where nobody waits at a mouth:
-no_passing's waits are at any held aisle cell, in blocked_s).
+per entry into an aisle (0 when it was free; a vehicle still waiting at the end: until then; None under the
+other rules, where nobody waits at a mouth: no_passing's waits are at any held aisle cell, in blocked_s).
 
 The simulation is event driven and exact (no time step): between two events (a move or a service ends, a task
 arrives, a scene is due) every speed is constant. It is deterministic for a seed: arrivals, slot draws,

@@ -163,7 +163,8 @@ def one_shift(load: tuple, weights: dict | None, job: tuple, path: str, key: str
 def _summary_line(s: dict) -> str:
     return (f"{s['policy']:>7} seed {s['seed']:>3}: {s['pallets_per_hour']:.1f} pallets/h, wait "
             f"{s['wait_mean_s'] or 0:.0f} s (p95 {s['wait_p95_s'] or 0:.0f}), TISA {s['tisa_mean'] or 0:.2f}, "
-            f"traffic {s['traffic_lost_s']:.0f} s, {s['distance_m']:.0f} m, {s['wall_s']:.2f} s")
+            f"traffic {s['traffic_lost_s']:.0f} s ({s['traffic_share']:.1%} of the fleet's time), {s['distance_m']:.0f} m, "
+            f"{s['wall_s']:.2f} s")
 
 
 def resumed(log, layout: str, shifts: Shifts) -> None:
