@@ -318,7 +318,8 @@ def test_aisle_exclusive_never_deadlocks():
     aisle's cells), so every vehicle keeps moving, and pallets are dropped in both halves of every shift."""
     lanes = single_lane_plan()
     seeds = np.random.default_rng(40).integers(0, 2**31, 100)
-    longest_leg = len(lanes.grid.task_ids) / 2 * math.sqrt(2) * 1.0     # metres: every cell of one aisle
+    # metres: a shortest path through an aisle visits each of its cells once, each move at most a diagonal
+    longest_leg = np.bincount(lanes.aisle[lanes.aisle >= 0]).max() * lanes.step[np.isfinite(lanes.step)].max()
     base = shift(hours=0.15, rate=400.0, rule="aisle_exclusive")
     for k, seed in enumerate(seeds):
         vehicles = (2, 3, 4, 6, 8)[k % 5]
