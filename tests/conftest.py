@@ -293,18 +293,30 @@ gate: {default_min_accuracy: 0.0, min_accuracy: {}, tisa_margin: 5.0, eval_state
 @pytest.fixture(scope="session")
 def onboarded(tmp_path_factory):
     """A repository-like root with layouts/tiny (paper_two_aisle's map and tasks, tiny scenarios and
-    training) taken through onboard.run once per session: (root, what that first run printed, its return
+    training) taken through onboard.run once per test run: (root, what that first run printed, its return
     code). The card names the layout relative to the root, as `make layout` in a checkout does, so a
-    copy of the root (`onboarded_copy`) is a self-contained repository that tests may change."""
+    copy of the root (`onboarded_copy`) is a self-contained repository that tests may change; the root
+    itself is shared by every xdist worker (the first to ask trains it, under a lock), and no test writes it."""
+    import json
+
+    from filelock import FileLock
+
     from pipeline import onboard
-    root = tmp_path_factory.mktemp("onboarded")
-    layout = draw_paper_layout(root / "layouts" / "tiny")
-    (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + TINY_LAYOUT_YAML)
-    printed = io.StringIO()
-    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):
-        mp.chdir(root)
-        code = onboard.run(Path("layouts/tiny"), Path("artifacts"))
-    return root, printed.getvalue(), code
+    shared = tmp_path_factory.getbasetemp()
+    shared = shared.parent if os.environ.get("PYTEST_XDIST_WORKER") else shared
+    root, result = shared / "onboarded", shared / "onboarded.json"
+    with FileLock(str(shared / "onboarded.lock")):
+        if not result.is_file():
+            shutil.rmtree(root, ignore_errors=True)             # a run that died half-way
+            layout = draw_paper_layout(root / "layouts" / "tiny")
+            (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + TINY_LAYOUT_YAML)
+            printed = io.StringIO()
+            with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):
+                mp.chdir(root)
+                code = onboard.run(Path("layouts/tiny"), Path("artifacts"))
+            result.write_text(json.dumps({"printed": printed.getvalue(), "code": code}))
+        ran = json.loads(result.read_text())
+    return root, ran["printed"], ran["code"]
 
 
 @pytest.fixture

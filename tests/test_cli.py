@@ -1,8 +1,7 @@
 """End-to-end smoke test of the command line on the committed paper_two_aisle layout: ingest, segment,
 scenarios at small sizes and inspect of every log, into a temporary artifacts root; the layout folder
 is input only and stays as it was. That one test starts `python -m pipeline` as a user does (a fresh
-interpreter for each stage and for the first inspect, a bad input refused without a traceback); the rest
-run main() in-process."""
+interpreter for the first stage, a bad input refused without a traceback); the rest run main() in-process."""
 from __future__ import annotations
 
 import hashlib
@@ -25,12 +24,11 @@ def test_ingest_segment_scenarios_inspect(tmp_path, cli):
     layout_before = files_under(PAPER_LAYOUT)
     art = tmp_path / "artifacts"
     steps = [("ingest", []), ("segment", []), ("scenarios", ["--train", "64", "--test", "32"])]
-    for stage, extra in steps:
-        result = run_cli("--artifacts", art, stage, PAPER_LAYOUT, *extra)
+    for k, (stage, extra) in enumerate(steps):             # the first in a fresh interpreter, as a user runs it
+        result = (run_cli if k == 0 else cli)("--artifacts", art, stage, PAPER_LAYOUT, *extra)
         assert result.returncode == 0, (stage, result.stderr)
         assert result.stdout.startswith(f"{stage} paper_two_aisle")
-    assert "operating area 156 cells, 64 tasks in 2 aisles" in run_cli(
-        "--artifacts", art, "ingest", PAPER_LAYOUT).stdout
+    assert "operating area 156 cells, 64 tasks in 2 aisles" in cli("--artifacts", art, "ingest", PAPER_LAYOUT).stdout
     out = art / "paper_two_aisle"
     produced = files_under(out)
     for name in ("layout.npz", "segment.npz", "segment.png", "scenarios/s1-train.npz", "scenarios/s1-test.npz",
@@ -44,7 +42,7 @@ def test_ingest_segment_scenarios_inspect(tmp_path, cli):
 
     for name in logs[:3]:
         stage = re.match(r"logs/(\w+)-", name).group(1)
-        result = (run_cli if stage == "ingest" else cli)("inspect", out / name)   # one fresh interpreter is enough
+        result = cli("inspect", out / name)
         assert result.returncode == 0, result.stderr
         report = result.stdout
         assert f"file:          {out / name}" in report

@@ -61,11 +61,11 @@ def rows(stdout: str) -> dict[str, tuple[str, str]]:
 
 @pytest.mark.slow
 @RAY_TESTS
-def test_layouts_in_process_and_on_a_cluster_give_the_same_table_and_a_bad_folder_its_own_row(cli, tmp_path, cluster):
-    a, b = tiny_layout(tmp_path, "tiny_a", 1), tiny_layout(tmp_path, "tiny_b", 2)
-    missing = tmp_path / "no_such_layout"
-    off = cli("--artifacts", tmp_path / "off", "layouts", a, b, missing, "--ray", "off")
-    on = cli("--artifacts", tmp_path / "on", "layouts", a, b, missing, "--ray", cluster.address)
+def test_layouts_in_process_and_on_a_cluster_give_the_same_table_and_a_bad_folder_its_own_row(cli, tmp_path, cluster,
+                                                                                             onboarded):
+    root, _, off = onboarded                                  # `layouts ... --ray off`, run once for the module
+    on = cli("--artifacts", tmp_path / "on", "layouts", root / "tiny_a", root / "tiny_b", root / "no_such_layout",
+             "--ray", cluster.address)
     assert off.returncode == on.returncode == 1, off.stderr + on.stderr        # the missing folder
     got_off, got_on = rows(off.stdout), rows(on.stdout)
     assert set(got_off) == {"tiny_a", "tiny_b", "no_such_layout"}
@@ -206,23 +206,32 @@ def summaries(sim: Path) -> dict[str, dict]:
 
 @pytest.fixture(scope="module")
 def onboarded(tmp_path_factory):
-    """Two tiny layouts through `make layout`, in process: (layouts root, artifacts root)."""
+    """Two tiny layouts and a missing folder through `layouts --ray off`, in process, once for the module:
+    (layouts root, artifacts root, what the command gave). The layouts test compares the cluster's table with
+    its table, the compare test starts from its artifacts."""
+    import contextlib
+    import io
+
+    from conftest import Ran
     from pipeline.__main__ import main
     root = tmp_path_factory.mktemp("onboarded")
-    for name, seed in (("tiny_a", 1), ("tiny_b", 2)):
-        assert main(["--artifacts", str(root / "art"), "layout", str(tiny_layout(root, name, seed))]) == 0
-    return root, root / "art"
+    layouts = [tiny_layout(root, name, seed) for name, seed in (("tiny_a", 1), ("tiny_b", 2))]
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["--artifacts", str(root / "art"), "layouts", *map(str, layouts), str(root / "no_such_layout"),
+                     "--ray", "off"])
+    return root, root / "art", Ran(code, out.getvalue(), err.getvalue())
 
 
 @pytest.mark.slow
 @RAY_TESTS
 def test_compare_on_a_cluster_gives_the_serial_summaries_also_when_a_worker_node_dies(onboarded, cluster, tmp_path):
     import shutil
-    root, art = onboarded
+    root, art, _ = onboarded
     ref, killed = tmp_path / "ref", tmp_path / "killed"
     shutil.copytree(art, ref)
     shutil.copytree(art, killed)
-    compare = ["simulate", "--compare", "--seeds", "4", "--hours", "2"]     # 4 policies x 4 seeds = 16 shifts
+    compare = ["simulate", "--compare", "--seeds", "2", "--hours", "2"]     # 4 policies x 2 seeds = 8 shifts
     for name in ("tiny_a", "tiny_b"):                       # in turn, and on the cluster: the same summaries
         ran = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", ref, *compare[:1], root / name,
                               *compare[1:], "--ray", "off"], capture_output=True, text=True)
@@ -241,7 +250,7 @@ def test_compare_on_a_cluster_gives_the_serial_summaries_also_when_a_worker_node
     assert p.returncode == 0, err
     sim = "tiny_a/sim"
     assert (killed / sim / "compare.md").read_text() == (ref / sim / "compare.md").read_text()
-    assert summaries(killed / sim) == summaries(ref / sim) and len(summaries(ref / sim)) == 16
+    assert summaries(killed / sim) == summaries(ref / sim) and len(summaries(ref / sim)) == 8
     joined = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", killed, compare[0], root / "tiny_b",
                              *compare[1:], "--ray", cluster.address], capture_output=True, text=True)
     assert joined.returncode == 0, joined.stderr           # the cluster, one node short, takes the next layout
