@@ -8,7 +8,6 @@ Nothing here writes into the repository: every artifact goes under pytest's tmp_
 from __future__ import annotations
 
 import contextlib
-import importlib.util
 import io
 import os
 import shutil
@@ -28,13 +27,12 @@ SHARED_MAPS = REPO.parent / "shared" / "maps"
 FREE, WALL, UNKNOWN = 254, 0, 205      # map_saver's gray levels
 
 
-def load_draw_script():
-    """scripts/draw_paper_two_aisle.py as a module (scripts/ is not a package)."""
-    spec = importlib.util.spec_from_file_location("draw_paper_two_aisle",
-                                                  REPO / "scripts" / "draw_paper_two_aisle.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def paper_tasks() -> list[dict]:
+    """paper_two_aisle's 64 slots as tasks.yaml lists them (metres in the map frame), from synth's preset."""
+    from pipeline import synth
+    from pipeline.synth import geometry
+    return [{"id": tid, "aisle": aisle, "x": round(x, 3), "y": round(y, 3)}
+            for tid, aisle, x, y in geometry.plan(synth.PRESETS["paper_two_aisle"]).slots]
 
 
 def write_pgm(path: Path, img: np.ndarray, comment: str | None = None) -> Path:
@@ -75,10 +73,12 @@ def write_layout(folder: Path, img: np.ndarray, tasks: list[dict], layout_yaml: 
 
 
 def draw_paper_layout(folder: Path, training: bool = False) -> Path:
-    """layouts/paper_two_aisle, drawn afresh by its script into `folder` (so tests can break it).
-    Without `training`, its layout.yaml leaves out the layout's `train:` line, so that a test can add
-    its own (small) training settings: a YAML mapping takes a key once."""
-    load_draw_script().main(folder)
+    """layouts/paper_two_aisle, drawn afresh into `folder` as `python -m pipeline synth FOLDER --preset
+    paper_two_aisle` draws it (so tests can break it). Without `training`, its layout.yaml leaves out the
+    layout's `train:` line, so that a test can add its own (small) training settings: a YAML mapping takes
+    a key once."""
+    from pipeline import synth
+    synth.write(folder, synth.PRESETS["paper_two_aisle"], force=True)
     if not training:
         path = folder / "layout.yaml"
         path.write_text("".join(line for line in path.read_text().splitlines(True) if not line.startswith("train:")))
@@ -88,12 +88,17 @@ def draw_paper_layout(folder: Path, training: bool = False) -> Path:
 def paper_map_with_pocket() -> np.ndarray:
     """paper_two_aisle's map with a closed room (walls 0.2 m) drawn in its bottom cross-aisle,
     x 7.6..11.8, y 0.4..3.4 m: drivable inside, but not reachable from the rest of the floor."""
-    draw = load_draw_script()
-    img = draw.draw()
-    h, pad = img.shape[0], draw.BORDER + draw.WALL_T
+    from pipeline import synth
+    from pipeline.synth import draw, geometry
+    spec = synth.PRESETS["paper_two_aisle"]
+    img = draw.draw(spec)
+    h, pad = img.shape[0], spec.unknown_border + spec.wall
+
+    def px(metres: float) -> int:
+        return geometry.px(metres, spec.resolution)
 
     def fill(x0, y0, x1, y1, value):
-        img[h - draw.px(y1 + pad):h - draw.px(y0 + pad), draw.px(x0 + pad):draw.px(x1 + pad)] = value
+        img[h - px(y1 + pad):h - px(y0 + pad), px(x0 + pad):px(x1 + pad)] = value
     fill(7.6, 0.4, 11.8, 3.4, WALL)
     fill(7.8, 0.6, 11.6, 3.2, FREE)
     return img
@@ -288,18 +293,30 @@ gate: {default_min_accuracy: 0.0, min_accuracy: {}, tisa_margin: 5.0, eval_state
 @pytest.fixture(scope="session")
 def onboarded(tmp_path_factory):
     """A repository-like root with layouts/tiny (paper_two_aisle's map and tasks, tiny scenarios and
-    training) taken through onboard.run once per session: (root, what that first run printed, its return
+    training) taken through onboard.run once per test run: (root, what that first run printed, its return
     code). The card names the layout relative to the root, as `make layout` in a checkout does, so a
-    copy of the root (`onboarded_copy`) is a self-contained repository that tests may change."""
+    copy of the root (`onboarded_copy`) is a self-contained repository that tests may change; the root
+    itself is shared by every xdist worker (the first to ask trains it, under a lock), and no test writes it."""
+    import json
+
+    from filelock import FileLock
+
     from pipeline import onboard
-    root = tmp_path_factory.mktemp("onboarded")
-    layout = draw_paper_layout(root / "layouts" / "tiny")
-    (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + TINY_LAYOUT_YAML)
-    printed = io.StringIO()
-    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):
-        mp.chdir(root)
-        code = onboard.run(Path("layouts/tiny"), Path("artifacts"))
-    return root, printed.getvalue(), code
+    shared = tmp_path_factory.getbasetemp()
+    shared = shared.parent if os.environ.get("PYTEST_XDIST_WORKER") else shared
+    root, result = shared / "onboarded", shared / "onboarded.json"
+    with FileLock(str(shared / "onboarded.lock")):
+        if not result.is_file():
+            shutil.rmtree(root, ignore_errors=True)             # a run that died half-way
+            layout = draw_paper_layout(root / "layouts" / "tiny")
+            (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + TINY_LAYOUT_YAML)
+            printed = io.StringIO()
+            with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):
+                mp.chdir(root)
+                code = onboard.run(Path("layouts/tiny"), Path("artifacts"))
+            result.write_text(json.dumps({"printed": printed.getvalue(), "code": code}))
+        ran = json.loads(result.read_text())
+    return root, ran["printed"], ran["code"]
 
 
 @pytest.fixture

@@ -83,7 +83,7 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     When out/promoted/ holds a card, the layout folder must still be the one the model was trained on
     (its `layout_inputs`); a model is never retrained here."""
     from ..core.grid import build_layout
-    from ..core.segmentation import mismatch_message, segment
+    from .derived import checked_regions
     out, layout_dir = Path(out), Path(layout_dir)
     files = {LAYOUT_NPZ: paths.layout_npz(out), SEGMENT_NPZ: paths.segment_npz(out)}
     missing = [name for name, path in files.items() if not path.is_file()]
@@ -104,10 +104,7 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     else:
         grid = load_layout(files[LAYOUT_NPZ])
     if SEGMENT_NPZ in missing:
-        seg = segment(grid, settings.max_aisle_width)
-        if seg.problems:
-            raise LayoutError(mismatch_message(seg, layout_dir / "tasks.yaml"))
-        save_regions(out, seg.regions)
+        save_regions(out, checked_regions(grid, layout_dir, settings))
     if log is not None:
         for name in missing:
             log.add_input(f"{name} (rebuilt)", files[name])

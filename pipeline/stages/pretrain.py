@@ -22,20 +22,19 @@ import time
 from pathlib import Path
 
 import torch
-from tqdm import tqdm
 
 from ..artifacts import paths
 from ..artifacts.atomic import save_torch, write_json, write_text
 from ..artifacts.checkpoint import Checkpoint
+from ..artifacts.derived import grid_and_regions
 from ..audit import AuditLog, sha256_file
 from ..audit.codehash import code_sha256
 from ..cluster import Submitted, session
 from ..config import LayoutError, Pretrain, load_settings
-from ..core.grid import build_layout
 from ..core.learn import fingerprint, seed_text
 from ..core.model import GATE_BIAS, ModelConfig, n_params
 from ..core.pretrain import Floor, epoch_parts, floor_parts, make_floor, pretrain, shared_state
-from ..core.segmentation import segment
+from ..core.progress import bar as progress_bar
 from ..core.states import frame_of
 from ..synth import write as synth_write
 from ..synth.draws import floor as drawn_floor
@@ -46,14 +45,9 @@ ATTEMPTS, RETRY_STEP = 10, 1_000_003      # a refused draw is replaced by seed +
 
 
 def grid_of(folder: Path):
-    """(grid, aisle regions) of a layout folder, as ingest and segment build them; a LayoutError if segment
-    does not find its aisles as annotated."""
-    settings = load_settings(folder)
-    grid, _ = build_layout(folder, settings)
-    seg = segment(grid, settings.max_aisle_width)
-    if seg.problems:
-        raise LayoutError(f"{folder}: segment does not find its aisles as annotated ({seg.problems[0]})")
-    return grid, seg.regions
+    """(grid, aisle regions) of a floor's folder with its own settings, as ingest and segment build them; a
+    LayoutError if segment does not find its aisles as annotated."""
+    return grid_and_regions(folder, load_settings(folder))
 
 
 def floor_at(root: Path, kind: str, k: int, seed: int, p: Pretrain):
@@ -86,7 +80,7 @@ def floors_of(out: Path, settings, heldout_layouts, cfg: ModelConfig, log, progr
     p, base = settings.pretrain, settings.seed * FLOOR_SEEDS
     torch.manual_seed(settings.seed)                     # the same starting weights on every run
     train_floors: list[Floor] = []
-    for k in tqdm(range(p.floors), desc="  floors", leave=False, unit="floor", disable=not progress):
+    for k in progress_bar(range(p.floors), progress, desc="  floors", leave=False, unit="floor"):
         folder, grid, regions, seed = floor_at(out, "train", k, base + k, p)
         train_floors.append(make_floor(folder.name, grid, regions, cfg, settings.train, seed,
                                        train_floors[0].net if train_floors else None))
