@@ -176,9 +176,6 @@ def test_the_layer_check_sees_an_import_inside_a_function():
     assert layer_of("pipeline.artifacts.begin") < layer_of("pipeline.sim.run") < layer_of("pipeline.stages.retrain")
 
 
-# gate.run is left at 74 lines while issue 34's other parts change its printed words and its reuse of the
-# promoted model's metrics (the same lines): split it with them, then empty this.
-LONG_FUNCTIONS_LEFT = {"pipeline/stages/gate.py:run"}
 
 
 def test_no_module_over_450_lines_and_no_function_over_60():
@@ -188,7 +185,7 @@ def test_no_module_over_450_lines_and_no_function_over_60():
         if text.count("\n") > 450:
             long.append(f"{where}: {text.count(chr(10))} lines")
         for node in ast.walk(ast.parse(text)):
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and f"{where}:{node.name}" not in LONG_FUNCTIONS_LEFT:
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 if node.end_lineno - node.lineno + 1 > 60:
                     long.append(f"{where}:{node.lineno}: {node.name} is {node.end_lineno - node.lineno + 1} lines")
     assert not long, "over the limits (450 lines a module, 60 a function):\n" + "\n".join(long)

@@ -73,3 +73,14 @@ def test_every_file_and_folder_named_exists(doc):
     assert any(p.startswith("pipeline/core/") for p in named), f"{doc}: no module path found: the test reads it wrong"
     missing = sorted(p for p in named if not (REPO / p).exists())
     assert not missing, f"{doc} names paths the repository lacks: {missing}"
+
+
+def test_docs_pipeline_md_names_every_module_of_core_and_artifacts():
+    """Its tree of rooms lists every module of the two rooms whose files it describes one by one."""
+    named = named_paths("docs/pipeline.md")
+    for room in ("core", "artifacts"):
+        modules = {f"pipeline/{room}/{p.name}" for p in (REPO / "pipeline" / room).glob("*.py") if p.name != "__init__.py"}
+        text = (REPO / "docs/pipeline.md").read_text()
+        missing = sorted(m for m in modules if m not in named and f"({m.rsplit('/', 1)[1]})" not in text
+                         and f" {m.rsplit('/', 1)[1]}" not in text)
+        assert not missing, f"docs/pipeline.md's tree leaves out {missing}"

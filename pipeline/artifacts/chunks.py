@@ -55,3 +55,14 @@ class EvalChunks:
 
     def __str__(self) -> str:
         return str(self.dir)
+
+
+def resumed_chunks(out: Path, scenario, model: Path, settings, device, log, say=None) -> EvalChunks:
+    """The chunks of one evaluation of `model` (evaluate's and gate's), and the run's word on what it resumes
+    from: on the audit log's /log, and through say(sentence) when given (a printed line)."""
+    chunks = EvalChunks(out, scenario, model, settings, device)
+    if (said := chunks.resuming()) is not None:
+        log.info(said)
+        if say is not None:
+            say(said)
+    return chunks

@@ -205,6 +205,17 @@ def behind(result: list[dict]) -> str:
     return "; ".join(parts)
 
 
+def promoted_metrics(card: dict | None, scenario, prov: dict, weights_name: str, settings) -> dict | None:
+    """The promoted model's metrics for `scenario`, from its card, when they were measured on the states the
+    candidate's were (`prov`, the candidate's provenance, with the promoted weights' SHA-256 in place of its
+    own: `weights_name` is their file in the card's `weights`); None: they must be measured again."""
+    if card is None:
+        return None
+    inc = card.get("scenarios", {}).get(scenario.name, {}).get("metrics")
+    inc_prov = dict(prov, model_sha256=card.get("weights", {}).get(weights_name))
+    return inc if reusable(inc, inc_prov, scenario, settings) else None
+
+
 def reusable(m: dict | None, prov: dict, scenario, settings) -> bool:
     """True when `m` was measured on the states `eval_states(grid, scenario, settings)` draws, by `prov`'s model."""
     return (m is not None and all(m.get(k) == v for k, v in prov.items())

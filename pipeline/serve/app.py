@@ -17,6 +17,7 @@ Endpoints:
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import gc
 import threading
 import time
@@ -205,15 +206,19 @@ def lifespan(watch: ModelWatch, dlog: DecisionLog, rotate_seconds: float):
 
 
 def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_dir: Path | None = None,
-               rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0, check_seconds: float = 1.0,
-               max_body_bytes: int | None = None, read_timeout_seconds: float | None = None) -> FastAPI:
+               rotate_decisions: int | None = None, rotate_seconds: float | None = None,
+               check_seconds: float | None = None, max_body_bytes: int | None = None,
+               read_timeout_seconds: float | None = None) -> FastAPI:
     """The service for one layout: its derived artifacts rebuilt if missing, its promoted model loaded
-    (refused at start with a LayoutError when there is none or it does not check out). The body limits
-    default to the layout's serve settings."""
+    (refused at start with a LayoutError when there is none or it does not check out). What is not given
+    (None) is the layout's serve settings' (config.Serve)."""
     layout_dir = Path(layout_dir)
     settings = load_settings(layout_dir)
-    max_body_bytes = max_body_bytes or settings.serve.max_body_bytes
-    read_timeout_seconds = read_timeout_seconds or settings.serve.read_timeout_seconds
+    given = {"rotate_decisions": rotate_decisions, "rotate_seconds": rotate_seconds, "check_seconds": check_seconds,
+             "max_body_bytes": max_body_bytes, "read_timeout_seconds": read_timeout_seconds}
+    serve = dataclasses.replace(settings.serve, **{k: v for k, v in given.items() if v is not None})
+    rotate_decisions, rotate_seconds, check_seconds = serve.rotate_decisions, serve.rotate_seconds, serve.check_seconds
+    max_body_bytes, read_timeout_seconds = serve.max_body_bytes, serve.read_timeout_seconds
     art = artifacts_of(layout_dir, artifacts_root)
     ensure_derived(layout_dir, art, settings)
     grid = load_layout(paths.layout_npz(art))
@@ -296,10 +301,12 @@ def add_error_handlers(app: FastAPI, count_refused) -> None:
         return refused([("", f"internal error: {type(exc).__name__}: {excerpt(str(exc))}")], 500)
 
 
-def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), host: str = "127.0.0.1", port: int = 8000,
-        log_dir: Path | None = None, rotate_decisions: int = 10_000, rotate_seconds: float = 3600.0,
-        check_seconds: float = 1.0, max_body_bytes: int | None = None, read_timeout_seconds: float | None = None) -> None:
-    """`python -m pipeline serve`: uvicorn on host:port until interrupted (the open log is closed then)."""
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), host: str | None = None, port: int | None = None,
+        log_dir: Path | None = None, rotate_decisions: int | None = None, rotate_seconds: float | None = None,
+        check_seconds: float | None = None, max_body_bytes: int | None = None,
+        read_timeout_seconds: float | None = None) -> None:
+    """`python -m pipeline serve`: uvicorn on host:port until interrupted (the open log is closed then); what
+    is not given (None) is the layout's serve settings'."""
     import sys
 
     import torch
@@ -308,6 +315,8 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), host: str = 
     torch.set_num_threads(1)
     app = create_app(layout_dir, artifacts_root, log_dir, rotate_decisions, rotate_seconds, check_seconds,
                      max_body_bytes, read_timeout_seconds)
+    serve = load_settings(Path(layout_dir)).serve
+    host, port = host if host is not None else serve.host, port if port is not None else serve.port
     print(f"serve {app.state.grid.name}: http://{host}:{port}/v1/dispatch (decision log in "
           f"{app.state.decision_log.logs_dir})", file=sys.stderr, flush=True)
     uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)

@@ -21,6 +21,7 @@ from ..artifacts import paths
 from ..artifacts.atomic import write_json, write_text
 from ..artifacts.begin import begin
 from ..artifacts.figures import save_png
+from ..artifacts.lock import layout_lock
 from ..artifacts.models import load_model
 from ..artifacts.npz import load_layout_of, load_regions
 from ..artifacts.policy import ensure_derived, load_policy
@@ -143,7 +144,7 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int 
                                {"coverage": over} if over else None,
                                extra_config={"model": str(model) if model else None})
     states, pending, fleets = settings.coverage.states, settings.coverage.pending, settings.coverage.fleets
-    with log:
+    with log, layout_lock(out, "coverage"):
         ensure_derived(Path(layout_dir), out, settings, log)       # a committed model in a fresh clone
         grid = load_layout_of(out, log)
         frame = frame_of(grid)

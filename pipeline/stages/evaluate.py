@@ -22,7 +22,8 @@ from pathlib import Path
 from ..artifacts import paths
 from ..artifacts.atomic import write_json
 from ..artifacts.begin import begin
-from ..artifacts.chunks import EvalChunks
+from ..artifacts.chunks import resumed_chunks
+from ..artifacts.lock import layout_lock
 from ..artifacts.models import load_model
 from ..artifacts.npz import load_layout, load_regions
 from ..artifacts.paths import need
@@ -31,11 +32,10 @@ from ..core.metrics import eval_states, evaluate_model
 from ..core.states import frame_of
 
 
-
 def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
     settings, out, log = begin("evaluate", Path(layout_dir), Path(artifacts_root or "artifacts"))
     results = {}
-    with log:
+    with log, layout_lock(out, "evaluate"):                # one run a layout folder, as train and gate take
         grid = load_layout(paths.layout_npz(out))
         regions = load_regions(out)
         frame = frame_of(grid)
@@ -44,11 +44,8 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
             path = need(paths.model_pt(out, sc.name))
             log.add_input(f"model-{sc.name}", path)
             net, _, saved = load_model(path, grid, regions, frame)
-            chunks = EvalChunks(out, sc, path, settings, next(net.parameters()).device)
-            if (said := chunks.resuming()) is not None:
-                log.info(said)
-                if progress:
-                    print(f"evaluate {grid.name}: {said}")
+            chunks = resumed_chunks(out, sc, path, settings, next(net.parameters()).device, log,
+                                    (lambda said: print(f"evaluate {grid.name}: {said}")) if progress else None)
             m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
                  **evaluate_model(net, grid, frame, eval_states(grid, sc, settings, f"  draw {sc.name}" if progress else None),
                                   settings.seed, chunks,

@@ -27,7 +27,7 @@ from ..artifacts import paths
 from ..artifacts.atomic import read_json, write_json
 from ..artifacts.begin import begin
 from ..artifacts.card import layout_card, model_card
-from ..artifacts.chunks import EvalChunks
+from ..artifacts.chunks import resumed_chunks
 from ..artifacts.lock import layout_lock
 from ..artifacts.models import load_model
 from ..artifacts.npz import load_layout, load_regions
@@ -36,7 +36,7 @@ from ..artifacts.policy import promote_exported
 from ..artifacts.promotion import heal_promoted, read_card, verify_weights
 from ..artifacts.provenance import provenance
 from ..config import Settings
-from ..core.metrics import checks, eval_states, evaluate_model, reusable, verdict
+from ..core.metrics import checks, eval_states, evaluate_model, promoted_metrics, reusable, verdict
 from ..core.states import frame_of
 
 
@@ -46,74 +46,99 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
     with log, layout_lock(out, "gate"):
         for said in heal_promoted(out):                  # a promotion killed midway: compare with a whole model
             print(f"gate: {said}", file=sys.stderr)
-        grid = load_layout(paths.layout_npz(out))
-        regions = load_regions(out)
-        frame = frame_of(grid)
-        promoted = paths.promoted_dir(out)
-        incumbent_card = None
-        if paths.card_json(promoted).exists():
-            incumbent_card = read_card(promoted)
-            verify_weights(promoted, incumbent_card)
-        report, models, all_ok = {}, {}, True
-        used = []                                        # the EvalChunks of what is measured again here
-
-        def measuring(model, net):
-            chunks = EvalChunks(out, sc, model, settings, next(net.parameters()).device)
-            if (said := chunks.resuming()) is not None:
-                log.info(said)
-                if progress:
-                    print(f"gate {grid.name}: {said}")
-            used.append(chunks)
-            return chunks
-
+        g = Gating(out, settings, log, progress)
+        report, models = {}, {}
         for sc in settings.scenarios:
-            path = need(paths.model_pt(out, sc.name))
+            models[sc.name] = path = need(paths.model_pt(out, sc.name))
             log.add_input(f"model-{sc.name}", path)
-            states = None
-            net, cfg, saved = load_model(path, grid, regions, frame)
-            prov = provenance(out, path, settings)
-            m = read_json(paths.eval_json(out, sc.name))
-            if not reusable(m, prov, sc, settings):
-                states = eval_states(grid, sc, settings)
-                m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                     **evaluate_model(net, grid, frame, states, settings.seed, measuring(path, net)), **prov}
-            elif progress:
-                print(f"gate {grid.name} {sc.name}: using evaluate's metrics (same weights, same {m['states']} states)")
-            inc = None
-            inc_path = paths.scenario_model(promoted, sc.name)
-            if incumbent_card is not None and inc_path.exists():
-                inc = incumbent_card.get("scenarios", {}).get(sc.name, {}).get("metrics")
-                inc_prov = dict(prov, model_sha256=incumbent_card.get("weights", {}).get(inc_path.name))
-                if not reusable(inc, inc_prov, sc, settings):
-                    inc = None
-                    try:
-                        inc_net, _, _ = load_model(inc_path, grid, regions, frame)
-                        states = states if states is not None else eval_states(grid, sc, settings)
-                        inc = evaluate_model(inc_net, grid, frame, states, settings.seed, measuring(inc_path, inc_net))
-                    except (RuntimeError, KeyError, TypeError) as exc:   # a model for another grid or code
-                        why = str(exc).strip().splitlines()[0]
-                        print(f"gate {grid.name} {sc.name}: promoted model does not load here ({why}); not compared")
-            result = checks(m, sc.name, settings, inc)
-            ok = all(c["ok"] for c in result)
-            all_ok &= ok
-            report[sc.name] = {"metrics": m, "checks": result, "passed": ok,
-                               "incumbent": inc, "model_config": cfg.to_dict(),
-                               **({"started_from": saved["started_from"]} if saved.get("started_from") else {})}
-            models[sc.name] = path
-            log.log(f"/gate/{sc.name}", {"stage": "gate", "metrics": {"passed": ok, **m}}, "pipeline.Metrics")
-            if progress:
-                said = verdict(result)
-                accuracy = "" if said.startswith("not better") else f"accuracy {m['accuracy_pending']:.4f}, "
-                print(f"gate {grid.name} {sc.name}: {said} — {accuracy}TISA {m['tisa_model']:.3f} (oracle "
-                      f"{m['tisa_oracle']:.3f}, STD {m['tisa_std']:.3f})")
-        decision = promote_if_new(out, layout_dir, grid, settings, report, models, incumbent_card, progress) \
+            report[sc.name] = g.scenario(sc, path)
+        all_ok = all(r["passed"] for r in report.values())
+        decision = promote_if_new(out, layout_dir, g.grid, settings, report, models, g.card, progress) \
             if all_ok else {"promoted": False, "scenarios": report}
         log.metrics({"promoted": decision["promoted"], "same_as_promoted": decision.get("same_as_promoted", False),
                      **{k: v["passed"] for k, v in report.items()}})
         write_json(paths.gate_json(out), decision, default=str)
-        for chunks in used:                              # their decisions are in gate.json now
+        for chunks in g.used:                            # their decisions are in gate.json now
             chunks.clear()
     return decision
+
+
+class Gating:
+    """One gate run's layout, the promoted model to beat (its card, checked against its weights) and the
+    evaluations it measures again (their chunks, cleared once gate.json holds the decisions)."""
+
+    def __init__(self, out: Path, settings: Settings, log, progress: bool):
+        self.out, self.settings, self.log, self.progress = out, settings, log, progress
+        self.grid = load_layout(paths.layout_npz(out))
+        self.regions, self.frame = load_regions(out), frame_of(self.grid)
+        self.promoted = paths.promoted_dir(out)
+        self.card = read_card(self.promoted) if paths.card_json(self.promoted).exists() else None
+        if self.card is not None:
+            verify_weights(self.promoted, self.card)
+        self.used = []
+
+    def say(self, line: str) -> None:
+        if self.progress:
+            print(f"gate {self.grid.name}{line}")
+
+    def measured(self, sc, model: Path, net, states):
+        """evaluate_model of `net` on `states`, resuming from the chunks a killed gate left."""
+        chunks = resumed_chunks(self.out, sc, model, self.settings, next(net.parameters()).device, self.log,
+                                lambda said: self.say(f": {said}"))
+        self.used.append(chunks)
+        return evaluate_model(net, self.grid, self.frame, states, self.settings.seed, chunks)
+
+    def scenario(self, sc, path: Path) -> dict:
+        """One scenario's report: the candidate's metrics (evaluate's, when measured on these states), the
+        promoted model's (its card's, likewise), the checks, and the line that says how it went."""
+        grid, frame, settings = self.grid, self.frame, self.settings
+        net, cfg, saved = load_model(path, grid, self.regions, frame)
+        prov = provenance(self.out, path, settings)
+        states = Lazy(lambda: eval_states(grid, sc, settings))
+        m = read_json(paths.eval_json(self.out, sc.name))
+        if not reusable(m, prov, sc, settings):
+            m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
+                 **self.measured(sc, path, net, states()), **prov}
+        else:
+            self.say(f" {sc.name}: using evaluate's metrics (same weights, same {m['states']} states)")
+        inc = self.incumbent(sc, prov, states)
+        result = checks(m, sc.name, settings, inc)
+        ok = all(c["ok"] for c in result)
+        self.log.log(f"/gate/{sc.name}", {"stage": "gate", "metrics": {"passed": ok, **m}}, "pipeline.Metrics")
+        said = verdict(result)
+        accuracy = "" if said.startswith("not better") else f"accuracy {m['accuracy_pending']:.4f}, "
+        self.say(f" {sc.name}: {said} — {accuracy}TISA {m['tisa_model']:.3f} (oracle {m['tisa_oracle']:.3f}, "
+                 f"STD {m['tisa_std']:.3f})")
+        return {"metrics": m, "checks": result, "passed": ok, "incumbent": inc, "model_config": cfg.to_dict(),
+                **({"started_from": saved["started_from"]} if saved.get("started_from") else {})}
+
+    def incumbent(self, sc, prov: dict, states) -> dict | None:
+        """The promoted model's metrics on this scenario's states (None: no promoted model to compare with)."""
+        inc_path = paths.scenario_model(self.promoted, sc.name)
+        if self.card is None or not inc_path.exists():
+            return None
+        inc = promoted_metrics(self.card, sc, prov, inc_path.name, self.settings)
+        if inc is not None:
+            return inc
+        try:
+            inc_net, _, _ = load_model(inc_path, self.grid, self.regions, self.frame)
+            return self.measured(sc, inc_path, inc_net, states())
+        except (RuntimeError, KeyError, TypeError) as exc:   # a model for another grid or code
+            why = str(exc).strip().splitlines()[0]
+            print(f"gate {self.grid.name} {sc.name}: promoted model does not load here ({why}); not compared")
+            return None
+
+
+class Lazy:
+    """A value made on the first call and kept: the test states, drawn only when something is measured."""
+
+    def __init__(self, make):
+        self.make, self.value = make, None
+
+    def __call__(self):
+        if self.value is None:
+            self.value = self.make()
+        return self.value
 
 
 def promote_if_new(out: Path, layout_dir, grid, settings: Settings, report: dict, models: dict, incumbent_card,

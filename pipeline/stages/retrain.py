@@ -47,7 +47,7 @@ from ..config import LayoutError
 from ..core.dagger import (HIST_BINS, Mixed, Pool, concat, confidences, decide, fine_tune_config, histogram,
                            oracle_labels, pool_from_decisions, replay_pool, selection, with_choice)
 from ..core.learn import accuracy, fingerprint, seed_text, train_scenario
-from ..core.metrics import eval_states, evaluate_model, reusable
+from ..core.metrics import eval_states, evaluate_model, promoted_metrics
 from ..core.policy import ModelPolicy
 from ..core.progress import bar as progress_bar
 from ..core.recipe import draws_fresh, gather_seeds, heldout_seeds, networks
@@ -387,11 +387,11 @@ def measure_scenario(rnd: Round, sc, path: Path, heldout: Mixed) -> dict:
     states = eval_states(grid, sc, settings)
     m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
          **evaluate_model(net, grid, frame, states, settings.seed), **prov}
-    inc = rnd.card.get("scenarios", {}).get(sc.name, {}).get("metrics")
-    inc_prov = dict(prov, model_sha256=rnd.card["weights"].get(paths.model_file(sc.name)))
-    if not reusable(inc, inc_prov, sc, settings):
+    inc = promoted_metrics(rnd.card, sc, prov, paths.model_file(sc.name), settings)
+    if inc is None:
         inc = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-               **evaluate_model(inc_net, grid, frame, states, settings.seed), **inc_prov}
+               **evaluate_model(inc_net, grid, frame, states, settings.seed),
+               **prov, "model_sha256": rnd.card["weights"].get(paths.model_file(sc.name))}
     # the held-out states go to the network that decides them (ModelPolicy: nearest pending count)
     mine = np.flatnonzero(rnd.model.scenario_of((heldout.pool.pending >= 0).sum(1)) == sc.pending)
     part = Mixed(grid, frame, heldout.pool.take(mine))
