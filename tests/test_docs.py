@@ -84,3 +84,12 @@ def test_docs_pipeline_md_names_every_module_of_core_and_artifacts():
         missing = sorted(m for m in modules if m not in named and f"({m.rsplit('/', 1)[1]})" not in text
                          and f" {m.rsplit('/', 1)[1]}" not in text)
         assert not missing, f"docs/pipeline.md's tree leaves out {missing}"
+
+
+def test_the_readme_names_every_top_level_setting():
+    import dataclasses
+
+    from pipeline.config import Settings
+    text = (REPO / "README.md").read_text()
+    missing = [f.name for f in dataclasses.fields(Settings) if f"`{f.name}`" not in text and f"\n{f.name}:" not in text]
+    assert not missing, f"README.md's layout.yaml keys leave out {missing}"
