@@ -9,9 +9,9 @@ setup: .venv/.installed
 
 .venv/.installed: pyproject.toml
 	python3 -m venv .venv
-	.venv/bin/pip install --quiet --upgrade pip
-	.venv/bin/pip install --quiet torch==2.13.0
-	.venv/bin/pip install --quiet -e '.[test]'
+	.venv/bin/pip install --quiet --quiet --upgrade pip
+	.venv/bin/pip install --quiet --quiet torch==2.13.0
+	.venv/bin/pip install --quiet --quiet -e '.[test]'
 	touch $@
 
 # A tasks.yaml proposed from LAYOUT's map.yaml: LAYOUT/tasks.proposed.yaml, or WRITE= a new layout folder.

@@ -13,7 +13,10 @@ The floor preset is not exported: the number of slots it scores follows the stat
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
+import logging
+import warnings
 
 import numpy as np
 import torch
@@ -72,6 +75,21 @@ def export_key(net: nn.Module, example: torch.Tensor, batch_axis: bool) -> str:
     return fingerprint(net, example) + (" batch axis" if batch_axis else "")
 
 
+@contextlib.contextmanager
+def quiet_exporter():
+    """The exporter's notices off for the export: that torchvision is not installed (its operators are not
+    ours) and torch's own deprecation warnings, a dozen lines in a user's log for every promotion."""
+    logger = logging.getLogger("torch.onnx")
+    level = logger.level
+    logger.setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            yield
+    finally:
+        logger.setLevel(level)
+
+
 def exported(net: nn.Module, example: torch.Tensor, store=None, batch_axis: bool = False) -> bytes:
     """The ONNX model (serialised) of `net` in eval mode for inputs of `example`'s shape, or of any number of
     states with `batch_axis` (then `example` holds 2 states). `store`, when given, has get(key) -> bytes |
@@ -81,8 +99,9 @@ def exported(net: nn.Module, example: torch.Tensor, store=None, batch_axis: bool
     if key not in _EXPORTED:
         kept = store.get(store_key(key)) if store is not None else None
         if kept is None:
-            program = torch.onnx.export(net, (example,), dynamo=True, verbose=False, external_data=False,
-                                        dynamic_shapes=({0: BATCH},) if batch_axis else None)
+            with quiet_exporter():
+                program = torch.onnx.export(net, (example,), dynamo=True, verbose=False, external_data=False,
+                                            dynamic_shapes=({0: BATCH},) if batch_axis else None)
             kept = program.model_proto.SerializeToString()
             if store is not None:
                 store.put(store_key(key), kept)

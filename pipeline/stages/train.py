@@ -21,6 +21,7 @@ stops. When nothing fits (another preset), it says why and trains from scratch.
 """
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import torch
@@ -62,14 +63,18 @@ def estimate(log, layout: str, scenario: str, epochs: int):
 
 def thread_notice(log, layout: str, scenario: str, most: int, progress: bool):
     """What training says when it changes its thread count (core.threads): on /train/<scenario>/threads, and a
-    line above the epoch's bar."""
+    line above the epoch's bar; redirected to a file or a pipe, only the first change (on a busy machine
+    they come several an epoch, and the audit log has them all)."""
     count = iter(range(1 << 62))
+    terminal = sys.stdout.isatty()
 
     def show(threads: int, others: float) -> None:
-        log.progress(f"/train/{scenario}/threads", next(count), threads=threads, others_cores=others)
-        if progress:
+        k = next(count)
+        log.progress(f"/train/{scenario}/threads", k, threads=threads, others_cores=others)
+        if progress and (terminal or k == 0):
+            more = "" if terminal else f"; further changes on the audit log's /train/{scenario}/threads"
             tqdm.write(f"train {layout} {scenario}: {threads} of {most} threads (other processes hold "
-                       f"{others:.1f} cores)")
+                       f"{others:.1f} cores){more}")
     return show
 
 
