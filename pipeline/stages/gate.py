@@ -19,6 +19,7 @@ does (artifacts.EvalChunks), so a killed gate resumes its measurement too.
 """
 from __future__ import annotations
 
+import functools
 import json
 import sys
 from pathlib import Path
@@ -94,7 +95,7 @@ class Gating:
         grid, frame, settings = self.grid, self.frame, self.settings
         net, cfg, saved = load_model(path, grid, self.regions, frame)
         prov = provenance(self.out, path, settings)
-        states = Lazy(lambda: eval_states(grid, sc, settings))
+        states = functools.cache(lambda: eval_states(grid, sc, settings))   # drawn only if measured
         m = read_json(paths.eval_json(self.out, sc.name))
         if not reusable(m, prov, sc, settings):
             m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
@@ -127,18 +128,6 @@ class Gating:
             why = str(exc).strip().splitlines()[0]
             print(f"gate {self.grid.name} {sc.name}: promoted model does not load here ({why}); not compared")
             return None
-
-
-class Lazy:
-    """A value made on the first call and kept: the test states, drawn only when something is measured."""
-
-    def __init__(self, make):
-        self.make, self.value = make, None
-
-    def __call__(self):
-        if self.value is None:
-            self.value = self.make()
-        return self.value
 
 
 def promote_if_new(out: Path, layout_dir, grid, settings: Settings, report: dict, models: dict, incumbent_card,
