@@ -184,12 +184,12 @@ def _inspect(args):
         raise LayoutError("inspect: expected either FILE.mcap or --recover IN OUT")
     if args.recover is not None:
         return recover_main(*args.recover)
-    grid = reach = None
+    grid = settings = None
     if args.layout is not None:                  # read-only: the layout's grid, built in memory if need be
         from .artifacts.npz import layout_grid
         settings = load_settings(args.layout)
-        grid, reach = layout_grid(args.layout, args.artifacts, settings), settings.reach
-    return inspect_main(args.log, grid, reach)
+        grid = layout_grid(args.layout, args.artifacts, settings)
+    return inspect_main(args.log, grid, settings)
 
 
 def _synth(args):

@@ -124,7 +124,7 @@ def test_unknown_policy_and_missing_files(paper, art, tmp_path, cli):
     states = write_states(tmp_path / "states.jsonl", [GOOD])
     result = cli("--artifacts", art, "dispatch", "--layout", layout, "--policy", "nearest", "--states", states)
     assert result.returncode == 2 and result.stdout == ""
-    assert result.stderr.splitlines() == ["error: --policy is 'nearest'; expected one of oracle, std, model"]
+    assert result.stderr.splitlines() == ["error: --policy is 'nearest'; expected one of oracle, std, opentcs, model"]
     with pytest.raises(LayoutError, match="states file not found"):
         dispatch.run(layout, "oracle", tmp_path / "none.jsonl", art, out=io.StringIO())
     with pytest.raises(LayoutError, match="no states"):

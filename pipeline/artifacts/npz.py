@@ -33,7 +33,8 @@ def save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def save_layout(grid, path: Path) -> None:
-    save_npz(path, {
+    chargers = {"charger_ids": np.array(grid.charger_ids, dtype=str), "charger_xy": grid.charger_xy} if grid.charger_ids else {}
+    save_npz(path, {**chargers,
         "name": np.array(grid.name), "cell_size": np.array(grid.cell_size), "origin": grid.origin,
         "cells": grid.cells, "task_ids": np.array(grid.task_ids), "aisle_names": np.array(grid.aisle_names),
         "task_aisle": grid.task_aisle, "task_xy": grid.task_xy, "pick": grid.pick,
@@ -59,7 +60,9 @@ def load_layout(path: Path):
                       aisle_names=[str(a) for a in z["aisle_names"]], task_aisle=z["task_aisle"],
                       task_xy=z["task_xy"], pick=z["pick"], dist=dist,
                       dock_ids=[str(d) for d in z["dock_ids"]], dock_xy=z["dock_xy"].reshape(-1, 2),
-                      map_shape=tuple(int(v) for v in z["map_shape"]), resolution=float(z["resolution"]))
+                      map_shape=tuple(int(v) for v in z["map_shape"]), resolution=float(z["resolution"]),
+                      **({"charger_ids": [str(c) for c in z["charger_ids"]], "charger_xy": z["charger_xy"].reshape(-1, 2)}
+                         if "charger_ids" in z else {}))
 
 
 def load_layout_of(out: Path, log=None):

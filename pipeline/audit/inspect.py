@@ -35,10 +35,13 @@ def confidence_histogram(confidence, bins: int = 10, width: int = 40) -> list[st
             f"{'#' * round(width * n / top)}" for i, n in enumerate(counts)]
 
 
-def oracle_agreement(decisions: list[dict], grid, reach: float) -> dict:
-    """How often the logged choices equal the oracle's on the logged states, recomputed on `grid`;
-    states the layout cannot read (other task ids, a vehicle off its floor) are counted apart."""
-    from ..core.policy import StateError, choose, requests_of
+def oracle_agreement(decisions: list[dict], grid, settings) -> dict:
+    """How often the logged choices (a task, or a charger) equal the oracle's on the logged states, recomputed
+    on `grid` with the layout's settings (the rule's hierarchy for states with attributes); states the layout
+    cannot read (other task ids, a vehicle off its floor) are counted apart."""
+    from ..core.attributes import Hierarchy
+    from ..core.policy import StateError, choose, decided, requests_of
+    reach = settings.reach
     states = [d["state"] for d in decisions]
     keep = list(range(len(states)))
     try:
@@ -54,8 +57,9 @@ def oracle_agreement(decisions: list[dict], grid, reach: float) -> dict:
         if not keep:
             return {"compared": 0, "agree": 0, "unreadable": len(states)}
         req, _ = requests_of([states[i] for i in keep], grid, reach)
-    oracle = choose(grid, req, "oracle")
-    agree = sum(grid.task_ids[o] == decisions[i]["task"] for o, i in zip(oracle, keep))
+    oracle = decided(grid, req, choose(grid, req, "oracle", rule=Hierarchy(grid, settings)))
+    agree = sum(all(decisions[i].get(k) == v for k, v in o.items() if k in ("task", "charge"))
+                for o, i in zip(oracle, keep))
     return {"compared": len(keep), "agree": int(agree), "unreadable": len(states) - len(keep)}
 
 
@@ -118,14 +122,14 @@ def _or_say(command: str, path, read):
     return None
 
 
-def inspect_main(path, grid=None, reach: float | None = None) -> int:
+def inspect_main(path, grid=None, settings=None) -> int:
     """`python -m pipeline inspect FILE.mcap [--layout DIR]`: print the report (with a layout's grid, the
     logged decisions' agreement with the oracle, recomputed); 2 with one line on stderr if unreadable."""
     summary = _or_say("inspect", path, lambda: read_log(Path(path)))
     if summary is None:
         return 2
     if grid is not None and summary["messages"].get("/decisions"):
-        summary["agreement"] = oracle_agreement(summary["messages"]["/decisions"], grid, reach)
+        summary["agreement"] = oracle_agreement(summary["messages"]["/decisions"], grid, settings)
     print(format_inspect(summary, path))
     return 0
 

@@ -12,34 +12,11 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Annotated, Literal
 
-from pydantic import BeforeValidator, ConfigDict, Field, Strict, with_config
+from pydantic import BeforeValidator, Field, with_config
 
-
-# Value types. Strict: a YAML `true` is not the number 1 and "3" is not 3; an int is a float.
-PositiveInt = Annotated[int, Strict(), Field(gt=0)]
-NonNegativeInt = Annotated[int, Strict(), Field(ge=0)]
-PositiveFloat = Annotated[float, Strict(), Field(gt=0)]
-NonNegativeFloat = Annotated[float, Strict(), Field(ge=0)]
-Fraction = Annotated[float, Strict(), Field(ge=0, le=1)]
-Text = Annotated[str, Strict()]
-Flag = Annotated[bool, Strict()]
-
-
-def _exactly_int(v):
-    """Literal[0, 1, ...] alone would take 1.0 or true for 1."""
-    if type(v) is not int:
-        raise ValueError("expected an integer")
-    return v
-
-
-Preset = Literal["fast", "floor", "auto", "paper"]
-Norm = Literal["group", "joint"]
-Stride = Annotated[Literal[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16], BeforeValidator(_exactly_int)]
-TrafficRule = Literal["slowdown", "no_passing", "aisle_exclusive", "none"]
-Corner = Literal["lower-left", "lower-right", "upper-left", "upper-right"]
-
-# Unknown keys are errors; the docstring under each field is its description in the reference.
-SECTION = ConfigDict(extra="forbid", use_attribute_docstrings=True)
+from .fleet import Battery, Rule, Simulate
+from .types import (SECTION, Flag, Fraction, NonNegativeFloat, NonNegativeInt, Norm, PositiveFloat, PositiveInt, Preset,
+                    Stride, Text)
 
 
 @with_config(SECTION)
@@ -188,46 +165,6 @@ class Gate:
     """"no lower accuracy and no higher TISA than the promoted model" allow a change of at most this
     many standard errors of the two models' paired difference on the same states (bounded from their
     error counts and their TISA above the oracle's: gate.paired_se, gate.paired_tisa_se); 0: none"""
-
-
-@with_config(SECTION)
-@dataclass(frozen=True)
-class Simulate:
-    """Closed-loop fleet simulation (pipeline/sim/: `python -m pipeline simulate`)."""
-    hours: PositiveFloat = 8.0
-    """simulated shift length, hours"""
-    vehicles: PositiveInt = 4
-    """fleet size"""
-    task_rate_per_hour: PositiveFloat = 60.0
-    """Poisson arrivals of pickup tasks at random free slots, per hour"""
-    speed_empty: PositiveFloat = 2.0
-    """m/s, driving to a pickup"""
-    speed_loaded: PositiveFloat = 1.5
-    """m/s, carrying a pallet to the dock"""
-    pick_seconds: NonNegativeFloat = 30.0
-    """s, service time at the slot"""
-    drop_seconds: NonNegativeFloat = 20.0
-    """s, service time at the dock"""
-    traffic_rule: TrafficRule = "slowdown"
-    """"slowdown" (default): a move into an aisle cell runs at speed / (1 + slowdown_per_vehicle *
-    other vehicles in that aisle); "no_passing": a vehicle waits rather than enter an aisle cell another
-    one holds; "aisle_exclusive": one vehicle per aisle, the others wait at its mouth in order of arrival
-    (pipeline/sim/traffic.py); "none" """
-    slowdown_per_vehicle: NonNegativeFloat = 0.5
-    """fraction of free-flow time added per other vehicle in the aisle"""
-    no_passing_patience: NonNegativeFloat = 10.0
-    """s; a vehicle blocked this long may sidestep to any free neighbour cell"""
-    default_dock: Corner = "lower-left"
-    """when tasks.yaml has no docks: the operating-area cell nearest this corner of the map"""
-    scene_seconds: NonNegativeFloat = 10.0
-    """simulated s between foxglove.SceneUpdate messages on /scene; 0: none"""
-    seeds: PositiveInt = 10
-    """seeds per policy in --compare and per condition in --sweep"""
-    sweep_rates: Annotated[list[PositiveFloat], Field(min_length=1)] = field(
-        default_factory=lambda: [30.0, 60.0, 120.0, 240.0])
-    """tasks/hour in --sweep"""
-    sweep_fleets: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [2, 4, 8])
-    """vehicles in --sweep"""
 
 
 @with_config(SECTION)
@@ -403,6 +340,10 @@ class Settings:
     """the network and its training (section train)"""
     gate: Gate = field(default_factory=Gate)
     """the promotion bars (section gate)"""
+    rule: Rule = field(default_factory=Rule)
+    """how a decision weighs the orders' priorities and due times (section rule)"""
+    battery: Battery = field(default_factory=Battery)
+    """the vehicles' battery model (section battery)"""
     simulate: Simulate = field(default_factory=Simulate)
     """the fleet simulation (section simulate)"""
     retrain: Retrain = field(default_factory=Retrain)

@@ -14,7 +14,8 @@ from .batching import Batchable
 from .learn import mix_pairs, mix_scenario
 from .metrics import checks, paired_se
 from .oracle import ranking_from_counts
-from .policy import ModelPolicy, Requests, StateError, requests_of
+from .attributes import Hierarchy
+from .policy import ModelPolicy, Requests, StateError, narrowed, requests_of
 from .recipe import SCENARIO_ROUND, replay_pair_round, round_rng
 from .states import draw
 
@@ -86,9 +87,12 @@ def pool_of_states(states, source: int) -> Pool:
                 np.full(len(states), source, np.int64))
 
 
-def pool_from_decisions(path, decisions: list[dict], grid, reach: float, source: int) -> Pool:
+def pool_from_decisions(path, decisions: list[dict], grid, reach: float, source: int, rule=None) -> Pool:
     """The states of logged decisions (pipeline.Decision messages); one clear error, naming `path` (the log,
-    or the roll-out the messages came from), for a state this layout cannot read."""
+    or the roll-out the messages came from), for a state this layout cannot read. A state with attributes is
+    kept as the networks decided it: its pending tasks narrowed by the rule's upper levels (`rule`, a
+    core.attributes.Hierarchy, default the default settings'), where the paper's rule, the label, is the
+    extended rule's choice; a charge decision, which no network made, is left out."""
     states = []
     for i, d in enumerate(decisions):
         if not isinstance(d, dict) or "state" not in d:
@@ -99,8 +103,11 @@ def pool_from_decisions(path, decisions: list[dict], grid, reach: float, source:
     except StateError as exc:
         raise LayoutError(f"{path}: /decisions message {exc.index}, {exc} (layout {grid.name}); expected "
                           f"decisions made on this layout") from None
+    if req.attrs is not None:
+        keep, charge = (rule or Hierarchy(grid)).candidates(req)
+        req = narrowed(req, np.flatnonzero(charge < 0), keep)
     pend = [list(r[:n]) for r, n in zip(req.pending.tolist(), req.n_pending)]
-    return Pool(req.vehicle.astype(np.int64), pad(pend), pad(req.dest), np.full(len(states), source, np.int64))
+    return Pool(req.vehicle.astype(np.int64), pad(pend), pad(req.dest), np.full(len(pend), source, np.int64))
 
 
 # ---------------------------------------------------------------- labels

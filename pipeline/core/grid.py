@@ -9,6 +9,7 @@ core.distances: its move graph (4-moves, and diagonals without corner cutting) a
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 from dataclasses import dataclass
@@ -34,6 +35,8 @@ class Tasks:
     xy: np.ndarray                     # (S, 2) metres, map frame
     dock_ids: list[str]
     dock_xy: np.ndarray                # (D, 2) metres, map frame
+    charger_ids: list[str] = dataclasses.field(default_factory=list)
+    charger_xy: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))   # (C, 2) metres
 
 
 def layout_digest(grid: "Layout") -> str:
@@ -47,6 +50,9 @@ def layout_digest(grid: "Layout") -> str:
         h.update(np.ascontiguousarray(part).tobytes())
     h.update("\0".join([*grid.task_ids, "|", *grid.aisle_names, "|", *grid.dock_ids]).encode())
     h.update(str(tuple(grid.cells.shape)).encode())
+    if grid.charger_ids:      # a layout without chargers keeps the digest it had before there were any
+        h.update(np.round(np.asarray(grid.charger_xy, np.float64).reshape(-1), 6).tobytes())
+        h.update("\0".join(["|chargers", *grid.charger_ids]).encode())
     return h.hexdigest()
 
 
@@ -68,6 +74,8 @@ class Layout:
     map_shape: tuple[int, int]         # pixels of the source image
     resolution: float                  # metres per pixel of the source image
     cell_choice: dict | None = None    # cell_size auto: {"cell_size", "reason"} (ingest reports it; not saved)
+    charger_ids: list[str] = dataclasses.field(default_factory=list)     # tasks.yaml's chargers
+    charger_xy: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros((0, 2)))   # (C, 2) metres
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -108,9 +116,10 @@ def parse_tasks(path: Path) -> Tasks:
     doc = read_yaml(path, "a mapping with a 'tasks' list")
     if not isinstance(doc, dict) or "tasks" not in doc:
         raise LayoutError(f"{path}: missing required key 'tasks'; expected a mapping with a 'tasks' list")
-    unknown = set(doc) - {"tasks", "docks"}
+    unknown = set(doc) - {"tasks", "docks", "chargers"}
     if unknown:
-        raise LayoutError(f"{path}: unknown key '{sorted(map(str, unknown))[0]}'; expected 'tasks' and optionally 'docks'")
+        raise LayoutError(f"{path}: unknown key '{sorted(map(str, unknown))[0]}'; expected 'tasks' and optionally "
+                          f"'docks' and 'chargers'")
     raw = doc["tasks"]
     if not isinstance(raw, list) or not raw:
         raise LayoutError(f"{path}: 'tasks' is {raw!r}; expected a non-empty list of {{id, aisle, x, y}}")
@@ -152,7 +161,11 @@ def parse_tasks(path: Path) -> Tasks:
     if not isinstance(docks, list):
         raise LayoutError(f"{path}: 'docks' is {docks!r}; expected a list of {{id, x, y}}")
     dock_ids, _, dock_xy = entries(docks, "docks", False)
-    return Tasks(ids, aisles, xy, dock_ids, dock_xy)
+    chargers = doc.get("chargers") or []
+    if not isinstance(chargers, list):
+        raise LayoutError(f"{path}: 'chargers' is {chargers!r}; expected a list of {{id, x, y}}")
+    charger_ids, _, charger_xy = entries(chargers, "chargers", False)
+    return Tasks(ids, aisles, xy, dock_ids, dock_xy, charger_ids, charger_xy)
 
 
 # ---------------------------------------------------------------- planning grid
@@ -330,7 +343,7 @@ def build_layout(layout_dir: Path, settings: Settings, progress: bool = False) -
                   cells=g.drivable.astype(np.uint8) * DRIVABLE, task_ids=tasks.ids, aisle_names=[],
                   task_aisle=np.zeros(0, int), task_xy=tasks.xy, pick=g.pick, dist=DistTable.empty(h * w),
                   dock_ids=tasks.dock_ids, dock_xy=tasks.dock_xy, map_shape=(h_px, w_px), resolution=res,
-                  cell_choice=choice)
+                  cell_choice=choice, charger_ids=tasks.charger_ids, charger_xy=tasks.charger_xy)
     grid.cells[g.area] = AREA
     grid.dist = path_table(g.area, cs, g.pick, progress)
     grid.aisle_names = list(dict.fromkeys(tasks.aisles))

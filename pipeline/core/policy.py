@@ -10,13 +10,19 @@ import numpy as np
 import torch
 
 from ..config.errors import LayoutError
+from .attributes import Attributes, Hierarchy
 from .grid import Layout
 from .mapio import is_number
 from .oracle import oracle_from_counts
 from .runtime import for_batches, for_one
 from .states import render
 
-POLICIES = ("oracle", "std", "model")
+POLICIES = ("oracle", "std", "opentcs", "model")
+# The baselines over states with attributes (the oracle is settings.rule.order, feasibility first): std, the
+# nearest task, blind to batteries; opentcs, openTCS's dispatcher ordering its order candidates by
+# DEADLINE_AT_RISK_FIRST, BY_DEADLINE, BY_INITIAL_ROUTING_COSTS, a vehicle below the reserve sent to charge
+# (docs/attributes.md says what openTCS ships and why this is the fair baseline).
+BASELINES = {"std": (("path",), "none"), "opentcs": (("due", "deadline", "path"), "critical")}
 
 
 @dataclass
@@ -26,30 +32,83 @@ class Requests:
     n_pending: np.ndarray    # (N,)
     counts: np.ndarray       # (N, A) other-vehicle destinations per aisle
     dest: list[list[int]]
+    attrs: Attributes | None = None   # priorities, due times, docks, batteries; None: none given (the paper's state)
 
 
 class StateError(LayoutError):
-    """A refused state: `index` in its batch, `field` the key at fault (vehicle, pending, destinations)."""
+    """A refused state: `index` in its batch, `field` the key at fault (vehicle, pending[2].priority, ...)."""
 
     def __init__(self, index: int, field: str, message: str):
         super().__init__(message)
         self.index, self.field = index, field
 
 
+PENDING_KEYS = ("id", "priority", "due_in_s", "dock")
+
+
+def _pending_entry(i: int, j: int, entry, grid: Layout) -> tuple[str, int, float, int, bool]:
+    """(id, priority, due_s, dock index, attributes given) of entry j of state i's pending list."""
+    if isinstance(entry, str):
+        return entry, 0, np.inf, -1, False
+    where = f"pending[{j}]"
+    if not isinstance(entry, dict):
+        raise StateError(i, where, f"'{where}' is {entry!r}; expected a task id or an object {{id, priority, "
+                                   f"due_in_s, dock}}")
+    extra = sorted(map(str, set(entry) - set(PENDING_KEYS)))
+    if extra:
+        raise StateError(i, f"{where}.{extra[0]}", f"'{where}' has unknown key '{extra[0]}'; expected "
+                                                   f"{', '.join(PENDING_KEYS)}")
+    tid, prio, due, dock = (entry.get(k) for k in PENDING_KEYS)
+    if not isinstance(tid, str):
+        raise StateError(i, f"{where}.id", f"'{where}.id' is {tid!r}; expected a task id")
+    if prio is None:
+        prio = 0
+    if type(prio) is not int or abs(prio) >= 2**31:
+        raise StateError(i, f"{where}.priority", f"'{where}.priority' is {prio!r}; expected an integer class "
+                                                 f"(higher first, default 0)")
+    if due is not None and not is_number(due):
+        raise StateError(i, f"{where}.due_in_s", f"'{where}.due_in_s' is {due!r}; expected seconds until the task "
+                                                 f"must be picked (a number), or null")
+    if dock is not None and dock not in grid.dock_ids:
+        known = f"one of {', '.join(grid.dock_ids[:5])}" if grid.dock_ids else "none: tasks.yaml lists no docks"
+        raise StateError(i, f"{where}.dock", f"'{where}.dock' is {dock!r}; expected a dock id of tasks.yaml ({known})")
+    return (tid, prio, np.inf if due is None else float(due), -1 if dock is None else grid.dock_ids.index(dock),
+            set(entry) != {"id"})
+
+
+def _battery(i: int, v: dict, grid: Layout) -> float:
+    b = v.get("battery")
+    if b is None:
+        return np.nan
+    if not is_number(b) or not 0 <= b <= 1:
+        raise StateError(i, "vehicle.battery", f"'vehicle.battery' is {b!r}; expected a state of charge from 0 to 1")
+    if not grid.charger_ids:
+        raise StateError(i, "vehicle.battery", "'vehicle.battery' is given but tasks.yaml lists no chargers; expected "
+                                               "'chargers: [{id, x, y}]' in tasks.yaml to send a vehicle to charge")
+    return float(b)
+
+
 def requests_of(states: list, grid: Layout, reach: float) -> tuple[Requests, np.ndarray]:
     """(Requests, (N, 2) vehicle positions as given) of a batch of contract states; StateError on the
-    first bad one."""
+    first bad one. Requests.attrs is None unless some state gives a pending object or a battery."""
     slot_of = {tid: i for i, tid in enumerate(grid.task_ids)}
-    xy, pend, dests = [], [], []
+    xy, pend, dests, extras, batteries, given = [], [], [], [], [], False
     for i, state in enumerate(states):
         if not isinstance(state, dict):
             raise StateError(i, "", f"found {type(state).__name__}; expected an object with vehicle, pending, destinations")
         v = state.get("vehicle")
         if not (isinstance(v, dict) and all(is_number(v.get(k)) for k in ("x", "y"))):   # finite, fits a float
             raise StateError(i, "vehicle", f"'vehicle' is {v!r}; expected {{\"x\": metres, \"y\": metres}}")
+        batteries.append(_battery(i, v, grid))
+        raw = state.get("pending")
+        if not isinstance(raw, list):
+            raise StateError(i, "pending", f"'pending' is {raw!r}; expected a list of task ids or {{id, priority, "
+                                           f"due_in_s, dock}} objects")
+        entries = [_pending_entry(i, j, e, grid) for j, e in enumerate(raw)]
+        given = given or any(e[4] for e in entries) or not np.isnan(batteries[-1])
+        extras.append([e[1:4] for e in entries])
         lists = {}
-        for key in ("pending", "destinations"):
-            ids = state.get(key, [] if key == "destinations" else None)
+        for key, ids in (("pending", [e[0] for e in entries]), ("destinations", state.get("destinations", []))):
             if not isinstance(ids, list) or not all(isinstance(t, str) for t in ids):
                 raise StateError(i, key, f"'{key}' is {ids!r}; expected a list of task ids")
             unknown = [t for t in ids if t not in slot_of]
@@ -76,19 +135,29 @@ def requests_of(states: list, grid: Layout, reach: float) -> tuple[Requests, np.
     counts = np.zeros((n, len(grid.aisle_names)), np.int64)
     rows = np.repeat(np.arange(n), [len(d) for d in dests])
     np.add.at(counts, (rows, grid.task_aisle[np.concatenate(dests).astype(np.int64)] if len(rows) else []), 1)
-    return Requests(cells, pending, np.array([len(p) for p in pend]), counts, dests), np.array(xy, float)
+    attrs = None
+    if given:
+        padded = [e + [e[0]] * (width - len(e)) for e in extras]
+        attrs = Attributes(np.array([[t[0] for t in e] for e in padded], np.int64),
+                           np.array([[t[1] for t in e] for e in padded], np.float64),
+                           np.array([[t[2] for t in e] for e in padded], np.int64), np.array(batteries, np.float64))
+    return Requests(cells, pending, np.array([len(p) for p in pend]), counts, dests, attrs), np.array(xy, float)
 
 
-def choose(grid: Layout, req: Requests, policy: str, model=None) -> np.ndarray:
-    """(N,) chosen slot per request."""
+def choose(grid: Layout, req: Requests, policy: str, model=None, rule: Hierarchy | None = None) -> np.ndarray:
+    """(N,) chosen slot per request; with attributes, -1 - charger for a vehicle sent to charge (charger_of).
+    `rule`: the settings' hierarchy for states with attributes (default: the default settings')."""
+    if policy not in POLICIES:
+        raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
+    if policy == "model":
+        return model.choose(grid, req, rule)
+    if req.attrs is not None:
+        rule = rule or Hierarchy(grid)
+        return rule.choose(req, *BASELINES[policy]) if policy in BASELINES else rule.choose(req)
     if policy == "oracle":
         return oracle_from_counts(grid.dist, grid.task_aisle, req.counts, req.vehicle, req.pending)
-    if policy == "std":
-        # Nearest task; padding repeats a row's first slot, so it never changes the answer.
-        return oracle_from_counts(grid.dist, grid.task_aisle, np.zeros_like(req.counts), req.vehicle, req.pending)
-    if policy == "model":
-        return model.choose(grid, req)
-    raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
+    # std, opentcs: nearest task; padding repeats a row's first slot, so it never changes the answer.
+    return oracle_from_counts(grid.dist, grid.task_aisle, np.zeros_like(req.counts), req.vehicle, req.pending)
 
 
 # States per eager forward pass in a batch. Past a few dozen states the activations of one pass outgrow
@@ -147,9 +216,24 @@ class ModelPolicy:
         keys = np.array(sorted(self.nets))
         return keys[np.abs(keys[None, :] - np.asarray(n_pending)[:, None]).argmin(1)]
 
-    def decide(self, grid: Layout, req: Requests) -> tuple[np.ndarray, np.ndarray]:
+    def decide(self, grid: Layout, req: Requests, rule: Hierarchy | None = None) -> tuple[np.ndarray, np.ndarray]:
         """((N,) chosen slot, (N,) confidence): the best-scoring pending slot, and the softmax margin
-        between the two best pending slots (1.0 when one task is pending). Pure: no clock, no log."""
+        between the two best pending slots (1.0 when one task is pending). Pure: no clock, no log.
+
+        With attributes, the levels of the rule above the paper's (feasibility, due, priority: `rule`, default
+        the default settings') narrow each state's pending tasks first and the networks decide among what is
+        left, as the paper's rule would; a charge decision (-1 - charger) and a single task left need no
+        network and have confidence 1.0."""
+        if req.attrs is None:
+            return self._decide(grid, req)
+        keep, charge = (rule or Hierarchy(grid)).candidates(req)
+        chosen, confidence = -1 - charge, np.ones(len(charge))
+        rows = np.flatnonzero(charge < 0)
+        if len(rows):
+            chosen[rows], confidence[rows] = self._decide(grid, narrowed(req, rows, keep))
+        return chosen, confidence
+
+    def _decide(self, grid: Layout, req: Requests) -> tuple[np.ndarray, np.ndarray]:
         n, n_slots = len(req.vehicle), len(grid.task_ids)
         chosen = np.empty(n, np.int64)
         confidence = np.empty(n, np.float64)
@@ -174,8 +258,8 @@ class ModelPolicy:
                 confidence[rows] = (top[:, 0] - (top[:, 1] if top.shape[1] > 1 else 0.0)).numpy()
         return chosen, confidence
 
-    def choose(self, grid: Layout, req: Requests) -> np.ndarray:
-        return self.decide(grid, req)[0]
+    def choose(self, grid: Layout, req: Requests, rule: Hierarchy | None = None) -> np.ndarray:
+        return self.decide(grid, req, rule)[0]
 
     def warm(self, grid: Layout) -> None:
         """One decision per network on a state of its own pending count (and on two, with `batch_threads`),
@@ -189,25 +273,59 @@ class ModelPolicy:
                                            np.full(n, k), np.zeros((n, n_aisles), np.int64), [[]] * n))
 
 
+def narrowed(req: Requests, rows: np.ndarray, keep: np.ndarray) -> Requests:
+    """The states `rows` of `req` with only the pending tasks `keep` (N, P) marks, without attributes."""
+    kept = [[int(s) for s, k in zip(req.pending[i, :req.n_pending[i]], keep[i, :req.n_pending[i]]) if k]
+            for i in rows]
+    width = max([len(k) for k in kept] + [1])
+    return Requests(req.vehicle[rows], np.array([k + [k[0]] * (width - len(k)) for k in kept], np.int64).reshape(-1, width),
+                    np.array([len(k) for k in kept]), req.counts[rows], [req.dest[i] for i in rows])
+
+
 def _scored(net, x: torch.Tensor) -> torch.Tensor:
     with torch.inference_mode():          # per thread: a pool's threads do not inherit the caller's mode
         return net(x)
+
+
+def state_of(grid: Layout, req: Requests, i: int, xy) -> dict:
+    """State i of `req` in the dispatch contract: a pending task with attributes as an object of those given,
+    the vehicle's battery when given."""
+    ids, a, n = grid.task_ids, req.attrs, req.n_pending[i]
+    vehicle = {"x": float(xy[0]), "y": float(xy[1])}
+    pending = [ids[s] for s in req.pending[i, :n]]
+    if a is not None:
+        if not np.isnan(a.battery[i]):
+            vehicle["battery"] = float(a.battery[i])
+        for j in range(n):
+            extra = {**({"priority": int(a.priority[i, j])} if a.priority[i, j] else {}),
+                     **({"due_in_s": float(a.due_s[i, j])} if np.isfinite(a.due_s[i, j]) else {}),
+                     **({"dock": grid.dock_ids[a.dock[i, j]]} if a.dock[i, j] >= 0 else {})}
+            if extra:
+                pending[j] = {"id": pending[j], **extra}
+    return {"vehicle": vehicle, "pending": pending, "destinations": [ids[s] for s in req.dest[i]]}
+
+
+def decided(grid: Layout, req: Requests, chosen: np.ndarray) -> list[dict]:
+    """What each state was answered: {task, aisle, tisa} or {charge} (a vehicle sent to a charger)."""
+    out = []
+    for i, c in enumerate(chosen):
+        if c < 0:
+            out.append({"charge": grid.charger_ids[-1 - c]})
+        else:
+            out.append({"task": grid.task_ids[c], "aisle": grid.aisle_names[grid.task_aisle[c]],
+                        "tisa": int(1 + req.counts[i, grid.task_aisle[c]])})
+    return out
 
 
 def decision_messages(grid: Layout, req: Requests, chosen: np.ndarray, confidence: np.ndarray,
                       model_sha256: list[str], latency_ms: float, xy: np.ndarray | None = None,
                       source: str = "") -> list[dict]:
     """One `/decisions` message (schema pipeline.Decision) per state: the state in the dispatch contract,
-    the chosen task and aisle, the confidence, the deciding weights' SHA-256 and the latency (ms per
-    state). `xy` (N, 2) metres: the positions as asked; default the centres of the vehicles' cells."""
+    the chosen task and aisle (or the charger), the confidence, the deciding weights' SHA-256 and the latency
+    (ms per state). `xy` (N, 2) metres: the positions as asked; default the centres of the vehicles' cells."""
     xy = grid.cell_centres(req.vehicle) if xy is None else np.asarray(xy, float)
-    tisa = 1 + req.counts[np.arange(len(chosen)), grid.task_aisle[chosen]]
-    h, w = grid.shape
-    ids = grid.task_ids
-    return [{"state": {"vehicle": {"x": float(xy[i, 0]), "y": float(xy[i, 1])},
-                       "pending": [ids[s] for s in req.pending[i, :req.n_pending[i]]],
-                       "destinations": [ids[s] for s in req.dest[i]]},
-             "task": ids[c], "aisle": grid.aisle_names[grid.task_aisle[c]], "tisa": int(tisa[i]),
+    w = grid.shape[1]
+    return [{"state": state_of(grid, req, i, xy[i]), **answer,
              "confidence": float(confidence[i]), "model_sha256": model_sha256[i], "latency_ms": float(latency_ms),
              "vehicle_cell": [int(req.vehicle[i] // w), int(req.vehicle[i] % w)], "source": source}
-            for i, c in enumerate(chosen)]
+            for i, answer in enumerate(decided(grid, req, chosen))]

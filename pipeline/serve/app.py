@@ -37,6 +37,7 @@ from ..artifacts.npz import load_layout
 from ..artifacts.paths import artifacts_of
 from ..artifacts.policy import ensure_derived
 from ..config import load_settings
+from ..core.attributes import Hierarchy
 from ..core.policy import StateError, requests_of
 from .dispatch import answers, model_decisions
 from .service import DecisionLog, ModelWatch
@@ -48,14 +49,26 @@ class Vehicle(BaseModel):
     model_config = ConfigDict(extra="forbid")
     x: float = Field(strict=True, allow_inf_nan=False, description="metres, map frame")
     y: float = Field(strict=True, allow_inf_nan=False, description="metres, map frame")
+    battery: float | None = Field(None, strict=True, ge=0, le=1, description="state of charge, 0-1 (default: "
+                                                                             "none, never checked)")
+
+
+class Pending(BaseModel):
+    """A pending task with what the order carries (docs/attributes.md)."""
+    model_config = ConfigDict(extra="forbid")
+    id: str = Field(description="task id from tasks.yaml")
+    priority: int = Field(0, strict=True, ge=-2**31 + 1, le=2**31 - 1, description="class, higher first")
+    due_in_s: float | None = Field(None, strict=True, allow_inf_nan=False, description="s until it must be picked")
+    dock: str | None = Field(None, description="drop-off dock id of tasks.yaml (default: the nearest)")
 
 
 class State(BaseModel):
-    """One dispatch state (DESIGN.md): the deciding vehicle, the pending task ids, the other vehicles'
-    assigned pickups."""
+    """One dispatch state (DESIGN.md): the deciding vehicle, the pending tasks (ids, or objects with the
+    order's attributes), the other vehicles' assigned pickups."""
     model_config = ConfigDict(extra="forbid")
     vehicle: Vehicle
-    pending: list[str] = Field(description="task ids from tasks.yaml to choose from (at least one)")
+    pending: list[str | Pending] = Field(description="task ids from tasks.yaml to choose from (at least one), "
+                                                     "or {id, priority, due_in_s, dock} objects")
     destinations: list[str] = Field(default_factory=list, description="other vehicles' assigned pickups")
 
 
@@ -222,6 +235,7 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
     art = artifacts_of(layout_dir, artifacts_root)
     ensure_derived(layout_dir, art, settings)
     grid = load_layout(paths.layout_npz(art))
+    rule = Hierarchy(grid, settings)
     watch = ModelWatch(art, grid, paths.promoted_dir(art), check_seconds)
     dlog = DecisionLog(log_dir or paths.logs_dir(art), {"layout_dir": str(layout_dir), "artifacts": str(art),
                                                         "rotate_decisions": rotate_decisions,
@@ -240,7 +254,7 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
 
     @app.post("/v1/dispatch")
     def dispatch(body: Any = Body(..., description="a state object or a list of them")):
-        return decide(body, grid, settings.reach, watch, dlog, counts)
+        return decide(body, grid, settings.reach, watch, dlog, counts, rule)
 
     @app.get("/v1/health")
     def health():
@@ -322,7 +336,7 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), host: str | 
     uvicorn.run(app, host=host, port=port, log_level="warning", access_log=False)
 
 
-def decide(body, grid, reach: float, watch: ModelWatch, dlog: DecisionLog, counts: Counts):
+def decide(body, grid, reach: float, watch: ModelWatch, dlog: DecisionLog, counts: Counts, rule: Hierarchy):
     """POST /v1/dispatch: one state or a list of them, checked, decided by the promoted model, logged."""
     if isinstance(body, dict):
         raw, prefix = [body], ("body",)
@@ -340,7 +354,7 @@ def decide(body, grid, reach: float, watch: ModelWatch, dlog: DecisionLog, count
         counts.refused()
         return refused(pydantic_errors(exc, ("body",)) if prefix is None else
                        [(f.replace("body[0]", "body", 1), m) for f, m in pydantic_errors(exc, ("body",))])
-    plain = [s.model_dump() for s in states]
+    plain = [s.model_dump(exclude_none=True, exclude_defaults=True) for s in states]
     try:
         req, xy = requests_of(plain, grid, reach)
     except StateError as exc:
@@ -348,7 +362,7 @@ def decide(body, grid, reach: float, watch: ModelWatch, dlog: DecisionLog, count
         where = "body" if prefix is not None else f"body[{exc.index}]"
         return refused([(f"{where}.{exc.field}" if exc.field else where, str(exc))])
     model = watch.get()                # this request decides with this model to its end
-    chosen, messages = model_decisions(grid, req, model.policy, xy, "serve")
+    chosen, messages = model_decisions(grid, req, model.policy, xy, "serve", rule)
     dlog.write(messages)
     counts.answered(len(messages))
     out = [{**a, "confidence": m["confidence"], "model_sha256": m["model_sha256"], "latency_ms": m["latency_ms"]}

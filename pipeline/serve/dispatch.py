@@ -4,8 +4,12 @@ Reads:  artifacts/<layout>/layout.npz (+ segment.npz and promoted/ for --policy 
         rebuilt from the layout folder when missing, artifacts.policy.ensure_derived), a JSONL file of states
         (DESIGN.md's contract), one per line:
         {"vehicle": {"x": 1.0, "y": 2.0}, "pending": ["T001", "T007"], "destinations": ["T020"]}
+        A pending entry may be an object with the order's attributes, the vehicle may carry its battery
+        (docs/attributes.md): {"vehicle": {"x": 1.0, "y": 2.0, "battery": 0.4},
+        "pending": [{"id": "T001", "priority": 1, "due_in_s": 240, "dock": "D2"}, "T007"], "destinations": []}
 Writes: one JSON object per input line to standard output, in input order:
-        {"task": "T007", "aisle": "A2", "tisa": 1, "vehicle_cell": [row, col]}
+        {"task": "T007", "aisle": "A2", "tisa": 1, "vehicle_cell": [row, col]}, or for a vehicle sent to
+        charge {"charge": "C1", "vehicle_cell": [row, col]}
         (--policy model adds "confidence"); with --policy model, one /decisions message per state in
         artifacts/<layout>/logs/dispatch-*.mcap.
 
@@ -23,7 +27,8 @@ import numpy as np
 
 from ..config import LayoutError
 from ..core.grid import Layout
-from ..core.policy import POLICIES, Requests, StateError, choose, decision_messages, requests_of
+from ..core.attributes import Hierarchy
+from ..core.policy import POLICIES, Requests, StateError, choose, decided, decision_messages, requests_of
 
 
 def parse_requests(path: Path, grid: Layout, reach: float) -> Requests:
@@ -58,18 +63,18 @@ def parse_states_file(path: Path, grid: Layout, reach: float) -> tuple[Requests,
 
 
 def answers(grid: Layout, req: Requests, chosen: np.ndarray) -> list[dict]:
-    """The contract's answer per state: task, aisle, TISA, the snapped vehicle cell."""
-    tisa = 1 + req.counts[np.arange(len(chosen)), grid.task_aisle[chosen]]
-    h, w = grid.shape
-    return [{"task": grid.task_ids[c], "aisle": grid.aisle_names[grid.task_aisle[c]], "tisa": int(t),
-             "vehicle_cell": [int(v // w), int(v % w)]} for c, t, v in zip(chosen, tisa, req.vehicle)]
+    """The contract's answer per state: task, aisle, TISA (or the charger a vehicle is sent to), the snapped
+    vehicle cell."""
+    w = grid.shape[1]
+    return [{**a, "vehicle_cell": [int(v // w), int(v % w)]} for a, v in zip(decided(grid, req, chosen), req.vehicle)]
 
 
-def model_decisions(grid: Layout, req: Requests, model, xy=None, source: str = "") -> tuple[np.ndarray, list[dict]]:
-    """(chosen slots, /decisions messages) of one batch through the model; latency is the batch's
-    wall time over its states."""
+def model_decisions(grid: Layout, req: Requests, model, xy=None, source: str = "",
+                    rule: Hierarchy | None = None) -> tuple[np.ndarray, list[dict]]:
+    """(chosen slots, /decisions messages) of one batch through the model (`rule`: the settings' hierarchy for
+    states with attributes); latency is the batch's wall time over its states."""
     t0 = time.perf_counter()
-    chosen, confidence = model.decide(grid, req)
+    chosen, confidence = model.decide(grid, req, rule)
     latency_ms = 1000 * (time.perf_counter() - t0) / len(chosen)
     shas = [model.weights_sha256.get(int(p), "") for p in model.scenario_of(req.n_pending)]
     return chosen, decision_messages(grid, req, chosen, confidence, shas, latency_ms, xy, source)
@@ -92,19 +97,22 @@ def run(layout_dir: Path, policy: str, states_path: Path, artifacts_root: Path =
         grid = load_layout_of(art, log)
         log.add_input("states", Path(states_path))
         req, xy = parse_states_file(Path(states_path), grid, settings.reach)
+        rule = Hierarchy(grid, settings)
         if policy == "model":
             model = load_policy(art, grid, Path(model_path) if model_path else paths.promoted_dir(art), log)
             model.export_one = False     # a file is decided once: exporting for a lone state costs more than it saves
-            chosen, messages = model_decisions(grid, req, model, xy, "dispatch")
+            chosen, messages = model_decisions(grid, req, model, xy, "dispatch", rule)
             for m in messages:
                 log.log("/decisions", m, "pipeline.Decision")
         else:
-            chosen, messages = choose(grid, req, policy), None
+            chosen, messages = choose(grid, req, policy, rule=rule), None
         results = answers(grid, req, chosen)
         if messages:
             for r, m in zip(results, messages):
                 r["confidence"] = round(m["confidence"], 6)
         stream = out or sys.stdout
         stream.write("".join(json.dumps(r) + "\n" for r in results))
-        log.metrics({"policy": policy, "states": len(results), "mean_tisa": float(np.mean([r["tisa"] for r in results]))})
+        tisa = [r["tisa"] for r in results if "tisa" in r]
+        log.metrics({"policy": policy, "states": len(results), "mean_tisa": float(np.mean(tisa)) if tisa else None,
+                     "charge": len(results) - len(tisa)})
     return results

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.sparse.csgraph import dijkstra
 
 from ..config import Corner, LayoutError
+from ..core.attributes import corner_cell
 from ..core.distances import move_graph
 from ..core.grid import AREA, Layout
 
@@ -51,16 +52,6 @@ def next_hops(field_: np.ndarray, nbr: np.ndarray, step: np.ndarray) -> np.ndarr
     best = np.argmin(cand, axis=1)
     hop = nbr[np.arange(len(f)), best]
     return np.where(np.isfinite(f) & (f > 0) & np.isfinite(cand.min(axis=1)), hop, -1)
-
-
-def corner_cell(grid: Layout, corner: str) -> int:
-    """The operating-area cell nearest a corner of the map (ties: the smallest flat index)."""
-    h, w = grid.shape
-    x = grid.origin[0] + (w * grid.cell_size if corner.endswith("right") else 0.0)
-    y = grid.origin[1] + (h * grid.cell_size if corner.startswith("upper") else 0.0)
-    area = grid.area_cells
-    gap = np.hypot(*(grid.cell_centres(area) - (x, y)).T)
-    return int(area[np.argmin(gap)])
 
 
 @dataclass

@@ -44,6 +44,7 @@ from ..artifacts.provenance import provenance
 from ..audit import read_log, sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
+from ..core.attributes import Hierarchy
 from ..core.dagger import (HIST_BINS, Mixed, Pool, concat, confidences, decide, fine_tune_config, histogram,
                            oracle_labels, pool_from_decisions, replay_pool, selection, with_choice)
 from ..core.learn import accuracy, fingerprint, seed_text, train_scenario
@@ -78,10 +79,10 @@ def decision_files(given: list[Path]) -> list[Path]:
     return files
 
 
-def read_logs(files: list[Path], grid, reach: float, named: set) -> tuple[list[Pool], list[dict]]:
+def read_logs(files: list[Path], grid, settings, named: set) -> tuple[list[Pool], list[dict]]:
     """(pools, sources) of every log's decisions. A file named on the command line without decisions is an
     error; one found in a folder (a stage's audit log) is skipped."""
-    pools, sources = [], []
+    pools, sources, reach, rule = [], [], settings.reach, Hierarchy(grid, settings)
     for f in files:
         try:
             log = read_log(f)
@@ -95,9 +96,8 @@ def read_logs(files: list[Path], grid, reach: float, named: set) -> tuple[list[P
                 raise LayoutError(f"{f}: no /decisions messages (topics: {', '.join(sorted(log['topics'])) or 'none'}); "
                                   f"expected a log of dispatch, serve or simulate --policy model")
             continue
-        pools.append(pool_from_decisions(f, decisions, grid, reach, len(sources)))
-        sources.append({"kind": "log", "path": str(f), "sha256": sha256_file(f), "states": len(decisions),
-                        "complete": log["complete"]})
+        pools.append(pool_from_decisions(f, decisions, grid, reach, len(sources), rule))
+        sources.append({"kind": "log", "path": str(f), "sha256": sha256_file(f), "states": len(decisions), "complete": log["complete"]})
     if not pools:
         raise LayoutError(f"{', '.join(map(str, files))}: no /decisions messages in any of them; expected decision logs")
     return pools, sources
@@ -264,7 +264,7 @@ def gather(rnd: Round, files: list[Path], named: set, plan) -> tuple[Pool, np.nd
     meta = read_json(paths.sources_json(rd))
     if meta is None or not paths.gathered_npz(rd).is_file():
         if files:
-            pools, sources = read_logs(files, rnd.grid, rnd.settings.reach, named)
+            pools, sources = read_logs(files, rnd.grid, rnd.settings, named)
         else:
             pools, sources = rollouts(plan, rnd.settings, rnd.model, gather_seeds(rnd.k, r.rollout_seeds), 0,
                                       rnd.progress)

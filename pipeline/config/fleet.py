@@ -1,0 +1,94 @@
+"""The settings of the fleet and its orders: how the rule weighs a state's attributes (rule), the batteries'
+model (battery) and the closed-loop simulation (simulate). Sections of settings.Settings."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Annotated, Literal
+
+from pydantic import AfterValidator, Field, with_config
+
+from .types import SECTION, Corner, Fraction, NonNegativeFloat, PositiveFloat, PositiveInt, TrafficRule
+
+Level = Literal["due", "deadline", "priority", "traffic", "path"]
+LEVELS = ("due", "priority", "traffic", "path")     # the default order
+
+
+def _distinct(levels: list[str]) -> list[str]:
+    if len(set(levels)) < len(levels):
+        raise ValueError("lists a level twice; expected distinct levels")
+    return levels
+
+
+@with_config(SECTION)
+@dataclass(frozen=True)
+class Rule:
+    """The dispatch rule's hierarchy over what an order and a vehicle carry (docs/attributes.md). A task
+    the vehicle's battery cannot finish is never taken, whatever the order; among the rest, the levels
+    below decide in turn, and an exact tie on all of them goes to the task listed first in tasks.yaml."""
+    order: Annotated[list[Level], Field(min_length=1), AfterValidator(_distinct)] = field(
+        default_factory=lambda: list(LEVELS))
+    """the levels in the order they decide: "due" (tasks at risk of missing their due time first, earliest
+    due first), "priority" (the highest class first), "traffic" (fewest other vehicles heading to the
+    task's aisle), "path" (the nearest by path), "deadline" (every task by its due time, earliest first,
+    those without last: openTCS's BY_DEADLINE); the paper's rule is [traffic, path]"""
+    at_risk_s: NonNegativeFloat = 120.0
+    """s; a task is at risk when its slack, due_in_s less the path time to its pick cell at
+    simulate.speed_empty, is below this"""
+
+
+@with_config(SECTION)
+@dataclass(frozen=True)
+class Battery:
+    """The vehicles' battery, as state of charge (1 = full), for the rule's feasibility check and the
+    simulator (a vehicle that states no battery is never checked)."""
+    drain_per_m_empty: Fraction = 0.00005
+    """state of charge used per metre driven empty"""
+    drain_per_m_loaded: Fraction = 0.00008
+    """state of charge used per metre driven with a pallet"""
+    drain_per_lift: Fraction = 0.0005
+    """state of charge used by one pick or one drop"""
+    reserve: Fraction = 0.1
+    """a vehicle takes a task only if, having dropped it at its dock, it can still reach the nearest
+    charger with at least this state of charge; one that can take none is sent to charge"""
+    charge_per_s: PositiveFloat = 0.0003
+    """state of charge a charger adds per second (the simulator)"""
+
+
+@with_config(SECTION)
+@dataclass(frozen=True)
+class Simulate:
+    """Closed-loop fleet simulation (pipeline/sim/: `python -m pipeline simulate`)."""
+    hours: PositiveFloat = 8.0
+    """simulated shift length, hours"""
+    vehicles: PositiveInt = 4
+    """fleet size"""
+    task_rate_per_hour: PositiveFloat = 60.0
+    """Poisson arrivals of pickup tasks at random free slots, per hour"""
+    speed_empty: PositiveFloat = 2.0
+    """m/s, driving to a pickup"""
+    speed_loaded: PositiveFloat = 1.5
+    """m/s, carrying a pallet to the dock"""
+    pick_seconds: NonNegativeFloat = 30.0
+    """s, service time at the slot"""
+    drop_seconds: NonNegativeFloat = 20.0
+    """s, service time at the dock"""
+    traffic_rule: TrafficRule = "slowdown"
+    """"slowdown" (default): a move into an aisle cell runs at speed / (1 + slowdown_per_vehicle *
+    other vehicles in that aisle); "no_passing": a vehicle waits rather than enter an aisle cell another
+    one holds; "aisle_exclusive": one vehicle per aisle, the others wait at its mouth in order of arrival
+    (pipeline/sim/traffic.py); "none" """
+    slowdown_per_vehicle: NonNegativeFloat = 0.5
+    """fraction of free-flow time added per other vehicle in the aisle"""
+    no_passing_patience: NonNegativeFloat = 10.0
+    """s; a vehicle blocked this long may sidestep to any free neighbour cell"""
+    default_dock: Corner = "lower-left"
+    """when tasks.yaml has no docks: the operating-area cell nearest this corner of the map"""
+    scene_seconds: NonNegativeFloat = 10.0
+    """simulated s between foxglove.SceneUpdate messages on /scene; 0: none"""
+    seeds: PositiveInt = 10
+    """seeds per policy in --compare and per condition in --sweep"""
+    sweep_rates: Annotated[list[PositiveFloat], Field(min_length=1)] = field(
+        default_factory=lambda: [30.0, 60.0, 120.0, 240.0])
+    """tasks/hour in --sweep"""
+    sweep_fleets: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [2, 4, 8])
+    """vehicles in --sweep"""

@@ -1,0 +1,193 @@
+"""What orders and vehicles carry besides places, and the rule's hierarchy over it (docs/attributes.md).
+
+An order may carry a priority class (higher first), a due time (seconds until it must be picked) and a
+drop-off dock; a vehicle may carry its battery's state of charge. The hierarchy the paper's rule sits inside:
+  1. feasibility: a vehicle with a battery takes only a task it can finish (drive to the pick, pick, carry to
+     the task's dock, drop) and still reach the nearest charger with settings.battery.reserve left; one that
+     can take none is sent to the charger nearest it by path (a decision of its own kind);
+  2. then settings.rule.order, by default: due (tasks at risk first, earliest due first: at risk when the
+     slack, due_in_s less the path time to the pick at simulate.speed_empty, is below rule.at_risk_s),
+     priority (highest class first), traffic (fewest other vehicles heading to the aisle), path (nearest);
+  3. an exact tie on all of them goes to the task listed first in tasks.yaml (the smallest slot index).
+A state that carries none of it (no attributes: Requests.attrs is None) is decided by the paper's rule in
+core.oracle exactly as before; one whose attributes are all the defaults is decided the same way here (the
+same keys in the same order, tests/test_attributes.py).
+
+A chosen slot is an index >= 0; a charge decision is encoded as -1 - charger index (`charger_of`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+from scipy.sparse.csgraph import dijkstra
+
+from ..config import LayoutError, Settings
+from .distances import move_graph
+from .grid import AREA, Layout
+from .oracle import path_micrometres
+
+LATEST = np.iinfo(np.int64).max // 4    # a key no real value reaches: "not at risk", "infeasible"
+
+
+@dataclass
+class Attributes:
+    """A batch's attributes, aligned with Requests.pending (padding repeats a row's first task's)."""
+    priority: np.ndarray     # (N, P) int64 class, higher first; 0 when not given
+    due_s: np.ndarray        # (N, P) float64 s until the task must be picked; inf when not given
+    dock: np.ndarray         # (N, P) int64 index into Layout.dock_ids; -1: the nearest dock
+    battery: np.ndarray      # (N,) float64 state of charge, 0-1; nan when not given
+
+    @classmethod
+    def plain(cls, n: int, p: int) -> "Attributes":
+        return cls(np.zeros((n, p), np.int64), np.full((n, p), np.inf), np.full((n, p), -1, np.int64),
+                   np.full(n, np.nan))
+
+    def take(self, rows: np.ndarray, order: np.ndarray | None = None) -> "Attributes":
+        """The rows `rows`, their task columns reordered by `order` (len(rows), P') when given."""
+        cols = (lambda a: np.take_along_axis(a[rows], order, 1)) if order is not None else (lambda a: a[rows])
+        return Attributes(cols(self.priority), cols(self.due_s), cols(self.dock), self.battery[rows])
+
+
+def charger_of(chosen: np.ndarray) -> np.ndarray:
+    """(N,) the charger index of each charge decision in `chosen`, -1 for a task."""
+    chosen = np.asarray(chosen)
+    return np.where(chosen < 0, -1 - chosen, -1)
+
+
+def corner_cell(grid: Layout, corner: str) -> int:
+    """The operating-area cell nearest a corner of the map (ties: the smallest flat index)."""
+    h, w = grid.shape
+    x = grid.origin[0] + (w * grid.cell_size if corner.endswith("right") else 0.0)
+    y = grid.origin[1] + (h * grid.cell_size if corner.startswith("upper") else 0.0)
+    area = grid.area_cells
+    gap = np.hypot(*(grid.cell_centres(area) - (x, y)).T)
+    return int(area[np.argmin(gap)])
+
+
+def site_cells(grid: Layout, xy: np.ndarray, ids: list[str], kind: str, reach: float) -> np.ndarray:
+    """(K,) operating-area cell of each dock or charger, in tasks.yaml's order; a LayoutError naming the first
+    one off the drivable floor."""
+    cells, _ = grid.snap(np.asarray(xy, float).reshape(-1, 2), reach)
+    if (cells < 0).any():
+        i = int(np.flatnonzero(cells < 0)[0])
+        raise LayoutError(f"tasks.yaml: {kind} {ids[i]} at ({xy[i][0]:.2f}, {xy[i][1]:.2f}) has no operating-area "
+                          f"cell within reach {reach} m; expected a {kind} on the drivable floor")
+    return cells.astype(np.int64)
+
+
+class Hierarchy:
+    """The rule over a layout's states with attributes, for one set of settings. The charger and dock
+    distances are built at the first state that needs them (one Dijkstra from the chargers)."""
+
+    def __init__(self, grid: Layout, settings: Settings | None = None):
+        self.grid, self.settings = grid, settings or Settings()
+        self.rule, self.battery = self.settings.rule, self.settings.battery
+
+    @cached_property
+    def dock_cells(self) -> np.ndarray:
+        """(D,) the docks' cells in tasks.yaml's order; without docks, the simulator's default dock."""
+        g = self.grid
+        if g.dock_ids:
+            return site_cells(g, g.dock_xy, g.dock_ids, "dock", self.settings.reach)
+        return np.array([corner_cell(g, self.settings.simulate.default_dock)])
+
+    @cached_property
+    def charger_cells(self) -> np.ndarray:
+        return site_cells(self.grid, self.grid.charger_xy, self.grid.charger_ids, "charger", self.settings.reach)
+
+    @cached_property
+    def charger_field(self) -> np.ndarray:
+        """(C, H*W) path metres from each charger to every cell (inf off the operating area)."""
+        area = self.grid.cells == AREA
+        return np.atleast_2d(dijkstra(move_graph(area, self.grid.cell_size), directed=False,
+                                      indices=self.charger_cells))
+
+    @cached_property
+    def pick_dock(self) -> np.ndarray:
+        """(S, D) path metres from each slot's pick cell to each dock."""
+        return np.asarray(self.grid.dist[np.arange(len(self.grid.task_ids))[:, None], self.dock_cells[None, :]],
+                          np.float64)
+
+    def path_m(self, req) -> np.ndarray:
+        """(N, P) path metres from the vehicle to each pending pick cell."""
+        return np.asarray(self.grid.dist[req.pending, req.vehicle[:, None]], np.float64)
+
+    def feasible(self, req) -> np.ndarray:
+        """(N, P) bool: the vehicle can do the task and still reach a charger above the reserve (True where
+        no battery is given)."""
+        a, b = req.attrs, self.battery
+        has = ~np.isnan(a.battery)
+        if not has.any():
+            return np.ones(req.pending.shape, bool)
+        legs = self.pick_dock[req.pending]                                      # (N, P, D)
+        dock = np.where(a.dock >= 0, a.dock, np.argmin(legs, axis=2))          # the task's dock, or the nearest
+        loaded = np.take_along_axis(legs, dock[..., None], 2)[..., 0]
+        home = self.charger_field[:, self.dock_cells].min(0)[dock]              # dock -> nearest charger
+        need = (b.drain_per_m_empty * (self.path_m(req) + home) + b.drain_per_m_loaded * loaded
+                + 2 * b.drain_per_lift)
+        return ~has[:, None] | (a.battery[:, None] - need >= b.reserve)
+
+    def level_keys(self, req, level: str) -> np.ndarray:
+        """(N, P) int64 the key of one level of rule.order: smaller is better."""
+        a = req.attrs
+        if level == "path":
+            return path_micrometres(self.grid.dist, req.vehicle, req.pending)
+        if level == "traffic":
+            return np.take_along_axis(req.counts, self.grid.task_aisle[req.pending], axis=1).astype(np.int64)
+        if level == "priority":
+            return -a.priority.astype(np.int64)
+        if level == "deadline":
+            return np.where(np.isfinite(a.due_s), np.rint(np.where(np.isfinite(a.due_s), a.due_s, 0) * 1e3),
+                            LATEST).astype(np.int64)
+        if level == "due":
+            slack = a.due_s - self.path_m(req) / self.settings.simulate.speed_empty
+            at_risk = np.isfinite(a.due_s) & (slack < self.rule.at_risk_s)
+            return np.where(at_risk, np.rint(np.where(at_risk, a.due_s, 0) * 1e3), LATEST).astype(np.int64)
+        raise LayoutError(f"layout.yaml: 'rule.order' names {level!r}; expected levels of due, deadline, priority, "
+                          f"traffic, path")
+
+    def open_(self, req, energy: str) -> np.ndarray:
+        """(N, P) bool: the tasks a vehicle may take. energy "task": those it can finish (feasible); "critical":
+        all, unless its battery is below the reserve, then none (openTCS: a vehicle at critical energy takes
+        only a recharge order); "none": all."""
+        if energy == "task":
+            return self.feasible(req)
+        low = req.attrs.battery < self.battery.reserve if energy == "critical" else np.zeros(len(req.vehicle), bool)
+        return np.broadcast_to(~low[:, None], req.pending.shape)
+
+    def keys(self, req, levels, energy: str = "task") -> list[np.ndarray]:
+        """The (N, P) keys that decide, the first first: closed tasks last, then each level, then the slot."""
+        return [np.where(self.open_(req, energy), 0, LATEST), *(self.level_keys(req, lv) for lv in levels),
+                req.pending.astype(np.int64)]
+
+    def charge(self, req, feasible: np.ndarray) -> np.ndarray:
+        """(N,) the charger each vehicle with a battery and no feasible task goes to, -1 for the others."""
+        stuck = ~np.isnan(req.attrs.battery) & ~feasible.any(1)
+        out = np.full(len(stuck), -1, np.int64)
+        if stuck.any():
+            out[stuck] = np.argmin(self.charger_field[:, req.vehicle[stuck]], axis=0)
+        return out
+
+    def choose(self, req, levels=None, energy: str = "task") -> np.ndarray:
+        """(N,) chosen slot per state, or -1 - charger for a charge decision (charger_of); `levels` default
+        rule.order, `energy` as in open_."""
+        keys = self.keys(req, self.rule.order if levels is None else levels, energy)
+        best = np.lexsort(keys[::-1], axis=-1)[:, 0]
+        chosen = req.pending[np.arange(len(best)), best]
+        stuck = self.charge(req, keys[0] == 0)
+        return np.where(stuck >= 0, -1 - stuck, chosen)
+
+    def candidates(self, req) -> tuple[np.ndarray, np.ndarray]:
+        """((N, P) bool, (N,) charger or -1): the pending tasks still open when the levels of rule.order above
+        the first of traffic and path have decided (the paper's rule, which the networks learned, decides
+        among them), and the charge decisions."""
+        order = list(self.rule.order)
+        first = min([order.index(lv) for lv in ("traffic", "path") if lv in order] + [len(order)])
+        keys = self.keys(req, order[:first])[:-1]                  # the slot breaks no tie here
+        keep = np.ones(req.pending.shape, bool)
+        for k in keys:
+            k = np.where(keep, k, LATEST + 1)
+            keep &= k == k.min(axis=1, keepdims=True)
+        return keep, self.charge(req, keys[0] == 0)
