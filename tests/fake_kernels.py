@@ -5,6 +5,9 @@ Open-RMF's task API on its ROS 2 topics (a message stub: ApiRequest in, ApiRespo
 Each checks what it is sent against the spec and refuses as the spec documents (openTCS: 400, 404, 409 with
 a list of strings; RMF: a robot_task_response with success false), and each checks its own answers against
 the spec before giving them, so a test passing against it passes against the spec, not against the fake.
+Where the spec is silent or the real program answers otherwise, each follows the program's source, named
+beside each rule: the openTCS kernel makes an order RAW, its dispatcher makes it DISPATCHABLE, and only a
+DISPATCHABLE one is assigned (a veto is answered 500, which the spec documents for no call).
 """
 from __future__ import annotations
 
@@ -16,10 +19,11 @@ from urllib.parse import unquote
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, Response
 
-from fleet_specs import opentcs_body, rmf_schema, valid
+from fleet_specs import opentcs_body, opentcs_component, rmf_schema, valid
 
 CROCKFORD = "0123456789ABCDEFGHJKMNPQRSTVWXYZ"
 STAMP = "2026-12-15T06:00:00Z"
+VEHICLE = opentcs_component("schemas/objects-states/vehicle.yaml", "Vehicle")
 
 
 def ulid_like(n: int) -> str:
@@ -32,26 +36,123 @@ def ulid_like(n: int) -> str:
     return out
 
 
-def opentcs_vehicle(name: str, x_mm: int, y_mm: int, proc_state: str = "IDLE", order: str | None = None) -> dict:
-    """A whole v8 Vehicle (schemas/objects-states/vehicle.yaml: every required field), at (x, y) mm."""
-    return {
+def opentcs_vehicle(name: str, x_mm: int, y_mm: int, proc_state: str = "IDLE", order: str | None = None, *,
+                    state: str = "IDLE", **changes) -> dict:
+    """A whole v8 Vehicle (schemas/objects-states/vehicle.yaml: every required field), at (x, y) mm, with
+    `changes` to its top-level fields (integrationLevel="TO_BE_RESPECTED", energyLevel=10, paused=True...)."""
+    vehicle = {
         "name": name, "properties": {}, "history": {"entries": []},
         "boundingBox": {"length": 1000, "width": 1000, "height": 1000, "referenceOffset": {"x": 0, "y": 0}},
         "energyLevelThresholdSet": {"energyLevelCritical": 30, "energyLevelGood": 90,
                                     "energyLevelSufficientlyRecharged": 30, "energyLevelFullyRecharged": 90},
         "energyLevel": 100, "maxVelocity": 1000, "maxReverseVelocity": 1000, "rechargeOperation": "CHARGE",
-        "loadHandlingDevices": [], "state": {"state": "IDLE", "timestamp": STAMP},
+        "loadHandlingDevices": [], "state": {"state": state, "timestamp": STAMP},
         "procState": {"state": proc_state, "timestamp": STAMP}, "integrationLevel": "TO_BE_UTILIZED",
         "paused": False, "transportOrder": order, "orderSequence": None, "acceptableOrderTypes": [
             {"name": "*", "priority": 0}], "claimedResources": [], "allocatedResources": [],
         "currentPosition": "Point-0001", "pose": {"position": {"x": x_mm, "y": y_mm, "z": 0}, "orientationAngle": 90.0},
         "envelopeKey": "", "layout": {"routeColor": {"red": 255, "green": 0, "blue": 0}}}
+    return {**vehicle, **changes}
 
 
-def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
-    """The kernel's transport-order and vehicle calls of web API v8 under /v8; `app.state.orders` holds
-    the orders made, `app.state.vehicles` the vehicles by name."""
+# ---------------------------------------------------------------- the openTCS kernel's rules
+# Read in github.com/openTCS/opentcs at 8a7c09b5 (the vendored spec's snapshot); paths under
+# opentcs-strategies-default/src/main/java/org/opentcs/strategies/basic/dispatching/ unless named whole.
+
+TYPE_ANY = "*"           # opentcs-api-base/.../data/order/OrderConstants.java: TYPE_ANY; a created order's type
+TYPE_NONE = "-"          # defaults to TYPE_NONE (servicewebapi/v8/TransportOrderHandler.java, createOrder)
+OP_NOP = "NOP"           # DriveOrder.Destination.OP_NOP, allowed at every location (TransportOrderPoolManager.java)
+
+
+def assignment_veto(order: dict, vehicle: dict | None) -> str | None:
+    """TransportOrderAssignmentChecker.checkTransportOrderAssignment, in its order: the veto that refuses
+    an immediate assignment, or None (the order reservation pool, empty here, is left out)."""
+    if order["state"] != "DISPATCHABLE":
+        return "TRANSPORT_ORDER_STATE_INVALID"
+    if order["wrappingSequence"] is not None:
+        return "TRANSPORT_ORDER_PART_OF_ORDER_SEQUENCE"
+    if vehicle is None:
+        return "TRANSPORT_ORDER_INTENDED_VEHICLE_NOT_SET"
+    if vehicle["procState"]["state"] != "IDLE":
+        return "VEHICLE_PROCESSING_STATE_INVALID"
+    if vehicle["state"]["state"] not in ("IDLE", "CHARGING"):
+        return "VEHICLE_STATE_INVALID"
+    if vehicle["integrationLevel"] != "TO_BE_UTILIZED":
+        return "VEHICLE_INTEGRATION_LEVEL_INVALID"
+    if vehicle["currentPosition"] is None:
+        return "VEHICLE_CURRENT_POSITION_UNKNOWN"
+    if vehicle["orderSequence"] is not None:
+        return "VEHICLE_PROCESSING_ORDER_SEQUENCE"
+    return None
+
+
+def energy_critical(vehicle: dict) -> bool:
+    """opentcs-api-base/.../data/model/Vehicle.java, isEnergyLevelCritical: at or below the threshold."""
+    return vehicle["energyLevel"] <= vehicle["energyLevelThresholdSet"]["energyLevelCritical"]
+
+
+def takes(vehicle: dict, order: dict) -> bool:
+    """phase/assignment/OrderAssigner.java: vehicleCanTakeOrder (a vehicle at critical energy takes only an
+    order whose first destination's operation is its recharge operation) and orderAssignableToVehicle
+    (intended for it, or for none; its type, or "*", among the vehicle's acceptable order types)."""
+    first_operation = order["driveOrders"][0]["destination"]["operation"]
+    types = {t["name"] for t in vehicle["acceptableOrderTypes"]}
+    return ((not energy_critical(vehicle) or first_operation == vehicle["rechargeOperation"])
+            and order["intendedVehicle"] in (None, vehicle["name"])
+            and (order["type"] in types or TYPE_ANY in types))
+
+
+def available_for_any_order(vehicle: dict) -> bool:
+    """selection/vehicles/IsAvailableForAnyOrder.java for a vehicle with no order: utilized, position known,
+    not paused, IDLE or CHARGING (and then recharged to energyLevelFullyRecharged: the default
+    keepRechargingUntilFullyCharged = true), in no order sequence."""
+    charged = vehicle["energyLevel"] >= vehicle["energyLevelThresholdSet"]["energyLevelFullyRecharged"]
+    return (vehicle["integrationLevel"] == "TO_BE_UTILIZED" and vehicle["currentPosition"] is not None
+            and not vehicle["paused"] and vehicle["procState"]["state"] == "IDLE"
+            and (vehicle["state"]["state"] == "IDLE" or (vehicle["state"]["state"] == "CHARGING" and charged))
+            and vehicle["orderSequence"] is None)
+
+
+def assign(order: dict, vehicle: dict) -> None:
+    """TransportOrderUtil.assignTransportOrder: the order BEING_PROCESSED by the vehicle, which is PROCESSING_ORDER."""
+    order.update(state="BEING_PROCESSED", processingVehicle=vehicle["name"], currentDriveOrderIndex=0)
+    vehicle.update(transportOrder=order["name"], procState={"state": "PROCESSING_ORDER", "timestamp": STAMP})
+
+
+def dispatch(orders: dict, vehicles: dict) -> None:
+    """One run of the default dispatcher (FullDispatchTask.run), the phases that touch these orders:
+    CheckNewOrdersPhase (RAW -> ACTIVE -> DISPATCHABLE once its dependencies are finished; every
+    location here is routable), then AssignFreeOrdersPhase (each DISPATCHABLE order outside any sequence
+    to an available vehicle that takes it, most urgent deadline first: the default orderPriorities
+    BY_DEADLINE; vehicles IDLE first, then by energy level: the default vehiclePriorities; kernel defaults
+    in opentcs-kernel/src/main/resources/.../opentcs-kernel-defaults-baseline.properties)."""
+    for order in orders.values():
+        if order["state"] == "RAW":
+            done = all(orders.get(d, {}).get("state") == "FINISHED" for d in order["dependencies"])
+            order["state"] = "DISPATCHABLE" if done else "ACTIVE"
+    free = [o for o in orders.values() if o["state"] == "DISPATCHABLE" and o["wrappingSequence"] is None]
+    for order in sorted(free, key=lambda o: o["deadline"] or "~"):
+        ready = [v for v in vehicles.values() if available_for_any_order(v) and takes(v, order)]
+        if ready:
+            assign(order, min(ready, key=lambda v: (v["state"]["state"] != "IDLE", -v["energyLevel"], v["name"])))
+
+
+def kernel_error(status: int, message: str) -> JSONResponse:
+    """An exception's answer (servicewebapi/v8/ServiceWebApi.java's exception handlers; JsonBinder.toJson of a
+    Throwable: a list of its message): KernelRuntimeException and IllegalStateException give 500, which
+    the spec documents for no call."""
+    return JSONResponse([message], status_code=status)
+
+
+def opentcs_kernel(locations: dict[str, set[str]], vehicles: list[dict]) -> FastAPI:
+    """The kernel's transport-order, dispatcher and vehicle calls of web API v8 under /v8. `locations` maps
+    each location's name to the operations its location type allows; `app.state.orders` holds the orders
+    made, `app.state.vehicles` the vehicles by name. Orders wait in RAW for a dispatcher run, which is the
+    kernel's every 10 s (defaultdispatcher.idleVehicleRedispatchingInterval = 10000) and here only
+    on `POST /v8/transportOrders/dispatcher/trigger` (or the /vehicles one)."""
     app = FastAPI()
+    for v in vehicles:
+        valid(VEHICLE, v)
     app.state.orders, app.state.vehicles = {}, {v["name"]: copy.deepcopy(v) for v in vehicles}
     suffixes = itertools.count(1)
     order_input = opentcs_body("/transportOrders/{NAME}", "post")
@@ -66,6 +167,13 @@ def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
         out = [v for v in app.state.vehicles.values() if procState in (None, v["procState"]["state"])]
         return answer("/vehicles", "get", 200, out)
 
+    @app.get("/v8/vehicles/{name}")
+    def vehicle_of(name: str):
+        vehicle = app.state.vehicles.get(unquote(name))
+        if vehicle is None:
+            return answer("/vehicles/{NAME}", "get", 404, [f"Could not find vehicle '{unquote(name)}'."])
+        return answer("/vehicles/{NAME}", "get", 200, vehicle)
+
     @app.post("/v8/transportOrders/{name}")
     async def create(name: str, request: Request):
         path = "/transportOrders/{NAME}"
@@ -79,6 +187,12 @@ def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
         missing = [d["locationName"] for d in body["destinations"] if d["locationName"] not in locations]
         if missing:
             return answer(path, "post", 404, [f"Could not find location '{missing[0]}'."])
+        # TransportOrderPoolManager.toDriveOrders: an operation the location's type does not allow is an
+        # IllegalArgumentException (400) with this message.
+        refused = [d for d in body["destinations"] if d["operation"] not in {*locations[d["locationName"]], OP_NOP}]
+        if refused:
+            return answer(path, "post", 400, [f"{refused[0]['operation']} is not a valid operation for location "
+                                              f"destination {refused[0]['locationName']}"])
         vehicle = body.get("intendedVehicle")
         if vehicle is not None and vehicle not in app.state.vehicles:
             return answer(path, "post", 404, [f"Could not find vehicle '{vehicle}'."])
@@ -86,7 +200,7 @@ def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
         if name in app.state.orders:
             return answer(path, "post", 409, [f"Transport order '{name}' already exists."])
         order = {"name": name, "properties": body.get("properties", {}), "history": {"entries": []},
-                 "type": body.get("type", "-"), "dependencies": body.get("dependencies", []),
+                 "type": body.get("type", TYPE_NONE), "dependencies": body.get("dependencies", []),
                  "driveOrders": [{"name": f"{name}-{i}", "transportOrder": name, "route": None, "state": "PRISTINE",
                                   "destination": {"destination": d["locationName"], "operation": d["operation"],
                                                   "properties": d.get("properties", {})}}
@@ -99,18 +213,28 @@ def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
         app.state.orders[name] = order
         return answer(path, "post", 200, order)
 
+    @app.post("/v8/transportOrders/dispatcher/trigger")
+    @app.post("/v8/vehicles/dispatcher/trigger")
+    def trigger():
+        dispatch(app.state.orders, app.state.vehicles)
+        return answer("/transportOrders/dispatcher/trigger", "post", 200)
+
     @app.post("/v8/transportOrders/{name}/immediateAssignment")
-    def assign(name: str):
+    def assign_now(name: str):
+        """TransportOrderDispatcherHandler.tryImmediateAssignment -> DefaultDispatcher.assignNow: a veto is a
+        TransportOrderAssignmentException, a KernelRuntimeException: 500, not the spec's 400. With no veto,
+        OrderAssigner.tryAssignments assigns the pair if the vehicle takes the order, and answers 200 either way."""
         path, name = "/transportOrders/{NAME}/immediateAssignment", unquote(name)
         order = app.state.orders.get(name)
         if order is None:
             return answer(path, "post", 404, [f"Could not find transport order '{name}'."])
         vehicle = app.state.vehicles.get(order["intendedVehicle"])
-        if vehicle is None or order["state"] != "RAW" or vehicle["procState"]["state"] != "IDLE":
-            return answer(path, "post", 400, [f"Could not assign transport order '{name}' to vehicle "
-                                              f"'{order['intendedVehicle']}'."])
-        order.update(state="BEING_PROCESSED", processingVehicle=vehicle["name"], currentDriveOrderIndex=0)
-        vehicle.update(transportOrder=name, procState={"state": "PROCESSING_ORDER", "timestamp": STAMP})
+        veto = assignment_veto(order, vehicle)
+        if veto is not None:
+            return kernel_error(500, f"Could not assign transport order '{name}' to vehicle "
+                                     f"'{order['intendedVehicle']}': {veto}")
+        if takes(vehicle, order):
+            assign(order, vehicle)
         return answer(path, "post", 200)
 
     @app.get("/v8/transportOrders/{name}")

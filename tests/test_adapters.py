@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 import shutil
 
 import pytest
@@ -14,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import PAPER_LAYOUT, REPO
-from fake_kernels import FakeRmf, opentcs_kernel, opentcs_vehicle
+from fake_kernels import STAMP, FakeRmf, opentcs_kernel, opentcs_vehicle
 from fleet_specs import opentcs_body, opentcs_component, opentcs_statuses, rmf_schema, valid
 from pipeline.config import LayoutError, load_settings
 from pipeline.core.policy import requests_of
@@ -79,17 +80,69 @@ def test_an_opentcs_vehicle_and_its_pending_orders_become_a_dispatch_state(paper
     assert state == {"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001", "T040", "T060"],
                      "destinations": ["T002", "T033"]}
     assert accepted(state, paper_grid)
-    method, path, body = adapters.to_opentcs("PICK-T040-", order("T040"), "Vehicle-0002")
+    method, path, body = adapters.to_opentcs("PICK-T040-", order("T040"), VEHICLE)
     assert (method, path) == ("POST", "/transportOrders/PICK-T040-")
     assert body["intendedVehicle"] == "Vehicle-0002" and body["destinations"] == order("T040")["destinations"]
     valid(ORDER_SPEC, body)
-    # The kernel completes the name (incompleteName): the assignment names the order it answered with.
-    created = {"name": "PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P", "intendedVehicle": "Vehicle-0002"}
-    assert adapters.opentcs_assignment(created, "Vehicle-0002") == (
-        "POST", "/transportOrders/PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P/immediateAssignment", None)
-    assert adapters.to_opentcs("Storage 01/a", order("T040"), "V")[1] == "/transportOrders/Storage%2001%2Fa"
-    with pytest.raises(LayoutError, match="intendedVehicle is 'Vehicle-0001'; expected 'Vehicle-0002'"):
-        adapters.opentcs_assignment({**created, "intendedVehicle": "Vehicle-0001"}, "Vehicle-0002")
+    assert adapters.to_opentcs("Storage 01/a", order("T040"), VEHICLE)[1] == "/transportOrders/Storage%2001%2Fa"
+
+
+def created(name="PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P", state="RAW", vehicle="Vehicle-0002", processing=None):
+    """A TransportOrder as the kernel answers it (the fields opentcs_assignment reads; the whole one in the
+    end-to-end tests)."""
+    return {"name": name, "intendedVehicle": vehicle, "state": state, "processingVehicle": processing}
+
+
+def test_the_opentcs_assignment_follows_the_order_from_raw_to_being_processed():
+    # The kernel completes the name (incompleteName): every path names the order it answered with.
+    name = "PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P"
+    assert adapters.opentcs_assignment(created(), "Vehicle-0002") == ("POST", "/transportOrders/dispatcher/trigger", None)
+    assert adapters.opentcs_assignment(created(state="DISPATCHABLE"), "Vehicle-0002", after="trigger") == (
+        "POST", f"/transportOrders/{name}/immediateAssignment", None)
+    for after in ("trigger", "immediateAssignment"):
+        assert adapters.opentcs_assignment(created(state="BEING_PROCESSED", processing="Vehicle-0002"),
+                                           "Vehicle-0002", after=after) is None
+    for order_, after, says in [
+            (created(vehicle="Vehicle-0001"), None, "intendedVehicle is 'Vehicle-0001'; expected 'Vehicle-0002'"),
+            (created(), "trigger", "state is 'RAW' after trigger"),
+            (created(state="ACTIVE"), "trigger", "unfinished dependencies"),
+            (created(state="DISPATCHABLE"), "immediateAssignment", "the kernel did not assign it now"),
+            (created(state="BEING_PROCESSED", processing="Vehicle-0001"), "trigger", "vehicle 'Vehicle-0001' processes it"),
+            (created(state="UNROUTABLE"), "trigger", "state is 'UNROUTABLE'"),
+            (created(), "assign", "after is 'assign'")]:
+        with pytest.raises(LayoutError, match=re.escape(says)):
+            adapters.opentcs_assignment(order_, "Vehicle-0002", after=after)
+
+
+@pytest.mark.parametrize("change, says", [
+    (dict(procState={"state": "PROCESSING_ORDER", "timestamp": STAMP}, transportOrder="X"),
+     "procState is 'PROCESSING_ORDER'; expected IDLE (the kernel refuses to assign it an order: VEHICLE_PROCESSING_STATE_INVALID"),
+    (dict(state={"state": "ERROR", "timestamp": STAMP}), "state is 'ERROR'; expected IDLE or CHARGING"),
+    (dict(integrationLevel="TO_BE_RESPECTED"), "integrationLevel is 'TO_BE_RESPECTED'; expected TO_BE_UTILIZED"),
+    (dict(currentPosition=None), "currentPosition is None; expected a point's name"),
+    (dict(orderSequence="Seq-1"), "orderSequence is 'Seq-1'; expected null"),
+])
+def test_a_vehicle_the_kernel_would_not_assign_is_refused_naming_the_veto(change, says):
+    vehicle = {**copy.deepcopy(VEHICLE), **change}
+    valid(VEHICLE_SPEC, vehicle)
+    for call in (lambda: adapters.from_opentcs(vehicle, [order("T001")], {}),
+                 lambda: adapters.to_opentcs("PICK-", order("T001"), vehicle)):
+        with pytest.raises(LayoutError) as exc:
+            call()
+        assert says in str(exc.value)
+
+
+def test_an_order_the_kernel_would_leave_unassigned_is_refused_before_it_is_made():
+    typed = {**order("T001"), "type": "Park"}
+    picky = {**VEHICLE, "acceptableOrderTypes": [{"name": "Transport", "priority": 0}]}
+    with pytest.raises(LayoutError, match=r"order.type is 'Park'; expected one of vehicle Vehicle-0002's acceptableOrderTypes \['Transport'\]"):
+        adapters.to_opentcs("PICK-", typed, picky)
+    with pytest.raises(LayoutError, match=r"order.type is '-'"):          # no type: the kernel's "-"
+        adapters.to_opentcs("PICK-", order("T001"), picky)
+    with pytest.raises(LayoutError, match="energyLevel is 30 \\(critical\\); expected an order whose first operation is its rechargeOperation 'CHARGE', not 'Load cargo'"):
+        adapters.to_opentcs("PICK-", order("T001"), {**VEHICLE, "energyLevel": 30})
+    with pytest.raises(LayoutError, match="wrappingSequence is 'Seq-1'; expected none"):
+        adapters.to_opentcs("PICK-", {**order("T001"), "wrappingSequence": "Seq-1"}, VEHICLE)
 
 
 def test_an_open_rmf_robot_and_its_pending_requests_become_a_dispatch_state(paper_grid):
@@ -262,8 +315,29 @@ def service(tmp_path_factory):
         yield client
 
 
+def plant(slots) -> dict[str, set[str]]:
+    """The kernel's locations: each slot's (its type allows "Load cargo"), the dock D1 ("Unload cargo")
+    and the charger C1 (the vehicles' recharge operation, "CHARGE")."""
+    return {**{t: {"Load cargo"} for t in slots}, "D1": {"Unload cargo"}, "C1": {"CHARGE"}}
+
+
+def assigned(tcs, created: dict, vehicle: str) -> tuple[dict, list[str]]:
+    """Follow opentcs_assignment's calls against the kernel `tcs` from the order it `created`: the order
+    at the end and the calls made."""
+    order_, after, calls = created, None, []
+    while (call := adapters.opentcs_assignment(order_, vehicle, after)) is not None:
+        method, path, _ = call
+        answer = tcs.request(method, "/v8" + path)
+        assert answer.status_code == 200, answer.text
+        calls.append(path.rsplit("/", 1)[1])
+        after = calls[-1]
+        order_ = tcs.get(f"/v8/transportOrders/{created['name']}").json()
+        valid(opentcs_body("/transportOrders/{NAME}", "get", 200), order_)
+    return order_, calls
+
+
 def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_grid):
-    kernel = opentcs_kernel(set(paper_grid.task_ids) | {"D1"},
+    kernel = opentcs_kernel(plant(paper_grid.task_ids),
                             [opentcs_vehicle("Vehicle-0001", 9000, 4000, "PROCESSING_ORDER", "PICK-T002-0"), VEHICLE])
     with TestClient(kernel) as tcs:
         (free,) = tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json()
@@ -273,28 +347,61 @@ def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_g
         decision = service.post("/v1/dispatch", json=state).json()
         assert decision["task"] == "T040"
         chosen = orders[state["pending"].index(decision["task"])]
-        method, path, body = adapters.to_opentcs(f"PICK-{decision['task']}-", chosen, free["name"])
+        method, path, body = adapters.to_opentcs(f"PICK-{decision['task']}-", chosen, free)
         created = tcs.request(method, "/v8" + path, json=body)
         assert created.status_code == 200, created.text
         valid(CREATED_SPEC, created.json())
         assert created.json()["name"] != f"PICK-{decision['task']}-"           # the kernel completed the name
+        assert created.json()["state"] == "RAW"
         # Naming the order by the name sent finds none, as the spec answers:
         assert tcs.post(f"/v8{path}/immediateAssignment").status_code == 404
-        method, path, body = adapters.opentcs_assignment(created.json(), free["name"])
-        assigned = tcs.request(method, "/v8" + path)
-        assert assigned.status_code == 200 and assigned.status_code in opentcs_statuses(
-            "/transportOrders/{NAME}/immediateAssignment", "post")
-        final = tcs.get(f"/v8/transportOrders/{created.json()['name']}").json()
+        final, calls = assigned(tcs, created.json(), free["name"])
+        assert calls == ["trigger"]                  # the dispatcher's run assigned it to its intended vehicle
         assert final["state"] == "BEING_PROCESSED" and final["processingVehicle"] == "Vehicle-0002"
         assert final["driveOrders"][0]["destination"]["destination"] == "T040"
         assert tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json() == []
 
 
+def test_opentcs_an_order_the_dispatcher_leaves_is_assigned_now(paper_grid):
+    """A vehicle charging short of energyLevelFullyRecharged, or paused, is no candidate of the kernel's own
+    dispatcher (IsAvailableForAnyOrder) but may be assigned an order now (TransportOrderAssignmentChecker)."""
+    for vehicle in (opentcs_vehicle("Vehicle-0002", 3000, 10000, state="CHARGING", energyLevel=60),
+                    opentcs_vehicle("Vehicle-0002", 3000, 10000, paused=True)):
+        with TestClient(opentcs_kernel(plant(paper_grid.task_ids), [vehicle])) as tcs:
+            method, path, body = adapters.to_opentcs("PICK-T001-", order("T001"), vehicle)
+            created = tcs.request(method, "/v8" + path, json=body).json()
+            final, calls = assigned(tcs, created, "Vehicle-0002")
+            assert calls == ["trigger", "immediateAssignment"]
+            assert final["state"] == "BEING_PROCESSED" and final["processingVehicle"] == "Vehicle-0002"
+
+
+def test_opentcs_fake_kernel_assigns_as_the_kernel_does(paper_grid):
+    """The kernel's rules (tests/fake_kernels.py names the openTCS source of each): an order is made RAW;
+    assigning it at once is refused with a 500 (a KernelRuntimeException: the spec's 400 is never sent);
+    after the dispatcher's run it is DISPATCHABLE, and a vehicle the kernel vetoes is refused by name."""
+    respected = opentcs_vehicle("Vehicle-0003", 0, 0, integrationLevel="TO_BE_RESPECTED")
+    with TestClient(opentcs_kernel(plant(["T001"]), [respected])) as tcs:
+        made = tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False,
+                                                       "intendedVehicle": "Vehicle-0003"}).json()
+        assert made["state"] == "RAW"
+        now = tcs.post("/v8/transportOrders/X/immediateAssignment")
+        assert now.status_code == 500 and now.status_code not in opentcs_statuses(
+            "/transportOrders/{NAME}/immediateAssignment", "post")
+        assert now.json() == ["Could not assign transport order 'X' to vehicle 'Vehicle-0003': TRANSPORT_ORDER_STATE_INVALID"]
+        assert tcs.post("/v8/transportOrders/dispatcher/trigger").status_code == 200
+        assert tcs.get("/v8/transportOrders/X").json()["state"] == "DISPATCHABLE"      # not assigned: not UTILIZED
+        now = tcs.post("/v8/transportOrders/X/immediateAssignment")
+        assert now.status_code == 500 and now.json()[0].endswith(": VEHICLE_INTEGRATION_LEVEL_INVALID")
+
+
 def test_opentcs_fake_kernel_refuses_as_the_spec_says(paper_grid):
-    with TestClient(opentcs_kernel({"T001", "D1"}, [VEHICLE])) as tcs:
+    with TestClient(opentcs_kernel(plant(["T001"]), [VEHICLE])) as tcs:
         r = tcs.post("/v8/transportOrders/X", json={"destinations": [{"locationName": "T001"}]})
         assert r.status_code == 400 and "'operation' is a required property" in r.json()[0]
         assert tcs.post("/v8/transportOrders/X", json=order("T999")).status_code == 404
+        wrong = {"destinations": [{"locationName": "T001", "operation": "Unload cargo"}]}
+        r = tcs.post("/v8/transportOrders/X", json=wrong)             # TransportOrderPoolManager.toDriveOrders
+        assert r.status_code == 400 and r.json() == ["Unload cargo is not a valid operation for location destination T001"]
         assert tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False}).status_code == 200
         assert tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False}).status_code == 409
 

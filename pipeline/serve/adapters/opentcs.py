@@ -67,10 +67,100 @@ def opentcs_slot(order: dict, where: str = "transport order") -> str:
     return dests[0]["locationName"]
 
 
-def from_opentcs(vehicle: dict, orders: list[dict], heading_to: dict[str, str]) -> dict:
-    """The dispatch state for openTCS `vehicle` (a v8 Vehicle, procState IDLE) choosing among the pending
-    TransportOrderInputs `orders`; `heading_to` maps each other vehicle's name to the slot of its order."""
+# What the kernel requires of a vehicle to assign it an order now (github.com/openTCS/opentcs,
+# opentcs-strategies-default/.../dispatching/TransportOrderAssignmentChecker.java), in the checker's order:
+# (field, what it must be, the veto the kernel answers otherwise).
+VEHICLE_RULES = (
+    ("procState", "IDLE", "VEHICLE_PROCESSING_STATE_INVALID"),
+    ("state", "IDLE or CHARGING", "VEHICLE_STATE_INVALID"),
+    ("integrationLevel", "TO_BE_UTILIZED", "VEHICLE_INTEGRATION_LEVEL_INVALID"),
+    ("currentPosition", "a point's name", "VEHICLE_CURRENT_POSITION_UNKNOWN"),
+    ("orderSequence", "null", "VEHICLE_PROCESSING_ORDER_SEQUENCE"),
+)
+TYPE_ANY, TYPE_NONE = "*", "-"       # OrderConstants.java: any order type; a created order's type by default
+
+
+def _rule_holds(vehicle: dict, key: str, where: str) -> bool:
+    value = need(vehicle, key, where, "a field of the v8 Vehicle")
+    if key in ("procState", "state"):
+        value = need(value, "state", f"{where}.{key}", "the state")
+        return value in (("IDLE",) if key == "procState" else ("IDLE", "CHARGING"))
+    if key == "integrationLevel":
+        return value == "TO_BE_UTILIZED"
+    if key == "currentPosition":
+        return isinstance(value, str) and bool(value)
+    return value is None
+
+
+def opentcs_ready(vehicle: dict) -> str:
+    """The vehicle's name, once it passes the kernel's checks for an assignment now; a LayoutError naming
+    the field and the veto the kernel would answer otherwise (500 to immediateAssignment)."""
     name = text(need(vehicle, "name", "vehicle", "the vehicle's name"), "vehicle.name", "the vehicle's name")
+    for key, expected, veto in VEHICLE_RULES:
+        if not _rule_holds(vehicle, key, f"vehicle {name}"):
+            found = vehicle[key].get("state") if key in ("procState", "state") else vehicle[key]
+            raise LayoutError(f"vehicle {name}.{key} is {found!r}; expected {expected} (the kernel refuses to "
+                              f"assign it an order: {veto}, TransportOrderAssignmentChecker)")
+    return name
+
+
+def energy_critical(vehicle: dict, where: str) -> bool:
+    """Vehicle.java's isEnergyLevelCritical: energyLevel at or below energyLevelThresholdSet.energyLevelCritical."""
+    level = need(vehicle, "energyLevel", where, "the energy level, an integer percentage")
+    critical = need(need(vehicle, "energyLevelThresholdSet", where, "the energy level thresholds"),
+                    "energyLevelCritical", f"{where}.energyLevelThresholdSet", "an integer percentage")
+    for value, at in ((level, f"{where}.energyLevel"), (critical, f"{where}.energyLevelThresholdSet.energyLevelCritical")):
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 100:
+            raise LayoutError(f"{at} is {value!r}; expected an integer percentage 0-100 (Vehicle)")
+    return level <= critical
+
+
+def opentcs_takes(vehicle: dict, order: dict, where: str = "transport order") -> None:
+    """Refuse, naming the field, an order the kernel would leave unassigned with this vehicle
+    (phase/assignment/OrderAssigner.java: orderAssignableToVehicle, the order's type or "*" among the vehicle's
+    acceptableOrderTypes; vehicleCanTakeOrder, at critical energy only an order whose first destination's
+    operation is the vehicle's rechargeOperation), or one an immediate assignment refuses (in an order
+    sequence: TRANSPORT_ORDER_PART_OF_ORDER_SEQUENCE)."""
+    name = opentcs_ready(vehicle)
+    opentcs_slot(order, where)
+    if order.get("wrappingSequence") is not None:
+        raise LayoutError(f"{where}.wrappingSequence is {order['wrappingSequence']!r}; expected none (the kernel "
+                          f"assigns no order of a sequence now: TRANSPORT_ORDER_PART_OF_ORDER_SEQUENCE)")
+    kind = order.get("type", TYPE_NONE)
+    types = acceptable_types(vehicle, f"vehicle {name}")
+    if kind not in types and TYPE_ANY not in types:
+        raise LayoutError(f"{where}.type is {kind!r}; expected one of vehicle {name}'s acceptableOrderTypes "
+                          f"{sorted(types)} (the kernel gives it no other)")
+    operation = order["destinations"][0]["operation"]
+    recharge = text(need(vehicle, "rechargeOperation", f"vehicle {name}", "its recharge operation"),
+                    f"vehicle {name}.rechargeOperation", "its recharge operation")
+    if energy_critical(vehicle, f"vehicle {name}") and operation != recharge:
+        raise LayoutError(f"vehicle {name}.energyLevel is {vehicle['energyLevel']} (critical); expected an order "
+                          f"whose first operation is its rechargeOperation {recharge!r}, not {operation!r} "
+                          f"(the kernel gives a vehicle at critical energy no other)")
+
+
+def acceptable_types(vehicle: dict, where: str) -> dict[str, int]:
+    """The vehicle's acceptableOrderTypes as {name: priority} (AcceptableOrderType: a lower value is a higher
+    priority)."""
+    listed = need(vehicle, "acceptableOrderTypes", where, "a list of {name, priority}")
+    if not isinstance(listed, list):
+        raise LayoutError(f"{where}.acceptableOrderTypes is {listed!r}; expected a list of {{name, priority}}")
+    out = {}
+    for i, entry in enumerate(listed):
+        at = f"{where}.acceptableOrderTypes[{i}]"
+        kind, priority = need(entry, "name", at, "the order type"), need(entry, "priority", at, "an integer")
+        if not isinstance(kind, str) or isinstance(priority, bool) or not isinstance(priority, int):
+            raise LayoutError(f"{at} is {entry!r}; expected {{name: a string, priority: an integer}}")
+        out[kind] = priority
+    return out
+
+
+def from_opentcs(vehicle: dict, orders: list[dict], heading_to: dict[str, str]) -> dict:
+    """The dispatch state for openTCS `vehicle` (a v8 Vehicle the kernel may assign an order now:
+    `opentcs_ready`) choosing among the pending TransportOrderInputs `orders`; `heading_to` maps each other
+    vehicle's name to the slot of its order."""
+    name = opentcs_ready(vehicle)
     pose = need(vehicle, "pose", f"vehicle {name}", "a pose {position: {x, y, z}, orientationAngle}")
     position = pose.get("position") if isinstance(pose, dict) else None
     if not isinstance(position, dict):
@@ -83,21 +173,50 @@ def from_opentcs(vehicle: dict, orders: list[dict], heading_to: dict[str, str]) 
             "destinations": others_heading_to(heading_to, name)}
 
 
-def to_opentcs(order_name: str, order: dict, vehicle: str) -> tuple[str, str, dict]:
-    """The kernel call that creates `order` for `vehicle`: (method, path under /v8, JSON body). Its answer,
-    the TransportOrder made, goes to `opentcs_assignment` for the second call."""
-    body = {**order, "intendedVehicle": vehicle}
+DISPATCHER = ("POST", "/transportOrders/dispatcher/trigger", None)
+AFTER = (None, "trigger", "immediateAssignment")
+
+
+def to_opentcs(order_name: str, order: dict, vehicle: dict) -> tuple[str, str, dict]:
+    """The kernel call that creates `order` for `vehicle` (its v8 Vehicle): (method, path under /v8, JSON
+    body), once the kernel would let the vehicle take it (`opentcs_takes`). The kernel makes the order RAW;
+    `opentcs_assignment` says the calls that follow."""
+    opentcs_takes(vehicle, order, "order")
+    body = {**order, "intendedVehicle": vehicle["name"]}
     return "POST", f"/transportOrders/{quote(order_name, safe='')}", body
 
 
-def opentcs_assignment(created: dict, vehicle: str) -> tuple[str, str, None]:
-    """The call that assigns the order the kernel `created` (its answer to `to_opentcs`'s call) to its
-    intended vehicle now, before the kernel's own dispatcher could choose another one. The path names the
-    order by the name in the answer: with `incompleteName` the kernel appended a suffix to the one sent."""
-    name = text(need(created, "name", "created transport order", "the name the kernel gave the order"),
-                "created transport order.name", "the order's name")
-    intended = created.get("intendedVehicle")
+def opentcs_assignment(order: dict, vehicle: str, after: str | None = None) -> tuple[str, str, None] | None:
+    """The next call that gets `order` assigned to `vehicle`, or None once it is. `order` is the
+    TransportOrder as the kernel last gave it: its answer to `to_opentcs`'s call (`after` None), then
+    `GET /transportOrders/{its name}` after each call returned here (`after` "trigger" or
+    "immediateAssignment"); paths name the order by the answered name (with `incompleteName` the kernel
+    appended a suffix to the one sent).
+
+    The kernel makes an order RAW and assigns only a DISPATCHABLE one, which its dispatcher makes of it on
+    its next run (CheckNewOrdersPhase; every 10 s by default): so first the dispatcher's trigger, whose run
+    also assigns the order to its intended vehicle when that vehicle is available (AssignFreeOrdersPhase);
+    if it left the order DISPATCHABLE (the vehicle paused, or charging short of full), the immediate
+    assignment, which the kernel checks as `opentcs_ready` does (DefaultDispatcher.assignNow)."""
+    name = text(need(order, "name", "transport order", "the name the kernel gave the order"),
+                "transport order.name", "the order's name")
+    if after not in AFTER:
+        raise LayoutError(f"after is {after!r}; expected one of {list(AFTER)} (the call last made)")
+    intended = order.get("intendedVehicle")
     if intended != vehicle:
         raise LayoutError(f"transport order {name}: intendedVehicle is {intended!r}; expected {vehicle!r} "
                           f"(the kernel did not take the vehicle the order was created for)")
-    return "POST", f"/transportOrders/{quote(name, safe='')}/immediateAssignment", None
+    state, processing = need(order, "state", f"transport order {name}", "its state"), order.get("processingVehicle")
+    if state == "BEING_PROCESSED" and processing == vehicle:
+        return None
+    if state == "RAW" and after is None:
+        return DISPATCHER
+    if state == "DISPATCHABLE" and after != "immediateAssignment":
+        return "POST", f"/transportOrders/{quote(name, safe='')}/immediateAssignment", None
+    why = {"RAW": "the dispatcher's run left it RAW",
+           "ACTIVE": "it waits for unfinished dependencies",
+           "DISPATCHABLE": "the kernel did not assign it now (OrderAssigner: no route, or the vehicle takes "
+                           "neither its type nor, at critical energy, anything but a recharge)",
+           "BEING_PROCESSED": f"vehicle {processing!r} processes it"}.get(state, "it will not be processed")
+    raise LayoutError(f"transport order {name}: state is {state!r} after {after or 'its creation'}; expected "
+                      f"it BEING_PROCESSED by {vehicle!r} ({why})")
