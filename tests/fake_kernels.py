@@ -248,43 +248,67 @@ def opentcs_kernel(locations: dict[str, set[str]], vehicles: list[dict]) -> Fast
 
 
 class FakeRmf:
-    """Open-RMF's task API as the adapter meets it: `fleet_state` (rmf_api_msgs fleet_state) and
-    `publish(api_request)`, what a node on `task_api_requests` would receive, answered with the ApiResponses
-    it would publish on `task_api_responses` (an acknowledgement, then the robot_task_response)."""
+    """Open-RMF's task API as one fleet adapter answers it: `fleet_state` (rmf_api_msgs fleet_state) and
+    `publish(api_request)`, what its nodes would receive on `task_api_requests`, answered with the
+    ApiResponses they would publish on `task_api_responses`. A fleet adapter has a TaskManager per robot,
+    and each handles every request (github.com/open-rmf/rmf_ros2 at 9dedd0f7,
+    rmf_fleet_adapter/src/rmf_fleet_adapter/TaskManager.cpp: _handle_request, _handle_direct_request,
+    submit_direct_request): a robot_task_request its schema refuses, each answers with error 5; one for
+    another fleet or another robot, none answers; the named robot's answers with a robot_task_response,
+    TYPE_RESPONDING (the fleet adapter sends no TYPE_ACKNOWLEDGE). The fleet takes deliveries only."""
 
     def __init__(self, fleet_state: dict):
         valid(rmf_schema("fleet_state"), fleet_state)
         self.fleet_state, self.tasks = fleet_state, {}
-        self.ids = itertools.count(1)
 
     def publish(self, api_request: dict) -> list[dict]:
         assert set(api_request) == {"json_msg", "request_id"}, api_request     # rmf_task_msgs/ApiRequest
         rid = api_request["request_id"]
-        message = json.loads(api_request["json_msg"])
-        response = self._answer(message)
-        valid(rmf_schema("robot_task_response"), response)
-        return [{"type": 1, "json_msg": "", "request_id": rid},
-                {"type": 2, "json_msg": json.dumps(response), "request_id": rid}]
-
-    def _answer(self, message: dict) -> dict:
+        try:
+            message = json.loads(api_request["json_msg"])
+        except ValueError:
+            return []                                  # "Error parsing json_msg", logged only
+        if not isinstance(message, dict) or message.get("type") != "robot_task_request":
+            return []                                  # other types are not modelled; a missing one is ignored
         errors = [e.message for e in rmf_schema("robot_task_request").iter_errors(message)]
-        if not errors and message.get("type") != "robot_task_request":
-            errors = [f"type is {message.get('type')!r}"]
-        if not errors and message["request"]["category"] == "delivery":
-            errors = [e.message for e in rmf_schema("task_description__delivery").iter_errors(
-                message["request"]["description"])]
+        if errors:                                     # _validate_request_message, before the fleet's check
+            answers = [self._error(5, "Invalid request format", "; ".join(errors))] * len(self.fleet_state["robots"])
+        elif message["fleet"] != self.fleet_state["name"] or message["robot"] not in self.fleet_state["robots"]:
+            answers = []                               # "if (fleet != _context->group()) return;", and robot
+        else:
+            answers = [self._submit(message, rid)]
+        for a in answers:
+            valid(rmf_schema("robot_task_response"), a)
+        return [{"type": 2, "json_msg": json.dumps(a), "request_id": rid} for a in answers]
+
+    @staticmethod
+    def _error(code: int, category: str, detail: str) -> dict:
+        return {"success": False, "errors": [{"code": code, "category": category, "detail": detail}]}
+
+    def _submit(self, message: dict, request_id: str) -> dict:
+        """TaskManager::submit_direct_request and FleetUpdateHandle::Implementation::convert
+        (rmf_fleet_adapter/src/rmf_fleet_adapter/agv/FleetUpdateHandle.cpp)."""
+        fleet, name, request = message["fleet"], message["robot"], message["request"]
+        robot = self.fleet_state["robots"][name]
+        if robot.get("commission", {}).get("direct_tasks") is False:
+            return self._error(20, "Uncommissioned", f"The robot [{name}] in fleet [{fleet}] is not "
+                                                     f"commissioned to perform direct tasks.")
+        if request["category"] != "delivery":
+            return self._error(4, "Unsupported type", f"Fleet [{fleet}] does not support task category "
+                                                      f"[{request['category']}]")
+        errors = [e.message for e in rmf_schema("task_description__delivery").iter_errors(request["description"])]
         if errors:
-            return {"success": False, "errors": [{"code": 5, "category": "Invalid request format", "detail": e}
-                                                  for e in errors]}
-        robot = self.fleet_state["robots"].get(message["robot"])
-        if message["fleet"] != self.fleet_state["name"] or robot is None:
-            return {"success": False, "errors": [{"code": 4, "category": "Unknown robot",
-                                                  "detail": f"{message['fleet']}/{message['robot']}"}]}
-        task_id = f"{message['request']['category']}.dispatch-{next(self.ids)}"
-        state = {"booking": {"id": task_id, "requester": message["request"].get("requester", "")},
-                 "category": message["request"]["category"], "status": "queued",
-                 "assigned_to": {"group": message["fleet"], "name": message["robot"]}}
+            return self._error(5, "Invalid request format", "; ".join(errors))
+        # The booking's id is the request's id (convert(request_id, ...)); a priority the fleet's binary
+        # scheme does not validate is logged and taken as low, which is no priority in the booking.
+        booking = {"id": request_id, "unix_millis_earliest_start_time": request.get("unix_millis_earliest_start_time", 0)}
+        booking.update({k: request[k] for k in ("requester", "unix_millis_request_time", "labels") if k in request})
+        priority = request.get("priority")
+        if rmf_schema("priority_description__binary").is_valid(priority) and priority["value"] > 0:
+            booking["priority"] = priority
+        state = {"booking": booking, "detail": request["description"], "status": "queued",
+                 "dispatch": {"status": "queued"}, "assigned_to": {"group": fleet, "name": name}}
         valid(rmf_schema("task_state"), state)
-        self.tasks[task_id] = message
-        robot["task_id"] = task_id
+        self.tasks[request_id] = message
+        robot["task_id"] = request_id            # an idle robot begins its queued direct task at once
         return {"success": True, "state": state}

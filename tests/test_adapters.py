@@ -221,6 +221,42 @@ def test_an_open_rmf_robot_on_another_map_or_not_idle_is_refused():
             adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
 
 
+@pytest.mark.parametrize("change, says", [
+    (dict(battery=1.5), "robot forklift_1.battery is 1.5; expected a state of charge from 0.0 (depleted) to 1.0"),
+    (dict(battery="full"), "robot forklift_1.battery is 'full'"),
+    (dict(battery=True), "robot forklift_1.battery is True"),
+    (dict(task_id=7), "robot forklift_1.task_id is 7; expected a string (robot_state.json)"),
+    (dict(unix_millis_time=1.5), "robot forklift_1.unix_millis_time is 1.5; expected an integer"),
+    (dict(issues=[3]), "robot forklift_1.issues[0] is 3; expected an object"),
+    (dict(issues=[{"category": "stuck", "detail": 4}]), "robot forklift_1.issues[0].detail is 4"),
+    (dict(commission={"direct_tasks": "yes"}), "robot forklift_1.commission.direct_tasks is 'yes'; expected true or false (commission.json)"),
+    (dict(mutex_groups={"locked": "m1"}), "robot forklift_1.mutex_groups.locked is 'm1'; expected a list of strings"),
+    (dict(location={"map": "L1", "x": 3.0, "y": 10.0}), "robot forklift_1.location: no 'yaw'"),
+    (dict(location={"map": "L1", "x": "3", "y": 10.0, "yaw": 0.0}), "robot forklift_1.location.x is '3'; expected a number (location_2D.json)"),
+    (dict(status="asleep"), "robot forklift_1.status is 'asleep'; expected one of ['uninitialized'"),
+    (dict(name=["forklift_1"]), "robot forklift_1.name is ['forklift_1']; expected a string"),
+])
+def test_the_whole_robot_state_is_checked_against_its_schema(change, says):
+    fleet = copy.deepcopy(FLEET)
+    fleet["robots"]["forklift_1"].update(change)
+    assert not rmf_schema("fleet_state").is_valid(fleet)
+    with pytest.raises(LayoutError) as exc:
+        adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
+    assert says in str(exc.value)
+
+
+def test_an_open_rmf_robot_not_commissioned_for_direct_tasks_is_refused():
+    fleet = copy.deepcopy(FLEET)
+    fleet["robots"]["forklift_1"]["commission"] = {"dispatch_tasks": True, "direct_tasks": False}
+    valid(rmf_schema("fleet_state"), fleet)
+    with pytest.raises(LayoutError, match="commission.direct_tasks is false; expected true .*Uncommissioned"):
+        adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
+    rmf = FakeRmf(fleet)                                            # and the fleet adapter refuses it so
+    (answer,) = rmf.publish(adapters.api_request(adapters.to_open_rmf(rmf_request("T001"), "forklifts", "forklift_1"), "r1"))
+    with pytest.raises(LayoutError, match="Uncommissioned"):
+        adapters.read_api_response(answer, "r1")
+
+
 # ---------------------------------------------------------------- what the specs refuse, the adapters refuse
 
 json_leaves = st.one_of(st.none(), st.booleans(), st.integers(-3, 3), st.floats(allow_nan=False), st.text(max_size=4),
@@ -253,9 +289,9 @@ def mutated(draw, base):
         if how == "drop":
             del parent[path[-1]]
         elif how == "replace":
-            parent[path[-1]] = draw(json_leaves)
+            parent[path[-1]] = copy.deepcopy(draw(json_leaves))   # a fresh {} or []: sampled_from gives one object
         elif isinstance(parent[path[-1]], dict):
-            parent[path[-1]][draw(st.sampled_from(["extra", "priority", "x"]))] = draw(json_leaves)
+            parent[path[-1]][draw(st.sampled_from(["extra", "priority", "x"]))] = copy.deepcopy(draw(json_leaves))
     return message
 
 
@@ -274,6 +310,20 @@ def test_a_request_rmf_refuses_the_adapter_refuses(message):
         return
     with pytest.raises(LayoutError):
         adapters.rmf_slot(message)
+
+
+@PROPERTY
+@given(robot=mutated(FLEET["robots"]["forklift_1"]))
+def test_a_robot_state_rmf_refuses_the_adapter_refuses(robot):
+    fleet = {"name": "forklifts", "robots": {"forklift_1": robot}}
+    if rmf_schema("fleet_state").is_valid(fleet):
+        try:
+            adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
+        except LayoutError:
+            pass                                 # the adapter may refuse more (not idle, no location, another map)
+        return
+    with pytest.raises(LayoutError):
+        adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
 
 
 @pytest.mark.slow
@@ -418,16 +468,39 @@ def test_open_rmf_end_to_end_task_in_decision_out_task_assigned(service, paper_g
     chosen = requests[state["pending"].index(decision["task"])]
     direct = adapters.to_open_rmf(chosen, rmf.fleet_state["name"], "forklift_1")
     valid(rmf_schema("robot_task_request"), direct)
-    responses = rmf.publish(adapters.api_request(direct, "dispatch-req-0001"))
-    assert [adapters.read_api_response(r, "other-id") for r in responses] == [None, None]
-    task = [adapters.read_api_response(r, "dispatch-req-0001") for r in responses]
-    assert task[0] is None                                  # the acknowledgement
-    valid(rmf_schema("task_state"), task[1])
-    assert task[1]["assigned_to"] == {"group": "forklifts", "name": "forklift_1"}
-    assert rmf.fleet_state["robots"]["forklift_1"]["task_id"] == task[1]["booking"]["id"]
+    (response,) = rmf.publish(adapters.api_request(direct, "dispatch-req-0001"))   # TYPE_RESPONDING, no acknowledgement
+    assert adapters.read_api_response(response, "other-id") is None
+    task = adapters.read_api_response(response, "dispatch-req-0001")
+    valid(rmf_schema("task_state"), task)
+    assert task["assigned_to"] == {"group": "forklifts", "name": "forklift_1"}
+    assert task["booking"]["id"] == "dispatch-req-0001"                # the fleet adapter books it by the request's id
+    assert rmf.fleet_state["robots"]["forklift_1"]["task_id"] == task["booking"]["id"]
     # A refusal comes back as RMF's errors.
     broken = copy.deepcopy(direct)
     del broken["request"]["description"]["dropoff"]
-    (ack, refusal) = rmf.publish(adapters.api_request(broken, "dispatch-req-0002"))
+    (refusal,) = rmf.publish(adapters.api_request(broken, "dispatch-req-0002"))
     with pytest.raises(LayoutError, match="RMF refused the task.*dropoff"):
         adapters.read_api_response(refusal, "dispatch-req-0002")
+
+
+def test_the_fake_fleet_adapter_answers_only_for_its_own_robots():
+    """A request for another fleet's robot, or another robot, is answered by none of this fleet's robots (as
+    the real fleet adapter: TaskManager::_handle_direct_request returns); a request the schema refuses is
+    answered by every robot's TaskManager, each with error 5."""
+    rmf = FakeRmf(copy.deepcopy(FLEET))
+    for fleet, robot in (("tuggers", "forklift_1"), ("forklifts", "forklift_9")):
+        message = adapters.to_open_rmf(rmf_request("T001"), fleet, robot)
+        valid(rmf_schema("robot_task_request"), message)
+        assert rmf.publish(adapters.api_request(message, "r1")) == []
+    assert rmf.tasks == {}
+    broken = {"type": "robot_task_request", "fleet": "forklifts", "request": rmf_request("T001")["request"]}
+    answers = rmf.publish(adapters.api_request(broken, "r2"))
+    assert len(answers) == len(FLEET["robots"])
+    for answer in answers:
+        with pytest.raises(LayoutError, match="RMF refused the task.*Invalid request format.*'robot' is a required property"):
+            adapters.read_api_response(answer, "r2")
+    clean = adapters.to_open_rmf({"request": {**rmf_request("T001")["request"], "category": "clean"}}, "forklifts", "forklift_1")
+    with pytest.raises(LayoutError, match="does not support task category \\[clean\\]"):
+        adapters.read_api_response(rmf.publish(adapters.api_request(clean, "r3"))[0], "r3")
+    # An acknowledgement (the API server's, ApiResponse.TYPE_ACKNOWLEDGE) is no answer yet.
+    assert adapters.read_api_response({"type": 1, "json_msg": "", "request_id": "r3"}, "r3") is None

@@ -98,24 +98,85 @@ def rmf_slot(message: dict, where: str = "dispatch_task_request", waypoints: Map
     return _waypoint(desc["pickup"]["place"], f"{where}.request.description.pickup.place", waypoints)
 
 
+# robot_state.json: the statuses a robot may report; only an idle one is dispatched.
+ROBOT_STATUSES = ("uninitialized", "offline", "shutdown", "idle", "charging", "working", "error")
+
+
+def _is_text(value) -> bool:
+    return isinstance(value, str)
+
+
+def _texts(value) -> bool:
+    return isinstance(value, list) and all(isinstance(v, str) for v in value)
+
+
+def _optional(obj: dict, where: str, schema: str, checks) -> None:
+    """Each (key, test, expected) of `checks` whose key `obj` has: its value passes the test."""
+    for key, ok, expected in checks:
+        if key in obj and not ok(obj[key]):
+            raise LayoutError(f"{where}.{key} is {obj[key]!r}; expected {expected} ({schema})")
+
+
+def _object(value, where: str, schema: str) -> dict:
+    if not isinstance(value, dict):
+        raise LayoutError(f"{where} is {value!r}; expected an object ({schema})")
+    return value
+
+
+def rmf_robot_state(state, where: str) -> dict:
+    """`state` checked whole against robot_state.json (and the location_2D.json and commission.json it
+    refers to): every field it has of the type the schema says, battery a state of charge 0-1. The schema
+    requires none of them; what the adapter needs (status, location) `from_open_rmf` requires."""
+    _object(state, where, "robot_state.json")
+    _optional(state, where, "robot_state.json", (
+        ("name", _is_text, "a string"), ("status", lambda v: v in ROBOT_STATUSES, f"one of {list(ROBOT_STATUSES)}"),
+        ("task_id", _is_text, "a string"), ("unix_millis_time", integral, "an integer"),
+        ("battery", lambda v: not isinstance(v, bool) and isinstance(v, (int, float)) and 0 <= v <= 1,
+         "a state of charge from 0.0 (depleted) to 1.0 (fully charged)"),
+        ("issues", lambda v: isinstance(v, list), "a list of issues"),
+        ("location", lambda v: isinstance(v, dict), "a location {map, x, y, yaw}"),
+        ("commission", lambda v: isinstance(v, dict), "a commission object"),
+        ("mutex_groups", lambda v: isinstance(v, dict), "an object {locked, requesting}")))
+    if "location" in state:
+        location = state["location"]
+        for key, expected in (("map", "the map's name"), ("x", "x in metres"), ("y", "y in metres"), ("yaw", "yaw in radians")):
+            need(location, key, f"{where}.location", f"{expected} (location_2D.json)")
+        _optional(location, f"{where}.location", "location_2D.json", [("map", _is_text, "a string")] + [
+            (k, lambda v: not isinstance(v, bool) and isinstance(v, (int, float)), "a number") for k in ("x", "y", "yaw")])
+    for i, issue in enumerate(state.get("issues", [])):
+        _optional(_object(issue, f"{where}.issues[{i}]", "robot_state.json issue"), f"{where}.issues[{i}]",
+                  "robot_state.json issue", (("category", _is_text, "a string"),
+                                             ("detail", lambda v: isinstance(v, (dict, list, str)), "an object, a list or a string")))
+    _optional(state.get("commission", {}), f"{where}.commission", "commission.json",
+              [(k, lambda v: isinstance(v, bool), "true or false") for k in ("dispatch_tasks", "direct_tasks", "idle_behavior")])
+    _optional(state.get("mutex_groups", {}), f"{where}.mutex_groups", "robot_state.json",
+              [(k, _texts, "a list of strings") for k in ("locked", "requesting")])
+    return state
+
+
 def from_open_rmf(fleet_state: dict, robot: str, requests: list[dict], heading_to: dict[str, str], *,
                   map_name: str, waypoints: Mapping | None = None) -> dict:
-    """The dispatch state for `robot` of `fleet_state` (rmf_api_msgs fleet_state), idle on the layout's map
-    `map_name`, choosing among the pending dispatch_task_requests `requests`; `heading_to` maps each other
-    robot to its slot; `waypoints` as in `rmf_slot`."""
-    robots = need(fleet_state, "robots", "fleet_state", "robots {name: robot_state}")
-    state = need(robots, robot, "fleet_state.robots", f"the state of robot {robot!r}")
+    """The dispatch state for `robot` of `fleet_state` (rmf_api_msgs fleet_state; the robot's state checked
+    whole, `rmf_robot_state`), idle on the layout's map `map_name` and commissioned for direct tasks,
+    choosing among the pending dispatch_task_requests `requests`; `heading_to` maps each other robot to its
+    slot; `waypoints` as in `rmf_slot`."""
+    _object(fleet_state, "fleet_state", "fleet_state.json")
+    _optional(fleet_state, "fleet_state", "fleet_state.json", [("name", _is_text, "a string")])
+    robots = _object(need(fleet_state, "robots", "fleet_state", "robots {name: robot_state}"),
+                     "fleet_state.robots", "fleet_state.json")
+    state = rmf_robot_state(need(robots, robot, "fleet_state.robots", f"the state of robot {robot!r}"), f"robot {robot}")
     status = need(state, "status", f"robot {robot}", f'a status ("{ROBOT_READY}" to be dispatched)')
     if status != ROBOT_READY:
         raise LayoutError(f"robot {robot}: status is {status!r}; expected \"{ROBOT_READY}\" (a robot that is "
                           f"working, charging, offline or in error takes no task)")
+    if state.get("commission", {}).get("direct_tasks") is False:
+        raise LayoutError(f"robot {robot}.commission.direct_tasks is false; expected true (the fleet adapter "
+                          f"refuses it a direct task: Uncommissioned)")
     location = need(state, "location", f"robot {robot}", "a location {map, x, y, yaw}")
-    on_map = need(location, "map", f"robot {robot}.location", f"the map name {map_name!r}")
-    if on_map != map_name:
-        raise LayoutError(f"robot {robot}.location.map is {on_map!r}; expected {map_name!r} (the layout's map)")
-    x = number(need(location, "x", f"robot {robot}.location", "x in metres"), f"robot {robot}.location.x")
-    y = number(need(location, "y", f"robot {robot}.location", "y in metres"), f"robot {robot}.location.y")
-    number(need(location, "yaw", f"robot {robot}.location", "yaw in radians"), f"robot {robot}.location.yaw")
+    if location["map"] != map_name:
+        raise LayoutError(f"robot {robot}.location.map is {location['map']!r}; expected {map_name!r} (the layout's map)")
+    x, y = (number(location[k], f"robot {robot}.location.{k}") for k in ("x", "y"))
+    number(location["yaw"], f"robot {robot}.location.yaw")
     return {"vehicle": {"x": x, "y": y},
             "pending": [rmf_slot(r, f"requests[{i}]", waypoints) for i, r in enumerate(requests)],
             "destinations": others_heading_to(heading_to, robot)}
