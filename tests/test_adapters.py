@@ -8,6 +8,7 @@ import copy
 import json
 import re
 import shutil
+from datetime import datetime, timezone
 
 import pytest
 from fastapi.testclient import TestClient
@@ -60,9 +61,18 @@ def rmf_valid(message: dict) -> bool:
     return request["category"] != "delivery" or rmf_schema("task_description__delivery").is_valid(request["description"])
 
 
+def todays(state: dict) -> dict:
+    """`state` as this branch's service takes it: pending as ids, no battery. The adapters write issue 35's
+    contract (pending objects with priority, due_in_s, dock; the vehicle's battery), which the service
+    takes once that work is merged; until then the end-to-end tests send it this (and, after the merge,
+    the state itself: see test_opentcs_end_to_end_task_in_decision_out_order_assigned)."""
+    return {"vehicle": {k: state["vehicle"][k] for k in ("x", "y")},
+            "pending": [adapters.pending_id(e) for e in state["pending"]], "destinations": state["destinations"]}
+
+
 def accepted(state, paper_grid):
     """The state passes the service's own check (core.policy.requests_of, as POST /v1/dispatch runs it)."""
-    req, xy = requests_of([state], paper_grid, load_settings(PAPER_LAYOUT).reach)
+    req, xy = requests_of([todays(state)], paper_grid, load_settings(PAPER_LAYOUT).reach)
     return len(xy) == 1
 
 
@@ -77,8 +87,11 @@ def test_the_fixtures_are_what_the_specs_describe():
 def test_an_opentcs_vehicle_and_its_pending_orders_become_a_dispatch_state(paper_grid):
     heading = {"Vehicle-0001": "T002", "Vehicle-0002": "T063", "Vehicle-0003": "T033"}   # its own old order is not counted
     state = adapters.from_opentcs(VEHICLE, [order("T001"), order("T040"), order("T060")], heading)
-    assert state == {"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001", "T040", "T060"],
+    assert state == {"vehicle": {"x": 3.0, "y": 10.0, "battery": 1.0},      # energyLevel 100 (%)
+                     "pending": [{"id": t, "dock": "D1"} for t in ("T001", "T040", "T060")],
                      "destinations": ["T002", "T033"]}
+    pick_only = {"destinations": order("T001")["destinations"][:1]}
+    assert adapters.from_opentcs(VEHICLE, [pick_only], {})["pending"] == ["T001"]     # no attribute: the plain id
     assert accepted(state, paper_grid)
     method, path, body = adapters.to_opentcs("PICK-T040-", order("T040"), VEHICLE)
     assert (method, path) == ("POST", "/transportOrders/PICK-T040-")
@@ -143,6 +156,110 @@ def test_an_order_the_kernel_would_leave_unassigned_is_refused_before_it_is_made
         adapters.to_opentcs("PICK-", order("T001"), {**VEHICLE, "energyLevel": 30})
     with pytest.raises(LayoutError, match="wrappingSequence is 'Seq-1'; expected none"):
         adapters.to_opentcs("PICK-", {**order("T001"), "wrappingSequence": "Seq-1"}, VEHICLE)
+
+
+NOW = datetime(2026, 12, 15, 6, 0, tzinfo=timezone.utc)
+
+
+def test_opentcs_deadline_order_type_priority_dock_and_energy_become_the_states_attributes():
+    """The deadline less `now` is the due time; the priority of the order's type among the vehicle's
+    acceptableOrderTypes (lower first) the priority class (higher first, from the least preferred type:
+    0); the second destination the dock; energyLevel (%) the battery (0-1)."""
+    vehicle = {**VEHICLE, "energyLevel": 40,
+               "acceptableOrderTypes": [{"name": "Transport", "priority": 0}, {"name": "*", "priority": 2}]}
+    orders = [{**order("T001"), "type": "Transport", "deadline": "2026-12-15T06:04:00Z"},
+              {**order("T040"), "deadline": "2026-12-15T05:59:00.250+00:00"},               # past: due now
+              {"type": "Transport", "destinations": [{"locationName": "T060", "operation": "Load cargo"}]},
+              {**order("T002"), "dispensable": True, "deadline": "2026-12-15T07:00:00+01:00"}]
+    valid(VEHICLE_SPEC, vehicle)
+    for o in orders:
+        valid(ORDER_SPEC, o)
+    state = adapters.from_opentcs(vehicle, orders, {}, now=NOW)
+    assert state["vehicle"] == {"x": 3.0, "y": 10.0, "battery": 0.4}
+    assert state["pending"] == [{"id": "T001", "priority": 2, "due_in_s": 240.0, "dock": "D1"},
+                                {"id": "T040", "due_in_s": 0.0, "dock": "D1"},
+                                {"id": "T060", "priority": 2},
+                                {"id": "T002", "due_in_s": 0.0, "dock": "D1"}]      # 07:00+01:00 is 06:00 UTC
+
+
+@pytest.mark.parametrize("change, now, says", [
+    (lambda v, o: o[0].update(deadline="tomorrow"), NOW,
+     "orders[0].deadline is 'tomorrow'; expected an ISO 8601 date-time with its time zone"),
+    (lambda v, o: o[0].update(deadline="2026-12-15T06:04:00"), NOW, "orders[0].deadline is '2026-12-15T06:04:00'; expected"),
+    (lambda v, o: o[0].update(deadline="2026-12-15T06:04:00Z"), None, "orders[0].deadline is set and now is None"),
+    (lambda v, o: o[0].update(deadline="2026-12-15T06:04:00Z"), datetime(2026, 12, 15, 6), "and now is datetime"),
+    (lambda v, o: o[0].update(type="Park"), NOW, "orders[0].type is 'Park'; expected one of vehicle Vehicle-0002's acceptableOrderTypes ['Transport']"),
+    (lambda v, o: v.update(energyLevel=101), NOW, "vehicle Vehicle-0002.energyLevel is 101; expected an integer percentage 0-100"),
+    (lambda v, o: v.update(energyLevel=40.5), NOW, "energyLevel is 40.5; expected an integer percentage"),
+    (lambda v, o: v.update(acceptableOrderTypes=[{"name": "Transport", "priority": "high"}]), NOW,
+     "acceptableOrderTypes[0] is {'name': 'Transport', 'priority': 'high'}; expected {name: a string, priority: an integer}"),
+])
+def test_bad_opentcs_decision_attributes_are_refused_naming_the_field(change, now, says):
+    vehicle = {**copy.deepcopy(VEHICLE), "acceptableOrderTypes": [{"name": "Transport", "priority": 0}]}
+    orders = [{**order("T001"), "type": "Transport"}]
+    change(vehicle, orders)
+    with pytest.raises(LayoutError) as exc:
+        adapters.from_opentcs(vehicle, orders, {}, now=now)
+    assert says in str(exc.value) and "\n" not in str(exc.value)
+    assert adapters.opentcs_accepts(VEHICLE, {**order("T001"), "type": "Park"})       # "*" takes any type
+    assert not adapters.opentcs_accepts({**VEHICLE, "acceptableOrderTypes": []}, order("T001"))
+
+
+def test_a_charge_answer_is_a_recharge_order_as_the_kernel_makes_its_own(paper_grid):
+    """RechargeIdleVehiclesPhase's recharge order: the charger's location with the vehicle's recharge
+    operation, type "Charge", dispensable unless the energy is critical; the names from the configuration."""
+    charge = {"charge": "C1", "vehicle_cell": [14, 3]}
+    names = adapters.OpenTcsNames(chargers={"C1": "Charger-01"})
+    for energy, dispensable in ((60, True), (30, False)):                # 30: at energyLevelCritical
+        vehicle = {**VEHICLE, "energyLevel": energy}
+        method, path, body = adapters.opentcs_call(charge, [order("T001")], vehicle, names)
+        assert (method, path) == ("POST", "/transportOrders/Recharge-")
+        assert body == {"incompleteName": True, "intendedVehicle": "Vehicle-0002", "type": "Charge",
+                        "dispensable": dispensable, "destinations": [{"locationName": "Charger-01", "operation": "CHARGE"}]}
+        valid(ORDER_SPEC, body)
+        with TestClient(opentcs_kernel({**plant(["T001"]), "Charger-01": {"CHARGE"}}, [vehicle])) as tcs:
+            created = tcs.request(method, "/v8" + path, json=body)
+            assert created.status_code == 200, created.text
+            final, calls = assigned(tcs, created.json(), "Vehicle-0002")
+            assert calls == ["trigger"] and final["type"] == "Charge"
+            assert final["driveOrders"][0]["destination"] == {"destination": "Charger-01", "operation": "CHARGE", "properties": {}}
+    # A charger not named in the configuration is the location of its own id; the operation may be set too.
+    body = adapters.opentcs_call(charge, [], VEHICLE, adapters.OpenTcsNames(recharge_operation="Charge battery"))[2]
+    assert body["destinations"] == [{"locationName": "C1", "operation": "Charge battery"}]
+    with pytest.raises(LayoutError, match="energyLevel is 30 \\(critical\\); expected an order whose first operation is its rechargeOperation 'CHARGE', not 'Charge battery'"):
+        adapters.opentcs_call(charge, [], {**VEHICLE, "energyLevel": 30}, adapters.OpenTcsNames(recharge_operation="Charge battery"))
+    with pytest.raises(LayoutError, match="recharge order.type is 'Charge'; expected one of vehicle Vehicle-0002's acceptableOrderTypes \\['Transport'\\]"):
+        adapters.opentcs_call(charge, [], {**VEHICLE, "acceptableOrderTypes": [{"name": "Transport", "priority": 0}]})
+
+
+def test_at_critical_energy_the_kernel_takes_a_recharge_and_leaves_a_pickup(paper_grid):
+    """OrderAssigner.vehicleCanTakeOrder: the adapter refuses the pickup before making it; made all the same,
+    the kernel's dispatcher leaves it and its immediate assignment answers 200 without assigning it."""
+    low = opentcs_vehicle("Vehicle-0002", 3000, 10000, energyLevel=20)
+    state = adapters.from_opentcs(low, [order("T001")], {})
+    assert state["vehicle"]["battery"] == 0.2                 # the service is asked all the same: it may answer charge
+    with pytest.raises(LayoutError, match="energyLevel is 20 \\(critical\\)"):
+        adapters.opentcs_call({"task": "T001"}, [order("T001")], low)
+    with TestClient(opentcs_kernel(plant(["T001"]), [low])) as tcs:
+        made = tcs.post("/v8/transportOrders/PICK-T001-", json={**order("T001"), "intendedVehicle": "Vehicle-0002"}).json()
+        with pytest.raises(LayoutError, match="still|did not assign it now"):
+            assigned(tcs, made, "Vehicle-0002")
+        assert tcs.get(f"/v8/transportOrders/{made['name']}").json()["state"] == "DISPATCHABLE"
+        method, path, body = adapters.opentcs_call({"charge": "C1"}, [order("T001")], low)
+        final, calls = assigned(tcs, tcs.request(method, "/v8" + path, json=body).json(), "Vehicle-0002")
+        assert final["state"] == "BEING_PROCESSED" and final["type"] == "Charge"
+
+
+@pytest.mark.parametrize("answer, says", [
+    ({"task": "T001", "charge": "C1"}, "answer has ['charge', 'task']; expected a \"task\" or a \"charge\" (not both)"),
+    ({"aisle": "A1"}, "answer has ['aisle']"),
+    ({"charge": ""}, "answer.charge is ''; expected an id from tasks.yaml `chargers`"),
+    ({"task": "T999"}, "answer.task is 'T999'; expected the slot of one of the pending orders"),
+])
+def test_an_answer_the_adapter_cannot_send_is_refused(answer, says):
+    with pytest.raises(LayoutError) as exc:
+        adapters.opentcs_call(answer, [order("T001")], VEHICLE)
+    assert says in str(exc.value)
 
 
 def test_an_open_rmf_robot_and_its_pending_requests_become_a_dispatch_state(paper_grid):
@@ -394,10 +511,11 @@ def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_g
         valid(VEHICLE_SPEC, free)
         orders = [order("T001"), order("T040"), order("T060")]
         state = adapters.from_opentcs(free, orders, {"Vehicle-0001": "T002"})
-        decision = service.post("/v1/dispatch", json=state).json()
+        # After the merge of the service's side of issue 35: post `state` itself, and answer with a charge too.
+        decision = service.post("/v1/dispatch", json=todays(state)).json()
         assert decision["task"] == "T040"
-        chosen = orders[state["pending"].index(decision["task"])]
-        method, path, body = adapters.to_opentcs(f"PICK-{decision['task']}-", chosen, free)
+        method, path, body = adapters.opentcs_call(decision, orders, free)
+        assert path == "/transportOrders/PICK-T040-"
         created = tcs.request(method, "/v8" + path, json=body)
         assert created.status_code == 200, created.text
         valid(CREATED_SPEC, created.json())

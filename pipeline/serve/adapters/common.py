@@ -36,3 +36,26 @@ def integral(value) -> bool:
 def others_heading_to(heading_to: dict[str, str], me: str) -> list[str]:
     """The `destinations` of a state: the slot each vehicle but `me` was last sent to, by vehicle name."""
     return [slot for other, slot in sorted(heading_to.items()) if other != me]
+
+
+def pending_entry(task: str, *, priority: int = 0, due_in_s: float | None = None, dock: str | None = None):
+    """One entry of a state's `pending`: the task id alone when every attribute is its default (priority 0,
+    no due time, the nearest dock: the state as it always was), else {"id"} with the attributes that are not."""
+    extra = {k: v for k, v in (("priority", priority), ("due_in_s", due_in_s), ("dock", dock))
+             if v is not None and not (k == "priority" and v == 0)}
+    return {"id": task, **extra} if extra else task
+
+
+def pending_id(entry) -> str:
+    """The task id of a `pending` entry, a plain id or {"id", ...}."""
+    return entry["id"] if isinstance(entry, dict) else entry
+
+
+def answer_choice(answer) -> tuple[str, str]:
+    """("task", its id) or ("charge", the charger's id) of a dispatch answer: {"task": ...} or
+    {"charge": ..., "vehicle_cell": ...} with no "task"."""
+    if not isinstance(answer, dict) or ("task" in answer) == ("charge" in answer):
+        keys = sorted(answer) if isinstance(answer, dict) else answer
+        raise LayoutError(f"answer has {keys!r}; expected a \"task\" or a \"charge\" (not both)")
+    kind = "task" if "task" in answer else "charge"
+    return kind, text(answer[kind], f"answer.{kind}", "an id" + (" from tasks.yaml `chargers`" if kind == "charge" else ""))

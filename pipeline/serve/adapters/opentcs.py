@@ -11,10 +11,10 @@ per pallet slot, named by its tasks.yaml id.
 """
 from __future__ import annotations
 
-from urllib.parse import quote
+from datetime import datetime
 
 from ...config import LayoutError
-from .common import need, number, others_heading_to, text
+from .common import need, number, others_heading_to, pending_entry, text
 
 # openTCS plant-model coordinates are integer millimetres; the layout's map.yaml frame is metres.
 MM = 0.001
@@ -156,10 +156,58 @@ def acceptable_types(vehicle: dict, where: str) -> dict[str, int]:
     return out
 
 
-def from_opentcs(vehicle: dict, orders: list[dict], heading_to: dict[str, str]) -> dict:
+def opentcs_accepts(vehicle: dict, order: dict) -> bool:
+    """Whether the order's type (`"-"` when it has none), or "*", is among the vehicle's acceptableOrderTypes:
+    the kernel gives it no other order (OrderAssigner.orderAssignableToVehicle). Filter the pending orders
+    with it before `from_opentcs`, which refuses an order the vehicle does not accept."""
+    types = acceptable_types(vehicle, f"vehicle {vehicle.get('name')}")
+    return order.get("type", TYPE_NONE) in types or TYPE_ANY in types
+
+
+def order_priority(vehicle: dict, order: dict, where: str) -> int:
+    """The pending entry's priority class (higher first) of an order for this vehicle: openTCS has no
+    priority of an order's own; what it has is the priority of the order's type among the vehicle's
+    acceptableOrderTypes (lower first; the type's own entry, else "*"; CandidateComparatorByOrderTypePriority),
+    counted here from the vehicle's least preferred type: its largest value less the order's, so 0 for
+    the least preferred (and for every order when all types rank alike)."""
+    types = acceptable_types(vehicle, f"vehicle {vehicle['name']}")
+    kind = order.get("type", TYPE_NONE)
+    if kind not in types and TYPE_ANY not in types:
+        raise LayoutError(f"{where}.type is {kind!r}; expected one of vehicle {vehicle['name']}'s "
+                          f"acceptableOrderTypes {sorted(types)} (the kernel gives it no other; opentcs_accepts)")
+    return max(types.values()) - types.get(kind, types.get(TYPE_ANY))
+
+
+def seconds_until(deadline, now: datetime | None, where: str) -> float:
+    """A TransportOrderInput's deadline (ISO 8601 with its time zone) as seconds from `now`; 0 once passed."""
+    if now is None or now.tzinfo is None:
+        raise LayoutError(f"{where} is set and now is {now!r}; expected the time to count from, with its time zone")
+    try:
+        due = datetime.fromisoformat(deadline)
+    except (TypeError, ValueError):
+        due = None
+    if due is None or due.tzinfo is None:
+        raise LayoutError(f"{where} is {deadline!r}; expected an ISO 8601 date-time with its time zone "
+                          f"(TransportOrderInput: e.g. \"2018-05-17T06:42:40.396Z\")")
+    return max(0.0, round((due - now).total_seconds(), 3))
+
+
+def opentcs_pending(vehicle: dict, order: dict, now: datetime | None, where: str):
+    """A pending entry of the order: its pickup's slot; its priority (`order_priority`), due time (its
+    `deadline` less `now`) and dock (its second destination's location, one per dock named by its
+    tasks.yaml id) where it has them."""
+    slot = opentcs_slot(order, where)
+    dests = order["destinations"]
+    due = seconds_until(order["deadline"], now, f"{where}.deadline") if "deadline" in order else None
+    return pending_entry(slot, priority=order_priority(vehicle, order, where), due_in_s=due,
+                         dock=dests[1]["locationName"] if len(dests) > 1 else None)
+
+
+def from_opentcs(vehicle: dict, orders: list[dict], heading_to: dict[str, str], *, now: datetime | None = None) -> dict:
     """The dispatch state for openTCS `vehicle` (a v8 Vehicle the kernel may assign an order now:
-    `opentcs_ready`) choosing among the pending TransportOrderInputs `orders`; `heading_to` maps each other
-    vehicle's name to the slot of its order."""
+    `opentcs_ready`; its `energyLevel`, a percentage, is the state's battery) choosing among the pending
+    TransportOrderInputs `orders` (`opentcs_pending`; `now`, an aware datetime, counts their deadlines);
+    `heading_to` maps each other vehicle's name to the slot of its order."""
     name = opentcs_ready(vehicle)
     pose = need(vehicle, "pose", f"vehicle {name}", "a pose {position: {x, y, z}, orientationAngle}")
     position = pose.get("position") if isinstance(pose, dict) else None
@@ -168,55 +216,7 @@ def from_opentcs(vehicle: dict, orders: list[dict], heading_to: dict[str, str]) 
                           f"(a vehicle whose position is unknown cannot be dispatched)")
     x, y = (millimetres(need(position, k, f"vehicle {name}.pose.position", f"{k} in mm"),
                         f"vehicle {name}.pose.position.{k}") for k in ("x", "y"))
-    return {"vehicle": {"x": x * MM, "y": y * MM},
-            "pending": [opentcs_slot(o, f"orders[{i}]") for i, o in enumerate(orders)],
+    energy_critical(vehicle, f"vehicle {name}")                  # energyLevel checked, an integer 0-100
+    return {"vehicle": {"x": x * MM, "y": y * MM, "battery": vehicle["energyLevel"] / 100},
+            "pending": [opentcs_pending(vehicle, o, now, f"orders[{i}]") for i, o in enumerate(orders)],
             "destinations": others_heading_to(heading_to, name)}
-
-
-DISPATCHER = ("POST", "/transportOrders/dispatcher/trigger", None)
-AFTER = (None, "trigger", "immediateAssignment")
-
-
-def to_opentcs(order_name: str, order: dict, vehicle: dict) -> tuple[str, str, dict]:
-    """The kernel call that creates `order` for `vehicle` (its v8 Vehicle): (method, path under /v8, JSON
-    body), once the kernel would let the vehicle take it (`opentcs_takes`). The kernel makes the order RAW;
-    `opentcs_assignment` says the calls that follow."""
-    opentcs_takes(vehicle, order, "order")
-    body = {**order, "intendedVehicle": vehicle["name"]}
-    return "POST", f"/transportOrders/{quote(order_name, safe='')}", body
-
-
-def opentcs_assignment(order: dict, vehicle: str, after: str | None = None) -> tuple[str, str, None] | None:
-    """The next call that gets `order` assigned to `vehicle`, or None once it is. `order` is the
-    TransportOrder as the kernel last gave it: its answer to `to_opentcs`'s call (`after` None), then
-    `GET /transportOrders/{its name}` after each call returned here (`after` "trigger" or
-    "immediateAssignment"); paths name the order by the answered name (with `incompleteName` the kernel
-    appended a suffix to the one sent).
-
-    The kernel makes an order RAW and assigns only a DISPATCHABLE one, which its dispatcher makes of it on
-    its next run (CheckNewOrdersPhase; every 10 s by default): so first the dispatcher's trigger, whose run
-    also assigns the order to its intended vehicle when that vehicle is available (AssignFreeOrdersPhase);
-    if it left the order DISPATCHABLE (the vehicle paused, or charging short of full), the immediate
-    assignment, which the kernel checks as `opentcs_ready` does (DefaultDispatcher.assignNow)."""
-    name = text(need(order, "name", "transport order", "the name the kernel gave the order"),
-                "transport order.name", "the order's name")
-    if after not in AFTER:
-        raise LayoutError(f"after is {after!r}; expected one of {list(AFTER)} (the call last made)")
-    intended = order.get("intendedVehicle")
-    if intended != vehicle:
-        raise LayoutError(f"transport order {name}: intendedVehicle is {intended!r}; expected {vehicle!r} "
-                          f"(the kernel did not take the vehicle the order was created for)")
-    state, processing = need(order, "state", f"transport order {name}", "its state"), order.get("processingVehicle")
-    if state == "BEING_PROCESSED" and processing == vehicle:
-        return None
-    if state == "RAW" and after is None:
-        return DISPATCHER
-    if state == "DISPATCHABLE" and after != "immediateAssignment":
-        return "POST", f"/transportOrders/{quote(name, safe='')}/immediateAssignment", None
-    why = {"RAW": "the dispatcher's run left it RAW",
-           "ACTIVE": "it waits for unfinished dependencies",
-           "DISPATCHABLE": "the kernel did not assign it now (OrderAssigner: no route, or the vehicle takes "
-                           "neither its type nor, at critical energy, anything but a recharge)",
-           "BEING_PROCESSED": f"vehicle {processing!r} processes it"}.get(state, "it will not be processed")
-    raise LayoutError(f"transport order {name}: state is {state!r} after {after or 'its creation'}; expected "
-                      f"it BEING_PROCESSED by {vehicle!r} ({why})")
