@@ -257,9 +257,32 @@ class FakeRmf:
     another fleet or another robot, none answers; the named robot's answers with a robot_task_response,
     TYPE_RESPONDING (the fleet adapter sends no TYPE_ACKNOWLEDGE). The fleet takes deliveries only."""
 
-    def __init__(self, fleet_state: dict):
+    def __init__(self, fleet_state: dict, waypoints: set[str] = frozenset()):
         valid(rmf_schema("fleet_state"), fleet_state)
-        self.fleet_state, self.tasks = fleet_state, {}
+        self.fleet_state, self.tasks, self.waypoints = fleet_state, {}, set(waypoints)
+        self.chargers, self.unregistered, self.log = {}, {}, []
+
+    def charging_assignments(self, message: dict) -> None:
+        """What the fleet adapter does with an rmf_fleet_msgs/ChargingAssignments on `charging_assignments`
+        (rmf_fleet_adapter/src/rmf_fleet_adapter/agv/FleetUpdateHandle.cpp, update_charging_assignments): one
+        for another fleet it ignores; each assignment's waypoint becomes its robot's charging waypoint, with
+        MODE_WAIT (1) to wait there rather than charge; a waypoint not in the navigation graph is logged as an
+        error (upstream then reads the index of the waypoint it did not find: the fake leaves the robot be);
+        an assignment for a robot not (yet) in the fleet is kept for when it joins."""
+        assert set(message) == {"fleet_name", "assignments"} and isinstance(message["fleet_name"], str), message
+        for a in message["assignments"]:                    # rmf_fleet_msgs/ChargingAssignment
+            assert set(a) == {"robot_name", "waypoint_name", "mode"} and a["mode"] in (0, 1), a
+            assert isinstance(a["robot_name"], str) and isinstance(a["waypoint_name"], str), a
+        if message["fleet_name"] != self.fleet_state["name"]:
+            return
+        for a in message["assignments"]:
+            if a["robot_name"] not in self.fleet_state["robots"]:
+                self.unregistered[a["robot_name"]] = a
+            elif a["waypoint_name"] not in self.waypoints:
+                self.log.append(f"Cannot change charging waypoint for [{a['robot_name']}] to [{a['waypoint_name']}] "
+                                f"because it does not exist in the graph")
+            else:
+                self.chargers[a["robot_name"]] = {"waypoint": a["waypoint_name"], "wait": a["mode"] == 1}
 
     def publish(self, api_request: dict) -> list[dict]:
         assert set(api_request) == {"json_msg", "request_id"}, api_request     # rmf_task_msgs/ApiRequest

@@ -266,8 +266,12 @@ def test_an_open_rmf_robot_and_its_pending_requests_become_a_dispatch_state(pape
     requests = [rmf_request("T001"), rmf_request("T040")]
     requests[1]["request"]["description"]["pickup"]["place"] = {"waypoint": "T040", "orientation": 0.0}  # place.json's other form
     state = adapters.from_open_rmf(FLEET, "forklift_1", requests, {"forklift_2": "T033"}, map_name="L1")
-    assert state == {"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001", "T040"], "destinations": ["T033"]}
+    assert state == {"vehicle": {"x": 3.0, "y": 10.0, "battery": 0.8},
+                     "pending": [{"id": "T001", "dock": "D1"}, {"id": "T040", "dock": "D1"}], "destinations": ["T033"]}
     assert accepted(state, paper_grid)
+    fleet = copy.deepcopy(FLEET)
+    del fleet["robots"]["forklift_1"]["battery"]                       # robot_state.json requires none
+    assert adapters.from_open_rmf(fleet, "forklift_1", requests, {}, map_name="L1")["vehicle"] == {"x": 3.0, "y": 10.0}
     direct = adapters.to_open_rmf(requests[1], "forklifts", "forklift_1")
     # robot_task_request.json requires type, robot, fleet, request; task_request.json category, description
     assert direct == {"type": "robot_task_request", "fleet": "forklifts", "robot": "forklift_1",
@@ -282,7 +286,7 @@ def test_open_rmf_waypoints_by_name_and_by_index_go_through_the_layouts_mapping(
     index = paper_grid.task_ids.index("T040")
     requests = [rmf_request("T001"), rmf_request(index), rmf_request({"waypoint": index + 1})]
     state = adapters.from_open_rmf(FLEET, "forklift_1", requests, {}, map_name="L1", waypoints=waypoints)
-    assert state["pending"] == ["T001", "T040", paper_grid.task_ids[index + 1]]
+    assert [adapters.pending_id(e) for e in state["pending"]] == ["T001", "T040", paper_grid.task_ids[index + 1]]
     assert all(rmf_valid(r) for r in requests)
     with pytest.raises(LayoutError, match="waypoint index 3; expected a waypoint name, or a waypoint mapping"):
         adapters.from_open_rmf(FLEET, "forklift_1", [rmf_request(3)], {}, map_name="L1")
@@ -427,6 +431,28 @@ def test_a_request_rmf_refuses_the_adapter_refuses(message):
         return
     with pytest.raises(LayoutError):
         adapters.rmf_slot(message)
+
+
+def with_priority(slot, value=1) -> dict:
+    message = copy.deepcopy(rmf_request(slot))
+    message["request"]["priority"] = {"type": "binary", "value": value}
+    return message
+
+
+@PROPERTY
+@given(message=mutated(with_priority("T001")))
+def test_a_priority_or_dropoff_rmf_refuses_the_adapter_refuses(message):
+    """What the schemas refuse, or a priority outside the fleet adapter's binary scheme (which it takes as
+    low), the adapter refuses; it may refuse more (a dropoff by index with no dock mapping)."""
+    if rmf_valid(message) and ("priority" not in message["request"]
+                               or rmf_schema("priority_description__binary").is_valid(message["request"]["priority"])):
+        try:
+            adapters.rmf_pending(message)
+        except LayoutError:
+            pass
+        return
+    with pytest.raises(LayoutError):
+        adapters.rmf_pending(message)
 
 
 @PROPERTY
@@ -582,9 +608,10 @@ def test_open_rmf_end_to_end_task_in_decision_out_task_assigned(service, paper_g
         assert rmf_valid(r)
     state = adapters.from_open_rmf(rmf.fleet_state, "forklift_1", requests, {"forklift_2": "T033"},
                                    map_name="L1", waypoints=waypoints)
-    decision = service.post("/v1/dispatch", json=state).json()
-    chosen = requests[state["pending"].index(decision["task"])]
-    direct = adapters.to_open_rmf(chosen, rmf.fleet_state["name"], "forklift_1")
+    # After the merge of the service's side of issue 35: post `state` itself, and answer with a charge too.
+    decision = service.post("/v1/dispatch", json=todays(state)).json()
+    topic, direct = adapters.open_rmf_call(decision, requests, rmf.fleet_state["name"], "forklift_1", waypoints=waypoints)
+    assert topic == "task_api_requests"
     valid(rmf_schema("robot_task_request"), direct)
     (response,) = rmf.publish(adapters.api_request(direct, "dispatch-req-0001"))   # TYPE_RESPONDING, no acknowledgement
     assert adapters.read_api_response(response, "other-id") is None
@@ -622,3 +649,58 @@ def test_the_fake_fleet_adapter_answers_only_for_its_own_robots():
         adapters.read_api_response(rmf.publish(adapters.api_request(clean, "r3"))[0], "r3")
     # An acknowledgement (the API server's, ApiResponse.TYPE_ACKNOWLEDGE) is no answer yet.
     assert adapters.read_api_response({"type": 1, "json_msg": "", "request_id": "r3"}, "r3") is None
+
+
+def test_an_open_rmf_priority_and_dropoff_become_the_states_attributes(paper_grid):
+    """task_request's priority in the one scheme the fleet adapter takes (priority_description__binary.json:
+    value 1 high, 0 low) is the class; the dropoff's waypoint, through `docks`, the dock."""
+    high = copy.deepcopy(rmf_request("T001"))
+    high["request"]["priority"] = {"type": "binary", "value": 1}
+    low = copy.deepcopy(rmf_request("T040"))
+    low["request"]["priority"] = {"type": "binary", "value": 0}
+    low["request"]["description"]["dropoff"]["place"] = 64                      # the dock's index in the graph
+    for r in (high, low):
+        assert rmf_valid(r) and rmf_schema("priority_description__binary").is_valid(r["request"]["priority"])
+    state = adapters.from_open_rmf(FLEET, "forklift_1", [high, low], {}, map_name="L1", docks={64: "D1", "D1": "D1"})
+    assert state["pending"] == [{"id": "T001", "priority": 1, "dock": "D1"}, {"id": "T040", "dock": "D1"}]
+    with pytest.raises(LayoutError, match="dropoff.place is waypoint index 64; expected a waypoint name, or a dock mapping"):
+        adapters.from_open_rmf(FLEET, "forklift_1", [low], {}, map_name="L1")
+    with pytest.raises(LayoutError, match="dropoff.place is waypoint 64; expected one of the layout's docks"):
+        adapters.from_open_rmf(FLEET, "forklift_1", [low], {}, map_name="L1", docks={"D1": "D1"})
+    # The fleet adapter books the priority it takes (FleetUpdateHandle.cpp, convert; TaskManager.cpp, copy_booking_data).
+    rmf = FakeRmf(copy.deepcopy(FLEET))
+    topic, direct = adapters.open_rmf_call({"task": "T001"}, [high, low], "forklifts", "forklift_1")
+    (answer,) = rmf.publish(adapters.api_request(direct, "r1"))
+    assert adapters.read_api_response(answer, "r1")["booking"]["priority"] == {"type": "binary", "value": 1}
+
+
+@pytest.mark.parametrize("priority", [{"type": "binary", "value": 2}, {"value": 1}, {"type": "binary", "value": True},
+                                      {"type": "binary", "value": 0.5}, {"type": 3, "value": 1}, {}, "high", 1])
+def test_a_priority_outside_the_fleet_adapters_scheme_is_refused(priority):
+    request = copy.deepcopy(rmf_request("T001"))
+    request["request"]["priority"] = priority
+    assert not rmf_schema("priority_description__binary").is_valid(priority)
+    with pytest.raises(LayoutError) as exc:
+        adapters.from_open_rmf(FLEET, "forklift_1", [request], {}, map_name="L1")
+    assert "requests[0].request.priority is" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_charge_answer_is_the_robots_charging_assignment():
+    """RMF's task API has no charge request (rmf_ros2 registers ChargeBattery with no deserializer): the charge
+    answer makes the charger the robot's charging waypoint (rmf_fleet_msgs/ChargingAssignments, MODE_CHARGE)."""
+    rmf = FakeRmf(copy.deepcopy(FLEET), waypoints={"T001", "D1", "charger_1"})
+    topic, message = adapters.open_rmf_call({"charge": "C1", "vehicle_cell": [14, 3]}, [rmf_request("T001")],
+                                            "forklifts", "forklift_1", chargers={"C1": "charger_1"})
+    assert topic == "charging_assignments"
+    assert message == {"fleet_name": "forklifts",
+                       "assignments": [{"robot_name": "forklift_1", "waypoint_name": "charger_1", "mode": 0}]}
+    rmf.charging_assignments(message)
+    assert rmf.chargers == {"forklift_1": {"waypoint": "charger_1", "wait": False}} and rmf.log == []
+    rmf.charging_assignments(adapters.to_open_rmf_charge("C1", "tuggers", "forklift_2", {"C1": "charger_1"}))
+    assert "forklift_2" not in rmf.chargers                              # another fleet's: ignored
+    rmf.charging_assignments(adapters.to_open_rmf_charge("C2", "forklifts", "forklift_2"))
+    assert rmf.log == ["Cannot change charging waypoint for [forklift_2] to [C2] because it does not exist in the graph"]
+    with pytest.raises(LayoutError, match="answer.task is 'T999'; expected the slot of one of the pending requests"):
+        adapters.open_rmf_call({"task": "T999"}, [rmf_request("T001")], "forklifts", "forklift_1")
+    with pytest.raises(LayoutError, match="answer has \\['charge', 'task'\\]"):
+        adapters.open_rmf_call({"task": "T001", "charge": "C1"}, [rmf_request("T001")], "forklifts", "forklift_1")

@@ -1,5 +1,5 @@
-"""The Open-RMF adapter: a fleet_state and pending task requests in, a dispatch state out, and the answer
-back as the request that gives the chosen task to the free robot (docs/serve.md).
+"""The Open-RMF adapter's reading side: a fleet_state and pending task requests in, a dispatch state out
+(docs/serve.md); the answer's way back is in `openrmf_orders`.
 
 Read in github.com/open-rmf/rmf_api_msgs, rmf_api_msgs/schemas/: a `fleet_state` holds `robots`
 {name: robot_state}, each with a `status` and a `location` (location_2D: map, x, y, yaw; metres, radians);
@@ -9,15 +9,14 @@ a `dispatch_task_request` is {type, request: task_request {category, description
 (github.com/open-rmf/rmf_internal_msgs) whose json_msg is a robot_task_response. The task is a "delivery"
 (github.com/open-rmf/rmf_ros2, rmf_fleet_adapter/schemas/task_description__delivery.json: pickup and
 dropoff, each a payload transfer with a `place` and a `payload`); `place.json` names a waypoint of the
-navigation graph by name or by index, and `waypoints` maps either to a slot.
+navigation graph by name or by index, and `waypoints` maps either to a slot (`docks` a dropoff's to a dock).
 """
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 
 from ...config import LayoutError
-from .common import integral, need, number, others_heading_to, text
+from .common import integral, need, number, others_heading_to, pending_entry
 
 ROBOT_READY = "idle"          # robot_state.status of a robot that may be given a task
 
@@ -59,16 +58,16 @@ def _place(place, where: str):
     return waypoint
 
 
-def _waypoint(place, where: str, waypoints: Mapping | None) -> str:
-    """The slot of a pickup place, through `waypoints` (None: a name is the slot's id, an index is refused)."""
+def _waypoint(place, where: str, waypoints: Mapping | None, what: str = "slot",
+              mapping: str = "a waypoint mapping that names the slot of each index (adapters.waypoints_of)") -> str:
+    """The slot (or dock) of a place, through `waypoints` (None: a name is its id, an index is refused)."""
     waypoint = _place(place, where)
     if waypoints is None:
         if isinstance(waypoint, int):
-            raise LayoutError(f"{where} is waypoint index {waypoint}; expected a waypoint name, or a waypoint "
-                              f"mapping that names the slot of each index (adapters.waypoints_of)")
+            raise LayoutError(f"{where} is waypoint index {waypoint}; expected a waypoint name, or {mapping}")
         return waypoint
     if waypoint not in waypoints:
-        raise LayoutError(f"{where} is waypoint {waypoint!r}; expected one of the layout's slots")
+        raise LayoutError(f"{where} is waypoint {waypoint!r}; expected one of the layout's {what}s")
     return waypoints[waypoint]
 
 
@@ -96,6 +95,35 @@ def rmf_slot(message: dict, where: str = "dispatch_task_request", waypoints: Map
         if key in request and not ok(request[key]):
             raise LayoutError(f"{where}.request.{key} is {request[key]!r}; expected {expected} (task_request.json)")
     return _waypoint(desc["pickup"]["place"], f"{where}.request.description.pickup.place", waypoints)
+
+
+def rmf_priority(request: dict, where: str) -> int:
+    """The priority class of a task_request: task_request.json's `priority` is "a priority schema supported
+    by a fleet", and the fleet adapter supports one, priority_description__binary.json ({type, value 0 or
+    1}; github.com/open-rmf/rmf_ros2, rmf_fleet_adapter/src/rmf_fleet_adapter/agv/FleetUpdateHandle.cpp,
+    convert: value > 0 is high). Its value is the class; none is 0, as the fleet's low priority. Any other
+    object the fleet adapter logs and takes as low: the adapter refuses it."""
+    if "priority" not in request:
+        return 0
+    priority = request["priority"]
+    kind, value = (priority.get("type"), priority.get("value")) if isinstance(priority, dict) else (None, None)
+    if not isinstance(kind, str) or not integral(value) or value not in (0, 1):
+        raise LayoutError(f"{where}.priority is {priority!r}; expected {{\"type\": \"binary\", \"value\": 0 or 1}} "
+                          f"(priority_description__binary.json, the fleet adapter's only priority scheme)")
+    return int(value)
+
+
+def rmf_pending(message: dict, where: str = "dispatch_task_request", waypoints: Mapping | None = None,
+                docks: Mapping | None = None):
+    """A pending entry of a dispatch_task_request: its slot (`rmf_slot`), its priority (`rmf_priority`) and its
+    dock, the waypoint of its dropoff place through `docks` (a name or an index -> a tasks.yaml dock id; None:
+    a name is the dock's id). A task_request carries no deadline (`unix_millis_earliest_start_time` is the
+    earliest start), so no due time."""
+    slot = rmf_slot(message, where, waypoints)
+    request = message["request"]
+    dock = _waypoint(request["description"]["dropoff"]["place"], f"{where}.request.description.dropoff.place",
+                     docks, "dock", "a dock mapping that names the dock of each index")
+    return pending_entry(slot, priority=rmf_priority(request, f"{where}.request"), dock=dock)
 
 
 # robot_state.json: the statuses a robot may report; only an idle one is dispatched.
@@ -155,11 +183,12 @@ def rmf_robot_state(state, where: str) -> dict:
 
 
 def from_open_rmf(fleet_state: dict, robot: str, requests: list[dict], heading_to: dict[str, str], *,
-                  map_name: str, waypoints: Mapping | None = None) -> dict:
+                  map_name: str, waypoints: Mapping | None = None, docks: Mapping | None = None) -> dict:
     """The dispatch state for `robot` of `fleet_state` (rmf_api_msgs fleet_state; the robot's state checked
     whole, `rmf_robot_state`), idle on the layout's map `map_name` and commissioned for direct tasks,
-    choosing among the pending dispatch_task_requests `requests`; `heading_to` maps each other robot to its
-    slot; `waypoints` as in `rmf_slot`."""
+    choosing among the pending dispatch_task_requests `requests` (`rmf_pending`; `waypoints` and `docks` as
+    there); `heading_to` maps each other robot to its slot. The robot's `battery`, when it reports one, is
+    the vehicle's."""
     _object(fleet_state, "fleet_state", "fleet_state.json")
     _optional(fleet_state, "fleet_state", "fleet_state.json", [("name", _is_text, "a string")])
     robots = _object(need(fleet_state, "robots", "fleet_state", "robots {name: robot_state}"),
@@ -177,42 +206,7 @@ def from_open_rmf(fleet_state: dict, robot: str, requests: list[dict], heading_t
         raise LayoutError(f"robot {robot}.location.map is {location['map']!r}; expected {map_name!r} (the layout's map)")
     x, y = (number(location[k], f"robot {robot}.location.{k}") for k in ("x", "y"))
     number(location["yaw"], f"robot {robot}.location.yaw")
-    return {"vehicle": {"x": x, "y": y},
-            "pending": [rmf_slot(r, f"requests[{i}]", waypoints) for i, r in enumerate(requests)],
+    vehicle = {"x": x, "y": y, **({"battery": float(state["battery"])} if "battery" in state else {})}
+    return {"vehicle": vehicle,
+            "pending": [rmf_pending(r, f"requests[{i}]", waypoints, docks) for i, r in enumerate(requests)],
             "destinations": others_heading_to(heading_to, robot)}
-
-
-def to_open_rmf(message: dict, fleet: str, robot: str) -> dict:
-    """The chosen dispatch_task_request as a robot_task_request for `robot`, which RMF assigns to that robot
-    directly, with no bidding among fleets; `api_request` puts it in its envelope."""
-    return {"type": "robot_task_request", "fleet": fleet, "robot": robot, "request": message["request"]}
-
-
-def api_request(message: dict, request_id: str) -> dict:
-    """An rmf_task_msgs ApiRequest carrying `message` as JSON text, for the ROS 2 topic `task_api_requests`
-    (rmf_ros2: rmf_fleet_adapter/StandardNames.hpp). `request_id` must be unique (a UUID, say)."""
-    return {"json_msg": json.dumps(message), "request_id": text(request_id, "request_id", "a unique id")}
-
-
-API_ACKNOWLEDGE, API_RESPONDING = 1, 2    # ApiResponse.type: TYPE_ACKNOWLEDGE, TYPE_RESPONDING
-
-
-def read_api_response(response: dict, request_id: str) -> dict | None:
-    """The robot_task_response of an ApiResponse from `task_api_responses` answering `request_id`: its
-    task_state when RMF took the task; None for an acknowledgement or another request's answer. A refusal
-    (success false) is a LayoutError with RMF's errors."""
-    if not isinstance(response, dict) or response.get("request_id") != request_id:
-        return None
-    kind = response.get("type")
-    if kind == API_ACKNOWLEDGE:
-        return None
-    if kind != API_RESPONDING:
-        raise LayoutError(f"ApiResponse {request_id}: type is {kind!r}; expected {API_RESPONDING} (TYPE_RESPONDING)")
-    try:
-        answer = json.loads(need(response, "json_msg", f"ApiResponse {request_id}", "the response as JSON text"))
-    except (TypeError, ValueError):
-        raise LayoutError(f"ApiResponse {request_id}: json_msg is not JSON text; expected a robot_task_response") from None
-    if not isinstance(answer, dict) or answer.get("success") is not True:
-        errors = answer.get("errors") if isinstance(answer, dict) else answer
-        raise LayoutError(f"ApiResponse {request_id}: RMF refused the task: {json.dumps(errors)[:300]}")
-    return need(answer, "state", f"ApiResponse {request_id}", "the task_state")
