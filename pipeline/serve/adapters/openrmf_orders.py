@@ -5,9 +5,9 @@ the reading of RMF's answer (docs/serve.md). The reading side is in `openrmf`.
 A charge: Open-RMF's task API has no category a request can name to send a robot to charge. The fleet
 adapter (github.com/open-rmf/rmf_ros2 at 9dedd0f7) registers its ChargeBattery task for activation only
 (rmf_fleet_adapter/src/rmf_fleet_adapter/agv/FleetUpdateHandle.cpp: tasks::add_charge_battery, with no
-deserializer, where add_delivery, add_patrol, add_clean and add_compose have one), and starts it by itself:
-when a battery falls to the fleet's recharge threshold, or as the idle behaviour of a fleet whose finishing
-request is "charge". What it takes from outside is which charger a robot uses: an rmf_fleet_msgs
+deserializer, where add_delivery, add_patrol, add_clean and add_compose have one), and plans it by itself:
+when a robot's battery would fall below the fleet's recharge threshold, or as the idle behaviour of a fleet
+whose finishing request is "charge". What it takes from outside is which charger a robot uses: an rmf_fleet_msgs
 ChargingAssignments on the topic `charging_assignments` (StandardNames.hpp; as rmf_charging_schedule sends
 it), which sets the robot's charging waypoint (update_charging_assignments); a ChargeBattery under way, the
 idle one included, heads there at once (tasks/ChargeBattery.cpp, observe_charging_change).
