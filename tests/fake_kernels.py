@@ -5,6 +5,9 @@ Open-RMF's task API on its ROS 2 topics (a message stub: ApiRequest in, ApiRespo
 Each checks what it is sent against the spec and refuses as the spec documents (openTCS: 400, 404, 409 with
 a list of strings; RMF: a robot_task_response with success false), and each checks its own answers against
 the spec before giving them, so a test passing against it passes against the spec, not against the fake.
+Where the spec is silent or the real program answers otherwise, each follows the program's source, named
+beside each rule: the openTCS kernel makes an order RAW, its dispatcher makes it DISPATCHABLE, and only a
+DISPATCHABLE one is assigned (a veto is answered 500, which the spec documents for no call).
 """
 from __future__ import annotations
 
@@ -16,10 +19,11 @@ from urllib.parse import unquote
 from fastapi import FastAPI, Request
 from fastapi.responses import JSONResponse, Response
 
-from fleet_specs import opentcs_body, rmf_schema, valid
+from fleet_specs import opentcs_body, opentcs_component, rmf_schema, valid
 
 CROCKFORD = "0123456789ABCDEFGHJKMNPQRSTVWXYZ"
 STAMP = "2026-12-15T06:00:00Z"
+VEHICLE = opentcs_component("schemas/objects-states/vehicle.yaml", "Vehicle")
 
 
 def ulid_like(n: int) -> str:
@@ -32,26 +36,123 @@ def ulid_like(n: int) -> str:
     return out
 
 
-def opentcs_vehicle(name: str, x_mm: int, y_mm: int, proc_state: str = "IDLE", order: str | None = None) -> dict:
-    """A whole v8 Vehicle (schemas/objects-states/vehicle.yaml: every required field), at (x, y) mm."""
-    return {
+def opentcs_vehicle(name: str, x_mm: int, y_mm: int, proc_state: str = "IDLE", order: str | None = None, *,
+                    state: str = "IDLE", **changes) -> dict:
+    """A whole v8 Vehicle (schemas/objects-states/vehicle.yaml: every required field), at (x, y) mm, with
+    `changes` to its top-level fields (integrationLevel="TO_BE_RESPECTED", energyLevel=10, paused=True...)."""
+    vehicle = {
         "name": name, "properties": {}, "history": {"entries": []},
         "boundingBox": {"length": 1000, "width": 1000, "height": 1000, "referenceOffset": {"x": 0, "y": 0}},
         "energyLevelThresholdSet": {"energyLevelCritical": 30, "energyLevelGood": 90,
                                     "energyLevelSufficientlyRecharged": 30, "energyLevelFullyRecharged": 90},
         "energyLevel": 100, "maxVelocity": 1000, "maxReverseVelocity": 1000, "rechargeOperation": "CHARGE",
-        "loadHandlingDevices": [], "state": {"state": "IDLE", "timestamp": STAMP},
+        "loadHandlingDevices": [], "state": {"state": state, "timestamp": STAMP},
         "procState": {"state": proc_state, "timestamp": STAMP}, "integrationLevel": "TO_BE_UTILIZED",
         "paused": False, "transportOrder": order, "orderSequence": None, "acceptableOrderTypes": [
             {"name": "*", "priority": 0}], "claimedResources": [], "allocatedResources": [],
         "currentPosition": "Point-0001", "pose": {"position": {"x": x_mm, "y": y_mm, "z": 0}, "orientationAngle": 90.0},
         "envelopeKey": "", "layout": {"routeColor": {"red": 255, "green": 0, "blue": 0}}}
+    return {**vehicle, **changes}
 
 
-def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
-    """The kernel's transport-order and vehicle calls of web API v8 under /v8; `app.state.orders` holds
-    the orders made, `app.state.vehicles` the vehicles by name."""
+# ---------------------------------------------------------------- the openTCS kernel's rules
+# Read in github.com/openTCS/opentcs at 8a7c09b5 (the vendored spec's snapshot); paths under
+# opentcs-strategies-default/src/main/java/org/opentcs/strategies/basic/dispatching/ unless named whole.
+
+TYPE_ANY = "*"           # opentcs-api-base/.../data/order/OrderConstants.java: TYPE_ANY; a created order's type
+TYPE_NONE = "-"          # defaults to TYPE_NONE (servicewebapi/v8/TransportOrderHandler.java, createOrder)
+OP_NOP = "NOP"           # DriveOrder.Destination.OP_NOP, allowed at every location (TransportOrderPoolManager.java)
+
+
+def assignment_veto(order: dict, vehicle: dict | None) -> str | None:
+    """TransportOrderAssignmentChecker.checkTransportOrderAssignment, in its order: the veto that refuses
+    an immediate assignment, or None (the order reservation pool, empty here, is left out)."""
+    if order["state"] != "DISPATCHABLE":
+        return "TRANSPORT_ORDER_STATE_INVALID"
+    if order["wrappingSequence"] is not None:
+        return "TRANSPORT_ORDER_PART_OF_ORDER_SEQUENCE"
+    if vehicle is None:
+        return "TRANSPORT_ORDER_INTENDED_VEHICLE_NOT_SET"
+    if vehicle["procState"]["state"] != "IDLE":
+        return "VEHICLE_PROCESSING_STATE_INVALID"
+    if vehicle["state"]["state"] not in ("IDLE", "CHARGING"):
+        return "VEHICLE_STATE_INVALID"
+    if vehicle["integrationLevel"] != "TO_BE_UTILIZED":
+        return "VEHICLE_INTEGRATION_LEVEL_INVALID"
+    if vehicle["currentPosition"] is None:
+        return "VEHICLE_CURRENT_POSITION_UNKNOWN"
+    if vehicle["orderSequence"] is not None:
+        return "VEHICLE_PROCESSING_ORDER_SEQUENCE"
+    return None
+
+
+def energy_critical(vehicle: dict) -> bool:
+    """opentcs-api-base/.../data/model/Vehicle.java, isEnergyLevelCritical: at or below the threshold."""
+    return vehicle["energyLevel"] <= vehicle["energyLevelThresholdSet"]["energyLevelCritical"]
+
+
+def takes(vehicle: dict, order: dict) -> bool:
+    """phase/assignment/OrderAssigner.java: vehicleCanTakeOrder (a vehicle at critical energy takes only an
+    order whose first destination's operation is its recharge operation) and orderAssignableToVehicle
+    (intended for it, or for none; its type, or "*", among the vehicle's acceptable order types)."""
+    first_operation = order["driveOrders"][0]["destination"]["operation"]
+    types = {t["name"] for t in vehicle["acceptableOrderTypes"]}
+    return ((not energy_critical(vehicle) or first_operation == vehicle["rechargeOperation"])
+            and order["intendedVehicle"] in (None, vehicle["name"])
+            and (order["type"] in types or TYPE_ANY in types))
+
+
+def available_for_any_order(vehicle: dict) -> bool:
+    """selection/vehicles/IsAvailableForAnyOrder.java for a vehicle with no order: utilized, position known,
+    not paused, IDLE or CHARGING (and then recharged to energyLevelFullyRecharged: the default
+    keepRechargingUntilFullyCharged = true), in no order sequence."""
+    charged = vehicle["energyLevel"] >= vehicle["energyLevelThresholdSet"]["energyLevelFullyRecharged"]
+    return (vehicle["integrationLevel"] == "TO_BE_UTILIZED" and vehicle["currentPosition"] is not None
+            and not vehicle["paused"] and vehicle["procState"]["state"] == "IDLE"
+            and (vehicle["state"]["state"] == "IDLE" or (vehicle["state"]["state"] == "CHARGING" and charged))
+            and vehicle["orderSequence"] is None)
+
+
+def assign(order: dict, vehicle: dict) -> None:
+    """TransportOrderUtil.assignTransportOrder: the order BEING_PROCESSED by the vehicle, which is PROCESSING_ORDER."""
+    order.update(state="BEING_PROCESSED", processingVehicle=vehicle["name"], currentDriveOrderIndex=0)
+    vehicle.update(transportOrder=order["name"], procState={"state": "PROCESSING_ORDER", "timestamp": STAMP})
+
+
+def dispatch(orders: dict, vehicles: dict) -> None:
+    """One run of the default dispatcher (FullDispatchTask.run), the phases that touch these orders:
+    CheckNewOrdersPhase (RAW -> ACTIVE -> DISPATCHABLE once its dependencies are finished; every
+    location here is routable), then AssignFreeOrdersPhase (each DISPATCHABLE order outside any sequence
+    to an available vehicle that takes it, most urgent deadline first: the default orderPriorities
+    BY_DEADLINE; vehicles IDLE first, then by energy level: the default vehiclePriorities; kernel defaults
+    in opentcs-kernel/src/main/resources/.../opentcs-kernel-defaults-baseline.properties)."""
+    for order in orders.values():
+        if order["state"] == "RAW":
+            done = all(orders.get(d, {}).get("state") == "FINISHED" for d in order["dependencies"])
+            order["state"] = "DISPATCHABLE" if done else "ACTIVE"
+    free = [o for o in orders.values() if o["state"] == "DISPATCHABLE" and o["wrappingSequence"] is None]
+    for order in sorted(free, key=lambda o: o["deadline"] or "~"):
+        ready = [v for v in vehicles.values() if available_for_any_order(v) and takes(v, order)]
+        if ready:
+            assign(order, min(ready, key=lambda v: (v["state"]["state"] != "IDLE", -v["energyLevel"], v["name"])))
+
+
+def kernel_error(status: int, message: str) -> JSONResponse:
+    """An exception's answer (servicewebapi/v8/ServiceWebApi.java's exception handlers; JsonBinder.toJson of a
+    Throwable: a list of its message): KernelRuntimeException and IllegalStateException give 500, which
+    the spec documents for no call."""
+    return JSONResponse([message], status_code=status)
+
+
+def opentcs_kernel(locations: dict[str, set[str]], vehicles: list[dict]) -> FastAPI:
+    """The kernel's transport-order, dispatcher and vehicle calls of web API v8 under /v8. `locations` maps
+    each location's name to the operations its location type allows; `app.state.orders` holds the orders
+    made, `app.state.vehicles` the vehicles by name. Orders wait in RAW for a dispatcher run, which is the
+    kernel's every 10 s (defaultdispatcher.idleVehicleRedispatchingInterval = 10000) and here only
+    on `POST /v8/transportOrders/dispatcher/trigger` (or the /vehicles one)."""
     app = FastAPI()
+    for v in vehicles:
+        valid(VEHICLE, v)
     app.state.orders, app.state.vehicles = {}, {v["name"]: copy.deepcopy(v) for v in vehicles}
     suffixes = itertools.count(1)
     order_input = opentcs_body("/transportOrders/{NAME}", "post")
@@ -66,6 +167,13 @@ def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
         out = [v for v in app.state.vehicles.values() if procState in (None, v["procState"]["state"])]
         return answer("/vehicles", "get", 200, out)
 
+    @app.get("/v8/vehicles/{name}")
+    def vehicle_of(name: str):
+        vehicle = app.state.vehicles.get(unquote(name))
+        if vehicle is None:
+            return answer("/vehicles/{NAME}", "get", 404, [f"Could not find vehicle '{unquote(name)}'."])
+        return answer("/vehicles/{NAME}", "get", 200, vehicle)
+
     @app.post("/v8/transportOrders/{name}")
     async def create(name: str, request: Request):
         path = "/transportOrders/{NAME}"
@@ -79,6 +187,12 @@ def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
         missing = [d["locationName"] for d in body["destinations"] if d["locationName"] not in locations]
         if missing:
             return answer(path, "post", 404, [f"Could not find location '{missing[0]}'."])
+        # TransportOrderPoolManager.toDriveOrders: an operation the location's type does not allow is an
+        # IllegalArgumentException (400) with this message.
+        refused = [d for d in body["destinations"] if d["operation"] not in {*locations[d["locationName"]], OP_NOP}]
+        if refused:
+            return answer(path, "post", 400, [f"{refused[0]['operation']} is not a valid operation for location "
+                                              f"destination {refused[0]['locationName']}"])
         vehicle = body.get("intendedVehicle")
         if vehicle is not None and vehicle not in app.state.vehicles:
             return answer(path, "post", 404, [f"Could not find vehicle '{vehicle}'."])
@@ -86,7 +200,7 @@ def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
         if name in app.state.orders:
             return answer(path, "post", 409, [f"Transport order '{name}' already exists."])
         order = {"name": name, "properties": body.get("properties", {}), "history": {"entries": []},
-                 "type": body.get("type", "-"), "dependencies": body.get("dependencies", []),
+                 "type": body.get("type", TYPE_NONE), "dependencies": body.get("dependencies", []),
                  "driveOrders": [{"name": f"{name}-{i}", "transportOrder": name, "route": None, "state": "PRISTINE",
                                   "destination": {"destination": d["locationName"], "operation": d["operation"],
                                                   "properties": d.get("properties", {})}}
@@ -99,18 +213,28 @@ def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
         app.state.orders[name] = order
         return answer(path, "post", 200, order)
 
+    @app.post("/v8/transportOrders/dispatcher/trigger")
+    @app.post("/v8/vehicles/dispatcher/trigger")
+    def trigger():
+        dispatch(app.state.orders, app.state.vehicles)
+        return answer("/transportOrders/dispatcher/trigger", "post", 200)
+
     @app.post("/v8/transportOrders/{name}/immediateAssignment")
-    def assign(name: str):
+    def assign_now(name: str):
+        """TransportOrderDispatcherHandler.tryImmediateAssignment -> DefaultDispatcher.assignNow: a veto is a
+        TransportOrderAssignmentException, a KernelRuntimeException: 500, not the spec's 400. With no veto,
+        OrderAssigner.tryAssignments assigns the pair if the vehicle takes the order, and answers 200 either way."""
         path, name = "/transportOrders/{NAME}/immediateAssignment", unquote(name)
         order = app.state.orders.get(name)
         if order is None:
             return answer(path, "post", 404, [f"Could not find transport order '{name}'."])
         vehicle = app.state.vehicles.get(order["intendedVehicle"])
-        if vehicle is None or order["state"] != "RAW" or vehicle["procState"]["state"] != "IDLE":
-            return answer(path, "post", 400, [f"Could not assign transport order '{name}' to vehicle "
-                                              f"'{order['intendedVehicle']}'."])
-        order.update(state="BEING_PROCESSED", processingVehicle=vehicle["name"], currentDriveOrderIndex=0)
-        vehicle.update(transportOrder=name, procState={"state": "PROCESSING_ORDER", "timestamp": STAMP})
+        veto = assignment_veto(order, vehicle)
+        if veto is not None:
+            return kernel_error(500, f"Could not assign transport order '{name}' to vehicle "
+                                     f"'{order['intendedVehicle']}': {veto}")
+        if takes(vehicle, order):
+            assign(order, vehicle)
         return answer(path, "post", 200)
 
     @app.get("/v8/transportOrders/{name}")
@@ -124,43 +248,90 @@ def opentcs_kernel(locations: set[str], vehicles: list[dict]) -> FastAPI:
 
 
 class FakeRmf:
-    """Open-RMF's task API as the adapter meets it: `fleet_state` (rmf_api_msgs fleet_state) and
-    `publish(api_request)`, what a node on `task_api_requests` would receive, answered with the ApiResponses
-    it would publish on `task_api_responses` (an acknowledgement, then the robot_task_response)."""
+    """Open-RMF's task API as one fleet adapter answers it: `fleet_state` (rmf_api_msgs fleet_state) and
+    `publish(api_request)`, what its nodes would receive on `task_api_requests`, answered with the
+    ApiResponses they would publish on `task_api_responses`. A fleet adapter has a TaskManager per robot,
+    and each handles every request (github.com/open-rmf/rmf_ros2 at 9dedd0f7,
+    rmf_fleet_adapter/src/rmf_fleet_adapter/TaskManager.cpp: _handle_request, _handle_direct_request,
+    submit_direct_request): a robot_task_request its schema refuses, each answers with error 5; one for
+    another fleet or another robot, none answers; the named robot's answers with a robot_task_response,
+    TYPE_RESPONDING (the fleet adapter sends no TYPE_ACKNOWLEDGE). The fleet takes deliveries only."""
 
-    def __init__(self, fleet_state: dict):
+    def __init__(self, fleet_state: dict, waypoints: set[str] = frozenset()):
         valid(rmf_schema("fleet_state"), fleet_state)
-        self.fleet_state, self.tasks = fleet_state, {}
-        self.ids = itertools.count(1)
+        self.fleet_state, self.tasks, self.waypoints = fleet_state, {}, set(waypoints)
+        self.chargers, self.unregistered, self.log = {}, {}, []
+
+    def charging_assignments(self, message: dict) -> None:
+        """What the fleet adapter does with an rmf_fleet_msgs/ChargingAssignments on `charging_assignments`
+        (rmf_fleet_adapter/src/rmf_fleet_adapter/agv/FleetUpdateHandle.cpp, update_charging_assignments): one
+        for another fleet it ignores; each assignment's waypoint becomes its robot's charging waypoint, with
+        MODE_WAIT (1) to wait there rather than charge; a waypoint not in the navigation graph is logged as an
+        error (upstream then reads the index of the waypoint it did not find: the fake leaves the robot be);
+        an assignment for a robot not (yet) in the fleet is kept for when it joins."""
+        assert set(message) == {"fleet_name", "assignments"} and isinstance(message["fleet_name"], str), message
+        for a in message["assignments"]:                    # rmf_fleet_msgs/ChargingAssignment
+            assert set(a) == {"robot_name", "waypoint_name", "mode"} and a["mode"] in (0, 1), a
+            assert isinstance(a["robot_name"], str) and isinstance(a["waypoint_name"], str), a
+        if message["fleet_name"] != self.fleet_state["name"]:
+            return
+        for a in message["assignments"]:
+            if a["robot_name"] not in self.fleet_state["robots"]:
+                self.unregistered[a["robot_name"]] = a
+            elif a["waypoint_name"] not in self.waypoints:
+                self.log.append(f"Cannot change charging waypoint for [{a['robot_name']}] to [{a['waypoint_name']}] "
+                                f"because it does not exist in the graph")
+            else:
+                self.chargers[a["robot_name"]] = {"waypoint": a["waypoint_name"], "wait": a["mode"] == 1}
 
     def publish(self, api_request: dict) -> list[dict]:
         assert set(api_request) == {"json_msg", "request_id"}, api_request     # rmf_task_msgs/ApiRequest
         rid = api_request["request_id"]
-        message = json.loads(api_request["json_msg"])
-        response = self._answer(message)
-        valid(rmf_schema("robot_task_response"), response)
-        return [{"type": 1, "json_msg": "", "request_id": rid},
-                {"type": 2, "json_msg": json.dumps(response), "request_id": rid}]
-
-    def _answer(self, message: dict) -> dict:
+        try:
+            message = json.loads(api_request["json_msg"])
+        except ValueError:
+            return []                                  # "Error parsing json_msg", logged only
+        if not isinstance(message, dict) or message.get("type") != "robot_task_request":
+            return []                                  # other types are not modelled; a missing one is ignored
         errors = [e.message for e in rmf_schema("robot_task_request").iter_errors(message)]
-        if not errors and message.get("type") != "robot_task_request":
-            errors = [f"type is {message.get('type')!r}"]
-        if not errors and message["request"]["category"] == "delivery":
-            errors = [e.message for e in rmf_schema("task_description__delivery").iter_errors(
-                message["request"]["description"])]
+        if errors:                                     # _validate_request_message, before the fleet's check
+            answers = [self._error(5, "Invalid request format", "; ".join(errors))] * len(self.fleet_state["robots"])
+        elif message["fleet"] != self.fleet_state["name"] or message["robot"] not in self.fleet_state["robots"]:
+            answers = []                               # "if (fleet != _context->group()) return;", and robot
+        else:
+            answers = [self._submit(message, rid)]
+        for a in answers:
+            valid(rmf_schema("robot_task_response"), a)
+        return [{"type": 2, "json_msg": json.dumps(a), "request_id": rid} for a in answers]
+
+    @staticmethod
+    def _error(code: int, category: str, detail: str) -> dict:
+        return {"success": False, "errors": [{"code": code, "category": category, "detail": detail}]}
+
+    def _submit(self, message: dict, request_id: str) -> dict:
+        """TaskManager::submit_direct_request and FleetUpdateHandle::Implementation::convert
+        (rmf_fleet_adapter/src/rmf_fleet_adapter/agv/FleetUpdateHandle.cpp)."""
+        fleet, name, request = message["fleet"], message["robot"], message["request"]
+        robot = self.fleet_state["robots"][name]
+        if robot.get("commission", {}).get("direct_tasks") is False:
+            return self._error(20, "Uncommissioned", f"The robot [{name}] in fleet [{fleet}] is not "
+                                                     f"commissioned to perform direct tasks.")
+        if request["category"] != "delivery":
+            return self._error(4, "Unsupported type", f"Fleet [{fleet}] does not support task category "
+                                                      f"[{request['category']}]")
+        errors = [e.message for e in rmf_schema("task_description__delivery").iter_errors(request["description"])]
         if errors:
-            return {"success": False, "errors": [{"code": 5, "category": "Invalid request format", "detail": e}
-                                                  for e in errors]}
-        robot = self.fleet_state["robots"].get(message["robot"])
-        if message["fleet"] != self.fleet_state["name"] or robot is None:
-            return {"success": False, "errors": [{"code": 4, "category": "Unknown robot",
-                                                  "detail": f"{message['fleet']}/{message['robot']}"}]}
-        task_id = f"{message['request']['category']}.dispatch-{next(self.ids)}"
-        state = {"booking": {"id": task_id, "requester": message["request"].get("requester", "")},
-                 "category": message["request"]["category"], "status": "queued",
-                 "assigned_to": {"group": message["fleet"], "name": message["robot"]}}
+            return self._error(5, "Invalid request format", "; ".join(errors))
+        # The booking's id is the request's id (convert(request_id, ...)); a priority the fleet's binary
+        # scheme does not validate is logged and taken as low, which is no priority in the booking.
+        booking = {"id": request_id, "unix_millis_earliest_start_time": request.get("unix_millis_earliest_start_time", 0)}
+        booking.update({k: request[k] for k in ("requester", "unix_millis_request_time", "labels") if k in request})
+        priority = request.get("priority")
+        if rmf_schema("priority_description__binary").is_valid(priority) and priority["value"] > 0:
+            booking["priority"] = priority
+        state = {"booking": booking, "detail": request["description"], "status": "queued",
+                 "dispatch": {"status": "queued"}, "assigned_to": {"group": fleet, "name": name}}
         valid(rmf_schema("task_state"), state)
-        self.tasks[task_id] = message
-        robot["task_id"] = task_id
+        self.tasks[request_id] = message
+        robot["task_id"] = request_id            # an idle robot begins its queued direct task at once
         return {"success": True, "state": state}

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import copy
 import json
+import re
 import shutil
+from datetime import datetime, timezone
 
 import pytest
 from fastapi.testclient import TestClient
@@ -14,7 +16,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from conftest import PAPER_LAYOUT, REPO
-from fake_kernels import FakeRmf, opentcs_kernel, opentcs_vehicle
+from fake_kernels import STAMP, FakeRmf, opentcs_kernel, opentcs_vehicle
 from fleet_specs import opentcs_body, opentcs_component, opentcs_statuses, rmf_schema, valid
 from pipeline.config import LayoutError, load_settings
 from pipeline.core.policy import requests_of
@@ -59,9 +61,18 @@ def rmf_valid(message: dict) -> bool:
     return request["category"] != "delivery" or rmf_schema("task_description__delivery").is_valid(request["description"])
 
 
+def todays(state: dict) -> dict:
+    """`state` as this branch's service takes it: pending as ids, no battery. The adapters write issue 35's
+    contract (pending objects with priority, due_in_s, dock; the vehicle's battery), which the service
+    takes once that work is merged; until then the end-to-end tests send it this (and, after the merge,
+    the state itself: see test_opentcs_end_to_end_task_in_decision_out_order_assigned)."""
+    return {"vehicle": {k: state["vehicle"][k] for k in ("x", "y")},
+            "pending": [adapters.pending_id(e) for e in state["pending"]], "destinations": state["destinations"]}
+
+
 def accepted(state, paper_grid):
     """The state passes the service's own check (core.policy.requests_of, as POST /v1/dispatch runs it)."""
-    req, xy = requests_of([state], paper_grid, load_settings(PAPER_LAYOUT).reach)
+    req, xy = requests_of([todays(state)], paper_grid, load_settings(PAPER_LAYOUT).reach)
     return len(xy) == 1
 
 
@@ -76,28 +87,191 @@ def test_the_fixtures_are_what_the_specs_describe():
 def test_an_opentcs_vehicle_and_its_pending_orders_become_a_dispatch_state(paper_grid):
     heading = {"Vehicle-0001": "T002", "Vehicle-0002": "T063", "Vehicle-0003": "T033"}   # its own old order is not counted
     state = adapters.from_opentcs(VEHICLE, [order("T001"), order("T040"), order("T060")], heading)
-    assert state == {"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001", "T040", "T060"],
+    assert state == {"vehicle": {"x": 3.0, "y": 10.0, "battery": 1.0},      # energyLevel 100 (%)
+                     "pending": [{"id": t, "dock": "D1"} for t in ("T001", "T040", "T060")],
                      "destinations": ["T002", "T033"]}
+    pick_only = {"destinations": order("T001")["destinations"][:1]}
+    assert adapters.from_opentcs(VEHICLE, [pick_only], {})["pending"] == ["T001"]     # no attribute: the plain id
     assert accepted(state, paper_grid)
-    method, path, body = adapters.to_opentcs("PICK-T040-", order("T040"), "Vehicle-0002")
+    method, path, body = adapters.to_opentcs("PICK-T040-", order("T040"), VEHICLE)
     assert (method, path) == ("POST", "/transportOrders/PICK-T040-")
     assert body["intendedVehicle"] == "Vehicle-0002" and body["destinations"] == order("T040")["destinations"]
     valid(ORDER_SPEC, body)
-    # The kernel completes the name (incompleteName): the assignment names the order it answered with.
-    created = {"name": "PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P", "intendedVehicle": "Vehicle-0002"}
-    assert adapters.opentcs_assignment(created, "Vehicle-0002") == (
-        "POST", "/transportOrders/PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P/immediateAssignment", None)
-    assert adapters.to_opentcs("Storage 01/a", order("T040"), "V")[1] == "/transportOrders/Storage%2001%2Fa"
-    with pytest.raises(LayoutError, match="intendedVehicle is 'Vehicle-0001'; expected 'Vehicle-0002'"):
-        adapters.opentcs_assignment({**created, "intendedVehicle": "Vehicle-0001"}, "Vehicle-0002")
+    assert adapters.to_opentcs("Storage 01/a", order("T040"), VEHICLE)[1] == "/transportOrders/Storage%2001%2Fa"
+
+
+def created(name="PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P", state="RAW", vehicle="Vehicle-0002", processing=None):
+    """A TransportOrder as the kernel answers it (the fields opentcs_assignment reads; the whole one in the
+    end-to-end tests)."""
+    return {"name": name, "intendedVehicle": vehicle, "state": state, "processingVehicle": processing}
+
+
+def test_the_opentcs_assignment_follows_the_order_from_raw_to_being_processed():
+    # The kernel completes the name (incompleteName): every path names the order it answered with.
+    name = "PICK-T040-01KF3Z6Q9V8Y7W6X5T4S3R2Q1P"
+    assert adapters.opentcs_assignment(created(), "Vehicle-0002") == ("POST", "/transportOrders/dispatcher/trigger", None)
+    assert adapters.opentcs_assignment(created(state="DISPATCHABLE"), "Vehicle-0002", after="trigger") == (
+        "POST", f"/transportOrders/{name}/immediateAssignment", None)
+    for after in ("trigger", "immediateAssignment"):
+        assert adapters.opentcs_assignment(created(state="BEING_PROCESSED", processing="Vehicle-0002"),
+                                           "Vehicle-0002", after=after) is None
+    for order_, after, says in [
+            (created(vehicle="Vehicle-0001"), None, "intendedVehicle is 'Vehicle-0001'; expected 'Vehicle-0002'"),
+            (created(), "trigger", "state is 'RAW' after trigger"),
+            (created(state="ACTIVE"), "trigger", "unfinished dependencies"),
+            (created(state="DISPATCHABLE"), "immediateAssignment", "the kernel did not assign it now"),
+            (created(state="BEING_PROCESSED", processing="Vehicle-0001"), "trigger", "vehicle 'Vehicle-0001' processes it"),
+            (created(state="UNROUTABLE"), "trigger", "state is 'UNROUTABLE'"),
+            (created(), "assign", "after is 'assign'")]:
+        with pytest.raises(LayoutError, match=re.escape(says)):
+            adapters.opentcs_assignment(order_, "Vehicle-0002", after=after)
+
+
+@pytest.mark.parametrize("change, says", [
+    (dict(procState={"state": "PROCESSING_ORDER", "timestamp": STAMP}, transportOrder="X"),
+     "procState is 'PROCESSING_ORDER'; expected IDLE (the kernel refuses to assign it an order: VEHICLE_PROCESSING_STATE_INVALID"),
+    (dict(state={"state": "ERROR", "timestamp": STAMP}), "state is 'ERROR'; expected IDLE or CHARGING"),
+    (dict(integrationLevel="TO_BE_RESPECTED"), "integrationLevel is 'TO_BE_RESPECTED'; expected TO_BE_UTILIZED"),
+    (dict(currentPosition=None), "currentPosition is None; expected a point's name"),
+    (dict(orderSequence="Seq-1"), "orderSequence is 'Seq-1'; expected null"),
+])
+def test_a_vehicle_the_kernel_would_not_assign_is_refused_naming_the_veto(change, says):
+    vehicle = {**copy.deepcopy(VEHICLE), **change}
+    valid(VEHICLE_SPEC, vehicle)
+    for call in (lambda: adapters.from_opentcs(vehicle, [order("T001")], {}),
+                 lambda: adapters.to_opentcs("PICK-", order("T001"), vehicle)):
+        with pytest.raises(LayoutError) as exc:
+            call()
+        assert says in str(exc.value)
+
+
+def test_an_order_the_kernel_would_leave_unassigned_is_refused_before_it_is_made():
+    typed = {**order("T001"), "type": "Park"}
+    picky = {**VEHICLE, "acceptableOrderTypes": [{"name": "Transport", "priority": 0}]}
+    with pytest.raises(LayoutError, match=r"order.type is 'Park'; expected one of vehicle Vehicle-0002's acceptableOrderTypes \['Transport'\]"):
+        adapters.to_opentcs("PICK-", typed, picky)
+    with pytest.raises(LayoutError, match=r"order.type is '-'"):          # no type: the kernel's "-"
+        adapters.to_opentcs("PICK-", order("T001"), picky)
+    with pytest.raises(LayoutError, match="energyLevel is 30 \\(critical\\); expected an order whose first operation is its rechargeOperation 'CHARGE', not 'Load cargo'"):
+        adapters.to_opentcs("PICK-", order("T001"), {**VEHICLE, "energyLevel": 30})
+    with pytest.raises(LayoutError, match="wrappingSequence is 'Seq-1'; expected none"):
+        adapters.to_opentcs("PICK-", {**order("T001"), "wrappingSequence": "Seq-1"}, VEHICLE)
+
+
+NOW = datetime(2026, 12, 15, 6, 0, tzinfo=timezone.utc)
+
+
+def test_opentcs_deadline_order_type_priority_dock_and_energy_become_the_states_attributes():
+    """The deadline less `now` is the due time; the priority of the order's type among the vehicle's
+    acceptableOrderTypes (lower first) the priority class (higher first, from the least preferred type:
+    0); the second destination the dock; energyLevel (%) the battery (0-1)."""
+    vehicle = {**VEHICLE, "energyLevel": 40,
+               "acceptableOrderTypes": [{"name": "Transport", "priority": 0}, {"name": "*", "priority": 2}]}
+    orders = [{**order("T001"), "type": "Transport", "deadline": "2026-12-15T06:04:00Z"},
+              {**order("T040"), "deadline": "2026-12-15T05:59:00.250+00:00"},               # past: due now
+              {"type": "Transport", "destinations": [{"locationName": "T060", "operation": "Load cargo"}]},
+              {**order("T002"), "dispensable": True, "deadline": "2026-12-15T07:00:00+01:00"}]
+    valid(VEHICLE_SPEC, vehicle)
+    for o in orders:
+        valid(ORDER_SPEC, o)
+    state = adapters.from_opentcs(vehicle, orders, {}, now=NOW)
+    assert state["vehicle"] == {"x": 3.0, "y": 10.0, "battery": 0.4}
+    assert state["pending"] == [{"id": "T001", "priority": 2, "due_in_s": 240.0, "dock": "D1"},
+                                {"id": "T040", "due_in_s": 0.0, "dock": "D1"},
+                                {"id": "T060", "priority": 2},
+                                {"id": "T002", "due_in_s": 0.0, "dock": "D1"}]      # 07:00+01:00 is 06:00 UTC
+
+
+@pytest.mark.parametrize("change, now, says", [
+    (lambda v, o: o[0].update(deadline="tomorrow"), NOW,
+     "orders[0].deadline is 'tomorrow'; expected an ISO 8601 date-time with its time zone"),
+    (lambda v, o: o[0].update(deadline="2026-12-15T06:04:00"), NOW, "orders[0].deadline is '2026-12-15T06:04:00'; expected"),
+    (lambda v, o: o[0].update(deadline="2026-12-15T06:04:00Z"), None, "orders[0].deadline is set and now is None"),
+    (lambda v, o: o[0].update(deadline="2026-12-15T06:04:00Z"), datetime(2026, 12, 15, 6), "and now is datetime"),
+    (lambda v, o: o[0].update(type="Park"), NOW, "orders[0].type is 'Park'; expected one of vehicle Vehicle-0002's acceptableOrderTypes ['Transport']"),
+    (lambda v, o: v.update(energyLevel=101), NOW, "vehicle Vehicle-0002.energyLevel is 101; expected an integer percentage 0-100"),
+    (lambda v, o: v.update(energyLevel=40.5), NOW, "energyLevel is 40.5; expected an integer percentage"),
+    (lambda v, o: v.update(acceptableOrderTypes=[{"name": "Transport", "priority": "high"}]), NOW,
+     "acceptableOrderTypes[0] is {'name': 'Transport', 'priority': 'high'}; expected {name: a string, priority: an integer}"),
+])
+def test_bad_opentcs_decision_attributes_are_refused_naming_the_field(change, now, says):
+    vehicle = {**copy.deepcopy(VEHICLE), "acceptableOrderTypes": [{"name": "Transport", "priority": 0}]}
+    orders = [{**order("T001"), "type": "Transport"}]
+    change(vehicle, orders)
+    with pytest.raises(LayoutError) as exc:
+        adapters.from_opentcs(vehicle, orders, {}, now=now)
+    assert says in str(exc.value) and "\n" not in str(exc.value)
+    assert adapters.opentcs_accepts(VEHICLE, {**order("T001"), "type": "Park"})       # "*" takes any type
+    assert not adapters.opentcs_accepts({**VEHICLE, "acceptableOrderTypes": []}, order("T001"))
+
+
+def test_a_charge_answer_is_a_recharge_order_as_the_kernel_makes_its_own(paper_grid):
+    """RechargeIdleVehiclesPhase's recharge order: the charger's location with the vehicle's recharge
+    operation, type "Charge", dispensable unless the energy is critical; the names from the configuration."""
+    charge = {"charge": "C1", "vehicle_cell": [14, 3]}
+    names = adapters.OpenTcsNames(chargers={"C1": "Charger-01"})
+    for energy, dispensable in ((60, True), (30, False)):                # 30: at energyLevelCritical
+        vehicle = {**VEHICLE, "energyLevel": energy}
+        method, path, body = adapters.opentcs_call(charge, [order("T001")], vehicle, names)
+        assert (method, path) == ("POST", "/transportOrders/Recharge-")
+        assert body == {"incompleteName": True, "intendedVehicle": "Vehicle-0002", "type": "Charge",
+                        "dispensable": dispensable, "destinations": [{"locationName": "Charger-01", "operation": "CHARGE"}]}
+        valid(ORDER_SPEC, body)
+        with TestClient(opentcs_kernel({**plant(["T001"]), "Charger-01": {"CHARGE"}}, [vehicle])) as tcs:
+            created = tcs.request(method, "/v8" + path, json=body)
+            assert created.status_code == 200, created.text
+            final, calls = assigned(tcs, created.json(), "Vehicle-0002")
+            assert calls == ["trigger"] and final["type"] == "Charge"
+            assert final["driveOrders"][0]["destination"] == {"destination": "Charger-01", "operation": "CHARGE", "properties": {}}
+    # A charger not named in the configuration is the location of its own id; the operation may be set too.
+    body = adapters.opentcs_call(charge, [], VEHICLE, adapters.OpenTcsNames(recharge_operation="Charge battery"))[2]
+    assert body["destinations"] == [{"locationName": "C1", "operation": "Charge battery"}]
+    with pytest.raises(LayoutError, match="energyLevel is 30 \\(critical\\); expected an order whose first operation is its rechargeOperation 'CHARGE', not 'Charge battery'"):
+        adapters.opentcs_call(charge, [], {**VEHICLE, "energyLevel": 30}, adapters.OpenTcsNames(recharge_operation="Charge battery"))
+    with pytest.raises(LayoutError, match="recharge order.type is 'Charge'; expected one of vehicle Vehicle-0002's acceptableOrderTypes \\['Transport'\\]"):
+        adapters.opentcs_call(charge, [], {**VEHICLE, "acceptableOrderTypes": [{"name": "Transport", "priority": 0}]})
+
+
+def test_at_critical_energy_the_kernel_takes_a_recharge_and_leaves_a_pickup(paper_grid):
+    """OrderAssigner.vehicleCanTakeOrder: the adapter refuses the pickup before making it; made all the same,
+    the kernel's dispatcher leaves it and its immediate assignment answers 200 without assigning it."""
+    low = opentcs_vehicle("Vehicle-0002", 3000, 10000, energyLevel=20)
+    state = adapters.from_opentcs(low, [order("T001")], {})
+    assert state["vehicle"]["battery"] == 0.2                 # the service is asked all the same: it may answer charge
+    with pytest.raises(LayoutError, match="energyLevel is 20 \\(critical\\)"):
+        adapters.opentcs_call({"task": "T001"}, [order("T001")], low)
+    with TestClient(opentcs_kernel(plant(["T001"]), [low])) as tcs:
+        made = tcs.post("/v8/transportOrders/PICK-T001-", json={**order("T001"), "intendedVehicle": "Vehicle-0002"}).json()
+        with pytest.raises(LayoutError, match="still|did not assign it now"):
+            assigned(tcs, made, "Vehicle-0002")
+        assert tcs.get(f"/v8/transportOrders/{made['name']}").json()["state"] == "DISPATCHABLE"
+        method, path, body = adapters.opentcs_call({"charge": "C1"}, [order("T001")], low)
+        final, calls = assigned(tcs, tcs.request(method, "/v8" + path, json=body).json(), "Vehicle-0002")
+        assert final["state"] == "BEING_PROCESSED" and final["type"] == "Charge"
+
+
+@pytest.mark.parametrize("answer, says", [
+    ({"task": "T001", "charge": "C1"}, "answer has ['charge', 'task']; expected a \"task\" or a \"charge\" (not both)"),
+    ({"aisle": "A1"}, "answer has ['aisle']"),
+    ({"charge": ""}, "answer.charge is ''; expected an id from tasks.yaml `chargers`"),
+    ({"task": "T999"}, "answer.task is 'T999'; expected the slot of one of the pending orders"),
+])
+def test_an_answer_the_adapter_cannot_send_is_refused(answer, says):
+    with pytest.raises(LayoutError) as exc:
+        adapters.opentcs_call(answer, [order("T001")], VEHICLE)
+    assert says in str(exc.value)
 
 
 def test_an_open_rmf_robot_and_its_pending_requests_become_a_dispatch_state(paper_grid):
     requests = [rmf_request("T001"), rmf_request("T040")]
     requests[1]["request"]["description"]["pickup"]["place"] = {"waypoint": "T040", "orientation": 0.0}  # place.json's other form
     state = adapters.from_open_rmf(FLEET, "forklift_1", requests, {"forklift_2": "T033"}, map_name="L1")
-    assert state == {"vehicle": {"x": 3.0, "y": 10.0}, "pending": ["T001", "T040"], "destinations": ["T033"]}
+    assert state == {"vehicle": {"x": 3.0, "y": 10.0, "battery": 0.8},
+                     "pending": [{"id": "T001", "dock": "D1"}, {"id": "T040", "dock": "D1"}], "destinations": ["T033"]}
     assert accepted(state, paper_grid)
+    fleet = copy.deepcopy(FLEET)
+    del fleet["robots"]["forklift_1"]["battery"]                       # robot_state.json requires none
+    assert adapters.from_open_rmf(fleet, "forklift_1", requests, {}, map_name="L1")["vehicle"] == {"x": 3.0, "y": 10.0}
     direct = adapters.to_open_rmf(requests[1], "forklifts", "forklift_1")
     # robot_task_request.json requires type, robot, fleet, request; task_request.json category, description
     assert direct == {"type": "robot_task_request", "fleet": "forklifts", "robot": "forklift_1",
@@ -112,7 +286,7 @@ def test_open_rmf_waypoints_by_name_and_by_index_go_through_the_layouts_mapping(
     index = paper_grid.task_ids.index("T040")
     requests = [rmf_request("T001"), rmf_request(index), rmf_request({"waypoint": index + 1})]
     state = adapters.from_open_rmf(FLEET, "forklift_1", requests, {}, map_name="L1", waypoints=waypoints)
-    assert state["pending"] == ["T001", "T040", paper_grid.task_ids[index + 1]]
+    assert [adapters.pending_id(e) for e in state["pending"]] == ["T001", "T040", paper_grid.task_ids[index + 1]]
     assert all(rmf_valid(r) for r in requests)
     with pytest.raises(LayoutError, match="waypoint index 3; expected a waypoint name, or a waypoint mapping"):
         adapters.from_open_rmf(FLEET, "forklift_1", [rmf_request(3)], {}, map_name="L1")
@@ -168,6 +342,42 @@ def test_an_open_rmf_robot_on_another_map_or_not_idle_is_refused():
             adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
 
 
+@pytest.mark.parametrize("change, says", [
+    (dict(battery=1.5), "robot forklift_1.battery is 1.5; expected a state of charge from 0.0 (depleted) to 1.0"),
+    (dict(battery="full"), "robot forklift_1.battery is 'full'"),
+    (dict(battery=True), "robot forklift_1.battery is True"),
+    (dict(task_id=7), "robot forklift_1.task_id is 7; expected a string (robot_state.json)"),
+    (dict(unix_millis_time=1.5), "robot forklift_1.unix_millis_time is 1.5; expected an integer"),
+    (dict(issues=[3]), "robot forklift_1.issues[0] is 3; expected an object"),
+    (dict(issues=[{"category": "stuck", "detail": 4}]), "robot forklift_1.issues[0].detail is 4"),
+    (dict(commission={"direct_tasks": "yes"}), "robot forklift_1.commission.direct_tasks is 'yes'; expected true or false (commission.json)"),
+    (dict(mutex_groups={"locked": "m1"}), "robot forklift_1.mutex_groups.locked is 'm1'; expected a list of strings"),
+    (dict(location={"map": "L1", "x": 3.0, "y": 10.0}), "robot forklift_1.location: no 'yaw'"),
+    (dict(location={"map": "L1", "x": "3", "y": 10.0, "yaw": 0.0}), "robot forklift_1.location.x is '3'; expected a number (location_2D.json)"),
+    (dict(status="asleep"), "robot forklift_1.status is 'asleep'; expected one of ['uninitialized'"),
+    (dict(name=["forklift_1"]), "robot forklift_1.name is ['forklift_1']; expected a string"),
+])
+def test_the_whole_robot_state_is_checked_against_its_schema(change, says):
+    fleet = copy.deepcopy(FLEET)
+    fleet["robots"]["forklift_1"].update(change)
+    assert not rmf_schema("fleet_state").is_valid(fleet)
+    with pytest.raises(LayoutError) as exc:
+        adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
+    assert says in str(exc.value)
+
+
+def test_an_open_rmf_robot_not_commissioned_for_direct_tasks_is_refused():
+    fleet = copy.deepcopy(FLEET)
+    fleet["robots"]["forklift_1"]["commission"] = {"dispatch_tasks": True, "direct_tasks": False}
+    valid(rmf_schema("fleet_state"), fleet)
+    with pytest.raises(LayoutError, match="commission.direct_tasks is false; expected true .*Uncommissioned"):
+        adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
+    rmf = FakeRmf(fleet)                                            # and the fleet adapter refuses it so
+    (answer,) = rmf.publish(adapters.api_request(adapters.to_open_rmf(rmf_request("T001"), "forklifts", "forklift_1"), "r1"))
+    with pytest.raises(LayoutError, match="Uncommissioned"):
+        adapters.read_api_response(answer, "r1")
+
+
 # ---------------------------------------------------------------- what the specs refuse, the adapters refuse
 
 json_leaves = st.one_of(st.none(), st.booleans(), st.integers(-3, 3), st.floats(allow_nan=False), st.text(max_size=4),
@@ -200,9 +410,9 @@ def mutated(draw, base):
         if how == "drop":
             del parent[path[-1]]
         elif how == "replace":
-            parent[path[-1]] = draw(json_leaves)
+            parent[path[-1]] = copy.deepcopy(draw(json_leaves))   # a fresh {} or []: sampled_from gives one object
         elif isinstance(parent[path[-1]], dict):
-            parent[path[-1]][draw(st.sampled_from(["extra", "priority", "x"]))] = draw(json_leaves)
+            parent[path[-1]][draw(st.sampled_from(["extra", "priority", "x"]))] = copy.deepcopy(draw(json_leaves))
     return message
 
 
@@ -221,6 +431,42 @@ def test_a_request_rmf_refuses_the_adapter_refuses(message):
         return
     with pytest.raises(LayoutError):
         adapters.rmf_slot(message)
+
+
+def with_priority(slot, value=1) -> dict:
+    message = copy.deepcopy(rmf_request(slot))
+    message["request"]["priority"] = {"type": "binary", "value": value}
+    return message
+
+
+@PROPERTY
+@given(message=mutated(with_priority("T001")))
+def test_a_priority_or_dropoff_rmf_refuses_the_adapter_refuses(message):
+    """What the schemas refuse, or a priority outside the fleet adapter's binary scheme (which it takes as
+    low), the adapter refuses; it may refuse more (a dropoff by index with no dock mapping)."""
+    if rmf_valid(message) and ("priority" not in message["request"]
+                               or rmf_schema("priority_description__binary").is_valid(message["request"]["priority"])):
+        try:
+            adapters.rmf_pending(message)
+        except LayoutError:
+            pass
+        return
+    with pytest.raises(LayoutError):
+        adapters.rmf_pending(message)
+
+
+@PROPERTY
+@given(robot=mutated(FLEET["robots"]["forklift_1"]))
+def test_a_robot_state_rmf_refuses_the_adapter_refuses(robot):
+    fleet = {"name": "forklifts", "robots": {"forklift_1": robot}}
+    if rmf_schema("fleet_state").is_valid(fleet):
+        try:
+            adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
+        except LayoutError:
+            pass                                 # the adapter may refuse more (not idle, no location, another map)
+        return
+    with pytest.raises(LayoutError):
+        adapters.from_open_rmf(fleet, "forklift_1", [rmf_request("T001")], {}, map_name="L1")
 
 
 @pytest.mark.slow
@@ -262,39 +508,94 @@ def service(tmp_path_factory):
         yield client
 
 
+def plant(slots) -> dict[str, set[str]]:
+    """The kernel's locations: each slot's (its type allows "Load cargo"), the dock D1 ("Unload cargo")
+    and the charger C1 (the vehicles' recharge operation, "CHARGE")."""
+    return {**{t: {"Load cargo"} for t in slots}, "D1": {"Unload cargo"}, "C1": {"CHARGE"}}
+
+
+def assigned(tcs, created: dict, vehicle: str) -> tuple[dict, list[str]]:
+    """Follow opentcs_assignment's calls against the kernel `tcs` from the order it `created`: the order
+    at the end and the calls made."""
+    order_, after, calls = created, None, []
+    while (call := adapters.opentcs_assignment(order_, vehicle, after)) is not None:
+        method, path, _ = call
+        answer = tcs.request(method, "/v8" + path)
+        assert answer.status_code == 200, answer.text
+        calls.append(path.rsplit("/", 1)[1])
+        after = calls[-1]
+        order_ = tcs.get(f"/v8/transportOrders/{created['name']}").json()
+        valid(opentcs_body("/transportOrders/{NAME}", "get", 200), order_)
+    return order_, calls
+
+
 def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_grid):
-    kernel = opentcs_kernel(set(paper_grid.task_ids) | {"D1"},
+    kernel = opentcs_kernel(plant(paper_grid.task_ids),
                             [opentcs_vehicle("Vehicle-0001", 9000, 4000, "PROCESSING_ORDER", "PICK-T002-0"), VEHICLE])
     with TestClient(kernel) as tcs:
         (free,) = tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json()
         valid(VEHICLE_SPEC, free)
         orders = [order("T001"), order("T040"), order("T060")]
         state = adapters.from_opentcs(free, orders, {"Vehicle-0001": "T002"})
-        decision = service.post("/v1/dispatch", json=state).json()
+        # After the merge of the service's side of issue 35: post `state` itself, and answer with a charge too.
+        decision = service.post("/v1/dispatch", json=todays(state)).json()
         assert decision["task"] == "T040"
-        chosen = orders[state["pending"].index(decision["task"])]
-        method, path, body = adapters.to_opentcs(f"PICK-{decision['task']}-", chosen, free["name"])
+        method, path, body = adapters.opentcs_call(decision, orders, free)
+        assert path == "/transportOrders/PICK-T040-"
         created = tcs.request(method, "/v8" + path, json=body)
         assert created.status_code == 200, created.text
         valid(CREATED_SPEC, created.json())
         assert created.json()["name"] != f"PICK-{decision['task']}-"           # the kernel completed the name
+        assert created.json()["state"] == "RAW"
         # Naming the order by the name sent finds none, as the spec answers:
         assert tcs.post(f"/v8{path}/immediateAssignment").status_code == 404
-        method, path, body = adapters.opentcs_assignment(created.json(), free["name"])
-        assigned = tcs.request(method, "/v8" + path)
-        assert assigned.status_code == 200 and assigned.status_code in opentcs_statuses(
-            "/transportOrders/{NAME}/immediateAssignment", "post")
-        final = tcs.get(f"/v8/transportOrders/{created.json()['name']}").json()
+        final, calls = assigned(tcs, created.json(), free["name"])
+        assert calls == ["trigger"]                  # the dispatcher's run assigned it to its intended vehicle
         assert final["state"] == "BEING_PROCESSED" and final["processingVehicle"] == "Vehicle-0002"
         assert final["driveOrders"][0]["destination"]["destination"] == "T040"
         assert tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json() == []
 
 
+def test_opentcs_an_order_the_dispatcher_leaves_is_assigned_now(paper_grid):
+    """A vehicle charging short of energyLevelFullyRecharged, or paused, is no candidate of the kernel's own
+    dispatcher (IsAvailableForAnyOrder) but may be assigned an order now (TransportOrderAssignmentChecker)."""
+    for vehicle in (opentcs_vehicle("Vehicle-0002", 3000, 10000, state="CHARGING", energyLevel=60),
+                    opentcs_vehicle("Vehicle-0002", 3000, 10000, paused=True)):
+        with TestClient(opentcs_kernel(plant(paper_grid.task_ids), [vehicle])) as tcs:
+            method, path, body = adapters.to_opentcs("PICK-T001-", order("T001"), vehicle)
+            created = tcs.request(method, "/v8" + path, json=body).json()
+            final, calls = assigned(tcs, created, "Vehicle-0002")
+            assert calls == ["trigger", "immediateAssignment"]
+            assert final["state"] == "BEING_PROCESSED" and final["processingVehicle"] == "Vehicle-0002"
+
+
+def test_opentcs_fake_kernel_assigns_as_the_kernel_does(paper_grid):
+    """The kernel's rules (tests/fake_kernels.py names the openTCS source of each): an order is made RAW;
+    assigning it at once is refused with a 500 (a KernelRuntimeException: the spec's 400 is never sent);
+    after the dispatcher's run it is DISPATCHABLE, and a vehicle the kernel vetoes is refused by name."""
+    respected = opentcs_vehicle("Vehicle-0003", 0, 0, integrationLevel="TO_BE_RESPECTED")
+    with TestClient(opentcs_kernel(plant(["T001"]), [respected])) as tcs:
+        made = tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False,
+                                                       "intendedVehicle": "Vehicle-0003"}).json()
+        assert made["state"] == "RAW"
+        now = tcs.post("/v8/transportOrders/X/immediateAssignment")
+        assert now.status_code == 500 and now.status_code not in opentcs_statuses(
+            "/transportOrders/{NAME}/immediateAssignment", "post")
+        assert now.json() == ["Could not assign transport order 'X' to vehicle 'Vehicle-0003': TRANSPORT_ORDER_STATE_INVALID"]
+        assert tcs.post("/v8/transportOrders/dispatcher/trigger").status_code == 200
+        assert tcs.get("/v8/transportOrders/X").json()["state"] == "DISPATCHABLE"      # not assigned: not UTILIZED
+        now = tcs.post("/v8/transportOrders/X/immediateAssignment")
+        assert now.status_code == 500 and now.json()[0].endswith(": VEHICLE_INTEGRATION_LEVEL_INVALID")
+
+
 def test_opentcs_fake_kernel_refuses_as_the_spec_says(paper_grid):
-    with TestClient(opentcs_kernel({"T001", "D1"}, [VEHICLE])) as tcs:
+    with TestClient(opentcs_kernel(plant(["T001"]), [VEHICLE])) as tcs:
         r = tcs.post("/v8/transportOrders/X", json={"destinations": [{"locationName": "T001"}]})
         assert r.status_code == 400 and "'operation' is a required property" in r.json()[0]
         assert tcs.post("/v8/transportOrders/X", json=order("T999")).status_code == 404
+        wrong = {"destinations": [{"locationName": "T001", "operation": "Unload cargo"}]}
+        r = tcs.post("/v8/transportOrders/X", json=wrong)             # TransportOrderPoolManager.toDriveOrders
+        assert r.status_code == 400 and r.json() == ["Unload cargo is not a valid operation for location destination T001"]
         assert tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False}).status_code == 200
         assert tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False}).status_code == 409
 
@@ -307,20 +608,99 @@ def test_open_rmf_end_to_end_task_in_decision_out_task_assigned(service, paper_g
         assert rmf_valid(r)
     state = adapters.from_open_rmf(rmf.fleet_state, "forklift_1", requests, {"forklift_2": "T033"},
                                    map_name="L1", waypoints=waypoints)
-    decision = service.post("/v1/dispatch", json=state).json()
-    chosen = requests[state["pending"].index(decision["task"])]
-    direct = adapters.to_open_rmf(chosen, rmf.fleet_state["name"], "forklift_1")
+    # After the merge of the service's side of issue 35: post `state` itself, and answer with a charge too.
+    decision = service.post("/v1/dispatch", json=todays(state)).json()
+    topic, direct = adapters.open_rmf_call(decision, requests, rmf.fleet_state["name"], "forklift_1", waypoints=waypoints)
+    assert topic == "task_api_requests"
     valid(rmf_schema("robot_task_request"), direct)
-    responses = rmf.publish(adapters.api_request(direct, "dispatch-req-0001"))
-    assert [adapters.read_api_response(r, "other-id") for r in responses] == [None, None]
-    task = [adapters.read_api_response(r, "dispatch-req-0001") for r in responses]
-    assert task[0] is None                                  # the acknowledgement
-    valid(rmf_schema("task_state"), task[1])
-    assert task[1]["assigned_to"] == {"group": "forklifts", "name": "forklift_1"}
-    assert rmf.fleet_state["robots"]["forklift_1"]["task_id"] == task[1]["booking"]["id"]
+    (response,) = rmf.publish(adapters.api_request(direct, "dispatch-req-0001"))   # TYPE_RESPONDING, no acknowledgement
+    assert adapters.read_api_response(response, "other-id") is None
+    task = adapters.read_api_response(response, "dispatch-req-0001")
+    valid(rmf_schema("task_state"), task)
+    assert task["assigned_to"] == {"group": "forklifts", "name": "forklift_1"}
+    assert task["booking"]["id"] == "dispatch-req-0001"                # the fleet adapter books it by the request's id
+    assert rmf.fleet_state["robots"]["forklift_1"]["task_id"] == task["booking"]["id"]
     # A refusal comes back as RMF's errors.
     broken = copy.deepcopy(direct)
     del broken["request"]["description"]["dropoff"]
-    (ack, refusal) = rmf.publish(adapters.api_request(broken, "dispatch-req-0002"))
+    (refusal,) = rmf.publish(adapters.api_request(broken, "dispatch-req-0002"))
     with pytest.raises(LayoutError, match="RMF refused the task.*dropoff"):
         adapters.read_api_response(refusal, "dispatch-req-0002")
+
+
+def test_the_fake_fleet_adapter_answers_only_for_its_own_robots():
+    """A request for another fleet's robot, or another robot, is answered by none of this fleet's robots (as
+    the real fleet adapter: TaskManager::_handle_direct_request returns); a request the schema refuses is
+    answered by every robot's TaskManager, each with error 5."""
+    rmf = FakeRmf(copy.deepcopy(FLEET))
+    for fleet, robot in (("tuggers", "forklift_1"), ("forklifts", "forklift_9")):
+        message = adapters.to_open_rmf(rmf_request("T001"), fleet, robot)
+        valid(rmf_schema("robot_task_request"), message)
+        assert rmf.publish(adapters.api_request(message, "r1")) == []
+    assert rmf.tasks == {}
+    broken = {"type": "robot_task_request", "fleet": "forklifts", "request": rmf_request("T001")["request"]}
+    answers = rmf.publish(adapters.api_request(broken, "r2"))
+    assert len(answers) == len(FLEET["robots"])
+    for answer in answers:
+        with pytest.raises(LayoutError, match="RMF refused the task.*Invalid request format.*'robot' is a required property"):
+            adapters.read_api_response(answer, "r2")
+    clean = adapters.to_open_rmf({"request": {**rmf_request("T001")["request"], "category": "clean"}}, "forklifts", "forklift_1")
+    with pytest.raises(LayoutError, match="does not support task category \\[clean\\]"):
+        adapters.read_api_response(rmf.publish(adapters.api_request(clean, "r3"))[0], "r3")
+    # An acknowledgement (the API server's, ApiResponse.TYPE_ACKNOWLEDGE) is no answer yet.
+    assert adapters.read_api_response({"type": 1, "json_msg": "", "request_id": "r3"}, "r3") is None
+
+
+def test_an_open_rmf_priority_and_dropoff_become_the_states_attributes(paper_grid):
+    """task_request's priority in the one scheme the fleet adapter takes (priority_description__binary.json:
+    value 1 high, 0 low) is the class; the dropoff's waypoint, through `docks`, the dock."""
+    high = copy.deepcopy(rmf_request("T001"))
+    high["request"]["priority"] = {"type": "binary", "value": 1}
+    low = copy.deepcopy(rmf_request("T040"))
+    low["request"]["priority"] = {"type": "binary", "value": 0}
+    low["request"]["description"]["dropoff"]["place"] = 64                      # the dock's index in the graph
+    for r in (high, low):
+        assert rmf_valid(r) and rmf_schema("priority_description__binary").is_valid(r["request"]["priority"])
+    state = adapters.from_open_rmf(FLEET, "forklift_1", [high, low], {}, map_name="L1", docks={64: "D1", "D1": "D1"})
+    assert state["pending"] == [{"id": "T001", "priority": 1, "dock": "D1"}, {"id": "T040", "dock": "D1"}]
+    with pytest.raises(LayoutError, match="dropoff.place is waypoint index 64; expected a waypoint name, or a dock mapping"):
+        adapters.from_open_rmf(FLEET, "forklift_1", [low], {}, map_name="L1")
+    with pytest.raises(LayoutError, match="dropoff.place is waypoint 64; expected one of the layout's docks"):
+        adapters.from_open_rmf(FLEET, "forklift_1", [low], {}, map_name="L1", docks={"D1": "D1"})
+    # The fleet adapter books the priority it takes (FleetUpdateHandle.cpp, convert; TaskManager.cpp, copy_booking_data).
+    rmf = FakeRmf(copy.deepcopy(FLEET))
+    topic, direct = adapters.open_rmf_call({"task": "T001"}, [high, low], "forklifts", "forklift_1")
+    (answer,) = rmf.publish(adapters.api_request(direct, "r1"))
+    assert adapters.read_api_response(answer, "r1")["booking"]["priority"] == {"type": "binary", "value": 1}
+
+
+@pytest.mark.parametrize("priority", [{"type": "binary", "value": 2}, {"value": 1}, {"type": "binary", "value": True},
+                                      {"type": "binary", "value": 0.5}, {"type": 3, "value": 1}, {}, "high", 1])
+def test_a_priority_outside_the_fleet_adapters_scheme_is_refused(priority):
+    request = copy.deepcopy(rmf_request("T001"))
+    request["request"]["priority"] = priority
+    assert not rmf_schema("priority_description__binary").is_valid(priority)
+    with pytest.raises(LayoutError) as exc:
+        adapters.from_open_rmf(FLEET, "forklift_1", [request], {}, map_name="L1")
+    assert "requests[0].request.priority is" in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_charge_answer_is_the_robots_charging_assignment():
+    """RMF's task API has no charge request (rmf_ros2 registers ChargeBattery with no deserializer): the charge
+    answer makes the charger the robot's charging waypoint (rmf_fleet_msgs/ChargingAssignments, MODE_CHARGE)."""
+    rmf = FakeRmf(copy.deepcopy(FLEET), waypoints={"T001", "D1", "charger_1"})
+    topic, message = adapters.open_rmf_call({"charge": "C1", "vehicle_cell": [14, 3]}, [rmf_request("T001")],
+                                            "forklifts", "forklift_1", chargers={"C1": "charger_1"})
+    assert topic == "charging_assignments"
+    assert message == {"fleet_name": "forklifts",
+                       "assignments": [{"robot_name": "forklift_1", "waypoint_name": "charger_1", "mode": 0}]}
+    rmf.charging_assignments(message)
+    assert rmf.chargers == {"forklift_1": {"waypoint": "charger_1", "wait": False}} and rmf.log == []
+    rmf.charging_assignments(adapters.to_open_rmf_charge("C1", "tuggers", "forklift_2", {"C1": "charger_1"}))
+    assert "forklift_2" not in rmf.chargers                              # another fleet's: ignored
+    rmf.charging_assignments(adapters.to_open_rmf_charge("C2", "forklifts", "forklift_2"))
+    assert rmf.log == ["Cannot change charging waypoint for [forklift_2] to [C2] because it does not exist in the graph"]
+    with pytest.raises(LayoutError, match="answer.task is 'T999'; expected the slot of one of the pending requests"):
+        adapters.open_rmf_call({"task": "T999"}, [rmf_request("T001")], "forklifts", "forklift_1")
+    with pytest.raises(LayoutError, match="answer has \\['charge', 'task'\\]"):
+        adapters.open_rmf_call({"task": "T001", "charge": "C1"}, [rmf_request("T001")], "forklifts", "forklift_1")
