@@ -5,11 +5,13 @@ kernel that answers as the spec says (tests/fake_kernels.py)."""
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import re
 import shutil
 from datetime import datetime, timezone
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
@@ -61,18 +63,15 @@ def rmf_valid(message: dict) -> bool:
     return request["category"] != "delivery" or rmf_schema("task_description__delivery").is_valid(request["description"])
 
 
-def todays(state: dict) -> dict:
-    """`state` as this branch's service takes it: pending as ids, no battery. The adapters write issue 35's
-    contract (pending objects with priority, due_in_s, dock; the vehicle's battery), which the service
-    takes once that work is merged; until then the end-to-end tests send it this (and, after the merge,
-    the state itself: see test_opentcs_end_to_end_task_in_decision_out_order_assigned)."""
-    return {"vehicle": {k: state["vehicle"][k] for k in ("x", "y")},
-            "pending": [adapters.pending_id(e) for e in state["pending"]], "destinations": state["destinations"]}
+def with_charger(grid):
+    """paper_two_aisle's grid with the charger C1 that the end-to-end service's tasks.yaml lists."""
+    return dataclasses.replace(grid, charger_ids=["C1"], charger_xy=np.array([[0.6, 1.8]]))
 
 
 def accepted(state, paper_grid):
-    """The state passes the service's own check (core.policy.requests_of, as POST /v1/dispatch runs it)."""
-    req, xy = requests_of([todays(state)], paper_grid, load_settings(PAPER_LAYOUT).reach)
+    """The state passes the service's own check (core.policy.requests_of, as POST /v1/dispatch runs it), on
+    the layout with a charger (a state with a battery needs one)."""
+    req, xy = requests_of([state], with_charger(paper_grid), load_settings(PAPER_LAYOUT).reach)
     return len(xy) == 1
 
 
@@ -168,7 +167,7 @@ def test_opentcs_deadline_order_type_priority_dock_and_energy_become_the_states_
     vehicle = {**VEHICLE, "energyLevel": 40,
                "acceptableOrderTypes": [{"name": "Transport", "priority": 0}, {"name": "*", "priority": 2}]}
     orders = [{**order("T001"), "type": "Transport", "deadline": "2026-12-15T06:04:00Z"},
-              {**order("T040"), "deadline": "2026-12-15T05:59:00.250+00:00"},               # past: due now
+              {**order("T040"), "deadline": "2026-12-15T05:59:00.250+00:00"},               # past: late
               {"type": "Transport", "destinations": [{"locationName": "T060", "operation": "Load cargo"}]},
               {**order("T002"), "dispensable": True, "deadline": "2026-12-15T07:00:00+01:00"}]
     valid(VEHICLE_SPEC, vehicle)
@@ -177,7 +176,7 @@ def test_opentcs_deadline_order_type_priority_dock_and_energy_become_the_states_
     state = adapters.from_opentcs(vehicle, orders, {}, now=NOW)
     assert state["vehicle"] == {"x": 3.0, "y": 10.0, "battery": 0.4}
     assert state["pending"] == [{"id": "T001", "priority": 2, "due_in_s": 240.0, "dock": "D1"},
-                                {"id": "T040", "due_in_s": 0.0, "dock": "D1"},
+                                {"id": "T040", "due_in_s": -59.75, "dock": "D1"},
                                 {"id": "T060", "priority": 2},
                                 {"id": "T002", "due_in_s": 0.0, "dock": "D1"}]      # 07:00+01:00 is 06:00 UTC
 
@@ -499,10 +498,16 @@ def test_a_position_the_opentcs_spec_refuses_the_adapter_refuses(position):
 
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
-    """The service on a fresh copy of paper_two_aisle and its committed promoted model."""
+    """The service on a fresh copy of paper_two_aisle, with a charger C1 in its lower-left corner, and its
+    committed promoted model."""
     from pipeline.serve.app import create_app
+    from pipeline.stages import ingest, segment
     root = tmp_path_factory.mktemp("adapters_serve")
     layout = shutil.copytree(PAPER_LAYOUT, root / "layouts" / PAPER_LAYOUT.name)
+    tasks = layout / "tasks.yaml"
+    tasks.write_text(tasks.read_text() + "chargers:\n  - {id: C1, x: 0.6, y: 1.8}\n")
+    ingest.run(layout, root / "artifacts")     # tasks.yaml is not the one the model's card names: the service
+    segment.run(layout, root / "artifacts")    # rebuilds no file for a model trained on other inputs
     shutil.copytree(REPO / "artifacts" / PAPER_LAYOUT.name / "promoted", root / "artifacts" / layout.name / "promoted")
     with TestClient(create_app(layout, root / "artifacts", log_dir=root / "logs")) as client:
         yield client
@@ -537,8 +542,7 @@ def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_g
         valid(VEHICLE_SPEC, free)
         orders = [order("T001"), order("T040"), order("T060")]
         state = adapters.from_opentcs(free, orders, {"Vehicle-0001": "T002"})
-        # After the merge of the service's side of issue 35: post `state` itself, and answer with a charge too.
-        decision = service.post("/v1/dispatch", json=todays(state)).json()
+        decision = service.post("/v1/dispatch", json=state).json()
         assert decision["task"] == "T040"
         method, path, body = adapters.opentcs_call(decision, orders, free)
         assert path == "/transportOrders/PICK-T040-"
@@ -554,6 +558,28 @@ def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_g
         assert final["state"] == "BEING_PROCESSED" and final["processingVehicle"] == "Vehicle-0002"
         assert final["driveOrders"][0]["destination"]["destination"] == "T040"
         assert tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json() == []
+
+
+def test_opentcs_end_to_end_a_low_battery_gets_a_recharge_order(service, paper_grid):
+    """A vehicle at 4% with orders due soon: the service sends it to charge (it could finish none and still
+    reach C1 above the reserve); the answer becomes the recharge order, which the kernel assigns to it."""
+    low = {**VEHICLE, "energyLevel": 4}
+    kernel = opentcs_kernel(plant(paper_grid.task_ids), [low])
+    with TestClient(kernel) as tcs:
+        (free,) = tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json()
+        orders = [{**order("T001"), "deadline": "2026-12-15T06:02:00Z"}, order("T040")]
+        state = adapters.from_opentcs(free, orders, {}, now=NOW)
+        assert state["vehicle"]["battery"] == 0.04 and state["pending"][0]["due_in_s"] == 120.0
+        decision = service.post("/v1/dispatch", json=state).json()
+        assert decision["charge"] == "C1" and "task" not in decision, decision
+        method, path, body = adapters.opentcs_call(decision, orders, free)
+        valid(ORDER_SPEC, body)
+        created = tcs.request(method, "/v8" + path, json=body)
+        assert created.status_code == 200, created.text
+        final, _ = assigned(tcs, created.json(), free["name"])
+        assert final["state"] == "BEING_PROCESSED" and final["processingVehicle"] == free["name"]
+        assert final["driveOrders"][0]["destination"] == {**final["driveOrders"][0]["destination"],
+                                                          "destination": "C1", "operation": "CHARGE"}
 
 
 def test_opentcs_an_order_the_dispatcher_leaves_is_assigned_now(paper_grid):
@@ -600,6 +626,25 @@ def test_opentcs_fake_kernel_refuses_as_the_spec_says(paper_grid):
         assert tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False}).status_code == 409
 
 
+def test_open_rmf_end_to_end_a_low_battery_gets_its_charger(service, paper_grid):
+    """A robot at 3%: the service sends it to charge; the answer becomes the ChargingAssignments that makes
+    C1 its charging waypoint in the fleet adapter."""
+    fleet = copy.deepcopy(FLEET)
+    fleet["robots"]["forklift_1"]["battery"] = 0.03
+    rmf = FakeRmf(fleet, waypoints={"C1", *paper_grid.task_ids})      # the navigation graph has the charger
+    waypoints = adapters.waypoints_of(paper_grid.task_ids)
+    requests = [rmf_request("T001"), rmf_request("T040")]
+    state = adapters.from_open_rmf(rmf.fleet_state, "forklift_1", requests, {}, map_name="L1", waypoints=waypoints)
+    assert state["vehicle"]["battery"] == 0.03
+    decision = service.post("/v1/dispatch", json=state).json()
+    assert decision["charge"] == "C1" and "task" not in decision, decision
+    topic, message = adapters.open_rmf_call(decision, requests, rmf.fleet_state["name"], "forklift_1",
+                                            waypoints=waypoints)
+    assert topic == "charging_assignments"
+    rmf.charging_assignments(message)
+    assert rmf.chargers["forklift_1"]["waypoint"] == "C1" and not rmf.chargers["forklift_1"]["wait"]
+
+
 def test_open_rmf_end_to_end_task_in_decision_out_task_assigned(service, paper_grid):
     rmf = FakeRmf(copy.deepcopy(FLEET))
     waypoints = adapters.waypoints_of(paper_grid.task_ids)
@@ -608,8 +653,7 @@ def test_open_rmf_end_to_end_task_in_decision_out_task_assigned(service, paper_g
         assert rmf_valid(r)
     state = adapters.from_open_rmf(rmf.fleet_state, "forklift_1", requests, {"forklift_2": "T033"},
                                    map_name="L1", waypoints=waypoints)
-    # After the merge of the service's side of issue 35: post `state` itself, and answer with a charge too.
-    decision = service.post("/v1/dispatch", json=todays(state)).json()
+    decision = service.post("/v1/dispatch", json=state).json()
     topic, direct = adapters.open_rmf_call(decision, requests, rmf.fleet_state["name"], "forklift_1", waypoints=waypoints)
     assert topic == "task_api_requests"
     valid(rmf_schema("robot_task_request"), direct)

@@ -263,9 +263,9 @@ def test_chargers_in_tasks_yaml_through_ingest_and_dispatch(tmp_path, paper_grid
     assert out[0] == {"charge": "C1", "vehicle_cell": out[0]["vehicle_cell"]} and out[1]["task"] == "T040"
     grid = load_layout(tmp_path / "art" / layout.name / "layout.npz")
     assert grid.charger_ids == ["C1"] and np.allclose(grid.charger_xy, [[0.6, 1.8]])
-    # Without chargers the digest and the file are what they were before chargers existed.
-    assert layout_digest(dataclasses.replace(grid, charger_ids=[], charger_xy=np.zeros((0, 2)))) == layout_digest(paper_grid)
-    assert layout_digest(grid) != layout_digest(paper_grid)
+    # Chargers leave the digest as it was (a model fits the layout as before); without them layout.npz is
+    # what it was before chargers existed.
+    assert layout_digest(grid) == layout_digest(paper_grid)
     save_layout(paper_grid, tmp_path / "plain.npz")
     with np.load(tmp_path / "plain.npz") as z:
         assert "charger_ids" not in z

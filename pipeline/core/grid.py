@@ -41,7 +41,8 @@ class Tasks:
 
 def layout_digest(grid: "Layout") -> str:
     """SHA-256 of what a layout is, independent of how layout.npz stores it: the cells, the slots (ids,
-    aisles, places, pick cells), the docks and the frame. The path table is left out: it follows from them.
+    aisles, places, pick cells), the docks and the frame. The path table is left out: it follows from them;
+    so are the chargers, which no network reads (the rule's feasibility check does).
     Equal digests mean a model trained on one fits the other as it is (make layout's adapt check)."""
     h = hashlib.sha256()
     for part in (grid.cells.astype(np.uint8), np.asarray(grid.origin, np.float64), np.float64(grid.cell_size),
@@ -50,9 +51,6 @@ def layout_digest(grid: "Layout") -> str:
         h.update(np.ascontiguousarray(part).tobytes())
     h.update("\0".join([*grid.task_ids, "|", *grid.aisle_names, "|", *grid.dock_ids]).encode())
     h.update(str(tuple(grid.cells.shape)).encode())
-    if grid.charger_ids:      # a layout without chargers keeps the digest it had before there were any
-        h.update(np.round(np.asarray(grid.charger_xy, np.float64).reshape(-1), 6).tobytes())
-        h.update("\0".join(["|chargers", *grid.charger_ids]).encode())
     return h.hexdigest()
 
 

@@ -179,7 +179,8 @@ def order_priority(vehicle: dict, order: dict, where: str) -> int:
 
 
 def seconds_until(deadline, now: datetime | None, where: str) -> float:
-    """A TransportOrderInput's deadline (ISO 8601 with its time zone) as seconds from `now`; 0 once passed."""
+    """A TransportOrderInput's deadline (ISO 8601 with its time zone) as seconds from `now` (negative once
+    passed: the contract's late task)."""
     if now is None or now.tzinfo is None:
         raise LayoutError(f"{where} is set and now is {now!r}; expected the time to count from, with its time zone")
     try:
@@ -189,7 +190,7 @@ def seconds_until(deadline, now: datetime | None, where: str) -> float:
     if due is None or due.tzinfo is None:
         raise LayoutError(f"{where} is {deadline!r}; expected an ISO 8601 date-time with its time zone "
                           f"(TransportOrderInput: e.g. \"2018-05-17T06:42:40.396Z\")")
-    return max(0.0, round((due - now).total_seconds(), 3))
+    return round((due - now).total_seconds(), 3)
 
 
 def opentcs_pending(vehicle: dict, order: dict, now: datetime | None, where: str):
