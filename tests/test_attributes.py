@@ -272,3 +272,24 @@ def test_chargers_in_tasks_yaml_through_ingest_and_dispatch(tmp_path, paper_grid
     tasks.write_text(tasks.read_text() + "  - {id: C1, x: 1.0, y: 1.0}\n")
     with pytest.raises(LayoutError, match="duplicate charger id C1"):
         dispatch.run(layout, "oracle", states, tmp_path / "art2", out=io.StringIO())
+
+
+def test_accuracy_by_attribute_class_on_the_committed_model(grid, paper_grid):
+    """evaluate's figures by class: each class's states counted as core.attributes.classes marks them (a layout
+    without chargers scored with its dock as one), the accuracy the share equal to the extended rule's."""
+    from conftest import REPO
+    from pipeline.artifacts.models import load_model
+    from pipeline.artifacts.npz import load_regions
+    from pipeline.core.metrics import accuracy_by_class
+    from pipeline.core.states import frame_of
+    art = REPO / "artifacts" / "paper_two_aisle"
+    frame = frame_of(paper_grid)
+    net = load_model(art / "promoted" / "model-s2.pt", paper_grid, load_regions(art), frame)[0]
+    cfg = Settings()
+    cfg = dataclasses.replace(cfg, mix=dataclasses.replace(cfg.mix, states=600))
+    got = accuracy_by_class(net, paper_grid, frame, Scenario("s2", 4, 5, 1, 1), cfg)
+    assert set(got) == {"any", "at_risk", "mixed_priority", "low_battery"}
+    assert got["any"]["states"] == 600 and all(0 < v["states"] < 600 for k, v in got.items() if k != "any")
+    assert all(v["network_states"] <= v["states"] for v in got.values())
+    assert got["any"]["network_states"] > 100 and got["any"]["network_accuracy"] >= 0.99
+    assert all(v["accuracy"] >= 0.99 for v in got.values())

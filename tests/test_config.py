@@ -61,6 +61,7 @@ def without_later_settings(d: dict) -> dict:
     assert d.pop("propose")["slot_pitch"] == 1.2               # the propose helper's section, added after them
     assert d.pop("pretrain")["floors"] == 24                   # pretrain's section, added after them
     assert d.pop("rule")["at_risk_s"] == 120.0 and d.pop("battery")["reserve"] == 0.1   # the attributes' sections
+    assert d.pop("mix")["states"] == 5000
     return d
 
 

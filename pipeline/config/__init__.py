@@ -8,7 +8,7 @@ layout.yaml and the command line (load.py, flags.py).
 from __future__ import annotations
 
 from .errors import LayoutError
-from .fleet import LEVELS, Battery, Rule
+from .fleet import LEVELS, Battery, Mix, Rule
 from .load import load_settings, merge, properties, schema
 from .settings import (Coverage, Gate, Pretrain, Propose, Retrain, Scenario, Serve, Settings, Simulate, Train,
                        Validate)
@@ -16,7 +16,7 @@ from .types import (Corner, Flag, Fraction, NonNegativeFloat, NonNegativeInt, No
                     Stride, Text, TrafficRule)
 from .yamlio import read_yaml
 
-__all__ = ["LEVELS", "Battery", "Corner", "Coverage", "Flag", "Fraction", "Gate", "LayoutError", "NonNegativeFloat",
+__all__ = ["LEVELS", "Battery", "Corner", "Coverage", "Flag", "Fraction", "Gate", "LayoutError", "Mix", "NonNegativeFloat",
            "NonNegativeInt", "Norm", "PositiveFloat", "PositiveInt", "Preset", "Pretrain", "Propose", "Retrain", "Rule", "Scenario", "Serve",
            "Settings", "Simulate", "Stride", "Text", "TrafficRule", "Train", "Validate", "load_settings", "merge",
            "properties", "read_yaml", "schema"]

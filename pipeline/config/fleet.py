@@ -38,6 +38,29 @@ class Rule:
 
 @with_config(SECTION)
 @dataclass(frozen=True)
+class Mix:
+    """The attributes drawn on the states that evaluate scores by attribute class (docs/attributes.md); a
+    layout without chargers is scored with its docks standing in for them."""
+    states: PositiveInt = 5000
+    """states drawn per scenario (at most gate.eval_states)"""
+    priority_share: Fraction = 0.3
+    """share of tasks with a priority class above 0"""
+    priority_classes: PositiveInt = 2
+    """the classes above 0 drawn, 1 to this, uniformly"""
+    due_share: Fraction = 0.3
+    """share of tasks with a due time"""
+    due_window_s: Annotated[list[float], Field(min_length=2, max_length=2)] = field(default_factory=lambda: [-60.0, 600.0])
+    """s; a due time is drawn uniformly in this window"""
+    battery_share: Fraction = 0.5
+    """share of states whose vehicle carries a battery"""
+    battery_range: Annotated[list[Fraction], Field(min_length=2, max_length=2)] = field(default_factory=lambda: [0.1, 0.13])
+    """state of charge drawn uniformly in this range (near battery.reserve, where feasibility decides)"""
+    dock_share: Fraction = 0.5
+    """share of tasks with a named dock (on a layout with docks)"""
+
+
+@with_config(SECTION)
+@dataclass(frozen=True)
 class Battery:
     """The vehicles' battery, as state of charge (1 = full), for the rule's feasibility check and the
     simulator (a vehicle that states no battery is never checked)."""

@@ -14,7 +14,7 @@ from typing import Annotated, Literal
 
 from pydantic import BeforeValidator, Field, with_config
 
-from .fleet import Battery, Rule, Simulate
+from .fleet import Battery, Mix, Rule, Simulate
 from .types import (SECTION, Flag, Fraction, NonNegativeFloat, NonNegativeInt, Norm, PositiveFloat, PositiveInt, Preset,
                     Stride, Text)
 
@@ -344,6 +344,8 @@ class Settings:
     """how a decision weighs the orders' priorities and due times (section rule)"""
     battery: Battery = field(default_factory=Battery)
     """the vehicles' battery model (section battery)"""
+    mix: Mix = field(default_factory=Mix)
+    """the attributes drawn on the states evaluate scores by attribute class (section mix)"""
     simulate: Simulate = field(default_factory=Simulate)
     """the fleet simulation (section simulate)"""
     retrain: Retrain = field(default_factory=Retrain)

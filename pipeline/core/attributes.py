@@ -110,6 +110,13 @@ class Hierarchy:
         return np.asarray(self.grid.dist[np.arange(len(self.grid.task_ids))[:, None], self.dock_cells[None, :]],
                           np.float64)
 
+    def warm(self) -> "Hierarchy":
+        """Build the dock and charger distances now rather than at the first state with a battery."""
+        self.pick_dock
+        if self.grid.charger_ids:
+            self.charger_field
+        return self
+
     def path_m(self, req) -> np.ndarray:
         """(N, P) path metres from the vehicle to each pending pick cell."""
         return np.asarray(self.grid.dist[req.pending, req.vehicle[:, None]], np.float64)
@@ -142,6 +149,8 @@ class Hierarchy:
             return np.where(np.isfinite(a.due_s), np.rint(np.where(np.isfinite(a.due_s), a.due_s, 0) * 1e3),
                             LATEST).astype(np.int64)
         if level == "due":
+            if not np.isfinite(a.due_s).any():                 # no due times: no path lookup
+                return np.full(a.due_s.shape, LATEST, np.int64)
             slack = a.due_s - self.path_m(req) / self.settings.simulate.speed_empty
             at_risk = np.isfinite(a.due_s) & (slack < self.rule.at_risk_s)
             return np.where(at_risk, np.rint(np.where(at_risk, a.due_s, 0) * 1e3), LATEST).astype(np.int64)
@@ -164,8 +173,8 @@ class Hierarchy:
 
     def charge(self, req, feasible: np.ndarray) -> np.ndarray:
         """(N,) the charger each vehicle with a battery and no feasible task goes to, -1 for the others."""
+        out = np.full(len(feasible), -1, np.int64)
         stuck = ~np.isnan(req.attrs.battery) & ~feasible.any(1)
-        out = np.full(len(stuck), -1, np.int64)
         if stuck.any():
             out[stuck] = np.argmin(self.charger_field[:, req.vehicle[stuck]], axis=0)
         return out
@@ -191,3 +200,39 @@ class Hierarchy:
             k = np.where(keep, k, LATEST + 1)
             keep &= k == k.min(axis=1, keepdims=True)
         return keep, self.charge(req, keys[0] == 0)
+
+
+# ---------------------------------------------------------------- drawn attributes and their classes
+
+CLASSES = ("any", "at_risk", "mixed_priority", "low_battery")
+
+
+def draw_attributes(rng: np.random.Generator, n: int, p: int, mix, n_docks: int) -> Attributes:
+    """Attributes for n states of p pending tasks, drawn as settings.mix says (a dock only with docks)."""
+    prio = np.where(rng.random((n, p)) < mix.priority_share, rng.integers(1, mix.priority_classes + 1, (n, p)), 0)
+    due = np.where(rng.random((n, p)) < mix.due_share, rng.uniform(*mix.due_window_s, (n, p)), np.inf)
+    dock = np.where(rng.random((n, p)) < mix.dock_share, rng.integers(0, max(n_docks, 1), (n, p)), -1) \
+        if n_docks else np.full((n, p), -1)
+    battery = np.where(rng.random(n) < mix.battery_share, rng.uniform(*mix.battery_range, n), np.nan)
+    return Attributes(prio.astype(np.int64), due, dock.astype(np.int64), battery)
+
+
+def with_chargers(grid: Layout, rule: "Hierarchy") -> Layout:
+    """`grid` itself when it lists chargers; else a copy whose chargers stand where its docks are (scoring the
+    battery levels on a layout that names none)."""
+    if grid.charger_ids:
+        return grid
+    import dataclasses
+    xy = grid.cell_centres(rule.dock_cells)
+    return dataclasses.replace(grid, charger_ids=[f"at dock {i + 1}" for i in range(len(xy))], charger_xy=xy)
+
+
+def classes(rule: Hierarchy, req) -> dict[str, np.ndarray]:
+    """(N,) bool per attribute class: at_risk (a pending task at risk), mixed_priority (the pending tasks'
+    classes differ), low_battery (a pending task the battery cannot finish), any (every state)."""
+    n, width = req.pending.shape
+    real = np.arange(width)[None, :] < req.n_pending[:, None]
+    due = rule.level_keys(req, "due")
+    prio = np.where(real, req.attrs.priority, req.attrs.priority[:, :1])
+    return {"any": np.ones(n, bool), "at_risk": (due < LATEST).any(1),
+            "mixed_priority": prio.min(1) != prio.max(1), "low_battery": (~rule.feasible(req)).any(1)}

@@ -96,6 +96,34 @@ def eval_states(grid: Layout, scenario, settings, progress: str | None = None) -
     return draw(grid, scenario, settings.gate.eval_states, settings.seed, "eval", 0, progress=progress)
 
 
+def accuracy_by_class(net, grid: Layout, frame, scenario, settings) -> dict:
+    """The network (deciding as ModelPolicy does: within what the rule's upper levels leave) against the
+    extended rule on min(mix.states, gate.eval_states) fresh states with attributes drawn as settings.mix
+    says, per attribute class (core.attributes.classes): {class: {states, accuracy, network_states,
+    network_accuracy}}; network_*: the states where more than one task was left to the network."""
+    from .attributes import Hierarchy, classes, draw_attributes, with_chargers
+    from .oracle import aisle_counts
+    from .policy import ModelPolicy, Requests
+    from .states import split_rng
+    n, p = min(settings.mix.states, settings.gate.eval_states), scenario.pending
+    grid = with_chargers(grid, Hierarchy(grid, settings))
+    rule = Hierarchy(grid, settings)
+    s = draw(grid, scenario, n, settings.seed, "attributes", 0)
+    attrs = draw_attributes(split_rng(settings.seed, scenario, "attributes", 1), n, p, settings.mix, len(grid.dock_ids))
+    req = Requests(s.vehicle, s.pending, np.full(n, p), aisle_counts(grid.task_aisle, s.dest, len(grid.aisle_names)),
+                   s.dest.tolist(), attrs)
+    policy = ModelPolicy({p: net}, frame)
+    policy.export_one = False
+    chosen = policy.decide(grid, req, rule)[0]
+    right = chosen == rule.choose(req)
+    keep, charge = rule.candidates(req)
+    by_net = (charge < 0) & (keep.sum(1) > 1)          # drawn states list p distinct tasks: no padding
+    return {name: {"states": int(rows.sum()), "accuracy": float(right[rows].mean()) if rows.any() else None,
+                   "network_states": int((rows & by_net).sum()),
+                   "network_accuracy": float(right[rows & by_net].mean()) if (rows & by_net).any() else None}
+            for name, rows in classes(rule, req).items()}
+
+
 # The coverage grid's default axes: the settings' coverage.pending and coverage.fleets.
 COVERAGE_PENDING = tuple(Coverage().pending)
 COVERAGE_FLEETS = tuple(Coverage().fleets)

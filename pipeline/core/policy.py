@@ -227,10 +227,15 @@ class ModelPolicy:
         if req.attrs is None:
             return self._decide(grid, req)
         keep, charge = (rule or Hierarchy(grid)).candidates(req)
-        chosen, confidence = -1 - charge, np.ones(len(charge))
-        rows = np.flatnonzero(charge < 0)
+        real = np.arange(keep.shape[1])[None, :] < req.n_pending[:, None]
+        left = (keep & real).sum(1)
+        chosen = np.where(charge >= 0, -1 - charge, req.pending[np.arange(len(left)), (keep & real).argmax(1)])
+        confidence = np.ones(len(charge))
+        rows = np.flatnonzero((charge < 0) & (left > 1))
+        if len(rows) == len(left) and (left == req.n_pending).all():      # nothing narrowed: the state as it is
+            return self._decide(grid, Requests(req.vehicle, req.pending, req.n_pending, req.counts, req.dest))
         if len(rows):
-            chosen[rows], confidence[rows] = self._decide(grid, narrowed(req, rows, keep))
+            chosen[rows], confidence[rows] = self._decide(grid, narrowed(req, rows, keep & real))
         return chosen, confidence
 
     def _decide(self, grid: Layout, req: Requests) -> tuple[np.ndarray, np.ndarray]:

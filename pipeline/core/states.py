@@ -19,8 +19,9 @@ from .oracle import oracle_choice, std_choice
 from .progress import bar as progress_bar
 
 CHANNELS = ("vehicle", "pending", "destinations", "obstacles", "free")
-# coverage: the coverage stage's own stream; replay: retrain's draws over the training mixes
-SPLITS = {"train": 0, "test": 1, "eval": 2, "coverage": 3, "replay": 4}
+# coverage: the coverage stage's own stream; replay: retrain's draws over the training mixes; attributes:
+# evaluate's states with drawn attributes (round 0 the states, round 1 their attributes)
+SPLITS = {"train": 0, "test": 1, "eval": 2, "coverage": 3, "replay": 4, "attributes": 5}
 # The paper's Figure 4 colours, one per channel (RGB).
 PAPER_COLOURS = {"vehicle": (40, 90, 230), "pending": (90, 90, 90), "destinations": (190, 190, 190),
                  "obstacles": (255, 255, 255), "free": (0, 0, 0)}

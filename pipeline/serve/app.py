@@ -235,7 +235,7 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
     art = artifacts_of(layout_dir, artifacts_root)
     ensure_derived(layout_dir, art, settings)
     grid = load_layout(paths.layout_npz(art))
-    rule = Hierarchy(grid, settings)
+    rule = Hierarchy(grid, settings).warm()   # the chargers' distances before the first request
     watch = ModelWatch(art, grid, paths.promoted_dir(art), check_seconds)
     dlog = DecisionLog(log_dir or paths.logs_dir(art), {"layout_dir": str(layout_dir), "artifacts": str(art),
                                                         "rotate_decisions": rotate_decisions,

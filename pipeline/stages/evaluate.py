@@ -8,7 +8,9 @@ Per scenario, on `gate.eval_states` fresh states (a seed stream no training set 
 against the oracle with the argmax over all slots (as in the paper) and over the pending slots only;
 the errors split into wrong aisle and right aisle but wrong task; TISA of the model (pending
 argmax, the decision dispatch makes), the oracle, STD and a random pending choice; and the extra
-path length of the model's choices over the oracle's.
+path length of the model's choices over the oracle's. Then, on fresh states with attributes drawn as
+settings.mix says, the accuracy against the extended rule per attribute class (core.metrics.accuracy_by_class;
+docs/attributes.md).
 
 The states are evaluated in chunks (core.metrics.EVAL_CHUNK), each chunk's decisions saved as it
 finishes (artifacts.EvalChunks), so a killed run resumes from the chunks done and ends with the same
@@ -28,7 +30,7 @@ from ..artifacts.models import load_model
 from ..artifacts.npz import load_layout, load_regions
 from ..artifacts.paths import need
 from ..artifacts.provenance import provenance
-from ..core.metrics import eval_states, evaluate_model
+from ..core.metrics import accuracy_by_class, eval_states, evaluate_model
 from ..core.states import frame_of
 
 
@@ -52,6 +54,7 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                                   lambda i, n, reused, sc=sc: log.progress(f"/eval/{sc.name}/chunks", i, of=n,
                                                                            reused=int(reused)),
                                   f"  evaluate {sc.name}" if progress else None),
+                 "by_attribute_class": accuracy_by_class(net, grid, frame, sc, settings),
                  **provenance(out, path, settings),
                  # the model training started from (a pretrained or another layout's), and its zero-shot accuracy
                  **({"started_from": saved["started_from"]} if saved.get("started_from") else {})}
@@ -63,6 +66,9 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                       f"{m['accuracy_all_slots']:.4f} (all slots) on {m['states']} states; TISA model "
                       f"{m['tisa_model']:.3f}, oracle {m['tisa_oracle']:.3f}, STD {m['tisa_std']:.3f}, "
                       f"random {m['tisa_random']:.3f}")
+                print(f"evaluate {grid.name} {sc.name}: with attributes (settings.mix), accuracy against the "
+                      f"extended rule " + ", ".join(f"{k} {v['accuracy']:.4f} of {v['states']}" for k, v in
+                                                    m["by_attribute_class"].items() if v["states"]))
                 if "zero_shot_holdout_acc" in m.get("started_from", {}):
                     print(f"evaluate {grid.name} {sc.name}: fine-tuned from {m['started_from']['path']}, whose "
                           f"zero-shot held-out accuracy here was {m['started_from']['zero_shot_holdout_acc']:.4f}")

@@ -11,6 +11,8 @@ ROWS, one module per family of rows (each module's docstring says what its rows 
   decide.py    decisions (one decision by the model per floor vs the oracle) and inference (per way of
                running the network, ONNX Runtime, eager, channels_last, AOTInductor with --aoti, against
                the path it replaced)
+  attributes.py attribute_decisions (one decision on a state with priorities, due times, docks and a battery
+               vs the same state without them, the model and the rule)
   train.py     training (cost per state per floor) and stage_memory (the peak memory of each stage, each
                in its own child process)
   busy.py      busy_training (a training run quiet and beside a busy-loop neighbour, per way of running
@@ -36,6 +38,7 @@ import numpy as np
 from ...config import load_settings
 from ...core.grid import build_layout
 from ...core.states import frame_of
+from .attributes import attribute_decisions
 from .busy import busy_training
 from .common import GOALS, NAV2, PAPER, ROOT, ROW, SEED, SIZES, Bench, best_of, rate, show, synth_layouts
 from .data import ingest, ingest_seconds, label_batch, labelling, naive_labels, paper_datasets, render_loop, rendering
@@ -48,13 +51,13 @@ from .train import (LAUNCHER, MEMORY_BUDGET, MEMORY_QUICK, MEMORY_STAGES, child_
                     training)
 
 __all__ = ["GOALS", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES", "NAV2", "PAPER", "ROOT", "ROW",
-           "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "best_of", "busy_training", "child_peak",
+           "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "attribute_decisions", "best_of", "busy_training", "child_peak",
            "compare_fanout", "contract_states", "decisions", "inference", "ingest", "ingest_seconds", "label_batch", "label_states",
            "labelling", "layouts_fanout", "main", "naive_labels", "paper_datasets", "proposal", "rate", "render_loop", "rendering",
            "rule_seconds", "serve_load", "serving", "shift_seconds", "show", "simulation", "stage_memory",
            "synth_layouts", "todays_path", "training"]
 
-ROWS = [labelling, rendering, ingest, paper_datasets, decisions, inference, training, busy_training, stage_memory,
+ROWS = [labelling, rendering, ingest, paper_datasets, decisions, attribute_decisions, inference, training, busy_training, stage_memory,
         simulation, proposal, layouts_fanout, compare_fanout]
 
 
