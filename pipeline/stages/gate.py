@@ -37,7 +37,7 @@ from ..artifacts.policy import promote_exported
 from ..artifacts.promotion import heal_promoted, read_card, verify_weights
 from ..artifacts.provenance import provenance
 from ..config import Settings
-from ..core.metrics import checks, eval_states, evaluate_model, promoted_metrics, reusable, verdict
+from ..core.metrics import accuracy_by_class, checks, eval_states, evaluate_model, promoted_metrics, reusable, verdict
 from ..core.states import frame_of
 
 
@@ -99,7 +99,8 @@ class Gating:
         m = read_json(paths.eval_json(self.out, sc.name))
         if not reusable(m, prov, sc, settings):
             m = {"scenario": sc.name, "vehicles": sc.vehicles, "pending": sc.pending,
-                 **self.measured(sc, path, net, states()), **prov}
+                 **self.measured(sc, path, net, states()),
+                 "by_attribute_class": accuracy_by_class(net, grid, frame, sc, settings), **prov}
         else:
             self.say(f" {sc.name}: using evaluate's metrics (same weights, same {m['states']} states)")
         inc = self.incumbent(sc, prov, states)
