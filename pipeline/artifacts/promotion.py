@@ -131,10 +131,12 @@ def rollback(out: Path) -> Path:
         return final
 
 
-def read_card(promoted: Path) -> dict:
+def read_card(promoted: Path, data: bytes | None = None) -> dict:
+    """The model card of a promoted (or pretrain) folder; `data`: card.json's bytes, when the caller has
+    read them already (make layout reads each file once)."""
     path = paths.card_json(promoted)
     try:
-        return json.loads(path.read_text())
+        return json.loads(path.read_text() if data is None else data.decode())
     except (OSError, json.JSONDecodeError) as exc:
         raise LayoutError(f"{path}: cannot read the model card ({exc})") from None
 

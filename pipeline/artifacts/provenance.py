@@ -23,22 +23,33 @@ def provenance(out: Path, model: Path, settings) -> dict:
             "eval_seed": settings.seed, "eval_code_sha256": eval_code_sha256()}
 
 
-def layout_fingerprint(layout_dir: Path) -> dict:
-    """SHA-256 of every input file of a layout, by role: what a model card claims to be trained on."""
-    from ..audit import sha256_file
+def layout_input_files(layout_dir: Path, image: Path | None = None) -> dict[str, Path]:
+    """Every input file of a layout, by role (layout.yaml only where there is one): `image` is the image
+    map.yaml names, parsed from it unless the caller has (make layout reads each file once)."""
     from ..core.mapio import parse_map_yaml
     layout_dir = Path(layout_dir)
     files = {"map.yaml": layout_dir / "map.yaml", "tasks.yaml": layout_dir / "tasks.yaml"}
-    files["image"] = parse_map_yaml(files["map.yaml"]).image
+    files["image"] = parse_map_yaml(files["map.yaml"]).image if image is None else image
     if (layout_dir / "layout.yaml").exists():
         files["layout.yaml"] = layout_dir / "layout.yaml"
-    return {role: sha256_file(path) for role, path in files.items()}
+    return files
+
+
+def layout_fingerprint(layout_dir: Path) -> dict:
+    """SHA-256 of every input file of a layout, by role: what a model card claims to be trained on."""
+    from ..audit import sha256_file
+    return {role: sha256_file(path) for role, path in layout_input_files(layout_dir).items()}
 
 
 def changed_inputs(layout_dir: Path, card: dict) -> list[str]:
     """The roles of the layout's input files (layout_fingerprint) that differ from the card's `layout_inputs`,
     a file added or removed included, sorted; empty when the layout is the one the model was trained on."""
-    now, then = layout_fingerprint(layout_dir), card.get("layout_inputs", {})
+    return changed_roles(layout_fingerprint(layout_dir), card)
+
+
+def changed_roles(now: dict, card: dict) -> list[str]:
+    """changed_inputs of a layout_fingerprint already taken (`now`)."""
+    then = card.get("layout_inputs", {})
     return sorted(k for k in set(now) | set(then) if now.get(k) != then.get(k))
 
 

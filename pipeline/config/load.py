@@ -49,13 +49,14 @@ def merge(base: dict, over: dict) -> dict:
     return out
 
 
-def load_settings(layout_dir: Path, overrides: dict | None = None) -> Settings:
+def load_settings(layout_dir: Path, overrides: dict | None = None, data: bytes | None = None) -> Settings:
     """Defaults, then layout.yaml (if present), then `overrides` (from the command line: a nested dict
-    such as {"simulate": {"vehicles": 8}}, merged into layout.yaml's tree)."""
+    such as {"simulate": {"vehicles": 8}}, merged into layout.yaml's tree). `data`: layout.yaml's bytes,
+    when the caller has read them already (make layout reads each file once)."""
     path = Path(layout_dir) / "layout.yaml"
     raw: dict = {}
-    if path.exists():
-        raw = read_yaml(path, "a mapping of settings") or {}
+    if data is not None or path.exists():
+        raw = read_yaml(path, "a mapping of settings", data) or {}
         if not isinstance(raw, dict):
             raise LayoutError(f"{path}: expected a mapping of settings, found {type(raw).__name__}")
     tree = merge(raw, overrides or {})

@@ -40,10 +40,11 @@ def yaml_problem(exc: Exception) -> str:
     return " ".join(str(exc).split())
 
 
-def read_yaml(path: Path, expected: str):
+def read_yaml(path: Path, expected: str, data: bytes | None = None):
     """The YAML document in path (duplicate keys refused), or a LayoutError naming the file, the parse
-    problem with its line, and what the file should hold (`expected`, e.g. "a mapping of settings")."""
+    problem with its line, and what the file should hold (`expected`, e.g. "a mapping of settings").
+    `data`: the file's bytes, when the caller has read them already (make layout reads each file once)."""
     try:
-        return load_yaml(path.read_text())
+        return load_yaml(path.read_text() if data is None else data.decode())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise LayoutError(f"{path}: not valid YAML ({yaml_problem(exc)}); expected {expected}") from None

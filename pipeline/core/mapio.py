@@ -66,11 +66,12 @@ def is_number(v) -> bool:
         return False
 
 
-def parse_map_yaml(path: Path) -> MapMeta:
-    """The keys of map.yaml, checked one by one; errors name the key, found and expected."""
-    if not path.is_file():
+def parse_map_yaml(path: Path, data: bytes | None = None) -> MapMeta:
+    """The keys of map.yaml, checked one by one; errors name the key, found and expected. `data`: the
+    file's bytes, when the caller has read them already (make layout reads each file once)."""
+    if data is None and not path.is_file():
         raise LayoutError(f"{path}: map YAML not found; expected a map_server YAML with keys {', '.join(REQUIRED)}")
-    doc = read_yaml(path, f"a mapping with keys {', '.join(REQUIRED)}")
+    doc = read_yaml(path, f"a mapping with keys {', '.join(REQUIRED)}", data)
     if not isinstance(doc, dict):
         raise LayoutError(f"{path}: expected a mapping with keys image, resolution, origin, "
                           f"occupied_thresh, free_thresh; found {type(doc).__name__}")
