@@ -55,6 +55,26 @@ def test_a_second_run_skips_every_stage(onboarded_copy, monkeypatch, capsys):
     assert "layout tiny: promoted in" in printed          # the report is rebuilt from what is there
 
 
+def test_a_file_hashed_once_in_a_run_is_read_again_once_a_stage_rewrote_it(tmp_path):
+    import hashlib
+    import os
+
+    from pipeline.artifacts.atomic import write_text
+    from pipeline.artifacts.filehashes import FileHashes
+    f, hashes = tmp_path / "layout.npz", FileHashes()
+    assert hashes.sha256(f) is None and hashes.read(f) is None            # missing: the fingerprint's <missing>
+    f.write_bytes(b"one")
+    assert hashes.sha256(f) == hashlib.sha256(b"one").hexdigest() and hashes.read(f) == b"one"
+    write_text(f, "two")                        # written as a stage writes, renamed over it: another identity
+    assert hashes.read(f) == b"two"
+    before = os.stat(f)
+    f.write_bytes(b"3rd")                       # rewritten in place to the same size and time stamps
+    os.utime(f, ns=(before.st_atime_ns, before.st_mtime_ns))
+    assert hashes.read(f) == b"two"             # its identity is the one read ...
+    hashes.forget([f])                          # ... so what a stage that ran writes is forgotten as well
+    assert hashes.read(f) == b"3rd" and hashes.sha256(f) == hashlib.sha256(b"3rd").hexdigest()
+
+
 def test_a_stage_whose_outputs_are_gone_runs_again(onboarded_copy, monkeypatch, capsys):
     # Stamps say "up to date", but train/s1/model.pt was deleted: train runs again (from its finished
     # checkpoint) instead of being skipped, and the stages after it find what they read.
