@@ -3,7 +3,9 @@
 ingest -> segment -> scenarios -> train -> evaluate -> gate -> report. Each stage is skipped when
 its inputs (files, settings, and the code of the modules it runs) are unchanged since it last
 succeeded; the fingerprints live in artifacts/<layout>/stamps.json. "The modules it runs" are the
-stage module and every project module it imports (codehash), read from the source.
+stage module and every project module it imports (codehash), read from the source. A run reads each
+file once, down the layers (begin_run: the settings, map.yaml, the layout's files, the stamps, the
+promoted card), and keeps every file's SHA-256 (artifacts.filehashes) until a stage rewrites it.
 
 Adapting instead of starting over: with `--from X` (a layout name, a layout folder or a promoted
 folder), training starts from X's promoted model; and when the layout's own promoted card no longer
@@ -16,38 +18,77 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .artifacts import paths
 from .artifacts.atomic import write_json
+from .artifacts.filehashes import FileHashes
 from .artifacts.lock import layout_lock
 from .artifacts.npz import load_layout
 from .artifacts.paths import artifacts_of
 from .artifacts.promotion import read_card, source_layout_ids
-from .artifacts.provenance import changed_inputs
+from .artifacts.provenance import changed_roles, layout_input_files
 from .audit.codehash import code_sha256
-from .config import LayoutError, load_settings
+from .config import LayoutError, Settings, load_settings
+from .core.mapio import parse_map_yaml
 from .core.metrics import behind
-from .stages import GRAPH, STAGES, Stage
+from .stages import GRAPH, STAGES, Stage      # STAGES (the names in order): read as onboard.STAGES
 
 
-def _hash_files(files) -> str:
+@dataclass
+class Run:
+    """What one `make layout` run has read, each file once: `begin_run` reads the settings, the layout's
+    files, the stamps and the promoted card before the first stage, and `files` keeps every file's SHA-256
+    for the fingerprints, reading a file again only once a stage has rewritten it."""
+    layout_dir: Path
+    out: Path                             # artifacts/<layout>/
+    settings: Settings
+    image: Path                           # the image map.yaml names
+    inputs: dict[str, str | None]         # SHA-256 of the layout's input files by role (a card's layout_inputs)
+    stamps: dict                          # stamps.json: each stage's fingerprint when it last ran
+    files: FileHashes
+    parsed: tuple = field(default=(None, None))     # (card.json's bytes, the card read from them)
+
+    def card(self) -> dict | None:
+        """The promoted card as it is now (None before the first promotion); read_card's error when it
+        cannot be read, where it is first needed."""
+        data = self.files.read(paths.promoted_card(self.out))
+        if data is not self.parsed[0]:
+            self.parsed = (data, None if data is None else read_card(paths.promoted_dir(self.out), data))
+        return self.parsed[1]
+
+
+def begin_run(layout_dir: Path, out: Path) -> Run:
+    """Read what a run decides on, down the layers and each file once: the settings (layout.yaml), map.yaml
+    (the image it names), the SHA-256 of every input file (the image and tasks.yaml read here), then the
+    artifacts: stamps.json and the promoted card (its bytes; parsed where first needed)."""
+    files = FileHashes()
+    settings = load_settings(layout_dir, data=files.read(layout_dir / "layout.yaml"))
+    image = parse_map_yaml(layout_dir / "map.yaml", files.read(layout_dir / "map.yaml")).image
+    inputs = {role: files.sha256(path) for role, path in layout_input_files(layout_dir, image).items()}
+    stamps = files.read(paths.stamps_json(out))
+    files.read(paths.promoted_card(out))
+    return Run(layout_dir, out, settings, image, inputs, json.loads(stamps) if stamps is not None else {}, files)
+
+
+def files_sha256(files, hashes: FileHashes) -> str:
+    """One SHA-256 over the files' names and SHA-256s, in order (a missing file as `<missing>`)."""
     h = hashlib.sha256()
     for p in files:
-        p = Path(p)
-        h.update(str(p.name).encode())
-        h.update(p.read_bytes() if p.exists() else b"<missing>")
+        h.update(Path(p).name.encode())
+        h.update((hashes.sha256(p) or "<missing>").encode())
     return h.hexdigest()
 
 
-def stage_files(names: tuple[str, ...], layout_dir: Path, out: Path, scenarios: list[str] | None = None) -> list[Path]:
+def stage_files(names: tuple[str, ...], layout_dir: Path, out: Path, scenarios: list[str] | None = None,
+                image: Path | None = None) -> list[Path]:
     """The files a graph entry names (stages.GRAPH's notation): `layout:` ones in the layout folder (`layout:image`
-    is map.yaml's image), the others in out/, a glob expanded in sorted order, `{s}` once per scenario."""
-    from .core.mapio import parse_map_yaml
+    is map.yaml's image, `image`), the others in out/, a glob expanded in sorted order, `{s}` once per scenario."""
     files = []
     for p in names:
         if p == "layout:image":
-            files.append(parse_map_yaml(layout_dir / "map.yaml").image)
+            files.append(image)
         elif p.startswith("layout:"):
             files.append(layout_dir / p.removeprefix("layout:"))
         elif "*" in p:
@@ -59,16 +100,13 @@ def stage_files(names: tuple[str, ...], layout_dir: Path, out: Path, scenarios: 
     return files
 
 
-def fingerprints(layout_dir: Path, out: Path, settings) -> dict:
-    """Fingerprint of every stage of the graph, each computed when called (later ones read earlier outputs):
-    the bytes of the files it reads, the code of the modules it runs (codehash), the settings it reads."""
-    s = settings.to_dict()
-
-    def fingerprint(st: Stage) -> str:
-        keyed = s if st.settings == ("*",) else {k: s[k] for k in st.settings}
-        return (_hash_files(stage_files(st.reads, layout_dir, out)) + code_sha256(f"pipeline.stages.{st.name}")
-                + json.dumps(keyed, sort_keys=True, default=str))
-    return {st.name: (lambda st=st: fingerprint(st)) for st in GRAPH}
+def fingerprint(run: Run, st: Stage) -> str:
+    """A stage's fingerprint as its inputs are now (later stages read earlier outputs): the SHA-256 of the
+    files it reads, the code of the modules it runs (codehash), the settings it reads."""
+    s = run.settings.to_dict()
+    keyed = s if st.settings == ("*",) else {k: s[k] for k in st.settings}
+    return (files_sha256(stage_files(st.reads, run.layout_dir, run.out, image=run.image), run.files)
+            + code_sha256(f"pipeline.stages.{st.name}") + json.dumps(keyed, sort_keys=True, default=str))
 
 
 def stage_outputs(out: Path, scenarios: list[str]) -> dict[str, list[Path]]:
@@ -108,41 +146,39 @@ def promoted_of(source: str | Path, artifacts_root: Path) -> Path:
                       f"`make layout` has promoted a model")
 
 
-def start_model(layout_dir: Path, out: Path, source, artifacts_root: Path) -> tuple[Path | None, str]:
+def start_model(run: Run, source, artifacts_root: Path) -> tuple[Path | None, str]:
     """(the promoted folder to start training from, or None to train from scratch; what to say)."""
     if source is not None:
         promoted = promoted_of(source, artifacts_root)
         return promoted, f"starting from {promoted} (--from {source})"
-    promoted = paths.promoted_dir(out)
-    if not paths.card_json(promoted).is_file():
-        return None, ""
-    changed = changed_inputs(layout_dir, read_card(promoted))
+    card = run.card()
+    changed = changed_roles(run.inputs, card) if card is not None else []
     if not changed:
         return None, ""
-    return promoted, (f"the layout changed since its promoted model ({', '.join(changed)} differ from "
-                      f"{paths.card_json(promoted)}): adapting from that model instead of starting over")
+    return paths.promoted_dir(run.out), (f"the layout changed since its promoted model ({', '.join(changed)} differ "
+                                         f"from {paths.promoted_card(run.out)}): adapting from that model instead "
+                                         f"of starting over")
 
 
-def trained_on_digest(out: Path, promoted: Path) -> str | None:
-    """core.grid.layout_digest of the layout.npz the promoted model was trained on, read before ingest
+def trained_on_digest(run: Run) -> str | None:
+    """core.grid.layout_digest of the layout.npz the layout's promoted model was trained on, read before ingest
     rewrites it; None when the file is gone or is not that one (its SHA-256 is not the card's)."""
-    from .audit import sha256_file
     from .core.grid import layout_digest
-    npz = paths.layout_npz(out)
-    if not npz.is_file() or sha256_file(npz) != read_card(promoted).get("layout_npz_sha256"):
+    npz = paths.layout_npz(run.out)
+    sha = run.files.sha256(npz)
+    if sha is None or sha != run.card().get("layout_npz_sha256"):
         return None
     return layout_digest(load_layout(npz))
 
 
-def same_layout(start: dict, out: Path) -> bool:
+def same_layout(run: Run, start: dict) -> bool:
     """Whether the layout ingest just built is the one the promoted model was trained on: by content
     (layout_digest) where the old layout.npz was there to read, else by the card's layout.npz SHA-256
     (which a change of the file's format alone also fails: then the model is adapted, all of it kept)."""
-    from .audit import sha256_file
     from .core.grid import layout_digest
     if start["digest"] is not None:
-        return start["digest"] == layout_digest(load_layout(paths.layout_npz(out)))
-    return read_card(start["init"]).get("layout_npz_sha256") == sha256_file(paths.layout_npz(out))
+        return start["digest"] == layout_digest(load_layout(paths.layout_npz(run.out)))
+    return run.card().get("layout_npz_sha256") == run.files.sha256(paths.layout_npz(run.out))
 
 
 def run_one(layout_dir: str, artifacts_root: str) -> dict:
@@ -188,14 +224,12 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), strict: bool
 
 
 def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source=None) -> int:
-    from .audit import sha256_file
     from .stages import evaluate, gate, ingest, report, scenarios, segment, train
-    settings = load_settings(layout_dir)
-    stamps_path = paths.stamps_json(out)
-    stamps = json.loads(stamps_path.read_text()) if stamps_path.exists() else {}
-    init, said = start_model(layout_dir, out, source, artifacts_root)
+    run = begin_run(layout_dir, out)            # the settings, the layout's files, the stamps, the card
+    stamps = run.stamps
+    init, said = start_model(run, source, artifacts_root)
     start = {"init": init, "ids": source_layout_ids(init) if init is not None else None,   # before ingest
-             "digest": trained_on_digest(out, init) if init is not None and source is None else None}
+             "digest": trained_on_digest(run) if init is not None and source is None else None}
     init_sha = None                             # rewrites the layout.npz the ids may come from
     runners = {"ingest": lambda: ingest.run(layout_dir, artifacts_root),
                "segment": lambda: segment.run(layout_dir, artifacts_root),
@@ -203,20 +237,22 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
                "train": lambda: train.run(layout_dir, artifacts_root, init_from=start["init"], source_ids=start["ids"]),
                "evaluate": lambda: evaluate.run(layout_dir, artifacts_root),
                "gate": lambda: gate.run(layout_dir, artifacts_root)}
+    outputs = stage_outputs(out, [sc.name for sc in run.settings.scenarios])
     t_all = time.perf_counter()
     timings = {}
-    for name in STAGES:
+    for st in GRAPH:
+        name = st.name
         if name == "segment" and start["init"] is not None:       # ingest has run (or was up to date)
-            if source is None and same_layout(start, out):
+            if source is None and same_layout(run, start):
                 start["init"] = None            # the files changed, the layout did not (a comment, a training
                                                 # setting): nothing to adapt, train anew
             else:
                 print(f"[adapt] {said}")
-                init_sha = sha256_file(paths.card_json(start["init"]))
-        fp = fingerprints(layout_dir, out, settings)[name]()
+                init_sha = run.files.sha256(paths.card_json(start["init"]))
+        fp = fingerprint(run, st)
         # a start model not yet trained from (its card's SHA-256) makes the train stage run
         restart = name == "train" and init_sha is not None and stamps.get("train_from") != init_sha
-        missing = [p for p in stage_outputs(out, [sc.name for sc in settings.scenarios])[name] if not p.exists()]
+        missing = [p for p in outputs[name] if not p.exists()]
         if stamps.get(name) == fp and not restart and not missing:
             print(f"[{name}] up to date, skipped")
             continue
@@ -225,16 +261,17 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
                              if stamps.get(name) == fp and not restart and missing else ""))
         result = runners[name]()
         timings[name] = time.perf_counter() - t0
-        stamps[name] = fingerprints(layout_dir, out, settings)[name]()
+        run.files.forget(outputs[name])         # what it wrote is hashed anew (a promoted card: by its identity)
+        stamps[name] = fingerprint(run, st)
         if name == "train" and init_sha is not None:
             stamps["train_from"] = init_sha
         elif name == "train":
             stamps.pop("train_from", None)
         if name == "gate" and not (result["promoted"] or result.get("same_as_promoted")):
             stamps.pop(name)
-        write_json(stamps_path, stamps)
+        write_json(paths.stamps_json(out), stamps)
     decision = json.loads(paths.gate_json(out).read_text())
-    index = report.run(out, out.name)
+    index = report.run(out, out.name, decision, run.card())
     total = time.perf_counter() - t_all
     print(f"[report] {index}")
     status, what = outcome(decision, strict)

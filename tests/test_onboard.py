@@ -55,6 +55,37 @@ def test_a_second_run_skips_every_stage(onboarded_copy, monkeypatch, capsys):
     assert "layout tiny: promoted in" in printed          # the report is rebuilt from what is there
 
 
+def test_a_run_reads_each_input_file_once_going_down_the_layers(onboarded_copy, monkeypatch, capsys):
+    """Issue 34 (STYLE.md, habit 13), in the run that skips every stage: each of the layout's input files and
+    the promoted card is opened once (the settings and map.yaml parsed from the bytes that are hashed, ingest's
+    and the gate's fingerprints sharing the hashes, the card read once for the adapt check, the gate and the
+    report), and in the layers' order: the settings, map.yaml, the other layout files, then the artifacts."""
+    import builtins
+    import io
+    import os
+    from pipeline.artifacts.provenance import layout_input_files
+    layout, out = onboarded_copy / "layouts/tiny", onboarded_copy / "artifacts/tiny"
+    inputs = [*layout_input_files(layout).values(), out / "promoted/card.json"]
+    assert [f.name for f in inputs] == ["map.yaml", "tasks.yaml", "map.pgm", "layout.yaml", "card.json"]
+    opened = []
+    real_open = builtins.open
+
+    def counting_open(file, mode="r", *args, **kwargs):
+        if isinstance(file, (str, os.PathLike)) and "r" in mode:
+            opened.append(Path(file).resolve())
+        return real_open(file, mode, *args, **kwargs)
+    with monkeypatch.context() as patched:
+        patched.setattr(builtins, "open", counting_open)
+        patched.setattr(io, "open", counting_open)              # pathlib's read_bytes and read_text open through it
+        code, printed = run_in(onboarded_copy, monkeypatch, capsys)
+    assert code == 0, printed
+    assert stages_in(printed) == ([], list(onboard.STAGES))
+    assert {f.name: opened.count(f.resolve()) for f in inputs} == {f.name: 1 for f in inputs}
+    order = [opened.index(f.resolve()) for f in (layout / "layout.yaml", layout / "map.yaml", layout / "tasks.yaml",
+                                                 layout / "map.pgm", out / "stamps.json", out / "promoted/card.json")]
+    assert order == sorted(order)
+
+
 def test_a_file_hashed_once_in_a_run_is_read_again_once_a_stage_rewrote_it(tmp_path):
     import hashlib
     import os

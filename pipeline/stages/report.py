@@ -23,12 +23,14 @@ PAPER = {(4, 3): {"accuracy": 0.940, "tisa_dnn": 1.93, "tisa_std": 2.48, "epochs
          (4, 5): {"accuracy": 0.931, "tisa_dnn": 1.80, "tisa_std": 2.48, "epochs": 25}}
 
 
-def run(out: Path, layout_name: str) -> Path:
-    """Write report/index.md with its figures from gate.json, the checkpoints' curves and the previews."""
+def run(out: Path, layout_name: str, decision: dict | None = None, card: dict | None = None) -> Path:
+    """Write report/index.md with its figures from gate.json, the checkpoints' curves and the previews.
+    `decision` (gate.json) and `card` (the promoted card): as the caller has read them (make layout reads
+    each file once), else read here."""
     import matplotlib
     matplotlib.use("Agg")
     paths.report_dir(out).mkdir(exist_ok=True)
-    decision = json.loads(paths.gate_json(out).read_text())
+    decision = json.loads(paths.gate_json(out).read_text()) if decision is None else decision
     scen = decision["scenarios"]
     histories = load_histories(out, scen)
     curves_png(histories, scen, paths.report_figure(out, "curves"))
@@ -38,7 +40,7 @@ def run(out: Path, layout_name: str) -> Path:
         if src.exists():
             shutil.copyfile(src, paths.report_copy(out, src))
     lines = index_lines(decision, histories, layout_name, out) + ["", "## Coverage: accuracy by pending count x "
-                                                                 "fleet size", "", coverage_section(out)]
+                                                                 "fleet size", "", coverage_section(out, card)]
     write_text(paths.report_index(out), "\n".join(lines) + "\n")
     return paths.report_index(out)
 
@@ -148,12 +150,14 @@ def index_lines(decision: dict, histories: dict, layout_name: str, out: Path) ->
     return lines + [f"![{p.name}]({p.name})" for p in paths.report_samples(out)]
 
 
-def coverage_section(out: Path) -> str:
-    """A link to coverage.md when it was measured on the promoted weights, else how to measure it."""
+def coverage_section(out: Path, card: dict | None = None) -> str:
+    """A link to coverage.md when it was measured on the promoted weights (`card`'s, read here unless
+    given), else how to measure it."""
     cov_json = paths.coverage_json(out)
     cov = json.loads(cov_json.read_text()) if cov_json.exists() else None
-    card = paths.promoted_card(out)
-    weights = set(json.loads(card.read_text()).get("weights", {}).values()) if card.exists() else set()
+    if card is None and paths.promoted_card(out).exists():
+        card = json.loads(paths.promoted_card(out).read_text())
+    weights = set((card or {}).get("weights", {}).values())
     if cov and cov.get("weights_sha256") and set(cov["weights_sha256"]) <= weights:
         w = cov["worst"]
         return (f"[coverage.md](coverage.md): worst {100 * w['accuracy_pending']:.2f}% at {w['vehicles']} vehicles, "
