@@ -33,7 +33,9 @@ from .audit.codehash import code_sha256
 from .config import LayoutError, Settings, load_settings
 from .core.mapio import parse_map_yaml
 from .core.metrics import behind
-from .stages import GRAPH, STAGES, Stage      # STAGES (the names in order): read as onboard.STAGES
+from .stages import GRAPH, STAGES, Stage
+
+__all__ = ["STAGES", "Run", "outcome", "run", "run_many", "run_one"]   # STAGES: the names in order
 
 
 @dataclass
