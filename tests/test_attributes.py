@@ -293,3 +293,21 @@ def test_accuracy_by_attribute_class_on_the_committed_model(grid, paper_grid):
     assert all(v["network_states"] <= v["states"] for v in got.values())
     assert got["any"]["network_states"] > 100 and got["any"]["network_accuracy"] >= 0.99
     assert all(v["accuracy"] >= 0.99 for v in got.values())
+
+
+def test_retraining_reads_a_logged_state_as_the_network_decided_it(grid):
+    """A decision log's states with attributes become retrain's pool narrowed by the upper levels: the paper's
+    rule on a pooled state (its label) is the extended rule's choice; a charge decision is left out."""
+    from pipeline.core.dagger import oracle_labels, pool_from_decisions
+    rule = Hierarchy(grid)
+    s, req = drawn(grid, n=300, pending=6, seed=5)
+    req.attrs = random_attrs(300, 6, 11)
+    chosen = choose(grid, req, "oracle", rule=rule)
+    messages = decision_messages(grid, req, chosen, np.ones(300), [""] * 300, 0.0)
+    pool = pool_from_decisions("a log", messages, grid, 1.3, 0, rule)
+    tasks = chosen >= 0
+    assert len(pool) == tasks.sum() and 0 < tasks.sum() < 300
+    label, _ = oracle_labels(grid, pool)
+    assert (label == chosen[tasks]).all()
+    keep, _ = rule.candidates(req)
+    assert ((pool.pending >= 0).sum(1) == keep[tasks].sum(1)).all()      # only what the upper levels left
