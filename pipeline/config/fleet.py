@@ -7,6 +7,7 @@ from typing import Annotated, Literal
 
 from pydantic import AfterValidator, Field, with_config
 
+from .errors import SettingRefused
 from .types import SECTION, Corner, Fraction, NonNegativeFloat, PositiveFloat, PositiveInt, TrafficRule
 
 Level = Literal["due", "deadline", "priority", "traffic", "path"]
@@ -15,7 +16,7 @@ LEVELS = ("due", "priority", "traffic", "path")     # the default order
 
 def _distinct(levels: list[str]) -> list[str]:
     if len(set(levels)) < len(levels):
-        raise ValueError("lists a level twice; expected distinct levels")
+        raise SettingRefused("lists a level twice; expected distinct levels")
     return levels
 
 

@@ -4,6 +4,9 @@ errors say was expected and what docs/configuration.md lists as each key's type.
 from __future__ import annotations
 
 import dataclasses
+import re
+
+from .errors import SettingRefused
 
 
 def resolve(node: dict, defs: dict) -> dict:
@@ -36,6 +39,8 @@ def expected(node: dict, defs: dict) -> str:
             return "a non-negative integer" if kind == "integer" else "a number >= 0"
         return f"an {noun}" if kind == "integer" else "a number"
     if kind == "array":
+        if node.get("minItems") is not None and node.get("minItems") == node.get("maxItems"):   # [low, high]
+            return f"a list of {node['minItems']} {_plural(expected(node['items'], defs))}"
         return f"a {'non-empty ' if node.get('minItems') else ''}list of {_plural(expected(node['items'], defs))}"
     if kind == "object" and isinstance(node.get("additionalProperties"), dict):
         return f"a mapping of names to {_plural(expected(node['additionalProperties'], defs))}"
@@ -45,8 +50,9 @@ def expected(node: dict, defs: dict) -> str:
 def _plural(words: str) -> str:
     words = words.removeprefix("a ").removeprefix("an ")
     for noun in ("integer", "number", "mapping", "string"):
-        if noun in words:
-            return words.replace(noun, noun + "s", 1)
+        found = re.search(rf"\b{noun}\b", words)
+        if found:
+            return words[:found.end()] + "s" + words[found.end():]
     return words
 
 
@@ -81,4 +87,6 @@ def error_line(path, error: dict, tree: dict, overrides: dict, schema: dict) -> 
     found = dig(tree, parts)
     where = "command line" if parts and dig(overrides, parts) is not dataclasses.MISSING else path
     found = error["input"] if found is dataclasses.MISSING else found
+    if isinstance(error.get("ctx", {}).get("error"), SettingRefused):       # a validator's own words
+        return f"{where}: '{key}' is {found!r}; {error['ctx']['error']}"
     return f"{where}: '{key}' is {found!r}; expected {expected(node, defs)}"
