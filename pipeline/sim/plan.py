@@ -67,22 +67,36 @@ class Plan:
     dock_names: list[str]
     aisle_boxes: np.ndarray          # (A, 4) x0, y0, x1, y1 metres: bounding box of each aisle region (scenes)
     _hops: dict = field(default_factory=dict)
+    _sites: list = field(default_factory=list)     # (cell, path field) of each site_target, in order asked
 
     @property
     def n_slots(self) -> int:
         return len(self.grid.task_ids)
 
     def hops(self, target: int) -> np.ndarray:
-        """Next-hop row towards task slot `target`, or towards the nearest dock for target == n_slots; cached."""
+        """Next-hop row towards `target` (path_field's); cached."""
         row = self._hops.get(target)
         if row is None:
-            f = self.dock_field if target == self.n_slots else self.grid.dist[target]
-            row = self._hops[target] = next_hops(f, self.nbr, self.step)
+            row = self._hops[target] = next_hops(self.path_field(target), self.nbr, self.step)
         return row
 
     def path_field(self, target: int) -> np.ndarray:
-        """(N,) path metres to task slot `target`, or to the nearest dock for target == n_slots."""
-        return self.dock_field if target == self.n_slots else self.grid.dist[target]
+        """(N,) path metres to task slot `target`, to the nearest dock for target == n_slots, or to the cell of
+        site_target's target."""
+        if target < self.n_slots:
+            return self.grid.dist[target]
+        return self.dock_field if target == self.n_slots else self._sites[target - self.n_slots - 1][1]
+
+    def site_target(self, cell: int) -> int:
+        """The target number of one cell a vehicle drives to (a task's named dock, a charger): n_slots + 1 + its
+        place among the cells asked for; its path field is one Dijkstra, built at the first ask."""
+        for k, (c, _) in enumerate(self._sites):
+            if c == cell:
+                return self.n_slots + 1 + k
+        area = self.grid.cells == AREA
+        self._sites.append((int(cell), dijkstra(move_graph(area, self.grid.cell_size), directed=False,
+                                                indices=int(cell))))
+        return self.n_slots + len(self._sites)
 
 
 def plan_of(grid: Layout, regions: np.ndarray, reach: float, default_dock: str = "lower-left",
