@@ -61,6 +61,9 @@ def without_later_settings(d: dict) -> dict:
     assert d.pop("propose")["slot_pitch"] == 1.2               # the propose helper's section, added after them
     assert d.pop("pretrain")["floors"] == 24                   # pretrain's section, added after them
     assert d.pop("rule")["at_risk_s"] == 120.0 and d.pop("battery")["reserve"] == 0.1   # the attributes' sections
+    later = {"priority_share": 0.0, "urgent_share": 0.0, "due_window_s": [300.0, 900.0], "dock_shares": {},
+             "battery": False, "battery_start": [0.5, 1.0], "charge_to": 1.0, "vehicles_per_charger": 1}
+    assert {k: d["simulate"].pop(k) for k in later} == later    # the simulator's orders and batteries, off
     return d
 
 

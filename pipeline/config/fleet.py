@@ -8,7 +8,7 @@ from typing import Annotated, Literal
 from pydantic import AfterValidator, Field, with_config
 
 from .errors import SettingRefused
-from .types import SECTION, Corner, Fraction, NonNegativeFloat, PositiveFloat, PositiveInt, TrafficRule
+from .types import SECTION, Corner, Flag, Fraction, NonNegativeFloat, PositiveFloat, PositiveInt, Text, TrafficRule
 
 Level = Literal["due", "deadline", "priority", "traffic", "path"]
 LEVELS = ("due", "priority", "traffic", "path")     # the default order
@@ -18,6 +18,24 @@ def _distinct(levels: list[str]) -> list[str]:
     if len(set(levels)) < len(levels):
         raise SettingRefused("lists a level twice; expected distinct levels")
     return levels
+
+
+def _ordered(span: list[float]) -> list[float]:
+    if span[0] > span[1]:
+        raise SettingRefused("expected [low, high] with low <= high")
+    return span
+
+
+def _at_most_one(shares: dict[str, float]) -> dict[str, float]:
+    if sum(shares.values()) > 1 + 1e-9:
+        raise SettingRefused(f"its shares sum to {sum(shares.values()):g}; expected at most 1 (the other tasks go "
+                             "to the dock nearest their pick)")
+    return shares
+
+
+def _span(kind):
+    """[low, high], low <= high, of values of type `kind`."""
+    return Annotated[list[kind], Field(min_length=2, max_length=2), AfterValidator(_ordered)]
 
 
 @with_config(SECTION)
@@ -93,3 +111,24 @@ class Simulate:
     """tasks/hour in --sweep"""
     sweep_fleets: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [2, 4, 8])
     """vehicles in --sweep"""
+    priority_share: Fraction = 0.0
+    """share of arriving tasks of priority class 1, the others class 0 (the rule's "priority" level takes
+    the higher class first; docs/attributes.md); 0: every task class 0, as before"""
+    urgent_share: Fraction = 0.0
+    """share of arriving tasks with a due time: they must be picked within due_window_s of their arrival;
+    0: no task has one, as before"""
+    due_window_s: _span(NonNegativeFloat) = field(default_factory=lambda: [300.0, 900.0])
+    """s from an urgent task's arrival to its due time, [low, high], drawn uniformly per task"""
+    dock_shares: Annotated[dict[Text, Fraction], AfterValidator(_at_most_one)] = field(default_factory=dict)
+    """drop-off docks by share: dock id of tasks.yaml -> share of arriving tasks that name it as their
+    dock, summing to at most 1; the other tasks go to the dock nearest their pick (empty: all of them, as
+    before)"""
+    battery: Flag = False
+    """simulate the vehicles' batteries (drain and charge rates, reserve: section battery); tasks.yaml
+    must list chargers. false: no battery is modelled or shown to the policy, as before"""
+    battery_start: _span(Fraction) = field(default_factory=lambda: [0.5, 1.0])
+    """each vehicle's state of charge at the start of the shift, [low, high], drawn uniformly per vehicle"""
+    charge_to: Fraction = 1.0
+    """a vehicle sent to charge charges until this state of charge, then is free"""
+    vehicles_per_charger: PositiveInt = 1
+    """vehicles one charger charges at a time; one that finds it full waits at it, in order of arrival"""

@@ -6,7 +6,10 @@ picked); an arrival that finds no free slot is counted and dropped. A free vehic
 policy for one, given exactly what `dispatch` gets: its cell, the pending tasks, the other vehicles'
 destinations (their assigned pickups not yet picked). It drives there (speed_empty), picks (pick_seconds),
 carries the pallet to the nearest dock (speed_loaded), drops (drop_seconds) and is free again. Vehicles start on
-distinct random operating-area cells outside the aisles.
+distinct random operating-area cells outside the aisles. With orders or batteries (orders.py: priorities, due
+times, docks by share, states of charge, chargers) the state also carries them, a loaded vehicle drives to its
+task's dock, and a charge answer sends a vehicle to a charger; with those settings at their defaults nothing
+of it runs.
 
 Where a vehicle is: the cell it is moving into while it moves, else its cell. Traffic rules (settings
 `simulate.traffic_rule`, CLI --traffic-rule):
@@ -26,61 +29,62 @@ per entry into an aisle (0 when it was free; a vehicle still waiting at the end:
 other rules, where nobody waits at a mouth: no_passing's waits are at any held aisle cell, in blocked_s).
 
 The simulation is event driven and exact (no time step): between two events (a move or a service ends, a task
-arrives, a scene is due) every speed is constant. It is deterministic for a seed: arrivals, slot draws,
-start cells and the random policy draw from four generators spawned from numpy's SeedSequence(seed), so
-two policies with one seed see the same arrival times (common random numbers: differences are paired).
-
-Figures: pallets per hour (dropped at a dock); wait from a task's arrival to a vehicle reaching its slot
-(the start of the pick; `wait_mean_all_s` also counts tasks never reached, until the end of the shift);
-TISA in the loop: at each dispatch, 1 + the other vehicles' destinations in the chosen task's aisle (the
-paper's definition, what the policy sees; `aisle_vehicles_at_dispatch` counts the other vehicles physically
-in that aisle instead); pending tasks at each dispatch (1.0: no choice was ever made, and every policy is
-the same). Free vehicles ask the policy in vehicle order.
+arrives, a scene is due, a battery runs out) every speed is constant. It is deterministic for a seed:
+arrivals, slot draws, start cells, the random policy, orders and batteries draw from six generators spawned
+from numpy's SeedSequence(seed), so two policies with one seed see the same arrival times and orders (common
+random numbers: differences are paired). Free vehicles ask the policy in vehicle order. The figures: summary.py.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
-from ..config import LayoutError, Simulate
+from ..config import LayoutError, Settings, Simulate
+from ..core.attributes import Hierarchy
 from ..core.grid import Layout
+from .orders import Energy, Orders, state_attributes
 from .plan import Plan
+from .summary import battery_figures, order_figures, summarise
 from .traffic import AisleExclusive
 
-POLICIES = ("std", "oracle", "model", "random")
-IDLE, TO_PICK, PICKING, TO_DOCK, DROPPING = range(5)
-PHASES = ("idle", "to_pick", "picking", "to_dock", "dropping")
+POLICIES = ("std", "oracle", "opentcs", "model", "random")
+IDLE, TO_PICK, PICKING, TO_DOCK, DROPPING, TO_CHARGER, CHARGING, STRANDED = range(8)
+PHASES = ("idle", "to_pick", "picking", "to_dock", "dropping", "to_charger", "charging", "stranded")
+SERVICES = (PICKING, DROPPING, CHARGING)     # phases that end at `until`
 EPS = 1e-9   # seconds / metres: what counts as "now" when events coincide
 
 
 # ---------------------------------------------------------------- policies: one direct array call per dispatch
 
-Policy = Callable[[int, np.ndarray, np.ndarray, np.random.Generator], int]
+Policy = Callable[..., int]
 
 
-def make_policy(grid: Layout, name: str, model=None, on_decision: Callable[[dict], None] | None = None) -> Policy:
-    """policy(vehicle_cell, pending slots (P,), other vehicles' destination slots (K,), rng) -> chosen slot.
-    oracle / std / model go through dispatch.choose on a one-state Requests, exactly as `dispatch` decides.
-    With `on_decision`, the model decides through ModelPolicy.decide (the same argmax) and each decision
-    goes to on_decision(message) as a pipeline.Decision message; the sink never changes a choice."""
+def make_policy(grid: Layout, name: str, model=None, on_decision: Callable[[dict], None] | None = None,
+                rule: Hierarchy | None = None) -> Policy:
+    """policy(vehicle_cell, pending slots (P,), other vehicles' destination slots (K,), rng, attrs=None) -> chosen
+    slot, or -1 - charger (a charge answer); attrs: the state's core.attributes.Attributes (1, P), None when the
+    shift has no orders or batteries. oracle / std / opentcs / model go through core.policy.choose on a one-state
+    Requests, exactly as `dispatch` decides (`rule`: the settings' hierarchy). With `on_decision`, the model
+    decides through ModelPolicy.decide (the same argmax) and each decision goes to on_decision(message) as a
+    pipeline.Decision message; the sink never changes a choice. random is blind to attributes and batteries."""
     from ..core.policy import Requests, choose, decision_messages
     if name == "random":
-        return lambda cell, pending, dest, rng: int(pending[rng.integers(len(pending))])
+        return lambda cell, pending, dest, rng, attrs=None: int(pending[rng.integers(len(pending))])
     if name not in POLICIES:
         raise LayoutError(f"--policy is {name!r}; expected one of {', '.join(POLICIES)}")
     n_aisles = len(grid.aisle_names)
 
-    def decide(cell, pending, dest, rng):
+    def decide(cell, pending, dest, rng, attrs=None):
         counts = np.bincount(grid.task_aisle[dest], minlength=n_aisles)[None, :]       # (1, A)
-        req = Requests(np.array([cell]), pending[None, :], np.array([len(pending)]), counts, [dest.tolist()])
+        req = Requests(np.array([cell]), pending[None, :], np.array([len(pending)]), counts, [dest.tolist()], attrs)
         if name != "model" or on_decision is None:
-            return int(choose(grid, req, name, model)[0])
+            return int(choose(grid, req, name, model, rule)[0])
         t0 = time.perf_counter()
-        chosen, confidence = model.decide(grid, req)
+        chosen, confidence = model.decide(grid, req, rule)
         ms = 1000 * (time.perf_counter() - t0)
         sha = model.weights_sha256.get(int(model.scenario_of(req.n_pending)[0]), "")
         on_decision(decision_messages(grid, req, chosen, confidence, [sha], ms, source="simulate")[0])
@@ -113,6 +117,12 @@ class Trace:
     mouth_waits: list = field(default_factory=list)     # aisle_exclusive: s waited at the mouth, per entry
     aisle_entries: list = field(default_factory=list)   # aisle_exclusive: (s, zone, vehicle) per entry, in order
     end_phase: list = field(default_factory=list)       # phase of each vehicle at the end
+    priority: list = field(default_factory=list)        # per task: class (orders.py; 0 without orders)
+    due: list = field(default_factory=list)             # per task: s, its due time (inf: none)
+    dock: list = field(default_factory=list)            # per task: its dock's index in tasks.yaml (-1: nearest)
+    charges: list = field(default_factory=list)         # per charge: vehicle, charger, decided, arrived, plugged, done
+    stranded: list = field(default_factory=list)        # per vehicle: s it ran out (nan: never); batteries only
+    battery_end: list = field(default_factory=list)     # per vehicle: state of charge at the end; batteries only
 
 
 class Fleet:
@@ -120,10 +130,13 @@ class Fleet:
     lists is faster than on tiny arrays; the per-cell work (paths, next hops) is precomputed in Plan."""
 
     def __init__(self, plan: Plan, cfg: Simulate, policy: Policy, seed: int,
-                 on_scene: Callable[[dict], None] | None = None):
+                 on_scene: Callable[[dict], None] | None = None, rule: Hierarchy | None = None):
+        """`rule`: the hierarchy of the layout's settings (their rule, battery and reach; default the defaults'
+        with `cfg`), which the policy decides by (make_policy's) and the docks and chargers come from."""
         self.plan, self.cfg, self.policy, self.on_scene = plan, cfg, policy, on_scene
-        self.rng_arrival, self.rng_slot, self.rng_start, self.rng_policy = (
-            np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
+        # Today's four streams first: spawning more leaves them as they were (SeedSequence children by index).
+        self.rng_arrival, self.rng_slot, self.rng_start, self.rng_policy, rng_orders, rng_battery = (
+            np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6))
         v = cfg.vehicles
         pool = plan.start_cells
         start = self.rng_start.choice(pool, v, replace=v > len(pool))
@@ -142,6 +155,10 @@ class Fleet:
         self.no_passing = cfg.traffic_rule == "no_passing"
         self.slowdown = cfg.slowdown_per_vehicle if cfg.traffic_rule == "slowdown" else 0.0
         self.exclusive = AisleExclusive(plan, v) if cfg.traffic_rule == "aisle_exclusive" else None
+        self.rule = rule = rule or hierarchy(plan, cfg)
+        self.orders = Orders(cfg, plan.grid.dock_ids, rng_orders)
+        self.energy = Energy(plan, cfg, rule.battery, rule, rng_battery, self.trace) if cfg.battery else None
+        self.with_attrs = self.orders.on or self.energy is not None      # the policy sees attributes
 
     # -- where vehicles are
 
@@ -160,7 +177,7 @@ class Fleet:
         """m/s of each vehicle now (0 when not moving)."""
         aisle, out = self.plan.aisle, []
         for v in range(len(self.cell)):
-            if self.nxt[v] < 0:
+            if self.nxt[v] < 0 or self.phase[v] == STRANDED:
                 out.append(0.0)
                 continue
             free = self.cfg.speed_loaded if self.phase[v] == TO_DOCK else self.cfg.speed_empty
@@ -184,13 +201,17 @@ class Fleet:
             for v in range(n):
                 if sp[v] > 0:
                     t_next = min(t_next, t + self.left[v] / sp[v])
-                elif self.phase[v] in (PICKING, DROPPING):
+                elif self.phase[v] in SERVICES:
                     t_next = min(t_next, self.until[v])
                 elif (self.no_passing and self.blocked[v] == self.blocked[v]
                       and self.blocked[v] + cfg.no_passing_patience > t):
                     t_next = min(t_next, self.blocked[v] + cfg.no_passing_patience)   # may sidestep then
+            if self.energy is not None:
+                t_next = min(t_next, self.energy.empty_at(t, sp, [p == TO_DOCK for p in self.phase]))
             self.advance(t_next - t, sp)
             t = t_next
+            for v in self.energy.out() if self.energy is not None else ():
+                self.strand(v, t)
             if t >= end - EPS:
                 break
             wants = []                                               # vehicles that need a next move
@@ -200,7 +221,7 @@ class Fleet:
                         self.exclusive.moved(v, self.cell[v], self.nxt[v])
                     self.cell[v], self.nxt[v] = self.nxt[v], -1
                     wants.append(v)
-                elif self.phase[v] in (PICKING, DROPPING) and self.until[v] <= t + EPS:
+                elif self.phase[v] in SERVICES and self.until[v] <= t + EPS:
                     self.service_done(v, t)
                     if self.phase[v] == TO_DOCK:
                         wants.append(v)
@@ -210,8 +231,7 @@ class Fleet:
                 self.arrive(next_arrival)
                 next_arrival += self.rng_arrival.exponential(gap)
             for v in range(n):                                       # free vehicles ask the policy
-                if self.phase[v] == IDLE and self.pending:
-                    self.dispatch(v, t)
+                if self.phase[v] == IDLE and self.pending and self.dispatch(v, t):
                     wants.append(v)
             for v in sorted(set(wants)):
                 self.drive(v, t)
@@ -221,6 +241,7 @@ class Fleet:
         if self.on_scene is not None and math.isfinite(scene_every):
             self.on_scene(self.snapshot(end))
         tr.end_phase = list(self.phase)
+        tr.battery_end = list(self.energy.level) if self.energy is not None else []
         if self.exclusive is not None:
             tr.mouth_waits, tr.aisle_entries = self.exclusive.waits_at(end), self.exclusive.entries
         return tr
@@ -231,7 +252,7 @@ class Fleet:
             return
         tr = self.trace
         for v in range(len(self.cell)):
-            if self.phase[v] != IDLE:
+            if self.phase[v] not in (IDLE, STRANDED):
                 tr.busy_s += dt
             if sp[v] > 0:
                 d = min(self.left[v], sp[v] * dt)
@@ -239,6 +260,8 @@ class Fleet:
                     d = self.left[v]
                 self.left[v] -= d
                 tr.distance_m += d
+                if self.energy is not None:
+                    self.energy.drive(v, d, self.phase[v] == TO_DOCK)
                 free = self.cfg.speed_loaded if self.phase[v] == TO_DOCK else self.cfg.speed_empty
                 tr.traffic_lost_s += dt * (1 - sp[v] / free)
             elif self.blocked[v] == self.blocked[v]:
@@ -250,6 +273,7 @@ class Fleet:
             tr.sharing_s += dt
 
     def arrive(self, t: float) -> None:
+        priority, due, dock = self.orders.draw(t)                    # every arrival draws: the same n-th orders
         free = np.flatnonzero(~self.slot_busy)
         if not len(free):
             self.trace.lost_arrivals += 1
@@ -259,15 +283,31 @@ class Fleet:
         self.slot_busy[slot] = True
         self.pending.append(len(tr.task_slot))
         for key, value in (("task_slot", slot), ("arrived", t), ("assigned", math.nan), ("reached", math.nan),
-                           ("picked", math.nan), ("dropped", math.nan), ("vehicle", -1)):
+                           ("picked", math.nan), ("dropped", math.nan), ("vehicle", -1), ("priority", priority),
+                           ("due", due), ("dock", dock)):
             getattr(tr, key).append(value)
+        if self.energy is not None:
+            self.energy.resting.clear()                              # a new task: ask again
 
-    def dispatch(self, v: int, t: float) -> None:
+    def dispatch(self, v: int, t: float) -> bool:
+        """Vehicle v asks the policy; False when it stays idle (sent to charge when full: orders.py)."""
+        if self.energy is not None and v in self.energy.resting:
+            return False
         tr, slot_of = self.trace, self.trace.task_slot
         pending = np.array([slot_of[k] for k in self.pending], np.int64)
         dest = np.array([self.target[u] for u in range(len(self.cell))
                          if u != v and self.phase[u] in (TO_PICK, PICKING)], np.int64)
-        slot = self.policy(self.cell[v], pending, dest, self.rng_policy)
+        if not self.with_attrs:
+            slot = self.policy(self.cell[v], pending, dest, self.rng_policy)
+        else:
+            battery = self.energy.level[v] if self.energy is not None else math.nan
+            attrs = state_attributes(tr, self.pending, t, battery)
+            slot = self.policy(self.cell[v], pending, dest, self.rng_policy, attrs)
+            if slot < 0:                                             # a charge answer
+                target = self.energy.send(v, -1 - slot, t)
+                if target >= 0:
+                    self.phase[v], self.target[v] = TO_CHARGER, target
+                return target >= 0
         k = self.pending.pop(int(np.flatnonzero(pending == slot)[0]))
         chosen = self.plan.grid.task_aisle[slot]
         tr.tisa.append(1 + int((self.plan.grid.task_aisle[dest] == chosen).sum()))
@@ -275,6 +315,7 @@ class Fleet:
         tr.choices.append(len(pending))
         tr.assigned[k], tr.vehicle[k] = t, v
         self.phase[v], self.task[v], self.target[v] = TO_PICK, k, slot
+        return True
 
     def service_done(self, v: int, t: float) -> None:
         k, tr = self.task[v], self.trace
@@ -282,7 +323,14 @@ class Fleet:
         if self.phase[v] == PICKING:
             tr.picked[k] = t
             self.slot_busy[tr.task_slot[k]] = False                  # the slot may get a new task now
-            self.phase[v], self.target[v] = TO_DOCK, self.plan.n_slots
+            dock = tr.dock[k]                                        # the task's dock, or (-1) the nearest
+            self.phase[v] = TO_DOCK
+            self.target[v] = self.plan.n_slots if dock < 0 else self.plan.site_target(self.rule.dock_cells[dock])
+        elif self.phase[v] == CHARGING:
+            self.phase[v], self.target[v] = IDLE, -1
+            u, until = self.energy.done(v, t)
+            if u >= 0:
+                self.until[u] = until
         else:
             tr.dropped[k] = t
             self.phase[v], self.task[v], self.target[v] = IDLE, -1, -1
@@ -291,10 +339,16 @@ class Fleet:
         """Start the next move towards the target, or the service when there; under no_passing or
         aisle_exclusive maybe wait."""
         here, plan = self.cell[v], self.plan
+        if self.phase[v] == STRANDED:
+            return
         nxt = int(plan.hops(self.target[v])[here])
         if nxt < 0:                                                  # at the target
             self.blocked[v] = math.nan
-            if self.phase[v] == TO_PICK:
+            if self.phase[v] == TO_CHARGER:
+                self.phase[v], self.until[v] = CHARGING, self.energy.arrive(v, t)
+            elif self.energy is not None and not self.energy.lift(v):
+                self.strand(v, t)                                    # no energy left for the pick or drop
+            elif self.phase[v] == TO_PICK:
                 self.trace.reached[self.task[v]] = t
                 self.phase[v], self.until[v] = PICKING, t + self.cfg.pick_seconds
             else:
@@ -314,6 +368,11 @@ class Fleet:
         k = int(np.flatnonzero(plan.nbr[here] == nxt)[0])
         self.nxt[v] = nxt
         self.left[v] = self.length[v] = float(plan.step[here, k])
+
+    def strand(self, v: int, t: float) -> None:
+        """Vehicle v's battery ran out: it stops for the rest of the shift, its task (if any) unserved."""
+        self.energy.strand(v, t)
+        self.phase[v], self.until[v], self.blocked[v] = STRANDED, math.inf, math.nan
 
     def detour(self, v: int, t: float) -> int:
         """no_passing: a free neighbour still on a descending path (nearest to the target first); after the
@@ -352,55 +411,22 @@ class Fleet:
         return np.bincount([a for a in where if a >= 0], minlength=len(self.plan.grid.aisle_names))
 
 
-# ---------------------------------------------------------------- summary
+# ---------------------------------------------------------------- one shift
 
-def summarise(tr: Trace, cfg: Simulate) -> dict:
-    """The figures of one shift (plain Python numbers; the same trace gives the same dict)."""
-    picked, dropped = np.isfinite(tr.picked), np.isfinite(tr.dropped)
-    assigned, reached = np.isfinite(tr.assigned), np.isfinite(tr.reached)
-    wait = np.array(tr.reached)[reached] - np.array(tr.arrived)[reached]       # s, arrival -> vehicle at the slot
-    end = cfg.hours * 3600.0
-    pending_age = end - np.array(tr.arrived)[~assigned] if (~assigned).any() else np.zeros(0)
-    # The same, with tasks no vehicle reached counted until the end of the shift (a lower bound on their wait):
-    # without them a rule that leaves far tasks waiting looks better than it is.
-    wait_all = np.where(reached, np.array(tr.reached), end) - np.array(tr.arrived) if tr.arrived else np.zeros(0)
-
-    def r(x, nd=4):
-        return None if x is None or not math.isfinite(x) else round(float(x), nd)
-    return {
-        "pallets_per_hour": r(dropped.sum() / cfg.hours),
-        "wait_mean_s": r(wait.mean()) if len(wait) else None,
-        "wait_p95_s": r(np.percentile(wait, 95)) if len(wait) else None,
-        "wait_mean_all_s": r(wait_all.mean()) if len(wait_all) else None,
-        "tisa_mean": r(np.mean(tr.tisa)) if tr.tisa else None,
-        "aisle_vehicles_at_dispatch": r(np.mean(tr.aisle_vehicles)) if tr.aisle_vehicles else None,
-        "traffic_lost_s": r(tr.traffic_lost_s, 2),
-        "blocked_s": r(tr.blocked_s, 2),
-        "distance_m": r(tr.distance_m, 2),
-        "dispatches": len(tr.tisa),
-        "pending_at_dispatch": r(np.mean(tr.choices)) if tr.choices else None,   # 1.0: nothing to choose
-        "dispatches_with_a_choice": int((np.array(tr.choices) > 1).sum()),
-        "utilisation": r(tr.busy_s / (end * cfg.vehicles)),
-        "tasks": {"appeared": len(tr.task_slot), "picked": int(picked.sum()), "dropped": int(dropped.sum()),
-                  "pending_at_end": int((~assigned).sum()), "assigned_not_picked": int((assigned & ~picked).sum()),
-                  "carried_at_end": int((picked & ~dropped).sum()), "lost_no_free_slot": tr.lost_arrivals},
-        "oldest_pending_s": r(pending_age.max(), 2) if len(pending_age) else 0.0,
-        "aisle_cell_sharing_s": r(tr.sharing_s, 2),
-        "sidesteps": tr.sidesteps,
-        "traffic_share": r(tr.traffic_lost_s / (end * cfg.vehicles), 6),     # of the fleet's vehicle-seconds
-        "mouth_wait_mean_s": r(np.mean(tr.mouth_waits), 2) if tr.mouth_waits else None,
-        "mouth_wait_p95_s": r(np.percentile(tr.mouth_waits, 95), 2) if tr.mouth_waits else None,
-        "pallets_by_hour": np.bincount((np.array(tr.dropped)[dropped] // 3600).astype(int),
-                                       minlength=math.ceil(cfg.hours)).tolist(),
-    }
+def hierarchy(plan: Plan, cfg: Simulate, settings: Settings | None = None) -> Hierarchy:
+    """The rule's hierarchy over a shift's states: `settings`' rule, battery and reach (default the defaults'),
+    the shift's simulate section `cfg`."""
+    return Hierarchy(plan.grid, replace(settings or Settings(), simulate=cfg))
 
 
 def shift(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, on_scene=None,
-            on_decision=None) -> dict:
+          on_decision=None, settings: Settings | None = None) -> dict:
     """The simulator's one entry: a shift of `cfg.hours` with `cfg.vehicles` vehicles under the policy named
     (Fleet.run), summarised; `wall_s` is the only field that is not deterministic. on_scene(snapshot): every
-    cfg.scene_seconds; on_decision(message): every model decision (make_policy)."""
-    policy = make_policy(plan.grid, policy_name, model, on_decision)
+    cfg.scene_seconds; on_decision(message): every model decision (make_policy); `settings`: the layout's, for
+    their rule, battery and reach (default the defaults'; their simulate section is `cfg`)."""
+    rule = hierarchy(plan, cfg, settings)
+    policy = make_policy(plan.grid, policy_name, model, on_decision, rule)
     threads = None
     if model is not None and policy_name == "model":
         import torch
@@ -410,12 +436,12 @@ def shift(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, on
         torch.set_num_threads(1)
     t0 = time.perf_counter()
     try:
-        tr = Fleet(plan, cfg, policy, seed, on_scene).run()
+        tr = Fleet(plan, cfg, policy, seed, on_scene, rule).run()
     finally:
         if threads is not None:
             torch.set_num_threads(threads)
     wall = time.perf_counter() - t0
     head = {"layout": plan.grid.name, "policy": policy_name, "seed": seed, "vehicles": cfg.vehicles, "hours": cfg.hours,
             "task_rate_per_hour": cfg.task_rate_per_hour, "traffic_rule": cfg.traffic_rule}
-    return {**head, **summarise(tr, cfg), "wall_s": round(wall, 3)}
+    return {**head, **summarise(tr, cfg), **order_figures(tr, cfg), **battery_figures(tr, cfg), "wall_s": round(wall, 3)}
 

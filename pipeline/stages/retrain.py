@@ -114,10 +114,10 @@ def rollouts(plan, settings, model: ModelPolicy, seeds: list[int], first_source:
         cfg = dataclasses.replace(settings.simulate, task_rate_per_hour=float(rate), vehicles=int(fleet),
                                   hours=r.rollout_hours, scene_seconds=0.0)
         got = []
-        summary = shift(plan, cfg, "model", seed, model, on_decision=got.append)
-        # read back as a decision log is: the messages' positions are their cells' centres
+        summary = shift(plan, cfg, "model", seed, model, on_decision=got.append, settings=settings)
+        # read back as a decision log is (positions: their cells' centres; attributes narrowed by the rule)
         pools.append(pool_from_decisions(Path(f"roll-out rate {rate} fleet {fleet} seed {seed}"), got, plan.grid,
-                                         settings.reach, first_source + len(sources)))
+                                         settings.reach, first_source + len(sources), Hierarchy(plan.grid, settings)))
         sources.append({"kind": "rollout", "rate": rate, "fleet": fleet, "seed": seed, "hours": r.rollout_hours,
                         "states": len(got), "pallets_per_hour": summary["pallets_per_hour"]})
     return pools, sources
