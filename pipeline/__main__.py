@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Callable
 
 from .config import LayoutError, load_settings
-from .config.flags import Arg, arg, counts, knobs, orientation, overrides, setting
+from .config.flags import Arg, arg, counts, knobs, on_off, orientation, overrides, setting
 
 
 # ---------------------------------------------------------------- the arguments only the command line has
@@ -305,13 +305,16 @@ COMMANDS = (
         setting("--read-timeout-seconds", "serve.read_timeout_seconds", type=float, metavar="T")), _serve),
     Command("simulate", "closed-loop fleet simulation of a shift; --compare / --sweep policies", (
         *either_layout("layout folder (ingested and segmented)"),
-        arg("--policy", default="oracle", help="std, oracle, model or random (default: %(default)s)"),
+        arg("--policy", default="oracle", help="std, oracle, opentcs, model or random (default: %(default)s)"),
         setting("--vehicles", "simulate.vehicles", type=int),
         setting("--hours", "simulate.hours", type=float),
         setting("--rate", "simulate.task_rate_per_hour", type=float),
         setting("--seed", "seed", "the seed of one run", type=int),
         setting("--traffic-rule", "simulate.traffic_rule"),
         setting("--scene-seconds", "simulate.scene_seconds", type=float),
+        setting("--priority-share", "simulate.priority_share", type=float),
+        setting("--urgent-share", "simulate.urgent_share", type=float),
+        setting("--battery", "simulate.battery", type=on_off, metavar="on|off"),
         arg("--compare", action="store_true", help="every policy over seeds -> sim/compare.md, compare.png"),
         arg("--sweep", action="store_true", help="std vs oracle over task rates x fleet sizes -> sim/sweep.md"),
         setting("--seeds", "simulate.seeds", type=int), RAY), _simulate),

@@ -87,6 +87,13 @@ def orientation(text: str):
         raise argparse.ArgumentTypeError(f"found {text!r}; expected auto or degrees from the map's x axis") from None
 
 
+def on_off(text: str) -> bool:
+    """'on' or 'off', for a flag that switches a setting (--battery)."""
+    if text not in ("on", "off"):
+        raise argparse.ArgumentTypeError(f"found {text!r}; expected on or off")
+    return text == "on"
+
+
 def knobs(args) -> dict:
     """The values of the command's settings flags, by field name (None: not given)."""
     return {a.dest: getattr(args, a.dest) for a in args.entry.args if isinstance(a, Setting)}

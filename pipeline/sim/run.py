@@ -9,18 +9,21 @@ Writes: artifacts/<layout>/sim/<policy>-seed<S>.json (summary; also printed), lo
         --compare and --sweep each finished shift's summary in sim/shifts/<policy>-seed<S>-<key>.json
 
 A killed --compare or --sweep resumes: a shift whose summary is in sim/shifts/ under the same key (a
-SHA-256 over everything that decides it: layout.npz, segment.npz, the simulate settings of that shift,
-the policy, the seed, the model's weights and the simulator's code) is taken from there, not run again;
+SHA-256 over everything that decides it: layout.npz, segment.npz, the simulate settings of that shift, the
+rule and battery sections, the policy, the seed, the model's weights and the simulator's code) is taken from
+there, not run again;
 the tables come out the same, and the log's /log says how many shifts were taken.
 
-The three command-line modes over the simulator's parts: plan.py (the layout as arrays), fleet.py (the shift
-and its summary), stats.py (tables and plot over seeds), scene.py (Foxglove scenes).
+The three command-line modes over the simulator's parts: plan.py (the layout as arrays), fleet.py (the shift),
+orders.py (orders and batteries in it), summary.py (its figures), stats.py (tables and plot over seeds),
+scene.py (Foxglove scenes).
 
 Commands (layout.yaml `simulate: {traffic_rule: no_passing, ...}` sets any field of config.Simulate):
-  python -m pipeline simulate --layout DIR [--policy std|oracle|model|random] [--vehicles 4] [--hours 8]
+  python -m pipeline simulate --layout DIR [--policy std|oracle|opentcs|model|random] [--vehicles 4] [--hours 8]
                               [--rate 60] [--seed 0] [--traffic-rule slowdown|no_passing|aisle_exclusive|none]
-                              [--scene-seconds 10]
-  python -m pipeline simulate --layout DIR --compare [--seeds 10]   std, oracle, model (if promoted), random
+                              [--scene-seconds 10] [--urgent-share 0] [--priority-share 0] [--battery on|off]
+  python -m pipeline simulate --layout DIR --compare [--seeds 10]   std, oracle, opentcs, model (if promoted),
+                                                                    random
   python -m pipeline simulate --layout DIR --sweep [--seeds 10]     std vs oracle, sweep_rates x sweep_fleets
 """
 from __future__ import annotations
@@ -42,7 +45,8 @@ from ..config import LayoutError, Settings
 from .fleet import POLICIES, shift
 from .plan import Plan, plan_of
 from .scene import scene_update
-from .stats import METRICS, compare_png, compare_table, mean_ci, paired_table, relative_diff, sweep_table
+from .stats import (METRICS, OPTIONAL, columns, compare_png, compare_table, mean_ci, paired_table, relative_diff,
+                    sweep_table)
 
 
 def load_plan(art: Path, settings: Settings, where: str) -> Plan:
@@ -82,8 +86,10 @@ class Shifts:
 
     def __init__(self, art: Path, settings: Settings, plan: Plan, where: str, ray: str = "off"):
         self.art, self.dir, self.plan, self.ray = Path(art), paths.sim_shifts(art), plan, ray
+        self.settings = settings                 # their rule, battery and reach decide a shift too (fleet.shift)
         self.base = {"layout_npz_sha256": sha256_file(paths.layout_npz(art)),
                      "segment_npz_sha256": sha256_file(paths.segment_npz(art)), "reach": settings.reach,
+                     "rule": dataclasses.asdict(settings.rule), "battery": dataclasses.asdict(settings.battery),
                      "code_sha256": code_sha256("pipeline.sim.fleet", "pipeline.sim.plan", "pipeline.artifacts.policy")}
         # a worker's plan_at, and what the plan is of: a worker keeps one plan per (folder, its files' contents)
         self.load = (str(art), where, settings.reach, settings.simulate.default_dock, self.base["layout_npz_sha256"],
@@ -117,7 +123,8 @@ class Shifts:
         todo = [k for k, o in enumerate(out) if o is None]
         if todo:
             self.dir.mkdir(parents=True, exist_ok=True)                # artifacts' writers make no folders
-            work = [(self.load, weights, jobs[k], str(files[k][0]), files[k][1], files[k][2]) for k in todo]
+            work = [(self.load, weights, jobs[k], str(files[k][0]), files[k][1], files[k][2], self.settings)
+                    for k in todo]
             names = [f"{jobs[k][1]}-seed{jobs[k][2]}" for k in todo]
             LOADED.clear()
             LOADED[self.load] = (self.plan, model)      # for the shifts run here (--ray off): no reload
@@ -143,7 +150,8 @@ class Shifts:
 LOADED: dict[tuple, tuple] = {}
 
 
-def one_shift(load: tuple, weights: dict | None, job: tuple, path: str, key: str, parts: dict) -> dict:
+def one_shift(load: tuple, weights: dict | None, job: tuple, path: str, key: str, parts: dict,
+              settings: Settings | None = None) -> dict:
     """One shift of a Shifts.run_all, in whichever process runs it: its summary, written to `path`."""
     cfg, policy, seed = job
     plan, model = LOADED.get(load, (None, None))
@@ -157,7 +165,7 @@ def one_shift(load: tuple, weights: dict | None, job: tuple, path: str, key: str
             raise LayoutError(f"{paths.promoted_dir(load[0])}: the promoted model changed during the run; "
                               "expected the one it started with (run it again)")
         LOADED[load] = (plan, model)
-    summary = shift(plan, cfg, policy, seed, model if policy == "model" else None)
+    summary = shift(plan, cfg, policy, seed, model if policy == "model" else None, settings=settings)
     write_json(Path(path), {"key": key, "determined_by": parts, "summary": summary})
     return summary
 
@@ -201,7 +209,7 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
                           on_scene=lambda snap: log.log("/scene", scene_update(plan, snap, log.started_ns),
                                                         "foxglove.SceneUpdate",
                                                         log_time_ns=log.started_ns + int(snap["t"] * 1e9)),
-                          on_decision=lambda m: log.log("/decisions", m, "pipeline.Decision"))
+                          on_decision=lambda m: log.log("/decisions", m, "pipeline.Decision"), settings=settings)
         out = paths.sim_summary(art, policy, settings.seed)
         out.parent.mkdir(parents=True, exist_ok=True)                 # artifacts' writers make no folders
         write_json(out, summary)
@@ -214,7 +222,7 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
 
 
 def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None,
-            policies=("std", "oracle", "model", "random"), ray: str = "auto", **cli) -> dict[str, list[dict]]:
+            policies=("std", "oracle", "opentcs", "model", "random"), ray: str = "auto", **cli) -> dict[str, list[dict]]:
     """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png; the shifts
     as tasks (`ray`: the --ray flag, cluster.fan_out)."""
     overrides = sim_overrides(**cli, seeds=seeds)
@@ -253,7 +261,7 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
                   f"{np.mean([r['wall_s'] for r in runs[name]]):.2f} s per shift")
         resumed(log, plan.grid.name, shifts)
         title = (f"{plan.grid.name}: {cfg.vehicles} vehicles, {cfg.hours:g} h, {cfg.task_rate_per_hour:g} tasks/h, "
-                 f"traffic {cfg.traffic_rule}; mean ± 95% CI over {cfg.seeds} seeds")
+                 f"traffic {cfg.traffic_rule}{orders_words(cfg)}; mean ± 95% CI over {cfg.seeds} seeds")
         md = compare_markdown(title, runs, notes)
         write_text(paths.sim_compare_md(art), md)
         compare_png(runs, paths.sim_compare_png(art), title)
@@ -261,6 +269,23 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: i
                      "notes": notes})
         print(md)
     return runs
+
+
+ORDERS_COLUMNS = (" With orders or batteries (docs/attributes.md): the share of due tasks whose pick started after "
+                  "their due time or never did, and the minutes late per late task; the same share for priority "
+                  "class 1 and its mean wait; vehicles stranded with an empty battery; vehicle-seconds charging, "
+                  "and their share of the fleet's time (columns no shift has a value for are left out).")
+
+
+def orders_words(cfg) -> str:
+    """The orders and batteries of a shift's settings, for a title ("" when all are off)."""
+    lo, hi = cfg.due_window_s
+    parts = ([f"{cfg.priority_share:.0%} class 1"] if cfg.priority_share else []) + (
+        [f"{cfg.urgent_share:.0%} due in {lo:g}-{hi:g} s"] if cfg.urgent_share else []) + (
+        [f"docks {', '.join(f'{d} {x:.0%}' for d, x in cfg.dock_shares.items())}"] if cfg.dock_shares else []) + (
+        [f"batteries from {cfg.battery_start[0]:g}-{cfg.battery_start[1]:g}, charged to {cfg.charge_to:g}"]
+        if cfg.battery else [])
+    return "".join(f", {p}" for p in parts)
 
 
 def compare_markdown(title: str, runs: dict[str, list[dict]], notes: list[str]) -> str:
@@ -281,7 +306,7 @@ def compare_markdown(title: str, runs: dict[str, list[dict]], notes: list[str]) 
               "to traffic vs free flow, and their share of the fleet's time (vehicles x shift seconds); under "
               "aisle_exclusive the mean and p95 wait at an aisle's mouth per entry (0 when it was free; n/a under "
               "the other rules); metres driven by the fleet; pending tasks a free vehicle chose among "
-              "(1: no choice).\n")
+              "(1: no choice)." + (ORDERS_COLUMNS if any(k in OPTIONAL for k, _, _ in columns(runs)) else "") + "\n")
 
 
 def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, ray: str = "auto",

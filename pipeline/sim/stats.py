@@ -22,7 +22,23 @@ METRICS = (   # (summary key, column title, format)
     ("mouth_wait_p95_s", "p95 mouth wait s", "{:.1f}"),
     ("distance_m", "distance m", "{:.0f}"),
     ("pending_at_dispatch", "pending at dispatch", "{:.2f}"),   # 1.00: never a choice to make
+    # Orders and batteries (summary.py); a table shows these only when some shift has them (the settings on).
+    ("late_share", "late", "{:.1%}"),                          # of the due tasks judged
+    ("late_mean_min", "min late", "{:.1f}"),                   # per late task
+    ("late_share_high", "late class 1", "{:.1%}"),
+    ("wait_mean_high_s", "wait class 1 s", "{:.1f}"),
+    ("stranded", "stranded", "{:.2f}"),                        # vehicles
+    ("charging_s", "charging s", "{:.0f}"),                    # vehicle-seconds on a charger
+    ("charging_share", "charging share", "{:.2%}"),            # of vehicles x shift seconds
 )
+OPTIONAL = {"late_share", "late_mean_min", "late_share_high", "wait_mean_high_s", "stranded", "charging_s",
+            "charging_share"}
+
+
+def columns(runs: dict[str, list[dict]]) -> tuple:
+    """METRICS less the optional ones no shift of `runs` has a value for (orders or batteries off)."""
+    return tuple(m for m in METRICS if m[0] not in OPTIONAL
+                 or any(r.get(m[0]) is not None for rows in runs.values() for r in rows))
 
 
 def mean_ci(values) -> tuple[float, float]:
@@ -46,11 +62,12 @@ def cell(values, fmt: str, signed: bool = False) -> str:
 
 
 def compare_table(runs: dict[str, list[dict]]) -> str:
-    """Markdown: one row per policy, mean ± 95% CI over seeds of each METRICS column."""
-    lines = ["| policy | seeds | " + " | ".join(t for _, t, _ in METRICS) + " |",
-             "|---|---:|" + "---:|" * len(METRICS)]
+    """Markdown: one row per policy, mean ± 95% CI over seeds of each METRICS column (columns)."""
+    shown = columns(runs)
+    lines = ["| policy | seeds | " + " | ".join(t for _, t, _ in shown) + " |",
+             "|---|---:|" + "---:|" * len(shown)]
     for name, rows in runs.items():
-        cells = [cell([r[k] for r in rows], f) for k, _, f in METRICS]
+        cells = [cell([r[k] for r in rows], f) for k, _, f in shown]
         lines.append(f"| {name} | {len(rows)} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -60,15 +77,16 @@ def paired_table(runs: dict[str, list[dict]], base: str = "std", names=None) -> 
     of the difference."""
     if base not in runs:
         return ""
-    lines = [f"| policy − {base} | pairs | " + " | ".join(t for _, t, _ in METRICS) + " |",
-             "|---|---:|" + "---:|" * len(METRICS)]
+    shown = columns(runs)
+    lines = [f"| policy − {base} | pairs | " + " | ".join(t for _, t, _ in shown) + " |",
+             "|---|---:|" + "---:|" * len(shown)]
     for name in runs:
         if name == base or (names is not None and name not in names):
             continue
         pairs = paired(runs, name, base)
-        diffs = {k: [a[k] - b[k] for a, b in pairs if a[k] is not None and b[k] is not None] for k, _, _ in METRICS}
+        diffs = {k: [a[k] - b[k] for a, b in pairs if a[k] is not None and b[k] is not None] for k, _, _ in shown}
         lines.append(f"| {name} | {len(pairs)} | " + " | ".join(
-            cell(diffs[k], f, signed=True) for k, _, f in METRICS) + " |")
+            cell(diffs[k], f, signed=True) for k, _, f in shown) + " |")
     return "\n".join(lines)
 
 
@@ -88,15 +106,15 @@ def compare_png(runs: dict[str, list[dict]], path: Path, title: str) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    cols = 4
-    rows = math.ceil(len(METRICS) / cols)
+    cols, shown = 4, columns(runs)
+    rows = math.ceil(len(shown) / cols)
     fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.9 * rows + 0.4), dpi=110, squeeze=False)
     axes = axes.ravel()
-    for ax in axes[len(METRICS):]:
+    for ax in axes[len(shown):]:
         ax.axis("off")
     names = list(runs)
-    colours = {"std": "#7f7f7f", "oracle": "#1f77b4", "model": "#2ca02c", "random": "#d62728"}
-    for ax, (key, label, _) in zip(axes, METRICS):
+    colours = {"std": "#7f7f7f", "oracle": "#1f77b4", "opentcs": "#ff7f0e", "model": "#2ca02c", "random": "#d62728"}
+    for ax, (key, label, _) in zip(axes, shown):
         stats = [mean_ci([r[key] for r in runs[n]]) for n in names]
         means = [s[0] for s in stats]
         errs = [s[1] if math.isfinite(s[1]) else 0.0 for s in stats]
