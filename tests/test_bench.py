@@ -6,9 +6,16 @@ import pytest
 from pipeline.tools import bench
 
 
+# The quick run, row by row in tests of their own, so that `make test`'s workers share it out: the rows this
+# test asserts on (paper_datasets reads the labelling and rendering rows' figures), the inference rows (the
+# test after it), and each of the others (test_quick_bench_runs_each_other_row). Together: every row of ROWS.
+BASELINE_ROWS = ("labelling", "rendering", "ingest", "paper_datasets", "stage_memory")
+OTHER_ROWS = ("decisions", "training", "busy_training", "simulation", "proposal", "layouts_fanout", "compare_fanout")
+
+
 @pytest.mark.slow
 def test_quick_bench_runs_and_baselines_agree(capsys):
-    figures = bench.main(quick=True)
+    figures = bench.main(quick=True, rows=BASELINE_ROWS)
 
     # What each row measured and that its baseline agrees; the seconds and rates are figures to read,
     # not to assert against a bar (they follow the machine's load): each is a measured rate (positive,
@@ -46,6 +53,22 @@ def test_quick_bench_can_run_only_the_inference_rows(capsys):
     if "fast" in figures["inference"]:
         assert set(figures["inference"]["fast"]["ms"]) == {"onnxruntime", "today (jit)", "eager", "eager chlast"}
     assert "today's path" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("row", OTHER_ROWS)
+def test_quick_bench_runs_each_other_row(row, capsys):
+    # Each row asserts inside itself what it must (the inference and decision scores against the eager
+    # network's, the ONNX copies' checks); here: the row ran, alone, and printed its line of the table.
+    figures = bench.main(quick=True, rows=(row,))
+    assert set(figures) == {row, "total_s"} and isinstance(figures[row], dict)
+    assert "bench took" in capsys.readouterr().out
+
+
+def test_the_quick_bench_tests_run_every_row_once():
+    # A row added to ROWS is run by the tests above only when it is named in one of their lists.
+    named = [*BASELINE_ROWS, "inference", *OTHER_ROWS]
+    assert sorted(named) == sorted(r.__name__ for r in bench.ROWS) and len(set(named)) == len(named)
 
 
 def test_bench_refuses_an_unknown_row():

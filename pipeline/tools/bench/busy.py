@@ -108,7 +108,7 @@ def floors(b) -> list[tuple[str, Path, int]]:
     """(name, layout folder, batches) of the floors the row trains on: paper_two_aisle (fast preset), and the
     synthetic S floor (floor preset) unless --quick. Long enough (10-15 s) that core.threads' patience of a
     few seconds is a small part of a run, as it is of a real training's minutes."""
-    out = [("paper_two_aisle", PAPER, 4 if b.quick else 200)]
+    out = [("paper_two_aisle", PAPER, 1 if b.quick else 200)]
     if not b.quick:
         import tempfile
 

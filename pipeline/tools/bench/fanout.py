@@ -20,19 +20,22 @@ from ...artifacts import paths
 from .common import ROOT, Bench, show
 
 # Three small floors with a short floor-preset training each (about a minute apiece on the project's 2 cores;
-# --quick, the tests' smoke run, a few seconds: one epoch, 200 held-out and 500 test states).
+# --quick, the tests' smoke run, a few seconds: one scenario of 640 training and 200 test states, one epoch,
+# 200 held-out and 200 gate states).
 TRAIN = ("train: {preset: floor, pretrained: 'off', floor_batch_size: 64, pending_mix: [3, 5, 10], "
          "fleet_mix: [2, 4, 6], floor_epochs: %d, holdout: %d, threads: 1, threads_from_load: false}\n")
+QUICK_SCENARIOS = "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 640, test: 200}\n"
 
 
 def small_layouts(root: Path, quick: bool) -> list[Path]:
     from ... import synth
-    epochs, holdout, tests = (1, 200, 500) if quick else (8, 1000, 5000)
+    epochs, holdout, tests = (1, 200, 200) if quick else (8, 1000, 5000)
     out = []
     for k in range(3):                                   # the same tiny floor, three seeds of its training
         layout = root / f"small_{k}"
         synth.write(layout, synth.PRESETS["tiny"])
         (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + f"seed: {k + 1}\n"
+                                            + (QUICK_SCENARIOS if quick else "")
                                             + TRAIN % (epochs, holdout) + f"gate: {{eval_states: {tests}}}\n")
         out.append(layout)
     return out
