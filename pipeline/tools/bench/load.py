@@ -181,14 +181,14 @@ def count_logs(logs: Path) -> dict:
 
 def serve_load(seconds: float = 60.0, rate: float = 200.0, clients: int = 8, bursts: int = 20, batch: int = 32,
                layout: Path = PAPER, promoted: Path | None = None, start_timeout: float = 180.0,
-               full_batch: int = 4096, swap_seconds: float = 8.0) -> dict:
+               full_batch: int = 4096, swap_seconds: float = 8.0, swap_rate: float = 100.0) -> dict:
     """Load test of `python -m pipeline serve`: a fresh copy of the layout and its promoted model in a
     temporary folder (so the derived artifacts are rebuilt as on a fresh clone, and nothing here is
     written to), the server in a subprocess on a free 127.0.0.1 port, `clients` threads with their own
     httpx client sending one state per request on a fixed schedule totalling `rate` requests/s for
     `seconds` (a late request goes at once, never skipped: the latency includes queueing), then `bursts`
     batches of `batch` states from all clients at once, then three batches of `full_batch` states and a
-    promotion under 100 requests/s, the load running on for `swap_seconds` after it (swap.py). Then the server is stopped (SIGINT: it closes its
+    promotion under `swap_rate` requests/s, the load running on for `swap_seconds` after it (swap.py). Then the server is stopped (SIGINT: it closes its
     log) and its decision logs are counted. Latencies are client-side, milliseconds."""
     import httpx
     promoted = Path(promoted or paths.promoted_dir(ROOT / "artifacts" / Path(layout).name))
@@ -204,7 +204,7 @@ def serve_load(seconds: float = 60.0, rate: float = 200.0, clients: int = 8, bur
             burst, burst_s = burst_load(url, states, bursts, batch, clients)
             big = full_batches(url, states, full_batch)
             swap = promotion_under_load(url, Path(tmp) / "artifacts" / Path(layout).name, states,
-                                        after=swap_seconds, at=min(4.0, swap_seconds))
+                                        rate=swap_rate, after=swap_seconds, at=min(4.0, swap_seconds))
             health = httpx.get(url + "/v1/health", timeout=10).json()
             load_after = os.getloadavg()
         finally:

@@ -31,12 +31,14 @@ def server_ms(response) -> float | None:
 
 
 def perturbed_model(promoted: Path, out: Path, seed: int = 0) -> dict[str, Path]:
-    """Copies of the promoted model files with every float weight moved by about 1e-4 of its scale."""
+    """Copies of the promoted model files with every float weight moved by about 1e-4 of its scale. Each file
+    draws the same noise (the generator seeded anew), so that the scenarios of a shared model (train.share)
+    keep one set of weights between them, as a training writes them: one export each, not one per scenario."""
     import torch
-    gen = torch.Generator().manual_seed(seed)
     card, models = read_card(promoted), {}
     out.mkdir(parents=True, exist_ok=True)
     for name in card["scenarios"]:
+        gen = torch.Generator().manual_seed(seed)
         saved = torch.load(paths.scenario_model(promoted, name), weights_only=False)
         saved["model"] = {k: v + 1e-4 * v.abs().mean() * torch.randn(v.shape, generator=gen)
                           if v.is_floating_point() else v for k, v in saved["model"].items()}
