@@ -5,7 +5,8 @@ attribute_decisions: on each floor (floor_layouts), median ms of one decision on
   through ONNX Runtime, one core) on 64 sampled states of 5 pending tasks: without attributes; with every
   attribute given at its default (the hierarchy's keys computed, the network always deciding: the overhead
   alone); with attributes drawn as settings.mix draws them (a charge or a lone task left needs no network).
-  Beside them the rule (oracle) the same three ways. The issue's goal: at most 1.2x today's.
+  Beside them the rule (oracle) the same three ways. The issue's goal: at most 1.2x today's. The row checks
+  first that the 64 states decide the same with default attributes as without, by the model and by the rule.
 """
 from __future__ import annotations
 
@@ -71,4 +72,8 @@ def timings(b: Bench, grid, settings, policy: ModelPolicy) -> dict:
         fns[f"{k}_ms"] = lambda attrs=attrs: once(attrs, lambda req: policy.choose(grid, req, rule))
         fns[f"rule_{k}_ms"] = lambda attrs=attrs: once(attrs, lambda req: choose(grid, req, "oracle", rule=rule))
     rule.warm()                                          # as the service builds them when it starts
+    whole = Requests(v, pend, np.full(64, PENDING), counts, d.tolist())
+    with_defaults = dataclasses.replace(whole, attrs=plain)
+    for decide in (lambda req: policy.choose(grid, req, rule), lambda req: choose(grid, req, "oracle", rule=rule)):
+        assert (decide(with_defaults) == decide(whole)).all(), "default attributes changed a decision"
     return medians_ms(fns, 5 if b.quick else 300)
