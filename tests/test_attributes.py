@@ -225,13 +225,13 @@ def test_decision_messages_carry_the_attributes_and_the_charge(grid):
 
 # ---------------------------------------------------------------- the model, within what the upper levels leave
 
-def test_the_promoted_model_decides_within_the_upper_levels(grid):
+def test_the_promoted_model_decides_within_the_upper_levels(grid, paper):
     """The committed paper_two_aisle model on states with attributes: a charge or a lone task left needs no
     network; the rest it decides among the tasks the upper levels leave, as the extended rule does."""
     from pipeline.artifacts.policy import load_policy
     from conftest import REPO
-    art = REPO / "artifacts" / "paper_two_aisle"
-    model = load_policy(art, grid, art / "promoted")
+    layout, artifacts = paper                     # segment.npz is not committed: the fixture's, for the regions
+    model = load_policy(artifacts / layout.name, grid, REPO / "artifacts" / "paper_two_aisle" / "promoted")
     model.export_one = False
     rule = Hierarchy(grid)
     s, req = drawn(grid, n=2000, pending=5, seed=3)
@@ -274,7 +274,7 @@ def test_chargers_in_tasks_yaml_through_ingest_and_dispatch(tmp_path, paper_grid
         dispatch.run(layout, "oracle", states, tmp_path / "art2", out=io.StringIO())
 
 
-def test_accuracy_by_attribute_class_on_the_committed_model(grid, paper_grid):
+def test_accuracy_by_attribute_class_on_the_committed_model(paper, paper_grid):
     """evaluate's figures by class: each class's states counted as core.attributes.classes marks them (a layout
     without chargers scored with its dock as one), the accuracy the share equal to the extended rule's."""
     from conftest import REPO
@@ -282,9 +282,10 @@ def test_accuracy_by_attribute_class_on_the_committed_model(grid, paper_grid):
     from pipeline.artifacts.npz import load_regions
     from pipeline.core.metrics import accuracy_by_class
     from pipeline.core.states import frame_of
-    art = REPO / "artifacts" / "paper_two_aisle"
+    layout, artifacts = paper                     # segment.npz is not committed: the fixture's, for the regions
     frame = frame_of(paper_grid)
-    net = load_model(art / "promoted" / "model-s2.pt", paper_grid, load_regions(art), frame)[0]
+    net = load_model(REPO / "artifacts" / "paper_two_aisle" / "promoted" / "model-s2.pt", paper_grid,
+                     load_regions(artifacts / layout.name), frame)[0]
     cfg = Settings()
     cfg = dataclasses.replace(cfg, mix=dataclasses.replace(cfg.mix, states=600))
     got = accuracy_by_class(net, paper_grid, frame, Scenario("s2", 4, 5, 1, 1), cfg)

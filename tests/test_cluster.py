@@ -250,7 +250,7 @@ def test_compare_on_a_cluster_gives_the_serial_summaries_also_when_a_worker_node
     assert p.returncode == 0, err
     sim = "tiny_a/sim"
     assert (killed / sim / "compare.md").read_text() == (ref / sim / "compare.md").read_text()
-    assert summaries(killed / sim) == summaries(ref / sim) and len(summaries(ref / sim)) == 8
+    assert summaries(killed / sim) == summaries(ref / sim) and len(summaries(ref / sim)) == 10
     joined = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", killed, compare[0], root / "tiny_b",
                              *compare[1:], "--ray", cluster.address], capture_output=True, text=True)
     assert joined.returncode == 0, joined.stderr           # the cluster, one node short, takes the next layout

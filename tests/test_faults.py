@@ -394,9 +394,9 @@ def test_compare_takes_finished_shifts_and_reruns_what_changed(tmp_path, cli):
     assert "resumed" not in cli(*compare).stdout
     first = (out / "sim" / "compare.md").read_text()
     again = cli(*compare)
-    assert "resumed: 3 of 3 shifts" in again.stdout                     # std, oracle, random x 1 seed
+    assert "resumed: 4 of 4 shifts" in again.stdout                     # std, oracle, opentcs, random x 1 seed
     assert (out / "sim" / "compare.md").read_text() == first
     longer = cli(*compare[:-1], "0.1")                                   # another shift length: nothing to take
     assert longer.returncode == 0 and "resumed" not in longer.stdout
     more = cli(*compare[:-3], "2", "--hours", "0.05")                   # a second seed: the first is taken
-    assert "resumed: 3 of 6 shifts" in more.stdout
+    assert "resumed: 4 of 8 shifts" in more.stdout
