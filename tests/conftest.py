@@ -234,11 +234,29 @@ def skip_without_shared() -> None:
                     f"(the public test maps); nothing to check them against here")
 
 
-def pytest_collection_modifyitems(items):
-    """A test that takes `shared_maps` carries the `needs_shared` marker (so `-m "not needs_shared"` works)."""
+def pytest_collection_modifyitems(config, items):
+    """A test that takes `shared_maps` carries the `needs_shared` marker (so `-m "not needs_shared"` works);
+    on an xdist worker of `--dist loadgroup`, a test's xdist_group is put in its node id (group_by_node_id)."""
     for item in items:
         if "shared_maps" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.needs_shared)
+    if getattr(config.option, "loadgroup", False):
+        group_by_node_id(items)
+
+
+def group_by_node_id(items) -> None:
+    """The `@group` suffix of the node id, by which `--dist loadgroup` sends a group's tests to one worker.
+    pytest-xdist 3.8.0 writes it into `item._nodeid`, which pytest 9.2 no longer reads (its node ids are
+    structured, `item._id`): without this, every xdist_group mark is silently ignored and a group's
+    expensive module fixture (test_cluster's Ray cluster) is built on both workers
+    (pytest-dev/pytest-xdist#1386; this is the change its open pull request #1388 makes)."""
+    for item in items:
+        names = sorted({str(m.args[0] if m.args else m.kwargs.get("name", "default"))
+                        for m in item.iter_markers("xdist_group")})
+        suffix = "@" + "_".join(names)
+        node_id = getattr(item, "_id", None)
+        if names and node_id is not None and hasattr(node_id, "parse") and not item.nodeid.endswith(suffix):
+            item._id = node_id.parse(item.nodeid + suffix)
 
 
 # The tiers are honest by construction: a test not marked slow may not build an optimiser, in its body or in
