@@ -121,7 +121,9 @@ class Cluster:
         # Without token authentication, whatever this machine holds: Ray turns it on for a head started where
         # a token is (any local ray.init writes one), and a worker node then joins only in token mode. The
         # drivers (`--ray ADDRESS`) send a token when there is one, which such a cluster takes too.
-        env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+        # No drain on SIGTERM (Ray 2.60 marks a node draining for up to 30 s first, through the head's GCS,
+        # which stop() has stopped beside it: half a minute of teardown for nothing the tests use).
+        env = {**os.environ, "RAY_AUTH_MODE": "disabled", "RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S": "0"}
         p = subprocess.Popen([self.ray, "start", "--block", "--num-cpus=1", *args], stdout=log, env=env,
                              stderr=subprocess.STDOUT, start_new_session=True)
         self.nodes.append(p)
@@ -225,7 +227,8 @@ def onboarded(tmp_path_factory):
 
 @pytest.mark.slow
 @RAY_TESTS
-def test_compare_on_a_cluster_gives_the_serial_summaries_also_when_a_worker_node_dies(onboarded, cluster, tmp_path):
+def test_compare_on_a_cluster_gives_the_serial_summaries_also_when_a_worker_node_dies(onboarded, cluster, tmp_path,
+                                                                                      cli):
     import shutil
     root, art, _ = onboarded
     ref, killed = tmp_path / "ref", tmp_path / "killed"
@@ -233,8 +236,8 @@ def test_compare_on_a_cluster_gives_the_serial_summaries_also_when_a_worker_node
     shutil.copytree(art, killed)
     compare = ["simulate", "--compare", "--seeds", "2", "--hours", "2"]     # 4 policies x 2 seeds = 8 shifts
     for name in ("tiny_a", "tiny_b"):                       # in turn, and on the cluster: the same summaries
-        ran = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", ref, *compare[:1], root / name,
-                              *compare[1:], "--ray", "off"], capture_output=True, text=True)
+        # in turn in this process (`cli`): the shifts take a second, a fresh interpreter ten
+        ran = cli("--artifacts", ref, *compare[:1], root / name, *compare[1:], "--ray", "off")
         assert ran.returncode == 0, ran.stderr
     doomed = cluster.worker()                               # a second worker node, to be killed mid-run
     p = subprocess.Popen([sys.executable, "-m", "pipeline", "--artifacts", killed, compare[0], root / "tiny_a",
@@ -251,8 +254,7 @@ def test_compare_on_a_cluster_gives_the_serial_summaries_also_when_a_worker_node
     sim = "tiny_a/sim"
     assert (killed / sim / "compare.md").read_text() == (ref / sim / "compare.md").read_text()
     assert summaries(killed / sim) == summaries(ref / sim) and len(summaries(ref / sim)) == 8
-    joined = subprocess.run([sys.executable, "-m", "pipeline", "--artifacts", killed, compare[0], root / "tiny_b",
-                             *compare[1:], "--ray", cluster.address], capture_output=True, text=True)
+    joined = cli("--artifacts", killed, compare[0], root / "tiny_b", *compare[1:], "--ray", cluster.address)
     assert joined.returncode == 0, joined.stderr           # the cluster, one node short, takes the next layout
     assert summaries(killed / "tiny_b/sim") == summaries(ref / "tiny_b/sim")
 
