@@ -277,6 +277,63 @@ def _guarded(init):
 def pytest_configure(config):
     import torch
     torch.optim.Optimizer.__init__ = _guarded(torch.optim.Optimizer.__init__)
+    torch.onnx.export = _one_registry(torch.onnx.export)
+
+
+# ---------------------------------------------------------------- one ONNX registry per test process
+
+def _one_registry(export):
+    """torch.onnx.export, building the exporter's table of ONNX functions once per process instead of at every
+    export. torch 2.13 builds it anew each time (ONNXRegistry.from_torchlib reads the source of ~500 onnxscript
+    functions: about a third of a small network's export, seconds a promotion), and the tests export dozens of
+    networks in each worker. The table depends on the opset alone and an export only reads it, so the exported
+    bytes are the same; the product's exports are left as they are. Installed at the first export, so that a
+    run that exports nothing never imports the exporter; where torch's internals differ, exports run as they are."""
+    import functools
+
+    @functools.wraps(export)
+    def export_with_one_registry(*args, **kw):
+        if kw.get("custom_translation_table") is not None:   # registered into the registry: one of its own
+            return _unshared(export, *args, **kw)
+        _share_the_registry()
+        return export(*args, **kw)
+    return export_with_one_registry
+
+
+_REGISTRY = {"built": None, "tables": {}}
+
+
+def _share_the_registry() -> None:
+    if _REGISTRY["built"] is not None:
+        return
+    try:
+        from torch.onnx._internal.exporter import _registration
+        built = _registration.ONNXRegistry.from_torchlib.__func__
+    except (ImportError, AttributeError):
+        _REGISTRY["built"] = False
+        return
+    tables = _REGISTRY["tables"]
+
+    def from_torchlib(cls, *args, **kw):
+        key = (cls, args, tuple(sorted(kw.items())))
+        if key not in tables:
+            tables[key] = built(cls, *args, **kw)
+        return tables[key]
+    _REGISTRY["built"] = built
+    _registration.ONNXRegistry.from_torchlib = classmethod(from_torchlib)
+
+
+def _unshared(export, *args, **kw):
+    """An export that registers its own functions: on a registry of its own, as torch builds it."""
+    if not callable(_REGISTRY["built"]):                     # not shared (yet, or where torch differs)
+        return export(*args, **kw)
+    from torch.onnx._internal.exporter import _registration
+    shared = _registration.ONNXRegistry.from_torchlib
+    _registration.ONNXRegistry.from_torchlib = classmethod(_REGISTRY["built"])
+    try:
+        return export(*args, **kw)
+    finally:
+        _registration.ONNXRegistry.from_torchlib = shared
 
 
 def pytest_runtest_setup(item):
