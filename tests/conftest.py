@@ -234,11 +234,29 @@ def skip_without_shared() -> None:
                     f"(the public test maps); nothing to check them against here")
 
 
-def pytest_collection_modifyitems(items):
-    """A test that takes `shared_maps` carries the `needs_shared` marker (so `-m "not needs_shared"` works)."""
+def pytest_collection_modifyitems(config, items):
+    """A test that takes `shared_maps` carries the `needs_shared` marker (so `-m "not needs_shared"` works);
+    on an xdist worker of `--dist loadgroup`, a test's xdist_group is put in its node id (group_by_node_id)."""
     for item in items:
         if "shared_maps" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.needs_shared)
+    if getattr(config.option, "loadgroup", False):
+        group_by_node_id(items)
+
+
+def group_by_node_id(items) -> None:
+    """The `@group` suffix of the node id, by which `--dist loadgroup` sends a group's tests to one worker.
+    pytest-xdist 3.8.0 writes it into `item._nodeid`, which pytest 9.2 no longer reads (its node ids are
+    structured, `item._id`): without this, every xdist_group mark is silently ignored and a group's
+    expensive module fixture (test_cluster's Ray cluster) is built on both workers
+    (pytest-dev/pytest-xdist#1386; this is the change its open pull request #1388 makes)."""
+    for item in items:
+        names = sorted({str(m.args[0] if m.args else m.kwargs.get("name", "default"))
+                        for m in item.iter_markers("xdist_group")})
+        suffix = "@" + "_".join(names)
+        node_id = getattr(item, "_id", None)
+        if names and node_id is not None and hasattr(node_id, "parse") and not item.nodeid.endswith(suffix):
+            item._id = node_id.parse(item.nodeid + suffix)
 
 
 # The tiers are honest by construction: a test not marked slow may not build an optimiser, in its body or in
@@ -259,6 +277,63 @@ def _guarded(init):
 def pytest_configure(config):
     import torch
     torch.optim.Optimizer.__init__ = _guarded(torch.optim.Optimizer.__init__)
+    torch.onnx.export = _one_registry(torch.onnx.export)
+
+
+# ---------------------------------------------------------------- one ONNX registry per test process
+
+def _one_registry(export):
+    """torch.onnx.export, building the exporter's table of ONNX functions once per process instead of at every
+    export. torch 2.13 builds it anew each time (ONNXRegistry.from_torchlib reads the source of ~500 onnxscript
+    functions: about a third of a small network's export, seconds a promotion), and the tests export dozens of
+    networks in each worker. The table depends on the opset alone and an export only reads it, so the exported
+    bytes are the same; the product's exports are left as they are. Installed at the first export, so that a
+    run that exports nothing never imports the exporter; where torch's internals differ, exports run as they are."""
+    import functools
+
+    @functools.wraps(export)
+    def export_with_one_registry(*args, **kw):
+        if kw.get("custom_translation_table") is not None:   # registered into the registry: one of its own
+            return _unshared(export, *args, **kw)
+        _share_the_registry()
+        return export(*args, **kw)
+    return export_with_one_registry
+
+
+_REGISTRY = {"built": None, "tables": {}}
+
+
+def _share_the_registry() -> None:
+    if _REGISTRY["built"] is not None:
+        return
+    try:
+        from torch.onnx._internal.exporter import _registration
+        built = _registration.ONNXRegistry.from_torchlib.__func__
+    except (ImportError, AttributeError):
+        _REGISTRY["built"] = False
+        return
+    tables = _REGISTRY["tables"]
+
+    def from_torchlib(cls, *args, **kw):
+        key = (cls, args, tuple(sorted(kw.items())))
+        if key not in tables:
+            tables[key] = built(cls, *args, **kw)
+        return tables[key]
+    _REGISTRY["built"] = built
+    _registration.ONNXRegistry.from_torchlib = classmethod(from_torchlib)
+
+
+def _unshared(export, *args, **kw):
+    """An export that registers its own functions: on a registry of its own, as torch builds it."""
+    if not callable(_REGISTRY["built"]):                     # not shared (yet, or where torch differs)
+        return export(*args, **kw)
+    from torch.onnx._internal.exporter import _registration
+    shared = _registration.ONNXRegistry.from_torchlib
+    _registration.ONNXRegistry.from_torchlib = classmethod(_REGISTRY["built"])
+    try:
+        return export(*args, **kw)
+    finally:
+        _registration.ONNXRegistry.from_torchlib = shared
 
 
 def pytest_runtest_setup(item):
