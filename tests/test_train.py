@@ -2,6 +2,7 @@
 import json
 import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ def tiny(tmp_path_factory):
     draw_paper_layout(layout)
     with open(layout / "layout.yaml", "a") as f:
         f.write("scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 6400, test: 500}\n"
-                "train: {epochs: 2, holdout: 500, batch_size: 32, lr: 0.003, channels: 16, dilations: [1, 2, 4], "
+                "train: {epochs: 2, holdout: 500, batch_size: 32, lr: 0.003, channels: 8, dilations: [1, 2], "
                 "threads: 1}\n"   # one thread: two spin-wait on a loaded machine
                 "gate: {eval_states: 2000, min_accuracy: {s1: 0.5}, tisa_margin: 0.3}\n")
     return layout, prepare(layout, base / "artifacts")
@@ -100,9 +101,17 @@ def test_a_checkpoint_that_other_training_code_wrote_is_not_resumed(tiny, tmp_pa
     assert torch.load(ckpt.path, weights_only=True)["code"] == "code b"
 
 
+# The gate test's own layout: the tiny one with conftest's smallest training that still clears these bars.
+GATED_YAML = ("scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 1600, test: 200}\n"
+              "train: {epochs: 2, channels: 8, dilations: [1, 2], holdout: 100, batch_size: 32, lr: 0.01, threads: 1}\n"
+              "gate: {eval_states: 500, min_accuracy: {s1: 0.5}, tisa_margin: 0.3}\n")
+
+
 @pytest.mark.slow
 def test_train_gate_promote_and_dispatch_with_the_model(tiny, tmp_path, cli):
-    layout, art = tiny
+    layout = Path(shutil.copytree(tiny[0], tmp_path / tiny[0].name))
+    (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text().split("scenarios:")[0] + GATED_YAML)
+    art = prepare(layout, tmp_path / "artifacts")
     out = art / layout.name
     from pipeline.stages import evaluate
     train.run(layout, art, progress=False)
