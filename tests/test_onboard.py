@@ -131,12 +131,30 @@ def test_after_make_layout_the_card_names_the_layout_as_it_is(onboarded_copy, mo
     assert card["layout_inputs"] == layout_fingerprint(onboarded_copy / "layouts/tiny")
 
 
-def test_a_slot_fewer_in_tasks_yaml_reruns_every_stage(onboarded_copy, monkeypatch, capsys):
-    tasks = onboarded_copy / "layouts/tiny/tasks.yaml"
-    text = tasks.read_text()
-    last = next(line for line in text.splitlines() if "id: T064" in line)
-    tasks.write_text(text.replace(last + "\n", ""))
-    _, printed = run_in(onboarded_copy, monkeypatch, capsys)     # promoted or not: this tiny model is a coin toss
+# The two tests that read `make layout`'s run after the last slot is dropped from tasks.yaml share that run
+# (slot_fewer): `make test` sends both to one worker, which makes it once.
+SLOT_FEWER = pytest.mark.xdist_group("slot_fewer")
+
+
+@pytest.fixture(scope="module")
+def slot_fewer(onboarded, tmp_path_factory):
+    """A copy of the onboarded root with its last slot (T064) dropped from tasks.yaml, taken through `make
+    layout` once: (root, what that run printed). A test that runs it again works on a copy of its own."""
+    import contextlib
+    import io
+    import shutil
+    root = Path(shutil.copytree(onboarded[0], tmp_path_factory.mktemp("slot_fewer") / "repo", symlinks=True))
+    _drop_last_slot(root)
+    printed = io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(printed):
+        mp.chdir(root)
+        onboard.run(Path("layouts/tiny"), Path("artifacts"))     # promoted or not: this tiny model is a coin toss
+    return root, printed.getvalue()
+
+
+@SLOT_FEWER
+def test_a_slot_fewer_in_tasks_yaml_reruns_every_stage(slot_fewer):
+    _, printed = slot_fewer
     assert stages_in(printed) == (list(onboard.STAGES), [])
     assert "ingest tiny: " in printed and "63 tasks in 2 aisles" in printed
 
@@ -172,10 +190,11 @@ def _adapt_messages(out: Path) -> list[dict]:
     return read_log(log)["messages"].get("/train/adapt", [])
 
 
-def test_a_changed_layout_says_so_and_adapts_from_its_promoted_model(onboarded_copy, monkeypatch, capsys):
-    out = onboarded_copy / "artifacts/tiny"
-    _drop_last_slot(onboarded_copy)
-    _, printed = run_in(onboarded_copy, monkeypatch, capsys)
+@SLOT_FEWER
+def test_a_changed_layout_says_so_and_adapts_from_its_promoted_model(slot_fewer, tmp_path, monkeypatch, capsys):
+    import shutil
+    root, printed = slot_fewer
+    out = root / "artifacts/tiny"
     assert re.search(r"^\[adapt\] the layout changed since its promoted model \(tasks.yaml differ", printed, re.M)
     said = re.search(r"adapting from \S+model-s1.pt: ([\d,]+) parameters kept, ([\d,]+) remapped "
                      r"\(63 of 63 slots kept their ids\), ([\d,]+) re-initialised", printed)
@@ -187,7 +206,7 @@ def test_a_changed_layout_says_so_and_adapts_from_its_promoted_model(onboarded_c
     assert msg["metrics"]["reinitialised"] == reinit and msg["metrics"]["layout_changed"] is True
     assert "up to 4 epochs" in printed                 # train.fine_tune_epochs, not train.epochs
     # the next run does not train again from the same start model, promoted or not
-    _, again = run_in(onboarded_copy, monkeypatch, capsys)
+    _, again = run_in(Path(shutil.copytree(root, tmp_path / "repo", symlinks=True)), monkeypatch, capsys)
     assert "[train] up to date, skipped" in again
 
 
