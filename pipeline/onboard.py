@@ -173,6 +173,15 @@ def trained_on_digest(run: Run) -> str | None:
     return layout_digest(load_layout(npz))
 
 
+def gains_attribute_head(run: Run) -> bool:
+    """Whether train.attributes asks for a network that reads attributes where the promoted one (fast or floor)
+    reads none: then the promoted model is the start (stages/train.py trains its new head alone), not a
+    scratch run."""
+    models = [sc.get("model_config", {}) for sc in (run.card() or {}).get("scenarios", {}).values()]
+    return run.settings.train.attributes and any(m.get("preset") in ("fast", "floor") and not m.get("attributes")
+                                                 for m in models)
+
+
 def same_layout(run: Run, start: dict) -> bool:
     """Whether the layout ingest just built is the one the promoted model was trained on: by content
     (layout_digest) where the old layout.npz was there to read, else by the card's layout.npz SHA-256
@@ -245,10 +254,13 @@ def _run(layout_dir: Path, artifacts_root: Path, out: Path, strict: bool, source
     for st in GRAPH:
         name = st.name
         if name == "segment" and start["init"] is not None:       # ingest has run (or was up to date)
-            if source is None and same_layout(run, start):
+            if source is None and same_layout(run, start) and not gains_attribute_head(run):
                 start["init"] = None            # the files changed, the layout did not (a comment, a training
                                                 # setting): nothing to adapt, train anew
             else:
+                if source is None and same_layout(run, start):
+                    said = (f"train.attributes is on and the promoted model in {start['init']} reads no attributes: "
+                            f"it gains the attribute head, and only the head trains")
                 print(f"[adapt] {said}")
                 init_sha = run.files.sha256(paths.card_json(start["init"]))
         fp = fingerprint(run, st)

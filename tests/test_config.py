@@ -51,6 +51,7 @@ def without_later_settings(d: dict) -> dict:
     assert d["train"].pop("adapt_states") == 8000 and d["train"].pop("aisle_counts") is False
     assert d["train"].pop("distance_aux") == 3.0 and d["train"].pop("head") == 64
     assert d["train"].pop("ties") == "slot" and d["train"].pop("threads_from_load") is True
+    assert d["train"].pop("attributes") is False                # the attribute head, added after them
     assert (d["train"].pop("pretrained"), d["train"].pop("pretrained_epochs"), d["train"].pop("pretrained_states")) \
         == ("auto", 15, 32000)
     assert d["train"]["preset"] == "auto"
@@ -96,7 +97,7 @@ BAD = {   # layout.yaml: the one line it gives
     "train: {norm: batch}\n": "'train.norm' is 'batch'; expected one of ['group', 'joint']",
     "train: {stride: 2.0}\n": "'train.stride' is 2.0; expected one of [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16]",
     "train: {augment: 1}\n": "'train.augment' is 1; expected true or false",
-    "train: {epoch: 3}\n": "unknown key 'train.epoch'; expected one of ['adapt_states', 'aisle_counts', 'augment', ",
+    "train: {epoch: 3}\n": "unknown key 'train.epoch'; expected one of ['adapt_states', 'aisle_counts', 'attributes', 'augment', ",
     "train: [1]\n": "'train' is [1]; expected a mapping",
     "scenarios: [{vehicles: 4}, {pending: 0}]\n": "'scenarios[1].pending' is 0; expected a positive integer",
     "scenarios: [{vehicles: 4, others: 3}]\n": "unknown key 'scenarios[0].others'; expected one of ['name', 'pending'",

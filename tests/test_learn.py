@@ -129,7 +129,7 @@ def test_a_floor_net_decides_single_states_with_any_pending_count():
 
 def test_fresh_epochs_cycle_through_the_pending_mix():
     from pipeline.core.grid import build_layout
-    from pipeline.core.learn import fresh_states
+    from pipeline.core.draws import fresh_states
     from pipeline.core.states import frame_of
     s = load_settings(REPO / "layouts" / "paper_two_aisle")
     grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
@@ -142,7 +142,7 @@ def test_fresh_epochs_cycle_through_the_pending_mix():
 def test_fresh_epochs_see_every_pair_of_the_pending_and_fleet_mixes():
     from itertools import product
 
-    from pipeline.core.learn import mix_of
+    from pipeline.core.draws import mix_of
     for pending, fleets in (([3, 5, 10, 20, 40, 70], [2, 4, 6, 8]),         # 6 and 4 counts: gcd 2
                             ([3, 5, 10, 20, 40, 70], [2, 3, 4, 5, 6, 7, 8]),  # 6 and 7: paper_two_aisle's
                             ([3, 5], [2, 4, 6, 8])):                          # 2 and 4: one divides the other
@@ -154,7 +154,7 @@ def test_fresh_epochs_see_every_pair_of_the_pending_and_fleet_mixes():
 
 def test_fresh_epochs_draw_the_fleet_mix_capped_at_the_slots():
     from pipeline.core.grid import build_layout
-    from pipeline.core.learn import fresh_states
+    from pipeline.core.draws import fresh_states
     from pipeline.core.states import frame_of
     s = load_settings(REPO / "layouts" / "paper_two_aisle")
     grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
@@ -170,7 +170,7 @@ def test_fresh_epochs_draw_the_fleet_mix_capped_at_the_slots():
 def test_per_batch_mixes_draw_every_pair_in_every_epoch():
     from pipeline.core.grid import build_layout
     from pipeline.core.batching import batches
-    from pipeline.core.learn import fresh_states
+    from pipeline.core.draws import fresh_states
     from pipeline.core.states import frame_of
     s = load_settings(REPO / "layouts" / "paper_two_aisle")
     grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)

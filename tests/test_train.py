@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from pipeline import artifacts
-from pipeline.core import batching, learn, metrics
+from pipeline.core import batching, draws, learn, metrics
 from pipeline.core import states as core_states
 from pipeline.stages import gate, ingest, scenarios, segment, train
 from pipeline.config import load_settings
@@ -212,7 +212,7 @@ def test_augmented_epochs_move_only_the_destinations(tiny):
     states = artifacts.load_states(out / "scenarios/s1-train.npz")
     base = batching.batchable(frame, states, grid)
     original = base.x
-    augment = learn.augmenter(grid, frame, states, 0, "s1")
+    augment = draws.augmenter(grid, frame, states, 0, "s1")
     assert torch.equal(augment(0), augment(0))                    # seeded per epoch: a resumed run sees the same
     first, second = (replace(base, dest=augment(epoch)).x for epoch in (0, 1))   # rendered as the loop renders them
     for x in (first, second):
@@ -399,8 +399,8 @@ def test_after_one_cycle_of_the_mixes_train_says_what_is_left_at_their_rate(tiny
     seen = []
     history = learn.train_scenario(
         net, data, hold, cfg, "fast", artifacts.Checkpoint(out / "cycle-test.pt"), "fp", 5, progress=False,
-        fresh=learn.fresh_states(grid, frame, sc, 64, 0, cfg.pending_mix), target_stop=False,
-        cycle=len(learn.mix_pairs(cfg.pending_mix)), on_cycle=lambda *a: seen.append(a))
+        fresh=draws.fresh_states(grid, frame, sc, 64, 0, cfg.pending_mix), target_stop=False,
+        cycle=len(draws.mix_pairs(cfg.pending_mix)), on_cycle=lambda *a: seen.append(a))
     (left, done), = seen
     assert done == 3 and left == pytest.approx(np.mean(history["seconds"][1:3]) * 2)
 

@@ -114,6 +114,11 @@ class Train:
     aisle_counts: Flag = False
     """fast: the scorer also gets log1p of the destination and pending marks summed over each slot's aisle,
     outside the LayerNorms (which are blind to the aisle sums' scale: docs/results-history.md, "Coverage")"""
+    attributes: Flag = False
+    """fast and floor: the network reads each pending task's priority, due time, slack and feasibility and the
+    vehicle's battery (core.attrhead), and decides states with attributes itself rather than within what the
+    rule's upper levels leave; its training states carry attributes drawn as `mix` says, labelled by the
+    extended rule (docs/attributes.md, "The network")"""
     stride: Stride = 0
     """fast: the highway trunk runs on blocks of stride x stride cells, 1/stride^2 of its cost per
     decision and per epoch; each cell keeps its own stem features beside its block's. 0 (auto): the
@@ -130,11 +135,11 @@ class Train:
     own count every epoch"""
     fleet_mix: list[PositiveInt] = field(default_factory=list)
     """fleet sizes (vehicles, the deciding one included) that the epochs of fresh states step through
-    beside pending_mix, so that every pair of the two is seen (learn.mix_of); empty: the scenario's own
+    beside pending_mix, so that every pair of the two is seen (draws.mix_of); empty: the scenario's own
     fleet every epoch"""
     mix_per: Literal["epoch", "batch"] = "epoch"
     """how the epochs of fresh states take the mixes: "epoch", one pair of pending count and fleet size
-    per epoch (learn.mix_of); "batch", every pair in every epoch, each batch from one pair"""
+    per epoch (draws.mix_of); "batch", every pair in every epoch, each batch from one pair"""
     floor_epochs: PositiveInt = 60
     """at most this many epochs for the floor preset (instead of `epochs`): each sees fresh states, and the
     loss-saturation rule does not apply to fresh states (target_accuracy still stops a run, unless the

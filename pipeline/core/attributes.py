@@ -29,6 +29,13 @@ from .grid import AREA, Layout
 from .oracle import path_micrometres
 
 LATEST = np.iinfo(np.int64).max // 4    # a key no real value reaches: "not at risk", "infeasible"
+# What a network that reads attributes gets of each pending task (Hierarchy.features), and its values for a
+# task and vehicle without attributes: open, not at risk, not the earliest due, of the highest class (all 0),
+# class 0, due and slack at their "none" ends, a full battery.
+FEATURES = ("open", "at_risk", "earliest_at_risk", "earliest_due", "top_priority", "priority", "due", "slack",
+            "battery")
+PLAIN = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 2.0, 4.0, 1.0)
+DUE_SCALE_S = 600.0     # s; the due feature is due_in_s over this, clipped to [-1, 2] (2: no due time)
 
 
 @dataclass
@@ -187,6 +194,43 @@ class Hierarchy:
         chosen = req.pending[np.arange(len(best)), best]
         stuck = self.charge(req, keys[0] == 0)
         return np.where(stuck >= 0, -1 - stuck, chosen)
+
+    def ranking(self, req) -> tuple[np.ndarray, np.ndarray]:
+        """((N, P) the pending slots in the order rule.order takes them, their tie groups (core.oracle.key_groups:
+        equal numbers for tasks equal on every level, which only the slot index orders)): the extended rule's
+        whole order, the ranked loss's target. Closed tasks (infeasible) come last."""
+        keys = self.keys(req, self.rule.order)
+        by = np.lexsort(keys[::-1], axis=-1)
+        levels = np.stack([np.take_along_axis(k, by, 1) for k in keys[:-1]])       # (L, N, P) in that order
+        steps = (np.diff(levels, axis=2) != 0).any(0)
+        ties = np.concatenate([np.zeros((len(by), 1), np.int64), np.cumsum(steps, axis=1)], axis=1)
+        return np.take_along_axis(req.pending, by, 1), ties
+
+    def features(self, req) -> np.ndarray:
+        """(N, P, len(FEATURES)) float32 what a network that reads attributes gets of each pending task (docs/
+        attributes.md, "The network"): whether the vehicle can finish it (open), whether it is at risk, whether it
+        is the earliest due of the open tasks at risk and of all the open ones, whether its class is the highest
+        of the open tasks, its class, due time and slack (scaled, clipped), and the vehicle's battery. A state
+        without attributes gives every task PLAIN."""
+        n, p = req.pending.shape
+        if req.attrs is None:
+            return np.broadcast_to(np.asarray(PLAIN, np.float32), (n, p, len(PLAIN))).copy()
+        a = req.attrs
+        open_ = self.feasible(req)
+        timed = open_ & np.isfinite(a.due_s)
+        due = np.where(timed, a.due_s, np.inf)
+        slack = due - (self.path_m(req) / self.settings.simulate.speed_empty if timed.any() else 0.0)
+        risky = timed & (slack < self.rule.at_risk_s)
+        first_risky = risky & (due == np.where(risky, due, np.inf).min(1, keepdims=True))
+        first_due = timed & (due == due.min(1, keepdims=True))
+        prio = np.where(open_, a.priority, np.iinfo(np.int64).min)
+        top = open_ & (prio == prio.max(1, keepdims=True))
+        battery = np.where(np.isnan(a.battery), 1.0, a.battery)[:, None]
+        cols = [open_, risky, first_risky, first_due, top, np.clip(a.priority, -3, 3) / 3,
+                np.where(np.isfinite(a.due_s), np.clip(a.due_s / DUE_SCALE_S, -1, 2), 2.0),
+                np.where(np.isfinite(slack), np.clip(slack / max(self.rule.at_risk_s, 1.0), -2, 4), 4.0),
+                np.broadcast_to(battery, (n, p))]
+        return np.stack(cols, 2).astype(np.float32)
 
     def candidates(self, req) -> tuple[np.ndarray, np.ndarray]:
         """((N, P) bool, (N,) charger or -1): the pending tasks still open when the levels of rule.order above

@@ -11,7 +11,7 @@ import torch
 
 from ..config.errors import LayoutError
 from .batching import Batchable
-from .learn import mix_pairs, mix_scenario
+from .draws import mix_pairs, mix_scenario
 from .metrics import checks, paired_se
 from .oracle import ranking_from_counts
 from .attributes import Hierarchy

@@ -15,32 +15,21 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import time
-import zlib
 from dataclasses import replace
 
 import numpy as np
 import torch
 
 from ..config import Train
-from .batching import Batchable, batchable, batches
+from .batching import Batchable, batches
 from .grid import Layout
 from .losses import distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce
 from .model import GATE_BIAS, ModelConfig, build, region_inputs, tied_axes
 from .progress import bar as progress_bar
-from .recipe import fresh_pair_round
-from .states import Frame, States, draw, relocate_destinations
+from .states import Frame
 from .threads import Threads
 from .transfer import Transfer, frame_cell_ids, transfer
-
-
-def augmenter(grid: Layout, frame: Frame, states: States, seed: int, name: str):
-    """epoch -> the training states' destinations (N, V-1), relocated within their aisles (seeded per epoch)."""
-    def augment(epoch: int) -> torch.Tensor:
-        rng = np.random.default_rng([seed, zlib.crc32(name.encode()), epoch])
-        return torch.from_numpy(relocate_destinations(grid.task_aisle, states.pending, states.dest, rng))
-    return augment
 
 
 # `train.stride: 0` picks the smallest stride whose blocks number at most this many: one decision then
@@ -81,61 +70,13 @@ def model_config(train: Train, floor: tuple[int, int], n_slots: int) -> ModelCon
     return ModelConfig(preset=preset, channels=train.channels, dilations=tuple(train.dilations), norm=train.norm,
                        stride=trunk_stride(train, floor, preset), gate_bias=GATE_BIAS[preset],
                        head=train.head, aisle_counts=train.aisle_counts,
-                       distance_head=preset == "floor" and train.distance_aux > 0)
-
-
-def mix_of(epoch: int, pending_mix=(), fleet_mix=()) -> tuple[int | None, int | None]:
-    """(pending, vehicles) of fresh epoch `epoch` >= 1 (None: the scenario's own). Both mixes step every
-    epoch; a plain joint cycle (k mod lp, k mod lf) meets only lcm(lp, lf) of the lp x lf pairs (6 and 4
-    values: even with even only), so the fleet sizes step once more every lcm(lp, lf) epochs, and
-    len(pending_mix) x len(fleet_mix) epochs see every pair once."""
-    k = epoch - 1
-    lp, lf = len(pending_mix) or 1, len(fleet_mix) or 1
-    p = pending_mix[k % lp] if pending_mix else None
-    v = fleet_mix[(k + k // math.lcm(lp, lf)) % lf] if fleet_mix else None
-    return p, v
-
-
-def mix_pairs(pending_mix=(), fleet_mix=()) -> list[tuple[int | None, int | None]]:
-    """The (pending, vehicles) pairs of one full cycle of the mixes (mix_of): with mix_per "batch", every
-    epoch of fresh states shares its states among them, each pair its own batches."""
-    return sorted({mix_of(e, pending_mix, fleet_mix) for e in
-                   range(1, 1 + max(1, len(pending_mix)) * max(1, len(fleet_mix)))}, key=str)
+                       distance_head=preset == "floor" and train.distance_aux > 0,
+                       attributes=train.attributes and preset != "paper")
 
 
 def batch_size(cfg: Train, preset: str) -> int:
     """States per training batch: the paper's 10 for the paper preset, floor_batch_size for the floor one."""
     return {"paper": 10, "floor": cfg.floor_batch_size}.get(preset, cfg.batch_size)
-
-
-def mix_scenario(scenario, n_slots: int, pending: int | None, vehicles: int | None):
-    """`scenario` at one pair of the mixes (None: the scenario's own): the fleet at most the slots, the
-    pending count at most the slots the fleet's other vehicles leave free."""
-    v = min(vehicles or scenario.vehicles, n_slots)
-    return dataclasses.replace(scenario, vehicles=v, pending=min(pending or scenario.pending, n_slots - (v - 1)))
-
-
-def fresh_states(grid: Layout, frame: Frame, scenario, n: int, seed: int, pending_mix=(), fleet_mix=(),
-                 per: str = "epoch", dist_scale: float | None = None):
-    """epoch -> a Batchable of n states drawn anew for that epoch (epoch 0: the scenarios stage's own
-    training states, which are round 0 of the same stream). With `pending_mix` / `fleet_mix`, epoch
-    e >= 1 draws its states with the pending count and fleet size mix_of(e) gives (the fleet at most
-    the slots, the pending count at most the slots the fleet's other vehicles leave free). With
-    per="batch", epoch e >= 1 is instead a list of Batchables, one per pair of the mixes, n in all:
-    the loop's batches then come from every pair within each epoch (each batch from one pair)."""
-    n_slots = len(grid.task_ids)
-
-    def fresh(epoch: int):
-        if epoch > 0 and (pending_mix or fleet_mix) and per == "batch":
-            pairs = mix_pairs(pending_mix, fleet_mix)
-            # each pair its own stream: round (epoch, pair) as one integer past any epoch-only round
-            return [batchable(frame, draw(grid, mix_scenario(scenario, n_slots, p, v), n // len(pairs), seed, "train",
-                                          fresh_pair_round(epoch, j)), grid, dist_scale) for j, (p, v) in enumerate(pairs)]
-        sc = scenario
-        if epoch > 0 and (pending_mix or fleet_mix):
-            sc = mix_scenario(scenario, n_slots, *mix_of(epoch, pending_mix, fleet_mix))
-        return batchable(frame, draw(grid, sc, n, seed, "train", epoch), grid, dist_scale)
-    return fresh
 
 
 def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig) -> torch.nn.Module:
@@ -239,7 +180,7 @@ SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
                    "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0, "mix_per": "epoch",
                    "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0, "head": 64,
                    "ties": "slot", "threads_from_load": True, "pretrained": "auto", "pretrained_epochs": 15,
-                   "pretrained_states": 32000}
+                   "pretrained_states": 32000, "attributes": False}
 
 
 def seed_text(train: Train, preset: str) -> str:

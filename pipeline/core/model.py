@@ -57,6 +57,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from ..config import Norm, Preset, Train
+from .attrhead import AttributeHead, slot_features
 
 
 NORMS = get_args(Norm)
@@ -96,11 +97,14 @@ class ModelConfig:
     # transpose up (weights tied to s); "pool": an s x s mean down and a copy up, each with a 1 x 1 conv,
     # so one set of weights serves every stride (the floor alone enters the trunk, never a one-cell mark).
     blocks: str = "conv"
+    # fast and floor: the attribute head (core.attrhead): the input carries each pending task's features after
+    # the five channels, and the head adds a score per task from them. Left out of to_dict while off.
+    attributes: bool = False
 
     def to_dict(self) -> dict:
         d = asdict(self)
         for key, default in (("aisle_counts", False), ("distance_head", False), ("coords", "frame"),
-                             ("blocks", "conv")):
+                             ("blocks", "conv"), ("attributes", False)):
             if d[key] == default:          # added after models were saved: their files and fingerprints stay
                 del d[key]
         return d
@@ -226,6 +230,7 @@ class FastNet(nn.Module):
                                    nn.Linear(cfg.head, cfg.head), nn.ReLU(), nn.Linear(cfg.head, 1))
         # (h*w, S), zero at the start: where the vehicle stands -> a learned correction to each slot's score.
         self.vehicle_fc = nn.Parameter(torch.zeros(len(region_masks[0]), len(pick))) if cfg.vehicle_fc else None
+        self.attribute_head = AttributeHead() if cfg.attributes else None
 
     def features(self, x):                                  # (B, 7, h, w) -> (B, C, h, w)
         f = F.relu(self.stem(x))
@@ -242,7 +247,9 @@ class FastNet(nn.Module):
         marks = torch.einsum("bkn,rn->bkr", x[:, 1:3].flatten(2), self.region_avg)   # (B, 2, R)
         return marks[:, :, self.slot_region].transpose(1, 2)
 
-    def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
+    def forward(self, x, pending_mask=None):               # x (B, 5, h, w), with attributes (B, 5 + F, h, w) -> (B, S)
+        feats = slot_features(x, self.pick) if self.attribute_head is not None else None
+        x = x[:, :5]
         b, _, h, w = x.shape
         ys = torch.linspace(-1, 1, h, device=x.device).view(1, 1, h, 1).expand(b, 1, h, w)
         xs = torch.linspace(-1, 1, w, device=x.device).view(1, 1, 1, w).expand(b, 1, h, w)
@@ -264,6 +271,8 @@ class FastNet(nn.Module):
         s = self.score(torch.cat(groups, 2)).squeeze(-1)   # (B, S)
         if self.vehicle_fc is not None:
             s = s + self.vehicle_fc[vehicle]                                              # (B, S)
+        if feats is not None:
+            s = s + self.attribute_head(feats)
         if pending_mask is not None:
             s = s.masked_fill(~pending_mask, -1e4)
         return s
@@ -305,6 +314,7 @@ class FloorNet(nn.Module):
         # The distance head reads the same hidden units as the score's last layer, so that learning the
         # distance shapes the features the ranking uses; forward() never calls it (nor does an ONNX export).
         self.distance = nn.Linear(cfg.head, 1) if cfg.distance_head else None
+        self.attribute_head = AttributeHead() if cfg.attributes else None
         self._floor = None                                     # (static channels, features) in inference
 
     def train(self, mode: bool = True):
@@ -341,14 +351,15 @@ class FloorNet(nn.Module):
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w) -> (B, S)
         flat = x.flatten(2)                                    # (B, 5, h*w)
         return self.score_marks(x[:1, 3:5], flat[:, 0].argmax(1),   # the vehicle's one marked cell
-                                flat[:, 1][:, self.pick] > 0, flat[:, 2][:, self.pick])
+                                flat[:, 1][:, self.pick] > 0, flat[:, 2][:, self.pick], features=
+                                slot_features(x, self.pick) if self.attribute_head is not None else None)
 
-    def score_marks(self, static, vehicle, pending, dest, distances: bool = False):
+    def score_marks(self, static, vehicle, pending, dest, distances: bool = False, features=None):
         """The forward pass from what it reads off the rendered state: the floor's static channels
         (1, 2, h, w), the vehicle's cell (B,) in the crop, the pending slots (B, S) bool and the
         destination marks at the pick cells (B, S). Training calls it directly (the same numbers as
-        forward() on the rendered states, without rendering B x 5 x h x w values a batch). With
-        `distances` (a net with the distance head), (scores, predicted distances (B, S), 0 off the
+        forward() on the rendered states, without rendering B x 5 x h x w values a batch). `features` (B, S, F):
+        the slots' attribute features (a net with the attribute head). With `distances` (a net with the distance head), (scores, predicted distances (B, S), 0 off the
         pending slots) instead of the scores alone."""
         b = len(vehicle)
         feats = self.floor_features(static)                    # (C, h*w): the floor, the same for every state
@@ -372,7 +383,10 @@ class FloorNet(nn.Module):
             raw = self.score[-1](hidden)
         else:
             raw = self.score(pair)                             # (B, k, 1)
-        s = raw.squeeze(2).masked_fill(~valid, -1e4)           # (B, k)
+        s = raw.squeeze(2)
+        if self.attribute_head is not None:
+            s = s + self.attribute_head(features.gather(1, idx.unsqueeze(2).expand(-1, -1, features.shape[2])))
+        s = s.masked_fill(~valid, -1e4)                        # (B, k)
         scores = torch.full((b, len(self.pick)), -1e4, device=dest.device, dtype=s.dtype).scatter(1, idx, s)
         if not distances:
             return scores

@@ -14,8 +14,9 @@ from .attributes import Attributes, Hierarchy
 from .grid import Layout
 from .mapio import is_number
 from .oracle import oracle_from_counts
+from .attrhead import reads_attributes
 from .runtime import for_batches, for_one
-from .states import render
+from .states import render, render_features
 
 POLICIES = ("oracle", "std", "opentcs", "model")
 # The baselines over states with attributes (the oracle is settings.rule.order, feasibility first): std, the
@@ -223,9 +224,18 @@ class ModelPolicy:
         With attributes, the levels of the rule above the paper's (feasibility, due, priority: `rule`, default
         the default settings') narrow each state's pending tasks first and the networks decide among what is
         left, as the paper's rule would; a charge decision (-1 - charger) and a single task left need no
-        network and have confidence 1.0."""
+        network and have confidence 1.0. Networks that read attributes (core.attrhead) decide among all the
+        pending tasks themselves: only the charge decisions are the rule's."""
         if req.attrs is None:
             return self._decide(grid, req)
+        if any(reads_attributes(n) for n in self.nets.values()):
+            rule = rule or Hierarchy(grid)
+            charge = rule.charge(req, rule.feasible(req))
+            chosen, confidence = np.where(charge >= 0, -1 - charge, 0), np.ones(len(charge))
+            rows = np.flatnonzero(charge < 0)
+            if len(rows):
+                chosen[rows], confidence[rows] = self._decide(grid, subset(req, rows), rule)
+            return chosen, confidence
         keep, charge = (rule or Hierarchy(grid)).candidates(req)
         real = np.arange(keep.shape[1])[None, :] < req.n_pending[:, None]
         left = (keep & real).sum(1)
@@ -238,8 +248,9 @@ class ModelPolicy:
             chosen[rows], confidence[rows] = self._decide(grid, narrowed(req, rows, keep & real))
         return chosen, confidence
 
-    def _decide(self, grid: Layout, req: Requests) -> tuple[np.ndarray, np.ndarray]:
+    def _decide(self, grid: Layout, req: Requests, rule: Hierarchy | None = None) -> tuple[np.ndarray, np.ndarray]:
         n, n_slots = len(req.vehicle), len(grid.task_ids)
+        features = None                                    # (N, P, F), for the networks that read attributes
         chosen = np.empty(n, np.int64)
         confidence = np.empty(n, np.float64)
         which = self.scenario_of(req.n_pending)                                   # (N,)
@@ -253,6 +264,10 @@ class ModelPolicy:
                     continue
                 d = dest[rows] if with_dest else dest[rows, :0]
                 x = torch.from_numpy(render(self.frame, req.vehicle[rows], req.pending[rows], d)).float()
+                if reads_attributes(self.nets[p]):
+                    if features is None:
+                        features = (rule or Hierarchy(grid)).features(req)
+                    x = torch.cat([x, torch.from_numpy(render_features(self.frame, req.pending[rows], features[rows]))], 1)
                 mask = torch.zeros(len(rows), n_slots, dtype=torch.bool)
                 mask[torch.arange(len(rows))[:, None], torch.from_numpy(req.pending[rows])] = True
                 scores = self.passes(self.net(p, x), x).masked_fill(~mask, float("-inf"))   # (B, S)
@@ -276,6 +291,12 @@ class ModelPolicy:
             for n in (1, 2) if self.batch_threads else (1,):
                 self.decide(grid, Requests(np.repeat(grid.pick[:1], n), np.tile(np.arange(k), (n, 1)),
                                            np.full(n, k), np.zeros((n, n_aisles), np.int64), [[]] * n))
+
+
+def subset(req: Requests, rows: np.ndarray) -> Requests:
+    """The states `rows` of `req`, with their attributes."""
+    return Requests(req.vehicle[rows], req.pending[rows], req.n_pending[rows], req.counts[rows],
+                    [req.dest[i] for i in rows], None if req.attrs is None else req.attrs.take(rows))
 
 
 def narrowed(req: Requests, rows: np.ndarray, keep: np.ndarray) -> Requests:

@@ -19,8 +19,9 @@ import torch
 from ..config import Scenario, Train
 from .batching import Batchable, batchable, batches
 from .grid import Layout
-from .learn import (accuracy, batch_size, build_net, distance_weight, mix_pairs, mix_scenario, optimiser, order_seed,
-                    resume, train_step, trunk_stride)
+from .draws import mix_pairs, mix_scenario
+from .learn import (accuracy, batch_size, build_net, distance_weight, optimiser, order_seed, resume, train_step,
+                    trunk_stride)
 from .model import ModelConfig
 from .progress import bar as progress_bar
 from .states import Frame, draw, frame_of

@@ -20,8 +20,9 @@ from .progress import bar as progress_bar
 
 CHANNELS = ("vehicle", "pending", "destinations", "obstacles", "free")
 # coverage: the coverage stage's own stream; replay: retrain's draws over the training mixes; attributes:
-# evaluate's states with drawn attributes (round 0 the states, round 1 their attributes)
-SPLITS = {"train": 0, "test": 1, "eval": 2, "coverage": 3, "replay": 4, "attributes": 5}
+# evaluate's states with drawn attributes (round 0 the states, round 1 their attributes); train_attributes: the
+# attributes drawn on the training states of a network that reads them (the same rounds as "train")
+SPLITS = {"train": 0, "test": 1, "eval": 2, "coverage": 3, "replay": 4, "attributes": 5, "train_attributes": 6}
 # The paper's Figure 4 colours, one per channel (RGB).
 PAPER_COLOURS = {"vehicle": (40, 90, 230), "pending": (90, 90, 90), "destinations": (190, 190, 190),
                  "obstacles": (255, 255, 255), "free": (0, 0, 0)}
@@ -139,6 +140,17 @@ def render(frame: Frame, vehicle, pending, dest) -> np.ndarray:
         out[rows[:, None], 2, frame.pick[dest]] = 1
     out[:, 3:] = frame.base.reshape(1, 2, h * w)
     return out.reshape(n, 5, h, w)
+
+
+def render_features(frame: Frame, pending, features) -> np.ndarray:
+    """(N, F, h, w) float32: each pending task's features (N, P, F) (core.attributes.Hierarchy.features) at its
+    pick cell, 0 elsewhere; a network that reads attributes takes them after render()'s five channels."""
+    n, p, f = features.shape
+    h, w = frame.shape
+    out = np.zeros((n, f, h * w), np.float32)
+    cells = frame.pick[pending]                                            # (N, P)
+    out[np.arange(n)[:, None, None], np.arange(f)[None, None, :], cells[:, :, None]] = features
+    return out.reshape(n, f, h, w)
 
 
 def to_rgb(x: np.ndarray) -> np.ndarray:

@@ -38,9 +38,11 @@ from ..artifacts.promotion import is_pretrained, source_layout_ids, verify_pretr
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
+from ..core.attrhead import N_FEATURES, train_head_alone
 from ..core.batching import batchable
-from ..core.learn import (ESTIMATE_BATCHES, accuracy, adapt, augmenter, batch_size, build_net, fingerprint, fresh_states,
-                          layout_ids, mix_pairs, model_config, seed_text, train_scenario)
+from ..core.draws import HOLDOUT_ATTRIBUTES_ROUND, attribute_labels, augmenter, fresh_states, mix_pairs
+from ..core.learn import (ESTIMATE_BATCHES, accuracy, adapt, batch_size, build_net, fingerprint, layout_ids,
+                          model_config, seed_text, train_scenario)
 from ..core.model import PaperNet
 from ..core.pretrain import pretrained_config
 from ..core.recipe import HOLDOUT_ROUND, draws_fresh, networks
@@ -96,10 +98,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                                extra_config={"init_from": str(init_from) if init_from else None})
     results, sizes, zero_shot = {}, {}, {}
     with log, layout_lock(out, "train"):
-        device = torch.device(settings.train.device)
-        if device.type == "cuda" and not torch.cuda.is_available():
-            raise LayoutError(f"{Path(layout_dir) / 'layout.yaml'}: 'train.device' is 'cuda', but this torch "
-                              f"({torch.__version__}) sees no CUDA GPU; expected 'cpu' here, or a CUDA build of torch")
+        device = train_device(Path(layout_dir), settings)
         for path in (paths.layout_npz(out), paths.segment_npz(out)):
             log.add_input(path.name, path)
         grid, regions = load_layout(paths.layout_npz(out)), load_regions(out)
@@ -114,21 +113,24 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         fresh = draws_fresh(settings.train, cfg.preset)         # a new draw every epoch (the floor preset always)
         # train.distance_aux: the distance head's targets, over the floor's largest finite path distance (metres)
         dist_scale = grid.dist.largest() if cfg.distance_head else None
+        # train.attributes: the states carry attributes (settings.mix), labelled by the extended rule
+        labels = attribute_labels(grid, settings, settings.seed) if cfg.attributes else None
         nets = networks(settings)                         # train.share: one network serves every scenario
         trained_on = {other.name: sc.name for sc, served in nets for other in served}
         for sc, served in nets:
             data_path = paths.dataset(out, sc.name, "train")
             log.add_input(data_path.name, data_path)
             states = load_states(need(data_path))
-            holdout = batchable(frame, draw(grid, sc, settings.train.holdout, settings.seed, "eval", HOLDOUT_ROUND), grid)
+            holdout = held_out(grid, frame, sc, settings, labels)
             torch.manual_seed(settings.seed)              # the same weights at the start of every run
             net = build_net(grid, regions, frame, cfg)
-            train_set = batchable(frame, states, grid, dist_scale)
+            train_set = batchable(frame, states, grid, dist_scale, labels and labels(states, sc, "train_attributes", 0))
             if isinstance(net, PaperNet):                 # its input standardisation, fitted on this layout's states
                 net.fit_input(train_set.x)
             epochs = settings.train.floor_epochs if cfg.preset == "floor" else settings.train.epochs
             init, epochs, states, train_set = adapted_start(log, net, cfg, grid, frame, sc, settings, init_from,
-                                                            source_ids, epochs, states, train_set, dist_scale, progress)
+                                                            source_ids, epochs, states, train_set, dist_scale, progress,
+                                                            labels)
             if init is not None:
                 zero_shot[sc.name] = zero_shot_accuracy(log, net, holdout, f"{grid.name} {sc.name}", progress)
             if fresh:
@@ -141,13 +143,29 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             if progress:
                 print(headline(grid.name, sc, cfg, net, frame, len(train_set), epochs, settings.train, fresh, dist_scale))
             history = fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp, epochs,
-                          dist_scale, progress)
+                          dist_scale, progress, labels)
             started = {"path": str(init), "sha256": sha256_file(init),      # and how it did here before any step
                        "zero_shot_holdout_acc": zero_shot[sc.name]} if init is not None else None
             for name in save_trained(out, net, cfg, sc, served, fp, ids, started):
                 results[name], sizes[name] = history, len(train_set)
         log.metrics(summary(results, sizes, trained_on, zero_shot))
     return results
+
+
+def train_device(layout_dir: Path, settings) -> torch.device:
+    """train.device, refused in one line when it is "cuda" and this torch sees no GPU."""
+    device = torch.device(settings.train.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        raise LayoutError(f"{layout_dir / 'layout.yaml'}: 'train.device' is 'cuda', but this torch "
+                          f"({torch.__version__}) sees no CUDA GPU; expected 'cpu' here, or a CUDA build of torch")
+    return device
+
+
+def held_out(grid, frame, sc, settings, labels=None):
+    """The held-out states of the stop rule and the curves (a stream of their own); with `labels`
+    (core.draws.attribute_labels), with attributes and labelled by the extended rule."""
+    held = draw(grid, sc, settings.train.holdout, settings.seed, "eval", HOLDOUT_ROUND)
+    return batchable(frame, held, grid, None, labels and labels(held, sc, "attributes", HOLDOUT_ATTRIBUTES_ROUND))
 
 
 def summary(results: dict, sizes: dict, trained_on: dict, zero_shot: dict) -> dict:
@@ -162,9 +180,10 @@ def summary(results: dict, sizes: dict, trained_on: dict, zero_shot: dict) -> di
 
 
 def fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir: Path, fp: str, epochs: int,
-        dist_scale, progress: bool) -> dict:
+        dist_scale, progress: bool, labels=None) -> dict:
     """Train one scenario's network (core.learn.train_scenario, resuming from train/<s>/checkpoint.pt), its
-    epochs, batches and estimates on the log; returns its history."""
+    epochs, batches and estimates on the log; returns its history. `labels`: core.draws.attribute_labels, for a
+    network that reads attributes."""
     fresh = draws_fresh(settings.train, cfg.preset)
     topic = f"/train/{sc.name}"
     return train_scenario(
@@ -176,7 +195,7 @@ def fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc
         augment=augmenter(grid, frame, states, settings.seed, sc.name)
         if settings.train.augment and not fresh else None,
         fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix,
-                           settings.train.fleet_mix, settings.train.mix_per, dist_scale) if fresh else None,
+                           settings.train.fleet_mix, settings.train.mix_per, dist_scale, labels) if fresh else None,
         target_stop=not (fresh and (settings.train.pending_mix or settings.train.fleet_mix)),
         on_estimate=estimate(log, grid.name, sc.name, epochs) if progress else None,
         cycle=len(mix_pairs(settings.train.pending_mix, settings.train.fleet_mix))
@@ -189,7 +208,7 @@ def fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc
 def headline(name: str, sc, cfg, net, frame, n: int, epochs: int, train, fresh: bool, dist_scale) -> str:
     """What a scenario's training is about to do, in one line."""
     return (f"train {name} {sc.name} (V={sc.vehicles}, P={sc.pending}): {cfg.preset} preset, "
-            f"{sum(p.numel() for p in net.parameters()):,} parameters, input {(5, *frame.shape)}, "
+            f"{sum(p.numel() for p in net.parameters()):,} parameters, input {(5 + N_FEATURES * cfg.attributes, *frame.shape)}, "
             f"{n} states, up to {epochs} epochs"
             + (f" of fresh states (pending {train.pending_mix or sc.pending}, "
                f"vehicles {train.fleet_mix or sc.vehicles})" if fresh else "")
@@ -246,8 +265,11 @@ def default_start(train, preset: str, out: Path, name: str, progress: bool) -> P
     return folder
 
 
+HEAD_STATES = 1024    # training states whose scores set the scale of an attribute head added to a trained model
+
+
 def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | None, source_ids, epochs: int,
-                  states, train_set, dist_scale, progress: bool):
+                  states, train_set, dist_scale, progress: bool, labels=None):
     """(the start model's file or None, epochs, states, training set) of a run: with `init_from` (a promoted
     folder) the network takes over what fits of that model (core.transfer) and fine-tunes for
     train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; from a pretrain
@@ -267,11 +289,19 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
         print(f"train {grid.name} {sc.name}: {moved['said']}")
     if moved["started_from"] is None:
         return None, epochs, states, train_set
+    if moved.get("head_added"):
+        with torch.no_grad():
+            scores = train_set.scores(net, slice(0, HEAD_STATES))
+        scale = train_head_alone(net, scores, train_set.pending[:HEAD_STATES])
+        if progress:
+            print(f"train {grid.name} {sc.name}: the start model has no attribute head (train.attributes): only the "
+                  f"head trains, its scores in units of {scale:.0f} (the spread of the model's own), so the states "
+                  f"without attributes are decided as before")
     t = settings.train
     n = t.pretrained_states if pretrained else t.adapt_states
     if moved["layout_changed"] and n and n < len(states):     # the labelled states it needs
         states = States(*(a[:n] for a in states.arrays().values()))
-        train_set = batchable(frame, states, grid, dist_scale)
+        train_set = batchable(frame, states, grid, dist_scale, labels and labels(states, sc, "train_attributes", 0))
     return init, t.pretrained_epochs if pretrained else t.fine_tune_epochs, states, train_set
 
 
@@ -306,7 +336,12 @@ def start_from(net, cfg, saved: dict, source_ids: dict | None, grid, frame, path
         return {"started_from": None, "layout_changed": True, **counts,
                 "said": f"cannot adapt from {path}: no parameter fits this layout's network; training from scratch"}
     same_slots = source_ids is not None and list(source_ids["task_ids"]) == list(grid.task_ids)
-    changed = counts["remapped"] + counts["reinitialised"] > 0 or not same_slots
+    # a head the saved model lacks (train.attributes on a model trained without it) starts fresh by design: not a
+    # change of the layout
+    grown = sum(p.numel() for n, p in net.named_parameters() if n.startswith("attribute_head.")
+                and moved.tensors.get(n) == "reinitialised")
+    changed = counts["remapped"] + counts["reinitialised"] - grown > 0 or not same_slots
+    counts["head_added"] = grown > 0
     kept_slots = len(set(source_ids["task_ids"]) & set(grid.task_ids)) if source_ids else 0
     said = (f"{'adapting' if changed else 'fine-tuning'} from {path}: {counts['kept']:,} parameters kept, "
             f"{counts['remapped']:,} remapped ({kept_slots} of {len(grid.task_ids)} slots kept their ids"

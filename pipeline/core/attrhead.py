@@ -1,0 +1,71 @@
+"""The attribute head of the fast and floor presets (ModelConfig.attributes): what a network adds to each
+pending task's score from what the order and the vehicle carry.
+
+A network that reads attributes takes its input with the five channels of core.states.render and, after them,
+one channel per feature of core.attributes.FEATURES (render_features: each pending task's features at its
+pick cell). The trunk never sees them; the head reads them at the pick cells and adds a score per task to the
+network's own. Its last layer starts at zero, so a network that gains the head decides as it did before the
+first step: a promoted model fine-tunes into one that reads attributes (stages/train.py).
+
+Why a sum: the rule's upper levels are a lexicographic order over flags that the features carry (open, the
+earliest at risk, the highest class), and among the tasks they leave the paper's rule decides, which the rest
+of the network has learned; a score per task from the flags, large against the spread of the network's own
+scores, puts the levels above it.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .attributes import FEATURES
+
+N_FEATURES = len(FEATURES)
+BASE_CHANNELS = 5         # core.states.CHANNELS: the rendered state without attributes
+
+
+class AttributeHead(nn.Module):
+    """(B, S, F) features of the scored tasks -> (B, S) scores added to the network's."""
+
+    def __init__(self, hidden: int = 32):
+        super().__init__()
+        self.mlp = nn.Sequential(nn.Linear(N_FEATURES, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                                 nn.Linear(hidden, 1))
+        nn.init.zeros_(self.mlp[-1].weight)          # no effect at the start: the network decides as before
+        nn.init.zeros_(self.mlp[-1].bias)
+        # The scores' unit: the levels above the paper's must outweigh the spread of the network's own scores,
+        # which a trained network puts in the hundreds; an optimiser's steps are about the same size whatever
+        # the gradient, so the head's output is scaled to that spread (calibrate) rather than grown to it.
+        self.register_buffer("scale", torch.ones(()))
+
+    def forward(self, features: torch.Tensor) -> torch.Tensor:
+        return self.mlp(features).squeeze(-1) * self.scale
+
+    @torch.no_grad()
+    def calibrate(self, scores: torch.Tensor, pending: torch.Tensor) -> float:
+        """Set the scale to the median spread (largest less smallest) of the network's own scores (B, S) over
+        each state's pending slots (B, P), at least 1; returns it. A network that gains the head calls it once,
+        before the first step."""
+        at = scores.gather(1, pending.to(scores.device))
+        spread = float((at.max(1).values - at.min(1).values).median()) if len(at) else 1.0
+        self.scale.fill_(max(1.0, spread))
+        return float(self.scale)
+
+
+def slot_features(x: torch.Tensor, pick: torch.Tensor) -> torch.Tensor:
+    """(B, S, F) the feature channels of a rendered input (B, 5 + F, h, w) at every slot's pick cell."""
+    return x[:, BASE_CHANNELS:].flatten(2)[:, :, pick].transpose(1, 2)
+
+
+def reads_attributes(net) -> bool:
+    """Whether `net` takes the feature channels (a fast or floor network built with ModelConfig.attributes)."""
+    return getattr(net, "attribute_head", None) is not None
+
+
+def train_head_alone(net, scores: torch.Tensor, pending: torch.Tensor) -> float:
+    """Leave only the attribute head of `net` to train, its scale calibrated on the network's own scores (B, S) of
+    some training states with their pending slots (B, P); returns the scale. For a trained network that gains the
+    head: the rest of it already decides the paper's rule, and kept as it is, it decides every state without
+    attributes as before (the head adds the same score to every task of such a state)."""
+    for name, p in net.named_parameters():
+        p.requires_grad_(name.startswith("attribute_head."))
+    return net.attribute_head.calibrate(scores, pending)

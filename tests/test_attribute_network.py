@@ -1,0 +1,202 @@
+"""Networks that read attributes (core.attrhead, docs/attributes.md "The network"): the features say what the
+rule's upper levels say, a network that gains the head decides as before until it trains, the policy lets such a
+network decide states with attributes itself (only the charge decisions stay the rule's), its ONNX copy agrees,
+and `make layout` with train.attributes fine-tunes the promoted model's head alone."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from pipeline.config import Scenario, Settings
+from pipeline.core.attrhead import N_FEATURES, reads_attributes, train_head_alone
+from pipeline.core.attributes import FEATURES, PLAIN, Attributes, Hierarchy, draw_attributes, with_chargers
+from pipeline.core.batching import batchable
+from pipeline.core.learn import build_net, model_config
+from pipeline.core.oracle import aisle_counts, oracle_ranking
+from pipeline.core.policy import ModelPolicy, Requests
+from pipeline.core.runtime import for_one
+from pipeline.core.states import draw, frame_of, render, render_features, split_rng
+
+CHARGERS = {"C1": (0.6, 1.8), "C2": (11.4, 19.8)}
+
+
+@pytest.fixture(scope="module")
+def grid(paper_grid):
+    return dataclasses.replace(paper_grid, charger_ids=list(CHARGERS), charger_xy=np.array(list(CHARGERS.values())))
+
+
+@pytest.fixture(scope="module")
+def regions(paper):
+    from pipeline.artifacts.npz import load_regions
+    layout, artifacts = paper
+    return load_regions(artifacts / layout.name)
+
+
+def drawn(grid, n, pending, seed=0, attrs=True):
+    sc = Scenario("s", 4, pending, 1, 1)
+    s = draw(grid, sc, n, seed, "test")
+    a = draw_attributes(split_rng(seed, sc, "attributes", 1), n, pending, Settings().mix, len(grid.dock_ids)) \
+        if attrs else None
+    return s, Requests(s.vehicle, s.pending, np.full(n, pending), aisle_counts(grid.task_aisle, s.dest,
+                                                                              len(grid.aisle_names)), s.dest.tolist(), a)
+
+
+def net_of(grid, regions, preset: str, attributes: bool, seed: int = 0):
+    train = dataclasses.replace(Settings().train, preset=preset, channels=8, dilations=[1, 2], attributes=attributes)
+    frame = frame_of(grid)
+    torch.manual_seed(seed)
+    return build_net(grid, regions, frame, model_config(train, frame.shape, len(grid.task_ids))), frame
+
+
+def test_the_features_flag_what_the_upper_levels_leave(grid):
+    """Under the default order [due, priority, traffic, path]: the tasks the upper levels leave (candidates) are the
+    earliest open task at risk when there is one, else the open tasks of the highest class; a plain state's tasks
+    are all PLAIN."""
+    s, req = drawn(grid, 3000, 5)
+    rule = Hierarchy(grid)
+    f = rule.features(req)
+    assert f.shape == (3000, 5, N_FEATURES) and f.dtype == np.float32
+    col = {name: f[..., i] > 0.5 for i, name in enumerate(FEATURES)}
+    keep, charge = rule.candidates(req)
+    risky = col["at_risk"].any(1, keepdims=True)
+    expect = np.where(risky, col["earliest_at_risk"], col["open"] & col["top_priority"])
+    rows = charge < 0
+    assert rows.sum() > 2000 and risky.sum() > 300 and (~col["open"]).any()
+    assert (keep[rows] == expect[rows]).all()
+    assert (col["open"] == rule.feasible(req)).all()
+    plain = dataclasses.replace(req, attrs=None)
+    assert (rule.features(plain) == np.asarray(PLAIN, np.float32)).all()
+    req.attrs = Attributes.plain(3000, 5)
+    assert (rule.features(req) == np.asarray(PLAIN, np.float32)).all()
+
+
+def test_the_extended_ranking_starts_with_the_rules_choice_and_is_the_papers_without_attributes(grid):
+    s, req = drawn(grid, 2000, 6)
+    rule = Hierarchy(grid)
+    order, ties = rule.ranking(req)
+    chosen = rule.choose(req)
+    task = chosen >= 0
+    assert (order[task, 0] == chosen[task]).all()
+    assert (np.sort(order, 1) == np.sort(req.pending, 1)).all() and (np.diff(ties, axis=1) >= 0).all()
+    req.attrs = Attributes.plain(2000, 6)
+    paper_order, paper_ties = oracle_ranking(grid.dist, grid.task_aisle, len(grid.aisle_names), s.vehicle,
+                                             s.pending, s.dest)
+    order, ties = rule.ranking(req)
+    assert (order == paper_order).all() and (ties == paper_ties).all()
+
+
+def test_render_features_puts_each_tasks_features_at_its_pick_cell(grid):
+    s, req = drawn(grid, 50, 4)
+    frame = frame_of(grid)
+    f = Hierarchy(grid).features(req)
+    x = render_features(frame, req.pending, f)
+    assert x.shape == (50, N_FEATURES, *frame.shape)
+    flat = x.reshape(50, N_FEATURES, -1)
+    for i in (0, 17, 49):
+        for j in range(4):
+            assert (flat[i, :, frame.pick[req.pending[i, j]]] == f[i, j]).all()
+    assert np.count_nonzero(flat.any(1), axis=1).max() <= 4
+
+
+@pytest.mark.parametrize("preset", ["fast", "floor"])
+def test_a_network_that_gains_the_head_decides_as_before_and_its_head_alone_trains(grid, regions, preset):
+    plain, frame = net_of(grid, regions, preset, False)
+    grown, _ = net_of(grid, regions, preset, True, seed=1)
+    missing = grown.load_state_dict(plain.state_dict(), strict=False)
+    assert missing.missing_keys and all(k.startswith("attribute_head.") for k in missing.missing_keys)
+    assert reads_attributes(grown) and not reads_attributes(plain)
+    s, req = drawn(grid, 64, 5)
+    data = batchable(frame, s, grid, None, (Hierarchy(grid), req.attrs))
+    with torch.no_grad():
+        before = batchable(frame, s, grid).scores(plain, slice(None))
+        after = data.scores(grown, slice(None))
+    assert torch.equal(before, after)
+    scale = train_head_alone(grown, after, data.pending)
+    assert scale >= 1.0 and float(grown.attribute_head.scale) == scale
+    learning = [n for n, p in grown.named_parameters() if p.requires_grad]
+    assert learning and all(n.startswith("attribute_head.") for n in learning)
+
+
+def test_the_policy_lets_a_reading_network_decide_and_its_onnx_copy_agrees(grid, regions):
+    """A head set by hand to prefer the lowest class: the policy's answers follow the network, not the rule, on
+    the states where the classes differ; a vehicle that can finish nothing still goes to charge."""
+    net, frame = net_of(grid, regions, "fast", True)
+    head = net.attribute_head.mlp
+    with torch.no_grad():
+        for layer in head:
+            if isinstance(layer, torch.nn.Linear):
+                layer.weight.zero_()
+                layer.bias.zero_()
+        k = FEATURES.index("priority")
+        head[0].weight[0, k] = -1.0            # ReLU(-priority): positive below class 0 only, so use bias
+        head[0].bias[0] = 1.0                  # 1 - priority/3 > 0 for classes up to 2
+        head[2].weight[0, 0] = 1.0
+        head[4].weight[0, 0] = 1.0
+        net.attribute_head.scale.fill_(1e4)    # far above the network's own scores
+    net.eval()
+    s, req = drawn(grid, 400, 5)
+    policy = ModelPolicy({5: net}, frame)
+    policy.export_one = False
+    rule = Hierarchy(grid)
+    chosen, confidence = policy.decide(grid, req, rule)
+    charge = rule.charge(req, rule.feasible(req))
+    assert (chosen[charge >= 0] == -1 - charge[charge >= 0]).all() and (charge >= 0).any()
+    rows = np.flatnonzero(charge < 0)
+    slot_class = {}
+    for i in rows:
+        slot_class = dict(zip(req.pending[i], req.attrs.priority[i]))
+        assert slot_class[chosen[i]] == min(slot_class.values())
+    mixed = [i for i in rows if len(set(req.attrs.priority[i])) > 1]
+    rule_chosen = rule.choose(req)
+    assert mixed and any(chosen[i] != rule_chosen[i] for i in mixed)
+    x = torch.cat([torch.from_numpy(render(frame, req.vehicle[:1], req.pending[:1], s.dest[:1])).float(),
+                   torch.from_numpy(render_features(frame, req.pending[:1], rule.features(req)[:1]))], 1)
+    fast = for_one(net, x)
+    assert fast is not net
+    with torch.no_grad():
+        assert torch.allclose(fast(x), net(x), rtol=1e-4, atol=1e-2)
+
+
+@pytest.mark.slow
+def test_make_layout_with_train_attributes_gives_the_promoted_model_a_head_that_alone_trains(onboarded_copy,
+                                                                                           monkeypatch, capsys):
+    """Turning train.attributes on in layout.yaml: `make layout` starts from the promoted model (not a scratch run),
+    trains the new head alone, and promotes a model that reads attributes, decides every state without them as
+    the old one did, and does better than it on states with them."""
+    import json
+    from pathlib import Path
+
+    from pipeline import onboard
+    from pipeline.artifacts.models import load_model
+    from pipeline.artifacts.npz import load_layout, load_regions
+    from pipeline.core.learn import accuracy
+    layout, out = onboarded_copy / "layouts/tiny", onboarded_copy / "artifacts/tiny"
+    grid, regions = load_layout(out / "layout.npz"), load_regions(out)
+    frame = frame_of(grid)
+    old = load_model(out / "promoted/model-s1.pt", grid, regions, frame)[0]
+    text = (layout / "layout.yaml").read_text().replace("train: {epochs: 2,", "train: {attributes: true, epochs: 2,")
+    assert "attributes: true" in text
+    (layout / "layout.yaml").write_text(text)
+    monkeypatch.chdir(onboarded_copy)
+    capsys.readouterr()
+    code = onboard.run(Path("layouts/tiny"), Path("artifacts"))
+    printed = capsys.readouterr().out
+    assert code == 0, printed
+    assert "gains the attribute head" in printed and "only the head trains" in printed, printed
+    new = load_model(out / "promoted/model-s1.pt", grid, regions, frame)[0]
+    assert reads_attributes(new) and not reads_attributes(old)
+    card = json.loads((out / "promoted/card.json").read_text())
+    assert card["scenarios"]["s1"]["model_config"]["attributes"] is True
+    s, req = drawn(grid, 2000, 3, seed=5)
+    plain = batchable(frame, s, grid)
+    with torch.no_grad():
+        before = plain.scores(old, slice(None)).masked_fill(~plain.mask, float("-inf")).argmax(1)
+        after = plain.scores(new, slice(None)).masked_fill(~plain.mask, float("-inf")).argmax(1)
+    assert torch.equal(before, after)
+    rule = Hierarchy(with_chargers(grid, Hierarchy(grid)))         # as training drew them: docks stand in
+    with_attrs = batchable(frame, s, grid, None, (rule, req.attrs))
+    ours, theirs = accuracy(new, with_attrs), accuracy(old, with_attrs)
+    assert ours > theirs + 0.2, (ours, theirs)
