@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import Callable
 
 from .config import LayoutError, load_settings
-from .config.flags import Arg, arg, counts, knobs, on_off, orientation, overrides, setting
+from .config.flags import Arg, arg, counts, on_off, orientation, overrides, setting
 
 
 # ---------------------------------------------------------------- the arguments only the command line has
@@ -114,12 +114,12 @@ def _gate(args):
 
 def _coverage(args):
     from .stages import coverage
-    coverage.run(args.layout, args.artifacts, args.model, **knobs(args))
+    coverage.run(args.layout, args.artifacts, args.model, overrides(args))
 
 
 def _retrain(args):
     from .stages import retrain
-    retrain.run(args.layout, args.artifacts, logs=args.logs, **knobs(args))
+    retrain.run(args.layout, args.artifacts, args.logs, overrides(args))
 
 
 def _promote(args):
@@ -136,23 +136,12 @@ def _promote(args):
 
 def _validate(args):
     from .stages import validate
-    return validate.run(args.artifacts, args.states)
+    return validate.run(args.artifacts, overrides(args).get("validate", {}).get("states"))
 
 
 def _scenarios(args):
     from .stages import scenarios
-    overrides = {"seed": args.seed} if args.seed is not None else {}
-    sizes = {k: v for k, v in (("train", args.train), ("test", args.test)) if v is not None}
-    if args.vehicles is not None or args.pending is not None or sizes:
-        base = load_settings(args.layout).scenarios
-        if args.vehicles is None and args.pending is None:       # the layout's scenarios, resized
-            overrides["scenarios"] = [{"name": s.name, "vehicles": s.vehicles, "pending": s.pending, **sizes}
-                                      for s in base]
-        else:                                                     # one scenario, named after them
-            v = base[0].vehicles if args.vehicles is None else args.vehicles
-            pnd = base[0].pending if args.pending is None else args.pending
-            overrides["scenarios"] = [{"name": f"v{v}p{pnd}", "vehicles": v, "pending": pnd, **sizes}]
-    scenarios.run(args.layout, args.artifacts, overrides)
+    scenarios.run(args.layout, args.artifacts, overrides(args))
 
 
 def _dispatch(args):
@@ -169,13 +158,13 @@ def _serve(args):
 
 def _simulate(args):
     from .sim import run as sim
-    shift = {k: v for k, v in knobs(args).items() if k not in ("seed", "seeds")}
+    many = overrides(args, leave=("seed",))             # seeds 0..seeds-1: --seed is one shift's
     if args.compare:
-        sim.compare(args.layout, args.artifacts, args.seeds, ray=args.ray, **shift)
+        sim.compare(args.layout, args.artifacts, many, ray=args.ray)
     if args.sweep:
-        sim.sweep(args.layout, args.artifacts, args.seeds, ray=args.ray, **shift)
+        sim.sweep(args.layout, args.artifacts, many, ray=args.ray)
     if not (args.compare or args.sweep):
-        sim.run(args.layout, args.artifacts, args.policy, args.seed, **shift)
+        sim.run(args.layout, args.artifacts, args.policy, overrides(args, leave=("simulate.seeds",)))
 
 
 def _inspect(args):

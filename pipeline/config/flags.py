@@ -1,13 +1,13 @@
 """The command line's kinds of argument, as the settings see them: a flag that overrides one settings field
 (Setting: its help is the field's docstring, its default the field's), an argument that is not a setting
-(Arg), the argparse types of a few, and the overrides the flags given make (load_settings merges them into
-layout.yaml's tree). pipeline/__main__.py's table is made of them."""
+(Arg), the argparse types of a few, and the overrides the flags given make (`overrides`, which every command
+uses; load_settings merges them into layout.yaml's tree). pipeline/__main__.py's table is made of them."""
 from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass, field
 
-from .load import properties
+from .load import load_settings, properties
 from .settings import Settings
 
 
@@ -94,16 +94,33 @@ def on_off(text: str) -> bool:
     return text == "on"
 
 
-def knobs(args) -> dict:
-    """The values of the command's settings flags, by field name (None: not given)."""
-    return {a.dest: getattr(args, a.dest) for a in args.entry.args if isinstance(a, Setting)}
-
-
-def overrides(args) -> dict:
-    """The settings flags given, as load_settings' nested overrides: {"serve": {"port": 9000}}."""
+def overrides(args, leave: tuple[str, ...] = ()) -> dict:
+    """The settings flags given, as load_settings' nested overrides ({"serve": {"port": 9000}}, {"seed": 3}):
+    the one way every command turns its flags into settings. `leave`: the keys of flags that this use of the
+    command does not read (simulate's --seeds in one shift). Comma-separated counts become lists, as
+    layout.yaml writes them; the `scenarios[i]` flags become the scenarios list (scenarios_of)."""
     out: dict = {}
+    each: dict = {}                                  # the scenarios[i] flags given, by field name
     for a in args.entry.args:
-        if isinstance(a, Setting) and getattr(args, a.dest) is not None:
-            section, _, name = a.key.rpartition(".")
-            (out.setdefault(section, {}) if section else out)[name] = getattr(args, a.dest)
+        if not isinstance(a, Setting) or a.key in leave or (value := getattr(args, a.dest)) is None:
+            continue
+        value = list(value) if isinstance(value, tuple) else value
+        section, _, name = a.key.rpartition(".")
+        if section == "scenarios[i]":
+            each[name] = value
+        else:
+            (out.setdefault(section, {}) if section else out)[name] = value
+    if each:
+        out["scenarios"] = scenarios_of(each, load_settings(args.layout).scenarios)
     return out
+
+
+def scenarios_of(given: dict, base) -> list[dict]:
+    """The scenarios[i] flags given, as the settings' scenarios list. Without vehicles or pending: the
+    layout's scenarios (`base`), each with the other values given (--train, --test); with either, one
+    scenario named v<V>p<P>, the count not given taken from the layout's first scenario."""
+    rest = {k: v for k, v in given.items() if k not in ("vehicles", "pending")}
+    if "vehicles" not in given and "pending" not in given:
+        return [{"name": s.name, "vehicles": s.vehicles, "pending": s.pending, **rest} for s in base]
+    v, p = given.get("vehicles", base[0].vehicles), given.get("pending", base[0].pending)
+    return [{"name": f"v{v}p{p}", "vehicles": v, "pending": p, **rest}]

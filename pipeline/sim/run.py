@@ -67,13 +67,6 @@ def load_promoted(art: Path, plan: Plan, log=None):
     return load_policy(art, plan.grid, promoted, log)
 
 
-def sim_overrides(**cli) -> dict:
-    """settings overrides from the command line's simulate knobs (None: not given); load_settings merges
-    them into layout.yaml's `simulate:` section and validates the result."""
-    values = {k: v for k, v in cli.items() if v is not None}
-    return {"simulate": values} if values else {}
-
-
 # Settings that do not change what one shift does: how many seeds, and which conditions a sweep runs.
 NOT_OF_A_SHIFT = ("seeds", "sweep_rates", "sweep_fleets")
 
@@ -183,16 +176,14 @@ def resumed(log, layout: str, shifts: Shifts) -> None:
         print(f"simulate {layout}: {said}")
 
 
-def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str = "oracle", seed: int | None = None,
-        **cli) -> dict:
-    """`simulate --policy P`: one shift, the summary printed and written to sim/<policy>-seed<S>.json."""
+def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str = "oracle",
+        overrides: dict | None = None) -> dict:
+    """`simulate --policy P`: one shift, the summary printed and written to sim/<policy>-seed<S>.json.
+    `overrides`: the command line's settings (config.flags.overrides: {"seed": 4, "simulate": {"hours": 1}})."""
     import sys
 
     from ..artifacts.begin import begin
     from ..core.grid import grid_codes
-    overrides = sim_overrides(**cli)
-    if seed is not None:
-        overrides["seed"] = seed
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"policy": policy, "mode": "single"})
     with log:
@@ -221,11 +212,11 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
     return summary
 
 
-def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None,
-            policies=("std", "oracle", "opentcs", "model", "random"), ray: str = "auto", **cli) -> dict[str, list[dict]]:
-    """`simulate --compare`: every policy over seeds 0..seeds-1 -> sim/compare.md, sim/compare.png; the shifts
-    as tasks (`ray`: the --ray flag, cluster.fan_out)."""
-    overrides = sim_overrides(**cli, seeds=seeds)
+def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), overrides: dict | None = None,
+            policies=("std", "oracle", "opentcs", "model", "random"), ray: str = "auto") -> dict[str, list[dict]]:
+    """`simulate --compare`: every policy over seeds 0..seeds-1 (settings simulate.seeds) -> sim/compare.md,
+    sim/compare.png; the shifts as tasks (`ray`: the --ray flag, cluster.fan_out). `overrides`: the command
+    line's settings (config.flags.overrides)."""
     from ..artifacts.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "compare", "policies": list(policies)})
@@ -309,11 +300,10 @@ def compare_markdown(title: str, runs: dict[str, list[dict]], notes: list[str]) 
               "(1: no choice)." + (ORDERS_COLUMNS if any(k in OPTIONAL for k, _, _ in columns(runs)) else "") + "\n")
 
 
-def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), seeds: int | None = None, ray: str = "auto",
-          **cli) -> dict:
+def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), overrides: dict | None = None,
+          ray: str = "auto") -> dict:
     """`simulate --sweep`: std vs oracle over sweep_rates x sweep_fleets (seeds each) -> sim/sweep.md; the
-    shifts as tasks (`ray`: the --ray flag)."""
-    overrides = sim_overrides(**cli, seeds=seeds)
+    shifts as tasks (`ray`: the --ray flag). `overrides`: the command line's settings (config.flags.overrides)."""
     from ..artifacts.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "sweep"})

@@ -132,16 +132,14 @@ def write_report(out: Path, name: str, result: dict) -> tuple[str, str]:
     return acc, tisa
 
 
-def run(layout_dir, artifacts_root=None, model: Path | None = None, states: int | None = None,
-        pending=None, fleets=None, progress: bool = True) -> dict:
+def run(layout_dir, artifacts_root=None, model: Path | None = None, overrides: dict | None = None,
+        progress: bool = True) -> dict:
     """Accuracy and TISA of `model` (default: the layout's promoted folder) per cell; returns the report's dict.
-    `states`, `pending`, `fleets` override the settings' coverage section (None: the layout's)."""
-    if states is not None and states < 1:
-        raise LayoutError(f"coverage: --states is {states}; expected a positive number of states per cell")
-    over = {k: list(v) if k != "states" else v for k, v in (("states", states), ("pending", pending),
-                                                             ("fleets", fleets)) if v is not None}
-    settings, out, log = begin("coverage", Path(layout_dir), Path(artifacts_root or "artifacts"),
-                               {"coverage": over} if over else None,
+    `overrides`: the command line's settings (config.flags.overrides: {"coverage": {"states": 300}})."""
+    asked = (overrides or {}).get("coverage", {}).get("states")
+    if asked is not None and asked < 1:
+        raise LayoutError(f"coverage: --states is {asked}; expected a positive number of states per cell")
+    settings, out, log = begin("coverage", Path(layout_dir), Path(artifacts_root or "artifacts"), overrides,
                                extra_config={"model": str(model) if model else None})
     states, pending, fleets = settings.coverage.states, settings.coverage.pending, settings.coverage.fleets
     with log, layout_lock(out, "coverage"):

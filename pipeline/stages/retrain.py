@@ -125,13 +125,12 @@ def rollouts(plan, settings, model: ModelPolicy, seeds: list[int], first_source:
 
 # ---------------------------------------------------------------- the run
 
-def run(layout_dir, artifacts_root=None, logs: list[Path] | None = None, rounds: int | None = None,
-        select: str | None = None, budget: int | None = None, progress: bool = True) -> dict:
-    """`retrain LAYOUT [--logs ...] [--rounds K] [--select ...] [--budget N]`; returns the rounds' results."""
-    over = {k: v for k, v in (("rounds", rounds), ("select", select), ("budget", budget)) if v is not None}
+def run(layout_dir, artifacts_root=None, logs: list[Path] | None = None, overrides: dict | None = None,
+        progress: bool = True) -> dict:
+    """`retrain LAYOUT [--logs ...] [--rounds K] [--select ...] [--budget N]`; returns the rounds' results.
+    `overrides`: the command line's settings (config.flags.overrides: {"retrain": {"rounds": 2}})."""
     layout_dir = Path(layout_dir)
-    settings, out, log = begin("retrain", layout_dir, Path(artifacts_root or "artifacts"),
-                               {"retrain": over} if over else None,
+    settings, out, log = begin("retrain", layout_dir, Path(artifacts_root or "artifacts"), overrides,
                                extra_config={"logs": [str(p) for p in logs or []]})
     threads = torch.get_num_threads()
     torch.set_num_threads(settings.retrain.threads)

@@ -92,7 +92,7 @@ def compare_fanout(b: Bench, figures: dict) -> dict:
             shutil.rmtree(paths.sim_dir(art / layout.name), ignore_errors=True)      # no shift taken from the other run
             t0 = time.perf_counter()
             with contextlib.redirect_stdout(io.StringIO()):
-                runs = compare(layout, art, seeds, ray=ray, hours=hours)
+                runs = compare(layout, art, {"simulate": {"seeds": seeds, "hours": hours}}, ray=ray)
             walls[ray] = time.perf_counter() - t0
             results[ray] = {name: [{k: v for k, v in r.items() if k != "wall_s"} for r in rs] for name, rs in runs.items()}
     same = results["off"] == results["auto"]
