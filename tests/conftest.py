@@ -116,6 +116,13 @@ def files_under(root: Path) -> dict[str, bytes]:
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(Path(root).rglob("*")) if p.is_file()}
 
 
+def artifacts_under(out: Path) -> dict[str, bytes]:
+    """files_under(out) of a layout's artifacts folder but the layout lock's own files (.lock, and lock.json
+    naming the run that holds it: written by every stage that takes the lock), which are no stage's output."""
+    from pipeline.artifacts import paths
+    return {k: v for k, v in files_under(out).items() if k not in (paths.LOCK, paths.LOCK_HOLDER)}
+
+
 def grid_dijkstra(area: np.ndarray, cell_size: float, source: int) -> np.ndarray:
     """(H*W,) path metres from flat cell `source` over `area` (H, W bool), written independently of
     pipeline.ingest: 4-moves of one cell, diagonals of sqrt(2) only when both side cells are in the

@@ -36,12 +36,30 @@ def test_a_second_run_on_a_layout_stops_at_once_naming_the_lock_and_its_holder(t
     out = art / PAPER_LAYOUT.name
     p = holder(out)
     try:
-        for stage in ("layout", "gate", "train"):
+        # every stage that writes the layout's artifacts, and make layout around them
+        for stage in ("layout", "ingest", "segment", "scenarios", "train", "evaluate", "gate", "retrain", "coverage"):
             ran = cli("--artifacts", art, stage, PAPER_LAYOUT)
             assert ran.returncode == 2, (stage, ran.stderr)
             assert str(out / LOCK) in ran.stderr and f"process {p.pid}" in ran.stderr and "a test holder" in ran.stderr
             assert "Traceback" not in ran.stderr and len(ran.stderr.strip().splitlines()) == 1
-        assert not (out / "layout.npz").exists()                       # nothing ran
+        assert sorted(f.name for f in out.iterdir()) == [LOCK, "lock.json", "logs"]   # nothing ran: only the logs
+        assert len(list((out / "logs").iterdir())) == 8                # of the 8 refused stages, each saying why
+    finally:
+        p.kill()
+        p.wait()
+
+
+def test_a_stage_run_inside_make_layout_takes_the_lock_it_holds(tmp_path):
+    # the lock is the process's (re-entrant), so make layout's stages run under it, and no other process's run
+    from pipeline.stages import ingest
+    out = tmp_path / "artifacts" / PAPER_LAYOUT.name
+    with layout_lock(out, "make layout"):
+        ingest.run(PAPER_LAYOUT, tmp_path / "artifacts", progress=False)
+    assert (out / "layout.npz").is_file()
+    p = holder(out)
+    try:
+        with pytest.raises(LayoutError, match=f"being processed by process {p.pid}"):
+            ingest.run(PAPER_LAYOUT, tmp_path / "artifacts", progress=False)
     finally:
         p.kill()
         p.wait()

@@ -26,7 +26,7 @@ import yaml
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from conftest import PAPER_LAYOUT, REPO, files_under
+from conftest import PAPER_LAYOUT, REPO, artifacts_under
 from pipeline.config import LayoutError, Settings, load_settings
 from pipeline.core.grid import Tasks, build_layout, parse_tasks
 from pipeline.core.mapio import MapMeta, decode_image, parse_map_yaml
@@ -439,7 +439,7 @@ def assert_cli_refused_or_done(result, artifacts: Path, name: str) -> None:
     assert result.returncode == 2, (result.returncode, result.stderr)
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
-    produced = files_under(artifacts / name) if (artifacts / name).exists() else {}
+    produced = artifacts_under(artifacts / name) if (artifacts / name).exists() else {}
     assert all(k.startswith("logs/") for k in produced), sorted(produced)
 
 
@@ -472,7 +472,7 @@ def ingested(tmp_path: Path, cli) -> tuple[Path, Path, dict[str, bytes]]:
     layout = Path(shutil.copytree(PAPER_LAYOUT, tmp_path / "paper_two_aisle"))
     artifacts = tmp_path / "artifacts"
     assert cli("--artifacts", artifacts, "ingest", layout).returncode == 0
-    return layout, artifacts, files_under(artifacts / layout.name)
+    return layout, artifacts, artifacts_under(artifacts / layout.name)
 
 
 def assert_write_refused(result, out: Path, before: dict[str, bytes]) -> None:
@@ -481,7 +481,7 @@ def assert_write_refused(result, out: Path, before: dict[str, bytes]) -> None:
     lines = result.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), result.stderr
     assert "expected a writable artifacts folder" in lines[0], lines[0]
-    after = files_under(out)
+    after = artifacts_under(out)
     assert {k: after.get(k) for k in before} == before            # the earlier artifacts are untouched
     assert all(k.startswith("logs/") for k in set(after) - set(before)), sorted(after)
     assert not [p for p in out.rglob("*") if ".tmp" in p.name]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 from scipy.sparse.csgraph import dijkstra
 
-from conftest import (FREE, PAPER_LAYOUT, WALL, draw_paper_layout, files_under, grid_dijkstra,
+from conftest import (FREE, PAPER_LAYOUT, WALL, artifacts_under, draw_paper_layout, grid_dijkstra,
                       paper_map_with_pocket, paper_tasks, tasks_yaml_text, write_layout, write_pgm)
 from pipeline.audit import read_log
 from pipeline.config import Settings
@@ -249,7 +249,7 @@ def assert_refused(result, layout: Path, artifacts: Path, file: str, fragments: 
     assert "expected" in line, line
     for fragment in fragments:
         assert fragment in line, (fragment, line)
-    produced = files_under(artifacts / layout.name)
+    produced = artifacts_under(artifacts / layout.name)
     assert len(produced) == 1, sorted(produced)
     (log_name,) = produced
     assert re.fullmatch(r"logs/ingest-\d{8}T\d{12}Z\.mcap", log_name)
@@ -276,12 +276,12 @@ def test_a_refused_run_leaves_earlier_artifacts_untouched(tmp_path, cli):
     layout = draw_paper_layout(tmp_path / "paper_two_aisle")
     artifacts = tmp_path / "artifacts"
     assert cli("--artifacts", artifacts, "ingest", layout).returncode == 0
-    before = files_under(artifacts / layout.name)
+    before = artifacts_under(artifacts / layout.name)
     assert "layout.npz" in before
     edit("tasks.yaml", "id: T002", "id: T001")(layout)
     result = cli("--artifacts", artifacts, "ingest", layout)
     assert result.returncode == 2 and "duplicate task id T001" in result.stderr
-    after = files_under(artifacts / layout.name)
+    after = artifacts_under(artifacts / layout.name)
     new = sorted(set(after) - set(before))
     assert len(new) == 1 and new[0].startswith("logs/ingest-")
     assert {k: v for k, v in after.items() if k not in new} == before

@@ -12,13 +12,14 @@ from pathlib import Path
 
 from ..artifacts import paths
 from ..artifacts.begin import begin
+from ..artifacts.lock import layout_lock
 from ..artifacts.npz import save_layout
 from ..core.grid import AREA, Layout, build_layout, grid_codes
 
 
 def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), progress: bool = True) -> Layout:
     settings, out, log = begin("ingest", layout_dir, artifacts_root)
-    with log:
+    with log, layout_lock(out, "ingest"):              # one run a layout folder (artifacts.lock)
         for name in ("map.yaml", "tasks.yaml"):
             log.add_input(name, Path(layout_dir) / name)
         grid, inputs = build_layout(Path(layout_dir), settings, progress)

@@ -19,6 +19,7 @@ import numpy as np
 from ..artifacts import paths
 from ..artifacts.begin import begin
 from ..artifacts.figures import save_png
+from ..artifacts.lock import layout_lock
 from ..artifacts.npz import load_layout_of, save_npz
 from ..audit import sha256_file
 from ..config import LayoutError
@@ -55,7 +56,7 @@ def run(layout_dir, artifacts_root=None, overrides: dict | None = None) -> dict:
     """Draw, label and save the train and test states of every scenario; returns their SHA-256 by file."""
     settings, out, log = begin("scenarios", Path(layout_dir), Path(artifacts_root or "artifacts"), overrides)
     hashes = {}
-    with log:
+    with log, layout_lock(out, "scenarios"):
         grid = load_layout_of(out, log)
         need = max(s.pending + s.others for s in settings.scenarios)
         if len(grid.task_ids) < need:

@@ -16,6 +16,7 @@ import numpy as np
 from ..artifacts import paths
 from ..artifacts.begin import begin
 from ..artifacts.figures import save_png
+from ..artifacts.lock import layout_lock
 from ..artifacts.npz import load_layout_of, save_regions
 from ..config import LayoutError
 from ..core.grid import Layout
@@ -56,7 +57,7 @@ def preview_png(grid: Layout, seg: Segmentation, path) -> np.ndarray:
 
 def run(layout_dir, artifacts_root=None) -> Segmentation:
     settings, out, log = begin("segment", Path(layout_dir), Path(artifacts_root or "artifacts"))
-    with log:
+    with log, layout_lock(out, "segment"):
         grid = load_layout_of(out, log)
         seg = segment(grid, settings.max_aisle_width)
         rgb = preview_png(grid, seg, paths.segment_png(out))
