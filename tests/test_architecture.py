@@ -133,15 +133,18 @@ def test_nothing_in_the_package_loads_scripts_or_experiments():
                 assert not any(n.split(".")[0] in {"scripts", "experiments"} for n in names), path
 
 
-# The layers, bottom up: a module may import its own layer and those below it, never one above (imports
-# inside functions count: direct_imports reads them). The rooms of one layer stand side by side.
+# The layers, bottom up, named as docs/pipeline.md states them (test_the_layers_are_the_ones_docs_pipeline_md_states):
+# a module may import its own layer and those below it, never one above (imports inside functions count:
+# direct_imports reads them). The rooms of one layer stand side by side.
 LAYERS = (
-    ("base", ("pipeline", "pipeline.config.errors", "pipeline.config.yamlio", "pipeline.config.schema_words")),
+    ("config's base error and YAML reader", ("pipeline", "pipeline.config.errors", "pipeline.config.yamlio",
+                                             "pipeline.config.schema_words")),
     ("config", ("pipeline.config",)),
     ("core", ("pipeline.core",)),
     ("audit", ("pipeline.audit",)),
     ("artifacts", ("pipeline.artifacts",)),
-    ("cluster, synth, sim, serve", ("pipeline.cluster", "pipeline.synth", "pipeline.sim", "pipeline.serve")),
+    ("cluster, synth, sim and serve side by side", ("pipeline.cluster", "pipeline.synth", "pipeline.sim",
+                                                    "pipeline.serve")),
     ("stages", ("pipeline.stages",)),
     ("onboard", ("pipeline.onboard",)),
     ("tools", ("pipeline.tools",)),
@@ -161,6 +164,15 @@ def test_no_module_imports_a_layer_above_its_own():
     up = [f"{m} ({LAYERS[layer_of(m)][0]}) imports {d} ({LAYERS[layer_of(d)][0]})"
           for m in MODULES for d in sorted(direct_imports(m)) if layer_of(d) > layer_of(m)]
     assert not up, "imports that point up:\n" + "\n".join(up)
+
+
+def test_the_layers_are_the_ones_docs_pipeline_md_states():
+    # the order the reader is told ("Imports point down, layer by layer: ...") is the order checked above
+    import re
+    text = " ".join((PKG.parent / "docs" / "pipeline.md").read_text().split())
+    stated = re.search(r"Imports point down, layer by layer: (.*?)\. No module", text)
+    assert stated, "docs/pipeline.md no longer states the layers as 'Imports point down, layer by layer: ...'"
+    assert [part.strip() for part in stated.group(1).split(";")] == [name for name, _ in LAYERS]
 
 
 def test_the_base_error_and_the_yaml_reader_import_nothing_above_them():
