@@ -64,8 +64,9 @@ def by_hand(source: str, where: str, names: set[str], built: set[str]) -> list[s
 def test_paths_spells_the_names_it_is_asked_for():
     names, built = spelled_in_paths()
     assert {"layout.npz", "segment.npz", "card.json", "gate.json", "stamps.json", "model.pt", "checkpoint.pt",
-            "promoted", "promoted.prev", "eval", "train", "scenarios", "report", "logs", "sim", "pretrained"} <= names
-    assert "model-{}.pt" in built
+            "promoted", "promoted.prev", "eval", "train", "scenarios", "report", "logs", "sim", "pretrained",
+            "paper_gpu", "measure.json", "plan.json", "results.json", "figure5.png"} <= names
+    assert {"model-{}.pt", "curves-{}.json", "checkpoint-{}.pt"} <= built
     assert paths.model_pt(Path("a"), "s1") == Path("a/train/s1/model.pt")
     assert paths.dataset(Path("a"), "s1", "train") == Path("a/scenarios/s1-train.npz")
 

@@ -208,6 +208,48 @@ def floor_json(floor: Path) -> Path:
     return Path(floor) / "floor.json"
 
 
+# ---------------------------------------------------------------- a paper_gpu folder (make paper-gpu's OUT)
+
+PAPER_GPU_DIR = "paper_gpu"                   # ARTIFACTS/paper_gpu/: make paper-gpu's default OUT
+FIGURE5_PNG = "figure5.png"                   # the paper's Figure 5 (results.json names it)
+
+
+def paper_gpu_dir(artifacts_root: Path) -> Path:
+    return Path(artifacts_root) / PAPER_GPU_DIR
+
+
+def measure_json(folder: Path) -> Path:
+    """The rates measured on the device (and the CPU) before the run is planned."""
+    return Path(folder) / "measure.json"
+
+
+def plan_json(folder: Path) -> Path:
+    """The epochs planned for the budget; a rerun into the same folder resumes it."""
+    return Path(folder) / "plan.json"
+
+
+def results_json(folder: Path) -> Path:
+    return Path(folder) / "results.json"
+
+
+def figure5_png(folder: Path) -> Path:
+    return Path(folder) / FIGURE5_PNG
+
+
+def curves_json(folder: Path, scenario: str) -> Path:
+    """One row per epoch of a scenario's training (and curves_csv, the same rows)."""
+    return Path(folder) / f"curves-{scenario}.json"
+
+
+def curves_csv(folder: Path, scenario: str) -> Path:
+    return Path(folder) / f"curves-{scenario}.csv"
+
+
+def paper_checkpoint(folder: Path, scenario: str) -> Path:
+    """A scenario's checkpoint in a paper_gpu folder (a pretrain or layout folder keeps one per train/<s>/)."""
+    return Path(folder) / f"checkpoint-{scenario}.pt"
+
+
 # ---------------------------------------------------------------- report (and coverage), logs, sim, propose
 
 def report_dir(out: Path) -> Path:

@@ -91,7 +91,7 @@ class Run:
 def parse(argv):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--layout", type=Path, default=ROOT / "layouts" / "paper_two_aisle")
-    p.add_argument("--out", type=Path, default=ROOT / "artifacts" / "paper_gpu")
+    p.add_argument("--out", type=Path, default=paths.paper_gpu_dir(ROOT / "artifacts"))
     p.add_argument("--device", choices=("cuda", "cpu"), default="cuda")
     p.add_argument("--budget-s", type=float, default=600.0, help="wall-clock seconds for the whole run")
     p.add_argument("--tiny", action="store_true", help=f"a seconds-long run: {TINY}")
@@ -212,7 +212,7 @@ def measure_rates(run: Run) -> dict:
     if a.cpu_measure_s > 0:
         rates["cpu"] = rates["device"] if device.type == "cpu" else measure(run, torch.device("cpu"), a.cpu_measure_s)
     rates["torch"], rates["cuda"] = torch.__version__, torch.version.cuda
-    write_json(a.out / "measure.json", rates)
+    write_json(paths.measure_json(a.out), rates)
     for k in ("device", "cpu"):
         if k in rates:
             r = rates[k]
@@ -250,9 +250,9 @@ def plan_run(run: Run, about: dict) -> tuple[dict | None, dict]:
     schedule), else measured and planned afresh into measure.json and plan.json; no plan with --measure-only."""
     a = run.a
     key = plan_key(run, about)
-    old = read_json(a.out / "plan.json")
+    old = read_json(paths.plan_json(a.out))
     if old is not None and old.get("key") == key and not a.measure_only:
-        print(f"resuming the plan in {a.out / 'plan.json'}: epochs {old['epochs']}")
+        print(f"resuming the plan in {paths.plan_json(a.out)}: epochs {old['epochs']}")
         return old, old["measure"]
     rates = measure_rates(run)
     if a.measure_only:
@@ -260,18 +260,18 @@ def plan_run(run: Run, about: dict) -> tuple[dict | None, dict]:
     s2 = run.scenarios["s2"]
     plan = plan_epochs(a, rates["device"], run.deadline - time.perf_counter(), s2.train, s2.test)
     plan.update(key=key, measure=rates)
-    write_json(a.out / "plan.json", plan)
+    write_json(paths.plan_json(a.out), plan)
     return plan, rates
 
 
 def curves_io(out: Path, name: str, rows: list[dict]) -> None:
-    write_json(out / f"curves-{name}.json", rows)
+    write_json(paths.curves_json(out, name), rows)
     buf = io.StringIO()
     if rows:
         w = csv.DictWriter(buf, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
-    write_text(out / f"curves-{name}.csv", buf.getvalue())
+    write_text(paths.curves_csv(out, name), buf.getvalue())
 
 
 def epoch_tester(run: Run, name: str, epochs: int, net, test_states, rows: list[dict]):
@@ -298,10 +298,10 @@ def epoch_tester(run: Run, name: str, epochs: int, net, test_states, rows: list[
 
 def resume_point(out: Path, name: str, fp: str):
     """(checkpoint, its state or None, epochs done, the curve rows of those epochs) of scenario `name`."""
-    ckpt = Checkpoint(out / f"checkpoint-{name}.pt")
+    ckpt = Checkpoint(paths.paper_checkpoint(out, name))
     state = ckpt.load()
     done_epochs = state["epoch"] + 1 if state is not None and state.get("fingerprint") == fp else 0
-    rows = [r for r in (read_json(out / f"curves-{name}.json") or []) if r["epoch"] <= done_epochs]
+    rows = [r for r in (read_json(paths.curves_json(out, name)) or []) if r["epoch"] <= done_epochs]
     return ckpt, state, done_epochs, rows
 
 
@@ -394,8 +394,8 @@ def figure5(out: Path, curves: dict[str, list[dict]], meta: dict) -> str | None:
         ax.set_title(f"{name}: {meta[name]}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, loc="lower right")
-    save_png(fig, out / "figure5.png")
-    return "figure5.png"
+    save_png(fig, paths.figure5_png(out))
+    return paths.FIGURE5_PNG
 
 
 def write_results(run: Run, about: dict, plan: dict, rates: dict, curves: dict, results: dict, t_start: float) -> dict:
@@ -407,7 +407,7 @@ def write_results(run: Run, about: dict, plan: dict, rates: dict, curves: dict, 
                "measure": {k: {kk: v[kk] for kk in ("device_name", "steps_per_s", "samples_per_s", "eval_states_per_s")}
                            for k, v in rates.items() if isinstance(v, dict)},
                "scenarios": results, "figure": fig}
-    write_json(a.out / "results.json", summary)
+    write_json(paths.results_json(a.out), summary)
     print(f"wrote {a.out}: results.json, curves, {fig or 'no figure'}, models; {summary['wall_s']:.0f} s in all")
     return summary
 
