@@ -14,6 +14,7 @@ from pipeline import synth
 from pipeline.synth import geometry as synth_geometry
 from pipeline.synth import draw as synth_draw
 from pipeline.__main__ import main
+from pipeline.config import LayoutError
 from pipeline.core.mapio import load_map
 
 # Small enough to draw in a blink, with every artefact on: outline racks with gaps, an open floor with
@@ -194,3 +195,47 @@ def test_dead_ends_one_faced_racks_and_clutter_are_on_the_floor_and_the_stages_t
         assert segment.run(tmp_path / name, tmp_path / "art").ok
     closed, opened = slot_distances(layouts["irregular"]), slot_distances(layouts["open"])
     assert np.isfinite(closed).all() and (closed >= opened - 1e-3).all() and (closed > opened + 1.0).any()
+
+
+# SHA-256 of the four files (sorted by name, joined) as synth drew them before --racks-drawn existed (commit ab033e3)
+BEFORE_RACKS_DRAWN = {
+    "tiny": "091bc84230e8a6a284b39e00e7009ffec309280593265409e62c21f5c51db97c",
+    "S": "ad74da9e868c9d4a1bf76006386e4aa4573c0e2fe5b0616c28f1135277758ae1",
+}
+
+
+@pytest.mark.parametrize("preset", sorted(BEFORE_RACKS_DRAWN))
+def test_racks_drawn_default_is_todays_output_byte_for_byte(preset):
+    import hashlib
+    fs = synth.files(synth.PRESETS[preset])
+    assert hashlib.sha256(b"".join(fs[k] for k in sorted(fs))).hexdigest() == BEFORE_RACKS_DRAWN[preset]
+    assert synth.files(dataclasses.replace(synth.PRESETS[preset], racks_drawn="default")) == fs
+
+
+def test_racks_are_drawn_each_of_three_ways_with_the_same_truth():
+    """solid: every rack pixel occupied; outline: occupied outline around an inside that map_server reads as
+    free; uprights: occupied squares only, at every bay boundary of both faces; the slots the same each way."""
+    w = dataclasses.replace(synth.PRESETS["tiny"], rack_gaps=0.0, origin=None)
+    p = synth_geometry.plan(w)
+    res, pad = w.resolution, synth_geometry.pad_of(w)
+    x0, y0, x1, y1 = p.racks[1]                                          # the double rack between the aisles
+    h = synth_geometry.image_shape(w, p)[0]
+    rows = slice(h - round((y1 + pad) / res), h - round((y0 + pad) / res))
+    cols = slice(round((x0 + pad) / res), round((x1 + pad) / res))
+    truth = synth.files(w)["tasks.yaml"]
+    drawn = {}
+    for way in ("solid", "outline", "uprights"):
+        v = dataclasses.replace(w, racks_drawn=way)
+        assert synth.files(v)["tasks.yaml"] == truth
+        drawn[way] = synth_draw.draw(v)[rows, cols]
+    assert (drawn["solid"] == synth_geometry.WALL).all()
+    t = round(0.1 / res)
+    assert (drawn["outline"][t:-t, t:-t] == synth_geometry.FREE).all()
+    assert (drawn["outline"][[0, -1]] == synth_geometry.WALL).all() and (drawn["outline"][:, [0, -1]] == synth_geometry.WALL).all()
+    ups = drawn["uprights"] == synth_geometry.WALL
+    labels, n = ndimage.label(ups)
+    bays = round((y1 - y0) / w.slot_pitch)
+    assert n == 3 * (bays + 1)                                            # two faces and the back line, ends included
+    assert ups.sum() == n * t * t and ((drawn["uprights"] == synth_geometry.FREE) | ups).all()
+    with pytest.raises(LayoutError, match="--racks-drawn"):
+        synth_geometry.check(dataclasses.replace(w, racks_drawn="dots"))

@@ -1,4 +1,4 @@
-"""The image of a synthetic floor (pipeline/synth): walls, racks (solid, or outlines with gaps), and a
+"""The image of a synthetic floor (pipeline/synth): walls, racks (solid, outlines with gaps, or uprights), and a
 SLAM map's unknown gray, speckle and unknown blobs, each where the Warehouse's flags ask, seeded."""
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 
 from .geometry import (CLUTTER_SIDES, DOCK_CLEARANCE, FREE, PATCH_CLEARANCE, SPECKLE_CLEARANCE, SPECKLE_SPACING, UNKNOWN,
-               WALL, Plan, Warehouse, image_shape, pad_of, passage, plan, px)
+               WALL, Plan, Warehouse, image_shape, outline_of, pad_of, passage, plan, px)
 
 
 def draw(w: Warehouse, p: Plan | None = None) -> np.ndarray:
@@ -25,13 +25,18 @@ def draw(w: Warehouse, p: Plan | None = None) -> np.ndarray:
 
     fill(-w.wall, -w.wall, p.width + w.wall, p.height + w.wall, WALL)
     fill(0, 0, p.width, p.height, FREE)
-    t = w.rack_outline
-    for x0, y0, x1, y1 in p.racks:
-        fill(x0, y0, x1, y1, WALL)
-        if t:
-            fill(x0 + t, y0 + t, x1 - t, y1 - t, UNKNOWN)
-    if t and w.rack_gaps:
-        rack_gaps(img, p, w, rng, rows_cols)
+    t = outline_of(w)
+    if w.racks_drawn == "uprights":
+        for x0, y0, x1, y1 in upright_rects(w, p):
+            fill(x0, y0, x1, y1, WALL)
+    else:
+        inside = FREE if w.racks_drawn == "outline" else UNKNOWN
+        for x0, y0, x1, y1 in p.racks:
+            fill(x0, y0, x1, y1, WALL)
+            if t:
+                fill(x0 + t, y0 + t, x1 - t, y1 - t, inside)
+        if t and w.rack_gaps:
+            rack_gaps(img, p, w, rng, rows_cols)
     for rect in p.walls:
         fill(*rect, WALL)
 
@@ -79,9 +84,23 @@ def clutter(img, keep_out: np.ndarray, w: Warehouse) -> None:
         cv2.fillPoly(img, [np.round(cv2.boxPoints(box)).astype(np.int32)], WALL)
 
 
+def upright_rects(w: Warehouse, p: Plan) -> list:
+    """(x0, y0, x1, y1) of every upright, floor frame: a square `outline_of` a side at every bay boundary (every
+    slot_pitch from the block's start, the ends included) on each rack row's two faces and, on a double rack,
+    its back line; inside the rack's rectangle, so its edges are the rack's."""
+    t, out = outline_of(w), []
+    for x0, y0, x1, y1 in p.racks:
+        lines = [x0, x1 - t] + ([(x0 + x1 - t) / 2] if x1 - x0 > 1.5 * w.rack_depth else [])
+        bays = int(round((y1 - y0) / w.slot_pitch))
+        for k in range(bays + 1):
+            y = min(max(y0 + k * w.slot_pitch - t / 2, y0), y1 - t)
+            out += [(x, y, x + t, y + t) for x in lines]
+    return out
+
+
 def rack_gaps(img, p: Plan, w: Warehouse, rng, rows_cols) -> None:
     """Free gaps in each rack's outline: about `rack_gaps` of every side's length, 0.1-0.3 m each."""
-    t = w.rack_outline
+    t = outline_of(w)
     for x0, y0, x1, y1 in p.racks:
         sides = [("x", x0, x1, y0, y0 + t), ("x", x0, x1, y1 - t, y1),     # bottom, top
                  ("y", y0, y1, x0, x0 + t), ("y", y0, y1, x1 - t, x1)]     # left, right

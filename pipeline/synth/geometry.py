@@ -42,7 +42,11 @@ class Warehouse:
     rack_outline: float = 0.0
     """draw racks as an occupied outline this thick around unknown, m (0: solid racks)"""
     rack_gaps: float = 0.0
-    """fraction of each rack outline left free, in gaps of 0.1-0.3 m (needs --rack-outline)"""
+    """fraction of each rack outline left free, in gaps of 0.1-0.3 m (needs --rack-outline, or --racks-drawn outline)"""
+    racks_drawn: str = "default"
+    """how racks are drawn: default (solid, or with --rack-outline an outline around unknown), solid, outline (an
+    outline --rack-outline thick, 0.1 m if 0, around an interior that reads as free), uprights (only the uprights,
+    --rack-outline square, at every bay boundary of each rack row's faces and back line)"""
     speckle: float = 0.0
     """isolated occupied/unknown pixels per square metre of free floor outside the aisles, 2 m apart at least"""
     unknown_patches: int = 0
@@ -96,6 +100,8 @@ DOCK_CLEARANCE = 1.5                         # metres around a dock kept free of
 END_WALL = 0.3                               # metres: the thickness of the wall that closes an aisle's end
 PARTITION = 0.2                              # metres: the thickness of a partition wall on the open floor
 DOORWAY_MAX = 3.0                            # metres: the widest doorway in a partition
+RACKS_DRAWN = ("default", "solid", "outline", "uprights")   # --racks-drawn's values
+OUTLINE = 0.1                                # metres: the outline or upright of --racks-drawn outline/uprights by default
 CLUTTER_SIDES = (0.4, 2.5)                   # metres: the shortest and longest side of a box of clutter
 
 
@@ -153,11 +159,12 @@ def check(w: Warehouse) -> None:
     need(w.partitions == 0 or w.open_floor > 0, f"--partitions is {w.partitions} with no open floor; expected "
                                                 f"--open-floor > 0 (the partitions stand on it)")
     need(0 <= w.rack_gaps < 0.5, f"--rack-gaps is {w.rack_gaps}; expected a fraction in [0, 0.5)")
-    need(w.rack_gaps == 0 or w.rack_outline > 0,
+    need(w.racks_drawn in RACKS_DRAWN, f"--racks-drawn is {w.racks_drawn!r}; expected one of {', '.join(RACKS_DRAWN)}")
+    need(w.rack_gaps == 0 or w.rack_outline > 0 or w.racks_drawn == "outline",
          f"--rack-gaps is {w.rack_gaps} with solid racks; expected --rack-outline > 0 (gaps are in the outline)")
     need(w.cell_size >= w.resolution, f"--cell-size {w.cell_size} m is finer than a pixel ({w.resolution} m); "
                                       f"expected at least --resolution")
-    need(2 * w.rack_outline < w.rack_depth, f"--rack-outline {w.rack_outline} m leaves no rack interior; "
+    need(2 * outline_of(w) < w.rack_depth, f"--rack-outline {w.rack_outline} m leaves no rack interior; "
                                             f"expected less than half --rack-depth {w.rack_depth} m")
     need(w.slot_inset < w.rack_depth, f"slot inset {w.slot_inset} m lies beyond the rack; expected less than "
                                       f"--rack-depth {w.rack_depth} m")
@@ -249,6 +256,13 @@ def end_walls(w: Warehouse, aisle_rects: list) -> list:
         if closed:
             walls.append((x0, y1, x1, y1 + END_WALL) if top else (x0, y0 - END_WALL, x1, y0))
     return walls
+
+
+def outline_of(w: Warehouse) -> float:
+    """Metres: the rack outline's thickness (or the upright's side) the Warehouse draws; 0 for solid racks."""
+    if w.racks_drawn in ("outline", "uprights"):
+        return w.rack_outline or OUTLINE
+    return w.rack_outline if w.racks_drawn == "default" else 0.0
 
 
 def pad_of(w: Warehouse) -> float:
