@@ -107,6 +107,71 @@ def test_benchmark_classes_are_read_exactly(tmp_path, preset):
     assert_exact(p, truth_of(tmp_path / preset), w.slot_pitch, true_faces(w))
 
 
+def drawings(w: synth.Warehouse, tmp_path: Path) -> dict:
+    """The same floor with its racks drawn each of synth's three ways (every other degradation kept): the
+    proposal of each, read as the stage reads it (the vehicle's width from the layout) with the pitch alone."""
+    out = {}
+    for way in ("solid", "outline", "uprights"):
+        folder = tmp_path / way
+        synth.write(folder, dataclasses.replace(w, racks_drawn=way))
+        out[way] = racks.propose(load_map(folder / "map.yaml"), Propose(slot_pitch=w.slot_pitch),
+                                 vehicle_width=2 * w.vehicle_radius), truth_of(folder)
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_one_rule_reads_the_three_drawings_of_a_floor_as_the_same_racks(tmp_path, seed):
+    """Solid blocks, gapped outlines around a free inside, uprights alone: the same racks, faces, slots and
+    aisles, and the options inferred alike (synth's faces are whole bays: no end margin)."""
+    w = dataclasses.replace(TINY, seed=seed, rack_gaps=0.2)
+    read = drawings(w, tmp_path)
+    for way, (p, truth) in read.items():
+        assert_exact(p, truth, w.slot_pitch, true_faces(w))
+        assert p.inferred["end-margin"] == ("0.0", "inferred"), way
+    ends = {way: np.array([f.ends for f in p.faces]) for way, (p, _) in read.items()}      # the faces onto aisles
+    assert np.abs(ends["outline"] - ends["solid"]).max() <= 0.06
+    assert np.abs(ends["uprights"] - ends["solid"]).max() <= 0.06
+    assert read["uprights"][0].pitch_hint == (pytest.approx(w.slot_pitch, abs=0.05), True)
+    assert read["solid"][0].pitch_hint == (None, False) and read["outline"][0].pitch_hint == (None, False)
+
+
+@pytest.mark.slow
+def test_synth_s_is_read_exactly_each_way_it_is_drawn(tmp_path):
+    w = synth.PRESETS["S"]
+    for way, (p, truth) in drawings(w, tmp_path).items():
+        assert_exact(p, truth, w.slot_pitch, true_faces(w))
+
+
+def test_a_cross_aisle_as_wide_as_a_bay_still_ends_a_row_of_uprights(tmp_path):
+    """Uprights at a 1.0 m bay on both sides of a 1.6 m cross-aisle (tiny's): two rack blocks, not one."""
+    w = dataclasses.replace(TINY, slots_per_face=8, cross_aisles=1, racks_drawn="uprights")
+    synth.write(tmp_path / "f", w)
+    p = racks.propose(load_map(tmp_path / "f" / "map.yaml"), Propose(slot_pitch=w.slot_pitch), vehicle_width=0.7)
+    assert_exact(p, truth_of(tmp_path / "f"), w.slot_pitch, true_faces(w))
+    assert len(p.racks) == 2 * (w.aisles + 1)
+
+
+def test_inferred_options_are_overridden_by_the_given_ones(tmp_path):
+    synth.write(tmp_path / "f", TINY)
+    omap = load_map(tmp_path / "f" / "map.yaml")
+    p = racks.propose(omap, Propose(slot_pitch=1.0, end_margin=0.5, rack_depth=[0.7, 1.0]))
+    assert p.inferred["end-margin"] == ("0.5", "given") and p.inferred["rack-depth"] == ("0.7 1.0", "given")
+    assert len(p.racks) == 2                                          # the 1.6 m double rack is deeper than 1.0
+    assert all(a.slots == 3 for a in p.aisles)                         # 4 m faces less 0.5 m at each end
+    inferred = racks.propose(omap, Propose(slot_pitch=1.0))
+    assert inferred.inferred["rack-depth"] == ("0.7 2.1", "inferred") and len(inferred.racks) == 3
+
+
+def test_a_face_that_is_not_whole_bays_keeps_half_a_pitch_at_its_ends(tmp_path):
+    """Racks 6.0 m long read at a 1.1 m pitch are no whole number of bays: the end margin is half a pitch, so
+    round((6.0 - 1.1) / 1.1) = 4 slots a face where none would give 5; at 1.2 m they are 5 whole bays."""
+    omap = load_map(map_folder(tmp_path, two_racks()) / "map.yaml")
+    p = racks.propose(omap, Propose(slot_pitch=1.1))
+    assert p.inferred["end-margin"] == ("0.55", "inferred")
+    assert [a.slots for a in p.aisles] == [4, 8]
+    assert racks.propose(omap, Propose(slot_pitch=1.2)).inferred["end-margin"] == ("0.0", "inferred")
+
+
 # ---------------------------------------------------------------- hand-drawn maps
 
 def two_racks(gap_px: int = 40) -> np.ndarray:
@@ -120,9 +185,17 @@ def two_racks(gap_px: int = 40) -> np.ndarray:
 
 def test_two_racks_make_one_aisle_with_both_faces(tmp_path):
     omap = load_map(map_folder(tmp_path, two_racks()) / "map.yaml")
-    # the outer faces have 2.3 m and 2.9 m of floor before the wall: aisles too, unless max_aisle_width says not
+    # the outer faces have 2.3 m and 2.9 m of floor before the wall: the inferred region of interest keeps the
+    # first (no more than 0.5 m wider than the 2.0 m aisle between the racks) and leaves the second out, shown
     p = racks.propose(omap, Propose(slot_pitch=1.2, standoff=0.0))
+    assert [(a.name, a.faces, a.slots) for a in p.aisles] == [("A1", 1, 5), ("A2", 2, 10)]
+    assert [w for w, _ in p.left_out] == ["a corridor 2.90 m wide on one side of a rack, wider than the widest "
+                                          "aisle between racks (2.00 m)"]
+    assert p.inferred["roi"][1] == "inferred" and p.inferred["end-margin"] == ("0.0", "inferred")
+    # a region given (the whole room) is the user's: every corridor in it is read, nothing left out
+    p = racks.propose(omap, Propose(slot_pitch=1.2, standoff=0.0, roi=[0.0, 0.0, 10.0, 10.0]))
     assert [(a.name, a.faces, a.slots) for a in p.aisles] == [("A1", 1, 5), ("A2", 2, 10), ("A3", 1, 5)]
+    assert not p.left_out and p.inferred["roi"] == ("0.0 0.0 10.0 10.0", "given")
     p = racks.propose(omap, Propose(slot_pitch=1.2, standoff=0.0, max_aisle_width=2.2))
     assert len(p.racks) == 2 and [a.name for a in p.aisles] == ["A1"]
     assert len(p.slots) == 10                                         # 6 m / 1.2 m on each of the two faces
@@ -165,7 +238,8 @@ def test_a_map_without_racks_is_refused_with_one_message(tmp_path, name):
     folder = map_folder(tmp_path, img)
     with pytest.raises(LayoutError) as exc:
         racks.propose(load_map(folder / "map.yaml"), cfg, str(folder / "map.yaml"))
-    assert str(exc.value).startswith(f"{folder / 'map.yaml'}: found no rack rows; expected rows of occupied rectangles")
+    assert str(exc.value).startswith(f"{folder / 'map.yaml'}: found no rack rows; saw ")
+    assert "rows of uprights" in str(exc.value) and "--rack-depth MIN MAX" in str(exc.value)
 
 
 # ---------------------------------------------------------------- score

@@ -259,18 +259,20 @@ class Propose:
     standoff: float = -0.1
     """metres from the rack face to a slot's point, positive into the aisle, negative into the rack
     (synth's slots and the hand annotations lie 0.1-0.35 m inside the rack; ingest snaps them to the aisle)"""
-    end_margin: NonNegativeFloat = 0.0
-    """metres of each face's ends left without a slot (0: slots fill the face, as synth draws them)"""
-    rack_depth: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)] = field(
-        default_factory=lambda: [0.7, 3.0])
-    """[min, max] metres across a rack row (two pallet rows deep included); thinner is a wall, deeper a block"""
+    end_margin: NonNegativeFloat | None = None
+    """metres of each face's ends left without a slot; null: inferred from the rack rows' ends (0 where every
+    row is a whole number of pitches long, the bays reaching its ends, as synth draws them; else half a pitch)"""
+    rack_depth: Annotated[list[PositiveFloat], Field(min_length=2, max_length=2)] | None = None
+    """[min, max] metres across a rack row (two pallet rows deep included); thinner is a wall, deeper a block;
+    null: inferred from the rows the map shows (0.4-1.25 x the deepest common depth, within 0.7-3.0 m)"""
     min_aisle_width: PositiveFloat = 1.2
     """metres; free space narrower than this between a rack face and the next obstacle is not an aisle"""
     max_aisle_width: PositiveFloat = 8.5
     """metres; free space wider than this in front of a rack face is open floor, not an aisle"""
     roi: Annotated[list[float], Field(min_length=4, max_length=4)] | None = None
     """[x_min, y_min, x_max, y_max] metres, map frame: look for racks only inside (offices, docks left out);
-    null: the whole map"""
+    null: inferred from the rack rows (what lies beyond them, and a corridor on a rack's outer side wider than
+    the widest aisle between two racks, left out and reported)"""
     orientation: Literal["auto"] | float = "auto"
     """direction of the rack rows, degrees from the map's x axis (only rows along it are read); "auto":
     the map's dominant direction, rows along it and across it"""

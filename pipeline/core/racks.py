@@ -19,22 +19,22 @@ The method, in the frame of the rack rows (the map turned by the dominant direct
 """
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+import dataclasses
+from dataclasses import dataclass, field
 
-import cv2
 import numpy as np
 from scipy import ndimage
 
 from ..config import LayoutError, Propose
 from .mapio import OccupancyMap
+from .rackframe import MIN_RACK, Frame, dominant_angle, free_reach, turn
+from .rackshapes import CLUTTER_M2, infer_depth, infer_end_margin, pitch_hint, rack_material, rack_rows
 
-CLUTTER_M2 = 1.0        # square metres: an obstacle smaller than this (a pillar, a box) is no rack
 SPECK_M2 = 0.05         # square metres: smaller than this (speckle) does not even block an aisle; a pillar does
-MIN_RACK = 2.0          # metres: a rack row is at least this long along its row
 GAP_FILL = 0.3          # metres: an aisle interrupted along a face for less than this (a leg) goes on
 MIN_FACE = 1.0          # metres: a piece of face shorter than this is a fragment, not a face
-OUTLINE_GAP = 0.4       # metres: a gap along a rack's outline up to this is bridged
+DEPTH_BOUNDS = (0.7, 3.0)   # metres: the widest range of rack depths read (rack_depth, given or inferred, within it)
+OUTER_SLACK = 0.5       # metres: a corridor on a rack's outer side up to this wider than the widest aisle is an aisle
 SLACK = 0.45            # metres past a face's median edge that legs and bumps may reach
 
 
@@ -72,69 +72,17 @@ class Proposal:
     slots: list[tuple[str, str, float, float]]     # (id, aisle, x, y), metres, map frame
     warnings: list[str]
     angle: float                                   # degrees: direction of the rack rows in the map frame
-
-
-# ---------------------------------------------------------------- the frame of the rack rows
-
-@dataclass(frozen=True)
-class Frame:
-    """Pixel (u, v) of the turned image -> map frame metres. u: column, v: row (down), edges at integers."""
-    inverse: np.ndarray      # (2, 3) affine: turned pixel -> original pixel
-    height: int              # rows of the original image
-    resolution: float
-    origin: tuple[float, float]
-
-    def to_map(self, uv: np.ndarray) -> np.ndarray:
-        uv = np.asarray(uv, float).reshape(-1, 2)
-        orig = uv @ self.inverse[:, :2].T + self.inverse[:, 2]            # (N, 2) original pixels
-        return np.stack([self.origin[0] + orig[:, 0] * self.resolution,
-                         self.origin[1] + (self.height - orig[:, 1]) * self.resolution], 1)
-
-
-def dominant_angle(body: np.ndarray, res: float) -> float:
-    """Degrees in [-45, 45): the direction of the rack rows and walls, modulo 90. Each outline of `body`
-    of at least MIN_RACK gets the angle of its least-area rectangle (cv2.minAreaRect: exact on a
-    staircase edge, where gradients are not), weighted by its perimeter; the answer is the peak of their
-    histogram in half-degree bins, refined by the weighted mean within a degree of it."""
-    contours, _ = cv2.findContours(body.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    angles, weights = [], []
-    for c in contours:
-        length = cv2.arcLength(c, True) * res
-        if length >= 2 * MIN_RACK:
-            # cv2's angle is in image coordinates (rows down): the map frame's is its negative
-            angles.append(-cv2.minAreaRect(c)[2] % 90.0)
-            weights.append(length)
-    if not angles:
-        return 0.0
-    a, w = np.array(angles), np.array(weights)
-    hist = np.bincount(np.minimum((a / 0.5).astype(int), 179), weights=w, minlength=180)
-    hist = hist + np.roll(hist, 1) + np.roll(hist, -1)                   # a peak that straddles two bins
-    peak = (hist.argmax() + 0.5) * 0.5
-    d = (a - peak + 45.0) % 90.0 - 45.0                                  # signed, around the peak
-    near = np.abs(d) <= 1.0
-    angle = peak + float(np.average(d[near], weights=w[near]))
-    return float((angle + 45.0) % 90.0 - 45.0)
-
-
-def turn(arrays: list[np.ndarray], angle: float, fill: list[int]) -> tuple[list[np.ndarray], np.ndarray]:
-    """The arrays turned so that `angle` (map frame degrees) lies along the image's x axis, on a canvas
-    that holds all of them; and the inverse affine (turned pixel -> original pixel)."""
-    h, w = arrays[0].shape
-    m = cv2.getRotationMatrix2D((w / 2, h / 2), -angle, 1.0)             # cv2: positive is anticlockwise on screen
-    cos, sin = abs(m[0, 0]), abs(m[0, 1])
-    nw, nh = int(math.ceil(h * sin + w * cos)), int(math.ceil(h * cos + w * sin))
-    m[0, 2] += nw / 2 - w / 2
-    m[1, 2] += nh / 2 - h / 2
-    out = [cv2.warpAffine(a.astype(np.uint8), m, (nw, nh), flags=cv2.INTER_NEAREST, borderValue=v).astype(bool)
-           for a, v in zip(arrays, fill)]
-    return out, cv2.invertAffineTransform(m)
+    inferred: dict = field(default_factory=dict)   # option -> (value, "inferred" or "given"), as the report prints them
+    left_out: list = field(default_factory=list)   # (what, (4, 2) corners, metres, map frame): read and left out
+    pitch_hint: tuple = (None, False)              # (metres, regular): the uprights' spacing, None when none seen
 
 
 # ---------------------------------------------------------------- masks
 
-def masks(omap: OccupancyMap, roi: list[float] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(free, solid, body), each (H, W) bool: free floor; what blocks an aisle (specks left out); what may
-    be a rack (clutter and the outside left out too). See the module's step 1."""
+def masks(omap: OccupancyMap, roi: list[float] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(free, solid, body, marks), each (H, W) bool: free floor; what blocks an aisle (specks left out); what
+    may be a rack (clutter and the outside left out too); the small marks that may be uprights (clutter and
+    specks, the outside left out). See the module's step 1."""
     data, res = omap.data, omap.meta.resolution
     free = (data >= 0) & (data < 50)                  # trinary 0; scale mode's values below the middle
     unknown = data < 0
@@ -144,8 +92,8 @@ def masks(omap: OccupancyMap, roi: list[float] | None) -> tuple[np.ndarray, np.n
     solid = ~free
     labels, n = ndimage.label(solid, structure=np.ones((3, 3)))
     area = np.bincount(labels.ravel(), minlength=n + 1) * res ** 2            # square metres
+    clutter = (area < CLUTTER_M2)[labels] & solid
     solid &= ~(area < SPECK_M2)[labels]
-    clutter = (area < CLUTTER_M2)[labels]
     if roi is not None:
         h, _ = data.shape
         ox, oy = omap.meta.origin[:2]
@@ -155,65 +103,10 @@ def masks(omap: OccupancyMap, roi: list[float] | None) -> tuple[np.ndarray, np.n
         inside = (cc + 0.5 >= c0) & (cc + 0.5 <= c1) & (rr + 0.5 >= r0) & (rr + 0.5 <= r1)
         solid |= ~inside
         outside |= ~inside
-    return free & ~solid, solid, solid & ~outside & ~clutter
+    return free & ~solid, solid, solid & ~outside & ~clutter, clutter & ~outside
 
 
 # ---------------------------------------------------------------- racks and faces, rows along v (image down)
-
-def runs(mask: np.ndarray) -> np.ndarray:
-    """(H, W) int: the length of the run of True, along each row, that every True pixel lies in."""
-    h, w = mask.shape
-    padded = np.zeros((h, w + 2), np.int8)
-    padded[:, 1:-1] = mask
-    d = np.diff(padded, axis=1)
-    starts, ends = np.nonzero(d == 1), np.nonzero(d == -1)          # row-major order: paired one to one
-    out = np.zeros((h, w), np.int32)
-    lengths = ends[1] - starts[1]
-    idx = np.repeat(np.arange(len(lengths)), lengths)
-    cols = np.arange(lengths.sum()) - np.repeat(np.cumsum(lengths) - lengths, lengths) + np.repeat(starts[1], lengths)
-    out[np.repeat(starts[0], lengths), cols] = lengths[idx]
-    return out
-
-
-def free_reach(solid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(left, right), each (H, W) int: free pixels from each pixel to the nearest solid one (or the edge)
-    leftwards and rightwards, the pixel itself counted."""
-    h, w = solid.shape
-    cols = np.broadcast_to(np.arange(w), (h, w))
-    last = np.maximum.accumulate(np.where(solid, cols, -1), axis=1)
-    nxt = np.minimum.accumulate(np.where(solid, cols, w)[:, ::-1], axis=1)[:, ::-1]
-    return cols - last, nxt - cols
-
-
-def morph(mask: np.ndarray, op: int, kernel: np.ndarray) -> np.ndarray:
-    """cv2's morphology with nothing beyond the image's edge (its default keeps what touches the edge)."""
-    return cv2.morphologyEx(mask.astype(np.uint8), op, kernel, borderType=cv2.BORDER_CONSTANT,
-                            borderValue=0).astype(bool)
-
-
-def rack_rows(body: np.ndarray, res: float, cfg: Propose) -> list[tuple[int, int, float, float, float]]:
-    """Rack rows running down the image: (v0, v1, left face u, right face u, bend in pixels) each."""
-    along = max(3, int(round(MIN_RACK / res)))
-    bridge = np.ones((max(3, int(round(OUTLINE_GAP / res)) | 1), 1), np.uint8)
-    line = np.ones((along, 1), np.uint8)
-    closed = morph(body, cv2.MORPH_CLOSE, bridge)                                    # gaps in an outline, along it
-    tall = morph(closed, cv2.MORPH_OPEN, line)
-    width = runs(tall)
-    lo, hi = cfg.rack_depth[0] / res, cfg.rack_depth[1] / res
-    rack = tall & (width >= lo) & (width <= hi)
-    rack = morph(rack, cv2.MORPH_OPEN, line)
-    labels, n = ndimage.label(rack)
-    out = []
-    for k, sl in enumerate(ndimage.find_objects(labels)):
-        sub = labels[sl] == k + 1
-        rows = np.nonzero(sub.any(1))[0]
-        left = sub[rows].argmax(1) + sl[1].start                           # first pixel of each row
-        right = sl[1].start + sub.shape[1] - sub[rows][:, ::-1].argmax(1)  # one past the last
-        bend = float(np.percentile(left + right, 90) - np.percentile(left + right, 10)) / 2
-        out.append((sl[0].start + int(rows[0]), sl[0].start + int(rows[-1]) + 1,
-                    float(np.median(left)), float(np.median(right)), bend))
-    return out
-
 
 def face_pieces(reach: np.ndarray, v0: int, v1: int, res: float, cfg: Propose) -> list[tuple[int, int, float]]:
     """Pieces of one face that open onto an aisle: (v0, v1, narrowest width in metres) each, from the free
@@ -244,14 +137,14 @@ class _Piece:
     aisle: int = -1
 
 
-def read_orientation(solid: np.ndarray, body: np.ndarray, res: float, cfg: Propose, orient: int):
-    """Racks and face pieces of one orientation (arrays already transposed for orient 1)."""
-    racks = rack_rows(body, res, cfg)
+def read_faces(solid: np.ndarray, rows: list, res: float, cfg: Propose, orient: int):
+    """Face pieces of one orientation's rack rows (arrays already transposed for orient 1), and notes on faces
+    with too little free space in front of them."""
     left, right = free_reach(solid)
     slack = int(round(SLACK / res))
     pieces, notes = [], []
     w = solid.shape[1]
-    for k, (v0, v1, ul, ur, _) in enumerate(racks):
+    for k, (v0, v1, ul, ur, _) in enumerate(rows):
         for side, u_face in ((-1, ul), (+1, ur)):
             col = int(round(u_face)) - 1 - slack if side < 0 else int(round(u_face)) + slack
             if not 0 <= col < w:
@@ -267,7 +160,7 @@ def read_orientation(solid: np.ndarray, body: np.ndarray, res: float, cfg: Propo
                 span = float(np.median(reach[a - v0:b - v0]))
                 band = (u_face - span, u_face) if side < 0 else (u_face, u_face + span)
                 pieces.append(_Piece(orient, k, u_face, side, a, b, width, band))
-    return racks, pieces, notes
+    return pieces, notes
 
 
 def group_aisles(pieces: list[_Piece], res: float, cfg: Propose) -> int:
@@ -318,9 +211,10 @@ def to_turned(uv: np.ndarray, orient: int) -> np.ndarray:
 # ---------------------------------------------------------------- the proposal
 
 def propose(omap: OccupancyMap, cfg: Propose, source: str = "the map", vehicle_width: float = 0.0) -> Proposal:
-    """Racks, faces, aisles and slots of the map; a LayoutError naming `source` when it shows no racks."""
+    """Racks, faces, aisles and slots of the map, with the options it inferred; a LayoutError naming `source`
+    when it shows no racks."""
     res = omap.meta.resolution
-    free, solid, body = masks(omap, cfg.roi)
+    free, solid, body, marks = masks(omap, cfg.roi)
     if cfg.orientation == "auto":
         angle = dominant_angle(body, res)
         orients = (0, 1)
@@ -329,28 +223,101 @@ def propose(omap: OccupancyMap, cfg: Propose, source: str = "the map", vehicle_w
     if abs(angle) < 0.25:
         angle, inverse = 0.0, np.array([[1.0, 0, 0], [0, 1.0, 0]])
     else:
-        (solid, body), inverse = turn([solid, body], angle, [1, 0])
+        (solid, body, marks), inverse = turn([solid, body, marks], angle, [1, 0, 0])
     frame = Frame(inverse, omap.data.shape[0], res, tuple(omap.meta.origin[:2]))
 
-    racks, pieces, notes = [], [], []
+    views = []                                       # per orientation: (orient, solid with the racks, rows, uprights)
     for o in orients:
-        r, p, n = read_orientation(solid if o == 0 else solid.T, body if o == 0 else body.T, res, cfg, o)
+        s, b, m = (solid, body, marks) if o == 0 else (solid.T, body.T, marks.T)
+        material, ups = rack_material(b, m, res, (cfg.rack_depth or DEPTH_BOUNDS)[1], cfg.min_aisle_width,
+                                      vehicle_width)
+        views.append((o, s | material, rack_rows(material, res, tuple(cfg.rack_depth or DEPTH_BOUNDS)), ups))
+    cfg, inferred = resolve(cfg, [r for v in views for r in v[2]], res)
+    lo, hi = cfg.rack_depth
+    racks, pieces, notes, dropped = [], [], [], []
+    for o, s, rows, _ in views:
+        kept = [r for r in rows if lo <= (r[3] - r[2]) * res <= hi]
+        dropped += [(o, r) for r in rows if not lo <= (r[3] - r[2]) * res <= hi]
+        p, n = read_faces(s, kept, res, cfg, o)
         for x in p:                                  # rack indices over both orientations
             x.rack += len(racks)
-        notes += [(o, k + len(racks), s, t) for o, k, s, t in n]
-        racks += [(o, *x) for x in r]
+        notes += [(o, k + len(racks), sd, t) for o, k, sd, t in n]
+        racks += [(o, *x) for x in kept]
         pieces += p
     if not racks:
-        raise LayoutError(
-            f"{source}: found no rack rows; expected rows of occupied rectangles {cfg.rack_depth[0]}-"
-            f"{cfg.rack_depth[1]} m deep (propose.rack_depth) and at least {MIN_RACK} m long, with aisles between "
-            f"them (an open floor or a maze of walls is not read as racks; propose.roi limits the search)")
+        raise LayoutError(nothing_read(source, views, res, cfg))
     if not pieces:
         raise LayoutError(
             f"{source}: found {len(racks)} rack rows but no face that opens onto an aisle; expected free space "
-            f"{cfg.min_aisle_width}-{cfg.max_aisle_width} m wide (propose.min_aisle_width, max_aisle_width) "
+            f"{cfg.min_aisle_width}-{cfg.max_aisle_width} m wide (--min-aisle-width, --max-aisle-width) "
             f"in front of at least one rack face, over at least {MIN_FACE} m")
-    return assemble(racks, pieces, notes, frame, angle, res, cfg, vehicle_width)
+    left_out = [(f"a row {(r[3] - r[2]) * res:.2f} m deep, outside the rack depth {lo}-{hi} m",
+                 frame.to_map(to_turned([(r[2], r[0]), (r[3], r[0]), (r[3], r[1]), (r[2], r[1])], o)))
+                for o, r in dropped]
+    if inferred.get("roi", ("", ""))[1] == "inferred":
+        pieces, outer = leave_out_outer(pieces, res, cfg)
+        left_out += [(what, frame.to_map(to_turned(c, o))) for what, c, o in outer]
+    p = assemble(racks, pieces, notes, frame, angle, res, cfg, vehicle_width)
+    major = int(np.argmax([sum(r[2] - r[1] for r in racks if r[0] == o) for o in (0, 1)]))
+    spacing = np.concatenate([v[3].spacings for v in views if v[0] == major] or [np.zeros(0)])
+    roi = p.slots and [float(f) for f in region_of(p)]
+    if roi and inferred["roi"][1] == "inferred":
+        inferred["roi"] = (" ".join(f"{v:.2f}" for v in roi), "inferred")
+    return dataclasses.replace(p, inferred=inferred, left_out=left_out, pitch_hint=pitch_hint(spacing, res))
+
+
+def resolve(cfg: Propose, rows: list, res: float) -> tuple[Propose, dict]:
+    """The settings with rack_depth and end_margin filled in where they are null, from the rows read with the
+    widest depth range; and option -> (value text, "inferred" or "given") for the report."""
+    depth = cfg.rack_depth or list(infer_depth(rows, res, DEPTH_BOUNDS))
+    fitting = [r for r in rows if depth[0] <= (r[3] - r[2]) * res <= depth[1]]
+    margin = cfg.end_margin if cfg.end_margin is not None else infer_end_margin(fitting, res, cfg.slot_pitch)
+    how = {True: "given", False: "inferred"}
+    inferred = {"pitch": (f"{cfg.slot_pitch}", "given"),
+                "end-margin": (f"{margin}", how[cfg.end_margin is not None]),
+                "rack-depth": (f"{depth[0]} {depth[1]}", how[cfg.rack_depth is not None]),
+                "roi": (" ".join(f"{v}" for v in cfg.roi) if cfg.roi else "the whole map", how[cfg.roi is not None])}
+    return dataclasses.replace(cfg, rack_depth=list(depth), end_margin=margin), inferred
+
+
+def leave_out_outer(pieces: list[_Piece], res: float, cfg: Propose):
+    """The pieces kept, and (what, (4, 2) turned corners, orient) of those left out: a corridor with rack faces
+    on one side only (a wall or open floor on the other) wider by more than OUTER_SLACK than the widest
+    corridor with faces on both sides is open floor beside the racks, not an aisle."""
+    n = group_aisles(pieces, res, cfg)
+    sides = [{p.side for p in pieces if p.aisle == a} for a in range(n)]
+    span = [np.median([p.band[1] - p.band[0] for p in pieces if p.aisle == a]) * res for a in range(n)]
+    both = [w for w, sd in zip(span, sides) if len(sd) == 2]
+    if not both:
+        return pieces, []
+    widest = max(both)
+    drop = {a for a in range(n) if len(sides[a]) == 1 and span[a] > widest + OUTER_SLACK}
+    outer = [(f"a corridor {span[p.aisle]:.2f} m wide on one side of a rack, wider than the widest aisle between "
+              f"racks ({widest:.2f} m)", to_turned([(p.band[0], p.v0), (p.band[1], p.v0), (p.band[1], p.v1),
+                                                    (p.band[0], p.v1)], p.orient), p.orient)
+             for p in pieces if p.aisle in drop]
+    return [p for p in pieces if p.aisle not in drop], outer
+
+
+def region_of(p: Proposal) -> tuple[float, float, float, float]:
+    """[x_min, y_min, x_max, y_max] metres, map frame: the racks that hold a face and the slots, the region the
+    proposal read (as --roi would give it)."""
+    used = {f.rack for f in p.faces}
+    pts = np.concatenate([r.corners for r in p.racks if r.name in used] + [np.array([s[2:] for s in p.slots])])
+    return (*np.floor(pts.min(0) * 10) / 10, *np.ceil(pts.max(0) * 10) / 10)
+
+
+def nothing_read(source: str, views: list, res: float, cfg: Propose) -> str:
+    """The one message of a map that shows no rack row: what it saw and which option would change that."""
+    lo, hi = cfg.rack_depth
+    rows = [(r[3] - r[2]) * res for v in views for r in v[2]]
+    long = [(r[3] - r[2]) * res for o, s, _, _ in views for r in rack_rows(s, res, (0.0, 1e9))]
+    uprights = sum(len(v[3].rows) for v in views)
+    depths = ", ".join(f"{d:.2f}" for d in sorted(set(np.round(rows or long, 2)))[:6]) or "none"
+    return (f"{source}: found no rack rows; saw {len(long)} blocks or closed outlines at least {MIN_RACK} m long "
+            f"and {uprights} rows of uprights, of depths (m) {depths}; expected rows {lo}-{hi} m deep "
+            f"(--rack-depth MIN MAX changes that) with aisles {cfg.min_aisle_width}-{cfg.max_aisle_width} m wide "
+            f"between them (--min-aisle-width, --max-aisle-width; --roi limits the search to the racks)")
 
 
 def assemble(racks, pieces, notes, frame: Frame, angle: float, res: float, cfg: Propose,

@@ -50,13 +50,37 @@ def report_text(p: Proposal, name: str, settings) -> str:
     cfg = settings.propose
     lines = [f"# Proposed tasks for {name}", "",
              f"{len(p.racks)} rack rows, {len(p.faces)} faces onto {len(p.aisles)} aisles, {len(p.slots)} slots "
-             f"(pitch {cfg.slot_pitch} m, standoff {cfg.standoff} m, end margin {cfg.end_margin} m; rack rows at "
-             f"{p.angle:.2f} degrees in the map frame).", "",
-             "| aisle | faces | slots | narrowest (m) | centre (x, y) |", "|---|---|---|---|---|"]
+             f"(pitch {cfg.slot_pitch} m, standoff {cfg.standoff} m; rack rows at {p.angle:.2f} degrees in the map "
+             f"frame).", "", "## Options", "", "| option | value | |", "|---|---|---|"]
+    lines += [f"| --{k} | {v} | {how} |" for k, (v, how) in p.inferred.items()]
+    lines += ["", "Every inferred value can be given instead (the option, or the propose section of layout.yaml).",
+              "", "| aisle | faces | slots | narrowest (m) | centre (x, y) |", "|---|---|---|---|---|"]
     lines += [f"| {a.name} | {a.faces} | {a.slots} | {a.width:.2f} | {a.centre[0]:.2f}, {a.centre[1]:.2f} |"
               for a in p.aisles]
-    lines += ["", "## Unsure of", ""] + ([f"- {w}" for w in p.warnings] or ["- nothing"])
+    lines += ["", "## Left out (gray in the preview)", ""] + (
+        [f"- {what}, at x {c[:, 0].min():.2f}..{c[:, 0].max():.2f}, y {c[:, 1].min():.2f}..{c[:, 1].max():.2f}"
+         for what, c in p.left_out] or ["- nothing"])
+    lines += ["", "## Unsure of", ""] + ([f"- {w}" for w in notes_of(p)] or ["- nothing"])
     return "\n".join(lines) + "\n"
+
+
+def pitch_note(p: Proposal) -> str | None:
+    """The pitch the uprights suggest, as the report and the console say it; None when no upright row was seen."""
+    pitch, regular = p.pitch_hint
+    if pitch is None:
+        return None
+    given = float(p.inferred.get("pitch", ("0", ""))[0])
+    if regular:
+        return f"the uprights stand {pitch} m apart: a bay of {pitch} m (the pitch given is {given} m)"
+    return f"pitch unsure: the uprights' spacing is irregular (median {pitch} m; the pitch given is {given} m)"
+
+
+def notes_of(p: Proposal) -> list[str]:
+    """The warnings, and the pitch suggestion when the uprights' spacing is irregular or differs from the pitch."""
+    note, (pitch, regular) = pitch_note(p), p.pitch_hint
+    given = float(p.inferred.get("pitch", ("0", ""))[0])
+    odd = note is not None and (not regular or abs(pitch - given) > 0.1 * given)
+    return p.warnings + ([note] if odd else [])
 
 
 def preview_png(omap: OccupancyMap, p: Proposal, name: str, path: Path) -> np.ndarray:
@@ -70,6 +94,10 @@ def preview_png(omap: OccupancyMap, p: Proposal, name: str, path: Path) -> np.nd
     scale = 10.0 / max(h, w)
     fig, ax = plt.subplots(figsize=(max(4.0, w * scale + 1.5), max(4.0, h * scale + 1.0)), dpi=120)
     ax.imshow(gray, cmap="gray", vmin=0, vmax=1, extent=(ox, ox + w * res, oy, oy + h * res), interpolation="nearest")
+    for _, corners in p.left_out:                  # read and left out: gray, dashed
+        c = np.vstack([corners, corners[:1]])
+        ax.fill(c[:, 0], c[:, 1], color="0.5", alpha=0.3, lw=0)
+        ax.plot(c[:, 0], c[:, 1], color="0.4", lw=0.8, ls="--")
     for r in p.racks:
         c = np.vstack([r.corners, r.corners[:1]])
         ax.plot(c[:, 0], c[:, 1], color="tab:orange", lw=0.8)
@@ -169,14 +197,21 @@ def run(layout_dir, artifacts_root=None, overrides: dict | None = None, write: P
         rgb = preview_png(omap, p, layout_dir.resolve().name, paths.propose_preview(out))
         write_text(paths.propose_report(out), report_text(p, layout_dir.resolve().name, settings))
         log.image("/preview", rgb)
-        for w in p.warnings:
+        for w in notes_of(p) + [f"left out: {what}" for what, _ in p.left_out]:
             log.info(w)
         log.metrics({"racks": len(p.racks), "faces": len(p.faces), "aisles": len(p.aisles), "slots": len(p.slots),
                      "slots_per_aisle": {a.name: a.slots for a in p.aisles}, "warnings": len(p.warnings),
+                     "inferred": {k: v for k, (v, how) in p.inferred.items() if how == "inferred"},
+                     "left_out": len(p.left_out), "pitch_hint": p.pitch_hint[0],
                      "angle_deg": p.angle, "written": str(target)})
         print(f"propose {layout_dir.resolve().name}: {len(p.racks)} racks, {len(p.aisles)} aisles, {len(p.slots)} "
               f"slots ({', '.join(f'{a.name}: {a.slots}' for a in p.aisles)}) -> {target}; preview and report in "
               f"{paths.propose_dir(out)}")
-        for w in p.warnings:
+        print("  options: " + ", ".join(f"--{k} {v} ({how})" for k, (v, how) in p.inferred.items()))
+        for what, _ in p.left_out:
+            print(f"  left out: {what}")
+        if pitch_note(p):
+            print(f"  pitch: {pitch_note(p)}")
+        for w in notes_of(p):
             print(f"  unsure: {w}")
     return p
