@@ -204,6 +204,20 @@ def test_two_racks_make_one_aisle_with_both_faces(tmp_path):
     assert p.aisles[0].width == pytest.approx(2.0, abs=0.06)
 
 
+def test_a_corridor_beside_a_rack_along_a_third_of_its_face_is_left_out_and_said(tmp_path):
+    """The left rack's outer corridor (2.3 m to the wall, an aisle in the test above) blocked along 4 of its
+    6 m: what is left is floor beside the rack, not an aisle; a region given reads it again."""
+    img = two_racks()
+    img[40:120, 4:40] = WALL
+    omap = load_map(map_folder(tmp_path, img) / "map.yaml")
+    p = racks.propose(omap, Propose(slot_pitch=1.2, standoff=0.0))
+    assert [(a.name, a.faces, a.slots) for a in p.aisles] == [("A1", 2, 10)]
+    assert "a corridor 2.30 m wide on one side of a rack, along less than half of its rack's face" in \
+        [w for w, _ in p.left_out]
+    p = racks.propose(omap, Propose(slot_pitch=1.2, standoff=0.0, roi=[0.0, 0.0, 10.0, 10.0]))
+    assert len(p.aisles) == 3
+
+
 def test_a_narrow_gap_is_no_aisle_and_is_reported(tmp_path):
     omap = load_map(map_folder(tmp_path, two_racks(gap_px=12)) / "map.yaml")
     p = racks.propose(omap, Propose(slot_pitch=1.2, max_aisle_width=3.0))

@@ -255,7 +255,7 @@ def propose(omap: OccupancyMap, cfg: Propose, source: str = "the map", vehicle_w
                  frame.to_map(to_turned([(r[2], r[0]), (r[3], r[0]), (r[3], r[1]), (r[2], r[1])], o)))
                 for o, r in dropped]
     if inferred.get("roi", ("", ""))[1] == "inferred":
-        pieces, outer = leave_out_outer(pieces, res, cfg)
+        pieces, outer = leave_out_outer(pieces, racks, res, cfg)
         left_out += [(what, frame.to_map(to_turned(c, o))) for what, c, o in outer]
     p = assemble(racks, pieces, notes, frame, angle, res, cfg, vehicle_width)
     major = int(np.argmax([sum(r[2] - r[1] for r in racks if r[0] == o) for o in (0, 1)]))
@@ -280,23 +280,32 @@ def resolve(cfg: Propose, rows: list, res: float) -> tuple[Propose, dict]:
     return dataclasses.replace(cfg, rack_depth=list(depth), end_margin=margin), inferred
 
 
-def leave_out_outer(pieces: list[_Piece], res: float, cfg: Propose):
-    """The pieces kept, and (what, (4, 2) turned corners, orient) of those left out: a corridor with rack faces
-    on one side only (a wall or open floor on the other) wider by more than OUTER_SLACK than the widest
-    corridor with faces on both sides is open floor beside the racks, not an aisle."""
+def leave_out_outer(pieces: list[_Piece], racks: list, res: float, cfg: Propose):
+    """The pieces kept, and (what, (4, 2) turned corners, orient) of those left out. A corridor with rack faces
+    on one side only (a wall, clutter or open floor on the other) is an aisle only when it is like the aisles
+    between racks: no more than OUTER_SLACK wider than the widest of them, along at least half of its racks'
+    faces, and clear (its narrowest at least half its typical width); else it is floor beside the racks."""
     n = group_aisles(pieces, res, cfg)
-    sides = [{p.side for p in pieces if p.aisle == a} for a in range(n)]
-    span = [np.median([p.band[1] - p.band[0] for p in pieces if p.aisle == a]) * res for a in range(n)]
-    both = [w for w, sd in zip(span, sides) if len(sd) == 2]
+    of = [[p for p in pieces if p.aisle == a] for a in range(n)]
+    span = [float(np.median([p.band[1] - p.band[0] for p in ps])) * res for ps in of]
+    both = [w for w, ps in zip(span, of) if len({p.side for p in ps}) == 2]
     if not both:
         return pieces, []
-    widest = max(both)
-    drop = {a for a in range(n) if len(sides[a]) == 1 and span[a] > widest + OUTER_SLACK}
-    outer = [(f"a corridor {span[p.aisle]:.2f} m wide on one side of a rack, wider than the widest aisle between "
-              f"racks ({widest:.2f} m)", to_turned([(p.band[0], p.v0), (p.band[1], p.v0), (p.band[1], p.v1),
-                                                    (p.band[0], p.v1)], p.orient), p.orient)
-             for p in pieces if p.aisle in drop]
-    return [p for p in pieces if p.aisle not in drop], outer
+    widest, why = max(both), {}
+    for a, ps in enumerate(of):
+        face = sum(racks[k][2] - racks[k][1] for k in {p.rack for p in ps})              # pixels along the racks
+        if len({p.side for p in ps}) == 2:
+            continue
+        if span[a] > widest + OUTER_SLACK:
+            why[a] = f"wider than the widest aisle between racks ({widest:.2f} m)"
+        elif sum(p.v1 - p.v0 for p in ps) < 0.5 * face:
+            why[a] = "along less than half of its rack's face"
+        elif min(p.width for p in ps) < 0.5 * span[a]:
+            why[a] = f"narrowed to {min(p.width for p in ps):.2f} m by what stands in it"
+    outer = [(f"a corridor {span[p.aisle]:.2f} m wide on one side of a rack, {why[p.aisle]}",
+              to_turned([(p.band[0], p.v0), (p.band[1], p.v0), (p.band[1], p.v1), (p.band[0], p.v1)], p.orient),
+              p.orient) for p in pieces if p.aisle in why]
+    return [p for p in pieces if p.aisle not in why], outer
 
 
 def region_of(p: Proposal) -> tuple[float, float, float, float]:
