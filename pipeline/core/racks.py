@@ -309,8 +309,8 @@ def leave_out_outer(pieces: list[_Piece], racks: list, res: float, cfg: Propose)
 
 
 def region_of(p: Proposal) -> tuple[float, float, float, float]:
-    """[x_min, y_min, x_max, y_max] metres, map frame: the racks that hold a face and the slots, the region the
-    proposal read (as --roi would give it)."""
+    """[x_min, y_min, x_max, y_max] metres, map frame, to 0.1 m outwards: what the racks that hold a face and
+    the slots span (printed as the inferred --roi; given back, every corridor inside it is read)."""
     used = {f.rack for f in p.faces}
     pts = np.concatenate([r.corners for r in p.racks if r.name in used] + [np.array([s[2:] for s in p.slots])])
     return (*np.floor(pts.min(0) * 10) / 10, *np.ceil(pts.max(0) * 10) / 10)
