@@ -14,9 +14,10 @@ setup: .venv/.installed
 	.venv/bin/pip install --quiet --quiet -e '.[test]'
 	touch $@
 
-# A tasks.yaml proposed from LAYOUT's map.yaml: LAYOUT/tasks.proposed.yaml, or WRITE= a new layout folder.
+# A tasks.yaml proposed from LAYOUT's map.yaml: LAYOUT/tasks.proposed.yaml, or WRITE= a new layout folder;
+# PITCH= the building's bay (metres of rack face per pallet slot); the rest is inferred and printed.
 propose: setup
-	$(PY) -m pipeline propose $(LAYOUT_DIR) $(if $(WRITE),--write $(WRITE))
+	$(PY) -m pipeline propose $(LAYOUT_DIR) $(if $(PITCH),--pitch $(PITCH)) $(if $(WRITE),--write $(WRITE))
 
 # One floor model pretrained on many synthetic floors: OUT= its folder (default artifacts/pretrained).
 pretrain: setup
