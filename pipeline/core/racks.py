@@ -7,15 +7,20 @@ The method, in the frame of the rack rows (the map turned by the dominant direct
 1. masks: `solid` is every pixel that is not free (unknown too), less specks (components under
    SPECK_M2), plus everything outside the region of interest; `body` is `solid` less clutter (under
    CLUTTER_M2: unknown blobs, pillars, boxes) and less the unknown that reaches the image's edge (the
-   outside of the building). A pillar in front of a face blocks its slots; a speck does not.
-2. racks: an opening of `body` with a line as long as MIN_RACK keeps what runs along the rows; of that,
-   the runs across the rows between rack_depth's min and max are rack rows (a wall is thinner, an office
-   block deeper). A face is the median edge of a row's pixels, so gapped outlines and legs do not move it.
+   outside of the building); `marks` is the clutter and specks, the small marks uprights may be. A pillar
+   in front of a face blocks its slots; a speck does not.
+2. racks: core/rackshapes.py's one rule reads blocks, gapped outlines around a free or unknown inside, and
+   rows of uprights alike as rack; of that, what runs MIN_RACK along the rows and lies between rack_depth's
+   min and max across them is a rack row (a wall is thinner, an office block deeper). Rows are read 0.7-3.0
+   m deep first, and the depth range, when not given, is inferred from them, as is the end margin. A face
+   is the median edge of a row's pixels, so gapped outlines and legs do not move it.
 3. faces: from each face, the free run across the rows to the next solid pixel, per pixel along the
    face; where it is between min_aisle_width and max_aisle_width the face opens onto an aisle.
 4. aisles: faces whose corridors cover the same band across the rows are one aisle, also over a
    cross-aisle (a corridor gap along the rows of at most max_aisle_width), as a rack column's blocks.
 5. slots: round((face - 2 end_margin) / slot_pitch) slots centred on each face, `standoff` from it.
+Without a region of interest given, a corridor with rack faces on one side only is left out unless it is
+like the aisles between racks (leave_out_outer); what was left out comes back in the Proposal, drawn.
 """
 from __future__ import annotations
 
