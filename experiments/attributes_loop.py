@@ -9,7 +9,10 @@ and charge to `--charge-to`, `--per-charger` vehicles at a charger at a time.
 
 Usage:
   python experiments/attributes_loop.py run WORK OUT.jsonl LAYOUT_DIR... [--fleets 8 16] [--seeds 10]
-                                        [--hours 4] [--share 0.8]     one line per shift; a rerun skips done ones
+                                        [--hours 4] [--share 0.8] [--model PROMOTED]
+                                                                      one line per shift; a rerun skips done ones;
+                                                                      --model: the promoted networks of the (one)
+                                                                      layout given decide too, as policy "model"
   python experiments/attributes_loop.py report OUT.jsonl MD            the level and paired tables (markdown)
 """
 from __future__ import annotations
@@ -76,6 +79,10 @@ def run(args) -> None:
         folder = with_chargers(layout, work)
         settings = load_settings(folder)
         plan = load_plan(work / "artifacts" / folder.name, settings, str(folder / "tasks.yaml"))
+        model = None
+        if args.model:                      # the card names the layout and its slots; chargers do not change them
+            from pipeline.artifacts.policy import load_policy
+            model = load_policy(work / "artifacts" / folder.name, plan.grid, Path(args.model))
         base = dataclasses.replace(settings.simulate, hours=args.hours, scene_seconds=0.0, urgent_share=0.2,
                                    priority_share=0.2, battery=True, battery_start=list(args.battery_start),
                                    charge_to=args.charge_to, vehicles_per_charger=args.per_charger)
@@ -83,12 +90,12 @@ def run(args) -> None:
             cfg = dataclasses.replace(base, vehicles=vehicles)
             cfg = dataclasses.replace(cfg, task_rate_per_hour=round(args.share * capacity_per_hour(plan, cfg), 1))
             for seed in range(SEEDS_FROM, SEEDS_FROM + args.seeds):
-                for policy in POLICIES:
+                for policy in POLICIES + (("model",) if model is not None else ()):
                     key = [folder.name, vehicles, seed, policy]
                     if tuple(key) in done:
                         continue
                     cpu = time.process_time()
-                    summary = shift(plan, cfg, policy, seed, settings=settings)
+                    summary = shift(plan, cfg, policy, seed, model=model, settings=settings)
                     summary["cpu_s"] = round(time.process_time() - cpu, 3)
                     with out.open("a") as f:
                         f.write(json.dumps({"key": key, "summary": summary}) + "\n")
@@ -108,14 +115,16 @@ def report(args) -> None:
         lines += [f"### {layout}, {vehicles} vehicles, {any_run['task_rate_per_hour']:g} tasks/h, "
                   f"{any_run['hours']:g} h, {len(by.get('oracle', {}))} seeds", "",
                   "| policy | " + " | ".join(t for _, t, _ in SHOWN) + " |", "|---|" + "---:|" * len(SHOWN)]
-        for policy in POLICIES:
+        for policy in POLICIES + (("model",) if "model" in by else ()):
             runs = list(by.get(policy, {}).values())
             lines.append(f"| {policy} | " + " | ".join(cell([s.get(k) for s in runs], f) for k, _, f in SHOWN) + " |")
-        for base in ("std", "opentcs"):
-            seeds = sorted(set(by.get("oracle", {})) & set(by.get(base, {})))
-            diffs = [cell([_minus(by["oracle"][s].get(k), by[base][s].get(k)) for s in seeds], f, signed=True)
+        for a, base in (("oracle", "std"), ("oracle", "opentcs"), ("model", "oracle")):
+            seeds = sorted(set(by.get(a, {})) & set(by.get(base, {})))
+            if not seeds:
+                continue
+            diffs = [cell([_minus(by[a][s].get(k), by[base][s].get(k)) for s in seeds], f, signed=True)
                      for k, _, f in SHOWN]
-            lines.append(f"| oracle - {base}, paired | " + " | ".join(diffs) + " |")
+            lines.append(f"| {a} - {base}, paired | " + " | ".join(diffs) + " |")
         lines.append("")
     Path(args.md).write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -138,6 +147,7 @@ def main() -> None:
     r.add_argument("--share", type=float, default=0.8)
     r.add_argument("--battery-start", type=float, nargs=2, default=[0.4, 0.8])
     r.add_argument("--charge-to", type=float, default=0.9)
+    r.add_argument("--model", help="a promoted folder of the layout given: its networks decide too")
     r.add_argument("--per-charger", type=int, default=2)
     q = sub.add_parser("report")
     q.add_argument("out")

@@ -200,3 +200,17 @@ def test_make_layout_with_train_attributes_gives_the_promoted_model_a_head_that_
     with_attrs = batchable(frame, s, grid, None, (rule, req.attrs))
     ours, theirs = accuracy(new, with_attrs), accuracy(old, with_attrs)
     assert ours > theirs + 0.2, (ours, theirs)
+
+
+def test_a_pretrained_start_gains_the_head_when_train_attributes_asks(grid):
+    """The pretrained floor model has no head: a layout with train.attributes fine-tunes it with one (trained with
+    the rest of the network, since the floor is new to it), at the floor's own stride."""
+    from pipeline.core.model import ModelConfig
+    from pipeline.core.pretrain import pretrained_config
+    saved = ModelConfig(preset="floor", coords="cells", blocks="pool", stride=4).to_dict()
+    assert "attributes" not in saved
+    frame = frame_of(grid)
+    train = Settings().train
+    assert pretrained_config(saved, train, frame).attributes is False
+    cfg = pretrained_config(saved, dataclasses.replace(train, attributes=True), frame)
+    assert cfg.attributes is True and cfg.preset == "floor" and cfg.blocks == "pool"

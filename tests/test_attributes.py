@@ -225,14 +225,17 @@ def test_decision_messages_carry_the_attributes_and_the_charge(grid):
 
 # ---------------------------------------------------------------- the model, within what the upper levels leave
 
-def test_the_promoted_model_decides_within_the_upper_levels(grid, paper):
-    """The committed paper_two_aisle model on states with attributes: a charge or a lone task left needs no
-    network; the rest it decides among the tasks the upper levels leave, as the extended rule does."""
+def test_a_model_without_the_attribute_head_decides_within_the_upper_levels(grid, paper):
+    """The committed paper_two_aisle model without its attribute head (the network it was before it gained one:
+    only the head trained) on states with attributes: a charge or a lone task left needs no network; the rest it
+    decides among the tasks the upper levels leave, as the extended rule does."""
     from pipeline.artifacts.policy import load_policy
     from conftest import REPO
     layout, artifacts = paper                     # segment.npz is not committed: the fixture's, for the regions
     model = load_policy(artifacts / layout.name, grid, REPO / "artifacts" / "paper_two_aisle" / "promoted")
     model.export_one = False
+    for net in model.nets.values():
+        net.attribute_head = None
     rule = Hierarchy(grid)
     s, req = drawn(grid, n=2000, pending=5, seed=3)
     req.attrs = random_attrs(2000, 5, 7)
@@ -288,6 +291,8 @@ def test_accuracy_by_attribute_class_on_the_committed_model(paper, paper_grid):
                      load_regions(artifacts / layout.name), frame)[0]
     cfg = Settings()
     cfg = dataclasses.replace(cfg, mix=dataclasses.replace(cfg.mix, states=600))
+    from pipeline.core.attrhead import reads_attributes
+    assert reads_attributes(net)                  # the committed model reads them (docs/attributes.md, "The network")
     got = accuracy_by_class(net, paper_grid, frame, Scenario("s2", 4, 5, 1, 1), cfg)
     assert set(got) == {"any", "at_risk", "mixed_priority", "low_battery"}
     assert got["any"]["states"] == 600 and all(0 < v["states"] < 600 for k, v in got.items() if k != "any")

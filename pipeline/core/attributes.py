@@ -209,9 +209,10 @@ class Hierarchy:
     def features(self, req) -> np.ndarray:
         """(N, P, len(FEATURES)) float32 what a network that reads attributes gets of each pending task (docs/
         attributes.md, "The network"): whether the vehicle can finish it (open), whether it is at risk, whether it
-        is the earliest due of the open tasks at risk and of all the open ones, whether its class is the highest
-        of the open tasks, its class, due time and slack (scaled, clipped), and the vehicle's battery. A state
-        without attributes gives every task PLAIN."""
+        is the earliest due of the open tasks at risk and of all the open ones with a due time, whether its class
+        is the highest of the open tasks, its class, due time and slack (scaled, clipped), and the vehicle's
+        battery. The due time and slack of a task not at risk read as none unless rule.order has "deadline". A
+        state without attributes gives every task PLAIN."""
         n, p = req.pending.shape
         if req.attrs is None:
             return np.broadcast_to(np.asarray(PLAIN, np.float32), (n, p, len(PLAIN))).copy()
@@ -222,13 +223,18 @@ class Hierarchy:
         slack = due - (self.path_m(req) / self.settings.simulate.speed_empty if timed.any() else 0.0)
         risky = timed & (slack < self.rule.at_risk_s)
         first_risky = risky & (due == np.where(risky, due, np.inf).min(1, keepdims=True))
-        first_due = timed & (due == due.min(1, keepdims=True))
+        # Only levels of rule.order order tasks by these: a due time not at risk orders nothing unless "deadline"
+        # is a level, so it reads as none; the tasks the upper levels leave then have equal features, and the
+        # network's own scores decide among them, as the paper's rule does.
+        if "deadline" not in self.rule.order:
+            timed = risky
+        first_due = timed & (due == np.where(timed, due, np.inf).min(1, keepdims=True))
         prio = np.where(open_, a.priority, np.iinfo(np.int64).min)
         top = open_ & (prio == prio.max(1, keepdims=True))
         battery = np.where(np.isnan(a.battery), 1.0, a.battery)[:, None]
         cols = [open_, risky, first_risky, first_due, top, np.clip(a.priority, -3, 3) / 3,
-                np.where(np.isfinite(a.due_s), np.clip(a.due_s / DUE_SCALE_S, -1, 2), 2.0),
-                np.where(np.isfinite(slack), np.clip(slack / max(self.rule.at_risk_s, 1.0), -2, 4), 4.0),
+                np.where(timed, np.clip(a.due_s / DUE_SCALE_S, -1, 2), 2.0),
+                np.where(timed, np.clip(slack / max(self.rule.at_risk_s, 1.0), -2, 4), 4.0),
                 np.broadcast_to(battery, (n, p))]
         return np.stack(cols, 2).astype(np.float32)
 

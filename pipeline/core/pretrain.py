@@ -150,7 +150,9 @@ def shared_state(net: torch.nn.Module) -> dict:
 
 def pretrained_config(saved: dict, train: Train, frame: Frame) -> ModelConfig:
     """The network a layout fine-tunes from a pretrained model: the model's own config (its coordinates,
-    blocks, widths) at the stride this floor's size asks for."""
+    blocks, widths) at the stride this floor's size asks for, with the attribute head when train.attributes
+    asks for it (the pretrained model has none: the layout's run trains it with the rest)."""
     raw = dict(saved)
     raw["dilations"] = tuple(raw["dilations"])
-    return floor_config(ModelConfig(**raw), train, frame)
+    cfg = floor_config(ModelConfig(**raw), train, frame)
+    return dataclasses.replace(cfg, attributes=cfg.attributes or train.attributes)

@@ -38,7 +38,7 @@ from ..artifacts.promotion import is_pretrained, source_layout_ids, verify_pretr
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
-from ..core.attrhead import N_FEATURES, train_head_alone
+from ..core.attrhead import N_FEATURES, calibrate_head, train_head_alone
 from ..core.batching import batchable
 from ..core.draws import HOLDOUT_ATTRIBUTES_ROUND, attribute_labels, augmenter, fresh_states, mix_pairs
 from ..core.learn import (ESTIMATE_BATCHES, accuracy, adapt, batch_size, build_net, fingerprint, layout_ids,
@@ -292,11 +292,13 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
     if moved.get("head_added"):
         with torch.no_grad():
             scores = train_set.scores(net, slice(0, HEAD_STATES))
-        scale = train_head_alone(net, scores, train_set.pending[:HEAD_STATES])
+        alone = not (pretrained or moved["layout_changed"])   # this layout's own model: it decides the rule already
+        scale = (train_head_alone if alone else calibrate_head)(net, scores, train_set.pending[:HEAD_STATES])
         if progress:
-            print(f"train {grid.name} {sc.name}: the start model has no attribute head (train.attributes): only the "
-                  f"head trains, its scores in units of {scale:.0f} (the spread of the model's own), so the states "
-                  f"without attributes are decided as before")
+            print(f"train {grid.name} {sc.name}: the start model has no attribute head (train.attributes): "
+                  + ("only the head trains" if alone else "the head trains with the rest") + f", its scores in "
+                  f"units of {scale:.0f} (the spread of the model's own)"
+                  + (", so the states without attributes are decided as before" if alone else ""))
     t = settings.train
     n = t.pretrained_states if pretrained else t.adapt_states
     if moved["layout_changed"] and n and n < len(states):     # the labelled states it needs

@@ -5,8 +5,10 @@ attribute_decisions: on each floor (floor_layouts), median ms of one decision on
   through ONNX Runtime, one core) on 64 sampled states of 5 pending tasks: without attributes; with every
   attribute given at its default (the hierarchy's keys computed, the network always deciding: the overhead
   alone); with attributes drawn as settings.mix draws them (a charge or a lone task left needs no network).
-  Beside them the rule (oracle) the same three ways. The issue's goal: at most 1.2x today's. The row checks
-  first that the 64 states decide the same with default attributes as without, by the model and by the rule.
+  Beside them the rule (oracle) the same three ways, and a network of the same shape with the attribute head
+  (train.attributes: it reads the tasks' features and decides every state itself) on the drawn states. The
+  issue's goal: at most 1.2x today's. The row checks first that the 64 states decide the same with default
+  attributes as without, by the model and by the rule.
 """
 from __future__ import annotations
 
@@ -36,21 +38,25 @@ def attribute_decisions(b: Bench, figures: dict) -> dict:
             grid = with_chargers(grid, Hierarchy(grid, settings))
             frame = frame_of(grid)
             cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
-            net = build(cfg, frame, *region_inputs(segment(grid, settings.max_aisle_width).regions, frame,
-                                                   grid.task_aisle)).eval()
-            out[name] = timings(b, grid, settings, ModelPolicy({PENDING: net}, frame))
+            regions = region_inputs(segment(grid, settings.max_aisle_width).regions, frame, grid.task_aisle)
+            net = build(cfg, frame, *regions).eval()
+            reading = build(dataclasses.replace(cfg, attributes=cfg.preset != "paper"), frame, *regions).eval()
+            out[name] = timings(b, grid, settings, ModelPolicy({PENDING: net}, frame),
+                                ModelPolicy({PENDING: reading}, frame))
             r = out[name]
             show(f"attributes {name[:14]}, P={PENDING}", f"{r['drawn_ms']:.2f} ms",
                  f"without {r['plain_ms']:.2f} ms", r["drawn_ms"] / r["plain_ms"],
-                 f"defaults {r['defaults_ms']:.2f} ms (x{r['defaults_ms'] / r['plain_ms']:.2f}); rule "
+                 f"defaults {r['defaults_ms']:.2f} ms (x{r['defaults_ms'] / r['plain_ms']:.2f}); reading the attributes "
+                 f"{r['reading_drawn_ms']:.2f} ms (x{r['reading_drawn_ms'] / r['plain_ms']:.2f}); rule "
                  f"{r['rule_plain_ms']:.3f} / {r['rule_defaults_ms']:.3f} / {r['rule_drawn_ms']:.3f} ms; goal <= 1.2x")
     finally:
         torch.set_num_threads(threads)
     return out
 
 
-def timings(b: Bench, grid, settings, policy: ModelPolicy) -> dict:
-    """Median ms of one decision by the model and by the rule, without, with default and with drawn attributes."""
+def timings(b: Bench, grid, settings, policy: ModelPolicy, reading: ModelPolicy) -> dict:
+    """Median ms of one decision by the model and by the rule, without, with default and with drawn attributes,
+    and by the network that reads them (`reading`) with drawn attributes."""
     sc = type(b.scenario)(f"p{PENDING}", 4, PENDING, 1, 1)
     rng = np.random.default_rng(SEED)
     v, pend, d = sample_states(grid, sc, 64, rng)
@@ -71,6 +77,7 @@ def timings(b: Bench, grid, settings, policy: ModelPolicy) -> dict:
     for k, attrs in ways.items():
         fns[f"{k}_ms"] = lambda attrs=attrs: once(attrs, lambda req: policy.choose(grid, req, rule))
         fns[f"rule_{k}_ms"] = lambda attrs=attrs: once(attrs, lambda req: choose(grid, req, "oracle", rule=rule))
+    fns["reading_drawn_ms"] = lambda: once(drawn, lambda req: reading.choose(grid, req, rule))
     rule.warm()                                          # as the service builds them when it starts
     whole = Requests(v, pend, np.full(64, PENDING), counts, d.tolist())
     with_defaults = dataclasses.replace(whole, attrs=plain)
