@@ -214,3 +214,23 @@ def test_a_pretrained_start_gains_the_head_when_train_attributes_asks(grid):
     assert pretrained_config(saved, train, frame).attributes is False
     cfg = pretrained_config(saved, dataclasses.replace(train, attributes=True), frame)
     assert cfg.attributes is True and cfg.preset == "floor" and cfg.blocks == "pool"
+
+
+@pytest.mark.parametrize("preset", ["fast", "floor"])
+def test_a_reading_network_given_the_five_channels_alone_decides_the_state_as_one_without_attributes(
+        grid, regions, preset):
+    """Callers that render only the five channels (bench's baselines, an exported graph of today's shape) get the
+    network's decision on a state without attributes: the scores with every task PLAIN less the one score the
+    head adds to each task."""
+    net, frame = net_of(grid, regions, preset, True)
+    with torch.no_grad():
+        net.attribute_head.mlp[-1].weight.normal_()
+        net.attribute_head.mlp[-1].bias.fill_(0.3)
+    net.eval()
+    s, req = drawn(grid, 32, 5, attrs=False)
+    x5 = torch.from_numpy(render(frame, s.vehicle, s.pending, s.dest)).float()
+    x14 = torch.cat([x5, torch.from_numpy(render_features(frame, s.pending, Hierarchy(grid).features(req)))], 1)
+    mask = torch.zeros(32, len(grid.task_ids), dtype=torch.bool).scatter_(1, torch.from_numpy(s.pending), True)
+    with torch.no_grad():
+        shift = (net(x14) - net(x5))[mask].view(32, 5)
+    assert shift.abs().max() > 0.1 and torch.allclose(shift, shift[:, :1].expand(-1, 5), atol=1e-3)

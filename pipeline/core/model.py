@@ -248,7 +248,9 @@ class FastNet(nn.Module):
         return marks[:, :, self.slot_region].transpose(1, 2)
 
     def forward(self, x, pending_mask=None):               # x (B, 5, h, w), with attributes (B, 5 + F, h, w) -> (B, S)
-        feats = slot_features(x, self.pick) if self.attribute_head is not None else None
+        # a state rendered without the feature channels is a state without attributes: every task PLAIN, to which
+        # the head adds the same score (the decision and the softmax are as without it)
+        feats = slot_features(x, self.pick) if self.attribute_head is not None and x.shape[1] > 5 else None
         x = x[:, :5]
         b, _, h, w = x.shape
         ys = torch.linspace(-1, 1, h, device=x.device).view(1, 1, h, 1).expand(b, 1, h, w)
@@ -352,7 +354,8 @@ class FloorNet(nn.Module):
         flat = x.flatten(2)                                    # (B, 5, h*w)
         return self.score_marks(x[:1, 3:5], flat[:, 0].argmax(1),   # the vehicle's one marked cell
                                 flat[:, 1][:, self.pick] > 0, flat[:, 2][:, self.pick], features=
-                                slot_features(x, self.pick) if self.attribute_head is not None else None)
+                                slot_features(x, self.pick) if self.attribute_head is not None and x.shape[1] > 5
+                                else None)
 
     def score_marks(self, static, vehicle, pending, dest, distances: bool = False, features=None):
         """The forward pass from what it reads off the rendered state: the floor's static channels
@@ -384,7 +387,7 @@ class FloorNet(nn.Module):
         else:
             raw = self.score(pair)                             # (B, k, 1)
         s = raw.squeeze(2)
-        if self.attribute_head is not None:
+        if self.attribute_head is not None and features is not None:
             s = s + self.attribute_head(features.gather(1, idx.unsqueeze(2).expand(-1, -1, features.shape[2])))
         s = s.masked_fill(~valid, -1e4)                        # (B, k)
         scores = torch.full((b, len(self.pick)), -1e4, device=dest.device, dtype=s.dtype).scatter(1, idx, s)
