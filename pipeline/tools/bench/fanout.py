@@ -1,8 +1,9 @@
 """Fan-out rows, each one after the other in this process (`--ray off`, the baseline) against tasks on a local
 Ray (`--ray auto`, Ray's start-up counted in), from the same artifacts, with the ratio of the wall times and
 whether both give the same results:
-- `layouts_fanout`: `python -m pipeline layouts` over three small synthetic layouts from empty artifacts (the
-  table's result and accuracy per layout: the trainings run on one thread, so they are bit-identical);
+- `layouts_fanout`: `python -m pipeline layouts` over three small synthetic layouts from empty artifacts (--quick:
+  two, one per core of the project's machine, so that Ray runs them in one round) (the table's result and
+  accuracy per layout: the trainings run on one thread, so they are bit-identical);
 - `compare_fanout`: `simulate --compare` on the Nav2 warehouse (../shared/maps), 10 seeds of std, oracle,
   random and, when artifacts/nav2_warehouse/promoted holds one, the promoted model (the bench trains none),
   from no finished shifts (every summary but its wall seconds).
@@ -20,8 +21,8 @@ from ...artifacts import paths
 from .common import ROOT, Bench, show
 
 # Three small floors with a short floor-preset training each (about a minute apiece on the project's 2 cores;
-# --quick, the tests' smoke run, a few seconds: one scenario of 640 training and 200 test states, one epoch,
-# 200 held-out and 200 gate states).
+# --quick, the tests' smoke run, two floors of a few seconds: one scenario of 640 training and 200 test states,
+# one epoch, 200 held-out and 200 gate states).
 TRAIN = ("train: {preset: floor, pretrained: 'off', floor_batch_size: 64, pending_mix: [3, 5, 10], "
          "fleet_mix: [2, 4, 6], floor_epochs: %d, holdout: %d, threads: 1, threads_from_load: false}\n")
 QUICK_SCENARIOS = "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 640, test: 200}\n"
@@ -29,9 +30,9 @@ QUICK_SCENARIOS = "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 64
 
 def small_layouts(root: Path, quick: bool) -> list[Path]:
     from ... import synth
-    epochs, holdout, tests = (1, 200, 200) if quick else (8, 1000, 5000)
+    epochs, holdout, tests, count = (1, 200, 200, 2) if quick else (8, 1000, 5000, 3)
     out = []
-    for k in range(3):                                   # the same tiny floor, three seeds of its training
+    for k in range(count):                               # the same tiny floor, a seed of its training each
         layout = root / f"small_{k}"
         synth.write(layout, synth.PRESETS["tiny"])
         (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + f"seed: {k + 1}\n"
@@ -64,7 +65,7 @@ def layouts_fanout(b: Bench, figures: dict) -> dict:
         shutil.rmtree(Path(tmp) / "off", ignore_errors=True)
         ray_s, on_ray = table(lambda: run_many(layouts, Path(tmp) / "on", "auto"))
     same = serial == on_ray
-    show("layouts x3 on Ray (local)", f"{ray_s:.1f} s", f"in turn {serial_s:.1f} s", serial_s / ray_s,
+    show(f"layouts x{len(layouts)} on Ray (local)", f"{ray_s:.1f} s", f"in turn {serial_s:.1f} s", serial_s / ray_s,
          f"{1 if b.quick else 8} floor epochs each; tables {'identical' if same else 'DIFFER'}")
     return {"serial_s": serial_s, "ray_s": ray_s, "speedup": serial_s / ray_s, "identical": same}
 
