@@ -109,7 +109,7 @@ def test_a_training_run_killed_with_sigkill_resumes_and_ends_with_the_same_weigh
     draw_paper_layout(layout)
     with open(layout / "layout.yaml", "a") as f:
         f.write("scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 1200, test: 100}\n"   # epochs of ~2 s
-                "train: {epochs: 2, holdout: 200, batch_size: 32, channels: 8, dilations: [1, 2], threads: 1,"
+                "train: {epochs: 3, holdout: 200, batch_size: 32, channels: 8, dilations: [1, 2], threads: 1,"
                 " target_accuracy: 1.0, saturation: 0.0}\n")
     art, ref = tmp_path / "art", tmp_path / "ref"
     for stage in (ingest, segment, scenarios):
