@@ -155,3 +155,24 @@ class Simulate:
     """a vehicle sent to charge charges until this state of charge, then is free"""
     vehicles_per_charger: PositiveInt = 1
     """vehicles one charger charges at a time; one that finds it full waits at it, in order of arrival"""
+    fleet_batch: Flag = False
+    """fleet planner (pipeline/sim/planner.py): the free vehicles of one moment are assigned jointly, a
+    min-cost matching on path time plus fleet_aisle_s per other vehicle heading to the task's aisle,
+    instead of one after the other by the policy; false: as before"""
+    fleet_reassign: Flag = False
+    """fleet planner: when a task arrives or a vehicle becomes free, the matching also takes the vehicles
+    still driving empty to a pick and their tasks (a task may go to a vehicle that reaches it sooner; the
+    one displaced is matched again); false: as before"""
+    fleet_hysteresis_s: NonNegativeFloat = 30.0
+    """s; a reassignment must save more than this, and a vehicle whose task changed keeps its new one
+    for this long (no swapping back)"""
+    fleet_aisle_s: NonNegativeFloat = 1000.0
+    """s added to a match per other vehicle already heading to the task's aisle (1000: the paper's rule,
+    fewest first, before any path time on these floors; 0: nearest-task matching)"""
+    fleet_park: Flag = False
+    """fleet planner: a free vehicle with nothing pending drives to the parking cell (outside the aisles,
+    at a mouth or dock) that best covers the slots where tasks have arrived; false: it waits where it is"""
+    fleet_lookahead_s: NonNegativeFloat = 0.0
+    """s; the clairvoyant bound: the planner (matching and reassignment) sees the arrivals of the next
+    this many seconds as pending tasks, a vehicle that reaches one early waits for it (not deployable);
+    0: off"""

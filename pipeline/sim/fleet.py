@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from typing import Callable
 
 import numpy as np
@@ -48,13 +48,12 @@ from ..core.attributes import Hierarchy
 from ..core.grid import Layout
 from .orders import Energy, Orders, state_attributes
 from .plan import Plan
-from .summary import battery_figures, order_figures, summarise
+from .planner import Planner, planner_figures, planner_on
+from .summary import (CHARGING, DROPPING, IDLE, PICKING, SERVICES, STRANDED, TO_CHARGER, TO_DOCK, TO_PICK, Trace,
+                      battery_figures, order_figures, summarise)
 from .traffic import AisleExclusive
 
 POLICIES = ("std", "oracle", "opentcs", "model", "random")
-IDLE, TO_PICK, PICKING, TO_DOCK, DROPPING, TO_CHARGER, CHARGING, STRANDED = range(8)
-PHASES = ("idle", "to_pick", "picking", "to_dock", "dropping", "to_charger", "charging", "stranded")
-SERVICES = (PICKING, DROPPING, CHARGING)     # phases that end at `until`
 EPS = 1e-9   # seconds / metres: what counts as "now" when events coincide
 
 
@@ -94,37 +93,6 @@ def make_policy(grid: Layout, name: str, model=None, on_decision: Callable[[dict
 
 # ---------------------------------------------------------------- the simulation
 
-@dataclass
-class Trace:
-    """What happened, for the summary and the tests. Task arrays are by task in order of appearance."""
-    task_slot: list = field(default_factory=list)       # slot index
-    arrived: list = field(default_factory=list)         # s
-    assigned: list = field(default_factory=list)        # s (nan: never)
-    reached: list = field(default_factory=list)         # s, vehicle at the slot, pick starts (nan: never)
-    picked: list = field(default_factory=list)          # s, pallet on the forks (nan: never)
-    dropped: list = field(default_factory=list)         # s, pallet at a dock (nan: never)
-    vehicle: list = field(default_factory=list)         # vehicle index (-1: none)
-    tisa: list = field(default_factory=list)            # per dispatch
-    aisle_vehicles: list = field(default_factory=list)  # per dispatch: others physically in the chosen aisle
-    choices: list = field(default_factory=list)         # per dispatch: pending tasks the vehicle chose among
-    lost_arrivals: int = 0                              # arrivals that found no free slot
-    distance_m: float = 0.0
-    traffic_lost_s: float = 0.0                         # vehicle-seconds beyond free flow
-    blocked_s: float = 0.0                              # vehicle-seconds waiting to enter a held aisle cell
-    busy_s: float = 0.0                                 # vehicle-seconds not idle
-    sharing_s: float = 0.0                              # seconds during which two vehicles held one aisle cell
-    sidesteps: int = 0
-    mouth_waits: list = field(default_factory=list)     # aisle_exclusive: s waited at the mouth, per entry
-    aisle_entries: list = field(default_factory=list)   # aisle_exclusive: (s, zone, vehicle) per entry, in order
-    end_phase: list = field(default_factory=list)       # phase of each vehicle at the end
-    priority: list = field(default_factory=list)        # per task: class (orders.py; 0 without orders)
-    due: list = field(default_factory=list)             # per task: s, its due time (inf: none)
-    dock: list = field(default_factory=list)            # per task: its dock's index in tasks.yaml (-1: nearest)
-    charges: list = field(default_factory=list)         # per charge: vehicle, charger, decided, arrived, plugged, done
-    stranded: list = field(default_factory=list)        # per vehicle: s it ran out (nan: never); batteries only
-    battery_end: list = field(default_factory=list)     # per vehicle: state of charge at the end; batteries only
-
-
 class Fleet:
     """One shift. Vehicle state is kept in Python lists: a fleet is a handful of vehicles, and scalar work on
     lists is faster than on tiny arrays; the per-cell work (paths, next hops) is precomputed in Plan."""
@@ -159,6 +127,7 @@ class Fleet:
         self.orders = Orders(cfg, plan.grid.dock_ids, rng_orders)
         self.energy = Energy(plan, cfg, rule.battery, rule, rng_battery, self.trace) if cfg.battery else None
         self.with_attrs = self.orders.on or self.energy is not None      # the policy sees attributes
+        self.planner = Planner(self) if planner_on(cfg) else None        # fleet_*: the fleet planner, else none
 
     # -- where vehicles are
 
@@ -194,6 +163,7 @@ class Fleet:
         next_arrival = self.rng_arrival.exponential(gap)
         scene_every = cfg.scene_seconds if self.on_scene is not None and cfg.scene_seconds > 0 else math.inf
         next_scene = 0.0 if math.isfinite(scene_every) else math.inf
+        look = cfg.fleet_lookahead_s                                # s of arrivals seen early (the bound; 0)
         t, n = 0.0, len(self.cell)
         while True:
             sp = self.speeds()
@@ -208,6 +178,8 @@ class Fleet:
                     t_next = min(t_next, self.blocked[v] + cfg.no_passing_patience)   # may sidestep then
             if self.energy is not None:
                 t_next = min(t_next, self.energy.empty_at(t, sp, [p == TO_DOCK for p in self.phase]))
+            if look > 0:
+                t_next = min(t_next, self.planner.next_event(t))         # a task a vehicle waits at arrives
             self.advance(t_next - t, sp)
             t = t_next
             for v in self.energy.out() if self.energy is not None else ():
@@ -225,14 +197,13 @@ class Fleet:
                     self.service_done(v, t)
                     if self.phase[v] == TO_DOCK:
                         wants.append(v)
-                elif self.phase[v] in (TO_PICK, TO_DOCK) and self.nxt[v] < 0:
+                elif self.nxt[v] < 0 and (self.phase[v] in (TO_PICK, TO_DOCK)
+                                          or (self.phase[v] == IDLE and self.target[v] >= 0)):
                     wants.append(v)                                  # waiting at a held cell: try again
-            while next_arrival <= t + EPS:
+            while next_arrival <= t + EPS + look and next_arrival < end:
                 self.arrive(next_arrival)
                 next_arrival += self.rng_arrival.exponential(gap)
-            for v in range(n):                                       # free vehicles ask the policy
-                if self.phase[v] == IDLE and self.pending and self.dispatch(v, t):
-                    wants.append(v)
+            wants += self.assign(t)
             for v in sorted(set(wants)):
                 self.drive(v, t)
             if t >= next_scene - EPS:
@@ -289,6 +260,12 @@ class Fleet:
         if self.energy is not None:
             self.energy.resting.clear()                              # a new task: ask again
 
+    def assign(self, t: float) -> list[int]:
+        """The vehicles given a target now: free ones ask the policy in vehicle order, or the planner decides."""
+        if self.planner is not None:
+            return self.planner.decide(t)
+        return [v for v in range(len(self.cell)) if self.phase[v] == IDLE and self.pending and self.dispatch(v, t)]
+
     def dispatch(self, v: int, t: float) -> bool:
         """Vehicle v asks the policy; False when it stays idle (sent to charge when full: orders.py)."""
         if self.energy is not None and v in self.energy.resting:
@@ -339,16 +316,20 @@ class Fleet:
         """Start the next move towards the target, or the service when there; under no_passing or
         aisle_exclusive maybe wait."""
         here, plan = self.cell[v], self.plan
-        if self.phase[v] == STRANDED:
+        if self.phase[v] == STRANDED or self.target[v] < 0:         # < 0: a free vehicle the planner left
             return
         nxt = int(plan.hops(self.target[v])[here])
         if nxt < 0:                                                  # at the target
             self.blocked[v] = math.nan
-            if self.phase[v] == TO_CHARGER:
+            if self.phase[v] == IDLE:                                # parked (planner.py)
+                self.target[v] = -1
+            elif self.phase[v] == TO_CHARGER:
                 self.phase[v], self.until[v] = CHARGING, self.energy.arrive(v, t)
             elif self.energy is not None and not self.energy.lift(v):
                 self.strand(v, t)                                    # no energy left for the pick or drop
             elif self.phase[v] == TO_PICK:
+                if self.trace.arrived[self.task[v]] > t:             # the bound's task, not there yet: wait
+                    return
                 self.trace.reached[self.task[v]] = t
                 self.phase[v], self.until[v] = PICKING, t + self.cfg.pick_seconds
             else:
@@ -443,5 +424,6 @@ def shift(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, on
     wall = time.perf_counter() - t0
     head = {"layout": plan.grid.name, "policy": policy_name, "seed": seed, "vehicles": cfg.vehicles, "hours": cfg.hours,
             "task_rate_per_hour": cfg.task_rate_per_hour, "traffic_rule": cfg.traffic_rule}
-    return {**head, **summarise(tr, cfg), **order_figures(tr, cfg), **battery_figures(tr, cfg), "wall_s": round(wall, 3)}
+    return {**head, **summarise(tr, cfg), **order_figures(tr, cfg), **battery_figures(tr, cfg),
+            **planner_figures(tr, cfg), "wall_s": round(wall, 3)}
 

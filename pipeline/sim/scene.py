@@ -5,7 +5,7 @@ Scene messages carry simulated time in their timestamps; their MCAP log time is 
 """
 from __future__ import annotations
 
-from .fleet import PHASES, PICKING, TO_PICK
+from .summary import PHASES, PICKING, TO_PICK
 from .plan import Plan
 
 
@@ -15,7 +15,7 @@ def _colour(r, g, b, a=1.0):
 
 PHASE_COLOURS = [_colour(0.6, 0.6, 0.6), _colour(0.12, 0.47, 0.71), _colour(0.09, 0.75, 0.81),
                  _colour(1.0, 0.5, 0.05), _colour(0.17, 0.63, 0.17),
-                 _colour(0.58, 0.4, 0.74), _colour(0.74, 0.74, 0.13), _colour(0.84, 0.15, 0.16)]   # fleet.PHASES
+                 _colour(0.58, 0.4, 0.74), _colour(0.74, 0.74, 0.13), _colour(0.84, 0.15, 0.16)]   # summary.PHASES
 
 
 def _pose(x, y, z):

@@ -19,10 +19,49 @@ fleet's time (vehicles x shift seconds); `charger_wait_s` the time spent waiting
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..config import Simulate
+
+# The phases of a vehicle (fleet.py drives them; Trace.end_phase records them).
+IDLE, TO_PICK, PICKING, TO_DOCK, DROPPING, TO_CHARGER, CHARGING, STRANDED = range(8)
+PHASES = ("idle", "to_pick", "picking", "to_dock", "dropping", "to_charger", "charging", "stranded")
+SERVICES = (PICKING, DROPPING, CHARGING)     # phases that end at `until`
+
+
+@dataclass
+class Trace:
+    """What happened, for the summary and the tests. Task arrays are by task in order of appearance."""
+    task_slot: list = field(default_factory=list)       # slot index
+    arrived: list = field(default_factory=list)         # s
+    assigned: list = field(default_factory=list)        # s (nan: never)
+    reached: list = field(default_factory=list)         # s, vehicle at the slot, pick starts (nan: never)
+    picked: list = field(default_factory=list)          # s, pallet on the forks (nan: never)
+    dropped: list = field(default_factory=list)         # s, pallet at a dock (nan: never)
+    vehicle: list = field(default_factory=list)         # vehicle index (-1: none)
+    tisa: list = field(default_factory=list)            # per dispatch
+    aisle_vehicles: list = field(default_factory=list)  # per dispatch: others physically in the chosen aisle
+    choices: list = field(default_factory=list)         # per dispatch: pending tasks the vehicle chose among
+    lost_arrivals: int = 0                              # arrivals that found no free slot
+    distance_m: float = 0.0
+    traffic_lost_s: float = 0.0                         # vehicle-seconds beyond free flow
+    blocked_s: float = 0.0                              # vehicle-seconds waiting to enter a held aisle cell
+    busy_s: float = 0.0                                 # vehicle-seconds not idle
+    sharing_s: float = 0.0                              # seconds during which two vehicles held one aisle cell
+    sidesteps: int = 0
+    mouth_waits: list = field(default_factory=list)     # aisle_exclusive: s waited at the mouth, per entry
+    aisle_entries: list = field(default_factory=list)   # aisle_exclusive: (s, zone, vehicle) per entry, in order
+    end_phase: list = field(default_factory=list)       # phase of each vehicle at the end
+    priority: list = field(default_factory=list)        # per task: class (orders.py; 0 without orders)
+    due: list = field(default_factory=list)             # per task: s, its due time (inf: none)
+    dock: list = field(default_factory=list)            # per task: its dock's index in tasks.yaml (-1: nearest)
+    charges: list = field(default_factory=list)         # per charge: vehicle, charger, decided, arrived, plugged, done
+    stranded: list = field(default_factory=list)        # per vehicle: s it ran out (nan: never); batteries only
+    battery_end: list = field(default_factory=list)     # per vehicle: state of charge at the end; batteries only
+    reassigned: list = field(default_factory=list)      # planner: (s, task, from vehicle, to vehicle or -1)
+
 
 
 def r(x, nd=4):
