@@ -32,7 +32,9 @@ The simulation is event driven and exact (no time step): between two events (a m
 arrives, a scene is due, a battery runs out) every speed is constant. It is deterministic for a seed:
 arrivals, slot draws, start cells, the random policy, orders and batteries draw from six generators spawned
 from numpy's SeedSequence(seed), so two policies with one seed see the same arrival times and orders (common
-random numbers: differences are paired). Free vehicles ask the policy in vehicle order. The figures: summary.py.
+random numbers: differences are paired). Free vehicles ask the policy in vehicle order; with a simulate.fleet_*
+setting on, the fleet planner decides instead (planner.py: batch matching, reassignment, parking, the clairvoyant
+lookahead). The figures: summary.py.
 """
 from __future__ import annotations
 
