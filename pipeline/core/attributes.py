@@ -206,18 +206,18 @@ class Hierarchy:
         ties = np.concatenate([np.zeros((len(by), 1), np.int64), np.cumsum(steps, axis=1)], axis=1)
         return np.take_along_axis(req.pending, by, 1), ties
 
-    def features(self, req) -> np.ndarray:
+    def features(self, req, feasible: np.ndarray | None = None) -> np.ndarray:
         """(N, P, len(FEATURES)) float32 what a network that reads attributes gets of each pending task (docs/
         attributes.md, "The network"): whether the vehicle can finish it (open), whether it is at risk, whether it
         is the earliest due of the open tasks at risk and of all the open ones with a due time, whether its class
         is the highest of the open tasks, its class, due time and slack (scaled, clipped), and the vehicle's
         battery. The due time and slack of a task not at risk read as none unless rule.order has "deadline". A
-        state without attributes gives every task PLAIN."""
+        state without attributes gives every task PLAIN. `feasible`: self.feasible(req), when the caller has it."""
         n, p = req.pending.shape
         if req.attrs is None:
             return np.broadcast_to(np.asarray(PLAIN, np.float32), (n, p, len(PLAIN))).copy()
         a = req.attrs
-        open_ = self.feasible(req)
+        open_ = self.feasible(req) if feasible is None else feasible
         timed = open_ & np.isfinite(a.due_s)
         due = np.where(timed, a.due_s, np.inf)
         slack = due - (self.path_m(req) / self.settings.simulate.speed_empty if timed.any() else 0.0)

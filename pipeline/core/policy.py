@@ -230,11 +230,13 @@ class ModelPolicy:
             return self._decide(grid, req)
         if any(reads_attributes(n) for n in self.nets.values()):
             rule = rule or Hierarchy(grid)
-            charge = rule.charge(req, rule.feasible(req))
+            feasible = rule.feasible(req)
+            charge = rule.charge(req, feasible)
             chosen, confidence = np.where(charge >= 0, -1 - charge, 0), np.ones(len(charge))
             rows = np.flatnonzero(charge < 0)
-            if len(rows):
-                chosen[rows], confidence[rows] = self._decide(grid, subset(req, rows), rule)
+            if len(rows):                                      # the features once, feasibility computed once
+                chosen[rows], confidence[rows] = self._decide(grid, subset(req, rows), rule,
+                                                              rule.features(req, feasible)[rows])
             return chosen, confidence
         keep, charge = (rule or Hierarchy(grid)).candidates(req)
         real = np.arange(keep.shape[1])[None, :] < req.n_pending[:, None]
@@ -248,9 +250,11 @@ class ModelPolicy:
             chosen[rows], confidence[rows] = self._decide(grid, narrowed(req, rows, keep & real))
         return chosen, confidence
 
-    def _decide(self, grid: Layout, req: Requests, rule: Hierarchy | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def _decide(self, grid: Layout, req: Requests, rule: Hierarchy | None = None,
+                features: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """decide() over states left to the networks; `features` (N, P, F): their tasks' attribute features
+        (Hierarchy.features), computed here for the networks that read them when not given."""
         n, n_slots = len(req.vehicle), len(grid.task_ids)
-        features = None                                    # (N, P, F), for the networks that read attributes
         chosen = np.empty(n, np.int64)
         confidence = np.empty(n, np.float64)
         which = self.scenario_of(req.n_pending)                                   # (N,)
