@@ -27,7 +27,8 @@ def paper_with_default_training():
     tests/test_learn.py pins that run)."""
     from pipeline.config import Train
     s = load_settings(PAPER)
-    assert s.train == replace(Train(), fresh=True, fleet_mix=[2, 3, 4, 5, 6, 7, 8], mix_per="batch", norm="joint")
+    assert s.train == replace(Train(), fresh=True, fleet_mix=[2, 3, 4, 5, 6, 7, 8], mix_per="batch", norm="joint",
+                              attributes=True)                  # the attribute head since 2dad9cf
     return replace(s, train=Train())
 
 

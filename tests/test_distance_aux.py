@@ -28,7 +28,8 @@ def floor():
     frame = frame_of(grid)
     regions = segment(grid, s.max_aisle_width).regions
     train = replace(s.train, preset="floor", floor_batch_size=16, channels=8, dilations=[1, 2],
-                    distance_aux=0.0)                           # off: each test turns it on
+                    distance_aux=0.0, attributes=False)         # off: each test turns it on (the layout asks for
+    # the attribute head since the committed model gained one; these tests are about the distance head)
     return s, grid, frame, regions, train
 
 

@@ -20,11 +20,18 @@ def test_the_default_run_keeps_its_batch_order_seed():
     # 8a7bf6e, and norm: joint since 71fd893, which moved it): a new setting at its default, or the "auto"
     # preset resolving to "fast", must not move it (it seeds the batch order). tests/test_config.py pins the
     # same floor with the default training settings.
+    # Since 2dad9cf the layout also asks for the attribute head, whose run started from that model: the base
+    # run is the layout's settings without it, and the head's run has a fingerprint of its own.
     s = load_settings(REPO / "layouts" / "paper_two_aisle")
-    cfg = model_config(s.train, (10, 22), 64)
+    assert s.train.attributes
+    base = replace(s.train, attributes=False)
+    cfg = model_config(base, (10, 22), 64)
     assert cfg.preset == "fast"                                            # "auto" on this floor
-    assert fingerprint("x", seed_text(s.train, cfg.preset), cfg.to_dict(), s.scenarios[1], None) == "194077e8d0dd9921"
-    assert seed_text(s.train, "fast") != seed_text(replace(s.train, rank_depth=2), "fast")   # a set new setting enters
+    assert fingerprint("x", seed_text(base, cfg.preset), cfg.to_dict(), s.scenarios[1], None) == "194077e8d0dd9921"
+    assert seed_text(base, "fast") != seed_text(replace(base, rank_depth=2), "fast")   # a set new setting enters
+    head = model_config(s.train, (10, 22), 64)
+    assert head.attributes and fingerprint("x", seed_text(s.train, "fast"), head.to_dict(), s.scenarios[1],
+                                           None) == "b34547b6faf17d7c"
 
 
 def test_auto_takes_the_floor_preset_where_the_fast_one_would_grow_with_cells_x_slots():

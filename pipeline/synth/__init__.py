@@ -63,7 +63,10 @@ PRESETS = {
                       "# the model meets 1-70 pending tasks and 2-8 vehicles, not only the paper's 4 vehicles with 3 or 5\n"
                       "# tasks. One LayerNorm over all the scorer's features (\"joint\"): with one per feature group, the model\n"
                       "# missed one more destination among 7 at 8 vehicles (docs/results.md, \"Coverage\").\n"
-                      "train: {fresh: true, fleet_mix: [2, 3, 4, 5, 6, 7, 8], mix_per: batch, norm: joint}\n")),
+                      "# The network reads what orders and vehicles carry (priorities, due times, batteries: docs/attributes.md): the\n"
+                      "# promoted model gained the attribute head, and only the head trained, so it decides every state without them\n"
+                      "# as before.\n"
+                      "train: {fresh: true, fleet_mix: [2, 3, 4, 5, 6, 7, 8], mix_per: batch, norm: joint, attributes: true}\n")),
     # The smallest narrow-aisle floor: 16 slots, about 600 cells, for smoke tests.
     "tiny": Warehouse(
         aisles=2, aisle_width=1.55, rack_depth=0.8, slots_per_face=4, slot_pitch=1.0, cross_width=1.6,

@@ -153,6 +153,20 @@ def median_decisions(ways: dict, net, grid, frame, sc, states: tuple, n: int) ->
     return medians_ms({way: once(fn) for way, fn in ways.items()}, n)
 
 
+def as_the_policy_renders(net, frame, pend, xs: list) -> list:
+    """The single-state inputs `xs` (1, 5, h, w) as ModelPolicy renders them for `net`: with the tasks' attribute
+    features after the five channels (every task PLAIN: these states carry none) for a network that reads them."""
+    import torch
+
+    from ...core.attrhead import reads_attributes
+    from ...core.attributes import PLAIN
+    from ...core.states import render_features
+    if not reads_attributes(net):
+        return xs
+    plain = np.broadcast_to(np.asarray(PLAIN, np.float32), (1, pend.shape[1], len(PLAIN)))
+    return [torch.cat([x, torch.from_numpy(render_features(frame, pend[i:i + 1], plain))], 1) for i, x in enumerate(xs)]
+
+
 def todays_path(net, example):
     """The single-state network as dispatch ran it up to 22cec89, kept only as the baseline of the
     decide rows: torch.jit.trace + optimize_for_inference (deprecated in torch 2.13) of the network
@@ -233,7 +247,7 @@ def inference(b: Bench, figures: dict) -> dict:
     try:
         for name, net in models:
             floor = hasattr(net, "score_marks")
-            ways = candidate_ways(b, name, net, xs)
+            ways = candidate_ways(b, name, net, as_the_policy_renders(net, frame, pend, xs))
             ms = median_decisions(ways, net, grid, frame, sc, (v, pend, d), n)
             today = ms[next(k for k in ms if k.startswith("today"))]
             h, w = frame.shape
