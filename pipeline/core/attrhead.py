@@ -61,13 +61,6 @@ def reads_attributes(net) -> bool:
     return getattr(net, "attribute_head", None) is not None
 
 
-def calibrate_head(net, scores: torch.Tensor, pending: torch.Tensor) -> float:
-    """The scale of `net`'s attribute head set from the network's own scores (B, S) of some training states with
-    their pending slots (B, P) (AttributeHead.calibrate); returns it. For a network that gains the head from a
-    model that still has to learn this floor (a pretrained or another layout's start): all of it trains."""
-    return net.attribute_head.calibrate(scores, pending)
-
-
 def train_head_alone(net, scores: torch.Tensor, pending: torch.Tensor) -> float:
     """Leave only the attribute head of `net` to train, its scale calibrated on the network's own scores (B, S) of
     some training states with their pending slots (B, P); returns the scale. For a trained network that gains the

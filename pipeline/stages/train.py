@@ -38,7 +38,7 @@ from ..artifacts.promotion import is_pretrained, source_layout_ids, verify_pretr
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
-from ..core.attrhead import N_FEATURES, calibrate_head, train_head_alone
+from ..core.attrhead import N_FEATURES, train_head_alone
 from ..core.batching import batchable
 from ..core.draws import HOLDOUT_ATTRIBUTES_ROUND, attribute_labels, augmenter, fresh_states, mix_pairs
 from ..core.learn import (ESTIMATE_BATCHES, accuracy, adapt, batch_size, build_net, fingerprint, layout_ids,
@@ -128,9 +128,9 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             if isinstance(net, PaperNet):                 # its input standardisation, fitted on this layout's states
                 net.fit_input(train_set.x)
             epochs = settings.train.floor_epochs if cfg.preset == "floor" else settings.train.epochs
-            init, epochs, states, train_set = adapted_start(log, net, cfg, grid, frame, sc, settings, init_from,
-                                                            source_ids, epochs, states, train_set, dist_scale, progress,
-                                                            labels)
+            init, epochs, states, train_set, head_after = adapted_start(
+                log, net, cfg, grid, frame, sc, settings, init_from, source_ids, epochs, states, train_set, dist_scale,
+                progress, labels)
             if init is not None:
                 zero_shot[sc.name] = zero_shot_accuracy(log, net, holdout, f"{grid.name} {sc.name}", progress)
             if fresh:
@@ -142,14 +142,33 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                              sha256_file(init) if init is not None else None)
             if progress:
                 print(headline(grid.name, sc, cfg, net, frame, len(train_set), epochs, settings.train, fresh, dist_scale))
-            history = fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp, epochs,
-                          dist_scale, progress, labels)
+            history = (fit_then_head if head_after else fit)(log, net, sc, cfg, settings, grid, frame, states, train_set,
+                                                             holdout, sc_dir, fp, epochs, dist_scale, progress, labels)
             started = {"path": str(init), "sha256": sha256_file(init),      # and how it did here before any step
                        "zero_shot_holdout_acc": zero_shot[sc.name]} if init is not None else None
             for name in save_trained(out, net, cfg, sc, served, fp, ids, started):
                 results[name], sizes[name] = history, len(train_set)
         log.metrics(summary(results, sizes, trained_on, zero_shot))
     return results
+
+
+def fit_then_head(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir: Path, fp: str,
+                  epochs: int, dist_scale, progress: bool, labels) -> dict:
+    """fit() in two phases, for a start model without the attribute head that still has to learn this floor: the
+    network on the same states without attributes (the head adds the same score to every task of them), then the
+    head alone on them with attributes for as many epochs; returns the two histories end to end."""
+    plain = batchable(frame, states, grid, dist_scale)
+    first = fit(log, net, sc, cfg, settings, grid, frame, states, plain, held_out(grid, frame, sc, settings), sc_dir,
+                fp, epochs, dist_scale, progress, None)
+    with torch.no_grad():
+        scores = train_set.scores(net, slice(0, HEAD_STATES))
+    scale = train_head_alone(net, scores, train_set.pending[:HEAD_STATES])
+    if progress:
+        print(f"train {grid.name} {sc.name}: the network has learned this floor; now its attribute head alone "
+              f"(train.attributes), its scores in units of {scale:.0f} (the spread of the network's own)")
+    second = fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp + " head",
+                 epochs, dist_scale, progress, labels)
+    return {k: first[k] + second.get(k, []) for k in first}
 
 
 def train_device(layout_dir: Path, settings) -> torch.device:
@@ -281,30 +300,32 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
         print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")
         init = None
     if init is None:
-        return None, epochs, states, train_set
+        return None, epochs, states, train_set, False
     saved = torch.load(init, weights_only=True, map_location="cpu")
     moved = start_from(net, cfg, saved, source_ids or source_layout_ids(init_from), grid, frame, init)
     log.log("/train/adapt", {"stage": "train", "metrics": {"scenario": sc.name, **moved}}, "pipeline.Metrics")
     if progress:
         print(f"train {grid.name} {sc.name}: {moved['said']}")
     if moved["started_from"] is None:
-        return None, epochs, states, train_set
-    if moved.get("head_added"):
+        return None, epochs, states, train_set, False
+    # A start model without the head: this layout's own trains the head alone; one that still has to learn this
+    # floor (pretrained, another layout's) first fine-tunes on states without attributes, then its head alone
+    # (fit_then_head): trained together from such a start, the head cost the rest of the network accuracy.
+    head_after = bool(moved.get("head_added")) and (pretrained or moved["layout_changed"])
+    if moved.get("head_added") and not head_after:
         with torch.no_grad():
             scores = train_set.scores(net, slice(0, HEAD_STATES))
-        alone = not (pretrained or moved["layout_changed"])   # this layout's own model: it decides the rule already
-        scale = (train_head_alone if alone else calibrate_head)(net, scores, train_set.pending[:HEAD_STATES])
+        scale = train_head_alone(net, scores, train_set.pending[:HEAD_STATES])
         if progress:
-            print(f"train {grid.name} {sc.name}: the start model has no attribute head (train.attributes): "
-                  + ("only the head trains" if alone else "the head trains with the rest") + f", its scores in "
-                  f"units of {scale:.0f} (the spread of the model's own)"
-                  + (", so the states without attributes are decided as before" if alone else ""))
+            print(f"train {grid.name} {sc.name}: the start model has no attribute head (train.attributes): only the "
+                  f"head trains, its scores in units of {scale:.0f} (the spread of the model's own), so the states "
+                  f"without attributes are decided as before")
     t = settings.train
     n = t.pretrained_states if pretrained else t.adapt_states
     if moved["layout_changed"] and n and n < len(states):     # the labelled states it needs
         states = States(*(a[:n] for a in states.arrays().values()))
         train_set = batchable(frame, states, grid, dist_scale, labels and labels(states, sc, "train_attributes", 0))
-    return init, t.pretrained_epochs if pretrained else t.fine_tune_epochs, states, train_set
+    return init, t.pretrained_epochs if pretrained else t.fine_tune_epochs, states, train_set, head_after
 
 
 def check_mix_batches(layout_dir: Path, train, preset: str, n: int, adapting: bool) -> None:
