@@ -234,3 +234,26 @@ def test_a_reading_network_given_the_five_channels_alone_decides_the_state_as_on
     with torch.no_grad():
         shift = (net(x14) - net(x5))[mask].view(32, 5)
     assert shift.abs().max() > 0.1 and torch.allclose(shift, shift[:, :1].expand(-1, 5), atol=1e-3)
+
+
+@pytest.mark.slow
+def test_a_network_with_the_head_trained_from_scratch_learns_the_floor_first_then_its_head_alone(tmp_path, capsys):
+    """train.attributes from scratch: the network trains on states without attributes for its epochs, then the head
+    alone for as many (stages/train.py fit_then_head): two epochs in the curves, the second phase announced, and the
+    saved model reads attributes with its head's scale set."""
+    from conftest import draw_paper_layout
+    from pipeline.stages import ingest, scenarios, segment, train
+    layout = draw_paper_layout(tmp_path / "scratch")
+    with open(layout / "layout.yaml", "a") as f:
+        f.write("scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 640, test: 50}\n"
+                "train: {attributes: true, epochs: 1, holdout: 50, batch_size: 32, channels: 8, dilations: [1, 2], "
+                "threads: 1}\n")
+    art = tmp_path / "artifacts"
+    for stage in (ingest, segment, scenarios):
+        stage.run(layout, art)
+    history = train.run(layout, art, progress=True)["s1"]
+    printed = capsys.readouterr().out
+    assert "now its attribute head alone" in printed and len(history["epoch"]) == 2
+    saved = torch.load(art / layout.name / "train/s1/model.pt", weights_only=True)
+    assert saved["model_config"]["attributes"] is True
+    assert float(saved["model"]["attribute_head.scale"]) >= 1.0

@@ -154,8 +154,9 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
 
 def fit_then_head(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir: Path, fp: str,
                   epochs: int, dist_scale, progress: bool, labels) -> dict:
-    """fit() in two phases, for a start model without the attribute head that still has to learn this floor: the
-    network on the same states without attributes (the head adds the same score to every task of them), then the
+    """fit() in two phases, for a network with the attribute head that still has to learn this floor (from scratch,
+    or from a start model without the head: pretrained, another layout's): the network on the same states without
+    attributes (the head adds the same score to every task of them), then the
     head alone on them with attributes for as many epochs; returns the two histories end to end."""
     plain = batchable(frame, states, grid, dist_scale)
     first = fit(log, net, sc, cfg, settings, grid, frame, states, plain, held_out(grid, frame, sc, settings), sc_dir,
@@ -289,7 +290,8 @@ HEAD_STATES = 1024    # training states whose scores set the scale of an attribu
 
 def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | None, source_ids, epochs: int,
                   states, train_set, dist_scale, progress: bool, labels=None):
-    """(the start model's file or None, epochs, states, training set) of a run: with `init_from` (a promoted
+    """(the start model's file or None, epochs, states, training set, whether the attribute head trains last, alone:
+    fit_then_head) of a run: with `init_from` (a promoted
     folder) the network takes over what fits of that model (core.transfer) and fine-tunes for
     train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; from a pretrain
     folder for train.pretrained_epochs on train.pretrained_states; else as given."""
@@ -300,14 +302,14 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
         print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")
         init = None
     if init is None:
-        return None, epochs, states, train_set, False
+        return None, epochs, states, train_set, cfg.attributes     # from scratch: the head last too
     saved = torch.load(init, weights_only=True, map_location="cpu")
     moved = start_from(net, cfg, saved, source_ids or source_layout_ids(init_from), grid, frame, init)
     log.log("/train/adapt", {"stage": "train", "metrics": {"scenario": sc.name, **moved}}, "pipeline.Metrics")
     if progress:
         print(f"train {grid.name} {sc.name}: {moved['said']}")
     if moved["started_from"] is None:
-        return None, epochs, states, train_set, False
+        return None, epochs, states, train_set, cfg.attributes     # from scratch: the head last too
     # A start model without the head: this layout's own trains the head alone; one that still has to learn this
     # floor (pretrained, another layout's) first fine-tunes on states without attributes, then its head alone
     # (fit_then_head): trained together from such a start, the head cost the rest of the network accuracy.
