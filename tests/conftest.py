@@ -229,6 +229,15 @@ def paper(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def paper_plan(paper):
+    """paper_two_aisle as the simulator sees it (sim.run.load_plan over the `paper` fixture's artifacts)."""
+    from pipeline.config import load_settings
+    from pipeline.sim.run import load_plan
+    layout, artifacts = paper
+    return load_plan(artifacts / layout.name, load_settings(layout), "tasks.yaml")
+
+
+@pytest.fixture(scope="session")
 def paper_grid(paper):
     from pipeline.artifacts import load_layout
     layout, artifacts = paper

@@ -12,12 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import PAPER_LAYOUT
 from test_simulate import floor_plan, shift, single_lane_plan, trace
-from pipeline.config import LayoutError, load_settings
+from pipeline.config import LayoutError
 from pipeline.sim import fleet, planner
-from pipeline.sim.run import load_plan
-from pipeline.stages import ingest, segment
 
 DEFAULTS = Path(__file__).parent / "fixtures" / "sim_default_shifts.json"
 MODES = {"batch": {"fleet_batch": True}, "reassign": {"fleet_reassign": True}, "park": {"fleet_park": True},
@@ -26,12 +23,9 @@ MODES = {"batch": {"fleet_batch": True}, "reassign": {"fleet_reassign": True}, "
 
 
 @pytest.fixture(scope="module")
-def plan(tmp_path_factory):
-    """paper_two_aisle ingested and segmented, as the simulator sees it."""
-    root = tmp_path_factory.mktemp("planner") / "artifacts"
-    ingest.run(PAPER_LAYOUT, root)
-    segment.run(PAPER_LAYOUT, root)
-    return load_plan(root / PAPER_LAYOUT.name, load_settings(PAPER_LAYOUT), "tasks.yaml")
+def plan(paper_plan):
+    """paper_two_aisle as the simulator sees it (conftest's paper_plan)."""
+    return paper_plan
 
 
 def default_shifts(plan, lanes) -> dict:

@@ -19,7 +19,7 @@ from pipeline.core.grid import AREA, Layout
 from pipeline.core.segmentation import BLOCKED_REGION, CROSS_AISLE
 from pipeline.sim import fleet, stats
 from pipeline.sim.plan import plan_of
-from pipeline.sim.run import load_plan, orders_words
+from pipeline.sim.run import orders_words
 from pipeline.sim.summary import battery_figures, order_figures, summarise
 from pipeline.stages import ingest, segment
 
@@ -88,13 +88,6 @@ def run(plan, settings, policy, starts, tasks, battery=None, due=None, priority=
 
 
 # ---------------------------------------------------------------- today's shifts, bit for bit
-
-@pytest.fixture(scope="module")
-def paper_plan(tmp_path_factory):
-    root = tmp_path_factory.mktemp("simattr") / "artifacts"
-    ingest.run(PAPER_LAYOUT, root)
-    segment.run(PAPER_LAYOUT, root)
-    return load_plan(root / PAPER_LAYOUT.name, load_settings(PAPER_LAYOUT), "tasks.yaml")
 
 
 def test_defaults_leave_todays_shifts_as_they_were(paper_plan):
