@@ -160,6 +160,31 @@ def test_the_policy_lets_a_reading_network_decide_and_its_onnx_copy_agrees(grid,
         assert torch.allclose(fast(x), net(x), rtol=1e-4, atol=1e-2)
 
 
+def test_a_floor_network_scores_marks_at_dispatch_as_it_scores_the_rendered_state(grid, regions):
+    """Dispatch hands a floor network the states' marks (core.marks) and runs the attribute head in numpy: the
+    scores of the pending slots are those of the network's forward pass on the rendered images with torch's
+    layers (grad enabled), and so are the decisions."""
+    net, frame = net_of(grid, regions, "floor", True)
+    with torch.no_grad():
+        for layer in net.attribute_head.mlp:
+            if isinstance(layer, torch.nn.Linear):
+                layer.weight.normal_(0, 0.5)
+    net.eval()
+    s, req = drawn(grid, 300, 5)
+    features = Hierarchy(grid).features(req)
+    policy = ModelPolicy({5: net}, frame)
+    marked = policy.scores(5, req.vehicle, req.pending, s.dest, features)
+    x = torch.cat([torch.from_numpy(render(frame, req.vehicle, req.pending, s.dest)).float(),
+                   torch.from_numpy(render_features(frame, req.pending, features))], 1)
+    with torch.enable_grad():
+        rendered = net(x).detach()
+    at = torch.from_numpy(req.pending)
+    assert torch.allclose(marked.gather(1, at), rendered.gather(1, at), rtol=1e-5, atol=1e-4)
+    assert (marked.gather(1, at).argmax(1) == rendered.gather(1, at).argmax(1)).all()
+    assert not torch.allclose(policy.scores(5, req.vehicle, req.pending, s.dest, features * 0).gather(1, at),
+                              marked.gather(1, at), atol=1e-2)          # the features move the scores
+
+
 @pytest.mark.slow
 def test_make_layout_with_train_attributes_gives_the_promoted_model_a_head_that_alone_trains(onboarded_copy,
                                                                                            monkeypatch, capsys):
@@ -254,6 +279,9 @@ def test_a_network_with_the_head_trained_from_scratch_learns_the_floor_first_the
     history = train.run(layout, art, progress=True)["s1"]
     printed = capsys.readouterr().out
     assert "now its attribute head alone" in printed and len(history["epoch"]) == 2
+    estimates = [line for line in printed.splitlines() if ": estimated " in line]
+    assert len(estimates) == 2 and "phase 1 of 2" in estimates[0] and "up to 1 epochs more" in estimates[0] \
+        and "phase 2 of 2" in estimates[1]
     saved = torch.load(art / layout.name / "train/s1/model.pt", weights_only=True)
     assert saved["model_config"]["attributes"] is True
     assert float(saved["model"]["attribute_head.scale"]) >= 1.0

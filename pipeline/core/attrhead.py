@@ -14,6 +14,9 @@ scores, puts the levels above it.
 """
 from __future__ import annotations
 
+import sys
+
+import numpy as np
 import torch
 from torch import nn
 
@@ -37,8 +40,24 @@ class AttributeHead(nn.Module):
         # the gradient, so the head's output is scaled to that spread (calibrate) rather than grown to it.
         self.register_buffer("scale", torch.ones(()))
 
+        self._numpy = None            # (parameter versions, numpy weights) for inference (forward)
+
     def forward(self, features: torch.Tensor) -> torch.Tensor:
-        return self.mlp(features).squeeze(-1) * self.scale
+        if self.training or torch.is_grad_enabled() or features.device.type != "cpu" or _exporting():
+            return self.mlp(features).squeeze(-1) * self.scale
+        # Inference on a few tasks: three small products, for which numpy's matmul costs a fraction of
+        # torch's per-layer dispatch; the weights are copied once and again whenever a step changes them.
+        layers = [m for m in self.mlp if isinstance(m, nn.Linear)]
+        versions = tuple(t._version for m in layers for t in (m.weight, m.bias)) + (self.scale._version,)
+        if self._numpy is None or self._numpy[0] != versions:
+            self._numpy = (versions, [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+                                      for m in layers], float(self.scale))
+        y = features.numpy()
+        for i, (w, b) in enumerate(self._numpy[1]):
+            y = y @ w + b
+            if i < len(self._numpy[1]) - 1:
+                y = np.maximum(y, 0)
+        return torch.from_numpy(np.ascontiguousarray(y[..., 0] * np.float32(self._numpy[2])))
 
     @torch.no_grad()
     def calibrate(self, scores: torch.Tensor, pending: torch.Tensor) -> float:
@@ -49,6 +68,12 @@ class AttributeHead(nn.Module):
         spread = float((at.max(1).values - at.min(1).values).median()) if len(at) else 1.0
         self.scale.fill_(max(1.0, spread))
         return float(self.scale)
+
+
+def _exporting() -> bool:
+    """Whether the forward pass is being traced or exported (it must then run on torch's operators)."""
+    onnx = sys.modules.get("torch.onnx")          # not imported: nothing is being exported (and importing costs 1 s)
+    return torch.jit.is_tracing() or torch.compiler.is_compiling() or bool(onnx and onnx.is_in_onnx_export())
 
 
 def slot_features(x: torch.Tensor, pick: torch.Tensor) -> torch.Tensor:

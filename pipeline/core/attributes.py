@@ -121,26 +121,35 @@ class Hierarchy:
         """Build the dock and charger distances now rather than at the first state with a battery."""
         self.pick_dock
         if self.grid.charger_ids:
-            self.charger_field
+            self.legs
         return self
 
     def path_m(self, req) -> np.ndarray:
         """(N, P) path metres from the vehicle to each pending pick cell."""
         return np.asarray(self.grid.dist[req.pending, req.vehicle[:, None]], np.float64)
 
-    def feasible(self, req) -> np.ndarray:
+    @cached_property
+    def legs(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """((S,) path metres from each pick cell to its nearest dock, (S,) and from that dock to its nearest
+        charger, (D,) from each dock to its nearest charger, (S, D) pick_dock): the legs feasible() adds up."""
+        nearest = np.argmin(self.pick_dock, axis=1)
+        home = self.charger_field[:, self.dock_cells].min(0)                    # dock -> nearest charger
+        return self.pick_dock[np.arange(len(nearest)), nearest], home[nearest], home, self.pick_dock
+
+    def feasible(self, req, path: np.ndarray | None = None) -> np.ndarray:
         """(N, P) bool: the vehicle can do the task and still reach a charger above the reserve (True where
-        no battery is given)."""
+        no battery is given). `path`: self.path_m(req), when the caller has it."""
         a, b = req.attrs, self.battery
         has = ~np.isnan(a.battery)
         if not has.any():
             return np.ones(req.pending.shape, bool)
-        legs = self.pick_dock[req.pending]                                      # (N, P, D)
-        dock = np.where(a.dock >= 0, a.dock, np.argmin(legs, axis=2))          # the task's dock, or the nearest
-        loaded = np.take_along_axis(legs, dock[..., None], 2)[..., 0]
-        home = self.charger_field[:, self.dock_cells].min(0)[dock]              # dock -> nearest charger
-        need = (b.drain_per_m_empty * (self.path_m(req) + home) + b.drain_per_m_loaded * loaded
-                + 2 * b.drain_per_lift)
+        to_nearest, nearest_home, home, pick_dock = self.legs
+        named = a.dock >= 0                                                     # else the nearest dock
+        dock = np.maximum(a.dock, 0)
+        loaded = np.where(named, pick_dock[req.pending, dock], to_nearest[req.pending])
+        back = np.where(named, home[dock], nearest_home[req.pending])
+        need = (b.drain_per_m_empty * ((self.path_m(req) if path is None else path) + back)
+                + b.drain_per_m_loaded * loaded + 2 * b.drain_per_lift)
         return ~has[:, None] | (a.battery[:, None] - need >= b.reserve)
 
     def level_keys(self, req, level: str) -> np.ndarray:
@@ -206,37 +215,46 @@ class Hierarchy:
         ties = np.concatenate([np.zeros((len(by), 1), np.int64), np.cumsum(steps, axis=1)], axis=1)
         return np.take_along_axis(req.pending, by, 1), ties
 
-    def features(self, req, feasible: np.ndarray | None = None) -> np.ndarray:
+    def features(self, req, feasible: np.ndarray | None = None, path: np.ndarray | None = None) -> np.ndarray:
         """(N, P, len(FEATURES)) float32 what a network that reads attributes gets of each pending task (docs/
         attributes.md, "The network"): whether the vehicle can finish it (open), whether it is at risk, whether it
         is the earliest due of the open tasks at risk and of all the open ones with a due time, whether its class
         is the highest of the open tasks, its class, due time and slack (scaled, clipped), and the vehicle's
         battery. The due time and slack of a task not at risk read as none unless rule.order has "deadline". A
-        state without attributes gives every task PLAIN. `feasible`: self.feasible(req), when the caller has it."""
+        state without attributes gives every task PLAIN. `feasible` and `path`: self.feasible(req) and
+        self.path_m(req), when the caller has them. It runs on every decision of such a network, on one state at a time, so it keeps to few numpy calls
+        (np.clip, np.stack and np.where cost more than the arithmetic on five tasks)."""
         n, p = req.pending.shape
+        out = np.empty((n, p, len(PLAIN)), np.float32)
         if req.attrs is None:
-            return np.broadcast_to(np.asarray(PLAIN, np.float32), (n, p, len(PLAIN))).copy()
+            out[...] = PLAIN
+            return out
         a = req.attrs
         open_ = self.feasible(req) if feasible is None else feasible
         timed = open_ & np.isfinite(a.due_s)
-        due = np.where(timed, a.due_s, np.inf)
-        slack = due - (self.path_m(req) / self.settings.simulate.speed_empty if timed.any() else 0.0)
-        risky = timed & (slack < self.rule.at_risk_s)
-        first_risky = risky & (due == np.where(risky, due, np.inf).min(1, keepdims=True))
-        # Only levels of rule.order order tasks by these: a due time not at risk orders nothing unless "deadline"
-        # is a level, so it reads as none; the tasks the upper levels leave then have equal features, and the
-        # network's own scores decide among them, as the paper's rule does.
-        if "deadline" not in self.rule.order:
-            timed = risky
-        first_due = timed & (due == np.where(timed, due, np.inf).min(1, keepdims=True))
+        out[..., 0] = open_
+        if timed.any():
+            due = np.where(timed, a.due_s, np.inf)
+            slack = due - (self.path_m(req) if path is None else path) / self.settings.simulate.speed_empty
+            risky = timed & (slack < self.rule.at_risk_s)
+            out[..., 1] = risky
+            out[..., 2] = risky & (due == np.where(risky, due, np.inf).min(1, keepdims=True))
+            # Only levels of rule.order order tasks by these: a due time not at risk orders nothing unless
+            # "deadline" is a level, so it reads as none; the tasks the upper levels leave then have equal
+            # features, and the network's own scores decide among them, as the paper's rule does.
+            if "deadline" not in self.rule.order:
+                timed = risky
+            out[..., 3] = timed & (due == np.where(timed, due, np.inf).min(1, keepdims=True))
+            out[..., 6] = np.where(timed, np.minimum(np.maximum(a.due_s / DUE_SCALE_S, -1), 2), 2.0)
+            out[..., 7] = np.where(timed, np.minimum(np.maximum(slack / max(self.rule.at_risk_s, 1.0), -2), 4), 4.0)
+        else:
+            out[..., 1:4] = 0.0
+            out[..., 6:8] = (2.0, 4.0)
         prio = np.where(open_, a.priority, np.iinfo(np.int64).min)
-        top = open_ & (prio == prio.max(1, keepdims=True))
-        battery = np.where(np.isnan(a.battery), 1.0, a.battery)[:, None]
-        cols = [open_, risky, first_risky, first_due, top, np.clip(a.priority, -3, 3) / 3,
-                np.where(timed, np.clip(a.due_s / DUE_SCALE_S, -1, 2), 2.0),
-                np.where(timed, np.clip(slack / max(self.rule.at_risk_s, 1.0), -2, 4), 4.0),
-                np.broadcast_to(battery, (n, p))]
-        return np.stack(cols, 2).astype(np.float32)
+        out[..., 4] = open_ & (prio == prio.max(1, keepdims=True))
+        out[..., 5] = np.minimum(np.maximum(a.priority, -3), 3) / 3
+        out[..., 8] = np.where(np.isnan(a.battery), 1.0, a.battery)[:, None]
+        return out
 
     def candidates(self, req) -> tuple[np.ndarray, np.ndarray]:
         """((N, P) bool, (N,) charger or -1): the pending tasks still open when the levels of rule.order above

@@ -12,6 +12,7 @@ import torch
 from .attrhead import reads_attributes
 from .attributes import PLAIN
 from .grid import Layout
+from .marks import slot_values, state_marks, static_of
 from .oracle import aisle_counts, oracle_ranking
 from .policy import Requests
 from .states import Frame, States, render, render_features
@@ -60,20 +61,17 @@ class Batchable:
 
     def slot_features(self, idx) -> torch.Tensor:
         """(B, S, F) the attribute features at every slot of the states `idx` (0 at slots not pending)."""
-        p = self.pending[idx].to(self.mask.device)
-        f = self.task_features(idx).to(self.mask.device)
-        out = torch.zeros(*self.mask[idx].shape, f.shape[2], device=self.mask.device)
-        return out.scatter_(1, p.unsqueeze(2).expand(-1, -1, f.shape[2]), f)
+        dev = self.mask.device
+        return slot_values(self.pending[idx].to(dev), self.task_features(idx).to(dev), self.mask.shape[1])
 
     def marks(self, idx) -> tuple:
         """What a network that reads single-cell marks takes from the rendered states `idx` (model.FloorNet's
         score_marks): the floor's static channels, the vehicle's crop cell, the pending mask, the
-        destination marks at the pick cells; the same values as reading them off images(idx)."""
+        destination marks at the pick cells; the same values as reading them off images(idx) (core.marks)."""
         dev = self.mask.device
-        static = torch.from_numpy(self.frame.base).to(dev, torch.float32).unsqueeze(0)           # (1, 2, h, w)
-        vehicle = torch.from_numpy(self.frame.crop_of_cell[self.vehicle[idx].cpu().numpy()]).to(dev)
-        dest = torch.zeros(self.mask[idx].shape, device=dev).scatter_(1, self.dest[idx].to(dev), 1.0)
-        return static, vehicle, self.mask[idx], dest
+        return (static_of(self.frame, dev),
+                *state_marks(self.frame, self.vehicle[idx].cpu().numpy(), self.pending[idx].to(dev),
+                             self.dest[idx].to(dev)))
 
     def scores(self, net, idx) -> torch.Tensor:
         """(B, S) the network's scores of the states `idx`: from their marks where the network reads only

@@ -12,6 +12,7 @@ import torch
 from ..config.errors import LayoutError
 from .attributes import Attributes, Hierarchy
 from .grid import Layout
+from .marks import slot_values, state_marks, static_of
 from .mapio import is_number
 from .oracle import oracle_from_counts
 from .attrhead import reads_attributes
@@ -182,6 +183,7 @@ class ModelPolicy:
         self.batch_threads = 0                 # > 0: a batch's passes run on that many threads at once, each
         self.for_batches: dict[int, object] = {}     # on the graph with a batch axis (runtime.for_batches)
         self._pool = None
+        self._static = None                    # the floor's static channels (core.marks), for a floor network
 
     def net(self, p: int, x):
         """The network for states nearest p pending tasks; for a single state, its ONNX Runtime copy
@@ -230,13 +232,16 @@ class ModelPolicy:
             return self._decide(grid, req)
         if any(reads_attributes(n) for n in self.nets.values()):
             rule = rule or Hierarchy(grid)
-            feasible = rule.feasible(req)
+            path = rule.path_m(req)                            # the path, feasibility and features once
+            feasible = rule.feasible(req, path)
             charge = rule.charge(req, feasible)
             chosen, confidence = np.where(charge >= 0, -1 - charge, 0), np.ones(len(charge))
             rows = np.flatnonzero(charge < 0)
-            if len(rows):                                      # the features once, feasibility computed once
-                chosen[rows], confidence[rows] = self._decide(grid, subset(req, rows), rule,
-                                                              rule.features(req, feasible)[rows])
+            if len(rows):
+                features = rule.features(req, feasible, path)
+                chosen[rows], confidence[rows] = self._decide(grid, req if len(rows) == len(charge) else
+                                                              subset(req, rows), rule,
+                                                              features if len(rows) == len(charge) else features[rows])
             return chosen, confidence
         keep, charge = (rule or Hierarchy(grid)).candidates(req)
         real = np.arange(keep.shape[1])[None, :] < req.n_pending[:, None]
@@ -267,20 +272,40 @@ class ModelPolicy:
                 if not len(rows):
                     continue
                 d = dest[rows] if with_dest else dest[rows, :0]
-                x = torch.from_numpy(render(self.frame, req.vehicle[rows], req.pending[rows], d)).float()
-                if reads_attributes(self.nets[p]):
-                    if features is None:
-                        features = (rule or Hierarchy(grid)).features(req)
-                    x = torch.cat([x, torch.from_numpy(render_features(self.frame, req.pending[rows], features[rows]))], 1)
+                if reads_attributes(self.nets[p]) and features is None:
+                    features = (rule or Hierarchy(grid)).features(req)
+                f = features[rows] if reads_attributes(self.nets[p]) else None
                 mask = torch.zeros(len(rows), n_slots, dtype=torch.bool)
                 mask[torch.arange(len(rows))[:, None], torch.from_numpy(req.pending[rows])] = True
-                scores = self.passes(self.net(p, x), x).masked_fill(~mask, float("-inf"))   # (B, S)
+                scores = self.scores(p, req.vehicle[rows], req.pending[rows], d, f).masked_fill(~mask, float("-inf"))
                 chosen[rows] = scores.argmax(1).numpy()
                 # Padding repeats a slot, and the mask is a set, so a single pending task leaves one
                 # finite score: its probability is 1, the runner-up's 0, the margin 1.0.
                 top = torch.softmax(scores.double(), 1).topk(min(2, n_slots), 1).values   # (B, 2)
                 confidence[rows] = (top[:, 0] - (top[:, 1] if top.shape[1] > 1 else 0.0)).numpy()
         return chosen, confidence
+
+    def scores(self, p: int, vehicle, pending, dest, features=None) -> torch.Tensor:
+        """(B, S) the scores of B states by the network for p pending tasks: `vehicle` (B,) cells, `pending`
+        (B, P) and `dest` (B, D) slots, `features` (B, P, F) the tasks' attribute features for a network that
+        reads them. A floor network reads the states' marks (core.marks), as training and evaluation give them;
+        the others read the rendered images, with the feature channels after the five for one that reads them."""
+        net = self.nets[p]
+        if hasattr(net, "score_marks"):
+            if self._static is None:
+                self._static = static_of(self.frame)
+            pend, dst = torch.from_numpy(pending), torch.from_numpy(dest)
+            cells, mask, marks = state_marks(self.frame, vehicle, pend, dst)
+            slots = None if features is None else slot_values(pend, torch.from_numpy(features), mask.shape[1])
+            with torch.inference_mode():
+                return torch.cat([net.score_marks(self._static, cells[i:i + PASS_STATES], mask[i:i + PASS_STATES],
+                                                  marks[i:i + PASS_STATES],
+                                                  features=None if slots is None else slots[i:i + PASS_STATES])
+                                  for i in range(0, len(cells), PASS_STATES)])
+        x = torch.from_numpy(render(self.frame, vehicle, pending, dest)).float()
+        if features is not None:
+            x = torch.cat([x, torch.from_numpy(render_features(self.frame, pending, features))], 1)
+        return self.passes(self.net(p, x), x)
 
     def choose(self, grid: Layout, req: Requests, rule: Hierarchy | None = None) -> np.ndarray:
         return self.decide(grid, req, rule)[0]

@@ -49,16 +49,16 @@ from ..core.recipe import HOLDOUT_ROUND, draws_fresh, networks
 from ..core.states import States, draw, frame_of
 
 
-def estimate(log, layout: str, scenario: str, epochs: int):
+def estimate(log, layout: str, scenario: str, epochs: int, phase: str = ""):
     """The line `make layout` prints once the first batches are timed: the training time to expect (also on
-    the log's /train/<scenario>/estimate)."""
+    the log's /train/<scenario>/estimate); `phase` names which of fit_then_head's two fits it times."""
     def show(seconds: float, per_state_s: float, steps: int, batch: int) -> None:
         log.progress(f"/train/{scenario}/estimate", 0, seconds=seconds, ms_per_state=per_state_s * 1000,
                      batches=steps, batch=batch)
         line = (f"train {layout} {scenario}: estimated {seconds / 60:.1f} min for up to {epochs} epochs "
                 f"({steps:,} batches of {batch}) at {per_state_s * 1000:.2f} ms a state, the rate of batches 2-"
                 f"{ESTIMATE_BATCHES + 1} (less if the held-out target or the saturation stop ends it early; the "
-                f"per-epoch held-out check and fresh draws come on top)")
+                f"per-epoch held-out check and fresh draws come on top)" + (f"; {phase}" if phase else ""))
         tqdm.write(line)                # above the epoch's bar, not inside it
     return show
 
@@ -160,7 +160,9 @@ def fit_then_head(log, net, sc, cfg, settings, grid, frame, states, train_set, h
     head alone on them with attributes for as many epochs; returns the two histories end to end."""
     plain = batchable(frame, states, grid, dist_scale)
     first = fit(log, net, sc, cfg, settings, grid, frame, states, plain, held_out(grid, frame, sc, settings), sc_dir,
-                fp, epochs, dist_scale, progress, None)
+                fp, epochs, dist_scale, progress, None,
+                phase=f"phase 1 of 2, the network on states without attributes: its attribute head alone trains after "
+                      f"it, for up to {epochs} epochs more (it prints its own estimate)")
     with torch.no_grad():
         scores = train_set.scores(net, slice(0, HEAD_STATES))
     scale = train_head_alone(net, scores, train_set.pending[:HEAD_STATES])
@@ -168,7 +170,7 @@ def fit_then_head(log, net, sc, cfg, settings, grid, frame, states, train_set, h
         print(f"train {grid.name} {sc.name}: the network has learned this floor; now its attribute head alone "
               f"(train.attributes), its scores in units of {scale:.0f} (the spread of the network's own)")
     second = fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp + " head",
-                 epochs, dist_scale, progress, labels)
+                 epochs, dist_scale, progress, labels, phase="phase 2 of 2, the attribute head alone")
     return {k: first[k] + second.get(k, []) for k in first}
 
 
@@ -200,10 +202,10 @@ def summary(results: dict, sizes: dict, trained_on: dict, zero_shot: dict) -> di
 
 
 def fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir: Path, fp: str, epochs: int,
-        dist_scale, progress: bool, labels=None) -> dict:
+        dist_scale, progress: bool, labels=None, phase: str = "") -> dict:
     """Train one scenario's network (core.learn.train_scenario, resuming from train/<s>/checkpoint.pt), its
     epochs, batches and estimates on the log; returns its history. `labels`: core.draws.attribute_labels, for a
-    network that reads attributes."""
+    network that reads attributes; `phase`: which of fit_then_head's fits this is, for the estimate line."""
     fresh = draws_fresh(settings.train, cfg.preset)
     topic = f"/train/{sc.name}"
     return train_scenario(
@@ -217,7 +219,7 @@ def fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc
         fresh=fresh_states(grid, frame, sc, len(states), settings.seed, settings.train.pending_mix,
                            settings.train.fleet_mix, settings.train.mix_per, dist_scale, labels) if fresh else None,
         target_stop=not (fresh and (settings.train.pending_mix or settings.train.fleet_mix)),
-        on_estimate=estimate(log, grid.name, sc.name, epochs) if progress else None,
+        on_estimate=estimate(log, grid.name, sc.name, epochs, phase) if progress else None,
         cycle=len(mix_pairs(settings.train.pending_mix, settings.train.fleet_mix))
         if fresh and settings.train.mix_per == "epoch" and (settings.train.pending_mix or settings.train.fleet_mix)
         else 0,
