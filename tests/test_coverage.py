@@ -8,6 +8,7 @@ import shutil
 import pytest
 
 from conftest import REPO
+from pipeline.core.attributes import CLASSES
 from pipeline.core.metrics import coverage_cells, coverage_states, eval_states
 from pipeline.stages.coverage import table
 from pipeline.stages.report import coverage_section
@@ -65,6 +66,14 @@ def test_coverage_of_the_promoted_model(clone, cli):
     assert (rep / "coverage.png").stat().st_size > 0 and "| 8 |" in (rep / "coverage.md").read_text()
     assert "worst" in ran.stdout and "| vehicles \\ pending | 1 | 5 | 70 | worst |" in ran.stdout
     assert "worst" in coverage_section(art / NAME)                # the report links it: the promoted weights
+    # against the extended rule, per attribute class, on 300 more states a cell (the committed model reads them)
+    assert all(c["attr_states_any"] == 300 and 0.9 < c["attr_any"] <= 1 for c in cells.values())
+    assert cells[(2, 1)]["attr_any"] == 1.0                          # a lone task or a charge: the rule's
+    assert all(c["attr_at_risk"] is None or 0 <= c["attr_at_risk"] <= 1 for c in cells.values())
+    worst = result["worst_attribute_class"]
+    assert worst["accuracy"] == min(c[f"attr_{k}"] for c in cells.values() for k in CLASSES
+                                    if c[f"attr_{k}"] is not None)
+    assert "**low_battery**:" in (rep / "coverage.md").read_text() and "against the extended rule, worst" in ran.stdout
     model = art / NAME / "promoted" / "model-s2.pt"                   # one model file: the same network
     ran = cli("--artifacts", art, "coverage", layout, "--model", model, "--states", "300", "--pending", "5",
               "--fleets", "8")

@@ -223,6 +223,9 @@ class Coverage:
     fleet's other vehicles leave free"""
     fleets: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [2, 4, 6, 8])
     """fleet sizes around the paper's 4 vehicles (vehicles, the deciding one included)"""
+    attributes: bool = True
+    """also the accuracy against the extended rule per attribute class (docs/attributes.md), on as many
+    states per cell with attributes drawn as `mix` says (from a stream of their own)"""
 
 
 @with_config(SECTION)

@@ -96,16 +96,16 @@ def eval_states(grid: Layout, scenario, settings, progress: str | None = None) -
     return draw(grid, scenario, settings.gate.eval_states, settings.seed, "eval", 0, progress=progress)
 
 
-def accuracy_by_class(net, grid: Layout, frame, scenario, settings) -> dict:
-    """The network (deciding as ModelPolicy does: within what the rule's upper levels leave) against the
-    extended rule on min(mix.states, gate.eval_states) fresh states with attributes drawn as settings.mix
-    says, per attribute class (core.attributes.classes): {class: {states, accuracy, network_states,
-    network_accuracy}}; network_*: the states where more than one task was left to the network."""
+def accuracy_by_class(net, grid: Layout, frame, scenario, settings, n: int | None = None) -> dict:
+    """The network (deciding as ModelPolicy does) against the extended rule on `n` (default min(mix.states,
+    gate.eval_states)) fresh states of `scenario` with attributes drawn as settings.mix says, per attribute
+    class (core.attributes.classes): {class: {states, accuracy, network_states, network_accuracy}};
+    network_*: the states where more than one task was left to the network."""
     from .attributes import Hierarchy, classes, draw_attributes, with_chargers
     from .oracle import aisle_counts
     from .policy import ModelPolicy, Requests
     from .states import split_rng
-    n, p = min(settings.mix.states, settings.gate.eval_states), scenario.pending
+    n, p = n or min(settings.mix.states, settings.gate.eval_states), scenario.pending
     grid = with_chargers(grid, Hierarchy(grid, settings))
     rule = Hierarchy(grid, settings)
     s = draw(grid, scenario, n, settings.seed, "attributes", 0)

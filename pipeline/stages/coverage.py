@@ -26,8 +26,9 @@ from ..artifacts.models import load_model
 from ..artifacts.npz import load_layout_of, load_regions
 from ..artifacts.policy import ensure_derived, load_policy
 from ..audit import sha256_file
-from ..config import LayoutError
-from ..core.metrics import coverage_cells, coverage_states, evaluate_model
+from ..config import LayoutError, Scenario
+from ..core.attributes import CLASSES
+from ..core.metrics import accuracy_by_class, coverage_cells, coverage_states, evaluate_model
 from ..core.policy import ModelPolicy
 from ..core.progress import bar as progress_bar
 from ..core.states import frame_of
@@ -55,10 +56,13 @@ def table(rows: list[dict], goal: float = GOAL, key: str = "accuracy_pending") -
             if r is None:
                 out.append("")
                 continue
+            if r.get(key) is None:                       # no state of an attribute class in the cell
+                out.append("-")
+                continue
             text = f"{100 * r[key]:.2f}%" + (f" (P={r['pending']})" if r["pending"] != p else "")
             out.append(f"**{text}**" if r[key] < goal else text)
-        worst = min(cell[(v, p)][key] for p in pending if (v, p) in cell)
-        lines.append(f"| {v} | " + " | ".join(out) + f" | {100 * worst:.2f}% |")
+        known = [cell[(v, p)][key] for p in pending if cell.get((v, p), {}).get(key) is not None]
+        lines.append(f"| {v} | " + " | ".join(out) + (f" | {100 * min(known):.2f}% |" if known else " | - |"))
     return "\n".join(lines)
 
 
@@ -106,6 +110,14 @@ def load_nets(out: Path, model: Path, grid, frame, log) -> tuple[ModelPolicy, st
     return load_policy(out, grid, model, log), str(model)
 
 
+def by_class(net, grid, frame, vehicles: int, pending: int, n: int, settings) -> dict:
+    """A cell's accuracy against the extended rule per attribute class (core.metrics.accuracy_by_class) on n
+    states with attributes, as row keys: attr_<class> (None where no state is of the class), attr_states_<class>."""
+    by = accuracy_by_class(net, grid, frame, Scenario(f"coverage-v{vehicles}p{pending}", vehicles, pending, n, n),
+                           settings, n)
+    return {k: v for c, r in by.items() for k, v in ((f"attr_{c}", r["accuracy"]), (f"attr_states_{c}", r["states"]))}
+
+
 def summary(rows: list[dict]) -> dict:
     """The report's figures over the cells: the worst cell and how many are below GOAL, by the oracle's
     choice and with exact ties of the rule counted."""
@@ -128,8 +140,28 @@ def write_report(out: Path, name: str, result: dict) -> tuple[str, str]:
         f"against the oracle, pending-slot argmax. Bold: below {100 * GOAL:g}%.", "", acc, "",
         "The same, with a task that ties the oracle's exactly under the rule (the same aisle traffic and "
         "path to the micrometre; the oracle takes the smaller slot index) counted as agreement:", "", rule, "",
-        "TISA of the model minus the oracle's:", "", tisa, "", "![coverage](coverage.png)", ""]))
+        "TISA of the model minus the oracle's:", "", tisa, "", "![coverage](coverage.png)", "",
+        *class_tables(rows, states)]))
     return acc, tisa
+
+
+def class_tables(rows: list[dict], states: int) -> list[str]:
+    """The report's lines of the accuracy against the extended rule, one table per attribute class (none
+    when coverage.attributes is off)."""
+    if not any(f"attr_{CLASSES[0]}" in r for r in rows):
+        return []
+    out = [f"Against the extended rule (docs/attributes.md), on {states:,} more states per cell with priorities, "
+           f"due times, docks and a battery drawn as the settings' `mix` says, by attribute class (-: no state of "
+           f"the class in the cell):", ""]
+    for c in CLASSES:
+        out += [f"**{c}**:", "", table(rows, key=f"attr_{c}"), ""]
+    return out
+
+
+def worst_class(rows: list[dict]) -> tuple[str, dict] | None:
+    """(class, cell) of the lowest accuracy against the extended rule over the classes and cells, or None."""
+    known = [(c, r) for c in CLASSES for r in rows if r.get(f"attr_{c}") is not None]
+    return min(known, key=lambda cr: cr[1][f"attr_{cr[0]}"]) if known else None
 
 
 def run(layout_dir, artifacts_root=None, model: Path | None = None, overrides: dict | None = None,
@@ -161,11 +193,17 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, overrides: d
                 m = evaluate_model(net, grid, frame, s, settings.seed)
                 done[(v, p)] = {k: m[k] for k in ("states", "accuracy_pending", "accuracy_rule", "accuracy_all_slots",
                                                   "errors_wrong_aisle", "tisa_model", "tisa_oracle", "tisa_std")}
+                if settings.coverage.attributes:
+                    done[(v, p)].update(by_class(net, grid, frame, v, p, states, settings))
             row = {"vehicles": v, "pending_asked": asked, "pending": p, **done[(v, p)]}
             rows.append(row)
-            log.progress("/coverage", len(rows), **{k: float(x) for k, x in row.items()})
+            log.progress("/coverage", len(rows), **{k: float(x) for k, x in row.items() if x is not None})
         result = {"layout": grid.name, "model": what, "weights_sha256": sorted(set(policy.weights_sha256.values())),
                   "states_per_cell": states, "seed": settings.seed, **summary(rows)}
+        wc = worst_class(rows)
+        if wc:
+            result["worst_attribute_class"] = {"class": wc[0], "vehicles": wc[1]["vehicles"],
+                                               "pending": wc[1]["pending"], "accuracy": wc[1][f"attr_{wc[0]}"]}
         worst = result["worst"]
         acc, tisa = write_report(out, grid.name, result)
         log.metrics({"worst_accuracy": worst["accuracy_pending"], "cells": len(rows),
@@ -177,5 +215,7 @@ def run(layout_dir, artifacts_root=None, model: Path | None = None, overrides: d
                   f"worst {100 * worst['accuracy_pending']:.2f}% at V={worst['vehicles']}, P={worst['pending']}; "
                   f"{result['cells_below_goal']} of {len(rows)} cells below {100 * GOAL:g}%; with exact ties of "
                   f"the rule counted, worst {100 * result['worst_rule']['accuracy_rule']:.2f}%, "
-                  f"{result['cells_below_goal_rule']} below -> {paths.coverage_md(out)}")
+                  f"{result['cells_below_goal_rule']} below"
+                  + (f"; against the extended rule, worst {100 * wc[1][f'attr_{wc[0]}']:.2f}% ({wc[0]}) at "
+                     f"V={wc[1]['vehicles']}, P={wc[1]['pending']}" if wc else "") + f" -> {paths.coverage_md(out)}")
     return result
