@@ -53,6 +53,7 @@ def without_later_settings(d: dict) -> dict:
     assert d["train"].pop("distance_aux") == 3.0 and d["train"].pop("head") == 64
     assert d["train"].pop("ties") == "slot" and d["train"].pop("threads_from_load") is True
     assert d["train"].pop("attributes") is False                # the attribute head, added after them
+    assert d["train"].pop("path_distance") is False             # the floor preset's path input, after them too
     assert (d["train"].pop("pretrained"), d["train"].pop("pretrained_epochs"), d["train"].pop("pretrained_states")) \
         == ("auto", 15, 32000)
     assert d["train"]["preset"] == "auto"

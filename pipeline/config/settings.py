@@ -152,6 +152,11 @@ class Train:
     distance, over the floor's largest finite distance), smooth L1; the decision does not use the head.
     It sharpens the ranking of near-equal paths (docs/results-history.md, "The distance head"). 0: off (no head).
     Other presets ignore it"""
+    path_distance: Flag = False
+    """floor preset: the scorer also reads, for each pending task, the path distance from the deciding vehicle
+    (from the layout's distance table, in metres over a fixed scale), its excess over the least among the tasks
+    of the least-busy aisles, and whether it is that least (core/pathfeat.py); the floor features stay. Other
+    presets ignore it. `pretrain` takes it too; a layout that starts from a pretrained model takes the model's"""
 
 
 @with_config(SECTION)

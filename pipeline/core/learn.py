@@ -26,6 +26,7 @@ from .batching import Batchable, batches
 from .grid import Layout
 from .losses import distance_loss, hinge_loss, masked_ce, pending_hinge, ranked_ce
 from .model import GATE_BIAS, ModelConfig, build, region_inputs, tied_axes
+from .pathfeat import crop_table
 from .progress import bar as progress_bar
 from .states import Frame
 from .threads import Threads
@@ -71,6 +72,7 @@ def model_config(train: Train, floor: tuple[int, int], n_slots: int) -> ModelCon
                        stride=trunk_stride(train, floor, preset), gate_bias=GATE_BIAS[preset],
                        head=train.head, aisle_counts=train.aisle_counts,
                        distance_head=preset == "floor" and train.distance_aux > 0,
+                       path_distance=preset == "floor" and train.path_distance,
                        attributes=train.attributes and preset != "paper")
 
 
@@ -80,8 +82,9 @@ def batch_size(cfg: Train, preset: str) -> int:
 
 
 def build_net(grid: Layout, regions: np.ndarray, frame: Frame, cfg: ModelConfig) -> torch.nn.Module:
+    """The network `cfg` asks for on the layout `grid` (with path_distance, reading the layout's path table)."""
     slot_region, masks = region_inputs(regions, frame, grid.task_aisle)
-    return build(cfg, frame, slot_region, masks)
+    return build(cfg, frame, slot_region, masks, crop_table(grid.dist, frame.crop_of_cell) if cfg.path_distance else None)
 
 
 def layout_ids(grid: Layout, frame: Frame) -> dict:
@@ -180,7 +183,8 @@ SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
                    "pending_mix": [3, 5, 10, 20, 40, 70], "fleet_mix": [], "rank_depth": 0, "mix_per": "epoch",
                    "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0, "head": 64,
                    "ties": "slot", "threads_from_load": True, "pretrained": "auto", "pretrained_epochs": 15,
-                   "pretrained_states": 32000, "attributes": False}
+                   "pretrained_states": 32000, "attributes": False,
+                   "path_distance": False}
 
 
 def seed_text(train: Train, preset: str) -> str:
@@ -188,8 +192,8 @@ def seed_text(train: Train, preset: str) -> str:
     with the preset as resolved for the floor ("auto" -> the one it takes), without the settings of
     SEED_TEXT_SINCE that are at their defaults."""
     train = dataclasses.replace(train, preset=preset)
-    if preset != "floor":                       # the distance head is the floor preset's only
-        train = dataclasses.replace(train, distance_aux=SEED_TEXT_SINCE["distance_aux"])
+    if preset != "floor":                       # the distance head and the path input are the floor preset's only
+        train = dataclasses.replace(train, distance_aux=SEED_TEXT_SINCE["distance_aux"], path_distance=False)
     shown = [f"{f.name}={getattr(train, f.name)!r}" for f in dataclasses.fields(train)
              if not (f.name in SEED_TEXT_SINCE and getattr(train, f.name) == SEED_TEXT_SINCE[f.name])]
     return f"{type(train).__name__}({', '.join(shown)})"

@@ -36,7 +36,8 @@ Presets
   slots' aisles, and the slot's index (exact ties go to the lowest index). No layer has a weight
   per slot or per cell. With `distance_head` (train.distance_aux > 0), one more linear layer on the
   scorer's second hidden layer predicts each pending slot's path distance from the vehicle, a
-  training signal only: the scores and the decision do not read it.
+  training signal only: the scores and the decision do not read it. With `path_distance`, the pair also
+  reads the path distance from the vehicle to the slot (core.pathfeat), from the layout's own table.
 
 The paper net starts from He init (`he_init`): under PyTorch's default init its nine plain ReLU
 layers leave the scores independent of the input. It standardises each input pixel over the
@@ -58,6 +59,7 @@ from torch import nn
 
 from ..config import Norm, Preset, Train
 from .attrhead import AttributeHead, slot_features
+from .pathfeat import PATH_TERMS, PathTerms
 
 
 NORMS = get_args(Norm)
@@ -100,11 +102,14 @@ class ModelConfig:
     # fast and floor: the attribute head (core.attrhead): the input carries each pending task's features after
     # the five channels, and the head adds a score per task from them. Left out of to_dict while off.
     attributes: bool = False
+    # floor: the pair vector also reads the path from the vehicle to each pending slot (core.pathfeat, from the
+    # layout's table). Left out of to_dict while off.
+    path_distance: bool = False
 
     def to_dict(self) -> dict:
         d = asdict(self)
         for key, default in (("aisle_counts", False), ("distance_head", False), ("coords", "frame"),
-                             ("blocks", "conv"), ("attributes", False)):
+                             ("blocks", "conv"), ("attributes", False), ("path_distance", False)):
             if d[key] == default:          # added after models were saved: their files and fingerprints stay
                 del d[key]
         return d
@@ -283,7 +288,8 @@ class FastNet(nn.Module):
 class FloorNet(nn.Module):
     """The `floor` preset (see the module docstring): scores (B, S), -1e4 at every slot not pending."""
 
-    def __init__(self, pick: np.ndarray, slot_region: np.ndarray, shape: tuple[int, int], cfg: ModelConfig):
+    def __init__(self, pick: np.ndarray, slot_region: np.ndarray, shape: tuple[int, int], cfg: ModelConfig,
+                 path: tuple | None = None):
         super().__init__()
         c, (h, w) = cfg.channels, shape
         self.register_buffer("pick", torch.as_tensor(pick, dtype=torch.long))               # (S,) crop flat index
@@ -310,7 +316,8 @@ class FloorNet(nn.Module):
             self.down = nn.Conv2d(c, c, cfg.stride, stride=cfg.stride)
             self.up = nn.ConvTranspose2d(c, c, cfg.stride, stride=cfg.stride)
         self.norms = nn.ModuleList([nn.LayerNorm(c) for _ in range(3)])   # vehicle, slot, their product
-        n_in = 3 * c + 2 + 2 + 4 + 3 + 1
+        n_in = 3 * c + 2 + 2 + 4 + 3 + 1 + (PATH_TERMS if cfg.path_distance else 0)
+        self.path = PathTerms(path) if cfg.path_distance else None   # this floor's table (`path`), no weights
         self.score = nn.Sequential(nn.Linear(n_in, cfg.head), nn.ReLU(), nn.Linear(cfg.head, cfg.head), nn.ReLU(),
                                    nn.Linear(cfg.head, 1))
         # The distance head reads the same hidden units as the score's last layer, so that learning the
@@ -381,6 +388,8 @@ class FloorNet(nn.Module):
         pair = torch.cat([self.norms[0](fv), self.norms[1](fs), self.norms[2](fv * fs), cv, cs, cs - cv,
                           (cs - cv).abs(), cnt.unsqueeze(2), (cnt - least).unsqueeze(2),
                           (cnt == least).to(dest.dtype).unsqueeze(2), self.slot_rank[idx].unsqueeze(2)], 2)
+        if self.path is not None:                              # path_distance: the rule's second key
+            pair = torch.cat([pair, self.path(vehicle, idx, valid, cnt == least).to(pair.dtype)], 2)
         if distances:                                          # the same layers, the hidden units kept
             hidden = self.score[:-1](pair)                     # (B, k, head): what the score and distance read
             raw = self.score[-1](hidden)
@@ -408,14 +417,15 @@ def tied_axes(net: nn.Module) -> dict:
     return {}                                              # FloorNet: no weight per slot or cell
 
 
-def build(cfg: ModelConfig, frame, slot_region: np.ndarray, region_masks: np.ndarray) -> nn.Module:
+def build(cfg: ModelConfig, frame, slot_region: np.ndarray, region_masks: np.ndarray, path=None) -> nn.Module:
+    """`path`: the layout's path table over the frame (core.pathfeat.PathTerms), for path_distance."""
     n_slots = len(frame.pick)
     if cfg.preset == "paper":
         return PaperNet(n_slots, in_shape=(5, *frame.base.shape[1:]), gate_bias=cfg.gate_bias)  # model_config: -2
     if cfg.preset == "fast":
         return FastNet(frame.pick, slot_region, region_masks, cfg)
     if cfg.preset == "floor":
-        return FloorNet(frame.pick, slot_region, frame.shape, cfg)
+        return FloorNet(frame.pick, slot_region, frame.shape, cfg, path)
     raise ValueError(f"model preset {cfg.preset!r}; expected 'fast', 'floor' or 'paper'")
 
 

@@ -72,7 +72,7 @@ def floor_at(root: Path, kind: str, k: int, seed: int, p: Pretrain):
 def network_config(train) -> ModelConfig:
     return ModelConfig(preset="floor", channels=train.channels, dilations=tuple(train.dilations), head=train.head,
                        gate_bias=GATE_BIAS["floor"], distance_head=train.distance_aux > 0, coords="cells",
-                       blocks="pool")
+                       blocks="pool", path_distance=train.path_distance)
 
 
 def floors_of(out: Path, settings, heldout_layouts, cfg: ModelConfig, log, progress: bool = True
