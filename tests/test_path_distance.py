@@ -121,9 +121,10 @@ def test_a_tiny_floor_net_with_the_path_learns_the_rule(floor, tmp_path):
     s, grid, frame, _, train = floor
     sc = s.scenarios[1]                                        # 4 vehicles, 5 pending
     train = replace(train, pending_mix=[], fleet_mix=[], lr=3e-3)
-    train_set = batchable(frame, draw(grid, sc, 4096, 0, "train", 0), grid)
+    train_set = batchable(frame, draw(grid, sc, 2048, 0, "train", 0), grid)
     hold = batchable(frame, draw(grid, sc, 2000, 0, "eval", 9), grid)
     net = net_for(floor)
-    train_scenario(net, train_set, hold, train, "floor", artifacts.Checkpoint(tmp_path / "c.pt"), "fp", 6,
+    before = accuracy(net, hold)
+    train_scenario(net, train_set, hold, train, "floor", artifacts.Checkpoint(tmp_path / "c.pt"), "fp", 3,
                    progress=False, target_stop=False)
-    assert accuracy(net, hold) >= 0.99
+    assert before < 0.9 and accuracy(net, hold) >= 0.99        # the rule's answers, on states it never saw
