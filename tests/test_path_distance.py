@@ -60,7 +60,10 @@ def test_the_terms_are_the_layouts_metres_and_flag_the_rules_choice(floor):
     _, vehicle, mask, dest = data.marks(slice(None))
     slots = torch.from_numpy(states.pending)
     want = np.asarray(grid.dist)[states.pending, states.vehicle[:, None]]           # (N, P) metres
-    np.testing.assert_array_equal(net.path.metres(vehicle, slots).numpy(), want)    # exactly the oracle's numbers
+    got = net.path.metres(vehicle, slots).numpy()
+    np.testing.assert_allclose(got, want, rtol=2e-7)                                # the oracle's numbers, to a last bit
+    assert np.array_equal(np.argsort(got, 1, kind="stable"), np.argsort(want, 1, kind="stable"))   # order and ties
+    assert np.array_equal(got[:, :, None] == got[:, None, :], want[:, :, None] == want[:, None, :])
     counts = torch.zeros(len(states), len(grid.aisle_names)).index_add_(1, torch.from_numpy(grid.task_aisle), dest)
     cnt = counts.gather(1, torch.from_numpy(grid.task_aisle)[slots])
     near = cnt == cnt.min(1, keepdim=True).values
@@ -83,7 +86,7 @@ def test_the_scores_read_the_distance_and_forward_agrees_with_training(floor):
     with torch.no_grad():
         marks = data.scores(net, slice(None))
         assert torch.allclose(net(x), marks, atol=1e-5)                             # inference == training's path
-        net.path.codes.copy_((net.path.codes.int() & 0xFFFF).div(2, rounding_mode="floor").short())   # half the paths
+        net.path.codes.copy_(net.path.codes.int().div(2, rounding_mode="floor"))     # half the paths
         changed = data.scores(net, slice(None))
     assert not torch.allclose(marks.masked_select(data.mask), changed.masked_select(data.mask))
     no_path = net_for(floor, path_distance=False).eval()
@@ -113,7 +116,7 @@ def test_a_float_table_of_an_earlier_layout_file_reads_the_same_metres(floor):
     states = draw(grid, s.scenarios[1], 50, 0, "eval", 8)
     vehicle = torch.from_numpy(frame.crop_of_cell[states.vehicle])
     slots = torch.from_numpy(states.pending)
-    assert torch.equal(terms[0].metres(vehicle, slots), terms[1].metres(vehicle, slots))
+    torch.testing.assert_close(terms[0].metres(vehicle, slots), terms[1].metres(vehicle, slots), rtol=2e-7, atol=0)
 
 
 @pytest.mark.slow

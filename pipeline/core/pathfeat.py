@@ -12,7 +12,7 @@ the least, and whether it is the least); with path_distance it also carries thre
 The table is the layout's own (core.distances.DistTable, computed by ingest), kept as buffers of this floor's
 network that are not persistent: a model file or a pretrained state dict never carries it (it is the floor's,
 as the pick cells are), and the network built for any floor reads that floor's table. The codes are shared
-with the layout's table, not copied.
+with the layout's table, not copied. A decision adds about a dozen small tensor operations to the scorer's.
 """
 from __future__ import annotations
 
@@ -40,25 +40,21 @@ class PathTerms(nn.Module):
         if table is None:
             raise ValueError("model path_distance: no path table given; expected the layout's (learn.build_net)")
         codes, cols, unit = table
-        codes = np.ascontiguousarray(codes)
-        # uint16 codes (multiples of `unit` metres, distances.UNREACHED for no path) as int16 bits: torch's
-        # uint16 has few operations; float32 metres with unit 0.0 (a layout.npz of before the compact table)
-        self.unit = float(unit)
-        self.register_buffer("codes", torch.from_numpy(codes.view(np.int16) if self.unit else codes),
-                             persistent=False)                                          # (S, A)
-        self.register_buffer("cols", torch.as_tensor(cols, dtype=torch.long), persistent=False)   # (h*w,)
+        # uint16 codes, multiples of `unit` metres (distances.UNREACHED for no path), or float32 metres with unit
+        # 0.0 (a layout.npz of before the compact table); torch indexes and converts uint16 as they are
+        self.unit = float(unit) or 1.0
+        self.register_buffer("codes", torch.from_numpy(np.ascontiguousarray(codes)), persistent=False)   # (S, A)
+        self.register_buffer("cols", torch.as_tensor(cols, dtype=torch.long), persistent=False)          # (h*w,)
 
     def metres(self, vehicle: torch.Tensor, slots: torch.Tensor) -> torch.Tensor:
-        """(B, k) float32 path metres from each vehicle's crop cell to its slots, as the layout's table gives them."""
-        col = self.cols[vehicle].clamp_min(0).unsqueeze(1)         # (B, 1): a vehicle stands on the area
-        raw = self.codes[slots, col]                                # (B, k)
-        if not self.unit:
-            return raw.float()
-        return ((raw.int() & 0xFFFF).double() * self.unit).float()    # in float64 first, as DistTable rounds it
+        """(B, k) float32 path metres from each vehicle's crop cell (on the area: a column >= 0) to its slots. In
+        float32 throughout: within a last bit of DistTable's metres, which it rounds from float64, so that equal
+        codes stay equal and unequal ones (a unit, >= a millimetre, apart) keep the oracle's order."""
+        return self.codes[slots, self.cols[vehicle].unsqueeze(1)].float() * self.unit
 
     def forward(self, vehicle, slots, valid, near):
-        d = self.metres(vehicle, slots)                             # (B, k) metres
+        d = self.metres(vehicle, slots) * (1.0 / PATH_METRES)     # (B, k)
         keep = valid & near
-        least = d.masked_fill(~keep, float("inf")).min(1, keepdim=True).values    # (B, 1)
-        least = torch.where(torch.isinf(least), torch.zeros_like(least), least)   # a batch row without pending
-        return torch.stack([d / PATH_METRES, (d - least) / PATH_METRES, ((d == least) & keep).float()], 2)
+        # the least of the kept; a batch row with no pending slot (no kept one) gets a finite stand-in
+        least = d.masked_fill(~keep, float("inf")).amin(1, keepdim=True).clamp_max(1e6)    # (B, 1)
+        return torch.stack([d, d - least, ((d == least) & keep).float()], 2)
