@@ -131,3 +131,29 @@ def test_a_tiny_floor_net_with_the_path_learns_the_rule(floor, tmp_path):
     train_scenario(net, train_set, hold, train, "floor", artifacts.Checkpoint(tmp_path / "c.pt"), "fp", 3,
                    progress=False, target_stop=False)
     assert before < 0.9 and accuracy(net, hold) >= 0.99        # the rule's answers, on states it never saw
+
+
+def test_pretraining_floors_share_the_weights_and_each_reads_its_own_table(floor):
+    from pipeline.core.pretrain import make_floor, pretrained_config, shared_state
+    from pipeline.stages.pretrain import network_config
+    s, grid, frame, regions, train = floor
+    other = REPO / "layouts" / "paper_two_aisle_third_aisle"
+    s2 = load_settings(other)
+    grid2, _ = build_layout(other, s2)
+    regions2 = segment(grid2, s2.max_aisle_width).regions
+    cfg = network_config(train)
+    assert cfg.path_distance and cfg.to_dict()["path_distance"] is True
+    torch.manual_seed(0)
+    first = make_floor("a", grid, regions, cfg, train, 1)
+    second = make_floor("b", grid2, regions2, cfg, train, 2, first.net)
+    assert second.net.score is first.net.score and second.net.path is not first.net.path
+    assert second.net.path.codes.data_ptr() == grid2.dist.codes.ctypes.data      # the layout's table, not a copy
+    saved = shared_state(first.net)
+    assert not any(k.startswith("path") for k in saved)
+    cfg2 = pretrained_config(cfg.to_dict(), replace(train, attributes=False), frame_of(grid2))
+    fresh = build_net(grid2, regions2, frame_of(grid2), cfg2).eval()               # as a layout starts from it
+    missing, unexpected = fresh.load_state_dict(saved, strict=False)
+    assert not unexpected and not any(k.startswith(("score", "stem", "trunk")) for k in missing)
+    data = batchable(frame_of(grid2), draw(grid2, s2.scenarios[1], 16, 0, "eval", 3), grid2)
+    with torch.no_grad():
+        assert torch.equal(data.scores(fresh, slice(None)), data.scores(second.net.eval(), slice(None)))
