@@ -4,7 +4,8 @@
 
 Two untrained floor-preset networks of the layout (the same seed; one with the path input), eval mode, one
 torch thread, inference_mode; each round times one decision of each on the same rendered state, in
-alternating order, and the medians over ROUNDS (default 1,000) are printed with their ratio (on / off).
+alternating order, and the medians over ROUNDS (default 1,000) are printed with their ratio (on / off), of the
+wall time and of the thread's CPU time (which a loaded machine's waits do not enter).
 """
 import dataclasses
 import sys
@@ -32,6 +33,7 @@ for on in (False, True):
     torch.manual_seed(0)
     nets[on] = build_net(grid, regions, frame, cfg).eval()
 times = {False: [], True: []}
+cpu = {False: [], True: []}     # the thread's CPU time: on a loaded machine the wall time also counts waits
 with torch.inference_mode():
     for on in (False, True):
         for x in xs[:8]:
@@ -39,9 +41,11 @@ with torch.inference_mode():
     for r in range(int(sys.argv[2]) if len(sys.argv) > 2 else 1000):
         x = xs[r % 64]
         for on in ((False, True) if r % 2 else (True, False)):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             nets[on](x)
             times[on].append(time.perf_counter() - t0)
-m = {k: 1e3 * float(np.median(t)) for k, t in times.items()}
-print(f"{folder.name} {frame.shape}: floor preset decision, median of {len(times[True])}: off {m[False]:.3f} ms, "
-      f"on {m[True]:.3f} ms, ratio {m[True] / m[False]:.3f}")
+            cpu[on].append(time.thread_time() - c0)
+for label, got in (("wall", times), ("thread CPU", cpu)):
+    m = {k: 1e3 * float(np.median(t)) for k, t in got.items()}
+    print(f"{folder.name} {frame.shape}: floor preset decision, {label} time, median of {len(got[True])}: "
+          f"off {m[False]:.3f} ms, on {m[True]:.3f} ms, ratio {m[True] / m[False]:.3f}")
