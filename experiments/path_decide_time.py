@@ -4,8 +4,8 @@
 
 Two untrained floor-preset networks of the layout (the same seed; one with the path input), eval mode, one
 torch thread, inference_mode; each round times one decision of each on the same rendered state, in
-alternating order, and the medians over ROUNDS (default 1,000) are printed with their ratio (on / off), of the
-wall time and of the thread's CPU time (which a loaded machine's waits do not enter).
+alternating order, and the 10th percentile and the median over ROUNDS (default 1,000) are printed with their
+ratio (on / off), of the wall time and of the thread's CPU time (which a loaded machine's waits do not enter).
 """
 import dataclasses
 import sys
@@ -46,6 +46,7 @@ with torch.inference_mode():
             times[on].append(time.perf_counter() - t0)
             cpu[on].append(time.thread_time() - c0)
 for label, got in (("wall", times), ("thread CPU", cpu)):
-    m = {k: 1e3 * float(np.median(t)) for k, t in got.items()}
-    print(f"{folder.name} {frame.shape}: floor preset decision, {label} time, median of {len(got[True])}: "
-          f"off {m[False]:.3f} ms, on {m[True]:.3f} ms, ratio {m[True] / m[False]:.3f}")
+    for q in (10, 50):                  # the 10th percentile: the decisions least disturbed by other processes
+        m = {k: 1e3 * float(np.percentile(t, q)) for k, t in got.items()}
+        print(f"{folder.name} {frame.shape}: floor preset decision, {label} time, percentile {q} of {len(got[True])}: "
+              f"off {m[False]:.3f} ms, on {m[True]:.3f} ms, ratio {m[True] / m[False]:.3f}")

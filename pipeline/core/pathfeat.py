@@ -46,15 +46,16 @@ class PathTerms(nn.Module):
         self.register_buffer("codes", torch.from_numpy(np.ascontiguousarray(codes)), persistent=False)   # (S, A)
         self.register_buffer("cols", torch.as_tensor(cols, dtype=torch.long), persistent=False)          # (h*w,)
 
-    def metres(self, vehicle: torch.Tensor, slots: torch.Tensor) -> torch.Tensor:
-        """(B, k) float32 path metres from each vehicle's crop cell (on the area: a column >= 0) to its slots. In
-        float32 throughout: within a last bit of DistTable's metres, which it rounds from float64, so that equal
-        codes stay equal and unequal ones (a unit, >= a millimetre, apart) keep the oracle's order."""
-        return self.codes[slots, self.cols[vehicle].unsqueeze(1)].float() * self.unit
+    def metres(self, vehicle: torch.Tensor, slots: torch.Tensor, scale: float = 1.0) -> torch.Tensor:
+        """(B, k) float32 path metres (times `scale`) from each vehicle's crop cell (on the area: a column >= 0) to its
+        slots. In float32 throughout: within a last bit of DistTable's metres, which it rounds from float64, so
+        that equal codes stay equal and unequal ones (a unit, >= a millimetre, apart) keep the oracle's order."""
+        return self.codes[slots, self.cols[vehicle].unsqueeze(1)].float() * (self.unit * scale)
 
     def forward(self, vehicle, slots, valid, near):
-        d = self.metres(vehicle, slots) * (1.0 / PATH_METRES)     # (B, k)
+        # few operations: a decision runs this once per state, and each small operation costs about the same
+        d = self.metres(vehicle, slots, 1.0 / PATH_METRES)       # (B, k); 1/32 a power of two: order and ties kept
         keep = valid & near
         # the least of the kept; a batch row with no pending slot (no kept one) gets a finite stand-in
-        least = d.masked_fill(~keep, float("inf")).amin(1, keepdim=True).clamp_max(1e6)    # (B, 1)
-        return torch.stack([d, d - least, ((d == least) & keep).float()], 2)
+        least = torch.where(keep, d, float("inf")).amin(1, keepdim=True).clamp_max(1e6)    # (B, 1)
+        return torch.stack([d, d - least, (d == least).logical_and_(keep).float()], 2)
