@@ -104,42 +104,45 @@ def timed(layout: Path, steps: int, env: dict, threads: int, adapt: bool, busy: 
     return max((json.loads(o.strip().splitlines()[-1]) for o in outs), key=lambda r: r["seconds"])
 
 
-def floors(b) -> list[tuple[str, Path, int]]:
-    """(name, layout folder, batches) of the floors the row trains on: paper_two_aisle (fast preset), and the
-    synthetic S floor (floor preset) unless --quick. Long enough (10-15 s) that core.threads' patience of a
-    few seconds is a small part of a run, as it is of a real training's minutes."""
-    out = [("paper_two_aisle", PAPER, 1 if b.quick else 200)]
-    if not b.quick:
-        import tempfile
-
-        from ...synth import from_flags, write
-        folder = Path(tempfile.mkdtemp(prefix="bench-busy-")) / "synth_S"
-        write(folder, from_flags("S", {}))
-        out.append(("synth_S", folder, 100))
-    return out
+def floors(b, root: Path) -> list[tuple[str, Path, int]]:
+    """(name, layout folder, batches) of the floors the row trains on: paper_two_aisle (fast preset) and the
+    synthetic S floor (floor preset), long enough (10-15 s) that core.threads' patience of a few seconds is a
+    small part of a run, as it is of a real training's minutes; --quick (the tests' smoke run of every variant's
+    three runs) one batch on synth's tiny floor, whose children spend a few seconds less each on the layout
+    and the network than on paper_two_aisle's. The synthetic floors are written under `root`."""
+    from ...synth import PRESETS, from_flags, write
+    if b.quick:
+        write(root / "synth_tiny", PRESETS["tiny"])
+        return [("synth_tiny", root / "synth_tiny", 1)]
+    write(root / "synth_S", from_flags("S", {}))
+    return [("paper_two_aisle", PAPER, 200), ("synth_S", root / "synth_S", 100)]
 
 
 def busy_training(b, figures: dict) -> dict:
-    f = {}
-    for name, folder, steps in floors(b):
-        rows = {}
-        for variant, env, threads, adapt in VARIANTS[:1] if b.quick else VARIANTS:     # --quick: a smoke run
-            quiet = timed(folder, steps, env, threads, adapt, busy=False)
-            loaded = timed(folder, steps, env, threads, adapt, busy=True)
-            pair = timed(folder, steps, env, threads, adapt, busy=False, runs=2)
-            rows[variant] = {"quiet_s": quiet["seconds"], "busy_s": loaded["seconds"], "pair_s": pair["seconds"],
-                             "threads": quiet["threads"],
-                             "weights": quiet["weights"], "batch": quiet["batch"], "changes_quiet": quiet["changes"],
-                             "changes_busy": loaded["changes"]}
-            base = rows["fixed"]["quiet_s"]
-            show(f"busy {name[:15]} {variant}", f"{quiet['seconds']:.2f} s quiet", f"fixed's quiet {base:.2f} s",
-                 quiet["seconds"] / base, f"{steps} batches of {quiet['batch']}, {quiet['threads']} threads")
-            show(f"busy {name[:15]} {variant}", f"{loaded['seconds']:.2f} s busy", f"its quiet {quiet['seconds']:.2f} s",
-                 loaded["seconds"] / quiet["seconds"], f"one busy-loop neighbour; {loaded['changes']} thread changes")
-            show(f"busy {name[:15]} {variant}", f"{pair['seconds']:.2f} s pair", f"its quiet {quiet['seconds']:.2f} s",
-                 pair["seconds"] / quiet["seconds"], "two such trainings started together (the slower one)")
-        f[name] = rows
-    return f
+    import tempfile
+    with tempfile.TemporaryDirectory(prefix="bench-busy-") as tmp:
+        return {name: variants(b, name, folder, steps) for name, folder, steps in floors(b, Path(tmp))}
+
+
+def variants(b, name: str, folder: Path, steps: int) -> dict:
+    """Each variant's quiet, busy and pair runs on one floor (all of VARIANTS; --quick, the first)."""
+    rows = {}
+    for variant, env, threads, adapt in VARIANTS[:1] if b.quick else VARIANTS:     # --quick: a smoke run
+        quiet = timed(folder, steps, env, threads, adapt, busy=False)
+        loaded = timed(folder, steps, env, threads, adapt, busy=True)
+        pair = timed(folder, steps, env, threads, adapt, busy=False, runs=2)
+        rows[variant] = {"quiet_s": quiet["seconds"], "busy_s": loaded["seconds"], "pair_s": pair["seconds"],
+                         "threads": quiet["threads"],
+                         "weights": quiet["weights"], "batch": quiet["batch"], "changes_quiet": quiet["changes"],
+                         "changes_busy": loaded["changes"]}
+        base = rows["fixed"]["quiet_s"]
+        show(f"busy {name[:15]} {variant}", f"{quiet['seconds']:.2f} s quiet", f"fixed's quiet {base:.2f} s",
+             quiet["seconds"] / base, f"{steps} batches of {quiet['batch']}, {quiet['threads']} threads")
+        show(f"busy {name[:15]} {variant}", f"{loaded['seconds']:.2f} s busy", f"its quiet {quiet['seconds']:.2f} s",
+             loaded["seconds"] / quiet["seconds"], f"one busy-loop neighbour; {loaded['changes']} thread changes")
+        show(f"busy {name[:15]} {variant}", f"{pair['seconds']:.2f} s pair", f"its quiet {quiet['seconds']:.2f} s",
+             pair["seconds"] / quiet["seconds"], "two such trainings started together (the slower one)")
+    return rows
 
 
 def main(argv: list[str]) -> None:
