@@ -12,7 +12,7 @@ import pytest
 
 from pipeline import synth
 from pipeline.__main__ import main
-from pipeline.audit import read_log
+from pipeline.audit import log_pattern, read_log
 from pipeline.config import LayoutError, load_settings
 from pipeline.core.grid import GridAt, build_layout, choose_cell_size, grid_at, inflate, narrow_aisle, parse_tasks
 from pipeline.core.mapio import load_map
@@ -65,7 +65,7 @@ def test_the_choice_is_on_stdout_and_in_the_ingest_log(tmp_path, capsys):
     grid = ingest.run(folder, tmp_path / "art")
     out = capsys.readouterr().out
     assert f"ingest tiny: cell_size auto -> {grid.cell_size:g} m: the largest multiple" in out
-    (log_path,) = (tmp_path / "art" / "tiny" / "logs").glob("ingest-*.mcap")
+    (log_path,) = (tmp_path / "art" / "tiny" / "logs").glob(log_pattern("ingest"))
     metrics = read_log(log_path)["messages"]["/metrics"][-1]["metrics"]
     assert metrics["cell_size"] == grid.cell_size and metrics["cell_size_auto"] == grid.cell_choice["reason"]
 

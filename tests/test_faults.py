@@ -283,8 +283,8 @@ def kill_when(cmd, ready, what: str):
 
 
 def newest_log(out, stage):
-    from pipeline.audit import read_log
-    return read_log(sorted((out / "logs").glob(f"{stage}-*.mcap"))[-1])
+    from pipeline.audit import log_pattern, read_log
+    return read_log(sorted((out / "logs").glob(log_pattern(stage)))[-1])
 
 
 def killed_after_a_chunk(root, stage, name: str, states: int):

@@ -6,6 +6,7 @@ from __future__ import annotations
 import pytest
 
 from conftest import PAPER_LAYOUT
+from pipeline.audit import log_pattern
 
 L = str(PAPER_LAYOUT)                  # the paper's scenarios: s1 (4 vehicles, 3 pending), s2 (4, 5)
 SCENARIO_S1 = {"name": "s1", "vehicles": 4, "pending": 3}
@@ -87,7 +88,7 @@ def test_each_command_builds_the_overrides_it_built_before(argv, expected, tmp_p
     with pytest.raises(Stop):
         main(["--artifacts", str(tmp_path / "art"), *[a.format(tmp=tmp_path) for a in argv]])
     assert seen[-1] == expected
-    assert not (tmp_path / "art").exists() or not any((tmp_path / "art").rglob("*.mcap"))
+    assert not (tmp_path / "art").exists() or not any((tmp_path / "art").rglob(log_pattern()))
 
 
 def test_validate_reads_its_states_flag_as_the_count_of_states(monkeypatch, tmp_path):

@@ -15,7 +15,7 @@ import yaml
 from conftest import REPO
 from pipeline import onboard
 from pipeline.artifacts import layout_fingerprint
-from pipeline.audit import codehash
+from pipeline.audit import codehash, log_pattern
 
 pytestmark = pytest.mark.slow          # the session's `onboarded` fixture trains the tiny model
 
@@ -237,7 +237,7 @@ def _drop_last_slot(root: Path) -> None:
 
 def _adapt_messages(out: Path) -> list[dict]:
     from pipeline.audit import read_log
-    (log,) = sorted((out / "logs").glob("train-*.mcap"))[-1:]
+    (log,) = sorted((out / "logs").glob(log_pattern("train")))[-1:]
     return read_log(log)["messages"].get("/train/adapt", [])
 
 

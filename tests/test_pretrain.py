@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from pipeline.artifacts import Checkpoint
+from pipeline.audit import log_pattern
 from pipeline.config import LayoutError, Pretrain, Train
 from pipeline.core import model as model_mod
 from pipeline.core.pretrain import SHARED, make_floor, pretrain
@@ -110,7 +111,7 @@ def test_the_command_writes_the_model_its_card_and_reuses_its_floors(cli, tmp_pa
     assert card["heldout_floors"][0]["name"] == "heldout-000" and set(card["heldout"]["heldout-000"]) == {"s1", "s2"}
     saved = torch.load(out / "model.pt", weights_only=True)
     assert saved["model_config"]["coords"] == "cells" and not any(k.startswith("pick") for k in saved["model"])
-    assert "| heldout-000 |" in (out / "report.md").read_text() and list((out / "logs").glob("pretrain-*.mcap"))
+    assert "| heldout-000 |" in (out / "report.md").read_text() and list((out / "logs").glob(log_pattern("pretrain")))
     before = (out / "floors" / "train-000" / "map.pgm").read_bytes()
     r = cli("pretrain", out, "--floors", "2", "--heldout", "1", "--epochs", "2", "--states", "64")
     assert r.returncode == 0, r.stderr

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from pipeline.audit import log_pattern
 from pipeline.config import LayoutError, Propose
 from pipeline.core import racks, slotmatch
 from pipeline.core.mapio import load_map
@@ -287,7 +288,7 @@ def test_cli_never_touches_tasks_yaml_and_writes_the_proposal_beside_it(cli, tmp
     out = tmp_path / "art" / "tiny"
     assert (out / "propose" / "preview.png").stat().st_size > 0
     assert "| A1 | 2 | 8 |" in (out / "propose" / "report.md").read_text()
-    assert list((out / "logs").glob("propose-*.mcap"))
+    assert list((out / "logs").glob(log_pattern("propose")))
     assert "2 aisles, 16 slots" in r.stdout
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from conftest import REPO, files_under
-from pipeline.audit import AuditLog, read_log, sha256_file
+from pipeline.audit import AuditLog, log_pattern, read_log, sha256_file
 from pipeline.core.dagger import Pool, oracle_labels, select
 
 # Tiny budgets: one short roll-out shift per round, a few hundred states, one or two epochs.
@@ -159,7 +159,7 @@ def simulate_log(cli, root: Path) -> Path:
     ran = cli("simulate", "--layout", "layouts/tiny", "--policy", "model", "--hours", "0.5", "--rate", "240",
               "--scene-seconds", "0")
     assert ran.returncode == 0, ran.stderr
-    return max((root / "artifacts/tiny/logs").glob("simulate-*.mcap"))
+    return max((root / "artifacts/tiny/logs").glob(log_pattern("simulate")))
 
 
 @pytest.mark.slow
@@ -181,7 +181,7 @@ def test_a_passing_round_from_logs_promotes_with_the_sources_in_the_card(onboard
     assert (onboarded_copy / "artifacts/tiny/promoted.prev/card.json").read_text() == json.dumps(
         old, indent=2, sort_keys=True) + "\n"
     # the audit log: gathered, selected, labelled, the histogram, before and after
-    mcap = max((onboarded_copy / "artifacts/tiny/logs").glob("retrain-*.mcap"))
+    mcap = max((onboarded_copy / "artifacts/tiny/logs").glob(log_pattern("retrain")))
     msgs = read_log(mcap)["messages"]
     gather = msgs["/retrain/round-001/gather"][-1]["metrics"]
     # the states with one pending task are left out: their label teaches nothing
@@ -204,7 +204,7 @@ def test_bad_logs_get_one_clear_error_and_change_nothing(onboarded_copy, cli, ba
     if bad == "not-mcap":
         path.write_text("hello\n")
     elif bad == "no-decisions":
-        path = min((onboarded_copy / "artifacts/tiny/logs").glob("ingest-*.mcap"))
+        path = min((onboarded_copy / "artifacts/tiny/logs").glob(log_pattern("ingest")))
     elif bad == "foreign":
         with AuditLog(onboarded_copy, "dispatch", {}) as log:
             log.log("/decisions", {"state": {"vehicle": {"x": 1.0, "y": 1.0}, "pending": ["ELSEWHERE-1"],

@@ -22,7 +22,7 @@ from pipeline.__main__ import main
 from pipeline.artifacts import load_layout, load_regions, save_layout
 from pipeline.artifacts.promotion import promote, read_card
 from pipeline.artifacts.policy import ensure_derived
-from pipeline.audit import SCHEMA_DIR, read_log, sha256_file
+from pipeline.audit import SCHEMA_DIR, log_pattern, read_log, sha256_file
 from pipeline.config import LayoutError, load_settings
 from pipeline.core.grid import build_layout
 from pipeline.core.policy import ModelPolicy, Requests, requests_of
@@ -65,7 +65,7 @@ def own_artifacts(clone, tmp_path):
 
 def decisions_in(folder):
     out = []
-    for f in sorted(folder.glob("*.mcap")):
+    for f in sorted(folder.glob(log_pattern())):
         out += read_log(f)["messages"].get("/decisions", [])
     return out
 
@@ -118,7 +118,7 @@ def test_fresh_clone_dispatches_the_committed_model(tmp_path, capsys):
     assert sha256_file(art / "layout.npz") == sha256_file(ingest) and (art / "segment.npz").is_file()
     assert all(sha256_file(art / "promoted" / name) == sha for name, sha in card["weights"].items())
     assert not (art / "train").exists()
-    (log,) = art.glob("logs/dispatch-*.mcap")
+    (log,) = (art / "logs").glob(log_pattern("dispatch"))
     decisions = read_log(log)["messages"]["/decisions"]
     assert [d["task"] for d in decisions] == [o["task"] for o in out]
     for d, s in zip(decisions, STATES):
@@ -321,7 +321,7 @@ def test_decision_log_rotates_into_complete_files(clone, tmp_path, capsys):
         for _ in range(2):
             assert client.post("/v1/dispatch", json=STATES).status_code == 200
         assert client.post("/v1/dispatch", json=GOOD).status_code == 200
-        files = sorted(logs.glob("serve-*.mcap"))
+        files = sorted(logs.glob(log_pattern("serve")))
         assert len(files) == 3 and all(read_log(f)["complete"] for f in files[:2])
     summaries = [read_log(f) for f in files]
     assert all(s["complete"] for s in summaries)                         # the last one closed at shutdown

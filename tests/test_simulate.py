@@ -19,7 +19,7 @@ from pipeline.stages import ingest, segment
 from pipeline import audit
 from pipeline.tools import bench
 from pipeline.__main__ import main
-from pipeline.audit import read_log
+from pipeline.audit import log_pattern, read_log
 from pipeline.config import LayoutError, load_settings
 from pipeline.artifacts import load_layout
 from pipeline.core.grid import AREA
@@ -415,7 +415,7 @@ def test_cli_single_run_writes_summary_and_replayable_log(art, capsys):
     assert json.loads(out.read_text()) == summary
     assert [summary[k] for k in ("policy", "seed", "hours", "traffic_rule")] == ["std", 7, 0.5, "no_passing"]
     assert not list(out.parent.glob("*.tmp"))
-    logs = sorted((art / PAPER_LAYOUT.name / "logs").glob("simulate-*.mcap"))
+    logs = sorted((art / PAPER_LAYOUT.name / "logs").glob(log_pattern("simulate")))
     log = read_log(logs[-1])
     assert log["complete"] and log["topics"]["/scene"] == 61       # 0, 30, ..., 1800 s
     assert log["schemas"]["/scene"] == "foxglove.SceneUpdate"

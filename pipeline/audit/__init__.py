@@ -91,8 +91,22 @@ def code_version() -> str:
     return done.stdout.strip() if done.returncode == 0 and done.stdout.strip() else "unknown"
 
 
+# The one spelling of a log's file name: <stage>-<UTC timestamp YYYYmmddTHHMMSSffffffZ>.mcap.
+LOG_SUFFIX = ".mcap"
+
+
+def log_name(stage: str, started: datetime) -> str:
+    """The file name of `stage`'s log of a run started at `started` (UTC)."""
+    return f"{stage}-{started:%Y%m%dT%H%M%S%fZ}{LOG_SUFFIX}"
+
+
+def log_pattern(stage: str | None = None) -> str:
+    """The glob pattern of `stage`'s logs in a logs folder; without a stage, of every MCAP file."""
+    return f"*{LOG_SUFFIX}" if stage is None else f"{stage}-*{LOG_SUFFIX}"
+
+
 class AuditLog:
-    """Context manager. Opens logs_dir/<stage>-<UTC timestamp YYYYmmddTHHMMSSffffffZ>.mcap."""
+    """Context manager. Opens logs_dir/log_name(stage, now)."""
 
     def __init__(self, logs_dir: Path, stage: str, config: dict, inputs: dict[str, Path] | None = None,
                  seed: int | None = None, version: str | None = None):
@@ -100,7 +114,7 @@ class AuditLog:
         started = datetime.now(timezone.utc)
         self.started_ns = time.time_ns()   # the timeline's origin for messages placed at a simulated time
         self.stage = stage
-        self.path = Path(logs_dir) / f"{stage}-{started:%Y%m%dT%H%M%S%fZ}.mcap"
+        self.path = Path(logs_dir) / log_name(stage, started)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "xb")  # "x": two runs never write one file
         self._writer = Writer(self._file)  # chunked + indexed, so Foxglove can seek in it

@@ -41,7 +41,7 @@ from ..artifacts.npz import load_layout, load_regions, save_npz
 from ..artifacts.policy import ensure_derived, load_policy, promote_exported
 from ..artifacts.promotion import read_card, verify_weights
 from ..artifacts.provenance import provenance
-from ..audit import read_log, sha256_file
+from ..audit import log_pattern, read_log, sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
 from ..core.attributes import Hierarchy
@@ -68,9 +68,9 @@ def decision_files(given: list[Path]) -> list[Path]:
     for p in given:
         p = Path(p)
         if p.is_dir():
-            found = sorted(p.rglob("*.mcap"))
+            found = sorted(p.rglob(log_pattern()))
             if not found:
-                raise LayoutError(f"{p}: no *.mcap files; expected decision logs (MCAP with a /decisions topic)")
+                raise LayoutError(f"{p}: no {log_pattern()} files; expected decision logs (MCAP with a /decisions topic)")
             files += found
         elif p.is_file():
             files.append(p)

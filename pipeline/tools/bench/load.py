@@ -169,9 +169,9 @@ def burst_load(url: str, states: list[dict], bursts: int, batch: int, clients: i
 
 def count_logs(logs: Path) -> dict:
     """The decision logs the server wrote: files, how many were closed complete, decisions logged."""
-    from ...audit import read_log
+    from ...audit import log_pattern, read_log
     logged = complete = files = 0
-    for f in sorted(logs.glob("*.mcap")):
+    for f in sorted(logs.glob(log_pattern("serve"))):
         summary = read_log(f)
         files += 1
         complete += summary["complete"]
