@@ -1,7 +1,8 @@
 """Shared helpers: synthetic layouts written from numpy arrays, the paper layout drawn into tmp_path,
 one ingested copy of it per test session, one tiny layout taken through `make layout` per session,
 and two runners for the command line: `cli` in this process (every test but one), `run_cli` in a
-fresh interpreter (the end-to-end smoke test in test_cli.py).
+fresh interpreter (the end-to-end smoke test in test_cli.py). Promotions in this process make no ONNX
+exports ahead but in the tests marked `exports_ahead` (EXPORTS_AHEAD below).
 
 Nothing here writes into the repository: every artifact goes under pytest's tmp_path.
 """
@@ -292,8 +293,32 @@ def _guarded(init):
 
 def pytest_configure(config):
     import torch
+
+    from pipeline.artifacts import policy
     torch.optim.Optimizer.__init__ = _guarded(torch.optim.Optimizer.__init__)
     torch.onnx.export = _one_registry(torch.onnx.export)
+    policy.export_ahead = _when_marked(policy.export_ahead)
+
+
+# ---------------------------------------------------------------- promotions without the exports made ahead
+
+# gate and retrain promote through artifacts.policy.promote_exported, which first puts the promoted networks'
+# ONNX Runtime copies (the one-state and the batch graph: 3 to 12 s of CPU each for the tests' tiny networks,
+# the most of a tiny layout's promotion) into the export cache, so that a service swapping the model in finds
+# them there. Only the tests marked `exports_ahead` read them; every other test's promotions in this process
+# leave them out, and a test that decides with the promoted model exports what it runs, as a service does with a
+# model promoted without them (the promotion, its card and its files are the same either way).
+EXPORTS_AHEAD = {"on": True}
+
+
+def _when_marked(export_ahead):
+    import functools
+
+    @functools.wraps(export_ahead)
+    def export_ahead_when_marked(*args, **kw):
+        if EXPORTS_AHEAD["on"]:
+            return export_ahead(*args, **kw)
+    return export_ahead_when_marked
 
 
 # ---------------------------------------------------------------- one ONNX registry per test process
@@ -354,12 +379,14 @@ def _unshared(export, *args, **kw):
 
 def pytest_runtest_setup(item):
     TRAINING.update(allowed=item.get_closest_marker("slow") is not None, test=item.nodeid)
+    EXPORTS_AHEAD["on"] = item.get_closest_marker("exports_ahead") is not None
     if item.get_closest_marker("needs_shared"):
         skip_without_shared()
 
 
 def pytest_runtest_teardown(item):
     TRAINING.update(allowed=True, test="")
+    EXPORTS_AHEAD["on"] = True
 
 
 @pytest.fixture

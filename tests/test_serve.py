@@ -340,9 +340,10 @@ def test_no_promoted_model_is_refused_at_start(clone, tmp_path):
 # ---------------------------------------------------------------- the load test, briefly
 
 @pytest.mark.slow
+@pytest.mark.exports_ahead
 def test_short_load_test_answers_and_logs_everything():
-    # The promotion under 20 requests/s, not make bench-serve's 100: its ONNX exports run in this process,
-    # beside the client threads, and at 100 a loaded 2-core machine took minutes over them.
+    # The promotion under 20 requests/s, not make bench-serve's 100: its ONNX exports (made ahead, as gate's
+    # are) run in this process, beside the client threads, and at 100 a loaded 2-core machine took minutes over them.
     f = bench.serve_load(seconds=2.0, rate=10.0, clients=2, bursts=2, batch=4, full_batch=64, swap_seconds=4.0,
                          swap_rate=20.0)
     assert f["errors"] == 0 and f["requests"] > 0 and f["server_p99_ms"] > 0
