@@ -37,13 +37,14 @@ def test_a_second_run_on_a_layout_stops_at_once_naming_the_lock_and_its_holder(t
     p = holder(out)
     try:
         # every stage that writes the layout's artifacts, and make layout around them
-        for stage in ("layout", "ingest", "segment", "scenarios", "train", "evaluate", "gate", "retrain", "coverage"):
+        for stage in ("layout", "ingest", "segment", "scenarios", "train", "evaluate", "gate", "retrain", "coverage",
+                      "simulate", "propose"):
             ran = cli("--artifacts", art, stage, PAPER_LAYOUT)
             assert ran.returncode == 2, (stage, ran.stderr)
             assert str(out / LOCK) in ran.stderr and f"process {p.pid}" in ran.stderr and "a test holder" in ran.stderr
             assert "Traceback" not in ran.stderr and len(ran.stderr.strip().splitlines()) == 1
         assert sorted(f.name for f in out.iterdir()) == [LOCK, "lock.json", "logs"]   # nothing ran: only the logs
-        assert len(list((out / "logs").iterdir())) == 8                # of the 8 refused stages, each saying why
+        assert len(list((out / "logs").iterdir())) == 10               # of the 10 refused stages, each saying why
     finally:
         p.kill()
         p.wait()

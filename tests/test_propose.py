@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import yaml
 
+from pipeline.artifacts import paths
 from pipeline.audit import log_pattern
 from pipeline.config import LayoutError, Propose
 from pipeline.core import racks, slotmatch
@@ -341,7 +342,8 @@ def test_cli_refusal_writes_nothing(cli, tmp_path):
     r = cli("--artifacts", tmp_path / "art", "propose", folder, "--write", tmp_path / "new")
     assert r.returncode == 2
     assert r.stderr.startswith("error: ") and r.stderr.count("\n") == 1 and "found no rack rows" in r.stderr
-    after = {k: v for k, v in files_under(tmp_path).items() if "/logs/" not in k}
+    after = {k: v for k, v in files_under(tmp_path).items()       # but the log and the layout lock's own files
+             if "/logs/" not in k and k.rsplit("/", 1)[-1] not in (paths.LOCK, paths.LOCK_HOLDER)}
     assert after == before and not (tmp_path / "new").exists()
 
 

@@ -37,6 +37,7 @@ import numpy as np
 
 from ..artifacts import paths
 from ..artifacts.atomic import read_json, write_json, write_text
+from ..artifacts.lock import layout_lock
 from ..artifacts.npz import load_layout, load_regions
 from ..artifacts.policy import checked_card, load_policy
 from ..audit import sha256_file
@@ -186,7 +187,7 @@ def run(layout_dir: Path, artifacts_root: Path = Path("artifacts"), policy: str 
     from ..core.grid import grid_codes
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"policy": policy, "mode": "single"})
-    with log:
+    with log, layout_lock(art, "simulate"):        # one run a layout folder (artifacts.lock)
         cfg = settings.simulate
         if policy not in POLICIES:
             raise LayoutError(f"--policy is {policy!r}; expected one of {', '.join(POLICIES)}")
@@ -220,7 +221,7 @@ def compare(layout_dir: Path, artifacts_root: Path = Path("artifacts"), override
     from ..artifacts.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "compare", "policies": list(policies)})
-    with log:
+    with log, layout_lock(art, "simulate"):        # one run a layout folder (artifacts.lock)
         cfg = dataclasses.replace(settings.simulate, scene_seconds=0.0)      # no scenes: figures only
         where = str(Path(layout_dir) / "tasks.yaml")
         plan = load_plan(art, settings, where)
@@ -307,7 +308,7 @@ def sweep(layout_dir: Path, artifacts_root: Path = Path("artifacts"), overrides:
     from ..artifacts.begin import begin
     settings, art, log = begin("simulate", Path(layout_dir), Path(artifacts_root), overrides,
                                extra_config={"mode": "sweep"})
-    with log:
+    with log, layout_lock(art, "simulate"):        # one run a layout folder (artifacts.lock)
         base = dataclasses.replace(settings.simulate, scene_seconds=0.0)
         where = str(Path(layout_dir) / "tasks.yaml")
         plan = load_plan(art, settings, where)

@@ -22,6 +22,7 @@ import numpy as np
 from ..artifacts import paths
 from ..artifacts.atomic import write_text
 from ..artifacts.begin import begin
+from ..artifacts.lock import layout_lock
 from ..artifacts.figures import save_png
 from ..config import LayoutError, read_yaml
 from ..core.mapio import OccupancyMap, load_map
@@ -180,7 +181,7 @@ def write_layout(out: Path, layout_dir: Path, omap: OccupancyMap, tasks: str, la
 def run(layout_dir, artifacts_root=None, overrides: dict | None = None, write: Path | None = None) -> Proposal:
     layout_dir = Path(layout_dir)
     settings, out, log = begin("propose", layout_dir, Path(artifacts_root or "artifacts"), overrides)
-    with log:
+    with log, layout_lock(out, "propose"):           # one run a layout folder (artifacts.lock)
         map_yaml = layout_dir / "map.yaml"
         omap = load_map(map_yaml, settings.max_image_pixels)
         log.add_input("map.yaml", map_yaml)
