@@ -7,9 +7,17 @@ gets one at the simulator's default dock), ingested and segmented under WORK/art
 urgent, due 300-900 s after arrival; 20% priority class 1. Batteries start uniform in `--battery-start`
 and charge to `--charge-to`, `--per-charger` vehicles at a charger at a time.
 
+Two more policies stand for the paper's rule on the same shifts (`--policies`):
+  paper   the oracle with `rule.order: [traffic, path]`: the paper's levels alone, under the same orders and
+          batteries. Feasibility is not a level of rule.order, so it still charges before a task it cannot
+          finish: the extended rule less its due and priority levels.
+  plain   the oracle on the same arrivals with the orders and the batteries off: the paper's rule on the
+          paper's shifts (no due times, no classes, no charging).
+
 Usage:
   python experiments/attributes_loop.py run WORK OUT.jsonl LAYOUT_DIR... [--fleets 8 16] [--seeds 10]
                                         [--hours 4] [--share 0.8] [--model PROMOTED]
+                                        [--policies std oracle opentcs]
                                                                       one line per shift; a rerun skips done ones;
                                                                       --model: the promoted networks of the (one)
                                                                       layout given decide too, as policy "model"
@@ -33,6 +41,9 @@ from pipeline.sim.stats import cell
 from pipeline.stages import ingest, segment
 
 POLICIES = ("std", "oracle", "opentcs")
+SHOWN_POLICIES = POLICIES + ("paper", "plain", "model")
+PAIRS = (("oracle", "std"), ("oracle", "opentcs"), ("oracle", "paper"), ("oracle", "plain"), ("model", "oracle"),
+         ("model", "paper"))
 SEEDS_FROM = 100
 SHOWN = (("pallets_per_hour", "pallets/h", "{:.1f}"), ("wait_mean_s", "mean wait s", "{:.1f}"),
          ("late_share", "late share", "{:.2%}"), ("late_share_high", "late share, class 1", "{:.2%}"),
@@ -70,6 +81,16 @@ def capacity_per_hour(plan, cfg) -> float:
     return cfg.vehicles * 3600.0 / float(cycle)
 
 
+def policy_setup(name: str, cfg, settings):
+    """(the simulator's policy, its Simulate, its Settings) for one of SHOWN_POLICIES."""
+    if name == "paper":
+        return "oracle", cfg, dataclasses.replace(settings, rule=dataclasses.replace(settings.rule,
+                                                                                      order=["traffic", "path"]))
+    if name == "plain":
+        return "oracle", dataclasses.replace(cfg, urgent_share=0.0, priority_share=0.0, battery=False), settings
+    return name, cfg, settings
+
+
 def run(args) -> None:
     work, out = Path(args.work), Path(args.out)
     done = set()
@@ -90,12 +111,13 @@ def run(args) -> None:
             cfg = dataclasses.replace(base, vehicles=vehicles)
             cfg = dataclasses.replace(cfg, task_rate_per_hour=round(args.share * capacity_per_hour(plan, cfg), 1))
             for seed in range(SEEDS_FROM, SEEDS_FROM + args.seeds):
-                for policy in POLICIES + (("model",) if model is not None else ()):
+                for policy in tuple(args.policies) + (("model",) if model is not None else ()):
                     key = [folder.name, vehicles, seed, policy]
                     if tuple(key) in done:
                         continue
                     cpu = time.process_time()
-                    summary = shift(plan, cfg, policy, seed, model=model, settings=settings)
+                    name, c, s = policy_setup(policy, cfg, settings)
+                    summary = shift(plan, c, name, seed, model=model, settings=s)
                     summary["cpu_s"] = round(time.process_time() - cpu, 3)
                     with out.open("a") as f:
                         f.write(json.dumps({"key": key, "summary": summary}) + "\n")
@@ -115,10 +137,10 @@ def report(args) -> None:
         lines += [f"### {layout}, {vehicles} vehicles, {any_run['task_rate_per_hour']:g} tasks/h, "
                   f"{any_run['hours']:g} h, {len(by.get('oracle', {}))} seeds", "",
                   "| policy | " + " | ".join(t for _, t, _ in SHOWN) + " |", "|---|" + "---:|" * len(SHOWN)]
-        for policy in POLICIES + (("model",) if "model" in by else ()):
+        for policy in (p for p in SHOWN_POLICIES if p in by):
             runs = list(by.get(policy, {}).values())
             lines.append(f"| {policy} | " + " | ".join(cell([s.get(k) for s in runs], f) for k, _, f in SHOWN) + " |")
-        for a, base in (("oracle", "std"), ("oracle", "opentcs"), ("model", "oracle")):
+        for a, base in PAIRS:
             seeds = sorted(set(by.get(a, {})) & set(by.get(base, {})))
             if not seeds:
                 continue
@@ -149,6 +171,8 @@ def main() -> None:
     r.add_argument("--charge-to", type=float, default=0.9)
     r.add_argument("--model", help="a promoted folder of the layout given: its networks decide too")
     r.add_argument("--per-charger", type=int, default=2)
+    r.add_argument("--policies", nargs="+", default=list(POLICIES), choices=SHOWN_POLICIES[:-1],
+                   help="the rules run (model comes with --model)")
     q = sub.add_parser("report")
     q.add_argument("out")
     q.add_argument("md")
