@@ -171,8 +171,8 @@ def main() -> None:
     r.add_argument("--charge-to", type=float, default=0.9)
     r.add_argument("--model", help="a promoted folder of the layout given: its networks decide too")
     r.add_argument("--per-charger", type=int, default=2)
-    r.add_argument("--policies", nargs="+", default=list(POLICIES), choices=SHOWN_POLICIES[:-1],
-                   help="the rules run (model comes with --model)")
+    r.add_argument("--policies", nargs="*", default=list(POLICIES), choices=SHOWN_POLICIES[:-1],
+                   help="the rules run (model comes with --model; none: the model alone)")
     q = sub.add_parser("report")
     q.add_argument("out")
     q.add_argument("md")
