@@ -40,24 +40,38 @@ class AttributeHead(nn.Module):
         # the gradient, so the head's output is scaled to that spread (calibrate) rather than grown to it.
         self.register_buffer("scale", torch.ones(()))
 
-        self._numpy = None            # (parameter versions, numpy weights) for inference (forward)
+        self._numpy = None            # (the last layer's version, weights, scale) in numpy, for inference
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         if self.training or torch.is_grad_enabled() or features.device.type != "cpu" or _exporting():
             return self.mlp(features).squeeze(-1) * self.scale
-        # Inference on a few tasks: three small products, for which numpy's matmul costs a fraction of
-        # torch's per-layer dispatch; the weights are copied once and again whenever a step changes them.
-        layers = [m for m in self.mlp if isinstance(m, nn.Linear)]
-        versions = tuple(t._version for m in layers for t in (m.weight, m.bias)) + (self.scale._version,)
-        if self._numpy is None or self._numpy[0] != versions:
-            self._numpy = (versions, [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
-                                      for m in layers], float(self.scale))
-        y = features.numpy()
-        for i, (w, b) in enumerate(self._numpy[1]):
+        return torch.from_numpy(self.infer(features.numpy()))
+
+    def infer(self, features: np.ndarray) -> np.ndarray:
+        """(..., P) float32 scores of features (..., P, F) float32, in numpy: inference on a few tasks, where three
+        small products cost a fraction of torch's per-layer dispatch (the same scores as forward() to about 1e-5).
+        The weights are copied once, and again after train(), load_state_dict() or a step (every optimiser's step
+        bumps every weight's version; the last layer's stands for them all)."""
+        last = self.mlp[-1].weight._version
+        if self._numpy is None or self._numpy[0] != last:
+            layers = [m for m in self.mlp if isinstance(m, nn.Linear)]
+            self._numpy = (last, [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
+                                  for m in layers], np.float32(self.scale))
+        _, weights, scale = self._numpy
+        y = features.reshape(-1, features.shape[-1])
+        for i, (w, b) in enumerate(weights):
             y = y @ w + b
-            if i < len(self._numpy[1]) - 1:
+            if i < len(weights) - 1:
                 y = np.maximum(y, 0)
-        return torch.from_numpy(np.ascontiguousarray(y[..., 0] * np.float32(self._numpy[2])))
+        return (y[:, 0] * scale).reshape(features.shape[:-1])
+
+    def train(self, mode: bool = True):
+        self._numpy = None
+        return super().train(mode)
+
+    def load_state_dict(self, *args, **kwargs):
+        self._numpy = None
+        return super().load_state_dict(*args, **kwargs)
 
     @torch.no_grad()
     def calibrate(self, scores: torch.Tensor, pending: torch.Tensor) -> float:

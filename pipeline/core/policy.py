@@ -12,7 +12,7 @@ import torch
 from ..config.errors import LayoutError
 from .attributes import Attributes, Hierarchy
 from .grid import Layout
-from .marks import slot_values, state_marks, static_of
+from .marks import state_marks, static_of
 from .mapio import is_number
 from .oracle import oracle_from_counts
 from .attrhead import reads_attributes
@@ -296,12 +296,16 @@ class ModelPolicy:
                 self._static = static_of(self.frame)
             pend, dst = torch.from_numpy(pending), torch.from_numpy(dest)
             cells, mask, marks = state_marks(self.frame, vehicle, pend, dst)
-            slots = None if features is None else slot_values(pend, torch.from_numpy(features), mask.shape[1])
             with torch.inference_mode():
-                return torch.cat([net.score_marks(self._static, cells[i:i + PASS_STATES], mask[i:i + PASS_STATES],
-                                                  marks[i:i + PASS_STATES],
-                                                  features=None if slots is None else slots[i:i + PASS_STATES])
-                                  for i in range(0, len(cells), PASS_STATES)])
+                scores = torch.cat([net.score_marks(self._static, cells[i:i + PASS_STATES], mask[i:i + PASS_STATES],
+                                                    marks[i:i + PASS_STATES]) for i in range(0, len(cells), PASS_STATES)])
+            if features is None:
+                return scores
+            # The head's score of each pending task, added as score_marks adds it, from the tasks' features as
+            # they are: no (B, S, F) tensor to scatter and gather back. numpy's products on the tasks in this
+            # order may round differently from score_marks' (within about 1e-6 of scores in the hundreds).
+            head = torch.from_numpy(net.attribute_head.infer(np.ascontiguousarray(features, np.float32)))
+            return scores + torch.zeros_like(scores).scatter_(1, pend, head)
         x = torch.from_numpy(render(self.frame, vehicle, pending, dest)).float()
         if features is not None:
             x = torch.cat([x, torch.from_numpy(render_features(self.frame, pending, features))], 1)
