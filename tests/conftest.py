@@ -257,17 +257,8 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         if "shared_maps" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.needs_shared)
-    slow_modules_first(items)
     if getattr(config.option, "loadgroup", False):
         group_by_node_id(items)
-
-
-def slow_modules_first(items) -> None:
-    """The modules with a test marked slow before the others, each module's tests together and in their order:
-    `make test`'s workers take the tests in this order, so that the last tests to start are quick ones and
-    neither worker waits long at the end for the other to finish a training that began last."""
-    slow = {item.nodeid.split("::")[0] for item in items if item.get_closest_marker("slow")}
-    items.sort(key=lambda item: item.nodeid.split("::")[0] not in slow)      # stable: in order within each
 
 
 def group_by_node_id(items) -> None:
