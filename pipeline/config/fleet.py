@@ -74,6 +74,9 @@ class Mix:
     """share of states whose vehicle carries a battery"""
     battery_range: Annotated[list[Fraction], Field(min_length=2, max_length=2)] = field(default_factory=lambda: [0.1, 0.13])
     """state of charge drawn uniformly in this range (near battery.reserve, where feasibility decides)"""
+    battery_away_share: Fraction = 0.5
+    """share of the states with a battery whose charge is drawn uniformly from the range's top to 1 instead:
+    what a vehicle carries away from the reserve, so that a network reading the battery meets every level"""
     dock_share: Fraction = 0.5
     """share of tasks with a named dock (on a layout with docks)"""
 

@@ -282,6 +282,9 @@ def draw_attributes(rng: np.random.Generator, n: int, p: int, mix, n_docks: int)
     dock = np.where(rng.random((n, p)) < mix.dock_share, rng.integers(0, max(n_docks, 1), (n, p)), -1) \
         if n_docks else np.full((n, p), -1)
     battery = np.where(rng.random(n) < mix.battery_share, rng.uniform(*mix.battery_range, n), np.nan)
+    if mix.battery_away_share:                            # drawn last: the draws above stay as they were
+        away = rng.random(n) < mix.battery_away_share
+        battery = np.where(away & ~np.isnan(battery), rng.uniform(mix.battery_range[1], 1.0, n), battery)
     return Attributes(prio.astype(np.int64), due, dock.astype(np.int64), battery)
 
 
