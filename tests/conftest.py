@@ -105,6 +105,22 @@ def paper_map_with_pocket() -> np.ndarray:
     return img
 
 
+def paper_floor(**train):
+    """(settings, grid, frame, regions, train settings) of the paper floor (22 x 10 cells, 64 slots), ingested and
+    segmented in memory, with a tiny floor-preset network's train settings (`train` overrides them)."""
+    from dataclasses import replace
+
+    from pipeline.config import load_settings
+    from pipeline.core.grid import build_layout
+    from pipeline.core.segmentation import segment
+    from pipeline.core.states import frame_of
+    s = load_settings(REPO / "layouts" / "paper_two_aisle")
+    grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
+    frame = frame_of(grid)
+    tiny = dict(preset="floor", channels=8, dilations=[1, 2], distance_aux=0.0, attributes=False)
+    return s, grid, frame, segment(grid, s.max_aisle_width).regions, replace(s.train, **{**tiny, **train})
+
+
 def run_cli(*args, cwd: Path = REPO, timeout: float = 120) -> subprocess.CompletedProcess:
     """`python -m pipeline ARGS...` in a fresh interpreter, as a user runs it (about a second to start:
     only the smoke test pays it; everything else runs `main` in-process through the `cli` fixture)."""

@@ -9,28 +9,21 @@ import pytest
 import torch
 
 from pipeline import artifacts
-from pipeline.config import load_settings
-from pipeline.core.grid import build_layout
 from pipeline.core.batching import batchable
 from pipeline.core.learn import build_net, model_config, seed_text, train_scenario
 from pipeline.core.losses import distance_loss
-from pipeline.core.segmentation import segment
-from pipeline.core.states import draw, frame_of
+from pipeline.core.states import draw
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def floor():
-    """The paper floor (22 x 10 cells, 64 slots) with a tiny floor-preset network's settings."""
-    s = load_settings(REPO / "layouts" / "paper_two_aisle")
-    grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
-    frame = frame_of(grid)
-    regions = segment(grid, s.max_aisle_width).regions
-    train = replace(s.train, preset="floor", floor_batch_size=16, channels=8, dilations=[1, 2],
-                    distance_aux=0.0, attributes=False)         # off: each test turns it on (the layout asks for
-    # the attribute head since the committed model gained one; these tests are about the distance head)
-    return s, grid, frame, regions, train
+    """The paper floor (22 x 10 cells, 64 slots) with a tiny floor-preset network's settings; the distance
+    head off, each test turns it on, and the attribute head off (the layout asks for it since the committed
+    model gained one; these tests are about the distance head)."""
+    from conftest import paper_floor
+    return paper_floor(floor_batch_size=16)
 
 
 def net_for(floor, train):

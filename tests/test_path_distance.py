@@ -26,13 +26,8 @@ REPO = Path(__file__).resolve().parents[1]
 @pytest.fixture(scope="module")
 def floor():
     """The paper floor (22 x 10 cells, 64 slots, 0.4 m cells) with a tiny floor-preset network's settings."""
-    s = load_settings(REPO / "layouts" / "paper_two_aisle")
-    grid, _ = build_layout(REPO / "layouts" / "paper_two_aisle", s)
-    frame = frame_of(grid)
-    regions = segment(grid, s.max_aisle_width).regions
-    train = replace(s.train, preset="floor", floor_batch_size=32, channels=8, dilations=[1, 2], head=32,
-                    distance_aux=0.0, attributes=False, path_distance=True, threads_from_load=False)
-    return s, grid, frame, regions, train
+    from conftest import paper_floor
+    return paper_floor(floor_batch_size=32, head=32, path_distance=True, threads_from_load=False)
 
 
 def net_for(floor, **changes):
