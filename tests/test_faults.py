@@ -66,6 +66,34 @@ def test_a_stage_run_inside_make_layout_takes_the_lock_it_holds(tmp_path):
         p.wait()
 
 
+def test_a_rebuild_of_the_derived_files_takes_the_lock_and_a_complete_layout_needs_none(tmp_path):
+    # ensure_derived (dispatch, serve, retrain, coverage on a fresh clone) writes layout.npz and segment.npz:
+    # while another process holds the layout, it refuses to write them; once they are there it reads them
+    # without the lock, so dispatches beside a running stage are not refused.
+    import shutil
+
+    from pipeline.artifacts.policy import ensure_derived
+    from pipeline.config import load_settings
+    out = tmp_path / "artifacts" / PAPER_LAYOUT.name
+    shutil.copytree(REPO / "artifacts" / PAPER_LAYOUT.name / "promoted", out / "promoted")
+    settings = load_settings(PAPER_LAYOUT)
+    p = holder(out)
+    try:
+        with pytest.raises(LayoutError, match=f"being processed by process {p.pid}"):
+            ensure_derived(PAPER_LAYOUT, out, settings)
+        assert not (out / "layout.npz").exists() and not (out / "segment.npz").exists()
+    finally:
+        p.kill()
+        p.wait()
+    assert ensure_derived(PAPER_LAYOUT, out, settings) == ["layout.npz", "segment.npz"]
+    p = holder(out)
+    try:
+        assert ensure_derived(PAPER_LAYOUT, out, settings) == []
+    finally:
+        p.kill()
+        p.wait()
+
+
 def test_a_lock_left_by_a_killed_process_is_taken_over(tmp_path):
     out = tmp_path / "artifacts" / "x"
     p = holder(out)

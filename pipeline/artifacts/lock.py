@@ -1,7 +1,8 @@
 """One run per layout: artifacts/<layout>/.lock, held (flock) by the run processing the layout, and
 lock.json beside it naming that run. Every stage that writes a layout's artifacts takes it (ingest, segment,
 scenarios, train, evaluate, gate, retrain, coverage, simulate, propose), and make layout around them; so do
-promote --rollback and the repair of a half-done promotion."""
+promote --rollback, the repair of a half-done promotion, and the rebuild of a fresh clone's layout.npz and
+segment.npz (policy.ensure_derived, only when one is missing)."""
 from __future__ import annotations
 
 import os

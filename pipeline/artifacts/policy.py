@@ -81,31 +81,41 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
     """Rebuild what ingest and segment derive from the layout folder (layout.npz, segment.npz) when it is
     missing, as a fresh clone with a committed promoted model has it; returns the names rebuilt.
     When out/promoted/ holds a card, the layout folder must still be the one the model was trained on
-    (its `layout_inputs`); a model is never retrained here."""
+    (its `layout_inputs`); a model is never retrained here. The layout lock is taken only when something is
+    missing, so that dispatches and services reading a complete layout never refuse one another."""
+    from .lock import layout_lock
+    out, layout_dir = Path(out), Path(layout_dir)
+    if not _missing(out):
+        return []
+    with layout_lock(out, "rebuild of layout.npz / segment.npz"):
+        missing = _missing(out)                         # another run may have rebuilt them before the lock
+        if missing:
+            _rebuild(layout_dir, out, settings, missing)
+    if log is not None:
+        for name in missing:
+            log.add_input(f"{name} (rebuilt)", paths.layout_npz(out) if name == LAYOUT_NPZ else paths.segment_npz(out))
+    return missing
+
+
+def _missing(out: Path) -> list[str]:
+    return [name for name, path in ((LAYOUT_NPZ, paths.layout_npz(out)), (SEGMENT_NPZ, paths.segment_npz(out)))
+            if not path.is_file()]
+
+
+def _rebuild(layout_dir: Path, out: Path, settings, missing: list[str]) -> None:
     from ..core.grid import build_layout
     from .derived import checked_regions
-    out, layout_dir = Path(out), Path(layout_dir)
-    files = {LAYOUT_NPZ: paths.layout_npz(out), SEGMENT_NPZ: paths.segment_npz(out)}
-    missing = [name for name, path in files.items() if not path.is_file()]
-    if not missing:
-        return []
     promoted = paths.promoted_dir(out)
     if paths.card_json(promoted).is_file():
-        card = read_card(promoted)
-        changed = changed_inputs(layout_dir, card)
+        changed = changed_inputs(layout_dir, read_card(promoted))
         if changed:
             raise LayoutError(f"{paths.card_json(promoted)}: the model was trained on other layout inputs than "
                               f"{layout_dir} ({', '.join(changed)} differ); expected the same files to rebuild "
                               f"{', '.join(missing)} for it (run `make layout` to train for the new layout)")
-    out.mkdir(parents=True, exist_ok=True)
     if LAYOUT_NPZ in missing:
         grid = build_layout(layout_dir, settings)[0]
-        save_layout(grid, files[LAYOUT_NPZ])
+        save_layout(grid, paths.layout_npz(out))
     else:
-        grid = load_layout(files[LAYOUT_NPZ])
+        grid = load_layout(paths.layout_npz(out))
     if SEGMENT_NPZ in missing:
         save_regions(out, checked_regions(grid, layout_dir, settings))
-    if log is not None:
-        for name in missing:
-            log.add_input(f"{name} (rebuilt)", files[name])
-    return missing
