@@ -137,6 +137,16 @@ def test_a_layout_fine_tunes_from_the_pretrained_model_and_records_it(cli, tmp_p
     saved = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
     assert saved["model_config"]["coords"] == "cells" and saved["model_config"]["blocks"] == "pool"
     assert saved["started_from"]["sha256"] == json.loads((out / "card.json").read_text())["model_sha256"]
+    # A network that reads attributes, from the same start: its head is added silent (zero output) and trains
+    # after the floor, so its zero-shot figure is the floor's on states without attributes, the plain run's own
+    # (not its accuracy against the extended rule, which a start that never saw an attribute cannot have).
+    plain = saved["started_from"]["zero_shot_holdout_acc"]
+    (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text().replace("threads: 1}", "threads: 1, attributes: true}"))
+    r = cli("--artifacts", art, "train", layout, "--init-from", out)
+    assert r.returncode == 0, r.stderr
+    assert f"zero-shot held-out accuracy {plain:.4f} (100 states without attributes, before any step)" in r.stdout
+    reading = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
+    assert reading["model_config"]["attributes"] and reading["started_from"]["zero_shot_holdout_acc"] == plain
 
 
 @pytest.mark.slow

@@ -131,8 +131,10 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             init, epochs, states, train_set, head_after = adapted_start(
                 log, net, cfg, grid, frame, sc, settings, init_from, source_ids, epochs, states, train_set, dist_scale,
                 progress, labels)
-            if init is not None:
-                zero_shot[sc.name] = zero_shot_accuracy(log, net, holdout, f"{grid.name} {sc.name}", progress)
+            if init is not None:     # a start without the head (its output still zero) is scored on the floor alone
+                zero_shot[sc.name] = zero_shot_accuracy(log, net, held_out(grid, frame, sc, settings) if head_after
+                                                        else holdout, f"{grid.name} {sc.name}", progress,
+                                                        " without attributes" if head_after else "")
             if fresh:
                 check_mix_batches(Path(layout_dir), settings.train, cfg.preset, len(states), init is not None)
             net.to(device)
@@ -238,14 +240,14 @@ def headline(name: str, sc, cfg, net, frame, n: int, epochs: int, train, fresh: 
                f"{dist_scale:.1f} m)" if dist_scale else ""))
 
 
-def zero_shot_accuracy(log, net, holdout, name: str, progress: bool) -> float:
+def zero_shot_accuracy(log, net, holdout, name: str, progress: bool, which: str = "") -> float:
     """The start model's held-out accuracy before any step (a pretrained or another layout's model), logged
-    on /train/zero_shot and printed."""
+    on /train/zero_shot and printed; `which` says which states, when not the run's own held-out ones."""
     acc = accuracy(net, holdout)
     log.log("/train/zero_shot", {"stage": "train", "metrics": {"scenario": name.split()[-1], "holdout_acc": acc}},
             "pipeline.Metrics")
     if progress:
-        print(f"train {name}: zero-shot held-out accuracy {acc:.4f} ({len(holdout):,} states, before any step)")
+        print(f"train {name}: zero-shot held-out accuracy {acc:.4f} ({len(holdout):,} states{which}, before any step)")
     return acc
 
 
