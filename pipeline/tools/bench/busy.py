@@ -107,9 +107,9 @@ def timed(layout: Path, steps: int, env: dict, threads: int, adapt: bool, busy: 
 def floors(b, root: Path) -> list[tuple[str, Path, int]]:
     """(name, layout folder, batches) of the floors the row trains on: paper_two_aisle (fast preset) and the
     synthetic S floor (floor preset), long enough (10-15 s) that core.threads' patience of a few seconds is a
-    small part of a run, as it is of a real training's minutes; --quick (the tests' smoke run of every variant's
-    three runs) one batch on synth's tiny floor, whose children spend a few seconds less each on the layout
-    and the network than on paper_two_aisle's. The synthetic floors are written under `root`."""
+    small part of a run, as it is of a real training's minutes; --quick (the tests' smoke run of the first
+    variant's quiet and busy runs) one batch on synth's tiny floor, whose children spend a few seconds less each
+    on the layout and the network than on paper_two_aisle's. The synthetic floors are written under `root`."""
     from ...synth import PRESETS, from_flags, write
     if b.quick:
         write(root / "synth_tiny", PRESETS["tiny"])
@@ -130,8 +130,11 @@ def variants(b, name: str, folder: Path, steps: int) -> dict:
     for variant, env, threads, adapt in VARIANTS[:1] if b.quick else VARIANTS:     # --quick: a smoke run
         quiet = timed(folder, steps, env, threads, adapt, busy=False)
         loaded = timed(folder, steps, env, threads, adapt, busy=True)
-        pair = timed(folder, steps, env, threads, adapt, busy=False, runs=2)
-        rows[variant] = {"quiet_s": quiet["seconds"], "busy_s": loaded["seconds"], "pair_s": pair["seconds"],
+        # --quick leaves out the pair: two more children, each importing torch, whose code path is the one
+        # child's started twice (timed's `runs`)
+        pair = None if b.quick else timed(folder, steps, env, threads, adapt, busy=False, runs=2)
+        rows[variant] = {"quiet_s": quiet["seconds"], "busy_s": loaded["seconds"],
+                         "pair_s": pair and pair["seconds"],
                          "threads": quiet["threads"],
                          "weights": quiet["weights"], "batch": quiet["batch"], "changes_quiet": quiet["changes"],
                          "changes_busy": loaded["changes"]}
@@ -140,8 +143,9 @@ def variants(b, name: str, folder: Path, steps: int) -> dict:
              quiet["seconds"] / base, f"{steps} batches of {quiet['batch']}, {quiet['threads']} threads")
         show(f"busy {name[:15]} {variant}", f"{loaded['seconds']:.2f} s busy", f"its quiet {quiet['seconds']:.2f} s",
              loaded["seconds"] / quiet["seconds"], f"one busy-loop neighbour; {loaded['changes']} thread changes")
-        show(f"busy {name[:15]} {variant}", f"{pair['seconds']:.2f} s pair", f"its quiet {quiet['seconds']:.2f} s",
-             pair["seconds"] / quiet["seconds"], "two such trainings started together (the slower one)")
+        if pair is not None:
+            show(f"busy {name[:15]} {variant}", f"{pair['seconds']:.2f} s pair", f"its quiet {quiet['seconds']:.2f} s",
+                 pair["seconds"] / quiet["seconds"], "two such trainings started together (the slower one)")
     return rows
 
 

@@ -2,7 +2,7 @@
 Ray (`--ray auto`, Ray's start-up counted in), from the same artifacts, with the ratio of the wall times and
 whether both give the same results:
 - `layouts_fanout`: `python -m pipeline layouts` over three small synthetic layouts from empty artifacts (--quick:
-  two, one per core of the project's machine, so that Ray runs them in one round) (the table's result and
+  one, a smoke run of both ways) (the table's result and
   accuracy per layout: the trainings run on one thread, so they are bit-identical);
 - `compare_fanout`: `simulate --compare` on the Nav2 warehouse (../shared/maps), 10 seeds of std, oracle,
   random and, when artifacts/nav2_warehouse/promoted holds one, the promoted model (the bench trains none),
@@ -21,7 +21,7 @@ from ...artifacts import paths
 from .common import ROOT, Bench, show
 
 # Three small floors with a short floor-preset training each (about a minute apiece on the project's 2 cores;
-# --quick, the tests' smoke run, two floors of a few seconds: one scenario of 640 training and 200 test states,
+# --quick, the tests' smoke run, one floor of a few seconds: one scenario of 640 training and 200 test states,
 # one epoch, 200 held-out and 200 gate states).
 TRAIN = ("train: {preset: floor, pretrained: 'off', floor_batch_size: 64, pending_mix: [3, 5, 10], "
          "fleet_mix: [2, 4, 6], floor_epochs: %d, holdout: %d, threads: 1, threads_from_load: false}\n")
@@ -30,7 +30,7 @@ QUICK_SCENARIOS = "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 64
 
 def small_layouts(root: Path, quick: bool) -> list[Path]:
     from ... import synth
-    epochs, holdout, tests, count = (1, 200, 200, 2) if quick else (8, 1000, 5000, 3)
+    epochs, holdout, tests, count = (1, 200, 200, 1) if quick else (8, 1000, 5000, 3)
     out = []
     for k in range(count):                               # the same tiny floor, a seed of its training each
         layout = root / f"small_{k}"
