@@ -54,6 +54,7 @@ def without_later_settings(d: dict) -> dict:
     assert d["train"].pop("ties") == "slot" and d["train"].pop("threads_from_load") is True
     assert d["train"].pop("attributes") is False                # the attribute head, added after them
     assert d["train"].pop("path_distance") is False             # the floor preset's path input, after them too
+    assert d["train"].pop("zero_shot_bar") == 0.995             # a pretrained start kept as it is, later still
     assert (d["train"].pop("pretrained"), d["train"].pop("pretrained_epochs"), d["train"].pop("pretrained_states")) \
         == ("auto", 15, 32000)
     assert d["train"]["preset"] == "auto"

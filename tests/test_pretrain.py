@@ -101,6 +101,32 @@ def pretrain_folder(tmp_path):
     return out
 
 
+@pytest.fixture(scope="module")
+def tiny_pretrained(tmp_path_factory):
+    """A pretrain run of two tiny floors for one epoch, once for the module: the start the layout tests below
+    fine-tune from or keep (they read it, never write it)."""
+    import contextlib
+    import io
+
+    from pipeline.__main__ import main
+    out = pretrain_folder(tmp_path_factory.mktemp("pretrained"))
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["pretrain", str(out), "--floors", "2", "--heldout", "0", "--epochs", "1", "--states", "64"]) == 0
+    return out
+
+
+def tiny_floor_layout(tmp_path, train: str):
+    """synth's tiny floor with one small scenario and `train` (a flow mapping's inside), as the layout tests use it;
+    returns (the folder, its layout.yaml's text with a %s at the end of `train` for a test to fill in)."""
+    layout = tmp_path / "tiny"
+    synth.write(layout, synth.PRESETS["tiny"])
+    text = (layout / "layout.yaml").read_text() + (
+        "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 1600, test: 100}\n"
+        "train: {floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4], holdout: 100, threads: 1, " + train + "%s}\n")
+    (layout / "layout.yaml").write_text(text % "")
+    return layout, text
+
+
 @pytest.mark.slow
 def test_the_command_writes_the_model_its_card_and_reuses_its_floors(cli, tmp_path):
     out = pretrain_folder(tmp_path)
@@ -119,15 +145,9 @@ def test_the_command_writes_the_model_its_card_and_reuses_its_floors(cli, tmp_pa
 
 
 @pytest.mark.slow
-def test_a_layout_fine_tunes_from_the_pretrained_model_and_records_it(cli, tmp_path):
-    out = pretrain_folder(tmp_path)
-    assert cli("pretrain", out, "--floors", "2", "--heldout", "0", "--epochs", "1", "--states", "64").returncode == 0
-    layout = tmp_path / "tiny"
-    synth.write(layout, synth.PRESETS["tiny"])
-    (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text() + (
-        "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 1600, test: 100}\n"
-        "train: {floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4], fine_tune_epochs: 1, adapt_states: 256, "
-        "holdout: 100, threads: 1}\n"))
+def test_a_layout_fine_tunes_from_the_pretrained_model_and_records_it(cli, tmp_path, tiny_pretrained):
+    out = tiny_pretrained
+    layout, text = tiny_floor_layout(tmp_path, "fine_tune_epochs: 1, adapt_states: 256")
     art = tmp_path / "art"
     for stage_name in ("ingest", "segment", "scenarios"):
         assert cli("--artifacts", art, stage_name, layout).returncode == 0
@@ -141,7 +161,7 @@ def test_a_layout_fine_tunes_from_the_pretrained_model_and_records_it(cli, tmp_p
     # after the floor, so its zero-shot figure is the floor's on states without attributes, the plain run's own
     # (not its accuracy against the extended rule, which a start that never saw an attribute cannot have).
     plain = saved["started_from"]["zero_shot_holdout_acc"]
-    (layout / "layout.yaml").write_text((layout / "layout.yaml").read_text().replace("threads: 1}", "threads: 1, attributes: true}"))
+    (layout / "layout.yaml").write_text(text % ", attributes: true, pretrained_epochs: 1, pretrained_states: 256")
     r = cli("--artifacts", art, "train", layout, "--init-from", out)
     assert r.returncode == 0, r.stderr
     assert f"zero-shot held-out accuracy {plain:.4f} (100 states without attributes, before any step)" in r.stdout
@@ -150,18 +170,39 @@ def test_a_layout_fine_tunes_from_the_pretrained_model_and_records_it(cli, tmp_p
 
 
 @pytest.mark.slow
-def test_make_layout_starts_a_floor_layout_from_artifacts_pretrained_unless_turned_off(cli, tmp_path):
-    art = tmp_path / "art"
-    out = pretrain_folder(tmp_path)
-    assert cli("pretrain", out, "--floors", "2", "--heldout", "0", "--epochs", "1", "--states", "64").returncode == 0
+def test_a_pretrained_start_that_clears_the_zero_shot_bar_is_kept_as_it_is(cli, tmp_path, tiny_pretrained):
+    """train.zero_shot_bar (issue 36): a start at or above it on the layout's held-out states takes no training step
+    (trained: false on the model, evaluate's figures and the report); with train.attributes only its head trains."""
+    art, out = tmp_path / "art", tiny_pretrained
+    shutil.copytree(out, art / "pretrained")
+    layout, text = tiny_floor_layout(tmp_path, "preset: floor, pretrained_epochs: 1, pretrained_states: 256, zero_shot_bar: 0.0")
+    start = torch.load(out / "model.pt", weights_only=True)["model"]
+    r = cli("--artifacts", art, "layout", layout)
+    assert r.returncode in (0, 1), r.stderr
+    assert "clears train.zero_shot_bar" in r.stdout and "no training step (the gate still decides)" in r.stdout
+    assert "estimated" not in r.stdout                                    # no fit began
+    saved = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
+    assert saved["started_from"]["trained"] is False and not (art / "tiny" / "train" / "s1" / "checkpoint.pt").exists()
+    assert all(torch.equal(saved["model"][k], v) for k, v in start.items() if k in saved["model"])     # its weights
+    assert json.loads((art / "tiny" / "eval" / "s1.json").read_text())["started_from"]["trained"] is False
+    assert "evaluate tiny s1: not trained: kept as it is," in r.stdout
+    assert "not trained (`trained: false`): kept as it is," in (art / "tiny" / "report" / "index.md").read_text()
+
+    (layout / "layout.yaml").write_text(text % ", attributes: true")       # a head to add: it alone trains
+    r = cli("--artifacts", art, "layout", layout)
+    assert r.returncode in (0, 1), r.stderr
+    assert "kept as it is, only its attribute head trains" in r.stdout and "phase 1 of 2" not in r.stdout
+    reading = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
+    assert reading["started_from"]["trained"] is True and reading["started_from"]["floor_fine_tuned"] is False
+    floor = {k: v for k, v in reading["model"].items() if not k.startswith("attribute_head")}
+    assert floor and all(torch.equal(v, saved["model"][k]) for k, v in floor.items())       # the floor as it was
+
+
+@pytest.mark.slow
+def test_make_layout_starts_a_floor_layout_from_artifacts_pretrained_unless_turned_off(cli, tmp_path, tiny_pretrained):
+    art, out = tmp_path / "art", tiny_pretrained
     shutil.copytree(out, art / "pretrained")                   # where `make pretrain` writes by default
-    layout = tmp_path / "tiny"
-    synth.write(layout, synth.PRESETS["tiny"])
-    text = (layout / "layout.yaml").read_text() + (
-        "scenarios:\n  - {name: s1, vehicles: 4, pending: 3, train: 1600, test: 100}\n"
-        "train: {preset: floor, floor_batch_size: 32, pending_mix: [3, 5], fleet_mix: [2, 4], floor_epochs: 1, "
-        "pretrained_epochs: 1, pretrained_states: 256, holdout: 100, threads: 1%s}\n")
-    (layout / "layout.yaml").write_text(text % "")
+    layout, text = tiny_floor_layout(tmp_path, "preset: floor, floor_epochs: 1, pretrained_epochs: 1, pretrained_states: 256")
     r = cli("--artifacts", art, "layout", layout)
     assert r.returncode in (0, 1), r.stderr
     assert f"starting from the pretrained floor model in {art / 'pretrained'}" in r.stdout

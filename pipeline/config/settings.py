@@ -92,6 +92,10 @@ class Train:
     """epochs of a run that starts from a pretrained model (train.pretrained, or `layout --from` a pretrain folder)"""
     pretrained_states: NonNegativeInt = 32000
     """fresh labelled states an epoch of such a run draws; 0: the scenario's train count"""
+    zero_shot_bar: Fraction | None = 0.995
+    """a pretrained start whose held-out accuracy on this layout, before any step, is at least this is kept as it
+    is: no fine-tune (only its attribute head trains, when train.attributes adds one), `trained: false` on the
+    card; the gate still decides. null: always fine-tune"""
     loss: Literal["ranked", "first"] = "ranked"
     """fast preset's loss: "ranked" learns the oracle's whole order of the pending tasks (Plackett-Luce,
     the rule applied again with the chosen task removed); "first" only its choice (cross-entropy)"""

@@ -184,7 +184,7 @@ SEED_TEXT_SINCE = {"fresh": False, "floor_batch_size": 256, "floor_epochs": 60,
                    "adapt_states": 8000, "aisle_counts": False, "distance_aux": 0.0, "head": 64,
                    "ties": "slot", "threads_from_load": True, "pretrained": "auto", "pretrained_epochs": 15,
                    "pretrained_states": 32000, "attributes": False,
-                   "path_distance": False}
+                   "path_distance": False, "zero_shot_bar": 0.995}
 
 
 def seed_text(train: Train, preset: str) -> str:

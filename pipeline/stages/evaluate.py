@@ -70,7 +70,8 @@ def run(layout_dir, artifacts_root=None, progress: bool = True) -> dict:
                       f"extended rule " + ", ".join(f"{k} {v['accuracy']:.4f} of {v['states']}" for k, v in
                                                     m["by_attribute_class"].items() if v["states"]))
                 if "zero_shot_holdout_acc" in m.get("started_from", {}):
-                    print(f"evaluate {grid.name} {sc.name}: fine-tuned from {m['started_from']['path']}, whose "
+                    how = "fine-tuned from" if m["started_from"].get("trained", True) else "not trained: kept as it is,"
+                    print(f"evaluate {grid.name} {sc.name}: {how} {m['started_from']['path']}, whose "
                           f"zero-shot held-out accuracy here was {m['started_from']['zero_shot_holdout_acc']:.4f}")
         log.metrics(results)
         shutil.rmtree(paths.eval_chunks(out), ignore_errors=True)   # this run's are in the results; others are stale

@@ -70,7 +70,8 @@ def curves_png(histories: dict, scen: dict, path: Path) -> None:
             axes[1].axhline(paper["accuracy"], color="gray", linestyle=":", linewidth=1)
     axes[1].text(0.02, 0.02, "dotted: paper's test accuracy", transform=axes[1].transAxes, fontsize=7)
     for ax in axes:
-        ax.legend(fontsize=7)
+        if histories:                                  # a model kept as it is has no curves (train.zero_shot_bar)
+            ax.legend(fontsize=7)
         ax.grid(alpha=0.3)
     save_png(fig, path)
 
@@ -137,7 +138,8 @@ def index_lines(decision: dict, histories: dict, layout_name: str, out: Path) ->
     for n in names:
         start = scen[n].get("started_from") or {}
         if "zero_shot_holdout_acc" in start:
-            lines.append(f"- {n}: fine-tuned from `{start['path']}` (SHA-256 {start['sha256'][:12]}), zero-shot held-out "
+            how = "fine-tuned from" if start.get("trained", True) else "not trained (`trained: false`): kept as it is,"
+            lines.append(f"- {n}: {how} `{start['path']}` (SHA-256 {start['sha256'][:12]}), zero-shot held-out "
                          f"accuracy {start['zero_shot_holdout_acc']:.4f} before any step")
     lines += ["", "## Gate checks", ""]
     for n in names:

@@ -104,12 +104,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
         grid, regions = load_layout(paths.layout_npz(out)), load_regions(out)
         frame = frame_of(grid)
         ids = layout_ids(grid, frame)                     # saved with the model: what a later adapt maps from
-        cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
-        init_from = init_from or default_start(settings.train, cfg.preset, out, grid.name, progress)
-        if init_from is not None and is_pretrained(init_from):    # the pretrained network, at this floor's stride
-            verify_pretrained(init_from)                           # before its first torch.load
-            saved = torch.load(paths.pretrained_model(init_from), weights_only=True)
-            cfg = pretrained_config(saved["model_config"], settings.train, frame)
+        cfg, init_from = start_config(settings.train, grid, frame, out, init_from, progress)
         fresh = draws_fresh(settings.train, cfg.preset)         # a new draw every epoch (the floor preset always)
         # train.distance_aux: the distance head's targets, over the floor's largest finite path distance (metres)
         dist_scale = grid.dist.largest() if cfg.distance_head else None
@@ -135,6 +130,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                 zero_shot[sc.name] = zero_shot_accuracy(log, net, held_out(grid, frame, sc, settings) if head_after
                                                         else holdout, f"{grid.name} {sc.name}", progress,
                                                         " without attributes" if head_after else "")
+            as_is = kept_as_is(settings.train, init_from, zero_shot.get(sc.name), f"{grid.name} {sc.name}", head_after, progress)
             if fresh:
                 check_mix_batches(Path(layout_dir), settings.train, cfg.preset, len(states), init is not None)
             net.to(device)
@@ -144,10 +140,12 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                              sha256_file(init) if init is not None else None)
             if progress:
                 print(headline(grid.name, sc, cfg, net, frame, len(train_set), epochs, settings.train, fresh, dist_scale))
-            history = (fit_then_head if head_after else fit)(log, net, sc, cfg, settings, grid, frame, states, train_set,
-                                                             holdout, sc_dir, fp, epochs, dist_scale, progress, labels)
+            history = (fit_then_head if head_after else fit_unless_kept)(
+                log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp, epochs, dist_scale,
+                progress, labels, as_is)
             started = {"path": str(init), "sha256": sha256_file(init),      # and how it did here before any step
-                       "zero_shot_holdout_acc": zero_shot[sc.name]} if init is not None else None
+                       "zero_shot_holdout_acc": zero_shot[sc.name], "trained": not as_is or head_after,
+                       **({"floor_fine_tuned": not as_is} if head_after else {})} if init is not None else None
             for name in save_trained(out, net, cfg, sc, served, fp, ids, started):
                 results[name], sizes[name] = history, len(train_set)
         log.metrics(summary(results, sizes, trained_on, zero_shot))
@@ -155,16 +153,20 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
 
 
 def fit_then_head(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir: Path, fp: str,
-                  epochs: int, dist_scale, progress: bool, labels) -> dict:
+                  epochs: int, dist_scale, progress: bool, labels, floor_as_is: bool) -> dict:
     """fit() in two phases, for a network with the attribute head that still has to learn this floor (from scratch,
     or from a start model without the head: pretrained, another layout's): the network on the same states without
     attributes (the head adds the same score to every task of them), then the
-    head alone on them with attributes for as many epochs; returns the two histories end to end."""
-    plain = batchable(frame, states, grid, dist_scale)
-    first = fit(log, net, sc, cfg, settings, grid, frame, states, plain, held_out(grid, frame, sc, settings), sc_dir,
-                fp, epochs, dist_scale, progress, None,
-                phase=f"phase 1 of 2, the network on states without attributes: its attribute head alone trains after "
-                      f"it, for up to {epochs} epochs more (it prints its own estimate)")
+    head alone on them with attributes for as many epochs; returns the two histories end to end.
+    `floor_as_is` (a pretrained start that clears train.zero_shot_bar): the second phase only."""
+    if floor_as_is:
+        first = dict(NO_STEPS)
+    else:
+        plain = batchable(frame, states, grid, dist_scale)
+        first = fit(log, net, sc, cfg, settings, grid, frame, states, plain, held_out(grid, frame, sc, settings),
+                    sc_dir, fp, epochs, dist_scale, progress, None,
+                    phase=f"phase 1 of 2, the network on states without attributes: its attribute head alone trains "
+                          f"after it, for up to {epochs} epochs more (it prints its own estimate)")
     with torch.no_grad():
         scores = train_set.scores(net, slice(0, HEAD_STATES))
     scale = train_head_alone(net, scores, train_set.pending[:HEAD_STATES])
@@ -173,7 +175,7 @@ def fit_then_head(log, net, sc, cfg, settings, grid, frame, states, train_set, h
               f"(train.attributes), its scores in units of {scale:.0f} (the spread of the network's own)")
     second = fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp + " head",
                  epochs, dist_scale, progress, labels, phase="phase 2 of 2, the attribute head alone")
-    return {k: first[k] + second.get(k, []) for k in first}
+    return {k: first.get(k, []) + second.get(k, []) for k in {**first, **second}}
 
 
 def train_device(layout_dir: Path, settings) -> torch.device:
@@ -192,9 +194,48 @@ def held_out(grid, frame, sc, settings, labels=None):
     return batchable(frame, held, grid, None, labels and labels(held, sc, "attributes", HOLDOUT_ATTRIBUTES_ROUND))
 
 
+def start_config(train, grid, frame, out: Path, init_from: Path | None, progress: bool):
+    """(the network's config, the start folder or None): the layout's own config, or the pretrained network's
+    at this floor's stride when the run starts from it (given, or train.pretrained's default)."""
+    cfg = model_config(train, frame.shape, len(grid.task_ids))
+    init_from = init_from or default_start(train, cfg.preset, out, grid.name, progress)
+    if init_from is not None and is_pretrained(init_from):
+        verify_pretrained(init_from)                           # before its first torch.load
+        saved = torch.load(paths.pretrained_model(init_from), weights_only=True)
+        cfg = pretrained_config(saved["model_config"], train, frame)
+    return cfg, init_from
+
+
+NO_STEPS = {"epoch": [], "loss": [], "train_acc": [], "holdout_acc": [], "seconds": []}
+
+
+def fit_unless_kept(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir: Path, fp: str,
+                    epochs: int, dist_scale, progress: bool, labels, as_is: bool) -> dict:
+    """fit(), or for a start kept as it is (kept_as_is) no step and no curves."""
+    if as_is:
+        paths.checkpoint_pt(sc_dir).unlink(missing_ok=True)      # an earlier run's curves
+        return dict(NO_STEPS)
+    return fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp, epochs, dist_scale,
+               progress, labels)
+
+
+def kept_as_is(train, init_from: Path | None, zero_shot: float | None, name: str, head_after: bool,
+               progress: bool) -> bool:
+    """Whether the pretrained start is kept without a fine-tune (train.zero_shot_bar), said when it is."""
+    keep = (init_from is not None and is_pretrained(init_from) and zero_shot is not None
+            and train.zero_shot_bar is not None and zero_shot >= train.zero_shot_bar)
+    if keep and progress:
+        print(f"train {name}: the pretrained start clears train.zero_shot_bar ({zero_shot:.4f} >= "
+              f"{train.zero_shot_bar:g}) on this layout's held-out states: kept as it is, "
+              + ("only its attribute head trains" if head_after else "no training step (the gate still decides)"))
+    return keep
+
+
 def summary(results: dict, sizes: dict, trained_on: dict, zero_shot: dict) -> dict:
-    """The log's /metrics: each scenario's epochs, last loss and held-out accuracy, time, and what it was trained on."""
-    return {name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1], "holdout_acc": h["holdout_acc"][-1],
+    """The log's /metrics: each scenario's epochs, last loss and held-out accuracy (a start kept as it is: none and
+    its zero-shot figure), time, and what it was trained on."""
+    return {name: {"epochs": len(h["epoch"]), "loss": h["loss"][-1] if h["loss"] else None,
+                   "holdout_acc": h["holdout_acc"][-1] if h["holdout_acc"] else zero_shot[trained_on[name]],
                    "seconds": float(sum(h["seconds"])), "trained_on": trained_on[name],
                    "states": sizes[name],     # labelled training states (per epoch with fresh states)
                    **({"zero_shot_holdout_acc": zero_shot[trained_on[name]]} if trained_on[name] in zero_shot
