@@ -180,7 +180,7 @@ def test_a_pretrained_start_that_clears_the_zero_shot_bar_is_kept_as_it_is(cli, 
     r = cli("--artifacts", art, "layout", layout)
     assert r.returncode in (0, 1), r.stderr
     assert "clears train.zero_shot_bar" in r.stdout and "no training step (the gate still decides)" in r.stdout
-    assert "estimated" not in r.stdout                                    # no fit began
+    assert "estimated" not in r.stdout and "parameters, input (" not in r.stdout     # no fit began, none announced
     saved = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
     assert saved["started_from"]["trained"] is False and not (art / "tiny" / "train" / "s1" / "checkpoint.pt").exists()
     assert all(torch.equal(saved["model"][k], v) for k, v in start.items() if k in saved["model"])     # its weights

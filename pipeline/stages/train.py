@@ -138,7 +138,7 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
             sc_dir.mkdir(parents=True, exist_ok=True)
             fp = fingerprint(sha256_file(data_path), seed_text(settings.train, cfg.preset), cfg.to_dict(), sc,
                              sha256_file(init) if init is not None else None)
-            if progress:
+            if progress and not (as_is and not head_after):
                 print(headline(grid.name, sc, cfg, net, frame, len(train_set), epochs, settings.train, fresh, dist_scale))
             history = (fit_then_head if head_after else fit_unless_kept)(
                 log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp, epochs, dist_scale,
