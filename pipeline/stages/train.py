@@ -18,6 +18,10 @@ rest re-initialised; the counts go to stdout and to /train/adapt). On the same l
 weight, and the run fine-tunes on all the training states; on a changed or another layout it trains
 on the first `adapt_states` of them. Either way for at most `fine_tune_epochs`, with the same early
 stops. When nothing fits (another preset), it says why and trains from scratch.
+
+From the pretrained floor model (train.pretrained, `--init-from` a pretrain folder), a start whose held-out
+accuracy here, before any step, is at least train.zero_shot_bar is kept as it is: no step (with
+train.attributes, only its new head trains), `trained: false` in the model file and from there on the card.
 """
 from __future__ import annotations
 
