@@ -183,7 +183,8 @@ def test_a_pretrained_start_that_clears_the_zero_shot_bar_is_kept_as_it_is(cli, 
     assert "estimated" not in r.stdout and "parameters, input (" not in r.stdout     # no fit began, none announced
     saved = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
     assert saved["started_from"]["trained"] is False and not (art / "tiny" / "train" / "s1" / "checkpoint.pt").exists()
-    assert all(torch.equal(saved["model"][k], v) for k, v in start.items() if k in saved["model"])     # its weights
+    shared = [k for k in start if k in saved["model"]]
+    assert shared and all(torch.equal(saved["model"][k], start[k]) for k in shared)          # its weights
     assert json.loads((art / "tiny" / "eval" / "s1.json").read_text())["started_from"]["trained"] is False
     assert "evaluate tiny s1: not trained: kept as it is," in r.stdout
     assert "not trained (`trained: false`): kept as it is," in (art / "tiny" / "report" / "index.md").read_text()
