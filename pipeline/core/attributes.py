@@ -222,8 +222,9 @@ class Hierarchy:
         is the highest of the open tasks, its class, due time and slack (scaled, clipped), and the vehicle's
         battery. The due time and slack of a task not at risk read as none unless rule.order has "deadline". A
         state without attributes gives every task PLAIN. `feasible` and `path`: self.feasible(req) and
-        self.path_m(req), when the caller has them. It runs on every decision of such a network, on one state at a time, so it keeps to few numpy calls
-        (np.clip, np.stack and np.where cost more than the arithmetic on five tasks)."""
+        self.path_m(req), when the caller has them. It runs on every decision of such a network, on one state at
+        a time, so it keeps to few numpy calls (np.clip, np.stack and np.where cost more than the arithmetic on
+        five tasks)."""
         n, p = req.pending.shape
         out = np.empty((n, p, len(PLAIN)), np.float32)
         if req.attrs is None:
