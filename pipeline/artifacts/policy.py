@@ -93,13 +93,16 @@ def ensure_derived(layout_dir: Path, out: Path, settings, log=None) -> list[str]
             _rebuild(layout_dir, out, settings, missing)
     if log is not None:
         for name in missing:
-            log.add_input(f"{name} (rebuilt)", paths.layout_npz(out) if name == LAYOUT_NPZ else paths.segment_npz(out))
+            log.add_input(f"{name} (rebuilt)", _derived(out)[name])
     return missing
 
 
+def _derived(out: Path) -> dict[str, Path]:
+    return {LAYOUT_NPZ: paths.layout_npz(out), SEGMENT_NPZ: paths.segment_npz(out)}
+
+
 def _missing(out: Path) -> list[str]:
-    return [name for name, path in ((LAYOUT_NPZ, paths.layout_npz(out)), (SEGMENT_NPZ, paths.segment_npz(out)))
-            if not path.is_file()]
+    return [name for name, path in _derived(out).items() if not path.is_file()]
 
 
 def _rebuild(layout_dir: Path, out: Path, settings, missing: list[str]) -> None:
