@@ -220,3 +220,36 @@ def test_make_layout_starts_a_floor_layout_from_artifacts_pretrained_unless_turn
     assert r.returncode in (0, 1), r.stderr
     assert "pretrained floor model" not in r.stdout and "zero-shot" not in r.stdout
     assert "started_from" not in torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
+
+
+@pytest.mark.slow
+def test_auto_on_a_small_floor_starts_from_the_pretrained_floor_model(cli, tmp_path, tiny_pretrained):
+    """Issue 36: `preset: auto` on a floor the fast preset would serve takes the floor preset from ARTIFACTS/pretrained/
+    when it has nothing else to start from; without that folder, with train.pretrained off, with a start model given
+    with the preset named or where the layout's promoted model is a fast one, the fast preset as before (and a large
+    floor is the floor preset's anyway)."""
+    from pipeline.core.learn import FAST_MAX_CELL_SLOTS
+    from pipeline.stages.train import auto_preset
+    art = tmp_path / "art"
+    out, auto = art / "tiny", Train()
+    assert auto_preset(auto, out, None, 600) is auto                       # no pretrained folder (yet)
+    shutil.copytree(tiny_pretrained, art / "pretrained")
+    assert auto_preset(auto, out, None, 600) == dataclasses.replace(auto, preset="floor")
+    for kept in (dataclasses.replace(auto, pretrained="off"), dataclasses.replace(auto, preset="fast")):
+        assert auto_preset(kept, out, None, 600) is kept
+    assert auto_preset(auto, out, tiny_pretrained, 600) is auto and auto_preset(auto, out, None, FAST_MAX_CELL_SLOTS + 1) is auto
+    card = out / "promoted" / "card.json"                                   # a layout promoted with the fast preset keeps it
+    card.parent.mkdir(parents=True)
+    card.write_text(json.dumps({"scenarios": {"s1": {"model_config": {"preset": "fast"}}}}))
+    assert auto_preset(auto, out, None, 600) is auto
+    card.write_text(json.dumps({"scenarios": {"s1": {"model_config": {"preset": "floor"}}}}))
+    assert auto_preset(auto, out, None, 600).preset == "floor"
+    card.unlink()
+
+    layout, _ = tiny_floor_layout(tmp_path, "zero_shot_bar: 0.0")          # synth tiny: the fast preset's size
+    for stage_name in ("ingest", "segment", "scenarios", "train"):
+        r = cli("--artifacts", art, stage_name, layout)
+        assert r.returncode == 0, r.stderr
+    assert f"starting from the pretrained floor model in {art / 'pretrained'}" in r.stdout
+    saved = torch.load(out / "train" / "s1" / "model.pt", weights_only=True)
+    assert saved["model_config"]["preset"] == "floor" and saved["started_from"]["trained"] is False

@@ -45,8 +45,10 @@ class Scenario:
 class Train:
     """The network and its training (stages/train.py, core/learn.py, core/model.py)."""
     preset: Preset = "auto"
-    """network: "fast", "floor" (large floors: no weight per slot or cell), "auto" (fast while its
-    cells x slots layer is small, floor beyond: learn.FAST_MAX_CELL_SLOTS; the default) or "paper" (see pipeline/core/model.py)"""
+    """network: "fast", "floor" (large floors: no weight per slot or cell), "auto" (the default: the floor preset,
+    from the pretrained floor model where train.pretrained finds one; else fast while its cells x slots layer is small,
+    floor beyond: learn.FAST_MAX_CELL_SLOTS; a layout promoted with the fast preset keeps it) or "paper" (see
+    pipeline/core/model.py)"""
     channels: PositiveInt = 16
     """fast: width of the highway trunk"""
     dilations: Annotated[list[PositiveInt], Field(min_length=1)] = field(default_factory=lambda: [1, 2, 4, 8, 1, 2, 4, 8])
@@ -85,9 +87,10 @@ class Train:
     it changed (`layout --from`, or a changed layout): the first this many of the scenario's training
     states (with fresh states: this many per epoch); 0: all of them. A fine-tune on the same layout uses all"""
     pretrained: Literal["auto", "off"] = "auto"
-    """"auto": a floor-preset layout with no model of its own to start from fine-tunes the pretrained floor
-    model in ARTIFACTS/pretrained/ (`make pretrain`'s output; the repository commits one) when it is there;
-    "off": such a layout trains from scratch"""
+    """"auto": a floor-preset layout (preset "auto" included) with no model of its own to start from fine-tunes, or
+    keeps (zero_shot_bar), the pretrained floor model in ARTIFACTS/pretrained/ (`make pretrain`'s output; the
+    repository commits one) when it is there; "off": such a layout trains from scratch (and "auto" takes the fast
+    preset on a small floor)"""
     pretrained_epochs: PositiveInt = 15
     """epochs of a run that starts from a pretrained model (train.pretrained, or `layout --from` a pretrain folder)"""
     pretrained_states: NonNegativeInt = 32000

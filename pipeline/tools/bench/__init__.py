@@ -42,7 +42,7 @@ from .attributes import attribute_decisions
 from .busy import busy_training
 from .common import GOALS, NAV2, PAPER, ROOT, ROW, SEED, SIZES, Bench, best_of, rate, show, synth_layouts
 from .data import ingest, ingest_seconds, label_batch, labelling, naive_labels, paper_datasets, render_loop, rendering
-from .decide import aoti_compiled, decisions, inference, todays_path
+from .decide import aoti_compiled, decisions, inference, pretrained_start, todays_path
 from .fanout import compare_fanout, layouts_fanout
 from .load import contract_states, serve_load, serving
 from .propose import proposal
@@ -53,11 +53,12 @@ from .train import (LAUNCHER, MEMORY_BUDGET, MEMORY_QUICK, MEMORY_STAGES, child_
 __all__ = ["GOALS", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES", "NAV2", "PAPER", "ROOT", "ROW",
            "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "attribute_decisions", "best_of", "busy_training", "child_peak",
            "compare_fanout", "contract_states", "decisions", "inference", "ingest", "ingest_seconds", "label_batch", "label_states",
-           "labelling", "layouts_fanout", "main", "naive_labels", "paper_datasets", "proposal", "rate", "render_loop", "rendering",
+           "labelling", "layouts_fanout", "main", "naive_labels", "paper_datasets", "pretrained_start", "proposal", "rate", "render_loop", "rendering",
            "rule_seconds", "serve_load", "serving", "shift_seconds", "show", "simulation", "stage_memory",
            "synth_layouts", "todays_path", "training"]
 
-ROWS = [labelling, rendering, ingest, paper_datasets, decisions, attribute_decisions, inference, training, busy_training, stage_memory,
+ROWS = [labelling, rendering, ingest, paper_datasets, decisions, attribute_decisions, inference, pretrained_start,
+        training, busy_training, stage_memory,
         simulation, proposal, layouts_fanout, compare_fanout]
 
 

@@ -135,22 +135,69 @@ def candidate_ways(b: Bench, name: str, net, xs: list) -> dict:
 def median_decisions(ways: dict, net, grid, frame, sc, states: tuple, n: int) -> dict:
     """Median ms of one decision (ModelPolicy.choose, batch 1) with each of `ways` as the network, over
     `n` decisions on the 64 sampled `states` (vehicle, pending, destinations)."""
+    return medians_ms({way: one_decision(net, fn, grid, frame, sc, states) for way, fn in ways.items()}, n)
+
+
+def one_decision(net, fn, grid, frame, sc, states: tuple):
+    """A callable that makes the next decision (ModelPolicy.choose, batch 1) of `net`, run as `fn`, on the 64
+    sampled `states` in turn."""
     from ...core.policy import ModelPolicy, Requests
     v, pend, d = states
+    i = [0]
+    policy = ModelPolicy({sc.pending: net}, frame)
+    policy.for_one[sc.pending] = fn
 
-    def once(fn, i=None):
-        i = i if i is not None else [0]
-        policy = ModelPolicy({sc.pending: net}, frame)
-        policy.for_one[sc.pending] = fn
+    def run():
+        i[0] = (i[0] + 1) % 64
+        j = slice(i[0], i[0] + 1)
+        req = Requests(v[j], pend[j], np.array([sc.pending]), np.zeros((1, len(grid.aisle_names)), np.int64),
+                       [list(d[i[0]])])
+        return int(policy.choose(grid, req)[0])
+    return run
 
-        def run():
-            i[0] = (i[0] + 1) % 64
-            j = slice(i[0], i[0] + 1)
-            req = Requests(v[j], pend[j], np.array([sc.pending]), np.zeros((1, len(grid.aisle_names)), np.int64),
-                           [list(d[i[0]])])
-            return int(policy.choose(grid, req)[0])
-        return run
-    return medians_ms({way: once(fn) for way, fn in ways.items()}, n)
+
+def pretrained_start(b: Bench, figures: dict) -> dict:
+    """One decision on dispatch's path (render, the network as ModelPolicy runs it, the best pending slot), batch 1,
+    1 thread, on paper_two_aisle: the pretrained floor model at this floor (what `preset: auto` takes on a small
+    floor when it is there) against the promoted fast model (what such a floor trained before; both from
+    artifacts/, the row skipped when either is absent), interleaved (medians_ms). Issue 36's decision-time goal."""
+    import torch
+
+    from ...artifacts import paths
+    from ...artifacts.models import load_model
+    from ...artifacts.onnx_cache import OnnxCache
+    from ...core.learn import adapt, build_net
+    from ...core.pretrain import pretrained_config
+    from ...core.runtime import for_one
+    from ...core.segmentation import segment
+    grid, frame, sc = b.grid, b.frame, b.scenario
+    promoted = paths.scenario_model(paths.promoted_dir(ROOT / "artifacts" / grid.name), sc.name)
+    start = paths.pretrained_model(paths.pretrained_dir(ROOT / "artifacts"))
+    missing = [path for path in (promoted, start) if not path.is_file()]
+    if missing:
+        show("decide pretrained floor model", "skipped", note=f"{missing[0]} not found")
+        return {}
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        regions = segment(grid, b.settings.max_aisle_width).regions
+        saved = torch.load(start, weights_only=True)
+        net = build_net(grid, regions, frame, pretrained_config(saved["model_config"], b.settings.train, frame))
+        adapt(net, saved["model"], None, grid, frame)
+        nets = {"fast": load_model(promoted, grid, regions, frame)[0], "pretrained": net.eval()}
+        states = sample_states(grid, sc, 64, np.random.default_rng(SEED))
+        v, pend, d = states
+        xs = [torch.from_numpy(render(frame, v[i:i + 1], pend[i:i + 1], d[i:i + 1])).float() for i in range(64)]
+        n = 10 if b.quick else 1000
+        ms = medians_ms({k: one_decision(m, for_one(m, as_the_policy_renders(m, frame, pend, xs)[0], OnnxCache()),
+                                         grid, frame, sc, states) for k, m in nets.items()}, n)
+    finally:
+        torch.set_num_threads(threads)
+    h, w = frame.shape
+    show(f"decide {w}x{h}, pretrained floor model", f"{ms['pretrained']:.3f} ms", f"promoted fast {ms['fast']:.3f} ms",
+         ms["fast"] / ms["pretrained"], f"P={sc.pending}, batch 1, 1 thread, median of {n}; pretrained / fast "
+         f"{ms['pretrained'] / ms['fast']:.2f} (issue 36: <= 1.2)")
+    return {"ms": ms, "ratio": ms["pretrained"] / ms["fast"], "n": n}
 
 
 def as_the_policy_renders(net, frame, pend, xs: list) -> list:
