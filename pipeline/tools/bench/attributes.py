@@ -20,15 +20,14 @@ from ...core.attributes import Attributes, Hierarchy, draw_attributes, with_char
 from ...core.oracle import aisle_counts
 from ...core.policy import ModelPolicy, Requests, choose
 from ...core.states import frame_of, sample_states
-from .common import SEED, Bench, floor_layouts, medians_ms, show
+from .common import SEED, Bench, floor_layouts, layout_config, medians_ms, show
 
 PENDING = 5
 
 
 def attribute_decisions(b: Bench, figures: dict) -> dict:
     import torch
-    from ...core.learn import model_config
-    from ...core.model import build, region_inputs
+    from ...core.learn import build_net
     from ...core.segmentation import segment
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -37,10 +36,10 @@ def attribute_decisions(b: Bench, figures: dict) -> dict:
         for name, grid, settings in floor_layouts(b):
             grid = with_chargers(grid, Hierarchy(grid, settings))
             frame = frame_of(grid)
-            cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
-            regions = region_inputs(segment(grid, settings.max_aisle_width).regions, frame, grid.task_aisle)
-            net = build(cfg, frame, *regions).eval()
-            reading = build(dataclasses.replace(cfg, attributes=cfg.preset != "paper"), frame, *regions).eval()
+            cfg = dataclasses.replace(layout_config(grid, settings, frame), attributes=False)
+            regions = segment(grid, settings.max_aisle_width).regions
+            net = build_net(grid, regions, frame, cfg).eval()
+            reading = build_net(grid, regions, frame, dataclasses.replace(cfg, attributes=cfg.preset != "paper")).eval()
             out[name] = timings(b, grid, settings, ModelPolicy({PENDING: net}, frame),
                                 ModelPolicy({PENDING: reading}, frame))
             r = out[name]

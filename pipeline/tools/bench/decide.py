@@ -17,18 +17,17 @@ import numpy as np
 from ...core.distances import move_graph
 from ...core.grid import AREA
 from ...core.states import frame_of, render, sample_states
-from .common import ROOT, SEED, Bench, floor_layouts, medians_ms, show
+from .common import ROOT, SEED, Bench, floor_layouts, layout_config, medians_ms, show
 from .data import label_batch, naive_labels
 
 
 def decisions(b: Bench, figures: dict) -> dict:
     """One dispatch decision on one core, model (dispatch's path: render, the network through ONNX Runtime,
     best pending slot) vs the oracle, as the floor grows; beside it the same decision on the path it
-    replaced (todays_path) and on the eager network. Each floor's model is built as its settings train it
-    (`train.stride` auto: larger blocks on a larger floor)."""
+    replaced (todays_path) and on the eager network. Each floor's model is built as `make layout` trains it
+    (layout_config: the pretrained floor model's config where it starts from it; `train.stride` auto)."""
     import torch
-    from ...core.learn import model_config
-    from ...core.model import build, region_inputs
+    from ...core.learn import build_net
     from ...core.segmentation import segment
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -37,8 +36,8 @@ def decisions(b: Bench, figures: dict) -> dict:
         for name, grid, settings in floor_layouts(b):
             frame = frame_of(grid)
             seg = segment(grid, settings.max_aisle_width)
-            cfg = model_config(settings.train, frame.shape, len(grid.task_ids))
-            net = build(cfg, frame, *region_inputs(seg.regions, frame, grid.task_aisle)).eval()
+            cfg = layout_config(grid, settings, frame)
+            net = build_net(grid, seg.regions, frame, cfg).eval()
             graph = move_graph(grid.cells == AREA, grid.cell_size)
             rows = {}
             for p in (3,) if b.quick else (3, 5, 10, 20):
