@@ -229,7 +229,7 @@ def test_auto_on_a_small_floor_starts_from_the_pretrained_floor_model(cli, tmp_p
     with the preset named or where the layout's promoted model is a fast one, the fast preset as before (and a large
     floor is the floor preset's anyway)."""
     from pipeline.core.learn import FAST_MAX_CELL_SLOTS
-    from pipeline.stages.train import auto_preset
+    from pipeline.artifacts.start import auto_preset
     art = tmp_path / "art"
     out, auto = art / "tiny", Train()
     assert auto_preset(auto, out, None, 600) is auto                       # no pretrained folder (yet)

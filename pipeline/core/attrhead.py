@@ -41,6 +41,7 @@ class AttributeHead(nn.Module):
         self.register_buffer("scale", torch.ones(()))
 
         self._numpy = None            # (the last layer's version, weights, scale) in numpy, for inference
+        self._last = [self.mlp[-1]]   # the last layer, in a list (not a submodule twice): its version is looked up a call
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
         if self.training or torch.is_grad_enabled() or features.device.type != "cpu" or _exporting():
@@ -52,18 +53,19 @@ class AttributeHead(nn.Module):
         small products cost a fraction of torch's per-layer dispatch (the same scores as forward() to about 1e-5).
         The weights are copied once, and again after train(), load_state_dict() or a step (every optimiser's step
         bumps every weight's version; the last layer's stands for them all)."""
-        last = self.mlp[-1].weight._version
+        last = self._last[0].weight._version
         if self._numpy is None or self._numpy[0] != last:
             layers = [m for m in self.mlp if isinstance(m, nn.Linear)]
             self._numpy = (last, [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
-                                  for m in layers], np.float32(self.scale))
-        _, weights, scale = self._numpy
+                                  for m in layers[:-1]], layers[-1].weight.detach().numpy()[0].copy(),
+                           float(layers[-1].bias.detach()), np.float32(self.scale))
+        _, hidden, w_out, b_out, scale = self._numpy
         y = features.reshape(-1, features.shape[-1])
-        for i, (w, b) in enumerate(weights):
-            y = y @ w + b
-            if i < len(weights) - 1:
-                y = np.maximum(y, 0)
-        return (y[:, 0] * scale).reshape(features.shape[:-1])
+        for w, b in hidden:                            # in place after each product: one array a layer
+            y = np.dot(y, w)
+            y += b
+            np.maximum(y, 0, out=y)
+        return ((np.dot(y, w_out) + b_out) * scale).reshape(features.shape[:-1])
 
     def train(self, mode: bool = True):
         self._numpy = None

@@ -36,6 +36,8 @@ FEATURES = ("open", "at_risk", "earliest_at_risk", "earliest_due", "top_priority
             "battery")
 PLAIN = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 2.0, 4.0, 1.0)
 DUE_SCALE_S = 600.0     # s; the due feature is due_in_s over this, clipped to [-1, 2] (2: no due time)
+NO_DUE = np.array([2.0, 4.0], np.float32)    # the due and slack features of a task without a due time
+LOWEST = np.iinfo(np.int64).min              # a class below every real one (np.iinfo costs microseconds a call)
 
 
 @dataclass
@@ -250,8 +252,8 @@ class Hierarchy:
             out[..., 7] = np.where(timed, np.minimum(np.maximum(slack / max(self.rule.at_risk_s, 1.0), -2), 4), 4.0)
         else:
             out[..., 1:4] = 0.0
-            out[..., 6:8] = (2.0, 4.0)
-        prio = np.where(open_, a.priority, np.iinfo(np.int64).min)
+            out[..., 6:8] = NO_DUE
+        prio = np.where(open_, a.priority, LOWEST)
         out[..., 4] = open_ & (prio == prio.max(1, keepdims=True))
         out[..., 5] = np.minimum(np.maximum(a.priority, -3), 3) / 3
         out[..., 8] = np.where(np.isnan(a.battery), 1.0, a.battery)[:, None]

@@ -45,13 +45,13 @@ MAX_FLOOR_STRIDE = 16
 # (cells x slots weights) stays small, and the floor preset beyond: that layer is what grows with the floor
 # and the slots. paper_two_aisle (14,080) and Isaac (94,080) are under it; Nav2 (296,296) is over, where the
 # floor preset did better (docs/results-history.md). With a pretrained start every floor takes the floor
-# preset (stages/train.py's auto_preset).
+# preset (artifacts/start.py's auto_preset).
 FAST_MAX_CELL_SLOTS = 200_000
 
 
 def resolve_preset(train: Train, floor: tuple[int, int], n_slots: int) -> str:
     """train.preset, or for "auto" the fast preset on floors whose (h * w) x slots is at most FAST_MAX_CELL_SLOTS
-    (stages/train.py's auto_preset takes the floor preset there instead when a pretrained start is at hand)."""
+    (artifacts/start.py's auto_preset takes the floor preset there instead when a pretrained start is at hand)."""
     if train.preset != "auto":
         return train.preset
     return "fast" if floor[0] * floor[1] * n_slots <= FAST_MAX_CELL_SLOTS else "floor"

@@ -25,7 +25,6 @@ train.attributes, only its new head trains), `trained: false` in the model file 
 """
 from __future__ import annotations
 
-import dataclasses
 import sys
 from pathlib import Path
 
@@ -39,17 +38,17 @@ from ..artifacts.lock import layout_lock
 from ..artifacts.models import save_model
 from ..artifacts.npz import load_layout, load_regions, load_states
 from ..artifacts.paths import need
-from ..artifacts.promotion import is_pretrained, read_card, source_layout_ids, verify_pretrained
+from ..artifacts.promotion import is_pretrained, source_layout_ids
+from ..artifacts.start import start_config
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
 from ..core.attrhead import N_FEATURES, train_head_alone
 from ..core.batching import batchable
 from ..core.draws import HOLDOUT_ATTRIBUTES_ROUND, attribute_labels, augmenter, fresh_states, mix_pairs
-from ..core.learn import (ESTIMATE_BATCHES, FAST_MAX_CELL_SLOTS, accuracy, adapt, batch_size, build_net, fingerprint,
-                          layout_ids, model_config, seed_text, train_scenario)
+from ..core.learn import (ESTIMATE_BATCHES, accuracy, adapt, batch_size, build_net, fingerprint, layout_ids,
+                          seed_text, train_scenario)
 from ..core.model import PaperNet
-from ..core.pretrain import pretrained_config
 from ..core.recipe import HOLDOUT_ROUND, draws_fresh, networks
 from ..core.states import States, draw, frame_of
 
@@ -199,40 +198,6 @@ def held_out(grid, frame, sc, settings, labels=None):
     return batchable(frame, held, grid, None, labels and labels(held, sc, "attributes", HOLDOUT_ATTRIBUTES_ROUND))
 
 
-def start_config(train, grid, frame, out: Path, init_from: Path | None, progress: bool):
-    """(the network's config, the start folder or None): the layout's own config, or the pretrained network's
-    at this floor's stride when the run starts from it (given, or train.pretrained's default). `preset: auto`
-    on a floor small enough for the fast preset takes the floor preset when it has nothing else to start from
-    and the pretrained floor model is there (auto_preset), so that no layout needs a scratch run."""
-    cfg = model_config(auto_preset(train, out, init_from, len(grid.task_ids) * frame.shape[0] * frame.shape[1]),
-                       frame.shape, len(grid.task_ids))
-    init_from = init_from or default_start(train, cfg.preset, out, grid.name, progress)
-    if init_from is not None and is_pretrained(init_from):
-        verify_pretrained(init_from)                           # before its first torch.load
-        saved = torch.load(paths.pretrained_model(init_from), weights_only=True)
-        cfg = pretrained_config(saved["model_config"], train, frame)
-    return cfg, init_from
-
-
-def auto_preset(train, out: Path, init_from: Path | None, cell_slots: int):
-    """train as given, or with the floor preset where "auto" would take the fast one (cell_slots, cells x slots,
-    at most learn.FAST_MAX_CELL_SLOTS) and a fast run would train from scratch: no start model given, train.pretrained
-    "auto" with a pretrained floor model in ARTIFACTS/pretrained/ to start from instead, and no promoted fast model
-    of this layout (a layout keeps the preset it was promoted with: its retrain is the same recipe)."""
-    if (train.preset != "auto" or init_from is not None or train.pretrained != "auto"
-            or cell_slots > FAST_MAX_CELL_SLOTS or not is_pretrained(paths.pretrained_dir(Path(out).parent))
-            or "fast" in promoted_presets(out)):
-        return train
-    return dataclasses.replace(train, preset="floor")
-
-
-def promoted_presets(out: Path) -> set:
-    """The presets of the layout's promoted models (none when it has no promoted model)."""
-    card = paths.promoted_card(out)
-    scenarios = read_card(card.parent).get("scenarios", {}) if card.is_file() else {}
-    return {sc.get("model_config", {}).get("preset") for sc in scenarios.values()}
-
-
 NO_STEPS = {"epoch": [], "loss": [], "train_acc": [], "holdout_acc": [], "seconds": []}
 
 
@@ -338,23 +303,6 @@ def save_trained(out: Path, net, cfg, sc, served, fp: str, ids, started: dict | 
                                                         "vehicles": sc.vehicles, "fingerprint": fp,
                                                         "layout_ids": ids, **extra})
     return names + [sc.name]
-
-
-def default_start(train, preset: str, out: Path, name: str, progress: bool) -> Path | None:
-    """The pretrained floor model a run with nothing else to start from fine-tunes (train.pretrained
-    "auto", the floor preset, ARTIFACTS/pretrained/ holding a pretrain run's output), or None: from scratch."""
-    folder = paths.pretrained_dir(Path(out).parent)
-    if train.pretrained != "auto" or preset != "floor":
-        return None
-    if not is_pretrained(folder):
-        if progress:              # another --artifacts root than the repository's, or a clone without it
-            print(f"train {name}: no pretrained floor model in {folder} (train.pretrained: auto); training from "
-                  f"scratch (copy the repository's artifacts/pretrained/ there to start from it)")
-        return None
-    if progress:
-        print(f"train {name}: starting from the pretrained floor model in {folder} (train.pretrained: auto; "
-              f"'off' trains from scratch)")
-    return folder
 
 
 HEAD_STATES = 1024    # training states whose scores set the scale of an attribute head added to a trained model

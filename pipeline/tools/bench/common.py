@@ -91,10 +91,10 @@ def floor_layouts(b: Bench) -> list[tuple[str, Layout, Settings]]:
 
 
 def layout_config(grid: Layout, settings: Settings, frame: Frame):
-    """The network config `make layout` trains on this floor with this repository's artifacts/ (stages/train.py's
+    """The network config `make layout` trains on this floor with this repository's artifacts/ (artifacts/start.py's
     start_config: the pretrained floor model's, path input included, where a run starts from artifacts/pretrained/;
     the layout's own settings' otherwise), so that the decision rows time the network a user gets."""
-    from ...stages.train import start_config
+    from ...artifacts.start import start_config
     return start_config(settings.train, grid, frame, ROOT / "artifacts" / grid.name, None, False)[0]
 
 
