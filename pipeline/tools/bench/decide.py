@@ -2,7 +2,8 @@
 
 decisions: on each floor (floor_layouts), the model on dispatch's path (render, the network through ONNX
   Runtime, the best pending slot) against the oracle's table look-up and a per-state Dijkstra search;
-  beside them the same decision on the path it replaced (todays_path) and on the eager network.
+  beside them the same decision on the path it replaced (todays_path; for a floor network reading the path
+  distance, the same network without that input, as the floor preset was before) and on the eager network.
 inference: on paper_two_aisle, each way of running the network (ONNX Runtime, eager, channels_last,
   AOTInductor with --aoti) against today's path in the same run, for the promoted fast model (skipped
   when artifacts/ lacks it) and an untrained floor-preset model; every way's scores are checked
@@ -10,6 +11,7 @@ inference: on paper_two_aisle, each way of running the network (ONNX Runtime, ea
 """
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -38,10 +40,13 @@ def decisions(b: Bench, figures: dict) -> dict:
             seg = segment(grid, settings.max_aisle_width)
             cfg = layout_config(grid, settings, frame)
             net = build_net(grid, seg.regions, frame, cfg).eval()
+            # the floor preset before issue 36 read no path distance: the same network without that input
+            unread = (build_net(grid, seg.regions, frame, dataclasses.replace(cfg, path_distance=False)).eval()
+                      if cfg.path_distance else None)
             graph = move_graph(grid.cells == AREA, grid.cell_size)
             rows = {}
             for p in (3,) if b.quick else (3, 5, 10, 20):
-                rows[p] = decision_timings(b, grid, frame, net, cfg, graph, p)
+                rows[p] = decision_timings(b, grid, frame, net, cfg, graph, p, unread)
             f[name] = {**rows, "stride": cfg.stride}
             show_decisions(name, frame, cfg, rows)
     finally:
@@ -49,16 +54,17 @@ def decisions(b: Bench, figures: dict) -> dict:
     return f
 
 
-def decision_timings(b: Bench, grid, frame, net, cfg, graph, p: int) -> dict:
-    """Median ms of one decision with `p` pending tasks: the model on dispatch's path, on the path it replaced,
-    eager, the oracle and the naive search, on the same 64 sampled states."""
+def decision_timings(b: Bench, grid, frame, net, cfg, graph, p: int, unread=None) -> dict:
+    """Median ms of one decision with `p` pending tasks: the model on dispatch's path, on the path it replaced
+    (a fast net: todays_path; a floor net with the path input: `unread`, the same network without it), eager, the
+    oracle and the naive search, on the same 64 sampled states."""
     import torch
     from ...core.policy import ModelPolicy, Requests
     sc = type(b.scenario)(f"p{p}", 4, p, 1, 1)
     v, pend, d = sample_states(grid, sc, 64, np.random.default_rng(SEED))
 
     policy = ModelPolicy({p: net}, frame)          # dispatch's path: one state at a time, ONNX Runtime
-    before = ModelPolicy({p: net}, frame)          # the same, on the path it replaced (todays_path)
+    before = ModelPolicy({p: net if unread is None else unread}, frame)    # the path it replaced
     if cfg.preset != "floor":
         before.for_one[p] = todays_path(net, torch.from_numpy(render(frame, v[:1], pend[:1], d[:1])).float())
 
@@ -98,7 +104,7 @@ def show_decisions(name: str, frame, cfg, rows: dict) -> None:
              f"{r['model_ms']:.2f} ms",
              f"oracle {r['oracle_ms']:.3f} ms, search {r['naive_ms']:.2f} ms",
              r["model_ms"] / r["oracle_ms"],
-             f"before {r['today_ms']:.2f} ms (x{r['today_ms'] / r['model_ms']:.1f}), eager {r['eager_ms']:.2f} ms"
+             f"before {r['today_ms']:.2f} ms (this / before {r['model_ms'] / r['today_ms']:.2f}), eager {r['eager_ms']:.2f} ms"
              + ("; model median, 1 core; goal <= 2 ms" if p == 3 else ""))
 
 
@@ -264,7 +270,6 @@ def inference(b: Bench, figures: dict) -> dict:
     promoted fast model (artifacts/, skipped when absent) and an untrained floor-preset model of the same
     floor (timing only). Median over `n` decisions in five interleaved rounds (medians_ms). The scores
     of every candidate are checked against the eager network's on the states timed."""
-    import dataclasses
 
     import torch
 
