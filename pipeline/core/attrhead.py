@@ -56,16 +56,19 @@ class AttributeHead(nn.Module):
         last = self._last[0].weight._version
         if self._numpy is None or self._numpy[0] != last:
             layers = [m for m in self.mlp if isinstance(m, nn.Linear)]
+            scale = float(self.scale)                   # folded into the last layer
             self._numpy = (last, [(m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy())
-                                  for m in layers[:-1]], layers[-1].weight.detach().numpy()[0].copy(),
-                           float(layers[-1].bias.detach()), np.float32(self.scale))
-        _, hidden, w_out, b_out, scale = self._numpy
-        y = features.reshape(-1, features.shape[-1])
-        for w, b in hidden:                            # in place after each product: one array a layer
+                                  for m in layers[:-1]], layers[-1].weight.detach().numpy()[0] * np.float32(scale),
+                           np.float32(float(layers[-1].bias.detach()) * scale))
+        _, hidden, w_out, b_out = self._numpy
+        y = features
+        # (..., P, F) through np.dot as it is, in place after each product: few numpy calls, each of which costs
+        # more than its arithmetic on a few tasks
+        for w, b in hidden:
             y = np.dot(y, w)
             y += b
             np.maximum(y, 0, out=y)
-        return ((np.dot(y, w_out) + b_out) * scale).reshape(features.shape[:-1])
+        return np.dot(y, w_out) + b_out
 
     def train(self, mode: bool = True):
         self._numpy = None

@@ -247,7 +247,9 @@ class Hierarchy:
             # features, and the network's own scores decide among them, as the paper's rule does.
             if "deadline" not in self.rule.order:
                 timed = risky
-            out[..., 3] = timed & (due == np.where(timed, due, np.inf).min(1, keepdims=True))
+                out[..., 3] = out[..., 2]                 # the earliest due of the tasks at risk, as above
+            else:
+                out[..., 3] = timed & (due == np.where(timed, due, np.inf).min(1, keepdims=True))
             out[..., 6] = np.where(timed, np.minimum(np.maximum(a.due_s / DUE_SCALE_S, -1), 2), 2.0)
             out[..., 7] = np.where(timed, np.minimum(np.maximum(slack / max(self.rule.at_risk_s, 1.0), -2), 4), 4.0)
         else:
