@@ -232,18 +232,19 @@ def test_auto_on_a_small_floor_starts_from_the_pretrained_floor_model(cli, tmp_p
     from pipeline.artifacts.start import auto_preset
     art = tmp_path / "art"
     out, auto = art / "tiny", Train()
-    assert auto_preset(auto, out, None, 600) is auto                       # no pretrained folder (yet)
+    small, large = ((20, 30), 1), ((1, FAST_MAX_CELL_SLOTS + 1), 1)   # (h, w) cells, slots
+    assert auto_preset(auto, out, None, *small) is auto                       # no pretrained folder (yet)
     shutil.copytree(tiny_pretrained, art / "pretrained")
-    assert auto_preset(auto, out, None, 600) == dataclasses.replace(auto, preset="floor")
+    assert auto_preset(auto, out, None, *small) == dataclasses.replace(auto, preset="floor")
     for kept in (dataclasses.replace(auto, pretrained="off"), dataclasses.replace(auto, preset="fast")):
-        assert auto_preset(kept, out, None, 600) is kept
-    assert auto_preset(auto, out, tiny_pretrained, 600) is auto and auto_preset(auto, out, None, FAST_MAX_CELL_SLOTS + 1) is auto
+        assert auto_preset(kept, out, None, *small) is kept
+    assert auto_preset(auto, out, tiny_pretrained, *small) is auto and auto_preset(auto, out, None, *large) is auto
     card = out / "promoted" / "card.json"                                   # a layout promoted with the fast preset keeps it
     card.parent.mkdir(parents=True)
     card.write_text(json.dumps({"scenarios": {"s1": {"model_config": {"preset": "fast"}}}}))
-    assert auto_preset(auto, out, None, 600) is auto
+    assert auto_preset(auto, out, None, *small) is auto
     card.write_text(json.dumps({"scenarios": {"s1": {"model_config": {"preset": "floor"}}}}))
-    assert auto_preset(auto, out, None, 600).preset == "floor"
+    assert auto_preset(auto, out, None, *small).preset == "floor"
     card.unlink()
 
     layout, _ = tiny_floor_layout(tmp_path, "zero_shot_bar: 0.0")          # synth tiny: the fast preset's size

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import torch
 
-from ..core.learn import FAST_MAX_CELL_SLOTS, model_config
+from ..core.learn import model_config, resolve_preset
 from ..core.pretrain import pretrained_config
 from . import paths
 from .promotion import is_pretrained, read_card, verify_pretrained
@@ -20,8 +20,8 @@ def start_config(train, grid, frame, out: Path, init_from: Path | None, progress
     at this floor's stride when the run starts from it (given, or train.pretrained's default). `preset: auto`
     on a floor small enough for the fast preset takes the floor preset when it has nothing else to start from
     and the pretrained floor model is there (auto_preset), so that no layout needs a scratch run."""
-    cfg = model_config(auto_preset(train, out, init_from, len(grid.task_ids) * frame.shape[0] * frame.shape[1]),
-                       frame.shape, len(grid.task_ids))
+    cfg = model_config(auto_preset(train, out, init_from, frame.shape, len(grid.task_ids)), frame.shape,
+                       len(grid.task_ids))
     init_from = init_from or default_start(train, cfg.preset, out, grid.name, progress)
     if init_from is not None and is_pretrained(init_from):
         verify_pretrained(init_from)                           # before its first torch.load
@@ -30,14 +30,14 @@ def start_config(train, grid, frame, out: Path, init_from: Path | None, progress
     return cfg, init_from
 
 
-def auto_preset(train, out: Path, init_from: Path | None, cell_slots: int):
-    """train as given, or with the floor preset where "auto" would take the fast one (cell_slots, cells x slots,
-    at most learn.FAST_MAX_CELL_SLOTS) and a fast run would train from scratch: no start model given, train.pretrained
+def auto_preset(train, out: Path, init_from: Path | None, floor: tuple[int, int], n_slots: int):
+    """train as given, or with the floor preset where "auto" would take the fast one on this floor (learn.resolve_preset:
+    (h, w) cells and n_slots) and a fast run would train from scratch: no start model given, train.pretrained
     "auto" with a pretrained floor model in ARTIFACTS/pretrained/ to start from instead, and no promoted fast model
     of this layout (a layout keeps the preset it was promoted with: its retrain is the same recipe)."""
     if (train.preset != "auto" or init_from is not None or train.pretrained != "auto"
-            or cell_slots > FAST_MAX_CELL_SLOTS or not is_pretrained(paths.pretrained_dir(Path(out).parent))
-            or "fast" in promoted_presets(out)):
+            or resolve_preset(train, floor, n_slots) != "fast"
+            or not is_pretrained(paths.pretrained_dir(Path(out).parent)) or "fast" in promoted_presets(out)):
         return train
     return dataclasses.replace(train, preset="floor")
 
