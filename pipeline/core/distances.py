@@ -52,6 +52,18 @@ class DistTable:
             return np.where((col < 0) | (raw == UNREACHED), np.float32(np.inf), out)
         return np.where(col < 0, np.float32(np.inf), raw)
 
+    def metres_to(self, rows: list[int], cell: int) -> list[float]:
+        """The metres table[rows, cell] gives, as Python floats (float32 values, inf off the area or unreached):
+        for one state's few tasks, where indexing with Python ints costs a fraction of one fancy index."""
+        col = int(self.cols[cell])
+        if col < 0:
+            return [math.inf] * len(rows)
+        raw = self.codes[rows, col].tolist()                 # Python ints (codes), or floats (float32 metres)
+        if not self.unit:
+            return raw
+        # float32 of the float64 product, as __getitem__ rounds it
+        return [math.inf if c == UNREACHED else float(np.float32(c * self.unit)) for c in raw]
+
     def __array__(self, dtype=None, copy=None):
         """The full (S, H*W) float32 table (small layouts and tests only: it is what the compact form avoids)."""
         full = self[np.arange(len(self))[:, None], np.arange(len(self.cols))[None, :]]

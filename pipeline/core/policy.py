@@ -14,6 +14,7 @@ from .attributes import Attributes, Hierarchy
 from .grid import Layout
 from .marks import state_marks, static_of
 from .mapio import is_number
+from .onestate import OneState
 from .oracle import oracle_from_counts
 from .attrhead import reads_attributes
 from .runtime import for_batches, for_one
@@ -184,6 +185,7 @@ class ModelPolicy:
         self.for_batches: dict[int, object] = {}     # on the graph with a batch axis (runtime.for_batches)
         self._pool = None
         self._static = None                    # the floor's static channels (core.marks), for a floor network
+        self._one = None                       # core.onestate.OneState of the last rule a single state came with
 
     def net(self, p: int, x):
         """The network for states nearest p pending tasks; for a single state, its ONNX Runtime copy
@@ -230,8 +232,13 @@ class ModelPolicy:
         pending tasks themselves: only the charge decisions are the rule's."""
         if req.attrs is None:
             return self._decide(grid, req)
+        rule = rule or Hierarchy(grid)
         if any(reads_attributes(n) for n in self.nets.values()):
-            rule = rule or Hierarchy(grid)
+            if len(req.vehicle) == 1:                          # dispatch's one state: in Python numbers
+                charge, features = self.one_state(rule).assess(req)
+                if charge >= 0:
+                    return np.array([-1 - charge]), np.ones(1)
+                return self._decide(grid, req, rule, features)
             path = rule.path_m(req)                            # the path, feasibility and features once
             feasible = rule.feasible(req, path)
             charge = rule.charge(req, feasible)
@@ -243,7 +250,9 @@ class ModelPolicy:
                                                               subset(req, rows), rule,
                                                               features if len(rows) == len(charge) else features[rows])
             return chosen, confidence
-        keep, charge = (rule or Hierarchy(grid)).candidates(req)
+        if len(req.vehicle) == 1:                              # as above
+            return self._decide_within(grid, req, *self.one_state(rule).candidates(req))
+        keep, charge = rule.candidates(req)
         real = np.arange(keep.shape[1])[None, :] < req.n_pending[:, None]
         left = (keep & real).sum(1)
         chosen = np.where(charge >= 0, -1 - charge, req.pending[np.arange(len(left)), (keep & real).argmax(1)])
@@ -254,6 +263,22 @@ class ModelPolicy:
         if len(rows):
             chosen[rows], confidence[rows] = self._decide(grid, narrowed(req, rows, keep & real))
         return chosen, confidence
+
+    def _decide_within(self, grid: Layout, req: Requests, keep: list[bool], charge: int) -> tuple[np.ndarray,
+                                                                                                 np.ndarray]:
+        """decide() on one state whose candidates (core.onestate) are `keep` and `charge`, as decide() does a batch's."""
+        n = int(req.n_pending[0])
+        kept = [s for s, k in zip(req.pending[0, :n].tolist(), keep[:n]) if k]
+        if charge >= 0 or len(kept) == 1:
+            return np.array([-1 - charge if charge >= 0 else kept[0]]), np.ones(1)
+        pending = req.pending if len(kept) == n else np.array([kept])
+        return self._decide(grid, Requests(req.vehicle, pending, np.array([len(kept)]), req.counts, req.dest))
+
+    def one_state(self, rule: Hierarchy) -> OneState:
+        """The hierarchy's numbers for one state (core.onestate), kept while the rule is the same."""
+        if self._one is None or self._one.rule is not rule:
+            self._one = OneState(rule)
+        return self._one
 
     def _decide(self, grid: Layout, req: Requests, rule: Hierarchy | None = None,
                 features: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -272,9 +297,14 @@ class ModelPolicy:
                 if not len(rows):
                     continue
                 d = dest[rows] if with_dest else dest[rows, :0]
-                if reads_attributes(self.nets[p]) and features is None:
+                # A floor network's head adds the same score to every task of a state without attributes (each
+                # reads PLAIN), which orders nothing: it is left out there. An image network reads the feature
+                # channels in its input, whose shape its export fixes.
+                reads = reads_attributes(self.nets[p]) and (req.attrs is not None or not hasattr(self.nets[p],
+                                                                                               "score_marks"))
+                if reads and features is None:
                     features = (rule or Hierarchy(grid)).features(req)
-                f = features[rows] if reads_attributes(self.nets[p]) else None
+                f = features[rows] if reads else None
                 mask = torch.zeros(len(rows), n_slots, dtype=torch.bool)
                 mask[torch.arange(len(rows))[:, None], torch.from_numpy(req.pending[rows])] = True
                 scores = self.scores(p, req.vehicle[rows], req.pending[rows], d, f).masked_fill(~mask, float("-inf"))
@@ -303,9 +333,12 @@ class ModelPolicy:
                 return scores
             # The head's score of each pending task, added as score_marks adds it, from the tasks' features as
             # they are: no (B, S, F) tensor to scatter and gather back. numpy's products on the tasks in this
-            # order may round differently from score_marks' (within about 1e-6 of scores in the hundreds).
-            head = torch.from_numpy(net.attribute_head.infer(np.ascontiguousarray(features, np.float32)))
-            return scores + torch.zeros_like(scores).scatter_(1, pend, head)
+            # order may round differently from score_marks' (within about 1e-6 of scores in the hundreds). Added
+            # in place through numpy (the scores are this call's own tensor): a padded slot, listed twice, gets
+            # its one score once, as a buffered fancy index adds.
+            head = net.attribute_head.infer(np.ascontiguousarray(features, np.float32))
+            scores.numpy()[np.arange(len(pending))[:, None], pending] += head
+            return scores
         x = torch.from_numpy(render(self.frame, vehicle, pending, dest)).float()
         if features is not None:
             x = torch.cat([x, torch.from_numpy(render_features(self.frame, pending, features))], 1)
