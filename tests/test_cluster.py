@@ -123,7 +123,11 @@ class Cluster:
         # drivers (`--ray ADDRESS`) send a token when there is one, which such a cluster takes too.
         # No drain on SIGTERM (Ray 2.60 marks a node draining for up to 30 s first, through the head's GCS,
         # which stop() has stopped beside it: half a minute of teardown for nothing the tests use).
-        env = {**os.environ, "RAY_AUTH_MODE": "disabled", "RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S": "0"}
+        # The head's health checks every second, a node dead after three failed in a row (Ray's defaults: every 3 s,
+        # five, each allowed 10 s): a killed node's tasks go elsewhere within seconds, not in half a minute.
+        env = {**os.environ, "RAY_AUTH_MODE": "disabled", "RAY_GRACEFUL_SHUTDOWN_DRAIN_TIMEOUT_S": "0",
+               "RAY_health_check_period_ms": "1000", "RAY_health_check_timeout_ms": "3000",
+               "RAY_health_check_failure_threshold": "3"}
         p = subprocess.Popen([self.ray, "start", "--block", "--num-cpus=1", *args], stdout=log, env=env,
                              stderr=subprocess.STDOUT, start_new_session=True)
         self.nodes.append(p)
@@ -144,9 +148,17 @@ class Cluster:
                              capture_output=True, text=True, timeout=120)
         return int(out.stdout.split()[-1]) if out.returncode == 0 and out.stdout.split() else 0
 
+    def started(self) -> int:
+        """How many of the running nodes' `ray start` said "Ray runtime started." (a file read, where asking the
+        cluster takes a fresh interpreter: seconds)."""
+        logs = [self.tmp / f"node{i}.log" for i in range(len(self.nodes))]
+        return sum(p.poll() is None and "Ray runtime started" in log.read_text() for p, log in zip(self.nodes, logs))
+
     def wait_for(self, nodes: int) -> None:
         deadline = time.monotonic() + 120
-        while self.alive() < nodes:
+        while self.started() < nodes and time.monotonic() < deadline:
+            time.sleep(0.2)
+        while self.alive() < nodes:                               # and then the cluster counts them, as `--ray` joins
             assert time.monotonic() < deadline, f"the Ray cluster at {self.address} did not reach {nodes} nodes: " + \
                 "".join(p.read_text() for p in sorted(self.tmp.glob("node*.log")))
             time.sleep(1)
