@@ -331,7 +331,7 @@ COMMANDS = (
             "L; 'none'); default %(default)s (M and L take minutes and GBs to ingest)"),
         arg("--quick", action="store_true", help="smaller sizes (for a smoke test)"),
         arg("--rows", default="", help="only these rows, comma-separated (labelling, rendering, ingest, "
-            "paper_datasets, decisions, attribute_decisions, inference, pretrained_start, training, busy_training, stage_memory, simulation, proposal, "
+            "paper_datasets, decisions, attribute_decisions, inference, pretrained_start, training, busy_training, stage_memory, simulation, fleet_decision, proposal, "
             "layouts_fanout, compare_fanout); "
             "default all"),
         arg("--aoti", action="store_true", help="the inference rows add torch.export + AOTInductor (a minute of C++)"),

@@ -10,7 +10,8 @@ from pipeline.tools import bench
 # test asserts on (paper_datasets reads the labelling and rendering rows' figures), the inference rows (the
 # test after it), and each of the others (test_quick_bench_runs_each_other_row). Together: every row of ROWS.
 BASELINE_ROWS = ("labelling", "rendering", "ingest", "paper_datasets", "stage_memory")
-OTHER_ROWS = ("decisions", "attribute_decisions", "pretrained_start", "training", "busy_training", "simulation", "proposal", "layouts_fanout", "compare_fanout")
+OTHER_ROWS = ("decisions", "attribute_decisions", "pretrained_start", "training", "busy_training", "simulation", "fleet_decision", "proposal", "layouts_fanout",
+              "compare_fanout")
 
 
 @pytest.mark.slow

@@ -18,6 +18,8 @@ ROWS, one module per family of rows (each module's docstring says what its rows 
   busy.py      busy_training (a training run quiet and beside a busy-loop neighbour, per way of running
                torch's threads: fixed, the product's, one thread, OMP_WAIT_POLICY=PASSIVE)
   shift.py     simulation (an 8-hour shift, oracle vs the promoted model; aisle_exclusive vs no_passing)
+  planner.py   fleet_decision (the fleet planner's one matching of 32 free vehicles to 200 pending tasks vs the
+               rule asked vehicle by vehicle)
   propose.py   proposal (tasks.yaml read from the map: synth floors and the annotated real maps, against the truth)
   fanout.py    layouts_fanout (`layouts` over three small layouts on a local Ray vs one after the other) and
                compare_fanout (`simulate --compare`, 10 seeds on Nav2, the same way)
@@ -46,12 +48,13 @@ from .decide import aoti_compiled, decisions, inference, pretrained_start, today
 from .fanout import compare_fanout, layouts_fanout
 from .load import contract_states, serve_load, serving
 from .propose import proposal
+from .planner import fleet_decision
 from .shift import rule_seconds, shift_seconds, simulation
 from .train import (LAUNCHER, MEMORY_BUDGET, MEMORY_QUICK, MEMORY_STAGES, child_peak, label_states, stage_memory,
                     training)
 
 __all__ = ["GOALS", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES", "NAV2", "PAPER", "ROOT", "ROW",
-           "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "attribute_decisions", "best_of", "busy_training", "child_peak",
+           "ROWS", "SEED", "SIZES", "Bench", "aoti_compiled", "attribute_decisions", "fleet_decision", "best_of", "busy_training", "child_peak",
            "compare_fanout", "contract_states", "decisions", "inference", "ingest", "ingest_seconds", "label_batch", "label_states",
            "labelling", "layouts_fanout", "main", "naive_labels", "paper_datasets", "pretrained_start", "proposal", "rate", "render_loop", "rendering",
            "rule_seconds", "serve_load", "serving", "shift_seconds", "show", "simulation", "stage_memory",
@@ -59,7 +62,7 @@ __all__ = ["GOALS", "LAUNCHER", "MEMORY_BUDGET", "MEMORY_QUICK", "MEMORY_STAGES"
 
 ROWS = [labelling, rendering, ingest, paper_datasets, decisions, attribute_decisions, inference, pretrained_start,
         training, busy_training, stage_memory,
-        simulation, proposal, layouts_fanout, compare_fanout]
+        simulation, fleet_decision, proposal, layouts_fanout, compare_fanout]
 
 
 def main(quick: bool = False, scale: tuple[str, ...] = ("S",), rows: tuple[str, ...] = (), aoti: bool = False) -> dict:

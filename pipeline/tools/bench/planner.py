@@ -1,0 +1,74 @@
+"""The fleet planner's decision (sim/planner.py, docs/fleet.md), against the paper's rule deciding the same fleet
+vehicle by vehicle, in the same run.
+
+fleet_decision: on synth M (1,000 slots; --quick: synth's tiny floor and as many tasks as it has slots), 32 free
+  vehicles at their shift's start cells and 200 pending tasks (arrived at once, drawn as a shift draws them):
+  median ms of the planner's one matching of all of them (path times from the distance table, the aisle term,
+  scipy's linear_sum_assignment, the assignment applied to the fleet), against the rule (oracle) asked for each
+  free vehicle in vehicle order as a shift without the planner asks it, each taking its task from the pending
+  ones. Issue 38's goal: <= 10 ms for 32 x 200. The row checks that both give every vehicle a task.
+"""
+from __future__ import annotations
+
+import dataclasses
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .common import Bench, show
+
+VEHICLES, PENDING = 32, 200
+
+
+def fleet_decision(b: Bench, figures: dict) -> dict:
+    from ... import synth
+    from ...config import load_settings
+    from ...core.grid import build_layout
+    from ...core.segmentation import segment
+    from ...sim import fleet
+    from ...sim.plan import plan_of
+    name = "tiny" if b.quick else "M"
+    with tempfile.TemporaryDirectory() as tmp:
+        folder = Path(tmp) / f"synth_{name}"
+        synth.write(folder, synth.PRESETS[name])
+        settings = load_settings(folder)
+        grid = build_layout(folder, settings)[0]
+    plan = plan_of(grid, segment(grid, settings.max_aisle_width).regions, settings.reach,
+                   settings.simulate.default_dock)
+    pending = min(PENDING, len(grid.task_ids))
+    cfg = dataclasses.replace(settings.simulate, vehicles=VEHICLES, traffic_rule="no_passing")
+    policy = fleet.make_policy(grid, "oracle")
+
+    def state(**planner):
+        f = fleet.Fleet(plan, dataclasses.replace(cfg, **planner), policy, 0)
+        for _ in range(pending):
+            f.arrive(0.0)
+        return f
+
+    def planned(f):
+        f.planner.matched(0.0, list(range(VEHICLES)), f.planner.news(list(range(VEHICLES))))
+
+    def by_rule(f):
+        for v in range(VEHICLES):
+            if f.pending:
+                f.dispatch(v, 0.0)
+
+    times = {}
+    for key, planner, decide in (("planner", {"fleet_batch": True, "fleet_reassign": True}, planned),
+                                 ("rule", {}, by_rule)):
+        runs = []
+        for _ in range(3 if b.quick else 30):
+            f = state(**planner)
+            t0 = time.perf_counter()
+            decide(f)
+            runs.append(time.perf_counter() - t0)
+            assert sum(task >= 0 for task in f.task) == min(VEHICLES, pending), f"bench fleet_decision: {key} " \
+                "left a vehicle without a task while tasks were pending"
+        times[key] = 1000 * float(np.median(runs))
+    show(f"fleet decision {VEHICLES} x {pending}, synth {name}", f"{times['planner']:.2f} ms",
+         f"rule per vehicle {times['rule']:.2f} ms", times["rule"] / times["planner"],
+         f"one matching of {VEHICLES} free vehicles to {pending} pending tasks; goal <= 10 ms")
+    return {"layout": f"synth_{name}", "vehicles": VEHICLES, "pending": pending, "planner_ms": times["planner"],
+            "rule_ms": times["rule"]}
