@@ -261,13 +261,17 @@ class Hierarchy:
         out[..., 8] = np.where(np.isnan(a.battery), 1.0, a.battery)[:, None]
         return out
 
+    @property
+    def upper_levels(self) -> list[str]:
+        """The levels of rule.order above the first of traffic and path: what candidates() narrows by."""
+        order = list(self.rule.order)
+        return order[:min([order.index(lv) for lv in ("traffic", "path") if lv in order] + [len(order)])]
+
     def candidates(self, req) -> tuple[np.ndarray, np.ndarray]:
         """((N, P) bool, (N,) charger or -1): the pending tasks still open when the levels of rule.order above
         the first of traffic and path have decided (the paper's rule, which the networks learned, decides
         among them), and the charge decisions."""
-        order = list(self.rule.order)
-        first = min([order.index(lv) for lv in ("traffic", "path") if lv in order] + [len(order)])
-        keys = self.keys(req, order[:first])[:-1]                  # the slot breaks no tie here
+        keys = self.keys(req, self.upper_levels)[:-1]              # the slot breaks no tie here
         keep = np.ones(req.pending.shape, bool)
         for k in keys:
             k = np.where(keep, k, LATEST + 1)

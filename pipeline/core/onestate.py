@@ -24,8 +24,7 @@ class OneState:
         self.rule = rule
         self.speed = rule.settings.simulate.speed_empty
         self.at_risk, self.deadline = rule.rule.at_risk_s, "deadline" in rule.rule.order
-        order = list(rule.rule.order)
-        self.upper = order[:min([order.index(lv) for lv in ("traffic", "path") if lv in order] + [len(order)])]
+        self.upper = rule.upper_levels
 
     @cached_property
     def legs(self) -> tuple[list, list, list, list]:
