@@ -17,24 +17,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .common import Bench, show
+from .common import Bench, show, synth_layouts
 
 VEHICLES, PENDING = 32, 200
 
 
 def fleet_decision(b: Bench, figures: dict) -> dict:
-    from ... import synth
-    from ...config import load_settings
-    from ...core.grid import build_layout
     from ...core.segmentation import segment
     from ...sim import fleet
     from ...sim.plan import plan_of
     name = "tiny" if b.quick else "M"
     with tempfile.TemporaryDirectory() as tmp:
-        folder = Path(tmp) / f"synth_{name}"
-        synth.write(folder, synth.PRESETS[name])
-        settings = load_settings(folder)
-        grid = build_layout(folder, settings)[0]
+        [(_, grid, settings)] = synth_layouts(Path(tmp), (name,))
     plan = plan_of(grid, segment(grid, settings.max_aisle_width).regions, settings.reach,
                    settings.simulate.default_dock)
     pending = min(PENDING, len(grid.task_ids))
