@@ -33,11 +33,7 @@ class OneState:
 
     def path_m(self, req) -> list[float]:
         """Path metres from the vehicle to each pending pick cell (Hierarchy.path_m's row)."""
-        dist = self.rule.grid.dist
-        slots = req.pending[0].tolist()
-        if hasattr(dist, "metres_to"):
-            return dist.metres_to(slots, int(req.vehicle[0]))
-        return np.asarray(dist[slots, int(req.vehicle[0])], np.float64).tolist()
+        return self.rule.grid.dist.metres_to(req.pending[0].tolist(), int(req.vehicle[0]))
 
     def feasible(self, req, path: list[float]) -> list[bool]:
         """Hierarchy.feasible's row: the vehicle can do each task and still reach a charger above the reserve."""
