@@ -29,23 +29,21 @@ lookahead                 the clairvoyant bound (fleet_lookahead_s > 0, with rea
                           waits for it (reassignable), its wait counted from its arrival. Not deployable: it says how much knowing the
                           future is worth to this planner; it is not a proven bound on every policy.
 
-The aisle term and the hysteresis are in seconds so that they add to path times. Orders and batteries are not
-modelled by the matching (refused); parking keeps them, as it leaves the choice to the policy.
+The matching itself (its costs, the hysteresis, the tiers) is core/matching.py's, which the service's
+POST /v1/assign asks too. Orders and batteries are not modelled by the matching (refused); parking keeps them,
+as it leaves the choice to the policy.
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from ..config import LayoutError, Simulate
+from ..core.matching import JUST_IN_TIME_S, Problem, solve
 from .summary import IDLE, PICKING, TO_PICK
 
 PARK_CANDIDATES = 64     # parking cells considered: enough for a mouth per aisle end on the floors measured
-UNREACHABLE_S = 1e9      # s: the cost of a match with no path (linear_sum_assignment refuses inf)
-JUST_IN_TIME_S = 5.0     # s: the bound sends a vehicle to a task not yet there when it would arrive at most this early
-TIER_S = 1e6             # s: above any path time and aisle term, so the tiers of a matching come first
 
 
 def planner_on(cfg: Simulate) -> bool:
@@ -59,12 +57,6 @@ def planner_figures(tr, cfg: Simulate) -> dict:
     if not planner_on(cfg):
         return {}
     return {"reassignments": len(tr.reassigned), "reassigned_to_none": sum(1 for r in tr.reassigned if r[3] < 0)}
-
-
-def match(cost: np.ndarray) -> dict[int, int]:
-    """row -> column of the min-cost matching of a (V, T) cost matrix (every row matched when T >= V)."""
-    rows, cols = linear_sum_assignment(np.where(np.isfinite(cost), cost, UNREACHABLE_S))
-    return dict(zip(rows.tolist(), cols.tolist()))
 
 
 def parking_cells(plan, most: int = PARK_CANDIDATES) -> np.ndarray:
@@ -143,24 +135,9 @@ class Planner:
         self.tasks_seen, self.free_seen = appeared, set(free)
         return fresh
 
-    def costs(self, t: float, vehicles: list[int], tasks: list[int], outside: list[int]) -> np.ndarray:
-        """(V, T) s: when each vehicle could start each task's pick (path time, not before the task arrives),
-        plus fleet_aisle_s per vehicle of `outside` heading to the task's aisle."""
-        f, grid = self.fleet, self.fleet.plan.grid
-        slots = np.array([f.trace.task_slot[k] for k in tasks], np.int64)
-        cells = np.array([f.where(v) for v in vehicles], np.int64)
-        rest = np.array([f.left[v] if f.nxt[v] >= 0 else 0.0 for v in vehicles])      # metres of the move on
-        metres = np.asarray(grid.dist[slots[None, :], cells[:, None]], np.float64) + rest[:, None]
-        arrived = np.array([f.trace.arrived[k] for k in tasks])
-        reach = metres / self.cfg.speed_empty                                           # (V, T) s
-        start = np.where(arrived - t > reach + JUST_IN_TIME_S, np.inf, np.maximum(reach, arrived - t))
-        counts = np.bincount(grid.task_aisle[[f.target[u] for u in outside]].astype(np.int64),
-                             minlength=len(grid.aisle_names))
-        return start + self.cfg.fleet_aisle_s * counts[grid.task_aisle[slots]]
-
     def matched(self, t: float, free: list[int], news: bool) -> list[int]:
         """The matching of the free vehicles (and, with reassignment on news, those driving empty) to the
-        pending tasks (and theirs); applied to the fleet."""
+        pending tasks (and theirs), core.matching.solve's; applied to the fleet."""
         f = self.fleet
         n = len(f.cell)
         drivers = [v for v in range(n) if f.phase[v] == TO_PICK and t >= self.frozen_until[v]] \
@@ -169,14 +146,14 @@ class Planner:
             return []
         vehicles, tasks = free + drivers, list(f.pending) + [f.task[v] for v in drivers]
         outside = [u for u in range(n) if f.phase[u] in (TO_PICK, PICKING) and u not in drivers]
-        cost = self.costs(t, vehicles, tasks, outside)
-        for i in range(len(drivers)):                       # keeping one's own task is worth the hysteresis
-            cost[len(free) + i, len(f.pending) + i] -= self.cfg.fleet_hysteresis_s
-        future = np.array([f.trace.arrived[k] > t for k in tasks])
-        held = np.arange(len(tasks)) >= len(f.pending)
-        cost[:, future] += TIER_S                           # the bound's tasks only for vehicles with nothing else
-        cost[:, held & ~future] -= TIER_S                   # a task a vehicle drives to stays assigned
-        chosen = {vehicles[r]: tasks[c] for r, c in match(cost).items() if cost[r, c] < UNREACHABLE_S / 2}
+        problem = Problem(cells=np.array([f.where(v) for v in vehicles], np.int64),
+                          rest_m=np.array([f.left[v] if f.nxt[v] >= 0 else 0.0 for v in vehicles]),
+                          drivers=len(drivers), slots=np.array([f.trace.task_slot[k] for k in tasks], np.int64),
+                          ready_s=np.array([f.trace.arrived[k] for k in tasks]) - t,
+                          heading=np.array([f.target[u] for u in outside], np.int64))
+        cfg = self.cfg
+        chosen = {vehicles[r]: tasks[c] for r, c in
+                  solve(f.plan.grid, problem, cfg.speed_empty, cfg.fleet_aisle_s, cfg.fleet_hysteresis_s).items()}
         return self.apply(t, vehicles, chosen, {v: f.task[v] for v in drivers}, len(f.pending))
 
     def apply(self, t: float, vehicles: list[int], chosen: dict[int, int], held: dict[int, int],
