@@ -9,6 +9,9 @@ Endpoints:
                       vehicle_cell, confidence, model_sha256, latency_ms} (an object for an object, a list
                       for a list). A bad request is a 422 {"detail": [{"field": "body[2].pending", "message"}]}
                       (a 400 of the same shape, field "body", for a body that cannot be parsed).
+  POST /v1/assign     several vehicles at once (free, or driving empty to a pick) and the pending tasks -> one
+                      assignment per vehicle and the reassignments, from the fleet planner's matching
+                      (serve/assign.py)
   GET  /v1/health     status, the weights' SHA-256, uptime, decisions served, the last reload error
   GET  /v1/model      the promoted model card
 
@@ -39,7 +42,9 @@ from ..artifacts.policy import ensure_derived
 from ..config import load_settings
 from ..core.attributes import Hierarchy
 from ..core.policy import StateError, requests_of
+from .assign import EXPECTED, assign
 from .dispatch import answers, model_decisions
+from .errors import excerpt, pydantic_errors, refused
 from .service import DecisionLog, ModelWatch
 
 MAX_BATCH = 4096     # states per request: a bigger batch is refused rather than holding the service
@@ -88,50 +93,6 @@ def checked(raw: list) -> list[State]:
         except ValidationError:
             return STATES.validate_python(raw)
     return states
-
-
-def field_name(loc) -> str:
-    """("body", 2, "pending") -> "body[2].pending"."""
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
-    return out
-
-
-EXCERPT = 80        # characters of the client's own input an error message quotes at most
-
-
-def printable(text: str) -> str:
-    """`text` with what UTF-8 cannot carry (a lone surrogate such as "\\ud800") written as its escape, so
-    that an answer quoting the client's input can always be encoded."""
-    return text.encode("utf-8", "backslashreplace").decode("utf-8")
-
-
-def excerpt(value) -> str:
-    """repr(value), cut to EXCERPT characters: a 50 MB string is quoted by its start and its length."""
-    if isinstance(value, str) and len(value) > EXCERPT:
-        return printable(f"{value[:EXCERPT]!r}... ({len(value)} characters)")
-    text = repr(value)
-    return printable(text if len(text) <= EXCERPT else f"{text[:EXCERPT]}... ({len(text)} characters)")
-
-
-def refused(errors: list[tuple[str, str]], status: int = 422, headers: dict | None = None) -> JSONResponse:
-    """The refusal's JSON answer; every field and message made encodable and cut to a screen's worth."""
-    detail = [{"field": printable(f)[:200], "message": printable(m)[:400]} for f, m in errors]
-    return JSONResponse({"detail": detail}, status_code=status, headers=headers)
-
-
-def pydantic_errors(exc, prefix: tuple = ()) -> list[tuple[str, str]]:
-    out = []
-    for e in exc.errors():
-        if e["type"] == "json_invalid":              # FastAPI puts the character position in the location
-            out.append(("body", f"not valid JSON ({e.get('ctx', {}).get('error', e['msg'])} at character "
-                                f"{e['loc'][-1]}); expected a state object or a list of them"))
-        elif e["type"] == "missing":
-            out.append((field_name(prefix + tuple(e["loc"])), f"{e['msg']}; expected it"))
-        else:
-            out.append((field_name(prefix + tuple(e["loc"])), f"{e['msg']} (found {excerpt(e['input'])})"))
-    return out
 
 
 class ServerTiming:
@@ -256,6 +217,10 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
     def dispatch(body: Any = Body(..., description="a state object or a list of them")):
         return decide(body, grid, settings.reach, watch, dlog, counts, rule)
 
+    @app.post("/v1/assign")
+    def fleet_assign(body: Any = Body(..., description="vehicles, pending, destinations")):
+        return assign(body, grid, settings, dlog, counts)
+
     @app.get("/v1/health")
     def health():
         model = watch.get()
@@ -292,12 +257,17 @@ class Counts:
             self.requests += 1
 
 
+def expected_of(request: Request) -> str:
+    """What the endpoint asked expects of a body, for a refusal of one that cannot be parsed."""
+    return EXPECTED if request.url.path == "/v1/assign" else "a state object or a list of them"
+
+
 def add_error_handlers(app: FastAPI, count_refused) -> None:
     """Every refusal as one JSON body naming the field (app.refused), counted once; a bug answers 500."""
     @app.exception_handler(RequestValidationError)
     async def bad_body(request: Request, exc: RequestValidationError):
         count_refused()
-        return refused(pydantic_errors(exc))
+        return refused(pydantic_errors(exc, (), expected_of(request)))
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException):
@@ -307,7 +277,7 @@ def add_error_handlers(app: FastAPI, count_refused) -> None:
         if exc.status_code != 400:                                  # 404, 405: FastAPI's own answer
             return await http_exception_handler(request, exc)
         count_refused()                    # a body FastAPI could not parse (JSON nested too deeply, not UTF-8)
-        return refused([("body", f"{exc.detail}; expected a state object or a list of them")], 400)
+        return refused([("body", f"{exc.detail}; expected {expected_of(request)}")], 400)
 
     @app.exception_handler(Exception)
     async def unexpected(request: Request, exc: Exception):       # a bug answers 500; the service lives on

@@ -114,7 +114,7 @@ class ModelWatch:
 
 
 class DecisionLog:
-    """/decisions messages into LOG_DIR/serve-*.mcap, a new file every `every` decisions or `seconds` s."""
+    """/decisions (and /assignments) messages into LOG_DIR/serve-*.mcap, a new file every `every` decisions or `seconds` s."""
 
     def __init__(self, logs_dir: Path, config: dict, every: int = 10_000, seconds: float = 3600.0):
         if every < 1 or seconds <= 0:
@@ -135,11 +135,13 @@ class DecisionLog:
     # request's decisions waiting for the whole batch's.
     SLICE = 64
 
-    def write(self, messages: list[dict]) -> None:
+    def write(self, messages: list[dict], topic: str = "/decisions", schema: str = "pipeline.Decision") -> None:
+        """`messages` on `topic` (POST /v1/assign's on /assignments, pipeline.Assignment); each counts towards
+        the rotation as a decision does."""
         for start in range(0, len(messages), self.SLICE):
-            self._write(messages[start:start + self.SLICE])
+            self._write(messages[start:start + self.SLICE], topic, schema)
 
-    def _write(self, messages: list[dict]) -> None:
+    def _write(self, messages: list[dict], topic: str, schema: str) -> None:
         with self._lock:
             done = 0
             while done < len(messages):
@@ -150,7 +152,7 @@ class DecisionLog:
                     self.files.append(self._log.path)
                     self._count, self._opened = 0, time.monotonic()
                 part = messages[done:done + self.every - self._count]        # up to the next rotation
-                self._log.log_many("/decisions", part, "pipeline.Decision", plain=True)
+                self._log.log_many(topic, part, schema, plain=True)
                 self._count += len(part)
                 self.written += len(part)
                 done += len(part)

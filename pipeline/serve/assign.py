@@ -1,0 +1,153 @@
+"""POST /v1/assign, the fleet call (issue 38, docs/serve.md): several vehicles at once, the free ones and those
+still driving empty to a pick, and the pending tasks; one assignment per vehicle, and the reassignments, from
+the fleet planner's min-cost matching (core/matching.py, the matching of the simulator's `fleet` policy), not
+from the network: the network learns to decide one free vehicle at a time.
+
+Request:  {"vehicles": [{"id": "F1", "x": 3.0, "y": 4.5},
+                        {"id": "F2", "x": 9.0, "y": 1.0, "task": "T004", "held_s": 42.0}],
+           "pending": ["T001", "T007"], "destinations": ["T020"]}
+          A vehicle with `task` drives empty to that task's pick (not started). Once `held_s` (seconds since its
+          task last changed; default: long ago) reaches simulate.fleet_hysteresis_s it is in the matching with
+          its task, which stays assigned (to whichever vehicle reaches it soonest) and is worth fleet_hysteresis_s
+          to keep; before that it keeps its task. `destinations`: the picks of vehicles not in the request
+          (loaded, picking), for the aisle term, as /v1/dispatch's.
+Answer:   {"assignments": [{"vehicle": "F1", "task": "T007", "aisle": "A2", "tisa": 1, "path_m": 11.2,
+                            "vehicle_cell": [row, col]}, {"vehicle": "F2", "task": null, ...}],
+           "reassigned": [{"vehicle": "F2", "from": "T004", "to": null}], "unassigned": ["T009"], "latency_ms": 0.4}
+          one entry per vehicle in the request's order (task null: nothing for it), tisa 1 + the other vehicles
+          heading to the aisle once the answer is carried out; `reassigned`: every vehicle whose task changed.
+Logged:   one /assignments message (pipeline.Assignment) per request in the service's decision log.
+
+The matching weighs path time and aisles only, so the orders' attributes and batteries are refused here
+(/v1/dispatch weighs them), as the simulator refuses the matching with them.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from fastapi.responses import JSONResponse
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from ..core.matching import Problem, solve
+from .errors import pydantic_errors, refused
+
+MAX_VEHICLES = 1024      # vehicles per request: a matching of more is refused rather than holding the service
+EXPECTED = "an assignment request object {vehicles, pending, destinations}"
+
+
+class FleetVehicle(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    id: str = Field(min_length=1, max_length=200, description="the vehicle's name, as the fleet manager has it")
+    x: float = Field(strict=True, allow_inf_nan=False, description="metres, map frame")
+    y: float = Field(strict=True, allow_inf_nan=False, description="metres, map frame")
+    task: str | None = Field(None, description="the task it drives empty to (its pick not started), if any")
+    held_s: float | None = Field(None, strict=True, ge=0, allow_inf_nan=False,
+                                 description="s since its task last changed (default: long ago)")
+
+
+class AssignRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    vehicles: list[FleetVehicle] = Field(min_length=1, max_length=MAX_VEHICLES)
+    pending: list[str] = Field(default_factory=list, description="task ids from tasks.yaml, waiting for a vehicle")
+    destinations: list[str] = Field(default_factory=list, description="picks of vehicles not in the request")
+
+
+def attribute_fields(body: dict) -> list[tuple[str, str]]:
+    """The refusals of what the matching does not weigh: a pending object, a battery."""
+    out = []
+    for j, entry in enumerate(body.get("pending") or []):
+        if isinstance(entry, dict):
+            out.append((f"body.pending[{j}]", "an object with the order's attributes; expected a task id (the "
+                                              "matching weighs path time and aisles only: /v1/dispatch weighs them)"))
+    for i, v in enumerate(body.get("vehicles") or []):
+        if isinstance(v, dict) and "battery" in v:
+            out.append((f"body.vehicles[{i}].battery", "a battery; expected none (the matching weighs path time "
+                                                       "and aisles only: /v1/dispatch weighs batteries)"))
+    return out
+
+
+def ids_checked(req: AssignRequest, slot_of: dict) -> list[tuple[str, str]]:
+    """Unknown, repeated or doubly held task ids and repeated vehicle ids, each named by its field."""
+    errors, seen, names = [], {}, set()
+    lists = [("pending", j, t) for j, t in enumerate(req.pending)] + \
+            [("destinations", j, t) for j, t in enumerate(req.destinations)] + \
+            [("vehicles", i, v.task) for i, v in enumerate(req.vehicles) if v.task is not None]
+    for key, j, t in lists:
+        field = f"body.{key}[{j}]" + (".task" if key == "vehicles" else "")
+        if t not in slot_of:
+            errors.append((field, f"unknown task {t!r}; expected ids from tasks.yaml"))
+        elif t in seen:
+            errors.append((field, f"task {t!r} is also {seen[t]}; expected each task in one place"))
+        else:
+            seen[t] = field
+    for i, v in enumerate(req.vehicles):
+        if v.id in names:
+            errors.append((f"body.vehicles[{i}].id", f"vehicle {v.id!r} twice; expected distinct ids"))
+        names.add(v.id)
+    return errors
+
+
+def assign(body, grid, settings, dlog, counts) -> JSONResponse:
+    """POST /v1/assign: the request checked, matched, answered and logged."""
+    if not isinstance(body, dict):
+        counts.refused()
+        return refused([("body", f"found {type(body).__name__}; expected {EXPECTED}")])
+    errors = attribute_fields(body)
+    try:
+        req = AssignRequest.model_validate(body) if not errors else None
+    except ValidationError as exc:
+        errors = pydantic_errors(exc, ("body",))
+    slot_of = {t: i for i, t in enumerate(grid.task_ids)}
+    errors = errors or ids_checked(req, slot_of)
+    cells = None
+    if not errors:
+        cells, _ = grid.snap(np.array([(v.x, v.y) for v in req.vehicles], float), settings.reach)
+        errors = [(f"body.vehicles[{i}]", f"vehicle at ({req.vehicles[i].x}, {req.vehicles[i].y}) is more than "
+                                          f"{settings.reach} m from the operating area; expected a position on the "
+                                          f"drivable floor") for i in np.flatnonzero(cells < 0)[:5]]
+    if errors:
+        counts.refused()
+        return refused(errors)
+    t0 = time.perf_counter()
+    answer = matched(grid, settings.simulate, req, cells, slot_of)
+    answer["latency_ms"] = round(1000 * (time.perf_counter() - t0), 3)
+    dlog.write([{"request": req.model_dump(exclude_none=True), **answer, "source": "serve"}],
+               "/assignments", "pipeline.Assignment")
+    counts.answered(len(req.vehicles))
+    return JSONResponse(answer)
+
+
+def matched(grid, sim, req: AssignRequest, cells: np.ndarray, slot_of: dict) -> dict:
+    """The answer's assignments, reassignments and unassigned tasks: core.matching.solve over the free vehicles
+    and the drivers whose hold is over (simulate.speed_empty, fleet_aisle_s, fleet_hysteresis_s)."""
+    vs = req.vehicles
+    held = [i for i, v in enumerate(vs) if v.task is not None]
+    drivers = [i for i in held if vs[i].held_s is None or vs[i].held_s >= sim.fleet_hysteresis_s]
+    kept = [i for i in held if i not in drivers]                     # within the hysteresis: keep their task
+    rows = [i for i, v in enumerate(vs) if v.task is None] + drivers
+    tasks = [slot_of[t] for t in req.pending] + [slot_of[vs[i].task] for i in drivers]
+    heading = [slot_of[t] for t in req.destinations] + [slot_of[vs[i].task] for i in kept]
+    problem = Problem(cells=cells[rows].astype(np.int64), rest_m=np.zeros(len(rows)), drivers=len(drivers),
+                      slots=np.array(tasks, np.int64), ready_s=np.zeros(len(tasks)),
+                      heading=np.array(heading, np.int64))
+    got = {rows[r]: tasks[c] for r, c in solve(grid, problem, sim.speed_empty, sim.fleet_aisle_s,
+                                               sim.fleet_hysteresis_s).items()} if tasks else {}
+    got.update({i: slot_of[vs[i].task] for i in kept})
+    aisle, w = grid.task_aisle, grid.shape[1]
+    going = np.bincount(aisle[np.array(list(got.values()) + heading[:len(req.destinations)], np.int64)],
+                        minlength=len(grid.aisle_names))
+    out = []
+    for i, v in enumerate(vs):
+        entry = {"vehicle": v.id, "task": None}
+        if i in got:
+            s = got[i]
+            metres = float(grid.dist[s, int(cells[i])])
+            entry = {"vehicle": v.id, "task": grid.task_ids[s], "aisle": grid.aisle_names[aisle[s]],
+                     "tisa": int(going[aisle[s]]), "path_m": round(metres, 3) if np.isfinite(metres) else None}
+        out.append({**entry, "vehicle_cell": [int(cells[i] // w), int(cells[i] % w)]})
+    taken = {grid.task_ids[s] for s in got.values()}
+    return {"assignments": out,
+            "reassigned": [{"vehicle": vs[i].id, "from": vs[i].task, "to": out[i]["task"]}
+                           for i in drivers if out[i]["task"] != vs[i].task],
+            "unassigned": [t for t in req.pending if t not in taken]}
