@@ -426,6 +426,47 @@ def test_http_body_is_answered_or_refused(client, body):
     assert good.status_code == 200 and good.json()["task"] in GOOD_STATE["pending"]
 
 
+GOOD_ASSIGN = {"vehicles": [{"id": "F1", "x": 3.0, "y": 10.0}, {"id": "F2", "x": 9.0, "y": 20.0, "task": "T040"}],
+               "pending": ["T001", "T060"], "destinations": ["T002"]}
+
+
+@st.composite
+def near_assignments(draw):
+    """The good fleet request with one or two fields dropped or made hostile, at the top or in a vehicle."""
+    body = json.loads(json.dumps(GOOD_ASSIGN))
+    for _ in range(draw(st.integers(1, 2))):
+        value = draw(st.one_of(json_values, st.sampled_from(
+            [[], ["T001", "T001"], ["T999"], [1], 1e300, HUGE, "3.0", 1000.0, float("nan"), -1.0, {"id": "T001"}])))
+        where = draw(st.sampled_from(["vehicles", "pending", "destinations", "extra", "id", "x", "task", "held_s",
+                                      "battery"]))
+        vehicles = body.get("vehicles")
+        inside = isinstance(vehicles, list) and len(vehicles) == 2 and all(isinstance(v, dict) for v in vehicles)
+        top = where in ("vehicles", "pending", "destinations", "extra") or not inside
+        target = body if top else vehicles[draw(st.integers(0, 1))]
+        if draw(st.integers(0, 4)):
+            target[where] = value
+        else:
+            target.pop(where, None)
+    return body
+
+
+@settings(max_examples=80, **SETTINGS)
+@given(body=st.one_of(near_assignments().map(json_line), json_values.map(json_line), st.text(max_size=30)))
+@example(body=json_line({**GOOD_ASSIGN, "pending": 5, "vehicles": 3}))
+def test_http_fleet_request_is_answered_or_refused(client, body):
+    """POST /v1/assign: every body is answered (one assignment per vehicle) or refused naming a body field."""
+    CASES["http"] += 1
+    r = client.post("/v1/assign", content=body.encode("utf-8", "surrogatepass"),
+                    headers={"content-type": "application/json"})
+    assert r.status_code in (200, 400, 422), (r.status_code, r.text)
+    answer = r.json()
+    if r.status_code != 200:
+        assert answer["detail"] and all(d["field"].startswith("body") and d["message"] for d in answer["detail"]), answer
+    else:
+        assert len(answer["assignments"]) == len(json.loads(body).get("vehicles", ())), (body, answer)
+    assert client.post("/v1/assign", json=GOOD_ASSIGN).status_code == 200
+
+
 # ---------------------------------------------------------------- through main(): ingest a broken layout
 
 def assert_cli_refused_or_done(result, artifacts: Path, name: str) -> None:

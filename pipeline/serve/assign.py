@@ -55,12 +55,12 @@ class AssignRequest(BaseModel):
 
 def attribute_fields(body: dict) -> list[tuple[str, str]]:
     """The refusals of what the matching does not weigh: a pending object, a battery."""
-    out = []
-    for j, entry in enumerate(body.get("pending") or []):
+    out, pending, vehicles = [], body.get("pending"), body.get("vehicles")
+    for j, entry in enumerate(pending if isinstance(pending, list) else []):
         if isinstance(entry, dict):
             out.append((f"body.pending[{j}]", "an object with the order's attributes; expected a task id (the "
                                               "matching weighs path time and aisles only: /v1/dispatch weighs them)"))
-    for i, v in enumerate(body.get("vehicles") or []):
+    for i, v in enumerate(vehicles if isinstance(vehicles, list) else []):
         if isinstance(v, dict) and "battery" in v:
             out.append((f"body.vehicles[{i}].battery", "a battery; expected none (the matching weighs path time "
                                                        "and aisles only: /v1/dispatch weighs batteries)"))
