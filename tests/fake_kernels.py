@@ -113,10 +113,36 @@ def available_for_any_order(vehicle: dict) -> bool:
             and vehicle["orderSequence"] is None)
 
 
-def assign(order: dict, vehicle: dict) -> None:
-    """TransportOrderUtil.assignTransportOrder: the order BEING_PROCESSED by the vehicle, which is PROCESSING_ORDER."""
+def assign(order: dict, vehicle: dict, at: str = STAMP) -> None:
+    """TransportOrderUtil.assignTransportOrder: the order BEING_PROCESSED by the vehicle, which is PROCESSING_ORDER,
+    and its history's entry (TransportOrderHistoryCodes.ORDER_ASSIGNED_TO_VEHICLE, the vehicle's name)."""
     order.update(state="BEING_PROCESSED", processingVehicle=vehicle["name"], currentDriveOrderIndex=0)
+    order["history"]["entries"].append({"timestamp": at, "eventCode": "tcs:history:orderAssignedToVehicle",
+                                        "supplements": [vehicle["name"]]})
     vehicle.update(transportOrder=order["name"], procState={"state": "PROCESSING_ORDER", "timestamp": STAMP})
+
+
+FINAL = ("FINISHED", "FAILED", "UNROUTABLE")     # TransportOrder.State.isFinalState
+
+
+def withdraw(order: dict) -> None:
+    """DispatcherService.withdrawByTransportOrder, immediate false: an order in a final state is left as it is;
+    one a vehicle processes is WITHDRAWN, and stays the vehicle's until it has finished the movements already
+    sent to it (finish_withdrawals); one no vehicle processes is FAILED at once (TransportOrderUtil)."""
+    if order["state"] in FINAL:
+        return
+    order["state"] = "WITHDRAWN" if order["processingVehicle"] is not None else "FAILED"
+
+
+def finish_withdrawals(orders: dict, vehicles: dict) -> None:
+    """phase/FinishWithdrawalsPhase: each WITHDRAWN order's vehicle, its movements done (at once here), lets it
+    go: the order and its current drive order FAILED, the vehicle IDLE with no order."""
+    for order in orders.values():
+        if order["state"] == "WITHDRAWN":
+            order["state"] = "FAILED"
+            order["driveOrders"][max(order["currentDriveOrderIndex"], 0)]["state"] = "FAILED"
+            vehicles[order["processingVehicle"]].update(transportOrder=None,
+                                                        procState={"state": "IDLE", "timestamp": STAMP})
 
 
 def dispatch(orders: dict, vehicles: dict) -> None:
@@ -125,7 +151,9 @@ def dispatch(orders: dict, vehicles: dict) -> None:
     location here is routable), then AssignFreeOrdersPhase (each DISPATCHABLE order outside any sequence
     to an available vehicle that takes it, most urgent deadline first: the default orderPriorities
     BY_DEADLINE; vehicles IDLE first, then by energy level: the default vehiclePriorities; kernel defaults
-    in opentcs-kernel/src/main/resources/.../opentcs-kernel-defaults-baseline.properties)."""
+    in opentcs-kernel/src/main/resources/.../opentcs-kernel-defaults-baseline.properties), with
+    FinishWithdrawalsPhase before them."""
+    finish_withdrawals(orders, vehicles)
     for order in orders.values():
         if order["state"] == "RAW":
             done = all(orders.get(d, {}).get("state") == "FINISHED" for d in order["dependencies"])
@@ -235,6 +263,15 @@ def opentcs_kernel(locations: dict[str, set[str]], vehicles: list[dict]) -> Fast
                                      f"'{order['intendedVehicle']}': {veto}")
         if takes(vehicle, order):
             assign(order, vehicle)
+        return answer(path, "post", 200)
+
+    @app.post("/v8/transportOrders/{name}/withdrawal")
+    def withdrawal(name: str, immediate: bool = False):
+        path, name = "/transportOrders/{NAME}/withdrawal", unquote(name)
+        order = app.state.orders.get(name)
+        if order is None:
+            return answer(path, "post", 404, [f"Could not find transport order '{name}'."])
+        withdraw(order)
         return answer(path, "post", 200)
 
     @app.get("/v8/transportOrders/{name}")

@@ -9,7 +9,7 @@ import dataclasses
 import json
 import re
 import shutil
-from datetime import datetime, timezone
+from datetime import datetime, timedelta, timezone
 
 import numpy as np
 import pytest
@@ -506,6 +506,8 @@ def service(tmp_path_factory):
     layout = shutil.copytree(PAPER_LAYOUT, root / "layouts" / PAPER_LAYOUT.name)
     tasks = layout / "tasks.yaml"
     tasks.write_text(tasks.read_text() + "chargers:\n  - {id: C1, x: 0.6, y: 1.8}\n")
+    with open(layout / "layout.yaml", "a") as f:       # a reassignment that saves 2 s is worth it on this small floor
+        f.write("simulate: {fleet_hysteresis_s: 2.0}\n")
     ingest.run(layout, root / "artifacts")     # tasks.yaml is not the one the model's card names: the service
     segment.run(layout, root / "artifacts")    # rebuilds no file for a model trained on other inputs
     shutil.copytree(REPO / "artifacts" / PAPER_LAYOUT.name / "promoted", root / "artifacts" / layout.name / "promoted")
@@ -558,6 +560,72 @@ def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_g
         assert final["state"] == "BEING_PROCESSED" and final["processingVehicle"] == "Vehicle-0002"
         assert final["driveOrders"][0]["destination"]["destination"] == "T040"
         assert tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json() == []
+
+
+def test_opentcs_fleet_end_to_end_a_reassignment_withdraws_and_redispatches(service, paper_grid):
+    """POST /v1/assign through the openTCS adapter: Vehicle-0001 stands free at T001's pick, Vehicle-0002 drives
+    empty to T001 from T060's (assigned 120 s ago), Vehicle-0003 picks at T040; T059 is pending. The matching
+    (fleet_hysteresis_s 2 s in this layout) gives T001 to Vehicle-0001 and T059 to Vehicle-0002; the adapter's
+    calls withdraw Vehicle-0002's order, create T001's again for Vehicle-0001 and T059's for Vehicle-0002, and
+    one dispatcher run (which first ends the withdrawal) assigns both, as the kernel's rules say."""
+    fleet = [opentcs_vehicle("Vehicle-0001", 1800, 4200), opentcs_vehicle("Vehicle-0002", 10200, 17400),
+             opentcs_vehicle("Vehicle-0003", 7800, 12600)]
+    kernel = opentcs_kernel(plant(paper_grid.task_ids), fleet)
+    with TestClient(kernel) as tcs:
+        for vehicle, slot in ((fleet[1], "T001"), (fleet[2], "T040")):
+            method, path, body = adapters.to_opentcs(f"PICK-{slot}-", order(slot), vehicle)
+            assigned(tcs, tcs.request(method, "/v8" + path, json=body).json(), vehicle["name"])
+        picking = kernel.state.orders[kernel.state.vehicles["Vehicle-0003"]["transportOrder"]]
+        picking["driveOrders"][0]["state"] = "OPERATING"                  # Vehicle-0003 has reached its pick
+        vehicles = tcs.get("/v8/vehicles").json()
+        processed = {v["transportOrder"]: tcs.get(f"/v8/transportOrders/{v['transportOrder']}").json()
+                     for v in vehicles if v["transportOrder"]}
+        for o in processed.values():
+            valid(opentcs_body("/transportOrders/{NAME}", "get", 200), o)
+        pending = [order("T059")]
+        request = adapters.from_opentcs_fleet(vehicles, pending, processed, now=NOW + timedelta(seconds=120))
+        assert [(v["id"], v.get("task"), v.get("held_s")) for v in request["vehicles"]] == [
+            ("Vehicle-0001", None, None), ("Vehicle-0002", "T001", 120.0)]
+        assert request["pending"] == ["T059"] and request["destinations"] == ["T040"]
+        answer = service.post("/v1/assign", json=request).json()
+        assert [a["task"] for a in answer["assignments"]] == ["T001", "T059"], answer
+        withdrawn = kernel.state.vehicles["Vehicle-0002"]["transportOrder"]
+        calls = adapters.to_opentcs_fleet(answer, vehicles, pending, processed)
+        assert [path for _, path, _ in calls] == [f"/transportOrders/{withdrawn}/withdrawal", "/transportOrders/PICK-T001-",
+                                                  "/transportOrders/PICK-T059-", "/transportOrders/dispatcher/trigger"]
+        for method, path, body in calls:
+            if body is not None:
+                valid(ORDER_SPEC, body)
+            assert tcs.request(method, "/v8" + path, json=body).status_code == 200, path
+        assert kernel.state.orders[withdrawn]["state"] == "FAILED"
+        doing = {name: kernel.state.orders[v["transportOrder"]] for name, v in kernel.state.vehicles.items()}
+        assert {name: (o["state"], o["driveOrders"][0]["destination"]["destination"]) for name, o in doing.items()} == {
+            "Vehicle-0001": ("BEING_PROCESSED", "T001"), "Vehicle-0002": ("BEING_PROCESSED", "T059"),
+            "Vehicle-0003": ("BEING_PROCESSED", "T040")}
+
+
+def test_opentcs_fleet_a_held_vehicle_keeps_its_order_and_nothing_is_withdrawn(service, paper_grid):
+    """The same fleet with Vehicle-0002's order assigned 1 s ago (under the 2 s hysteresis): it keeps T001, the
+    free vehicle takes T059, and the only calls are T059's creation and the dispatcher's run."""
+    fleet = [opentcs_vehicle("Vehicle-0001", 1800, 4200), opentcs_vehicle("Vehicle-0002", 10200, 17400)]
+    kernel = opentcs_kernel(plant(paper_grid.task_ids), fleet)
+    with TestClient(kernel) as tcs:
+        method, path, body = adapters.to_opentcs("PICK-T001-", order("T001"), fleet[1])
+        assigned(tcs, tcs.request(method, "/v8" + path, json=body).json(), "Vehicle-0002")
+        vehicles = tcs.get("/v8/vehicles").json()
+        processed = {v["transportOrder"]: tcs.get(f"/v8/transportOrders/{v['transportOrder']}").json()
+                     for v in vehicles if v["transportOrder"]}
+        request = adapters.from_opentcs_fleet(vehicles, [order("T059")], processed, now=NOW + timedelta(seconds=1))
+        answer = service.post("/v1/assign", json=request).json()
+        assert [a["task"] for a in answer["assignments"]] == ["T059", "T001"] and answer["reassigned"] == []
+        calls = adapters.to_opentcs_fleet(answer, vehicles, [order("T059")], processed)
+        assert [path for _, path, _ in calls] == ["/transportOrders/PICK-T059-", "/transportOrders/dispatcher/trigger"]
+
+
+def test_opentcs_fleet_refuses_an_order_it_cannot_read(paper_grid):
+    vehicle = opentcs_vehicle("Vehicle-0002", 3000, 10000, "PROCESSING_ORDER", "PICK-T002-0")
+    with pytest.raises(LayoutError, match=r"vehicles\[0\]\.transportOrder is 'PICK-T002-0'; expected that order"):
+        adapters.from_opentcs_fleet([vehicle], [], {})
 
 
 def test_opentcs_end_to_end_a_low_battery_gets_a_recharge_order(service, paper_grid):

@@ -115,13 +115,15 @@ def energy_critical(vehicle: dict, where: str) -> bool:
     return level <= critical
 
 
-def opentcs_takes(vehicle: dict, order: dict, where: str = "transport order") -> None:
+def opentcs_takes(vehicle: dict, order: dict, where: str = "transport order", now: bool = True) -> None:
     """Refuse, naming the field, an order the kernel would leave unassigned with this vehicle
     (phase/assignment/OrderAssigner.java: orderAssignableToVehicle, the order's type or "*" among the vehicle's
     acceptableOrderTypes; vehicleCanTakeOrder, at critical energy only an order whose first destination's
     operation is the vehicle's rechargeOperation), or one an immediate assignment refuses (in an order
-    sequence: TRANSPORT_ORDER_PART_OF_ORDER_SEQUENCE)."""
-    name = opentcs_ready(vehicle)
+    sequence: TRANSPORT_ORDER_PART_OF_ORDER_SEQUENCE). `now` False: the vehicle need not be ready for an
+    assignment now (one whose order is being withdrawn takes it when the withdrawal ends)."""
+    name = opentcs_ready(vehicle) if now else text(need(vehicle, "name", "vehicle", "the vehicle's name"),
+                                                   "vehicle.name", "the vehicle's name")
     opentcs_slot(order, where)
     if order.get("wrappingSequence") is not None:
         raise LayoutError(f"{where}.wrappingSequence is {order['wrappingSequence']!r}; expected none (the kernel "
@@ -204,12 +206,8 @@ def opentcs_pending(vehicle: dict, order: dict, now: datetime | None, where: str
                          dock=dests[1]["locationName"] if len(dests) > 1 else None)
 
 
-def from_opentcs(vehicle: dict, orders: list[dict], heading_to: dict[str, str], *, now: datetime | None = None) -> dict:
-    """The dispatch state for openTCS `vehicle` (a v8 Vehicle the kernel may assign an order now:
-    `opentcs_ready`; its `energyLevel`, a percentage, is the state's battery) choosing among the pending
-    TransportOrderInputs `orders` (`opentcs_pending`; `now`, an aware datetime, counts their deadlines);
-    `heading_to` maps each other vehicle's name to the slot of its order."""
-    name = opentcs_ready(vehicle)
+def opentcs_position(vehicle: dict, name: str) -> tuple[float, float]:
+    """(x, y) metres of the vehicle's pose.position (integer mm); a vehicle whose position is unknown is refused."""
     pose = need(vehicle, "pose", f"vehicle {name}", "a pose {position: {x, y, z}, orientationAngle}")
     position = pose.get("position") if isinstance(pose, dict) else None
     if not isinstance(position, dict):
@@ -217,7 +215,17 @@ def from_opentcs(vehicle: dict, orders: list[dict], heading_to: dict[str, str], 
                           f"(a vehicle whose position is unknown cannot be dispatched)")
     x, y = (millimetres(need(position, k, f"vehicle {name}.pose.position", f"{k} in mm"),
                         f"vehicle {name}.pose.position.{k}") for k in ("x", "y"))
+    return x * MM, y * MM
+
+
+def from_opentcs(vehicle: dict, orders: list[dict], heading_to: dict[str, str], *, now: datetime | None = None) -> dict:
+    """The dispatch state for openTCS `vehicle` (a v8 Vehicle the kernel may assign an order now:
+    `opentcs_ready`; its `energyLevel`, a percentage, is the state's battery) choosing among the pending
+    TransportOrderInputs `orders` (`opentcs_pending`; `now`, an aware datetime, counts their deadlines);
+    `heading_to` maps each other vehicle's name to the slot of its order."""
+    name = opentcs_ready(vehicle)
+    x, y = opentcs_position(vehicle, name)
     energy_critical(vehicle, f"vehicle {name}")                  # energyLevel checked, an integer 0-100
-    return {"vehicle": {"x": x * MM, "y": y * MM, "battery": vehicle["energyLevel"] / 100},
+    return {"vehicle": {"x": x, "y": y, "battery": vehicle["energyLevel"] / 100},
             "pending": [opentcs_pending(vehicle, o, now, f"orders[{i}]") for i, o in enumerate(orders)],
             "destinations": others_heading_to(heading_to, name)}

@@ -62,11 +62,11 @@ def opentcs_call(answer: dict, orders: list[dict], vehicle: dict, names: OpenTcs
     raise LayoutError(f"answer.task is {chosen!r}; expected the slot of one of the pending orders")
 
 
-def to_opentcs(order_name: str, order: dict, vehicle: dict) -> tuple[str, str, dict]:
+def to_opentcs(order_name: str, order: dict, vehicle: dict, now: bool = True) -> tuple[str, str, dict]:
     """The kernel call that creates `order` for `vehicle` (its v8 Vehicle): (method, path under /v8, JSON
-    body), once the kernel would let the vehicle take it (`opentcs_takes`). The kernel makes the order RAW;
-    `opentcs_assignment` says the calls that follow."""
-    opentcs_takes(vehicle, order, "order")
+    body), once the kernel would let the vehicle take it (`opentcs_takes`; `now` False: once its withdrawn
+    order ends). The kernel makes the order RAW; `opentcs_assignment` says the calls that follow."""
+    opentcs_takes(vehicle, order, "order", now)
     body = {**order, "intendedVehicle": vehicle["name"]}
     return "POST", f"/transportOrders/{quote(order_name, safe='')}", body
 
