@@ -328,6 +328,8 @@ class FakeRmf:
             message = json.loads(api_request["json_msg"])
         except ValueError:
             return []                                  # "Error parsing json_msg", logged only
+        if isinstance(message, dict) and message.get("type") == "cancel_task_request":
+            return self._cancel(message, rid)
         if not isinstance(message, dict) or message.get("type") != "robot_task_request":
             return []                                  # other types are not modelled; a missing one is ignored
         errors = [e.message for e in rmf_schema("robot_task_request").iter_errors(message)]
@@ -340,6 +342,25 @@ class FakeRmf:
         for a in answers:
             valid(rmf_schema("robot_task_response"), a)
         return [{"type": 2, "json_msg": json.dumps(a), "request_id": rid} for a in answers]
+
+    def _cancel(self, message: dict, request_id: str) -> list[dict]:
+        """TaskManager::_handle_cancel_request and cancel_task: a request its schema refuses is answered with
+        error 5 by each robot's TaskManager; the one whose task it is (here every task is its robot's active
+        task) cancels it and answers a simple success response; the others stay silent. The robot is idle
+        once the cancellation ends (at once here)."""
+        errors = [e.message for e in rmf_schema("cancel_task_request").iter_errors(message)]
+        if errors:
+            answers = [self._error(5, "Invalid request format", "; ".join(errors))] * len(self.fleet_state["robots"])
+        else:
+            answers = []
+            for robot in self.fleet_state["robots"].values():
+                if robot.get("task_id") and robot["task_id"] == message["task_id"]:
+                    robot.update(task_id="", status="idle")
+                    self.tasks.pop(message["task_id"], None)
+                    answers.append({"success": True})
+        for a in answers:
+            valid(rmf_schema("cancel_task_response"), a)
+        return [{"type": 2, "json_msg": json.dumps(a), "request_id": request_id} for a in answers]
 
     @staticmethod
     def _error(code: int, category: str, detail: str) -> dict:

@@ -763,6 +763,64 @@ def test_the_fake_fleet_adapter_answers_only_for_its_own_robots():
     assert adapters.read_api_response({"type": 1, "json_msg": "", "request_id": "r3"}, "r3") is None
 
 
+def test_open_rmf_fleet_end_to_end_a_reassignment_cancels_and_requests_again(service, paper_grid):
+    """POST /v1/assign through the Open-RMF adapter: forklift_1 idle at T001's pick, forklift_2 driving empty to
+    T001 from T060's (its direct task booked as dispatch-req-0001), forklift_3 picking at T040, T059 pending.
+    The matching (fleet_hysteresis_s 2 s in this layout) gives T001 to forklift_1 and T059 to forklift_2; the
+    adapter's messages cancel forklift_2's task (its TaskManager alone answers) and request T001 for forklift_1
+    and T059 for forklift_2, which the fleet adapter books for those robots."""
+    fleet = {"name": "forklifts", "robots": {
+        "forklift_1": {"name": "forklift_1", "status": "idle", "location": {"map": "L1", "x": 1.8, "y": 4.2, "yaw": 0.0}},
+        "forklift_2": {"name": "forklift_2", "status": "idle", "location": {"map": "L1", "x": 10.2, "y": 17.4, "yaw": 0.0}},
+        "forklift_3": {"name": "forklift_3", "status": "working", "task_id": "delivery-3",
+                       "location": {"map": "L1", "x": 7.8, "y": 12.6, "yaw": 0.0}}}}
+    rmf = FakeRmf(fleet)
+    waypoints = adapters.waypoints_of(paper_grid.task_ids)
+    sent = rmf_request("T001")
+    (booked,) = rmf.publish(adapters.api_request(adapters.to_open_rmf(sent, "forklifts", "forklift_2"), "dispatch-req-0001"))
+    adapters.read_api_response(booked, "dispatch-req-0001")
+    rmf.fleet_state["robots"]["forklift_2"]["status"] = "working"
+    driving, pending = {"forklift_2": sent}, [rmf_request("T059")]
+    request = adapters.from_open_rmf_fleet(rmf.fleet_state, pending, driving, {"forklift_2": "T001", "forklift_3": "T040"},
+                                           map_name="L1", waypoints=waypoints)
+    assert [(v["id"], v.get("task")) for v in request["vehicles"]] == [("forklift_1", None), ("forklift_2", "T001")]
+    assert request["pending"] == ["T059"] and request["destinations"] == ["T040"]
+    answer = service.post("/v1/assign", json=request).json()
+    assert [a["task"] for a in answer["assignments"]] == ["T001", "T059"], answer
+    messages = adapters.to_open_rmf_fleet(answer, pending, driving, {"forklift_2": "dispatch-req-0001"}, "forklifts",
+                                          waypoints=waypoints)
+    assert [(m["type"], m.get("robot")) for _, m in messages] == [
+        ("cancel_task_request", None), ("robot_task_request", "forklift_1"), ("robot_task_request", "forklift_2")]
+    for i, (topic, message) in enumerate(messages):
+        assert topic == "task_api_requests"
+        valid(rmf_schema(message["type"]), message)
+        answers = rmf.publish(adapters.api_request(message, f"fleet-req-{i}"))
+        assert len(answers) == 1 and json.loads(answers[0]["json_msg"])["success"] is True, answers
+    robots = rmf.fleet_state["robots"]
+    assert (robots["forklift_1"]["task_id"], robots["forklift_2"]["task_id"]) == ("fleet-req-1", "fleet-req-2")
+    assert rmf.tasks["fleet-req-1"]["request"]["description"] == sent["request"]["description"]   # T001 requested again
+    assert "dispatch-req-0001" not in rmf.tasks
+
+
+def test_open_rmf_fleet_a_held_robot_keeps_its_task(service, paper_grid):
+    """forklift_2's task given 1 s ago (under the 2 s hysteresis): it keeps T001, nothing is cancelled."""
+    fleet = {"name": "forklifts", "robots": {
+        "forklift_1": {"name": "forklift_1", "status": "idle", "location": {"map": "L1", "x": 1.8, "y": 4.2, "yaw": 0.0}},
+        "forklift_2": {"name": "forklift_2", "status": "working", "task_id": "dispatch-req-0001",
+                       "location": {"map": "L1", "x": 10.2, "y": 17.4, "yaw": 0.0}}}}
+    waypoints = adapters.waypoints_of(paper_grid.task_ids)
+    driving, pending = {"forklift_2": rmf_request("T001")}, [rmf_request("T059")]
+    request = adapters.from_open_rmf_fleet(fleet, pending, driving, {}, map_name="L1", waypoints=waypoints,
+                                           held_s={"forklift_2": 1.0})
+    answer = service.post("/v1/assign", json=request).json()
+    messages = adapters.to_open_rmf_fleet(answer, pending, driving, {"forklift_2": "dispatch-req-0001"}, "forklifts",
+                                          waypoints=waypoints)
+    assert [(m["type"], m.get("robot")) for _, m in messages] == [("robot_task_request", "forklift_1")]
+    with pytest.raises(LayoutError, match="driving names robot 'forklift_9'"):
+        adapters.from_open_rmf_fleet(fleet, pending, {"forklift_9": rmf_request("T001")}, {}, map_name="L1",
+                                     waypoints=waypoints)
+
+
 def test_an_open_rmf_priority_and_dropoff_become_the_states_attributes(paper_grid):
     """task_request's priority in the one scheme the fleet adapter takes (priority_description__binary.json:
     value 1 high, 0 low) is the class; the dropoff's waypoint, through `docks`, the dock."""

@@ -182,6 +182,16 @@ def rmf_robot_state(state, where: str) -> dict:
     return state
 
 
+def robot_position(state: dict, robot: str, map_name: str) -> tuple[float, float]:
+    """(x, y) metres of a checked robot_state's location, which must be on the layout's map `map_name`."""
+    location = need(state, "location", f"robot {robot}", "a location {map, x, y, yaw}")
+    if location["map"] != map_name:
+        raise LayoutError(f"robot {robot}.location.map is {location['map']!r}; expected {map_name!r} (the layout's map)")
+    x, y = (number(location[k], f"robot {robot}.location.{k}") for k in ("x", "y"))
+    number(location["yaw"], f"robot {robot}.location.yaw")
+    return x, y
+
+
 def from_open_rmf(fleet_state: dict, robot: str, requests: list[dict], heading_to: dict[str, str], *,
                   map_name: str, waypoints: Mapping | None = None, docks: Mapping | None = None) -> dict:
     """The dispatch state for `robot` of `fleet_state` (rmf_api_msgs fleet_state; the robot's state checked
@@ -201,11 +211,7 @@ def from_open_rmf(fleet_state: dict, robot: str, requests: list[dict], heading_t
     if state.get("commission", {}).get("direct_tasks") is False:
         raise LayoutError(f"robot {robot}.commission.direct_tasks is false; expected true (the fleet adapter "
                           f"refuses it a direct task: Uncommissioned)")
-    location = need(state, "location", f"robot {robot}", "a location {map, x, y, yaw}")
-    if location["map"] != map_name:
-        raise LayoutError(f"robot {robot}.location.map is {location['map']!r}; expected {map_name!r} (the layout's map)")
-    x, y = (number(location[k], f"robot {robot}.location.{k}") for k in ("x", "y"))
-    number(location["yaw"], f"robot {robot}.location.yaw")
+    x, y = robot_position(state, robot, map_name)
     vehicle = {"x": x, "y": y, **({"battery": float(state["battery"])} if "battery" in state else {})}
     return {"vehicle": vehicle,
             "pending": [rmf_pending(r, f"requests[{i}]", waypoints, docks) for i, r in enumerate(requests)],
