@@ -89,3 +89,21 @@ def test_a_layout_npz_with_the_full_float32_table_still_reads(tmp_path, paper_gr
     with zipfile.ZipFile(path) as zf:
         assert "dist.npy" in zf.namelist()
 
+
+
+def test_snap_builds_its_tree_once_and_again_for_a_grid_changed_in_place(paper_grid):
+    """Layout.snap keeps the KD-tree of its cells (a service snaps every request): the same answers as before,
+    a cell blocked in place moves a point on it to another cell, and a pickled grid carries no tree."""
+    import dataclasses
+    import pickle
+
+    from pipeline.core.grid import BLOCKED
+    grid = dataclasses.replace(paper_grid, cells=paper_grid.cells.copy())
+    cell = int(grid.area_cells[7])
+    xy = grid.cell_centres(np.array([cell]))
+    assert grid.snap(xy, 1.3)[0][0] == cell and grid.snap(xy, 1.3)[0][0] == cell
+    assert len(grid.__dict__["_snap_trees"]) == 1
+    grid.cells.ravel()[cell] = BLOCKED
+    moved = int(grid.snap(xy, 1.3)[0][0])
+    assert moved != cell and moved in set(grid.area_cells.tolist())
+    assert "_snap_trees" not in pickle.loads(pickle.dumps(grid)).__dict__

@@ -94,16 +94,29 @@ class Layout:
 
     def snap(self, xy: np.ndarray, reach: float, area_only: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """Nearest drivable (operating-area) cell to each point within `reach` metres: (flat, metres); -1 where none."""
-        allowed = self.area_cells if area_only else np.flatnonzero(self.cells.ravel() != BLOCKED)
-        return nearest_cells(self.cell_centres(allowed), allowed, xy, reach)
+        tree, allowed = self._cells_tree(area_only)
+        if tree is None:
+            return np.full(len(xy), -1), np.full(len(xy), np.inf)
+        d, i = tree.query(np.asarray(xy, float).reshape(-1, 2), distance_upper_bound=reach)
+        found = np.isfinite(d)
+        return np.where(found, allowed[np.minimum(i, len(allowed) - 1)], -1), d
 
+    def _cells_tree(self, area_only: bool):
+        """(KD-tree of the allowed cells' centres or None, their flat indices), built once per grid: a service
+        snaps every request's vehicles, and building the tree of a large floor's cells costs milliseconds.
+        Keyed by the grid's cells and frame, so a grid changed in place builds it again."""
+        key = (area_only, float(self.cell_size), *map(float, self.origin), self.cells.shape, hash(self.cells.tobytes()))
+        cache = self.__dict__.setdefault("_snap_trees", {})
+        if key not in cache:
+            if len(cache) >= 4:                  # a grid edited again and again keeps only the latest trees
+                cache.clear()
+            allowed = self.area_cells if area_only else np.flatnonzero(self.cells.ravel() != BLOCKED)
+            cache[key] = (cKDTree(self.cell_centres(allowed)) if len(allowed) else None, allowed)
+        return cache[key]
 
-def nearest_cells(centres: np.ndarray, flat: np.ndarray, xy: np.ndarray, reach: float):
-    if len(flat) == 0:
-        return np.full(len(xy), -1), np.full(len(xy), np.inf)
-    d, i = cKDTree(centres).query(np.asarray(xy, float).reshape(-1, 2), distance_upper_bound=reach)
-    found = np.isfinite(d)
-    return np.where(found, flat[np.minimum(i, len(flat) - 1)], -1), d
+    def __getstate__(self):
+        """Pickled without the snapping trees (a worker builds its own)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_snap_trees"}
 
 
 # ---------------------------------------------------------------- tasks.yaml
