@@ -6,7 +6,10 @@ fleet_decision: on synth M (1,000 slots; --quick: synth's tiny floor and as many
   median ms of the planner's one matching of all of them (path times from the distance table, the aisle term,
   scipy's linear_sum_assignment, the assignment applied to the fleet), against the rule (oracle) asked for each
   free vehicle in vehicle order as a shift without the planner asks it, each taking its task from the pending
-  ones. Issue 38's goal: <= 10 ms for 32 x 200. The row checks that both give every vehicle a task.
+  ones. Issue 38's goal: <= 10 ms for 32 x 200. Beside them, POST /v1/assign's own work for the same 32
+  vehicles (at their cells' centres) and 200 pending tasks: the request model checked, the positions snapped,
+  the matching and the answer built (serve.assign: everything but HTTP and the log). The row checks that each
+  gives every vehicle a task.
 """
 from __future__ import annotations
 
@@ -49,7 +52,7 @@ def fleet_decision(b: Bench, figures: dict) -> dict:
             if f.pending:
                 f.dispatch(v, 0.0)
 
-    times = {}
+    times = {"assign": assign_ms(b, grid, settings, state(), pending)}
     for key, planner, decide in (("planner", {"fleet_batch": True, "fleet_reassign": True}, planned),
                                  ("rule", {}, by_rule)):
         runs = []
@@ -64,5 +67,28 @@ def fleet_decision(b: Bench, figures: dict) -> dict:
     show(f"fleet decision {VEHICLES} x {pending}, synth {name}", f"{times['planner']:.2f} ms",
          f"rule per vehicle {times['rule']:.2f} ms", times["rule"] / times["planner"],
          f"one matching of {VEHICLES} free vehicles to {pending} pending tasks; goal <= 10 ms")
+    show(f"POST /v1/assign {VEHICLES} x {pending}, synth {name}", f"{times['assign']:.2f} ms",
+         f"rule per vehicle {times['rule']:.2f} ms", times["rule"] / times["assign"],
+         "the service's check, snap, matching and answer (no HTTP, no log)")
     return {"layout": f"synth_{name}", "vehicles": VEHICLES, "pending": pending, "planner_ms": times["planner"],
-            "rule_ms": times["rule"]}
+            "rule_ms": times["rule"], "assign_ms": times["assign"]}
+
+
+def assign_ms(b: Bench, grid, settings, f, pending: int) -> float:
+    """Median ms of serve.assign's work for the fleet `f` (its vehicles at their cells' centres, its pending
+    tasks by id): AssignRequest checked, positions snapped, matched."""
+    from ...serve.assign import AssignRequest, matched
+    xy = grid.cell_centres(np.array([f.where(v) for v in range(VEHICLES)]))
+    body = {"vehicles": [{"id": f"V{v}", "x": float(x), "y": float(y)} for v, (x, y) in enumerate(xy)],
+            "pending": [grid.task_ids[f.trace.task_slot[k]] for k in f.pending]}
+    slot_of = {t: i for i, t in enumerate(grid.task_ids)}
+    runs = []
+    for _ in range(3 if b.quick else 30):
+        t0 = time.perf_counter()
+        req = AssignRequest.model_validate(body)
+        cells, _ = grid.snap(np.array([(v.x, v.y) for v in req.vehicles]), settings.reach)
+        answer = matched(grid, settings.simulate, req, cells, slot_of)
+        runs.append(time.perf_counter() - t0)
+        assert sum(a["task"] is not None for a in answer["assignments"]) == min(VEHICLES, pending), \
+            "bench fleet_decision: POST /v1/assign left a vehicle without a task while tasks were pending"
+    return 1000 * float(np.median(runs))
