@@ -88,24 +88,32 @@ def ids_checked(req: AssignRequest, slot_of: dict) -> list[tuple[str, str]]:
     return errors
 
 
+def checked(body, grid, reach: float) -> tuple[AssignRequest | None, np.ndarray | None, dict, list]:
+    """(request, snapped vehicle cells, slot of each task id, errors) of a body; the errors (field, message)
+    empty when it is answered."""
+    slot_of = {t: i for i, t in enumerate(grid.task_ids)}
+    if not isinstance(body, dict):
+        return None, None, slot_of, [("body", f"found {type(body).__name__}; expected {EXPECTED}")]
+    errors = attribute_fields(body)
+    if errors:
+        return None, None, slot_of, errors
+    try:
+        req = AssignRequest.model_validate(body)
+    except ValidationError as exc:
+        return None, None, slot_of, pydantic_errors(exc, ("body",))
+    errors = ids_checked(req, slot_of)
+    if errors:
+        return None, None, slot_of, errors
+    cells, _ = grid.snap(np.array([(v.x, v.y) for v in req.vehicles], float), reach)
+    errors = [(f"body.vehicles[{i}]", f"vehicle at ({req.vehicles[i].x}, {req.vehicles[i].y}) is more than {reach} m "
+                                      f"from the operating area; expected a position on the drivable floor")
+              for i in np.flatnonzero(cells < 0)[:5].tolist()]
+    return (None if errors else req), cells, slot_of, errors
+
+
 def assign(body, grid, settings, dlog, counts) -> JSONResponse:
     """POST /v1/assign: the request checked, matched, answered and logged."""
-    if not isinstance(body, dict):
-        counts.refused()
-        return refused([("body", f"found {type(body).__name__}; expected {EXPECTED}")])
-    errors = attribute_fields(body)
-    try:
-        req = AssignRequest.model_validate(body) if not errors else None
-    except ValidationError as exc:
-        errors = pydantic_errors(exc, ("body",))
-    slot_of = {t: i for i, t in enumerate(grid.task_ids)}
-    errors = errors or ids_checked(req, slot_of)
-    cells = None
-    if not errors:
-        cells, _ = grid.snap(np.array([(v.x, v.y) for v in req.vehicles], float), settings.reach)
-        errors = [(f"body.vehicles[{i}]", f"vehicle at ({req.vehicles[i].x}, {req.vehicles[i].y}) is more than "
-                                          f"{settings.reach} m from the operating area; expected a position on the "
-                                          f"drivable floor") for i in np.flatnonzero(cells < 0)[:5]]
+    req, cells, slot_of, errors = checked(body, grid, settings.reach)
     if errors:
         counts.refused()
         return refused(errors)

@@ -76,17 +76,16 @@ def fleet_decision(b: Bench, figures: dict) -> dict:
 
 def assign_ms(b: Bench, grid, settings, f, pending: int) -> float:
     """Median ms of serve.assign's work for the fleet `f` (its vehicles at their cells' centres, its pending
-    tasks by id): AssignRequest checked, positions snapped, matched."""
-    from ...serve.assign import AssignRequest, matched
+    tasks by id): the request checked and its positions snapped (serve.assign.checked), matched."""
+    from ...serve.assign import checked, matched
     xy = grid.cell_centres(np.array([f.where(v) for v in range(VEHICLES)]))
     body = {"vehicles": [{"id": f"V{v}", "x": float(x), "y": float(y)} for v, (x, y) in enumerate(xy)],
             "pending": [grid.task_ids[f.trace.task_slot[k]] for k in f.pending]}
-    slot_of = {t: i for i, t in enumerate(grid.task_ids)}
     runs = []
     for _ in range(3 if b.quick else 30):
         t0 = time.perf_counter()
-        req = AssignRequest.model_validate(body)
-        cells, _ = grid.snap(np.array([(v.x, v.y) for v in req.vehicles]), settings.reach)
+        req, cells, slot_of, errors = checked(body, grid, settings.reach)
+        assert not errors, f"bench fleet_decision: POST /v1/assign refused its request: {errors[0]}"
         answer = matched(grid, settings.simulate, req, cells, slot_of)
         runs.append(time.perf_counter() - t0)
         assert sum(a["task"] is not None for a in answer["assignments"]) == min(VEHICLES, pending), \
