@@ -622,10 +622,13 @@ def test_opentcs_fleet_a_held_vehicle_keeps_its_order_and_nothing_is_withdrawn(s
         assert [path for _, path, _ in calls] == ["/transportOrders/PICK-T059-", "/transportOrders/dispatcher/trigger"]
 
 
-def test_opentcs_fleet_refuses_an_order_it_cannot_read(paper_grid):
+def test_opentcs_fleet_refuses_an_order_it_cannot_read_and_an_answer_for_another_fleet(paper_grid):
     vehicle = opentcs_vehicle("Vehicle-0002", 3000, 10000, "PROCESSING_ORDER", "PICK-T002-0")
     with pytest.raises(LayoutError, match=r"vehicles\[0\]\.transportOrder is 'PICK-T002-0'; expected that order"):
         adapters.from_opentcs_fleet([vehicle], [], {})
+    answer = {"assignments": [{"vehicle": "Vehicle-0009", "task": "T001"}], "reassigned": [], "unassigned": []}
+    with pytest.raises(LayoutError, match="vehicle 'Vehicle-0009'; expected one of the vehicles given"):
+        adapters.to_opentcs_fleet(answer, [VEHICLE], [order("T001")], {})
 
 
 def test_opentcs_end_to_end_a_low_battery_gets_a_recharge_order(service, paper_grid):

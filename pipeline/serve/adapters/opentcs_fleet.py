@@ -77,7 +77,8 @@ def from_opentcs_fleet(vehicles: list[dict], pending: list[dict], orders: dict[s
     TransportOrderInputs not yet given to the kernel, whose pickups are the tasks), `orders` (the kernel's
     TransportOrders the vehicles process, by name). A vehicle the kernel may assign an order now, not at critical
     energy (it takes recharges only: /v1/dispatch), is free; one on the way to its order's pickup drives empty
-    to it (held_s from the order's history and `now`); every other processed order's pickup is a destination.
+    to it (held_s from the order's history and `now`; without `now`, none: its order changed long ago); every
+    other processed order's pickup is a destination.
     A vehicle neither free nor processing an order (paused, unavailable) is left out."""
     out, destinations = [], []
     for i, vehicle in enumerate(vehicles):
@@ -134,10 +135,10 @@ def to_opentcs_fleet(answer: dict, vehicles: list[dict], pending: list[dict], or
     created = set()
     for a in answer["assignments"]:
         task, vehicle = a.get("task"), by_name.get(a["vehicle"])
-        if task is None or (a["vehicle"] not in moved and processed_order(vehicle, orders, a["vehicle"]) is not None):
-            continue                                # nothing for it, or it keeps the order it drives to
         if vehicle is None:
             raise LayoutError(f"answer.assignments: vehicle {a['vehicle']!r}; expected one of the vehicles given")
+        if task is None or (a["vehicle"] not in moved and processed_order(vehicle, orders, a["vehicle"]) is not None):
+            continue                                # nothing for it, or it keeps the order it drives to
         source = waiting.get(task) or (order_input(held[task]) if task in held else None)
         if source is None:
             raise LayoutError(f"answer.assignments: task {task!r} for {a['vehicle']}; expected the pickup of a "
