@@ -56,8 +56,11 @@ def test_quick_bench_can_run_only_the_inference_rows(capsys):
     assert "today's path" in capsys.readouterr().out
 
 
+# compare_fanout starts a local Ray: on the xdist worker of tests/test_cluster.py's Ray tests, so that two Ray
+# instances never share the two cores at once (beside the cluster tests it took four times its time alone).
 @pytest.mark.slow
-@pytest.mark.parametrize("row", OTHER_ROWS)
+@pytest.mark.parametrize("row", [pytest.param(r, marks=pytest.mark.xdist_group("ray")) if r == "compare_fanout"
+                                 else r for r in OTHER_ROWS])
 def test_quick_bench_runs_each_other_row(row, capsys):
     # Each row asserts inside itself what it must (the inference and decision scores against the eager
     # network's, the ONNX copies' checks); here: the row ran, alone, and printed its line of the table.
