@@ -27,6 +27,9 @@ from pipeline.serve import adapters
 # An openTCS v8 Vehicle as GET /v8/vehicles answers it: pose.position in integer millimetres.
 VEHICLE = opentcs_vehicle("Vehicle-0002", 3000, 10000)
 VEHICLE_SPEC = opentcs_component("schemas/objects-states/vehicle.yaml", "Vehicle")
+# The tests that take the `service` fixture (a re-ingested paper_two_aisle and its service, 15-30 s to build) on one
+# xdist worker, so that `make test` builds it once, not once per worker.
+SERVICE = pytest.mark.xdist_group("adapters_service")
 ORDER_SPEC = opentcs_body("/transportOrders/{NAME}", "post")
 CREATED_SPEC = opentcs_body("/transportOrders/{NAME}", "post", 200)
 
@@ -536,6 +539,7 @@ def assigned(tcs, created: dict, vehicle: str) -> tuple[dict, list[str]]:
     return order_, calls
 
 
+@SERVICE
 def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_grid):
     kernel = opentcs_kernel(plant(paper_grid.task_ids),
                             [opentcs_vehicle("Vehicle-0001", 9000, 4000, "PROCESSING_ORDER", "PICK-T002-0"), VEHICLE])
@@ -562,6 +566,7 @@ def test_opentcs_end_to_end_task_in_decision_out_order_assigned(service, paper_g
         assert tcs.get("/v8/vehicles", params={"procState": "IDLE"}).json() == []
 
 
+@SERVICE
 def test_opentcs_fleet_end_to_end_a_reassignment_withdraws_and_redispatches(service, paper_grid):
     """POST /v1/assign through the openTCS adapter: Vehicle-0001 stands free at T001's pick, Vehicle-0002 drives
     empty to T001 from T060's (assigned 120 s ago), Vehicle-0003 picks at T040; T059 is pending. The matching
@@ -604,6 +609,7 @@ def test_opentcs_fleet_end_to_end_a_reassignment_withdraws_and_redispatches(serv
             "Vehicle-0003": ("BEING_PROCESSED", "T040")}
 
 
+@SERVICE
 def test_opentcs_fleet_a_held_vehicle_keeps_its_order_and_nothing_is_withdrawn(service, paper_grid):
     """The same fleet with Vehicle-0002's order assigned 1 s ago (under the 2 s hysteresis): it keeps T001, the
     free vehicle takes T059, and the only calls are T059's creation and the dispatcher's run."""
@@ -631,6 +637,7 @@ def test_opentcs_fleet_refuses_an_order_it_cannot_read_and_an_answer_for_another
         adapters.to_opentcs_fleet(answer, [VEHICLE], [order("T001")], {})
 
 
+@SERVICE
 def test_opentcs_end_to_end_a_low_battery_gets_a_recharge_order(service, paper_grid):
     """A vehicle at 4% with orders due soon: the service sends it to charge (it could finish none and still
     reach C1 above the reserve); the answer becomes the recharge order, which the kernel assigns to it."""
@@ -697,6 +704,7 @@ def test_opentcs_fake_kernel_refuses_as_the_spec_says(paper_grid):
         assert tcs.post("/v8/transportOrders/X", json={**order("T001"), "incompleteName": False}).status_code == 409
 
 
+@SERVICE
 def test_open_rmf_end_to_end_a_low_battery_gets_its_charger(service, paper_grid):
     """A robot at 3%: the service sends it to charge; the answer becomes the ChargingAssignments that makes
     C1 its charging waypoint in the fleet adapter."""
@@ -716,6 +724,7 @@ def test_open_rmf_end_to_end_a_low_battery_gets_its_charger(service, paper_grid)
     assert rmf.chargers["forklift_1"]["waypoint"] == "C1" and not rmf.chargers["forklift_1"]["wait"]
 
 
+@SERVICE
 def test_open_rmf_end_to_end_task_in_decision_out_task_assigned(service, paper_grid):
     rmf = FakeRmf(copy.deepcopy(FLEET))
     waypoints = adapters.waypoints_of(paper_grid.task_ids)
@@ -766,6 +775,7 @@ def test_the_fake_fleet_adapter_answers_only_for_its_own_robots():
     assert adapters.read_api_response({"type": 1, "json_msg": "", "request_id": "r3"}, "r3") is None
 
 
+@SERVICE
 def test_open_rmf_fleet_end_to_end_a_reassignment_cancels_and_requests_again(service, paper_grid):
     """POST /v1/assign through the Open-RMF adapter: forklift_1 idle at T001's pick, forklift_2 driving empty to
     T001 from T060's (its direct task booked as dispatch-req-0001), forklift_3 picking at T040, T059 pending.
@@ -805,6 +815,7 @@ def test_open_rmf_fleet_end_to_end_a_reassignment_cancels_and_requests_again(ser
     assert "dispatch-req-0001" not in rmf.tasks
 
 
+@SERVICE
 def test_open_rmf_fleet_a_held_robot_keeps_its_task(service, paper_grid):
     """forklift_2's task given 1 s ago (under the 2 s hysteresis): it keeps T001, nothing is cancelled."""
     fleet = {"name": "forklifts", "robots": {
