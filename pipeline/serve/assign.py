@@ -135,7 +135,8 @@ def matched(grid, sim, req: AssignRequest, cells: np.ndarray, slot_of: dict) -> 
     kept = [i for i in held if i not in drivers]                     # within the hysteresis: keep their task
     rows = [i for i, v in enumerate(vs) if v.task is None] + drivers
     tasks = [slot_of[t] for t in req.pending] + [slot_of[vs[i].task] for i in drivers]
-    heading = [slot_of[t] for t in req.destinations] + [slot_of[vs[i].task] for i in kept]
+    dest = [slot_of[t] for t in req.destinations]
+    heading = dest + [slot_of[vs[i].task] for i in kept]
     problem = Problem(cells=cells[rows].astype(np.int64), rest_m=np.zeros(len(rows)), drivers=len(drivers),
                       slots=np.array(tasks, np.int64), ready_s=np.zeros(len(tasks)),
                       heading=np.array(heading, np.int64))
@@ -143,14 +144,14 @@ def matched(grid, sim, req: AssignRequest, cells: np.ndarray, slot_of: dict) -> 
                                                sim.fleet_hysteresis_s).items()} if tasks else {}
     got.update({i: slot_of[vs[i].task] for i in kept})
     aisle, w = grid.task_aisle, grid.shape[1]
-    going = np.bincount(aisle[np.array(list(got.values()) + heading[:len(req.destinations)], np.int64)],
-                        minlength=len(grid.aisle_names))
+    going = np.bincount(aisle[np.array(list(got.values()) + dest, np.int64)], minlength=len(grid.aisle_names))
+    given = sorted(got)                                          # the path metres of every assignment, at once
+    path = dict(zip(given, grid.dist[np.array([got[i] for i in given], np.int64), cells[given]].tolist()))
     out = []
     for i, v in enumerate(vs):
         entry = {"vehicle": v.id, "task": None}
         if i in got:
-            s = got[i]
-            metres = float(grid.dist[s, int(cells[i])])
+            s, metres = got[i], path[i]
             entry = {"vehicle": v.id, "task": grid.task_ids[s], "aisle": grid.aisle_names[aisle[s]],
                      "tisa": int(going[aisle[s]]), "path_m": round(metres, 3) if np.isfinite(metres) else None}
         out.append({**entry, "vehicle_cell": [int(cells[i] // w), int(cells[i] % w)]})
