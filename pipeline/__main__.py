@@ -235,6 +235,7 @@ COMMANDS = (
         setting("--heldout", "pretrain.heldout", type=int, metavar="N"),
         setting("--epochs", "pretrain.epochs", type=int, metavar="N"),
         setting("--states", "pretrain.states", type=int, metavar="N"),
+        setting("--head-epochs", "pretrain.head_epochs", type=int, metavar="N"),
         setting("--path-distance", "train.path_distance", type=on_off, metavar="on|off"), RAY_LABELS), _pretrain,
         "A killed run resumes from OUT/checkpoint.pt; the floors are drawn once into OUT/floors/."),
     Command("layout", "every stage, ingest to promoted model and report, skipping what is up to date", (

@@ -227,9 +227,26 @@ def test_make_layout_with_train_attributes_gives_the_promoted_model_a_head_that_
     assert ours > theirs + 0.2, (ours, theirs)
 
 
+def test_a_head_calibrated_again_decides_in_its_new_scale():
+    """The head's inference copy folds its scale in: a calibration after a decision (a layout setting a pretrained head
+    to its floor's spread) is read by the next one, not the copy of the scale before it."""
+    from pipeline.core.attrhead import AttributeHead
+    torch.manual_seed(0)
+    head = AttributeHead().eval()
+    torch.nn.init.normal_(head.mlp[-1].weight)
+    features = torch.rand(2, 4, N_FEATURES)
+    with torch.no_grad():
+        before = head(features)                                 # the numpy copy, at scale 1
+        assert head.calibrate(torch.tensor([[0.0, 10.0, 3.0]]), torch.tensor([[0, 1]])) == 10.0
+        after = head(features)
+    assert torch.allclose(after, before * 10, rtol=1e-4, atol=1e-5)
+    head.train()
+    assert torch.allclose(head(features), after, rtol=1e-4, atol=1e-5)      # as torch computes it
+
+
 def test_a_pretrained_start_gains_the_head_when_train_attributes_asks(grid):
-    """The pretrained floor model has no head: a layout with train.attributes fine-tunes it with one (trained with
-    the rest of the network, since the floor is new to it), at the floor's own stride."""
+    """A layout with train.attributes takes a pretrained floor model with the head, at the floor's own stride, and one
+    without it without (the pretrained model's own head, pretrain.head_epochs, is the layout's to take or leave)."""
     from pipeline.core.model import ModelConfig
     from pipeline.core.pretrain import pretrained_config
     saved = ModelConfig(preset="floor", coords="cells", blocks="pool", stride=4).to_dict()
@@ -239,6 +256,8 @@ def test_a_pretrained_start_gains_the_head_when_train_attributes_asks(grid):
     assert pretrained_config(saved, train, frame).attributes is False
     cfg = pretrained_config(saved, dataclasses.replace(train, attributes=True), frame)
     assert cfg.attributes is True and cfg.preset == "floor" and cfg.blocks == "pool"
+    with_head = {**saved, "attributes": True}
+    assert pretrained_config(with_head, train, frame).attributes is False
 
 
 @pytest.mark.parametrize("preset", ["fast", "floor"])

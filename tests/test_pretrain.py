@@ -4,6 +4,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 import torch
@@ -101,18 +102,30 @@ def pretrain_folder(tmp_path):
     return out
 
 
-@pytest.fixture(scope="module")
-def tiny_pretrained(tmp_path_factory):
-    """A pretrain run of two tiny floors for one epoch, once for the module: the start the layout tests below
-    fine-tune from or keep (they read it, never write it)."""
+def tiny_pretrain(tmp_path_factory, *more: str) -> Path:
+    """A pretrain run of two tiny floors for one epoch (and the default pretrain.head_epochs of the head alone)."""
     import contextlib
     import io
 
     from pipeline.__main__ import main
     out = pretrain_folder(tmp_path_factory.mktemp("pretrained"))
     with contextlib.redirect_stdout(io.StringIO()):
-        assert main(["pretrain", str(out), "--floors", "2", "--heldout", "0", "--epochs", "1", "--states", "64"]) == 0
+        assert main(["pretrain", str(out), "--floors", "2", "--heldout", "0", "--epochs", "1", "--states", "64",
+                     *more]) == 0
     return out
+
+
+@pytest.fixture(scope="module")
+def tiny_pretrained(tmp_path_factory):
+    """A tiny pretrain run with its attribute head, once for the module: the start the layout tests below fine-tune
+    from or keep (they read it, never write it)."""
+    return tiny_pretrain(tmp_path_factory)
+
+
+@pytest.fixture(scope="module")
+def tiny_pretrained_plain(tmp_path_factory):
+    """The same without the attribute head (pretrain.head_epochs 0, as every pretrained model before it)."""
+    return tiny_pretrain(tmp_path_factory, "--head-epochs", "0")
 
 
 def tiny_floor_layout(tmp_path, train: str):
@@ -138,10 +151,26 @@ def test_the_command_writes_the_model_its_card_and_reuses_its_floors(cli, tmp_pa
     saved = torch.load(out / "model.pt", weights_only=True)
     assert saved["model_config"]["coords"] == "cells" and not any(k.startswith("pick") for k in saved["model"])
     assert "| heldout-000 |" in (out / "report.md").read_text() and list((out / "logs").glob(log_pattern("pretrain")))
+    # then the attribute head alone (pretrain.head_epochs): in the model, and scored by class on the held-out floor
+    assert saved["model_config"]["attributes"] and any(k.startswith("attribute_head.mlp.") for k in saved["model"])
+    head = card["attribute_head"]
+    assert head["epochs"] == 3 and set(head["by_class"]["heldout-000"]) == {"any", "at_risk", "mixed_priority", "low_battery"}
+    assert set(head["heldout"]["heldout-000"]) == {"s1", "s2"} and "The attribute head, 3 epochs" in (out / "report.md").read_text()
     before = (out / "floors" / "train-000" / "map.pgm").read_bytes()
     r = cli("pretrain", out, "--floors", "2", "--heldout", "1", "--epochs", "2", "--states", "64")
     assert r.returncode == 0, r.stderr
+    assert "kept as it is" not in r.stdout                           # other floor epochs: the floors train again
     assert (out / "floors" / "train-000" / "map.pgm").read_bytes() == before
+    # a rerun that changes the head alone keeps the floor network as it is, and trains the head again
+    first = torch.load(out / "model.pt", weights_only=True)["model"]
+    r = cli("pretrain", out, "--floors", "2", "--heldout", "1", "--epochs", "2", "--states", "64", "--head-epochs", "1")
+    assert r.returncode == 0, r.stderr
+    assert "has this run's floors and settings: kept as it is" in r.stdout
+    again = torch.load(out / "model.pt", weights_only=True)["model"]
+    floor = [k for k in first if not k.startswith("attribute_head.")]
+    assert floor and all(torch.equal(first[k], again[k]) for k in floor)
+    assert not torch.equal(first["attribute_head.mlp.0.weight"], again["attribute_head.mlp.0.weight"])
+    assert json.loads((out / "card.json").read_text())["attribute_head"]["epochs"] == 1
 
 
 @pytest.mark.slow
@@ -157,14 +186,16 @@ def test_a_layout_fine_tunes_from_the_pretrained_model_and_records_it(cli, tmp_p
     saved = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
     assert saved["model_config"]["coords"] == "cells" and saved["model_config"]["blocks"] == "pool"
     assert saved["started_from"]["sha256"] == json.loads((out / "card.json").read_text())["model_sha256"]
-    # A network that reads attributes, from the same start: its head is added silent (zero output) and trains
-    # after the floor, so its zero-shot figure is the floor's on states without attributes, the plain run's own
-    # (not its accuracy against the extended rule, which a start that never saw an attribute cannot have).
+    assert not any(k.startswith("attribute_head.") for k in saved["model"])       # a plain layout takes no head
+    # A network that reads attributes, from the same start: the start's head comes with it and trains after the
+    # floor, so its zero-shot figure is the floor's on states without attributes, the plain run's own; its own
+    # figure against the extended rule is said before it trains.
     plain = saved["started_from"]["zero_shot_holdout_acc"]
     (layout / "layout.yaml").write_text(text % ", attributes: true, pretrained_epochs: 1, pretrained_states: 256")
     r = cli("--artifacts", art, "train", layout, "--init-from", out)
     assert r.returncode == 0, r.stderr
     assert f"zero-shot held-out accuracy {plain:.4f} (100 states without attributes, before any step)" in r.stdout
+    assert "the pretrained attribute head decides" in r.stdout and "the network has learned this floor" in r.stdout
     reading = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
     assert reading["model_config"]["attributes"] and reading["started_from"]["zero_shot_holdout_acc"] == plain
 
@@ -189,14 +220,35 @@ def test_a_pretrained_start_that_clears_the_zero_shot_bar_is_kept_as_it_is(cli, 
     assert "evaluate tiny s1: not trained: kept as it is," in r.stdout
     assert "not trained (`trained: false`): kept as it is," in (art / "tiny" / "report" / "index.md").read_text()
 
-    (layout / "layout.yaml").write_text(text % ", attributes: true")       # a head to add: it alone trains
+    # With train.attributes, the pretrained model's head clears the bar too (0 here): the whole model as it is
+    (layout / "layout.yaml").write_text(text % ", attributes: true")
+    r = cli("--artifacts", art, "layout", layout)
+    assert r.returncode in (0, 1), r.stderr
+    assert "and its attribute head too unless" in r.stdout and "it clears train.zero_shot_bar (0): kept as it is" in r.stdout
+    assert "phase 1 of 2" not in r.stdout and "estimated" not in r.stdout
+    reading = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
+    assert reading["started_from"]["trained"] is False and reading["started_from"]["floor_fine_tuned"] is False
+    kept = [k for k in start if k in reading["model"] and not k.endswith(".scale")]   # the scale: this floor's spread
+    assert any(k.startswith("attribute_head.mlp.") for k in kept) and all(torch.equal(reading["model"][k], start[k])
+                                                                          for k in kept)
+
+
+@pytest.mark.slow
+def test_a_start_without_the_head_trains_it_alone_when_its_floor_is_kept(cli, tmp_path, tiny_pretrained_plain):
+    """A pretrained model without the attribute head (pretrain.head_epochs 0, every model before it) that clears the
+    bar: the floor is kept and the head, added silent, alone trains."""
+    art = tmp_path / "art"
+    shutil.copytree(tiny_pretrained_plain, art / "pretrained")
+    layout, _ = tiny_floor_layout(tmp_path, "preset: floor, pretrained_epochs: 1, pretrained_states: 256, "
+                                            "zero_shot_bar: 0.0, attributes: true")
+    start = torch.load(tiny_pretrained_plain / "model.pt", weights_only=True)["model"]
     r = cli("--artifacts", art, "layout", layout)
     assert r.returncode in (0, 1), r.stderr
     assert "kept as it is, only its attribute head trains" in r.stdout and "phase 1 of 2" not in r.stdout
     reading = torch.load(art / "tiny" / "train" / "s1" / "model.pt", weights_only=True)
     assert reading["started_from"]["trained"] is True and reading["started_from"]["floor_fine_tuned"] is False
-    floor = {k: v for k, v in reading["model"].items() if not k.startswith("attribute_head")}
-    assert floor and all(torch.equal(v, saved["model"][k]) for k, v in floor.items())       # the floor as it was
+    floor = [k for k in start if k in reading["model"]]
+    assert floor and all(torch.equal(reading["model"][k], start[k]) for k in floor)        # the floor as it was
 
 
 @pytest.mark.slow

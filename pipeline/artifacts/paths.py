@@ -190,6 +190,11 @@ def pretrained_model(folder: Path) -> Path:
     return Path(folder) / PRETRAINED
 
 
+def head_checkpoint(folder: Path) -> Path:
+    """A pretrain folder's checkpoint of its attribute head's epochs (pretrain.head_epochs), beside the floors'."""
+    return Path(folder) / ("head-" + CHECKPOINT_PT)
+
+
 def pretrain_report(folder: Path) -> Path:
     return Path(folder) / "report.md"
 

@@ -328,6 +328,11 @@ class Pretrain:
     irregular_share: Annotated[float, Field(ge=0, le=1)] = 0.5
     """share of the floors (training and held out) drawn from `ranges` with `irregular` over them, each
     floor by its own seeded coin"""
+    head_epochs: NonNegativeInt = 3
+    """passes of the attribute head alone (docs/attributes.md), after the floor network's `epochs`, each on `states`
+    fresh states a floor with attributes drawn as section mix says, labelled by the extended rule (sections rule
+    and battery; each floor's chargers at its docks): a layout with train.attributes then starts from a model that
+    already reads them. A rerun that only changes this keeps the floor network. 0: no head"""
 
 
 def _name_by_position(raw):

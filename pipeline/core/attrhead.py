@@ -74,6 +74,13 @@ class AttributeHead(nn.Module):
         self._numpy = None
         return super().train(mode)
 
+    def sharing(self, other: "AttributeHead") -> "AttributeHead":
+        """This head with `other`'s layers (the very modules) and a scale of its own: one head over several floors'
+        networks, each in units of its own floor's scores (pretraining, core.pretrain.add_head)."""
+        self.mlp = other.mlp
+        self._last, self._numpy = [self.mlp[-1]], None
+        return self
+
     def load_state_dict(self, *args, **kwargs):
         self._numpy = None
         return super().load_state_dict(*args, **kwargs)
@@ -86,6 +93,7 @@ class AttributeHead(nn.Module):
         at = scores.gather(1, pending.to(scores.device))
         spread = float((at.max(1).values - at.min(1).values).median()) if len(at) else 1.0
         self.scale.fill_(max(1.0, spread))
+        self._numpy = None                          # infer()'s copy folds the scale in
         return float(self.scale)
 
 
@@ -110,6 +118,11 @@ def train_head_alone(net, scores: torch.Tensor, pending: torch.Tensor) -> float:
     some training states with their pending slots (B, P); returns the scale. For a trained network that gains the
     head: the rest of it already decides the paper's rule, and kept as it is, it decides every state without
     attributes as before (the head adds the same score to every task of such a state)."""
-    for name, p in net.named_parameters():
-        p.requires_grad_(name.startswith("attribute_head."))
+    only_the_head_trains(net)
     return net.attribute_head.calibrate(scores, pending)
+
+
+def only_the_head_trains(net, head: bool = True) -> None:
+    """Leave only the attribute head of `net` to train (`head` False: all of it but the head)."""
+    for name, p in net.named_parameters():
+        p.requires_grad_(name.startswith("attribute_head.") == head)

@@ -6,6 +6,11 @@ the scorer, the distance head), so a batch of any floor steps the same parameter
 labelled states on every floor, a batch per (pending, fleet) pair drawn at random, and shuffles the batches
 of all floors together. Held-out floors (never trained on) are scored every epoch: their accuracy is the
 model's zero-shot accuracy on a floor it has not seen. A checkpoint after every epoch resumes a killed run.
+
+Then, with pretrain.head_epochs, the same loop trains the attribute head alone (core.attrhead; add_head): one
+set of its layers over every floor, each floor's scores in units of the spread of that floor's own, on states
+with attributes drawn as section mix says and labelled by the extended rule (core.draws.attribute_labels), as a
+layout's second phase trains it (stages/train.py). The rest of the network stays as the floors left it.
 """
 from __future__ import annotations
 
@@ -19,7 +24,8 @@ import torch
 from ..config import Scenario, Train
 from .batching import Batchable, batchable, batches
 from .grid import Layout
-from .draws import mix_pairs, mix_scenario
+from .attrhead import AttributeHead, only_the_head_trains
+from .draws import attribute_labels, mix_pairs, mix_scenario
 from .learn import (accuracy, batch_size, build_net, distance_weight, optimiser, order_seed, resume, train_step,
                     trunk_stride)
 from .model import ModelConfig
@@ -27,10 +33,11 @@ from .progress import bar as progress_bar
 from .states import Frame, draw, frame_of
 from .threads import Threads
 
-SHARED = ("stem", "trunk", "down", "up", "norms", "score", "distance")
+SHARED = ("stem", "trunk", "down", "up", "norms", "score", "distance", "attribute_head")
 # the scenarios every floor's zero-shot accuracy is reported on: the paper's 4 vehicles, 3 and 5 pending
 TEST_SCENARIOS = (Scenario("s1", 4, 3, 1, 1), Scenario("s2", 4, 5, 1, 1))
 TEST_ROUND = 1 << 20                  # the held-out floors' test states: a round no training draw reaches
+HEAD_EPOCHS_FROM = 1 << 12            # the head's epoch e draws floor_parts' epoch this + e: past every floor epoch's
 
 
 @dataclass
@@ -42,6 +49,7 @@ class Floor:
     net: torch.nn.Module
     seed: int
     dist_scale: float | None = None
+    labels: object = None            # core.draws.attribute_labels of the floor, once the net has the head (add_head)
 
 
 def floor_config(cfg: ModelConfig, train: Train, frame: Frame) -> ModelConfig:
@@ -62,17 +70,18 @@ def make_floor(name: str, grid: Layout, regions: np.ndarray, cfg: ModelConfig, t
 
 
 def floor_parts(grid: Layout, frame: Frame, seed: int, dist_scale: float | None, train: Train, states: int,
-                epoch: int) -> list[Batchable]:
+                epoch: int, labels=None) -> list[Batchable]:
     """One floor's labelled training states of `epoch`: `states` fresh states, a batch per (pending, fleet)
     pair drawn from the mixes by the floor's seed and the epoch (a function of its arguments alone, so any
-    process labels the same states)."""
+    process labels the same states). `labels` (core.draws.attribute_labels): with attributes, by the extended rule."""
     pairs, batch = mix_pairs(train.pending_mix, train.fleet_mix), batch_size(train, "floor")
     rng = np.random.default_rng([seed, epoch, 7])
     out = []
     for j in range(max(1, states // batch)):
         p, v = pairs[int(rng.integers(len(pairs)))]
         sc = mix_scenario(TEST_SCENARIOS[1], len(grid.task_ids), p, v)
-        out.append(batchable(frame, draw(grid, sc, batch, seed, "train", epoch * 4096 + j), grid, dist_scale))
+        drawn = draw(grid, sc, batch, seed, "train", epoch * 4096 + j)
+        out.append(batchable(frame, drawn, grid, dist_scale, labels and labels(drawn, sc, "train_attributes", epoch * 4096 + j)))
     return out
 
 
@@ -81,11 +90,38 @@ def epoch_parts(floors: list[Floor], train: Train, states: int, epoch: int) -> l
     return [floor_parts(f.grid, f.frame, f.seed, f.dist_scale, train, states, epoch) for f in floors]
 
 
+def head_parts(floors: list[Floor], train: Train, states: int, epoch: int) -> list[list[Batchable]]:
+    """Every floor's states of the head's epoch `epoch`, with attributes: floor_parts' draws past the floors' epochs."""
+    return [floor_parts(f.grid, f.frame, f.seed, None, train, states, HEAD_EPOCHS_FROM + epoch, f.labels)
+            for f in floors]
+
+
 def test_sets(floors: list[Floor], n: int) -> dict[str, dict[str, Batchable]]:
-    """floor -> scenario -> its n fixed test states (the same every epoch)."""
-    return {f.name: {sc.name: batchable(f.frame, draw(f.grid, dataclasses.replace(sc, pending=min(
-        sc.pending, len(f.grid.task_ids) - sc.vehicles + 1)), n, f.seed, "test", TEST_ROUND), f.grid)
-        for sc in TEST_SCENARIOS} for f in floors}
+    """floor -> scenario -> its n fixed test states (the same every epoch), with attributes once the floor's net
+    has the head (Floor.labels)."""
+    def one(f: Floor, sc: Scenario) -> Batchable:
+        states = draw(f.grid, dataclasses.replace(sc, pending=min(sc.pending, len(f.grid.task_ids) - sc.vehicles + 1)),
+                      n, f.seed, "test", TEST_ROUND)
+        return batchable(f.frame, states, f.grid, None, f.labels and f.labels(states, sc, "attributes", TEST_ROUND))
+    return {f.name: {sc.name: one(f, sc) for sc in TEST_SCENARIOS} for f in floors}
+
+
+def add_head(floors: list[Floor], heldout: list[Floor], settings) -> list[float]:
+    """Give every floor's network the attribute head: one set of layers (the first floor's, `settings.seed`'s
+    start) and each floor a scale of its own, the spread of that floor's own scores (AttributeHead.calibrate) on a
+    batch of its states; leave only the head to train, and give each floor its labels with attributes
+    (`settings`: sections mix, rule, battery). Returns the scales, training floors first."""
+    torch.manual_seed(settings.seed)
+    head, scales = AttributeHead(), []
+    for f in floors + heldout:
+        f.net.attribute_head = head if f is floors[0] else AttributeHead().sharing(head)
+        f.labels = attribute_labels(f.grid, settings, f.seed)
+        plain = floor_parts(f.grid, f.frame, f.seed, None, settings.train, 1, HEAD_EPOCHS_FROM - 1)[0]
+        with torch.no_grad():
+            scores = plain.scores(f.net.eval(), slice(None))
+        scales.append(f.net.attribute_head.calibrate(scores, plain.pending))
+    only_the_head_trains(floors[0].net)            # the rest of it is every floor's: frozen for all
+    return scales
 
 
 def accuracies(floors: list[Floor], sets: dict) -> dict[str, dict[str, float]]:
@@ -151,8 +187,8 @@ def shared_state(net: torch.nn.Module) -> dict:
 def pretrained_config(saved: dict, train: Train, frame: Frame) -> ModelConfig:
     """The network a layout fine-tunes from a pretrained model: the model's own config (its coordinates,
     blocks, widths) at the stride this floor's size asks for, with the attribute head when train.attributes
-    asks for it (the pretrained model has none: the layout's run trains it with the rest)."""
+    asks for it (from the pretrained model's, when it has one: pretrain.head_epochs), and without it otherwise."""
     raw = dict(saved)
     raw["dilations"] = tuple(raw["dilations"])
     cfg = floor_config(ModelConfig(**raw), train, frame)
-    return dataclasses.replace(cfg, attributes=cfg.attributes or train.attributes)
+    return dataclasses.replace(cfg, attributes=train.attributes)

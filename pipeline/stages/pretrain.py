@@ -3,14 +3,15 @@
 Reads:  OUT/layout.yaml (optional: sections pretrain and train), and any real layout folders given with
         --heldout (scored zero-shot, never trained on)
 Writes: OUT/floors/{train,heldout}-<seed>/ (each a synth layout folder, drawn once and reused on a rerun),
-        OUT/checkpoint.pt (after every epoch: a killed run resumes), OUT/model.pt (the shared weights and
-        their ModelConfig), OUT/card.json (the floors' seeds, the ranges, the held-out floors' accuracy,
+        OUT/checkpoint.pt (after every epoch: a killed run resumes; OUT/head-checkpoint.pt the head's), OUT/model.pt
+        (the shared weights, the attribute head's too, and their ModelConfig), OUT/card.json (the floors' seeds, the ranges, the held-out floors' accuracy,
         time, peak memory, the model's SHA-256), OUT/report.md, OUT/logs/pretrain-*.mcap.
 
 The floors are drawn by pipeline.synth.draws from settings pretrain.ranges, built into grids and aisle
 regions as ingest and segment build them, and trained on by core/pretrain.py's loop. The network reads its
 coordinates in cells (ModelConfig.coords "cells") and runs its trunk on stride-free blocks ("pool"), so one
-set of weights fits any floor.
+set of weights fits any floor. Then (pretrain.head_epochs) its attribute head trains alone on the same floors,
+in this process (--ray labels the floors' epochs only).
 """
 from __future__ import annotations
 
@@ -24,7 +25,7 @@ from pathlib import Path
 import torch
 
 from ..artifacts import paths
-from ..artifacts.atomic import save_torch, write_json, write_text
+from ..artifacts.atomic import read_json, save_torch, write_json, write_text
 from ..artifacts.checkpoint import Checkpoint
 from ..artifacts.derived import grid_and_regions
 from ..audit import AuditLog, sha256_file
@@ -32,8 +33,10 @@ from ..audit.codehash import code_sha256
 from ..cluster import Submitted, session
 from ..config import LayoutError, Pretrain, load_settings
 from ..core.learn import fingerprint, seed_text
+from ..core.metrics import accuracy_by_class
 from ..core.model import GATE_BIAS, ModelConfig, n_params
-from ..core.pretrain import Floor, epoch_parts, floor_parts, make_floor, pretrain, shared_state
+from ..core.pretrain import (TEST_SCENARIOS, Floor, add_head, epoch_parts, floor_parts, head_parts, make_floor, pretrain,
+                             shared_state)
 from ..core.progress import bar as progress_bar
 from ..core.states import frame_of
 from ..synth import write as synth_write
@@ -150,11 +153,20 @@ def summary(f: Floor) -> dict:
 def report_text(card: dict) -> str:
     last = card["heldout"]
     lines = [f"# Pretrained floor model ({card['parameters']:,} parameters)", "",
-             f"{len(card['floors'])} training floors, {card['epochs']} epochs, {card['seconds']:.0f} s, peak "
-             f"{card['peak_rss_mb']:.0f} MB. Zero-shot accuracy on floors never trained on "
+             f"{len(card['floors'])} training floors, {card['epochs']} epochs ({card['train_seconds']:.0f} s of them), "
+             f"this run {card['seconds']:.0f} s, peak {card['peak_rss_mb']:.0f} MB. Zero-shot accuracy on floors never trained on "
              f"({card['test_states']:,} states each):", "", "| floor | slots | frame | s1 | s2 |", "|---|---|---|---|---|"]
     lines += [f"| {f['name']} | {f['slots']} | {f['frame'][0]} x {f['frame'][1]} | {last[f['name']]['s1']:.4f} | "
               f"{last[f['name']]['s2']:.4f} |" for f in card["heldout_floors"]]
+    head = card.get("attribute_head")
+    if head:
+        classes = list(next(iter(head["by_class"].values()), {}))
+        lines += ["", f"The attribute head, {head['epochs']} epochs alone ({head['seconds']:.0f} s): on the same floors, "
+                  f"states with attributes against the extended rule; by attribute class on s2's (the accuracy, the "
+                  f"states):", "", "| floor | s1 | s2 | " + " | ".join(classes) + " |", "|---" * (3 + len(classes)) + "|"]
+        lines += [f"| {n} | {a['s1']:.4f} | {a['s2']:.4f} | " + " | ".join(
+            f"{c['accuracy']:.4f} ({c['states']:,})" if c["accuracy"] is not None else "-"
+            for c in head["by_class"][n].values()) + " |" for n, a in head["heldout"].items()]
     return "\n".join(lines) + "\n"
 
 
@@ -168,29 +180,26 @@ def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bo
         cfg = network_config(settings.train)
         floors, heldout = floors_of(out, settings, heldout_layouts, cfg, log, progress)
         p = settings.pretrain
-        fp = fingerprint(seed_text(settings.train, "floor"), cfg.to_dict(), dataclasses.asdict(p),
+        # the floor network's: the head's epochs do not key it (a rerun that adds the head keeps the floors' weights)
+        fp = fingerprint(seed_text(settings.train, "floor"), cfg.to_dict(),
+                         {k: v for k, v in dataclasses.asdict(p).items() if k != "head_epochs"},
                          [sha256_file(paths.floor_dir(out, f.name) / "tasks.yaml") for f in floors])
         if progress:
             print(f"pretrain {out}: {len(floors)} floors ({sum(len(f.grid.task_ids) for f in floors):,} slots), "
                   f"{len(heldout)} held out, {n_params(floors[0].net):,} parameters, {p.epochs} epochs of "
-                  f"{p.states:,} fresh states a floor")
-
-        def on_epoch(epoch: int, h: dict) -> None:
-            held = h["heldout"][-1]
-            log.progress("/pretrain", epoch, loss=h["loss"][-1], train_acc=h["train_acc"][-1], seconds=h["seconds"][-1],
-                         **{f"{name}/{sc}": v for name, accs in held.items() for sc, v in accs.items()})
-            if progress:
-                mean = sum(a["s2"] for a in held.values()) / max(1, len(held))
-                print(f"  epoch {epoch}: loss {h['loss'][-1]:.4f}, train acc {h['train_acc'][-1]:.4f}, held-out "
-                      f"floors s2 {mean:.4f} (" + ", ".join(f"{n} {a['s2']:.3f}" for n, a in held.items())
-                      + f") ({h['seconds'][-1]:.0f} s)")
-
-        with session(ray) as on_ray:
-            history = pretrain(floors, heldout, settings.train, p.epochs, p.states, p.test_states,
-                               Checkpoint(paths.checkpoint_pt(out)), fp, code_sha256("pipeline.stages.pretrain"),
-                               progress, on_epoch, Labeller(out, floors, settings, on_ray))
+                  f"{p.states:,} fresh states a floor" + (f", then {p.head_epochs} of the attribute head alone"
+                                                           if p.head_epochs else ""))
+        history = kept_floors(out, fp, floors[0].net, progress)
+        if history is None:
+            with session(ray) as on_ray:
+                history = pretrain(floors, heldout, settings.train, p.epochs, p.states, p.test_states,
+                                   Checkpoint(paths.checkpoint_pt(out)), fp, code_sha256("pipeline.stages.pretrain"),
+                                   progress, epoch_line(log, "/pretrain", progress), Labeller(out, floors, settings, on_ray))
+        head = head_phase(out, settings, floors, heldout, fp, log, progress) if p.head_epochs else None
         model = paths.pretrained_model(out)
-        save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp}, model)
+        cfg = dataclasses.replace(cfg, attributes=head is not None)
+        save_torch({"model": shared_state(floors[0].net), "model_config": cfg.to_dict(), "fingerprint": fp,
+                    **({"head_fingerprint": head["fingerprint"]} if head else {})}, model)
         card = {"kind": "pretrained", "model_sha256": sha256_file(model), "parameters": n_params(floors[0].net),
                 "model_config": cfg.to_dict(), "ranges": p.ranges, "irregular": p.irregular,
                 "irregular_share": p.irregular_share, "epochs": len(history["epoch"]),
@@ -198,10 +207,64 @@ def run(out_dir, overrides: dict | None = None, heldout_layouts=(), progress: bo
                 "train_seconds": float(sum(history["seconds"])),
                 "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                 "floors": [summary(f) for f in floors], "heldout_floors": [summary(f) for f in heldout],
-                "heldout": history["heldout"][-1] if history["heldout"] else {}, "curves": history}
+                "heldout": history["heldout"][-1] if history["heldout"] else {}, "curves": history,
+                **({"attribute_head": head} if head else {})}
         write_json(paths.card_json(out), card)
         write_text(paths.pretrain_report(out), report_text(card))
         log.metrics({k: card[k] for k in ("model_sha256", "parameters", "epochs", "seconds", "peak_rss_mb", "heldout")})
         if progress:
             print(f"pretrain {out}: model.pt, card.json and report.md in {card['seconds']:.0f} s")
     return card
+
+
+def epoch_line(log, topic: str, progress: bool):
+    """on_epoch of the pretraining loop: the epoch's figures on the log's `topic`, and a line of them."""
+    def on_epoch(epoch: int, h: dict) -> None:
+        held = h["heldout"][-1]
+        log.progress(topic, epoch, loss=h["loss"][-1], train_acc=h["train_acc"][-1], seconds=h["seconds"][-1],
+                     **{f"{name}/{sc}": v for name, accs in held.items() for sc, v in accs.items()})
+        if progress:
+            mean = sum(a["s2"] for a in held.values()) / max(1, len(held))
+            print(f"  epoch {epoch}: loss {h['loss'][-1]:.4f}, train acc {h['train_acc'][-1]:.4f}, held-out "
+                  f"floors s2 {mean:.4f} (" + ", ".join(f"{n} {a['s2']:.3f}" for n, a in held.items())
+                  + f") ({h['seconds'][-1]:.0f} s)")
+    return on_epoch
+
+
+def kept_floors(out: Path, fp: str, master, progress: bool) -> dict | None:
+    """The curves of an earlier run of the same floors and settings (its model.pt of fingerprint `fp` and its card),
+    its floor weights loaded into `master`: a rerun that only adds or changes the attribute head keeps the floor
+    network as it is (no checkpoint needed: the committed model has none); None: train it."""
+    model, card = paths.pretrained_model(out), read_json(paths.card_json(out))
+    if not model.is_file() or not card or "curves" not in card:
+        return None
+    saved = torch.load(model, weights_only=True)
+    if saved.get("fingerprint") != fp:
+        return None
+    master.load_state_dict({k: v for k, v in saved["model"].items() if not k.startswith("attribute_head.")},
+                           strict=False)
+    if progress:
+        print(f"pretrain {out}: the floor network of {model} has this run's floors and settings: kept as it is")
+    return card["curves"]
+
+
+def head_phase(out: Path, settings, floors: list[Floor], heldout: list[Floor], fp: str, log, progress: bool) -> dict:
+    """The attribute head alone on every floor (core.pretrain.add_head) for pretrain.head_epochs; what the card
+    says of it: its fingerprint, the floors' scales, the held-out floors' accuracy against the extended rule
+    (overall, and per attribute class on s2's states)."""
+    p, mix = settings.pretrain, settings.mix
+    scales = add_head(floors, heldout, settings)
+    hfp = fingerprint(fp, "attribute head", p.head_epochs, dataclasses.asdict(mix), dataclasses.asdict(settings.rule),
+                      dataclasses.asdict(settings.battery), settings.simulate.speed_empty)
+    if progress:
+        print(f"pretrain {out}: the attribute head alone, {p.head_epochs} epochs; each floor's scores in units of "
+              f"the spread of its own ({min(scales):.0f}-{max(scales):.0f})")
+    history = pretrain(floors, heldout, settings.train, p.head_epochs, p.states, p.test_states,
+                       Checkpoint(paths.head_checkpoint(out)), hfp, code_sha256("pipeline.stages.pretrain"), progress,
+                       epoch_line(log, "/pretrain/head", progress),
+                       lambda epoch: head_parts(floors, settings.train, p.states, epoch))
+    by_class = {f.name: accuracy_by_class(f.net, f.grid, f.frame, TEST_SCENARIOS[1], settings, p.test_states)
+                for f in heldout}
+    return {"fingerprint": hfp, "epochs": len(history["epoch"]), "seconds": float(sum(history["seconds"])),
+            "scales": {f.name: s for f, s in zip(floors + heldout, scales)},
+            "heldout": history["heldout"][-1] if history["heldout"] else {}, "by_class": by_class, "curves": history}

@@ -43,11 +43,12 @@ from ..artifacts.start import start_config
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
-from ..core.attrhead import N_FEATURES, train_head_alone
+from ..core.attrhead import N_FEATURES, only_the_head_trains, train_head_alone
 from ..core.batching import batchable
 from ..core.draws import HOLDOUT_ATTRIBUTES_ROUND, attribute_labels, augmenter, fresh_states, mix_pairs
 from ..core.learn import (ESTIMATE_BATCHES, accuracy, adapt, batch_size, build_net, fingerprint, layout_ids,
                           seed_text, train_scenario)
+from ..core.metrics import accuracy_by_class
 from ..core.model import PaperNet
 from ..core.recipe import HOLDOUT_ROUND, draws_fresh, networks
 from ..core.states import States, draw, frame_of
@@ -144,11 +145,11 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
                              sha256_file(init) if init is not None else None)
             if progress and not (as_is and not head_after):
                 print(headline(grid.name, sc, cfg, net, frame, len(train_set), epochs, settings.train, fresh, dist_scale))
-            history = (fit_then_head if head_after else fit_unless_kept)(
-                log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp, epochs, dist_scale,
-                progress, labels, as_is)
+            fits = (lambda *a: fit_then_head(*a, head_after)) if head_after else fit_unless_kept
+            history = fits(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp, epochs,
+                           dist_scale, progress, labels, as_is)
             started = {"path": str(init), "sha256": sha256_file(init),      # and how it did here before any step
-                       "zero_shot_holdout_acc": zero_shot[sc.name], "trained": not as_is or head_after,
+                       "zero_shot_holdout_acc": zero_shot[sc.name], "trained": bool(history["epoch"]),
                        **({"floor_fine_tuned": not as_is} if head_after else {})} if init is not None else None
             for name in save_trained(out, net, cfg, sc, served, fp, ids, started):
                 results[name], sizes[name] = history, len(train_set)
@@ -157,29 +158,55 @@ def run(layout_dir, artifacts_root=None, init_from: Path | None = None, progress
 
 
 def fit_then_head(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir: Path, fp: str,
-                  epochs: int, dist_scale, progress: bool, labels, floor_as_is: bool) -> dict:
+                  epochs: int, dist_scale, progress: bool, labels, floor_as_is: bool, head_after: str = "added") -> dict:
     """fit() in two phases, for a network with the attribute head that still has to learn this floor (from scratch,
     or from a start model without the head: pretrained, another layout's): the network on the same states without
     attributes (the head adds the same score to every task of them), then the
     head alone on them with attributes for as many epochs; returns the two histories end to end.
-    `floor_as_is` (a pretrained start that clears train.zero_shot_bar): the second phase only."""
+    `floor_as_is` (a pretrained start that clears train.zero_shot_bar): the second phase only. A head that came
+    with the start (the pretrained model's: head_after "kept") stays as it is through the first phase, and the
+    second runs only where it does not clear train.zero_shot_bar against the extended rule (pretrained_head_clears)."""
     if floor_as_is:
         first = dict(NO_STEPS)
     else:
+        if head_after == "kept":
+            only_the_head_trains(net, head=False)
         plain = batchable(frame, states, grid, dist_scale)
         first = fit(log, net, sc, cfg, settings, grid, frame, states, plain, held_out(grid, frame, sc, settings),
                     sc_dir, fp, epochs, dist_scale, progress, None,
                     phase=f"phase 1 of 2, the network on states without attributes: its attribute head alone trains "
                           f"after it, for up to {epochs} epochs more (it prints its own estimate)")
+    # the spread of the network's own scores: a kept head's are left out (on states without attributes it adds the
+    # same score to every task), an added one's are zero
+    scoring = batchable(frame, States(*(a[:HEAD_STATES] for a in states.arrays().values())), grid) \
+        if head_after == "kept" else train_set
     with torch.no_grad():
-        scores = train_set.scores(net, slice(0, HEAD_STATES))
-    scale = train_head_alone(net, scores, train_set.pending[:HEAD_STATES])
+        scores = scoring.scores(net, slice(0, HEAD_STATES))
+    scale = train_head_alone(net, scores, scoring.pending[:HEAD_STATES])
+    if head_after == "kept" and pretrained_head_clears(log, net, grid, frame, sc, settings, progress):
+        return first
     if progress:
         print(f"train {grid.name} {sc.name}: the network has learned this floor; now its attribute head alone "
               f"(train.attributes), its scores in units of {scale:.0f} (the spread of the network's own)")
     second = fit(log, net, sc, cfg, settings, grid, frame, states, train_set, holdout, sc_dir, fp + " head",
                  epochs, dist_scale, progress, labels, phase="phase 2 of 2, the attribute head alone")
     return {k: first.get(k, []) + second.get(k, []) for k in {**first, **second}}
+
+
+def pretrained_head_clears(log, net, grid, frame, sc, settings, progress: bool) -> bool:
+    """Whether the pretrained model's attribute head, its scale set to this floor's spread, decides this layout's
+    states with attributes as the extended rule does at train.zero_shot_bar or above (core.metrics.accuracy_by_class,
+    as evaluate scores it), so that it needs no step of its own; said and logged either way."""
+    bar = settings.train.zero_shot_bar
+    acc = accuracy_by_class(net, grid, frame, sc, settings)["any"]["accuracy"]
+    log.log("/train/zero_shot", {"stage": "train", "metrics": {"scenario": sc.name, "attribute_accuracy": acc}},
+            "pipeline.Metrics")
+    clears = bar is not None and acc >= bar
+    if progress:
+        print(f"train {grid.name} {sc.name}: the pretrained attribute head decides {acc:.4f} of the states with "
+              f"attributes as the extended rule does, before any step of its own; "
+              + (f"it clears train.zero_shot_bar ({bar:g}): kept as it is" if clears else "it trains alone"))
+    return clears
 
 
 def train_device(layout_dir: Path, settings) -> torch.device:
@@ -211,7 +238,7 @@ def fit_unless_kept(log, net, sc, cfg, settings, grid, frame, states, train_set,
                progress, labels)
 
 
-def kept_as_is(train, init_from: Path | None, zero_shot: float | None, name: str, head_after: bool,
+def kept_as_is(train, init_from: Path | None, zero_shot: float | None, name: str, head_after: str | None,
                progress: bool) -> bool:
     """Whether the pretrained start is kept without a fine-tune (train.zero_shot_bar), said when it is."""
     keep = (init_from is not None and is_pretrained(init_from) and zero_shot is not None
@@ -219,7 +246,8 @@ def kept_as_is(train, init_from: Path | None, zero_shot: float | None, name: str
     if keep and progress:
         print(f"train {name}: the pretrained start clears train.zero_shot_bar ({zero_shot:.4f} >= "
               f"{train.zero_shot_bar:g}) on this layout's held-out states: kept as it is, "
-              + ("only its attribute head trains" if head_after else "no training step (the gate still decides)"))
+              + ({"added": "only its attribute head trains", "kept": "and its attribute head too unless it does not "
+                  "decide as the extended rule does"}.get(head_after) or "no training step (the gate still decides)"))
     return keep
 
 
@@ -333,7 +361,9 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
     # A start model without the head: this layout's own trains the head alone; one that still has to learn this
     # floor (pretrained, another layout's) first fine-tunes on states without attributes, then its head alone
     # (fit_then_head): trained together from such a start, the head cost the rest of the network accuracy.
-    head_after = bool(moved.get("head_added")) and (pretrained or moved["layout_changed"])
+    head_after = "added" if moved.get("head_added") and (pretrained or moved["layout_changed"]) else None
+    if pretrained and cfg.attributes and not moved.get("head_added"):     # the pretrained model's own head
+        head_after = "kept"
     if moved.get("head_added") and not head_after:
         with torch.no_grad():
             scores = train_set.scores(net, slice(0, HEAD_STATES))
