@@ -338,8 +338,8 @@ HEAD_STATES = 1024    # training states whose scores set the scale of an attribu
 
 def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | None, source_ids, epochs: int,
                   states, train_set, dist_scale, progress: bool, labels=None):
-    """(the start model's file or None, epochs, states, training set, whether the attribute head trains last, alone:
-    fit_then_head) of a run: with `init_from` (a promoted
+    """(the start model's file or None, epochs, states, training set, whether the attribute head trains last, alone
+    (fit_then_head): None, "added" (the start has none) or "kept" (the pretrained model's)) of a run: with `init_from` (a promoted
     folder) the network takes over what fits of that model (core.transfer) and fine-tunes for
     train.fine_tune_epochs, on train.adapt_states of the states when the layout changed; from a pretrain
     folder for train.pretrained_epochs on train.pretrained_states; else as given."""
