@@ -258,9 +258,8 @@ def test_a_roll_out_pool_holds_the_cells_and_tasks_the_simulator_decided_on(onbo
     from pipeline.artifacts import load_layout
     from pipeline.config import load_settings
     from pipeline.artifacts.policy import load_policy
-    from pipeline.sim import fleet
+    from pipeline.sim import rollout
     from pipeline.sim.run import load_plan
-    from pipeline.stages import retrain
     layout = with_retrain(onboarded_copy)
     out = onboarded_copy / "artifacts/tiny"
     settings = load_settings(layout)
@@ -268,10 +267,11 @@ def test_a_roll_out_pool_holds_the_cells_and_tasks_the_simulator_decided_on(onbo
     plan = load_plan(out, settings, str(layout / "tasks.yaml"))
     model = load_policy(out, grid, out / "promoted")
     seen = []
-    shift = fleet.shift
-    monkeypatch.setattr(fleet, "shift", lambda *a, on_decision, **k: shift(
+    shift = rollout.shift
+    monkeypatch.setattr(rollout, "shift", lambda *a, on_decision, **k: shift(
         *a, on_decision=lambda m: (seen.append(m), on_decision(m)), **k))
-    (pool,), (source,) = retrain.rollouts(plan, settings, model, [7], 3, progress=False)
+    (pool,), (source,), wholes = rollout.rollouts(plan, settings, model, [7], 3, progress=False)
+    assert wholes == []                                    # whole states only when asked (the attribute head)
     assert source["states"] == len(seen) == len(pool) > 0 and (pool.source == 3).all()
     w = grid.shape[1]
     assert pool.vehicle.tolist() == [m["vehicle_cell"][0] * w + m["vehicle_cell"][1] for m in seen]
@@ -304,3 +304,53 @@ def test_one_card_builder_keeps_the_promoted_card_and_adds_the_round(monkeypatch
         "s1": {"note": 1, "metrics": {"a": 0}, "vehicles": 4, "pending": 3, "checks": [0], "model_config": {"c": 0}},
         "s2": {"vehicles": 2, "pending": 6, "metrics": {"a": 1}, "checks": [1], "model_config": {"c": 1}}}
     assert base["created"] == "old" and base["scenarios"]["s1"]["metrics"] == "old"      # the base is not changed
+
+
+@pytest.mark.slow
+def test_a_network_that_reads_attributes_learns_the_logged_states_with_them_in_its_head(onboarded_copy, cli):
+    """retrain.head_epochs: the logged states with attributes reach the attribute head whole (attributed.npz, labelled
+    by the extended rule) after the rest of the network's fine-tune, during which the head stays as it was; the gate
+    also compares both models against the extended rule. With head_epochs 0 the head is the promoted one's, bit
+    for bit."""
+    import torch
+    layout = onboarded_copy / "layouts/tiny"
+    text = (layout / "layout.yaml").read_text().replace("train: {epochs: 2,", "train: {attributes: true, epochs: 2,")
+    assert "attributes: true" in text
+    (layout / "layout.yaml").write_text(text)
+    os.chdir(onboarded_copy)
+    assert cli("layout", "layouts/tiny").returncode == 0              # the promoted model gains the head
+    with_retrain(onboarded_copy, "improve_z: 0.0, head_epochs: 1")
+    ran = cli("simulate", "--layout", "layouts/tiny", "--policy", "model", "--hours", "0.5", "--rate", "240",
+              "--scene-seconds", "0", "--urgent-share", "0.5", "--priority-share", "0.5")
+    assert ran.returncode == 0, ran.stderr
+    log = max((onboarded_copy / "artifacts/tiny/logs").glob(log_pattern("simulate")))
+    before = {p.name: torch.load(p, weights_only=True)["model"] for p in (onboarded_copy / "artifacts/tiny/promoted").glob("model-*.pt")}
+    ran = retrain_cli(cli, onboarded_copy, "--logs", str(log))
+    assert ran.returncode == 0, ran.stderr
+    assert "its attribute head alone on" in ran.stdout, ran.stdout
+    rd = onboarded_copy / "artifacts/tiny/retrain/round-001"
+    whole = np.load(rd / "attributed.npz")
+    assert len(whole["vehicle"]) > 0 and (whole["priority"] > 0).any() and np.isfinite(whole["due_s"]).any()
+    result = json.loads((rd / "result.json").read_text())
+    heads = [f["head"] for f in result["fine_tune"].values()]
+    assert heads and all(h["logged_states"] == len(whole["vehicle"]) and h["replayed_states"] > 0 for h in heads)
+    ev = json.loads((rd / "eval.json").read_text())["scenarios"]
+    assert all(e["attributes"]["states"] > 0 for e in ev.values())
+    assert all("attributes_vs_promoted" in {c["check"] for c in rep["checks"]} for rep in result["checks"].values())
+    for name, was in before.items():
+        now = torch.load(rd / name, weights_only=True)["model"]
+        assert not torch.equal(now["attribute_head.mlp.0.weight"], was["attribute_head.mlp.0.weight"])
+    # head_epochs 0: only the rest of the network learns; the head is the promoted model's
+    text = (layout / "layout.yaml").read_text()
+    assert '"head_epochs": 1' in text
+    (layout / "layout.yaml").write_text(text.replace('"head_epochs": 1', '"head_epochs": 0'))
+    now_promoted = {p.name: torch.load(p, weights_only=True)["model"] for p in (onboarded_copy / "artifacts/tiny/promoted").glob("model-*.pt")}
+    ran = retrain_cli(cli, onboarded_copy, "--logs", str(log))
+    assert ran.returncode == 0, ran.stderr
+    rd = onboarded_copy / "artifacts/tiny/retrain/round-002"
+    assert not (rd / "attributed.npz").exists() and "its attribute head alone" not in ran.stdout
+    for name, was in now_promoted.items():
+        now = torch.load(rd / name, weights_only=True)["model"]
+        head = [k for k in was if k.startswith("attribute_head.")]
+        assert head and all(torch.equal(now[k], was[k]) for k in head)
+        assert any(not torch.equal(now[k], was[k]) for k in was if not k.startswith("attribute_head."))

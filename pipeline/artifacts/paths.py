@@ -384,6 +384,16 @@ def selected_files(out: Path) -> list[Path]:
     return sorted(retrain_dir(out).glob("round-*/" + selected_npz(".").name))
 
 
+def attributed_npz(round_dir: Path) -> Path:
+    """1-3. The logged states with attributes the attribute head learns, whole (retrain.head_epochs)."""
+    return Path(round_dir) / "attributed.npz"
+
+
+def attributed_files(out: Path) -> list[Path]:
+    """Every round's attributed.npz so far, sorted: the states with attributes a head's fine-tune aggregates."""
+    return sorted(retrain_dir(out).glob("round-*/" + attributed_npz(".").name))
+
+
 def heldout_npz(round_dir: Path) -> Path:
     return Path(round_dir) / "heldout.npz"
 

@@ -33,6 +33,8 @@ from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import LIBRARY_IDENTIFIER, Writer
 
+from ..config.errors import LayoutError
+
 SCHEMA_DIR = Path(__file__).parent / "schemas"
 MAGIC = b"\x89MCAP0\r\n"  # opens and closes every MCAP file
 HEAVY_SCHEMAS = {"foxglove.Grid", "foxglove.CompressedImage", "foxglove.RawImage", "foxglove.SceneUpdate"}
@@ -343,3 +345,21 @@ def recover(src: Path, dst: Path) -> dict:
         tmp.unlink(missing_ok=True)
         raise
     return {"messages": count, "complete": complete, "error": error}
+
+
+def decision_logs(given: list) -> list[Path]:
+    """The MCAP files named, a folder giving every *.mcap under it (sorted); a missing path is an error (retrain's
+    --logs)."""
+    files = []
+    for p in given:
+        p = Path(p)
+        if p.is_dir():
+            found = sorted(p.rglob(log_pattern()))
+            if not found:
+                raise LayoutError(f"{p}: no {log_pattern()} files; expected decision logs (MCAP with a /decisions topic)")
+            files += found
+        elif p.is_file():
+            files.append(p)
+        else:
+            raise LayoutError(f"{p}: not found; expected a decision log (.mcap) or a folder of them")
+    return files

@@ -222,6 +222,12 @@ class Retrain:
     improve_z: NonNegativeFloat = 2.0
     """the candidate must beat the promoted model by more than this many paired standard errors of accuracy
     on the test states or on the held-out on-policy states (a tie on both is never promoted); 0: any gain"""
+    head_epochs: NonNegativeInt = 2
+    """a network that reads attributes: passes of its attribute head alone after the fine-tune, on `budget` of the
+    gathered states with attributes a round (every round's so far), whole and labelled by the extended rule, and on
+    `replay` original states with attributes drawn as section mix says; the gate then also compares the two models
+    against the extended rule. 0: only the rest of the network learns (from the states narrowed by the rule's upper
+    levels)"""
 
 
 @with_config(SECTION)

@@ -24,6 +24,7 @@ from .attributes import FEATURES
 
 N_FEATURES = len(FEATURES)
 BASE_CHANNELS = 5         # core.states.CHANNELS: the rendered state without attributes
+HEAD_STATES = 1024        # training states whose scores set the scale of a head added to a trained network
 
 
 class AttributeHead(nn.Module):

@@ -14,15 +14,19 @@ from .batching import Batchable
 from .draws import mix_pairs, mix_scenario
 from .metrics import checks, paired_se
 from .oracle import ranking_from_counts
-from .attributes import Hierarchy
+from .attributes import PLAIN, Attributes, Hierarchy, draw_attributes, with_chargers
 from .policy import ModelPolicy, Requests, StateError, narrowed, requests_of
 from .recipe import SCENARIO_ROUND, replay_pair_round, round_rng
 from .states import draw
 
 HIST_BINS = 10                      # confidence histogram over [0, 1]
+HEAD_HELDOUT_ROUND = 1 << 16        # the head's held-out states of round k: the "attributes" stream's round this + k
 
 
 # ---------------------------------------------------------------- states of any size, as padded arrays
+
+ATTRIBUTE_ARRAYS = ("priority", "due_s", "dock", "battery")      # a Pool's attributes, as its file keeps them
+
 
 @dataclasses.dataclass
 class Pool:
@@ -31,23 +35,40 @@ class Pool:
     pending: np.ndarray      # (N, Pmax) slot indices, -1 past the row's count
     dest: np.ndarray         # (N, Dmax) slot indices, -1 past the row's count
     source: np.ndarray       # (N,) index into the run's list of sources
+    attrs: Attributes | None = None     # aligned with `pending` (any values past a row's count); None: none
 
     def __len__(self) -> int:
         return len(self.vehicle)
 
     def arrays(self) -> dict:
-        return {"vehicle": self.vehicle, "pending": self.pending, "dest": self.dest, "source": self.source}
+        out = {"vehicle": self.vehicle, "pending": self.pending, "dest": self.dest, "source": self.source}
+        if self.attrs is not None:
+            out.update({k: getattr(self.attrs, k) for k in ATTRIBUTE_ARRAYS})
+        return out
+
+    @classmethod
+    def load(cls, path) -> "Pool":
+        """A Pool from the .npz file arrays() was saved to."""
+        with np.load(path, allow_pickle=False) as z:
+            attrs = Attributes(*(z[k] for k in ATTRIBUTE_ARRAYS)) if "priority" in z.files else None
+            return cls(z["vehicle"], z["pending"], z["dest"], z["source"], attrs)
 
     def take(self, idx) -> "Pool":
-        return Pool(self.vehicle[idx], self.pending[idx], self.dest[idx], self.source[idx])
+        return Pool(self.vehicle[idx], self.pending[idx], self.dest[idx], self.source[idx],
+                    None if self.attrs is None else self.attrs.take(idx))
 
     def requests(self, n_aisles: int, task_aisle: np.ndarray) -> Requests:
-        """The states as core.policy.Requests (short rows padded with their first slot, as dispatch pads them)."""
+        """The states as core.policy.Requests (short rows padded with their first slot, as dispatch pads them, and
+        their attributes with the first task's)."""
         n_pend = (self.pending >= 0).sum(1)
-        first = self.pending[:, :1]
-        pending = np.where(self.pending >= 0, self.pending, first)
+        real = self.pending >= 0
+        pending = np.where(real, self.pending, self.pending[:, :1])
         dests = [row[row >= 0].tolist() for row in self.dest]
-        return Requests(self.vehicle, pending, n_pend, self.counts(n_aisles, task_aisle), dests)
+        attrs = None
+        if self.attrs is not None:
+            a = self.attrs
+            attrs = Attributes(*(np.where(real, v, v[:, :1]) for v in (a.priority, a.due_s, a.dock)), a.battery)
+        return Requests(self.vehicle, pending, n_pend, self.counts(n_aisles, task_aisle), dests, attrs)
 
     def counts(self, n_aisles: int, task_aisle: np.ndarray) -> np.ndarray:
         """(N, A) other-vehicle destinations per aisle (the padding left out)."""
@@ -67,17 +88,22 @@ def pad(rows: list[list[int]], width: int | None = None) -> np.ndarray:
 
 
 def concat(pools: list[Pool]) -> Pool:
-    """One Pool of several, padded to the widest."""
+    """One Pool of several, padded to the widest; with attributes when every one of them has them."""
     pools = [p for p in pools if len(p)]
     if not pools:
         return Pool(np.zeros(0, np.int64), np.full((0, 1), -1, np.int64), np.full((0, 1), -1, np.int64),
                     np.zeros(0, np.int64))
     pw, dw = max(p.pending.shape[1] for p in pools), max(p.dest.shape[1] for p in pools)
 
-    def widen(a, w):
-        return np.pad(a, ((0, 0), (0, w - a.shape[1])), constant_values=-1)
+    def widen(a, w, fill=-1):
+        return np.pad(a, ((0, 0), (0, w - a.shape[1])), constant_values=fill)
+    attrs = None
+    if all(p.attrs is not None for p in pools):
+        attrs = Attributes(*(np.concatenate([widen(getattr(p.attrs, k), pw, fill) for p in pools])
+                             for k, fill in (("priority", 0), ("due_s", np.inf), ("dock", -1))),
+                           np.concatenate([p.attrs.battery for p in pools]))
     return Pool(np.concatenate([p.vehicle for p in pools]), np.concatenate([widen(p.pending, pw) for p in pools]),
-                np.concatenate([widen(p.dest, dw) for p in pools]), np.concatenate([p.source for p in pools]))
+                np.concatenate([widen(p.dest, dw) for p in pools]), np.concatenate([p.source for p in pools]), attrs)
 
 
 def pool_of_states(states, source: int) -> Pool:
@@ -87,12 +113,15 @@ def pool_of_states(states, source: int) -> Pool:
                 np.full(len(states), source, np.int64))
 
 
-def pool_from_decisions(path, decisions: list[dict], grid, reach: float, source: int, rule=None) -> Pool:
+def pool_from_decisions(path, decisions: list[dict], grid, reach: float, source: int, rule=None,
+                        whole: bool = False) -> Pool:
     """The states of logged decisions (pipeline.Decision messages); one clear error, naming `path` (the log,
     or the roll-out the messages came from), for a state this layout cannot read. A state with attributes is
     kept as the networks decided it: its pending tasks narrowed by the rule's upper levels (`rule`, a
     core.attributes.Hierarchy, default the default settings'), where the paper's rule, the label, is the
-    extended rule's choice; a charge decision, which no network made, is left out."""
+    extended rule's choice; a charge decision, which no network made, is left out. `whole`: the states with
+    attributes instead, all their pending tasks and their attributes kept (for the attribute head), the same
+    rows as the narrowed ones; none when no state has attributes."""
     states = []
     for i, d in enumerate(decisions):
         if not isinstance(d, dict) or "state" not in d:
@@ -103,11 +132,21 @@ def pool_from_decisions(path, decisions: list[dict], grid, reach: float, source:
     except StateError as exc:
         raise LayoutError(f"{path}: /decisions message {exc.index}, {exc} (layout {grid.name}); expected "
                           f"decisions made on this layout") from None
+    attrs = None
     if req.attrs is not None:
         keep, charge = (rule or Hierarchy(grid)).candidates(req)
-        req = narrowed(req, np.flatnonzero(charge < 0), keep)
-    pend = [list(r[:n]) for r, n in zip(req.pending.tolist(), req.n_pending)]
-    return Pool(req.vehicle.astype(np.int64), pad(pend), pad(req.dest), np.full(len(pend), source, np.int64))
+        rows = np.flatnonzero(charge < 0)
+        attrs = req.attrs.take(rows)
+        req = Requests(req.vehicle[rows], req.pending[rows], req.n_pending[rows], req.counts[rows],
+                       [req.dest[i] for i in rows]) if whole else narrowed(req, rows, keep)
+    elif whole:
+        return concat([])
+    pend = pad([list(r[:n]) for r, n in zip(req.pending.tolist(), req.n_pending)])
+    if whole:
+        w = pend.shape[1]
+        attrs = Attributes(attrs.priority[:, :w], attrs.due_s[:, :w], attrs.dock[:, :w], attrs.battery)
+    return Pool(req.vehicle.astype(np.int64), pend, pad(req.dest), np.full(len(pend), source, np.int64),
+                attrs if whole else None)
 
 
 # ---------------------------------------------------------------- labels
@@ -124,6 +163,25 @@ def oracle_ranks(grid, pool: Pool) -> tuple[np.ndarray, np.ndarray]:
                                                                 pool.vehicle[rows], pool.pending[rows, :p])
         order[rows, p:], groups[rows, p:] = order[rows, p - 1:p], groups[rows, p - 1:p]
     return order, groups
+
+
+def extended_ranks(grid, pool: Pool, rule: Hierarchy) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """oracle_ranks' (order, tie groups) by the extended rule (Hierarchy.ranking) of a Pool with attributes, and
+    (N, Pmax, F) each pending task's features (Hierarchy.features), all padded past a row's count with its last
+    real entry (the features with its first task's, as its padded slots repeat the first)."""
+    req = pool.requests(len(grid.aisle_names), grid.task_aisle)
+    order, groups = np.empty_like(pool.pending), np.empty_like(pool.pending)
+    features = np.empty((*pool.pending.shape, len(PLAIN)), np.float32)
+    for p in np.unique(req.n_pending):
+        rows = np.flatnonzero(req.n_pending == p)
+        cols = np.broadcast_to(np.arange(p), (len(rows), p))
+        sub = Requests(req.vehicle[rows], req.pending[rows, :p], req.n_pending[rows], req.counts[rows], [],
+                       req.attrs.take(rows, cols))
+        order[rows, :p], groups[rows, :p] = rule.ranking(sub)
+        features[rows, :p] = rule.features(sub)
+        order[rows, p:], groups[rows, p:] = order[rows, p - 1:p], groups[rows, p - 1:p]
+        features[rows, p:] = features[rows, :1]
+    return order, groups, features
 
 
 def oracle_labels(grid, pool: Pool) -> tuple[np.ndarray, np.ndarray]:
@@ -143,9 +201,15 @@ class Mixed:
     # ranking only (core.learn.distance_weight gives 0); the head is for training, decisions never read it.
     dist = None
 
-    def __init__(self, grid, frame, pool: Pool, depth: int = 5):
+    def __init__(self, grid, frame, pool: Pool, depth: int = 5, rule: Hierarchy | None = None):
         self.frame, self.pool = frame, pool
-        order, groups = oracle_ranks(grid, pool)
+        # with `rule` (a Pool with attributes, for the attribute head): the extended rule's order and the features
+        self.features = None
+        if rule is None:
+            order, groups = oracle_ranks(grid, pool)
+        else:
+            order, groups, features = extended_ranks(grid, pool, rule)
+            self.features = torch.from_numpy(features)
         n, n_slots = len(pool), len(grid.task_ids)
         self.vehicle = torch.from_numpy(pool.vehicle)
         self.pending = torch.from_numpy(np.where(pool.pending >= 0, pool.pending, pool.pending[:, :1]))
@@ -178,7 +242,8 @@ class Mixed:
                 continue
             dest = self.dest[rows] if with_dest else self.dest[rows, :0]
             part = Batchable(self.frame, self.vehicle[rows], self.pending[rows], dest, self.mask[rows],
-                             self.y[rows], self.order[rows]).scores(net, slice(None))
+                             self.y[rows], self.order[rows],
+                             features=None if self.features is None else self.features[rows]).scores(net, slice(None))
             if out is None:
                 out = part.new_empty((len(idx), part.shape[1]))
             out[sel] = part
@@ -250,6 +315,39 @@ def replay_pool(grid, sc, settings, k: int, over_mixes: bool = False) -> Pool:
     return pool_of_states(original, -1).take(np.sort(keep))
 
 
+def head_rule(grid, settings) -> Hierarchy:
+    """The extended rule the attribute head learns (as train labels it: on a layout without chargers, its docks
+    stand in for them)."""
+    return Hierarchy(with_chargers(grid, Hierarchy(grid, settings)), settings)
+
+
+def head_selection(pool: Pool, settings, k: int) -> Pool:
+    """The logged states with attributes that round `k`'s attribute head learns: `retrain.budget` of them drawn
+    uniformly (they are labelled by the rule at no cost; the confidence of a choice the upper levels made is no
+    measure of the head's errors)."""
+    rng = round_rng(settings.seed, k, "head")
+    return pool.take(np.sort(rng.permutation(len(pool))[:settings.retrain.budget]))
+
+
+def with_drawn_attributes(pool: Pool, grid, settings, k: int, stream: str) -> Pool:
+    """`pool`'s states with attributes drawn onto them as settings.mix says (round `k`'s `stream`)."""
+    attrs = draw_attributes(round_rng(settings.seed, k, stream), len(pool), pool.pending.shape[1], settings.mix,
+                            len(grid.dock_ids))
+    return dataclasses.replace(pool, attrs=attrs)
+
+
+def head_sets(grid, frame, logged: Pool, sc, settings, k: int, over_mixes: bool) -> tuple[Mixed, Mixed]:
+    """(training set, held-out set) of round `k`'s attribute head: the logged states with attributes `logged` (every
+    round's selection so far) and a replay of the original training states with attributes drawn onto them, labelled
+    by the extended rule's whole order; held out, train.holdout fresh states of the scenario with their own draws."""
+    rule, replay = head_rule(grid, settings), replay_pool(grid, sc, settings, k, over_mixes)
+    train = concat([logged, with_drawn_attributes(replay, grid, settings, k, "head_replay")])
+    held = pool_of_states(draw(grid, sc, settings.train.holdout, settings.seed, "attributes", HEAD_HELDOUT_ROUND + k), -1)
+    depth = max(s.pending for s in settings.scenarios)
+    return (Mixed(grid, frame, train, depth, rule),
+            Mixed(grid, frame, with_drawn_attributes(held, grid, settings, k, "head_heldout"), depth, rule))
+
+
 def fine_tune_config(settings):
     """The train settings of a fine-tune: retrain's rate and threads, and no early stop at the held-out
     target (the on-policy states it is given are not the scenario's)."""
@@ -259,11 +357,12 @@ def fine_tune_config(settings):
 
 # ---------------------------------------------------------------- the gate on two sets
 
-def on_policy_checks(cand: float, inc: float, n: int, settings) -> list[dict]:
-    """No regression beyond noise on the held-out on-policy states (the gate's promoted_z)."""
+def on_policy_checks(cand: float, inc: float, n: int, settings, check: str = "on_policy_vs_promoted") -> list[dict]:
+    """No regression beyond noise on the held-out on-policy states (the gate's promoted_z), or on another set of
+    `n` states both models decided (`check` names it)."""
     se = paired_se({"states": n, "accuracy_pending": cand}, {"states": n, "accuracy_pending": inc})
     floor = inc - settings.gate.promoted_z * se
-    return [{"check": "on_policy_vs_promoted", "value": cand, "ok": cand >= floor,
+    return [{"check": check, "value": cand, "ok": cand >= floor,
              "bar": f">= {floor:.4f} (promoted {inc:.4f} - {settings.gate.promoted_z:g} SE)"}]
 
 
@@ -280,6 +379,9 @@ def scenario_gate(sc, e: dict, settings) -> tuple[list[dict], list[dict]]:
     z, result, gains = settings.retrain.improve_z, checks(m, sc.name, settings, inc), []
     if op["states"]:
         result += on_policy_checks(op["accuracy"], op["incumbent_accuracy"], op["states"], settings)
+    if e.get("attributes"):          # a network that reads attributes: against the extended rule, as evaluate scores it
+        a = e["attributes"]
+        result += on_policy_checks(a["accuracy"], a["incumbent_accuracy"], a["states"], settings, "attributes_vs_promoted")
         g, need = gain({"states": op["states"], "accuracy_pending": op["accuracy"]},
                        {"states": op["states"], "accuracy_pending": op["incumbent_accuracy"]}, z)
         gains.append({"scenario": sc.name, "set": "on_policy", "gain": op["accuracy"] - op["incumbent_accuracy"],

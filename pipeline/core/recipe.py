@@ -68,7 +68,10 @@ def heldout_seeds(k: int, n: int) -> list[int]:
 
 # numpy generators of a retrain round: default_rng([seed, round, stream])
 ROUND_STREAMS = {"select": 7,     # the random part of the selection (retrain.select, random_share)
-                 "replay": 11}    # which of the original training states are replayed
+                 "replay": 11,    # which of the original training states are replayed
+                 "head": 13,      # which logged states with attributes the attribute head learns (retrain.head_epochs)
+                 "head_replay": 17,     # the attributes drawn onto the head's replayed states
+                 "head_heldout": 19}    # the head's held-out states and their attributes
 
 
 def round_rng(seed: int, k: int, stream: str) -> np.random.Generator:

@@ -2,17 +2,19 @@
 
 Reads:  artifacts/<layout>/{layout.npz, segment.npz, promoted/}, decision logs (`--logs`, MCAP
         /decisions) or none (then the simulator rolls the promoted model out)
-Writes: artifacts/<layout>/retrain/round-<k>/{gathered.npz, selected.npz, heldout.npz, train/<s>/
-        checkpoint.pt, model-<s>.pt, eval.json, result.json}, retrain/run.json, promoted/ (when the
-        candidate passes), logs/retrain-*.mcap
+Writes: artifacts/<layout>/retrain/round-<k>/{gathered.npz, attributed.npz, selected.npz, heldout.npz,
+        train/<s>/{checkpoint.pt, head-checkpoint.pt}, model-<s>.pt, eval.json, result.json}, retrain/run.json,
+        promoted/ (when the candidate passes), logs/retrain-*.mcap
 
 One round: gather states (the logged decisions' states, or the promoted model's roll-out shifts over
 `retrain.rollout_rates` x `rollout_fleets`); score them with the promoted model and keep the `budget`
 least confident (softmax margin of the two best pending tasks) plus a `random_share`, or a uniform
 draw (`select: random`), both among the states with a choice (a state with one pending task carries
 no gradient, so labelling it is wasted); label them with the oracle; fine-tune the promoted weights
-on every round's selected states so far plus `replay` of the original training states; evaluate on the standard test
-states and on held-out on-policy states (roll-outs of the promoted model on other seeds); gate: every
+on every round's selected states so far plus `replay` of the original training states (a network that reads attributes:
+its attribute head then alone, `head_epochs`, on the logged states with attributes, whole, labelled by the extended
+rule, plus as many replayed ones with attributes drawn); evaluate on the standard test
+states (and, reading attributes, on states with them against the extended rule) and on held-out on-policy states (roll-outs of the promoted model on other seeds); gate: every
 bar of the gate stage, no regression beyond noise on either set, and a gain beyond `improve_z` paired
 standard errors on at least one (a tie on both is never promoted); promote.
 
@@ -41,48 +43,28 @@ from ..artifacts.npz import load_layout, load_regions, save_npz
 from ..artifacts.policy import ensure_derived, load_policy, promote_exported
 from ..artifacts.promotion import read_card, verify_weights
 from ..artifacts.provenance import provenance
-from ..audit import log_pattern, read_log, sha256_file
+from ..audit import decision_logs, read_log, sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
+from ..core.attrhead import HEAD_STATES, only_the_head_trains, reads_attributes, train_head_alone
 from ..core.attributes import Hierarchy
-from ..core.dagger import (HIST_BINS, Mixed, Pool, concat, confidences, decide, fine_tune_config, histogram,
-                           oracle_labels, pool_from_decisions, replay_pool, selection, with_choice)
+from ..core.dagger import (HIST_BINS, Mixed, Pool, concat, confidences, decide, fine_tune_config, head_selection,
+                           head_sets, histogram, oracle_labels, pool_from_decisions, replay_pool, selection, with_choice)
 from ..core.learn import accuracy, fingerprint, seed_text, train_scenario
-from ..core.metrics import eval_states, evaluate_model, promoted_metrics
+from ..core.metrics import accuracy_by_class, eval_states, evaluate_model, promoted_metrics
 from ..core.policy import ModelPolicy
-from ..core.progress import bar as progress_bar
+from ..sim.rollout import rollouts
 from ..core.recipe import draws_fresh, gather_seeds, heldout_seeds, networks
 from ..core.states import frame_of
 
 
-def load_pool(path: Path) -> Pool:
-    with np.load(path, allow_pickle=False) as z:
-        return Pool(z["vehicle"], z["pending"], z["dest"], z["source"])
-
-
 # ---------------------------------------------------------------- gathering
 
-def decision_files(given: list[Path]) -> list[Path]:
-    """The MCAP files named, a folder giving every *.mcap under it (sorted); a missing path is an error."""
-    files = []
-    for p in given:
-        p = Path(p)
-        if p.is_dir():
-            found = sorted(p.rglob(log_pattern()))
-            if not found:
-                raise LayoutError(f"{p}: no {log_pattern()} files; expected decision logs (MCAP with a /decisions topic)")
-            files += found
-        elif p.is_file():
-            files.append(p)
-        else:
-            raise LayoutError(f"{p}: not found; expected a decision log (.mcap) or a folder of them")
-    return files
-
-
-def read_logs(files: list[Path], grid, settings, named: set) -> tuple[list[Pool], list[dict]]:
-    """(pools, sources) of every log's decisions. A file named on the command line without decisions is an
-    error; one found in a folder (a stage's audit log) is skipped."""
-    pools, sources, reach, rule = [], [], settings.reach, Hierarchy(grid, settings)
+def read_logs(files: list[Path], grid, settings, named: set, whole: bool = False) -> tuple[list[Pool], list[dict], list[Pool]]:
+    """(pools, sources, with `whole` the states with attributes whole: core.dagger.pool_from_decisions) of every
+    log's decisions. A file named on the command line without decisions is an error; one found in a folder (a
+    stage's audit log) is skipped."""
+    pools, sources, wholes, reach, rule = [], [], [], settings.reach, Hierarchy(grid, settings)
     for f in files:
         try:
             log = read_log(f)
@@ -97,30 +79,11 @@ def read_logs(files: list[Path], grid, settings, named: set) -> tuple[list[Pool]
                                   f"expected a log of dispatch, serve or simulate --policy model")
             continue
         pools.append(pool_from_decisions(f, decisions, grid, reach, len(sources), rule))
+        wholes += [pool_from_decisions(f, decisions, grid, reach, len(sources), rule, whole=True)] if whole else []
         sources.append({"kind": "log", "path": str(f), "sha256": sha256_file(f), "states": len(decisions), "complete": log["complete"]})
     if not pools:
         raise LayoutError(f"{', '.join(map(str, files))}: no /decisions messages in any of them; expected decision logs")
-    return pools, sources
-
-
-def rollouts(plan, settings, model: ModelPolicy, seeds: list[int], first_source: int,
-             progress: bool) -> tuple[list[Pool], list[dict]]:
-    """The states the model decides in simulated shifts: every rollout rate x fleet x seed."""
-    from ..sim.fleet import shift
-    r = settings.retrain
-    runs = [(rate, fleet, s) for rate in r.rollout_rates for fleet in r.rollout_fleets for s in seeds]
-    pools, sources = [], []
-    for rate, fleet, seed in progress_bar(runs, progress, desc="  roll-outs", unit="shift"):
-        cfg = dataclasses.replace(settings.simulate, task_rate_per_hour=float(rate), vehicles=int(fleet),
-                                  hours=r.rollout_hours, scene_seconds=0.0)
-        got = []
-        summary = shift(plan, cfg, "model", seed, model, on_decision=got.append, settings=settings)
-        # read back as a decision log is (positions: their cells' centres; attributes narrowed by the rule)
-        pools.append(pool_from_decisions(Path(f"roll-out rate {rate} fleet {fleet} seed {seed}"), got, plan.grid,
-                                         settings.reach, first_source + len(sources), Hierarchy(plan.grid, settings)))
-        sources.append({"kind": "rollout", "rate": rate, "fleet": fleet, "seed": seed, "hours": r.rollout_hours,
-                        "states": len(got), "pallets_per_hour": summary["pallets_per_hour"]})
-    return pools, sources
+    return pools, sources, wholes
 
 
 # ---------------------------------------------------------------- the run
@@ -152,7 +115,7 @@ def rounds_of(layout_dir: Path, out: Path, settings, logs, log, progress: bool) 
     regions = load_regions(out)
     frame = frame_of(grid)
     # never this run's own log (a --logs folder may be the layout's logs/): it grows while the run goes
-    files = [f for f in decision_files(logs) if f.resolve() != log.path.resolve()] if logs else []
+    files = [f for f in decision_logs(logs) if f.resolve() != log.path.resolve()] if logs else []
     named = {Path(p) for p in logs or [] if Path(p).is_file()}
     # The request: a rerun of the same one (a killed run) continues; another starts after the kept rounds.
     request = fingerprint(r, [(str(f), sha256_file(f)) for f in files], settings.seed,
@@ -262,19 +225,22 @@ def gather(rnd: Round, files: list[Path], named: set, plan) -> tuple[Pool, np.nd
     rd, r = rnd.dir, rnd.settings.retrain
     meta = read_json(paths.sources_json(rd))
     if meta is None or not paths.gathered_npz(rd).is_file():
+        whole = head_learns(rnd)
         if files:
-            pools, sources = read_logs(files, rnd.grid, rnd.settings, named)
+            pools, sources, wholes = read_logs(files, rnd.grid, rnd.settings, named, whole)
         else:
-            pools, sources = rollouts(plan, rnd.settings, rnd.model, gather_seeds(rnd.k, r.rollout_seeds), 0,
-                                      rnd.progress)
+            pools, sources, wholes = rollouts(plan, rnd.settings, rnd.model, gather_seeds(rnd.k, r.rollout_seeds), 0,
+                                              rnd.progress, whole)
+        if whole:                                   # before gathered.npz: a rerun that finds that finds this too
+            save_npz(paths.attributed_npz(rd), head_selection(concat(wholes), rnd.settings, rnd.k).arrays())
         gathered = concat(pools)
         conf = confidences(rnd.model, rnd.grid, gathered)
         save_npz(paths.gathered_npz(rd), {**gathered.arrays(), "confidence": conf})
         write_json(paths.sources_json(rd), {"sources": sources, "incumbent": rnd.incumbent})
         meta = read_json(paths.sources_json(rd))
     with np.load(paths.gathered_npz(rd), allow_pickle=False) as z:
-        gathered, conf = Pool(z["vehicle"], z["pending"], z["dest"], z["source"]), z["confidence"]
-    return gathered, conf, meta["sources"]
+        conf = z["confidence"]
+    return Pool.load(paths.gathered_npz(rd)), conf, meta["sources"]
 
 
 def label(rnd: Round, gathered: Pool, conf: np.ndarray, chosen: np.ndarray) -> Pool:
@@ -310,16 +276,16 @@ def heldout_states(rnd: Round, plan) -> Mixed:
             from ..sim.run import load_plan
             plan = load_plan(rnd.out, rnd.settings, str(rnd.layout_dir / "tasks.yaml"))
         seeds = heldout_seeds(rnd.k, rnd.settings.retrain.heldout_seeds)
-        pools, _ = rollouts(plan, rnd.settings, rnd.model, seeds, 0, rnd.progress)
+        pools, _, _ = rollouts(plan, rnd.settings, rnd.model, seeds, 0, rnd.progress)
         save_npz(paths.heldout_npz(rnd.dir), concat(pools).arrays())
-    return Mixed(rnd.grid, rnd.frame, load_pool(paths.heldout_npz(rnd.dir)))
+    return Mixed(rnd.grid, rnd.frame, Pool.load(paths.heldout_npz(rnd.dir)))
 
 
 def fine_tune(rnd: Round, heldout: Mixed) -> tuple[dict[str, Path], dict, Pool]:
     """4. Fine-tune: every round's selected states so far (aggregated) plus a replay of the original
     training states, one network per trained scenario (core.recipe.networks). Returns (candidate model
     path per scenario, what each network was fine-tuned on, the aggregated states)."""
-    aggregated = concat([load_pool(p) for p in paths.selected_files(rnd.out)])   # every round's so far, this one's too
+    aggregated = concat([Pool.load(p) for p in paths.selected_files(rnd.out)])   # every round's so far, this one's too
     candidates, fine_tuned = {}, {}
     for sc, served in networks(rnd.settings):
         fine_tuned[sc.name], models = fine_tune_network(rnd, sc, served, aggregated, heldout)
@@ -349,6 +315,8 @@ def fine_tune_network(rnd: Round, sc, served: list, aggregated: Pool, heldout: M
     rnd.say(f": fine-tune {sc.name} on {len(part)} retrain + {len(replay)} original states, "
             f"{r.fine_tune_epochs} epochs")
     t_ft = time.perf_counter()
+    if reads_attributes(net):                      # the narrowed states carry no attributes: nothing for the head
+        only_the_head_trains(net, head=False)
     train_scenario(net, train_set, heldout, tcfg, cfg.preset, Checkpoint(paths.checkpoint_pt(sc_dir)), fp,
                    r.fine_tune_epochs, progress=rnd.progress, code=code_sha256("pipeline.stages.retrain"),
                    on_epoch=lambda e, h, t=rnd.topic: rnd.log.progress(t + "/train", e, loss=h["loss"][-1],
@@ -356,6 +324,8 @@ def fine_tune_network(rnd: Round, sc, served: list, aggregated: Pool, heldout: M
                                                                       on_policy_acc=h["holdout_acc"][-1]))
     figures = {"retrain_states": len(part), "original_states": len(replay),
                "seconds": round(time.perf_counter() - t_ft, 1)}
+    if head_learns(rnd) and reads_attributes(net):
+        figures["head"] = fine_tune_head(rnd, sc, net, cfg, tcfg, fp, sc_dir)
     models = {}
     for other in served:
         models[other.name] = paths.scenario_model(rnd.dir, other.name)
@@ -363,6 +333,30 @@ def fine_tune_network(rnd: Round, sc, served: list, aggregated: Pool, heldout: M
                                                   "vehicles": other.vehicles, "fingerprint": fp,
                                                   "trained_on": sc.name, "retrain_round": rnd.k})
     return figures, models
+
+
+def head_learns(rnd: Round) -> bool:
+    """Whether the round's fine-tune trains the promoted networks' attribute head too (retrain.head_epochs, networks
+    that read attributes)."""
+    return bool(rnd.settings.retrain.head_epochs) and any(reads_attributes(n) for n in rnd.model.nets.values())
+
+
+def fine_tune_head(rnd: Round, sc, net, cfg, tcfg, fp: str, sc_dir: Path) -> dict:
+    """The attribute head alone, after the rest of the network's fine-tune (as train's second phase): its scale set
+    to the fine-tuned network's spread, then `retrain.head_epochs` on every round's logged states with attributes
+    so far and a replay with attributes drawn (core.dagger.head_sets), resuming from its own checkpoint."""
+    r, t0 = rnd.settings.retrain, time.perf_counter()
+    logged = concat([Pool.load(p) for p in paths.attributed_files(rnd.out)])
+    train_set, held = head_sets(rnd.grid, rnd.frame, logged, sc, rnd.settings, rnd.k, draws_fresh(rnd.settings.train, cfg.preset))
+    plain = Mixed(rnd.grid, rnd.frame, train_set.pool.take(slice(len(logged), len(logged) + HEAD_STATES)))
+    with torch.no_grad():
+        scale = train_head_alone(net, plain.scores(net, slice(None)), plain.pending)
+    rnd.say(f": its attribute head alone on {len(logged)} logged states with attributes + "
+            f"{len(train_set) - len(logged)} replayed, {r.head_epochs} epochs, in units of {scale:.0f}")
+    history = train_scenario(net, train_set, held, tcfg, cfg.preset, Checkpoint(paths.head_checkpoint(sc_dir)),
+                             fp + " head", r.head_epochs, progress=rnd.progress, code=code_sha256("pipeline.stages.retrain"))
+    return {"logged_states": len(logged), "replayed_states": len(train_set) - len(logged), "scale": scale,
+            "heldout_acc": history["holdout_acc"][-1], "seconds": round(time.perf_counter() - t0, 1)}
 
 
 def measure(rnd: Round, candidates: dict[str, Path], heldout: Mixed) -> dict:
@@ -394,9 +388,13 @@ def measure_scenario(rnd: Round, sc, path: Path, heldout: Mixed) -> dict:
     # the held-out states go to the network that decides them (ModelPolicy: nearest pending count)
     mine = np.flatnonzero(rnd.model.scenario_of((heldout.pool.pending >= 0).sum(1)) == sc.pending)
     part = Mixed(grid, frame, heldout.pool.take(mine))
-    return {"test": m, "incumbent": inc, "model_config": cfg.to_dict(),
-            "on_policy": {"states": len(part), "accuracy": accuracy(net, part),
-                          "incumbent_accuracy": accuracy(inc_net, part)}}
+    out = {"test": m, "incumbent": inc, "model_config": cfg.to_dict(),
+           "on_policy": {"states": len(part), "accuracy": accuracy(net, part),
+                         "incumbent_accuracy": accuracy(inc_net, part)}}
+    if reads_attributes(net) and reads_attributes(inc_net):       # against the extended rule, as evaluate scores it
+        cand, was = (accuracy_by_class(n, grid, frame, sc, settings)["any"] for n in (net, inc_net))
+        out["attributes"] = {"states": cand["states"], "accuracy": cand["accuracy"], "incumbent_accuracy": was["accuracy"]}
+    return out
 
 
 def retrain_card(rnd: Round, decision: dict, ev: dict, sources: list[dict], selected: Pool, aggregated: int) -> dict:

@@ -43,7 +43,7 @@ from ..artifacts.start import start_config
 from ..audit import sha256_file
 from ..audit.codehash import code_sha256
 from ..config import LayoutError
-from ..core.attrhead import N_FEATURES, only_the_head_trains, train_head_alone
+from ..core.attrhead import HEAD_STATES, N_FEATURES, only_the_head_trains, train_head_alone
 from ..core.batching import batchable
 from ..core.draws import HOLDOUT_ATTRIBUTES_ROUND, attribute_labels, augmenter, fresh_states, mix_pairs
 from ..core.learn import (ESTIMATE_BATCHES, accuracy, adapt, batch_size, build_net, fingerprint, layout_ids,
@@ -332,8 +332,6 @@ def save_trained(out: Path, net, cfg, sc, served, fp: str, ids, started: dict | 
                                                         "layout_ids": ids, **extra})
     return names + [sc.name]
 
-
-HEAD_STATES = 1024    # training states whose scores set the scale of an attribute head added to a trained model
 
 
 def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | None, source_ids, epochs: int,
