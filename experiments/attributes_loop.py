@@ -21,7 +21,11 @@ Usage:
                                                                       one line per shift; a rerun skips done ones;
                                                                       --model: the promoted networks of the (one)
                                                                       layout given decide too, as policy "model"
-  python experiments/attributes_loop.py report OUT.jsonl MD            the level and paired tables (markdown)
+  python experiments/attributes_loop.py report OUT.jsonl MD [--charge-to 0.9]
+                                                                      the level and paired tables (markdown);
+                                                                      "pallets/h, recharged" counts the time the
+                                                                      fleet then needs to charge back to
+                                                                      --charge-to (recharged() says how)
 """
 from __future__ import annotations
 
@@ -45,7 +49,8 @@ SHOWN_POLICIES = POLICIES + ("paper", "plain", "model")
 PAIRS = (("oracle", "std"), ("oracle", "opentcs"), ("oracle", "paper"), ("oracle", "plain"), ("model", "oracle"),
          ("model", "paper"))
 SEEDS_FROM = 100
-SHOWN = (("pallets_per_hour", "pallets/h", "{:.1f}"), ("wait_mean_s", "mean wait s", "{:.1f}"),
+SHOWN = (("pallets_per_hour", "pallets/h", "{:.1f}"), ("pallets_per_hour_recharged", "pallets/h, recharged", "{:.1f}"),
+         ("wait_mean_s", "mean wait s", "{:.1f}"),
          ("late_share", "late share", "{:.2%}"), ("late_share_high", "late share, class 1", "{:.2%}"),
          ("wait_mean_high_s", "class-1 wait s", "{:.1f}"), ("stranded", "stranded", "{:.2f}"),
          ("charging_share", "charging share", "{:.2%}"), ("traffic_share", "traffic share", "{:.2%}"))
@@ -125,11 +130,23 @@ def run(args) -> None:
                           summary["cpu_s"], flush=True)
 
 
+def recharged(s: dict, charge_to: float, charge_per_s: float) -> float | None:
+    """pallets/h over the shift plus the time its vehicles then need to charge back to `charge_to` (from their mean
+    state of charge at the end, in vehicle time, chargers free): a policy that ends a shift with emptier batteries
+    moved pallets on charge it still owes the next one. None without batteries."""
+    if s.get("battery_end_mean") is None:
+        return None
+    owed_h = max(0.0, charge_to - s["battery_end_mean"]) / charge_per_s / 3600.0
+    return s["pallets_per_hour"] * s["hours"] / (s["hours"] + owed_h)
+
+
 def report(args) -> None:
     rows = [json.loads(line) for line in Path(args.out).read_text().splitlines() if line.strip()]
+    rate = load_settings(Path(args.out).parent).battery.charge_per_s      # the layouts' default battery
     groups: dict = {}
     for r in rows:
         layout, vehicles, seed, policy = r["key"]
+        r["summary"]["pallets_per_hour_recharged"] = recharged(r["summary"], args.charge_to, rate)
         groups.setdefault((layout, vehicles), {}).setdefault(policy, {})[seed] = r["summary"]
     lines = []
     for (layout, vehicles), by in sorted(groups.items()):
@@ -176,6 +193,7 @@ def main() -> None:
     q = sub.add_parser("report")
     q.add_argument("out")
     q.add_argument("md")
+    q.add_argument("--charge-to", type=float, default=0.9, help="the runs' --charge-to (pallets/h, recharged)")
     args = p.parse_args()
     run(args) if args.cmd == "run" else report(args)
 
