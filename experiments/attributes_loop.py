@@ -13,6 +13,9 @@ Two more policies stand for the paper's rule on the same shifts (`--policies`):
           finish: the extended rule less its due and priority levels.
   plain   the oracle on the same arrivals with the orders and the batteries off: the paper's rule on the
           paper's shifts (no due times, no classes, no charging).
+  noprio  the oracle with `rule.order: [due, traffic, path]`: openTCS's ordering's levels with the aisle traffic
+          in place of its earliest-due level, and no priority class (openTCS orders carry none), to tell the
+          traffic term's share of the difference from the class level's.
 
 Usage:
   python experiments/attributes_loop.py run WORK OUT.jsonl LAYOUT_DIR... [--fleets 8 16] [--seeds 10]
@@ -45,9 +48,9 @@ from pipeline.sim.stats import cell
 from pipeline.stages import ingest, segment
 
 POLICIES = ("std", "oracle", "opentcs")
-SHOWN_POLICIES = POLICIES + ("paper", "plain", "model")
-PAIRS = (("oracle", "std"), ("oracle", "opentcs"), ("oracle", "paper"), ("oracle", "plain"), ("model", "oracle"),
-         ("model", "paper"))
+SHOWN_POLICIES = POLICIES + ("paper", "plain", "noprio", "model")
+PAIRS = (("oracle", "std"), ("oracle", "opentcs"), ("oracle", "paper"), ("oracle", "plain"), ("noprio", "opentcs"),
+         ("model", "oracle"), ("model", "paper"))
 SEEDS_FROM = 100
 SHOWN = (("pallets_per_hour", "pallets/h", "{:.1f}"), ("pallets_per_hour_recharged", "pallets/h, recharged", "{:.1f}"),
          ("wait_mean_s", "mean wait s", "{:.1f}"),
@@ -91,6 +94,9 @@ def policy_setup(name: str, cfg, settings):
     if name == "paper":
         return "oracle", cfg, dataclasses.replace(settings, rule=dataclasses.replace(settings.rule,
                                                                                       order=["traffic", "path"]))
+    if name == "noprio":
+        return "oracle", cfg, dataclasses.replace(settings, rule=dataclasses.replace(settings.rule,
+                                                                                      order=["due", "traffic", "path"]))
     if name == "plain":
         return "oracle", dataclasses.replace(cfg, urgent_share=0.0, priority_share=0.0, battery=False), settings
     return name, cfg, settings
