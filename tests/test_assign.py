@@ -145,6 +145,41 @@ def test_more_vehicles_than_tasks_leaves_the_rest_without_one(served):
     assert sorted(a["task"] or "" for a in got["assignments"]) == ["", "", "T010"] and got["unassigned"] == []
 
 
+def test_with_park_the_vehicles_left_free_are_sent_where_the_simulator_parks_them(served, paper):
+    """`park`: once no task is left, the vehicles without one get the parking cells the simulator's fleet_park gives
+    free vehicles one after the other (core.parking), outside the aisles; demand pulls them toward its slots; off
+    (the layout's default), nothing is parked and the answer is as before."""
+    from pipeline.artifacts.npz import load_regions
+    from pipeline.core.attributes import Hierarchy
+    from pipeline.core.parking import layout_parking, placements
+    client, grid, s, _ = served
+    vehicles = [{"id": f"F{i}", "x": 3.0, "y": 4.0 + i} for i in range(3)]
+    plain = client.post("/v1/assign", json={"vehicles": vehicles, "pending": ["T010"]}).json()
+    assert all("park" not in a for a in plain["assignments"])
+    got = client.post("/v1/assign", json={"vehicles": vehicles, "pending": ["T010"], "park": True}).json()
+    parked = [a for a in got["assignments"] if a["task"] is None]
+    assert len(parked) == 2 and all("park" in a for a in parked) and "park" not in next(
+        a for a in got["assignments"] if a["task"] == "T010")
+    layout, artifacts = paper
+    cand, d_cand = layout_parking(grid, load_regions(artifacts / layout.name), Hierarchy(grid, s).dock_cells)
+    want = [int(cand[j]) for j in placements(np.ones(len(grid.task_ids)), np.full(len(grid.task_ids), np.inf), d_cand, 2)]
+    w = grid.shape[1]
+    assert [a["park"]["cell"][0] * w + a["park"]["cell"][1] for a in parked] == want
+    regions = load_regions(artifacts / layout.name).ravel()
+    assert all(regions[c] < 0 for c in want)                               # outside the aisles
+    # a heavy demand at one slot pulls the first vehicle to the candidate nearest it
+    slot = grid.task_ids.index("T030")
+    pulled = client.post("/v1/assign", json={"vehicles": vehicles[:1], "park": True, "demand": {"T030": 1e6}}).json()
+    cell = pulled["assignments"][0]["park"]["cell"]
+    assert cell[0] * w + cell[1] == int(cand[np.argmin(d_cand[slot])])
+    # the log's message validates against the schema, the parking cell in it
+    logs = served[3]
+    client.app.state.decision_log.close()
+    logged = [m for f in sorted(logs.glob(log_pattern())) for m in read_log(f)["messages"].get("/assignments", [])]
+    jsonschema.validate(logged[-1], ASSIGNMENT)
+    assert logged[-1]["request"]["park"] is True and logged[-1]["assignments"][0]["park"]["cell"] == cell
+
+
 V = {"id": "F1", "x": 3.0, "y": 10.0}
 
 
@@ -160,6 +195,8 @@ V = {"id": "F1", "x": 3.0, "y": 10.0}
     ({"vehicles": [{**V, "x": 500.0}], "pending": ["T001"]}, "body.vehicles[0]", "operating area"),
     ({"vehicles": [{**V, "held_s": -1}], "pending": ["T001"]}, "body.vehicles[0].held_s", "greater than"),
     ({"vehicles": [V], "pending": ["T001"], "fleet": 2}, "body.fleet", "Extra inputs"),
+    ({"vehicles": [V], "pending": ["T001"], "demand": {"T999": 1.0}}, "body.demand.T999", "unknown task"),
+    ({"vehicles": [V], "pending": ["T001"], "demand": {"T001": -1.0}}, "body.demand.T001", "greater than"),
     ([V], "body", "expected an assignment request object"),
 ])
 def test_a_bad_request_is_refused_naming_its_field_and_logs_nothing(served, body, field, words):

@@ -14,7 +14,7 @@ import pytest
 
 from test_simulate import floor_plan, shift, single_lane_plan, trace
 from pipeline.config import LayoutError
-from pipeline.sim import fleet, planner
+from pipeline.sim import fleet
 
 DEFAULTS = Path(__file__).parent / "fixtures" / "sim_default_shifts.json"
 MODES = {"batch": {"fleet_batch": True}, "reassign": {"fleet_reassign": True}, "park": {"fleet_park": True},
@@ -152,11 +152,15 @@ def test_a_task_taken_from_a_vehicle_does_not_go_back_within_the_hysteresis():
     assert f.task == [0, 1] and f.pending == [2] and f.trace.reassigned[1:] == [(1.5, 1, 0, 1), (1.5, 0, 1, 0)]
 
 
-def test_parking_waits_outside_the_aisles_and_shortens_the_wait(plan):
+def test_parking_waits_outside_the_aisles_and_shortens_the_wait(plan, paper):
     """One vehicle at a low rate: it parks on candidate cells outside the aisles, drives more, and tasks wait
     less for it than when it waits at the dock."""
-    cells = planner.parking_cells(plan)
+    from pipeline.core.parking import layout_parking, parking_cells
+    cells = parking_cells(plan.aisle, plan.nbr, plan.start_cells, plan.dock_cells)
     assert len(cells) and (plan.aisle[cells] < 0).all() and set(plan.dock_cells) <= set(cells)
+    from pipeline.artifacts.npz import load_regions
+    layout, artifacts = paper                        # the service's candidates, from the layout's files
+    assert np.array_equal(layout_parking(plan.grid, load_regions(artifacts / layout.name), plan.dock_cells)[0], cells)
     waits = {}
     for name, extra in (("rule", {}), ("park", {"fleet_park": True})):
         cfg = shift(hours=2.0, rate=20.0, vehicles=1, scene_seconds=5.0, **extra)

@@ -139,3 +139,25 @@ def path_table(area: np.ndarray, cell_size: float, pick: np.ndarray, progress: b
         bar.update(len(d))
     bar.close()
     return DistTable(codes, unit, cols)
+
+
+# Grid moves (row, col): the four straight ones first, so an exact tie on a path prefers a straight move.
+OFFSETS = ((-1, 0), (1, 0), (0, -1), (0, 1), (-1, -1), (-1, 1), (1, -1), (1, 1))
+
+
+def neighbours(area: np.ndarray, cell_size: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 8) neighbour flat index (-1: no move) and (N, 8) move length in metres (inf: no move), N = H*W.
+    The same moves as core.distances.move_graph: 4-moves, and diagonals only when both side cells are drivable."""
+    h, w = area.shape
+    pad = np.pad(area, 1)                                    # False outside the grid
+    r, c = np.divmod(np.arange(h * w), w)
+    nbr = np.full((h * w, 8), -1, np.int64)
+    step = np.full((h * w, 8), np.inf)
+    for k, (dr, dc) in enumerate(OFFSETS):
+        ok = area & pad[1 + dr:h + 1 + dr, 1 + dc:w + 1 + dc]
+        if dr and dc:                                        # no corner cutting
+            ok &= pad[1 + dr:h + 1 + dr, 1:w + 1] & pad[1:h + 1, 1 + dc:w + 1 + dc]
+        ok = ok.ravel()
+        nbr[ok, k] = (r[ok] + dr) * w + c[ok] + dc
+        step[ok, k] = cell_size * (math.sqrt(2) if dr and dc else 1.0)
+    return nbr, step

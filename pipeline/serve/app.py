@@ -36,11 +36,12 @@ from pydantic import BaseModel, ConfigDict, Field, TypeAdapter, ValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from ..artifacts import paths
-from ..artifacts.npz import load_layout
+from ..artifacts.npz import load_layout, load_regions
 from ..artifacts.paths import artifacts_of
 from ..artifacts.policy import ensure_derived
 from ..config import load_settings
 from ..core.attributes import Hierarchy
+from ..core.parking import layout_parking
 from ..core.policy import StateError, requests_of
 from .assign import EXPECTED, assign
 from .dispatch import answers, model_decisions
@@ -197,6 +198,7 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
     ensure_derived(layout_dir, art, settings)
     grid = load_layout(paths.layout_npz(art))
     rule = Hierarchy(grid, settings).warm()   # the chargers' distances before the first request
+    parking = layout_parking(grid, load_regions(art), rule.dock_cells)     # POST /v1/assign's parking cells
     watch = ModelWatch(art, grid, paths.promoted_dir(art), check_seconds)
     dlog = DecisionLog(log_dir or paths.logs_dir(art), {"layout_dir": str(layout_dir), "artifacts": str(art),
                                                         "rotate_decisions": rotate_decisions,
@@ -219,7 +221,7 @@ def create_app(layout_dir: Path, artifacts_root: Path = Path("artifacts"), log_d
 
     @app.post("/v1/assign")
     def fleet_assign(body: Any = Body(..., description="vehicles, pending, destinations")):
-        return assign(body, grid, settings, dlog, counts)
+        return assign(body, grid, settings, dlog, counts, parking)
 
     @app.get("/v1/health")
     def health():

@@ -5,17 +5,22 @@ from the network: the network learns to decide one free vehicle at a time.
 
 Request:  {"vehicles": [{"id": "F1", "x": 3.0, "y": 4.5},
                         {"id": "F2", "x": 9.0, "y": 1.0, "task": "T004", "held_s": 42.0}],
-           "pending": ["T001", "T007"], "destinations": ["T020"]}
+           "pending": ["T001", "T007"], "destinations": ["T020"], "park": true, "demand": {"T001": 3}}
           A vehicle with `task` drives empty to that task's pick (not started). Once `held_s` (seconds since its
           task last changed; default: long ago) reaches simulate.fleet_hysteresis_s it is in the matching with
           its task, which stays assigned (to whichever vehicle reaches it soonest) and is worth fleet_hysteresis_s
           to keep; before that it keeps its task. `destinations`: the picks of vehicles not in the request
-          (loaded, picking), for the aisle term, as /v1/dispatch's.
+          (loaded, picking), for the aisle term, as /v1/dispatch's. `park` (default simulate.fleet_park): once no
+          task is left unassigned, the free vehicles left without one are sent to parking cells (core/parking.py,
+          the simulator's `fleet_park`), one after the other in the request's order, each where it most lowers the
+          demand-weighted path distance from the slots to the nearest of them; `demand`: a weight per task id
+          (its recent arrivals, say) over the 1 every slot has.
 Answer:   {"assignments": [{"vehicle": "F1", "task": "T007", "aisle": "A2", "tisa": 1, "path_m": 11.2,
                             "vehicle_cell": [row, col]}, {"vehicle": "F2", "task": null, ...}],
            "reassigned": [{"vehicle": "F2", "from": "T004", "to": null}], "unassigned": ["T009"], "latency_ms": 0.4}
-          one entry per vehicle in the request's order (task null: nothing for it), tisa 1 + the other vehicles
-          heading to the aisle once the answer is carried out; `reassigned`: every vehicle whose task changed.
+          one entry per vehicle in the request's order (task null: nothing for it; with `park`, such a vehicle's
+          "park": {"x", "y", "cell": [row, col]}), tisa 1 + the other vehicles heading to the aisle once
+          the answer is carried out; `reassigned`: every vehicle whose task changed.
 Logged:   one /assignments message (pipeline.Assignment) per request in the service's decision log.
 
 The matching weighs path time and aisles only, so the orders' attributes and batteries are refused here
@@ -24,12 +29,14 @@ The matching weighs path time and aisles only, so the orders' attributes and bat
 from __future__ import annotations
 
 import time
+from typing import Annotated
 
 import numpy as np
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from ..core.matching import Problem, solve
+from ..core.parking import placements
 from .errors import pydantic_errors, refused
 
 MAX_VEHICLES = 1024      # vehicles per request: a matching of more is refused rather than holding the service
@@ -51,6 +58,10 @@ class AssignRequest(BaseModel):
     vehicles: list[FleetVehicle] = Field(min_length=1, max_length=MAX_VEHICLES)
     pending: list[str] = Field(default_factory=list, description="task ids from tasks.yaml, waiting for a vehicle")
     destinations: list[str] = Field(default_factory=list, description="picks of vehicles not in the request")
+    park: bool | None = Field(None, description="send the free vehicles left without a task to parking cells "
+                                                "(default simulate.fleet_park)")
+    demand: dict[str, Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]] = Field(
+        default_factory=dict, description="task id -> weight of its slot in choosing parking cells (added to 1)")
 
 
 def attribute_fields(body: dict) -> list[tuple[str, str]]:
@@ -81,6 +92,8 @@ def ids_checked(req: AssignRequest, slot_of: dict) -> list[tuple[str, str]]:
             errors.append((field, f"task {t!r} is also {seen[t]}; expected each task in one place"))
         else:
             seen[t] = field
+    errors += [(f"body.demand.{t}", f"unknown task {t!r}; expected ids from tasks.yaml") for t in req.demand
+               if t not in slot_of]
     for i, v in enumerate(req.vehicles):
         if v.id in names:
             errors.append((f"body.vehicles[{i}].id", f"vehicle {v.id!r} twice; expected distinct ids"))
@@ -111,14 +124,17 @@ def checked(body, grid, reach: float) -> tuple[AssignRequest | None, np.ndarray 
     return (None if errors else req), cells, slot_of, errors
 
 
-def assign(body, grid, settings, dlog, counts) -> JSONResponse:
-    """POST /v1/assign: the request checked, matched, answered and logged."""
+def assign(body, grid, settings, dlog, counts, parking: tuple[np.ndarray, np.ndarray]) -> JSONResponse:
+    """POST /v1/assign: the request checked, matched (and the vehicles left free parked: `parking`, the layout's
+    core.parking.layout_parking), answered and logged."""
     req, cells, slot_of, errors = checked(body, grid, settings.reach)
     if errors:
         counts.refused()
         return refused(errors)
     t0 = time.perf_counter()
     answer = matched(grid, settings.simulate, req, cells, slot_of)
+    if (settings.simulate.fleet_park if req.park is None else req.park) and not answer["unassigned"]:
+        parked(grid, req, answer["assignments"], slot_of, parking)
     answer["latency_ms"] = round(1000 * (time.perf_counter() - t0), 3)
     dlog.write([{"request": req.model_dump(exclude_none=True), **answer, "source": "serve"}],
                "/assignments", "pipeline.Assignment")
@@ -160,3 +176,19 @@ def matched(grid, sim, req: AssignRequest, cells: np.ndarray, slot_of: dict) -> 
             "reassigned": [{"vehicle": vs[i].id, "from": vs[i].task, "to": out[i]["task"]}
                            for i in drivers if out[i]["task"] != vs[i].task],
             "unassigned": [t for t in req.pending if t not in taken]}
+
+
+def parked(grid, req: AssignRequest, out: list[dict], slot_of: dict, parking: tuple[np.ndarray, np.ndarray]) -> None:
+    """Give each entry of `out` without a task a parking cell (core.parking.placements, in the request's order)."""
+    free = [i for i, e in enumerate(out) if e["task"] is None]
+    if not free:
+        return
+    cand, d_cand = parking
+    weights = np.ones(len(grid.task_ids))
+    for t, w in req.demand.items():
+        weights[slot_of[t]] += w
+    w_ = grid.shape[1]
+    for i, j in zip(free, placements(weights, np.full(len(weights), np.inf), d_cand, len(free))):
+        cell = int(cand[j])
+        x, y = grid.cell_centres(np.array([cell]))[0]
+        out[i]["park"] = {"x": round(float(x), 3), "y": round(float(y), 3), "cell": [cell // w_, cell % w_]}

@@ -17,7 +17,7 @@ reassign (fleet_reassign) when a task arrives or a vehicle becomes free, the mat
                           goes back to a vehicle within that time. A vehicle left without a task is free: it ends
                           its cell move, then waits, parks or takes the next task.
 park (fleet_park)         a free vehicle with nothing pending drives to a parking cell: among the cells outside the
-                          aisles next to an aisle (mouths) and the docks (at most PARK_CANDIDATES, evenly thinned),
+                          aisles next to an aisle (mouths) and the docks (core/parking.py: at most 64, evenly thinned),
                           the one that most lowers the arrival-weighted path distance from the slots to the
                           nearest free vehicle (weights: tasks arrived at each slot in this shift, plus one). The
                           choice among pending tasks stays the policy's, or the matching's.
@@ -41,10 +41,8 @@ import numpy as np
 
 from ..config import LayoutError, Simulate
 from ..core.matching import JUST_IN_TIME_S, Problem, solve
+from ..core.parking import parking_cells, placements
 from .summary import IDLE, PICKING, TO_PICK
-
-PARK_CANDIDATES = 64     # parking cells considered: enough for a mouth per aisle end on the floors measured
-
 
 def planner_on(cfg: Simulate) -> bool:
     """Whether any fleet_* setting asks for the planner."""
@@ -57,24 +55,6 @@ def planner_figures(tr, cfg: Simulate) -> dict:
     if not planner_on(cfg):
         return {}
     return {"reassignments": len(tr.reassigned), "reassigned_to_none": sum(1 for r in tr.reassigned if r[3] < 0)}
-
-
-def parking_cells(plan, most: int = PARK_CANDIDATES) -> np.ndarray:
-    """(C,) flat cells a free vehicle may wait on: outside the aisles, next to an aisle cell (a mouth), and the
-    docks; evenly thinned to `most` (in flat order)."""
-    outside = np.zeros(len(plan.aisle), bool)
-    outside[plan.start_cells] = plan.aisle[plan.start_cells] < 0
-    touches = ((plan.nbr >= 0) & (plan.aisle[np.maximum(plan.nbr, 0)] >= 0)).any(axis=1)
-    cells = np.union1d(np.flatnonzero(outside & touches), plan.dock_cells)
-    if len(cells) > most:
-        cells = cells[np.unique(np.linspace(0, len(cells) - 1, most).round().astype(np.int64))]
-    return cells
-
-
-def best_parking(weights: np.ndarray, cover: np.ndarray, d_cand: np.ndarray) -> int:
-    """Column of d_cand (S, C) metres that most lowers sum_s weights[s] * min(cover[s], d) (cover: (S,) metres
-    from each slot to the nearest free vehicle already placed, inf: none)."""
-    return int(np.argmin((weights[:, None] * np.minimum(cover[:, None], d_cand)).sum(axis=0)))
 
 
 class Planner:
@@ -101,7 +81,8 @@ class Planner:
         self.arrivals = np.zeros(len(grid.task_ids))    # tasks arrived per slot, this shift
         self.parked: dict[int, int] = {}             # free vehicle -> the parking cell it was sent to
         if cfg.fleet_park:
-            self.cand = parking_cells(fleet.plan)
+            plan = fleet.plan
+            self.cand = parking_cells(plan.aisle, plan.nbr, plan.start_cells, plan.dock_cells)
             slots = np.arange(len(grid.task_ids))
             self.d_cand = np.asarray(grid.dist[slots[:, None], self.cand[None, :]], np.float64)   # (S, C) metres
 
@@ -201,9 +182,7 @@ class Planner:
         cover = (np.asarray(grid.dist[slots[:, None], np.array(placed, np.int64)[None, :]], np.float64).min(axis=1)
                  if placed else np.full(len(slots), np.inf))
         out = []
-        for v in todo:
-            j = best_parking(self.arrivals + 1.0, cover, self.d_cand)
-            cover = np.minimum(cover, self.d_cand[:, j])
+        for v, j in zip(todo, placements(self.arrivals + 1.0, cover, self.d_cand, len(todo))):
             cell = self.parked[v] = int(self.cand[j])
             if cell != f.where(v):
                 f.target[v] = f.plan.site_target(cell)
