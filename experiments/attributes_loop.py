@@ -19,7 +19,7 @@ Two more policies stand for the paper's rule on the same shifts (`--policies`):
 
 Usage:
   python experiments/attributes_loop.py run WORK OUT.jsonl LAYOUT_DIR... [--fleets 8 16] [--seeds 10]
-                                        [--hours 4] [--share 0.8] [--model PROMOTED]
+                                        [--hours 4] [--share 0.8] [--model PROMOTED] [--charge-resume SOC]
                                         [--policies std oracle opentcs]
                                                                       one line per shift; a rerun skips done ones;
                                                                       --model: the promoted networks of the (one)
@@ -117,7 +117,8 @@ def run(args) -> None:
             model = load_policy(work / "artifacts" / folder.name, plan.grid, Path(args.model))
         base = dataclasses.replace(settings.simulate, hours=args.hours, scene_seconds=0.0, urgent_share=0.2,
                                    priority_share=0.2, battery=True, battery_start=list(args.battery_start),
-                                   charge_to=args.charge_to, vehicles_per_charger=args.per_charger)
+                                   charge_to=args.charge_to, vehicles_per_charger=args.per_charger,
+                                   charge_resume=args.charge_resume)
         for vehicles in args.fleets:
             cfg = dataclasses.replace(base, vehicles=vehicles)
             cfg = dataclasses.replace(cfg, task_rate_per_hour=round(args.share * capacity_per_hour(plan, cfg), 1))
@@ -192,6 +193,7 @@ def main() -> None:
     r.add_argument("--share", type=float, default=0.8)
     r.add_argument("--battery-start", type=float, nargs=2, default=[0.4, 0.8])
     r.add_argument("--charge-to", type=float, default=0.9)
+    r.add_argument("--charge-resume", type=float, help="simulate.charge_resume (default none: charge to --charge-to)")
     r.add_argument("--model", help="a promoted folder of the layout given: its networks decide too")
     r.add_argument("--per-charger", type=int, default=2)
     r.add_argument("--policies", nargs="*", default=list(POLICIES), choices=SHOWN_POLICIES[:-1],

@@ -306,6 +306,7 @@ COMMANDS = (
         setting("--priority-share", "simulate.priority_share", type=float),
         setting("--urgent-share", "simulate.urgent_share", type=float),
         setting("--battery", "simulate.battery", type=on_off, metavar="on|off"),
+        setting("--charge-resume", "simulate.charge_resume", type=float, metavar="SOC"),
         arg("--compare", action="store_true", help="every policy over seeds -> sim/compare.md, compare.png"),
         arg("--sweep", action="store_true", help="std vs oracle over task rates x fleet sizes -> sim/sweep.md"),
         setting("--seeds", "simulate.seeds", type=int), RAY), _simulate),

@@ -149,6 +149,21 @@ def test_a_full_charger_queues_and_the_charge_stops_at_charge_to():
     assert [c[5] for c in tr.charges] == [pytest.approx(51.5)] * 2 and s["stranded"] == 0
 
 
+def test_with_charge_resume_a_charging_vehicle_leaves_for_a_task_once_it_can_finish_it():
+    """simulate.charge_resume (openTCS's "sufficiently recharged"): the oracle's vehicle of the test above plugs in
+    at 0.5 s with 0.29; at 0.7, 41 s later, it is asked again, takes F (from the charger 0.50, and the 0.1 reserve)
+    and leaves: 24 m to F, the pick, 25 m back, the drop, and 0.21 left. With 0.5, below what F needs, the rule
+    keeps it charging until it can finish F (0.60, 31 s after it plugged in)."""
+    plan = corridor()
+    tr, s = run(plan, settings_of(charge_resume=0.7), "oracle", [(5, 0)], ["F"], battery=[0.30])
+    assert tr.charges == [[0, 0, 0.0, pytest.approx(0.5), pytest.approx(0.5), pytest.approx(41.5)]]
+    assert tr.dropped[0] == pytest.approx(41.5 + 12 + 30 + 25 / 1.5 + 20)
+    assert tr.battery_end[0] == pytest.approx(0.7 - 0.49) and s["charging_s"] == pytest.approx(41.0)
+    tr, s = run(plan, settings_of(charge_resume=0.5), "oracle", [(5, 0)], ["F"], battery=[0.30])
+    assert len(tr.charges) == 1 and 31.5 - 1e-6 <= tr.charges[0][5] <= 32.0 + 1e-6
+    assert tr.battery_end[0] >= 0.60 - 0.49 - 1e-9 and s["stranded"] == 0
+
+
 def test_a_vehicle_that_cannot_finish_even_when_full_rests_until_the_next_arrival():
     """charge_to 0.4 leaves the oracle's vehicle below what F needs (0.51 + the 0.1 reserve): it charges once
     to 0.4, is sent again, does not go (it is at charge_to already) and idles; the shift still ends."""

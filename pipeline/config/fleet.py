@@ -156,6 +156,10 @@ class Simulate:
     """each vehicle's state of charge at the start of the shift, [low, high], drawn uniformly per vehicle"""
     charge_to: Fraction = 1.0
     """a vehicle sent to charge charges until this state of charge, then is free"""
+    charge_resume: Fraction | None = None
+    """a charging vehicle may leave its charger for a task once its state of charge is at least this (openTCS's
+    "sufficiently recharged"): while tasks wait it is asked as a free vehicle is, and one the rule still sends to
+    charge (or a battery-blind policy gives no task) keeps charging; null: it charges to charge_to"""
     vehicles_per_charger: PositiveInt = 1
     """vehicles one charger charges at a time; one that finds it full waits at it, in order of arrival"""
     fleet_batch: Flag = False

@@ -266,7 +266,9 @@ class Fleet:
         """The vehicles given a target now: free ones ask the policy in vehicle order, or the planner decides."""
         if self.planner is not None:
             return self.planner.decide(t)
-        return [v for v in range(len(self.cell)) if self.phase[v] == IDLE and self.pending and self.dispatch(v, t)]
+        resumable = self.energy.resumable if self.energy is not None else (lambda v, t: False)
+        return [v for v in range(len(self.cell)) if (self.phase[v] == IDLE or (self.phase[v] == CHARGING and resumable(v, t)))
+                and self.pending and self.dispatch(v, t)]
 
     def dispatch(self, v: int, t: float) -> bool:
         """Vehicle v asks the policy; False when it stays idle (sent to charge when full: orders.py)."""
@@ -279,14 +281,21 @@ class Fleet:
         if not self.with_attrs:
             slot = self.policy(self.cell[v], pending, dest, self.rng_policy)
         else:
-            battery = self.energy.level[v] if self.energy is not None else math.nan
+            battery = self.energy.now(v, t) if self.energy is not None else math.nan
             attrs = state_attributes(tr, self.pending, t, battery)
             slot = self.policy(self.cell[v], pending, dest, self.rng_policy, attrs)
+            if slot < 0 and self.phase[v] == CHARGING:               # charging already: it stays
+                return False
             if slot < 0:                                             # a charge answer
                 target = self.energy.send(v, -1 - slot, t)
                 if target >= 0:
                     self.phase[v], self.target[v] = TO_CHARGER, target
                 return target >= 0
+        if self.phase[v] == CHARGING:                                # simulate.charge_resume: it leaves its charger
+            u, until = self.energy.done(v, t, early=True)
+            self.until[v] = math.inf
+            if u >= 0:
+                self.until[u] = until
         k = self.pending.pop(int(np.flatnonzero(pending == slot)[0]))
         chosen = self.plan.grid.task_aisle[slot]
         tr.tisa.append(1 + int((self.plan.grid.task_aisle[dest] == chosen).sum()))

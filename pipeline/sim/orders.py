@@ -14,7 +14,8 @@ with a pallet; each pick and each drop takes `drain_per_lift` when it starts. A 
 on the way or at a lift, is stranded: it stops where it is for the rest of the shift (on a cell, or part-way
 into the next one, which it keeps holding), and its task, if any, stays unserved. The policy sees the battery in
 its state; a charge answer (a negative choice, core.attributes.charger_of) sends the vehicle empty to that
-charger, where it charges at `battery.charge_per_s` up to `charge_to` and is free again. A charger charges
+charger, where it charges at `battery.charge_per_s` up to `charge_to` and is free again (with `charge_resume`, it
+may leave for a task from that state of charge on). A charger charges
 `vehicles_per_charger` vehicles at a time; the others wait at it in order of arrival. A vehicle sent to charge
 that is already at `charge_to` (the rule finds no task it could finish even so) does not go; it idles until the
 next task arrives.
@@ -140,11 +141,25 @@ class Energy:
         self.plugged[charge[1]].append(v)
         return t + max(0.0, self.cfg.charge_to - self.level[v]) / self.battery.charge_per_s
 
-    def done(self, v: int, t: float) -> tuple[int, float]:
-        """Vehicle v's charge ended at t: (the vehicle that plugs in now, s its charge ends), or (-1, inf)."""
+    def now(self, v: int, t: float) -> float:
+        """Vehicle v's state of charge at t: while it is plugged in, with what its charger has added since."""
+        if self.session[v] < 0 or v not in self.plugged[self.trace.charges[self.session[v]][1]]:
+            return self.level[v]
+        added = (t - self.trace.charges[self.session[v]][4]) * self.battery.charge_per_s
+        return max(self.level[v], min(self.cfg.charge_to, self.level[v] + added))
+
+    def resumable(self, v: int, t: float) -> bool:
+        """Whether vehicle v is plugged in at or above simulate.charge_resume (it may be given a task)."""
+        r = self.cfg.charge_resume
+        return r is not None and self.session[v] >= 0 and self.now(v, t) >= r - STRANDED_BELOW and \
+            v in self.plugged[self.trace.charges[self.session[v]][1]]
+
+    def done(self, v: int, t: float, early: bool = False) -> tuple[int, float]:
+        """Vehicle v's charge ended at t (`early`: it leaves for a task, at what it has reached): (the vehicle that
+        plugs in now, s its charge ends), or (-1, inf)."""
         charge = self.trace.charges[self.session[v]]
         charge[5] = t
-        self.level[v] = max(self.level[v], self.cfg.charge_to)
+        self.level[v] = self.now(v, t) if early else max(self.level[v], self.cfg.charge_to)
         self.session[v] = -1
         c = charge[1]
         self.plugged[c].remove(v)

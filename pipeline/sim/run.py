@@ -275,7 +275,8 @@ def orders_words(cfg) -> str:
     parts = ([f"{cfg.priority_share:.0%} class 1"] if cfg.priority_share else []) + (
         [f"{cfg.urgent_share:.0%} due in {lo:g}-{hi:g} s"] if cfg.urgent_share else []) + (
         [f"docks {', '.join(f'{d} {x:.0%}' for d, x in cfg.dock_shares.items())}"] if cfg.dock_shares else []) + (
-        [f"batteries from {cfg.battery_start[0]:g}-{cfg.battery_start[1]:g}, charged to {cfg.charge_to:g}"]
+        [f"batteries from {cfg.battery_start[0]:g}-{cfg.battery_start[1]:g}, charged to {cfg.charge_to:g}"
+         + (f" (a task from {cfg.charge_resume:g} on)" if cfg.charge_resume is not None else "")]
         if cfg.battery else [])
     return "".join(f", {p}" for p in parts)
 
