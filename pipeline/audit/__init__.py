@@ -356,7 +356,8 @@ def decision_logs(given: list) -> list[Path]:
         if p.is_dir():
             found = sorted(p.rglob(log_pattern()))
             if not found:
-                raise LayoutError(f"{p}: no {log_pattern()} files; expected decision logs (MCAP with a /decisions topic)")
+                raise LayoutError(f"{p}: no {log_pattern()} files; expected decision logs (MCAP with a /decisions "
+                                  "topic)")
             files += found
         elif p.is_file():
             files.append(p)

@@ -342,7 +342,8 @@ def head_sets(grid, frame, logged: Pool, sc, settings, k: int, over_mixes: bool)
     by the extended rule's whole order; held out, train.holdout fresh states of the scenario with their own draws."""
     rule, replay = head_rule(grid, settings), replay_pool(grid, sc, settings, k, over_mixes)
     train = concat([logged, with_drawn_attributes(replay, grid, settings, k, "head_replay")])
-    held = pool_of_states(draw(grid, sc, settings.train.holdout, settings.seed, "attributes", HEAD_HELDOUT_ROUND + k), -1)
+    held = pool_of_states(draw(grid, sc, settings.train.holdout, settings.seed, "attributes",
+                               HEAD_HELDOUT_ROUND + k), -1)
     depth = max(s.pending for s in settings.scenarios)
     return (Mixed(grid, frame, train, depth, rule),
             Mixed(grid, frame, with_drawn_attributes(held, grid, settings, k, "head_heldout"), depth, rule))
@@ -381,7 +382,8 @@ def scenario_gate(sc, e: dict, settings) -> tuple[list[dict], list[dict]]:
         result += on_policy_checks(op["accuracy"], op["incumbent_accuracy"], op["states"], settings)
     if e.get("attributes"):          # a network that reads attributes: against the extended rule, as evaluate scores it
         a = e["attributes"]
-        result += on_policy_checks(a["accuracy"], a["incumbent_accuracy"], a["states"], settings, "attributes_vs_promoted")
+        result += on_policy_checks(a["accuracy"], a["incumbent_accuracy"], a["states"], settings,
+                                   "attributes_vs_promoted")
         g, need = gain({"states": op["states"], "accuracy_pending": op["accuracy"]},
                        {"states": op["states"], "accuracy_pending": op["incumbent_accuracy"]}, z)
         gains.append({"scenario": sc.name, "set": "on_policy", "gain": op["accuracy"] - op["incumbent_accuracy"],

@@ -81,7 +81,8 @@ def floor_parts(grid: Layout, frame: Frame, seed: int, dist_scale: float | None,
         p, v = pairs[int(rng.integers(len(pairs)))]
         sc = mix_scenario(TEST_SCENARIOS[1], len(grid.task_ids), p, v)
         drawn = draw(grid, sc, batch, seed, "train", epoch * 4096 + j)
-        out.append(batchable(frame, drawn, grid, dist_scale, labels and labels(drawn, sc, "train_attributes", epoch * 4096 + j)))
+        extra = labels and labels(drawn, sc, "train_attributes", epoch * 4096 + j)
+        out.append(batchable(frame, drawn, grid, dist_scale, extra))
     return out
 
 

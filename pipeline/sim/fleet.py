@@ -267,8 +267,9 @@ class Fleet:
         if self.planner is not None:
             return self.planner.decide(t)
         resumable = self.energy.resumable if self.energy is not None else (lambda v, t: False)
-        return [v for v in range(len(self.cell)) if (self.phase[v] == IDLE or (self.phase[v] == CHARGING and resumable(v, t)))
-                and self.pending and self.dispatch(v, t)]
+        asked = [v for v in range(len(self.cell))
+                 if self.phase[v] == IDLE or (self.phase[v] == CHARGING and resumable(v, t))]
+        return [v for v in asked if self.pending and self.dispatch(v, t)]
 
     def dispatch(self, v: int, t: float) -> bool:
         """Vehicle v asks the policy; False when it stays idle (sent to charge when full: orders.py)."""

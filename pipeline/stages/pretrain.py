@@ -3,8 +3,8 @@
 Reads:  OUT/layout.yaml (optional: sections pretrain and train), and any real layout folders given with
         --heldout (scored zero-shot, never trained on)
 Writes: OUT/floors/{train,heldout}-<seed>/ (each a synth layout folder, drawn once and reused on a rerun),
-        OUT/checkpoint.pt (after every epoch: a killed run resumes; OUT/head-checkpoint.pt the head's), OUT/model.pt
-        (the shared weights, the attribute head's too, and their ModelConfig), OUT/card.json (the floors' seeds, the ranges, the held-out floors' accuracy,
+        OUT/checkpoint.pt (after every epoch: a killed run resumes; OUT/head-checkpoint.pt the head's),
+        OUT/model.pt (the shared weights, the attribute head's too, and their ModelConfig), OUT/card.json (the floors' seeds, the ranges, the held-out floors' accuracy,
         time, peak memory, the model's SHA-256), OUT/report.md, OUT/logs/pretrain-*.mcap.
 
 The floors are drawn by pipeline.synth.draws from settings pretrain.ranges, built into grids and aisle
@@ -35,8 +35,8 @@ from ..config import LayoutError, Pretrain, load_settings
 from ..core.learn import fingerprint, seed_text
 from ..core.metrics import accuracy_by_class
 from ..core.model import GATE_BIAS, ModelConfig, n_params
-from ..core.pretrain import (TEST_SCENARIOS, Floor, add_head, epoch_parts, floor_parts, head_parts, make_floor, pretrain,
-                             shared_state)
+from ..core.pretrain import (TEST_SCENARIOS, Floor, add_head, epoch_parts, floor_parts, head_parts, make_floor,
+                             pretrain, shared_state)
 from ..core.progress import bar as progress_bar
 from ..core.states import frame_of
 from ..synth import write as synth_write

@@ -11,10 +11,11 @@ One round: gather states (the logged decisions' states, or the promoted model's 
 least confident (softmax margin of the two best pending tasks) plus a `random_share`, or a uniform
 draw (`select: random`), both among the states with a choice (a state with one pending task carries
 no gradient, so labelling it is wasted); label them with the oracle; fine-tune the promoted weights
-on every round's selected states so far plus `replay` of the original training states (a network that reads attributes:
-its attribute head then alone, `head_epochs`, on the logged states with attributes, whole, labelled by the extended
-rule, plus as many replayed ones with attributes drawn); evaluate on the standard test
-states (and, reading attributes, on states with them against the extended rule) and on held-out on-policy states (roll-outs of the promoted model on other seeds); gate: every
+on every round's selected states so far plus `replay` of the original training states (a network that
+reads attributes: its attribute head then alone, `head_epochs`, on the logged states with attributes,
+whole, labelled by the extended rule, plus as many replayed ones with attributes drawn); evaluate on the
+standard test states (reading attributes, also on states with them, against the extended rule) and on
+held-out on-policy states (roll-outs of the promoted model on other seeds); gate: every
 bar of the gate stage, no regression beyond noise on either set, and a gain beyond `improve_z` paired
 standard errors on at least one (a tie on both is never promoted); promote.
 
@@ -60,7 +61,8 @@ from ..core.states import frame_of
 
 # ---------------------------------------------------------------- gathering
 
-def read_logs(files: list[Path], grid, settings, named: set, whole: bool = False) -> tuple[list[Pool], list[dict], list[Pool]]:
+def read_logs(files: list[Path], grid, settings, named: set,
+              whole: bool = False) -> tuple[list[Pool], list[dict], list[Pool]]:
     """(pools, sources, with `whole` the states with attributes whole: core.dagger.pool_from_decisions) of every
     log's decisions. A file named on the command line without decisions is an error; one found in a folder (a
     stage's audit log) is skipped."""
