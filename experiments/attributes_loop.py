@@ -16,6 +16,8 @@ Two more policies stand for the paper's rule on the same shifts (`--policies`):
   noprio  the oracle with `rule.order: [due, traffic, path]`: openTCS's ordering's levels with the aisle traffic
           in place of its earliest-due level, and no priority class (openTCS orders carry none), to tell the
           traffic term's share of the difference from the class level's.
+  deadline  the oracle with `rule.order: [due, deadline, priority, traffic, path]`: every task with a due time
+          by it, as openTCS's BY_DEADLINE, before the class level (for backlogs, where "at risk" comes too late).
 
 Usage:
   python experiments/attributes_loop.py run WORK OUT.jsonl LAYOUT_DIR... [--fleets 8 16] [--seeds 10]
@@ -48,8 +50,8 @@ from pipeline.sim.stats import cell
 from pipeline.stages import ingest, segment
 
 POLICIES = ("std", "oracle", "opentcs")
-SHOWN_POLICIES = POLICIES + ("paper", "plain", "noprio", "model")
-PAIRS = (("oracle", "std"), ("oracle", "opentcs"), ("oracle", "paper"), ("oracle", "plain"), ("noprio", "opentcs"),
+SHOWN_POLICIES = POLICIES + ("paper", "plain", "noprio", "deadline", "model")
+PAIRS = (("oracle", "std"), ("oracle", "opentcs"), ("oracle", "paper"), ("oracle", "plain"), ("noprio", "opentcs"), ("deadline", "opentcs"),
          ("model", "oracle"), ("model", "paper"))
 SEEDS_FROM = 100
 SHOWN = (("pallets_per_hour", "pallets/h", "{:.1f}"), ("pallets_per_hour_recharged", "pallets/h, recharged", "{:.1f}"),
@@ -97,6 +99,9 @@ def policy_setup(name: str, cfg, settings):
     if name == "noprio":
         return "oracle", cfg, dataclasses.replace(settings, rule=dataclasses.replace(settings.rule,
                                                                                       order=["due", "traffic", "path"]))
+    if name == "deadline":
+        return "oracle", cfg, dataclasses.replace(settings, rule=dataclasses.replace(
+            settings.rule, order=["due", "deadline", "priority", "traffic", "path"]))
     if name == "plain":
         return "oracle", dataclasses.replace(cfg, urgent_share=0.0, priority_share=0.0, battery=False), settings
     return name, cfg, settings
