@@ -67,7 +67,8 @@ def without_later_settings(d: dict) -> dict:
     assert d.pop("rule")["at_risk_s"] == 120.0 and d.pop("battery")["reserve"] == 0.1   # the attributes' sections
     assert d.pop("mix")["states"] == 5000
     later = {"priority_share": 0.0, "urgent_share": 0.0, "due_window_s": [300.0, 900.0], "dock_shares": {},
-             "battery": False, "battery_start": [0.5, 1.0], "charge_to": 1.0, "vehicles_per_charger": 1}
+             "battery": False, "battery_start": [0.5, 1.0], "charge_to": 1.0, "vehicles_per_charger": 1,
+             "charge_resume": None}
     assert {k: d["simulate"].pop(k) for k in later} == later    # the simulator's orders and batteries, off
     fleet = {"fleet_batch": False, "fleet_reassign": False, "fleet_hysteresis_s": 30.0, "fleet_aisle_s": 1000.0,
              "fleet_park": False, "fleet_lookahead_s": 0.0}
