@@ -436,12 +436,13 @@ def near_assignments(draw):
     body = json.loads(json.dumps(GOOD_ASSIGN))
     for _ in range(draw(st.integers(1, 2))):
         value = draw(st.one_of(json_values, st.sampled_from(
-            [[], ["T001", "T001"], ["T999"], [1], 1e300, HUGE, "3.0", 1000.0, float("nan"), -1.0, {"id": "T001"}])))
-        where = draw(st.sampled_from(["vehicles", "pending", "destinations", "extra", "id", "x", "task", "held_s",
-                                      "battery"]))
+            [[], ["T001", "T001"], ["T999"], [1], 1e300, HUGE, "3.0", 1000.0, float("nan"), -1.0, {"id": "T001"},
+             True, {"T001": 3.0}, {"T001": -1.0}, {"T999": 1.0}, {"T001": 1e308}])))
+        where = draw(st.sampled_from(["vehicles", "pending", "destinations", "extra", "park", "demand", "id", "x",
+                                      "task", "held_s", "battery"]))
         vehicles = body.get("vehicles")
         inside = isinstance(vehicles, list) and len(vehicles) == 2 and all(isinstance(v, dict) for v in vehicles)
-        top = where in ("vehicles", "pending", "destinations", "extra") or not inside
+        top = where in ("vehicles", "pending", "destinations", "extra", "park", "demand") or not inside
         target = body if top else vehicles[draw(st.integers(0, 1))]
         if draw(st.integers(0, 4)):
             target[where] = value
