@@ -141,9 +141,13 @@ class Energy:
         self.plugged[charge[1]].append(v)
         return t + max(0.0, self.cfg.charge_to - self.level[v]) / self.battery.charge_per_s
 
+    def plugged_in(self, v: int) -> bool:
+        """Whether vehicle v is charging now (not driving to a charger or waiting at a full one)."""
+        return self.session[v] >= 0 and v in self.plugged[self.trace.charges[self.session[v]][1]]
+
     def now(self, v: int, t: float) -> float:
         """Vehicle v's state of charge at t: while it is plugged in, with what its charger has added since."""
-        if self.session[v] < 0 or v not in self.plugged[self.trace.charges[self.session[v]][1]]:
+        if not self.plugged_in(v):
             return self.level[v]
         added = (t - self.trace.charges[self.session[v]][4]) * self.battery.charge_per_s
         return max(self.level[v], min(self.cfg.charge_to, self.level[v] + added))
@@ -151,8 +155,7 @@ class Energy:
     def resumable(self, v: int, t: float) -> bool:
         """Whether vehicle v is plugged in at or above simulate.charge_resume (it may be given a task)."""
         r = self.cfg.charge_resume
-        return r is not None and self.session[v] >= 0 and self.now(v, t) >= r - STRANDED_BELOW and \
-            v in self.plugged[self.trace.charges[self.session[v]][1]]
+        return r is not None and self.plugged_in(v) and self.now(v, t) >= r - STRANDED_BELOW
 
     def done(self, v: int, t: float, early: bool = False) -> tuple[int, float]:
         """Vehicle v's charge ended at t (`early`: it leaves for a task, at what it has reached): (the vehicle that
