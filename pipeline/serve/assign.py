@@ -185,10 +185,9 @@ def parked(grid, req: AssignRequest, out: list[dict], slot_of: dict, parking: tu
         return
     cand, d_cand = parking
     weights = np.ones(len(grid.task_ids))
-    for t, w in req.demand.items():
-        weights[slot_of[t]] += w
-    w_ = grid.shape[1]
-    for i, j in zip(free, placements(weights, np.full(len(weights), np.inf), d_cand, len(free))):
-        cell = int(cand[j])
-        x, y = grid.cell_centres(np.array([cell]))[0]
-        out[i]["park"] = {"x": round(float(x), 3), "y": round(float(y), 3), "cell": [cell // w_, cell % w_]}
+    for t, weight in req.demand.items():
+        weights[slot_of[t]] += weight
+    cells = cand[placements(weights, np.full(len(weights), np.inf), d_cand, len(free))]
+    width = grid.shape[1]
+    for i, cell, (x, y) in zip(free, cells.tolist(), grid.cell_centres(cells).tolist()):
+        out[i]["park"] = {"x": round(x, 3), "y": round(y, 3), "cell": [cell // width, cell % width]}
