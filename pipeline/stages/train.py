@@ -348,14 +348,14 @@ def adapted_start(log, net, cfg, grid, frame, sc, settings, init_from: Path | No
         print(f"train {grid.name} {sc.name}: {init} not found; training from scratch")
         init = None
     if init is None:
-        return None, epochs, states, train_set, cfg.attributes     # from scratch: the head last too
+        return None, epochs, states, train_set, "added" if cfg.attributes else None   # from scratch: the head last too
     saved = torch.load(init, weights_only=True, map_location="cpu")
     moved = start_from(net, cfg, saved, source_ids or source_layout_ids(init_from), grid, frame, init)
     log.log("/train/adapt", {"stage": "train", "metrics": {"scenario": sc.name, **moved}}, "pipeline.Metrics")
     if progress:
         print(f"train {grid.name} {sc.name}: {moved['said']}")
     if moved["started_from"] is None:
-        return None, epochs, states, train_set, cfg.attributes     # from scratch: the head last too
+        return None, epochs, states, train_set, "added" if cfg.attributes else None   # from scratch: the head last too
     # A start model without the head: this layout's own trains the head alone; one that still has to learn this
     # floor (pretrained, another layout's) first fine-tunes on states without attributes, then its head alone
     # (fit_then_head): trained together from such a start, the head cost the rest of the network accuracy.
