@@ -304,13 +304,13 @@ def test_accuracy_by_attribute_class_on_the_committed_model(paper, paper_grid):
 def test_retraining_reads_a_logged_state_as_the_network_decided_it(grid):
     """A decision log's states with attributes become retrain's pool narrowed by the upper levels: the paper's
     rule on a pooled state (its label) is the extended rule's choice; a charge decision is left out."""
-    from pipeline.core.dagger import oracle_labels, pool_from_decisions
+    from pipeline.core.dagger import oracle_labels, pools_from_decisions
     rule = Hierarchy(grid)
     s, req = drawn(grid, n=300, pending=6, seed=5)
     req.attrs = random_attrs(300, 6, 11)
     chosen = choose(grid, req, "oracle", rule=rule)
     messages = decision_messages(grid, req, chosen, np.ones(300), [""] * 300, 0.0)
-    pool = pool_from_decisions("a log", messages, grid, 1.3, 0, rule)
+    pool, _ = pools_from_decisions("a log", messages, grid, 1.3, 0, rule)
     tasks = chosen >= 0
     assert len(pool) == tasks.sum() and 0 < tasks.sum() < 300
     label, _ = oracle_labels(grid, pool)

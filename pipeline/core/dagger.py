@@ -113,15 +113,16 @@ def pool_of_states(states, source: int) -> Pool:
                 np.full(len(states), source, np.int64))
 
 
-def pool_from_decisions(path, decisions: list[dict], grid, reach: float, source: int, rule=None,
-                        whole: bool = False) -> Pool:
-    """The states of logged decisions (pipeline.Decision messages); one clear error, naming `path` (the log,
-    or the roll-out the messages came from), for a state this layout cannot read. A state with attributes is
-    kept as the networks decided it: its pending tasks narrowed by the rule's upper levels (`rule`, a
-    core.attributes.Hierarchy, default the default settings'), where the paper's rule, the label, is the
-    extended rule's choice; a charge decision, which no network made, is left out. `whole`: the states with
-    attributes instead, all their pending tasks and their attributes kept (for the attribute head), the same
-    rows as the narrowed ones; none when no state has attributes."""
+def pools_from_decisions(path, decisions: list[dict], grid, reach: float, source: int, rule=None,
+                         whole: bool = False) -> tuple[Pool, Pool | None]:
+    """The states of logged decisions (pipeline.Decision messages), read once: (the states as the networks decided
+    them, with `whole` the states with attributes whole, else None); one clear error, naming `path` (the log, or
+    the roll-out the messages came from), for a state this layout cannot read. A state with attributes is kept as
+    the networks decided it: its pending tasks narrowed by the rule's upper levels (`rule`, a
+    core.attributes.Hierarchy, default the default settings'), where the paper's rule, the label, is the extended
+    rule's choice; a charge decision, which no network made, is left out. The whole states (for the attribute
+    head) keep all their pending tasks and their attributes, the same rows as the narrowed ones; none when no
+    state has attributes."""
     states = []
     for i, d in enumerate(decisions):
         if not isinstance(d, dict) or "state" not in d:
@@ -132,21 +133,23 @@ def pool_from_decisions(path, decisions: list[dict], grid, reach: float, source:
     except StateError as exc:
         raise LayoutError(f"{path}: /decisions message {exc.index}, {exc} (layout {grid.name}); expected "
                           f"decisions made on this layout") from None
-    attrs = None
-    if req.attrs is not None:
-        keep, charge = (rule or Hierarchy(grid)).candidates(req)
-        rows = np.flatnonzero(charge < 0)
-        attrs = req.attrs.take(rows)
-        req = Requests(req.vehicle[rows], req.pending[rows], req.n_pending[rows], req.counts[rows],
-                       [req.dest[i] for i in rows]) if whole else narrowed(req, rows, keep)
-    elif whole:
-        return concat([])
-    pend = pad([list(r[:n]) for r, n in zip(req.pending.tolist(), req.n_pending)])
+    if req.attrs is None:
+        return pool_of_requests(req, source), (concat([]) if whole else None)
+    keep, charge = (rule or Hierarchy(grid)).candidates(req)
+    rows = np.flatnonzero(charge < 0)
+    full = None
     if whole:
-        w = pend.shape[1]
-        attrs = Attributes(attrs.priority[:, :w], attrs.due_s[:, :w], attrs.dock[:, :w], attrs.battery)
-    return Pool(req.vehicle.astype(np.int64), pend, pad(req.dest), np.full(len(pend), source, np.int64),
-                attrs if whole else None)
+        full = pool_of_requests(Requests(req.vehicle[rows], req.pending[rows], req.n_pending[rows], req.counts[rows],
+                                         [req.dest[i] for i in rows]), source)
+        w, a = full.pending.shape[1], req.attrs.take(rows)
+        full.attrs = Attributes(a.priority[:, :w], a.due_s[:, :w], a.dock[:, :w], a.battery)
+    return pool_of_requests(narrowed(req, rows, keep), source), full
+
+
+def pool_of_requests(req: Requests, source: int) -> Pool:
+    """core.policy.Requests (short rows padded with their first slot) as a Pool (padded with -1), without attributes."""
+    pend = pad([list(r[:n]) for r, n in zip(req.pending.tolist(), req.n_pending)])
+    return Pool(req.vehicle.astype(np.int64), pend, pad(req.dest), np.full(len(pend), source, np.int64))
 
 
 # ---------------------------------------------------------------- labels

@@ -7,7 +7,7 @@ import dataclasses
 from pathlib import Path
 
 from ..core.attributes import Hierarchy
-from ..core.dagger import Pool, pool_from_decisions
+from ..core.dagger import Pool, pools_from_decisions
 from ..core.policy import ModelPolicy
 from ..core.progress import bar as progress_bar
 from .fleet import shift
@@ -26,10 +26,10 @@ def rollouts(plan, settings, model: ModelPolicy, seeds: list[int], first_source:
         got = []
         summary = shift(plan, cfg, "model", seed, model, on_decision=got.append, settings=settings)
         # read back as a decision log is (positions: their cells' centres; attributes narrowed by the rule)
-        for w in (False, True)[:1 + whole]:
-            (wholes if w else pools).append(pool_from_decisions(
-                Path(f"roll-out rate {rate} fleet {fleet} seed {seed}"), got, plan.grid, settings.reach,
-                first_source + len(sources), rule, whole=w))
+        narrow, full = pools_from_decisions(Path(f"roll-out rate {rate} fleet {fleet} seed {seed}"), got, plan.grid,
+                                            settings.reach, first_source + len(sources), rule, whole)
+        pools.append(narrow)
+        wholes += [full] if whole else []
         sources.append({"kind": "rollout", "rate": rate, "fleet": fleet, "seed": seed, "hours": r.rollout_hours,
                         "states": len(got), "pallets_per_hour": summary["pallets_per_hour"]})
     return pools, sources, wholes

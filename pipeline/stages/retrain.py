@@ -50,7 +50,7 @@ from ..config import LayoutError
 from ..core.attrhead import HEAD_STATES, only_the_head_trains, reads_attributes, train_head_alone
 from ..core.attributes import Hierarchy
 from ..core.dagger import (HIST_BINS, Mixed, Pool, concat, confidences, decide, fine_tune_config, head_selection,
-                           head_sets, histogram, oracle_labels, pool_from_decisions, replay_pool, selection, with_choice)
+                           head_sets, histogram, oracle_labels, pools_from_decisions, replay_pool, selection, with_choice)
 from ..core.learn import accuracy, fingerprint, seed_text, train_scenario
 from ..core.metrics import accuracy_by_class, eval_states, evaluate_model, promoted_metrics
 from ..core.policy import ModelPolicy
@@ -63,7 +63,7 @@ from ..core.states import frame_of
 
 def read_logs(files: list[Path], grid, settings, named: set,
               whole: bool = False) -> tuple[list[Pool], list[dict], list[Pool]]:
-    """(pools, sources, with `whole` the states with attributes whole: core.dagger.pool_from_decisions) of every
+    """(pools, sources, with `whole` the states with attributes whole: core.dagger.pools_from_decisions) of every
     log's decisions. A file named on the command line without decisions is an error; one found in a folder (a
     stage's audit log) is skipped."""
     pools, sources, wholes, reach, rule = [], [], [], settings.reach, Hierarchy(grid, settings)
@@ -80,8 +80,9 @@ def read_logs(files: list[Path], grid, settings, named: set,
                 raise LayoutError(f"{f}: no /decisions messages (topics: {', '.join(sorted(log['topics'])) or 'none'}); "
                                   f"expected a log of dispatch, serve or simulate --policy model")
             continue
-        pools.append(pool_from_decisions(f, decisions, grid, reach, len(sources), rule))
-        wholes += [pool_from_decisions(f, decisions, grid, reach, len(sources), rule, whole=True)] if whole else []
+        narrow, full = pools_from_decisions(f, decisions, grid, reach, len(sources), rule, whole)
+        pools.append(narrow)
+        wholes += [full] if whole else []
         sources.append({"kind": "log", "path": str(f), "sha256": sha256_file(f), "states": len(decisions), "complete": log["complete"]})
     if not pools:
         raise LayoutError(f"{', '.join(map(str, files))}: no /decisions messages in any of them; expected decision logs")
