@@ -50,8 +50,13 @@ class Pool:
     def load(cls, path) -> "Pool":
         """A Pool from the .npz file arrays() was saved to."""
         with np.load(path, allow_pickle=False) as z:
-            attrs = Attributes(*(z[k] for k in ATTRIBUTE_ARRAYS)) if "priority" in z.files else None
-            return cls(z["vehicle"], z["pending"], z["dest"], z["source"], attrs)
+            return cls.of(z)
+
+    @classmethod
+    def of(cls, z) -> "Pool":
+        """A Pool from an open .npz file (np.load) that holds arrays()."""
+        attrs = Attributes(*(z[k] for k in ATTRIBUTE_ARRAYS)) if "priority" in z.files else None
+        return cls(z["vehicle"], z["pending"], z["dest"], z["source"], attrs)
 
     def take(self, idx) -> "Pool":
         return Pool(self.vehicle[idx], self.pending[idx], self.dest[idx], self.source[idx],

@@ -242,8 +242,7 @@ def gather(rnd: Round, files: list[Path], named: set, plan) -> tuple[Pool, np.nd
         write_json(paths.sources_json(rd), {"sources": sources, "incumbent": rnd.incumbent})
         meta = read_json(paths.sources_json(rd))
     with np.load(paths.gathered_npz(rd), allow_pickle=False) as z:
-        conf = z["confidence"]
-    return Pool.load(paths.gathered_npz(rd)), conf, meta["sources"]
+        return Pool.of(z), z["confidence"], meta["sources"]
 
 
 def label(rnd: Round, gathered: Pool, conf: np.ndarray, chosen: np.ndarray) -> Pool:
