@@ -62,6 +62,7 @@ def opentcs_vehicle(name: str, x_mm: int, y_mm: int, proc_state: str = "IDLE", o
 TYPE_ANY = "*"           # opentcs-api-base/.../data/order/OrderConstants.java: TYPE_ANY; a created order's type
 TYPE_NONE = "-"          # defaults to TYPE_NONE (servicewebapi/v8/TransportOrderHandler.java, createOrder)
 OP_NOP = "NOP"           # DriveOrder.Destination.OP_NOP, allowed at every location (TransportOrderPoolManager.java)
+OP_POINT = ("MOVE", "PARK")   # DriveOrder.Destination.OP_MOVE, OP_PARK: a point's only (isValidOperationOnPoint)
 
 
 def assignment_veto(order: dict, vehicle: dict | None) -> str | None:
@@ -102,14 +103,17 @@ def takes(vehicle: dict, order: dict) -> bool:
             and (order["type"] in types or TYPE_ANY in types))
 
 
-def available_for_any_order(vehicle: dict) -> bool:
-    """selection/vehicles/IsAvailableForAnyOrder.java for a vehicle with no order: utilized, position known,
-    not paused, IDLE or CHARGING (and then recharged to energyLevelFullyRecharged: the default
-    keepRechargingUntilFullyCharged = true), in no order sequence."""
+def available_for_any_order(vehicle: dict, orders: dict, reserved: dict) -> bool:
+    """selection/vehicles/IsAvailableForAnyOrder.java: utilized, position known, not paused, no order reserved
+    for it, IDLE or CHARGING with no order (and then recharged to energyLevelFullyRecharged: the default
+    keepRechargingUntilFullyCharged = true) or processing a dispensable order, in no order sequence."""
     charged = vehicle["energyLevel"] >= vehicle["energyLevelThresholdSet"]["energyLevelFullyRecharged"]
+    idle = vehicle["procState"]["state"] == "IDLE" and (
+        vehicle["state"]["state"] == "IDLE" or (vehicle["state"]["state"] == "CHARGING" and charged))
+    dispensable = (vehicle["procState"]["state"] == "PROCESSING_ORDER"
+                   and orders.get(vehicle["transportOrder"], {}).get("dispensable", False))
     return (vehicle["integrationLevel"] == "TO_BE_UTILIZED" and vehicle["currentPosition"] is not None
-            and not vehicle["paused"] and vehicle["procState"]["state"] == "IDLE"
-            and (vehicle["state"]["state"] == "IDLE" or (vehicle["state"]["state"] == "CHARGING" and charged))
+            and not vehicle["paused"] and vehicle["name"] not in reserved.values() and (idle or dispensable)
             and vehicle["orderSequence"] is None)
 
 
@@ -145,24 +149,37 @@ def finish_withdrawals(orders: dict, vehicles: dict) -> None:
                                                         procState={"state": "IDLE", "timestamp": STAMP})
 
 
-def dispatch(orders: dict, vehicles: dict) -> None:
+def dispatch(orders: dict, vehicles: dict, reserved: dict) -> None:
     """One run of the default dispatcher (FullDispatchTask.run), the phases that touch these orders:
-    CheckNewOrdersPhase (RAW -> ACTIVE -> DISPATCHABLE once its dependencies are finished; every
-    location here is routable), then AssignFreeOrdersPhase (each DISPATCHABLE order outside any sequence
-    to an available vehicle that takes it, most urgent deadline first: the default orderPriorities
-    BY_DEADLINE; vehicles IDLE first, then by energy level: the default vehiclePriorities; kernel defaults
-    in opentcs-kernel/src/main/resources/.../opentcs-kernel-defaults-baseline.properties), with
-    FinishWithdrawalsPhase before them."""
+    FinishWithdrawalsPhase, AssignReservedOrdersPhase (an order reserved for a vehicle, `reserved` order name ->
+    vehicle name, assigned once the vehicle is idle with no order), CheckNewOrdersPhase (RAW -> ACTIVE ->
+    DISPATCHABLE once its dependencies are finished; every location here is routable), then
+    AssignFreeOrdersPhase (each DISPATCHABLE order outside any sequence to an available vehicle that takes it,
+    most urgent deadline first: the default orderPriorities BY_DEADLINE; vehicles IDLE first, then by energy
+    level: the default vehiclePriorities; kernel defaults in
+    opentcs-kernel/src/main/resources/.../opentcs-kernel-defaults-baseline.properties). A vehicle processing a
+    dispensable order gets the order reserved and its own withdrawn (OrderAssigner.assignOrder)."""
     finish_withdrawals(orders, vehicles)
+    for name, vehicle in list(reserved.items()):
+        v = vehicles[vehicle]
+        if v["procState"]["state"] == "IDLE" and v["transportOrder"] is None:
+            assign(orders[name], v)
+            del reserved[name]
     for order in orders.values():
         if order["state"] == "RAW":
             done = all(orders.get(d, {}).get("state") == "FINISHED" for d in order["dependencies"])
             order["state"] = "DISPATCHABLE" if done else "ACTIVE"
     free = [o for o in orders.values() if o["state"] == "DISPATCHABLE" and o["wrappingSequence"] is None]
+    free = [o for o in free if o["name"] not in reserved]
     for order in sorted(free, key=lambda o: o["deadline"] or "~"):
-        ready = [v for v in vehicles.values() if available_for_any_order(v) and takes(v, order)]
+        ready = [v for v in vehicles.values() if available_for_any_order(v, orders, reserved) and takes(v, order)]
         if ready:
-            assign(order, min(ready, key=lambda v: (v["state"]["state"] != "IDLE", -v["energyLevel"], v["name"])))
+            vehicle = min(ready, key=lambda v: (v["state"]["state"] != "IDLE", -v["energyLevel"], v["name"]))
+            if vehicle["transportOrder"] is None:
+                assign(order, vehicle)
+            else:
+                reserved[order["name"]] = vehicle["name"]
+                withdraw(orders[vehicle["transportOrder"]])
 
 
 def kernel_error(status: int, message: str) -> JSONResponse:
@@ -172,16 +189,18 @@ def kernel_error(status: int, message: str) -> JSONResponse:
     return JSONResponse([message], status_code=status)
 
 
-def opentcs_kernel(locations: dict[str, set[str]], vehicles: list[dict]) -> FastAPI:
+def opentcs_kernel(locations: dict[str, set[str]], vehicles: list[dict], points: frozenset[str] = frozenset()) -> FastAPI:
     """The kernel's transport-order, dispatcher and vehicle calls of web API v8 under /v8. `locations` maps
-    each location's name to the operations its location type allows; `app.state.orders` holds the orders
-    made, `app.state.vehicles` the vehicles by name. Orders wait in RAW for a dispatcher run, which is the
+    each location's name to the operations its location type allows, `points` names the plant's points;
+    `app.state.orders` holds the orders made, `app.state.vehicles` the vehicles by name, `app.state.reserved`
+    the dispatcher's order reservations. Orders wait in RAW for a dispatcher run, which is the
     kernel's every 10 s (defaultdispatcher.idleVehicleRedispatchingInterval = 10000) and here only
     on `POST /v8/transportOrders/dispatcher/trigger` (or the /vehicles one)."""
     app = FastAPI()
     for v in vehicles:
         valid(VEHICLE, v)
     app.state.orders, app.state.vehicles = {}, {v["name"]: copy.deepcopy(v) for v in vehicles}
+    app.state.reserved = {}
     suffixes = itertools.count(1)
     order_input = opentcs_body("/transportOrders/{NAME}", "post")
 
@@ -212,12 +231,17 @@ def opentcs_kernel(locations: dict[str, set[str]], vehicles: list[dict]) -> Fast
         errors = [e.message for e in order_input.iter_errors(body)]
         if errors:
             return answer(path, "post", 400, errors)
-        missing = [d["locationName"] for d in body["destinations"] if d["locationName"] not in locations]
+        missing = [d["locationName"] for d in body["destinations"] if d["locationName"] not in {*locations, *points}]
         if missing:
             return answer(path, "post", 404, [f"Could not find location '{missing[0]}'."])
-        # TransportOrderPoolManager.toDriveOrders: an operation the location's type does not allow is an
-        # IllegalArgumentException (400) with this message.
-        refused = [d for d in body["destinations"] if d["operation"] not in {*locations[d["locationName"]], OP_NOP}]
+        # TransportOrderPoolManager.toDriveOrders: a point takes MOVE or PARK only (isValidOperationOnPoint), a
+        # location what its type allows; anything else is an IllegalArgumentException (400) with this message.
+        on_point = [d for d in body["destinations"] if d["locationName"] in points and d["operation"] not in OP_POINT]
+        if on_point:
+            return answer(path, "post", 400, [f"{on_point[0]['operation']} is not a valid operation for point "
+                                              f"destination {on_point[0]['locationName']}"])
+        refused = [d for d in body["destinations"] if d["locationName"] in locations
+                   and d["operation"] not in {*locations[d["locationName"]], OP_NOP}]
         if refused:
             return answer(path, "post", 400, [f"{refused[0]['operation']} is not a valid operation for location "
                                               f"destination {refused[0]['locationName']}"])
@@ -244,7 +268,7 @@ def opentcs_kernel(locations: dict[str, set[str]], vehicles: list[dict]) -> Fast
     @app.post("/v8/transportOrders/dispatcher/trigger")
     @app.post("/v8/vehicles/dispatcher/trigger")
     def trigger():
-        dispatch(app.state.orders, app.state.vehicles)
+        dispatch(app.state.orders, app.state.vehicles, app.state.reserved)
         return answer("/transportOrders/dispatcher/trigger", "post", 200)
 
     @app.post("/v8/transportOrders/{name}/immediateAssignment")

@@ -628,6 +628,63 @@ def test_opentcs_fleet_a_held_vehicle_keeps_its_order_and_nothing_is_withdrawn(s
         assert [path for _, path, _ in calls] == ["/transportOrders/PICK-T059-", "/transportOrders/dispatcher/trigger"]
 
 
+POINT = opentcs_component("schemas/objects-states/point.yaml", "Point")
+
+
+def point(name: str, x_mm: int, y_mm: int, kind: str = "PARK_POSITION") -> dict:
+    """A whole v8 Point (schemas/objects-states/point.yaml: every required field) at (x, y) mm."""
+    out = {"name": name, "properties": {}, "pose": {"position": {"x": x_mm, "y": y_mm, "z": 0}, "orientationAngle": None},
+           "type": kind, "incomingPaths": [], "outgoingPaths": [], "attachedLinks": [], "occupyingVehicle": None,
+           "vehicleEnvelopes": {}, "maxVehicleBoundingBox": {"length": 1000, "width": 1000, "height": 1000,
+                                                             "referenceOffset": {"x": 0, "y": 0}},
+           "layout": {"labelOffset": {"x": 0, "y": 0}, "layerId": 0}}
+    valid(POINT, out)
+    return out
+
+
+@SERVICE
+def test_opentcs_fleet_parks_a_free_vehicle_and_takes_one_back_from_parking(service, paper_grid):
+    """Vehicle-0002 is on a parking order (dispensable) beside T059's pick, Vehicle-0001 stands free; T059 is
+    pending and the request asks for parking. The matching gives T059 to the parking vehicle, which the kernel
+    counts as free, and parks the other: the adapter creates T059's order for Vehicle-0002 (reserved by the
+    dispatcher, which withdraws the parking order and assigns T059 once the vehicle is idle: a second run, which
+    the kernel makes by itself) and a parking order to the PARK_POSITION point nearest the answer's parking cell
+    (a HALT_POSITION point is never one), with operation PARK, as the kernel's own parking orders."""
+    fleet = [opentcs_vehicle("Vehicle-0001", 1800, 4200), opentcs_vehicle("Vehicle-0002", 10200, 17400)]
+    points = [point("Park-01", 600, 1800), point("Park-02", 9000, 22800), point("Halt-01", 4200, 12000, "HALT_POSITION")]
+    parks = adapters.park_positions(points)
+    assert sorted(parks) == ["Park-01", "Park-02"]
+    kernel = opentcs_kernel(plant(paper_grid.task_ids), fleet, frozenset(p["name"] for p in points))
+    with TestClient(kernel) as tcs:
+        bad = {"incompleteName": True, "destinations": [{"locationName": "Park-02", "operation": "Load cargo"}]}
+        refused = tcs.post("/v8/transportOrders/X-", json=bad)          # the kernel's rule for a point
+        assert refused.status_code == 400 and "not a valid operation for point destination Park-02" in refused.text
+        method, path, body = adapters.park_order(fleet[1], {"x": 9.0, "y": 22.8}, parks, set(), adapters.OpenTcsNames())
+        assigned(tcs, tcs.request(method, "/v8" + path, json=body).json(), "Vehicle-0002")
+        vehicles = tcs.get("/v8/vehicles").json()
+        processed = {v["transportOrder"]: tcs.get(f"/v8/transportOrders/{v['transportOrder']}").json()
+                     for v in vehicles if v["transportOrder"]}
+        request = adapters.from_opentcs_fleet(vehicles, [order("T059")], processed, now=NOW)
+        assert [(v["id"], v.get("task")) for v in request["vehicles"]] == [("Vehicle-0001", None), ("Vehicle-0002", None)]
+        answer = service.post("/v1/assign", json={**request, "park": True}).json()
+        assert [a["task"] for a in answer["assignments"]] == [None, "T059"] and "park" in answer["assignments"][0]
+        calls = adapters.to_opentcs_fleet(answer, vehicles, [order("T059")], processed, parks=parks)
+        assert [path for _, path, _ in calls] == ["/transportOrders/Park-", "/transportOrders/PICK-T059-",
+                                                  "/transportOrders/dispatcher/trigger"]
+        nearest = min(parks, key=lambda n: np.hypot(*np.subtract(parks[n], [answer["assignments"][0]["park"][k]
+                                                                            for k in ("x", "y")])))
+        assert calls[0][2]["destinations"] == [{"locationName": nearest, "operation": "PARK", "properties": {}}]
+        assert calls[0][2]["dispensable"] and calls[0][2]["type"] == "Park"
+        for method, path, body in calls + [adapters.DISPATCHER]:             # the kernel's own next run
+            if body is not None:
+                valid(ORDER_SPEC, body)
+            assert tcs.request(method, "/v8" + path, json=body).status_code == 200, path
+        doing = {name: kernel.state.orders[v["transportOrder"]] for name, v in kernel.state.vehicles.items()}
+        assert {name: (o["state"], o["type"], o["driveOrders"][0]["destination"]["destination"])
+                for name, o in doing.items()} == {"Vehicle-0001": ("BEING_PROCESSED", "Park", nearest),
+                                                  "Vehicle-0002": ("BEING_PROCESSED", "-", "T059")}
+
+
 def test_opentcs_fleet_refuses_an_order_it_cannot_read_and_an_answer_for_another_fleet(paper_grid):
     vehicle = opentcs_vehicle("Vehicle-0002", 3000, 10000, "PROCESSING_ORDER", "PICK-T002-0")
     with pytest.raises(LayoutError, match=r"vehicles\[0\]\.transportOrder is 'PICK-T002-0'; expected that order"):

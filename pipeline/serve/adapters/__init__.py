@@ -19,7 +19,7 @@ from .openrmf_orders import (API_ACKNOWLEDGE, API_RESPONDING, CHARGING_TOPIC, MO
                              api_request, open_rmf_call, read_api_response, to_open_rmf, to_open_rmf_charge)
 from .opentcs import (MM, from_opentcs, opentcs_accepts, opentcs_pending, opentcs_ready, opentcs_slot,
                       opentcs_takes)
-from .opentcs_fleet import from_opentcs_fleet, to_opentcs_fleet
+from .opentcs_fleet import from_opentcs_fleet, park_order, park_positions, to_opentcs_fleet
 from .opentcs_orders import (DISPATCHER, OpenTcsNames, opentcs_assignment, opentcs_call, to_opentcs,
                              to_opentcs_charge)
 
@@ -27,7 +27,7 @@ __all__ = ["API_ACKNOWLEDGE", "API_RESPONDING", "CHARGING_TOPIC", "DISPATCHER", 
            "TASK_TOPIC", "OpenTcsNames", "answer_choice", "api_request", "from_open_rmf", "from_opentcs",
            "from_open_rmf_fleet", "from_opentcs_fleet",
            "open_rmf_call", "opentcs_accepts", "opentcs_assignment", "opentcs_call", "opentcs_pending",
-           "opentcs_ready", "opentcs_slot", "opentcs_takes", "pending_entry", "pending_id", "read_api_response",
+           "opentcs_ready", "opentcs_slot", "park_order", "park_positions", "opentcs_takes", "pending_entry", "pending_id", "read_api_response",
            "rmf_pending", "rmf_priority", "rmf_robot_state", "rmf_slot", "to_open_rmf", "to_open_rmf_charge",
            "to_open_rmf_fleet", "to_opentcs", "to_opentcs_charge", "to_opentcs_fleet",
            "waypoints_of"]

@@ -12,6 +12,14 @@ FinishWithdrawalsPhase), and a new order intended for the vehicle is assigned by
 the vehicle is idle: not by an immediate assignment, which the kernel refuses while the vehicle still processes
 the withdrawn order. A reassigned pickup is created again, as a new order with the same destinations, type,
 deadline and properties, intended for the vehicle the matching chose.
+
+Parking (the answer's `park`, with `park: true`): an order to the plant model's PARK_POSITION point nearest the
+parking cell, as the kernel makes its own (AbstractParkingPhase.createParkingOrder): one destination, the point
+with operation PARK (TransportOrderPoolManager.toDriveOrders allows a point only MOVE or PARK), an incomplete
+name, the vehicle intended, type "Park", dispensable. A vehicle on such an order is free to the kernel
+(IsAvailableForAnyOrder: processing a dispensable order), and so to the matching; an order given to it is
+reserved by the dispatcher, which withdraws the parking order and assigns the new one once the vehicle is idle
+(OrderAssigner.assignOrder, AssignReservedOrdersPhase).
 """
 from __future__ import annotations
 
@@ -20,7 +28,7 @@ from urllib.parse import quote
 
 from ...config import LayoutError
 from .common import need, text
-from .opentcs import energy_critical, opentcs_position, opentcs_ready, opentcs_slot
+from .opentcs import MM, energy_critical, millimetres, opentcs_position, opentcs_ready, opentcs_slot
 from .opentcs_orders import DISPATCHER, OpenTcsNames, to_opentcs
 
 ASSIGNED = "tcs:history:orderAssignedToVehicle"     # TransportOrderHistoryCodes.ORDER_ASSIGNED_TO_VEHICLE
@@ -37,6 +45,26 @@ def processed_order(vehicle: dict, orders: dict[str, dict], where: str) -> dict 
         raise LayoutError(f"{where}.transportOrder is {name!r}; expected that order among the orders given "
                           f"(GET /transportOrders/{{NAME}} of each vehicle's order)")
     return order
+
+
+def parking(order: dict | None, names: OpenTcsNames = OpenTcsNames()) -> bool:
+    """Whether the order is a parking order (dispensable, of the parking type): its vehicle is free."""
+    return order is not None and bool(order.get("dispensable")) and order.get("type") == names.park_type
+
+
+def park_positions(points: list[dict]) -> dict[str, tuple[float, float]]:
+    """The plant model's PARK_POSITION points (GET /plantModel's `points`, v8 Points) by name: (x, y) metres of
+    pose.position (integer mm); a point whose position is unknown is left out."""
+    out = {}
+    for i, point in enumerate(points):
+        where = f"points[{i}]"
+        name = text(need(point, "name", where, "the point's name"), f"{where}.name", "the point's name")
+        position = (point.get("pose") or {}).get("position") if isinstance(point.get("pose"), dict) else None
+        if point.get("type") != "PARK_POSITION" or not isinstance(position, dict):
+            continue
+        out[name] = tuple(millimetres(need(position, k, f"point {name}.pose.position", f"{k} in mm"),
+                                      f"point {name}.pose.position.{k}") * MM for k in ("x", "y"))
+    return out
 
 
 def pickup(order: dict, where: str) -> str:
@@ -85,9 +113,10 @@ def from_opentcs_fleet(vehicles: list[dict], pending: list[dict], orders: dict[s
         where = f"vehicles[{i}]"
         name = text(need(vehicle, "name", where, "the vehicle's name"), f"{where}.name", "the vehicle's name")
         order = processed_order(vehicle, orders, where)
-        if order is None:
+        if order is None or parking(order):
             try:
-                opentcs_ready(vehicle)
+                if order is None:
+                    opentcs_ready(vehicle)
             except LayoutError:
                 continue
             if not energy_critical(vehicle, f"vehicle {name}"):
@@ -118,11 +147,13 @@ def order_input(order: dict) -> dict:
 
 
 def to_opentcs_fleet(answer: dict, vehicles: list[dict], pending: list[dict], orders: dict[str, dict],
-                     names: OpenTcsNames = OpenTcsNames()) -> list[tuple[str, str, dict | None]]:
+                     names: OpenTcsNames = OpenTcsNames(),
+                     parks: dict[str, tuple[float, float]] | None = None) -> list[tuple[str, str, dict | None]]:
     """The kernel calls that carry out a POST /v1/assign `answer` for the fleet `from_opentcs_fleet` read: the
     withdrawal of each reassigned vehicle's order, the creation of each assignment that is not a vehicle
-    keeping its order (a pending order, or a withdrawn one created again, intended for its vehicle), and one
-    dispatcher run; then `opentcs_assignment` per created order, for the vehicles that were free."""
+    keeping its order (a pending order, or a withdrawn one created again, intended for its vehicle), with
+    `parks` (park_positions) a parking order for each vehicle the answer parks that is not parking already, and
+    one dispatcher run; then `opentcs_assignment` per created order, for the vehicles that were free."""
     by_name = {v.get("name"): v for v in vehicles}
     moved = {r["vehicle"] for r in answer["reassigned"]}
     held = {}                                       # pickup -> the withdrawn order that had it
@@ -132,21 +163,42 @@ def to_opentcs_fleet(answer: dict, vehicles: list[dict], pending: list[dict], or
         held[pickup(order, f"transport order {order['name']}")] = order
         calls.append(("POST", f"/transportOrders/{quote(order['name'], safe='')}/withdrawal", None))
     waiting = {opentcs_slot(o, f"pending[{i}]"): o for i, o in enumerate(pending)}
-    created = set()
+    created, parked = set(), set()
     for a in answer["assignments"]:
         task, vehicle = a.get("task"), by_name.get(a["vehicle"])
         if vehicle is None:
             raise LayoutError(f"answer.assignments: vehicle {a['vehicle']!r}; expected one of the vehicles given")
-        if task is None or (a["vehicle"] not in moved and processed_order(vehicle, orders, a["vehicle"]) is not None):
-            continue                                # nothing for it, or it keeps the order it drives to
+        own = processed_order(vehicle, orders, a["vehicle"])
+        if task is None:
+            if a.get("park") and parks is not None and not parking(own, names):
+                calls.append(park_order(vehicle, a["park"], parks, parked, names))
+            continue
+        if a["vehicle"] not in moved and own is not None and not parking(own, names):
+            continue                                # it keeps the order it drives to
         source = waiting.get(task) or (order_input(held[task]) if task in held else None)
         if source is None:
             raise LayoutError(f"answer.assignments: task {task!r} for {a['vehicle']}; expected the pickup of a "
                               f"pending or a withdrawn order")
-        calls.append(to_opentcs(f"{names.pick_prefix}{task}-", source, vehicle, now=a["vehicle"] not in moved))
+        calls.append(to_opentcs(f"{names.pick_prefix}{task}-", source, vehicle,
+                                now=a["vehicle"] not in moved and own is None))
         created.add(task)
     lost = sorted(set(held) - created)
     if lost:
         raise LayoutError(f"answer.assignments: no vehicle for {lost[0]!r}, whose order a reassignment withdraws; "
                           f"expected each withdrawn order's pickup assigned again")
-    return calls + ([DISPATCHER] if created else [])
+    return calls + ([DISPATCHER] if created or parked else [])
+
+
+def park_order(vehicle: dict, park: dict, parks: dict[str, tuple[float, float]], taken: set[str],
+               names: OpenTcsNames) -> tuple[str, str, dict]:
+    """The kernel call that creates a parking order for `vehicle` to the free PARK_POSITION point nearest the
+    answer's `park` {x, y} (metres; `taken`: the points given in this answer, to which this one is added)."""
+    free = {name: xy for name, xy in parks.items() if name not in taken}
+    if not free:
+        raise LayoutError(f"parks: no PARK_POSITION point left for vehicle {vehicle['name']}; expected one per "
+                          f"parked vehicle (GET /plantModel's points of type PARK_POSITION)")
+    point = min(free, key=lambda n: (free[n][0] - park["x"]) ** 2 + (free[n][1] - park["y"]) ** 2)
+    taken.add(point)
+    body = {"incompleteName": True, "type": names.park_type, "dispensable": True, "intendedVehicle": vehicle["name"],
+            "destinations": [{"locationName": point, "operation": "PARK", "properties": {}}]}
+    return "POST", f"/transportOrders/{quote(names.park_prefix, safe='')}", body

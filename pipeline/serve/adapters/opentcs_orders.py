@@ -21,12 +21,15 @@ class OpenTcsNames:
       which is what the kernel's own recharge orders use (RechargeIdleVehiclesPhase) and the only first
       operation it gives a vehicle at critical energy;
     - the name prefix and type of recharge orders (the kernel's own: "Recharge-", OrderConstants.TYPE_CHARGE
-      "Charge"), and the name prefix of pickup orders, completed with the slot's id and a "-"."""
+      "Charge"), the name prefix of pickup orders, completed with the slot's id and a "-", and the name prefix
+      and type of parking orders (the kernel's own: "Park-", OrderConstants.TYPE_PARK "Park")."""
     chargers: Mapping[str, str] = field(default_factory=dict)
     recharge_operation: str | None = None
     recharge_prefix: str = "Recharge-"
     recharge_type: str = "Charge"
     pick_prefix: str = "PICK-"
+    park_prefix: str = "Park-"
+    park_type: str = "Park"
 
 
 DISPATCHER = ("POST", "/transportOrders/dispatcher/trigger", None)
