@@ -11,13 +11,15 @@ Planners (a base policy and simulate settings; every other setting the layout's 
   park      the rule, and a free vehicle with nothing pending drives to a parking cell
   fleet     reassign + park
   bound     fleet, seeing arrivals LOOKAHEAD_S early (clairvoyant; not deployable)
+  net       the layout's promoted network, one free vehicle at a time (as `simulate --policy model`)
+  student   fleet with the matching's costs read from the promoted network (core/netcosts.py)
 
 The rates are shares of the fleet's free-flow capacity, as in experiments/traffic_grid.py (capacity_per_hour).
 
 Usage (each layout ingested and segmented under ART):
   python experiments/fleet_grid.py run ART OUT.jsonl LAYOUT_DIR... [--fleets 4 8 16 32] [--shares 0.7 0.9]
           [--rules slowdown no_passing] [--hours 0.5] [--seeds 10] [--seeds-per-fleet 3 3 2 1]
-          [--planners std rule ...] [--planners-32 std rule fleet bound]
+          [--planners std rule ...] [--planners-32 std rule fleet bound] [--first-seed 100]
           one line per shift; a rerun skips the shifts done
   python experiments/fleet_grid.py report OUT.jsonl MD PNG [JSON]   the paired tables, the plot, the cells as JSON
 """
@@ -38,7 +40,7 @@ from traffic_grid import capacity_per_hour  # noqa: E402  (the same capacity as 
 
 from pipeline.config import load_settings  # noqa: E402
 from pipeline.sim.fleet import shift  # noqa: E402
-from pipeline.sim.run import load_plan  # noqa: E402
+from pipeline.sim.run import load_plan, load_promoted  # noqa: E402
 from pipeline.sim.stats import mean_ci  # noqa: E402
 
 LOOKAHEAD_S = 300.0
@@ -50,6 +52,8 @@ PLANNERS = {   # name -> (base policy, simulate overrides)
     "park": ("oracle", {"fleet_park": True}),
     "fleet": ("oracle", {"fleet_reassign": True, "fleet_park": True}),
     "bound": ("oracle", {"fleet_reassign": True, "fleet_park": True, "fleet_lookahead_s": LOOKAHEAD_S}),
+    "net": ("model", {}),
+    "student": ("model", {"fleet_reassign": True, "fleet_park": True}),
 }
 SEEDS_FROM = 100
 # (summary key, label, relative: Δ in % of the rule's value, else in the key's units, format)
@@ -76,21 +80,32 @@ def run(args) -> None:
         for layout, (plan, base) in plans.items():
             for share in args.shares:
                 for rule in args.rules:
-                    for seed in range(SEEDS_FROM, SEEDS_FROM + seeds_of[vehicles]):
+                    for seed in range(args.first_seed, args.first_seed + seeds_of[vehicles]):
                         for name in names:
                             key = [layout.name, vehicles, share, rule, seed, name]
                             if tuple(key) not in done:
-                                one(out, key, plan, base, share)
+                                one(out, key, plan, base, share, models(Path(args.art), layout, plan) if
+                                    PLANNERS[name][0] == "model" else None)
 
 
-def one(out: Path, key: list, plan, base, share: float) -> None:
+MODELS: dict = {}
+
+
+def models(art: Path, layout: Path, plan):
+    """The promoted network of `layout` under `art` (loaded once), for the planners that decide by it."""
+    if layout not in MODELS:
+        MODELS[layout] = load_promoted(art / layout.name, plan)
+    return MODELS[layout]
+
+
+def one(out: Path, key: list, plan, base, share: float, model=None) -> None:
     """One shift of the grid, appended to `out` as a line."""
     _, vehicles, _, rule, seed, name = key
     policy, extra = PLANNERS[name]
     cfg = dataclasses.replace(base, vehicles=vehicles, traffic_rule=rule, **extra)
     cfg = dataclasses.replace(cfg, task_rate_per_hour=round(share * capacity_per_hour(plan, cfg), 1))
     cpu = time.process_time()
-    summary = shift(plan, cfg, policy, seed)
+    summary = shift(plan, cfg, policy, seed, model)
     summary["cpu_s"] = round(time.process_time() - cpu, 3)
     summary["planner"] = name
     with out.open("a") as f:
@@ -238,7 +253,10 @@ def main() -> None:
     r.add_argument("--hours", type=float, default=0.5)
     r.add_argument("--seeds", type=int, default=10)
     r.add_argument("--seeds-per-fleet", type=int, nargs="+", help="seeds for each of --fleets (default --seeds)")
-    r.add_argument("--planners", nargs="+", default=list(PLANNERS), choices=list(PLANNERS))
+    r.add_argument("--planners", nargs="+", default=[n for n, (p, _) in PLANNERS.items() if p != "model"],
+                   choices=list(PLANNERS), help="default: those without a network (net and student need the "
+                                                "layout's promoted model under ART)")
+    r.add_argument("--first-seed", type=int, default=SEEDS_FROM, help="seeds from this one on (default %(default)s)")
     r.add_argument("--planners-32", nargs="+", choices=list(PLANNERS), help="planners at 32 vehicles or more "
                    "(default --planners)")
     s = sub.add_parser("report")

@@ -204,3 +204,48 @@ def test_bad_combinations_are_refused(plan):
         fleet.shift(plan, shift(hours=0.1, rule="aisle_exclusive", fleet_park=True), "oracle", 0)
     with pytest.raises(LayoutError, match="with orders or batteries; expected neither"):
         fleet.shift(plan, shift(hours=0.1, fleet_batch=True, priority_share=0.5), "oracle", 0)
+
+
+class RuleScores:
+    """A stand-in for the promoted networks that scores as the matching's rule costs: minus (path metres +
+    aisle_s x speed x destinations in the task's aisle). core.netcosts fits 1 / speed to it, so its costs are
+    the rule's."""
+
+    def __init__(self, grid, aisle_s: float, speed: float):
+        self.grid, self.aisle_s, self.speed, self.weights_sha256 = grid, aisle_s, speed, {}
+
+    def scenario_of(self, n_pending):
+        return np.zeros(len(n_pending), np.int64)
+
+    def scores(self, p, vehicle, pending, dest):
+        import torch
+        g = self.grid
+        counts = np.stack([np.bincount(g.task_aisle[d], minlength=len(g.aisle_names)) for d in dest])   # (B, A)
+        metres = np.asarray(g.dist[:, vehicle], np.float64).T                                          # (B, S)
+        return torch.from_numpy(-(metres + self.aisle_s * self.speed * counts[:, g.task_aisle]))
+
+
+@pytest.mark.parametrize("rule", ["slowdown", "no_passing"])
+def test_a_network_that_scores_as_the_rule_makes_the_student_the_teacher(plan, rule):
+    """Under the model policy the matching reads the network's scores (core/netcosts.py); scores that are the
+    rule's costs give the fleet planner's shift, and every state of every matching goes to on_decision."""
+    cfg = shift(hours=1.0, rate=300.0, vehicles=8, rule=rule, fleet_reassign=True, fleet_park=True,
+                fleet_hysteresis_s=2.0)                 # paths here are short: 30 s would stop nearly every one
+    net = RuleScores(plan.grid, cfg.fleet_aisle_s, cfg.speed_empty)
+    messages = []
+    student = fleet.shift(plan, cfg, "model", 3, net, on_decision=messages.append)
+    teacher = fleet.shift(plan, cfg, "oracle", 3)
+    for s in (student, teacher):
+        s.pop("wall_s"), s.pop("policy")
+    assert student == teacher and teacher["reassignments"] > 0
+    assert len(messages) >= teacher["dispatches"] and {m["source"] for m in messages} == {"simulate"}
+    assert all(m["task"] in m["state"]["pending"] for m in messages)
+
+
+def test_the_network_s_scale_is_fitted_and_the_bound_stays_the_rule_s(plan):
+    from pipeline.core.netcosts import NetCosts
+    cfg = shift(hours=0.1)
+    net = RuleScores(plan.grid, cfg.fleet_aisle_s, cfg.speed_empty)
+    assert NetCosts(net, plan.grid, 2.0).seconds_per_score == pytest.approx(0.5)
+    with pytest.raises(LayoutError, match="--policy model with 'simulate.fleet_lookahead_s' > 0; expected 0"):
+        fleet.shift(plan, shift(hours=0.1, fleet_reassign=True, fleet_lookahead_s=60.0), "model", 0, net)

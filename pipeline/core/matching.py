@@ -50,9 +50,11 @@ def costs(grid, p: Problem, speed_empty: float, aisle_s: float) -> np.ndarray:
     return start + aisle_s * counts[grid.task_aisle[p.slots]]
 
 
-def solve(grid, p: Problem, speed_empty: float, aisle_s: float, hysteresis_s: float) -> dict[int, int]:
-    """vehicle row -> task column of the matching; a vehicle with no reachable task is left out."""
-    cost = costs(grid, p, speed_empty, aisle_s)
+def solve(grid, p: Problem, speed_empty: float, aisle_s: float, hysteresis_s: float,
+          base: np.ndarray | None = None) -> dict[int, int]:
+    """vehicle row -> task column of the matching; a vehicle with no reachable task is left out. `base`: the (V, T)
+    seconds of each match instead of costs()' (core/netcosts.py's, read from a network; every task there now)."""
+    cost = costs(grid, p, speed_empty, aisle_s) if base is None else np.array(base, np.float64)
     free, pending = len(p.cells) - p.drivers, len(p.slots) - p.drivers
     for i in range(p.drivers):                      # keeping one's own task is worth the hysteresis
         cost[free + i, pending + i] -= hysteresis_s

@@ -100,9 +100,10 @@ class Fleet:
     lists is faster than on tiny arrays; the per-cell work (paths, next hops) is precomputed in Plan."""
 
     def __init__(self, plan: Plan, cfg: Simulate, policy: Policy, seed: int,
-                 on_scene: Callable[[dict], None] | None = None, rule: Hierarchy | None = None):
+                 on_scene: Callable[[dict], None] | None = None, rule: Hierarchy | None = None, net_costs=None):
         """`rule`: the hierarchy of the layout's settings (their rule, battery and reach; default the defaults'
-        with `cfg`), which the policy decides by (make_policy's) and the docks and chargers come from."""
+        with `cfg`), which the policy decides by (make_policy's) and the docks and chargers come from;
+        `net_costs`: the planner's matching costs from a network (core.netcosts.NetCosts), None: the rule's."""
         self.plan, self.cfg, self.policy, self.on_scene = plan, cfg, policy, on_scene
         # Today's four streams first: spawning more leaves them as they were (SeedSequence children by index).
         self.rng_arrival, self.rng_slot, self.rng_start, self.rng_policy, rng_orders, rng_battery = (
@@ -129,6 +130,7 @@ class Fleet:
         self.orders = Orders(cfg, plan.grid.dock_ids, rng_orders)
         self.energy = Energy(plan, cfg, rule.battery, rule, rng_battery, self.trace) if cfg.battery else None
         self.with_attrs = self.orders.on or self.energy is not None      # the policy sees attributes
+        self.net_costs = net_costs
         self.planner = Planner(self) if planner_on(cfg) else None        # fleet_*: the fleet planner, else none
 
     # -- where vehicles are
@@ -427,9 +429,14 @@ def shift(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, on
         # other on a busy machine (docs/experiments.md has the measurement), and the goal is per core anyway.
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
+    net_costs = None
+    if model is not None and policy_name == "model" and (cfg.fleet_batch or cfg.fleet_reassign
+                                                         or cfg.fleet_lookahead_s > 0):
+        from ..core.netcosts import NetCosts
+        net_costs = NetCosts(model, plan.grid, cfg.speed_empty, on_decision)   # the matching reads the network
     t0 = time.perf_counter()
     try:
-        tr = Fleet(plan, cfg, policy, seed, on_scene, rule).run()
+        tr = Fleet(plan, cfg, policy, seed, on_scene, rule, net_costs).run()
     finally:
         if threads is not None:
             torch.set_num_threads(threads)

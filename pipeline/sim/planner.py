@@ -30,7 +30,8 @@ lookahead                 the clairvoyant bound (fleet_lookahead_s > 0, with rea
                           future is worth to this planner; it is not a proven bound on every policy.
 
 The matching itself (its costs, the hysteresis, the tiers) is core/matching.py's, which the service's
-POST /v1/assign asks too. Orders and batteries are not modelled by the matching (refused); parking keeps them,
+POST /v1/assign asks too. Under the `model` policy its costs are the network's scores (core/netcosts.py): the
+network taught the rule, read by the matching. Orders and batteries are not modelled by the matching (refused); parking keeps them,
 as it leaves the choice to the policy.
 """
 from __future__ import annotations
@@ -74,6 +75,10 @@ class Planner:
             raise LayoutError("layout.yaml: 'simulate.fleet_batch', 'fleet_reassign' or 'fleet_lookahead_s' is on "
                               "with orders or batteries; expected neither (the matching weighs path time and "
                               "aisles only)")
+        self.net = fleet.net_costs                   # core.netcosts.NetCosts: the costs from a network, or None
+        if self.net is not None and cfg.fleet_lookahead_s > 0:
+            raise LayoutError("--policy model with 'simulate.fleet_lookahead_s' > 0; expected 0 (the clairvoyant "
+                              "bound is the rule's: a network scores the tasks that are there)")
         n, grid = len(fleet.cell), fleet.plan.grid
         self.frozen_until = [-math.inf] * n          # s: a vehicle whose task changed stays out until then
         self.tasks_seen = 0                          # tasks that had appeared at the last decision
@@ -133,8 +138,9 @@ class Planner:
                           ready_s=np.array([f.trace.arrived[k] for k in tasks]) - t,
                           heading=np.array([f.target[u] for u in outside], np.int64))
         cfg = self.cfg
-        chosen = {vehicles[r]: tasks[c] for r, c in
-                  solve(f.plan.grid, problem, cfg.speed_empty, cfg.fleet_aisle_s, cfg.fleet_hysteresis_s).items()}
+        base = self.net(problem) if self.net is not None else None
+        chosen = {vehicles[r]: tasks[c] for r, c in solve(f.plan.grid, problem, cfg.speed_empty, cfg.fleet_aisle_s,
+                                                          cfg.fleet_hysteresis_s, base).items()}
         return self.apply(t, vehicles, chosen, {v: f.task[v] for v in drivers}, len(f.pending))
 
     def apply(self, t: float, vehicles: list[int], chosen: dict[int, int], held: dict[int, int],
