@@ -240,6 +240,9 @@ def test_a_network_that_scores_as_the_rule_makes_the_student_the_teacher(plan, r
     assert student == teacher and teacher["reassignments"] > 0
     assert len(messages) >= teacher["dispatches"] and {m["source"] for m in messages} == {"simulate"}
     assert all(m["task"] in m["state"]["pending"] for m in messages)
+    from pipeline.core.dagger import pools_from_decisions             # what retrain's roll-outs read of them
+    pool, _ = pools_from_decisions(Path("roll-out"), messages, plan.grid, 0.9, 0)
+    assert len(pool) == len(messages) and (pool.pending >= 0).sum(1).max() > 1
 
 
 def test_the_network_s_scale_is_fitted_and_the_bound_stays_the_rule_s(plan):
