@@ -165,7 +165,8 @@ class Simulate:
     fleet_batch: Flag = False
     """fleet planner (pipeline/sim/planner.py): the free vehicles of one moment are assigned jointly, a
     min-cost matching on path time plus fleet_aisle_s per other vehicle heading to the task's aisle,
-    instead of one after the other by the policy; false: as before"""
+    instead of one after the other by the policy (under the model policy, on the network's scores instead:
+    core/netcosts.py); false: as before"""
     fleet_reassign: Flag = False
     """fleet planner: when a task arrives or a vehicle becomes free, the matching also takes the vehicles
     still driving empty to a pick and their tasks (a task may go to a vehicle that reaches it sooner; the
