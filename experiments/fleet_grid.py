@@ -186,7 +186,8 @@ def delta_table(grid: dict, key: str, relative: bool, names: list[str]) -> str:
 
 
 def plot(grid: dict, names: list[str], path: Path) -> None:
-    """One panel per (layout, metric): planner - rule in % with its 95% CI; a group per fleet x rate x traffic."""
+    """One panel per (layout, metric): planner - rule in % with its 95% CI; a group per fleet x rate x traffic
+    that the layout has."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -198,6 +199,7 @@ def plot(grid: dict, names: list[str], path: Path) -> None:
     width = 0.8 / len(names)
     colours = plt.get_cmap("tab10")
     for i, layout in enumerate(layouts):
+        groups = sorted(k[1:] for k in grid if k[0] == layout)
         for j, (key, label) in enumerate(keys):
             ax = axes[i * len(keys) + j, 0]
             for p, name in enumerate(names):
