@@ -316,7 +316,10 @@ class FakeRmf:
     rmf_fleet_adapter/src/rmf_fleet_adapter/TaskManager.cpp: _handle_request, _handle_direct_request,
     submit_direct_request): a robot_task_request its schema refuses, each answers with error 5; one for
     another fleet or another robot, none answers; the named robot's answers with a robot_task_response,
-    TYPE_RESPONDING (the fleet adapter sends no TYPE_ACKNOWLEDGE). The fleet takes deliveries only."""
+    TYPE_RESPONDING (the fleet adapter sends no TYPE_ACKNOWLEDGE). The fleet takes deliveries, and composed tasks
+    (accepted by default: rmf_fleet_adapter/src/rmf_fleet_adapter/tasks/Compose.cpp) of go_to_place activities,
+    whose place must be a waypoint of its navigation graph (`waypoints`; make_place_deserializer in
+    agv/FleetUpdateHandle.cpp)."""
 
     def __init__(self, fleet_state: dict, waypoints: set[str] = frozenset()):
         valid(rmf_schema("fleet_state"), fleet_state)
@@ -386,6 +389,23 @@ class FakeRmf:
             valid(rmf_schema("cancel_task_response"), a)
         return [{"type": 2, "json_msg": json.dumps(a), "request_id": request_id} for a in answers]
 
+    def _unknown_places(self, request: dict) -> str:
+        """A composed task's first deserialization error (its activities: go_to_place only here; each place a
+        waypoint name of the graph), or ""."""
+        if request["category"] != "compose":
+            return ""
+        for phase in request["description"]["phases"]:
+            activity = phase["activity"]
+            if activity["category"] != "go_to_place":
+                return f"activity category [{activity['category']}] is not supported by this fleet"
+            if not rmf_schema("event_description__go_to_place").is_valid(activity["description"]):
+                return "invalid go_to_place description"
+            place = activity["description"]
+            name = place if isinstance(place, str) else place.get("place", place.get("waypoint"))
+            if isinstance(name, str) and name not in self.waypoints:
+                return f"waypoint name for Place [{name}] cannot be found in the navigation graph"
+        return ""
+
     @staticmethod
     def _error(code: int, category: str, detail: str) -> dict:
         return {"success": False, "errors": [{"code": code, "category": category, "detail": detail}]}
@@ -398,12 +418,16 @@ class FakeRmf:
         if robot.get("commission", {}).get("direct_tasks") is False:
             return self._error(20, "Uncommissioned", f"The robot [{name}] in fleet [{fleet}] is not "
                                                      f"commissioned to perform direct tasks.")
-        if request["category"] != "delivery":
+        if request["category"] not in ("delivery", "compose"):
             return self._error(4, "Unsupported type", f"Fleet [{fleet}] does not support task category "
                                                       f"[{request['category']}]")
-        errors = [e.message for e in rmf_schema("task_description__delivery").iter_errors(request["description"])]
+        schema = rmf_schema(f"task_description__{request['category']}")
+        errors = [e.message for e in schema.iter_errors(request["description"])]
         if errors:
             return self._error(5, "Invalid request format", "; ".join(errors))
+        unknown = self._unknown_places(request)
+        if unknown:                                   # convert(): "Unable to deserialize", error 6
+            return self._error(6, "Unable to deserialize", unknown)
         # The booking's id is the request's id (convert(request_id, ...)); a priority the fleet's binary
         # scheme does not validate is logged and taken as low, which is no priority in the booking.
         booking = {"id": request_id, "unix_millis_earliest_start_time": request.get("unix_millis_earliest_start_time", 0)}

@@ -892,6 +892,50 @@ def test_open_rmf_fleet_a_held_robot_keeps_its_task(service, paper_grid):
                                      waypoints=waypoints)
 
 
+@SERVICE
+def test_open_rmf_fleet_parks_a_free_robot_and_takes_one_back_from_parking(service, paper_grid):
+    """forklift_2 is on a parking task (a composed go_to_place, booked as park-req-0001) beside T059's pick,
+    forklift_1 idle; T059 pending, parking asked for. The matching gives T059 to the parking robot and parks the
+    other: the adapter's messages park forklift_1 at the waypoint nearest its parking cell, cancel forklift_2's
+    parking and request T059 for it, which the fleet adapter takes (a parking waypoint not in its navigation
+    graph it refuses, error 6)."""
+    from pipeline.serve.adapters.openrmf_fleet import park_request
+    parks = {"park_A": (0.6, 1.8), "park_B": (9.0, 22.8)}
+    fleet = {"name": "forklifts", "robots": {
+        "forklift_1": {"name": "forklift_1", "status": "idle", "location": {"map": "L1", "x": 1.8, "y": 4.2, "yaw": 0.0}},
+        "forklift_2": {"name": "forklift_2", "status": "idle", "location": {"map": "L1", "x": 10.2, "y": 17.4, "yaw": 0.0}}}}
+    waypoints = adapters.waypoints_of(paper_grid.task_ids)
+    rmf = FakeRmf(fleet, waypoints={*paper_grid.task_ids, "D1", *parks})
+    (booked,) = rmf.publish(adapters.api_request(park_request("forklift_2", {"x": 9.0, "y": 22.8}, parks, set(),
+                                                              "forklifts"), "park-req-0001"))
+    adapters.read_api_response(booked, "park-req-0001")
+    rmf.fleet_state["robots"]["forklift_2"]["status"] = "working"
+    pending, parking = [rmf_request("T059")], {"forklift_2": "park-req-0001"}
+    request = adapters.from_open_rmf_fleet(rmf.fleet_state, pending, {}, {}, map_name="L1", waypoints=waypoints,
+                                           parking=parking)
+    assert [(v["id"], v.get("task")) for v in request["vehicles"]] == [("forklift_1", None), ("forklift_2", None)]
+    answer = service.post("/v1/assign", json={**request, "park": True}).json()
+    assert [a["task"] for a in answer["assignments"]] == [None, "T059"] and "park" in answer["assignments"][0]
+    messages = adapters.to_open_rmf_fleet(answer, pending, {}, {}, "forklifts", waypoints=waypoints, parks=parks,
+                                          parking=parking)
+    assert [(m["type"], m.get("robot")) for _, m in messages] == [
+        ("robot_task_request", "forklift_1"), ("cancel_task_request", None), ("robot_task_request", "forklift_2")]
+    park = answer["assignments"][0]["park"]
+    nearest = min(parks, key=lambda n: np.hypot(parks[n][0] - park["x"], parks[n][1] - park["y"]))
+    for i, (_, message) in enumerate(messages):
+        valid(rmf_schema(message["type"]), message)
+        answers = rmf.publish(adapters.api_request(message, f"fleet-req-{i}"))
+        assert len(answers) == 1 and json.loads(answers[0]["json_msg"])["success"] is True, answers
+    robots = rmf.fleet_state["robots"]
+    assert (robots["forklift_1"]["task_id"], robots["forklift_2"]["task_id"]) == ("fleet-req-0", "fleet-req-2")
+    phases = rmf.tasks["fleet-req-0"]["request"]["description"]["phases"]
+    assert phases == [{"activity": {"category": "go_to_place", "description": nearest}}]
+    assert rmf.tasks["fleet-req-2"]["request"] == pending[0]["request"] and "park-req-0001" not in rmf.tasks
+    unknown = park_request("forklift_1", park, {"park_Z": (0.0, 0.0)}, set(), "forklifts")
+    (refused,) = rmf.publish(adapters.api_request(unknown, "fleet-req-9"))
+    assert "waypoint name for Place [park_Z] cannot be found" in refused["json_msg"]
+
+
 def test_an_open_rmf_priority_and_dropoff_become_the_states_attributes(paper_grid):
     """task_request's priority in the one scheme the fleet adapter takes (priority_description__binary.json:
     value 1 high, 0 low) is the class; the dropoff's waypoint, through `docks`, the dock."""

@@ -9,6 +9,12 @@ where it is) or in its queues (dropped); a `robot_task_request` for a robot busy
 direct queue. Neither a fleet_state nor a robot_state says whether a robot's task is still before its pickup
 (its task_state's phases do): the integration keeps which robots drive empty to which request, as it keeps
 `heading_to`, and passes them as `driving`.
+
+Parking (the answer's `park`, with `park: true`): a robot_task_request of a composed task (category "compose",
+which a fleet accepts by default: rmf_fleet_adapter/src/rmf_fleet_adapter/tasks/Compose.cpp) with one phase, a
+`go_to_place` activity to the waypoint of `parks` nearest the parking cell. To RMF a parking robot is busy with
+that task, so the integration keeps which robots park (`parking`: robot -> the task's booking id), as it keeps
+`driving`: they are free to the matching, and a task given to one cancels its parking first.
 """
 from __future__ import annotations
 
@@ -20,13 +26,16 @@ from .openrmf import ROBOT_READY, rmf_robot_state, rmf_slot, robot_position
 from .openrmf_orders import TASK_TOPIC, to_open_rmf
 
 CANCEL_LABEL = "reassigned"          # the cancellation's label, for RMF's logs and dashboards
+PARK_CATEGORY = "park"               # the composed parking task's category, as operators see it
+UNPARK_LABEL = "parking ended"       # the label of a parking task's cancellation
 
 
 def from_open_rmf_fleet(fleet_state: dict, requests: list[dict], driving: Mapping[str, dict],
                         heading_to: Mapping[str, str], *, map_name: str, waypoints: Mapping | None = None,
-                        held_s: Mapping[str, float] | None = None) -> dict:
-    """The POST /v1/assign request of an Open-RMF fleet: each robot of `fleet_state` that is idle and
-    commissioned for direct tasks is free (its location on `map_name`); each robot in `driving` (robot -> the
+                        held_s: Mapping[str, float] | None = None, parking: Mapping[str, str] | None = None) -> dict:
+    """The POST /v1/assign request of an Open-RMF fleet: each robot of `fleet_state` that is idle, or in
+    `parking` (robot -> the booking id of the parking task it is on), and commissioned for direct tasks is free
+    (its location on `map_name`); each robot in `driving` (robot -> the
     dispatch_task_request it drives empty to, its pickup not started) drives empty to that request's pickup,
     `held_s` its seconds since that task was given (default: long ago); the slots in `heading_to` of the
     other robots (loaded, picking) are the destinations; the pending `requests` are the tasks."""
@@ -41,7 +50,8 @@ def from_open_rmf_fleet(fleet_state: dict, requests: list[dict], driving: Mappin
             slot = rmf_slot(driving[name], f"driving[{name!r}]", waypoints)
             held = (held_s or {}).get(name)
             vehicles.append({"id": name, "x": x, "y": y, "task": slot, **({} if held is None else {"held_s": held})})
-        elif state.get("status") == ROBOT_READY and state.get("commission", {}).get("direct_tasks") is not False:
+        elif ((state.get("status") == ROBOT_READY or name in (parking or {}))
+              and state.get("commission", {}).get("direct_tasks") is not False):
             x, y = robot_position(state, name, map_name)
             vehicles.append({"id": name, "x": x, "y": y})
         else:
@@ -55,12 +65,15 @@ def from_open_rmf_fleet(fleet_state: dict, requests: list[dict], driving: Mappin
 
 
 def to_open_rmf_fleet(answer: dict, requests: list[dict], driving: Mapping[str, dict], task_ids: Mapping[str, str],
-                      fleet: str, *, waypoints: Mapping | None = None) -> list[tuple[str, dict]]:
+                      fleet: str, *, waypoints: Mapping | None = None, parks: Mapping[str, tuple] | None = None,
+                      parking: Mapping[str, str] | None = None) -> list[tuple[str, dict]]:
     """(ROS 2 topic, message) pairs that carry out a POST /v1/assign `answer` for the fleet `from_open_rmf_fleet`
     read, in order: a cancel_task_request of each reassigned robot's task (`task_ids`: robot -> the booking id
     of the task it drives to), then a robot_task_request for each assignment that is not a robot keeping its
-    task (a pending request, or a cancelled one requested again for its new robot). Each goes in an ApiRequest
-    (`api_request`) on `task_api_requests`."""
+    task (a pending request, or a cancelled one requested again for its new robot; a robot in `parking` has its
+    parking task cancelled first), and with `parks` (waypoint name -> (x, y) metres on the map) a parking task
+    for each robot the answer parks that is not parking already. Each goes in an ApiRequest (`api_request`) on
+    `task_api_requests`."""
     moved = sorted(r["vehicle"] for r in answer["reassigned"])
     out, freed = [], {}
     for robot in moved:
@@ -70,11 +83,17 @@ def to_open_rmf_fleet(answer: dict, requests: list[dict], driving: Mapping[str, 
         freed[rmf_slot(request, f"driving[{robot!r}]", waypoints)] = request
         out.append((TASK_TOPIC, {"type": "cancel_task_request", "task_id": task_id, "labels": [CANCEL_LABEL]}))
     waiting = {rmf_slot(r, f"requests[{i}]", waypoints): r for i, r in enumerate(requests)}
-    given = set()
+    given, parked, parking = set(), set(), parking or {}
     for a in answer["assignments"]:
         task, robot = a.get("task"), a["vehicle"]
-        if task is None or (robot in driving and robot not in moved):
-            continue                                # nothing for it, or it keeps the task it drives to
+        if task is None:
+            if a.get("park") and parks is not None and robot not in parking:
+                out.append((TASK_TOPIC, park_request(robot, a["park"], parks, parked, fleet)))
+            continue
+        if robot in driving and robot not in moved:
+            continue                                # it keeps the task it drives to
+        if robot in parking:
+            out.append((TASK_TOPIC, {"type": "cancel_task_request", "task_id": parking[robot], "labels": [UNPARK_LABEL]}))
         source = waiting.get(task) or freed.get(task)
         if source is None:
             raise LayoutError(f"answer.assignments: task {task!r} for {robot}; expected the pickup of a pending "
@@ -86,3 +105,16 @@ def to_open_rmf_fleet(answer: dict, requests: list[dict], driving: Mapping[str, 
         raise LayoutError(f"answer.assignments: no robot for {lost[0]!r}, whose task a reassignment cancels; "
                           f"expected each cancelled task's pickup assigned again")
     return out
+
+
+def park_request(robot: str, park: dict, parks: Mapping[str, tuple], taken: set[str], fleet: str) -> dict:
+    """The robot_task_request that parks `robot` at the waypoint of `parks` nearest the answer's `park` {x, y}
+    (metres), not given to another robot in this answer (`taken`, to which it is added)."""
+    free = {name: xy for name, xy in parks.items() if name not in taken}
+    if not free:
+        raise LayoutError(f"parks: no parking waypoint left for robot {robot}; expected one per parked robot")
+    waypoint = min(free, key=lambda n: (free[n][0] - park["x"]) ** 2 + (free[n][1] - park["y"]) ** 2)
+    taken.add(waypoint)
+    phase = {"activity": {"category": "go_to_place", "description": waypoint}}
+    return {"type": "robot_task_request", "fleet": fleet, "robot": robot,
+            "request": {"category": "compose", "description": {"category": PARK_CATEGORY, "phases": [phase]}}}
