@@ -5,10 +5,11 @@ with its hysteresis and tiers as they are.
 A network scores the pending tasks of one vehicle's state (core.policy.ModelPolicy.scores). For a matching, every
 vehicle in it is one state: its cell, the matching's tasks pending, the vehicles outside the matching as the other
 destinations (the rule's aisle counts). A score is turned into seconds with one scale per network and floor
-(`seconds_per_score`): cost = -scale x score, plus the rest of the vehicle's cell move over speed_empty. The scale is fitted once, on states drawn for it from their own
-stream (none of a shift's), as the least-squares slope through the origin of the rule's path time (metres /
-speed_empty) against the score, both measured from each state's best-scoring task, over the tasks in the aisles
-of fewest destinations (where the rule ranks by path). The scores are not centred per state: a floor network
+(`seconds_per_score`): cost = -scale x score, plus the rest of the vehicle's cell move over speed_empty. The
+scale is fitted once, on states drawn for it from their own stream (none of a shift's), as the least-squares
+slope through the origin of the rule's path time (metres / speed_empty) against the score, both measured from
+each state's best-scoring task, over the tasks in the aisles of fewest destinations (where the rule ranks by
+path). The scores are not centred per state: a floor network
 scores each vehicle-task pair by the same layers, so a row of the matching can be compared with another (which of
 several vehicles is nearer a task); how well that holds is what the closed-loop figures of docs/fleet.md measure.
 """

@@ -1,5 +1,6 @@
 """What both adapters read the same way: a JSON field that must be there, a number, a non-empty string,
-an integer as JSON Schema counts one. Each raises one LayoutError naming the field."""
+an integer as JSON Schema counts one; and the place a parked vehicle goes to. Each raises one LayoutError
+naming the field."""
 from __future__ import annotations
 
 import math
@@ -59,3 +60,14 @@ def answer_choice(answer) -> tuple[str, str]:
         raise LayoutError(f"answer has {keys!r}; expected a \"task\" or a \"charge\" (not both)")
     kind = "task" if "task" in answer else "charge"
     return kind, text(answer[kind], f"answer.{kind}", "an id" + (" from tasks.yaml `chargers`" if kind == "charge" else ""))
+
+
+def nearest_place(places: dict[str, tuple[float, float]], park: dict, taken: set[str], who: str, what: str) -> str:
+    """The name of the place of `places` (name -> (x, y) metres) nearest an answer's `park` {x, y} that is not in
+    `taken` (the places given in this answer), added to `taken`; a LayoutError when none is left."""
+    free = {name: xy for name, xy in places.items() if name not in taken}
+    if not free:
+        raise LayoutError(f"parks: no {what} left for {who}; expected one per parked vehicle")
+    name = min(free, key=lambda n: (free[n][0] - park["x"]) ** 2 + (free[n][1] - park["y"]) ** 2)
+    taken.add(name)
+    return name

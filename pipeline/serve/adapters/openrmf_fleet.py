@@ -21,7 +21,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 from ...config import LayoutError
-from .common import need, text
+from .common import nearest_place, need, text
 from .openrmf import ROBOT_READY, rmf_robot_state, rmf_slot, robot_position
 from .openrmf_orders import TASK_TOPIC, to_open_rmf
 
@@ -92,8 +92,9 @@ def to_open_rmf_fleet(answer: dict, requests: list[dict], driving: Mapping[str, 
             continue
         if robot in driving and robot not in moved:
             continue                                # it keeps the task it drives to
-        if robot in parking:
-            out.append((TASK_TOPIC, {"type": "cancel_task_request", "task_id": parking[robot], "labels": [UNPARK_LABEL]}))
+        if robot in parking:                        # its parking ends first
+            out.append((TASK_TOPIC, {"type": "cancel_task_request", "task_id": parking[robot],
+                                     "labels": [UNPARK_LABEL]}))
         source = waiting.get(task) or freed.get(task)
         if source is None:
             raise LayoutError(f"answer.assignments: task {task!r} for {robot}; expected the pickup of a pending "
@@ -110,11 +111,7 @@ def to_open_rmf_fleet(answer: dict, requests: list[dict], driving: Mapping[str, 
 def park_request(robot: str, park: dict, parks: Mapping[str, tuple], taken: set[str], fleet: str) -> dict:
     """The robot_task_request that parks `robot` at the waypoint of `parks` nearest the answer's `park` {x, y}
     (metres), not given to another robot in this answer (`taken`, to which it is added)."""
-    free = {name: xy for name, xy in parks.items() if name not in taken}
-    if not free:
-        raise LayoutError(f"parks: no parking waypoint left for robot {robot}; expected one per parked robot")
-    waypoint = min(free, key=lambda n: (free[n][0] - park["x"]) ** 2 + (free[n][1] - park["y"]) ** 2)
-    taken.add(waypoint)
-    phase = {"activity": {"category": "go_to_place", "description": waypoint}}
+    phase = {"activity": {"category": "go_to_place",
+                          "description": nearest_place(parks, park, taken, f"robot {robot}", "parking waypoint")}}
     return {"type": "robot_task_request", "fleet": fleet, "robot": robot,
             "request": {"category": "compose", "description": {"category": PARK_CATEGORY, "phases": [phase]}}}

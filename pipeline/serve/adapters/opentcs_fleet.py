@@ -27,7 +27,7 @@ from datetime import datetime
 from urllib.parse import quote
 
 from ...config import LayoutError
-from .common import need, text
+from .common import nearest_place, need, text
 from .opentcs import MM, energy_critical, millimetres, opentcs_position, opentcs_ready, opentcs_slot
 from .opentcs_orders import DISPATCHER, OpenTcsNames, to_opentcs
 
@@ -50,6 +50,15 @@ def processed_order(vehicle: dict, orders: dict[str, dict], where: str) -> dict 
 def parking(order: dict | None, names: OpenTcsNames = OpenTcsNames()) -> bool:
     """Whether the order is a parking order (dispensable, of the parking type): its vehicle is free."""
     return order is not None and bool(order.get("dispensable")) and order.get("type") == names.park_type
+
+
+def assignable_now(vehicle: dict) -> bool:
+    """Whether the kernel would assign the vehicle an order now (opentcs_ready passes)."""
+    try:
+        opentcs_ready(vehicle)
+    except LayoutError:
+        return False
+    return True
 
 
 def park_positions(points: list[dict]) -> dict[str, tuple[float, float]]:
@@ -114,10 +123,7 @@ def from_opentcs_fleet(vehicles: list[dict], pending: list[dict], orders: dict[s
         name = text(need(vehicle, "name", where, "the vehicle's name"), f"{where}.name", "the vehicle's name")
         order = processed_order(vehicle, orders, where)
         if order is None or parking(order):
-            try:
-                if order is None:
-                    opentcs_ready(vehicle)
-            except LayoutError:
+            if order is None and not assignable_now(vehicle):
                 continue
             if not energy_critical(vehicle, f"vehicle {name}"):
                 x, y = opentcs_position(vehicle, name)
@@ -193,12 +199,8 @@ def park_order(vehicle: dict, park: dict, parks: dict[str, tuple[float, float]],
                names: OpenTcsNames) -> tuple[str, str, dict]:
     """The kernel call that creates a parking order for `vehicle` to the free PARK_POSITION point nearest the
     answer's `park` {x, y} (metres; `taken`: the points given in this answer, to which this one is added)."""
-    free = {name: xy for name, xy in parks.items() if name not in taken}
-    if not free:
-        raise LayoutError(f"parks: no PARK_POSITION point left for vehicle {vehicle['name']}; expected one per "
-                          f"parked vehicle (GET /plantModel's points of type PARK_POSITION)")
-    point = min(free, key=lambda n: (free[n][0] - park["x"]) ** 2 + (free[n][1] - park["y"]) ** 2)
-    taken.add(point)
+    point = nearest_place(parks, park, taken, f"vehicle {vehicle['name']}",
+                          "PARK_POSITION point (GET /plantModel's points of type PARK_POSITION)")
     body = {"incompleteName": True, "type": names.park_type, "dispensable": True, "intendedVehicle": vehicle["name"],
             "destinations": [{"locationName": point, "operation": "PARK", "properties": {}}]}
     return "POST", f"/transportOrders/{quote(names.park_prefix, safe='')}", body
