@@ -362,6 +362,16 @@ def build_layout(layout_dir: Path, settings: Settings, progress: bool = False) -
     return grid, inputs
 
 
+def cell_aisles(grid: Layout, regions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """((N,) aisle index of each flat cell, -1 off the aisles and off the operating area; the operating-area cells
+    outside the aisles, where vehicles start and wait: every operating-area cell when the aisles cover it all).
+    `regions`: segment's (H, W) aisle index or -1."""
+    area = (grid.cells == AREA).ravel()
+    aisle = np.where(area & (regions.ravel() >= 0), regions.ravel(), -1).astype(np.int64)
+    outside = np.flatnonzero(area & (aisle < 0))
+    return aisle, outside if len(outside) else grid.area_cells
+
+
 def grid_codes(grid: Layout) -> np.ndarray:
     """(H, W) uint8 for foxglove.Grid, row 0 at the bottom: 100 blocked, 50 drivable elsewhere, 0 area."""
     codes = np.choose(grid.cells, [100, 50, 0]).astype(np.uint8)

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .distances import neighbours
-from .grid import AREA
+from .grid import AREA, cell_aisles
 
 PARK_CANDIDATES = 64     # parking cells considered: enough for a mouth per aisle end on the floors measured
 
@@ -30,11 +30,8 @@ def parking_cells(aisle: np.ndarray, nbr: np.ndarray, start_cells: np.ndarray, d
 def layout_parking(grid, regions: np.ndarray, dock_cells: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(parking cells (C,), (S, C) path metres from each slot to each) of a layout: its grid, its aisle regions
     (segment's, (H, W) aisle index or -1) and its dock cells, as the simulator's plan reads them."""
-    area = grid.cells == AREA
-    aisle = np.where(area.ravel() & (regions.ravel() >= 0), regions.ravel(), -1).astype(np.int64)
-    start = np.flatnonzero(area.ravel() & (aisle < 0))
-    cand = parking_cells(aisle, neighbours(area, grid.cell_size)[0], start if len(start) else grid.area_cells,
-                         dock_cells)
+    aisle, start = cell_aisles(grid, regions)
+    cand = parking_cells(aisle, neighbours(grid.cells == AREA, grid.cell_size)[0], start, dock_cells)
     slots = np.arange(len(grid.task_ids))
     return cand, np.asarray(grid.dist[slots[:, None], cand[None, :]], np.float64)
 

@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import dijkstra
 from ..config import Corner, LayoutError
 from ..core.attributes import corner_cell
 from ..core.distances import move_graph, neighbours
-from ..core.grid import AREA, Layout
+from ..core.grid import AREA, Layout, cell_aisles
 
 CORNERS = get_args(Corner)
 
@@ -86,7 +86,7 @@ def plan_of(grid: Layout, regions: np.ndarray, reach: float, default_dock: str =
         raise LayoutError(f"segment.npz: regions are {regions.shape}, the grid {area.shape}; expected the same "
                           f"(run `python -m pipeline segment LAYOUT_DIR` again after ingest)")
     nbr, step = neighbours(area, grid.cell_size)
-    aisle = np.where(area.ravel() & (regions.ravel() >= 0), regions.ravel(), -1).astype(np.int64)
+    aisle, start = cell_aisles(grid, regions)
     if len(grid.dock_ids):
         cells, _ = grid.snap(grid.dock_xy, reach)
         if (cells < 0).any():
@@ -101,12 +101,11 @@ def plan_of(grid: Layout, regions: np.ndarray, reach: float, default_dock: str =
                               f"{', '.join(CORNERS)}")
         dock_cells, names = np.array([corner_cell(grid, default_dock)]), [f"default ({default_dock})"]
     dock_field = dijkstra(move_graph(area, grid.cell_size), directed=False, indices=dock_cells, min_only=True)
-    start = np.flatnonzero(area.ravel() & (aisle < 0))
     boxes = np.zeros((len(grid.aisle_names), 4))
     for a in range(len(grid.aisle_names)):
         xy = grid.cell_centres(np.flatnonzero(aisle == a))
         if len(xy):
             half = grid.cell_size / 2
             boxes[a] = (*(xy.min(0) - half), *(xy.max(0) + half))
-    return Plan(grid, nbr, step, aisle, dock_cells, dock_field, start if len(start) else grid.area_cells, names, boxes)
+    return Plan(grid, nbr, step, aisle, dock_cells, dock_field, start, names, boxes)
 
