@@ -50,7 +50,7 @@ from ..core.attributes import Hierarchy
 from ..core.grid import Layout
 from .orders import Energy, Orders, state_attributes
 from .plan import Plan
-from .planner import Planner, planner_figures, planner_on
+from .planner import Planner, matching_on, planner_figures, planner_on
 from .summary import (CHARGING, DROPPING, IDLE, PICKING, SERVICES, STRANDED, TO_CHARGER, TO_DOCK, TO_PICK, Trace,
                       battery_figures, order_figures, summarise)
 from .traffic import AisleExclusive
@@ -430,8 +430,7 @@ def shift(plan: Plan, cfg: Simulate, policy_name: str, seed: int, model=None, on
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
     net_costs = None
-    if model is not None and policy_name == "model" and (cfg.fleet_batch or cfg.fleet_reassign
-                                                         or cfg.fleet_lookahead_s > 0):
+    if model is not None and policy_name == "model" and matching_on(cfg):
         from ..core.netcosts import NetCosts
         net_costs = NetCosts(model, plan.grid, cfg.speed_empty, on_decision)   # the matching reads the network
     t0 = time.perf_counter()

@@ -45,9 +45,14 @@ from ..core.matching import JUST_IN_TIME_S, Problem, solve
 from ..core.parking import parking_cells, placements
 from .summary import IDLE, PICKING, TO_PICK
 
+def matching_on(cfg: Simulate) -> bool:
+    """Whether a fleet_* setting asks for the matching (batch, reassignment or the lookahead; parking alone not)."""
+    return bool(cfg.fleet_batch or cfg.fleet_reassign or cfg.fleet_lookahead_s > 0)
+
+
 def planner_on(cfg: Simulate) -> bool:
     """Whether any fleet_* setting asks for the planner."""
-    return bool(cfg.fleet_batch or cfg.fleet_reassign or cfg.fleet_park or cfg.fleet_lookahead_s > 0)
+    return matching_on(cfg) or bool(cfg.fleet_park)
 
 
 def planner_figures(tr, cfg: Simulate) -> dict:
@@ -65,7 +70,7 @@ class Planner:
     def __init__(self, fleet):
         cfg = fleet.cfg
         self.fleet, self.cfg = fleet, cfg
-        self.matching = bool(cfg.fleet_batch or cfg.fleet_reassign or cfg.fleet_lookahead_s > 0)
+        self.matching = matching_on(cfg)
         self.reassign = bool(cfg.fleet_reassign or cfg.fleet_lookahead_s > 0)
         if cfg.traffic_rule == "aisle_exclusive":
             raise LayoutError("layout.yaml: 'simulate.fleet_*' is on with traffic_rule aisle_exclusive; expected "
