@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 import torch
+from scipy.special import softmax
 
 from ..config import Scenario
 from .matching import Problem
@@ -63,9 +64,7 @@ class NetCosts:
                                      minlength=len(grid.aisle_names)), (v, 1))
         req = Requests(np.asarray(cells, np.int64), pending, np.full(v, pending.shape[1]), counts,
                        [list(map(int, heading))] * v)
-        prob = np.exp(scores - scores.max(1, keepdims=True))
-        prob /= prob.sum(1, keepdims=True)
-        top = -np.sort(-prob, 1)
+        top = -np.sort(-softmax(scores, axis=1), 1)
         margin = top[:, 0] - (top[:, 1] if top.shape[1] > 1 else 0.0)
         chosen = pending[np.arange(v), scores.argmax(1)]
         sha = self.model.weights_sha256.get(scenario, "")
